@@ -1,0 +1,264 @@
+"""``terramesh`` command line: mesh, check, info, demo.
+
+Exit codes: 0 success, 1 mesh invalid / check failed / meshing failed, 2 bad input or usage
+(one line on stderr saying what was expected and what was found). Outputs are written
+atomically, so an error or Ctrl-C leaves no partial file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+from .. import __version__
+from ..errors import InputError, TerrameshError
+
+EXIT_OK, EXIT_INVALID, EXIT_INPUT = 0, 1, 2
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # never exit from inside argparse: main() decides
+        raise _UsageError(f"{self.prog}: {message}")
+
+
+def _float_list(text: str) -> float:
+    return float(text)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="terramesh", description="Real DEM -> validated, tagged, FE-ready tetrahedral mesh of the block under it.")
+    p.add_argument("--version", action="version", version=f"terramesh {__version__}")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+
+    m = sub.add_parser("mesh", help="mesh a DEM (or control points) into a tetrahedral block")
+    m.add_argument("dem", nargs="?", help="DEM raster (GeoTIFF, .hgt, .asc, .grd/.nc, .npz) or points (.csv/.xyz/.npy)")
+    m.add_argument("-o", "--output", action="append", help="output file; format from the suffix (.vtu .msh .inp .xdmf, or any meshio format); repeatable")
+    m.add_argument("--config", help="TOML file with any of these options (flags override it)")
+    m.add_argument("--src-crs", help="CRS of the input when the file has none (e.g. EPSG:4326)")
+    m.add_argument("--points", action="store_true", default=None, help="read the input as scattered x, y, z control points")
+    m.add_argument("--bbox", nargs=4, type=float, metavar=("W", "S", "E", "N"), help="crop box")
+    m.add_argument("--bbox-crs", help="CRS of --bbox: default lon/lat EPSG:4326; 'raster' for the input's CRS")
+    m.add_argument("--crs", help="mesh CRS (projected, metres); default UTM of the box centre for degrees")
+    m.add_argument("--spacing", type=float, help="surface node spacing, m (default: native)")
+    m.add_argument("--fill-nodata", action="store_true", default=None, help="fill nodata cells instead of refusing them")
+    m.add_argument("--resampling", help="raster resampling: bilinear (default), cubic, cubic_spline, lanczos, average, nearest")
+    m.add_argument("--method", help="control-point interpolation: linear (default), cubic, thin_plate")
+    m.add_argument("--diagonal", help="quad diagonal rule: alternating (default), shorter, best_fit")
+    g = m.add_mutually_exclusive_group()
+    g.add_argument("--bottom", type=float, help="absolute elevation of the flat bottom, m")
+    g.add_argument("--depth", type=float, help="depth of the bottom below the lowest topography, m (default 20000)")
+    m.add_argument("--layers", type=int, help="number of layers (default 20)")
+    m.add_argument("--first-layer", type=float, help="thickness of the top layer, m (default: the spacing)")
+    m.add_argument("--growth", type=float, help="ratio of successive layer thicknesses")
+    m.add_argument("--flatten-depth", type=float, help="depth below which interfaces are flat, m (default: half the block)")
+    m.add_argument("--material", help="material name of the block (default rock)")
+    m.add_argument("--vtu-compression", choices=("raw", "zlib"), help="VTU binary encoding (default raw)")
+    m.add_argument("--overwrite", action="store_true", default=None, help="replace existing outputs")
+    m.add_argument("--no-validate", dest="validate", action="store_false", default=None, help="skip validation")
+    _common(m)
+
+    c = sub.add_parser("check", help="validate a mesh file: exit 0 valid, 1 invalid")
+    c.add_argument("mesh")
+    c.add_argument("--json", action="store_true", help="print the report as JSON")
+    c.add_argument("-q", "--quiet", action="store_true")
+    c.add_argument("-v", "--verbose", action="count", default=0)
+
+    i = sub.add_parser("info", help="counts, bounds, volume, tag names and CRS of a mesh file")
+    i.add_argument("mesh")
+    i.add_argument("--json", action="store_true", help="print JSON")
+    i.add_argument("-v", "--verbose", action="count", default=0)
+
+    d = sub.add_parser("demo", help="mesh matplotlib's real Jacksboro fault DEM (no data needed)")
+    d.add_argument("-o", "--output-dir", default="terramesh-demo", help="folder for the outputs (default ./terramesh-demo)")
+    d.add_argument("--overwrite", action="store_true", help="replace the demo's previous outputs")
+    _common(d)
+    return p
+
+
+def _common(p):
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="log stage details (-vv for debug)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def _logging(verbose: int, quiet: bool):
+    level = logging.WARNING if not verbose else (logging.INFO if verbose == 1 else logging.DEBUG)
+    if quiet:
+        level = logging.ERROR
+    root = logging.getLogger("terramesh")
+    root.handlers[:] = []
+    h = logging.StreamHandler(sys.stderr)
+    h.setFormatter(logging.Formatter("terramesh: %(levelname)s: %(message)s"))
+    root.addHandler(h)
+    root.setLevel(level)
+    root.propagate = False
+
+
+class _Progress:
+    """A stage progress bar on stderr (tqdm; silent when quiet or not a terminal)."""
+
+    def __init__(self, stages, quiet: bool):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=len(stages), desc="terramesh", unit="stage", disable=True if quiet else None,
+                        file=sys.stderr, leave=False, bar_format="{desc}: {n_fmt}/{total_fmt} stages |{bar}| {elapsed}")
+        self.started = False
+
+    def __call__(self, stage):
+        if self.started:
+            self.bar.update(1)
+        self.started = True
+        self.bar.set_description(f"terramesh [{stage}]")
+
+    def close(self):
+        self.bar.close()
+
+
+def _run_and_report(cfg, args, source=None, report_path: Path | None = None) -> int:
+    from ..export import atomic
+    from ..pipeline import STAGES, run
+    from .summary import report_lines, run_summary
+
+    t0 = time.perf_counter()
+    prog = _Progress(STAGES, args.quiet)
+    try:
+        if report_path is not None and report_path.exists() and not cfg.overwrite:
+            raise InputError(f"expected a new output file, found an existing '{report_path}'; pass --overwrite to replace it")
+        res = run(cfg, progress=prog, source=source)
+    finally:
+        prog.close()
+    if res.report is not None:
+        rp = report_path or Path(str(Path(cfg.output[0]).with_suffix("")) + ".report.json")
+        with atomic(rp, overwrite=True) as tmp:
+            tmp.write_text(json.dumps(res.report.to_dict(), indent=1, default=str), encoding="utf-8")
+        res.files.append(rp)
+    total = time.perf_counter() - t0
+    if args.json:
+        out = {"valid": None if res.report is None else res.report.valid, "nodes": res.mesh.n_points,
+               "tets": res.mesh.n_tets, "files": [str(f) for f in res.files],
+               "seconds": {k: round(v, 4) for k, v in res.seconds.items()}, "total_seconds": round(total, 4),
+               "crs": res.grid.crs.to_string()}
+        if res.report is not None:
+            out["min_dihedral_deg"] = res.report.to_dict()["min_dihedral_deg"]
+            out["checks"] = res.report.to_dict()["checks"]
+        print(json.dumps(out, indent=1))
+    elif not args.quiet:
+        print(run_summary(res, total))
+        if res.report is not None and not res.report.valid:
+            print("\n".join(report_lines(res.report)))
+    return EXIT_OK if res.report is None or res.report.valid else EXIT_INVALID
+
+
+def _cmd_mesh(args) -> int:
+    from ..config import load_config
+
+    over = {k: getattr(args, k) for k in ("dem", "src_crs", "points", "bbox", "bbox_crs", "crs", "spacing", "fill_nodata",
+                                          "resampling", "method", "diagonal", "bottom", "depth", "layers", "first_layer",
+                                          "growth", "flatten_depth", "material", "vtu_compression", "overwrite", "validate")}
+    over["output"] = args.output
+    cfg = load_config(args.config, over)
+    if cfg.bottom is not None and cfg.depth is not None:
+        raise InputError(f"expected --bottom or --depth, found both (bottom {cfg.bottom}, depth {cfg.depth})")
+    return _run_and_report(cfg, args)
+
+
+def _cmd_demo(args) -> int:
+    from ..demo import demo_config
+
+    out = Path(args.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = demo_config(out, overwrite=args.overwrite)
+    code = _run_and_report(cfg, args, report_path=out / "jacksboro.report.json")
+    if not args.quiet and not args.json:
+        print(f"terramesh demo: outputs in {out.resolve()} — open jacksboro.vtu in ParaView, jacksboro.msh in gmsh")
+    return code
+
+
+def _cmd_check(args) -> int:
+    from ..export import read_mesh
+    from ..validate import validate
+    from .summary import report_lines
+
+    mesh = read_mesh(args.mesh)
+    report = validate(mesh)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=1, default=str))
+    elif not args.quiet:
+        print(f"terramesh check {args.mesh}: {'VALID' if report.valid else 'INVALID'} "
+              f"({mesh.n_points:,} nodes, {mesh.n_tets:,} tets)")
+        print("\n".join(report_lines(report)))
+    return EXIT_OK if report.valid else EXIT_INVALID
+
+
+def mesh_info(mesh) -> dict:
+    """Counts, bounds, volume, tags and CRS of a mesh, JSON-ready."""
+    import numpy as np
+
+    from ..geometry import total_volume
+
+    lo, hi = mesh.bounds()
+    vol, _, _ = total_volume(mesh.points, mesh.tets)
+    tags, counts = np.unique(mesh.face_tags, return_counts=True)
+    mats, mcounts = np.unique(mesh.materials, return_counts=True)
+    return {
+        "nodes": mesh.n_points, "tets": mesh.n_tets, "boundary_faces": int(len(mesh.boundary_faces)),
+        "bounds": {"min": lo.tolist(), "max": hi.tolist()}, "volume_m3": vol,
+        "tags": {mesh.tag_names.get(int(t), str(t)): {"id": int(t), "faces": int(c)} for t, c in zip(tags, counts)},
+        "materials": {mesh.material_names.get(int(m), str(m)): {"id": int(m), "tets": int(c)} for m, c in zip(mats, mcounts)},
+        "crs": mesh.meta.get("crs"), "crs_wkt": mesh.meta.get("crs_wkt"),
+        "source": mesh.meta.get("source"), "source_sha256": mesh.meta.get("source_sha256"),
+        "terramesh_version": mesh.meta.get("terramesh_version"), "parameters": mesh.meta.get("parameters"),
+    }
+
+
+def _cmd_info(args) -> int:
+    from ..export import read_mesh
+
+    info = mesh_info(read_mesh(args.mesh))
+    if args.json:
+        print(json.dumps(info, indent=1, default=str))
+    else:
+        print(f"{args.mesh}: {info['nodes']:,} nodes, {info['tets']:,} tets, {info['boundary_faces']:,} boundary faces")
+        print(f"  bounds  {info['bounds']['min']} .. {info['bounds']['max']} m")
+        print(f"  volume  {info['volume_m3']:.6e} m³; CRS {info['crs']}")
+        print("  tags    " + ", ".join(f"{k} ({v['id']}): {v['faces']}" for k, v in info["tags"].items()))
+        print("  materials " + ", ".join(f"{k} ({v['id']}): {v['tets']}" for k, v in info["materials"].items()))
+    return EXIT_OK
+
+
+def main(argv=None) -> int:
+    """Entry point; returns the exit code (the console script passes it to ``sys.exit``)."""
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as exc:
+        print(f"terramesh: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_INPUT
+    _logging(getattr(args, "verbose", 0), getattr(args, "quiet", False))
+    handler = {"mesh": _cmd_mesh, "check": _cmd_check, "info": _cmd_info, "demo": _cmd_demo}[args.command]
+    try:
+        return handler(args)
+    except InputError as exc:
+        print(f"terramesh: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except TerrameshError as exc:
+        print(f"terramesh: error: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+    except KeyboardInterrupt:
+        print("terramesh: interrupted; no partial output was left", file=sys.stderr)
+        return 130
+
+
+def entry() -> None:  # pragma: no cover - thin wrapper for the console script
+    sys.exit(main())

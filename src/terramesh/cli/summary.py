@@ -1,0 +1,58 @@
+"""Human-readable one-screen summaries (the CLI prints them; the library never prints)."""
+
+from __future__ import annotations
+
+import os
+
+
+def _fmt_bytes(n: int) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000.0
+    return f"{n}"
+
+
+def report_lines(report) -> list[str]:
+    d = report.to_dict()
+    q = d.get("quality") or {}
+    lines = [f"  {'check':<24} result   details"]
+    for name, c in d["details"].items():
+        lines.append(f"  {name:<24} {'ok    ' if c['passed'] else 'FAILED'}   {c['message']}")
+    if q:
+        lines.append(
+            f"  quality: min dihedral {q['min_dihedral_deg']:.2f}°, 1st pct {q['min_dihedral_p1_deg']:.2f}°, "
+            f"median {q['min_dihedral_median_deg']:.2f}°, <10°: {100 * q['fraction_below_deg']['10']:.2f} %, "
+            f"radius ratio min {q['radius_ratio_min']:.3f} / median {q['radius_ratio_median']:.3f}, "
+            f"aspect max {q['aspect_ratio_max']:.1f}")
+        if q.get("worst"):
+            w = q["worst"][0]
+            lines.append(f"  worst tet {w['tet']}: {w['min_dihedral_deg']:.2f}° at "
+                         f"({w['centroid'][0]:.1f}, {w['centroid'][1]:.1f}, {w['centroid'][2]:.1f}) m")
+    return lines
+
+
+def run_summary(res, total_seconds: float) -> str:
+    m = res.mesh
+    g = res.grid
+    lay = res.shell.layering
+    lo, hi = m.bounds()
+    out = ["terramesh: mesh summary",
+           f"  CRS        {g.crs.name} ({g.crs.to_string()})",
+           f"  grid       {g.shape[0]} x {g.shape[1]} nodes, spacing {g.spacing[0]:.1f} x {g.spacing[1]:.1f} m, "
+           f"z {g.z.min():.1f} .. {g.z.max():.1f} m",
+           f"  block      x {lo[0]:.1f} .. {hi[0]:.1f}, y {lo[1]:.1f} .. {hi[1]:.1f}, z {lay.z_bottom:.1f} .. {hi[2]:.1f} m",
+           f"  layers     {lay.n_layers} (first {lay.depths[1]:.1f} m, last {lay.depths[-1] - lay.depths[-2]:.1f} m, "
+           f"flat below {lay.flatten_depth:.0f} m)",
+           f"  mesh       {m.n_points:,} nodes, {m.n_tets:,} tets, {len(m.boundary_faces):,} boundary faces"]
+    if res.report is not None:
+        r = res.report
+        q = r.stats.get("quality", {})
+        status = "VALID" if r.valid else "INVALID: " + ", ".join(r.failed())
+        out.append(f"  validation {status}; min dihedral {q.get('min_dihedral_deg', float('nan')):.2f}°, "
+                   f"volume {r.stats['volume']:.6e} m³")
+    times = ", ".join(f"{k} {v:.2f}" for k, v in res.seconds.items())
+    out.append(f"  time (s)   {times}; total {total_seconds:.2f}")
+    for f in res.files:
+        out.append(f"  wrote      {f} ({_fmt_bytes(os.path.getsize(f))})")
+    return "\n".join(out)

@@ -1,0 +1,342 @@
+"""Stage 1: elevation data in, as read — rasters (:class:`Dem`) or control points (:class:`Points`).
+
+Nothing is resampled or reprojected here; that is :mod:`terramesh.grid`'s job. Rasters are
+read through rasterio/GDAL, so every GDAL raster format works (GeoTIFF, SRTM ``.hgt``, ESRI
+ASCII grid, netCDF / GMT ``.grd``, ...). NumPy files must carry explicit coordinates.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from affine import Affine
+from pyproj import CRS
+
+from .errors import InputError
+from .geo import parse_crs, sha256_file
+
+log = logging.getLogger(__name__)
+
+POINT_SUFFIXES = (".csv", ".xyz", ".txt", ".dat")
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Dem:
+    """A raster band as read.
+
+    Attributes
+    ----------
+    values : ndarray, (rows, cols) float64
+        Elevations in metres; row 0 is the row at the transform's origin (north for north-up).
+        Nodata cells hold NaN.
+    transform : affine.Affine
+        Pixel-is-area transform: ``transform * (col, row)`` is the corner of pixel (row, col);
+        its centre is at ``(col + 0.5, row + 0.5)``.
+    crs : pyproj.CRS
+        Horizontal CRS of the raster.
+    nodata : ndarray, (rows, cols) bool
+        True where the raster has no value.
+    source : str
+        Path it was read from (``"<memory>"`` otherwise).
+    sha256 : str
+        SHA-256 of the source file ("" when not read from a file).
+    """
+
+    values: np.ndarray
+    transform: Affine
+    crs: CRS
+    nodata: np.ndarray
+    source: str = "<memory>"
+    sha256: str = ""
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        v = np.asarray(self.values, dtype=np.float64)
+        if v.ndim != 2:
+            raise InputError(f"expected a 2-D elevation band, found an array of shape {v.shape}")
+        m = np.asarray(self.nodata, dtype=bool)
+        if m.shape != v.shape:
+            raise InputError(f"expected a nodata mask of shape {v.shape}, found {m.shape}")
+        if self.transform.b != 0 or self.transform.d != 0:
+            raise InputError(
+                f"expected a north-up raster without rotation, found transform {tuple(self.transform)[:6]}; "
+                "warp it first (gdalwarp) or pass a rotated-free product"
+            )
+        m = m | ~np.isfinite(v)
+        v = np.where(m, np.nan, v)
+        object.__setattr__(self, "values", _readonly(v))
+        object.__setattr__(self, "nodata", _readonly(m))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.values.shape
+
+    def pixel_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centre coordinates of columns (cols,) and rows (rows,) in the raster CRS."""
+        rows, cols = self.shape
+        t = self.transform
+        x = t.c + t.a * (np.arange(cols) + 0.5)
+        y = t.f + t.e * (np.arange(rows) + 0.5)
+        return x, y
+
+
+@dataclass(frozen=True, eq=False)
+class Points:
+    """Scattered elevation control points as read.
+
+    Attributes
+    ----------
+    xyz : ndarray, (n, 3) float64
+        x, y in the CRS's units, z elevation in metres.
+    crs : pyproj.CRS
+    source, sha256 : str
+    """
+
+    xyz: np.ndarray
+    crs: CRS
+    source: str = "<memory>"
+    sha256: str = ""
+
+    def __post_init__(self):
+        p = np.asarray(self.xyz, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise InputError(f"expected control points as an (n, 3) x, y, z array, found shape {p.shape}")
+        if len(p) < 3:
+            raise InputError(f"expected at least 3 control points to interpolate, found {len(p)}")
+        bad = ~np.all(np.isfinite(p), axis=1)
+        if bad.any():
+            raise InputError(
+                f"expected finite x, y, z in every control point, found {int(bad.sum())} non-finite "
+                f"(first at point {int(np.argmax(bad))})"
+            )
+        object.__setattr__(self, "xyz", _readonly(p))
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def _source_crs(found, src_crs, path) -> CRS:
+    """The raster's CRS; ``src_crs`` fills a missing one and must agree with a present one."""
+    if src_crs is not None:
+        user = parse_crs(src_crs, "--src-crs")
+        if found is not None and not parse_crs(found).equals(user, ignore_axis_order=True):
+            raise InputError(
+                f"--src-crs {user.to_string()} contradicts the CRS stored in '{path}' "
+                f"({parse_crs(found).name}); drop --src-crs or fix the file"
+            )
+        return user
+    if found is None:
+        raise InputError(
+            f"expected a CRS in '{path}', found none; pass the CRS the coordinates are in, "
+            "e.g. --src-crs EPSG:4326 for longitude/latitude"
+        )
+    return parse_crs(found)
+
+
+def read_dem(path: str | Path, *, src_crs=None, band: int = 1) -> Dem:
+    """Read a DEM raster.
+
+    Parameters
+    ----------
+    path : str or Path
+        Any GDAL raster (GeoTIFF, ``.hgt``, ``.asc``, netCDF/GMT ``.grd``, ...), or ``.npz``
+        with explicit coordinates: either ``x`` (cols,), ``y`` (rows,) pixel-centre vectors and
+        ``z`` (rows, cols) (optional ``crs`` string), or matplotlib's sample layout
+        (``elevation``, ``xmin``, ``xmax``, ``ymin``, ``ymax``, ``dx``, ``dy``; edges).
+    src_crs : str, optional
+        CRS of the file when the file does not say (GMT grids, ``.npz`` without ``crs``).
+    band : int
+        Raster band, 1-based.
+
+    Returns
+    -------
+    Dem
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, unknown CRS, unsupported layout.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"expected a DEM file, found nothing at '{path}'")
+    if path.suffix.lower() == ".npz":
+        return _read_npz(path, src_crs)
+    if path.suffix.lower() == ".npy":
+        raise InputError(
+            f"expected a raster with coordinates, found a bare .npy '{path.name}'; a .npy is read "
+            "as (n, 3) control points (use read_points / a points file), a gridded DEM needs a "
+            ".npz with x, y, z arrays"
+        )
+    import rasterio
+    from rasterio.errors import RasterioError
+
+    try:
+        with rasterio.open(path) as ds:
+            if not 1 <= band <= ds.count:
+                raise InputError(f"expected band 1..{ds.count} of '{path}', found band {band}")
+            data = ds.read(band, masked=True)
+            transform = ds.transform
+            crs = _source_crs(ds.crs, src_crs, path)
+            meta = {"driver": ds.driver, "dtype": ds.dtypes[band - 1], "nodata": ds.nodata}
+    except RasterioError as exc:
+        raise InputError(f"expected a raster GDAL can read at '{path}', found an unreadable file ({exc})") from None
+    values = np.ma.filled(data.astype(np.float64), np.nan)
+    mask = np.ma.getmaskarray(data)
+    if transform.is_identity:
+        raise InputError(f"expected georeferenced pixels in '{path}', found no geotransform")
+    dem = Dem(values, transform, crs, mask, str(path), sha256_file(path), meta)
+    log.info("read %s: %d x %d %s, CRS %s", path.name, *dem.shape, meta["driver"], crs.name)
+    return dem
+
+
+def _uniform_step(v: np.ndarray, name: str, path) -> float:
+    if v.ndim != 1 or len(v) < 2:
+        raise InputError(f"expected '{name}' in '{path}' as a 1-D vector of at least 2 values, found shape {v.shape}")
+    d = np.diff(v)
+    step = float(np.mean(d))
+    if step == 0 or np.max(np.abs(d - step)) > 1e-6 * abs(step):
+        raise InputError(f"expected uniformly spaced '{name}' coordinates in '{path}', found steps {d.min()}..{d.max()}")
+    return step
+
+
+def _read_npz(path: Path, src_crs) -> Dem:
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except Exception as exc:  # numpy raises several unrelated types for a corrupt zip
+        raise InputError(f"expected a readable .npz at '{path}', found a corrupt file ({exc})") from None
+    stored = str(arrays["crs"]) if "crs" in arrays else None
+    crs = _source_crs(stored, src_crs, path)
+    if {"x", "y", "z"} <= arrays.keys():
+        x, y, z = (np.asarray(arrays[k], dtype=np.float64) for k in ("x", "y", "z"))
+        if z.ndim == 1:
+            raise InputError(f"'{path}' holds 1-D x, y, z: that is control points; read it with read_points")
+        if z.shape != (len(y), len(x)):
+            raise InputError(f"expected z of shape (len(y), len(x)) = ({len(y)}, {len(x)}) in '{path}', found {z.shape}")
+        dx, dy = _uniform_step(x, "x", path), _uniform_step(y, "y", path)
+        transform = Affine(dx, 0.0, x[0] - dx / 2, 0.0, dy, y[0] - dy / 2)
+    elif {"elevation", "xmin", "xmax", "ymin", "ymax", "dx", "dy"} <= arrays.keys():
+        # matplotlib's sample layout: edges, and ymin is the edge of row 0 (north when ymin > ymax).
+        z = np.asarray(arrays["elevation"], dtype=np.float64)
+        x0, x1, y0, y1 = (float(arrays[k]) for k in ("xmin", "xmax", "ymin", "ymax"))
+        dx, dy = float(arrays["dx"]), float(arrays["dy"])
+        rows, cols = z.shape
+        for lo, hi, step, n, name in ((x0, x1, dx, cols, "x"), (y0, y1, dy, rows, "y")):
+            if abs(abs(hi - lo) - n * step) > 1e-3 * step:
+                raise InputError(
+                    f"expected the {name} extent of '{path}' to span {n} cells of {step}, found {abs(hi - lo)}"
+                )
+        transform = Affine(np.sign(x1 - x0) * dx, 0.0, x0, 0.0, np.sign(y1 - y0) * dy, y0)
+    else:
+        raise InputError(
+            f"expected arrays x, y, z (or matplotlib's elevation/xmin/.../dy) in '{path}', found {sorted(arrays)}"
+        )
+    if transform.a < 0:  # columns must run east: flip so the transform is north-up convention
+        z = z[:, ::-1]
+        transform = Affine(-transform.a, 0.0, transform.c + transform.a * z.shape[1], 0.0, transform.e, transform.f)
+    if transform.e > 0:  # rows run north: flip so row 0 is north
+        z = z[::-1, :]
+        transform = Affine(transform.a, 0.0, transform.c, 0.0, -transform.e, transform.f + transform.e * z.shape[0])
+    dem = Dem(z, transform, crs, ~np.isfinite(z), str(path), sha256_file(path), {"driver": "npz"})
+    log.info("read %s: %d x %d npz, CRS %s", path.name, *dem.shape, crs.name)
+    return dem
+
+
+def _read_table(path: Path) -> np.ndarray:
+    text = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    rows = [(i + 1, ln.strip()) for i, ln in enumerate(text) if ln.strip() and not ln.lstrip().startswith("#")]
+    if not rows:
+        raise InputError(f"expected x, y, z rows in '{path}', found an empty file")
+    split = re.compile(r"[,;\s]+")
+    cols = (0, 1, 2)
+    first = split.split(rows[0][1])
+    try:
+        [float(v) for v in first]
+    except ValueError:  # a header: pick columns by name
+        names = [h.strip().strip('"').lower() for h in first]
+        aliases = (("x", "lon", "longitude", "easting", "e"), ("y", "lat", "latitude", "northing", "n"),
+                   ("z", "elev", "elevation", "height", "alt", "altitude", "h"))
+        try:
+            cols = tuple(next(names.index(a) for a in group if a in names) for group in aliases)
+        except StopIteration:
+            raise InputError(f"expected a header naming x, y, z columns in '{path}', found {names}") from None
+        rows = rows[1:]
+    out = np.empty((len(rows), 3))
+    for k, (lineno, ln) in enumerate(rows):  # text parsing; not a loop over mesh cells
+        parts = split.split(ln)
+        try:
+            out[k] = [float(parts[c]) for c in cols]
+        except (ValueError, IndexError):
+            raise InputError(f"expected three numbers x, y, z on line {lineno} of '{path}', found {ln!r}") from None
+    return out
+
+
+def read_points(path: str | Path, *, src_crs=None) -> Points:
+    """Read scattered elevation control points.
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV / XYZ text (comma, semicolon or whitespace separated; an optional header naming
+        x/lon/easting, y/lat/northing, z/elevation columns; ``#`` comments), ``.npy`` holding an
+        (n, 3) array, or ``.npz`` with 1-D ``x``, ``y``, ``z`` (optional ``crs``).
+    src_crs : str
+        CRS of x, y. Required unless the file stores one: a text file cannot say.
+
+    Returns
+    -------
+    Points
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"expected a control-point file, found nothing at '{path}'")
+    suffix = path.suffix.lower()
+    stored = None
+    if suffix == ".npy":
+        try:
+            xyz = np.load(path, allow_pickle=False)
+        except Exception as exc:
+            raise InputError(f"expected a readable .npy at '{path}', found a corrupt file ({exc})") from None
+        if xyz.dtype.names:
+            xyz = np.column_stack([xyz[k] for k in ("x", "y", "z")])
+    elif suffix == ".npz":
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                xyz = np.column_stack([np.ravel(f[k]) for k in ("x", "y", "z")])
+                stored = str(f["crs"]) if "crs" in f.files else None
+        except KeyError:
+            raise InputError(f"expected 1-D arrays x, y, z in '{path}'") from None
+        except Exception as exc:
+            raise InputError(f"expected a readable .npz at '{path}', found a corrupt file ({exc})") from None
+    else:
+        xyz = _read_table(path)
+    crs = _source_crs(stored, src_crs, path)
+    pts = Points(xyz, crs, str(path), sha256_file(path))
+    log.info("read %s: %d control points, CRS %s", path.name, len(pts.xyz), crs.name)
+    return pts
+
+
+def is_points_file(path: str | Path) -> bool:
+    """True when ``path`` is read as control points rather than a raster (by suffix/layout)."""
+    path = Path(path)
+    s = path.suffix.lower()
+    if s in POINT_SUFFIXES or s == ".npy":
+        return True
+    if s == ".npz" and path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                return "z" in f.files and np.ndim(f["z"]) == 1
+        except Exception:
+            return False
+    return False

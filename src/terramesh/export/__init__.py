@@ -1,0 +1,99 @@
+"""Stage 7: write (and read back) meshes; one module per format, the format from the suffix.
+
+=========  ==============================================================  ===========
+suffix     format                                                          module
+=========  ==============================================================  ===========
+``.vtu``   VTK XML unstructured grid, binary (raw appended or zlib)        :mod:`.vtu`
+``.msh``   Gmsh MSH 4.1 binary, named physical groups                      :mod:`.msh`
+``.inp``   Abaqus / CalculiX input, NSET/ELSET per tag, SURFACE per tag    :mod:`.inp`
+``.xdmf``  XDMF 3 + HDF5 (``.h5`` beside it), mixed topology               :mod:`.xdmf`
+other      whatever meshio writes (tags as cell data)                      :mod:`.other`
+=========  ==============================================================  ===========
+
+Every write is atomic: the file is written under a temporary name in the target folder and
+renamed when complete, so a failure or Ctrl-C never leaves a partial output, and an existing
+file is only replaced with ``overwrite=True``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+from ..errors import InputError, OutputExistsError
+from ..mesh import TetMesh
+
+FORMATS = {".vtu": "vtu", ".msh": "msh", ".inp": "inp", ".xdmf": "xdmf"}
+
+
+def outputs_for(path: str | Path) -> list[Path]:
+    """Every file a write to ``path`` creates (``.xdmf`` also makes ``.h5``)."""
+    path = Path(path)
+    return [path, path.with_suffix(".h5")] if path.suffix.lower() == ".xdmf" else [path]
+
+
+def check_writable(path: str | Path, overwrite: bool = False) -> None:
+    """Fail early when an output exists (without ``overwrite``) or its folder is missing."""
+    for p in outputs_for(path):
+        if p.exists() and not overwrite:
+            raise OutputExistsError(f"expected a new output file, found an existing '{p}'; pass --overwrite to replace it")
+    parent = Path(path).resolve().parent
+    if not parent.is_dir():
+        raise InputError(f"expected an existing output folder, found no folder '{parent}'")
+
+
+@contextlib.contextmanager
+def atomic(path: Path, overwrite: bool):
+    """Yield a temporary path beside ``path``; rename it to ``path`` on success only."""
+    if path.exists() and not overwrite:
+        raise OutputExistsError(f"expected a new output file, found an existing '{path}'; pass --overwrite to replace it")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.resolve().parent)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        yield tmp
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def write_mesh(mesh: TetMesh, path: str | Path, *, overwrite: bool = False, **options) -> list[Path]:
+    """Write a mesh, choosing the format from the suffix.
+
+    Parameters
+    ----------
+    mesh : TetMesh
+    path : str or Path
+    overwrite : bool
+        Replace existing files.
+    **options
+        Format options, e.g. ``compression="zlib"`` for ``.vtu``.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    path = Path(path)
+    check_writable(path, overwrite)
+    kind = FORMATS.get(path.suffix.lower(), "other")
+    from importlib import import_module
+
+    module = import_module(f".{kind}", __name__)
+    return module.write(mesh, path, overwrite=overwrite, **options)
+
+
+def read_mesh(path: str | Path) -> TetMesh:
+    """Read a mesh written by terramesh (or any tet mesh meshio reads) back into a TetMesh."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"expected a mesh file, found nothing at '{path}'")
+    kind = FORMATS.get(path.suffix.lower(), "other")
+    from importlib import import_module
+
+    module = import_module(f".{kind}", __name__)
+    return module.read(path)

@@ -1,0 +1,169 @@
+"""Abaqus / CalculiX input (``.inp``): mesh, sets and surfaces (a solver deck comes later).
+
+Written:
+
+- ``*NODE, NSET=NALL`` (1-based ids), ``*ELEMENT, TYPE=C3D4, ELSET=EALL`` — the node order
+  of C3D4 is ours (positive volume: node 4 on the side of the normal of 1-2-3);
+- per material: ``*ELSET`` of its tets and ``*NSET`` of their nodes (names upper-cased);
+- per boundary tag: ``*NSET`` of its nodes, ``*ELSET`` of the tets that own its faces, and
+  an element-based ``*SURFACE, NAME=<TAG>, TYPE=ELEMENT`` (``elem, S1..S4``, with C3D4
+  faces S1 = 1-2-3, S2 = 1-4-2, S3 = 2-4-3, S4 = 3-4-1);
+- provenance as ``**`` comment lines (``** terramesh-meta: {json}``).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, MeshingError
+from ..mesh import TetMesh
+from ..topology import sorted_faces
+from . import atomic
+from .common import meta_json, parse_meta
+
+#: C3D4 faces (0-based local nodes) S1..S4.
+C3D4_FACES = np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [2, 3, 0]])
+_CHUNK = 1 << 18
+
+
+def set_name(name: str) -> str:
+    """A name Abaqus and CalculiX accept: letters, digits, underscore; starts with a letter."""
+    s = re.sub(r"[^A-Za-z0-9_]", "_", name).upper()
+    return s if s[:1].isalpha() else f"S_{s}"
+
+
+def face_owners(tets: np.ndarray, faces: np.ndarray):
+    """For each face, the tet holding it and its C3D4 face number (0..3).
+
+    Only tets with three or more nodes on the faces are candidates, so the sort stays small.
+
+    Raises
+    ------
+    MeshingError
+        If a face belongs to no tet.
+    """
+    on = np.zeros(int(max(tets.max(initial=0), faces.max(initial=0))) + 1, bool)
+    on[faces.ravel()] = True
+    cand = np.flatnonzero(on[tets].sum(axis=1) >= 3)
+    tf = tets[cand][:, C3D4_FACES].reshape(-1, 3)
+    a = np.column_stack(sorted_faces(tf)[:3])
+    b = np.column_stack(sorted_faces(faces)[:3])
+    both = np.ascontiguousarray(np.vstack([a, b]))
+    v = both.view(np.dtype((np.void, 24))).ravel()
+    av, bv = v[: len(a)], v[len(a):]
+    order = np.argsort(av, kind="stable")
+    pos = np.searchsorted(av[order], bv)
+    pos = np.minimum(pos, len(av) - 1)
+    hit = order[pos]
+    if not np.all(av[hit] == bv):
+        raise MeshingError(f"expected every boundary face on a tet, found {int((av[hit] != bv).sum())} faces on none")
+    # A face in two tets (internal surfaces) takes the first; callers pass outer faces.
+    return cand[hit // 4], hit % 4
+
+
+def _lines(fmt: str, rows: np.ndarray) -> bytes:
+    """Format rows with a per-row ``%`` pattern, in chunks (C-speed string formatting)."""
+    out = []
+    for lo in range(0, len(rows), _CHUNK):
+        r = rows[lo:lo + _CHUNK]
+        out.append(((fmt * len(r)) % tuple(r.ravel().tolist())).encode())
+    return b"".join(out)
+
+
+def _id_lines(ids: np.ndarray) -> bytes:
+    """Ids 16 to a line (the Abaqus limit), comma separated."""
+    ids = np.asarray(ids, dtype=np.int64)
+    full = len(ids) // 16 * 16
+    text = _lines("%d, " * 15 + "%d\n", ids[:full].reshape(-1, 16)) if full else b""
+    if full < len(ids):
+        rest = ids[full:]
+        text += (", ".join(str(v) for v in rest.tolist()) + "\n").encode()
+    return text
+
+
+def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
+    """Write the mesh, sets and surfaces as an Abaqus/CalculiX input file."""
+    P, T, F = mesh.points, mesh.tets, mesh.boundary_faces
+    owner, side = face_owners(T, F) if len(F) else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+    with atomic(path, overwrite) as tmp, open(tmp, "wb") as f:
+        f.write(b"** terramesh: linear tetrahedral mesh (C3D4)\n")
+        f.write(f"** CRS: {mesh.meta.get('crs_wkt', 'unknown')[:200]}\n".encode())
+        f.write(b"** terramesh-meta: " + meta_json(mesh).replace("\n", " ").encode("utf-8") + b"\n")
+        f.write(b"*HEADING\nterramesh mesh\n*NODE, NSET=NALL\n")
+        ids = np.arange(1, len(P) + 1, dtype=np.float64)[:, None]
+        f.write(_lines("%d, %.17g, %.17g, %.17g\n", np.hstack([ids, P])))
+        f.write(b"*ELEMENT, TYPE=C3D4, ELSET=EALL\n")
+        conn = np.empty((len(T), 5), np.int64)
+        conn[:, 0] = np.arange(1, len(T) + 1)
+        conn[:, 1:] = T + 1
+        f.write(_lines("%d, %d, %d, %d, %d\n", conn))
+        del conn
+        for m in np.unique(mesh.materials).tolist():
+            name = set_name(mesh.material_names.get(m, f"material_{m}"))
+            sel = np.flatnonzero(mesh.materials == m)
+            f.write(f"*ELSET, ELSET={name}\n".encode() + _id_lines(sel + 1))
+            f.write(f"*NSET, NSET={name}_NODES\n".encode() + _id_lines(np.unique(T[sel]) + 1))
+        for t in np.unique(mesh.face_tags).tolist():
+            name = set_name(mesh.tag_names.get(t, f"tag_{t}"))
+            sel = mesh.face_tags == t
+            f.write(f"*NSET, NSET={name}\n".encode() + _id_lines(np.unique(F[sel]) + 1))
+            f.write(f"*ELSET, ELSET={name}_ELEMENTS\n".encode() + _id_lines(np.unique(owner[sel]) + 1))
+            f.write(f"*SURFACE, NAME={name}, TYPE=ELEMENT\n".encode())
+            # One data line per face: element, S<k>.
+            rows = np.column_stack([owner[sel] + 1, side[sel] + 1])
+            f.write(_lines("%d, S%d\n", rows))
+    return [path]
+
+
+def read(path: Path) -> TetMesh:
+    """Read an ``.inp`` written by :func:`write` (nodes, C3D4, material ELSETs, SURFACEs)."""
+    text = path.read_text(encoding="utf-8", errors="replace")
+    if "*NODE" not in text.upper():
+        raise InputError(f"expected an Abaqus/CalculiX .inp with *NODE at '{path}', found none")
+    m = re.search(r"^\*\* terramesh-meta: (.*)$", text, re.M)
+    meta, tag_names, mat_names = parse_meta(m.group(1) if m else None)
+    blocks = re.split(r"^(\*[^*\n][^\n]*)\n", text, flags=re.M)
+    nodes = elems = None
+    elsets, surfaces = {}, {}
+    for head, body in zip(blocks[1::2], blocks[2::2]):
+        key = head.upper().replace(" ", "")
+        data = "\n".join(ln for ln in body.splitlines() if not ln.startswith("**"))
+        opts = dict(kv.split("=", 1) for kv in key.split(",")[1:] if "=" in kv)
+        try:
+            if key.startswith("*NODE") and not key.startswith("*NODEOUTPUT") and not key.startswith("*NODEFILE"):
+                nodes = np.array(data.replace(",", " ").split(), dtype=np.float64).reshape(-1, 4)
+            elif key.startswith("*ELEMENT") and opts.get("TYPE") == "C3D4":
+                elems = np.array(data.replace(",", " ").split(), dtype=np.int64).reshape(-1, 5)
+            elif key.startswith("*ELSET") and "ELSET" in opts:
+                elsets[opts["ELSET"]] = np.array(data.replace(",", " ").split(), dtype=np.int64)
+            elif key.startswith("*SURFACE") and "NAME" in opts:
+                parts = data.replace(",", " ").split()
+                surfaces[opts["NAME"]] = (np.array(parts[0::2], dtype=np.int64),
+                                          np.array([int(s[1:]) for s in parts[1::2]], dtype=np.int64))
+        except ValueError as exc:
+            raise InputError(f"expected numbers in the {head.strip()} block of '{path}', found ({exc})") from None
+    if nodes is None or elems is None:
+        raise InputError(f"expected *NODE and *ELEMENT, TYPE=C3D4 in '{path}'")
+    node_ids = nodes[:, 0].astype(np.int64)
+    lookup = np.full(node_ids.max() + 1, -1, np.int64)
+    lookup[node_ids] = np.arange(len(node_ids))
+    tets = lookup[elems[:, 1:]]
+    elem_lookup = np.full(elems[:, 0].max() + 1, -1, np.int64)
+    elem_lookup[elems[:, 0]] = np.arange(len(elems))
+    mats = np.ones(len(tets), np.int32)
+    for mid, name in mat_names.items():
+        if set_name(name) in elsets:
+            mats[elem_lookup[elsets[set_name(name)]]] = mid
+    faces, ftags = [], []
+    for tid, name in tag_names.items():
+        if set_name(name) in surfaces:
+            el, s = surfaces[set_name(name)]
+            t = tets[elem_lookup[el]]
+            faces.append(np.take_along_axis(t, C3D4_FACES[s - 1], axis=1))
+            ftags.append(np.full(len(el), tid, np.int32))
+    return TetMesh(nodes[:, 1:], tets, mats, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64),
+                   np.concatenate(ftags) if ftags else np.zeros(0, np.int32), tag_names, mat_names, meta)

@@ -1,0 +1,115 @@
+"""Gmsh MSH 4.1, binary, written by hand (gmsh itself is GPL and stays optional).
+
+One volume entity and physical group per material (dim 3, tag = material id, named),
+one surface entity and physical group per boundary tag (dim 2, tag = tag id, named ``top``,
+``bottom``, ...). Node tags are 1-based ids; tets are element type 4, triangles type 2.
+Provenance goes in a ``$Terramesh`` section (one JSON line), which gmsh and meshio skip as
+an unknown section, as the format allows.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..mesh import TetMesh
+from . import atomic
+from .common import from_meshio, meta_json
+
+_CHUNK = 1 << 20
+GMSH_TET, GMSH_TRI = 4, 2
+
+
+def _i(*v):
+    return np.array(v, dtype="<i4").tobytes()
+
+
+def _u(*v):
+    return np.array(v, dtype="<u8").tobytes()
+
+
+def _d(*v):
+    return np.array(v, dtype="<f8").tobytes()
+
+
+def _element_block(f, dim, tag, etype, conn, first_tag):
+    """Write one element block: header, then rows (tag, node tags...) as uint64, chunked."""
+    n = len(conn)
+    f.write(_i(dim, tag, etype) + _u(n))
+    k = conn.shape[1]
+    for lo in range(0, n, _CHUNK):
+        c = conn[lo:lo + _CHUNK]
+        rows = np.empty((len(c), k + 1), dtype="<u8")
+        rows[:, 0] = np.arange(first_tag + lo, first_tag + lo + len(c), dtype=np.uint64)
+        rows[:, 1:] = c
+        rows[:, 1:] += 1
+        f.write(memoryview(rows).cast("B"))
+
+
+def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
+    """Write binary MSH 4.1 with named physical groups."""
+    P, T, F = mesh.points, mesh.tets, mesh.boundary_faces
+    mats = np.unique(mesh.materials).tolist()
+    tags = np.unique(mesh.face_tags).tolist()
+    lo, hi = P.min(axis=0), P.max(axis=0)
+    box = _d(*lo, *hi)
+    with atomic(path, overwrite) as tmp, open(tmp, "wb") as f:
+        f.write(b"$MeshFormat\n4.1 1 8\n" + _i(1) + b"\n$EndMeshFormat\n")
+        f.write(b"$Terramesh\n" + meta_json(mesh).replace("\n", " ").encode("utf-8") + b"\n$EndTerramesh\n")
+        names = [(3, m, mesh.material_names.get(m, f"material_{m}")) for m in mats]
+        names += [(2, t, mesh.tag_names.get(t, f"tag_{t}")) for t in tags]
+        f.write(b"$PhysicalNames\n" + f"{len(names)}\n".encode())
+        for dim, tag, name in names:
+            f.write(f'{dim} {tag} "{name}"\n'.encode("utf-8"))
+        f.write(b"$EndPhysicalNames\n")
+        f.write(b"$Entities\n" + _u(0, 0, len(tags), len(mats)))
+        for t in tags:
+            f.write(_i(t) + box + _u(1) + _i(t) + _u(0))
+        for m in mats:
+            f.write(_i(m) + box + _u(1) + _i(m) + _u(len(tags)) + _i(*tags))
+        f.write(b"\n$EndEntities\n")
+        n = len(P)
+        f.write(b"$Nodes\n" + _u(1, n, 1, n) + _i(3, mats[0], 0) + _u(n))
+        for lo_ in range(0, n, _CHUNK):
+            f.write(np.arange(lo_ + 1, min(lo_ + _CHUNK, n) + 1, dtype="<u8").tobytes())
+        for lo_ in range(0, n, _CHUNK):
+            f.write(memoryview(np.ascontiguousarray(P[lo_:lo_ + _CHUNK], dtype="<f8")).cast("B"))
+        f.write(b"\n$EndNodes\n")
+        n_el = len(T) + len(F)
+        f.write(b"$Elements\n" + _u(len(mats) + len(tags), n_el, 1, n_el))
+        first = 1
+        for m in mats:
+            conn = T if len(mats) == 1 else T[mesh.materials == m]
+            _element_block(f, 3, m, GMSH_TET, conn, first)
+            first += len(conn)
+        for t in tags:
+            conn = F[mesh.face_tags == t]
+            _element_block(f, 2, t, GMSH_TRI, conn, first)
+            first += len(conn)
+        f.write(b"\n$EndElements\n")
+    return [path]
+
+
+def read(path: Path) -> TetMesh:
+    """Read a ``.msh`` (ours or any gmsh tet mesh) through meshio; names from physical groups."""
+    import meshio
+
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16)
+    if not head.startswith(b"$MeshFormat"):
+        raise InputError(f"expected a Gmsh .msh file at '{path}', found {head[:20]!r}")
+    m_meta = re.search(rb"\$Terramesh\n(.*?)\n\$EndTerramesh", head, re.S)
+    try:
+        m = meshio.read(path, file_format="gmsh")
+    except Exception as exc:  # meshio raises ReadError and assorted parse errors
+        raise InputError(f"expected a readable .msh at '{path}', found a corrupt file ({exc})") from None
+    mesh = from_meshio(m, path, "gmsh:physical", "gmsh:physical", m_meta.group(1).decode() if m_meta else None)
+    if not m_meta:  # a foreign file: names from the physical groups
+        tag_names = {int(v[0]): k for k, v in m.field_data.items() if int(v[1]) == 2}
+        mat_names = {int(v[0]): k for k, v in m.field_data.items() if int(v[1]) == 3}
+        mesh = TetMesh(mesh.points, mesh.tets, mesh.materials, mesh.boundary_faces, mesh.face_tags,
+                       tag_names or mesh.tag_names, mat_names or mesh.material_names, mesh.meta)
+    return mesh

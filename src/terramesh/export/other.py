@@ -1,0 +1,46 @@
+"""Every other format, through meshio: tets and tagged triangles, tags as cell data.
+
+Names of tags cannot be stored in most of these formats; the integer ids are those of
+DESIGN.md (1 top, 2 bottom, 3 west, 4 east, 5 south, 6 north).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..mesh import TetMesh
+from . import atomic
+from .common import from_meshio
+
+
+def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
+    import meshio
+
+    try:
+        fmt = meshio._helpers._filetypes_from_path(path)[0]
+    except Exception:
+        raise InputError(f"expected an output suffix terramesh or meshio knows, found '{path.suffix}'") from None
+    m = meshio.Mesh(
+        np.asarray(mesh.points),
+        [("tetra", np.asarray(mesh.tets)), ("triangle", np.asarray(mesh.boundary_faces))],
+        cell_data={"material": [mesh.materials, np.zeros(len(mesh.boundary_faces), np.int32)],
+                   "boundary_tag": [np.zeros(len(mesh.tets), np.int32), mesh.face_tags]},
+    )
+    with atomic(path, overwrite) as tmp:
+        meshio.write(tmp, m, file_format=fmt)
+    return [path]
+
+
+def read(path: Path) -> TetMesh:
+    import meshio
+
+    try:
+        m = meshio.read(path)
+    except Exception as exc:
+        raise InputError(f"expected a mesh file meshio can read at '{path}', found ({exc})") from None
+    tag_key = next((k for k in ("boundary_tag", "gmsh:physical", "medit:ref", "cell_tags") if k in m.cell_data), None)
+    mat_key = next((k for k in ("material", "gmsh:physical", "medit:ref") if k in m.cell_data), None)
+    return from_meshio(m, path, tag_key, mat_key)

@@ -1,0 +1,233 @@
+"""VTK XML unstructured grid (``.vtu``), written by hand for speed.
+
+Layout: one piece holding the tets (VTK type 10) followed by the tagged boundary faces
+(type 5); cell data ``material`` (0 on faces) and ``boundary_tag`` (0 on tets); field data
+``crs_wkt``, ``tag_names``, ``material_names`` and ``terramesh`` (JSON provenance) as VTK
+string arrays. Binary data is appended after the XML, raw (default; the arrays are written
+straight from memory, no copies) or zlib-compressed in 1 MiB blocks (compressed on two
+threads: zlib releases the GIL). meshio's writer builds a full copy of every array and its
+compressed mode is single-threaded, which is why this format is ours (DESIGN.md).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import zlib
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from ..errors import InputError
+from ..mesh import TetMesh
+from . import atomic
+from .common import meta_json, parse_meta
+
+VTK_TETRA, VTK_TRIANGLE = 10, 5
+_BLOCK = 1 << 20
+_VTK_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float32", np.dtype(np.int32): "Int32",
+              np.dtype(np.int64): "Int64", np.dtype(np.uint8): "UInt8"}
+_NP_TYPES = {v: k for k, v in _VTK_TYPES.items()}
+
+
+def _string_array(name: str, values: list[str]) -> str:
+    codes = " ".join(" ".join(str(b) for b in v.encode("utf-8")) + " 0" for v in values)
+    return (f'      <Array type="String" Name={quoteattr(name)} NumberOfTuples="{len(values)}" format="ascii">\n'
+            f"        {codes}\n      </Array>\n")
+
+
+class _Array:
+    """An appended array given as a list of contiguous chunks (written without concatenation)."""
+
+    def __init__(self, name, dtype, ncomp, chunks, nbytes):
+        self.name, self.dtype, self.ncomp, self.chunks, self.nbytes = name, np.dtype(dtype), ncomp, chunks, nbytes
+
+
+def _chunked(arrays):
+    """Split arrays into contiguous flat chunks of at most _BLOCK bytes each (views, no copies)."""
+    for a in arrays:
+        flat = np.ascontiguousarray(a).reshape(-1)
+        step = max(1, _BLOCK // max(flat.itemsize, 1))
+        for lo in range(0, len(flat), step):
+            yield flat[lo:lo + step]
+
+
+def _offsets(n_tets: int, n_faces: int, dtype):
+    """Offsets array, generated chunk by chunk (4, 8, ..., 4T, 4T + 3, ...)."""
+    step = _BLOCK // np.dtype(dtype).itemsize
+    for lo in range(0, n_tets, step):
+        yield (np.arange(lo + 1, min(lo + step, n_tets) + 1, dtype=dtype) * 4)
+    base = 4 * n_tets
+    for lo in range(0, n_faces, step):
+        yield (base + np.arange(lo + 1, min(lo + step, n_faces) + 1, dtype=dtype) * 3)
+
+
+def _const(value, count: int, dtype):
+    step = _BLOCK // np.dtype(dtype).itemsize
+    for lo in range(0, count, step):
+        yield np.full(min(step, count - lo), value, dtype=dtype)
+
+
+def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, compression: str | None = None,
+          level: int = 1) -> list[Path]:
+    """Write ``.vtu``.
+
+    Parameters
+    ----------
+    compression : None or "zlib"
+        None (default): raw appended binary, fastest. ``"zlib"``: VTK zlib blocks.
+    level : int
+        zlib level (1 = fastest).
+    """
+    if compression not in (None, "none", "raw", "zlib"):
+        raise InputError(f"expected vtu compression 'raw' or 'zlib', found {compression!r}")
+    zl = compression == "zlib"
+    T, F = mesh.tets, mesh.boundary_faces
+    nt, nf = len(T), len(F)
+    idt = np.dtype(np.int64) if (4 * nt + 3 * nf) >= np.iinfo(np.int32).max else np.dtype(T.dtype)
+    conn_parts = [T.astype(idt, copy=False), F.astype(idt, copy=False)]
+    arrays = [
+        _Array("Points", np.float64, 3, lambda: _chunked([mesh.points]), mesh.points.nbytes),
+        _Array("connectivity", idt, 1, lambda: _chunked(conn_parts), (4 * nt + 3 * nf) * idt.itemsize),
+        _Array("offsets", idt, 1, lambda: _offsets(nt, nf, idt), (nt + nf) * idt.itemsize),
+        _Array("types", np.uint8, 1, lambda: (c for g in (_const(VTK_TETRA, nt, np.uint8), _const(VTK_TRIANGLE, nf, np.uint8)) for c in g), nt + nf),
+        _Array("material", np.int32, 1, lambda: (c for g in (_chunked([mesh.materials]), _const(0, nf, np.int32)) for c in g), 4 * (nt + nf)),
+        _Array("boundary_tag", np.int32, 1, lambda: (c for g in (_const(0, nt, np.int32), _chunked([mesh.face_tags])) for c in g), 4 * (nt + nf)),
+    ]
+    # Offsets within the appended block need each array's stored size: for zlib that is only
+    # known after compressing, so compressed arrays are produced first and kept.
+    encoded = {}
+    if zl:
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            for arr in arrays:
+                blocks = list(pool.map(lambda c: zlib.compress(memoryview(np.ascontiguousarray(c)).cast("B"), level),
+                                       _rechunk(arr.chunks(), _BLOCK)))
+                encoded[arr.name] = blocks
+    offset = 0
+    offsets = {}
+    for arr in arrays:
+        offsets[arr.name] = offset
+        if zl:
+            blocks = encoded[arr.name]
+            offset += 8 * (3 + len(blocks)) + sum(len(b) for b in blocks)
+        else:
+            offset += 8 + arr.nbytes
+
+    def da(arr):
+        return (f'<DataArray type="{_VTK_TYPES[arr.dtype]}" Name="{arr.name}"'
+                + (f' NumberOfComponents="{arr.ncomp}"' if arr.ncomp > 1 else "")
+                + f' format="appended" offset="{offsets[arr.name]}"/>')
+
+    crs = mesh.meta.get("crs_wkt", "")
+    header = (
+        '<?xml version="1.0"?>\n'
+        f'<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64"'
+        + (' compressor="vtkZLibDataCompressor"' if zl else "") + ">\n"
+        "  <UnstructuredGrid>\n    <FieldData>\n"
+        + _string_array("crs_wkt", [crs])
+        + _string_array("tag_names", [json.dumps(mesh.tag_names, sort_keys=True)])
+        + _string_array("material_names", [json.dumps(mesh.material_names, sort_keys=True)])
+        + _string_array("terramesh", [meta_json(mesh)])
+        + "    </FieldData>\n"
+        f'    <Piece NumberOfPoints="{len(mesh.points)}" NumberOfCells="{nt + nf}">\n'
+        f"      <Points>\n        {da(arrays[0])}\n      </Points>\n"
+        f"      <Cells>\n        {da(arrays[1])}\n        {da(arrays[2])}\n        {da(arrays[3])}\n      </Cells>\n"
+        f'      <CellData Scalars="material">\n        {da(arrays[4])}\n        {da(arrays[5])}\n      </CellData>\n'
+        "    </Piece>\n  </UnstructuredGrid>\n"
+        '  <AppendedData encoding="raw">\n   _'
+    )
+    with atomic(path, overwrite) as tmp:
+        with open(tmp, "wb", buffering=0) as f:
+            f.write(header.encode("utf-8"))
+            for arr in arrays:
+                if zl:
+                    blocks = encoded[arr.name]
+                    last = arr.nbytes - _BLOCK * (len(blocks) - 1) if blocks else 0
+                    f.write(np.array([len(blocks), _BLOCK, last] + [len(b) for b in blocks], dtype="<u8").tobytes())
+                    for b in blocks:
+                        f.write(b)
+                else:
+                    f.write(np.uint64(arr.nbytes).tobytes())
+                    for c in arr.chunks():
+                        f.write(memoryview(np.ascontiguousarray(c)).cast("B"))
+            f.write(b"\n  </AppendedData>\n</VTKFile>\n")
+    return [path]
+
+
+def _rechunk(chunks, size):
+    """Regroup a stream of arrays into byte blocks of exactly ``size`` (the last shorter)."""
+    buf = bytearray()
+    for c in chunks:
+        buf += memoryview(np.ascontiguousarray(c)).cast("B")
+        while len(buf) >= size:
+            yield bytes(buf[:size])
+            del buf[:size]
+    if buf:
+        yield bytes(buf)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def _strings(xml: str, name: str) -> list[str]:
+    m = re.search(rf'<Array type="String" Name="{name}"[^>]*format="ascii">(.*?)</Array>', xml, re.S)
+    if not m:
+        return []
+    codes = bytes(int(v) for v in m.group(1).split())
+    return [s.decode("utf-8") for s in codes.split(b"\0")[:-1]]
+
+
+def read(path: Path) -> TetMesh:
+    """Read a ``.vtu`` written by :func:`write` (appended raw or zlib); others via meshio."""
+    raw = path.read_bytes()
+    start = raw.find(b'<AppendedData encoding="raw">')
+    if not raw.startswith(b"<?xml") and not raw.startswith(b"<VTKFile"):
+        raise InputError(f"expected a VTK XML file at '{path}', found {raw[:20]!r}")
+    if start < 0 or b'header_type="UInt64"' not in raw[:start]:
+        from .other import read as read_other
+        return read_other(path)
+    data_start = raw.index(b"_", start) + 1
+    xml = raw[:start].decode("utf-8", errors="replace")
+    zl = "vtkZLibDataCompressor" in xml
+    arrays = {}
+    for m in re.finditer(r'<DataArray type="(\w+)" Name="(\w+)"(?: NumberOfComponents="(\d+)")? format="appended" offset="(\d+)"/>', xml):
+        dtype, name, ncomp, off = _NP_TYPES[m.group(1)], m.group(2), int(m.group(3) or 1), int(m.group(4))
+        pos = data_start + off
+        try:
+            if zl:
+                nb = int(np.frombuffer(raw, "<u8", 1, pos)[0])
+                hdr = np.frombuffer(raw, "<u8", 3 + nb, pos)
+                pos += 8 * (3 + nb)
+                parts = []
+                for size in hdr[3:]:
+                    parts.append(zlib.decompress(raw[pos:pos + int(size)]))
+                    pos += int(size)
+                buf = b"".join(parts)
+            else:
+                nbytes = int(np.frombuffer(raw, "<u8", 1, pos)[0])
+                buf = raw[pos + 8:pos + 8 + nbytes]
+            a = np.frombuffer(buf, dtype=dtype)
+        except (ValueError, zlib.error) as exc:
+            raise InputError(f"expected a complete .vtu at '{path}', found truncated or corrupt data in '{name}' ({exc})") from None
+        arrays[name] = a.reshape(-1, ncomp) if ncomp > 1 else a
+    need = {"Points", "connectivity", "offsets", "types"}
+    if not need <= arrays.keys():
+        raise InputError(f"expected arrays {sorted(need)} in '{path}', found {sorted(arrays)}")
+    types = arrays["types"]
+    conn = arrays["connectivity"]
+    tet = types == VTK_TETRA
+    tri = types == VTK_TRIANGLE
+    if not np.all(tet | tri):
+        raise InputError(f"expected only tets and triangles in '{path}', found VTK types {sorted(set(types.tolist()))}")
+    nt = int(tet.sum())
+    if not np.all(tet[:nt]):
+        raise InputError(f"expected tets before faces in '{path}'")
+    tets = conn[: 4 * nt].reshape(-1, 4)
+    faces = conn[4 * nt:].reshape(-1, 3)
+    mats = arrays.get("material", np.ones(len(types), np.int32))[:nt]
+    tags = arrays.get("boundary_tag", np.zeros(len(types), np.int32))[nt:]
+    meta_text = (_strings(xml, "terramesh") or [None])[0]
+    meta, tag_names, mat_names = parse_meta(meta_text)
+    return TetMesh(arrays["Points"], tets, mats, faces, tags, tag_names, mat_names, meta)

@@ -1,0 +1,94 @@
+"""XDMF 3 + HDF5: one grid with mixed topology (tets then tagged triangles).
+
+Heavy data goes to ``<name>.h5`` (``/points``, ``/topology``, ``/material``,
+``/boundary_tag``); the ``.xdmf`` XML references it and carries the CRS, tag and material
+names and provenance as ``<Information>`` elements. Readers: ParaView/VTK, meshio.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from pathlib import Path
+from xml.sax.saxutils import escape, quoteattr
+
+import numpy as np
+
+from ..errors import InputError
+from ..mesh import TetMesh
+from . import atomic
+from .common import meta_json, parse_meta
+
+XDMF_TET, XDMF_TRI = 6, 4
+
+
+def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
+    """Write ``path`` (.xdmf) and ``path.with_suffix('.h5')``, both atomically."""
+    import h5py
+
+    h5path = path.with_suffix(".h5")
+    T, F = mesh.tets, mesh.boundary_faces
+    nt, nf = len(T), len(F)
+    topo = np.empty(5 * nt + 4 * nf, np.int64)
+    topo[: 5 * nt].reshape(nt, 5)[:, 0] = XDMF_TET
+    topo[: 5 * nt].reshape(nt, 5)[:, 1:] = T
+    topo[5 * nt:].reshape(nf, 4)[:, 0] = XDMF_TRI
+    topo[5 * nt:].reshape(nf, 4)[:, 1:] = F
+    mat = np.concatenate([mesh.materials, np.zeros(nf, np.int32)])
+    tag = np.concatenate([np.zeros(nt, np.int32), mesh.face_tags])
+    n = len(mesh.points)
+    h5name = h5path.name
+
+    def item(ds, dims, nt_="Int", prec=4):
+        return (f'<DataItem Dimensions="{dims}" NumberType="{nt_}" Precision="{prec}" Format="HDF">'
+                f"{escape(h5name)}:/{ds}</DataItem>")
+
+    info = "".join(f"    <Information Name={quoteattr(k)} Value={quoteattr(v)}/>\n" for k, v in (
+        ("crs_wkt", mesh.meta.get("crs_wkt", "")),
+        ("tag_names", json.dumps(mesh.tag_names, sort_keys=True)),
+        ("material_names", json.dumps(mesh.material_names, sort_keys=True)),
+        ("terramesh", meta_json(mesh))))
+    xml = (
+        '<?xml version="1.0"?>\n<Xdmf Version="3.0">\n  <Domain>\n' + info
+        + f'    <Grid Name="terramesh" GridType="Uniform">\n'
+        f'      <Topology TopologyType="Mixed" NumberOfElements="{nt + nf}">{item("topology", len(topo), "Int", 8)}</Topology>\n'
+        f'      <Geometry GeometryType="XYZ">{item("points", f"{n} 3", "Float", 8)}</Geometry>\n'
+        f'      <Attribute Name="material" AttributeType="Scalar" Center="Cell">{item("material", nt + nf)}</Attribute>\n'
+        f'      <Attribute Name="boundary_tag" AttributeType="Scalar" Center="Cell">{item("boundary_tag", nt + nf)}</Attribute>\n'
+        "    </Grid>\n  </Domain>\n</Xdmf>\n"
+    )
+    with atomic(h5path, overwrite) as tmp_h5:
+        with h5py.File(tmp_h5, "w") as h:
+            h["points"] = mesh.points
+            h["topology"] = topo
+            h["material"] = mat
+            h["boundary_tag"] = tag
+        with atomic(path, overwrite) as tmp_x:
+            tmp_x.write_text(xml, encoding="utf-8")
+        # The .xdmf is in place; the .h5 is renamed on leaving the outer block. Should that
+        # rename fail, remove the .xdmf too so no half pair is left.
+    if not h5path.exists():  # pragma: no cover - rename failure
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+    return [path, h5path]
+
+
+def read(path: Path) -> TetMesh:
+    """Read an ``.xdmf`` written by :func:`write` (geometry and tags through meshio)."""
+    import xml.etree.ElementTree as ET
+
+    import meshio
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise InputError(f"expected XDMF XML at '{path}', found a corrupt file ({exc})") from None
+    info = {e.get("Name"): e.get("Value") for e in root.iter("Information")}
+    try:
+        m = meshio.read(path)
+    except Exception as exc:
+        raise InputError(f"expected a readable XDMF/HDF5 pair at '{path}', found ({exc})") from None
+    from .common import from_meshio
+
+    return from_meshio(m, path, "boundary_tag", "material", info.get("terramesh"))

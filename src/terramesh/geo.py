@@ -1,0 +1,152 @@
+"""The one module that owns geographic conventions.
+
+Conventions (see DESIGN.md): metres; x easting, y northing, z elevation up; geographic
+(degree) coordinates are reprojected before meshing and meshing in degrees is an error.
+Every CRS handed around inside terramesh is a :class:`pyproj.CRS`; axis order is always
+(x, y) = (easting/longitude, northing/latitude), whatever the CRS's authority says.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import numpy as np
+from pyproj import CRS, Transformer
+from pyproj.exceptions import CRSError
+
+from .errors import InputError
+
+BBox = tuple[float, float, float, float]  # (west, south, east, north) = (xmin, ymin, xmax, ymax)
+
+
+def parse_crs(value, what: str = "CRS") -> CRS:
+    """Parse a user CRS (``"EPSG:32638"``, WKT, PROJ string, int EPSG code or CRS).
+
+    Raises
+    ------
+    InputError
+        If pyproj cannot interpret it.
+    """
+    if isinstance(value, CRS):
+        return value
+    try:
+        if hasattr(value, "to_wkt"):  # rasterio CRS
+            return CRS.from_wkt(value.to_wkt())
+        return CRS.from_user_input(value)
+    except (CRSError, TypeError, ValueError) as exc:
+        raise InputError(f"expected a {what} such as 'EPSG:32638', found {value!r} ({exc})") from None
+
+
+def is_geographic(crs: CRS) -> bool:
+    """True when the CRS's horizontal axes are angles (degrees), not lengths."""
+    return bool(crs.is_geographic)
+
+
+def metre_factor(crs: CRS) -> float:
+    """Metres per horizontal unit of a projected CRS (1.0 for metres, 0.3048 for feet)."""
+    axes = [a for a in crs.axis_info if a.direction.lower() in ("east", "north", "west", "south")]
+    if not axes:
+        axes = crs.axis_info[:2]
+    factors = {round(a.unit_conversion_factor, 12) for a in axes}
+    if len(factors) != 1:
+        raise InputError(f"expected a CRS with the same unit on both horizontal axes, found {factors}")
+    return float(factors.pop())
+
+
+def require_metric(crs: CRS, what: str = "mesh CRS") -> None:
+    """Refuse to mesh in anything but a projected CRS in metres.
+
+    Raises
+    ------
+    InputError
+        If ``crs`` is geographic or its unit is not the metre.
+    """
+    if is_geographic(crs):
+        raise InputError(
+            f"expected a projected {what} in metres, found geographic '{crs.name}' (degrees); "
+            "terramesh never meshes in degrees: reproject (the default picks the UTM zone of "
+            "the box centre) or pass a metric --crs such as EPSG:32638"
+        )
+    if not crs.is_projected:
+        raise InputError(f"expected a projected {what} in metres, found '{crs.name}' ({crs.type_name})")
+    f = metre_factor(crs)
+    if abs(f - 1.0) > 1e-12:
+        raise InputError(
+            f"expected a {what} whose unit is the metre, found '{crs.name}' with a unit of {f} m; "
+            "pass a metric --crs (e.g. the UTM zone) to reproject"
+        )
+
+
+def utm_crs(lon: float, lat: float) -> CRS:
+    """The WGS 84 / UTM zone CRS containing a point (EPSG:326zz north, 327zz south).
+
+    Norway's and Svalbard's zone exceptions are not applied: the standard 6° zones keep
+    the choice predictable from the coordinates alone.
+    """
+    if not (-180.0 <= lon <= 180.0 and -80.0 <= lat <= 84.0):
+        raise InputError(
+            f"expected a box centre inside the UTM domain (lon -180..180, lat -80..84), "
+            f"found lon {lon:.4f}, lat {lat:.4f}; pass a metric --crs explicitly"
+        )
+    zone = min(int(math.floor((lon + 180.0) / 6.0)) + 1, 60)
+    return CRS.from_epsg((32600 if lat >= 0 else 32700) + zone)
+
+
+def transformer(src: CRS, dst: CRS) -> Transformer:
+    """A pyproj transformer with (x, y) = (easting/lon, northing/lat) axis order."""
+    return Transformer.from_crs(src, dst, always_xy=True)
+
+
+def transform_bbox(bbox: BBox, src: CRS, dst: CRS) -> BBox:
+    """The bounding box, in ``dst``, of a box given in ``src`` (edges densified).
+
+    The result encloses the reprojected box; use :func:`inner_bbox` for the largest
+    axis-aligned box inside it.
+    """
+    if src == dst:
+        return tuple(float(v) for v in bbox)
+    return tuple(float(v) for v in transformer(src, dst).transform_bounds(*bbox, densify_pts=101))
+
+
+def box_outline(bbox: BBox, n: int = 101) -> np.ndarray:
+    """Densified outline of a box, (4n, 2), counter-clockwise from the south-west corner."""
+    w, s, e, nn = bbox
+    t = np.linspace(0.0, 1.0, n, endpoint=False)
+    south = np.column_stack([w + (e - w) * t, np.full(n, s)])
+    east = np.column_stack([np.full(n, e), s + (nn - s) * t])
+    north = np.column_stack([e - (e - w) * t, np.full(n, nn)])
+    west = np.column_stack([np.full(n, w), nn - (nn - s) * t])
+    return np.vstack([south, east, north, west])
+
+
+def inner_bbox(bbox: BBox, src: CRS, dst: CRS) -> BBox:
+    """The largest axis-aligned box in ``dst`` whose edges stay inside the image of ``bbox``.
+
+    A lon/lat box becomes a curved quadrilateral in UTM; meshing its enclosing rectangle would
+    need data from outside the box, so the mesh covers the inner rectangle instead: the
+    innermost x of the west edge, the innermost y of the south edge, and so on.
+    """
+    if src == dst:
+        return tuple(float(v) for v in bbox)
+    n = 101
+    ring = box_outline(bbox, n)
+    x, y = transformer(src, dst).transform(ring[:, 0], ring[:, 1])
+    x, y = np.asarray(x), np.asarray(y)
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise InputError(f"the box {bbox} cannot be projected to '{dst.name}' (non-finite coordinates)")
+    south, east, north, west = (slice(k * n, (k + 1) * n + (1 if k < 3 else 0)) for k in range(4))
+    box = (float(np.max(x[west])), float(np.max(y[south])), float(np.min(x[east])), float(np.min(y[north])))
+    if not (box[0] < box[2] and box[1] < box[3]):
+        raise InputError(f"the box {bbox} is degenerate once projected to '{dst.name}': {box}")
+    return box
+
+
+def sha256_file(path: str | Path) -> str:
+    """SHA-256 hex digest of a file, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

@@ -1,0 +1,79 @@
+"""Batched geometry of tets and triangles, chunked to bound memory.
+
+Coordinates are differenced before any product (``b - a`` etc.), so UTM-sized absolute
+coordinates (1e5–1e7 m) do not cost precision in volumes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+CHUNK = 1 << 20
+
+
+def tet_edges(points: np.ndarray, tets: np.ndarray):
+    """Edge vectors ``b - a``, ``c - a``, ``d - a`` of each tet, each (m, 3) float64."""
+    a = points[tets[:, 0]]
+    return points[tets[:, 1]] - a, points[tets[:, 2]] - a, points[tets[:, 3]] - a
+
+
+def volume6(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray) -> np.ndarray:
+    """Six times the signed volume, ``dot(e1, cross(e2, e3))`` (m,)."""
+    return (e1[:, 0] * (e2[:, 1] * e3[:, 2] - e2[:, 2] * e3[:, 1])
+            + e1[:, 1] * (e2[:, 2] * e3[:, 0] - e2[:, 0] * e3[:, 2])
+            + e1[:, 2] * (e2[:, 0] * e3[:, 1] - e2[:, 1] * e3[:, 0]))
+
+
+def signed_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Signed volume of each tet (m³), positive for ``dot(b-a, cross(c-a, d-a)) > 0``."""
+    out = np.empty(len(tets))
+    for lo in range(0, len(tets), CHUNK):
+        out[lo:lo + CHUNK] = volume6(*tet_edges(points, tets[lo:lo + CHUNK])) / 6.0
+    return out
+
+
+def enclosed_volume(points: np.ndarray, faces: np.ndarray) -> float:
+    """Volume enclosed by a closed, outward triangulated surface (divergence theorem).
+
+    ``V = (1/6) * sum((a - o) . ((b - o) x (c - o)))`` with ``o`` the bounding-box centre,
+    which keeps the terms small for UTM coordinates.
+    """
+    if len(faces) == 0:
+        return 0.0
+    o = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    parts = []
+    for lo in range(0, len(faces), CHUNK):
+        f = faces[lo:lo + CHUNK]
+        a, b, c = points[f[:, 0]] - o, points[f[:, 1]] - o, points[f[:, 2]] - o
+        parts.append(float(np.sum(volume6(a, b, c))))
+    return math.fsum(parts) / 6.0
+
+
+def triangle_areas_xy(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Signed area of each triangle's horizontal projection (m², > 0 counter-clockwise)."""
+    a, b, c = points[faces[:, 0], :2], points[faces[:, 1], :2], points[faces[:, 2], :2]
+    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
+
+
+def volume_under(points: np.ndarray, top_faces: np.ndarray, z_bottom: float) -> float:
+    """Exact volume between a piecewise-linear top surface and the plane ``z = z_bottom``.
+
+    Over each triangle the column volume is its projected area times the mean height of its
+    three corners above the bottom (the integral of a linear function).
+    """
+    area = triangle_areas_xy(points, top_faces)
+    h = points[top_faces, 2].mean(axis=1) - z_bottom
+    return math.fsum(np.add.reduceat(area * h, np.arange(0, len(h), CHUNK)).tolist()) if len(h) else 0.0
+
+
+def total_volume(points: np.ndarray, tets: np.ndarray) -> tuple[float, float, int]:
+    """(sum of signed volumes, smallest signed volume, count of tets with volume <= 0)."""
+    parts, vmin, nonpos = [], math.inf, 0
+    for lo in range(0, len(tets), CHUNK):
+        v = volume6(*tet_edges(points, tets[lo:lo + CHUNK])) / 6.0
+        parts.append(float(np.sum(v)))
+        vmin = min(vmin, float(v.min(initial=math.inf)))
+        nonpos += int(np.count_nonzero(v <= 0))
+    return math.fsum(parts), vmin, nonpos

@@ -1,0 +1,392 @@
+"""Stage 2: DEM or control points -> a structured grid of elevations in a metric CRS.
+
+This is the only module that knows raster conventions: that row 0 of a north-up raster is
+its northern edge, that a GDAL transform addresses pixel corners (pixel-is-area) and that a
+sample belongs to the pixel centre. Everything downstream sees :class:`Grid`: ascending
+``x`` and ``y`` node coordinates and ``z[i, j]`` at ``(x[i], y[j])`` (``indexing="ij"``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from affine import Affine
+from pyproj import CRS
+
+from . import geo
+from .dem import Dem, Points, _readonly
+from .errors import InputError
+
+log = logging.getLogger(__name__)
+
+RESAMPLING = ("bilinear", "cubic", "cubic_spline", "lanczos", "average", "nearest")
+POINT_METHODS = ("linear", "cubic", "thin_plate")
+_SUPPORT = {"nearest": 1, "bilinear": 1, "average": 1, "cubic": 2, "cubic_spline": 2, "lanczos": 3}
+
+
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """Elevations on a structured, metric, node-registered grid.
+
+    Attributes
+    ----------
+    x : ndarray, (nx,) float64
+        Ascending easting of the grid columns, metres.
+    y : ndarray, (ny,) float64
+        Ascending northing of the grid rows, metres.
+    z : ndarray, (nx, ny) float64
+        Elevation (m, up positive) with ``z[i, j]`` at ``(x[i], y[j])``.
+    crs : pyproj.CRS
+        Projected CRS in metres.
+    meta : dict
+        Provenance: source file, its SHA-256, source CRS, method, spacing.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    crs: CRS
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        x, y, z = (np.asarray(a, dtype=np.float64) for a in (self.x, self.y, self.z))
+        if x.ndim != 1 or y.ndim != 1 or len(x) < 2 or len(y) < 2:
+            raise InputError(
+                f"expected a grid of at least 2 x 2 nodes, found {x.size} x {y.size}; "
+                "a DEM (or crop) of one row or column has no area to mesh"
+            )
+        if z.shape != (len(x), len(y)):
+            raise InputError(f"expected z of shape (nx, ny) = ({len(x)}, {len(y)}), found {z.shape}")
+        if np.any(np.diff(x) <= 0) or np.any(np.diff(y) <= 0):
+            raise InputError("expected strictly ascending grid coordinates x and y")
+        if not np.all(np.isfinite(z)):
+            raise InputError(f"expected finite elevations on every grid node, found {int((~np.isfinite(z)).sum())} missing")
+        geo.require_metric(self.crs, "grid CRS")
+        for name, a in (("x", x), ("y", y), ("z", z)):
+            object.__setattr__(self, name, _readonly(a))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.z.shape
+
+    @property
+    def spacing(self) -> tuple[float, float]:
+        """Mean node spacing (dx, dy) in metres."""
+        return float(np.mean(np.diff(self.x))), float(np.mean(np.diff(self.y)))
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def _target_crs(src: CRS, crs, centre_src: tuple[float, float]) -> CRS:
+    """Mesh CRS: the user's, else UTM of the box centre for degrees, else the source's."""
+    if crs is not None:
+        out = geo.parse_crs(crs, "--crs")
+        geo.require_metric(out, "--crs")
+        return out
+    if geo.is_geographic(src):
+        lon, lat = geo.transformer(src, CRS.from_epsg(4326)).transform(*centre_src)
+        out = geo.utm_crs(float(lon), float(lat))
+        log.info("geographic input: reprojecting to %s (UTM zone of the box centre)", out.name)
+        return out
+    geo.require_metric(src, "source CRS")
+    return src
+
+
+def _bbox_in(bbox, bbox_crs, src: CRS):
+    """Validate a user box and return (bbox, its CRS)."""
+    w, s, e, n = (float(v) for v in bbox)
+    if not (w < e and s < n):
+        raise InputError(f"expected --bbox W S E N with W < E and S < N, found {bbox}")
+    bcrs = src if bbox_crs in (None, "raster", "source") else geo.parse_crs(bbox_crs, "--bbox-crs")
+    if geo.is_geographic(bcrs) and not (-180 <= w and e <= 360 and -90 <= s and n <= 90):
+        raise InputError(
+            f"expected --bbox in degrees (lon -180..360, lat -90..90) for --bbox-crs {bcrs.name}, "
+            f"found {bbox}; give --bbox-crs for a box in projected units"
+        )
+    return (w, s, e, n), bcrs
+
+
+def _nodes(region, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Node vectors filling ``region`` at ``spacing``, centred in it (metres)."""
+    w, s, e, n = region
+    out = []
+    for lo, hi, name in ((w, e, "x"), (s, n, "y")):
+        count = int(math.floor((hi - lo) / spacing * (1 + 1e-12))) + 1
+        if count < 2:
+            raise InputError(
+                f"expected at least 2 grid nodes along {name}, found {count}: the box is "
+                f"{hi - lo:.1f} m wide and the spacing {spacing:g} m; reduce --spacing or enlarge --bbox"
+            )
+        pad = ((hi - lo) - (count - 1) * spacing) / 2
+        out.append(lo + pad + spacing * np.arange(count))
+    return out[0], out[1]
+
+
+def _native_spacing(dem: Dem, dst: CRS, centre) -> float:
+    """Source pixel size expressed in metres of ``dst`` at ``centre`` (geometric mean of dx, dy)."""
+    t = dem.transform
+    tr = geo.transformer(dem.crs, dst)
+    cx, cy = centre
+    x0, y0 = tr.transform(cx, cy)
+    x1, y1 = tr.transform(cx + t.a, cy)
+    x2, y2 = tr.transform(cx, cy - t.e)
+    return float(math.sqrt(math.hypot(x1 - x0, y1 - y0) * math.hypot(x2 - x0, y2 - y0)))
+
+
+def _describe_cells(dem: Dem, mask: np.ndarray) -> str:
+    rows, cols = np.nonzero(mask)
+    xc, yc = dem.pixel_centres()
+    xs, ys = xc[cols], yc[rows]
+    unit = "°" if geo.is_geographic(dem.crs) else " m"
+    return (f"{len(rows)} nodata cells in x {xs.min():.6g}..{xs.max():.6g}{unit}, "
+            f"y {ys.min():.6g}..{ys.max():.6g}{unit} (rows {rows.min()}..{rows.max()}, cols {cols.min()}..{cols.max()})")
+
+
+def to_grid(
+    source: Dem | Points,
+    *,
+    bbox=None,
+    bbox_crs="EPSG:4326",
+    crs=None,
+    spacing: float | None = None,
+    fill_nodata: bool = False,
+    resampling: str = "bilinear",
+    method: str = "linear",
+) -> Grid:
+    """Turn a DEM or control points into a metric structured :class:`Grid`.
+
+    Parameters
+    ----------
+    source : Dem or Points
+    bbox : (W, S, E, N), optional
+        Crop box in ``bbox_crs``. The grid covers the largest axis-aligned rectangle of the mesh
+        CRS inside the box's image. Default: the whole DEM (pixel centres) / the points' extent.
+    bbox_crs : str
+        CRS of ``bbox``: default lon/lat (EPSG:4326); ``"raster"`` for the source's CRS.
+    crs : str, optional
+        Mesh CRS (projected, metres). Default: UTM zone of the box centre for geographic input,
+        the source's CRS otherwise.
+    spacing : float, optional
+        Node spacing in metres. Default for rasters: the native pixel spacing (and, when no
+        reprojection is needed, the pixel centres themselves, unresampled). Required for points.
+    fill_nodata : bool
+        Fill nodata cells of the raster (GDAL inverse-distance fill) instead of refusing them.
+    resampling : str
+        GDAL resampling for rasters, one of :data:`RESAMPLING`.
+    method : str
+        Interpolation of control points: ``linear`` (default), ``cubic`` (C1 Clough–Tocher)
+        or ``thin_plate`` (RBF, smoothest).
+
+    Returns
+    -------
+    Grid
+
+    Raises
+    ------
+    InputError
+        Box outside the data, nodata cells (unless filled), extrapolation, degrees as mesh CRS.
+    """
+    if spacing is not None and not (float(spacing) > 0 and math.isfinite(float(spacing))):
+        raise InputError(f"expected --spacing as a positive number of metres, found {spacing}")
+    if isinstance(source, Points):
+        return _points_to_grid(source, bbox, bbox_crs, crs, spacing, method)
+    if resampling not in RESAMPLING:
+        raise InputError(f"expected resampling one of {RESAMPLING}, found {resampling!r}")
+    return _dem_to_grid(source, bbox, bbox_crs, crs, spacing, fill_nodata, resampling)
+
+
+def _dem_to_grid(dem: Dem, bbox, bbox_crs, crs, spacing, fill_nodata, resampling) -> Grid:
+    rows, cols = dem.shape
+    xc, yc = dem.pixel_centres()
+    if rows < 2 or cols < 2:
+        raise InputError(f"expected a DEM of at least 2 x 2 pixels, found {rows} x {cols} in '{dem.source}'")
+    extent = (float(xc.min()), float(yc.min()), float(xc.max()), float(yc.max()))  # pixel centres
+    if bbox is None:
+        box, bcrs = extent, dem.crs
+    else:
+        box, bcrs = _bbox_in(bbox, bbox_crs, dem.crs)
+    box_src = geo.transform_bbox(box, bcrs, dem.crs)
+    if (box_src[2] <= extent[0] or box_src[0] >= extent[2] or box_src[3] <= extent[1] or box_src[1] >= extent[3]):
+        raise InputError(
+            f"expected the crop box to overlap the raster, found box {tuple(round(v, 6) for v in box_src)} "
+            f"outside the raster's extent {tuple(round(v, 6) for v in extent)} (in {dem.crs.name})"
+        )
+    centre = ((box_src[0] + box_src[2]) / 2, (box_src[1] + box_src[3]) / 2)
+    dst = _target_crs(dem.crs, crs, centre)
+    region = geo.inner_bbox(box, bcrs, dst)
+    same = dst.equals(dem.crs) if not geo.is_geographic(dem.crs) else False
+
+    if same and spacing is None:
+        # No reprojection, no resampling: the grid nodes are the DEM's pixel centres themselves.
+        tol = 1e-9 * max(abs(dem.transform.a), abs(dem.transform.e))
+        ci = np.nonzero((xc >= region[0] - tol) & (xc <= region[2] + tol))[0]
+        ri = np.nonzero((yc >= region[1] - tol) & (yc <= region[3] + tol))[0]
+        if len(ci) < 2 or len(ri) < 2:
+            raise InputError(f"expected at least 2 x 2 DEM pixels inside the box, found {len(ci)} x {len(ri)}")
+        need = np.zeros(dem.shape, bool)
+        need[ri.min():ri.max() + 1, ci.min():ci.max() + 1] = True
+        _check_extent_nodata(dem, need, None, fill_nodata)
+        values = _filled(dem) if fill_nodata else dem.values
+        block = values[ri.min():ri.max() + 1, ci.min():ci.max() + 1]
+        x = xc[ci.min():ci.max() + 1]
+        y = yc[ri.min():ri.max() + 1]
+        z = block.T  # (cols, rows): z[i, j] at (x[i], y[j]) once y is ascending
+        if y[0] > y[-1]:
+            y, z = y[::-1], z[:, ::-1]
+        if x[0] > x[-1]:
+            x, z = x[::-1], z[::-1, :]
+        meta = {"resampling": "none (pixel centres)"}
+    else:
+        if spacing is None:
+            spacing = _native_spacing(dem, dst, centre)
+            log.info("spacing not given: using the native pixel size, %.2f m", spacing)
+        x, y = _nodes(region, float(spacing))
+        z = _warp(dem, dst, x, y, resampling, fill_nodata)
+        meta = {"resampling": resampling}
+    meta.update(source=dem.source, sha256=dem.sha256, source_crs=dem.crs.to_wkt(),
+                spacing=[float(np.mean(np.diff(x))), float(np.mean(np.diff(y)))],
+                bbox=list(box) if bbox is not None else None,
+                bbox_crs=bcrs.to_string() if bbox is not None else None)
+    grid = Grid(x, y, z, dst, meta)
+    log.info("grid: %d x %d nodes, spacing %.2f x %.2f m, z %.1f..%.1f m in %s",
+             *grid.shape, *grid.spacing, grid.z.min(), grid.z.max(), dst.name)
+    return grid
+
+
+def _filled(dem: Dem) -> np.ndarray:
+    """DEM values with nodata filled by GDAL's inverse-distance interpolation."""
+    from rasterio.fill import fillnodata
+
+    if not dem.nodata.any():
+        return dem.values
+    v = np.where(dem.nodata, 0.0, dem.values)
+    out = fillnodata(v, mask=(~dem.nodata).astype(np.uint8), max_search_distance=max(dem.shape))
+    log.warning("filled %d nodata cells (--fill-nodata, GDAL inverse-distance)", int(dem.nodata.sum()))
+    return out
+
+
+def _check_extent_nodata(dem: Dem, need: np.ndarray, outside: int | None, fill_nodata: bool) -> None:
+    if outside:
+        raise InputError(
+            f"expected the crop box inside the raster, found {outside} grid nodes beyond the outermost "
+            f"pixel centres of '{dem.source}'; shrink --bbox to the raster's extent"
+        )
+    holes = need & dem.nodata
+    if holes.any() and not fill_nodata:
+        raise InputError(
+            f"expected elevations in every DEM cell the mesh needs, found {_describe_cells(dem, holes)}; "
+            "crop them out with --bbox or fill them explicitly with --fill-nodata"
+        )
+
+
+def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fill_nodata: bool) -> np.ndarray:
+    """Sample the DEM at the grid nodes with GDAL (rasterio.warp.reproject).
+
+    Before warping, every node is mapped back into the raster to find exactly which source
+    cells the resampling kernel touches: a node beyond the outermost pixel centres, or a
+    touched nodata cell, is an error (GDAL would silently renormalise around holes).
+    """
+    from rasterio.enums import Resampling
+    from rasterio.warp import reproject
+    from scipy.ndimage import binary_dilation
+
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    sx, sy = geo.transformer(dst, dem.crs).transform(X.ravel(), Y.ravel())
+    col, row = ~dem.transform * (np.asarray(sx), np.asarray(sy))
+    col, row = np.asarray(col) - 0.5, np.asarray(row) - 0.5  # fractional pixel-centre indices
+    rows, cols = dem.shape
+    eps = 1e-6
+    outside = int(np.count_nonzero((col < -eps) | (col > cols - 1 + eps) | (row < -eps) | (row > rows - 1 + eps)))
+    need = np.zeros(dem.shape, bool)
+    if not outside:
+        ci = np.clip(np.floor(col).astype(np.int64), 0, cols - 1)
+        ri = np.clip(np.floor(row).astype(np.int64), 0, rows - 1)
+        need[ri, ci] = True
+        # Kernel support in source pixels, widened when downsampling (GDAL scales the kernel).
+        step = np.hypot(np.diff(col.reshape(X.shape), axis=0).mean(), np.diff(row.reshape(X.shape), axis=0).mean())
+        r = int(math.ceil(_SUPPORT[resampling] * max(1.0, float(step)))) + 1
+        need = binary_dilation(need, structure=np.ones((2 * r + 1, 2 * r + 1), bool))
+    _check_extent_nodata(dem, need, outside, fill_nodata)
+    src = _filled(dem) if fill_nodata else dem.values
+    sp_x, sp_y = float(np.mean(np.diff(x))), float(np.mean(np.diff(y)))
+    # Destination pixels centred on the nodes; row 0 is the northern row.
+    dst_t = Affine(sp_x, 0.0, x[0] - sp_x / 2, 0.0, -sp_y, y[-1] + sp_y / 2)
+    out = np.full((len(y), len(x)), np.nan)
+    reproject(
+        source=np.ascontiguousarray(src), destination=out,
+        src_transform=dem.transform, src_crs=dem.crs.to_wkt(), src_nodata=np.nan,
+        dst_transform=dst_t, dst_crs=dst.to_wkt(), dst_nodata=np.nan,
+        resampling=getattr(Resampling, resampling),
+    )
+    z = out[::-1, :].T  # rows north->south to j ascending; (ny, nx) -> (nx, ny)
+    missing = ~np.isfinite(z)
+    if missing.any():
+        raise InputError(
+            f"expected an elevation at every grid node, found {int(missing.sum())} nodes GDAL could not "
+            f"sample from '{dem.source}'; shrink --bbox or use --fill-nodata"
+        )
+    return z
+
+
+def _points_to_grid(pts: Points, bbox, bbox_crs, crs, spacing, method) -> Grid:
+    from scipy.interpolate import CloughTocher2DInterpolator, LinearNDInterpolator, RBFInterpolator
+    from scipy.spatial import Delaunay, QhullError
+
+    if method not in POINT_METHODS:
+        raise InputError(f"expected a point interpolation method in {POINT_METHODS}, found {method!r}")
+    if spacing is None:
+        raise InputError("expected --spacing (metres) for control points, found none: scattered points have no native grid")
+    lo, hi = pts.xyz[:, :2].min(axis=0), pts.xyz[:, :2].max(axis=0)
+    if bbox is None:
+        box, bcrs = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])), pts.crs
+    else:
+        box, bcrs = _bbox_in(bbox, bbox_crs, pts.crs)
+    box_src = geo.transform_bbox(box, bcrs, pts.crs)
+    centre = ((box_src[0] + box_src[2]) / 2, (box_src[1] + box_src[3]) / 2)
+    dst = _target_crs(pts.crs, crs, centre)
+    region = geo.inner_bbox(box, bcrs, dst)
+    px, py = geo.transformer(pts.crs, dst).transform(pts.xyz[:, 0], pts.xyz[:, 1])
+    xy = np.column_stack([px, py])
+    z = pts.xyz[:, 2]
+    uniq, inv = np.unique(xy, axis=0, return_inverse=True)
+    if len(uniq) < len(xy):
+        zmin = np.full(len(uniq), np.inf)
+        zmax = np.full(len(uniq), -np.inf)
+        np.minimum.at(zmin, inv.ravel(), z)
+        np.maximum.at(zmax, inv.ravel(), z)
+        clash = int(np.count_nonzero(zmax > zmin))
+        if clash:
+            raise InputError(f"expected one elevation per control-point location, found {clash} locations with differing z")
+        keep = np.unique(inv.ravel(), return_index=True)[1]
+        xy, z = xy[keep], z[keep]
+    x, y = _nodes(region, float(spacing))
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    q = np.column_stack([X.ravel(), Y.ravel()])
+    try:
+        tri = Delaunay(xy)
+    except QhullError as exc:
+        raise InputError(f"expected control points spanning an area, found a degenerate set ({str(exc).splitlines()[0]})") from None
+    outside = tri.find_simplex(q) < 0
+    if outside.any():
+        raise InputError(
+            f"expected every grid node inside the convex hull of the control points, found {int(outside.sum())} "
+            f"of {len(q)} outside (x {q[outside, 0].min():.1f}..{q[outside, 0].max():.1f}, "
+            f"y {q[outside, 1].min():.1f}..{q[outside, 1].max():.1f} m); terramesh does not extrapolate: "
+            "give a --bbox inside the points' hull"
+        )
+    if method == "linear":
+        zz = LinearNDInterpolator(tri, z)(q)
+    elif method == "cubic":
+        zz = CloughTocher2DInterpolator(tri, z)(q)
+    else:
+        zz = RBFInterpolator(xy, z, kernel="thin_plate_spline", neighbors=min(len(z), 64))(q)
+    meta = {"source": pts.source, "sha256": pts.sha256, "source_crs": pts.crs.to_wkt(), "method": method,
+            "spacing": [float(spacing)] * 2, "bbox": list(box) if bbox is not None else None,
+            "bbox_crs": bcrs.to_string() if bbox is not None else None}
+    grid = Grid(x, y, zz.reshape(X.shape), dst, meta)
+    log.info("grid from %d points (%s): %d x %d nodes in %s", len(z), method, *grid.shape, dst.name)
+    return grid

@@ -1,0 +1,116 @@
+"""Composition of the stages (no logic of its own beyond ordering, timing and provenance)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import __version__
+from .columns import tetrahedralize
+from .config import MeshConfig
+from .dem import is_points_file, read_dem, read_points
+from .errors import InputError
+from .export import check_writable, write_mesh
+from .grid import to_grid
+from .layering import make_layering
+from .mesh import TetMesh
+from .shell import close_shell
+from .surface import triangulate_surface
+from .validate import validate
+
+log = logging.getLogger(__name__)
+
+STAGES = ("read", "grid", "surface", "shell", "volume", "validate", "write")
+
+
+@dataclass
+class Result:
+    """What a run produced: the records of each stage, the report, timings and files."""
+
+    grid: object = None
+    surface: object = None
+    shell: object = None
+    mesh: TetMesh | None = None
+    report: object = None
+    seconds: dict = field(default_factory=dict)
+    files: list = field(default_factory=list)
+
+
+class _Clock:
+    def __init__(self, result: Result, progress):
+        self.result, self.progress = result, progress
+
+    def __call__(self, stage: str, fn, *args, **kw):
+        if self.progress:
+            self.progress(stage)
+        t = time.perf_counter()
+        out = fn(*args, **kw)
+        self.result.seconds[stage] = time.perf_counter() - t
+        return out
+
+
+def build_mesh(config: MeshConfig, *, progress=None, source=None) -> Result:
+    """Run read -> grid -> surface -> shell -> volume -> validate (no files written).
+
+    Parameters
+    ----------
+    config : MeshConfig
+    progress : callable(stage), optional
+        Called as each stage starts.
+    source : Dem or Points, optional
+        Already-read input (skips ``read``; used by the demo).
+    """
+    res = Result()
+    clock = _Clock(res, progress)
+    if source is None:
+        if not config.dem:
+            raise InputError("expected a DEM or control-point file, found none")
+        points = config.points if config.points is not None else is_points_file(config.dem)
+        reader = read_points if points else read_dem
+        source = clock("read", reader, config.dem, src_crs=config.src_crs)
+    res.grid = clock("grid", to_grid, source, bbox=config.bbox, bbox_crs=config.bbox_crs, crs=config.crs,
+                     spacing=config.spacing, fill_nodata=config.fill_nodata, resampling=config.resampling,
+                     method=config.method)
+    res.surface = clock("surface", triangulate_surface, res.grid, diagonal=config.diagonal)
+    layering = make_layering(res.surface.points[:, 2], bottom=config.bottom, depth=config.depth, layers=config.layers,
+                             first_layer=config.first_layer, growth=config.growth, layer_depths=config.layer_depths,
+                             flatten_depth=config.flatten_depth, spacing=min(res.grid.spacing))
+    res.shell = clock("shell", close_shell, res.surface, layering)
+    mesh = clock("volume", tetrahedralize, res.shell, materials={1: config.material})
+    meta = dict(mesh.meta)
+    meta.update(crs_wkt=res.grid.crs.to_wkt(), crs=res.grid.crs.to_string(),
+                source=res.grid.meta.get("source"), source_sha256=res.grid.meta.get("sha256"),
+                parameters=config.to_dict(), grid=_grid_meta(res.grid), terramesh_version=__version__)
+    res.mesh = TetMesh(mesh.points, mesh.tets, mesh.materials, mesh.boundary_faces, mesh.face_tags,
+                       mesh.tag_names, mesh.material_names, meta)
+    if config.validate:
+        res.report = clock("validate", validate, res.mesh, shell=res.shell, grid=res.grid)
+    return res
+
+
+def _grid_meta(grid) -> dict:
+    return {"nx": int(grid.shape[0]), "ny": int(grid.shape[1]), "spacing_m": list(grid.spacing),
+            "x": [float(grid.x[0]), float(grid.x[-1])], "y": [float(grid.y[0]), float(grid.y[-1])],
+            "z": [float(grid.z.min()), float(grid.z.max())], "resampling": grid.meta.get("resampling"),
+            "method": grid.meta.get("method")}
+
+
+def run(config: MeshConfig, *, progress=None, source=None) -> Result:
+    """:func:`build_mesh`, then write every ``config.output`` (checked writable first)."""
+    if not config.output:
+        raise InputError("expected at least one output file (-o OUT.vtu), found none")
+    outs = [Path(o) for o in config.output]
+    for o in outs:
+        check_writable(o, config.overwrite)
+    res = build_mesh(config, progress=progress, source=source)
+    t = time.perf_counter()
+    if progress:
+        progress("write")
+    for o in outs:
+        opts = {"compression": None if config.vtu_compression in ("raw", "none") else config.vtu_compression} \
+            if o.suffix.lower() == ".vtu" else {}
+        res.files += write_mesh(res.mesh, o, overwrite=config.overwrite, **opts)
+    res.seconds["write"] = time.perf_counter() - t
+    return res

@@ -1,0 +1,168 @@
+"""Stage 4: the closed shell — topography on top, a flat bottom, four vertical walls.
+
+The walls are the surface's edge nodes projected straight down. Their vertical
+discretisation is the layering's (:mod:`terramesh.layering`), so the shell is exactly the
+boundary the volume mesh will have: each wall quad between two edge columns is split along
+the diagonal that starts at the *upper node of the lower-numbered column* — the same rule
+the lattice's prisms apply on their side faces (lowest global index, :mod:`terramesh.columns`).
+
+Faces are described once, by (column, level) pairs (:func:`shell_faces`), and mapped to the
+shell's own point numbering here and to the lattice's in :mod:`terramesh.columns`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .dem import _readonly
+from .errors import InputError, MeshingError
+from .layering import Layering
+from .mesh import TAG_IDS, TAGS, index_dtype
+from .surface import Surface
+
+
+@dataclass(frozen=True, eq=False)
+class Shell:
+    """A closed, outward-oriented, tagged triangulated surface around the block.
+
+    Attributes
+    ----------
+    points : ndarray, (n, 3) float64
+        ``points[:n_top]`` are the top-surface nodes (in surface order), then the wall
+        nodes, then the bottom nodes.
+    triangles : ndarray, (m, 3)
+        Outward-oriented faces.
+    tags : ndarray, (m,) int32
+        Boundary tag ids (``tag_names``).
+    tag_names : dict[int, str]
+    surface : Surface
+        The top surface the shell closes.
+    layering : Layering
+        Interface rule shared with the volume.
+    """
+
+    points: np.ndarray
+    triangles: np.ndarray
+    tags: np.ndarray
+    tag_names: dict
+    surface: Surface
+    layering: Layering
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        for name in ("points", "triangles", "tags"):
+            object.__setattr__(self, name, _readonly(np.asarray(getattr(self, name))))
+
+    @property
+    def n_top(self) -> int:
+        return len(self.surface.points)
+
+
+def boundary_edges(triangles: np.ndarray, n_points: int) -> np.ndarray:
+    """Directed boundary edges of a triangulation, interior on their left (k, 2).
+
+    Topology by sort + unique: an undirected edge used by one triangle only is on the border.
+
+    Raises
+    ------
+    MeshingError
+        If an edge is shared by more than two triangles (not a 2-manifold).
+    """
+    e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]).astype(np.int64)
+    key = np.minimum(e[:, 0], e[:, 1]) * n_points + np.maximum(e[:, 0], e[:, 1])
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    if counts.max(initial=0) > 2:
+        raise MeshingError(f"expected a manifold surface, found {int((counts > 2).sum())} edges in 3+ triangles")
+    return e[counts[inv.ravel()] == 1]
+
+
+def side_tags(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Wall tag of each directed boundary edge from its outward normal (west/east/south/north)."""
+    d = points[edges[:, 1], :2] - points[edges[:, 0], :2]
+    nx, ny = d[:, 1], -d[:, 0]  # outward normal: right of the edge
+    tags = np.where(np.abs(nx) >= np.abs(ny),
+                    np.where(nx < 0, TAG_IDS["west"], TAG_IDS["east"]),
+                    np.where(ny < 0, TAG_IDS["south"], TAG_IDS["north"]))
+    return tags.astype(np.int32)
+
+
+def shell_faces(surface: Surface, n_layers: int):
+    """Every shell face as (column, level) pairs.
+
+    Parameters
+    ----------
+    surface : Surface
+    n_layers : int
+        ``L``; level 0 is the top, ``L`` the bottom.
+
+    Returns
+    -------
+    cols : ndarray, (f, 3) int64 — surface node (column) of each face vertex
+    levels : ndarray, (f, 3) int64 — interface level of each face vertex
+    tags : ndarray, (f,) int32
+    """
+    tri = surface.triangles.astype(np.int64)
+    L = n_layers
+    m = len(tri)
+    cols = [tri, tri[:, ::-1]]
+    levels = [np.zeros((m, 3), np.int64), np.full((m, 3), L, np.int64)]
+    tags = [np.full(m, TAG_IDS["top"], np.int32), np.full(m, TAG_IDS["bottom"], np.int32)]
+    edges = boundary_edges(tri, len(surface.points))
+    etag = side_tags(surface.points, edges)
+    a = np.repeat(edges[:, 0], L)
+    b = np.repeat(edges[:, 1], L)
+    k = np.tile(np.arange(L, dtype=np.int64), len(edges))
+    tg = np.repeat(etag, L)
+    # Quad (a_k, a_k+1, b_k+1, b_k) is outward in this cyclic order; its diagonal starts at the
+    # upper node of the lower-numbered column (a_k if a < b, else b_k).
+    low = (a < b)[:, None]
+    c1 = np.where(low, np.column_stack([a, a, b]), np.column_stack([a, b, b]))
+    l1 = np.where(low, np.column_stack([k, k + 1, k + 1]), np.column_stack([k + 1, k + 1, k]))
+    c2 = np.where(low, np.column_stack([a, b, b]), np.column_stack([a, b, a]))
+    l2 = np.where(low, np.column_stack([k, k + 1, k]), np.column_stack([k + 1, k, k]))
+    cols += [c1, c2]
+    levels += [l1, l2]
+    tags += [tg, tg]
+    return np.concatenate(cols), np.concatenate(levels), np.concatenate(tags)
+
+
+def close_shell(surface: Surface, layering: Layering) -> Shell:
+    """Close the top surface into a shell: flat bottom and vertical walls.
+
+    Parameters
+    ----------
+    surface : Surface
+        Top surface; its boundary must be one closed loop.
+    layering : Layering
+        Interfaces (bottom elevation and the wall nodes' levels).
+
+    Returns
+    -------
+    Shell
+        Outward-oriented, tagged ``top bottom west east south north``.
+    """
+    z_top = surface.points[:, 2]
+    if np.any(z_top < layering.z_ref):
+        raise InputError("expected the layering's reference at or below every surface node")
+    if layering.z_bottom >= z_top.min():
+        raise InputError(f"expected the bottom ({layering.z_bottom:.1f} m) below the topography (min {z_top.min():.1f} m)")
+    L = layering.n_layers
+    n = len(surface.points)
+    cols, levels, tags = shell_faces(surface, L)
+    wall_nodes = np.unique(cols[(levels > 0) & (levels < L)]) if L > 1 else np.zeros(0, np.int64)
+    rank = np.full(n, -1, np.int64)
+    rank[wall_nodes] = np.arange(len(wall_nodes))
+    n_wall = len(wall_nodes) * (L - 1)
+    ids = np.where(levels == 0, cols,
+                   np.where(levels == L, n + n_wall + cols, n + rank[cols] * (L - 1) + levels - 1))
+    Z = layering.elevations(z_top[wall_nodes])
+    xy = surface.points[:, :2]
+    wall_pts = np.column_stack([np.repeat(xy[wall_nodes], L - 1, axis=0), Z[:, 1:L].ravel()])
+    bottom_pts = np.column_stack([xy, np.full(n, layering.z_bottom)])
+    points = np.vstack([surface.points, wall_pts.reshape(-1, 3), bottom_pts])
+    idt = index_dtype(len(points))
+    names = {k: v for k, v in TAGS.items()}
+    return Shell(points, ids.astype(idt), tags, names, surface, layering,
+                 {"n_wall_columns": int(len(wall_nodes))})

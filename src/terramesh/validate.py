@@ -1,0 +1,297 @@
+"""Stage 6: a report of named checks, each computed independently of how the mesh was built.
+
+Checks (name -> what must hold):
+
+``positive_volumes``     every signed volume > 0 (``dot(b-a, cross(c-a, d-a))``)
+``no_degenerate_tets``   no tet repeats a node
+``no_unused_nodes``      every node belongs to a tet
+``no_duplicate_nodes``   no two nodes share coordinates (to 1e-9 of the block size)
+``faces_conform``        every triangular face lies in 1 or 2 tets
+``no_misfits``           faces in 2 tets are seen with opposite orientations (no overlap)
+``boundary_closed``      the boundary is a closed, consistently oriented 2-manifold, Euler
+                         characteristic 2 (the surface of a ball)
+``boundary_tagged``      the faces in one tet are exactly the recorded outer boundary faces,
+                         each oriented outward (orientation compared as a permutation parity)
+``divergence_theorem``   the boundary's enclosed volume equals the sum of tet volumes
+``volume_identity``      the sum of tet volumes equals the exact volume under the
+                         piecewise-linear top surface (relative error <= 1e-12)
+``walls_planar``         bottom faces at one z, west/east at one x, south/north at one y
+``tags_named``           every face tag has a name; top/bottom/west/east/south/north present
+``boundary_equals_shell`` (with a shell) the outer boundary is the shell, by coordinates
+``top_on_dem``           (with a grid) top nodes lie on the DEM (<= 1e-6 m), and on a
+                         structured surface they are exactly the grid's nodes
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .geometry import enclosed_volume, total_volume, volume_under
+from .mesh import TAG_IDS, TetMesh
+from .quality import mesh_quality, quality_summary
+from .topology import edge_check, euler_characteristic, face_census, face_rows
+
+log = logging.getLogger(__name__)
+
+VOLUME_RTOL = 1e-12
+DIVERGENCE_RTOL = 1e-11
+
+
+@dataclass(frozen=True)
+class Check:
+    """One named check: whether it passed, the measured value, and what was found."""
+
+    passed: bool
+    value: object
+    message: str
+
+
+@dataclass(frozen=True)
+class Report:
+    """Validation report of a mesh.
+
+    Attributes
+    ----------
+    checks : dict[str, Check]
+    stats : dict
+        ``nodes``, ``tets``, ``volume``, ``quality`` (see :func:`terramesh.quality.quality_summary`),
+        ``seconds``.
+    """
+
+    checks: dict
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def valid(self) -> bool:
+        return all(c.passed for c in self.checks.values())
+
+    def failed(self) -> list[str]:
+        return [k for k, c in self.checks.items() if not c.passed]
+
+    def to_dict(self) -> dict:
+        q = self.stats.get("quality", {})
+        return {
+            "valid": self.valid,
+            "nodes": self.stats.get("nodes"),
+            "tets": self.stats.get("tets"),
+            "volume_m3": self.stats.get("volume"),
+            "min_dihedral_deg": q.get("min_dihedral_deg"),
+            "checks": {k: c.passed for k, c in self.checks.items()},
+            "details": {k: {"passed": c.passed, "value": _jsonable(c.value), "message": c.message}
+                        for k, c in self.checks.items()},
+            "quality": q,
+            "seconds": self.stats.get("seconds"),
+        }
+
+
+def _jsonable(v):
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    return v
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / max(abs(b), 1e-300)
+
+
+def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep_worst: int = 10) -> Report:
+    """Run every check on a mesh.
+
+    Parameters
+    ----------
+    mesh : TetMesh
+    shell : Shell, optional
+        The shell the mesh should fill; enables ``boundary_equals_shell`` and computes the
+        volume identity from the shell's own top surface.
+    grid : Grid, optional
+        The DEM grid; enables ``top_on_dem``.
+    quality : bool
+        Compute quality distributions (min dihedral, radius ratio, aspect ratio).
+
+    Returns
+    -------
+    Report
+    """
+    t0 = time.perf_counter()
+    P, T = mesh.points, mesh.tets
+    checks: dict[str, Check] = {}
+    faces, ftags = mesh.boundary_faces, mesh.face_tags
+
+    vol, vmin, nonpos = total_volume(P, T)
+    checks["positive_volumes"] = Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")
+
+    s = np.sort(T, axis=1)
+    degen = int(np.count_nonzero(np.any(s[:, 1:] == s[:, :-1], axis=1)))
+    del s
+    checks["no_degenerate_tets"] = Check(degen == 0, degen, f"{degen} tets repeat a node")
+
+    used = np.zeros(len(P), bool)
+    used[T.ravel()] = True
+    unused = int(np.count_nonzero(~used))
+    checks["no_unused_nodes"] = Check(unused == 0, unused, f"{unused} nodes in no tet")
+
+    dup = _duplicate_nodes(P)
+    checks["no_duplicate_nodes"] = Check(dup == 0, dup, f"{dup} nodes share coordinates with another")
+
+    census = face_census(T, len(P))
+    checks["faces_conform"] = Check(census.n_nonmanifold == 0, census.n_nonmanifold,
+                                    f"{census.n_faces} faces: {census.n_boundary} boundary, {census.n_interior} interior, "
+                                    f"{census.n_nonmanifold} in 3+ tets")
+    checks["no_misfits"] = Check(census.n_misfit == 0, census.n_misfit,
+                                 f"{census.n_misfit} faces shared by two tets on the same side")
+
+    # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
+    rec = face_rows(faces) if len(faces) else np.zeros((0, 4), np.int64)
+    internal = _isin_rows(rec[:, :3], census.interior_rows)
+    outer = rec[~internal]
+    same = outer.shape == census.boundary_rows.shape and np.array_equal(outer, census.boundary_rows)
+    if same:
+        msg = f"{len(outer)} boundary faces, all recorded, tagged and outward"
+    else:
+        tri_match = _isin_rows(census.boundary_rows[:, :3], outer[:, :3])
+        orient = _isin_rows(census.boundary_rows, outer)
+        msg = (f"{census.n_boundary} boundary faces vs {len(outer)} recorded: {int((~tri_match).sum())} untagged, "
+               f"{int((tri_match & ~orient).sum())} recorded with inward orientation")
+    checks["boundary_tagged"] = Check(bool(same), int(len(outer)), msg)
+
+    outer_faces = faces[_outer_mask(faces, internal)] if len(faces) else faces
+    n_edges, bad = edge_check(outer_faces) if len(outer_faces) else (0, 1)
+    chi = euler_characteristic(outer_faces)
+    checks["boundary_closed"] = Check(bad == 0 and chi == 2, chi,
+                                      f"{n_edges} edges, {bad} not shared by exactly two faces in opposite "
+                                      f"directions; Euler characteristic {chi} (2 expected)")
+
+    div = enclosed_volume(P, outer_faces)
+    checks["divergence_theorem"] = Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol),
+                                         f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³")
+
+    checks["walls_planar"], z_bottom = _walls(P, outer_faces, ftags[_outer_mask(faces, internal)] if len(faces) else ftags)
+    if shell is not None:
+        top_pts, top_tri = shell.surface.points, shell.surface.triangles
+        z_bottom = shell.layering.z_bottom
+        src = "shell's top surface"
+    else:
+        top_tri = faces[ftags == TAG_IDS["top"]]
+        top_pts = P
+        src = "mesh's top faces"
+    exact = volume_under(top_pts, top_tri, z_bottom) if z_bottom is not None and len(top_tri) else float("nan")
+    err = _rel(vol, exact)
+    checks["volume_identity"] = Check(err <= VOLUME_RTOL, err,
+                                      f"tets {vol:.15g} m³ vs exact {exact:.15g} m³ under the {src} (rel. error {err:.2e})")
+
+    names = set(mesh.tag_names)
+    unnamed = sorted(set(np.unique(ftags).tolist()) - names)
+    missing = [t for t in ("top", "bottom", "west", "east", "south", "north") if TAG_IDS[t] not in set(np.unique(ftags).tolist())]
+    checks["tags_named"] = Check(not unnamed and not missing, missing,
+                                 f"unnamed tag ids {unnamed}; missing standard tags {missing}")
+
+    if shell is not None:
+        checks["boundary_equals_shell"] = _versus_shell(P, outer_faces, shell)
+    if grid is not None:
+        checks["top_on_dem"] = _top_on_dem(P, faces[ftags == TAG_IDS["top"]], grid)
+
+    stats = {"nodes": int(len(P)), "tets": int(len(T)), "volume": vol, "boundary_faces": int(len(faces))}
+    if quality:
+        stats["quality"] = quality_summary(mesh_quality(P, T, keep_worst), P, T)
+    stats["seconds"] = round(time.perf_counter() - t0, 3)
+    report = Report(checks, stats)
+    for k, c in checks.items():
+        (log.debug if c.passed else log.warning)("check %s: %s — %s", k, "ok" if c.passed else "FAILED", c.message)
+    return report
+
+
+def _outer_mask(faces, internal_sorted):
+    """Mask of recorded faces (original order) that are outer, given the mask in row order."""
+    if len(faces) == 0:
+        return np.zeros(0, bool)
+    s0, s1, s2, p = _sorted_cols(faces)
+    order = np.lexsort((p, s2, s1, s0))
+    mask = np.empty(len(faces), bool)
+    mask[order] = ~internal_sorted
+    return mask
+
+
+def _sorted_cols(faces):
+    from .topology import sorted_faces
+    return sorted_faces(faces)
+
+
+def _isin_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise membership of int rows of ``a`` in ``b`` (both (k, c))."""
+    if len(a) == 0:
+        return np.zeros(0, bool)
+    if len(b) == 0:
+        return np.zeros(len(a), bool)
+    both = np.ascontiguousarray(np.vstack([a, b]).astype(np.int64))
+    v = both.view(np.dtype((np.void, both.dtype.itemsize * both.shape[1]))).ravel()
+    return np.isin(v[: len(a)], v[len(a):])
+
+
+def _duplicate_nodes(P: np.ndarray) -> int:
+    if len(P) < 2:
+        return 0
+    span = float(np.max(P.max(axis=0) - P.min(axis=0))) or 1.0
+    q = np.round((P - P.min(axis=0)) / (1e-9 * span)).astype(np.int64)
+    order = np.lexsort((q[:, 2], q[:, 1], q[:, 0]))
+    qs = q[order]
+    return int(np.count_nonzero(np.all(qs[1:] == qs[:-1], axis=1)))
+
+
+def _walls(P, faces, tags):
+    z_bottom = None
+    problems = []
+    for name, axis in (("bottom", 2), ("west", 0), ("east", 0), ("south", 1), ("north", 1)):
+        f = faces[tags == TAG_IDS[name]]
+        if len(f) == 0:
+            problems.append(f"no {name} faces")
+            continue
+        v = P[np.unique(f), axis]
+        if v.max() != v.min():
+            problems.append(f"{name} spans {v.min():.6g}..{v.max():.6g} on axis {'xyz'[axis]}")
+        if name == "bottom":
+            z_bottom = float(v.min())
+    return Check(not problems, problems, "; ".join(problems) or "bottom flat, walls vertical planes"), z_bottom
+
+
+def _versus_shell(P, faces, shell) -> Check:
+    """Compare boundary faces and shell triangles through shared exact coordinates."""
+    used = np.unique(faces)
+    coords = np.vstack([P[used], shell.points])
+    _, inv = np.unique(coords, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    remap = np.full(len(P), -1, np.int64)
+    remap[used] = inv[: len(used)]
+    a = face_rows(remap[faces])
+    b = face_rows(inv[len(used):][shell.triangles])
+    ok = a.shape == b.shape and np.array_equal(a, b)
+    miss = 0 if ok else int((~_isin_rows(b, a)).sum())
+    return Check(bool(ok), miss, f"{len(a)} boundary faces vs {len(b)} shell triangles; {miss} shell triangles not on the boundary")
+
+
+def _top_on_dem(P, top_faces, grid) -> Check:
+    from scipy.interpolate import RegularGridInterpolator
+
+    ids = np.unique(top_faces)
+    pts = P[ids]
+    f = RegularGridInterpolator((grid.x, grid.y), grid.z, method="linear", bounds_error=False, fill_value=np.nan)
+    dz = np.abs(f(pts[:, :2]) - pts[:, 2])
+    worst = float(np.nanmax(dz)) if len(dz) else 0.0
+    outside = int(np.count_nonzero(np.isnan(dz)))
+    structured = len(ids) == grid.z.size
+    on_nodes = True
+    if structured:
+        i = np.searchsorted(grid.x, pts[:, 0])
+        j = np.searchsorted(grid.y, pts[:, 1])
+        ok = (i < len(grid.x)) & (j < len(grid.y))
+        on_nodes = bool(ok.all() and np.array_equal(grid.x[i], pts[:, 0]) and np.array_equal(grid.y[j], pts[:, 1])
+                        and np.array_equal(grid.z[i, j], pts[:, 2]) and len(np.unique(i * len(grid.y) + j)) == grid.z.size)
+    passed = outside == 0 and worst <= 1e-6 and on_nodes
+    return Check(passed, worst, f"{len(ids)} top nodes, max |z - DEM| {worst:.3g} m, {outside} outside the grid"
+                 + ("; exactly the grid's nodes" if structured and on_nodes else ""))
