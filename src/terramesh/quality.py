@@ -13,56 +13,70 @@ percentiles are exact to the bin width without holding a value per tet.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import CHUNK, tet_edges, volume6
+from .geometry import tet_edges, volume6
+
+QCHUNK = 1 << 14  # tets per block: small enough for every temporary to stay in cache
 
 DIHEDRAL_BIN = 0.01  # degrees
 RATIO_BIN = 0.0005
 THRESHOLDS_DEG = (5.0, 10.0, 15.0, 20.0)
 
 
-def _cross(u, v):
-    return np.stack([u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
-                     u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
-                     u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]], axis=1)
-
-
-def tet_quality(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray):
+def tet_quality(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray, dtype=np.float32):
     """Quality measures from edge vectors ``b - a``, ``c - a``, ``d - a`` (each (m, 3)).
+
+    Computed in ``dtype`` (float32 by default: the edges are already differenced, so single
+    precision gives angles to ~1e-4°, and it halves the memory traffic of this hot loop).
+    Component-wise arithmetic on 1-D arrays is used instead of stacked (m, k, 3) arrays:
+    in chunks of ~16k tets every temporary stays in cache.
 
     Returns
     -------
-    min_dihedral, max_dihedral : ndarray, (m,) — degrees
-    radius_ratio : ndarray, (m,)
-    aspect_ratio : ndarray, (m,)
+    min_dihedral, max_dihedral : ndarray, (m,) — degrees (0 for non-positive tets)
+    radius_ratio : ndarray, (m,) — 0 for non-positive tets
+    aspect_ratio : ndarray, (m,) — inf for non-positive tets
     """
-    v6 = volume6(e1, e2, e3)
+    x1, y1, z1 = e1.astype(dtype, copy=False).T
+    x2, y2, z2 = e2.astype(dtype, copy=False).T
+    x3, y3, z3 = e3.astype(dtype, copy=False).T
+    x21, y21, z21 = x2 - x1, y2 - y1, z2 - z1
+    x31, y31, z31 = x3 - x1, y3 - y1, z3 - z1
+    x32, y32, z32 = x3 - x2, y3 - y2, z3 - z2
+
+    def cross(ax, ay, az, bx, by, bz):
+        return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
     # Outward area vectors (times 2) of the faces opposite a, b, c, d.
-    n = np.stack([_cross(e2 - e1, e3 - e1), _cross(e3, e2), _cross(e1, e3), _cross(e2, e1)], axis=1)
-    area2 = np.sqrt(np.einsum("mfi,mfi->mf", n, n))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = n / area2[:, :, None]
-        pairs = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
-        cosd = np.stack([-np.einsum("mi,mi->m", u[:, i], u[:, j]) for i, j in pairs], axis=1)
-        cosd = np.clip(np.nan_to_num(cosd, nan=1.0), -1.0, 1.0)
-        min_dih = np.degrees(np.arccos(cosd.max(axis=1)))
-        max_dih = np.degrees(np.arccos(cosd.min(axis=1)))
-        lengths = np.sqrt(np.stack([np.einsum("mi,mi->m", e, e) for e in
-                                    (e1, e2, e3, e2 - e1, e3 - e1, e3 - e2)], axis=1))
-        # Opposite edge pairs: (ab, cd), (ac, bd), (ad, bc).
-        p = lengths[:, 0] * lengths[:, 5]
-        q = lengths[:, 1] * lengths[:, 4]
-        r = lengths[:, 2] * lengths[:, 3]
-        vol = v6 / 6.0
-        circ = np.sqrt(np.maximum((p + q + r) * (p + q - r) * (p - q + r) * (-p + q + r), 0.0)) / (24.0 * vol)
-        inr = 3.0 * vol / (0.5 * area2.sum(axis=1))
-        rr = np.nan_to_num(3.0 * inr / circ, nan=0.0, posinf=0.0, neginf=0.0)
-        ar = np.nan_to_num(lengths.max(axis=1) / (2.0 * np.sqrt(6.0) * inr), nan=np.inf)
-    bad = v6 <= 0
-    min_dih[bad], rr[bad], ar[bad] = 0.0, 0.0, np.inf
+    n = (cross(x21, y21, z21, x31, y31, z31), cross(x3, y3, z3, x2, y2, z2),
+         cross(x1, y1, z1, x3, y3, z3), cross(x2, y2, z2, x1, y1, z1))
+    area2 = [np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) for v in n]
+    v6 = x1 * (y2 * z3 - z2 * y3) + y1 * (z2 * x3 - x2 * z3) + z1 * (x2 * y3 - y2 * x3)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv = [1.0 / a for a in area2]
+        cmax = cmin = None
+        for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):
+            c = -(n[i][0] * n[j][0] + n[i][1] * n[j][1] + n[i][2] * n[j][2]) * inv[i] * inv[j]
+            cmax = c if cmax is None else np.maximum(cmax, c)
+            cmin = c if cmin is None else np.minimum(cmin, c)
+        min_dih = np.degrees(np.arccos(np.clip(cmax, -1.0, 1.0)))
+        max_dih = np.degrees(np.arccos(np.clip(cmin, -1.0, 1.0)))
+        sq = (x1 * x1 + y1 * y1 + z1 * z1, x2 * x2 + y2 * y2 + z2 * z2, x3 * x3 + y3 * y3 + z3 * z3,
+              x21 * x21 + y21 * y21 + z21 * z21, x31 * x31 + y31 * y31 + z31 * z31, x32 * x32 + y32 * y32 + z32 * z32)
+        # Opposite edge pairs: (ab, cd), (ac, bd), (ad, bc); R = sqrt(...) / (24 V).
+        p, q, r = np.sqrt(sq[0] * sq[5]), np.sqrt(sq[1] * sq[4]), np.sqrt(sq[2] * sq[3])
+        circ = np.sqrt(np.maximum((p + q + r) * (p + q - r) * (p - q + r) * (-p + q + r), 0.0)) / (4.0 * v6)
+        inr = 0.5 * v6 / (0.5 * (area2[0] + area2[1] + area2[2] + area2[3]))  # 3 V / S
+        rr = 3.0 * inr / circ
+        lmax = np.sqrt(np.maximum(np.maximum(np.maximum(sq[0], sq[1]), np.maximum(sq[2], sq[3])), np.maximum(sq[4], sq[5])))
+        ar = lmax / (2.0 * np.sqrt(6.0) * inr)
+    bad = ~(v6 > 0)
+    if bad.any():
+        min_dih[bad], rr[bad], ar[bad] = 0.0, 0.0, np.inf
     return min_dih, max_dih, rr, ar
 
 
@@ -79,22 +93,42 @@ class QualityStats:
     max_aspect: float = 0.0
     aspect_sum: float = 0.0
     worst: list = field(default_factory=list)  # (min_dihedral, tet id)
+    volume_parts: list = field(default_factory=list)  # float64 block sums of signed volumes (m³)
+    volume_min: float = np.inf
+    n_nonpositive: int = 0
 
-    def add(self, ids, min_dih, max_dih, rr, ar, keep: int):
-        self.n += len(ids)
-        self.dihedral_hist += np.bincount(np.minimum((min_dih / DIHEDRAL_BIN).astype(np.int64), len(self.dihedral_hist) - 1),
+    @property
+    def volume(self) -> float:
+        """Sum of signed volumes (m³), block sums added exactly (math.fsum)."""
+        return math.fsum(self.volume_parts)
+
+    def merge(self, other: "QualityStats", keep: int) -> "QualityStats":
+        """Combine the statistics of two disjoint sets of tets."""
+        out = QualityStats(self.n + other.n, self.dihedral_hist + other.dihedral_hist, self.ratio_hist + other.ratio_hist,
+                           min(self.min_dihedral, other.min_dihedral), max(self.max_dihedral, other.max_dihedral),
+                           min(self.min_ratio, other.min_ratio), max(self.max_aspect, other.max_aspect),
+                           self.aspect_sum + other.aspect_sum, sorted(self.worst + other.worst)[:keep],
+                           self.volume_parts + other.volume_parts, min(self.volume_min, other.volume_min),
+                           self.n_nonpositive + other.n_nonpositive)
+        return out
+
+    def add(self, first: int, min_dih, max_dih, rr, ar, keep: int):
+        """Accumulate a block of tets ``first .. first + len(min_dih) - 1``."""
+        self.n += len(min_dih)
+        self.dihedral_hist += np.bincount(np.minimum((min_dih * (1 / DIHEDRAL_BIN)).astype(np.int32), len(self.dihedral_hist) - 1),
                                           minlength=len(self.dihedral_hist))
-        self.ratio_hist += np.bincount(np.clip((rr / RATIO_BIN).astype(np.int64), 0, len(self.ratio_hist) - 1),
+        self.ratio_hist += np.bincount(np.clip((rr * (1 / RATIO_BIN)).astype(np.int32), 0, len(self.ratio_hist) - 1),
                                        minlength=len(self.ratio_hist))
-        if len(ids):
+        if len(min_dih):
             self.min_dihedral = min(self.min_dihedral, float(min_dih.min()))
             self.max_dihedral = max(self.max_dihedral, float(max_dih.max()))
             self.min_ratio = min(self.min_ratio, float(rr.min()))
             self.max_aspect = max(self.max_aspect, float(ar.max()))
             self.aspect_sum += float(np.sum(ar[np.isfinite(ar)]))
-            k = min(keep, len(ids))
+            k = min(keep, len(min_dih))
             sel = np.argpartition(min_dih, k - 1)[:k]
-            self.worst = sorted(self.worst + list(zip(min_dih[sel].tolist(), ids[sel].tolist())))[:keep]
+            if not self.worst or min_dih[sel].min() < self.worst[-1][0] or len(self.worst) < keep:
+                self.worst = sorted(self.worst + list(zip(min_dih[sel].tolist(), (sel + first).tolist())))[:keep]
 
     def percentile(self, hist: np.ndarray, width: float, q: float) -> float:
         """Lower edge of the bin holding the ``q``-th percentile (exact to the bin width)."""
@@ -107,13 +141,35 @@ class QualityStats:
         return float(self.dihedral_hist[: int(round(deg / DIHEDRAL_BIN))].sum() / max(self.n, 1))
 
 
-def mesh_quality(points: np.ndarray, tets: np.ndarray, keep: int = 10) -> QualityStats:
-    """Quality distributions of all tets, computed in chunks."""
-    stats = QualityStats()
-    for lo in range(0, len(tets), CHUNK):
-        t = tets[lo:lo + CHUNK]
-        stats.add(np.arange(lo, lo + len(t)), *tet_quality(*tet_edges(points, t)), keep=keep)
-    return stats
+def mesh_quality(points: np.ndarray, tets: np.ndarray, keep: int = 10, workers: int = 2) -> QualityStats:
+    """Signed volumes (float64) and quality distributions of all tets, in one pass.
+
+    The tets are cut into ``workers`` contiguous ranges scanned on threads (NumPy releases
+    the GIL), each in cache-sized blocks; the partial statistics are merged.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    def scan(rng):
+        stats = QualityStats()
+        for lo in range(rng[0], rng[1], QCHUNK):
+            t = tets[lo:min(lo + QCHUNK, rng[1])]
+            e1, e2, e3 = tet_edges(points, t)
+            v = volume6(e1, e2, e3) / 6.0
+            stats.volume_parts.append(float(v.sum()))
+            if len(v):
+                stats.volume_min = min(stats.volume_min, float(v.min()))
+            stats.n_nonpositive += int(np.count_nonzero(v <= 0))
+            stats.add(lo, *tet_quality(e1, e2, e3), keep=keep)
+        return stats
+
+    cuts = np.linspace(0, len(tets), max(1, workers) + 1).astype(np.int64)
+    ranges = list(zip(cuts[:-1].tolist(), cuts[1:].tolist()))
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        parts = list(pool.map(scan, ranges))
+    out = parts[0]
+    for p_ in parts[1:]:
+        out = out.merge(p_, keep)
+    return out
 
 
 def quality_summary(stats: QualityStats, points: np.ndarray, tets: np.ndarray) -> dict:

@@ -124,7 +124,8 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     checks: dict[str, Check] = {}
     faces, ftags = mesh.boundary_faces, mesh.face_tags
 
-    vol, vmin, nonpos = total_volume(P, T)
+    qstats = mesh_quality(P, T, keep_worst) if quality else None
+    vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
     checks["positive_volumes"] = Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")
 
     s = np.sort(T, axis=1)
@@ -148,20 +149,22 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
                                  f"{census.n_misfit} faces shared by two tets on the same side")
 
     # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
-    rec = face_rows(faces) if len(faces) else np.zeros((0, 4), np.int64)
-    internal = _isin_rows(rec[:, :3], census.interior_rows)
-    outer = rec[~internal]
-    same = outer.shape == census.boundary_rows.shape and np.array_equal(outer, census.boundary_rows)
+    rec = census.codes(faces)
+    internal = _member(census.interior, census.codes(faces, oriented=False))
+    outer = np.sort(rec[~internal])
+    same = outer.shape == census.boundary.shape and bool(np.all(outer == census.boundary))
     if same:
         msg = f"{len(outer)} boundary faces, all recorded, tagged and outward"
     else:
-        tri_match = _isin_rows(census.boundary_rows[:, :3], outer[:, :3])
-        orient = _isin_rows(census.boundary_rows, outer)
-        msg = (f"{census.n_boundary} boundary faces vs {len(outer)} recorded: {int((~tri_match).sum())} untagged, "
-               f"{int((tri_match & ~orient).sum())} recorded with inward orientation")
+        untagged = int(np.count_nonzero(~_member(np.sort(census.codes(faces[~internal], oriented=False)),
+                                                 _unorient(census, census.boundary))))
+        inward = int(np.count_nonzero(~_member(census.boundary, outer))) - untagged
+        msg = (f"{census.n_boundary} boundary faces vs {len(outer)} recorded outer faces: {untagged} untagged, "
+               f"{inward} recorded with inward orientation")
     checks["boundary_tagged"] = Check(bool(same), int(len(outer)), msg)
 
-    outer_faces = faces[_outer_mask(faces, internal)] if len(faces) else faces
+    outer_faces = faces[~internal]
+    outer_tags = ftags[~internal]
     n_edges, bad = edge_check(outer_faces) if len(outer_faces) else (0, 1)
     chi = euler_characteristic(outer_faces)
     checks["boundary_closed"] = Check(bad == 0 and chi == 2, chi,
@@ -172,7 +175,7 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     checks["divergence_theorem"] = Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol),
                                          f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³")
 
-    checks["walls_planar"], z_bottom = _walls(P, outer_faces, ftags[_outer_mask(faces, internal)] if len(faces) else ftags)
+    checks["walls_planar"], z_bottom = _walls(P, outer_faces, outer_tags)
     if shell is not None:
         top_pts, top_tri = shell.surface.points, shell.surface.triangles
         z_bottom = shell.layering.z_bottom
@@ -199,7 +202,7 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
 
     stats = {"nodes": int(len(P)), "tets": int(len(T)), "volume": vol, "boundary_faces": int(len(faces))}
     if quality:
-        stats["quality"] = quality_summary(mesh_quality(P, T, keep_worst), P, T)
+        stats["quality"] = quality_summary(qstats, P, T)
     stats["seconds"] = round(time.perf_counter() - t0, 3)
     report = Report(checks, stats)
     for k, c in checks.items():
@@ -207,31 +210,27 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     return report
 
 
-def _outer_mask(faces, internal_sorted):
-    """Mask of recorded faces (original order) that are outer, given the mask in row order."""
-    if len(faces) == 0:
-        return np.zeros(0, bool)
-    s0, s1, s2, p = _sorted_cols(faces)
-    order = np.lexsort((p, s2, s1, s0))
-    mask = np.empty(len(faces), bool)
-    mask[order] = ~internal_sorted
-    return mask
+def _member(sorted_codes: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Membership of codes ``q`` in already sorted ``sorted_codes`` (int64 keys or void rows)."""
+    if len(q) == 0 or len(sorted_codes) == 0:
+        return np.zeros(len(q), bool)
+    if sorted_codes.dtype.kind == "i":
+        pos = np.minimum(np.searchsorted(sorted_codes, q), len(sorted_codes) - 1)
+        return sorted_codes[pos] == q
+    return np.isin(q, sorted_codes)
 
 
-def _sorted_cols(faces):
-    from .topology import sorted_faces
-    return sorted_faces(faces)
+def _unorient(census, codes: np.ndarray) -> np.ndarray:
+    """Drop the orientation from oriented codes (packed keys or void rows), sorted."""
+    if census.codec is not None:
+        return np.sort(codes >> 1)
+    rows = codes.view(np.int64).reshape(-1, 4)[:, :3]
+    return np.sort(np.ascontiguousarray(rows).view(np.dtype((np.void, 24))).ravel())
 
 
-def _isin_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise membership of int rows of ``a`` in ``b`` (both (k, c))."""
-    if len(a) == 0:
-        return np.zeros(0, bool)
-    if len(b) == 0:
-        return np.zeros(len(a), bool)
-    both = np.ascontiguousarray(np.vstack([a, b]).astype(np.int64))
-    v = both.view(np.dtype((np.void, both.dtype.itemsize * both.shape[1]))).ravel()
-    return np.isin(v[: len(a)], v[len(a):])
+def _rows_void(rows: np.ndarray) -> np.ndarray:
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    return rows.view(np.dtype((np.void, 8 * rows.shape[1]))).ravel()
 
 
 def _duplicate_nodes(P: np.ndarray) -> int:
@@ -271,7 +270,7 @@ def _versus_shell(P, faces, shell) -> Check:
     a = face_rows(remap[faces])
     b = face_rows(inv[len(used):][shell.triangles])
     ok = a.shape == b.shape and np.array_equal(a, b)
-    miss = 0 if ok else int((~_isin_rows(b, a)).sum())
+    miss = 0 if ok else int((~np.isin(_rows_void(b), _rows_void(a))).sum())
     return Check(bool(ok), miss, f"{len(a)} boundary faces vs {len(b)} shell triangles; {miss} shell triangles not on the boundary")
 
 

@@ -2,8 +2,8 @@
 
 Layout: one piece holding the tets (VTK type 10) followed by the tagged boundary faces
 (type 5); cell data ``material`` (0 on faces) and ``boundary_tag`` (0 on tets); field data
-``crs_wkt``, ``tag_names``, ``material_names`` and ``terramesh`` (JSON provenance) as VTK
-string arrays. Binary data is appended after the XML, raw (default; the arrays are written
+``crs_wkt``, ``tag_names``, ``material_names`` and ``terramesh`` (JSON provenance) as UTF-8
+bytes in UInt8 arrays (readable by VTK and meshio alike). Binary data is appended after the XML, raw (default; the arrays are written
 straight from memory, no copies) or zlib-compressed in 1 MiB blocks (compressed on two
 threads: zlib releases the GIL). meshio's writer builds a full copy of every array and its
 compressed mode is single-threaded, which is why this format is ours (DESIGN.md).
@@ -32,9 +32,15 @@ _VTK_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float32", 
 _NP_TYPES = {v: k for k, v in _VTK_TYPES.items()}
 
 
-def _string_array(name: str, values: list[str]) -> str:
-    codes = " ".join(" ".join(str(b) for b in v.encode("utf-8")) + " 0" for v in values)
-    return (f'      <Array type="String" Name={quoteattr(name)} NumberOfTuples="{len(values)}" format="ascii">\n'
+def _string_array(name: str, text: str) -> str:
+    """A text as a UInt8 field-data array of its UTF-8 bytes.
+
+    VTK's own ``String`` arrays would be nicer in ParaView, but meshio cannot read them;
+    bytes are read by both (``bytes(array).decode()``).
+    """
+    data = text.encode("utf-8")
+    codes = " ".join(str(b) for b in data) if data else ""
+    return (f'      <Array type="UInt8" Name={quoteattr(name)} NumberOfTuples="{len(data)}" format="ascii">\n'
             f"        {codes}\n      </Array>\n")
 
 
@@ -126,10 +132,10 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, compression: st
         f'<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64"'
         + (' compressor="vtkZLibDataCompressor"' if zl else "") + ">\n"
         "  <UnstructuredGrid>\n    <FieldData>\n"
-        + _string_array("crs_wkt", [crs])
-        + _string_array("tag_names", [json.dumps(mesh.tag_names, sort_keys=True)])
-        + _string_array("material_names", [json.dumps(mesh.material_names, sort_keys=True)])
-        + _string_array("terramesh", [meta_json(mesh)])
+        + _string_array("crs_wkt", crs)
+        + _string_array("tag_names", json.dumps(mesh.tag_names, sort_keys=True))
+        + _string_array("material_names", json.dumps(mesh.material_names, sort_keys=True))
+        + _string_array("terramesh", meta_json(mesh))
         + "    </FieldData>\n"
         f'    <Piece NumberOfPoints="{len(mesh.points)}" NumberOfCells="{nt + nf}">\n'
         f"      <Points>\n        {da(arrays[0])}\n      </Points>\n"
@@ -171,12 +177,10 @@ def _rechunk(chunks, size):
 # ---------------------------------------------------------------------------------------------
 
 
-def _strings(xml: str, name: str) -> list[str]:
-    m = re.search(rf'<Array type="String" Name="{name}"[^>]*format="ascii">(.*?)</Array>', xml, re.S)
-    if not m:
-        return []
-    codes = bytes(int(v) for v in m.group(1).split())
-    return [s.decode("utf-8") for s in codes.split(b"\0")[:-1]]
+def _text(xml: str, name: str) -> str | None:
+    """A UInt8 field-data array (see :func:`_string_array`) decoded back to text."""
+    m = re.search(rf'<Array type="UInt8" Name="{name}"[^>]*format="ascii">(.*?)</Array>', xml, re.S)
+    return bytes(int(v) for v in m.group(1).split()).decode("utf-8") if m else None
 
 
 def read(path: Path) -> TetMesh:
@@ -228,6 +232,6 @@ def read(path: Path) -> TetMesh:
     faces = conn[4 * nt:].reshape(-1, 3)
     mats = arrays.get("material", np.ones(len(types), np.int32))[:nt]
     tags = arrays.get("boundary_tag", np.zeros(len(types), np.int32))[nt:]
-    meta_text = (_strings(xml, "terramesh") or [None])[0]
+    meta_text = _text(xml, "terramesh")
     meta, tag_names, mat_names = parse_meta(meta_text)
     return TetMesh(arrays["Points"], tets, mats, faces, tags, tag_names, mat_names, meta)
