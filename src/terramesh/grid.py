@@ -291,12 +291,11 @@ def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fil
     touched nodata cell, is an error (GDAL would silently renormalise around holes).
     """
     from rasterio.enums import Resampling
-    from rasterio.warp import reproject
     from scipy.ndimage import binary_dilation
 
     X, Y = np.meshgrid(x, y, indexing="ij")
     sx, sy = geo.transformer(dst, dem.crs).transform(X.ravel(), Y.ravel())
-    col, row = ~dem.transform * (np.asarray(sx), np.asarray(sy))
+    col, row = ~dem.transform @ (np.asarray(sx), np.asarray(sy))
     col, row = np.asarray(col) - 0.5, np.asarray(row) - 0.5  # fractional pixel-centre indices
     rows, cols = dem.shape
     eps = 1e-6
@@ -312,16 +311,28 @@ def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fil
         need = binary_dilation(need, structure=np.ones((2 * r + 1, 2 * r + 1), bool))
     _check_extent_nodata(dem, need, outside, fill_nodata)
     src = _filled(dem) if fill_nodata else dem.values
+    # Warp only the window the kernel touches (plus a margin), from an in-memory dataset.
+    r_idx, c_idx = np.nonzero(need)
+    r0, r1 = max(int(r_idx.min()) - 2, 0), min(int(r_idx.max()) + 3, rows)
+    c0, c1 = max(int(c_idx.min()) - 2, 0), min(int(c_idx.max()) + 3, cols)
+    window = np.ascontiguousarray(src[r0:r1, c0:c1], dtype=np.float64)
+    win_t = dem.transform @ Affine.translation(c0, r0)
     sp_x, sp_y = float(np.mean(np.diff(x))), float(np.mean(np.diff(y)))
     # Destination pixels centred on the nodes; row 0 is the northern row.
     dst_t = Affine(sp_x, 0.0, x[0] - sp_x / 2, 0.0, -sp_y, y[-1] + sp_y / 2)
-    out = np.full((len(y), len(x)), np.nan)
-    reproject(
-        source=np.ascontiguousarray(src), destination=out,
-        src_transform=dem.transform, src_crs=dem.crs.to_wkt(), src_nodata=np.nan,
-        dst_transform=dst_t, dst_crs=dst.to_wkt(), dst_nodata=np.nan,
-        resampling=getattr(Resampling, resampling),
-    )
+    from rasterio.io import MemoryFile
+    from rasterio.vrt import WarpedVRT
+
+    with MemoryFile() as mem:
+        with mem.open(driver="GTiff", height=window.shape[0], width=window.shape[1], count=1, dtype="float64",
+                      crs=dem.crs.to_wkt(), transform=win_t, nodata=np.nan) as ds:
+            ds.write(window, 1)
+        # tolerance 1e-6 px: in effect the exact transformation (0 is rejected by rasterio 1.4); the default
+        # approximates it to 1/8 source pixel, which shifts a 2′ DEM by up to ~400 m.
+        with mem.open() as ds, WarpedVRT(ds, crs=dst.to_wkt(), transform=dst_t, width=len(x), height=len(y),
+                                         resampling=getattr(Resampling, resampling), tolerance=1e-6,
+                                         src_nodata=np.nan, nodata=np.nan) as vrt:
+            out = vrt.read(1)
     z = out[::-1, :].T  # rows north->south to j ascending; (ny, nx) -> (nx, ny)
     missing = ~np.isfinite(z)
     if missing.any():

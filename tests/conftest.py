@@ -1,0 +1,73 @@
+"""Shared fixtures: synthetic rasters written with rasterio, and the shared real data."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DATA = Path(os.environ.get("TERRAMESH_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+ETOPO2_TIF = DATA / "dem" / "etopo2_east_azerbaijan_44.5-48.5E_37-39.25N.tif"
+ETOPO2_GRD = DATA / "dem" / "etopo2v2_iran_region_32-74E_24-50N.grd"
+ETOPO5_TIF = DATA / "dem" / "etopo5_east_azerbaijan_44.5-48.5E_37-39.25N.tif"
+
+needs_data = pytest.mark.skipif(
+    not ETOPO2_TIF.is_file(),
+    reason=f"real data not found at {DATA} (../shared/data beside the checkout, or set TERRAMESH_DATA)",
+)
+
+
+def write_raster(path, values, transform, crs, nodata=None, driver="GTiff"):
+    """Write a single-band raster (row 0 = north) with rasterio."""
+    import rasterio
+
+    values = np.asarray(values)
+    kw = dict(driver=driver, height=values.shape[0], width=values.shape[1], count=1,
+              dtype=values.dtype, crs=crs, transform=transform)
+    if nodata is not None:
+        kw["nodata"] = nodata
+    if driver == "GTiff":
+        with rasterio.open(path, "w", **kw) as dst:
+            dst.write(values, 1)
+    else:  # drivers that only CreateCopy (AAIGrid, SRTMHGT): write a GeoTIFF, then copy
+        tmp = Path(str(path) + ".src.tif")
+        write_raster(tmp, values, transform, crs, nodata)
+        with rasterio.open(tmp) as src:
+            profile = src.profile
+            profile.update(driver=driver)
+            from rasterio.shutil import copy as rcopy
+            rcopy(src, path, driver=driver)
+        tmp.unlink()
+    return Path(path)
+
+
+@pytest.fixture
+def utm_tif(tmp_path):
+    """An asymmetric 9 x 13 (rows x cols) DEM in UTM 38N: z = 1000 + 2 x_km + 0.5 y_km^2 + bump."""
+    from affine import Affine
+
+    rows, cols, d = 9, 13, 100.0
+    x0, y_top = 500_000.0, 4_200_000.0
+    xc = x0 + d * (np.arange(cols) + 0.5)
+    yc = y_top - d * (np.arange(rows) + 0.5)
+    X, Y = np.meshgrid(xc, yc)  # (rows, cols)
+    Z = 1000 + 2e-3 * (X - x0) + 0.5e-6 * (Y - yc.min()) ** 2 + 30 * np.exp(-((X - xc[9]) ** 2 + (Y - yc[2]) ** 2) / 3e4)
+    path = write_raster(tmp_path / "utm.tif", Z.astype(np.float32), Affine(d, 0, x0, 0, -d, y_top), "EPSG:32638")
+    return path, xc, yc, Z.astype(np.float32)
+
+
+@pytest.fixture
+def lonlat_tif(tmp_path):
+    """A 30 x 40 DEM in lon/lat around 46.5 E, 38 N (0.01° pixels) with a ridge."""
+    from affine import Affine
+
+    rows, cols, d = 30, 40, 0.01
+    west, north = 46.3, 38.15
+    lon = west + d * (np.arange(cols) + 0.5)
+    lat = north - d * (np.arange(rows) + 0.5)
+    LON, LAT = np.meshgrid(lon, lat)
+    Z = 1500 + 800 * np.exp(-((LON - 46.5) ** 2) / 0.005) + 300 * (LAT - 38.0)
+    path = write_raster(tmp_path / "ll.tif", Z.astype(np.float32), Affine(d, 0, west, 0, -d, north), "EPSG:4326")
+    return path, lon, lat, Z

@@ -1,0 +1,224 @@
+"""DEM and control-point input, grids, CRS handling and the nodata policy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from affine import Affine
+
+import terramesh as tm
+from terramesh.errors import InputError
+
+from conftest import ETOPO2_GRD, ETOPO2_TIF, needs_data, write_raster
+
+
+def test_projected_raster_keeps_pixel_centres_and_orientation(utm_tif):
+    path, xc, yc, Z = utm_tif
+    grid = tm.to_grid(tm.read_dem(path))
+    assert grid.crs.to_epsg() == 32638
+    np.testing.assert_array_equal(grid.x, xc)
+    np.testing.assert_array_equal(grid.y, yc[::-1])  # ascending northing
+    # z[i, j] at (x[i], y[j]): raster row 0 is the north edge, so y[-1] is row 0.
+    np.testing.assert_array_equal(grid.z[:, -1], Z[0, :])
+    np.testing.assert_array_equal(grid.z[-1, 0], Z[-1, -1])
+    assert grid.z.shape == (13, 9)
+
+
+def test_crop_in_raster_crs(utm_tif):
+    path, xc, yc, Z = utm_tif
+    box = (xc[2] - 1, yc[6] - 1, xc[8] + 1, yc[1] + 1)
+    grid = tm.to_grid(tm.read_dem(path), bbox=box, bbox_crs="raster")
+    np.testing.assert_array_equal(grid.x, xc[2:9])
+    np.testing.assert_array_equal(grid.y, yc[1:7][::-1])
+
+
+def test_geographic_input_goes_to_utm_of_box_centre(lonlat_tif):
+    path, lon, lat, Z = lonlat_tif
+    grid = tm.to_grid(tm.read_dem(path), spacing=200.0)
+    assert grid.crs.to_epsg() == 32638  # 46.5 E -> zone 38 north
+    assert np.allclose(np.diff(grid.x), 200.0) and np.allclose(np.diff(grid.y), 200.0)
+    # Every node equals the bilinear interpolation of the raster at its lon/lat, computed
+    # independently here (scipy on the pixel centres): no flip, no transpose, no shift.
+    from pyproj import Transformer
+    from scipy.interpolate import RegularGridInterpolator
+
+    X, Y = np.meshgrid(grid.x, grid.y, indexing="ij")
+    lo, la = Transformer.from_crs(32638, 4326, always_xy=True).transform(X.ravel(), Y.ravel())
+    f = RegularGridInterpolator((lat[::-1], lon), Z.astype(np.float32)[::-1, :].astype(np.float64))
+    expect = f(np.column_stack([la, lo])).reshape(X.shape)
+    np.testing.assert_allclose(grid.z, expect, atol=0.05)
+
+
+def test_explicit_crs_and_degrees_refused(lonlat_tif):
+    path, *_ = lonlat_tif
+    dem = tm.read_dem(path)
+    grid = tm.to_grid(dem, crs="EPSG:32639", spacing=500.0)
+    assert grid.crs.to_epsg() == 32639
+    with pytest.raises(InputError, match="degrees"):
+        tm.to_grid(dem, crs="EPSG:4326")
+
+
+def test_crop_box_outside_or_beyond_raster(lonlat_tif):
+    path, *_ = lonlat_tif
+    dem = tm.read_dem(path)
+    with pytest.raises(InputError, match="overlap"):
+        tm.to_grid(dem, bbox=(10, 10, 11, 11))
+    with pytest.raises(InputError, match="inside the raster"):
+        tm.to_grid(dem, bbox=(46.0, 37.9, 46.5, 38.1), spacing=300)
+
+
+def test_nodata_refused_with_count_and_box_then_filled(tmp_path, utm_tif):
+    path, xc, yc, Z = utm_tif
+    Zh = Z.copy()
+    Zh[3:5, 6:8] = -9999.0
+    holes = write_raster(tmp_path / "holes.tif", Zh, Affine(100, 0, 500_000, 0, -100, 4_200_000), "EPSG:32638", nodata=-9999.0)
+    dem = tm.read_dem(holes)
+    assert dem.nodata.sum() == 4
+    with pytest.raises(InputError, match=r"4 nodata cells in x 500650..500750"):
+        tm.to_grid(dem)
+    grid = tm.to_grid(dem, fill_nodata=True)
+    assert np.all(np.isfinite(grid.z))
+    # Cropping the holes away is fine without filling.
+    tm.to_grid(dem, bbox=(xc[0], yc[2] + 1, xc[4], yc[0]), bbox_crs="raster")
+
+
+def test_reprojection_touching_nodata_is_refused(tmp_path, lonlat_tif):
+    path, lon, lat, Z = lonlat_tif
+    Zh = Z.astype(np.float32).copy()
+    Zh[15, 20] = np.nan
+    p = write_raster(tmp_path / "h.tif", Zh, Affine(0.01, 0, 46.3, 0, -0.01, 38.15), "EPSG:4326", nodata=np.nan)
+    with pytest.raises(InputError, match="1 nodata cells"):
+        tm.to_grid(tm.read_dem(p), spacing=250.0)
+
+
+def test_one_pixel_and_one_row_rasters_refused(tmp_path):
+    one = write_raster(tmp_path / "one.tif", np.ones((1, 1), np.float32), Affine(100, 0, 5e5, 0, -100, 4e6), "EPSG:32638")
+    with pytest.raises(InputError, match="at least 2 x 2"):
+        tm.to_grid(tm.read_dem(one))
+    row = write_raster(tmp_path / "row.tif", np.ones((1, 7), np.float32), Affine(100, 0, 5e5, 0, -100, 4e6), "EPSG:32638")
+    with pytest.raises(InputError, match="at least 2 x 2"):
+        tm.to_grid(tm.read_dem(row))
+
+
+def test_corrupt_and_missing_files(tmp_path, utm_tif):
+    path, *_ = utm_tif
+    bad = tmp_path / "bad.tif"
+    bad.write_bytes(path.read_bytes()[:300])
+    with pytest.raises(InputError, match="GDAL"):
+        tm.read_dem(bad)
+    with pytest.raises(InputError, match="found nothing"):
+        tm.read_dem(tmp_path / "nope.tif")
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"PK\x03\x04 not a zip")
+    with pytest.raises(InputError, match="corrupt"):
+        tm.read_dem(junk)
+
+
+def test_esri_ascii_and_srtm_hgt_through_gdal(tmp_path, utm_tif):
+    path, xc, yc, Z = utm_tif
+    asc = write_raster(tmp_path / "dem.asc", Z, Affine(100, 0, 500_000, 0, -100, 4_200_000), "EPSG:32638", driver="AAIGrid")
+    g = tm.to_grid(tm.read_dem(asc))
+    np.testing.assert_allclose(g.z[:, -1], Z[0, :], atol=1e-3)
+    # SRTM .hgt: 1° tile named by its SW corner, 3601 or 1201 samples; build a 1201 tile.
+    n = 1201
+    lat, lon = np.meshgrid(np.linspace(39, 38, n), np.linspace(46, 47, n), indexing="ij")
+    hz = (1000 + 500 * np.sin(lat * 7) * np.cos(lon * 5)).astype(np.int16)
+    d = 1.0 / (n - 1)
+    hgt = write_raster(tmp_path / "N38E046.hgt", hz, Affine(d, 0, 46 - d / 2, 0, -d, 39 + d / 2), "EPSG:4326", driver="SRTMHGT")
+    dem = tm.read_dem(hgt)
+    assert dem.shape == (n, n) and dem.crs.to_epsg() == 4326
+    g = tm.to_grid(dem, bbox=(46.2, 38.2, 46.4, 38.4), spacing=500.0)
+    assert g.crs.to_epsg() == 32638 and g.z.min() > 400
+
+
+@needs_data
+def test_gmt_grd_needs_src_crs_and_reads_with_it():
+    with pytest.raises(InputError, match="--src-crs"):
+        tm.read_dem(ETOPO2_GRD)
+    dem = tm.read_dem(ETOPO2_GRD, src_crs="EPSG:4326")
+    assert dem.shape == (781, 1261)
+    g = tm.to_grid(dem, bbox=(46.0, 37.9, 46.6, 38.3), spacing=2000.0)
+    tif = tm.to_grid(tm.read_dem(ETOPO2_TIF), bbox=(46.0, 37.9, 46.6, 38.3), spacing=2000.0)
+    # The GeoTIFF is a clip of the same grid: same values after the same resampling.
+    np.testing.assert_allclose(g.z, tif.z, atol=1e-3)
+    with pytest.raises(InputError, match="contradicts"):
+        tm.read_dem(ETOPO2_TIF, src_crs="EPSG:32638")
+
+
+def test_npz_with_coordinates_both_orientations(tmp_path):
+    x = 500_000 + 50.0 * np.arange(6)
+    y = 4_000_000 + 50.0 * np.arange(4)
+    z = (x[None, :] - x[0]) * 0.01 + (y[:, None] - y[0]) * 0.1  # (len(y), len(x))
+    np.savez(tmp_path / "a.npz", x=x, y=y, z=z, crs="EPSG:32638")
+    np.savez(tmp_path / "b.npz", x=x[::-1], y=y[::-1], z=z[::-1, ::-1], crs="EPSG:32638")
+    ga, gb = (tm.to_grid(tm.read_dem(tmp_path / n)) for n in ("a.npz", "b.npz"))
+    for g in (ga, gb):
+        np.testing.assert_array_equal(g.x, x)
+        np.testing.assert_array_equal(g.y, y)
+        np.testing.assert_allclose(g.z, z.T)
+    np.savez(tmp_path / "c.npz", x=x, y=y, z=z)
+    with pytest.raises(InputError, match="CRS"):
+        tm.read_dem(tmp_path / "c.npz")
+    np.save(tmp_path / "d.npy", z)
+    with pytest.raises(InputError, match="coordinates"):
+        tm.read_dem(tmp_path / "d.npy")
+
+
+def test_matplotlib_sample_layout():
+    from terramesh.demo import DEMO_CRS, demo_dem_path
+
+    dem = tm.read_dem(demo_dem_path(), src_crs=DEMO_CRS)
+    assert dem.shape == (344, 403)
+    x, y = dem.pixel_centres()
+    assert abs(x[0] - (-84.41375 + 0.000833333 / 2)) < 1e-6
+    assert abs(y[0] - (36.73291667 - 0.000833333 / 2)) < 1e-6  # row 0 is north
+    import matplotlib.cbook as cbook
+    raw = cbook.get_sample_data("jacksboro_fault_dem.npz")["elevation"]
+    np.testing.assert_array_equal(dem.values, raw)
+
+
+def _points_csv(tmp_path, header=True, n=400, seed=1):
+    rng = np.random.default_rng(seed)
+    x = 500_000 + rng.uniform(0, 5000, n)
+    y = 4_100_000 + rng.uniform(0, 3000, n)
+    corners = np.array([[500_000, 4_100_000], [505_000, 4_100_000], [505_000, 4_103_000], [500_000, 4_103_000]])
+    x = np.concatenate([x, corners[:, 0]])
+    y = np.concatenate([y, corners[:, 1]])
+    z = 800 + 0.02 * (x - 500_000) - 0.01 * (y - 4_100_000)
+    p = tmp_path / "pts.csv"
+    lines = (["easting,northing,elevation"] if header else []) + [f"{a},{b},{c}" for a, b, c in zip(x, y, z)]
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def test_control_points_linear_reproduces_a_plane(tmp_path):
+    p = _points_csv(tmp_path)
+    pts = tm.read_points(p, src_crs="EPSG:32638")
+    g = tm.to_grid(pts, spacing=250.0)
+    X, Y = np.meshgrid(g.x, g.y, indexing="ij")
+    np.testing.assert_allclose(g.z, 800 + 0.02 * (X - 500_000) - 0.01 * (Y - 4_100_000), atol=1e-6)
+    for method in ("cubic", "thin_plate"):
+        gm = tm.to_grid(pts, spacing=250.0, method=method)
+        np.testing.assert_allclose(gm.z, g.z, atol=1e-3)
+
+
+def test_control_points_refuse_extrapolation_and_need_crs(tmp_path):
+    p = _points_csv(tmp_path)
+    with pytest.raises(InputError, match="CRS"):
+        tm.read_points(p)
+    pts = tm.read_points(p, src_crs="EPSG:32638")
+    with pytest.raises(InputError, match="convex hull"):
+        tm.to_grid(pts, spacing=250.0, bbox=(499_000, 4_099_000, 506_000, 4_104_000), bbox_crs="EPSG:32638")
+    with pytest.raises(InputError, match="spacing"):
+        tm.to_grid(pts)
+
+
+def test_control_points_file_errors(tmp_path):
+    bad = tmp_path / "bad.xyz"
+    bad.write_text("1 2 3\n4 five 6\n")
+    with pytest.raises(InputError, match="line 2"):
+        tm.read_points(bad, src_crs="EPSG:32638")
+    dup = tmp_path / "dup.xyz"
+    dup.write_text("0 0 1\n10 0 1\n0 10 1\n0 0 2\n")
+    with pytest.raises(InputError, match="differing z"):
+        tm.to_grid(tm.read_points(dup, src_crs="EPSG:32638"), spacing=1.0)
