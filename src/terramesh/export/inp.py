@@ -163,7 +163,8 @@ def read(path: Path) -> TetMesh:
         if set_name(name) in surfaces:
             el, s = surfaces[set_name(name)]
             t = tets[elem_lookup[el]]
-            faces.append(np.take_along_axis(t, C3D4_FACES[s - 1], axis=1))
+            # C3D4 faces are numbered with the normal into the tet: reverse them to outward.
+            faces.append(np.take_along_axis(t, C3D4_FACES[s - 1][:, ::-1], axis=1))
             ftags.append(np.full(len(el), tid, np.int32))
     return TetMesh(nodes[:, 1:], tets, mats, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64),
                    np.concatenate(ftags) if ftags else np.zeros(0, np.int32), tag_names, mat_names, meta)

@@ -104,7 +104,7 @@ def read(path: Path) -> TetMesh:
     m_meta = re.search(rb"\$Terramesh\n(.*?)\n\$EndTerramesh", head, re.S)
     try:
         m = meshio.read(path, file_format="gmsh")
-    except Exception as exc:  # meshio raises ReadError and assorted parse errors
+    except (Exception, SystemExit) as exc:  # meshio raises assorted errors, and exits on some
         raise InputError(f"expected a readable .msh at '{path}', found a corrupt file ({exc})") from None
     mesh = from_meshio(m, path, "gmsh:physical", "gmsh:physical", m_meta.group(1).decode() if m_meta else None)
     if not m_meta:  # a foreign file: names from the physical groups

@@ -39,7 +39,7 @@ def read(path: Path) -> TetMesh:
 
     try:
         m = meshio.read(path)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:  # meshio exits on some read errors
         raise InputError(f"expected a mesh file meshio can read at '{path}', found ({exc})") from None
     tag_key = next((k for k in ("boundary_tag", "gmsh:physical", "medit:ref", "cell_tags") if k in m.cell_data), None)
     mat_key = next((k for k in ("material", "gmsh:physical", "medit:ref") if k in m.cell_data), None)

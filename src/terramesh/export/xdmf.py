@@ -1,14 +1,14 @@
 """XDMF 3 + HDF5: one grid with mixed topology (tets then tagged triangles).
 
 Heavy data goes to ``<name>.h5`` (``/points``, ``/topology``, ``/material``,
-``/boundary_tag``); the ``.xdmf`` XML references it and carries the CRS, tag and material
-names and provenance as ``<Information>`` elements. Readers: ParaView/VTK, meshio.
+``/boundary_tag``); the ``.xdmf`` XML references it and carries, in one ``<Information>``
+element, the tag and material names in the form meshio reads as field data, and the CRS and
+provenance as attributes. Readers: ParaView/VTK, meshio.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
@@ -44,14 +44,15 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
         return (f'<DataItem Dimensions="{dims}" NumberType="{nt_}" Precision="{prec}" Format="HDF">'
                 f"{escape(h5name)}:/{ds}</DataItem>")
 
-    info = "".join(f"    <Information Name={quoteattr(k)} Value={quoteattr(v)}/>\n" for k, v in (
-        ("crs_wkt", mesh.meta.get("crs_wkt", "")),
-        ("tag_names", json.dumps(mesh.tag_names, sort_keys=True)),
-        ("material_names", json.dumps(mesh.material_names, sort_keys=True)),
-        ("terramesh", meta_json(mesh))))
+    # One <Information>: its text is the name map meshio reads into field_data
+    # ({name: [id, dim]}), its attributes carry the CRS and the JSON provenance.
+    names = "".join(f'<map key={quoteattr(v)} dim="2">{k}</map>' for k, v in sorted(mesh.tag_names.items()))
+    names += "".join(f'<map key={quoteattr(v)} dim="3">{k}</map>' for k, v in sorted(mesh.material_names.items()))
+    info = (f'      <Information Name="terramesh" Value={quoteattr(meta_json(mesh))} '
+            f'crs_wkt={quoteattr(mesh.meta.get("crs_wkt", ""))}><![CDATA[<main>{names}</main>]]></Information>\n')
     xml = (
-        '<?xml version="1.0"?>\n<Xdmf Version="3.0">\n  <Domain>\n' + info
-        + f'    <Grid Name="terramesh" GridType="Uniform">\n'
+        '<?xml version="1.0"?>\n<Xdmf Version="3.0">\n  <Domain>\n'
+        + '    <Grid Name="terramesh" GridType="Uniform">\n' + info +
         f'      <Topology TopologyType="Mixed" NumberOfElements="{nt + nf}">{item("topology", len(topo), "Int", 8)}</Topology>\n'
         f'      <Geometry GeometryType="XYZ">{item("points", f"{n} 3", "Float", 8)}</Geometry>\n'
         f'      <Attribute Name="material" AttributeType="Scalar" Center="Cell">{item("material", nt + nf)}</Attribute>\n'
@@ -87,7 +88,7 @@ def read(path: Path) -> TetMesh:
     info = {e.get("Name"): e.get("Value") for e in root.iter("Information")}
     try:
         m = meshio.read(path)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:  # meshio exits on some read errors
         raise InputError(f"expected a readable XDMF/HDF5 pair at '{path}', found ({exc})") from None
     from .common import from_meshio
 

@@ -1,0 +1,168 @@
+"""Every exporter round-trips, and each format's reference reader opens what we write."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from pyproj import CRS
+
+import terramesh as tm
+from terramesh.errors import InputError, OutputExistsError
+from terramesh.export import write_mesh
+
+UTM = CRS.from_epsg(32638)
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    nx, ny = 7, 5
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    z = 1200 + 40.0 * i - 25.0 * j + 60 * np.sin(i * j)
+    g = tm.Grid(500_000 + 100.0 * np.arange(nx), 4_100_000 + 80.0 * np.arange(ny), z, UTM)
+    s = tm.triangulate_surface(g, diagonal="best_fit")
+    sh = tm.close_shell(s, tm.make_layering(s.points[:, 2], depth=2500.0, layers=4))
+    m = tm.tetrahedralize(sh, materials={1: "granite"})
+    meta = dict(m.meta, crs_wkt=UTM.to_wkt(), crs="EPSG:32638", source="synthetic", source_sha256="0" * 64,
+                parameters={"layers": 4})
+    return tm.TetMesh(m.points, m.tets, m.materials, m.boundary_faces, m.face_tags, m.tag_names, m.material_names, meta)
+
+
+def same(a: tm.TetMesh, b: tm.TetMesh, exact=True):
+    if exact:
+        np.testing.assert_array_equal(a.points, b.points)
+    else:
+        np.testing.assert_allclose(a.points, b.points, rtol=1e-15, atol=1e-9)
+    np.testing.assert_array_equal(a.tets, b.tets)
+    np.testing.assert_array_equal(a.materials, b.materials)
+    fa = {(tuple(np.roll(f, -np.argmin(f))), t) for f, t in zip(a.boundary_faces.tolist(), a.face_tags.tolist())}
+    fb = {(tuple(np.roll(f, -np.argmin(f))), t) for f, t in zip(b.boundary_faces.tolist(), b.face_tags.tolist())}
+    assert fa == fb  # same faces, same orientation (up to rotation), same tags
+    assert a.tag_names == b.tag_names and a.material_names == b.material_names
+
+
+@pytest.mark.parametrize("suffix,opts", [(".vtu", {}), (".vtu", {"compression": "zlib"}), (".msh", {}),
+                                         (".inp", {}), (".xdmf", {})])
+def test_round_trip(tmp_path, mesh, suffix, opts):
+    out = tmp_path / f"m{suffix}"
+    files = write_mesh(mesh, out, **opts)
+    assert all(f.exists() for f in files)
+    back = tm.read_mesh(out)
+    same(mesh, back)
+    assert back.meta.get("crs_wkt") == UTM.to_wkt() and back.meta.get("source_sha256") == "0" * 64
+    assert tm.validate(back).valid
+    assert not list(tmp_path.glob(".*tmp*"))  # no temporaries left
+
+
+@pytest.mark.parametrize("suffix", [".vtk", ".mesh"])
+def test_meshio_long_tail(tmp_path, mesh, suffix):
+    out = tmp_path / f"m{suffix}"
+    write_mesh(mesh, out)
+    import meshio
+
+    m = meshio.read(out)
+    assert {c.type for c in m.cells} == {"tetra", "triangle"}
+    back = tm.read_mesh(out)
+    np.testing.assert_allclose(back.points, mesh.points)
+    np.testing.assert_array_equal(back.tets, mesh.tets)
+
+
+def test_gmsh_reads_msh_and_lists_the_names(tmp_path, mesh):
+    gmsh = pytest.importorskip("gmsh")
+    out = tmp_path / "m.msh"
+    write_mesh(mesh, out)
+    gmsh.initialize(["gmsh", "-noenv"])
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.open(str(out))
+        names = {(d, gmsh.model.getPhysicalName(d, t)) for d, t in gmsh.model.getPhysicalGroups()}
+        assert names == {(3, "granite"), (2, "top"), (2, "bottom"), (2, "west"), (2, "east"), (2, "south"), (2, "north")}
+        types, tags, nodes = gmsh.model.mesh.getElements(3)
+        assert list(types) == [4] and len(tags[0]) == mesh.n_tets
+        for d, t in gmsh.model.getPhysicalGroups(2):
+            name = gmsh.model.getPhysicalName(d, t)
+            ents = gmsh.model.getEntitiesForPhysicalGroup(d, t)
+            n = sum(len(gmsh.model.mesh.getElements(d, e)[1][0]) for e in ents)
+            assert n == int(np.count_nonzero(mesh.face_tags == tm.mesh.TAG_IDS[name]))
+        node_tags, coords, _ = gmsh.model.mesh.getNodes()
+        np.testing.assert_array_equal(coords.reshape(-1, 3)[np.argsort(node_tags)], mesh.points)
+    finally:
+        gmsh.finalize()
+
+
+def test_vtk_reads_vtu(tmp_path, mesh):
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    for comp in (None, "zlib"):
+        out = tmp_path / f"m_{comp}.vtu"
+        write_mesh(mesh, out, compression=comp)
+        r = vtk.vtkXMLUnstructuredGridReader()
+        r.SetFileName(str(out))
+        r.Update()
+        ug = r.GetOutput()
+        assert ug.GetNumberOfPoints() == mesh.n_points
+        assert ug.GetNumberOfCells() == mesh.n_tets + len(mesh.boundary_faces)
+        np.testing.assert_array_equal(vtk_to_numpy(ug.GetPoints().GetData()), mesh.points)
+        tags = vtk_to_numpy(ug.GetCellData().GetArray("boundary_tag"))
+        np.testing.assert_array_equal(tags[mesh.n_tets:], mesh.face_tags)
+        crs = bytes(vtk_to_numpy(ug.GetFieldData().GetArray("crs_wkt"))).decode()
+        assert CRS.from_wkt(crs).to_epsg() == 32638
+        meta = json.loads(bytes(vtk_to_numpy(ug.GetFieldData().GetArray("terramesh"))).decode())
+        assert meta["meta"]["source"] == "synthetic"
+        # VTK's own cell volumes agree with ours (and are positive: same orientation convention).
+        q = vtk.vtkMeshQuality()
+        q.SetInputData(ug)
+        q.SetTetQualityMeasureToVolume()
+        q.Update()
+        vol = vtk_to_numpy(q.GetOutput().GetCellData().GetArray("Quality"))[: mesh.n_tets]
+        np.testing.assert_allclose(vol, tm.geometry.signed_volumes(mesh.points, mesh.tets), rtol=1e-9)
+
+
+def test_meshio_reads_vtu_and_xdmf(tmp_path, mesh):
+    import meshio
+
+    for suffix in (".vtu", ".xdmf"):
+        out = tmp_path / f"m{suffix}"
+        write_mesh(mesh, out)
+        m = meshio.read(out)
+        blocks = {c.type: c.data for c in m.cells}
+        np.testing.assert_array_equal(blocks["tetra"], mesh.tets)
+        np.testing.assert_array_equal(blocks["triangle"], mesh.boundary_faces)
+
+
+def test_inp_sets_and_surfaces(tmp_path, mesh):
+    out = tmp_path / "m.inp"
+    write_mesh(mesh, out)
+    text = out.read_text()
+    for name in ("TOP", "BOTTOM", "WEST", "EAST", "SOUTH", "NORTH"):
+        assert f"*NSET, NSET={name}\n" in text and f"*SURFACE, NAME={name}, TYPE=ELEMENT" in text
+        assert f"*ELSET, ELSET={name}_ELEMENTS" in text
+    assert "*ELSET, ELSET=GRANITE" in text and "*ELEMENT, TYPE=C3D4, ELSET=EALL" in text
+    import meshio
+
+    m = meshio.read(out, file_format="abaqus")
+    np.testing.assert_array_equal(m.cells_dict["tetra"], mesh.tets)
+
+
+def test_no_overwrite_and_atomic_failure(tmp_path, mesh, monkeypatch):
+    out = tmp_path / "m.vtu"
+    write_mesh(mesh, out)
+    before = out.read_bytes()
+    with pytest.raises(OutputExistsError):
+        write_mesh(mesh, out)
+    write_mesh(mesh, out, overwrite=True)
+    assert out.read_bytes() == before  # deterministic: byte-identical
+    # A failure halfway through a write leaves neither the file nor a temporary behind.
+    from terramesh.export import vtu
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(vtu, "_offsets", boom)
+    with pytest.raises(RuntimeError):
+        write_mesh(mesh, tmp_path / "new.vtu")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.vtu"]
+    with pytest.raises(InputError, match="folder"):
+        write_mesh(mesh, tmp_path / "nope" / "m.vtu")

@@ -1,0 +1,202 @@
+"""Tests that assert mathematics: identities that hold exactly for a correct mesh."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from pyproj import CRS
+
+import terramesh as tm
+from terramesh.columns import split_prisms
+from terramesh.geometry import enclosed_volume, signed_volumes, volume_under
+from terramesh.mesh import TAG_IDS
+from terramesh.topology import face_census
+
+UTM = CRS.from_epsg(32638)
+
+
+def block(z, dx=100.0, dy=70.0, x0=500_000.0, y0=4_100_000.0, diagonal="alternating", **lay):
+    """Grid -> surface -> shell -> lattice for an elevation array z (nx, ny)."""
+    nx, ny = z.shape
+    g = tm.Grid(x0 + dx * np.arange(nx), y0 + dy * np.arange(ny), z, UTM)
+    s = tm.triangulate_surface(g, diagonal=diagonal)
+    lay.setdefault("depth", 3000.0)
+    lay.setdefault("layers", 6)
+    sh = tm.close_shell(s, tm.make_layering(s.points[:, 2], **lay))
+    return g, s, sh, tm.tetrahedralize(sh)
+
+
+def tilted(nx, ny, seed=0, relief=800.0):
+    rng = np.random.default_rng(seed)
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    return 1000 + 37.0 * i - 11.0 * j + relief * rng.random((nx, ny))
+
+
+def test_volume_identity_and_divergence_theorem():
+    g, s, sh, m = block(tilted(9, 6, relief=600), layers=8)
+    vol = signed_volumes(m.points, m.tets)
+    exact = volume_under(s.points, s.triangles, sh.layering.z_bottom)
+    assert abs(vol.sum() - exact) <= 1e-12 * exact
+    assert abs(enclosed_volume(m.points, m.boundary_faces) - exact) <= 1e-11 * exact
+    # The exact value by hand: columns of each triangle with the mean of its heights.
+    tri = s.triangles
+    a = s.points[tri]
+    area = 0.5 * np.abs((a[:, 1, 0] - a[:, 0, 0]) * (a[:, 2, 1] - a[:, 0, 1]) - (a[:, 2, 0] - a[:, 0, 0]) * (a[:, 1, 1] - a[:, 0, 1]))
+    by_hand = math.fsum(area * (a[:, :, 2].mean(axis=1) - sh.layering.z_bottom))
+    assert abs(by_hand - exact) <= 1e-12 * exact
+
+
+def test_boundary_is_the_shell_and_report_passes():
+    g, s, sh, m = block(tilted(7, 11, seed=3))
+    r = tm.validate(m, shell=sh, grid=g)
+    assert r.valid, r.failed()
+    c = face_census(m.tets, m.n_points)
+    assert c.n_boundary == len(sh.triangles) == len(m.boundary_faces)
+    assert c.n_nonmanifold == 0 and c.n_misfit == 0
+    # Counts: 2 (nx-1)(ny-1) top/bottom triangles each, 2 L per boundary edge of the walls.
+    nx, ny, L = 7, 11, sh.layering.n_layers
+    assert len(sh.triangles) == 4 * (nx - 1) * (ny - 1) + 2 * L * 2 * ((nx - 1) + (ny - 1))
+    assert m.n_tets == 3 * L * 2 * (nx - 1) * (ny - 1)
+    assert m.n_points == nx * ny * (L + 1)
+
+
+def test_tags_and_outward_normals_on_each_side():
+    g, s, sh, m = block(tilted(6, 5, seed=4))
+    P, F, T = m.points, m.boundary_faces, m.face_tags
+    n = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
+    expect = {"top": (2, 1), "bottom": (2, -1), "west": (0, -1), "east": (0, 1), "south": (1, -1), "north": (1, 1)}
+    for name, (axis, sign) in expect.items():
+        sel = T == TAG_IDS[name]
+        assert sel.any()
+        assert np.all(np.sign(n[sel, axis]) == sign), name
+        if name != "top":  # flat sides: the normal is exactly along the axis
+            others = [k for k in range(3) if k != axis]
+            assert np.all(n[sel][:, others] == 0)
+    # Walls sit at the grid's extreme coordinates.
+    assert np.all(P[np.unique(F[T == TAG_IDS["west"]]), 0] == g.x[0])
+    assert np.all(P[np.unique(F[T == TAG_IDS["north"]]), 1] == g.y[-1])
+
+
+def test_orientation_and_no_flip_on_asymmetric_dem():
+    # A single peak in the north-east corner: it must stay north-east (max x, max y).
+    z = np.full((8, 5), 500.0)
+    z[-1, -1] = 900.0
+    g, s, sh, m = block(z)
+    top = m.boundary_faces[m.face_tags == TAG_IDS["top"]]
+    p = m.points[np.unique(top)]
+    peak = p[np.argmax(p[:, 2])]
+    assert peak[0] == g.x[-1] and peak[1] == g.y[-1] and peak[2] == 900.0
+    assert np.all(signed_volumes(m.points, m.tets) > 0)
+
+
+def test_prism_split_rule_is_conforming_and_positive_for_every_index_order():
+    # A column of two prisms sharing a quad face, under every relabelling of the 8 nodes.
+    import itertools
+
+    base = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float)
+    pts = np.vstack([base, base + [0, 0, 1]])  # 0..3 bottom, 4..7 top
+    prisms = np.array([[0, 1, 2, 4, 5, 6], [1, 3, 2, 5, 7, 6]])
+    perms = list(itertools.permutations(range(8)))
+    rng = np.random.default_rng(0)
+    for k in rng.choice(len(perms), 1500, replace=False):  # a seeded sample of the 40320
+        perm = np.array(perms[k])
+        inv = np.argsort(perm)
+        tets = split_prisms(perm[prisms])
+        v = signed_volumes(pts[inv], tets)
+        assert np.all(v > 0)
+        c = face_census(tets, 8)
+        # 2 internal faces per prism + the shared quad's 2 triangles; 2 x 8 - 4 on the outside.
+        assert c.n_nonmanifold == 0 and c.n_misfit == 0
+        assert c.n_interior == 6 and c.n_boundary == 12
+        assert abs(v.sum() - 1.0) < 1e-12
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(nx=st.integers(2, 9), ny=st.integers(2, 9), seed=st.integers(0, 10_000), relief=st.floats(0.0, 3000.0),
+       layers=st.integers(1, 7), diagonal=st.sampled_from(["alternating", "shorter", "best_fit"]),
+       dx=st.floats(10.0, 500.0), aspect=st.floats(0.2, 5.0))
+def test_random_dems_give_valid_conforming_meshes(nx, ny, seed, relief, layers, diagonal, dx, aspect):
+    z = tilted(nx, ny, seed=seed, relief=relief)
+    g, s, sh, m = block(z, dx=dx, dy=dx * aspect, diagonal=diagonal, layers=layers, depth=2000.0)
+    r = tm.validate(m, shell=sh, grid=g, quality=False)
+    assert r.valid, (r.failed(), {k: r.checks[k].message for k in r.failed()})
+    assert np.all(signed_volumes(m.points, m.tets) > 0)
+
+
+def test_invariance_under_rigid_motion():
+    g, s, sh, m = block(tilted(6, 7, seed=9))
+    r0 = tm.validate(m)
+    theta = 0.7
+    R = np.array([[np.cos(theta), -np.sin(theta), 0], [np.sin(theta), np.cos(theta), 0], [0, 0, 1]])
+    moved = m.points @ R.T + [1234.5, -987.25, 42.0]
+    m2 = tm.TetMesh(moved, m.tets, m.materials, m.boundary_faces, m.face_tags)
+    v0, v1 = signed_volumes(m.points, m.tets), signed_volumes(moved, m.tets)
+    np.testing.assert_allclose(v1, v0, rtol=1e-9)
+    r1 = tm.validate(m2)
+    q0, q1 = r0.stats["quality"], r1.stats["quality"]
+    assert abs(q0["min_dihedral_deg"] - q1["min_dihedral_deg"]) < 1e-3
+    # Walls are no longer axis-aligned planes after a rotation; everything else still holds.
+    assert all(c.passed for k, c in r1.checks.items() if k != "walls_planar")
+    assert abs(r1.stats["volume"] - r0.stats["volume"]) <= 1e-9 * r0.stats["volume"]
+
+
+def test_validation_catches_broken_meshes():
+    g, s, sh, m = block(tilted(5, 4, seed=2))
+    T = m.tets.copy()
+    T[0] = T[0][[1, 0, 2, 3]]  # invert one tet
+    bad = tm.validate(tm.TetMesh(m.points, T, m.materials, m.boundary_faces, m.face_tags))
+    assert not bad.checks["positive_volumes"].passed and not bad.checks["no_misfits"].passed
+    # Drop one tet: a hole, the recorded boundary no longer matches.
+    holed = tm.TetMesh(m.points, m.tets[1:], m.materials[1:], m.boundary_faces, m.face_tags)
+    r = tm.validate(holed)
+    assert not r.checks["boundary_tagged"].passed and not r.checks["volume_identity"].passed
+    # Duplicate a tet: faces in 3+ tets / misfits.
+    dup = tm.TetMesh(m.points, np.vstack([m.tets, m.tets[:1]]), np.ones(m.n_tets + 1), m.boundary_faces, m.face_tags)
+    r = tm.validate(dup)
+    assert not (r.checks["faces_conform"].passed and r.checks["no_misfits"].passed)
+    # Flip a boundary face: inward orientation.
+    F = m.boundary_faces.copy()
+    F[0] = F[0][::-1]
+    r = tm.validate(tm.TetMesh(m.points, m.tets, m.materials, F, m.face_tags))
+    assert not r.checks["boundary_tagged"].passed and "inward" in r.checks["boundary_tagged"].message
+    # An unused and a duplicate node.
+    P = np.vstack([m.points, m.points[:1], [[0, 0, 0]]])
+    r = tm.validate(tm.TetMesh(P, m.tets, m.materials, m.boundary_faces, m.face_tags))
+    assert not r.checks["no_unused_nodes"].passed and not r.checks["no_duplicate_nodes"].passed
+    # A wrong top node elevation is caught against the DEM.
+    P = m.points.copy()
+    P[0, 2] += 1.0
+    r = tm.validate(tm.TetMesh(P, m.tets, m.materials, m.boundary_faces, m.face_tags), grid=g, shell=sh)
+    assert not r.checks["top_on_dem"].passed and not r.checks["boundary_equals_shell"].passed
+
+
+def test_census_partitions_and_fallback_agree():
+    g, s, sh, m = block(tilted(12, 9, seed=5), layers=5)
+    full = face_census(m.tets, m.n_points)
+    parts = face_census(m.tets, m.n_points, max_keys=1000)
+    from terramesh.topology import _face_census_lexsort
+    slow = _face_census_lexsort(m.tets)
+    for c in (parts, slow):
+        assert (c.n_faces, c.n_boundary, c.n_interior, c.n_nonmanifold, c.n_misfit) == (
+            full.n_faces, full.n_boundary, full.n_interior, full.n_nonmanifold, full.n_misfit)
+    np.testing.assert_array_equal(parts.boundary, full.boundary)
+    # Euler: for a ball, V - E + F - T = 1 (vertices, edges, faces, tets).
+    e = m.tets[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2)
+    edges = np.unique(np.sort(e, axis=1), axis=0)
+    assert m.n_points - len(edges) + full.n_faces - m.n_tets == 1
+
+
+def test_quality_of_the_regular_tet():
+    from terramesh.quality import tet_quality
+
+    reg = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float)
+    e = [reg[k:k + 1] - reg[:1] for k in (1, 2, 3)]
+    if np.dot(e[0][0], np.cross(e[1][0], e[2][0])) < 0:
+        e[1], e[2] = e[2], e[1]
+    mn, mx, rr, ar = tet_quality(*e, dtype=np.float64)
+    assert abs(mn[0] - math.degrees(math.acos(1 / 3))) < 1e-9 and abs(mx[0] - mn[0]) < 1e-9
+    assert abs(rr[0] - 1) < 1e-12 and abs(ar[0] - 1) < 1e-12
