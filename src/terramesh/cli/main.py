@@ -26,7 +26,7 @@ class _UsageError(Exception):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # never exit from inside argparse: main() decides
-        raise _UsageError(f"{self.prog}: {message}")
+        raise _UsageError(f"expected valid arguments for '{self.prog}', found: {message} (see {self.prog} --help)")
 
 
 def _float_list(text: str) -> float:
@@ -100,6 +100,10 @@ def _logging(verbose: int, quiet: bool):
     root.addHandler(h)
     root.setLevel(level)
     root.propagate = False
+    # GDAL's chatter (rasterio logs it as warnings) only with -v: errors reach us as exceptions.
+    gdal = logging.getLogger("rasterio")
+    gdal.handlers[:] = [h] if verbose else [logging.NullHandler()]
+    gdal.propagate = False
 
 
 class _Progress:

@@ -1,0 +1,46 @@
+# Two entry points do all the set-up on a fresh machine:
+#   make demo   — create .venv, install terramesh, run `terramesh demo`
+#   make test   — (system libraries if missing) + .venv with test extras + pytest
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+# Shared libraries the gmsh wheel links against (test/bench only; Debian names).
+SYSDEPS := libglu1-mesa libxcursor1 libxinerama1 libxft2 libgl1
+
+.PHONY: demo test test-slow bench sysdeps clean
+
+demo: $(VENV)/.installed
+	$(BIN)/terramesh demo --overwrite
+
+test: sysdeps $(VENV)/.installed-test
+	$(BIN)/python -m pytest
+
+test-slow: sysdeps $(VENV)/.installed-test
+	$(BIN)/python -m pytest -m slow
+
+bench: sysdeps $(VENV)/.installed-bench
+	$(BIN)/python bench/bench_core.py
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e .
+	touch $@
+
+$(VENV)/.installed-test: pyproject.toml $(VENV)/.installed
+	$(BIN)/pip install -q -e '.[test]'
+	touch $@
+
+$(VENV)/.installed-bench: pyproject.toml $(VENV)/.installed-test
+	$(BIN)/pip install -q -e '.[test,bench]'
+	touch $@
+
+sysdeps:
+	@if command -v dpkg >/dev/null 2>&1; then \
+	  missing=""; for p in $(SYSDEPS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	  if [ -n "$$missing" ]; then echo "installing system packages:$$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; fi; \
+	fi
+
+clean:
+	rm -rf $(VENV) terramesh-demo .pytest_cache

@@ -1,0 +1,63 @@
+"""The paper's study area: East Azerbaijan from real ETOPO2 data (skips without ../shared/data)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from pyproj import Transformer
+from scipy import ndimage
+
+import terramesh as tm
+from terramesh.config import load_config
+from terramesh.mesh import TAG_IDS
+from terramesh.pipeline import run
+
+from conftest import needs_data
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "east_azerbaijan.toml"
+SAHAND = (46.43, 37.74)   # lon, lat of the summit
+SABALAN = (47.82, 38.27)
+
+
+def _km(tr, xy, lonlat):
+    x, y = tr.transform(*lonlat)
+    return float(np.hypot(xy[0] - x, xy[1] - y) / 1000.0)
+
+
+@needs_data
+def test_east_azerbaijan_block(tmp_path):
+    out = tmp_path / "ea.vtu"
+    cfg = load_config(EXAMPLE, {"output": [str(out), str(tmp_path / "ea.msh")]})
+    res = run(cfg)
+    assert res.report.valid, res.report.failed()
+    assert res.grid.crs.to_epsg() == 32638
+    assert res.shell.layering.z_bottom == -30_000.0
+    # The block covers 45–48°E, 37.5–38.75°N (its inner rectangle in UTM 38N).
+    to_ll = Transformer.from_crs(32638, 4326, always_xy=True)
+    lo, hi = res.mesh.bounds()
+    w, s = to_ll.transform(lo[0], lo[1])
+    e, n = to_ll.transform(hi[0], hi[1])
+    # (the parallels curve in UTM, so the inner rectangle loses a few km at the corners)
+    assert 45.0 <= w < 45.1 and 47.9 < e <= 48.0 and 37.5 <= s < 37.6 and 38.65 < n <= 38.75
+
+    # Read back what was written and find the high regions of its top surface.
+    m = tm.read_mesh(out)
+    assert tm.validate(m).valid
+    top = np.unique(m.boundary_faces[m.face_tags == TAG_IDS["top"]])
+    p = m.points[top]
+    xs, ys = np.unique(p[:, 0]), np.unique(p[:, 1])
+    z = np.full((len(xs), len(ys)), np.nan)
+    z[np.searchsorted(xs, p[:, 0]), np.searchsorted(ys, p[:, 1])] = p[:, 2]
+    assert np.all(np.isfinite(z))  # the top nodes are exactly a structured grid
+    labels, count = ndimage.label(z > 2500.0)
+    peaks = ndimage.maximum(z, labels, np.arange(1, count + 1))
+    where = ndimage.maximum_position(z, labels, np.arange(1, count + 1))
+    first, second = np.argsort(peaks)[::-1][:2]
+    to_utm = Transformer.from_crs(4326, 32638, always_xy=True)
+    sabalan = (xs[where[first][0]], ys[where[first][1]])
+    sahand = (xs[where[second][0]], ys[where[second][1]])
+    # ETOPO2 is a 2′ (~3 km) grid: the summits land within a couple of cells.
+    assert _km(to_utm, sabalan, SABALAN) < 12.0, "highest region is not Sabalan"
+    assert _km(to_utm, sahand, SAHAND) < 12.0, "second highest region is not Sahand"
+    assert peaks[first] > 3800 and 3000 < peaks[second] < 3300

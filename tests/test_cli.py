@@ -1,0 +1,153 @@
+"""The command line, in process: success paths, JSON, and every bad input -> exit 2, no output."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from affine import Affine
+
+from terramesh.cli.main import main
+
+from conftest import ETOPO2_GRD, needs_data, write_raster
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_mesh_check_info(tmp_path, capsys, utm_tif):
+    path, *_ = utm_tif
+    out = tmp_path / "b.vtu"
+    code, so, se = run(capsys, "mesh", path, "-o", out, "-o", tmp_path / "b.msh", "--depth", 2000, "--layers", 5, "-q")
+    assert code == 0, se
+    assert out.exists() and (tmp_path / "b.msh").exists() and (tmp_path / "b.report.json").exists()
+    rep = json.loads((tmp_path / "b.report.json").read_text())
+    assert rep["valid"] and rep["checks"]["volume_identity"]
+    code, so, _ = run(capsys, "check", out, "--json")
+    d = json.loads(so)
+    assert code == 0 and d["valid"] is True and d["tets"] == 3 * 5 * 2 * 12 * 8 and d["nodes"] == 13 * 9 * 6
+    assert d["min_dihedral_deg"] > 0 and all(d["checks"].values())
+    code, so, _ = run(capsys, "info", tmp_path / "b.msh", "--json")
+    info = json.loads(so)
+    assert code == 0 and set(info["tags"]) == {"top", "bottom", "west", "east", "south", "north"}
+    assert "UTM zone 38N" in info["crs_wkt"] and info["source_sha256"] and info["volume_m3"] > 0
+    code, so, _ = run(capsys, "mesh", path, "-o", tmp_path / "c.vtu", "--json", "--layers", 3)
+    assert code == 0 and json.loads(so)["valid"] is True
+
+
+def test_summary_is_printed(tmp_path, capsys, utm_tif):
+    path, *_ = utm_tif
+    code, so, _ = run(capsys, "mesh", path, "-o", tmp_path / "b.vtu", "--layers", 4, "--first-layer", 100)
+    assert code == 0
+    for word in ("nodes", "tets", "min dihedral", "time (s)", "wrote"):
+        assert word in so
+
+
+def test_config_toml_and_unknown_keys(tmp_path, capsys, utm_tif):
+    path, *_ = utm_tif
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(f'dem = "{path}"\nlayer_depths = [100.0, 300.0, 700.0]\ndepth = 1500.0\ndiagonal = "shorter"\n')
+    code, so, se = run(capsys, "mesh", "--config", cfg, "-o", tmp_path / "t.vtu", "--json")
+    assert code == 0, se
+    from terramesh import read_mesh
+
+    m = read_mesh(tmp_path / "t.vtu")
+    assert m.meta["lattice"]["layers"] == 4 and m.meta["parameters"]["diagonal"] == "shorter"
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'dem = "{path}"\nlayerz = 3\n')
+    code, _, se = run(capsys, "mesh", "--config", bad, "-o", tmp_path / "u.vtu")
+    assert code == 2 and "layerz" in se and not (tmp_path / "u.vtu").exists()
+
+
+def _assert_refused(capsys, tmp_path, argv, needle):
+    before = set(tmp_path.iterdir())
+    code, so, se = run(capsys, *argv)
+    assert code == 2, (so, se)
+    lines = [ln for ln in se.strip().splitlines() if ln]
+    assert len(lines) == 1 and lines[0].startswith("terramesh: error: expected"), se
+    assert needle in se, se
+    assert set(tmp_path.iterdir()) == before  # nothing written
+
+
+def test_bad_inputs_exit_2_with_one_line_and_no_output(tmp_path, capsys, utm_tif, lonlat_tif):
+    path, xc, yc, Z = utm_tif
+    ll, *_ = lonlat_tif
+    out = tmp_path / "o.vtu"
+    holes = Z.copy()
+    holes[2:4, 5] = -9999
+    hp = write_raster(tmp_path / "holes.tif", holes, Affine(100, 0, 500_000, 0, -100, 4_200_000), "EPSG:32638", nodata=-9999)
+    one = write_raster(tmp_path / "one.tif", np.ones((1, 1), np.float32), Affine(100, 0, 5e5, 0, -100, 4e6), "EPSG:32638")
+    corrupt = tmp_path / "corrupt.tif"
+    corrupt.write_bytes(path.read_bytes()[:500])
+    existing = tmp_path / "exists.vtu"
+    existing.write_text("keep me")
+    cases = [
+        (["mesh", hp, "-o", out], "nodata cells"),
+        (["mesh", ll, "-o", out, "--crs", "EPSG:4326"], "degrees"),
+        (["mesh", path, "-o", out, "--bottom", 1500], "below the lowest topography"),
+        (["mesh", one, "-o", out], "at least 2 x 2"),
+        (["mesh", ll, "-o", out, "--bbox", 10, 10, 11, 11], "overlap"),
+        (["mesh", corrupt, "-o", out], "GDAL"),
+        (["mesh", path, "-o", existing], "--overwrite"),
+        (["mesh", tmp_path / "missing.tif", "-o", out], "found nothing"),
+        (["mesh", path, "-o", out, "--spacing", -5], "positive"),
+        (["mesh", path, "-o", out, "--layers", 3, "--first-layer", 10, "--growth", 1.5], "at most two"),
+        (["mesh", path, "-o", out, "--bbox", 1, 2, 3], "expected"),
+        (["mesh", path, "-o", out, "--diagonal", "zigzag"], "diagonal"),
+        (["mesh", path], "output"),
+    ]
+    for argv, needle in cases:
+        _assert_refused(capsys, tmp_path, argv, needle)
+    assert existing.read_text() == "keep me"
+
+
+@needs_data
+def test_grd_without_crs_is_refused_then_accepted(tmp_path, capsys):
+    _assert_refused(capsys, tmp_path, ["mesh", ETOPO2_GRD, "-o", tmp_path / "g.vtu"], "--src-crs")
+    code, _, se = run(capsys, "mesh", ETOPO2_GRD, "--src-crs", "EPSG:4326", "--bbox", 46, 37.8, 46.6, 38.2,
+                      "--spacing", 2500, "-o", tmp_path / "g.vtu", "-q")
+    assert code == 0, se
+
+
+def test_check_fails_on_an_invalid_mesh(tmp_path, capsys, utm_tif):
+    path, *_ = utm_tif
+    out = tmp_path / "b.vtu"
+    assert run(capsys, "mesh", path, "-o", out, "--layers", 3, "-q")[0] == 0
+    import terramesh as tm
+
+    m = tm.read_mesh(out)
+    T = m.tets.copy()
+    T[5] = T[5][[0, 2, 1, 3]]
+    tm.write_mesh(tm.TetMesh(m.points, T, m.materials, m.boundary_faces, m.face_tags, m.tag_names, m.material_names, m.meta),
+                  tmp_path / "bad.vtu")
+    code, so, _ = run(capsys, "check", tmp_path / "bad.vtu", "--json")
+    d = json.loads(so)
+    assert code == 1 and d["valid"] is False and d["checks"]["positive_volumes"] is False
+    code, so, _ = run(capsys, "check", tmp_path / "bad.vtu")
+    assert code == 1 and "FAILED" in so
+    junk = tmp_path / "junk.vtu"
+    junk.write_text("nope")
+    assert run(capsys, "check", junk)[0] == 2
+
+
+def test_demo_writes_vtu_msh_and_report(tmp_path, capsys):
+    code, so, se = run(capsys, "demo", "-o", tmp_path / "demo")
+    assert code == 0, se
+    for name in ("jacksboro.vtu", "jacksboro.msh", "jacksboro.report.json"):
+        assert (tmp_path / "demo" / name).stat().st_size > 1000
+    assert str((tmp_path / "demo").resolve()) in so
+    rep = json.loads((tmp_path / "demo" / "jacksboro.report.json").read_text())
+    assert rep["valid"] is True
+    # A second run refuses to overwrite unless asked.
+    code, _, se = run(capsys, "demo", "-o", tmp_path / "demo")
+    assert code == 2 and "--overwrite" in se
+    assert run(capsys, "demo", "-o", tmp_path / "demo", "--overwrite", "-q")[0] == 0
+
+
+def test_usage_errors(capsys):
+    assert run(capsys, "frobnicate")[0] == 2
+    assert run(capsys)[0] == 2
