@@ -22,6 +22,6 @@ def test_readme_python_example(tmp_path, monkeypatch):
 def test_readme_quick_start_has_two_commands():
     text = README.read_text(encoding="utf-8")
     quick = text.split("## Quick start", 1)[1].split("\n## ", 1)[0]
-    cmds = re.findall(r"^```(?:sh|bash)?\n(.*?)```", quick, re.S | re.M)
+    cmds = re.findall(r"^```(?:sh|bash)\n(.*?)```", quick, re.S | re.M)
     lines = [ln for c in cmds for ln in c.strip().splitlines() if ln.strip() and not ln.startswith("#")]
     assert lines == ["make demo", "make test"]
