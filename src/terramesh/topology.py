@@ -57,14 +57,18 @@ class FaceCodec:
 def tet_id_spread(tets: np.ndarray) -> int:
     """Largest ``max - min`` of the ids in one tet (bounds the spread of any face)."""
     spread = 0
-    for lo in range(0, len(tets), _CHUNK):
-        t = tets[lo:lo + _CHUNK]
-        spread = max(spread, int((t.max(axis=1).astype(np.int64) - t.min(axis=1)).max(initial=0)))
+    for lo in range(0, len(tets), _KCHUNK * 4):
+        t = tets[lo:lo + _KCHUNK * 4]
+        a, b, c, d = t[:, 0], t[:, 1], t[:, 2], t[:, 3]
+        hi = np.maximum(np.maximum(a, b), np.maximum(c, d))
+        lo_ = np.minimum(np.minimum(a, b), np.minimum(c, d))
+        spread = max(spread, int((hi - lo_).max(initial=0)))
     return spread
 
 
-def tet_face_keys(tets: np.ndarray, width: int) -> np.ndarray:
-    """Packed keys (4 m,) of the four outward faces of each tet.
+def tet_face_keys(tets: np.ndarray, width: int) -> tuple[np.ndarray, int]:
+    """Packed keys (4 m,) of the four outward faces of each tet, and the count of tets
+    that repeat a node.
 
     The four ids are sorted once per tet by a five-comparator network that tracks the
     permutation's parity ``sigma``; the faces of the sorted tet ``v0 < v1 < v2 < v3`` are then
@@ -77,13 +81,14 @@ def tet_face_keys(tets: np.ndarray, width: int) -> np.ndarray:
         par ^= v[i] > v[j]
         v[i], v[j] = np.minimum(v[i], v[j]), np.maximum(v[i], v[j])
     v0, v1, v2, v3 = v
+    degenerate = int(np.count_nonzero((v0 == v1) | (v1 == v2) | (v2 == v3)))
     w = np.int64(width)
     out = np.empty((len(tets), 4), np.int64)
     out[:, 0] = ((v1 * w + (v2 - v1)) * w + (v3 - v1)) * 2 + par
     out[:, 1] = ((v0 * w + (v2 - v0)) * w + (v3 - v0)) * 2 + (par ^ 1)
     out[:, 2] = ((v0 * w + (v1 - v0)) * w + (v3 - v0)) * 2 + par
     out[:, 3] = ((v0 * w + (v1 - v0)) * w + (v2 - v0)) * 2 + (par ^ 1)
-    return out.reshape(-1)
+    return out.reshape(-1), degenerate
 
 
 @dataclass(frozen=True)
@@ -97,9 +102,10 @@ class FaceCensus:
     n_interior : int — triangles in exactly two tets with opposite orientations
     n_nonmanifold : int — triangles in three or more tets
     n_misfit : int — triangles in two tets with the same orientation (overlap/inversion)
+    n_degenerate : int — tets that repeat a node
     boundary : ndarray — sorted codes (with orientation) of the faces in one tet, as seen
         from that tet (outward for a positive tet)
-    interior : ndarray — sorted codes (without orientation) of the faces in two tets
+    query_counts : ndarray or None — for each face passed as ``query``, how many tets hold it
     codec : FaceCodec or None — None when codes are row records (see :meth:`codes`)
     """
 
@@ -108,18 +114,17 @@ class FaceCensus:
     n_interior: int
     n_nonmanifold: int
     n_misfit: int
+    n_degenerate: int
     boundary: np.ndarray
-    interior: np.ndarray
+    query_counts: np.ndarray | None
     codec: FaceCodec | None
 
-    def codes(self, faces: np.ndarray, oriented: bool = True) -> np.ndarray:
-        """Codes of given faces comparable with :attr:`boundary` (oriented) or :attr:`interior`."""
+    def codes(self, faces: np.ndarray) -> np.ndarray:
+        """Oriented codes of given faces, comparable with :attr:`boundary`."""
         if self.codec is not None:
-            k = self.codec.keys(faces)
-            return k if oriented else k >> 1
+            return self.codec.keys(faces)
         s0, s1, s2, p = sorted_faces(faces)
-        cols = [s0, s1, s2] + ([p.astype(np.int64)] if oriented else [])
-        return _void(np.column_stack(cols))
+        return _void(np.column_stack([s0, s1, s2, p.astype(np.int64)]))
 
 
 def _void(rows: np.ndarray) -> np.ndarray:
@@ -127,32 +132,49 @@ def _void(rows: np.ndarray) -> np.ndarray:
     return rows.view(np.dtype((np.void, 8 * rows.shape[1]))).ravel()
 
 
-def _analyse(keys: np.ndarray, tri: np.ndarray):
-    """Counts and boundary/interior codes of sorted face codes (``tri``: codes sans orientation).
+_BLOCK = 1 << 22  # elements per block when scanning sorted keys
 
-    Runs of equal ``tri`` are the copies of one face: length 1 boundary, 2 interior (a misfit
-    when both copies have the same orientation), 3+ non-manifold.
+
+def _analyse(keys: np.ndarray):
+    """Counts and boundary codes of one sorted partition of packed face keys.
+
+    Runs of equal ``key >> 1`` are the copies of one face: length 1 boundary, 2 interior (a
+    misfit when both copies have the same orientation), 3+ non-manifold. Scanned in blocks
+    so no temporary is larger than a few MB besides two bool arrays.
     """
-    n = len(tri)
+    n = len(keys)
     if n == 0:
-        return 0, 0, 0, 0, 0, keys, tri
-    eq = tri[1:] == tri[:-1]                        # (n - 1,) next copy of the same face
+        return 0, 0, 0, 0, 0, keys
+    eq = np.empty(n - 1, bool)     # keys[i], keys[i+1] are copies of one face
+    same = np.empty(n - 1, bool)   # ... with the same orientation
+    for lo in range(0, n - 1, _BLOCK):
+        hi = min(lo + _BLOCK, n - 1)
+        x = keys[lo + 1:hi + 1] ^ keys[lo:hi]
+        np.less(x, 2, out=eq[lo:hi])
+        np.equal(x, 0, out=same[lo:hi])
+    return _runs(eq, same, n, lambda mask: keys[mask])
+
+
+def _runs(eq: np.ndarray, same: np.ndarray, n: int, pick):
+    """Shared run-length logic of :func:`_analyse` for packed keys and row records."""
     in_run = np.zeros(n, bool)
     in_run[1:] |= eq
     in_run[:-1] |= eq
-    triple = eq[1:] & eq[:-1]                       # 3+ copies
-    n_runs = n - int(np.count_nonzero(eq))
-    n_non = int(np.count_nonzero(triple[1:] < triple[:-1])) + int(triple[-1]) if len(triple) else 0
-    pair = eq.copy()                                # pair starts: eq with no eq just before/after
+    triple = eq[1:] & eq[:-1]
+    n_non = (int(np.count_nonzero(triple[1:] & ~triple[:-1])) + int(triple[0])) if len(triple) else 0
+    pair = eq.copy()  # a run of exactly two: eq here, not just before nor just after
     if len(eq) > 1:
         pair[1:] &= ~eq[:-1]
         pair[:-1] &= ~eq[1:]
-    idx = np.flatnonzero(pair)
-    misfit = int(np.count_nonzero(keys[idx] == keys[idx + 1]))
-    return (n_runs, n - int(np.count_nonzero(in_run)), len(idx) - misfit, n_non, misfit, keys[~in_run], tri[idx])
+    n_pairs = int(np.count_nonzero(pair))
+    misfit = int(np.count_nonzero(pair & same))
+    n_runs = n - int(np.count_nonzero(eq))
+    np.logical_not(in_run, out=in_run)
+    return n_runs, int(np.count_nonzero(in_run)), n_pairs - misfit, n_non, misfit, pick(in_run)
 
 
-def face_census(tets: np.ndarray, n_points: int, *, max_keys: int | None = None, workers: int = 2) -> FaceCensus:
+def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = None,
+                max_keys: int | None = None, workers: int = 2) -> FaceCensus:
     """Count every triangular face of the tets, in bounded memory.
 
     Parameters
@@ -160,10 +182,14 @@ def face_census(tets: np.ndarray, n_points: int, *, max_keys: int | None = None,
     tets : ndarray, (m, 4)
         Tets; a positive tet's outward faces are :data:`TET_FACES`.
     n_points : int
+    query : ndarray, (k, 3), optional
+        Faces to look up: :attr:`FaceCensus.query_counts` says in how many tets each lies
+        (0 = not a face of the mesh, 1 = on its boundary, 2 = internal).
     max_keys : int, optional
-        Most keys held at once (8 bytes each). Default: all ``4 m`` up to 2**24, beyond that
-        ``2 m`` (16 bytes per tet). Faces are split into partitions of their lowest vertex id
-        (every copy of a face has the same lowest id), one sort per partition.
+        Most keys held at once (8 bytes each). Default: all ``4 m`` up to 2**25, beyond
+        that ``2 m`` (16 bytes per tet). The faces are then split into partitions of their
+        lowest vertex id (every copy of a face has the same lowest id): one pass counts the
+        partitions, one more per partition fills and sorts it.
     workers : int
         Threads building keys (NumPy releases the GIL).
     """
@@ -171,49 +197,76 @@ def face_census(tets: np.ndarray, n_points: int, *, max_keys: int | None = None,
 
     codec = FaceCodec(n_points, tet_id_spread(tets))
     if not codec.fits:
-        return _face_census_lexsort(tets)
+        return _face_census_lexsort(tets, query)
     n_faces = 4 * len(tets)
     if max_keys is None:
-        max_keys = n_faces if n_faces <= (1 << 24) else max(1 << 24, 2 * len(tets))
+        max_keys = n_faces if n_faces <= (1 << 25) else max(1 << 25, 2 * len(tets))
     parts = max(1, -(-n_faces // max_keys))
     bounds = np.linspace(0, n_points, parts + 1).astype(np.int64) * (np.int64(codec.width) ** 2 * 2)
-    starts = range(0, len(tets), _KCHUNK)
+    bounds[-1] = np.iinfo(np.int64).max
+    starts = list(range(0, len(tets), _KCHUNK))
+    qkeys = codec.keys(query) & ~np.int64(1) if query is not None and len(query) else None
+    qcounts = np.zeros(len(query), np.int64) if query is not None else None
     totals = np.zeros(5, np.int64)
-    bnd, inner = [], []
+    bnd = []
+    degenerate = 0
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        for lo, hi in zip(bounds[:-1], bounds[1:]):
-            if parts == 1:
-                keys = np.empty(n_faces, np.int64)
+        if parts == 1:
+            sizes = np.array([[4 * len(tets[t0:t0 + _KCHUNK])] for t0 in starts], np.int64)
+        else:
+            def count(t0):
+                k, _ = tet_face_keys(tets[t0:t0 + _KCHUNK], codec.width)
+                return np.bincount(np.searchsorted(bounds[1:], k, side="right"), minlength=parts)
 
-                def fill(t0):
-                    keys[4 * t0:4 * (t0 + _KCHUNK)] = tet_face_keys(tets[t0:t0 + _KCHUNK], codec.width)
+            sizes = np.array(list(pool.map(count, starts)), np.int64).reshape(len(starts), parts)
+        for p in range(parts):
+            lo, hi = bounds[p], bounds[p + 1]
+            offsets = np.concatenate([[0], np.cumsum(sizes[:, p])])
+            keys = np.empty(int(offsets[-1]), np.int64)
 
-                list(pool.map(fill, starts))
-            else:
-                def part(t0, lo=lo, hi=hi):
-                    k = tet_face_keys(tets[t0:t0 + _KCHUNK], codec.width)
-                    return k[(k >= lo) & (k < hi)]
+            def fill(i, lo=lo, hi=hi, offsets=offsets, keys=keys):
+                t0 = starts[i]
+                k, dg = tet_face_keys(tets[t0:t0 + _KCHUNK], codec.width)
+                if parts > 1:
+                    k = k[(k >= lo) & (k < hi)]
+                keys[offsets[i]:offsets[i + 1]] = k
+                return dg
 
-                keys = np.concatenate(list(pool.map(part, starts)))
+            dg = sum(pool.map(fill, range(len(starts))))
+            degenerate += dg if p == 0 else 0  # every tet is seen in every pass
             keys.sort()
-            *counts, b, i = _analyse(keys, keys >> 1)
-            del keys
+            *counts, b = _analyse(keys)
             totals += counts
             bnd.append(b)
-            inner.append(i)
-    return FaceCensus(*(int(v) for v in totals), np.concatenate(bnd), np.concatenate(inner), codec)
+            if qkeys is not None:
+                sel = np.flatnonzero((qkeys >= lo) & (qkeys < hi))
+                q = qkeys[sel]
+                qcounts[sel] = np.searchsorted(keys, q + 2, side="left") - np.searchsorted(keys, q, side="left")
+            del keys
+    return FaceCensus(*(int(v) for v in totals), degenerate, np.concatenate(bnd), qcounts, codec)
 
 
-def _face_census_lexsort(tets: np.ndarray) -> FaceCensus:
+def _face_census_lexsort(tets: np.ndarray, query: np.ndarray | None = None) -> FaceCensus:
     """The same census on row records, for meshes whose ids do not pack into 63 bits."""
     f = tets[:, TET_FACES].reshape(-1, 3)
     s0, s1, s2, p = sorted_faces(f)
     order = np.lexsort((p, s2, s1, s0))
-    keys = _void(np.column_stack([s0, s1, s2, p.astype(np.int64)])[order])
-    tri = _void(np.column_stack([s0, s1, s2])[order])
-    *counts, b, i = _analyse(keys, tri)
+    rows = np.column_stack([s0, s1, s2, p.astype(np.int64)])[order]
+    eq = np.all(rows[1:, :3] == rows[:-1, :3], axis=1)
+    same = eq & (rows[1:, 3] == rows[:-1, 3])
+    *counts, b = _runs(eq, same, len(rows), lambda mask: rows[mask])
+    st = np.sort(tets, axis=1)
+    degenerate = int(np.count_nonzero(np.any(st[:, 1:] == st[:, :-1], axis=1)))
+    qcounts = None
+    if query is not None:
+        tri = _void(rows[:, :3])
+        q0, q1, q2, _ = sorted_faces(query)
+        qv = _void(np.column_stack([q0, q1, q2]))
+        uniq, cnt = np.unique(tri, return_counts=True)
+        pos = np.minimum(np.searchsorted(uniq, qv), len(uniq) - 1)
+        qcounts = np.where(uniq[pos] == qv, cnt[pos], 0)
     # Void records sort bytewise, not numerically: re-sort so codes() results compare alike.
-    return FaceCensus(*(int(v) for v in counts), np.sort(b), np.sort(i), None)
+    return FaceCensus(*(int(v) for v in counts), degenerate, np.sort(_void(b)), qcounts, None)
 
 
 def face_rows(faces: np.ndarray) -> np.ndarray:

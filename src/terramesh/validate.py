@@ -128,11 +128,6 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
     checks["positive_volumes"] = Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")
 
-    s = np.sort(T, axis=1)
-    degen = int(np.count_nonzero(np.any(s[:, 1:] == s[:, :-1], axis=1)))
-    del s
-    checks["no_degenerate_tets"] = Check(degen == 0, degen, f"{degen} tets repeat a node")
-
     used = np.zeros(len(P), bool)
     used[T.ravel()] = True
     unused = int(np.count_nonzero(~used))
@@ -141,7 +136,9 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     dup = _duplicate_nodes(P)
     checks["no_duplicate_nodes"] = Check(dup == 0, dup, f"{dup} nodes share coordinates with another")
 
-    census = face_census(T, len(P))
+    census = face_census(T, len(P), query=faces)
+    checks["no_degenerate_tets"] = Check(census.n_degenerate == 0, census.n_degenerate,
+                                         f"{census.n_degenerate} tets repeat a node")
     checks["faces_conform"] = Check(census.n_nonmanifold == 0, census.n_nonmanifold,
                                     f"{census.n_faces} faces: {census.n_boundary} boundary, {census.n_interior} interior, "
                                     f"{census.n_nonmanifold} in 3+ tets")
@@ -149,22 +146,21 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
                                  f"{census.n_misfit} faces shared by two tets on the same side")
 
     # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
-    rec = census.codes(faces)
-    internal = _member(census.interior, census.codes(faces, oriented=False))
-    outer = np.sort(rec[~internal])
+    internal = census.query_counts >= 2
+    outer_faces, outer_tags = faces[~internal], ftags[~internal]
+    outer = np.sort(census.codes(outer_faces))
     same = outer.shape == census.boundary.shape and bool(np.all(outer == census.boundary))
     if same:
         msg = f"{len(outer)} boundary faces, all recorded, tagged and outward"
     else:
-        untagged = int(np.count_nonzero(~_member(np.sort(census.codes(faces[~internal], oriented=False)),
-                                                 _unorient(census, census.boundary))))
-        inward = int(np.count_nonzero(~_member(census.boundary, outer))) - untagged
-        msg = (f"{census.n_boundary} boundary faces vs {len(outer)} recorded outer faces: {untagged} untagged, "
-               f"{inward} recorded with inward orientation")
+        stray = int(np.count_nonzero(census.query_counts == 0))
+        msg = f"{census.n_boundary} boundary faces vs {len(outer)} recorded outer faces ({stray} recorded faces on no tet)"
+        if census.codec is not None:  # packed keys: say which way they differ
+            untagged = int(np.count_nonzero(~np.isin(census.boundary >> 1, outer >> 1)))
+            inward = int(np.count_nonzero(np.isin(outer ^ 1, census.boundary) & ~np.isin(outer, census.boundary)))
+            msg += f": {untagged} untagged, {inward} recorded with inward orientation"
     checks["boundary_tagged"] = Check(bool(same), int(len(outer)), msg)
 
-    outer_faces = faces[~internal]
-    outer_tags = ftags[~internal]
     n_edges, bad = edge_check(outer_faces) if len(outer_faces) else (0, 1)
     chi = euler_characteristic(outer_faces)
     checks["boundary_closed"] = Check(bad == 0 and chi == 2, chi,
@@ -210,37 +206,30 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     return report
 
 
-def _member(sorted_codes: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Membership of codes ``q`` in already sorted ``sorted_codes`` (int64 keys or void rows)."""
-    if len(q) == 0 or len(sorted_codes) == 0:
-        return np.zeros(len(q), bool)
-    if sorted_codes.dtype.kind == "i":
-        pos = np.minimum(np.searchsorted(sorted_codes, q), len(sorted_codes) - 1)
-        return sorted_codes[pos] == q
-    return np.isin(q, sorted_codes)
-
-
-def _unorient(census, codes: np.ndarray) -> np.ndarray:
-    """Drop the orientation from oriented codes (packed keys or void rows), sorted."""
-    if census.codec is not None:
-        return np.sort(codes >> 1)
-    rows = codes.view(np.int64).reshape(-1, 4)[:, :3]
-    return np.sort(np.ascontiguousarray(rows).view(np.dtype((np.void, 24))).ravel())
-
-
 def _rows_void(rows: np.ndarray) -> np.ndarray:
     rows = np.ascontiguousarray(rows, dtype=np.int64)
     return rows.view(np.dtype((np.void, 8 * rows.shape[1]))).ravel()
 
 
 def _duplicate_nodes(P: np.ndarray) -> int:
+    """Nodes whose coordinates equal another's to 1e-9 of the block size.
+
+    Coordinates are quantised, hashed to one int64 and sorted (fast); only nodes whose hash
+    collides are compared exactly, so a hash collision can never report a false duplicate.
+    """
     if len(P) < 2:
         return 0
     span = float(np.max(P.max(axis=0) - P.min(axis=0))) or 1.0
     q = np.round((P - P.min(axis=0)) / (1e-9 * span)).astype(np.int64)
-    order = np.lexsort((q[:, 2], q[:, 1], q[:, 0]))
-    qs = q[order]
-    return int(np.count_nonzero(np.all(qs[1:] == qs[:-1], axis=1)))
+    h = q[:, 0] * np.int64(0x9E3779B97F4A7C15 - (1 << 64)) ^ q[:, 1] * np.int64(0xC2B2AE3D27D4EB4F - (1 << 64)) ^ q[:, 2]
+    hs = np.sort(h)
+    clash = hs[1:][hs[1:] == hs[:-1]]
+    if len(clash) == 0:
+        return 0
+    sub = q[np.isin(h, clash)]
+    o = np.lexsort((sub[:, 2], sub[:, 1], sub[:, 0]))
+    s = sub[o]
+    return int(np.count_nonzero(np.all(s[1:] == s[:-1], axis=1)))
 
 
 def _walls(P, faces, tags):

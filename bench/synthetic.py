@@ -1,0 +1,29 @@
+"""Synthetic benchmark DEMs: N x N nodes, 100 m spacing, relief 1000-3500 m, UTM 38N GeoTIFF."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def synthetic_dem(n: int, seed: int = 0, spacing: float = 100.0) -> np.ndarray:
+    """A smooth random terrain (n, n): band-limited noise scaled to 1000..3500 m."""
+    rng = np.random.default_rng(seed)
+    k = np.fft.fftfreq(n)[:, None] ** 2 + np.fft.fftfreq(n)[None, :] ** 2
+    spectrum = (rng.normal(size=(n, n)) + 1j * rng.normal(size=(n, n))) / np.maximum(k, (1.0 / n) ** 2) ** 1.1
+    z = np.real(np.fft.ifft2(spectrum))
+    z = (z - z.min()) / (z.max() - z.min())
+    return 1000.0 + 2500.0 * z
+
+
+def write_dem(path: Path, n: int, seed: int = 0, spacing: float = 100.0) -> Path:
+    import rasterio
+    from affine import Affine
+
+    z = synthetic_dem(n, seed, spacing).astype(np.float32)
+    x0, y0 = 400_000.0, 4_200_000.0
+    with rasterio.open(path, "w", driver="GTiff", height=n, width=n, count=1, dtype="float32", crs="EPSG:32638",
+                       transform=Affine(spacing, 0, x0, 0, -spacing, y0)) as dst:
+        dst.write(z, 1)
+    return Path(path)
