@@ -222,3 +222,21 @@ def test_control_points_file_errors(tmp_path):
     dup.write_text("0 0 1\n10 0 1\n0 10 1\n0 0 2\n")
     with pytest.raises(InputError, match="differing z"):
         tm.to_grid(tm.read_points(dup, src_crs="EPSG:32638"), spacing=1.0)
+
+
+def test_projected_feet_input_goes_to_utm(tmp_path):
+    # A DEM in a US State Plane CRS in US survey feet (EPSG:2272, Pennsylvania South).
+    ft = write_raster(tmp_path / "ft.tif", np.full((20, 30), 300.0, np.float32),
+                      Affine(328.0, 0, 2_600_000, 0, -328.0, 250_000), "EPSG:2272")
+    g = tm.to_grid(tm.read_dem(ft), spacing=200.0)
+    assert g.crs.to_epsg() == 32618  # ~ -76.x E -> UTM 18N
+    with pytest.raises(InputError, match="metre"):
+        tm.to_grid(tm.read_dem(ft), crs="EPSG:2272")
+
+
+def test_too_big_for_memory_is_refused_before_allocating():
+    from terramesh.pipeline import _check_size
+
+    with pytest.raises(InputError, match="fits in memory"):
+        _check_size(10**11, 10**10, 20)
+    _check_size(1000, 600, 20)

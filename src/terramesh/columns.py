@@ -92,14 +92,17 @@ def tetrahedralize(shell: Shell, *, materials: dict | None = None) -> TetMesh:
     points[:, :2] = np.repeat(surface.points[:, :2], L + 1, axis=0)
     points[:, 2] = Z.ravel()
 
-    # One layer of prisms at a time keeps temporaries at one layer's size (a loop over the
-    # L layers, not over cells); the tets of layer k are rows 3 m k .. 3 m (k + 1).
+    # The split depends only on the order of a prism's six ids. Prism (t, k) is prism (t, 0)
+    # with every id + k, and since ids of different columns differ by at least L + 1, adding
+    # k never changes their order: the tets of layer k are exactly those of layer 0 plus k.
+    # So the rule is applied once, to layer 0, and the other layers are shifted copies.
     base = surface.triangles.astype(idt) * (L + 1)  # column base ids, (m, 3)
     m = len(base)
-    tets = np.empty((3 * m * L, 4), dtype=idt)
-    for k in range(L):
-        upper = base + idt.type(k)
-        tets[3 * m * k:3 * m * (k + 1)] = split_prisms(np.concatenate([upper + 1, upper], axis=1))
+    layer0 = split_prisms(np.concatenate([base + 1, base], axis=1))  # (3 m, 4)
+    tets = np.empty((L, 3 * m, 4), dtype=idt)
+    for k in range(L):  # L shifted copies (a loop over layers, not cells)
+        np.add(layer0, idt.type(k), out=tets[k])
+    tets = tets.reshape(-1, 4)
 
     cols, levels, tags = shell_faces(surface, L)
     faces = (cols * (L + 1) + levels).astype(idt)

@@ -82,17 +82,22 @@ class Grid:
 
 
 def _target_crs(src: CRS, crs, centre_src: tuple[float, float]) -> CRS:
-    """Mesh CRS: the user's, else UTM of the box centre for degrees, else the source's."""
+    """Mesh CRS: the user's; else UTM of the box centre for degrees or non-metre units;
+    else the source's own (projected, metres)."""
     if crs is not None:
         out = geo.parse_crs(crs, "--crs")
         geo.require_metric(out, "--crs")
         return out
-    if geo.is_geographic(src):
+    metric = src.is_projected and abs(geo.metre_factor(src) - 1.0) < 1e-12
+    if not metric:
         lon, lat = geo.transformer(src, CRS.from_epsg(4326)).transform(*centre_src)
         out = geo.utm_crs(float(lon), float(lat))
-        log.info("geographic input: reprojecting to %s (UTM zone of the box centre)", out.name)
+        why = "geographic input" if geo.is_geographic(src) else f"input in {src.axis_info[0].unit_name}"
+        log.info("%s: reprojecting to %s (UTM zone of the box centre)", why, out.name)
         return out
-    geo.require_metric(src, "source CRS")
+    if src.to_epsg() in (3857, 900913):
+        log.warning("the input is in Web Mercator, whose metres are stretched by 1/cos(latitude); "
+                    "pass --crs (e.g. the UTM zone) for true distances")
     return src
 
 

@@ -77,6 +77,7 @@ def build_mesh(config: MeshConfig, *, progress=None, source=None) -> Result:
     layering = make_layering(res.surface.points[:, 2], bottom=config.bottom, depth=config.depth, layers=config.layers,
                              first_layer=config.first_layer, growth=config.growth, layer_depths=config.layer_depths,
                              flatten_depth=config.flatten_depth, spacing=min(res.grid.spacing))
+    _check_size(len(res.surface.triangles), len(res.surface.points), layering.n_layers)
     res.shell = clock("shell", close_shell, res.surface, layering)
     mesh = clock("volume", tetrahedralize, res.shell, materials={1: config.material})
     meta = dict(mesh.meta)
@@ -88,6 +89,27 @@ def build_mesh(config: MeshConfig, *, progress=None, source=None) -> Result:
     if config.validate:
         res.report = clock("validate", validate, res.mesh, shell=res.shell, grid=res.grid)
     return res
+
+
+#: Peak bytes per tet of build + validate (measured in bench/, with margin).
+BYTES_PER_TET = 64
+
+
+def _check_size(n_triangles: int, n_nodes: int, n_layers: int) -> None:
+    """Refuse, before allocating, a lattice that cannot fit in the memory available."""
+    import os
+
+    tets = 3 * n_triangles * n_layers
+    need = tets * BYTES_PER_TET + n_nodes * (n_layers + 1) * 24
+    try:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return
+    if need > 0.9 * avail:
+        raise InputError(
+            f"expected a mesh that fits in memory, found {tets:,} tets needing about {need / 1e9:.1f} GB "
+            f"with {avail / 1e9:.1f} GB available; coarsen with --spacing, crop with --bbox or use fewer --layers"
+        )
 
 
 def _grid_meta(grid) -> dict:

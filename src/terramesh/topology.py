@@ -140,37 +140,53 @@ def _analyse(keys: np.ndarray):
 
     Runs of equal ``key >> 1`` are the copies of one face: length 1 boundary, 2 interior (a
     misfit when both copies have the same orientation), 3+ non-manifold. Scanned in blocks
-    so no temporary is larger than a few MB besides two bool arrays.
+    cut between runs, so each block is analysed on its own with temporaries of a few MB.
     """
     n = len(keys)
-    if n == 0:
-        return 0, 0, 0, 0, 0, keys
-    eq = np.empty(n - 1, bool)     # keys[i], keys[i+1] are copies of one face
-    same = np.empty(n - 1, bool)   # ... with the same orientation
-    for lo in range(0, n - 1, _BLOCK):
-        hi = min(lo + _BLOCK, n - 1)
-        x = keys[lo + 1:hi + 1] ^ keys[lo:hi]
-        np.less(x, 2, out=eq[lo:hi])
-        np.equal(x, 0, out=same[lo:hi])
-    return _runs(eq, same, n, lambda mask: keys[mask])
+    totals = np.zeros(5, np.int64)
+    picks = []
+    lo = 0
+    while lo < n:
+        hi = min(lo + _BLOCK, n)
+        while hi < n:  # move the cut forward to the end of the run it falls in
+            e = min(hi + 64, n)
+            w = np.flatnonzero((keys[hi:e] ^ keys[hi - 1:e - 1]) >= 2)
+            if len(w):
+                hi += int(w[0])
+                break
+            hi += 64
+        hi = min(hi, n)
+        x = keys[lo + 1:hi] ^ keys[lo:hi - 1]
+        counts, single = _runs(x < 2, x == 0, hi - lo)
+        totals += counts
+        picks.append(keys[lo:hi][single])
+        lo = hi
+    return (*(int(v) for v in totals), np.concatenate(picks) if picks else keys[:0])
 
 
-def _runs(eq: np.ndarray, same: np.ndarray, n: int, pick):
-    """Shared run-length logic of :func:`_analyse` for packed keys and row records."""
-    in_run = np.zeros(n, bool)
-    in_run[1:] |= eq
-    in_run[:-1] |= eq
-    triple = eq[1:] & eq[:-1]
-    n_non = (int(np.count_nonzero(triple[1:] & ~triple[:-1])) + int(triple[0])) if len(triple) else 0
-    pair = eq.copy()  # a run of exactly two: eq here, not just before nor just after
-    if len(eq) > 1:
-        pair[1:] &= ~eq[:-1]
-        pair[:-1] &= ~eq[1:]
-    n_pairs = int(np.count_nonzero(pair))
-    misfit = int(np.count_nonzero(pair & same))
-    n_runs = n - int(np.count_nonzero(eq))
-    np.logical_not(in_run, out=in_run)
-    return n_runs, int(np.count_nonzero(in_run)), n_pairs - misfit, n_non, misfit, pick(in_run)
+def _run_lengths(eq: np.ndarray, n: int) -> np.ndarray:
+    """Length of the run each element starts (0 where it does not start one), (n,)."""
+    first = np.ones(n, bool)
+    first[1:] = ~eq
+    starts = np.flatnonzero(first)
+    out = np.zeros(n, np.int64)
+    out[starts] = np.diff(np.append(starts, n))
+    return out
+
+
+def _runs(eq: np.ndarray, same: np.ndarray, n: int):
+    """Run-length census of ``n`` sorted codes from ``eq`` (next is the same face) and
+    ``same`` (... with the same orientation): (runs, boundary, interior, non-manifold,
+    misfit) and the mask of elements in no run (the boundary faces)."""
+    lengths = _run_lengths(eq, n)
+    starts = lengths > 0
+    pair = lengths == 2
+    same_full = np.append(same, False)
+    misfit = int(np.count_nonzero(pair & same_full))
+    single = lengths == 1
+    counts = (int(np.count_nonzero(starts)), int(np.count_nonzero(single)),
+              int(np.count_nonzero(pair)) - misfit, int(np.count_nonzero(lengths >= 3)), misfit)
+    return counts, single
 
 
 def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = None,
@@ -254,7 +270,8 @@ def _face_census_lexsort(tets: np.ndarray, query: np.ndarray | None = None) -> F
     rows = np.column_stack([s0, s1, s2, p.astype(np.int64)])[order]
     eq = np.all(rows[1:, :3] == rows[:-1, :3], axis=1)
     same = eq & (rows[1:, 3] == rows[:-1, 3])
-    *counts, b = _runs(eq, same, len(rows), lambda mask: rows[mask])
+    counts, single = _runs(eq, same, len(rows))
+    b = rows[single]
     st = np.sort(tets, axis=1)
     degenerate = int(np.count_nonzero(np.any(st[:, 1:] == st[:, :-1], axis=1)))
     qcounts = None
@@ -276,30 +293,29 @@ def face_rows(faces: np.ndarray) -> np.ndarray:
     return np.column_stack([s0, s1, s2, p.astype(np.int64)])[order]
 
 
-def edge_check(faces: np.ndarray):
-    """Closed-manifold and consistent-orientation test of a triangulated surface.
+def surface_topology(faces: np.ndarray) -> tuple[int, int, int]:
+    """Closed-manifold, orientation and Euler test of a triangulated surface, one sort.
 
     Returns
     -------
     n_edges : int — distinct undirected edges
-    n_bad : int — undirected edges not used exactly once in each direction
+    n_bad : int — undirected edges not used exactly once in each direction (a closed,
+        consistently oriented 2-manifold has none)
+    euler : int — V - E + F (2 for the boundary of a ball)
     """
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
-    n = int(e.max(initial=0)) + 1
-    directed = e[:, 0] * n + e[:, 1]
-    und = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
-    u, cu = np.unique(und, return_counts=True)
-    d, cd = np.unique(directed, return_counts=True)
-    # Closed and consistently oriented: every undirected edge twice, every directed edge once.
-    bad = int(np.count_nonzero(cu != 2)) + int(np.count_nonzero(cd != 1))
-    return len(u), bad
-
-
-def euler_characteristic(faces: np.ndarray) -> int:
-    """V - E + F of a triangulated surface (2 for the boundary of a ball)."""
     if len(faces) == 0:
-        return 0
+        return 0, 0, 0
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
     n = int(e.max()) + 1
-    und = np.unique(np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1]))
-    return len(np.unique(faces)) - len(und) + len(faces)
+    lo, hi = np.minimum(e[:, 0], e[:, 1]), np.maximum(e[:, 0], e[:, 1])
+    # Undirected key * 2 + direction bit: a good edge appears as exactly (k*2, k*2 + 1).
+    key = np.sort((lo * n + hi) * 2 + (e[:, 0] > e[:, 1]))
+    und = key >> 1
+    new = np.empty(len(key), bool)
+    new[0] = True
+    np.not_equal(und[1:], und[:-1], out=new[1:])
+    starts = np.flatnonzero(new)
+    counts = np.diff(np.append(starts, len(key)))
+    good = (counts == 2) & ((key[starts] & 1) == 0) & ((key[np.minimum(starts + 1, len(key) - 1)] & 1) == 1)
+    n_vertices = int(np.count_nonzero(np.bincount(faces.ravel().astype(np.int64), minlength=n)))
+    return len(starts), int(np.count_nonzero(~good)), n_vertices - len(starts) + len(faces)

@@ -34,7 +34,7 @@ import numpy as np
 from .geometry import enclosed_volume, total_volume, volume_under
 from .mesh import TAG_IDS, TetMesh
 from .quality import mesh_quality, quality_summary
-from .topology import edge_check, euler_characteristic, face_census, face_rows
+from .topology import face_census, face_rows, surface_topology
 
 log = logging.getLogger(__name__)
 
@@ -161,8 +161,7 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
             msg += f": {untagged} untagged, {inward} recorded with inward orientation"
     checks["boundary_tagged"] = Check(bool(same), int(len(outer)), msg)
 
-    n_edges, bad = edge_check(outer_faces) if len(outer_faces) else (0, 1)
-    chi = euler_characteristic(outer_faces)
+    n_edges, bad, chi = surface_topology(outer_faces) if len(outer_faces) else (0, 1, 0)
     checks["boundary_closed"] = Check(bad == 0 and chi == 2, chi,
                                       f"{n_edges} edges, {bad} not shared by exactly two faces in opposite "
                                       f"directions; Euler characteristic {chi} (2 expected)")
@@ -248,16 +247,32 @@ def _walls(P, faces, tags):
     return Check(not problems, problems, "; ".join(problems) or "bottom flat, walls vertical planes"), z_bottom
 
 
+def _same_points(coords: np.ndarray) -> np.ndarray:
+    """Index of a representative for each row of identical coordinates (exact), (n,).
+
+    The float64 bit patterns are hashed to one int64 per row; rows are merged only when
+    their hashes match *and* their coordinates are bitwise equal (checked), falling back to
+    an exact row sort in the (never seen) case of a hash collision between distinct points.
+    """
+    bits = np.ascontiguousarray(coords + 0.0).view(np.int64).reshape(-1, 3)  # +0.0: -0.0 -> 0.0
+    h = (bits[:, 0] * np.int64(0x9E3779B97F4A7C15 - (1 << 64))) ^ (bits[:, 1] * np.int64(0xC2B2AE3D27D4EB4F - (1 << 64))) ^ bits[:, 2]
+    _, first, inv = np.unique(h, return_index=True, return_inverse=True)
+    rep = first[inv.ravel()]
+    if np.array_equal(bits[rep], bits):
+        return rep
+    _, first, inv = np.unique(bits, axis=0, return_index=True, return_inverse=True)
+    return first[inv.ravel()]
+
+
 def _versus_shell(P, faces, shell) -> Check:
     """Compare boundary faces and shell triangles through shared exact coordinates."""
     used = np.unique(faces)
     coords = np.vstack([P[used], shell.points])
-    _, inv = np.unique(coords, axis=0, return_inverse=True)
-    inv = inv.ravel()
+    rep = _same_points(coords)
     remap = np.full(len(P), -1, np.int64)
-    remap[used] = inv[: len(used)]
+    remap[used] = rep[: len(used)]
     a = face_rows(remap[faces])
-    b = face_rows(inv[len(used):][shell.triangles])
+    b = face_rows(rep[len(used):][shell.triangles])
     ok = a.shape == b.shape and np.array_equal(a, b)
     miss = 0 if ok else int((~np.isin(_rows_void(b), _rows_void(a))).sum())
     return Check(bool(ok), miss, f"{len(a)} boundary faces vs {len(b)} shell triangles; {miss} shell triangles not on the boundary")
