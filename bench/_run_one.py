@@ -77,6 +77,9 @@ def run_hxt(dem_path: str) -> dict:
 
 
 if __name__ == "__main__":
+    from terramesh.cli.main import _no_hugepage_madvise
+
+    _no_hugepage_madvise()  # as the CLI does
     kind = sys.argv[1]
     out = run_terramesh(sys.argv[2], sys.argv[3]) if kind == "terramesh" else run_hxt(sys.argv[2])
     print(json.dumps(out))

@@ -73,21 +73,29 @@ def tet_face_keys(tets: np.ndarray, width: int) -> tuple[np.ndarray, int]:
     The four ids are sorted once per tet by a five-comparator network that tracks the
     permutation's parity ``sigma``; the faces of the sorted tet ``v0 < v1 < v2 < v3`` are then
     already sorted triples, and each one's orientation parity is its parity in
-    :data:`TET_FACES` (0, 1, 0, 1) xor ``sigma``. Five times faster than sorting 4 m faces.
+    :data:`TET_FACES` (0, 1, 0, 1) xor ``sigma``. The packed key is linear in the sorted
+    ids, ``A s0 + B s1 + C s2 + parity`` (A = 2W² - 2W - 2, B = 2W, C = 2), so the four
+    keys share most of their terms. Five times faster than sorting 4 m faces.
     """
-    v = [tets[:, i].astype(np.int64) for i in range(4)]
-    par = np.zeros(len(tets), np.int64)
+    v = [tets[:, i] for i in range(4)]  # network in the index dtype (int32: half the traffic)
+    par = np.zeros(len(tets), bool)
     for i, j in ((0, 1), (2, 3), (0, 2), (1, 3), (1, 2)):
         par ^= v[i] > v[j]
         v[i], v[j] = np.minimum(v[i], v[j]), np.maximum(v[i], v[j])
-    v0, v1, v2, v3 = v
-    degenerate = int(np.count_nonzero((v0 == v1) | (v1 == v2) | (v2 == v3)))
+    degenerate = int(np.count_nonzero((v[0] == v[1]) | (v[1] == v[2]) | (v[2] == v[3])))
+    v0, v1, v2, v3 = (x.astype(np.int64) for x in v)
     w = np.int64(width)
+    a, b = 2 * w * w - 2 * w - 2, 2 * w
+    p = par.astype(np.int64)
+    q = 1 - p
+    a0 = a * v0
+    t23 = b * v2 + 2 * v3
+    t01 = a0 + b * v1
     out = np.empty((len(tets), 4), np.int64)
-    out[:, 0] = ((v1 * w + (v2 - v1)) * w + (v3 - v1)) * 2 + par
-    out[:, 1] = ((v0 * w + (v2 - v0)) * w + (v3 - v0)) * 2 + (par ^ 1)
-    out[:, 2] = ((v0 * w + (v1 - v0)) * w + (v3 - v0)) * 2 + par
-    out[:, 3] = ((v0 * w + (v1 - v0)) * w + (v2 - v0)) * 2 + (par ^ 1)
+    out[:, 0] = a * v1 + t23 + p
+    out[:, 1] = a0 + t23 + q
+    out[:, 2] = t01 + 2 * v3 + p
+    out[:, 3] = t01 + 2 * v2 + q
     return out.reshape(-1), degenerate
 
 
@@ -235,10 +243,12 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
                 return np.bincount(np.searchsorted(bounds[1:], k, side="right"), minlength=parts)
 
             sizes = np.array(list(pool.map(count, starts)), np.int64).reshape(len(starts), parts)
+        # One buffer, reused by every partition: fresh pages are costly to touch.
+        buffer = np.empty(int(sizes.sum(axis=0).max(initial=0)), np.int64)
         for p in range(parts):
             lo, hi = bounds[p], bounds[p + 1]
             offsets = np.concatenate([[0], np.cumsum(sizes[:, p])])
-            keys = np.empty(int(offsets[-1]), np.int64)
+            keys = buffer[: int(offsets[-1])]
 
             def fill(i, lo=lo, hi=hi, offsets=offsets, keys=keys):
                 t0 = starts[i]
@@ -259,6 +269,7 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
                 q = qkeys[sel]
                 qcounts[sel] = np.searchsorted(keys, q + 2, side="left") - np.searchsorted(keys, q, side="left")
             del keys
+        del buffer
     return FaceCensus(*(int(v) for v in totals), degenerate, np.concatenate(bnd), qcounts, codec)
 
 
