@@ -151,3 +151,13 @@ def test_demo_writes_vtu_msh_and_report(tmp_path, capsys):
 def test_usage_errors(capsys):
     assert run(capsys, "frobnicate")[0] == 2
     assert run(capsys)[0] == 2
+
+
+def test_no_validate_and_zlib_vtu(tmp_path, capsys, utm_tif):
+    path, *_ = utm_tif
+    out = tmp_path / "z.vtu"
+    code, so, se = run(capsys, "mesh", path, "-o", out, "--layers", 3, "--no-validate", "--vtu-compression", "zlib", "--json")
+    d = json.loads(so)
+    assert code == 0 and d["valid"] is None and not (tmp_path / "z.report.json").exists()
+    assert b'compressor="vtkZLibDataCompressor"' in out.read_bytes()[:2000]
+    assert run(capsys, "check", out)[0] == 0
