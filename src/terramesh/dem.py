@@ -169,7 +169,7 @@ def read_dem(path: str | Path, *, src_crs=None, band: int = 1) -> Dem:
     """
     path = Path(path)
     if not path.is_file():
-        raise InputError(f"expected a DEM file, found nothing at '{path}'")
+        raise InputError(f"expected a DEM file, found {'a folder' if path.is_dir() else 'nothing'} at '{path}'")
     if path.suffix.lower() == ".npz":
         return _read_npz(path, src_crs)
     if path.suffix.lower() == ".npy":
@@ -300,7 +300,7 @@ def read_points(path: str | Path, *, src_crs=None) -> Points:
     """
     path = Path(path)
     if not path.is_file():
-        raise InputError(f"expected a control-point file, found nothing at '{path}'")
+        raise InputError(f"expected a control-point file, found {'a folder' if path.is_dir() else 'nothing'} at '{path}'")
     suffix = path.suffix.lower()
     stored = None
     if suffix == ".npy":

@@ -42,6 +42,10 @@ def check_writable(path: str | Path, overwrite: bool = False) -> None:
     parent = Path(path).resolve().parent
     if not parent.is_dir():
         raise InputError(f"expected an existing output folder, found no folder '{parent}'")
+    if Path(path).suffix.lower() not in FORMATS:
+        from .other import meshio_format
+
+        meshio_format(Path(path))
 
 
 @contextlib.contextmanager

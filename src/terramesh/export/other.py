@@ -16,13 +16,22 @@ from . import atomic
 from .common import from_meshio
 
 
+def meshio_format(path: Path) -> str:
+    """meshio's format name for a file suffix, or a clear error."""
+    import meshio
+
+    ext = "".join(path.suffixes[-2:]) if len(path.suffixes) > 1 else path.suffix
+    for candidate in (ext.lower(), path.suffix.lower()):
+        if candidate in meshio.extension_to_filetypes:
+            return meshio.extension_to_filetypes[candidate][0]
+    raise InputError(f"expected an output suffix terramesh or meshio knows (.vtu .msh .inp .xdmf .vtk .mesh ...), "
+                     f"found '{path.suffix or path.name}'")
+
+
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     import meshio
 
-    try:
-        fmt = meshio._helpers._filetypes_from_path(path)[0]
-    except Exception:
-        raise InputError(f"expected an output suffix terramesh or meshio knows, found '{path.suffix}'") from None
+    fmt = meshio_format(path)
     m = meshio.Mesh(
         np.asarray(mesh.points),
         [("tetra", np.asarray(mesh.tets)), ("triangle", np.asarray(mesh.boundary_faces))],
