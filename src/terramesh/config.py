@@ -41,6 +41,9 @@ class MeshConfig:
     layer_depths: tuple | None = None
     flatten_depth: float | None = None
     material: str = "rock"
+    lattice: str = "uniform"           # "graded": experimental coarsening with depth (issue 3)
+    surface_layers: int = 2            # graded: layers of the surface spacing at the top
+    max_size: float | None = None      # graded: largest horizontal spacing at depth (m)
     output: tuple = ()
     vtu_compression: str = "raw"
     overwrite: bool = False

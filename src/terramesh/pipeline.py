@@ -77,9 +77,14 @@ def build_mesh(config: MeshConfig, *, progress=None, source=None) -> Result:
     layering = make_layering(res.surface.points[:, 2], bottom=config.bottom, depth=config.depth, layers=config.layers,
                              first_layer=config.first_layer, growth=config.growth, layer_depths=config.layer_depths,
                              flatten_depth=config.flatten_depth, spacing=min(res.grid.spacing))
+    if config.lattice not in ("uniform", "graded"):
+        raise InputError(f"expected lattice 'uniform' or 'graded', found {config.lattice!r}")
     _check_size(len(res.surface.triangles), len(res.surface.points), layering.n_layers)
     res.shell = clock("shell", close_shell, res.surface, layering)
-    mesh = clock("volume", tetrahedralize, res.shell, materials={1: config.material})
+    if config.lattice == "graded":
+        mesh = clock("volume", _graded, res, layering, config)
+    else:
+        mesh = clock("volume", tetrahedralize, res.shell, materials={1: config.material})
     meta = dict(mesh.meta)
     meta.update(crs_wkt=res.grid.crs.to_wkt(), crs=res.grid.crs.to_string(),
                 source=res.grid.meta.get("source"), source_sha256=res.grid.meta.get("sha256"),
@@ -87,8 +92,26 @@ def build_mesh(config: MeshConfig, *, progress=None, source=None) -> Result:
     res.mesh = TetMesh(mesh.points, mesh.tets, mesh.materials, mesh.boundary_faces, mesh.face_tags,
                        mesh.tag_names, mesh.material_names, meta)
     if config.validate:
-        res.report = clock("validate", validate, res.mesh, shell=res.shell, grid=res.grid)
+        # The graded lattice's walls are not the uniform shell's: its boundary is checked by
+        # the face census (boundary_tagged, boundary_closed, divergence) and the volume identity.
+        shell = res.shell if config.lattice == "uniform" else None
+        res.report = clock("validate", validate, res.mesh, shell=shell, grid=res.grid)
     return res
+
+
+def _graded(res: Result, layering, config: MeshConfig) -> TetMesh:
+    """The experimental graded lattice (terramesh.graded) under the same surface and depth."""
+    from .graded import graded_lattice, make_plan
+
+    total = layering.depths[-1]
+    plan = make_plan(*res.surface.grid_shape, min(res.grid.spacing), total,
+                     surface_layers=config.surface_layers, max_size=config.max_size)
+    mesh = graded_lattice(res.surface, plan, z_ref=layering.z_ref, flatten_depth=config.flatten_depth or total,
+                          materials={1: config.material})
+    meta = dict(mesh.meta)
+    meta["lattice"]["uniform_tets"] = 3 * layering.n_layers * len(res.surface.triangles)
+    return TetMesh(mesh.points, mesh.tets, mesh.materials, mesh.boundary_faces, mesh.face_tags,
+                   mesh.tag_names, mesh.material_names, meta)
 
 
 #: Peak bytes per tet of build + validate (measured in bench/, with margin).

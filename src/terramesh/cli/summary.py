@@ -32,6 +32,16 @@ def report_lines(report) -> list[str]:
     return lines
 
 
+def _layers_line(m, lay) -> str:
+    lat = m.meta.get("lattice", {})
+    if lat.get("kind") == "graded":
+        d, lv = lat["depths"], lat["levels"]
+        return (f"  layers     {len(d) - 1} on {max(lv) + 1} levels (graded: spacing doubles at each of "
+                f"{max(lv)} transitions; {sum(lat['transition_cells'])} transition cells)")
+    return (f"  layers     {lay.n_layers} (first {lay.depths[1]:.1f} m, last {lay.depths[-1] - lay.depths[-2]:.1f} m, "
+            f"flat below {lay.flatten_depth:.0f} m)")
+
+
 def run_summary(res, total_seconds: float) -> str:
     m = res.mesh
     g = res.grid
@@ -42,9 +52,11 @@ def run_summary(res, total_seconds: float) -> str:
            f"  grid       {g.shape[0]} x {g.shape[1]} nodes, spacing {g.spacing[0]:.1f} x {g.spacing[1]:.1f} m, "
            f"z {g.z.min():.1f} .. {g.z.max():.1f} m",
            f"  block      x {lo[0]:.1f} .. {hi[0]:.1f}, y {lo[1]:.1f} .. {hi[1]:.1f}, z {lay.z_bottom:.1f} .. {hi[2]:.1f} m",
-           f"  layers     {lay.n_layers} (first {lay.depths[1]:.1f} m, last {lay.depths[-1] - lay.depths[-2]:.1f} m, "
-           f"flat below {lay.flatten_depth:.0f} m)",
+           _layers_line(m, lay),
            f"  mesh       {m.n_points:,} nodes, {m.n_tets:,} tets, {len(m.boundary_faces):,} boundary faces"]
+    uniform = m.meta.get("lattice", {}).get("uniform_tets")
+    if uniform:
+        out.append(f"  graded     {m.n_tets:,} tets = {m.n_tets / uniform:.3f} of the {uniform:,} of the uniform lattice")
     if res.report is not None:
         r = res.report
         q = r.stats.get("quality", {})

@@ -1,0 +1,300 @@
+"""Graded column lattice (issue 3, in progress): coarsen horizontally with depth.
+
+*Experimental: not yet wired into the pipeline or the CLI; the default is still the uniform
+lattice of :mod:`terramesh.columns`.*
+
+Levels. Level 0 is the surface grid. Level l + 1 keeps every other node of level l in each
+direction (the last interval takes 3 nodes when the count is odd; a direction with a single
+interval is not coarsened), so coarse nodes are a subset of fine ones and every coarse quad
+covers a x b fine quads, a, b in {1, 2, 3}.
+
+Interfaces. Interface k has a reference depth d_k and a level; its nodes are the columns
+of that level, at ``z = (1 - s_k) z_top + s_k z_ref - d_k`` as in :mod:`terramesh.layering`
+(the flattening is spread over the whole block by default, so relief adds the same small
+fraction to every layer's thickness). Between two interfaces of the same level: prisms, split
+by the lowest-index rule. Between level l and l + 1: a *transition layer* of cells, one per
+coarse quad, whose boundary is fixed — the fine triangles on top, the coarse quad's two
+triangles below, and on each vertical side the fine nodes of the coarse edge joined to its
+two coarse nodes by a fan (the rule depends only on the side's own nodes, so both cells
+sharing a side triangulate it alike). Each cell is filled by coning its boundary triangles
+to one node at its centre: conforming by construction, positive wherever the cell is
+star-shaped from its centre (always for flat interfaces; checked by the validation).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import __version__
+from .columns import split_prisms
+from .errors import InputError
+from .mesh import TAG_IDS, TAGS, TetMesh, index_dtype
+from .shell import boundary_edges, side_tags
+from .surface import Surface
+
+log = logging.getLogger(__name__)
+
+
+def coarse_indices(n: int) -> np.ndarray:
+    """Indices of the coarse nodes among ``n`` fine nodes (steps of 2, the last 3 if odd)."""
+    m = n - 1
+    if m < 2:
+        return np.arange(n)
+    steps = np.full(m // 2, 2)
+    if m % 2:
+        steps[-1] = 3
+    return np.concatenate([[0], np.cumsum(steps)])
+
+
+def structured_triangles(nx: int, ny: int, ac: np.ndarray | None = None) -> np.ndarray:
+    """Triangles of an nx x ny node grid (node i * ny + j), two per quad, quad-major order,
+    counter-clockwise from above; ``ac`` (nx - 1, ny - 1) picks the a-c diagonal (default
+    alternating)."""
+    i, j = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1), indexing="ij")
+    if ac is None:
+        ac = (i + j) % 2 == 0
+    a = (i * ny + j).ravel()
+    b, c, d = a + ny, a + ny + 1, a + 1
+    acr = np.asarray(ac).ravel()[:, None]
+    t1 = np.where(acr, np.column_stack([a, b, c]), np.column_stack([a, b, d]))
+    t2 = np.where(acr, np.column_stack([a, c, d]), np.column_stack([b, c, d]))
+    return np.stack([t1, t2], axis=1).reshape(-1, 3)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Vertical plan of a graded lattice.
+
+    depths : (K + 1,) reference depths of the interfaces (m), 0 first
+    levels : (K + 1,) grid level of each interface (non-decreasing, steps of 0 or 1)
+    xi, yi : list of index arrays into the surface grid, one pair per level
+    """
+
+    depths: np.ndarray
+    levels: np.ndarray
+    xi: list
+    yi: list
+
+
+def make_plan(nx: int, ny: int, spacing: float, total: float, *, surface_layers: int = 3,
+              layers_per_level: int = 1, max_size: float | None = None) -> Plan:
+    """Interfaces: ``surface_layers`` layers of the surface spacing, then a transition per
+    doubling of the spacing (each followed by ``layers_per_level`` layers of that spacing)
+    until ``max_size`` or no further coarsening, then layers of the last spacing to the bottom."""
+    if total <= 0:
+        raise InputError(f"expected a positive block depth, found {total}")
+    xi, yi = [np.arange(nx)], [np.arange(ny)]
+    depths, levels = [0.0], [0]
+    t = spacing
+    for _ in range(surface_layers):
+        depths.append(depths[-1] + t)
+        levels.append(0)
+    while depths[-1] < total:
+        cx, cy = xi[-1][coarse_indices(len(xi[-1]))], yi[-1][coarse_indices(len(yi[-1]))]
+        can = (len(cx) < len(xi[-1]) or len(cy) < len(yi[-1])) and (max_size is None or 2 * t <= max_size)
+        if can and depths[-1] + 2 * t < total:
+            t *= 2
+            xi.append(cx)
+            yi.append(cy)
+            depths.append(depths[-1] + t)
+            levels.append(levels[-1] + 1)
+            for _ in range(layers_per_level):
+                if depths[-1] + t < total:
+                    depths.append(depths[-1] + t)
+                    levels.append(levels[-1])
+            continue
+        depths.append(min(depths[-1] + t, total))
+        levels.append(levels[-1])
+    d = np.array(depths)
+    lv = np.array(levels)
+    # Merge a thin last layer (< half the spacing) into the one above, unless it is a transition.
+    if len(d) > 2 and d[-1] - d[-2] < 0.5 * t and lv[-2] == lv[-1] and lv[-3] == lv[-1]:
+        d = np.delete(d, -2)
+        lv = np.delete(lv, -2)
+    return Plan(d, lv, xi, yi)
+
+
+def _fan(top: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """Triangles of vertical sides with top nodes ``top`` (s, m + 1) along the side and bottom
+    nodes ``b0`` under top[:, 0], ``b1`` under top[:, -1]; counter-clockwise when seen with
+    the side's direction to the viewer's right (normal toward the viewer). (s, m + 1, 3)."""
+    m = top.shape[1] - 1
+    mid = m // 2
+    tris = [np.column_stack([b0, b1, top[:, mid]])]
+    for i in range(mid):
+        tris.append(np.column_stack([b0, top[:, i + 1], top[:, i]]))
+    for i in range(mid, m):
+        tris.append(np.column_stack([b1, top[:, i + 1], top[:, i]]))
+    return np.stack(tris, axis=1)
+
+
+def _plane_z(P: np.ndarray, tri: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Elevation at ``xy`` (k, 2) of the planes of triangles ``tri`` (k, 3)."""
+    a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+    n = np.cross(b - a, c - a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return a[:, 2] - (n[:, 0] * (xy[:, 0] - a[:, 0]) + n[:, 1] * (xy[:, 1] - a[:, 1])) / n[:, 2]
+
+
+def _feasible_z(P, top_f, top_owner, bot_f, bot_owner, cxy, n_cells):
+    """Per cell: (max over bottom planes, min over top planes) at the cell centre's xy."""
+    hi = np.full(n_cells, np.inf)
+    lo = np.full(n_cells, -np.inf)
+    np.minimum.at(hi, top_owner, _plane_z(P, top_f, cxy[top_owner]))
+    np.maximum.at(lo, bot_owner, _plane_z(P, bot_f, cxy[bot_owner]))
+    return lo, hi
+
+
+def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth: float,
+                   materials: dict | None = None) -> TetMesh:
+    """Build the graded lattice of ``plan`` under a structured ``surface``."""
+    if surface.grid_shape is None:
+        raise InputError("expected a structured surface (from a grid) for the graded lattice")
+    nx, ny = surface.grid_shape
+    d, lv = plan.depths, plan.levels
+    s = np.minimum(d / flatten_depth, 1.0)
+    s[-1] = 1.0
+    z_top_all = surface.points[:, 2]
+    # Runs of consecutive interfaces on one level.
+    breaks = np.flatnonzero(np.diff(lv)) + 1
+    runs = np.split(np.arange(len(d)), breaks)
+    pts, tets, faces, tags = [], [], [], []
+    base = 0
+    info = []
+    for r, ks in enumerate(runs):
+        level = int(lv[ks[0]])
+        xi, yi = plan.xi[level], plan.yi[level]
+        cols = (xi[:, None] * ny + yi[None, :]).ravel()  # surface node of each level column
+        n_r = len(ks)
+        zt = z_top_all[cols]
+        Z = zt[:, None] * (1.0 - s[ks])[None, :] + (s[ks] * z_ref - d[ks])[None, :]
+        if ks[0] == 0:
+            Z[:, 0] = zt
+        xy = surface.points[cols, :2]
+        P = np.empty((len(cols) * n_r, 3))
+        P[:, :2] = np.repeat(xy, n_r, axis=0)
+        P[:, 2] = Z.ravel()
+        pts.append(P)
+        if level == 0:
+            tri = surface.triangles.astype(np.int64)
+        else:
+            tri = structured_triangles(len(xi), len(yi))
+        info.append({"level": level, "base": base, "n": n_r, "xi": xi, "yi": yi, "tri": tri, "cols": cols})
+        if n_r > 1:
+            b = tri * n_r + base
+            layer0 = split_prisms(np.concatenate([b + 1, b], axis=1))
+            tets.append((layer0[None, :, :] + np.arange(n_r - 1)[:, None, None]).reshape(-1, 4))
+            edges = boundary_edges(tri, len(cols))
+            etag = side_tags(xy, edges)
+            for k in range(n_r - 1):  # walls of this run, same rule as shell.shell_faces
+                a_, b_ = edges[:, 0], edges[:, 1]
+                ak, bk = a_ * n_r + base + k, b_ * n_r + base + k
+                low = (a_ < b_)[:, None]
+                t1 = np.where(low, np.column_stack([ak, ak + 1, bk + 1]), np.column_stack([ak + 1, bk + 1, bk]))
+                t2 = np.where(low, np.column_stack([ak, bk + 1, bk]), np.column_stack([ak + 1, bk, ak]))
+                faces += [t1, t2]
+                tags += [etag, etag]
+        if ks[0] == 0:
+            faces.append(tri * n_r + base)
+            tags.append(np.full(len(tri), TAG_IDS["top"], np.int32))
+        if ks[-1] == len(d) - 1:
+            faces.append((tri * n_r + base + n_r - 1)[:, ::-1])
+            tags.append(np.full(len(tri), TAG_IDS["bottom"], np.int32))
+        base += len(P)
+    # Transitions between consecutive runs.
+    centres = []
+    for r in range(len(runs) - 1):
+        f, c = info[r], info[r + 1]
+        nfx, nfy = len(f["xi"]), len(f["yi"])
+        ncx, ncy = len(c["xi"]), len(c["yi"])
+        fx, fy = np.searchsorted(f["xi"], c["xi"]), np.searchsorted(f["yi"], c["yi"])
+        top_id = lambda i, j: f["base"] + (i * nfy + j) * f["n"] + f["n"] - 1  # noqa: E731
+        bot_id = lambda I, J: c["base"] + (I * ncy + J) * c["n"]  # noqa: E731
+        cell = lambda I, J: I * (ncy - 1) + J  # noqa: E731
+        n_cells = (ncx - 1) * (ncy - 1)
+        own_f, own_t = [], []  # (faces oriented outward for the owner cell), owner cells
+        # Top: the fine triangles; the owner is the coarse quad holding their fine quad.
+        q = np.arange(len(f["tri"])) // 2
+        qi, qj = q // (nfy - 1), q % (nfy - 1)
+        ci = np.searchsorted(fx, qi, side="right") - 1
+        cj = np.searchsorted(fy, qj, side="right") - 1
+        own_f.append(f["tri"] * f["n"] + f["base"] + f["n"] - 1)
+        own_t.append(cell(ci, cj))
+        # Bottom: the coarse triangles, reversed (outward down).
+        q = np.arange(len(c["tri"])) // 2
+        own_f.append((c["tri"] * c["n"] + c["base"])[:, ::-1])
+        own_t.append(q)
+        # Sides along x (between coarse (I, J) and (I + 1, J)), built facing -y.
+        for horizontal in (True, False):
+            if horizontal:
+                I, J = np.meshgrid(np.arange(ncx - 1), np.arange(ncy), indexing="ij")
+                span = fx[I + 1] - fx[I]
+            else:
+                I, J = np.meshgrid(np.arange(ncx), np.arange(ncy - 1), indexing="ij")
+                span = fy[J + 1] - fy[J]
+            I, J, span = I.ravel(), J.ravel(), span.ravel()
+            for m in np.unique(span):
+                sel = span == m
+                Is, Js = I[sel], J[sel]
+                steps = np.arange(m + 1)
+                if horizontal:
+                    top = top_id(fx[Is][:, None] + steps[None, :], fy[Js][:, None])
+                    b0, b1 = bot_id(Is, Js), bot_id(Is + 1, Js)
+                else:
+                    top = top_id(fx[Is][:, None], fy[Js][:, None] + steps[None, :])
+                    b0, b1 = bot_id(Is, Js), bot_id(Is, Js + 1)
+                tri = _fan(top, b0, b1)  # (s, m + 1, 3)
+                if not horizontal:
+                    tri = tri[:, :, ::-1]  # along +y the construction faces +x: flip to -x
+                k = tri.shape[1]
+                flat = tri.reshape(-1, 3)
+                first = (Js if horizontal else Is)
+                last = (ncy - 1) if horizontal else (ncx - 1)
+                # The cell on the positive side has this side as its south/west face (outward
+                # as built); the cell on the negative side sees it reversed.
+                pos = np.repeat(first < last, k)
+                neg = np.repeat(first > 0, k)
+                owner_pos = np.repeat(cell(Is, Js), k)
+                owner_neg = np.repeat(cell(Is, Js - 1) if horizontal else cell(Is - 1, Js), k)
+                own_f += [flat[pos], flat[neg][:, ::-1]]
+                own_t += [owner_pos[pos], owner_neg[neg]]
+                wall_lo = np.repeat(first == 0, k)
+                wall_hi = np.repeat(first == last, k)
+                faces += [flat[wall_lo], flat[wall_hi][:, ::-1]]
+                lo_tag, hi_tag = ("south", "north") if horizontal else ("west", "east")
+                tags += [np.full(int(wall_lo.sum()), TAG_IDS[lo_tag], np.int32),
+                         np.full(int(wall_hi.sum()), TAG_IDS[hi_tag], np.int32)]
+        # Centre nodes: xy of the coarse quad's centre, z the mean of its 8 corners.
+        Ic, Jc = np.meshgrid(np.arange(ncx - 1), np.arange(ncy - 1), indexing="ij")
+        Ic, Jc = Ic.ravel(), Jc.ravel()
+        P_all = np.concatenate(pts)
+        corners = np.column_stack([top_id(fx[Ic], fy[Jc]), top_id(fx[Ic + 1], fy[Jc]), top_id(fx[Ic + 1], fy[Jc + 1]),
+                                   top_id(fx[Ic], fy[Jc + 1]), bot_id(Ic, Jc), bot_id(Ic + 1, Jc),
+                                   bot_id(Ic + 1, Jc + 1), bot_id(Ic, Jc + 1)])
+        centre = P_all[corners].mean(axis=1)
+        # Better z: the middle of the interval where the centre sees every top triangle from
+        # below and every bottom triangle from above (the cell is star-shaped from it).
+        lo_z, hi_z = _feasible_z(P_all, own_f[0], own_t[0], own_f[1], own_t[1], centre[:, :2], n_cells)
+        ok = lo_z < hi_z
+        centre[ok, 2] = 0.5 * (lo_z[ok] + hi_z[ok])
+        cid = base + np.arange(n_cells)
+        pts.append(centre)
+        base += n_cells
+        F = np.concatenate(own_f)
+        O = np.concatenate(own_t)
+        # Outward face (a, b, c) and an inside point e: (a, c, b, e) is positive.
+        tets.append(np.column_stack([F[:, 0], F[:, 2], F[:, 1], cid[O]]))
+        centres.append(n_cells)
+    points = np.concatenate(pts)
+    idt = index_dtype(len(points))
+    T = np.concatenate(tets).astype(idt)
+    meta = {"terramesh_version": __version__,
+            "lattice": {"kind": "graded", "depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref,
+                        "flatten_depth": flatten_depth, "transition_cells": centres}}
+    mesh = TetMesh(points, T, np.ones(len(T), np.int32), np.concatenate(faces).astype(idt),
+                   np.concatenate(tags), dict(TAGS), dict(materials or {1: "rock"}), meta)
+    log.info("graded lattice: %d nodes, %d tets, %d levels", mesh.n_points, mesh.n_tets, int(lv.max()) + 1)
+    return mesh

@@ -1,0 +1,117 @@
+"""The experimental graded lattice (issue 3): transitions conform, tets stay well shaped."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pyproj import CRS
+
+import terramesh as tm
+from terramesh.graded import coarse_indices, graded_lattice, make_plan
+from terramesh.mesh import TAG_IDS
+
+UTM = CRS.from_epsg(32638)
+
+
+def graded(z, spacing=100.0, total=5000.0, **kw):
+    nx, ny = z.shape
+    g = tm.Grid(5e5 + spacing * np.arange(nx), 4e6 + spacing * np.arange(ny), z, UTM)
+    s = tm.triangulate_surface(g)
+    plan = make_plan(nx, ny, spacing, total, **kw)
+    m = graded_lattice(s, plan, z_ref=float(z.min()), flatten_depth=total)
+    return g, s, plan, m
+
+
+def smooth(nx, ny, relief, wavelength=3000.0, spacing=100.0):
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    k = 2 * np.pi * spacing / wavelength
+    return 1000 + relief * (1 + np.sin(k * i) * np.cos(0.8 * k * j)) / 2
+
+
+def test_coarse_indices_cover_every_count():
+    for n in range(2, 40):
+        c = coarse_indices(n)
+        steps = np.diff(c)
+        assert c[0] == 0 and c[-1] == n - 1
+        assert set(steps.tolist()) <= ({1} if n == 2 else {2, 3}) and (steps == 3).sum() <= 1
+
+
+@pytest.mark.parametrize("shape", [(9, 9), (17, 12), (14, 23), (33, 20)])
+def test_flat_block_is_valid_and_well_shaped(shape):
+    g, s, plan, m = graded(np.full(shape, 500.0))
+    r = tm.validate(m, grid=g)
+    assert r.valid, {k: r.checks[k].message for k in r.failed()}
+    q = r.stats["quality"]
+    # 2:1 cells only (counts 2^k + 1) keep 25°; a 3:1 remainder cell still stays above 5°.
+    assert q["min_dihedral_deg"] >= (25.0 if shape == (9, 9) else 5.0)
+    assert q["min_dihedral_p1_deg"] >= 15.0
+    assert plan.levels.max() >= 2  # it did coarsen
+
+
+def test_smooth_relief_quality_and_fewer_tets():
+    z = smooth(65, 48, relief=800.0)
+    g, s, plan, m = graded(z, total=20_000.0)
+    r = tm.validate(m, grid=g)
+    assert r.valid, {k: r.checks[k].message for k in r.failed()}
+    q = r.stats["quality"]
+    assert q["min_dihedral_deg"] >= 5.0 and q["min_dihedral_p1_deg"] >= 15.0
+    uniform = 3 * 20 * len(s.triangles)
+    assert m.n_tets <= 0.3 * uniform
+    # The top surface nodes are still exactly the DEM grid nodes.
+    assert r.checks["top_on_dem"].passed and "exactly the grid's nodes" in r.checks["top_on_dem"].message
+    # Each wall is one vertical plane, tagged; transitions put fans on the walls.
+    assert r.checks["walls_planar"].passed and r.checks["tags_named"].passed
+
+
+def test_transition_faces_conform_at_every_level():
+    from terramesh.topology import face_census
+
+    z = smooth(41, 29, relief=300.0)
+    g, s, plan, m = graded(z, total=8000.0, surface_layers=1, layers_per_level=0)
+    c = face_census(m.tets, m.n_points)
+    assert c.n_nonmanifold == 0 and c.n_misfit == 0 and c.n_boundary == len(m.boundary_faces)
+    assert np.all(tm.geometry.signed_volumes(m.points, m.tets) > 0)
+    assert m.meta["lattice"]["transition_cells"] and plan.levels.max() >= 3
+
+
+def _uniform_quality(z, total):
+    nx, ny = z.shape
+    g = tm.Grid(5e5 + 100.0 * np.arange(nx), 4e6 + 100.0 * np.arange(ny), z, UTM)
+    s = tm.triangulate_surface(g)
+    sh = tm.close_shell(s, tm.make_layering(s.points[:, 2], depth=total, layers=20, spacing=100.0))
+    return tm.validate(tm.tetrahedralize(sh)).stats["quality"]
+
+
+def test_45_degree_slopes():
+    i, j = np.meshgrid(np.arange(41), np.arange(41), indexing="ij")
+    z = 1000 + 100.0 * (20 - np.abs(i - 20))  # a ridge with 45° flanks (100 m per 100 m)
+    g, s, plan, m = graded(z, total=10_000.0)
+    r = tm.validate(m, grid=g)
+    assert r.valid, {k: r.checks[k].message for k in r.failed()}
+    q = r.stats["quality"]
+    assert q["min_dihedral_deg"] >= 5.0 and q["min_dihedral_p1_deg"] >= 15.0
+
+
+def test_500_m_cliff_valid_and_no_worse_than_uniform():
+    z = np.full((33, 33), 1000.0)
+    z[17:, :] += 500.0  # a 500 m cliff between two rows of nodes 100 m apart
+    g, s, plan, m = graded(z, total=10_000.0)
+    r = tm.validate(m, grid=g)
+    assert r.valid, {k: r.checks[k].message for k in r.failed()}
+    q, u = r.stats["quality"], _uniform_quality(z, 10_000.0)
+    # The cliff shears the columns under it in either lattice; grading must not add bad tets
+    # elsewhere: the worst tets all sit against the cliff (nodes 16 and 17 along x).
+    band = (g.x[16] - 100.0, g.x[17] + 100.0)
+    assert all(band[0] <= w["centroid"][0] <= band[1] for w in q["worst"])
+    assert q["min_dihedral_p1_deg"] >= u["min_dihedral_p1_deg"]
+
+
+def test_cli_graded_option(tmp_path, utm_tif):
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    out = tmp_path / "g.vtu"
+    assert main(["mesh", str(path), "-o", str(out), "--lattice", "graded", "--depth", "3000", "-q"]) == 0
+    m = tm.read_mesh(out)
+    assert m.meta["lattice"]["kind"] == "graded" and tm.validate(m).valid
+    assert set(np.unique(m.face_tags)) == set(TAG_IDS.values())
