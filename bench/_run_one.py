@@ -24,7 +24,7 @@ def peak_rss() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def run_terramesh(dem_path: str, out: str) -> dict:
+def run_terramesh(dem_path: str, out: str, lattice: str = "uniform") -> dict:
     import terramesh as tm
     from terramesh.export import write_mesh
 
@@ -36,7 +36,14 @@ def run_terramesh(dem_path: str, out: str) -> dict:
     lay = tm.make_layering(surface.points[:, 2], bottom=BOTTOM, layers=LAYERS, spacing=min(grid.spacing))
     shell = tm.close_shell(surface, lay)
     t1 = time.perf_counter()
-    mesh = tm.tetrahedralize(shell)
+    if lattice == "graded":
+        from terramesh.graded import graded_lattice, make_plan
+
+        plan = make_plan(*grid.shape, min(grid.spacing), lay.depths[-1])
+        mesh = graded_lattice(surface, plan, z_ref=lay.z_ref, flatten_depth=lay.depths[-1])
+        shell = None  # graded walls differ from the uniform shell; checked by the face census
+    else:
+        mesh = tm.tetrahedralize(shell)
     t2 = time.perf_counter()
     report = tm.validate(mesh, shell=shell, grid=grid)
     t3 = time.perf_counter()
@@ -45,7 +52,7 @@ def run_terramesh(dem_path: str, out: str) -> dict:
     size = sum(os.path.getsize(f) for f in files)
     q = report.stats["quality"]
     t.update(read_grid_shell=t1 - t0, volume=t2 - t1, validate=t3 - t2, write=t4 - t3, total=t4 - t0)
-    return {"tool": "terramesh", "nodes": mesh.n_points, "tets": mesh.n_tets, "valid": report.valid,
+    return {"tool": f"terramesh-{lattice}", "nodes": mesh.n_points, "tets": mesh.n_tets, "valid": report.valid,
             "seconds": t, "tets_per_s": mesh.n_tets / t["total"], "write_MB_per_s": size / 1e6 / t["write"],
             "vtu_MB": size / 1e6, "peak_rss": peak_rss(), "bytes_per_tet": peak_rss() / mesh.n_tets,
             "quality": {k: q[k] for k in ("min_dihedral_deg", "min_dihedral_p1_deg", "min_dihedral_median_deg",
@@ -81,5 +88,8 @@ if __name__ == "__main__":
 
     _no_hugepage_madvise()  # as the CLI does
     kind = sys.argv[1]
-    out = run_terramesh(sys.argv[2], sys.argv[3]) if kind == "terramesh" else run_hxt(sys.argv[2])
+    if kind == "hxt":
+        out = run_hxt(sys.argv[2])
+    else:
+        out = run_terramesh(sys.argv[2], sys.argv[3], "graded" if kind == "graded" else "uniform")
     print(json.dumps(out))

@@ -43,6 +43,7 @@ class MeshConfig:
     material: str = "rock"
     lattice: str = "uniform"           # "graded": experimental coarsening with depth (issue 3)
     surface_layers: int = 2            # graded: layers of the surface spacing at the top
+    surface_zone: float | None = None  # graded: thickness of those layers (m), sets surface_layers
     max_size: float | None = None      # graded: largest horizontal spacing at depth (m)
     output: tuple = ()
     vtu_compression: str = "raw"

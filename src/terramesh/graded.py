@@ -79,7 +79,7 @@ class Plan:
     yi: list
 
 
-def make_plan(nx: int, ny: int, spacing: float, total: float, *, surface_layers: int = 3,
+def make_plan(nx: int, ny: int, spacing: float, total: float, *, surface_layers: int = 2,
               layers_per_level: int = 1, max_size: float | None = None) -> Plan:
     """Interfaces: ``surface_layers`` layers of the surface spacing, then a transition per
     doubling of the spacing (each followed by ``layers_per_level`` layers of that spacing)

@@ -104,8 +104,15 @@ def _graded(res: Result, layering, config: MeshConfig) -> TetMesh:
     from .graded import graded_lattice, make_plan
 
     total = layering.depths[-1]
-    plan = make_plan(*res.surface.grid_shape, min(res.grid.spacing), total,
-                     surface_layers=config.surface_layers, max_size=config.max_size)
+    h = min(res.grid.spacing)
+    n_surface = config.surface_layers
+    if config.surface_zone is not None:
+        if not config.surface_zone > 0:
+            raise InputError(f"expected a positive --surface-zone in metres, found {config.surface_zone}")
+        n_surface = max(1, int(round(config.surface_zone / h)))
+    if n_surface < 1:
+        raise InputError(f"expected at least 1 surface layer, found {n_surface}")
+    plan = make_plan(*res.surface.grid_shape, h, total, surface_layers=n_surface, max_size=config.max_size)
     mesh = graded_lattice(res.surface, plan, z_ref=layering.z_ref, flatten_depth=config.flatten_depth or total,
                           materials={1: config.material})
     meta = dict(mesh.meta)

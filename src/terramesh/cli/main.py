@@ -63,6 +63,7 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--lattice", choices=("uniform", "graded"),
                    help="uniform column lattice (default) or graded: coarsen 2:1 with depth (experimental)")
     m.add_argument("--surface-layers", type=int, help="graded: layers of the surface spacing at the top (default 2)")
+    m.add_argument("--surface-zone", type=float, help="graded: thickness of the surface-spacing layers, m")
     m.add_argument("--max-size", type=float, help="graded: largest horizontal spacing at depth, m")
     m.add_argument("--vtu-compression", choices=("raw", "zlib"), help="VTU binary encoding (default raw)")
     m.add_argument("--overwrite", action="store_true", default=None, help="replace existing outputs")
@@ -171,7 +172,7 @@ def _cmd_mesh(args) -> int:
     over = {k: getattr(args, k) for k in ("dem", "src_crs", "points", "bbox", "bbox_crs", "crs", "spacing", "fill_nodata",
                                           "resampling", "method", "diagonal", "bottom", "depth", "layers", "first_layer",
                                           "growth", "flatten_depth", "material", "vtu_compression", "overwrite", "validate",
-                                          "lattice", "surface_layers", "max_size")}
+                                          "lattice", "surface_layers", "surface_zone", "max_size")}
     over["output"] = args.output
     cfg = load_config(args.config, over)
     if cfg.bottom is not None and cfg.depth is not None:
