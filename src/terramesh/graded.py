@@ -32,7 +32,7 @@ from . import __version__
 from .columns import split_prisms
 from .errors import InputError
 from .mesh import TAG_IDS, TAGS, TetMesh, index_dtype
-from .shell import boundary_edges, side_tags
+from .shell import boundary_edges, side_tags, wall_faces
 from .surface import Surface
 
 log = logging.getLogger(__name__)
@@ -188,15 +188,9 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
             layer0 = split_prisms(np.concatenate([b + 1, b], axis=1))
             tets.append((layer0[None, :, :] + np.arange(n_r - 1)[:, None, None]).reshape(-1, 4))
             edges = boundary_edges(tri, len(cols))
-            etag = side_tags(xy, edges)
-            for k in range(n_r - 1):  # walls of this run, same rule as shell.shell_faces
-                a_, b_ = edges[:, 0], edges[:, 1]
-                ak, bk = a_ * n_r + base + k, b_ * n_r + base + k
-                low = (a_ < b_)[:, None]
-                t1 = np.where(low, np.column_stack([ak, ak + 1, bk + 1]), np.column_stack([ak + 1, bk + 1, bk]))
-                t2 = np.where(low, np.column_stack([ak, bk + 1, bk]), np.column_stack([ak + 1, bk, ak]))
-                faces += [t1, t2]
-                tags += [etag, etag]
+            wc, wl, wt = wall_faces(edges, side_tags(xy, edges), n_r - 1)  # same rule as the shell
+            faces.append(wc * n_r + wl + base)
+            tags.append(wt)
         if ks[0] == 0:
             faces.append(tri * n_r + base)
             tags.append(np.full(len(tri), TAG_IDS["top"], np.int32))
@@ -208,7 +202,7 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
     centres = []
     for r in range(len(runs) - 1):
         f, c = info[r], info[r + 1]
-        nfx, nfy = len(f["xi"]), len(f["yi"])
+        nfy = len(f["yi"])
         ncx, ncy = len(c["xi"]), len(c["yi"])
         fx, fy = np.searchsorted(f["xi"], c["xi"]), np.searchsorted(f["yi"], c["yi"])
         top_id = lambda i, j: f["base"] + (i * nfy + j) * f["n"] + f["n"] - 1  # noqa: E731

@@ -110,22 +110,35 @@ def shell_faces(surface: Surface, n_layers: int):
     levels = [np.zeros((m, 3), np.int64), np.full((m, 3), L, np.int64)]
     tags = [np.full(m, TAG_IDS["top"], np.int32), np.full(m, TAG_IDS["bottom"], np.int32)]
     edges = boundary_edges(tri, len(surface.points))
-    etag = side_tags(surface.points, edges)
+    c, lv, tg = wall_faces(edges, side_tags(surface.points, edges), L)
+    cols.append(c)
+    levels.append(lv)
+    tags.append(tg)
+    return np.concatenate(cols), np.concatenate(levels), np.concatenate(tags)
+
+
+def wall_faces(edges: np.ndarray, edge_tags: np.ndarray, n_layers: int):
+    """Wall triangles under directed boundary edges, as (column, level) pairs.
+
+    Quad (a_k, a_k+1, b_k+1, b_k) is outward in this cyclic order; its diagonal starts at the
+    upper node of the lower-numbered column (a_k if a < b, else b_k) — the lattice's
+    lowest-index rule for numberings ``column * (levels) + level``.
+
+    Returns
+    -------
+    cols, levels : ndarray, (2 * n_edges * n_layers, 3) ; tags : ndarray, (2 * n_edges * n_layers,)
+    """
+    L = n_layers
     a = np.repeat(edges[:, 0], L)
     b = np.repeat(edges[:, 1], L)
     k = np.tile(np.arange(L, dtype=np.int64), len(edges))
-    tg = np.repeat(etag, L)
-    # Quad (a_k, a_k+1, b_k+1, b_k) is outward in this cyclic order; its diagonal starts at the
-    # upper node of the lower-numbered column (a_k if a < b, else b_k).
+    tg = np.repeat(edge_tags, L)
     low = (a < b)[:, None]
     c1 = np.where(low, np.column_stack([a, a, b]), np.column_stack([a, b, b]))
     l1 = np.where(low, np.column_stack([k, k + 1, k + 1]), np.column_stack([k + 1, k + 1, k]))
     c2 = np.where(low, np.column_stack([a, b, b]), np.column_stack([a, b, a]))
     l2 = np.where(low, np.column_stack([k, k + 1, k]), np.column_stack([k + 1, k, k]))
-    cols += [c1, c2]
-    levels += [l1, l2]
-    tags += [tg, tg]
-    return np.concatenate(cols), np.concatenate(levels), np.concatenate(tags)
+    return np.concatenate([c1, c2]), np.concatenate([l1, l2]), np.concatenate([tg, tg])
 
 
 def close_shell(surface: Surface, layering: Layering) -> Shell:

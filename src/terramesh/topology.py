@@ -46,13 +46,6 @@ class FaceCodec:
         w = np.int64(self.width)
         return ((s0 * w + (s1 - s0)) * w + (s2 - s0)) * 2 + p
 
-    def decode(self, keys: np.ndarray) -> np.ndarray:
-        """Rows ``s0, s1, s2, parity`` (k, 4) int64 of packed keys (order preserved)."""
-        w = np.int64(self.width)
-        t = keys >> 1
-        s0, r = np.divmod(t, w * w)
-        return np.column_stack([s0, s0 + r // w, s0 + r % w, keys & 1])
-
 
 def tet_id_spread(tets: np.ndarray) -> int:
     """Largest ``max - min`` of the ids in one tet (bounds the spread of any face)."""

@@ -13,7 +13,6 @@ Written:
 
 from __future__ import annotations
 
-import json
 import re
 from pathlib import Path
 

@@ -129,7 +129,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, compression: st
     crs = mesh.meta.get("crs_wkt", "")
     header = (
         '<?xml version="1.0"?>\n'
-        f'<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64"'
+        '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64"'
         + (' compressor="vtkZLibDataCompressor"' if zl else "") + ">\n"
         "  <UnstructuredGrid>\n    <FieldData>\n"
         + _string_array("crs_wkt", crs)

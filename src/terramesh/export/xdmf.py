@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import InputError
 from ..mesh import TetMesh
 from . import atomic
-from .common import meta_json, parse_meta
+from .common import meta_json
 
 XDMF_TET, XDMF_TRI = 6, 4
 
