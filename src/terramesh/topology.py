@@ -43,8 +43,15 @@ class FaceCodec:
 
     def keys(self, faces: np.ndarray) -> np.ndarray:
         s0, s1, s2, p = sorted_faces(faces)
-        w = np.int64(self.width)
-        return ((s0 * w + (s1 - s0)) * w + (s2 - s0)) * 2 + p
+        a, b = _coefficients(self.width)
+        return a * s0 + b * s1 + 2 * s2 + p
+
+
+def _coefficients(width: int) -> tuple[np.int64, np.int64]:
+    """(A, B) of the packed key ``A s0 + B s1 + 2 s2 + parity``, which equals
+    ``((s0 W + (s1 - s0)) W + (s2 - s0)) 2 + parity`` expanded: A = 2W² - 2W - 2, B = 2W."""
+    w = np.int64(width)
+    return 2 * w * w - 2 * w - 2, 2 * w
 
 
 def tet_id_spread(tets: np.ndarray) -> int:
@@ -77,8 +84,7 @@ def tet_face_keys(tets: np.ndarray, width: int) -> tuple[np.ndarray, int]:
         v[i], v[j] = np.minimum(v[i], v[j]), np.maximum(v[i], v[j])
     degenerate = int(np.count_nonzero((v[0] == v[1]) | (v[1] == v[2]) | (v[2] == v[3])))
     v0, v1, v2, v3 = (x.astype(np.int64) for x in v)
-    w = np.int64(width)
-    a, b = 2 * w * w - 2 * w - 2, 2 * w
+    a, b = _coefficients(width)
     p = par.astype(np.int64)
     q = 1 - p
     a0 = a * v0
