@@ -36,7 +36,7 @@ def run_terramesh(dem_path: str, out: str, lattice: str = "uniform") -> dict:
     shell = tm.close_shell(surface, lay) if lattice != "graded" else None
     t1 = time.perf_counter()
     if lattice == "graded":
-        from terramesh.graded import graded_lattice, make_plan
+        from terramesh.volume.graded import graded_lattice, make_plan
 
         plan = make_plan(*grid.shape, min(grid.spacing), lay.depths[-1])
         mesh = graded_lattice(surface, plan, z_ref=lay.z_ref, flatten_depth=lay.depths[-1])
@@ -63,7 +63,7 @@ def run_hxt(dem_path: str) -> dict:
     from peers import hxt_block
 
     import terramesh as tm
-    from terramesh.quality import mesh_quality, quality_summary
+    from terramesh.check.quality import mesh_quality, quality_summary
 
     t0 = time.perf_counter()
     grid = tm.to_grid(tm.read_dem(dem_path))

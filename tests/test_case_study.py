@@ -11,7 +11,7 @@ from scipy import ndimage
 
 import terramesh as tm
 from terramesh.config import load_config
-from terramesh.mesh import TAG_IDS
+from terramesh.records import TAG_IDS
 from terramesh.pipeline import run
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "east_azerbaijan.toml"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 
 import numpy as np
@@ -54,7 +56,7 @@ def test_config_toml_and_unknown_keys(tmp_path, capsys, utm_tif):
     from terramesh import read_mesh
 
     m = read_mesh(tmp_path / "t.vtu")
-    assert m.meta["lattice"]["layers"] == 4 and m.meta["parameters"]["diagonal"] == "shorter"
+    assert m.lattice.kind == "uniform" and m.lattice.info["layers"] == 4 and m.meta["parameters"]["diagonal"] == "shorter"
     bad = tmp_path / "bad.toml"
     bad.write_text(f'dem = "{path}"\nlayerz = 3\n')
     code, _, se = run(capsys, "mesh", "--config", bad, "-o", tmp_path / "u.vtu")
@@ -120,8 +122,7 @@ def test_check_fails_on_an_invalid_mesh(tmp_path, capsys, utm_tif):
     m = tm.read_mesh(out)
     T = m.tets.copy()
     T[5] = T[5][[0, 2, 1, 3]]
-    tm.write_mesh(tm.TetMesh(m.points, T, m.materials, m.boundary_faces, m.face_tags, m.tag_names, m.material_names, m.meta),
-                  tmp_path / "bad.vtu")
+    tm.write_mesh(dataclasses.replace(m, tets=T), tmp_path / "bad.vtu")
     code, so, _ = run(capsys, "check", tmp_path / "bad.vtu", "--json")
     d = json.loads(so)
     assert code == 1 and d["valid"] is False and d["checks"]["positive_volumes"] is False
@@ -169,7 +170,7 @@ def test_default_lattice_is_graded_and_uniform_options_need_uniform(tmp_path, ca
     assert "of the uniform lattice" in so  # the summary compares with the uniform lattice
     from terramesh import read_mesh
 
-    assert read_mesh(out).meta["lattice"]["kind"] == "graded"
+    assert read_mesh(out).lattice.kind == "graded"
     out2 = tmp_path / "e.vtu"
     code, so, se = run(capsys, "mesh", path, "-o", out2, "--layers", 5)
     assert code == 2 and "expected --lattice uniform with layers" in se and se.count("\n") == 1

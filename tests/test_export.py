@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 
 import numpy as np
@@ -24,9 +26,8 @@ def mesh():
     s = tm.triangulate_surface(g, diagonal="best_fit")
     sh = tm.close_shell(s, tm.make_layering(s.points[:, 2], depth=2500.0, layers=4))
     m = tm.tetrahedralize(sh, materials={1: "granite"})
-    meta = dict(m.meta, crs_wkt=UTM.to_wkt(), crs="EPSG:32638", source="synthetic", source_sha256="0" * 64,
-                parameters={"layers": 4})
-    return tm.TetMesh(m.points, m.tets, m.materials, m.boundary_faces, m.face_tags, m.tag_names, m.material_names, meta)
+    meta = dict(m.meta, source="synthetic", source_sha256="0" * 64, parameters={"layers": 4})
+    return dataclasses.replace(m, crs=UTM, meta=meta)
 
 
 def same(a: tm.TetMesh, b: tm.TetMesh, exact=True):
@@ -50,7 +51,8 @@ def test_round_trip(tmp_path, mesh, suffix, opts):
     assert all(f.exists() for f in files)
     back = tm.read_mesh(out)
     same(mesh, back)
-    assert back.meta.get("crs_wkt") == UTM.to_wkt() and back.meta.get("source_sha256") == "0" * 64
+    assert back.crs == UTM and back.meta.get("source_sha256") == "0" * 64
+    assert back.lattice == mesh.lattice and back.lattice.kind == "uniform"
     assert tm.validate(back).valid
     assert not list(tmp_path.glob(".*tmp*"))  # no temporaries left
 
@@ -84,7 +86,7 @@ def test_gmsh_reads_msh_and_lists_the_names(tmp_path, mesh):
             name = gmsh.model.getPhysicalName(d, t)
             ents = gmsh.model.getEntitiesForPhysicalGroup(d, t)
             n = sum(len(gmsh.model.mesh.getElements(d, e)[1][0]) for e in ents)
-            assert n == int(np.count_nonzero(mesh.face_tags == tm.mesh.TAG_IDS[name]))
+            assert n == int(np.count_nonzero(mesh.face_tags == tm.records.TAG_IDS[name]))
         node_tags, coords, _ = gmsh.model.mesh.getNodes()
         np.testing.assert_array_equal(coords.reshape(-1, 3)[np.argsort(node_tags)], mesh.points)
     finally:
@@ -117,7 +119,7 @@ def test_vtk_reads_vtu(tmp_path, mesh):
         q.SetTetQualityMeasureToVolume()
         q.Update()
         vol = vtk_to_numpy(q.GetOutput().GetCellData().GetArray("Quality"))[: mesh.n_tets]
-        np.testing.assert_allclose(vol, tm.geometry.signed_volumes(mesh.points, mesh.tets), rtol=1e-9)
+        np.testing.assert_allclose(vol, tm.check.geometry.signed_volumes(mesh.points, mesh.tets), rtol=1e-9)
 
 
 def test_meshio_reads_vtu_and_xdmf(tmp_path, mesh):

@@ -10,7 +10,7 @@ from pyproj import Transformer
 
 import terramesh as tm
 from terramesh.errors import InputError
-from terramesh.faults import parse_dip, read_faults
+from terramesh.input.faults import parse_dip, read_faults
 
 pytest.importorskip("gmsh")
 
@@ -203,17 +203,17 @@ def test_hybrid_lattice_coarsens_with_depth_and_stays_well_shaped(block):
     res = build(dem, faults, "hybrid")
     m = res.mesh
     assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
-    lat = m.meta["lattice"]
-    assert lat["kind"] == "hybrid" and lat["lower_tets"] > 0
+    lat = m.lattice
+    assert lat.kind == "hybrid" and lat.info["lower_tets"] > 0
     q = res.report.stats["quality"]
     assert q["min_dihedral_deg"] > 3.0 and q["min_dihedral_p1_deg"] >= 15.0
-    assert m.n_tets < 0.5 * lat["uniform_tets"]
+    assert m.n_tets < 0.5 * lat.uniform_tets
     # Edge length grows with depth in the lower zone.
     e = m.tets[:, [0, 1, 2, 3, 0, 1]], m.tets[:, [1, 2, 3, 0, 2, 3]]
     length = np.linalg.norm(m.points[e[0]] - m.points[e[1]], axis=2).mean(axis=1)
     zc = m.points[m.tets].mean(axis=1)[:, 2]
     lo, hi = m.bounds()
-    shallow = length[(zc < lat["z_interface"]) & (zc > lat["z_interface"] - 2000)]
+    shallow = length[(zc < lat.info["z_interface"]) & (zc > lat.info["z_interface"] - 2000)]
     deep = length[zc < lo[2] + 4000]
     assert np.median(deep) > 2.5 * np.median(shallow)
     # The top surface is the DEM at every node (bilinear) and the surface keeps >= 25°.
@@ -319,7 +319,7 @@ def test_slope_refinement(block):
 
 
 def test_dip_direction_attribute(block, tmp_path):
-    from terramesh.faults import parse_azimuth
+    from terramesh.input.faults import parse_azimuth
 
     assert parse_azimuth("SW") == 225.0 and parse_azimuth("nne") == 22.5 and parse_azimuth(370) == 10.0
     assert parse_azimuth("") is None
@@ -348,7 +348,7 @@ def test_dip_direction_attribute(block, tmp_path):
 def test_faults_on_the_report_section(block):
     # The cross-section of the report shows where each fault surface cuts it: a vertical
     # fault crossing the section line is a vertical segment at the crossing point.
-    from terramesh.report import section_faults
+    from terramesh.report.section import section_faults
 
     dem, faults, _ = block
     m = build(dem, faults, "hybrid").mesh

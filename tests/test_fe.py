@@ -14,7 +14,7 @@ import terramesh as tm
 from terramesh.errors import InputError
 from terramesh.fem import FeConfig, lame, probe_stress, solve
 from terramesh.fem.analytic import confined_column, ridge_invert, ridge_profile, savage_ridge
-from terramesh.graded import graded_lattice, make_plan
+from terramesh.volume.graded import graded_lattice, make_plan
 
 UTM = CRS.from_epsg(32638)
 X0, Y0 = 5e5, 4e6
@@ -94,7 +94,7 @@ def test_recovered_stress_is_exact_for_linear_fields_on_graded_meshes():
     nx, ny = 13, 9
     g = tm.Grid(X0 + 100.0 * np.arange(nx), Y0 + 100.0 * np.arange(ny), np.full((nx, ny), 1000.0), UTM)
     m = graded_lattice(tm.triangulate_surface(g), make_plan(nx, ny, 100.0, 2000.0), z_ref=1000.0, flatten_depth=2000.0)
-    assert m.meta["lattice"]["transition_cells"]
+    assert m.lattice.info["transition_cells"]
     for degree, tol in ((2, 1e-6), (1, 0.01)):
         res = solve(m, FeConfig(degree=degree))
         for p in res.summary["sigma_zz_probes"]:

@@ -7,8 +7,8 @@ import pytest
 from pyproj import CRS
 
 import terramesh as tm
-from terramesh.graded import coarse_indices, graded_lattice, make_plan
-from terramesh.mesh import TAG_IDS
+from terramesh.volume.graded import coarse_indices, graded_lattice, make_plan
+from terramesh.records import TAG_IDS
 
 UTM = CRS.from_epsg(32638)
 
@@ -64,14 +64,14 @@ def test_smooth_relief_quality_and_fewer_tets():
 
 
 def test_transition_faces_conform_at_every_level():
-    from terramesh.topology import face_census
+    from terramesh.check.topology import face_census
 
     z = smooth(41, 29, relief=300.0)
     g, s, plan, m = graded(z, total=8000.0, surface_layers=1, layers_per_level=0)
     c = face_census(m.tets, m.n_points)
     assert c.n_nonmanifold == 0 and c.n_misfit == 0 and c.n_boundary == len(m.boundary_faces)
-    assert np.all(tm.geometry.signed_volumes(m.points, m.tets) > 0)
-    assert m.meta["lattice"]["transition_cells"] and plan.levels.max() >= 3
+    assert np.all(tm.check.geometry.signed_volumes(m.points, m.tets) > 0)
+    assert m.lattice.info["transition_cells"] and plan.levels.max() >= 3
 
 
 def _uniform_quality(z, total):
@@ -113,7 +113,7 @@ def test_cli_graded_option(tmp_path, utm_tif):
     out = tmp_path / "g.vtu"
     assert main(["mesh", str(path), "-o", str(out), "--lattice", "graded", "--depth", "3000", "-q"]) == 0
     m = tm.read_mesh(out)
-    assert m.meta["lattice"]["kind"] == "graded" and tm.validate(m).valid
+    assert m.lattice.kind == "graded" and tm.validate(m).valid
     assert set(np.unique(m.face_tags)) == set(TAG_IDS.values())
 
 
@@ -122,7 +122,7 @@ def test_steep_short_wavelength_relief_stays_valid(relief, wavelength):
     # Slopes of 75-80° between nodes 100 m apart: the interfaces under the surface zone
     # follow the terrain as their own level sees it, so every transition cell stays
     # star-shaped, and no layer gets thinner than MIN_THICKNESS of its reference.
-    from terramesh.graded import MIN_THICKNESS, _interfaces
+    from terramesh.volume.graded import MIN_THICKNESS, _interfaces
 
     z = smooth(65, 65, relief=relief, wavelength=wavelength)
     g, s, plan, m = graded(z, total=20_000.0)
@@ -140,7 +140,7 @@ def test_interfaces_are_linear_on_their_level_triangles():
     # An interface defined on a coarse level is the linear interpolant of its node values on
     # that level's triangles: affine data are reproduced exactly, and on every coarse
     # triangle the fine nodes lie on one plane.
-    from terramesh.graded import _prolong
+    from terramesh.volume.graded import _prolong
 
     xi, yi = coarse_indices(17), coarse_indices(13)
     I, J = np.meshgrid(xi, yi, indexing="ij")

@@ -10,10 +10,10 @@ from hypothesis import strategies as st
 from pyproj import CRS
 
 import terramesh as tm
-from terramesh.columns import split_prisms
-from terramesh.geometry import enclosed_volume, signed_volumes, volume_under
-from terramesh.mesh import TAG_IDS
-from terramesh.topology import face_census
+from terramesh.volume.prisms import split_prisms
+from terramesh.check.geometry import enclosed_volume, signed_volumes, volume_under
+from terramesh.records import TAG_IDS
+from terramesh.check.topology import face_census
 
 UTM = CRS.from_epsg(32638)
 
@@ -177,7 +177,7 @@ def test_census_partitions_and_fallback_agree():
     g, s, sh, m = block(tilted(12, 9, seed=5), layers=5)
     full = face_census(m.tets, m.n_points)
     parts = face_census(m.tets, m.n_points, max_keys=1000)
-    from terramesh.topology import _face_census_lexsort
+    from terramesh.check.topology import _face_census_lexsort
     slow = _face_census_lexsort(m.tets)
     for c in (parts, slow):
         assert (c.n_faces, c.n_boundary, c.n_interior, c.n_nonmanifold, c.n_misfit) == (
@@ -190,7 +190,7 @@ def test_census_partitions_and_fallback_agree():
 
 
 def test_quality_of_the_regular_tet():
-    from terramesh.quality import tet_quality
+    from terramesh.check.quality import tet_quality
 
     reg = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float)
     e = [reg[k:k + 1] - reg[:1] for k in (1, 2, 3)]

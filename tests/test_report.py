@@ -62,7 +62,7 @@ def test_section_polygons_cover_the_cut():
     # The cut polygons of a block tile its vertical section: their area is the section's.
     from pyproj import CRS
 
-    from terramesh.report import section_polygons
+    from terramesh.report.section import section_polygons
 
     x = 5e5 + 100.0 * np.arange(11)
     g = tm.Grid(x, 4e6 + 100.0 * np.arange(9), np.full((11, 9), 1000.0), CRS.from_epsg(32638))

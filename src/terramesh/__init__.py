@@ -1,26 +1,27 @@
 """terramesh: a real DEM in, a validated, tagged, FE-ready tetrahedral mesh of the block out.
 
-The pipeline is a chain of pure functions, one module per stage::
+The pipeline is a chain of pure functions, one subpackage per stage::
 
-    dem = read_dem("srtm.tif")                       # dem.py
-    grid = to_grid(dem, bbox=(...), spacing=100.0)   # grid.py
-    surface = triangulate_surface(grid)              # surface.py
-    shell = close_shell(surface, depth=20_000.0)     # shell.py
-    mesh = tetrahedralize(shell)                     # columns.py
-    report = validate(mesh, shell=shell, grid=grid)  # validate.py
-    write_mesh(mesh, "block.vtu")                    # export/
+    dem = read_dem("srtm.tif")                                   # input/
+    grid = to_grid(dem, bbox=(...), spacing=100.0)               # input/
+    surface = triangulate_surface(grid)                          # surface/
+    layering = make_layering(surface.points[:, 2], depth=20e3)   # volume/
+    shell = close_shell(surface, layering)                       # volume/
+    mesh = tetrahedralize(shell)                                 # volume/ (uniform lattice)
+    report = validate(mesh, shell=shell, grid=grid)              # check/
+    write_mesh(mesh, "block.vtu")                                # export/
 
-:func:`terramesh.pipeline.build_mesh` composes them.
+:func:`terramesh.pipeline.build_mesh` composes them (with the graded and hybrid lattices);
+:mod:`terramesh.fem` solves gravity loading on the result, :mod:`terramesh.report` draws it.
 """
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
-
-from . import fem  # noqa: E402  (scikit-fem and pyamg are imported only when solving)
-from .columns import tetrahedralize  # noqa: E402
-from .dem import Dem, Points, read_dem, read_points  # noqa: E402
-from .errors import (  # noqa: E402
+from terramesh import fem  # scikit-fem and pyamg are imported only when solving
+from terramesh._version import __version__
+from terramesh.check import Report, validate
+from terramesh.config import MeshConfig
+from terramesh.errors import (
     InputError,
     MeshingError,
     MissingDependencyError,
@@ -28,14 +29,12 @@ from .errors import (  # noqa: E402
     TerrameshError,
     ValidationError,
 )
-from .export import read_mesh, write_mesh  # noqa: E402
-from .grid import Grid, to_grid  # noqa: E402
-from .layering import Layering, make_layering  # noqa: E402
-from .mesh import TetMesh  # noqa: E402
-from .pipeline import MeshConfig, build_mesh  # noqa: E402
-from .shell import Shell, close_shell  # noqa: E402
-from .surface import Surface, triangulate_surface  # noqa: E402
-from .validate import Report, validate  # noqa: E402
+from terramesh.export import read_mesh, write_mesh
+from terramesh.input import Dem, Grid, Points, read_dem, read_points, to_grid
+from terramesh.pipeline import build_mesh
+from terramesh.records import Lattice, TetMesh
+from terramesh.surface import Surface, triangulate_surface
+from terramesh.volume import Layering, Shell, close_shell, make_layering, tetrahedralize
 
 __all__ = [
     "__version__",
@@ -46,7 +45,7 @@ __all__ = [
     "Layering", "make_layering",
     "Surface", "triangulate_surface",
     "Shell", "close_shell",
-    "TetMesh", "tetrahedralize",
+    "TetMesh", "Lattice", "tetrahedralize",
     "Report", "validate",
     "read_mesh", "write_mesh",
     "MeshConfig", "build_mesh",

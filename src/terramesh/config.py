@@ -12,56 +12,82 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import InputError
+from terramesh.errors import InputError
+from terramesh.records import DEFAULT_MATERIAL, LATTICE_KINDS
+
+
+def _opt(default=None, help: str | None = None, *, flag: str | None = None, **argparse):
+    """A config field that is also a ``terramesh mesh`` flag: ``--<name-with-dashes>`` (or
+    ``flag``), with ``help`` and the argparse keywords (``type``, ``action``, ``nargs``, ...).
+    The CLI's parser and the overrides it passes back are derived from these (cli/options.py)."""
+    cli = {"help": help, **argparse}
+    if flag is not None:
+        cli["flag"] = flag
+    return field(default=default, metadata={"cli": cli})
 
 
 @dataclass(frozen=True)
 class MeshConfig:
     """Everything that determines a mesh (and so goes into its provenance).
 
-    Lengths in metres. See ``terramesh mesh --help`` for each key.
+    Lengths in metres. Each field with ``cli`` metadata is a flag of ``terramesh mesh``
+    (its help text is here); the others exist only in TOML (``layer_depths``).
     """
 
-    dem: str | None = None
-    src_crs: str | None = None
-    points: bool | None = None          # None: decide from the suffix
-    bbox: tuple | None = None           # (W, S, E, N) in bbox_crs
-    bbox_crs: str = "EPSG:4326"
-    crs: str | None = None
-    spacing: float | None = None
-    fill_nodata: bool = False
-    resampling: str = "bilinear"
-    method: str = "linear"              # control-point interpolation
-    diagonal: str = "alternating"
-    bottom: float | None = None
-    depth: float | None = None
-    layers: int | None = None
-    first_layer: float | None = None
-    growth: float | None = None
-    layer_depths: tuple | None = None
-    flatten_depth: float | None = None
-    material: str = "rock"
-    lattice: str | None = None         # "graded" (default) or "uniform" (default with faults)
-    surface_layers: int = 2            # graded: layers of the surface spacing at the top
-    surface_zone: float | None = None  # graded: thickness of those layers (m), sets surface_layers
-    max_size: float | None = None      # graded / hybrid: largest element size at depth (m)
-    size_growth: float = 0.5           # hybrid: element size added per metre of depth
-    faults: str | None = None          # fault traces (GeoJSON, Shapefile, GeoPackage, ...)
-    fault_crs: str | None = None       # CRS of the trace file when it declares none
-    fault_name_field: str = "name"
-    fault_dip_field: str = "average_dip"
-    fault_dip_dir_field: str = "dip_dir"
-    fault_size: float = 1000.0         # surface edge length on the traces (m)
-    fault_influence: float = 10000.0   # distance at which the size reaches background_size (m)
-    background_size: float | None = None  # edge length far from faults (default: grid spacing)
-    fault_depth: float | dict | None = None  # depth extent below the surface (m), or {name: m}
-    slope_size: float | None = None    # surface size where the DEM slope is 45° (refines steep ground)
-    dip: dict | None = None            # {fault name: dip in degrees}
-    vertical_faults: bool = False      # mesh every fault as vertical, whatever its dip
-    output: tuple = ()
-    vtu_compression: str = "raw"
-    overwrite: bool = False
-    validate: bool = True
+    dem: str | None = _opt(help="DEM raster (GeoTIFF, .hgt, .asc, .grd/.nc, .npz) or points (.csv/.xyz/.npy)",
+                           flag="dem", nargs="?")
+    src_crs: str | None = _opt(help="CRS of the input when the file has none (e.g. EPSG:4326)")
+    points: bool | None = _opt(help="read the input as scattered x, y, z control points (default: from the suffix)",
+                               action="store_true")
+    bbox: tuple | None = _opt(help="crop box", nargs=4, type=float, metavar=("W", "S", "E", "N"))
+    bbox_crs: str = _opt("EPSG:4326", "CRS of --bbox: default lon/lat EPSG:4326; 'raster' for the input's CRS")
+    crs: str | None = _opt(help="mesh CRS (projected, metres); default UTM of the box centre for degrees")
+    spacing: float | None = _opt(help="surface node spacing, m (default: native)", type=float)
+    fill_nodata: bool = _opt(False, "fill nodata cells instead of refusing them", action="store_true")
+    resampling: str = _opt("bilinear", "raster resampling: bilinear (default), cubic, cubic_spline, lanczos, "
+                                       "average, nearest")
+    method: str = _opt("linear", "control-point interpolation: linear (default), cubic, thin_plate")
+    diagonal: str = _opt("alternating", "quad diagonal rule: alternating (default), shorter, best_fit")
+    bottom: float | None = _opt(help="absolute elevation of the flat bottom, m", type=float)
+    depth: float | None = _opt(help="depth of the bottom below the lowest topography, m (default 20000)", type=float)
+    layers: int | None = _opt(help="uniform: number of layers (default 20)", type=int)
+    first_layer: float | None = _opt(help="uniform: thickness of the top layer, m (default: the spacing)", type=float)
+    growth: float | None = _opt(help="uniform: ratio of successive layer thicknesses", type=float)
+    layer_depths: tuple | None = None  # TOML only: explicit interface depths (uniform lattice)
+    flatten_depth: float | None = _opt(help="depth below which interfaces are flat, m (default: half the block)",
+                                       type=float)
+    material: str = _opt(DEFAULT_MATERIAL, f"material name of the block (default {DEFAULT_MATERIAL})")
+    lattice: str | None = _opt(help="graded (default without faults): coarsen 2:1 with depth, elements near "
+                                    "isotropic; hybrid (default with --faults): columns near the top, unstructured "
+                                    "coarsening zone below; uniform: one column per surface node down to the bottom",
+                               choices=LATTICE_KINDS)
+    surface_layers: int = _opt(2, "graded/hybrid: layers of the surface spacing at the top (default 2)", type=int)
+    surface_zone: float | None = _opt(help="graded/hybrid: thickness of the surface layers, m", type=float)
+    max_size: float | None = _opt(help="graded/hybrid: largest element size at depth, m", type=float)
+    size_growth: float = _opt(0.5, "hybrid: element size added per metre of depth (default 0.5)", type=float)
+    faults: str | None = _opt(help="fault traces (GeoJSON, Shapefile, GeoPackage, ...): conforming tagged surfaces")
+    fault_crs: str | None = _opt(help="CRS of the trace file when it declares none")
+    fault_name_field: str = _opt("name", "attribute with the fault names (default name)")
+    fault_dip_field: str = _opt("average_dip", "attribute with the dips (default average_dip)")
+    fault_dip_dir_field: str = _opt("dip_dir", "attribute with the dip directions, degrees or N/SW/... "
+                                               "(default dip_dir; absent: right-hand rule)")
+    fault_size: float = _opt(1000.0, "surface edge length on the traces, m (default 1000)", type=float)
+    fault_influence: float = _opt(10000.0, "distance from the traces at which the size reaches --background-size, "
+                                           "m (default 10000)", type=float)
+    background_size: float | None = _opt(help="edge length far from faults, m (default: the grid spacing)",
+                                         type=float)
+    fault_depth: float | dict | None = _opt(help="depth extent of the faults below the surface, m (default: all; "
+                                                 "per fault in TOML: fault_depth = {NAME = M})", type=float)
+    slope_size: float | None = _opt(help="also refine steep ground: surface edge length on 45° slopes, m",
+                                    type=float)
+    dip: dict | None = _opt(help="dip of a fault in degrees, overriding the file's (repeatable)", action="append",
+                            metavar="NAME=DEG", parse="dips")
+    vertical_faults: bool = _opt(False, "mesh every fault as vertical, whatever its dip", action="store_true")
+    output: tuple = _opt((), "output file; format from the suffix (.vtu .msh .inp .xdmf, or any meshio format); "
+                             "repeatable", flag="-o/--output", action="append")
+    vtu_compression: str = _opt("raw", "VTU binary encoding (default raw)", choices=("raw", "zlib"))
+    overwrite: bool = _opt(False, "replace existing outputs", action="store_true")
+    validate: bool = _opt(True, "skip validation", flag="--no-validate", action="store_false")
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def to_dict(self) -> dict:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .config import MeshConfig
+from terramesh.config import MeshConfig
 
 DEMO_CRS = "EPSG:4326"
 

@@ -1,1 +1,1 @@
-"""Command-line interface: a thin layer over :mod:`terramesh.pipeline` and the stages."""
+"""The command line (``terramesh``): a thin layer over the pipeline and the stages."""

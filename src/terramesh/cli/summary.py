@@ -33,11 +33,11 @@ def report_lines(report) -> list[str]:
 
 
 def _layers_line(m, lay) -> str:
-    lat = m.meta.get("lattice", {})
-    if lat.get("kind") == "hybrid":
+    kind, lat = m.lattice.kind, m.lattice.info
+    if kind == "hybrid":
         return (f"  layers     {lat['surface_layers']} column layers to {lat['z_interface']:.0f} m, then an unstructured "
                 f"zone ({lat['lower_tets']:,} tets) coarsening {lat['growth']:g} m/m with depth")
-    if lat.get("kind") == "graded":
+    if kind == "graded":
         d, lv = lat["depths"], lat["levels"]
         return (f"  layers     {len(d) - 1} on {max(lv) + 1} levels (graded: spacing doubles at each of "
                 f"{max(lv)} transitions; {sum(lat['transition_cells'])} transition cells)")
@@ -61,8 +61,8 @@ def fault_lines(res) -> list[str]:
     if not res.faults:
         return []
     m = res.mesh
-    ids = {v: k for k, v in m.tag_names.items()}
-    faces = ", ".join(f"{f['name']} ({int((m.face_tags == ids[f['tag']]).sum()):,} faces)" for f in m.meta.get("faults", []))
+    ids = m.tag_ids
+    faces = ", ".join(f"{f.name} ({int((m.face_tags == ids[f.tag]).sum()):,} faces)" for f in m.faults)
     sm = res.surface.meta
     r = refinement_saving(res)
     return [f"  faults     {len(res.faults)}: {faces}",
@@ -85,10 +85,10 @@ def run_summary(res, total_seconds: float) -> str:
            _layers_line(m, lay),
            f"  mesh       {m.n_points:,} nodes, {m.n_tets:,} tets, {len(m.boundary_faces):,} boundary faces"]
     out += fault_lines(res)
-    uniform = m.meta.get("lattice", {}).get("uniform_tets")
+    uniform = m.lattice.uniform_tets
     if uniform:
-        kind = m.meta.get("lattice", {}).get("kind", "graded")
-        out.append(f"  {kind:<10} {m.n_tets:,} tets = {m.n_tets / uniform:.3f} of the {uniform:,} of the uniform lattice")
+        out.append(f"  {m.lattice.kind:<10} {m.n_tets:,} tets = {m.n_tets / uniform:.3f} of the {uniform:,} "
+                   "of the uniform lattice")
     if res.report is not None:
         r = res.report
         q = r.stats.get("quality", {})

@@ -7,7 +7,7 @@ suffix     format                                                          modul
 ``.msh``   Gmsh MSH 4.1 binary, named physical groups                      :mod:`.msh`
 ``.inp``   Abaqus / CalculiX input, NSET/ELSET per tag, SURFACE per tag    :mod:`.inp`
 ``.xdmf``  XDMF 3 + HDF5 (``.h5`` beside it), mixed topology               :mod:`.xdmf`
-other      whatever meshio writes (tags as cell data)                      :mod:`.other`
+other      whatever meshio writes (tags as cell data)                      :mod:`.meshio_io`
 =========  ==============================================================  ===========
 
 Every write is atomic: the file is written under a temporary name in the target folder and
@@ -17,15 +17,16 @@ file is only replaced with ``overwrite=True``.
 
 from __future__ import annotations
 
-import contextlib
-import os
-import tempfile
+from importlib import import_module
 from pathlib import Path
 
-from ..errors import InputError, OutputExistsError
-from ..mesh import TetMesh
+from terramesh.errors import InputError, OutputExistsError
+from terramesh.export._atomic import atomic
+from terramesh.records import TetMesh
 
+#: Suffix -> module of this package; anything else goes through :mod:`.meshio_io`.
 FORMATS = {".vtu": "vtu", ".msh": "msh", ".inp": "inp", ".xdmf": "xdmf"}
+__all__ = ["FORMATS", "atomic", "check_writable", "outputs_for", "read_mesh", "write_mesh"]
 
 
 def outputs_for(path: str | Path) -> list[Path]:
@@ -43,26 +44,7 @@ def check_writable(path: str | Path, overwrite: bool = False) -> None:
     if not parent.is_dir():
         raise InputError(f"expected an existing output folder, found no folder '{parent}'")
     if Path(path).suffix.lower() not in FORMATS:
-        from .other import meshio_format
-
-        meshio_format(Path(path))
-
-
-@contextlib.contextmanager
-def atomic(path: Path, overwrite: bool):
-    """Yield a temporary path beside ``path``; rename it to ``path`` on success only."""
-    if path.exists() and not overwrite:
-        raise OutputExistsError(f"expected a new output file, found an existing '{path}'; pass --overwrite to replace it")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.resolve().parent)
-    os.close(fd)
-    tmp = Path(tmp)
-    try:
-        yield tmp
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        import_module("terramesh.export.meshio_io").meshio_format(Path(path))
 
 
 def write_mesh(mesh: TetMesh, path: str | Path, *, overwrite: bool = False, **options) -> list[Path]:
@@ -84,9 +66,7 @@ def write_mesh(mesh: TetMesh, path: str | Path, *, overwrite: bool = False, **op
     """
     path = Path(path)
     check_writable(path, overwrite)
-    kind = FORMATS.get(path.suffix.lower(), "other")
-    from importlib import import_module
-
+    kind = FORMATS.get(path.suffix.lower(), "meshio_io")
     module = import_module(f".{kind}", __name__)
     return module.write(mesh, path, overwrite=overwrite, **options)
 
@@ -96,8 +76,6 @@ def read_mesh(path: str | Path) -> TetMesh:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"expected a mesh file, found nothing at '{path}'")
-    kind = FORMATS.get(path.suffix.lower(), "other")
-    from importlib import import_module
-
+    kind = FORMATS.get(path.suffix.lower(), "meshio_io")
     module = import_module(f".{kind}", __name__)
     return module.read(path)

@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, MeshingError
-from ..mesh import FAULT_TAG_BASE, TetMesh
-from ..topology import sorted_faces
-from . import atomic
-from .common import meta_json, parse_meta
+from terramesh.errors import InputError, MeshingError
+from terramesh.records import FAULT_TAG_BASE, TetMesh
+from terramesh.check.topology import face_owners
+from terramesh.export._atomic import atomic
+from terramesh.export._meta import crs_wkt, meta_json, parse_meta
 
 #: C3D4 faces (0-based local nodes) S1..S4.
 C3D4_FACES = np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [2, 3, 0]])
@@ -39,42 +39,6 @@ def set_name(name: str) -> str:
     return s if s[:1].isalpha() else f"S_{s}"
 
 
-def face_owners(tets: np.ndarray, faces: np.ndarray, second: bool = False):
-    """For each face, the tet holding it and its C3D4 face number (0..3); with ``second``,
-    also the second tet and face number (-1 where the face is on one tet only).
-
-    Only tets with three or more nodes on the faces are candidates, so the sort stays small.
-
-    Raises
-    ------
-    MeshingError
-        If a face belongs to no tet.
-    """
-    on = np.zeros(int(max(tets.max(initial=0), faces.max(initial=0))) + 1, bool)
-    on[faces.ravel()] = True
-    cand = np.flatnonzero(on[tets].sum(axis=1) >= 3)
-    tf = tets[cand][:, C3D4_FACES].reshape(-1, 3)
-    a = np.column_stack(sorted_faces(tf)[:3])
-    b = np.column_stack(sorted_faces(faces)[:3])
-    both = np.ascontiguousarray(np.vstack([a, b]))
-    v = both.view(np.dtype((np.void, 24))).ravel()
-    av, bv = v[: len(a)], v[len(a):]
-    order = np.argsort(av, kind="stable")
-    pos = np.searchsorted(av[order], bv)
-    pos = np.minimum(pos, len(av) - 1)
-    hit = order[pos]
-    if not np.all(av[hit] == bv):
-        raise MeshingError(f"expected every boundary face on a tet, found {int((av[hit] != bv).sum())} faces on none")
-    if not second:
-        # A face in two tets (internal surfaces) takes the first; callers pass outer faces.
-        return cand[hit // 4], hit % 4
-    nxt = order[np.minimum(pos + 1, len(av) - 1)]
-    has2 = (pos + 1 < len(av)) & (av[nxt] == bv)
-    t1, s1 = cand[hit // 4], hit % 4
-    t2, s2 = np.where(has2, cand[nxt // 4], -1), np.where(has2, nxt % 4, -1)
-    return t1, s1, t2, s2
-
-
 def face_sides(tets: np.ndarray, points: np.ndarray, faces: np.ndarray):
     """For internal faces: the tet and C3D4 face number on the side each face's normal
     points away from (``neg``) and towards (``pos``): (neg_tet, neg_side, pos_tet, pos_side).
@@ -84,7 +48,7 @@ def face_sides(tets: np.ndarray, points: np.ndarray, faces: np.ndarray):
     MeshingError
         If a face is not shared by two tets.
     """
-    t1, s1, t2, s2 = face_owners(tets, faces, second=True)
+    t1, s1, t2, s2 = face_owners(tets, faces, second=True, local=C3D4_FACES)
     if np.any(t2 < 0):
         raise MeshingError(f"expected internal faces in two tets, found {int((t2 < 0).sum())} on one")
     a, b, c = (points[faces[:, k]] for k in range(3))
@@ -127,10 +91,10 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
     """Write the mesh, sets and surfaces as an Abaqus/CalculiX input file, then ``deck``
     (model and step keywords) if given."""
     P, T, F = mesh.points, mesh.tets, mesh.boundary_faces
-    owner, side = face_owners(T, F) if len(F) else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+    owner, side = face_owners(T, F, local=C3D4_FACES) if len(F) else (np.zeros(0, np.int64), np.zeros(0, np.int64))
     with atomic(path, overwrite) as tmp, open(tmp, "wb") as f:
         f.write(b"** terramesh: linear tetrahedral mesh (C3D4)\n")
-        f.write(f"** CRS: {mesh.meta.get('crs_wkt', 'unknown')[:200]}\n".encode())
+        f.write(f"** CRS: {(crs_wkt(mesh) or 'unknown')[:200]}\n".encode())
         f.write(b"** terramesh-meta: " + meta_json(mesh).replace("\n", " ").encode("utf-8") + b"\n")
         f.write(b"*HEADING\nterramesh mesh\n*NODE, NSET=NALL\n")
         ids = np.arange(1, len(P) + 1, dtype=np.float64)[:, None]
@@ -174,7 +138,8 @@ def read(path: Path) -> TetMesh:
     if "*NODE" not in text.upper():
         raise InputError(f"expected an Abaqus/CalculiX .inp with *NODE at '{path}', found none")
     m = re.search(r"^\*\* terramesh-meta: (.*)$", text, re.M)
-    meta, tag_names, mat_names = parse_meta(m.group(1) if m else None)
+    names = parse_meta(m.group(1) if m else None)
+    tag_names, mat_names = names["tag_names"], names["material_names"]
     blocks = re.split(r"^(\*[^*\n][^\n]*)\n", text, flags=re.M)
     nodes = elems = None
     elsets, surfaces = {}, {}
@@ -217,4 +182,4 @@ def read(path: Path) -> TetMesh:
             faces.append(np.take_along_axis(t, C3D4_FACES[s - 1][:, ::-1], axis=1))
             ftags.append(np.full(len(el), tid, np.int32))
     return TetMesh(nodes[:, 1:], tets, mats, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64),
-                   np.concatenate(ftags) if ftags else np.zeros(0, np.int32), tag_names, mat_names, meta)
+                   np.concatenate(ftags) if ftags else np.zeros(0, np.int32), **names)

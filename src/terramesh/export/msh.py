@@ -10,14 +10,15 @@ an unknown section, as the format allows.
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..mesh import TetMesh
-from . import atomic
-from .common import from_meshio, meta_json
+from terramesh.errors import InputError
+from terramesh.records import TetMesh
+from terramesh.export._atomic import atomic
+from terramesh.export._meta import from_meshio, meta_json
 
 _CHUNK = 1 << 20
 GMSH_TET, GMSH_TRI = 4, 2
@@ -110,6 +111,5 @@ def read(path: Path) -> TetMesh:
     if not m_meta:  # a foreign file: names from the physical groups
         tag_names = {int(v[0]): k for k, v in m.field_data.items() if int(v[1]) == 2}
         mat_names = {int(v[0]): k for k, v in m.field_data.items() if int(v[1]) == 3}
-        mesh = TetMesh(mesh.points, mesh.tets, mesh.materials, mesh.boundary_faces, mesh.face_tags,
-                       tag_names or mesh.tag_names, mat_names or mesh.material_names, mesh.meta)
+        mesh = replace(mesh, tag_names=tag_names or mesh.tag_names, material_names=mat_names or mesh.material_names)
     return mesh

@@ -20,10 +20,10 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from ..errors import InputError
-from ..mesh import TetMesh
-from . import atomic
-from .common import meta_json, parse_meta
+from terramesh.errors import InputError
+from terramesh.records import TetMesh
+from terramesh.export._atomic import atomic
+from terramesh.export._meta import crs_wkt, meta_json, parse_meta
 
 VTK_TETRA, VTK_TRIANGLE = 10, 5
 _BLOCK = 1 << 20
@@ -150,7 +150,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, compression: st
                 + (f' NumberOfComponents="{arr.ncomp}"' if arr.ncomp > 1 else "")
                 + f' format="appended" offset="{offsets[arr.name]}"/>')
 
-    crs = mesh.meta.get("crs_wkt", "")
+    crs = crs_wkt(mesh)
     header = (
         '<?xml version="1.0"?>\n'
         '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64"'
@@ -265,7 +265,7 @@ def read(path: Path) -> TetMesh:
     """Read a ``.vtu`` written by :func:`write` (appended raw or zlib); others via meshio."""
     parsed = _arrays(path)
     if parsed is None:
-        from .other import read as read_other
+        from terramesh.export.meshio_io import read as read_other
         return read_other(path)
     arrays, xml = parsed
     need = {"Points", "connectivity", "offsets", "types"}
@@ -285,5 +285,4 @@ def read(path: Path) -> TetMesh:
     mats = arrays.get("material", np.ones(len(types), np.int32))[:nt]
     tags = arrays.get("boundary_tag", np.zeros(len(types), np.int32))[nt:]
     meta_text = _text(xml, "terramesh")
-    meta, tag_names, mat_names = parse_meta(meta_text)
-    return TetMesh(arrays["Points"], tets, mats, faces, tags, tag_names, mat_names, meta)
+    return TetMesh(arrays["Points"], tets, mats, faces, tags, **parse_meta(meta_text))

@@ -15,10 +15,10 @@ from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
-from ..errors import InputError
-from ..mesh import TetMesh
-from . import atomic
-from .common import meta_json
+from terramesh.errors import InputError
+from terramesh.records import TetMesh
+from terramesh.export._atomic import atomic
+from terramesh.export._meta import crs_wkt, meta_json
 
 XDMF_TET, XDMF_TRI = 6, 4
 
@@ -49,7 +49,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     names = "".join(f'<map key={quoteattr(v)} dim="2">{k}</map>' for k, v in sorted(mesh.tag_names.items()))
     names += "".join(f'<map key={quoteattr(v)} dim="3">{k}</map>' for k, v in sorted(mesh.material_names.items()))
     info = (f'      <Information Name="terramesh" Value={quoteattr(meta_json(mesh))} '
-            f'crs_wkt={quoteattr(mesh.meta.get("crs_wkt", ""))}><![CDATA[<main>{names}</main>]]></Information>\n')
+            f'crs_wkt={quoteattr(crs_wkt(mesh))}><![CDATA[<main>{names}</main>]]></Information>\n')
     xml = (
         '<?xml version="1.0"?>\n<Xdmf Version="3.0">\n  <Domain>\n'
         + '    <Grid Name="terramesh" GridType="Uniform">\n' + info +
@@ -90,6 +90,6 @@ def read(path: Path) -> TetMesh:
         m = meshio.read(path)
     except (Exception, SystemExit) as exc:  # meshio exits on some read errors
         raise InputError(f"expected a readable XDMF/HDF5 pair at '{path}', found ({exc})") from None
-    from .common import from_meshio
+    from terramesh.export._meta import from_meshio
 
     return from_meshio(m, path, "boundary_tag", "material", info.get("terramesh"))

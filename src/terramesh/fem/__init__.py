@@ -5,8 +5,8 @@ preconditioned by pyamg; :mod:`.analytic` holds the exact solutions the tests co
 :mod:`.calculix` writes a runnable CalculiX deck and reads its results.
 """
 
-from .config import DEFAULT_BOUNDARY, FeConfig, load_fe_config
-from .solve import FeResult, lame, probe_stress, recovered_stress, solve
+from terramesh.fem.config import DEFAULT_BOUNDARY, FeConfig, load_fe_config
+from terramesh.fem.solve import FeResult, lame, probe_stress, recovered_stress, solve
 
 __all__ = ["DEFAULT_BOUNDARY", "FeConfig", "FeResult", "lame", "load_fe_config", "probe_stress", "recovered_stress",
            "solve"]

@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..export import check_writable, inp
-from ..mesh import TetMesh
-from .config import FeConfig
-from .solve import roller_axis
+from terramesh.errors import InputError
+from terramesh.export import check_writable, inp
+from terramesh.records import TetMesh
+from terramesh.fem.config import FeConfig
+from terramesh.fem.solve import roller_axis
 
 
 def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:

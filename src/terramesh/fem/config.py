@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import InputError
+from terramesh.errors import InputError
 
 #: Boundary conditions by tag name unless overridden: the block sits on a fixed base, its
 #: sides slide vertically (zero normal displacement), its topography is free.
@@ -99,7 +99,7 @@ def load_fe_config(path: str | Path | None, overrides: dict | None = None) -> Fe
     """Merge a TOML file (its ``[fe]`` table, or its top level) and flags into a :class:`FeConfig`."""
     values: dict = {}
     if path is not None:
-        from ..config import read_toml
+        from terramesh.config import read_toml
 
         path = Path(path)
         data = read_toml(path)

@@ -16,9 +16,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError, MeshingError
-from ..mesh import TetMesh
-from .config import FeConfig
+from terramesh.check.geometry import signed_volumes
+from terramesh.check.topology import face_owners, row_view
+from terramesh.errors import InputError, MeshingError
+from terramesh.fem.config import FeConfig
+from terramesh.records import TetMesh
 
 log = logging.getLogger(__name__)
 
@@ -89,9 +91,7 @@ class _KeyIndex:
             for c in range(1, self.width):
                 k = k * self.n + t[:, c]
             return k
-        from ..topology import _void
-
-        return _void(t)
+        return row_view(t)
 
     def __call__(self, rows: np.ndarray) -> np.ndarray:
         k = self._keys(rows)
@@ -384,8 +384,6 @@ def _cell_stress(basis, x, lam_t, mu_t):
 
 def _surface_stress(mesh: TetMesh, stress: np.ndarray):
     """In-plane principal stresses on each ``top`` face, from the tet under it."""
-    from ..export.inp import face_owners
-
     tid = {v: k for k, v in mesh.tag_names.items()}.get("top")
     if tid is None:
         return np.zeros(0, np.int64), np.zeros((0, 2))
@@ -411,8 +409,6 @@ def recovered_stress(res: FeResult) -> np.ndarray:
     above, it is biased by the patch's lopsided centroid). Nodes whose patch centroids are
     (nearly) coplanar fall back to the volume-weighted mean.
     """
-    from ..geometry import signed_volumes
-
     m = res.mesh
     n = m.n_points
     c = m.points[m.tets].mean(axis=1)  # (nt, 3) centroids

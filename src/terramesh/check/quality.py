@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import tet_edges, volume6
+from terramesh.check.geometry import tet_edges, volume6
 
 QCHUNK = 1 << 14  # tets per block: small enough for every temporary to stay in cache
 

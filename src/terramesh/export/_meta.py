@@ -6,14 +6,19 @@ import json
 
 import numpy as np
 
-from ..errors import InputError
-from ..mesh import TAGS, TetMesh
+from terramesh.errors import InputError
+from terramesh.records import DEFAULT_MATERIALS, TAGS, TetMesh, from_provenance
 
 
 def meta_json(mesh: TetMesh) -> str:
     """Provenance and names as one JSON document (stored in every format that can hold it)."""
-    return json.dumps({"meta": mesh.meta, "tag_names": mesh.tag_names, "material_names": mesh.material_names},
+    return json.dumps({"meta": mesh.provenance(), "tag_names": mesh.tag_names, "material_names": mesh.material_names},
                       sort_keys=True, default=_default)
+
+
+def crs_wkt(mesh: TetMesh) -> str:
+    """The mesh's CRS as WKT, or "" when unknown."""
+    return mesh.crs.to_wkt() if mesh.crs is not None else ""
 
 
 def _default(o):
@@ -24,13 +29,18 @@ def _default(o):
     return str(o)
 
 
-def parse_meta(text: str | None) -> tuple[dict, dict, dict]:
-    """(meta, tag_names, material_names) from :func:`meta_json` output (defaults if absent)."""
+def parse_meta(text: str | None) -> dict:
+    """Keyword arguments of :class:`TetMesh` (``tag_names``, ``material_names``, ``crs``,
+    ``lattice``, ``faults``, ``meta``) from :func:`meta_json` output (defaults if absent)."""
     if not text:
-        return {}, dict(TAGS), {1: "rock"}
-    d = json.loads(text)
-    return (d.get("meta", {}), {int(k): v for k, v in d.get("tag_names", TAGS).items()},
-            {int(k): v for k, v in d.get("material_names", {1: "rock"}).items()})
+        return {"tag_names": dict(TAGS), "material_names": dict(DEFAULT_MATERIALS), **from_provenance(None)}
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"expected terramesh provenance as JSON in the file, found invalid JSON ({exc})") from None
+    return {"tag_names": {int(k): v for k, v in d.get("tag_names", TAGS).items()},
+            "material_names": {int(k): v for k, v in d.get("material_names", DEFAULT_MATERIALS).items()},
+            **from_provenance(d.get("meta"))}
 
 
 def from_meshio(m, path, tag_key=None, mat_key=None, meta_text=None) -> TetMesh:
@@ -46,8 +56,7 @@ def from_meshio(m, path, tag_key=None, mat_key=None, meta_text=None) -> TetMesh:
             ftags.append(data.get(tag_key, np.zeros(len(block.data))) if tag_key else np.zeros(len(block.data)))
     if not tets:
         raise InputError(f"expected linear tetrahedra in '{path}', found cell types {[c.type for c in m.cells]}")
-    meta, tag_names, mat_names = parse_meta(meta_text)
     return TetMesh(np.asarray(m.points, dtype=np.float64), np.concatenate(tets), np.concatenate(mats).astype(np.int32),
                    np.concatenate(faces) if faces else np.zeros((0, 3), np.int64),
                    np.concatenate(ftags).astype(np.int32) if ftags else np.zeros(0, np.int32),
-                   tag_names, mat_names, meta)
+                   **parse_meta(meta_text))

@@ -1,4 +1,4 @@
-"""Pictures and a self-contained HTML report of a mesh (and of an FE result on it).
+"""The report's figures of a mesh (and of an FE result on it).
 
 Figures (matplotlib, Agg backend: no display needed), each a PNG in the report folder:
 
@@ -21,18 +21,15 @@ references only files it wrote.
 
 from __future__ import annotations
 
-import html
-import json
-import logging
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .mesh import FAULT_TAG_BASE, TAG_IDS, TetMesh
-
-log = logging.getLogger(__name__)
+from terramesh.check.topology import triangle_edges
+from terramesh.errors import InputError
+from terramesh.records import TAG_IDS, TetMesh
+from terramesh.report.section import section_faults, section_polygons
+from terramesh.report.view import PlanView
 
 #: Most triangles drawn over the map before a subset is shown.
 MAX_DRAWN = 20_000
@@ -47,40 +44,6 @@ def _plt():
     return plt
 
 
-def _top(mesh: TetMesh):
-    """The ``top`` faces; for a mesh without tags (e.g. from another mesher), its outer faces
-    facing upwards (outward normal within 78° of +z)."""
-    tid = TAG_IDS["top"]
-    top = mesh.boundary_faces[mesh.face_tags == tid]
-    if len(top):
-        return top
-    from .topology import outer_faces
-
-    outer = outer_faces(mesh.tets)
-    p = mesh.points[outer]
-    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    up = outer[n[:, 2] > 0.2 * np.linalg.norm(n, axis=1)]
-    if not len(up):
-        raise InputError("expected a mesh with a 'top' surface (tagged, or outer faces facing up), found none")
-    log.warning("no 'top' tag in the mesh: its upward-facing outer faces are shown as the top")
-    return up
-
-
-def _fault_traces(mesh: TetMesh, top: np.ndarray) -> dict:
-    """Top edges of each fault surface: {name: (k, 2, 2) segments in xy}."""
-    top_nodes = np.zeros(mesh.n_points, bool)
-    top_nodes[top.ravel()] = True
-    out = {}
-    for tag, name in mesh.tag_names.items():
-        if tag < FAULT_TAG_BASE:
-            continue
-        F = mesh.boundary_faces[mesh.face_tags == tag]
-        e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-        e = e[top_nodes[e].all(axis=1)]
-        out[name] = mesh.points[e][:, :, :2]
-    return out
-
-
 def _scale_bar(ax, extent_km: float):
     nice = [1, 2, 5, 10, 20, 50, 100, 200, 500]
     length = max([n for n in nice if n <= extent_km / 4] or [extent_km / 4])
@@ -91,43 +54,6 @@ def _scale_bar(ax, extent_km: float):
     ax.plot([x, x + length], [y, y], color="k", lw=3, solid_capstyle="butt")
     ax.text(x + length / 2, y + 0.015 * (y1 - y0), f"{length:g} km", ha="center", va="bottom", fontsize=9,
             bbox={"facecolor": "white", "alpha": 0.7, "edgecolor": "none", "pad": 1})
-
-
-@dataclass(frozen=True)
-class PlanView:
-    """What the plan-view figures share, computed once per report.
-
-    top : (m, 3) top faces; x, y : grid axes (km); Z : (ny, nx) elevation (m, NaN outside);
-    shade : (ny, nx) hillshade; traces : {fault tag name: (k, 2, 2) xy segments (m)}
-    """
-
-    top: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    Z: np.ndarray
-    shade: np.ndarray
-    traces: dict
-
-
-def plan_view(mesh: TetMesh) -> PlanView:
-    top = _top(mesh)
-    return PlanView(top, *_hillshade_grid(mesh.points, top), _fault_traces(mesh, top))
-
-
-def _hillshade_grid(P, top, n=400):
-    """The top surface resampled on a regular grid (km), with its hillshade."""
-    import matplotlib.tri as mtri
-    from matplotlib.colors import LightSource
-
-    tri = mtri.Triangulation(P[:, 0] / 1e3, P[:, 1] / 1e3, top)
-    x = np.linspace(P[:, 0].min() / 1e3, P[:, 0].max() / 1e3, n)
-    y = np.linspace(P[:, 1].min() / 1e3, P[:, 1].max() / 1e3, max(2, int(n * np.ptp(P[:, 1]) / max(np.ptp(P[:, 0]), 1))))
-    X, Y = np.meshgrid(x, y)
-    Z = mtri.LinearTriInterpolator(tri, P[:, 2])(X, Y).filled(np.nan)
-    dx = (x[1] - x[0]) * 1e3
-    ls = LightSource(azdeg=315, altdeg=45)
-    shade = ls.hillshade(np.nan_to_num(Z, nan=np.nanmean(Z)), vert_exag=2.0, dx=dx, dy=dx)
-    return x, y, Z, shade
 
 
 def figure_map(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
@@ -149,7 +75,7 @@ def figure_map(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
         if k == 0:
             ax.plot([], [], color="crimson", lw=1.6, label="fault traces")
     fig.colorbar(im, ax=ax, shrink=0.8, label="elevation (m)")
-    crs = mesh.meta.get("crs", "mesh CRS")
+    crs = mesh.crs.to_string() if mesh.crs is not None else "mesh CRS"
     ax.set_xlabel(f"easting (km, {crs})")
     ax.set_ylabel(f"northing (km, {crs})")
     shown = "" if len(sub) == len(top) else f", {len(sub):,} of {len(top):,} triangles drawn"
@@ -184,7 +110,7 @@ def figure_block(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
         if not len(F):  # an untagged mesh: no walls to show
             continue
         ax.add_collection3d(Poly3DCollection(Pk[F], facecolors=color, edgecolors="none", alpha=1.0))
-        e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+        e = triangle_edges(F)
         ax.add_collection3d(Line3DCollection(Pk[e], colors="k", linewidths=0.2, alpha=0.7))
     lo, hi = Pk.min(axis=0), Pk.max(axis=0)
     ax.set_xlim(lo[0], hi[0])
@@ -203,68 +129,6 @@ def figure_block(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
     return path
 
 
-def section_polygons(mesh: TetMesh, a: np.ndarray, b: np.ndarray):
-    """The tets cut by the vertical plane through xy points ``a`` and ``b``: their indices
-    and polygons (k, 4, 2) in (distance along a→b, z) — triangles repeat their last vertex."""
-    P, T = mesh.points, mesh.tets
-    d = (b - a) / np.linalg.norm(b - a)
-    nrm = np.array([-d[1], d[0]])
-    side = (P[:, :2] - a) @ nrm
-    s = side[T]
-    cut = np.flatnonzero((s.min(axis=1) < 0) & (s.max(axis=1) > 0))
-    s = s[cut]
-    pts = P[T[cut]]
-    polys = np.full((len(cut), 4, 2), np.nan)
-    count = np.zeros(len(cut), int)
-    for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):  # the 6 edges of every cut tet
-        cross = (s[:, i] < 0) != (s[:, j] < 0)
-        t = np.where(cross, s[:, i] / np.where(cross, s[:, i] - s[:, j], 1.0), 0.0)
-        q = pts[:, i] + t[:, None] * (pts[:, j] - pts[:, i])
-        k = np.flatnonzero(cross)
-        polys[k, count[k], 0] = (q[k, :2] - a) @ d
-        polys[k, count[k], 1] = q[k, 2]
-        count[k] += 1
-    tri = count == 3
-    polys[tri, 3] = polys[tri, 2]
-    # Order the 4-point sections around their centre (a convex quadrilateral).
-    c = np.nanmean(polys, axis=1)
-    ang = np.arctan2(polys[:, :, 1] - c[:, None, 1], (polys[:, :, 0] - c[:, None, 0]) * 1e-3)
-    order = np.argsort(ang, axis=1)
-    polys = np.take_along_axis(polys, order[:, :, None], axis=1)
-    return cut, polys
-
-
-def section_faults(mesh: TetMesh, a: np.ndarray, b: np.ndarray) -> dict:
-    """Where each fault surface crosses the vertical plane through ``a``, ``b``:
-    {name: (k, 2, 2) segments in (distance along a→b, z)}."""
-    d = (b - a) / np.linalg.norm(b - a)
-    nrm = np.array([-d[1], d[0]])
-    side = (mesh.points[:, :2] - a) @ nrm
-    out = {}
-    for tag, name in mesh.tag_names.items():
-        if tag < FAULT_TAG_BASE:
-            continue
-        F = mesh.boundary_faces[mesh.face_tags == tag]
-        sv = side[F]
-        F = F[(sv.min(axis=1) < 0) & (sv.max(axis=1) > 0)]
-        if not len(F):
-            continue
-        sv = side[F]
-        pts = mesh.points[F]
-        seg = np.full((len(F), 2, 2), np.nan)
-        count = np.zeros(len(F), int)
-        for i, j in ((0, 1), (1, 2), (2, 0)):
-            cross = (sv[:, i] < 0) != (sv[:, j] < 0)
-            k = np.flatnonzero(cross & (count < 2))
-            t = sv[k, i] / (sv[k, i] - sv[k, j])
-            q = pts[k, i] + t[:, None] * (pts[k, j] - pts[k, i])
-            seg[k, count[k], 0] = (q[:, :2] - a) @ d
-            seg[k, count[k], 1] = q[:, 2]
-            count[k] += 1
-        out[name] = seg[count == 2]
-    return out
-
-
 def _draw_faults(ax, mesh, a, b):
     for k, (name, seg) in enumerate(section_faults(mesh, a, b).items()):
         ax.plot(seg[:, :, 0].T / 1e3, seg[:, :, 1].T / 1e3, color="crimson", lw=1.4)
@@ -272,17 +136,6 @@ def _draw_faults(ax, mesh, a, b):
             ax.plot([], [], color="crimson", lw=1.4, label="faults")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="lower right", fontsize=8)
-
-
-def default_section(mesh: TetMesh, top: np.ndarray):
-    """East–west through the highest node of ``top`` (faces), across the block (kept 2 %
-    inside the north/south walls, and off the node rows by a hair so tets are cut, not grazed)."""
-    top = np.unique(top)
-    peak = mesh.points[top[np.argmax(mesh.points[top, 2])]]
-    lo, hi = mesh.bounds()
-    span = hi[1] - lo[1]
-    y = float(np.clip(peak[1], lo[1] + 0.02 * span, hi[1] - 0.02 * span)) + 1e-7 * span
-    return np.array([lo[0], y]), np.array([hi[0], y])
 
 
 def _section_axes(ax, mesh, cut, polys, values, cmap, norm, label, fig):
@@ -326,7 +179,7 @@ def figure_section(mesh: TetMesh, path: Path, title: str, a, b) -> Path:
 
 def figure_quality(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
     plt = _plt()
-    from .quality import tet_quality
+    from terramesh.check.quality import tet_quality
 
     P, T = mesh.points, mesh.tets
     md, _, rr, _ = tet_quality(P[T[:, 1]] - P[T[:, 0]], P[T[:, 2]] - P[T[:, 0]], P[T[:, 3]] - P[T[:, 0]])
@@ -408,84 +261,3 @@ def figure_stress_section(mesh: TetMesh, path: Path, title: str, a, b, stress6: 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-def _rows(d: dict) -> str:
-    return "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}</td></tr>" for k, v in d.items())
-
-
-def make_report(mesh: TetMesh, out_dir: str | Path, *, report=None, fe_fields: dict | None = None,
-                fe_summary: dict | None = None, section: tuple | None = None, title: str = "terramesh",
-                overwrite: bool = False) -> list[Path]:
-    """Write the figures and ``index.html`` into ``out_dir``; returns the files written.
-
-    Parameters
-    ----------
-    mesh : TetMesh
-    report : terramesh.validate.Report, optional
-        The validation report (its table goes into the page; computed if None).
-    fe_fields : dict, optional
-        Cell fields of an FE result (``stress``, ``von_mises_stress``, ``surface_stress_min``
-        as written by terramesh.fem.output) to add the stress figures.
-    section : (x0, y0, x1, y1), optional
-        The cross-section line in mesh coordinates (m); default east–west through the peak.
-    """
-    out = Path(out_dir)
-    index = out / "index.html"
-    if index.exists() and not overwrite:
-        raise InputError(f"expected a new report folder, found an existing '{index}'; pass --overwrite to replace it")
-    out.mkdir(parents=True, exist_ok=True)
-    if report is None:
-        from .validate import validate
-
-        report = validate(mesh)
-    if section is not None:
-        if len(section) != 4:
-            raise InputError(f"expected a section as x0 y0 x1 y1 (m), found {section!r}")
-        a, b = np.array(section[:2], float), np.array(section[2:], float)
-        if np.allclose(a, b):
-            raise InputError(f"expected a section line of two distinct points, found {section!r}")
-    view = plan_view(mesh)
-    if section is None:
-        a, b = default_section(mesh, view.top)
-    figs = [("Topography and surface mesh", figure_map(mesh, view, out / "map.png", title)),
-            ("The block", figure_block(mesh, view, out / "block.png", title)),
-            ("Cross-section", figure_section(mesh, out / "section.png", title, a, b)),
-            ("Element quality", figure_quality(mesh, view, out / "quality.png", title))]
-    if fe_fields is not None:
-        figs.append(("Surface-parallel stress", figure_stress_map(mesh, view, out / "stress_map.png", title,
-                                                                  fe_fields["surface_stress_min"].ravel())))
-        figs.append(("Stress on the cross-section",
-                     figure_stress_section(mesh, out / "stress_section.png", title, a, b,
-                                           fe_fields["stress"], fe_fields["von_mises_stress"].ravel())))
-    meta = mesh.meta
-    prov = {"input": meta.get("source"), "input SHA-256": meta.get("source_sha256"), "CRS": meta.get("crs"),
-            "terramesh": meta.get("terramesh_version"), "nodes": f"{mesh.n_points:,}", "tets": f"{mesh.n_tets:,}",
-            "lattice": (meta.get("lattice") or {}).get("kind", "uniform")}
-    if meta.get("faults_source"):
-        prov["faults"] = meta["faults_source"]
-        prov["faults SHA-256"] = meta.get("faults_sha256")
-    checks = report.to_dict()["details"]
-    table = "".join(f"<tr class='{'ok' if c['passed'] else 'bad'}'><th>{html.escape(k)}</th>"
-                    f"<td>{'ok' if c['passed'] else 'FAILED'}</td><td>{html.escape(str(c['message']))}</td></tr>"
-                    for k, c in checks.items())
-    body = "".join(f"<h2>{html.escape(t)}</h2><img src='{p.name}' alt='{html.escape(t)}'>" for t, p in figs)
-    fe_block = ""
-    if fe_summary:
-        keep = {k: v for k, v in fe_summary.items() if not isinstance(v, (dict, list))}
-        rest = {k: v for k, v in fe_summary.items() if isinstance(v, (dict, list))}
-        fe_block = (f"<h2>FE summary</h2><table>{_rows(keep)}</table>"
-                    f"<pre>{html.escape(json.dumps(rest, indent=1, default=str))}</pre>")
-    page = f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)} — terramesh report</title>
-<style>body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}}img{{max-width:100%}}
-table{{border-collapse:collapse;font-size:90%}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:left}}
-tr.bad{{background:#fdd}}tr.ok td:nth-child(2){{color:#070}}pre{{background:#f6f6f6;padding:.5em;overflow:auto}}</style>
-</head><body><h1>{html.escape(title)}: {'VALID' if report.valid else 'INVALID'} mesh</h1>
-<h2>Provenance</h2><table>{_rows(prov)}</table>
-<h3>Parameters</h3><pre>{html.escape(json.dumps(meta.get("parameters"), indent=1, default=str))}</pre>
-<h2>Validation</h2><table>{table}</table>{fe_block}{body}</body></html>
-"""
-    index.write_text(page, encoding="utf-8")
-    log.info("report: %s", index)
-    return [p for _, p in figs] + [index]

@@ -1,6 +1,6 @@
 """Graded column lattice (the default): coarsen horizontally with depth.
 
-Needs a structured surface (a grid); the uniform lattice is :mod:`terramesh.columns`.
+Needs a structured surface (a grid); the uniform lattice is :mod:`terramesh.volume.uniform`.
 
 Levels. Level 0 is the surface grid. Level l + 1 keeps every other node of level l in each
 direction (the last interval takes 3 nodes when the count is odd; a direction with a single
@@ -8,7 +8,7 @@ interval is not coarsened), so coarse nodes are a subset of fine ones and every 
 covers a x b fine quads, a, b in {1, 2, 3}.
 
 Interfaces. Interface k has a reference depth d_k and a level; its nodes are the columns
-of that level, at ``z = (1 - s_k) z_top + s_k z_ref - d_k`` as in :mod:`terramesh.layering`
+of that level, at ``z = (1 - s_k) z_top + s_k z_ref - d_k`` as in :mod:`terramesh.volume.layering`
 (the flattening is spread over the whole block by default, so relief adds the same small
 fraction to every layer's thickness), with z_top as seen by the coarsest level the
 interface touches (see :func:`_interfaces`). Between two interfaces of the same level: prisms, split
@@ -28,12 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import __version__
-from .columns import split_prisms
-from .errors import InputError
-from .mesh import TAG_IDS, TAGS, TetMesh, index_dtype
-from .shell import boundary_edges, side_tags, wall_faces
-from .surface import Surface
+from terramesh._version import __version__
+from terramesh.errors import InputError
+from terramesh.records import DEFAULT_MATERIALS, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype
+from terramesh.surface.record import Surface
+from terramesh.volume.prisms import boundary_edges, side_tags, split_prisms, wall_faces
 
 log = logging.getLogger(__name__)
 
@@ -364,10 +363,10 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
     points = np.concatenate(pts)
     idt = index_dtype(len(points))
     T = np.concatenate(tets).astype(idt)
-    meta = {"terramesh_version": __version__,
-            "lattice": {"kind": "graded", "depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref,
-                        "flatten_depth": flatten_depth, "transition_cells": centres}}
+    lattice = Lattice("graded", {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref,
+                                 "flatten_depth": flatten_depth, "transition_cells": centres})
     mesh = TetMesh(points, T, np.ones(len(T), np.int32), np.concatenate(faces).astype(idt),
-                   np.concatenate(tags), dict(TAGS), dict(materials or {1: "rock"}), meta)
+                   np.concatenate(tags), dict(TAGS), dict(materials or DEFAULT_MATERIALS), lattice=lattice,
+                   meta={"terramesh_version": __version__})
     log.info("graded lattice: %d nodes, %d tets, %d levels", mesh.n_points, mesh.n_tets, int(lv.max()) + 1)
     return mesh

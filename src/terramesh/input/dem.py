@@ -16,18 +16,13 @@ import numpy as np
 from affine import Affine
 from pyproj import CRS
 
-from .errors import InputError
-from .geo import parse_crs, sha256_file
+from terramesh.errors import InputError
+from terramesh.input.crs import parse_crs, sha256_file
+from terramesh.records import readonly
 
 log = logging.getLogger(__name__)
 
 POINT_SUFFIXES = (".csv", ".xyz", ".txt", ".dat")
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.ascontiguousarray(a)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,8 +69,8 @@ class Dem:
             )
         m = m | ~np.isfinite(v)
         v = np.where(m, np.nan, v)
-        object.__setattr__(self, "values", _readonly(v))
-        object.__setattr__(self, "nodata", _readonly(m))
+        object.__setattr__(self, "values", readonly(v))
+        object.__setattr__(self, "nodata", readonly(m))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -119,7 +114,7 @@ class Points:
                 f"expected finite x, y, z in every control point, found {int(bad.sum())} non-finite "
                 f"(first at point {int(np.argmax(bad))})"
             )
-        object.__setattr__(self, "xyz", _readonly(p))
+        object.__setattr__(self, "xyz", readonly(p))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -4,10 +4,10 @@ The walls are the surface's edge nodes projected straight down. Their vertical
 discretisation is the layering's (:mod:`terramesh.layering`), so the shell is exactly the
 boundary the volume mesh will have: each wall quad between two edge columns is split along
 the diagonal that starts at the *upper node of the lower-numbered column* — the same rule
-the lattice's prisms apply on their side faces (lowest global index, :mod:`terramesh.columns`).
+the lattice's prisms apply on their side faces (lowest global index, :mod:`terramesh.volume.prisms`).
 
 Faces are described once, by (column, level) pairs (:func:`shell_faces`), and mapped to the
-shell's own point numbering here and to the lattice's in :mod:`terramesh.columns`.
+shell's own point numbering here and to the lattice's in :mod:`terramesh.volume.uniform`.
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dem import _readonly
-from .errors import InputError, MeshingError
-from .layering import Layering
-from .mesh import TAG_IDS, TAGS, index_dtype
-from .surface import Surface
+from terramesh.errors import InputError
+from terramesh.records import TAG_IDS, TAGS, index_dtype, readonly
+from terramesh.surface.record import Surface
+from terramesh.volume.layering import Layering
+from terramesh.volume.prisms import boundary_edges, side_tags, wall_faces
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,39 +53,11 @@ class Shell:
 
     def __post_init__(self):
         for name in ("points", "triangles", "tags"):
-            object.__setattr__(self, name, _readonly(np.asarray(getattr(self, name))))
+            object.__setattr__(self, name, readonly(np.asarray(getattr(self, name))))
 
     @property
     def n_top(self) -> int:
         return len(self.surface.points)
-
-
-def boundary_edges(triangles: np.ndarray, n_points: int) -> np.ndarray:
-    """Directed boundary edges of a triangulation, interior on their left (k, 2).
-
-    Topology by sort + unique: an undirected edge used by one triangle only is on the border.
-
-    Raises
-    ------
-    MeshingError
-        If an edge is shared by more than two triangles (not a 2-manifold).
-    """
-    e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]).astype(np.int64)
-    key = np.minimum(e[:, 0], e[:, 1]) * n_points + np.maximum(e[:, 0], e[:, 1])
-    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    if counts.max(initial=0) > 2:
-        raise MeshingError(f"expected a manifold surface, found {int((counts > 2).sum())} edges in 3+ triangles")
-    return e[counts[inv.ravel()] == 1]
-
-
-def side_tags(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Wall tag of each directed boundary edge from its outward normal (west/east/south/north)."""
-    d = points[edges[:, 1], :2] - points[edges[:, 0], :2]
-    nx, ny = d[:, 1], -d[:, 0]  # outward normal: right of the edge
-    tags = np.where(np.abs(nx) >= np.abs(ny),
-                    np.where(nx < 0, TAG_IDS["west"], TAG_IDS["east"]),
-                    np.where(ny < 0, TAG_IDS["south"], TAG_IDS["north"]))
-    return tags.astype(np.int32)
 
 
 def shell_faces(surface: Surface, n_layers: int):
@@ -115,30 +87,6 @@ def shell_faces(surface: Surface, n_layers: int):
     levels.append(lv)
     tags.append(tg)
     return np.concatenate(cols), np.concatenate(levels), np.concatenate(tags)
-
-
-def wall_faces(edges: np.ndarray, edge_tags: np.ndarray, n_layers: int):
-    """Wall triangles under directed boundary edges, as (column, level) pairs.
-
-    Quad (a_k, a_k+1, b_k+1, b_k) is outward in this cyclic order; its diagonal starts at the
-    upper node of the lower-numbered column (a_k if a < b, else b_k) — the lattice's
-    lowest-index rule for numberings ``column * (levels) + level``.
-
-    Returns
-    -------
-    cols, levels : ndarray, (2 * n_edges * n_layers, 3) ; tags : ndarray, (2 * n_edges * n_layers,)
-    """
-    L = n_layers
-    a = np.repeat(edges[:, 0], L)
-    b = np.repeat(edges[:, 1], L)
-    k = np.tile(np.arange(L, dtype=np.int64), len(edges))
-    tg = np.repeat(edge_tags, L)
-    low = (a < b)[:, None]
-    c1 = np.where(low, np.column_stack([a, a, b]), np.column_stack([a, b, b]))
-    l1 = np.where(low, np.column_stack([k, k + 1, k + 1]), np.column_stack([k + 1, k + 1, k]))
-    c2 = np.where(low, np.column_stack([a, b, b]), np.column_stack([a, b, a]))
-    l2 = np.where(low, np.column_stack([k, k + 1, k]), np.column_stack([k + 1, k, k]))
-    return np.concatenate([c1, c2]), np.concatenate([l1, l2]), np.concatenate([tg, tg])
 
 
 def close_shell(surface: Surface, layering: Layering) -> Shell:
@@ -176,6 +124,5 @@ def close_shell(surface: Surface, layering: Layering) -> Shell:
     bottom_pts = np.column_stack([xy, np.full(n, layering.z_bottom)])
     points = np.vstack([surface.points, wall_pts.reshape(-1, 3), bottom_pts])
     idt = index_dtype(len(points))
-    names = {k: v for k, v in TAGS.items()}
-    return Shell(points, ids.astype(idt), tags, names, surface, layering,
+    return Shell(points, ids.astype(idt), tags, dict(TAGS), surface, layering,
                  {"n_wall_columns": int(len(wall_nodes))})

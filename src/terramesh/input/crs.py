@@ -16,7 +16,7 @@ import numpy as np
 from pyproj import CRS, Transformer
 from pyproj.exceptions import CRSError
 
-from .errors import InputError
+from terramesh.errors import InputError
 
 BBox = tuple[float, float, float, float]  # (west, south, east, north) = (xmin, ymin, xmax, ymax)
 

@@ -16,9 +16,10 @@ import numpy as np
 from affine import Affine
 from pyproj import CRS
 
-from . import geo
-from .dem import Dem, Points, _readonly
-from .errors import InputError
+from terramesh.input import crs as geo
+from terramesh.input.dem import Dem, Points
+from terramesh.records import readonly
+from terramesh.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +67,7 @@ class Grid:
             raise InputError(f"expected finite elevations on every grid node, found {int((~np.isfinite(z)).sum())} missing")
         geo.require_metric(self.crs, "grid CRS")
         for name, a in (("x", x), ("y", y), ("z", z)):
-            object.__setattr__(self, name, _readonly(a))
+            object.__setattr__(self, name, readonly(a))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -76,6 +77,13 @@ class Grid:
     def spacing(self) -> tuple[float, float]:
         """Mean node spacing (dx, dy) in metres."""
         return float(np.mean(np.diff(self.x))), float(np.mean(np.diff(self.y)))
+
+    def elevation(self, xy: np.ndarray) -> np.ndarray:
+        """Bilinear elevation (m) of the grid at points ``xy`` (k, 2); NaN outside the grid."""
+        from scipy.interpolate import RegularGridInterpolator
+
+        f = RegularGridInterpolator((self.x, self.y), self.z, method="linear", bounds_error=False, fill_value=np.nan)
+        return f(xy)
 
 
 # ---------------------------------------------------------------------------------------------

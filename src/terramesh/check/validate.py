@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import enclosed_volume, total_volume, volume_under
-from .mesh import TAG_IDS, TetMesh
-from .quality import mesh_quality, quality_summary
-from .topology import face_census, face_rows, surface_topology
+from terramesh.check.geometry import enclosed_volume, total_volume, volume_under
+from terramesh.records import TAG_IDS, TetMesh
+from terramesh.check.quality import mesh_quality, quality_summary
+from terramesh.check.topology import face_census, face_rows, row_view, surface_topology
 
 log = logging.getLogger(__name__)
 
@@ -205,9 +205,13 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     return report
 
 
-def _rows_void(rows: np.ndarray) -> np.ndarray:
-    rows = np.ascontiguousarray(rows, dtype=np.int64)
-    return rows.view(np.dtype((np.void, 8 * rows.shape[1]))).ravel()
+# Odd 64-bit multipliers (the golden ratio's and xxHash's) as wrapped int64.
+_MIX = (np.int64(0x9E3779B97F4A7C15 - (1 << 64)), np.int64(0xC2B2AE3D27D4EB4F - (1 << 64)))
+
+
+def _hash3(q: np.ndarray) -> np.ndarray:
+    """One int64 per row of an int64 array (k, 3); equal rows hash alike (collisions possible)."""
+    return (q[:, 0] * _MIX[0]) ^ (q[:, 1] * _MIX[1]) ^ q[:, 2]
 
 
 def _duplicate_nodes(P: np.ndarray) -> int:
@@ -220,7 +224,7 @@ def _duplicate_nodes(P: np.ndarray) -> int:
         return 0
     span = float(np.max(P.max(axis=0) - P.min(axis=0))) or 1.0
     q = np.round((P - P.min(axis=0)) / (1e-9 * span)).astype(np.int64)
-    h = q[:, 0] * np.int64(0x9E3779B97F4A7C15 - (1 << 64)) ^ q[:, 1] * np.int64(0xC2B2AE3D27D4EB4F - (1 << 64)) ^ q[:, 2]
+    h = _hash3(q)
     hs = np.sort(h)
     clash = hs[1:][hs[1:] == hs[:-1]]
     if len(clash) == 0:
@@ -255,7 +259,7 @@ def _same_points(coords: np.ndarray) -> np.ndarray:
     an exact row sort in the (never seen) case of a hash collision between distinct points.
     """
     bits = np.ascontiguousarray(coords + 0.0).view(np.int64).reshape(-1, 3)  # +0.0: -0.0 -> 0.0
-    h = (bits[:, 0] * np.int64(0x9E3779B97F4A7C15 - (1 << 64))) ^ (bits[:, 1] * np.int64(0xC2B2AE3D27D4EB4F - (1 << 64))) ^ bits[:, 2]
+    h = _hash3(bits)
     _, first, inv = np.unique(h, return_index=True, return_inverse=True)
     rep = first[inv.ravel()]
     if np.array_equal(bits[rep], bits):
@@ -274,13 +278,11 @@ def _versus_shell(P, faces, shell) -> Check:
     a = face_rows(remap[faces])
     b = face_rows(rep[len(used):][shell.triangles])
     ok = a.shape == b.shape and np.array_equal(a, b)
-    miss = 0 if ok else int((~np.isin(_rows_void(b), _rows_void(a))).sum())
+    miss = 0 if ok else int((~np.isin(row_view(b), row_view(a))).sum())
     return Check(bool(ok), miss, f"{len(a)} boundary faces vs {len(b)} shell triangles; {miss} shell triangles not on the boundary")
 
 
 def _top_on_dem(P, top_faces, grid) -> Check:
-    from scipy.interpolate import RegularGridInterpolator
-
     ids = np.unique(top_faces)
     pts = P[ids]
     structured = len(ids) == grid.z.size
@@ -293,8 +295,7 @@ def _top_on_dem(P, top_faces, grid) -> Check:
     if structured and on_nodes:  # every top node is a grid node with its exact elevation
         worst, outside = 0.0, 0
     else:
-        f = RegularGridInterpolator((grid.x, grid.y), grid.z, method="linear", bounds_error=False, fill_value=np.nan)
-        dz = np.abs(f(pts[:, :2]) - pts[:, 2])
+        dz = np.abs(grid.elevation(pts[:, :2]) - pts[:, 2])
         worst = float(np.nanmax(dz)) if len(dz) else 0.0
         outside = int(np.count_nonzero(np.isnan(dz)))
     passed = outside == 0 and worst <= 1e-6 and on_nodes

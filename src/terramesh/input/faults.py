@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, require
-from .geo import parse_crs, transformer
+from terramesh.errors import InputError, require
+from terramesh.input.crs import parse_crs, transformer
 
 log = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ import tempfile
 
 import numpy as np
 
-from .errors import InputError, MeshingError, require
+from terramesh.errors import InputError, MeshingError, require
 
 
 @contextlib.contextmanager
@@ -52,14 +52,12 @@ def threshold_field(gmsh, curves, surfaces, *, size_min: float, size_max: float,
 
 @contextlib.contextmanager
 def with_slope(gmsh, field_id: int, grid, slope_size: float | None, background: float, z_range: tuple):
-    """``field_id``, or the minimum of it and the DEM-slope field (surface.slope_sizes) when
+    """``field_id``, or the minimum of it and the DEM-slope field (:func:`slope_sizes`) when
     ``slope_size`` is given; the field's data file lives as long as the ``with`` block
     (gmsh reads it while meshing)."""
     if slope_size is None:
         yield field_id
         return
-    from .surface import slope_field, slope_sizes
-
     if not slope_size > 0:
         raise InputError(f"expected a positive --slope-size in metres, found {slope_size}")
     tmp = tempfile.NamedTemporaryFile(suffix=".txt", delete=False)
@@ -71,6 +69,36 @@ def with_slope(gmsh, field_id: int, grid, slope_size: float | None, background: 
         yield both
     finally:
         os.unlink(tmp.name)
+
+
+def slope_sizes(grid, slope_size: float, background: float) -> np.ndarray:
+    """Target edge length (nx, ny) from the DEM's slope: ``slope_size`` where the ground is
+    at 45°, ``slope_size / tan(slope)`` elsewhere, between ``slope_size / 2`` and
+    ``background`` (flat ground keeps the background size)."""
+    gx, gy = np.gradient(grid.z, grid.x, grid.y)
+    tan = np.hypot(gx, gy)
+    with np.errstate(divide="ignore"):
+        size = np.where(tan > 0, slope_size / tan, np.inf)
+    return np.clip(size, 0.5 * slope_size, background)
+
+
+def slope_field(gmsh, grid, sizes: np.ndarray, z_range: tuple, path) -> int:
+    """A gmsh ``Structured`` size field of ``sizes`` on the grid (constant in z over
+    ``z_range``), written to ``path`` (gmsh reads the field from a file)."""
+    nx, ny = sizes.shape
+    z0, z1 = z_range
+    dx, dy = (grid.x[-1] - grid.x[0]) / (nx - 1), (grid.y[-1] - grid.y[0]) / (ny - 1)
+    vals = np.repeat(sizes.reshape(nx, ny, 1), 2, axis=2)  # innermost index: z
+    with open(path, "w") as f:
+        f.write(f"{float(grid.x[0])!r} {float(grid.y[0])!r} {float(z0)!r}\n{float(dx)!r} {float(dy)!r} "
+                f"{float(max(z1 - z0, 1.0))!r}\n{nx} {ny} 2\n")
+        np.savetxt(f, vals.reshape(-1, 1), fmt="%.6g")
+    fid = gmsh.model.mesh.field.add("Structured")
+    gmsh.model.mesh.field.setNumber(fid, "TextFormat", 1)  # before the file name: gmsh reads it then
+    gmsh.model.mesh.field.setString(fid, "FileName", str(path))
+    gmsh.model.mesh.field.setNumber(fid, "SetOutsideValue", 1)
+    gmsh.model.mesh.field.setNumber(fid, "OutsideValue", float(sizes.max()))
+    return fid
 
 
 def size_options(gmsh, **extra):

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from terramesh.errors import MeshingError
+
 #: Faces of a positive tet (a, b, c, d), each oriented outward.
 TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
 
@@ -131,10 +133,12 @@ class FaceCensus:
         if self.codec is not None:
             return self.codec.keys(faces)
         s0, s1, s2, p = sorted_faces(faces)
-        return _void(np.column_stack([s0, s1, s2, p.astype(np.int64)]))
+        return row_view(np.column_stack([s0, s1, s2, p.astype(np.int64)]))
 
 
-def _void(rows: np.ndarray) -> np.ndarray:
+def row_view(rows: np.ndarray) -> np.ndarray:
+    """Each row of an int64 array (k, w) as one opaque record (k,), for sort / unique /
+    searchsorted on whole rows (records compare bytewise: equal rows, equal records)."""
     rows = np.ascontiguousarray(rows, dtype=np.int64)
     return rows.view(np.dtype((np.void, 8 * rows.shape[1]))).ravel()
 
@@ -286,14 +290,14 @@ def _face_census_lexsort(tets: np.ndarray, query: np.ndarray | None = None) -> F
     degenerate = int(np.count_nonzero(np.any(st[:, 1:] == st[:, :-1], axis=1)))
     qcounts = None
     if query is not None:
-        tri = _void(rows[:, :3])
+        tri = row_view(rows[:, :3])
         q0, q1, q2, _ = sorted_faces(query)
-        qv = _void(np.column_stack([q0, q1, q2]))
+        qv = row_view(np.column_stack([q0, q1, q2]))
         uniq, cnt = np.unique(tri, return_counts=True)
         pos = np.minimum(np.searchsorted(uniq, qv), len(uniq) - 1)
         qcounts = np.where(uniq[pos] == qv, cnt[pos], 0)
     # Void records sort bytewise, not numerically: re-sort so codes() results compare alike.
-    return FaceCensus(*(int(v) for v in counts), degenerate, np.sort(_void(b)), qcounts, None)
+    return FaceCensus(*(int(v) for v in counts), degenerate, np.sort(row_view(b)), qcounts, None)
 
 
 def outer_faces(tets: np.ndarray) -> np.ndarray:
@@ -304,6 +308,50 @@ def outer_faces(tets: np.ndarray) -> np.ndarray:
     F = tets[:, TET_FACES].reshape(-1, 3)
     _, inv, cnt = np.unique(np.sort(F, axis=1), axis=0, return_inverse=True, return_counts=True)
     return F[cnt[inv.ravel()] == 1]
+
+
+def triangle_edges(triangles: np.ndarray) -> np.ndarray:
+    """The three directed edges of every triangle, (3 m, 2) int64: all (0, 1) edges, then
+    all (1, 2), then all (2, 0) (each triangle's interior on the edges' left when it is
+    counter-clockwise)."""
+    t = np.asarray(triangles)
+    return np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]).astype(np.int64)
+
+
+def face_owners(tets: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_FACES, second: bool = False):
+    """For each face, the tet holding it and its local face number (0..3, the row of
+    ``local``, (4, 3) local node triples: :data:`TET_FACES`, or a format's numbering); with
+    ``second``, also the second tet and face number (-1 where the face is on one tet only).
+
+    Only tets with three or more nodes on the faces are candidates, so the sort stays small.
+
+    Raises
+    ------
+    MeshingError
+        If a face belongs to no tet.
+    """
+    on = np.zeros(int(max(tets.max(initial=0), faces.max(initial=0))) + 1, bool)
+    on[faces.ravel()] = True
+    cand = np.flatnonzero(on[tets].sum(axis=1) >= 3)
+    tf = tets[cand][:, local].reshape(-1, 3)
+    a = np.column_stack(sorted_faces(tf)[:3])
+    b = np.column_stack(sorted_faces(faces)[:3])
+    v = row_view(np.vstack([a, b]))
+    av, bv = v[: len(a)], v[len(a):]
+    order = np.argsort(av, kind="stable")
+    pos = np.searchsorted(av[order], bv)
+    pos = np.minimum(pos, len(av) - 1)
+    hit = order[pos]
+    if not np.all(av[hit] == bv):
+        raise MeshingError(f"expected every boundary face on a tet, found {int((av[hit] != bv).sum())} faces on none")
+    if not second:
+        # A face in two tets (internal surfaces) takes the first; callers pass outer faces.
+        return cand[hit // 4], hit % 4
+    nxt = order[np.minimum(pos + 1, len(av) - 1)]
+    has2 = (pos + 1 < len(av)) & (av[nxt] == bv)
+    t1, s1 = cand[hit // 4], hit % 4
+    t2, s2 = np.where(has2, cand[nxt // 4], -1), np.where(has2, nxt % 4, -1)
+    return t1, s1, t2, s2
 
 
 def face_rows(faces: np.ndarray) -> np.ndarray:
@@ -325,7 +373,7 @@ def surface_topology(faces: np.ndarray) -> tuple[int, int, int]:
     """
     if len(faces) == 0:
         return 0, 0, 0
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
+    e = triangle_edges(faces)
     n = int(e.max()) + 1
     lo, hi = np.minimum(e[:, 0], e[:, 1]), np.maximum(e[:, 0], e[:, 1])
     # Undirected key * 2 + direction bit: a good edge appears as exactly (k*2, k*2 + 1).

@@ -77,3 +77,15 @@ def total_volume(points: np.ndarray, tets: np.ndarray) -> tuple[float, float, in
         vmin = min(vmin, float(v.min(initial=math.inf)))
         nonpos += int(np.count_nonzero(v <= 0))
     return math.fsum(parts), vmin, nonpos
+
+
+def plan_angles(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Interior angles (degrees) of each triangle seen from above, (m, 3)."""
+    p = points[:, :2][triangles]
+    out = np.empty((len(triangles), 3))
+    for k in range(3):
+        u = p[:, (k + 1) % 3] - p[:, k]
+        v = p[:, (k + 2) % 3] - p[:, k]
+        cos = np.sum(u * v, axis=1) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
+        out[:, k] = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return out

@@ -27,13 +27,15 @@ import logging
 
 import numpy as np
 
-from . import __version__
-from .columns import fault_tag_name, split_prisms
-from .errors import InputError, MeshingError
-from .geometry import signed_volumes, triangle_areas_xy
-from .mesh import FAULT_TAG_BASE, TAG_IDS, TAGS, TetMesh, index_dtype
-from .surface import TAG_TOP, Surface, plan_angles
-from .topology import outer_faces
+from terramesh import gmshtools
+from terramesh._version import __version__
+from terramesh.check.geometry import plan_angles, signed_volumes, triangle_areas_xy
+from terramesh.check.topology import outer_faces
+from terramesh.errors import InputError, MeshingError
+from terramesh.records import DEFAULT_MATERIALS, FAULT_TAG_BASE, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype
+from terramesh.surface.record import TAG_TOP, Surface
+from terramesh.volume.fault_faces import fault_surfaces, fault_tag_name
+from terramesh.volume.prisms import split_prisms
 
 log = logging.getLogger(__name__)
 
@@ -44,12 +46,10 @@ def _lower_zone(box, z_i, traces, sweeps, *, fault_size, fault_influence, backgr
     the interface (lists of (k, 2) arrays), swept down along ``sweeps[f]`` (horizontal shift
     per metre of depth, (2,); zero for vertical faults) to ``fault_bottoms[f]``.
     Returns (points, tets, interface triangles, {fault: triangles}, {fault: interface edges})."""
-    from . import gmshutil
-
     x0, y0, x1, y1, zb = box
     # One thread: HXT on several threads does not give the same mesh twice, and the same
     # input must give the same files (DESIGN.md).
-    with gmshutil.session("terramesh_lower", threads=1) as gmsh:
+    with gmshtools.session("terramesh_lower", threads=1) as gmsh:
         occ = gmsh.model.occ
         vol = occ.addBox(x0, y0, zb, x1 - x0, y1 - y0, z_i - zb)
         owners = []  # (fault index, dim, tag) of the fault entities given to the fragment
@@ -88,19 +88,19 @@ def _lower_zone(box, z_i, traces, sweeps, *, fault_size, fault_influence, backgr
                 if abs(gmsh.model.getBoundingBox(d, t)[2] - z_i) < tol and abs(gmsh.model.getBoundingBox(d, t)[5] - z_i) < tol]
         curves = sorted(set().union(*fault_curves.values())) if fault_curves else []
         surfs = sorted(set().union(*fault_surfs.values())) if fault_surfs else []
-        thr = gmshutil.threshold_field(gmsh, curves, surfs, size_min=fault_size, size_max=background,
+        thr = gmshtools.threshold_field(gmsh, curves, surfs, size_min=fault_size, size_max=background,
                                        distance=fault_influence)
-        with gmshutil.with_slope(gmsh, thr, grid, slope_size, background, (zb - 1.0, z_i + 1.0)) as top_size:
+        with gmshtools.with_slope(gmsh, thr, grid, slope_size, background, (zb - 1.0, z_i + 1.0)) as top_size:
             field = gmsh.model.mesh.field
             grow = field.add("MathEval")
             field.setString(grow, "F", f"min({max_size}, F{top_size} + {growth} * ({z_i} - z))")
             field.setAsBackgroundMesh(grow)
-            gmshutil.size_options(gmsh, **{"Mesh.Algorithm": 6, "Mesh.Algorithm3D": 10, "Mesh.Optimize": 1})
+            gmshtools.size_options(gmsh, **{"Mesh.Algorithm": 6, "Mesh.Algorithm3D": 10, "Mesh.Optimize": 1})
             gmsh.model.mesh.generate(3)
-        P, index = gmshutil.nodes(gmsh)
+        P, index = gmshtools.nodes(gmsh)
 
         def elements(dim, tag, etype, k):
-            return gmshutil.elements(gmsh, index, dim, tag, etype, k)
+            return gmshtools.elements(gmsh, index, dim, tag, etype, k)
 
         T = np.concatenate([elements(3, t, 4, 4) for _, t in gmsh.model.getEntities(3)])
         interface = np.concatenate([elements(2, t, 2, 3) for t in tops])
@@ -134,8 +134,6 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
     max_size : float, optional
         Largest element size (default: a quarter of the lower zone's thickness).
     """
-    from scipy.interpolate import RegularGridInterpolator
-
     z_i = z_ref - surface_zone
     if not surface_zone > 0 or not z_i > z_bottom:
         raise InputError(f"expected a surface zone between 0 and the block depth ({z_ref - z_bottom:g} m), "
@@ -148,7 +146,7 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
     background = float(background_size) if background_size is not None else max(h, fault_size)
     max_size = float(max_size) if max_size is not None else max(background, 0.25 * (z_i - z_bottom))
     x0, x1, y0, y1 = float(grid.x[0]), float(grid.x[-1]), float(grid.y[0]), float(grid.y[-1])
-    dem = RegularGridInterpolator((grid.x, grid.y), grid.z, method="linear")
+    dem = grid.elevation
     # Each fault on the interface: its trace's vertices moved down-dip by (z_top - z_i)
     # cot(dip) (where the dipping surface meets z = z_i). The trace is not densified: every
     # vertex makes a strip of the swept surface, and strips much narrower than the elements
@@ -278,13 +276,12 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
         faces.append(np.concatenate(parts))
         ftags.append(np.full(sum(len(x) for x in parts), tag, np.int32))
     idt = index_dtype(len(points))
-    meta = {"terramesh_version": __version__,
-            "lattice": {"kind": "hybrid", "surface_zone": surface_zone, "surface_layers": L, "z_interface": z_i,
-                        "growth": growth, "max_size": max_size, "lower_tets": int(len(T)), "column_tets": int(len(Tc))},
-            "faults": [{"name": f.name, "tag": fault_tag_name(f.name), "dip": f.dip, "depth": f.depth,
-                        "length_m": f.length} for f in faults]}
+    lattice = Lattice("hybrid", {"surface_zone": surface_zone, "surface_layers": L, "z_interface": z_i,
+                                 "growth": growth, "max_size": max_size, "lower_tets": int(len(T)),
+                                 "column_tets": int(len(Tc))})
     mesh = TetMesh(points, tets.astype(idt), np.ones(len(tets), np.int32), np.concatenate(faces).astype(idt),
-                   np.concatenate(ftags), names, dict(materials or {1: "rock"}), meta)
+                   np.concatenate(ftags), names, dict(materials or DEFAULT_MATERIALS), lattice=lattice,
+                   faults=fault_surfaces(faults), meta={"terramesh_version": __version__})
     log.info("hybrid lattice: %d nodes, %d tets (%d in the column zone)", mesh.n_points, mesh.n_tets, len(Tc))
     return mesh, surface
 

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from .dem import _readonly
-from .errors import InputError
+from terramesh.records import readonly
+from terramesh.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +58,7 @@ class Layering:
             raise InputError(f"expected layer depths starting at 0 and strictly increasing, found {d}")
         if not (self.flatten_depth > 0):
             raise InputError(f"expected a positive flattening depth, found {self.flatten_depth}")
-        object.__setattr__(self, "depths", _readonly(d))
+        object.__setattr__(self, "depths", readonly(d))
 
     @property
     def n_layers(self) -> int:

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..mesh import TetMesh
-from . import atomic
-from .common import from_meshio
+from terramesh.errors import InputError
+from terramesh.records import TetMesh
+from terramesh.export._atomic import atomic
+from terramesh.export._meta import from_meshio
 
 
 def meshio_format(path: Path) -> str:

@@ -1,0 +1,81 @@
+"""Options shared by the commands, and the ``terramesh mesh`` flags derived from
+:class:`~terramesh.config.MeshConfig` (each flag is declared once, as field metadata there)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from terramesh.config import MeshConfig
+from terramesh.errors import InputError
+
+
+class UsageError(Exception):
+    """A command line argparse refused (reported with exit code 2, never by argparse's exit)."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # never exit from inside argparse: main() decides
+        raise UsageError(f"expected valid arguments for '{self.prog}', found: {message} (see {self.prog} --help)")
+
+
+def _flag_fields():
+    return [f for f in dataclasses.fields(MeshConfig) if "cli" in f.metadata]
+
+
+def add_config_flags(p: argparse.ArgumentParser) -> None:
+    """One argument per :class:`MeshConfig` field with ``cli`` metadata, default None (so a
+    TOML value is overridden only by a flag actually given)."""
+    for f in _flag_fields():
+        cli = dict(f.metadata["cli"])
+        cli.pop("parse", None)
+        flag = cli.pop("flag", "--" + f.name.replace("_", "-"))
+        if flag == f.name:  # positional
+            p.add_argument(f.name, default=None, **cli)
+        else:
+            p.add_argument(*flag.split("/"), dest=f.name, default=None, **cli)
+
+
+def parse_dips(items: list[str] | None) -> dict | None:
+    """``["NAME=DEG", ...]`` -> ``{NAME: DEG}``; a malformed item is an InputError."""
+    if not items:
+        return None
+    dips = {}
+    for item in items:
+        name, sep, deg = item.rpartition("=")
+        try:
+            dips[name] = float(deg)
+        except ValueError:
+            name = ""
+        if not sep or not name:
+            raise InputError(f"expected --dip NAME=DEGREES, found {item!r}")
+    return dips
+
+
+_PARSERS = {"dips": parse_dips}
+
+
+def config_overrides(args: argparse.Namespace) -> dict:
+    """The :class:`MeshConfig` values given on the command line (None = not given)."""
+    out = {}
+    for f in _flag_fields():
+        v = getattr(args, f.name)
+        parse = f.metadata["cli"].get("parse")
+        out[f.name] = _PARSERS[parse](v) if parse else v
+    return out
+
+
+def add_common(p: argparse.ArgumentParser, *, json: bool = True) -> None:
+    """``-q``, ``-v`` and (for commands that print a summary) ``--json``."""
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress, no summary")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="log stage details (-vv for debug)")
+    if json:
+        p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def add_overwrite(p: argparse.ArgumentParser, what: str = "outputs") -> None:
+    p.add_argument("--overwrite", action="store_true", help=f"replace existing {what}")
+
+
+def add_no_report(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-report", action="store_true", help="no figures / HTML report (default: OUT_report/)")

@@ -1,0 +1,81 @@
+"""Vertical cross-sections of a mesh: the cut polygons of every tet the plane crosses (they
+tile the section exactly) and the lines where fault surfaces cross it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from terramesh.records import FAULT_TAG_BASE, TetMesh
+
+
+def section_polygons(mesh: TetMesh, a: np.ndarray, b: np.ndarray):
+    """The tets cut by the vertical plane through xy points ``a`` and ``b``: their indices
+    and polygons (k, 4, 2) in (distance along a→b, z) — triangles repeat their last vertex."""
+    P, T = mesh.points, mesh.tets
+    d = (b - a) / np.linalg.norm(b - a)
+    nrm = np.array([-d[1], d[0]])
+    side = (P[:, :2] - a) @ nrm
+    s = side[T]
+    cut = np.flatnonzero((s.min(axis=1) < 0) & (s.max(axis=1) > 0))
+    s = s[cut]
+    pts = P[T[cut]]
+    polys = np.full((len(cut), 4, 2), np.nan)
+    count = np.zeros(len(cut), int)
+    for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):  # the 6 edges of every cut tet
+        cross = (s[:, i] < 0) != (s[:, j] < 0)
+        t = np.where(cross, s[:, i] / np.where(cross, s[:, i] - s[:, j], 1.0), 0.0)
+        q = pts[:, i] + t[:, None] * (pts[:, j] - pts[:, i])
+        k = np.flatnonzero(cross)
+        polys[k, count[k], 0] = (q[k, :2] - a) @ d
+        polys[k, count[k], 1] = q[k, 2]
+        count[k] += 1
+    tri = count == 3
+    polys[tri, 3] = polys[tri, 2]
+    # Order the 4-point sections around their centre (a convex quadrilateral).
+    c = np.nanmean(polys, axis=1)
+    ang = np.arctan2(polys[:, :, 1] - c[:, None, 1], (polys[:, :, 0] - c[:, None, 0]) * 1e-3)
+    order = np.argsort(ang, axis=1)
+    polys = np.take_along_axis(polys, order[:, :, None], axis=1)
+    return cut, polys
+
+
+def section_faults(mesh: TetMesh, a: np.ndarray, b: np.ndarray) -> dict:
+    """Where each fault surface crosses the vertical plane through ``a``, ``b``:
+    {name: (k, 2, 2) segments in (distance along a→b, z)}."""
+    d = (b - a) / np.linalg.norm(b - a)
+    nrm = np.array([-d[1], d[0]])
+    side = (mesh.points[:, :2] - a) @ nrm
+    out = {}
+    for tag, name in mesh.tag_names.items():
+        if tag < FAULT_TAG_BASE:
+            continue
+        F = mesh.boundary_faces[mesh.face_tags == tag]
+        sv = side[F]
+        F = F[(sv.min(axis=1) < 0) & (sv.max(axis=1) > 0)]
+        if not len(F):
+            continue
+        sv = side[F]
+        pts = mesh.points[F]
+        seg = np.full((len(F), 2, 2), np.nan)
+        count = np.zeros(len(F), int)
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            cross = (sv[:, i] < 0) != (sv[:, j] < 0)
+            k = np.flatnonzero(cross & (count < 2))
+            t = sv[k, i] / (sv[k, i] - sv[k, j])
+            q = pts[k, i] + t[:, None] * (pts[k, j] - pts[k, i])
+            seg[k, count[k], 0] = (q[:, :2] - a) @ d
+            seg[k, count[k], 1] = q[:, 2]
+            count[k] += 1
+        out[name] = seg[count == 2]
+    return out
+
+
+def default_section(mesh: TetMesh, top: np.ndarray):
+    """East–west through the highest node of ``top`` (faces), across the block (kept 2 %
+    inside the north/south walls, and off the node rows by a hair so tets are cut, not grazed)."""
+    top = np.unique(top)
+    peak = mesh.points[top[np.argmax(mesh.points[top, 2])]]
+    lo, hi = mesh.bounds()
+    span = hi[1] - lo[1]
+    y = float(np.clip(peak[1], lo[1] + 0.02 * span, hi[1] - 0.02 * span)) + 1e-7 * span
+    return np.array([lo[0], y]), np.array([hi[0], y])
