@@ -289,7 +289,7 @@ def test_stiffness_matrix_equals_scikit_fem_linear_elasticity(degree):
     import skfem
     from skfem.models.elasticity import linear_elasticity
 
-    from terramesh.fem.solve import stiffness_matrix
+    from terramesh.fem.assemble import stiffness_matrix
 
     m = skfem.MeshTet().refined(2)
     m = skfem.MeshTet(m.p + 0.05 * np.sin(7 * m.p[[1, 2, 0]]), m.t)  # distorted
@@ -306,7 +306,7 @@ def test_stiffness_matrix_equals_scikit_fem_linear_elasticity(degree):
 def test_boundary_dofs_are_scikit_fems(degree):
     import skfem
 
-    from terramesh.fem.solve import FacetIndex, _EdgeIndex, _face_dofs
+    from terramesh.fem.assemble import FacetIndex, _EdgeIndex, _face_dofs
 
     m = _relief_mesh(9, 7)
     fm = skfem.MeshTet(m.points.T.copy(), m.tets.T.astype(np.int64))

@@ -20,14 +20,14 @@ from terramesh.errors import InputError
 from terramesh.export import check_writable, inp
 from terramesh.records import TetMesh
 from terramesh.fem.config import FeConfig
-from terramesh.fem.solve import roller_axis
+from terramesh.fem.assemble import roller_axis
 
 
 def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
     """The model and step keywords that follow the mesh part of the deck."""
     if config.degree != 1:
         raise InputError(f"expected degree 1 for a C3D4 CalculiX deck, found {config.degree}")
-    names = {v: k for k, v in mesh.tag_names.items()}
+    names = mesh.tag_ids
     lines = []
     for mid in np.unique(mesh.materials).tolist():
         name = mesh.material_names.get(int(mid), f"material_{mid}")
