@@ -229,9 +229,159 @@ def _feasible_z(P, top_f, top_owner, bot_f, bot_owner, cxy, n_cells):
     return lo, hi
 
 
+@dataclass(frozen=True)
+class Level:
+    """One run of consecutive interfaces on one grid level, as numbered in the lattice.
+
+    level : grid level; base : id of its first node; n : interfaces in the run; xi, yi :
+    surface-grid indices of its columns; tri : (m, 3) its triangles (column ids); cols :
+    surface node of each column. Node (i, j, k) — column (i, j), k-th interface of the
+    run — is ``base + (i * len(yi) + j) * n + k``.
+    """
+
+    level: int
+    base: int
+    n: int
+    xi: np.ndarray
+    yi: np.ndarray
+    tri: np.ndarray
+    cols: np.ndarray
+
+    def node(self, i, j, k):
+        return self.base + (i * len(self.yi) + j) * self.n + k
+
+
+def _level_prisms(lev: Level, xy: np.ndarray, top: bool, bottom: bool):
+    """Tets of a run's prisms (split by the lowest-index rule), its wall faces and, if it
+    holds the first or last interface, its top or bottom faces: (tets, [faces], [tags])."""
+    n_r, tri, base = lev.n, lev.tri, lev.base
+    tets, faces, tags = np.zeros((0, 4), np.int64), [], []
+    if n_r > 1:
+        b = tri * n_r + base
+        layer0 = split_prisms(np.concatenate([b + 1, b], axis=1))
+        tets = (layer0[None, :, :] + np.arange(n_r - 1)[:, None, None]).reshape(-1, 4)
+        edges = boundary_edges(tri, len(lev.cols))
+        wc, wl, wt = wall_faces(edges, side_tags(xy, edges), n_r - 1)  # same rule as the shell
+        faces.append(wc * n_r + wl + base)
+        tags.append(wt)
+    if top:
+        faces.append(tri * n_r + base)
+        tags.append(np.full(len(tri), TAG_IDS["top"], np.int32))
+    if bottom:
+        faces.append((tri * n_r + base + n_r - 1)[:, ::-1])
+        tags.append(np.full(len(tri), TAG_IDS["bottom"], np.int32))
+    return tets, faces, tags
+
+
+def _transition_sides(f: Level, c: Level, fx, fy, horizontal: bool):
+    """The vertical sides of a transition layer along x (``horizontal``) or y, fanned from
+    their two coarse nodes, built facing -y (along x) or -x (along y): yields per span
+    ``(faces (k, 3), first coarse index across, last index, I, J, k per side)``."""
+    ncx, ncy = len(c.xi), len(c.yi)
+    if horizontal:
+        I, J = np.meshgrid(np.arange(ncx - 1), np.arange(ncy), indexing="ij")
+        span = fx[I + 1] - fx[I]
+    else:
+        I, J = np.meshgrid(np.arange(ncx), np.arange(ncy - 1), indexing="ij")
+        span = fy[J + 1] - fy[J]
+    I, J, span = I.ravel(), J.ravel(), span.ravel()
+    for m in np.unique(span):
+        sel = span == m
+        Is, Js = I[sel], J[sel]
+        steps = np.arange(m + 1)
+        if horizontal:
+            top = f.node(fx[Is][:, None] + steps[None, :], fy[Js][:, None], f.n - 1)
+            b0, b1 = c.node(Is, Js, 0), c.node(Is + 1, Js, 0)
+        else:
+            top = f.node(fx[Is][:, None], fy[Js][:, None] + steps[None, :], f.n - 1)
+            b0, b1 = c.node(Is, Js, 0), c.node(Is, Js + 1, 0)
+        tri = _fan(top, b0, b1)  # (s, m + 1, 3)
+        if not horizontal:
+            tri = tri[:, :, ::-1]  # along +y the construction faces +x: flip to -x
+        yield tri.reshape(-1, 3), Is, Js, tri.shape[1]
+
+
+def _transition_cells(f: Level, c: Level, P: np.ndarray, base: int):
+    """The transition layer between the last interface of run ``f`` and the first of the
+    coarser run ``c``: one cell per coarse quad, its boundary fixed (fine triangles on top,
+    the coarse quad's two triangles below, fanned sides), coned to a centre node.
+
+    Returns (centres (n_cells, 3), tets (k, 4), wall faces [..], wall tags [..]); the centre
+    nodes are numbered from ``base`` (the lattice's points ``P`` so far precede them)."""
+    nfy = len(f.yi)
+    ncx, ncy = len(c.xi), len(c.yi)
+    fx, fy = np.searchsorted(f.xi, c.xi), np.searchsorted(f.yi, c.yi)
+    n_cells = (ncx - 1) * (ncy - 1)
+
+    def cell(I, J):
+        return I * (ncy - 1) + J
+
+    own_f, own_t = [], []  # (faces oriented outward for the owner cell), owner cells
+    faces, tags = [], []
+    # Top: the fine triangles; the owner is the coarse quad holding their fine quad.
+    q = np.arange(len(f.tri)) // 2
+    qi, qj = q // (nfy - 1), q % (nfy - 1)
+    ci = np.searchsorted(fx, qi, side="right") - 1
+    cj = np.searchsorted(fy, qj, side="right") - 1
+    own_f.append(f.tri * f.n + f.base + f.n - 1)
+    own_t.append(cell(ci, cj))
+    # Bottom: the coarse triangles, reversed (outward down).
+    own_f.append((c.tri * c.n + c.base)[:, ::-1])
+    own_t.append(np.arange(len(c.tri)) // 2)
+    for horizontal in (True, False):
+        last = (ncy - 1) if horizontal else (ncx - 1)
+        lo_tag, hi_tag = ("south", "north") if horizontal else ("west", "east")
+        for flat, Is, Js, k in _transition_sides(f, c, fx, fy, horizontal):
+            first = Js if horizontal else Is
+            # The cell on the positive side has this side as its south/west face (outward
+            # as built); the cell on the negative side sees it reversed.
+            pos = np.repeat(first < last, k)
+            neg = np.repeat(first > 0, k)
+            owner_pos = np.repeat(cell(Is, Js), k)
+            owner_neg = np.repeat(cell(Is, Js - 1) if horizontal else cell(Is - 1, Js), k)
+            own_f += [flat[pos], flat[neg][:, ::-1]]
+            own_t += [owner_pos[pos], owner_neg[neg]]
+            wall_lo = np.repeat(first == 0, k)
+            wall_hi = np.repeat(first == last, k)
+            faces += [flat[wall_lo], flat[wall_hi][:, ::-1]]
+            tags += [np.full(int(wall_lo.sum()), TAG_IDS[lo_tag], np.int32),
+                     np.full(int(wall_hi.sum()), TAG_IDS[hi_tag], np.int32)]
+    # Centre nodes: xy of the coarse quad's centre, z the mean of its 8 corners.
+    Ic, Jc = np.meshgrid(np.arange(ncx - 1), np.arange(ncy - 1), indexing="ij")
+    Ic, Jc = Ic.ravel(), Jc.ravel()
+    top = f.n - 1
+    corners = np.column_stack([f.node(fx[Ic], fy[Jc], top), f.node(fx[Ic + 1], fy[Jc], top),
+                               f.node(fx[Ic + 1], fy[Jc + 1], top), f.node(fx[Ic], fy[Jc + 1], top),
+                               c.node(Ic, Jc, 0), c.node(Ic + 1, Jc, 0), c.node(Ic + 1, Jc + 1, 0),
+                               c.node(Ic, Jc + 1, 0)])
+    centre = P[corners].mean(axis=1)
+    # Better z: the middle of the interval where the centre sees every top triangle from
+    # below and every bottom triangle from above (the cell is star-shaped from it).
+    lo_z, hi_z = _feasible_z(P, own_f[0], own_t[0], own_f[1], own_t[1], centre[:, :2], n_cells)
+    ok = lo_z < hi_z
+    centre[ok, 2] = 0.5 * (lo_z[ok] + hi_z[ok])
+    cid = base + np.arange(n_cells)
+    F = np.concatenate(own_f)
+    O = np.concatenate(own_t)
+    # Outward face (a, b, c) and an inside point e: (a, c, b, e) is positive.
+    return centre, np.column_stack([F[:, 0], F[:, 2], F[:, 1], cid[O]]), faces, tags
+
+
 def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth: float,
                    materials: dict | None = None) -> TetMesh:
-    """Build the graded lattice of ``plan`` under a structured ``surface``."""
+    """Build the graded lattice of ``plan`` under a structured ``surface``.
+
+    Parameters
+    ----------
+    surface : Surface
+        Structured (``grid_shape`` set): level 0 of the plan.
+    plan : Plan
+        From :func:`make_plan`.
+    z_ref, flatten_depth : float
+        The layering's reference elevation and flattening depth (m).
+    materials : dict[int, str], optional
+        Material names (the block is material 1).
+    """
     if surface.grid_shape is None:
         raise InputError("expected a structured surface (from a grid) for the graded lattice")
     nx, ny = surface.grid_shape
@@ -239,13 +389,11 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
     s = np.minimum(d / flatten_depth, 1.0)
     s[-1] = 1.0
     Zfull = _interfaces(surface.points[:, 2].reshape(nx, ny), plan, s, z_ref)
-    # Runs of consecutive interfaces on one level.
-    breaks = np.flatnonzero(np.diff(lv)) + 1
-    runs = np.split(np.arange(len(d)), breaks)
-    pts, tets, faces, tags = [], [], [], []
+    # Runs of consecutive interfaces on one level: prisms inside each, transitions between.
+    runs = np.split(np.arange(len(d)), np.flatnonzero(np.diff(lv)) + 1)
+    pts, tets, faces, tags, levels = [], [], [], [], []
     base = 0
-    info = []
-    for r, ks in enumerate(runs):
+    for ks in runs:
         level = int(lv[ks[0]])
         xi, yi = plan.xi[level], plan.yi[level]
         cols = (xi[:, None] * ny + yi[None, :]).ravel()  # surface node of each level column
@@ -256,110 +404,23 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
         P[:, :2] = np.repeat(xy, n_r, axis=0)
         P[:, 2] = Z.ravel()
         pts.append(P)
-        if level == 0:
-            tri = surface.triangles.astype(np.int64)
-        else:
-            tri = structured_triangles(len(xi), len(yi))
-        info.append({"level": level, "base": base, "n": n_r, "xi": xi, "yi": yi, "tri": tri, "cols": cols})
-        if n_r > 1:
-            b = tri * n_r + base
-            layer0 = split_prisms(np.concatenate([b + 1, b], axis=1))
-            tets.append((layer0[None, :, :] + np.arange(n_r - 1)[:, None, None]).reshape(-1, 4))
-            edges = boundary_edges(tri, len(cols))
-            wc, wl, wt = wall_faces(edges, side_tags(xy, edges), n_r - 1)  # same rule as the shell
-            faces.append(wc * n_r + wl + base)
-            tags.append(wt)
-        if ks[0] == 0:
-            faces.append(tri * n_r + base)
-            tags.append(np.full(len(tri), TAG_IDS["top"], np.int32))
-        if ks[-1] == len(d) - 1:
-            faces.append((tri * n_r + base + n_r - 1)[:, ::-1])
-            tags.append(np.full(len(tri), TAG_IDS["bottom"], np.int32))
+        tri = surface.triangles.astype(np.int64) if level == 0 else structured_triangles(len(xi), len(yi))
+        lev = Level(level, base, n_r, xi, yi, tri, cols)
+        levels.append(lev)
+        t, f, g = _level_prisms(lev, xy, top=ks[0] == 0, bottom=ks[-1] == len(d) - 1)
+        tets.append(t)
+        faces += f
+        tags += g
         base += len(P)
-    # Transitions between consecutive runs.
     centres = []
-    for r in range(len(runs) - 1):
-        f, c = info[r], info[r + 1]
-        nfy = len(f["yi"])
-        ncx, ncy = len(c["xi"]), len(c["yi"])
-        fx, fy = np.searchsorted(f["xi"], c["xi"]), np.searchsorted(f["yi"], c["yi"])
-        top_id = lambda i, j: f["base"] + (i * nfy + j) * f["n"] + f["n"] - 1  # noqa: E731
-        bot_id = lambda I, J: c["base"] + (I * ncy + J) * c["n"]  # noqa: E731
-        cell = lambda I, J: I * (ncy - 1) + J  # noqa: E731
-        n_cells = (ncx - 1) * (ncy - 1)
-        own_f, own_t = [], []  # (faces oriented outward for the owner cell), owner cells
-        # Top: the fine triangles; the owner is the coarse quad holding their fine quad.
-        q = np.arange(len(f["tri"])) // 2
-        qi, qj = q // (nfy - 1), q % (nfy - 1)
-        ci = np.searchsorted(fx, qi, side="right") - 1
-        cj = np.searchsorted(fy, qj, side="right") - 1
-        own_f.append(f["tri"] * f["n"] + f["base"] + f["n"] - 1)
-        own_t.append(cell(ci, cj))
-        # Bottom: the coarse triangles, reversed (outward down).
-        q = np.arange(len(c["tri"])) // 2
-        own_f.append((c["tri"] * c["n"] + c["base"])[:, ::-1])
-        own_t.append(q)
-        # Sides along x (between coarse (I, J) and (I + 1, J)), built facing -y.
-        for horizontal in (True, False):
-            if horizontal:
-                I, J = np.meshgrid(np.arange(ncx - 1), np.arange(ncy), indexing="ij")
-                span = fx[I + 1] - fx[I]
-            else:
-                I, J = np.meshgrid(np.arange(ncx), np.arange(ncy - 1), indexing="ij")
-                span = fy[J + 1] - fy[J]
-            I, J, span = I.ravel(), J.ravel(), span.ravel()
-            for m in np.unique(span):
-                sel = span == m
-                Is, Js = I[sel], J[sel]
-                steps = np.arange(m + 1)
-                if horizontal:
-                    top = top_id(fx[Is][:, None] + steps[None, :], fy[Js][:, None])
-                    b0, b1 = bot_id(Is, Js), bot_id(Is + 1, Js)
-                else:
-                    top = top_id(fx[Is][:, None], fy[Js][:, None] + steps[None, :])
-                    b0, b1 = bot_id(Is, Js), bot_id(Is, Js + 1)
-                tri = _fan(top, b0, b1)  # (s, m + 1, 3)
-                if not horizontal:
-                    tri = tri[:, :, ::-1]  # along +y the construction faces +x: flip to -x
-                k = tri.shape[1]
-                flat = tri.reshape(-1, 3)
-                first = (Js if horizontal else Is)
-                last = (ncy - 1) if horizontal else (ncx - 1)
-                # The cell on the positive side has this side as its south/west face (outward
-                # as built); the cell on the negative side sees it reversed.
-                pos = np.repeat(first < last, k)
-                neg = np.repeat(first > 0, k)
-                owner_pos = np.repeat(cell(Is, Js), k)
-                owner_neg = np.repeat(cell(Is, Js - 1) if horizontal else cell(Is - 1, Js), k)
-                own_f += [flat[pos], flat[neg][:, ::-1]]
-                own_t += [owner_pos[pos], owner_neg[neg]]
-                wall_lo = np.repeat(first == 0, k)
-                wall_hi = np.repeat(first == last, k)
-                faces += [flat[wall_lo], flat[wall_hi][:, ::-1]]
-                lo_tag, hi_tag = ("south", "north") if horizontal else ("west", "east")
-                tags += [np.full(int(wall_lo.sum()), TAG_IDS[lo_tag], np.int32),
-                         np.full(int(wall_hi.sum()), TAG_IDS[hi_tag], np.int32)]
-        # Centre nodes: xy of the coarse quad's centre, z the mean of its 8 corners.
-        Ic, Jc = np.meshgrid(np.arange(ncx - 1), np.arange(ncy - 1), indexing="ij")
-        Ic, Jc = Ic.ravel(), Jc.ravel()
-        P_all = np.concatenate(pts)
-        corners = np.column_stack([top_id(fx[Ic], fy[Jc]), top_id(fx[Ic + 1], fy[Jc]), top_id(fx[Ic + 1], fy[Jc + 1]),
-                                   top_id(fx[Ic], fy[Jc + 1]), bot_id(Ic, Jc), bot_id(Ic + 1, Jc),
-                                   bot_id(Ic + 1, Jc + 1), bot_id(Ic, Jc + 1)])
-        centre = P_all[corners].mean(axis=1)
-        # Better z: the middle of the interval where the centre sees every top triangle from
-        # below and every bottom triangle from above (the cell is star-shaped from it).
-        lo_z, hi_z = _feasible_z(P_all, own_f[0], own_t[0], own_f[1], own_t[1], centre[:, :2], n_cells)
-        ok = lo_z < hi_z
-        centre[ok, 2] = 0.5 * (lo_z[ok] + hi_z[ok])
-        cid = base + np.arange(n_cells)
+    for fine, coarse in zip(levels[:-1], levels[1:], strict=True):
+        centre, t, f, g = _transition_cells(fine, coarse, np.concatenate(pts), base)
         pts.append(centre)
-        base += n_cells
-        F = np.concatenate(own_f)
-        O = np.concatenate(own_t)
-        # Outward face (a, b, c) and an inside point e: (a, c, b, e) is positive.
-        tets.append(np.column_stack([F[:, 0], F[:, 2], F[:, 1], cid[O]]))
-        centres.append(n_cells)
+        base += len(centre)
+        tets.append(t)
+        faces += f
+        tags += g
+        centres.append(len(centre))
     points = np.concatenate(pts)
     idt = index_dtype(len(points))
     T = np.concatenate(tets).astype(idt)
