@@ -6,8 +6,8 @@ faults it cannot coarsen by templates. Here the block splits at a flat interface
 ``z_i = z_ref - surface_zone`` (``z_ref`` the lowest topography):
 
 - the lower zone, the box ``[x0, x1] x [y0, y1] x [z_bottom, z_i]``, is meshed by gmsh
-  (OpenCASCADE geometry, fragmented by the vertical fault surfaces so they are conforming
-  internal surfaces; 3D HXT) with a size field that is the faults' distance threshold on
+  (OpenCASCADE geometry, fragmented by the fault surfaces — vertical, or swept along their
+  dip — so they are conforming internal surfaces; 3D HXT) with a size field that is the faults' distance threshold on
   the interface and grows linearly with depth (``growth`` metres of size per metre of depth,
   up to ``max_size``) so tets stay near isotropic;
 - gmsh's triangulation of the interface face is also the triangulation of the top surface:
@@ -15,8 +15,9 @@ faults it cannot coarsen by templates. Here the block splits at a flat interface
   lattice (``surface_layers`` layers flattening exactly onto ``z_i``, split by the
   lowest-index rule), so the two zones share every interface node and face by construction.
 
-Fault traces lie on the interface as chains of edges: under them the columns' vertical quads
-and gmsh's fault surfaces are tagged ``fault_<name>``. Boundary faces are the faces of one tet
+Fault traces lie on the interface as chains of edges (a dipping fault's trace moved down-dip
+to the interface, its columns leaning up-dip to the surface trace): under them the columns'
+vertical or leaning quads and gmsh's fault surfaces are tagged ``fault_<name>``. Boundary faces are the faces of one tet
 (sort + unique over all tet faces), tagged by the plane they lie on (walls, bottom) or
 ``top``. gmsh is GPL: an optional dependency, as for the adaptive surface.
 """
@@ -119,8 +120,8 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
     ----------
     grid : Grid
         The DEM (elevations of the top nodes, bilinear).
-    faults : sequence of terramesh.faults.Fault
-        Vertical faults (may be empty).
+    faults : sequence of terramesh.input.faults.Fault
+        Faults, vertical or dipping (may be empty).
     z_ref, z_bottom : float
         Lowest topography and the flat bottom (m).
     surface_zone : float
@@ -128,7 +129,7 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
     surface_layers : int
         Column layers between the topography and the interface.
     fault_size, fault_influence, background_size : float
-        Surface size field (as :func:`terramesh.surface.adaptive_surface`).
+        Surface size field (as :func:`terramesh.surface.adaptive.adaptive_surface`).
     growth : float
         Increase of the element size per metre of depth below the interface.
     max_size : float, optional
@@ -145,23 +146,60 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
     h = float(max(grid.spacing))
     background = float(background_size) if background_size is not None else max(h, fault_size)
     max_size = float(max_size) if max_size is not None else max(background, 0.25 * (z_i - z_bottom))
-    x0, x1, y0, y1 = float(grid.x[0]), float(grid.x[-1]), float(grid.y[0]), float(grid.y[-1])
-    dem = grid.elevation
-    # Each fault on the interface: its trace's vertices moved down-dip by (z_top - z_i)
-    # cot(dip) (where the dipping surface meets z = z_i). The trace is not densified: every
-    # vertex makes a strip of the swept surface, and strips much narrower than the elements
-    # at depth would force slivers there; between vertices the shift is linear.
-    sweeps, traces, tops, offsets = [], [], [], []
+    box = (float(grid.x[0]), float(grid.y[0]), float(grid.x[-1]), float(grid.y[-1]))
+    sweeps, traces, offsets = _interface_traces(faults, grid, z_i, box)
+    # Fault bottoms: a depth extent below the surface, at least through the column zone.
+    bottoms = [z_bottom if f.depth is None else max(z_bottom, min(z_i - fault_size, z_ref - f.depth)) for f in faults]
+    P, T, itri, ftri, fedge = _lower_zone((*box, z_bottom), z_i, traces, sweeps, fault_size=fault_size,
+                                          fault_influence=fault_influence, background=background, growth=growth,
+                                          max_size=max_size, fault_bottoms=bottoms, grid=grid, slope_size=slope_size)
+    P, T = _snapped(P, T, box, z_bottom, z_i)
+    surface, inodes = _top_surface(P, itri, fedge, grid, faults, traces, offsets, box, fault_influence,
+                                   {"kind": "adaptive", "fault_size": fault_size, "fault_influence": fault_influence,
+                                    "background_size": background, "slope_size": slope_size})
+    L = int(surface_layers)
+    base = len(P)
+    col_pts, Tc = _column_zone(surface, P[inodes, :2], inodes, base, L, z_i)
+    points = np.vstack([P, col_pts])
+    # Column prisms come out of split_prisms positive when their columns are vertical
+    # (volume/uniform.py); leaning ones are left as split, and the validation measures them.
+    tets = np.vstack([T, Tc])
+
+    def node(c, k):  # node id of (column c, level k): level L is gmsh's interface node
+        return np.where(k < L, base + c * L + np.minimum(k, L - 1), inodes[c])
+
+    faces, ftags, names = _tagged_faces(points, tets, (*box, z_bottom), faults, ftri, surface, L, node)
+    idt = index_dtype(len(points))
+    lattice = Lattice("hybrid", {"surface_zone": surface_zone, "surface_layers": L, "z_interface": z_i,
+                                 "growth": growth, "max_size": max_size, "lower_tets": int(len(T)),
+                                 "column_tets": int(len(Tc))})
+    mesh = TetMesh(points, tets.astype(idt), np.ones(len(tets), np.int32), faces.astype(idt), ftags, names,
+                   dict(materials or DEFAULT_MATERIALS), lattice=lattice, faults=fault_surfaces(faults),
+                   meta={"terramesh_version": __version__})
+    log.info("hybrid lattice: %d nodes, %d tets (%d in the column zone)", mesh.n_points, mesh.n_tets, len(Tc))
+    return mesh, surface
+
+
+def _interface_traces(faults, grid, z_i: float, box):
+    """Each fault on the interface: (sweeps, traces, offsets) — per fault its horizontal shift
+    per metre of depth (2,), its parts moved down-dip to ``z = z_i``, and the shifts (k, 2)
+    of those parts' vertices from the surface trace.
+
+    The trace's vertices move down-dip by (z_top - z_i) cot(dip). The trace is not densified:
+    every vertex makes a strip of the swept surface, and strips much narrower than the
+    elements at depth would force slivers there; between vertices the shift is linear."""
+    x0, y0, x1, y1 = box
+    sweeps, traces, offsets = [], [], []
     for f in faults:
         if f.dip == 90.0:
             u = np.zeros(2)
         else:
             az = np.radians(f.dip_direction)
             u = np.array([np.sin(az), np.cos(az)]) / np.tan(np.radians(f.dip))
-        parts_i, parts_t, parts_o = [], [], []
+        parts_i, parts_o = [], []
         for part in f.parts:
             top = np.asarray(part, float)
-            off = (dem(top) - z_i)[:, None] * u[None, :]
+            off = (grid.elevation(top) - z_i)[:, None] * u[None, :]
             # A trace ending on a wall turns vertical there (columns on walls stay vertical),
             # tapering linearly from its next vertex: said, not hidden.
             on_wall = (top[:, 0] == x0) | (top[:, 0] == x1) | (top[:, 1] == y0) | (top[:, 1] == y1)
@@ -178,24 +216,29 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
                 moved = clipped
                 off = moved - top
             parts_i.append(moved)
-            parts_t.append(top)
             parts_o.append(off)
         sweeps.append(u)
         traces.append(parts_i)
-        tops.append(parts_t)
         offsets.append(parts_o)
-    # Fault bottoms: a depth extent below the surface, at least through the column zone.
-    bottoms = [z_bottom if f.depth is None else max(z_bottom, min(z_i - fault_size, z_ref - f.depth)) for f in faults]
-    P, T, itri, ftri, fedge = _lower_zone((x0, y0, x1, y1, z_bottom), z_i, traces, sweeps, fault_size=fault_size,
-                                          fault_influence=fault_influence, background=background, growth=growth,
-                                          max_size=max_size, fault_bottoms=bottoms, grid=grid, slope_size=slope_size)
-    # Orient gmsh's tets positive (our convention), snap the interface and walls exactly.
+    return sweeps, traces, offsets
+
+
+def _snapped(P: np.ndarray, T: np.ndarray, box, z_bottom: float, z_i: float):
+    """gmsh's tets oriented positive (our convention), nodes snapped exactly onto the walls,
+    the bottom and the interface (OCC round-off would tilt them)."""
+    x0, y0, x1, y1 = box
     T = np.where((signed_volumes(P, T) < 0)[:, None], T[:, [0, 2, 1, 3]], T)
     for axis, planes in ((0, (x0, x1)), (1, (y0, y1)), (2, (z_bottom, z_i))):
         for v in planes:
             tol = 1e-9 * max(1.0, abs(v), x1 - x0, y1 - y0)
             P[np.abs(P[:, axis] - v) <= tol, axis] = v
-    # Top surface: the interface's nodes and triangles, lifted to the DEM.
+    return P, T
+
+
+def _top_surface(P, itri, fedge, grid, faults, traces, offsets, box, influence, meta: dict):
+    """The top surface: gmsh's interface triangles, each node moved up-dip where faults dip
+    and lifted to the DEM. Returns (Surface, interface node ids)."""
+    x0, y0, x1, y1 = box
     inodes = np.unique(itri)
     rank = np.full(len(P), -1, np.int64)
     rank[inodes] = np.arange(len(inodes))
@@ -206,53 +249,62 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
     # Columns lean where faults dip: each interface node's top node is up-dip of it by the
     # shift d, exact on the traces and harmonic in between (zero far from dipping faults,
     # tangent to the walls), so the top surface keeps the interface's triangles.
-    shift = _column_shift(xy, stri, faults, fault_edges, traces, offsets, (x0, y0, x1, y1), fault_influence)
+    shift = _column_shift(xy, stri, faults, fault_edges, traces, offsets, box, influence)
     xy_top = xy - shift
-    area2 = triangle_areas_xy(xy_top, stri)
-    if np.any(area2 <= 0):
-        import shapely
-
-        bad = np.flatnonzero(area2 <= 0)
-        where = shapely.points(xy[stri[bad]].mean(axis=1))
-        near = sorted({faults[int(np.argmin([shapely.distance(shapely.MultiLineString(list(t)), w) for t in traces]))].name
-                       for w in where})
-        raise InputError(f"expected dipping faults whose surfaces do not meet within the surface zone, found the "
-                         f"leaning columns folding {len(bad)} surface triangles near {near}; give those faults other "
-                         f"dips (--dip NAME=DEG), a thinner --surface-zone, or --vertical-faults")
-    z_top = dem(np.clip(xy_top, [x0, y0], [x1, y1]))
+    _refuse_folds(xy, xy_top, stri, faults, traces)
+    z_top = grid.elevation(np.clip(xy_top, [x0, y0], [x1, y1]))
     angles = plan_angles(np.column_stack([xy_top, z_top]), stri)
-    surface = Surface(np.column_stack([xy_top, z_top]), stri, np.full(len(stri), TAG_TOP, np.int32), None,
-                      {"kind": "adaptive", "fault_size": fault_size, "fault_influence": fault_influence,
-                       "background_size": background, "slope_size": slope_size, "min_angle_deg": float(angles.min()),
-                       "angle_p1_deg": float(np.percentile(angles.min(axis=1), 1))},
+    meta = {**meta, "min_angle_deg": float(angles.min()), "angle_p1_deg": float(np.percentile(angles.min(axis=1), 1))}
+    surface = Surface(np.column_stack([xy_top, z_top]), stri, np.full(len(stri), TAG_TOP, np.int32), None, meta,
                       fault_edges)
-    # Column zone: n + 1 levels per column, level L on the interface (= gmsh's node).
-    L = int(surface_layers)
+    return surface, inodes
+
+
+def _refuse_folds(xy, xy_top, stri, faults, traces) -> None:
+    """Refuse leaning columns that fold a surface triangle, naming the faults nearest to them."""
+    area2 = triangle_areas_xy(xy_top, stri)
+    if not np.any(area2 <= 0):
+        return
+    import shapely
+
+    bad = np.flatnonzero(area2 <= 0)
+    where = shapely.points(xy[stri[bad]].mean(axis=1))
+    near = sorted({faults[int(np.argmin([shapely.distance(shapely.MultiLineString(list(t)), w) for t in traces]))].name
+                   for w in where})
+    raise InputError(f"expected dipping faults whose surfaces do not meet within the surface zone, found the "
+                     f"leaning columns folding {len(bad)} surface triangles near {near}; give those faults other "
+                     f"dips (--dip NAME=DEG), a thinner --surface-zone, or --vertical-faults")
+
+
+def _column_zone(surface: Surface, xy: np.ndarray, inodes: np.ndarray, base: int, L: int, z_i: float):
+    """The column zone: ``L`` layers of prisms from each top node straight down to its
+    interface node (``xy``). Returns (points (n L, 3) numbered ``base + c L + k``, tets)."""
+    xy_top, z_top = surface.points[:, :2], surface.points[:, 2]
     s = np.linspace(0.0, 1.0, L + 1)
     Z = z_top[:, None] * (1 - s)[None, :] + z_i * s[None, :]  # straight to the flat interface
     if np.any(np.diff(Z, axis=1) >= 0):
         raise MeshingError("expected the column zone's layers to decrease down every column")
     n = len(inodes)
     col_pts = np.empty((n * L, 3))  # levels 0 .. L - 1 (level L is gmsh's node)
-    frac = np.linspace(0.0, 1.0, L + 1)[:L]  # straight columns from the top node to the interface node
+    frac = s[:L]  # straight columns from the top node to the interface node
     col_pts[:, :2] = (xy_top[:, None, :] * (1 - frac)[None, :, None] + xy[:, None, :] * frac[None, :, None]).reshape(-1, 2)
     col_pts[:, 2] = Z[:, :L].ravel()
-    base = len(P)
-    # Node id of (column c, level k): base + c * L + k for k < L, inodes[c] for k = L.
     # Every prism is split explicitly by the lowest-index rule (the shifted-copy shortcut of
-    # columns.py needs ids growing down each column; gmsh's interface ids do not).
-    tri = stri.astype(np.int64)
+    # the uniform lattice needs ids growing down each column; gmsh's interface ids do not).
+    tri = surface.triangles.astype(np.int64)
     prisms = []
     for k in range(L):  # a loop over the few surface layers, each vectorised over triangles
         top = base + tri * L + k
         bot = base + tri * L + k + 1 if k + 1 < L else inodes[tri]
         prisms.append(np.concatenate([bot, top], axis=1))  # lower triangle first, as split_prisms wants
-    Tc = split_prisms(np.concatenate(prisms))
-    points = np.vstack([P, col_pts])
-    # Column prisms come out of split_prisms positive when their columns are vertical
-    # (columns.py); leaning ones are left as split, and the validation measures them.
-    tets = np.vstack([T, Tc])
-    # Boundary faces: faces of one tet, outward, tagged by their plane.
+    return col_pts, split_prisms(np.concatenate(prisms))
+
+
+def _tagged_faces(points, tets, box, faults, ftri, surface: Surface, L: int, node):
+    """Boundary faces (the faces of one tet, outward, tagged by the plane they lie on) and
+    each fault's faces (gmsh's below, the columns' quads under its trace edges above).
+    Returns (faces (k, 3), tags (k,), tag names)."""
+    x0, y0, x1, y1, z_bottom = box
     outer = outer_faces(tets)
     q = points[outer]
     tags = np.full(len(outer), TAG_IDS["top"], np.int32)
@@ -260,10 +312,6 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
         tags[np.all(q[:, :, axis] == v, axis=1)] = TAG_IDS[name]
     faces, ftags = [outer], [tags]
     names = dict(TAGS)
-
-    def node(c, k):
-        return np.where(k < L, base + c * L + np.minimum(k, L - 1), inodes[c])
-
     for fi, f in enumerate(faults):
         tag = FAULT_TAG_BASE + fi
         names[tag] = fault_tag_name(f.name)
@@ -275,15 +323,7 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
             parts.append(_quad_faces(e, L, node))
         faces.append(np.concatenate(parts))
         ftags.append(np.full(sum(len(x) for x in parts), tag, np.int32))
-    idt = index_dtype(len(points))
-    lattice = Lattice("hybrid", {"surface_zone": surface_zone, "surface_layers": L, "z_interface": z_i,
-                                 "growth": growth, "max_size": max_size, "lower_tets": int(len(T)),
-                                 "column_tets": int(len(Tc))})
-    mesh = TetMesh(points, tets.astype(idt), np.ones(len(tets), np.int32), np.concatenate(faces).astype(idt),
-                   np.concatenate(ftags), names, dict(materials or DEFAULT_MATERIALS), lattice=lattice,
-                   faults=fault_surfaces(faults), meta={"terramesh_version": __version__})
-    log.info("hybrid lattice: %d nodes, %d tets (%d in the column zone)", mesh.n_points, mesh.n_tets, len(Tc))
-    return mesh, surface
+    return np.concatenate(faces), np.concatenate(ftags), names
 
 
 def _column_shift(xy, tri, faults, fault_edges, traces, offsets, box, influence):
