@@ -37,8 +37,8 @@ def same(a: tm.TetMesh, b: tm.TetMesh, exact=True):
         np.testing.assert_allclose(a.points, b.points, rtol=1e-15, atol=1e-9)
     np.testing.assert_array_equal(a.tets, b.tets)
     np.testing.assert_array_equal(a.materials, b.materials)
-    fa = {(tuple(np.roll(f, -np.argmin(f))), t) for f, t in zip(a.boundary_faces.tolist(), a.face_tags.tolist())}
-    fb = {(tuple(np.roll(f, -np.argmin(f))), t) for f, t in zip(b.boundary_faces.tolist(), b.face_tags.tolist())}
+    fa = {(tuple(np.roll(f, -np.argmin(f))), t) for f, t in zip(a.boundary_faces.tolist(), a.face_tags.tolist(), strict=True)}
+    fb = {(tuple(np.roll(f, -np.argmin(f))), t) for f, t in zip(b.boundary_faces.tolist(), b.face_tags.tolist(), strict=True)}
     assert fa == fb  # same faces, same orientation (up to rotation), same tags
     assert a.tag_names == b.tag_names and a.material_names == b.material_names
 

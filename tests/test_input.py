@@ -185,7 +185,7 @@ def _points_csv(tmp_path, header=True, n=400, seed=1):
     y = np.concatenate([y, corners[:, 1]])
     z = 800 + 0.02 * (x - 500_000) - 0.01 * (y - 4_100_000)
     p = tmp_path / "pts.csv"
-    lines = (["easting,northing,elevation"] if header else []) + [f"{a},{b},{c}" for a, b, c in zip(x, y, z)]
+    lines = (["easting,northing,elevation"] if header else []) + [f"{a},{b},{c}" for a, b, c in zip(x, y, z, strict=True)]
     p.write_text("\n".join(lines) + "\n")
     return p
 

@@ -36,22 +36,24 @@ class MissingDependencyError(TerrameshError, ImportError):
     """An optional dependency is needed; the message names the extra to install."""
 
 
-def require(module: str, extra: str):
-    """Import an optional dependency or fail with the pip extra that provides it.
+def require(module: str, extra: str | None = None):
+    """Import a lazily loaded dependency or fail saying how to install it.
 
     Parameters
     ----------
     module : str
         Importable module name, e.g. ``"gmsh"``.
-    extra : str
-        Name of the terramesh extra that installs it, e.g. ``"gmsh"``.
+    extra : str, optional
+        The terramesh extra that installs it (``"gmsh"``); None for a core dependency that
+        a broken environment lacks.
     """
     import importlib
 
     try:
         return importlib.import_module(module)
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise MissingDependencyError(
-            f"this needs the optional dependency '{module}', which is not installed "
-            f"(found: {exc}); install it with: pip install 'terramesh[{extra}]'"
-        ) from exc
+        if extra is None:
+            how = f"it is a dependency of terramesh: reinstall it with: pip install {module}"
+        else:
+            how = f"it is optional: install it with: pip install 'terramesh[{extra}]'"
+        raise MissingDependencyError(f"this needs '{module}', which is not installed (found: {exc}); {how}") from exc

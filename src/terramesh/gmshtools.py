@@ -121,7 +121,7 @@ def elements(gmsh, index, dim: int, tag: int, etype: int, k: int) -> np.ndarray:
     """Elements of gmsh type ``etype`` (k nodes) on entity (dim, tag), as node rows."""
     out = []
     ets, _, ens = gmsh.model.mesh.getElements(dim, tag)
-    for et, en in zip(ets, ens):
+    for et, en in zip(ets, ens, strict=True):
         if et != etype:
             raise MeshingError(f"expected linear simplices from gmsh, found element type {et}")
         out.append(index[np.asarray(en, np.int64).reshape(-1, k)])

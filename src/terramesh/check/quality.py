@@ -128,7 +128,7 @@ class QualityStats:
             k = min(keep, len(min_dih))
             sel = np.argpartition(min_dih, k - 1)[:k]
             if not self.worst or min_dih[sel].min() < self.worst[-1][0] or len(self.worst) < keep:
-                self.worst = sorted(self.worst + list(zip(min_dih[sel].tolist(), (sel + first).tolist())))[:keep]
+                self.worst = sorted(self.worst + list(zip(min_dih[sel].tolist(), (sel + first).tolist(), strict=True)))[:keep]
 
     def percentile(self, hist: np.ndarray, width: float, q: float) -> float:
         """Lower edge of the bin holding the ``q``-th percentile (exact to the bin width)."""
@@ -163,7 +163,7 @@ def mesh_quality(points: np.ndarray, tets: np.ndarray, keep: int = 10, workers: 
         return stats
 
     cuts = np.linspace(0, len(tets), max(1, workers) + 1).astype(np.int64)
-    ranges = list(zip(cuts[:-1].tolist(), cuts[1:].tolist()))
+    ranges = list(zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True))
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         parts = list(pool.map(scan, ranges))
     out = parts[0]

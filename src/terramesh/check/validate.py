@@ -59,7 +59,7 @@ class Report:
     ----------
     checks : dict[str, Check]
     stats : dict
-        ``nodes``, ``tets``, ``volume``, ``quality`` (see :func:`terramesh.quality.quality_summary`),
+        ``nodes``, ``tets``, ``volume``, ``quality`` (see :func:`terramesh.check.quality.quality_summary`),
         ``seconds``.
     """
 
@@ -121,33 +121,58 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     """
     t0 = time.perf_counter()
     P, T = mesh.points, mesh.tets
-    checks: dict[str, Check] = {}
     faces, ftags = mesh.boundary_faces, mesh.face_tags
-
     qstats = mesh_quality(P, T, keep_worst) if quality else None
     vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
-    checks["positive_volumes"] = Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")
-
-    used = np.zeros(len(P), bool)
-    used[T.ravel()] = True
-    unused = int(np.count_nonzero(~used))
-    checks["no_unused_nodes"] = Check(unused == 0, unused, f"{unused} nodes in no tet")
-
-    dup = _duplicate_nodes(P)
-    checks["no_duplicate_nodes"] = Check(dup == 0, dup, f"{dup} nodes share coordinates with another")
-
+    checks = {"positive_volumes": Check(nonpos == 0, vmin,
+                                        f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
+    checks.update(_node_checks(P, T))
     census = face_census(T, len(P), query=faces)
-    checks["no_degenerate_tets"] = Check(census.n_degenerate == 0, census.n_degenerate,
-                                         f"{census.n_degenerate} tets repeat a node")
-    checks["faces_conform"] = Check(census.n_nonmanifold == 0, census.n_nonmanifold,
-                                    f"{census.n_faces} faces: {census.n_boundary} boundary, {census.n_interior} interior, "
-                                    f"{census.n_nonmanifold} in 3+ tets")
-    checks["no_misfits"] = Check(census.n_misfit == 0, census.n_misfit,
-                                 f"{census.n_misfit} faces shared by two tets on the same side")
-
     # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
     internal = census.query_counts >= 2
     outer_faces, outer_tags = faces[~internal], ftags[~internal]
+    checks.update(_census_checks(census, outer_faces))
+    div = enclosed_volume(P, outer_faces)
+    checks["divergence_theorem"] = Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol),
+                                         f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³")
+    checks["walls_planar"], z_bottom = _walls(P, outer_faces, outer_tags)
+    checks["volume_identity"] = _volume_identity(mesh, vol, z_bottom, shell)
+    checks["tags_named"] = _tags_named(mesh)
+    if shell is not None:
+        checks["boundary_equals_shell"] = _versus_shell(P, outer_faces, shell)
+    if grid is not None:
+        checks["top_on_dem"] = _top_on_dem(P, faces[ftags == TAG_IDS["top"]], grid)
+
+    stats = {"nodes": int(len(P)), "tets": int(len(T)), "volume": vol, "boundary_faces": int(len(faces))}
+    if quality:
+        stats["quality"] = quality_summary(qstats, P, T)
+    stats["seconds"] = round(time.perf_counter() - t0, 3)
+    for k, c in checks.items():
+        (log.debug if c.passed else log.warning)("check %s: %s — %s", k, "ok" if c.passed else "FAILED", c.message)
+    return Report(checks, stats)
+
+
+def _node_checks(P: np.ndarray, T: np.ndarray) -> dict[str, Check]:
+    used = np.zeros(len(P), bool)
+    used[T.ravel()] = True
+    unused = int(np.count_nonzero(~used))
+    dup = _duplicate_nodes(P)
+    return {"no_unused_nodes": Check(unused == 0, unused, f"{unused} nodes in no tet"),
+            "no_duplicate_nodes": Check(dup == 0, dup, f"{dup} nodes share coordinates with another")}
+
+
+def _census_checks(census, outer_faces: np.ndarray) -> dict[str, Check]:
+    """Checks read off the face census: degenerate tets, conformity, misfits, the recorded
+    boundary against the faces of one tet, and the boundary's closure."""
+    checks = {
+        "no_degenerate_tets": Check(census.n_degenerate == 0, census.n_degenerate,
+                                    f"{census.n_degenerate} tets repeat a node"),
+        "faces_conform": Check(census.n_nonmanifold == 0, census.n_nonmanifold,
+                               f"{census.n_faces} faces: {census.n_boundary} boundary, {census.n_interior} interior, "
+                               f"{census.n_nonmanifold} in 3+ tets"),
+        "no_misfits": Check(census.n_misfit == 0, census.n_misfit,
+                            f"{census.n_misfit} faces shared by two tets on the same side"),
+    }
     outer = np.sort(census.codes(outer_faces))
     same = outer.shape == census.boundary.shape and bool(np.all(outer == census.boundary))
     if same:
@@ -160,49 +185,35 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
             inward = int(np.count_nonzero(np.isin(outer ^ 1, census.boundary) & ~np.isin(outer, census.boundary)))
             msg += f": {untagged} untagged, {inward} recorded with inward orientation"
     checks["boundary_tagged"] = Check(bool(same), int(len(outer)), msg)
-
     n_edges, bad, chi = surface_topology(outer_faces) if len(outer_faces) else (0, 1, 0)
     checks["boundary_closed"] = Check(bad == 0 and chi == 2, chi,
                                       f"{n_edges} edges, {bad} not shared by exactly two faces in opposite "
                                       f"directions; Euler characteristic {chi} (2 expected)")
+    return checks
 
-    div = enclosed_volume(P, outer_faces)
-    checks["divergence_theorem"] = Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol),
-                                         f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³")
 
-    checks["walls_planar"], z_bottom = _walls(P, outer_faces, outer_tags)
+def _volume_identity(mesh: TetMesh, vol: float, z_bottom: float | None, shell) -> Check:
+    """Sum of tet volumes against the exact volume under the top surface (the shell's, or the
+    mesh's ``top`` faces) down to the flat bottom."""
     if shell is not None:
         top_pts, top_tri = shell.surface.points, shell.surface.triangles
         z_bottom = shell.layering.z_bottom
         src = "shell's top surface"
     else:
-        top_tri = faces[ftags == TAG_IDS["top"]]
-        top_pts = P
+        top_tri = mesh.boundary_faces[mesh.face_tags == TAG_IDS["top"]]
+        top_pts = mesh.points
         src = "mesh's top faces"
     exact = volume_under(top_pts, top_tri, z_bottom) if z_bottom is not None and len(top_tri) else float("nan")
     err = _rel(vol, exact)
-    checks["volume_identity"] = Check(err <= VOLUME_RTOL, err,
-                                      f"tets {vol:.15g} m³ vs exact {exact:.15g} m³ under the {src} (rel. error {err:.2e})")
+    return Check(err <= VOLUME_RTOL, err, f"tets {vol:.15g} m³ vs exact {exact:.15g} m³ under the {src} "
+                                          f"(rel. error {err:.2e})")
 
-    names = set(mesh.tag_names)
-    unnamed = sorted(set(np.unique(ftags).tolist()) - names)
-    missing = [t for t in ("top", "bottom", "west", "east", "south", "north") if TAG_IDS[t] not in set(np.unique(ftags).tolist())]
-    checks["tags_named"] = Check(not unnamed and not missing, missing,
-                                 f"unnamed tag ids {unnamed}; missing standard tags {missing}")
 
-    if shell is not None:
-        checks["boundary_equals_shell"] = _versus_shell(P, outer_faces, shell)
-    if grid is not None:
-        checks["top_on_dem"] = _top_on_dem(P, faces[ftags == TAG_IDS["top"]], grid)
-
-    stats = {"nodes": int(len(P)), "tets": int(len(T)), "volume": vol, "boundary_faces": int(len(faces))}
-    if quality:
-        stats["quality"] = quality_summary(qstats, P, T)
-    stats["seconds"] = round(time.perf_counter() - t0, 3)
-    report = Report(checks, stats)
-    for k, c in checks.items():
-        (log.debug if c.passed else log.warning)("check %s: %s — %s", k, "ok" if c.passed else "FAILED", c.message)
-    return report
+def _tags_named(mesh: TetMesh) -> Check:
+    present = set(np.unique(mesh.face_tags).tolist())
+    unnamed = sorted(present - set(mesh.tag_names))
+    missing = [t for t in ("top", "bottom", "west", "east", "south", "north") if TAG_IDS[t] not in present]
+    return Check(not unnamed and not missing, missing, f"unnamed tag ids {unnamed}; missing standard tags {missing}")
 
 
 # Odd 64-bit multipliers (the golden ratio's and xxHash's) as wrapped int64.

@@ -140,26 +140,7 @@ def read(path: Path) -> TetMesh:
     m = re.search(r"^\*\* terramesh-meta: (.*)$", text, re.M)
     names = parse_meta(m.group(1) if m else None)
     tag_names, mat_names = names["tag_names"], names["material_names"]
-    blocks = re.split(r"^(\*[^*\n][^\n]*)\n", text, flags=re.M)
-    nodes = elems = None
-    elsets, surfaces = {}, {}
-    for head, body in zip(blocks[1::2], blocks[2::2]):
-        key = head.upper().replace(" ", "")
-        data = "\n".join(ln for ln in body.splitlines() if not ln.startswith("**"))
-        opts = dict(kv.split("=", 1) for kv in key.split(",")[1:] if "=" in kv)
-        try:
-            if key.startswith("*NODE") and not key.startswith("*NODEOUTPUT") and not key.startswith("*NODEFILE"):
-                nodes = np.array(data.replace(",", " ").split(), dtype=np.float64).reshape(-1, 4)
-            elif key.startswith("*ELEMENT") and opts.get("TYPE") == "C3D4":
-                elems = np.array(data.replace(",", " ").split(), dtype=np.int64).reshape(-1, 5)
-            elif key.startswith("*ELSET") and "ELSET" in opts:
-                elsets[opts["ELSET"]] = np.array(data.replace(",", " ").split(), dtype=np.int64)
-            elif key.startswith("*SURFACE") and "NAME" in opts:
-                parts = data.replace(",", " ").split()
-                surfaces[opts["NAME"]] = (np.array(parts[0::2], dtype=np.int64),
-                                          np.array([int(s[1:]) for s in parts[1::2]], dtype=np.int64))
-        except ValueError as exc:
-            raise InputError(f"expected numbers in the {head.strip()} block of '{path}', found ({exc})") from None
+    nodes, elems, elsets, surfaces = _keyword_blocks(text, path)
     if nodes is None or elems is None:
         raise InputError(f"expected *NODE and *ELEMENT, TYPE=C3D4 in '{path}'")
     node_ids = nodes[:, 0].astype(np.int64)
@@ -183,3 +164,29 @@ def read(path: Path) -> TetMesh:
             ftags.append(np.full(len(el), tid, np.int32))
     return TetMesh(nodes[:, 1:], tets, mats, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64),
                    np.concatenate(ftags) if ftags else np.zeros(0, np.int32), **names)
+
+
+def _keyword_blocks(text: str, path: Path):
+    """The ``*NODE``, ``*ELEMENT, TYPE=C3D4``, ``*ELSET`` and ``*SURFACE`` data of a deck:
+    (nodes (n, 4), elements (m, 5), {elset: ids}, {surface: (elements, sides)})."""
+    blocks = re.split(r"^(\*[^*\n][^\n]*)\n", text, flags=re.M)
+    nodes = elems = None
+    elsets, surfaces = {}, {}
+    for head, body in zip(blocks[1::2], blocks[2::2], strict=True):
+        key = head.upper().replace(" ", "")
+        data = "\n".join(ln for ln in body.splitlines() if not ln.startswith("**"))
+        opts = dict(kv.split("=", 1) for kv in key.split(",")[1:] if "=" in kv)
+        try:
+            if key.startswith("*NODE") and not key.startswith("*NODEOUTPUT") and not key.startswith("*NODEFILE"):
+                nodes = np.array(data.replace(",", " ").split(), dtype=np.float64).reshape(-1, 4)
+            elif key.startswith("*ELEMENT") and opts.get("TYPE") == "C3D4":
+                elems = np.array(data.replace(",", " ").split(), dtype=np.int64).reshape(-1, 5)
+            elif key.startswith("*ELSET") and "ELSET" in opts:
+                elsets[opts["ELSET"]] = np.array(data.replace(",", " ").split(), dtype=np.int64)
+            elif key.startswith("*SURFACE") and "NAME" in opts:
+                parts = data.replace(",", " ").split()
+                surfaces[opts["NAME"]] = (np.array(parts[0::2], dtype=np.int64),
+                                          np.array([int(s[1:]) for s in parts[1::2]], dtype=np.int64))
+        except ValueError as exc:
+            raise InputError(f"expected numbers in the {head.strip()} block of '{path}', found ({exc})") from None
+    return nodes, elems, elsets, surfaces

@@ -73,7 +73,7 @@ def read_dat(path: str | Path, n_points: int, n_tets: int) -> tuple[np.ndarray, 
     blocks = re.split(r"\n\s*(displacements|stresses) \(", text)
     u = np.full((n_points, 3), np.nan)
     s = np.full((n_tets, 3, 3), np.nan)
-    for kind, body in zip(blocks[1::2], blocks[2::2]):
+    for kind, body in zip(blocks[1::2], blocks[2::2], strict=True):
         rows = [ln.split() for ln in body.splitlines()[1:] if ln.strip()]
         rows = [r for r in rows if _numeric(r)]
         a = np.array(rows, float) if rows else np.zeros((0, 8))

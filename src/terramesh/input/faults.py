@@ -126,10 +126,9 @@ def read_faults(path: str | Path, crs, bbox: tuple, *, name_field: str = "name",
     src_crs : optional
         CRS of the file when it declares none.
     """
-    require("pyogrio", "faults")
-    require("shapely", "faults")
+    require("pyogrio")
+    require("shapely")
     import pyogrio
-    import shapely
 
     path = Path(path)
     if not path.exists():
@@ -148,10 +147,32 @@ def read_faults(path: str | Path, crs, bbox: tuple, *, name_field: str = "name",
     for v in (list(depths.values()) if isinstance(depth, dict) else [depth]):
         if v is not None and not (isinstance(v, (int, float)) and v > 0):
             raise InputError(f"expected a positive fault depth in metres, found {v!r}")
-    tr = transformer(parse_crs(file_crs), crs)
-    x0, y0, x1, y1 = bbox
     col = {f: values[i] for i, f in enumerate(fields)}
+    found, attrs = _clipped_traces(geoms, col, name_field, transformer(parse_crs(file_crs), crs), bbox)
+    if not found:
+        raise InputError(f"expected at least one fault trace inside the block {bbox}, found none in '{path}'")
     dips = dict(dips or {})
+    for what, given in (("--dip", dips), ("fault_depth", depths)):
+        unknown = sorted(set(given) - set(found))
+        if unknown:
+            raise InputError(f"expected {what} names among the faults {sorted(found)}, found unknown {unknown}")
+    out = []
+    for name, parts in found.items():
+        a = attrs[name]
+        dip = _dip(name, dips.get(name), a, dip_field)
+        ddir = None if dip == 90.0 else _dip_direction(name, parts[0], a, dip_dir_field)
+        extent = depths.get(name) if isinstance(depth, dict) else depth
+        out.append(Fault(name, tuple(parts), dip, ddir, None if extent is None else float(extent), a))
+    log.info("faults: %d in the block (%s)", len(out), ", ".join(f.name for f in out))
+    return tuple(out)
+
+
+def _clipped_traces(geoms, col: dict, name_field: str, tr, bbox):
+    """Each feature's trace checked, reprojected with ``tr`` and clipped to ``bbox``; parts
+    of features sharing a name joined. Returns ({name: [(k, 2) parts]}, {name: attributes})."""
+    import shapely
+
+    x0, y0, x1, y1 = bbox
     found: dict[str, list] = {}
     attrs: dict[str, dict] = {}
     for k, wkb in enumerate(geoms):
@@ -176,41 +197,33 @@ def read_faults(path: str | Path, crs, bbox: tuple, *, name_field: str = "name",
             log.warning("fault '%s' lies outside the block: dropped", name)
             continue
         found.setdefault(name, []).extend(np.asarray(p.coords)[:, :2] for p in lines)
-        attrs.setdefault(name, {f: _plain(col[f][k]) for f in fields})
-    if not found:
-        raise InputError(f"expected at least one fault trace inside the block {bbox}, found none in '{path}'")
-    unknown = sorted(set(dips) - set(found))
-    if unknown:
-        raise InputError(f"expected --dip names among the faults {sorted(found)}, found unknown {unknown}")
-    unknown = sorted(set(depths) - set(found))
-    if unknown:
-        raise InputError(f"expected fault_depth names among the faults {sorted(found)}, found unknown {unknown}")
-    out = []
-    for name, parts in found.items():
-        a = attrs[name]
-        dip = dips.get(name)
-        if dip is None:
-            dip = parse_dip(a.get(dip_field)) if dip_field in a else None
-            if dip is None:
-                log.info("fault '%s': no dip given, vertical", name)
-                dip = 90.0
-        else:
-            dip = parse_dip(dip)
-        ddir = None
-        if dip != 90.0:
-            ddir = parse_azimuth(a.get(dip_dir_field)) if dip_dir_field in a else None
-            if ddir is None:
-                ddir = (_strike_azimuth(parts[0]) + 90.0) % 360.0  # right-hand rule
-            else:
-                # A dip direction along the strike would sweep the trace onto itself.
-                off = abs(((ddir - _strike_azimuth(parts[0])) + 180.0) % 360.0 - 180.0)
-                if min(off, 180.0 - off) < 10.0:
-                    raise InputError(f"expected the dip direction of fault '{name}' across its strike, found "
-                                     f"{ddir:g}° within 10° of the strike {_strike_azimuth(parts[0]):.0f}°")
-        extent = depths.get(name) if isinstance(depth, dict) else depth
-        out.append(Fault(name, tuple(parts), dip, ddir, None if extent is None else float(extent), a))
-    log.info("faults: %d in the block (%s)", len(out), ", ".join(f.name for f in out))
-    return tuple(out)
+        attrs.setdefault(name, {f: _plain(col[f][k]) for f in col})
+    return found, attrs
+
+
+def _dip(name: str, given, attrs: dict, dip_field: str) -> float:
+    """The fault's dip (degrees): ``--dip``, else the file's attribute, else vertical (logged)."""
+    if given is not None:
+        return parse_dip(given)
+    dip = parse_dip(attrs.get(dip_field)) if dip_field in attrs else None
+    if dip is None:
+        log.info("fault '%s': no dip given, vertical", name)
+        return 90.0
+    return dip
+
+
+def _dip_direction(name: str, part: np.ndarray, attrs: dict, dip_dir_field: str) -> float:
+    """The dip direction (degrees from north): the file's attribute, else GEM's right-hand
+    rule (strike + 90°); refused within 10° of the strike (the sweep would fold the trace)."""
+    ddir = parse_azimuth(attrs.get(dip_dir_field)) if dip_dir_field in attrs else None
+    strike = _strike_azimuth(part)
+    if ddir is None:
+        return (strike + 90.0) % 360.0  # right-hand rule
+    off = abs(((ddir - strike) + 180.0) % 360.0 - 180.0)
+    if min(off, 180.0 - off) < 10.0:
+        raise InputError(f"expected the dip direction of fault '{name}' across its strike, found "
+                         f"{ddir:g}° within 10° of the strike {strike:.0f}°")
+    return ddir
 
 
 def _plain(v):

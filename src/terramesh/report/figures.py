@@ -130,7 +130,7 @@ def figure_block(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
 
 
 def _draw_faults(ax, mesh, a, b):
-    for k, (name, seg) in enumerate(section_faults(mesh, a, b).items()):
+    for k, seg in enumerate(section_faults(mesh, a, b).values()):
         ax.plot(seg[:, :, 0].T / 1e3, seg[:, :, 1].T / 1e3, color="crimson", lw=1.4)
         if k == 0:
             ax.plot([], [], color="crimson", lw=1.4, label="faults")

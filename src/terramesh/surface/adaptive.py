@@ -61,12 +61,12 @@ def adaptive_surface(grid: Grid, faults, *, fault_size: float, fault_influence: 
         for fi, f in enumerate(faults):
             for part in f.parts:
                 pts = [occ.addPoint(float(x), float(y), 0.0) for x, y in part]
-                for a, b in zip(pts[:-1], pts[1:]):
+                for a, b in zip(pts[:-1], pts[1:], strict=True):
                     owners.append((fi, occ.addLine(a, b)))
         _, out_map = occ.fragment([(2, rect)], [(1, t) for _, t in owners])
         occ.synchronize()
         curves = {}  # fault index -> set of resulting curve tags
-        for (fi, _), pieces in zip(owners, out_map[1:]):
+        for (fi, _), pieces in zip(owners, out_map[1:], strict=True):
             curves.setdefault(fi, set()).update(t for d, t in pieces if d == 1)
         all_curves = sorted(set().union(*curves.values())) if curves else []
         thr = gmshtools.threshold_field(gmsh, all_curves, [], size_min=fault_size, size_max=big,

@@ -59,7 +59,7 @@ def _lower_zone(box, z_i, traces, sweeps, *, fault_size, fault_influence, backgr
             sx, sy = (float(v) * h for v in sweeps[fi])
             for part in parts:
                 pts = [occ.addPoint(float(x), float(y), z_i) for x, y in part]
-                for a, b in zip(pts[:-1], pts[1:]):
+                for a, b in zip(pts[:-1], pts[1:], strict=True):
                     line = occ.addLine(a, b)
                     owners.append((fi, 1, line))
                     for d, t in occ.extrude([(1, line)], sx, sy, -h):
@@ -80,7 +80,7 @@ def _lower_zone(box, z_i, traces, sweeps, *, fault_size, fault_influence, backgr
             gmsh.model.removeEntities(outside, recursive=True)
         fault_surfs, fault_curves = {}, {}
         kept = {t for _, t in gmsh.model.getEntities(2)}
-        for (fi, d, _), pieces in zip(owners, out_map[1:]):
+        for (fi, d, _), pieces in zip(owners, out_map[1:], strict=True):
             target = fault_surfs if d == 2 else fault_curves
             target.setdefault(fi, set()).update(t for dd, t in pieces if dd == d and (d == 1 or t in kept))
         # The interface face: the surface at z = z_i (may be split by the traces).
@@ -356,7 +356,7 @@ def _column_shift(xy, tri, faults, fault_edges, traces, offsets, box, influence)
             continue
         nodes = node_sets[fi]
         if f.dip != 90.0:
-            for line, off in zip(traces[fi], offsets[fi]):
+            for line, off in zip(traces[fi], offsets[fi], strict=True):
                 ls = shapely.LineString(line)
                 on = nodes[shapely.distance(ls, shapely.points(xy[nodes])) < 1e-6 * max(1.0, ls.length)]
                 s_node = shapely.line_locate_point(ls, shapely.points(xy[on]))

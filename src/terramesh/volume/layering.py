@@ -145,6 +145,24 @@ def make_layering(
     z_top = np.asarray(z_top, dtype=np.float64)
     z_ref = float(z_top.min())
     z_max = float(z_top.max())
+    total = _block_depth(z_ref, bottom, depth)
+    if layer_depths is not None:
+        if any(v is not None for v in (layers, first_layer, growth)):
+            raise InputError("expected either layer_depths or layers/first_layer/growth, found both")
+        depths = _explicit_depths(layer_depths, total)
+    else:
+        depths = _geometric_depths(total, layers, first_layer, growth, spacing)
+    fd = total / 2 if flatten_depth is None else float(flatten_depth)
+    if not (fd > 0):
+        raise InputError(f"expected a positive flatten_depth, found {flatten_depth}")
+    lay = Layering(depths, z_ref, float(bottom) if bottom is not None else z_ref - total, fd)
+    log.info("layering: %d layers, first %.1f m, bottom at %.1f m (relief %.1f m)",
+             lay.n_layers, depths[1], lay.z_bottom, z_max - z_ref)
+    return lay
+
+
+def _block_depth(z_ref: float, bottom: float | None, depth: float | None) -> float:
+    """The block's depth below the lowest topography ``z_ref`` from ``bottom`` or ``depth`` (m)."""
     if bottom is not None and depth is not None:
         raise InputError(f"expected --bottom or --depth, found both (bottom {bottom}, depth {depth})")
     if bottom is not None:
@@ -154,64 +172,69 @@ def make_layering(
                 f"expected --bottom below the lowest topography ({z_ref:.1f} m), found {bottom:g} m; "
                 "the bottom must lie under the whole surface"
             )
-        total = z_ref - bottom
-    else:
-        total = DEFAULT_DEPTH if depth is None else float(depth)
-        if not (math.isfinite(total) and total > 0):
-            raise InputError(f"expected --depth as a positive number of metres, found {depth}")
-    if layer_depths is not None:
-        if any(v is not None for v in (layers, first_layer, growth)):
-            raise InputError("expected either layer_depths or layers/first_layer/growth, found both")
-        inner = np.asarray(layer_depths, dtype=np.float64).ravel()
-        if np.any(~np.isfinite(inner)) or np.any(inner <= 0) or np.any(inner >= total) or np.any(np.diff(inner) <= 0):
+        return z_ref - bottom
+    total = DEFAULT_DEPTH if depth is None else float(depth)
+    if not (math.isfinite(total) and total > 0):
+        raise InputError(f"expected --depth as a positive number of metres, found {depth}")
+    return total
+
+
+def _explicit_depths(layer_depths, total: float) -> np.ndarray:
+    """0, the user's interface depths (checked strictly inside the block), ``total``."""
+    inner = np.asarray(layer_depths, dtype=np.float64).ravel()
+    if np.any(~np.isfinite(inner)) or np.any(inner <= 0) or np.any(inner >= total) or np.any(np.diff(inner) <= 0):
+        raise InputError(f"expected layer_depths strictly increasing inside (0, {total:g}) m, found {inner.tolist()}")
+    return np.concatenate([[0.0], inner, [total]])
+
+
+def _geometric_depths(total: float, layers, first_layer, growth, spacing) -> np.ndarray:
+    """Interface depths growing geometrically from ``first_layer`` by ``growth`` to ``total``:
+    any two of layers / first_layer / growth fix the third (defaults: 20 layers, the first of
+    the horizontal spacing)."""
+    for name, v in (("layers", layers), ("first_layer", first_layer), ("growth", growth)):
+        if v is not None and not (math.isfinite(float(v)) and float(v) > 0):
+            raise InputError(f"expected a positive --{name.replace('_', '-')}, found {v}")
+    if layers is not None and int(layers) != float(layers):
+        raise InputError(f"expected an integer --layers, found {layers}")
+    if growth is not None and growth < 1:
+        raise InputError(f"expected --growth >= 1 (layers thicken with depth), found {growth}")
+    n, m, r = (int(layers) if layers is not None else None), first_layer, growth
+    if n is not None and m is not None and r is not None:
+        implied = m * (n if r == 1 else (r**n - 1) / (r - 1))
+        if abs(implied - total) > 1e-6 * total:
             raise InputError(
-                f"expected layer_depths strictly increasing inside (0, {total:g}) m, found {inner.tolist()}"
+                f"expected at most two of --layers, --first-layer, --growth (they fix the third), found "
+                f"all three, giving {implied:.1f} m instead of the block depth {total:.1f} m"
             )
-        depths = np.concatenate([[0.0], inner, [total]])
+    elif m is not None and r is not None:
+        n = max(1, math.ceil(math.log(1 + total * (r - 1) / m) / math.log(r)) if r > 1 else math.ceil(total / m))
+        m = total / (n if r == 1 else (r**n - 1) / (r - 1))
+        log.info("layers: %d layers; first layer rescaled to %.2f m to reach the bottom", n, m)
+    elif n is not None and r is not None:
+        m = total / (n if r == 1 else (r**n - 1) / (r - 1))
     else:
-        for name, v in (("layers", layers), ("first_layer", first_layer), ("growth", growth)):
-            if v is not None and not (math.isfinite(float(v)) and float(v) > 0):
-                raise InputError(f"expected a positive --{name.replace('_', '-')}, found {v}")
-        if layers is not None and int(layers) != float(layers):
-            raise InputError(f"expected an integer --layers, found {layers}")
-        if growth is not None and growth < 1:
-            raise InputError(f"expected --growth >= 1 (layers thicken with depth), found {growth}")
-        n, m, r = (int(layers) if layers is not None else None), first_layer, growth
-        if n is not None and m is not None and r is not None:
-            implied = m * (n if r == 1 else (r**n - 1) / (r - 1))
-            if abs(implied - total) > 1e-6 * total:
-                raise InputError(
-                    f"expected at most two of --layers, --first-layer, --growth (they fix the third), found "
-                    f"all three, giving {implied:.1f} m instead of the block depth {total:.1f} m"
-                )
-        elif m is not None and r is not None:
-            n = max(1, math.ceil(math.log(1 + total * (r - 1) / m) / math.log(r)) if r > 1 else math.ceil(total / m))
-            m = total / (n if r == 1 else (r**n - 1) / (r - 1))
-            log.info("layers: %d layers; first layer rescaled to %.2f m to reach the bottom", n, m)
-        elif n is not None and r is not None:
-            m = total / (n if r == 1 else (r**n - 1) / (r - 1))
-        else:
-            n = DEFAULT_LAYERS if n is None else n
-            user_first = m is not None
-            m = float(m if user_first else (spacing if spacing else total / n))
-            if user_first and m * n > total * (1 + 1e-12):
-                raise InputError(
-                    f"expected --first-layer x --layers within the block depth {total:.1f} m, found "
-                    f"{m:g} m x {n} = {m * n:.1f} m"
-                )
-            r = _geometric(m, n, total)
-            if r == 1.0:
-                m = total / n
-                if not user_first and spacing:
-                    log.info("layers: %d uniform layers of %.1f m (%d spacing-sized layers would not reach the bottom)",
-                             n, m, n)
-        k = np.arange(n + 1, dtype=np.float64)
-        depths = m * k if r == 1.0 else m * (np.power(r, k) - 1.0) / (r - 1.0)
-        depths[-1] = total
-    fd = total / 2 if flatten_depth is None else float(flatten_depth)
-    if not (fd > 0):
-        raise InputError(f"expected a positive flatten_depth, found {flatten_depth}")
-    lay = Layering(depths, z_ref, bottom if bottom is not None else z_ref - total, fd)
-    log.info("layering: %d layers, first %.1f m, bottom at %.1f m (relief %.1f m)",
-             lay.n_layers, depths[1], lay.z_bottom, z_max - z_ref)
-    return lay
+        n, m, r = _default_growth(total, n, m, spacing)
+    k = np.arange(n + 1, dtype=np.float64)
+    depths = m * k if r == 1.0 else m * (np.power(r, k) - 1.0) / (r - 1.0)
+    depths[-1] = total
+    return depths
+
+
+def _default_growth(total: float, n: int | None, m: float | None, spacing: float | None):
+    """(layers, first layer, growth) when the growth is not given: the geometric ratio that
+    reaches ``total`` with ``n`` layers (default 20) from ``m`` (default the spacing)."""
+    n = DEFAULT_LAYERS if n is None else n
+    user_first = m is not None
+    m = float(m if user_first else (spacing if spacing else total / n))
+    if user_first and m * n > total * (1 + 1e-12):
+        raise InputError(
+            f"expected --first-layer x --layers within the block depth {total:.1f} m, found "
+            f"{m:g} m x {n} = {m * n:.1f} m"
+        )
+    r = _geometric(m, n, total)
+    if r == 1.0:
+        m = total / n
+        if not user_first and spacing:
+            log.info("layers: %d uniform layers of %.1f m (%d spacing-sized layers would not reach the bottom)",
+                     n, m, n)
+    return n, m, r
