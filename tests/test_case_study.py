@@ -102,13 +102,14 @@ FAULTS = EXAMPLE.parents[2] / "shared" / "data" / "faults" / "gem_gaf_2017_east_
 @needs_data
 def test_east_azerbaijan_with_gem_faults(tmp_path):
     # The case study with the GEM traces that fall in the block, 1 km near the faults and the
-    # DEM's own 3.3 km elsewhere; every fault a tagged conforming surface (meshed vertical:
-    # dipping surfaces are not meshed yet).
+    # DEM's own 3.3 km elsewhere; every fault a tagged conforming surface (meshed vertical, as
+    # examples/east_azerbaijan_faults.toml: the GEM dips of the closely spaced faults fold the
+    # leaning columns near IRCS067 — the open issue on real dips).
     import pytest
 
     pytest.importorskip("gmsh")
     cfg = load_config(EXAMPLE, {"output": [str(tmp_path / "eaf.vtu")], "faults": str(FAULTS), "fault_size": 1000.0,
-                                "vertical_faults": True})  # the default with faults: the hybrid lattice
+                                "vertical_faults": True})  # lattice: the hybrid one, the default with faults
     res = run(cfg)
     assert res.report.valid, res.report.failed()
     m = res.mesh

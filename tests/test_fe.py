@@ -181,7 +181,8 @@ def test_savage_ridge_surface_parallel_stress_at_the_crest(b):
         assert abs(ref / (RHO * G * b) + 0.4889) < 1e-4  # the published reference value
     else:
         assert ref > 0  # tension in the valley floor
-    assert abs(crest[0, 0] / ref - 1) < 0.03, crest[0, 0] / ref
+    # README: "crest stress within 0.2 % with P2" (ridge), the valley floor within 1.5 %.
+    assert abs(crest[0, 0] / ref - 1) < (0.002 if b > 0 else 0.015), crest[0, 0] / ref
 
 
 def test_fe_config_errors():

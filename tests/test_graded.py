@@ -1,4 +1,4 @@
-"""The experimental graded lattice (issue 3): transitions conform, tets stay well shaped."""
+"""The graded lattice (the default): transitions conform, tets stay well shaped."""
 
 from __future__ import annotations
 

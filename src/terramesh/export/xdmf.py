@@ -59,19 +59,25 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
         f'      <Attribute Name="boundary_tag" AttributeType="Scalar" Center="Cell">{item("boundary_tag", nt + nf)}</Attribute>\n'
         "    </Grid>\n  </Domain>\n</Xdmf>\n"
     )
-    with atomic(h5path, overwrite) as tmp_h5:
-        with h5py.File(tmp_h5, "w") as h:
-            h["points"] = mesh.points
-            h["topology"] = topo
-            h["material"] = mat
-            h["boundary_tag"] = tag
-        with atomic(path, overwrite) as tmp_x:
-            tmp_x.write_text(xml, encoding="utf-8")
-        # The .xdmf is in place; the .h5 is renamed on leaving the outer block. Should that
-        # rename fail, remove the .xdmf too so no half pair is left.
-    if not h5path.exists():  # pragma: no cover - rename failure
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(path)
+    xdmf_in_place = False
+    try:
+        with atomic(h5path, overwrite) as tmp_h5:
+            with h5py.File(tmp_h5, "w") as h:
+                h["points"] = mesh.points
+                h["topology"] = topo
+                h["material"] = mat
+                h["boundary_tag"] = tag
+            with atomic(path, overwrite) as tmp_x:
+                tmp_x.write_text(xml, encoding="utf-8")
+            xdmf_in_place = True
+            # The .h5 is renamed on leaving this block.
+    except BaseException:
+        # The .xdmf was renamed but the .h5 was not (a failed rename, Ctrl-C between the
+        # two): remove the .xdmf too, so no half pair is left.
+        if xdmf_in_place:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(path)
+        raise
     return [path, h5path]
 
 
