@@ -5,8 +5,10 @@ from __future__ import annotations
 import dataclasses
 
 import json
+from pathlib import Path
 
 import numpy as np
+import pytest
 from affine import Affine
 from conftest import ETOPO2_GRD, needs_data, write_raster
 
@@ -14,7 +16,12 @@ from terramesh.cli.main import main
 
 
 def run(capsys, *argv):
-    code = main([str(a) for a in argv])
+    """``terramesh *argv`` in process: (exit code, stdout, stderr). Commands that draw a report
+    (mesh, fe, demo) get ``--no-report``: the report has its own tests (test_report.py)."""
+    argv = [str(a) for a in argv]
+    if argv and argv[0] in ("mesh", "fe", "demo") and "--no-report" not in argv:
+        argv.append("--no-report")
+    code = main(argv)
     out, err = capsys.readouterr()
     return code, out, err
 
@@ -133,9 +140,18 @@ def test_check_fails_on_an_invalid_mesh(tmp_path, capsys, utm_tif):
     assert run(capsys, "check", junk)[0] == 2
 
 
-def test_demo_writes_vtu_msh_and_report(tmp_path, capsys):
-    code, so, se = run(capsys, "demo", "-o", tmp_path / "demo")
+@pytest.mark.slow
+def test_demo_writes_vtu_msh_and_report_and_prints_the_readme_summary(tmp_path, capsys):
+    code = main(["demo", "-o", str(tmp_path / "demo")])  # with its report, as `make demo` runs it
+    so, se = capsys.readouterr()
     assert code == 0, se
+    assert (tmp_path / "demo" / "jacksboro_report" / "index.html").is_file()
+    # The summary README.md shows is the one the demo prints (every line but the times / files).
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    shown = readme.split("prints a summary like:\n\n```\n", 1)[1].split("```", 1)[0].strip().splitlines()
+    assert len(shown) >= 6
+    for line in shown:
+        assert line in so.splitlines(), line
     for name in ("jacksboro.vtu", "jacksboro.msh", "jacksboro.report.json"):
         assert (tmp_path / "demo" / name).stat().st_size > 1000
     assert str((tmp_path / "demo").resolve()) in so

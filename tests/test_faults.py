@@ -180,7 +180,7 @@ def test_cli_faults(block, capsys):
     dem, faults, tmp = block
     out = tmp / "cli.vtu"
     args = ["mesh", str(dem), "-o", str(out), "--faults", str(faults), "--depth", "10000",
-            "--fault-size", "500", "--background-size", "2000", "--fault-influence", "5000"]
+            "--fault-size", "500", "--background-size", "2000", "--fault-influence", "5000", "--no-report"]
     assert main(args + ["--dip", "North=60", "--lattice", "uniform"]) == 2  # dipping needs the hybrid lattice
     err = capsys.readouterr().err
     assert "expected vertical faults in the uniform lattice" in err and not out.exists()
@@ -193,6 +193,7 @@ def test_cli_faults(block, capsys):
     assert "faults     2" in so and "saved" in so
     m = tm.read_mesh(out)
     assert {"fault_North", "fault_South"} <= set(m.tag_names.values())
+    assert {f.name for f in m.faults} == {"North", "South"} and m.lattice.kind == "hybrid"  # typed, read back
     assert m.meta["faults_sha256"] and m.meta["surface"]["kind"] == "adaptive"
 
 
@@ -267,6 +268,18 @@ def test_crossing_dipping_faults_are_refused(block, tmp_path):
     ])
     with pytest.raises(InputError, match="dipping fault 'A' not to cross another fault"):
         build(dem, traces, "hybrid")
+
+
+def test_leaning_columns_that_would_fold_are_refused(block, tmp_path):
+    # Two parallel faults 3 km apart dipping 45° towards each other: over a 3 km surface zone
+    # their columns lean ~4.5 km each way and would cross, folding the top triangles between.
+    dem, _, _ = block
+    traces = geojson(tmp_path / "fold.geojson", [
+        ({"name": "A", "average_dip": 45, "dip_dir": 0}, [[506_000, 4_212_000], [534_000, 4_212_000]]),
+        ({"name": "B", "average_dip": 45, "dip_dir": 180}, [[506_000, 4_215_000], [534_000, 4_215_000]]),
+    ])
+    with pytest.raises(InputError, match=r"folding \d+ surface triangles near \['A', 'B'\]"):
+        build(dem, traces, "hybrid", surface_zone=3000.0)
 
 
 @pytest.mark.parametrize("driver,suffix", [("ESRI Shapefile", ".shp"), ("GPKG", ".gpkg")])

@@ -99,8 +99,19 @@ def test_recovered_stress_is_exact_for_linear_fields_on_graded_meshes():
         res = solve(m, FeConfig(degree=degree))
         for p in res.summary["sigma_zz_probes"]:
             assert abs(p["sigma_zz_Pa"] / p["lithostatic_Pa"] - 1) < tol, (degree, p)
-    nodal = tm.fem.recovered_stress(res)
-    assert nodal.shape == (m.n_points, 3, 3)
+        if degree == 2:
+            # P2 holds the exact (linear) stress, so the recovered nodal stress is exact at every
+            # node: sigma_zz = rho g (z - z_top), sigma_xx = sigma_yy = nu / (1 - nu) sigma_zz.
+            # (Interior nodes: on the boundary a patch's centroids can be coplanar, and the
+            # fit falls back to the volume-weighted mean.)
+            inner = np.setdiff1d(np.arange(m.n_points), m.boundary_faces)
+            nodal = tm.fem.recovered_stress(res)[inner]
+            szz = RHO * G * (m.points[inner, 2] - 1000.0)
+            scale = RHO * G * 2000.0
+            assert len(inner) and np.abs(nodal[:, 2, 2] - szz).max() < 1e-6 * scale
+            for i in (0, 1):
+                assert np.abs(nodal[:, i, i] - 0.25 / 0.75 * szz).max() < 1e-6 * scale
+            assert np.abs(nodal - nodal.transpose(0, 2, 1)).max() < 1e-9 * scale
 
 
 def _relief_mesh(nx=17, ny=13, spacing=100.0):
@@ -150,7 +161,7 @@ def _ridge_block(a, b, h, half=4.0, depth=4.0):
     return graded_lattice(s, make_plan(n, len(y), h, total), z_ref=float(z.min()), flatten_depth=total)
 
 
-@pytest.mark.parametrize("b", [500.0, -250.0])
+@pytest.mark.parametrize("b", [500.0, pytest.param(-250.0, marks=pytest.mark.slow)])
 def test_savage_ridge_surface_parallel_stress_at_the_crest(b):
     # Savage, Swolfs & Powers (1985): b/a = 0.5, nu = 0.25 gives -0.4889 rho g b at the crest
     # of a ridge; a valley (b < 0) has a tensile floor under gravity alone (b/a = -0.25:
@@ -185,6 +196,17 @@ def test_savage_ridge_surface_parallel_stress_at_the_crest(b):
     assert abs(crest[0, 0] / ref - 1) < (0.002 if b > 0 else 0.015), crest[0, 0] / ref
 
 
+def test_cg_that_does_not_converge_is_an_error():
+    # A system past the direct-solve size with an iteration limit it cannot meet.
+    from terramesh.errors import MeshingError
+    from terramesh.fem.solve import DIRECT_MAX_DOFS
+
+    m = column(8, 12)
+    assert 3 * m.n_points > DIRECT_MAX_DOFS
+    with pytest.raises(MeshingError, match="expected CG to reach a relative residual of 1e-14 in 2 iterations"):
+        solve(m, FeConfig(tol=1e-14, maxiter=2))
+
+
 def test_fe_config_errors():
     with pytest.raises(InputError, match="degree"):
         FeConfig(degree=3)
@@ -206,12 +228,12 @@ def test_cli_fe_writes_fields_vtk_reads_them(tmp_path, utm_tif, capsys):
 
     path, *_ = utm_tif
     mesh = tmp_path / "m.vtu"
-    assert main(["mesh", str(path), "-o", str(mesh), "--depth", "2000", "-q"]) == 0
+    assert main(["mesh", str(path), "-o", str(mesh), "--depth", "2000", "-q", "--no-report"]) == 0
     out = tmp_path / "r.vtu"
     cfg = tmp_path / "fe.toml"
     cfg.write_text('[fe]\ndensity = 2500.0\npoisson = 0.3\n[fe.boundary]\nbottom = "fixed"\n')
     capsys.readouterr()
-    assert main(["fe", str(mesh), "-o", str(out), "--config", str(cfg), "--json"]) == 0
+    assert main(["fe", str(mesh), "-o", str(out), "--config", str(cfg), "--json", "--no-report"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["relative_residual"] < 1e-8 and s["max_settlement_m"] > 0 and len(s["sigma_zz_probes"]) == 3
     for p in s["sigma_zz_probes"]:  # σzz near lithostatic (the relief is mild)
@@ -235,16 +257,21 @@ def test_cli_fe_writes_fields_vtk_reads_them(tmp_path, utm_tif, capsys):
     tid = {v: k for k, v in m.tag_names.items()}["top"]
     assert np.isfinite(top[m.n_tets:][m.face_tags == tid]).all()
     # P2 from the command line: the same files, vertex displacements, a finer residual path.
-    assert main(["fe", str(mesh), "-o", str(tmp_path / "p2.vtu"), "--degree", "2", "-q", "--no-report"]) == 0
+    assert main(["fe", str(mesh), "-o", str(tmp_path / "p2.vtu"), "--config", str(cfg), "--degree", "2", "-q",
+                 "--no-report"]) == 0
     p2, c2 = read_fields(tmp_path / "p2.vtu")
-    assert p2["displacement"].shape == (m.n_points, 3)
-    assert json.loads((tmp_path / "p2.fe.json").read_text())["degree"] == 2
+    s2 = json.loads((tmp_path / "p2.fe.json").read_text())
+    assert s2["degree"] == 2 and s2["dofs"] > s["dofs"]
+    # Same problem, richer space: the P2 vertex displacements agree with P1's to 2 % (mild
+    # relief, 2 km block; the two discretisations are independent solves).
+    u1, u2 = point["displacement"], p2["displacement"]
+    assert np.linalg.norm(u2 - u1) < 0.02 * np.linalg.norm(u1)
     # The existing outputs are not replaced without --overwrite; bad FE input exits 2.
-    assert main(["fe", str(mesh), "-o", str(out), "-q"]) == 2
+    assert main(["fe", str(mesh), "-o", str(out), "-q", "--no-report"]) == 2
     bad = tmp_path / "bad.toml"
     bad.write_text("poisson = 0.7\n")
-    assert main(["fe", str(mesh), "-o", str(tmp_path / "b.vtu"), "--config", str(bad), "-q"]) == 2
-    assert main(["fe", str(mesh), "-o", str(tmp_path / "b.msh"), "-q"]) == 2
+    assert main(["fe", str(mesh), "-o", str(tmp_path / "b.vtu"), "--config", str(bad), "-q", "--no-report"]) == 2
+    assert main(["fe", str(mesh), "-o", str(tmp_path / "b.msh"), "-q", "--no-report"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert all(line.startswith("terramesh: error: expected") for line in err)
     assert not (tmp_path / "b.vtu").exists() and not (tmp_path / "b.fe.json").exists()

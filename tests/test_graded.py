@@ -111,7 +111,7 @@ def test_cli_graded_option(tmp_path, utm_tif):
 
     path, *_ = utm_tif
     out = tmp_path / "g.vtu"
-    assert main(["mesh", str(path), "-o", str(out), "--lattice", "graded", "--depth", "3000", "-q"]) == 0
+    assert main(["mesh", str(path), "-o", str(out), "--lattice", "graded", "--depth", "3000", "-q", "--no-report"]) == 0
     m = tm.read_mesh(out)
     assert m.lattice.kind == "graded" and tm.validate(m).valid
     assert set(np.unique(m.face_tags)) == set(TAG_IDS.values())

@@ -153,10 +153,14 @@ def test_validation_catches_broken_meshes():
     holed = tm.TetMesh(m.points, m.tets[1:], m.materials[1:], m.boundary_faces, m.face_tags)
     r = tm.validate(holed)
     assert not r.checks["boundary_tagged"].passed and not r.checks["volume_identity"].passed
-    # Duplicate a tet: faces in 3+ tets / misfits.
+    # Duplicate a tet: each of its interior faces is then in 3 tets, each of its boundary faces
+    # in 2 tets on the same side (a misfit).
     dup = tm.TetMesh(m.points, np.vstack([m.tets, m.tets[:1]]), np.ones(m.n_tets + 1), m.boundary_faces, m.face_tags)
     r = tm.validate(dup)
-    assert not (r.checks["faces_conform"].passed and r.checks["no_misfits"].passed)
+    boundary = {tuple(f) for f in np.sort(m.boundary_faces, axis=1).tolist()}
+    n_bnd = sum(tuple(sorted(m.tets[0][list(f)].tolist())) in boundary for f in ((1, 2, 3), (0, 3, 2), (0, 1, 3), (0, 2, 1)))
+    assert not r.checks["faces_conform"].passed and r.checks["faces_conform"].value == 4 - n_bnd
+    assert (n_bnd == 0) == r.checks["no_misfits"].passed and r.checks["no_misfits"].value == n_bnd
     # Flip a boundary face: inward orientation.
     F = m.boundary_faces.copy()
     F[0] = F[0][::-1]

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
+
+import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def test_readme_python_example(tmp_path, monkeypatch):
+@pytest.mark.slow
+def test_readme_python_example(tmp_path, monkeypatch, capsys):
     text = README.read_text(encoding="utf-8")
     block = re.search(r"```python\n(.*?)```", text, re.S)
     assert block, "README.md has no python example"
@@ -17,6 +21,17 @@ def test_readme_python_example(tmp_path, monkeypatch):
     exec(compile(block.group(1), "README.md", "exec"), namespace)
     assert namespace["report"].valid
     assert Path("block.vtu").exists() and Path("block.msh").exists()
+    # The CRS travels through the Python API into the files (UTM 16N, from the box centre).
+    from pyproj import CRS
+
+    import terramesh as tm
+    from terramesh.cli.main import main
+
+    for name in ("block.vtu", "block.msh"):
+        assert tm.read_mesh(name).crs == CRS.from_epsg(32616), name
+    capsys.readouterr()
+    assert main(["info", "block.vtu", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["crs"] == "EPSG:32616"
 
 
 def test_readme_quick_start_has_two_commands():

@@ -48,11 +48,17 @@ def test_mesh_and_fe_reports(tmp_path, utm_tif, capsys):
     fe_dir = tmp_path / "m.fe_report"
     _check_report(fe_dir, {"map.png", "section.png", "stress_map.png", "stress_section.png"})
     assert "FE summary" in (fe_dir / "index.html").read_text()
-    # terramesh report on the FE result rebuilds the same set; a custom section line.
+    # terramesh report finds the FE fields and summary of a result file (and none in a mesh) ...
+    from terramesh.cli.report import _fe_result
+
+    cells, summary = _fe_result(tmp_path / "m.fe.vtu")
+    assert {"stress", "von_mises_stress", "surface_stress_min"} <= set(cells) and summary["degree"] == 1
+    assert _fe_result(out) == (None, None)
+    # ... and draws a mesh along a custom section line.
     lo, hi = tm.read_mesh(out).bounds()
     sec = [str(v) for v in (lo[0], lo[1], hi[0], hi[1])]
-    assert main(["report", str(tmp_path / "m.fe.vtu"), "-o", str(tmp_path / "again"), "--section", *sec, "-q"]) == 0
-    _check_report(tmp_path / "again", {"stress_map.png", "stress_section.png"})
+    assert main(["report", str(out), "-o", str(tmp_path / "again"), "--section", *sec, "-q"]) == 0
+    _check_report(tmp_path / "again", {"section.png"})
     capsys.readouterr()
     assert main(["report", str(out), "-o", str(tmp_path / "bad"), "--section", "0", "0", "1", "1", "-q"]) == 2
     assert "cross the mesh" in capsys.readouterr().err

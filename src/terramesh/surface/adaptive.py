@@ -101,4 +101,4 @@ def adaptive_surface(grid: Grid, faults, *, fault_size: float, fault_influence: 
             "angle_p1_deg": float(np.percentile(angles.min(axis=1), 1))}
     log.info("adaptive surface: %d nodes, %d triangles, min angle %.1f°", len(xy), len(tri), angles.min())
     return Surface(np.column_stack([xy, z]), tri.astype(idt), np.full(len(tri), TAG_TOP, np.int32), None, meta,
-                   {k: v.astype(idt) for k, v in edges.items()})
+                   {k: v.astype(idt) for k, v in edges.items()}, crs=grid.crs)

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from terramesh.errors import InputError
 from terramesh.records import readonly
+
+if TYPE_CHECKING:
+    from pyproj import CRS
 
 #: Tag id of the top surface (``TAGS[1]``).
 TAG_TOP = 1
@@ -31,6 +35,8 @@ class Surface:
     fault_edges : dict
         ``{fault name: (k, 2) node pairs}``: the surface edges along each fault trace, in
         trace order (adaptive surfaces only).
+    crs : pyproj.CRS, optional
+        The grid's CRS, carried through the shell to the mesh.
     """
 
     points: np.ndarray
@@ -39,6 +45,7 @@ class Surface:
     grid_shape: tuple | None = None
     meta: dict = field(default_factory=dict)
     fault_edges: dict = field(default_factory=dict)
+    crs: CRS | None = None
 
     def __post_init__(self):
         p = np.asarray(self.points, dtype=np.float64)

@@ -101,4 +101,5 @@ def triangulate_surface(grid: Grid, *, diagonal: str = "alternating") -> Surface
     t1 = np.where(ac[:, None], np.column_stack([a, b, c]), np.column_stack([a, b, d]))
     t2 = np.where(ac[:, None], np.column_stack([a, c, d]), np.column_stack([b, c, d]))
     tris = np.stack([t1, t2], axis=1).reshape(-1, 3).astype(idt)
-    return Surface(points, tris, np.full(len(tris), TAG_TOP, dtype=np.int32), (nx, ny), {"diagonal": diagonal})
+    return Surface(points, tris, np.full(len(tris), TAG_TOP, dtype=np.int32), (nx, ny), {"diagonal": diagonal},
+                   crs=grid.crs)

@@ -427,7 +427,7 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
     lattice = Lattice("graded", {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref,
                                  "flatten_depth": flatten_depth, "transition_cells": centres})
     mesh = TetMesh(points, T, np.ones(len(T), np.int32), np.concatenate(faces).astype(idt),
-                   np.concatenate(tags), dict(TAGS), dict(materials or DEFAULT_MATERIALS), lattice=lattice,
+                   np.concatenate(tags), dict(TAGS), dict(materials or DEFAULT_MATERIALS), crs=surface.crs, lattice=lattice,
                    meta={"terramesh_version": __version__})
     log.info("graded lattice: %d nodes, %d tets, %d levels", mesh.n_points, mesh.n_tets, int(lv.max()) + 1)
     return mesh

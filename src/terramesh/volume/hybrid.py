@@ -174,7 +174,7 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
                                  "growth": growth, "max_size": max_size, "lower_tets": int(len(T)),
                                  "column_tets": int(len(Tc))})
     mesh = TetMesh(points, tets.astype(idt), np.ones(len(tets), np.int32), faces.astype(idt), ftags, names,
-                   dict(materials or DEFAULT_MATERIALS), lattice=lattice, faults=fault_surfaces(faults),
+                   dict(materials or DEFAULT_MATERIALS), crs=grid.crs, lattice=lattice, faults=fault_surfaces(faults),
                    meta={"terramesh_version": __version__})
     log.info("hybrid lattice: %d nodes, %d tets (%d in the column zone)", mesh.n_points, mesh.n_tets, len(Tc))
     return mesh, surface
@@ -256,7 +256,7 @@ def _top_surface(P, itri, fedge, grid, faults, traces, offsets, box, influence, 
     angles = plan_angles(np.column_stack([xy_top, z_top]), stri)
     meta = {**meta, "min_angle_deg": float(angles.min()), "angle_p1_deg": float(np.percentile(angles.min(axis=1), 1))}
     surface = Surface(np.column_stack([xy_top, z_top]), stri, np.full(len(stri), TAG_TOP, np.int32), None, meta,
-                      fault_edges)
+                      fault_edges, crs=grid.crs)
     return surface, inodes
 
 

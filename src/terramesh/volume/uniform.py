@@ -72,7 +72,7 @@ def tetrahedralize(shell: Shell, *, materials: dict | None = None) -> TetMesh:
     lattice = Lattice("uniform", {"layers": L, "depths": lay.depths.tolist(), "flatten_depth": lay.flatten_depth,
                                   "z_ref": lay.z_ref, "z_bottom": lay.z_bottom, "columns": n})
     mesh = TetMesh(points, tets, np.ones(len(tets), np.int32), faces, tags, dict(shell.tag_names), mat_names,
-                   lattice=lattice, meta={"terramesh_version": __version__})
+                   crs=surface.crs, lattice=lattice, meta={"terramesh_version": __version__})
     log.info("lattice: %d nodes, %d tets (%d columns x %d layers)", mesh.n_points, mesh.n_tets, n, L)
     return mesh
 
