@@ -38,6 +38,8 @@ def test_mesh_check_info(tmp_path, capsys, utm_tif):
     d = json.loads(so)
     assert code == 0 and d["valid"] is True and d["tets"] == 3 * 5 * 2 * 12 * 8 and d["nodes"] == 13 * 9 * 6
     assert d["min_dihedral_deg"] > 0 and all(d["checks"].values())
+    code, so, _ = run(capsys, "info", out)
+    assert code == 0 and "CRS EPSG:32638; lattice uniform" in so and "top (1): 192" in so
     code, so, _ = run(capsys, "info", tmp_path / "b.msh", "--json")
     info = json.loads(so)
     assert code == 0 and set(info["tags"]) == {"top", "bottom", "west", "east", "south", "north"}

@@ -257,8 +257,11 @@ def test_cli_fe_writes_fields_vtk_reads_them(tmp_path, utm_tif, capsys):
     tid = {v: k for k, v in m.tag_names.items()}["top"]
     assert np.isfinite(top[m.n_tets:][m.face_tags == tid]).all()
     # P2 from the command line: the same files, vertex displacements, a finer residual path.
-    assert main(["fe", str(mesh), "-o", str(tmp_path / "p2.vtu"), "--config", str(cfg), "--degree", "2", "-q",
+    capsys.readouterr()
+    assert main(["fe", str(mesh), "-o", str(tmp_path / "p2.vtu"), "--config", str(cfg), "--degree", "2",
                  "--no-report"]) == 0
+    printed = capsys.readouterr().out
+    assert "P2" in printed and "σzz at" in printed and "lithostatic" in printed and "p2.fe.json" in printed
     p2, c2 = read_fields(tmp_path / "p2.vtu")
     s2 = json.loads((tmp_path / "p2.fe.json").read_text())
     assert s2["degree"] == 2 and s2["dofs"] > s["dofs"]

@@ -9,7 +9,8 @@ deck and reads its results; :mod:`.output` writes the result fields.
 from terramesh.fem.assemble import lame
 from terramesh.fem.config import DEFAULT_BOUNDARY, FeConfig, load_fe_config
 from terramesh.fem.recovery import probe_stress, recovered_stress
-from terramesh.fem.solve import FeResult, solve
+from terramesh.fem.result import FeResult
+from terramesh.fem.solve import solve
 
 __all__ = ["DEFAULT_BOUNDARY", "FeConfig", "FeResult", "lame", "load_fe_config", "probe_stress", "recovered_stress",
            "solve"]

@@ -9,7 +9,7 @@ import numpy as np
 
 from terramesh.errors import InputError, OutputExistsError
 from terramesh.export import atomic, check_writable, vtu
-from terramesh.fem.solve import FeResult
+from terramesh.fem.result import FeResult
 
 #: ParaView's order of a symmetric tensor's six components.
 VOIGT = ((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2))

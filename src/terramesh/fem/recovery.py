@@ -3,17 +3,13 @@ superconvergent nodal recovery and point probes."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from terramesh.check.geometry import signed_volumes
 from terramesh.check.topology import face_owners
 from terramesh.fem.assemble import _skfem
+from terramesh.fem.result import FeResult
 from terramesh.records import TetMesh
-
-if TYPE_CHECKING:
-    from terramesh.fem.solve import FeResult
 
 
 def cell_stress(basis, x, lam_t, mu_t):

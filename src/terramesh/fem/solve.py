@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import resource
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -21,6 +21,7 @@ from terramesh.errors import InputError, MeshingError
 from terramesh.fem.assemble import assemble, constrain, constrained_dofs
 from terramesh.fem.config import FeConfig
 from terramesh.fem.recovery import cell_stress, probe_stress, surface_stress
+from terramesh.fem.result import FeResult
 from terramesh.records import DEFAULT_MATERIAL, TetMesh
 
 log = logging.getLogger(__name__)
@@ -29,33 +30,6 @@ log = logging.getLogger(__name__)
 DIRECT_MAX_DOFS = 3000
 #: Prolongation smoother of the AMG hierarchy (see bench/README.md for the choice).
 SA_SMOOTH = ("jacobi", {"omega": 4.0 / 3.0})
-
-
-@dataclass(frozen=True)
-class FeResult:
-    """Solution of :func:`solve`.
-
-    displacement : (n_points, 3) float64, m, at the mesh nodes
-    stress, strain : (n_tets, 3, 3) float64, Pa and 1, mean over each tet (tension positive)
-    principal : (n_tets, 3) principal stresses ascending (most compressive first), Pa
-    top_faces : (n_top,) indices into ``mesh.boundary_faces`` of the ``top`` faces
-    surface_stress : (n_top, 2) in-plane principal stresses on those faces (ascending), Pa
-    summary : dict, the JSON summary (see :func:`summarise`)
-    """
-
-    mesh: TetMesh
-    config: FeConfig
-    displacement: np.ndarray
-    stress: np.ndarray
-    strain: np.ndarray
-    principal: np.ndarray
-    top_faces: np.ndarray
-    surface_stress: np.ndarray
-    summary: dict
-    # The discrete solution itself, for probing (scikit-fem basis and DOF vector; Lamé per tet).
-    basis: object = field(repr=False, default=None)
-    u: np.ndarray = field(repr=False, default=None)
-    lame: tuple = field(repr=False, default=None)
 
 
 def _rigid_modes(doflocs: np.ndarray) -> np.ndarray:

@@ -1,0 +1,37 @@
+"""The record of an FE solve (:func:`terramesh.fem.solve`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from terramesh.fem.config import FeConfig
+from terramesh.records import TetMesh
+
+
+@dataclass(frozen=True)
+class FeResult:
+    """Solution of :func:`solve`.
+
+    displacement : (n_points, 3) float64, m, at the mesh nodes
+    stress, strain : (n_tets, 3, 3) float64, Pa and 1, mean over each tet (tension positive)
+    principal : (n_tets, 3) principal stresses ascending (most compressive first), Pa
+    top_faces : (n_top,) indices into ``mesh.boundary_faces`` of the ``top`` faces
+    surface_stress : (n_top, 2) in-plane principal stresses on those faces (ascending), Pa
+    summary : dict, the JSON summary (see :func:`summarise`)
+    """
+
+    mesh: TetMesh
+    config: FeConfig
+    displacement: np.ndarray
+    stress: np.ndarray
+    strain: np.ndarray
+    principal: np.ndarray
+    top_faces: np.ndarray
+    surface_stress: np.ndarray
+    summary: dict
+    # The discrete solution itself, for probing (scikit-fem basis and DOF vector; Lamé per tet).
+    basis: object = field(repr=False, default=None)
+    u: np.ndarray = field(repr=False, default=None)
+    lame: tuple = field(repr=False, default=None)
