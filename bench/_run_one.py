@@ -1,7 +1,7 @@
 """One benchmark case in its own process (so peak RSS is this case's): prints JSON.
 
-    python bench/_run_one.py terramesh DEM.tif OUT.vtu
-    python bench/_run_one.py hxt DEM.tif
+python bench/_run_one.py terramesh DEM.tif OUT.vtu
+python bench/_run_one.py hxt DEM.tif
 """
 
 from __future__ import annotations
@@ -51,12 +51,24 @@ def run_terramesh(dem_path: str, out: str, lattice: str = "uniform") -> dict:
     size = sum(os.path.getsize(f) for f in files)
     q = report.stats["quality"]
     t.update(read_grid_shell=t1 - t0, volume=t2 - t1, validate=t3 - t2, write=t4 - t3, total=t4 - t0)
-    return {"tool": f"terramesh-{lattice}", "nodes": mesh.n_points, "tets": mesh.n_tets, "valid": report.valid,
-            "seconds": t, "tets_per_s": mesh.n_tets / t["total"], "write_MB_per_s": size / 1e6 / t["write"],
-            "vtu_MB": size / 1e6, "peak_rss": peak_rss(), "bytes_per_tet": peak_rss() / mesh.n_tets,
-            "quality": {k: q[k] for k in ("min_dihedral_deg", "min_dihedral_p1_deg", "min_dihedral_median_deg",
-                                          "radius_ratio_min", "radius_ratio_median")},
-            "fraction_below_10deg": q["fraction_below_deg"]["10"], "fraction_below_5deg": q["fraction_below_deg"]["5"]}
+    return {
+        "tool": f"terramesh-{lattice}",
+        "nodes": mesh.n_points,
+        "tets": mesh.n_tets,
+        "valid": report.valid,
+        "seconds": t,
+        "tets_per_s": mesh.n_tets / t["total"],
+        "write_MB_per_s": size / 1e6 / t["write"],
+        "vtu_MB": size / 1e6,
+        "peak_rss": peak_rss(),
+        "bytes_per_tet": peak_rss() / mesh.n_tets,
+        "quality": {
+            k: q[k]
+            for k in ("min_dihedral_deg", "min_dihedral_p1_deg", "min_dihedral_median_deg", "radius_ratio_min", "radius_ratio_median")
+        },
+        "fraction_below_10deg": q["fraction_below_deg"]["10"],
+        "fraction_below_5deg": q["fraction_below_deg"]["5"],
+    }
 
 
 def run_hxt(dem_path: str) -> dict:
@@ -75,12 +87,23 @@ def run_hxt(dem_path: str) -> dict:
     total = time.perf_counter() - t0
     st = mesh_quality(points, tets)
     q = quality_summary(st, points, tets)
-    return {"tool": "gmsh-hxt", "nodes": len(points), "tets": len(tets), "seconds": dict(secs, total=total),
-            "tets_per_s": len(tets) / total, "peak_rss": peak_rss(), "bytes_per_tet": peak_rss() / len(tets),
-            "volume_m3": st.volume, "nonpositive": st.n_nonpositive,
-            "quality": {k: q[k] for k in ("min_dihedral_deg", "min_dihedral_p1_deg", "min_dihedral_median_deg",
-                                          "radius_ratio_min", "radius_ratio_median")},
-            "fraction_below_10deg": q["fraction_below_deg"]["10"], "fraction_below_5deg": q["fraction_below_deg"]["5"]}
+    return {
+        "tool": "gmsh-hxt",
+        "nodes": len(points),
+        "tets": len(tets),
+        "seconds": dict(secs, total=total),
+        "tets_per_s": len(tets) / total,
+        "peak_rss": peak_rss(),
+        "bytes_per_tet": peak_rss() / len(tets),
+        "volume_m3": st.volume,
+        "nonpositive": st.n_nonpositive,
+        "quality": {
+            k: q[k]
+            for k in ("min_dihedral_deg", "min_dihedral_p1_deg", "min_dihedral_median_deg", "radius_ratio_min", "radius_ratio_median")
+        },
+        "fraction_below_10deg": q["fraction_below_deg"]["10"],
+        "fraction_below_5deg": q["fraction_below_deg"]["5"],
+    }
 
 
 if __name__ == "__main__":

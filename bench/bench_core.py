@@ -56,17 +56,23 @@ def _print_row(r):
     t, h = r["terramesh"], r["hxt"]
     if r["N"] == 129 or not hasattr(_print_row, "done"):
         _print_row.done = True
-        print(f"{'N':>5} {'tool':<10} {'tets':>11} {'total s':>8} {'Mtets/s':>8} {'B/tet':>6} {'vtu MB/s':>9} "
-              f"{'min dih':>8} {'p1 dih':>7} {'<10°':>6} {'ratio':>7}")
+        print(
+            f"{'N':>5} {'tool':<10} {'tets':>11} {'total s':>8} {'Mtets/s':>8} {'B/tet':>6} {'vtu MB/s':>9} "
+            f"{'min dih':>8} {'p1 dih':>7} {'<10°':>6} {'ratio':>7}"
+        )
     ratio = t["tets_per_s"] / h["tets_per_s"] if h else float("nan")
-    print(f"{r['N']:>5} {'terramesh':<10} {t['tets']:>11,} {t['seconds']['total']:>8.2f} {t['tets_per_s'] / 1e6:>8.2f} "
-          f"{t['bytes_per_tet']:>6.0f} {t['write_MB_per_s']:>9.0f} {t['quality']['min_dihedral_deg']:>8.2f} "
-          f"{t['quality']['min_dihedral_p1_deg']:>7.2f} {100 * t['fraction_below_10deg']:>5.1f}% {ratio:>6.1f}x")
+    print(
+        f"{r['N']:>5} {'terramesh':<10} {t['tets']:>11,} {t['seconds']['total']:>8.2f} {t['tets_per_s'] / 1e6:>8.2f} "
+        f"{t['bytes_per_tet']:>6.0f} {t['write_MB_per_s']:>9.0f} {t['quality']['min_dihedral_deg']:>8.2f} "
+        f"{t['quality']['min_dihedral_p1_deg']:>7.2f} {100 * t['fraction_below_10deg']:>5.1f}% {ratio:>6.1f}x"
+    )
     print(f"{'':>5} {'  stages':<10} " + ", ".join(f"{k} {v:.2f}" for k, v in t["seconds"].items()))
     if h:
-        print(f"{'':>5} {'gmsh-hxt':<10} {h['tets']:>11,} {h['seconds']['total']:>8.2f} {h['tets_per_s'] / 1e6:>8.2f} "
-              f"{h['bytes_per_tet']:>6.0f} {'':>9} {h['quality']['min_dihedral_deg']:>8.2f} "
-              f"{h['quality']['min_dihedral_p1_deg']:>7.2f} {100 * h['fraction_below_10deg']:>5.1f}%")
+        print(
+            f"{'':>5} {'gmsh-hxt':<10} {h['tets']:>11,} {h['seconds']['total']:>8.2f} {h['tets_per_s'] / 1e6:>8.2f} "
+            f"{h['bytes_per_tet']:>6.0f} {'':>9} {h['quality']['min_dihedral_deg']:>8.2f} "
+            f"{h['quality']['min_dihedral_p1_deg']:>7.2f} {100 * h['fraction_below_10deg']:>5.1f}%"
+        )
 
 
 if __name__ == "__main__":

@@ -41,8 +41,13 @@ def synthetic_faults(path: Path, dem: Path, n: int = 6) -> Path:
         x = np.linspace(b.left + 0.1 * (b.right - b.left), b.right - 0.1 * (b.right - b.left), 12)
         y = y0 + 0.02 * (b.top - b.bottom) * np.sin(x / 7000.0 + k) + rng.normal(0, 100, len(x))
         lon, lat = tr.transform(x, y)
-        feats.append({"type": "Feature", "properties": {"name": f"F{k}"},
-                      "geometry": {"type": "LineString", "coordinates": np.column_stack([lon, lat]).tolist()}})
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": {"name": f"F{k}"},
+                "geometry": {"type": "LineString", "coordinates": np.column_stack([lon, lat]).tolist()},
+            }
+        )
     path.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
     return path
 
@@ -58,11 +63,23 @@ def case(name, cfg_faults, cfg_uniform):
     t_u = time.perf_counter() - t
     q = res.report.stats["quality"]
     q["p1"] = q["min_dihedral_p1_deg"]
-    return {"case": name, "faults": len(res.faults), "nodes": res.mesh.n_points, "tets": res.mesh.n_tets,
-            "surface_nodes": len(res.surface.points), "min_surface_angle": res.surface.meta["min_angle_deg"],
-            "valid": res.report.valid, "min_dihedral": q["min_dihedral_deg"], "p1": q["min_dihedral_p1_deg"], "seconds": res.seconds, "total_s": t_f,
-            "uniform_nodes": uni.mesh.n_points, "uniform_tets": uni.mesh.n_tets, "uniform_total_s": t_u,
-            "uniform_valid": uni.report.valid}
+    return {
+        "case": name,
+        "faults": len(res.faults),
+        "nodes": res.mesh.n_points,
+        "tets": res.mesh.n_tets,
+        "surface_nodes": len(res.surface.points),
+        "min_surface_angle": res.surface.meta["min_angle_deg"],
+        "valid": res.report.valid,
+        "min_dihedral": q["min_dihedral_deg"],
+        "p1": q["min_dihedral_p1_deg"],
+        "seconds": res.seconds,
+        "total_s": t_f,
+        "uniform_nodes": uni.mesh.n_points,
+        "uniform_tets": uni.mesh.n_tets,
+        "uniform_total_s": t_u,
+        "uniform_valid": uni.report.valid,
+    }
 
 
 def main():
@@ -76,26 +93,27 @@ def main():
         common = dict(dem=str(dem), bottom=-20_000.0)
         uniform = tm.MeshConfig(**common, spacing=500.0, layers=20, lattice="uniform")
         fopts = dict(faults=str(traces), fault_size=500.0, fault_influence=5000.0, background_size=2000.0)
-        rows.append(case("synthetic, 6 faults, uniform lattice", tm.MeshConfig(**common, **fopts, layers=20,
-                                                                              lattice="uniform"), uniform))
+        rows.append(case("synthetic, 6 faults, uniform lattice", tm.MeshConfig(**common, **fopts, layers=20, lattice="uniform"), uniform))
         rows.append(case("synthetic, 6 faults, hybrid", tm.MeshConfig(**common, **fopts), uniform))
         ea_dem = DATA / "dem" / "etopo2_east_azerbaijan_44.5-48.5E_37-39.25N.tif"
         gem = DATA / "faults" / "gem_gaf_2017_east_azerbaijan_clipped.geojson"
         if ea_dem.is_file():
-            ea = dict(dem=str(ea_dem), bbox=(45.0, 37.5, 48.0, 38.75), crs="EPSG:32638", bottom=-30_000.0,
-                      material="crust")
+            ea = dict(dem=str(ea_dem), bbox=(45.0, 37.5, 48.0, 38.75), crs="EPSG:32638", bottom=-30_000.0, material="crust")
             uniform = tm.MeshConfig(**ea, spacing=1000.0, layers=20, lattice="uniform")
             g = dict(faults=str(gem), fault_size=1000.0, vertical_faults=True)
-            rows.append(case("East Azerbaijan + GEM, uniform", tm.MeshConfig(**ea, **g, layers=20, lattice="uniform"),
-                             uniform))
+            rows.append(case("East Azerbaijan + GEM, uniform", tm.MeshConfig(**ea, **g, layers=20, lattice="uniform"), uniform))
             rows.append(case("East Azerbaijan + GEM, hybrid", tm.MeshConfig(**ea, **g), uniform))
-    print(f"{'case':<34} {'faults':>6} {'nodes':>9} {'tets':>10} {'uniform nodes':>13} {'uniform tets':>12} "
-          f"{'node ratio':>10} {'surf min°':>9} {'min dih':>7} {'p1':>6} {'total s':>7} {'stages (s)'}")
+    print(
+        f"{'case':<34} {'faults':>6} {'nodes':>9} {'tets':>10} {'uniform nodes':>13} {'uniform tets':>12} "
+        f"{'node ratio':>10} {'surf min°':>9} {'min dih':>7} {'p1':>6} {'total s':>7} {'stages (s)'}"
+    )
     for r in rows:
         st = ", ".join(f"{k} {v:.2f}" for k, v in r["seconds"].items())
-        print(f"{r['case']:<34} {r['faults']:>6} {r['nodes']:>9,} {r['tets']:>10,} {r['uniform_nodes']:>13,} "
-              f"{r['uniform_tets']:>12,} {r['nodes'] / r['uniform_nodes']:>10.3f} {r['min_surface_angle']:>9.1f} "
-              f"{r['min_dihedral']:>7.2f} {r['p1']:>6.2f} {r['total_s']:>7.2f} {st}")
+        print(
+            f"{r['case']:<34} {r['faults']:>6} {r['nodes']:>9,} {r['tets']:>10,} {r['uniform_nodes']:>13,} "
+            f"{r['uniform_tets']:>12,} {r['nodes'] / r['uniform_nodes']:>10.3f} {r['min_surface_angle']:>9.1f} "
+            f"{r['min_dihedral']:>7.2f} {r['p1']:>6.2f} {r['total_s']:>7.2f} {st}"
+        )
     out = HERE / "results" / "faults.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(rows, indent=1, default=float))

@@ -82,15 +82,16 @@ def main(argv=None):
     args = ap.parse_args(argv)
     have_ccx = shutil.which("ccx") is not None
     rows = []
-    print(f"{'N':>4} {'tets':>10} {'DOFs':>10} {'assemble s':>10} {'AMG s':>7} {'CG s':>7} {'iters':>5} "
-          f"{'fe total s':>10} {'peak GB':>8} {'σzz/lith':>8} {'ccx s':>8} {'ccx GB':>7} {'ccx/tm':>7} {'Δσzz':>8}")
+    print(
+        f"{'N':>4} {'tets':>10} {'DOFs':>10} {'assemble s':>10} {'AMG s':>7} {'CG s':>7} {'iters':>5} "
+        f"{'fe total s':>10} {'peak GB':>8} {'σzz/lith':>8} {'ccx s':>8} {'ccx GB':>7} {'ccx/tm':>7} {'Δσzz':>8}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
             dem = write_dem(Path(tmp) / f"syn{n}.tif", n)
             deck = Path(tmp) / f"deck{n}.inp"
             use_ccx = have_ccx and n <= args.ccx_max
-            p = subprocess.run([sys.executable, "-c", CHILD, str(dem), str(deck) if use_ccx else "-"],
-                               capture_output=True, text=True)
+            p = subprocess.run([sys.executable, "-c", CHILD, str(dem), str(deck) if use_ccx else "-"], capture_output=True, text=True)
             if p.returncode != 0:
                 print(f"N = {n}: failed: {p.stderr.strip().splitlines()[-1] if p.stderr.strip() else p.returncode}")
                 continue
@@ -117,10 +118,13 @@ def main(argv=None):
             ratio = f"{cs / fe_total:.1f}" if cs else "—"
             diff = r.get("ccx_szz_max_rel_diff")
             diff_s = f"{diff:.1e}" if diff is not None else "—"
-            print(f"{n:>4} {r['tets']:>10,} {r['dofs']:>10,} {r['seconds']['assemble']:>10.2f} "
-                  f"{r['seconds']['precondition']:>7.2f} {r['seconds']['solve']:>7.2f} {r['iterations']:>5} "
-                  f"{fe_total:>10.2f} {r['peak_rss'] / 1e9:>8.2f} {r['szz_mid_ratio']:>8.4f} "
-                  f"{ccx_s:>8} {ccx_gb:>7} {ratio:>7} {diff_s:>8}", flush=True)
+            print(
+                f"{n:>4} {r['tets']:>10,} {r['dofs']:>10,} {r['seconds']['assemble']:>10.2f} "
+                f"{r['seconds']['precondition']:>7.2f} {r['seconds']['solve']:>7.2f} {r['iterations']:>5} "
+                f"{fe_total:>10.2f} {r['peak_rss'] / 1e9:>8.2f} {r['szz_mid_ratio']:>8.4f} "
+                f"{ccx_s:>8} {ccx_gb:>7} {ratio:>7} {diff_s:>8}",
+                flush=True,
+            )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1))
     print(f"wrote {args.out}")

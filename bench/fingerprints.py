@@ -24,8 +24,7 @@ sys.path.insert(0, str(HERE))
 DATA = HERE.parents[1] / "shared" / "data"
 ETOPO2 = DATA / "dem" / "etopo2_east_azerbaijan_44.5-48.5E_37-39.25N.tif"
 FAULTS = DATA / "faults" / "gem_gaf_2017_east_azerbaijan_clipped.geojson"
-EA = ["--bbox", "45", "37.5", "48", "38.75", "--crs", "EPSG:32638", "--bottom", "-30000", "--diagonal", "best_fit",
-      "--material", "crust"]
+EA = ["--bbox", "45", "37.5", "48", "38.75", "--crs", "EPSG:32638", "--bottom", "-30000", "--diagonal", "best_fit", "--material", "crust"]
 
 
 def cases(tmp: Path) -> dict[str, list[str]]:
@@ -36,11 +35,9 @@ def cases(tmp: Path) -> dict[str, list[str]]:
     write_dem(tmp / "synth65.tif", 65, seed=3)
     write_dem(tmp / "synth40.tif", 40, seed=7, spacing=250.0)
     return {
-        "demo": [str(demo_dem_path()), "--src-crs", DEMO_CRS, "--spacing", "250", "--depth", "10000",
-                 "--diagonal", "best_fit"],
+        "demo": [str(demo_dem_path()), "--src-crs", DEMO_CRS, "--spacing", "250", "--depth", "10000", "--diagonal", "best_fit"],
         "ea": [str(ETOPO2), *EA],
-        "ea_faults": [str(ETOPO2), *EA, "--faults", str(FAULTS), "--fault-size", "1000", "--fault-influence",
-                      "10000", "--vertical-faults"],
+        "ea_faults": [str(ETOPO2), *EA, "--faults", str(FAULTS), "--fault-size", "1000", "--fault-influence", "10000", "--vertical-faults"],
         "synth65_uniform": [str(tmp / "synth65.tif"), "--bottom", "-20000", "--lattice", "uniform", "--layers", "12"],
         "synth40_graded": [str(tmp / "synth40.tif"), "--depth", "8000", "--diagonal", "shorter"],
     }

@@ -15,8 +15,9 @@ import time
 import numpy as np
 
 
-def hxt_block(surface_points: np.ndarray, nx: int, ny: int, z_bottom: float, size_top: float,
-              size_growth: float, size_max: float, threads: int = 2):
+def hxt_block(
+    surface_points: np.ndarray, nx: int, ny: int, z_bottom: float, size_top: float, size_growth: float, size_max: float, threads: int = 2
+):
     """Mesh the block with HXT.
 
     Parameters
@@ -49,13 +50,16 @@ def hxt_block(surface_points: np.ndarray, nx: int, ny: int, z_bottom: float, siz
             gmsh.model.mesh.addElementsByType(k + 1, 15, [], [tag(i, j)])  # point element
         # Boundary curves of the top: south and north run west to east, east and west run
         # south to north (element order gives a discrete curve its direction).
-        paths = [[(i, 0) for i in range(nx)], [(nx - 1, j) for j in range(ny)],
-                 [(i, ny - 1) for i in range(nx)], [(0, j) for j in range(ny)]]
+        paths = [
+            [(i, 0) for i in range(nx)],
+            [(nx - 1, j) for j in range(ny)],
+            [(i, ny - 1) for i in range(nx)],
+            [(0, j) for j in range(ny)],
+        ]
         for c, path in enumerate(paths):
             gmsh.model.addDiscreteEntity(1, c + 1, [c + 1, (c + 1) % 4 + 1])
             inner = path[1:-1]
-            gmsh.model.mesh.addNodes(1, c + 1, [tag(i, j) for i, j in inner],
-                                     np.array([P[i, j] for i, j in inner]).ravel().tolist())
+            gmsh.model.mesh.addNodes(1, c + 1, [tag(i, j) for i, j in inner], np.array([P[i, j] for i, j in inner]).ravel().tolist())
             ids = [tag(i, j) for i, j in path]
             gmsh.model.mesh.addElementsByType(c + 1, 1, [], np.column_stack([ids[:-1], ids[1:]]).ravel().tolist())
         gmsh.model.addDiscreteEntity(2, 1, [1, 2, -3, -4])
@@ -90,7 +94,7 @@ def hxt_block(surface_points: np.ndarray, nx: int, ny: int, z_bottom: float, siz
         for opt in ("Mesh.MeshSizeExtendFromBoundary", "Mesh.MeshSizeFromPoints", "Mesh.MeshSizeFromCurvature"):
             gmsh.option.setNumber(opt, 0)
         gmsh.option.setNumber("Mesh.Algorithm3D", 10)  # HXT
-        gmsh.option.setNumber("Mesh.Algorithm", 6)     # Frontal-Delaunay for walls and bottom
+        gmsh.option.setNumber("Mesh.Algorithm", 6)  # Frontal-Delaunay for walls and bottom
         t1 = time.perf_counter()
         gmsh.model.mesh.generate(3)
         t2 = time.perf_counter()

@@ -23,7 +23,16 @@ def write_dem(path: Path, n: int, seed: int = 0, spacing: float = 100.0) -> Path
 
     z = synthetic_dem(n, seed, spacing).astype(np.float32)
     x0, y0 = 400_000.0, 4_200_000.0
-    with rasterio.open(path, "w", driver="GTiff", height=n, width=n, count=1, dtype="float32", crs="EPSG:32638",
-                       transform=Affine(spacing, 0, x0, 0, -spacing, y0)) as dst:
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        height=n,
+        width=n,
+        count=1,
+        dtype="float32",
+        crs="EPSG:32638",
+        transform=Affine(spacing, 0, x0, 0, -spacing, y0),
+    ) as dst:
         dst.write(z, 1)
     return Path(path)

@@ -24,8 +24,7 @@ def write_raster(path, values, transform, crs, nodata=None, driver="GTiff"):
     import rasterio
 
     values = np.asarray(values)
-    kw = dict(driver=driver, height=values.shape[0], width=values.shape[1], count=1,
-              dtype=values.dtype, crs=crs, transform=transform)
+    kw = dict(driver=driver, height=values.shape[0], width=values.shape[1], count=1, dtype=values.dtype, crs=crs, transform=transform)
     if nodata is not None:
         kw["nodata"] = nodata
     if driver == "GTiff":
@@ -38,6 +37,7 @@ def write_raster(path, values, transform, crs, nodata=None, driver="GTiff"):
             profile = src.profile
             profile.update(driver=driver)
             from rasterio.shutil import copy as rcopy
+
             rcopy(src, path, driver=driver)
         tmp.unlink()
     return Path(path)

@@ -11,11 +11,11 @@ from scipy import ndimage
 
 import terramesh as tm
 from terramesh.config import load_config
-from terramesh.records import TAG_IDS
 from terramesh.pipeline import run
+from terramesh.records import TAG_IDS
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "east_azerbaijan.toml"
-SAHAND = (46.43, 37.74)   # lon, lat of the summit
+SAHAND = (46.43, 37.74)  # lon, lat of the summit
 SABALAN = (47.82, 38.27)
 
 
@@ -108,8 +108,9 @@ def test_east_azerbaijan_with_gem_faults(tmp_path):
     import pytest
 
     pytest.importorskip("gmsh")
-    cfg = load_config(EXAMPLE, {"output": [str(tmp_path / "eaf.vtu")], "faults": str(FAULTS), "fault_size": 1000.0,
-                                "vertical_faults": True})  # lattice: the hybrid one, the default with faults
+    cfg = load_config(
+        EXAMPLE, {"output": [str(tmp_path / "eaf.vtu")], "faults": str(FAULTS), "fault_size": 1000.0, "vertical_faults": True}
+    )  # lattice: the hybrid one, the default with faults
     res = run(cfg)
     assert res.report.valid, res.report.failed()
     m = res.mesh

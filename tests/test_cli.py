@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-
 import json
 from pathlib import Path
 
@@ -29,7 +28,9 @@ def run(capsys, *argv):
 def test_mesh_check_info(tmp_path, capsys, utm_tif):
     path, *_ = utm_tif
     out = tmp_path / "b.vtu"
-    code, so, se = run(capsys, "mesh", path, "-o", out, "-o", tmp_path / "b.msh", "--depth", 2000, "--lattice", "uniform", "--layers", 5, "-q")
+    code, so, se = run(
+        capsys, "mesh", path, "-o", out, "-o", tmp_path / "b.msh", "--depth", 2000, "--lattice", "uniform", "--layers", 5, "-q"
+    )
     assert code == 0, se
     assert out.exists() and (tmp_path / "b.msh").exists() and (tmp_path / "b.report.json").exists()
     rep = json.loads((tmp_path / "b.report.json").read_text())
@@ -117,8 +118,23 @@ def test_bad_inputs_exit_2_with_one_line_and_no_output(tmp_path, capsys, utm_tif
 @needs_data
 def test_grd_without_crs_is_refused_then_accepted(tmp_path, capsys):
     _assert_refused(capsys, tmp_path, ["mesh", ETOPO2_GRD, "-o", tmp_path / "g.vtu"], "--src-crs")
-    code, _, se = run(capsys, "mesh", ETOPO2_GRD, "--src-crs", "EPSG:4326", "--bbox", 46, 37.8, 46.6, 38.2,
-                      "--spacing", 2500, "-o", tmp_path / "g.vtu", "-q")
+    code, _, se = run(
+        capsys,
+        "mesh",
+        ETOPO2_GRD,
+        "--src-crs",
+        "EPSG:4326",
+        "--bbox",
+        46,
+        37.8,
+        46.6,
+        38.2,
+        "--spacing",
+        2500,
+        "-o",
+        tmp_path / "g.vtu",
+        "-q",
+    )
     assert code == 0, se
 
 
@@ -173,7 +189,9 @@ def test_usage_errors(capsys):
 def test_no_validate_and_zlib_vtu(tmp_path, capsys, utm_tif):
     path, *_ = utm_tif
     out = tmp_path / "z.vtu"
-    code, so, se = run(capsys, "mesh", path, "-o", out, "--lattice", "uniform", "--layers", 3, "--no-validate", "--vtu-compression", "zlib", "--json")
+    code, so, se = run(
+        capsys, "mesh", path, "-o", out, "--lattice", "uniform", "--layers", 3, "--no-validate", "--vtu-compression", "zlib", "--json"
+    )
     d = json.loads(so)
     assert code == 0 and d["valid"] is None and not (tmp_path / "z.report.json").exists()
     assert b'compressor="vtkZLibDataCompressor"' in out.read_bytes()[:2000]

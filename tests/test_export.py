@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-
 import json
 
 import numpy as np
@@ -43,8 +42,7 @@ def same(a: tm.TetMesh, b: tm.TetMesh, exact=True):
     assert a.tag_names == b.tag_names and a.material_names == b.material_names
 
 
-@pytest.mark.parametrize("suffix,opts", [(".vtu", {}), (".vtu", {"compression": "zlib"}), (".msh", {}),
-                                         (".inp", {}), (".xdmf", {})])
+@pytest.mark.parametrize("suffix,opts", [(".vtu", {}), (".vtu", {"compression": "zlib"}), (".msh", {}), (".inp", {}), (".xdmf", {})])
 def test_round_trip(tmp_path, mesh, suffix, opts):
     out = tmp_path / f"m{suffix}"
     files = write_mesh(mesh, out, **opts)
@@ -108,7 +106,7 @@ def test_vtk_reads_vtu(tmp_path, mesh):
         assert ug.GetNumberOfCells() == mesh.n_tets + len(mesh.boundary_faces)
         np.testing.assert_array_equal(vtk_to_numpy(ug.GetPoints().GetData()), mesh.points)
         tags = vtk_to_numpy(ug.GetCellData().GetArray("boundary_tag"))
-        np.testing.assert_array_equal(tags[mesh.n_tets:], mesh.face_tags)
+        np.testing.assert_array_equal(tags[mesh.n_tets :], mesh.face_tags)
         crs = bytes(vtk_to_numpy(ug.GetFieldData().GetArray("crs_wkt"))).decode()
         assert CRS.from_wkt(crs).to_epsg() == 32638
         meta = json.loads(bytes(vtk_to_numpy(ug.GetFieldData().GetArray("terramesh"))).decode())

@@ -24,8 +24,13 @@ def geojson(path, features, crs="urn:ogc:def:crs:OGC:1.3:CRS84"):
     for props, coords in features:
         c = np.asarray(coords, float)
         lon, lat = TO_LL.transform(c[:, 0], c[:, 1])
-        feats.append({"type": "Feature", "properties": props,
-                      "geometry": {"type": "LineString", "coordinates": np.column_stack([lon, lat]).tolist()}})
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": props,
+                "geometry": {"type": "LineString", "coordinates": np.column_stack([lon, lat]).tolist()},
+            }
+        )
     doc = {"type": "FeatureCollection", "features": feats}
     if crs:
         doc["crs"] = {"type": "name", "properties": {"name": crs}}
@@ -44,18 +49,30 @@ def block(tmp_path):
     X, Y = np.meshgrid(x0 + d * (np.arange(cols) + 0.5), ytop - d * (np.arange(rows) + 0.5))
     Z = 1500 + 400 * np.sin(X / 6000.0) * np.cos(Y / 9000.0)
     dem = write_raster(tmp_path / "dem.tif", Z.astype(np.float32), Affine(d, 0, x0, 0, -d, ytop), UTM)
-    faults = geojson(tmp_path / "faults.geojson", [
-        ({"name": "North", "average_dip": "(90,85,90)"}, [[505_000, 4_215_000], [520_000, 4_222_000], [535_000, 4_224_000]]),
-        ({"name": "South", "average_dip": 90}, [[510_000, 4_205_000], [530_000, 4_208_000]]),
-        ({"name": "Far", "average_dip": 60}, [[600_000, 4_100_000], [610_000, 4_110_000]]),  # outside: dropped
-    ])
+    faults = geojson(
+        tmp_path / "faults.geojson",
+        [
+            ({"name": "North", "average_dip": "(90,85,90)"}, [[505_000, 4_215_000], [520_000, 4_222_000], [535_000, 4_224_000]]),
+            ({"name": "South", "average_dip": 90}, [[510_000, 4_205_000], [530_000, 4_208_000]]),
+            ({"name": "Far", "average_dip": 60}, [[600_000, 4_100_000], [610_000, 4_110_000]]),  # outside: dropped
+        ],
+    )
     return dem, faults, tmp_path
 
 
 def build(dem, faults, lattice="uniform", **kw):
     layers = {"layers": 10} if lattice == "uniform" else {}
-    cfg = tm.MeshConfig(dem=str(dem), faults=str(faults), depth=15_000.0, fault_size=500.0, lattice=lattice,
-                        fault_influence=5000.0, background_size=2000.0, **layers, **kw)
+    cfg = tm.MeshConfig(
+        dem=str(dem),
+        faults=str(faults),
+        depth=15_000.0,
+        fault_size=500.0,
+        lattice=lattice,
+        fault_influence=5000.0,
+        background_size=2000.0,
+        **layers,
+        **kw,
+    )
     return tm.build_mesh(cfg)
 
 
@@ -155,8 +172,10 @@ def test_fault_input_errors(block, tmp_path):
     dem, faults, _ = block
     g = tm.to_grid(tm.read_dem(dem))
     box = (g.x[0], g.y[0], g.x[-1], g.y[-1])
-    crossing = geojson(tmp_path / "self.geojson", [({"name": "Loop"}, [[505_000, 4_205_000], [520_000, 4_220_000],
-                                                                        [520_000, 4_205_000], [505_000, 4_220_000]])])
+    crossing = geojson(
+        tmp_path / "self.geojson",
+        [({"name": "Loop"}, [[505_000, 4_205_000], [520_000, 4_220_000], [520_000, 4_205_000], [505_000, 4_220_000]])],
+    )
     with pytest.raises(InputError, match="cross itself for fault 'Loop'"):
         read_faults(crossing, g.crs, box)
     zero = geojson(tmp_path / "zero.geojson", [({"name": "Dot"}, [[505_000, 4_205_000], [505_000, 4_205_000]])])
@@ -179,8 +198,23 @@ def test_cli_faults(block, capsys):
 
     dem, faults, tmp = block
     out = tmp / "cli.vtu"
-    args = ["mesh", str(dem), "-o", str(out), "--faults", str(faults), "--depth", "10000",
-            "--fault-size", "500", "--background-size", "2000", "--fault-influence", "5000", "--no-report"]
+    args = [
+        "mesh",
+        str(dem),
+        "-o",
+        str(out),
+        "--faults",
+        str(faults),
+        "--depth",
+        "10000",
+        "--fault-size",
+        "500",
+        "--background-size",
+        "2000",
+        "--fault-influence",
+        "5000",
+        "--no-report",
+    ]
     assert main(args + ["--dip", "North=60", "--lattice", "uniform"]) == 2  # dipping needs the hybrid lattice
     err = capsys.readouterr().err
     assert "expected vertical faults in the uniform lattice" in err and not out.exists()
@@ -232,10 +266,13 @@ def test_planar_dipping_fault_has_the_requested_dip(block, tmp_path):
     # direction): the fault surface, columns leaning under it in the surface zone and swept
     # in the lower zone, is a plane of that dip and dip direction.
     dem, _, _ = block
-    traces = geojson(tmp_path / "dip.geojson", [
-        ({"name": "Thrust", "average_dip": "(60,50,70)"}, [[508_000, 4_222_000], [532_000, 4_222_000]]),
-        ({"name": "Wall", "average_dip": 90}, [[508_000, 4_206_000], [532_000, 4_207_000]]),
-    ])
+    traces = geojson(
+        tmp_path / "dip.geojson",
+        [
+            ({"name": "Thrust", "average_dip": "(60,50,70)"}, [[508_000, 4_222_000], [532_000, 4_222_000]]),
+            ({"name": "Wall", "average_dip": 90}, [[508_000, 4_206_000], [532_000, 4_207_000]]),
+        ],
+    )
     res = build(dem, traces, "hybrid", fault_depth=9000.0)
     assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
     m = res.mesh
@@ -262,10 +299,13 @@ def test_planar_dipping_fault_has_the_requested_dip(block, tmp_path):
 
 def test_crossing_dipping_faults_are_refused(block, tmp_path):
     dem, _, _ = block
-    traces = geojson(tmp_path / "x.geojson", [
-        ({"name": "A", "average_dip": 60}, [[508_000, 4_210_000], [532_000, 4_225_000]]),
-        ({"name": "B", "average_dip": 90}, [[508_000, 4_225_000], [532_000, 4_210_000]]),
-    ])
+    traces = geojson(
+        tmp_path / "x.geojson",
+        [
+            ({"name": "A", "average_dip": 60}, [[508_000, 4_210_000], [532_000, 4_225_000]]),
+            ({"name": "B", "average_dip": 90}, [[508_000, 4_225_000], [532_000, 4_210_000]]),
+        ],
+    )
     with pytest.raises(InputError, match="dipping fault 'A' not to cross another fault"):
         build(dem, traces, "hybrid")
 
@@ -274,10 +314,13 @@ def test_leaning_columns_that_would_fold_are_refused(block, tmp_path):
     # Two parallel faults 3 km apart dipping 45° towards each other: over a 3 km surface zone
     # their columns lean ~4.5 km each way and would cross, folding the top triangles between.
     dem, _, _ = block
-    traces = geojson(tmp_path / "fold.geojson", [
-        ({"name": "A", "average_dip": 45, "dip_dir": 0}, [[506_000, 4_212_000], [534_000, 4_212_000]]),
-        ({"name": "B", "average_dip": 45, "dip_dir": 180}, [[506_000, 4_215_000], [534_000, 4_215_000]]),
-    ])
+    traces = geojson(
+        tmp_path / "fold.geojson",
+        [
+            ({"name": "A", "average_dip": 45, "dip_dir": 0}, [[506_000, 4_212_000], [534_000, 4_212_000]]),
+            ({"name": "B", "average_dip": 45, "dip_dir": 180}, [[506_000, 4_215_000], [534_000, 4_215_000]]),
+        ],
+    )
     with pytest.raises(InputError, match=r"folding \d+ surface triangles near \['A', 'B'\]"):
         build(dem, traces, "hybrid", surface_zone=3000.0)
 
@@ -291,11 +334,17 @@ def test_shapefile_and_geopackage_traces_in_another_crs(block, tmp_path, driver,
     # Web Mercator traces: read, reprojected to the mesh CRS (UTM 38N), named per feature.
     merc = Transformer.from_crs(UTM, "EPSG:3857", always_xy=True)
     lines = [np.array([[506_000, 4_212_000], [530_000, 4_220_000]]), np.array([[510_000, 4_205_000], [528_000, 4_204_000]])]
-    geoms = np.array([shapely.to_wkb(shapely.LineString(np.column_stack(merc.transform(*ln.T)))) for ln in lines],
-                     dtype=object)
+    geoms = np.array([shapely.to_wkb(shapely.LineString(np.column_stack(merc.transform(*ln.T)))) for ln in lines], dtype=object)
     path = tmp_path / f"traces{suffix}"
-    pyogrio.raw.write(path, geoms, [np.array(["Alpha", "Beta"], dtype=object), np.array([90.0, 90.0])],
-                      ["fname", "average_dip"], driver=driver, geometry_type="LineString", crs="EPSG:3857")
+    pyogrio.raw.write(
+        path,
+        geoms,
+        [np.array(["Alpha", "Beta"], dtype=object), np.array([90.0, 90.0])],
+        ["fname", "average_dip"],
+        driver=driver,
+        geometry_type="LineString",
+        crs="EPSG:3857",
+    )
     res = build(dem, path, "uniform", fault_name_field="fname", fault_depth={"Alpha": 6000.0})
     assert res.report.valid
     alpha = next(f for f in res.faults if f.name == "Alpha")
@@ -342,8 +391,9 @@ def test_dip_direction_attribute(block, tmp_path):
     g = tm.to_grid(tm.read_dem(dem))
     box = (g.x[0], g.y[0], g.x[-1], g.y[-1])
     # An east-running trace dipping north (against the right-hand rule, given explicitly).
-    path = geojson(tmp_path / "dd.geojson", [({"name": "N", "average_dip": 60, "dip_dir": "N"},
-                                              [[508_000, 4_214_000], [532_000, 4_214_000]])])
+    path = geojson(
+        tmp_path / "dd.geojson", [({"name": "N", "average_dip": 60, "dip_dir": "N"}, [[508_000, 4_214_000], [532_000, 4_214_000]])]
+    )
     f = read_faults(path, g.crs, box)[0]
     assert f.dip_direction == 0.0
     res = build(dem, path, "hybrid", fault_depth=8000.0)
@@ -352,8 +402,9 @@ def test_dip_direction_attribute(block, tmp_path):
     pts = m.points[np.unique(m.boundary_faces[m.face_tags == {v: k for k, v in m.tag_names.items()}["fault_N"]])]
     deep, shallow = pts[pts[:, 2] < np.percentile(pts[:, 2], 10)], pts[pts[:, 2] > np.percentile(pts[:, 2], 90)]
     assert deep[:, 1].mean() > shallow[:, 1].mean() + 3000  # it goes north with depth
-    along = geojson(tmp_path / "bad.geojson", [({"name": "Bad", "average_dip": 60, "dip_dir": "E"},
-                                                [[508_000, 4_214_000], [532_000, 4_214_000]])])
+    along = geojson(
+        tmp_path / "bad.geojson", [({"name": "Bad", "average_dip": 60, "dip_dir": "E"}, [[508_000, 4_214_000], [532_000, 4_214_000]])]
+    )
     with pytest.raises(InputError, match="across its strike"):
         read_faults(along, g.crs, box)
 

@@ -26,8 +26,7 @@ def column(n: int, layers: int, H: float = 1000.0, L: float = 250.0) -> tm.TetMe
     x = np.linspace(0.0, L, n + 1)
     g = tm.Grid(X0 + x, Y0 + x, np.full((n + 1, n + 1), H), UTM)
     s = tm.triangulate_surface(g)
-    lay = tm.make_layering(s.points[:, 2], bottom=0.0, layer_depths=np.linspace(0, H, layers + 1)[1:-1].tolist(),
-                           spacing=L / n)
+    lay = tm.make_layering(s.points[:, 2], bottom=0.0, layer_depths=np.linspace(0, H, layers + 1)[1:-1].tolist(), spacing=L / n)
     return tm.tetrahedralize(tm.close_shell(s, lay))
 
 
@@ -138,10 +137,15 @@ def test_patch_test_affine_field_on_a_distorted_graded_mesh(degree):
     n0 = bottom[np.argmin(xy.sum(axis=1))]
     n1 = bottom[np.argmax(xy[:, 0] - xy[:, 1])]
     n2 = bottom[np.argmax(xy[:, 1] - xy[:, 0])]
-    cfg = FeConfig(degree=degree, gravity=0.0, young=E, poisson=NU, boundary={k: "free" for k in
-                   ("bottom", "west", "east", "south", "north")})
-    res = solve(m, cfg, tractions={k: traction for k in ("top", "bottom", "west", "east", "south", "north")},
-                pins={n0: (0, 1, 2), n1: (1, 2), n2: (2,)})
+    cfg = FeConfig(
+        degree=degree, gravity=0.0, young=E, poisson=NU, boundary={k: "free" for k in ("bottom", "west", "east", "south", "north")}
+    )
+    res = solve(
+        m,
+        cfg,
+        tractions={k: traction for k in ("top", "bottom", "west", "east", "south", "north")},
+        pins={n0: (0, 1, 2), n1: (1, 2), n2: (2,)},
+    )
     err = np.abs(res.stress - sigma).max() / np.abs(sigma).max()
     assert err < 1e-7, err
     # The displacement is the affine field up to the rigid motion the pins chose.
@@ -183,8 +187,7 @@ def test_savage_ridge_surface_parallel_stress_at_the_crest(b):
     lo, _ = m.bounds()
     bot = np.flatnonzero(np.isclose(m.points[:, 2], lo[2]) & np.isclose(m.points[:, 1], lo[1]))
     pins = {bot[np.argmin(m.points[bot, 0])]: (0, 2), bot[np.argmax(m.points[bot, 0])]: (2,)}
-    cfg = FeConfig(degree=2, density=RHO, gravity=G, young=E, poisson=NU,
-                   boundary={"bottom": "free", "west": "free", "east": "free"})
+    cfg = FeConfig(degree=2, density=RHO, gravity=G, young=E, poisson=NU, boundary={"bottom": "free", "west": "free", "east": "free"})
     res = solve(m, cfg, tractions={k: exact for k in ("west", "east", "bottom")}, pins=pins)
     crest = probe_stress(res, [[X0, Y0 + (100.0 if b > 0 else 50.0), b]])[0]
     ref = savage_ridge(np.array([0j]), a=a, b=b, nu=NU, rho_g=RHO * G)[2][0]
@@ -252,14 +255,13 @@ def test_cli_fe_writes_fields_vtk_reads_them(tmp_path, utm_tif, capsys):
 
     assert np.allclose(vtk_to_numpy(grid.GetPointData().GetArray("displacement")), point["displacement"])
     st = vtk_to_numpy(grid.GetCellData().GetArray("stress"))
-    assert st.shape[1] == 6 and np.isfinite(st[: m.n_tets]).all() and np.isnan(st[m.n_tets:]).all()
+    assert st.shape[1] == 6 and np.isfinite(st[: m.n_tets]).all() and np.isnan(st[m.n_tets :]).all()
     top = vtk_to_numpy(grid.GetCellData().GetArray("surface_stress_min"))
     tid = {v: k for k, v in m.tag_names.items()}["top"]
-    assert np.isfinite(top[m.n_tets:][m.face_tags == tid]).all()
+    assert np.isfinite(top[m.n_tets :][m.face_tags == tid]).all()
     # P2 from the command line: the same files, vertex displacements, a finer residual path.
     capsys.readouterr()
-    assert main(["fe", str(mesh), "-o", str(tmp_path / "p2.vtu"), "--config", str(cfg), "--degree", "2",
-                 "--no-report"]) == 0
+    assert main(["fe", str(mesh), "-o", str(tmp_path / "p2.vtu"), "--config", str(cfg), "--degree", "2", "--no-report"]) == 0
     printed = capsys.readouterr().out
     assert "P2" in printed and "σzz at" in printed and "lithostatic" in printed and "p2.fe.json" in printed
     p2, c2 = read_fields(tmp_path / "p2.vtu")
@@ -328,8 +330,9 @@ def test_stiffness_matrix_equals_scikit_fem_linear_elasticity(degree):
     vb = skfem.Basis(m, skfem.ElementVector(scalar), intorder=2 * degree)
     lam, mu = lame(E, NU)
     reference = skfem.asm(linear_elasticity(lam, mu), vb)
-    ours = stiffness_matrix(m, scalar, vb, np.full(m.t.shape[1], lam), np.full(m.t.shape[1], mu),
-                            2 * (degree - 1), chunk=50)  # several chunks
+    ours = stiffness_matrix(
+        m, scalar, vb, np.full(m.t.shape[1], lam), np.full(m.t.shape[1], mu), 2 * (degree - 1), chunk=50
+    )  # several chunks
     assert abs(reference - ours).max() <= 1e-12 * abs(reference).max()
 
 

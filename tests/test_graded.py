@@ -7,8 +7,8 @@ import pytest
 from pyproj import CRS
 
 import terramesh as tm
-from terramesh.volume.graded import coarse_indices, graded_lattice, make_plan
 from terramesh.records import TAG_IDS
+from terramesh.volume.graded import coarse_indices, graded_lattice, make_plan
 
 UTM = CRS.from_epsg(32638)
 

@@ -172,6 +172,7 @@ def test_matplotlib_sample_layout():
     assert abs(x[0] - (-84.41375 + 0.000833333 / 2)) < 1e-6
     assert abs(y[0] - (36.73291667 - 0.000833333 / 2)) < 1e-6  # row 0 is north
     import matplotlib.cbook as cbook
+
     raw = cbook.get_sample_data("jacksboro_fault_dem.npz")["elevation"]
     np.testing.assert_array_equal(dem.values, raw)
 
@@ -225,8 +226,9 @@ def test_control_points_file_errors(tmp_path):
 
 def test_projected_feet_input_goes_to_utm(tmp_path):
     # A DEM in a US State Plane CRS in US survey feet (EPSG:2272, Pennsylvania South).
-    ft = write_raster(tmp_path / "ft.tif", np.full((20, 30), 300.0, np.float32),
-                      Affine(328.0, 0, 2_600_000, 0, -328.0, 250_000), "EPSG:2272")
+    ft = write_raster(
+        tmp_path / "ft.tif", np.full((20, 30), 300.0, np.float32), Affine(328.0, 0, 2_600_000, 0, -328.0, 250_000), "EPSG:2272"
+    )
     g = tm.to_grid(tm.read_dem(ft), spacing=200.0)
     assert g.crs.to_epsg() == 32618  # ~ -76.x E -> UTM 18N
     with pytest.raises(InputError, match="metre"):

@@ -63,8 +63,7 @@ def _graph() -> dict[str, set[str]]:
 def test_a_subpackage_per_stage():
     assert {p.name for p in PKG.iterdir() if (p / "__init__.py").is_file()} == set(STAGES)
     flat = sorted(p.name for p in PKG.glob("*.py"))
-    assert flat == ["__init__.py", "_version.py", "config.py", "demo.py", "errors.py", "gmshtools.py", "pipeline.py",
-                    "records.py"], flat
+    assert flat == ["__init__.py", "_version.py", "config.py", "demo.py", "errors.py", "gmshtools.py", "pipeline.py", "records.py"], flat
 
 
 def _cycles(g: dict[str, set[str]]) -> list[list[str]]:
@@ -127,8 +126,7 @@ def test_no_private_name_imported_across_packages():
             if not mod.startswith("terramesh") or _stage(mod) == _stage(name):
                 continue
             private_module = any(p.startswith("_") and p != "__init__" for p in mod.split(".")[1:])
-            if (private_module and mod != "terramesh._version") or (attr and attr.startswith("_")
-                                                                     and attr != "__version__"):
+            if (private_module and mod != "terramesh._version") or (attr and attr.startswith("_") and attr != "__version__"):
                 bad.append(f"{name}: from {mod} import {attr}")
     assert not bad, bad
 
@@ -146,7 +144,9 @@ def test_version_is_single_sourced():
 @pytest.mark.parametrize("module", ["terramesh", "terramesh.cli.main"])
 def test_importing_stays_light(module):
     # Heavy or optional dependencies load when a stage needs them, not on import.
-    code = (f"import sys, {module}; heavy = ('gmsh', 'matplotlib', 'skfem', 'pyamg', 'meshio', 'h5py', 'shapely', "
-            "'pyogrio', 'vtk'); print(sorted(m for m in heavy if m in sys.modules))")
+    code = (
+        f"import sys, {module}; heavy = ('gmsh', 'matplotlib', 'skfem', 'pyamg', 'meshio', 'h5py', 'shapely', "
+        "'pyogrio', 'vtk'); print(sorted(m for m in heavy if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out

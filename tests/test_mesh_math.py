@@ -10,10 +10,10 @@ from hypothesis import strategies as st
 from pyproj import CRS
 
 import terramesh as tm
-from terramesh.volume.prisms import split_prisms
 from terramesh.check.geometry import enclosed_volume, signed_volumes, volume_under
-from terramesh.records import TAG_IDS
 from terramesh.check.topology import face_census
+from terramesh.records import TAG_IDS
+from terramesh.volume.prisms import split_prisms
 
 UTM = CRS.from_epsg(32638)
 
@@ -115,9 +115,16 @@ def test_prism_split_rule_is_conforming_and_positive_for_every_index_order():
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(nx=st.integers(2, 9), ny=st.integers(2, 9), seed=st.integers(0, 10_000), relief=st.floats(0.0, 3000.0),
-       layers=st.integers(1, 7), diagonal=st.sampled_from(["alternating", "shorter", "best_fit"]),
-       dx=st.floats(10.0, 500.0), aspect=st.floats(0.2, 5.0))
+@given(
+    nx=st.integers(2, 9),
+    ny=st.integers(2, 9),
+    seed=st.integers(0, 10_000),
+    relief=st.floats(0.0, 3000.0),
+    layers=st.integers(1, 7),
+    diagonal=st.sampled_from(["alternating", "shorter", "best_fit"]),
+    dx=st.floats(10.0, 500.0),
+    aspect=st.floats(0.2, 5.0),
+)
 def test_random_dems_give_valid_conforming_meshes(nx, ny, seed, relief, layers, diagonal, dx, aspect):
     z = tilted(nx, ny, seed=seed, relief=relief)
     g, s, sh, m = block(z, dx=dx, dy=dx * aspect, diagonal=diagonal, layers=layers, depth=2000.0)
@@ -182,10 +189,16 @@ def test_census_partitions_and_fallback_agree():
     full = face_census(m.tets, m.n_points)
     parts = face_census(m.tets, m.n_points, max_keys=1000)
     from terramesh.check.topology import _face_census_lexsort
+
     slow = _face_census_lexsort(m.tets)
     for c in (parts, slow):
         assert (c.n_faces, c.n_boundary, c.n_interior, c.n_nonmanifold, c.n_misfit) == (
-            full.n_faces, full.n_boundary, full.n_interior, full.n_nonmanifold, full.n_misfit)
+            full.n_faces,
+            full.n_boundary,
+            full.n_interior,
+            full.n_nonmanifold,
+            full.n_misfit,
+        )
     np.testing.assert_array_equal(parts.boundary, full.boundary)
     # Euler: for a ball, V - E + F - T = 1 (vertices, edges, faces, tets).
     e = m.tets[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2)
@@ -197,7 +210,7 @@ def test_quality_of_the_regular_tet():
     from terramesh.check.quality import tet_quality
 
     reg = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float)
-    e = [reg[k:k + 1] - reg[:1] for k in (1, 2, 3)]
+    e = [reg[k : k + 1] - reg[:1] for k in (1, 2, 3)]
     if np.dot(e[0][0], np.cross(e[1][0], e[2][0])) < 0:
         e[1], e[2] = e[2], e[1]
     mn, mx, rr, ar = tet_quality(*e, dtype=np.float64)

@@ -34,18 +34,15 @@ class MeshConfig:
     (its help text is here); the others exist only in TOML (``layer_depths``).
     """
 
-    dem: str | None = _opt(help="DEM raster (GeoTIFF, .hgt, .asc, .grd/.nc, .npz) or points (.csv/.xyz/.npy)",
-                           flag="dem", nargs="?")
+    dem: str | None = _opt(help="DEM raster (GeoTIFF, .hgt, .asc, .grd/.nc, .npz) or points (.csv/.xyz/.npy)", flag="dem", nargs="?")
     src_crs: str | None = _opt(help="CRS of the input when the file has none (e.g. EPSG:4326)")
-    points: bool | None = _opt(help="read the input as scattered x, y, z control points (default: from the suffix)",
-                               action="store_true")
+    points: bool | None = _opt(help="read the input as scattered x, y, z control points (default: from the suffix)", action="store_true")
     bbox: tuple | None = _opt(help="crop box", nargs=4, type=float, metavar=("W", "S", "E", "N"))
     bbox_crs: str = _opt("EPSG:4326", "CRS of --bbox: default lon/lat EPSG:4326; 'raster' for the input's CRS")
     crs: str | None = _opt(help="mesh CRS (projected, metres); default UTM of the box centre for degrees")
     spacing: float | None = _opt(help="surface node spacing, m (default: native)", type=float)
     fill_nodata: bool = _opt(False, "fill nodata cells instead of refusing them", action="store_true")
-    resampling: str = _opt("bilinear", "raster resampling: bilinear (default), cubic, cubic_spline, lanczos, "
-                                       "average, nearest")
+    resampling: str = _opt("bilinear", "raster resampling: bilinear (default), cubic, cubic_spline, lanczos, average, nearest")
     method: str = _opt("linear", "control-point interpolation: linear (default), cubic, thin_plate")
     diagonal: str = _opt("alternating", "quad diagonal rule: alternating (default), shorter, best_fit")
     bottom: float | None = _opt(help="absolute elevation of the flat bottom, m", type=float)
@@ -54,13 +51,14 @@ class MeshConfig:
     first_layer: float | None = _opt(help="uniform: thickness of the top layer, m (default: the spacing)", type=float)
     growth: float | None = _opt(help="uniform: ratio of successive layer thicknesses", type=float)
     layer_depths: tuple | None = None  # TOML only: explicit interface depths (uniform lattice)
-    flatten_depth: float | None = _opt(help="depth below which interfaces are flat, m (default: half the block)",
-                                       type=float)
+    flatten_depth: float | None = _opt(help="depth below which interfaces are flat, m (default: half the block)", type=float)
     material: str = _opt(DEFAULT_MATERIAL, f"material name of the block (default {DEFAULT_MATERIAL})")
-    lattice: str | None = _opt(help="graded (default without faults): coarsen 2:1 with depth, elements near "
-                                    "isotropic; hybrid (default with --faults): columns near the top, unstructured "
-                                    "coarsening zone below; uniform: one column per surface node down to the bottom",
-                               choices=LATTICE_KINDS)
+    lattice: str | None = _opt(
+        help="graded (default without faults): coarsen 2:1 with depth, elements near "
+        "isotropic; hybrid (default with --faults): columns near the top, unstructured "
+        "coarsening zone below; uniform: one column per surface node down to the bottom",
+        choices=LATTICE_KINDS,
+    )
     surface_layers: int = _opt(2, "graded/hybrid: layers of the surface spacing at the top (default 2)", type=int)
     surface_zone: float | None = _opt(help="graded/hybrid: thickness of the surface layers, m", type=float)
     max_size: float | None = _opt(help="graded/hybrid: largest element size at depth, m", type=float)
@@ -69,22 +67,28 @@ class MeshConfig:
     fault_crs: str | None = _opt(help="CRS of the trace file when it declares none")
     fault_name_field: str = _opt("name", "attribute with the fault names (default name)")
     fault_dip_field: str = _opt("average_dip", "attribute with the dips (default average_dip)")
-    fault_dip_dir_field: str = _opt("dip_dir", "attribute with the dip directions, degrees or N/SW/... "
-                                               "(default dip_dir; absent: right-hand rule)")
+    fault_dip_dir_field: str = _opt(
+        "dip_dir", "attribute with the dip directions, degrees or N/SW/... (default dip_dir; absent: right-hand rule)"
+    )
     fault_size: float = _opt(1000.0, "surface edge length on the traces, m (default 1000)", type=float)
-    fault_influence: float = _opt(10000.0, "distance from the traces at which the size reaches --background-size, "
-                                           "m (default 10000)", type=float)
-    background_size: float | None = _opt(help="edge length far from faults, m (default: the grid spacing)",
-                                         type=float)
-    fault_depth: float | dict | None = _opt(help="depth extent of the faults below the surface, m (default: all; "
-                                                 "per fault in TOML: fault_depth = {NAME = M})", type=float)
-    slope_size: float | None = _opt(help="also refine steep ground: surface edge length on 45° slopes, m",
-                                    type=float)
-    dip: dict | None = _opt(help="dip of a fault in degrees, overriding the file's (repeatable)", action="append",
-                            metavar="NAME=DEG", parse="dips")
+    fault_influence: float = _opt(
+        10000.0, "distance from the traces at which the size reaches --background-size, m (default 10000)", type=float
+    )
+    background_size: float | None = _opt(help="edge length far from faults, m (default: the grid spacing)", type=float)
+    fault_depth: float | dict | None = _opt(
+        help="depth extent of the faults below the surface, m (default: all; per fault in TOML: fault_depth = {NAME = M})", type=float
+    )
+    slope_size: float | None = _opt(help="also refine steep ground: surface edge length on 45° slopes, m", type=float)
+    dip: dict | None = _opt(
+        help="dip of a fault in degrees, overriding the file's (repeatable)", action="append", metavar="NAME=DEG", parse="dips"
+    )
     vertical_faults: bool = _opt(False, "mesh every fault as vertical, whatever its dip", action="store_true")
-    output: tuple = _opt((), "output file; format from the suffix (.vtu .msh .inp .xdmf, or any meshio format); "
-                             "repeatable", flag="-o/--output", action="append")
+    output: tuple = _opt(
+        (),
+        "output file; format from the suffix (.vtu .msh .inp .xdmf, or any meshio format); repeatable",
+        flag="-o/--output",
+        action="append",
+    )
     vtu_compression: str = _opt("raw", "VTU binary encoding (default raw)", choices=("raw", "zlib"))
     overwrite: bool = _opt(False, "replace existing outputs", action="store_true")
     validate: bool = _opt(True, "skip validation", flag="--no-validate", action="store_false")

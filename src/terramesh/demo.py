@@ -27,7 +27,12 @@ def demo_config(out_dir: str | Path, overwrite: bool = False) -> MeshConfig:
     point; the summary compares it with the 20-layer uniform lattice."""
     out_dir = Path(out_dir)
     return MeshConfig(
-        dem=str(demo_dem_path()), src_crs=DEMO_CRS, spacing=250.0, depth=10_000.0,
-        diagonal="best_fit", lattice="graded", output=(str(out_dir / "jacksboro.vtu"), str(out_dir / "jacksboro.msh")),
+        dem=str(demo_dem_path()),
+        src_crs=DEMO_CRS,
+        spacing=250.0,
+        depth=10_000.0,
+        diagonal="best_fit",
+        lattice="graded",
+        output=(str(out_dir / "jacksboro.vtu"), str(out_dir / "jacksboro.msh")),
         overwrite=overwrite,
     )

@@ -90,8 +90,10 @@ def slope_field(gmsh, grid, sizes: np.ndarray, z_range: tuple, path) -> int:
     dx, dy = (grid.x[-1] - grid.x[0]) / (nx - 1), (grid.y[-1] - grid.y[0]) / (ny - 1)
     vals = np.repeat(sizes.reshape(nx, ny, 1), 2, axis=2)  # innermost index: z
     with open(path, "w") as f:
-        f.write(f"{float(grid.x[0])!r} {float(grid.y[0])!r} {float(z0)!r}\n{float(dx)!r} {float(dy)!r} "
-                f"{float(max(z1 - z0, 1.0))!r}\n{nx} {ny} 2\n")
+        f.write(
+            f"{float(grid.x[0])!r} {float(grid.y[0])!r} {float(z0)!r}\n{float(dx)!r} {float(dy)!r} "
+            f"{float(max(z1 - z0, 1.0))!r}\n{nx} {ny} 2\n"
+        )
         np.savetxt(f, vals.reshape(-1, 1), fmt="%.6g")
     fid = gmsh.model.mesh.field.add("Structured")
     gmsh.model.mesh.field.setNumber(fid, "TextFormat", 1)  # before the file name: gmsh reads it then

@@ -100,15 +100,20 @@ def resolve_lattice(config: MeshConfig) -> str:
     if lattice not in ("uniform", "graded", "hybrid"):
         raise InputError(f"expected lattice 'graded', 'hybrid' or 'uniform', found {lattice!r}")
     if config.faults and lattice == "graded":
-        raise InputError("expected --lattice hybrid or uniform with --faults (the graded lattice needs a structured "
-                         "grid surface; the fault surface is adaptive), found lattice graded")
+        raise InputError(
+            "expected --lattice hybrid or uniform with --faults (the graded lattice needs a structured "
+            "grid surface; the fault surface is adaptive), found lattice graded"
+        )
     if lattice == "hybrid" and not config.faults:
-        raise InputError("expected --faults with --lattice hybrid (without faults the graded lattice coarsens the "
-                         "structured grid), found none")
+        raise InputError(
+            "expected --faults with --lattice hybrid (without faults the graded lattice coarsens the structured grid), found none"
+        )
     layer_opts = [k for k in ("layers", "first_layer", "growth", "layer_depths") if getattr(config, k) is not None]
     if lattice in ("graded", "hybrid") and layer_opts:
-        raise InputError(f"expected --lattice uniform with {', '.join(layer_opts)} (they set the uniform "
-                         f"lattice's layers), found lattice {lattice}, whose layers follow the surface spacing")
+        raise InputError(
+            f"expected --lattice uniform with {', '.join(layer_opts)} (they set the uniform "
+            f"lattice's layers), found lattice {lattice}, whose layers follow the surface spacing"
+        )
     return lattice
 
 
@@ -124,15 +129,24 @@ def prepare_faults(config: MeshConfig, grid: Grid, lattice: str) -> tuple:
     """The fault traces in the grid's CRS and rectangle, dips as the lattice can mesh them."""
     from terramesh.input.faults import read_faults
 
-    faults = read_faults(config.faults, grid.crs, (grid.x[0], grid.y[0], grid.x[-1], grid.y[-1]),
-                         name_field=config.fault_name_field, dip_field=config.fault_dip_field,
-                         dip_dir_field=config.fault_dip_dir_field, dips=config.dip,
-                         depth=config.fault_depth, src_crs=config.fault_crs)
+    faults = read_faults(
+        config.faults,
+        grid.crs,
+        (grid.x[0], grid.y[0], grid.x[-1], grid.y[-1]),
+        name_field=config.fault_name_field,
+        dip_field=config.fault_dip_field,
+        dip_dir_field=config.fault_dip_dir_field,
+        dips=config.dip,
+        depth=config.fault_depth,
+        src_crs=config.fault_crs,
+    )
     dipping = [f.name for f in faults if f.dip != 90.0]
     if dipping and lattice == "uniform" and not config.vertical_faults:
-        raise InputError(f"expected vertical faults in the uniform lattice (dipping surfaces need the hybrid "
-                         f"lattice), found dips < 90° for {dipping[:5]}{' ...' if len(dipping) > 5 else ''}; "
-                         "use --lattice hybrid, or --vertical-faults to mesh them as vertical")
+        raise InputError(
+            f"expected vertical faults in the uniform lattice (dipping surfaces need the hybrid "
+            f"lattice), found dips < 90° for {dipping[:5]}{' ...' if len(dipping) > 5 else ''}; "
+            "use --lattice hybrid, or --vertical-faults to mesh them as vertical"
+        )
     if dipping and config.vertical_faults:
         log.warning("faults meshed as vertical (--vertical-faults): %s", ", ".join(dipping))
         faults = tuple(replace(f, dip=90.0, dip_direction=None) for f in faults)
@@ -155,23 +169,47 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
     clock = _Clock(progress)
     if source is None:
         source = clock("read", read_source, config)
-    grid = clock("grid", to_grid, source, bbox=config.bbox, bbox_crs=config.bbox_crs, crs=config.crs,
-                 spacing=config.spacing, fill_nodata=config.fill_nodata, resampling=config.resampling,
-                 method=config.method)
+    grid = clock(
+        "grid",
+        to_grid,
+        source,
+        bbox=config.bbox,
+        bbox_crs=config.bbox_crs,
+        crs=config.crs,
+        spacing=config.spacing,
+        fill_nodata=config.fill_nodata,
+        resampling=config.resampling,
+        method=config.method,
+    )
     faults = clock("faults", prepare_faults, config, grid, lattice) if config.faults else ()
     surface = None
     if lattice == "uniform" and faults:
         from terramesh.surface.adaptive import adaptive_surface
 
-        surface = clock("surface", adaptive_surface, grid, faults, fault_size=config.fault_size,
-                        fault_influence=config.fault_influence, background_size=config.background_size,
-                        slope_size=config.slope_size)
+        surface = clock(
+            "surface",
+            adaptive_surface,
+            grid,
+            faults,
+            fault_size=config.fault_size,
+            fault_influence=config.fault_influence,
+            background_size=config.background_size,
+            slope_size=config.slope_size,
+        )
     elif lattice != "hybrid":  # (the hybrid lattice makes its surface with the volume)
         surface = clock("surface", triangulate_surface, grid, diagonal=config.diagonal)
     z_top = surface.points[:, 2] if surface is not None else grid.z.ravel()
-    layering = make_layering(z_top, bottom=config.bottom, depth=config.depth, layers=config.layers,
-                             first_layer=config.first_layer, growth=config.growth, layer_depths=config.layer_depths,
-                             flatten_depth=config.flatten_depth, spacing=min(grid.spacing))
+    layering = make_layering(
+        z_top,
+        bottom=config.bottom,
+        depth=config.depth,
+        layers=config.layers,
+        first_layer=config.first_layer,
+        growth=config.growth,
+        layer_depths=config.layer_depths,
+        flatten_depth=config.flatten_depth,
+        spacing=min(grid.spacing),
+    )
     shell = None
     materials = {1: config.material}
     if lattice == "hybrid":
@@ -197,8 +235,7 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
     return Result(grid, surface, layering, mesh, shell, faults, report, clock.seconds)
 
 
-def _with_provenance(mesh: TetMesh, config: MeshConfig, grid: Grid, surface: Surface, layering: Layering,
-                     lattice: str) -> TetMesh:
+def _with_provenance(mesh: TetMesh, config: MeshConfig, grid: Grid, surface: Surface, layering: Layering, lattice: str) -> TetMesh:
     """The mesh with its CRS, the uniform-lattice comparison count and the run's provenance."""
     lat = mesh.lattice
     if lattice != "uniform":
@@ -206,9 +243,14 @@ def _with_provenance(mesh: TetMesh, config: MeshConfig, grid: Grid, surface: Sur
         # (the summary compares with it).
         lat = replace(lat, uniform_tets=3 * layering.n_layers * len(surface.triangles))
     meta = dict(mesh.meta)
-    meta.update(source=grid.meta.get("source"), source_sha256=grid.meta.get("sha256"),
-                parameters=config.to_dict(), grid=_grid_meta(grid), terramesh_version=__version__,
-                surface={k: v for k, v in surface.meta.items() if isinstance(v, (int, float, str))})
+    meta.update(
+        source=grid.meta.get("source"),
+        source_sha256=grid.meta.get("sha256"),
+        parameters=config.to_dict(),
+        grid=_grid_meta(grid),
+        terramesh_version=__version__,
+        surface={k: v for k, v in surface.meta.items() if isinstance(v, (int, float, str))},
+    )
     if config.faults:
         meta.update(faults_source=str(config.faults), faults_sha256=sha256_file(config.faults))
     return replace(mesh, crs=grid.crs, lattice=lat, materials=mesh.materials, meta=meta)
@@ -228,8 +270,7 @@ def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Laye
         raise InputError(f"expected at least 1 surface layer, found {n_surface}")
     if config.max_size is not None and not config.max_size >= h:
         raise InputError(f"expected --max-size at least the surface spacing {h:g} m, found {config.max_size}")
-    return make_plan(*surface.grid_shape, h, layering.depths[-1], surface_layers=n_surface,
-                     max_size=config.max_size)
+    return make_plan(*surface.grid_shape, h, layering.depths[-1], surface_layers=n_surface, max_size=config.max_size)
 
 
 def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig) -> tuple[TetMesh, Surface]:
@@ -241,10 +282,20 @@ def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig) -> tuple
     if not zone > 0:
         raise InputError(f"expected a positive --surface-zone in metres, found {zone}")
     return hybrid_lattice(
-        grid, faults, z_ref=layering.z_ref, z_bottom=layering.z_bottom, surface_zone=zone,
-        surface_layers=config.surface_layers, fault_size=config.fault_size, fault_influence=config.fault_influence,
-        background_size=config.background_size, max_size=config.max_size, slope_size=config.slope_size,
-        growth=config.size_growth, materials={1: config.material})
+        grid,
+        faults,
+        z_ref=layering.z_ref,
+        z_bottom=layering.z_bottom,
+        surface_zone=zone,
+        surface_layers=config.surface_layers,
+        fault_size=config.fault_size,
+        fault_influence=config.fault_influence,
+        background_size=config.background_size,
+        max_size=config.max_size,
+        slope_size=config.slope_size,
+        growth=config.size_growth,
+        materials={1: config.material},
+    )
 
 
 def _graded_tets(plan, surface: Surface) -> int:
@@ -259,8 +310,9 @@ def _graded(surface: Surface, layering: Layering, plan, config: MeshConfig) -> T
     """The graded lattice (terramesh.volume.graded) of ``plan`` under the surface, same block."""
     from terramesh.volume.graded import graded_lattice
 
-    return graded_lattice(surface, plan, z_ref=layering.z_ref,
-                          flatten_depth=config.flatten_depth or layering.depths[-1], materials={1: config.material})
+    return graded_lattice(
+        surface, plan, z_ref=layering.z_ref, flatten_depth=config.flatten_depth or layering.depths[-1], materials={1: config.material}
+    )
 
 
 def _check_size(tets: int, nodes: int) -> None:
@@ -279,10 +331,16 @@ def _check_size(tets: int, nodes: int) -> None:
 
 
 def _grid_meta(grid: Grid) -> dict:
-    return {"nx": int(grid.shape[0]), "ny": int(grid.shape[1]), "spacing_m": list(grid.spacing),
-            "x": [float(grid.x[0]), float(grid.x[-1])], "y": [float(grid.y[0]), float(grid.y[-1])],
-            "z": [float(grid.z.min()), float(grid.z.max())], "resampling": grid.meta.get("resampling"),
-            "method": grid.meta.get("method")}
+    return {
+        "nx": int(grid.shape[0]),
+        "ny": int(grid.shape[1]),
+        "spacing_m": list(grid.spacing),
+        "x": [float(grid.x[0]), float(grid.x[-1])],
+        "y": [float(grid.y[0]), float(grid.y[-1])],
+        "z": [float(grid.z.min()), float(grid.z.max())],
+        "resampling": grid.meta.get("resampling"),
+        "method": grid.meta.get("method"),
+    }
 
 
 def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None) -> Result:
@@ -298,7 +356,10 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
         progress("write")
     files = []
     for o in outs:
-        opts = {"compression": None if config.vtu_compression in ("raw", "none") else config.vtu_compression} \
-            if o.suffix.lower() == ".vtu" else {}
+        opts = (
+            {"compression": None if config.vtu_compression in ("raw", "none") else config.vtu_compression}
+            if o.suffix.lower() == ".vtu"
+            else {}
+        )
         files += write_mesh(res.mesh, o, overwrite=config.overwrite, **opts)
     return replace(res, seconds={**res.seconds, "write": time.perf_counter() - t}).with_files(*files)

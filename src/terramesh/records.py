@@ -242,5 +242,16 @@ def from_provenance(meta: Mapping | None) -> dict:
     return {"crs": crs, "lattice": lattice, "faults": faults, "meta": meta}
 
 
-__all__ = ["DEFAULT_MATERIALS", "FAULT_TAG_BASE", "FaultSurface", "Lattice", "TAGS", "TAG_IDS", "TetMesh",
-           "from_provenance", "index_dtype", "readonly", "tag_ids"]
+__all__ = [
+    "DEFAULT_MATERIALS",
+    "FAULT_TAG_BASE",
+    "FaultSurface",
+    "Lattice",
+    "TAGS",
+    "TAG_IDS",
+    "TetMesh",
+    "from_provenance",
+    "index_dtype",
+    "readonly",
+    "tag_ids",
+]

@@ -21,16 +21,18 @@ def tet_edges(points: np.ndarray, tets: np.ndarray):
 
 def volume6(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray) -> np.ndarray:
     """Six times the signed volume, ``dot(e1, cross(e2, e3))`` (m,)."""
-    return (e1[:, 0] * (e2[:, 1] * e3[:, 2] - e2[:, 2] * e3[:, 1])
-            + e1[:, 1] * (e2[:, 2] * e3[:, 0] - e2[:, 0] * e3[:, 2])
-            + e1[:, 2] * (e2[:, 0] * e3[:, 1] - e2[:, 1] * e3[:, 0]))
+    return (
+        e1[:, 0] * (e2[:, 1] * e3[:, 2] - e2[:, 2] * e3[:, 1])
+        + e1[:, 1] * (e2[:, 2] * e3[:, 0] - e2[:, 0] * e3[:, 2])
+        + e1[:, 2] * (e2[:, 0] * e3[:, 1] - e2[:, 1] * e3[:, 0])
+    )
 
 
 def signed_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
     """Signed volume of each tet (m³), positive for ``dot(b-a, cross(c-a, d-a)) > 0``."""
     out = np.empty(len(tets))
     for lo in range(0, len(tets), CHUNK):
-        out[lo:lo + CHUNK] = volume6(*tet_edges(points, tets[lo:lo + CHUNK])) / 6.0
+        out[lo : lo + CHUNK] = volume6(*tet_edges(points, tets[lo : lo + CHUNK])) / 6.0
     return out
 
 
@@ -45,7 +47,7 @@ def enclosed_volume(points: np.ndarray, faces: np.ndarray) -> float:
     o = 0.5 * (points.min(axis=0) + points.max(axis=0))
     parts = []
     for lo in range(0, len(faces), CHUNK):
-        f = faces[lo:lo + CHUNK]
+        f = faces[lo : lo + CHUNK]
         a, b, c = points[f[:, 0]] - o, points[f[:, 1]] - o, points[f[:, 2]] - o
         parts.append(float(np.sum(volume6(a, b, c))))
     return math.fsum(parts) / 6.0
@@ -72,7 +74,7 @@ def total_volume(points: np.ndarray, tets: np.ndarray) -> tuple[float, float, in
     """(sum of signed volumes, smallest signed volume, count of tets with volume <= 0)."""
     parts, vmin, nonpos = [], math.inf, 0
     for lo in range(0, len(tets), CHUNK):
-        v = volume6(*tet_edges(points, tets[lo:lo + CHUNK])) / 6.0
+        v = volume6(*tet_edges(points, tets[lo : lo + CHUNK])) / 6.0
         parts.append(float(np.sum(v)))
         vmin = min(vmin, float(v.min(initial=math.inf)))
         nonpos += int(np.count_nonzero(v <= 0))

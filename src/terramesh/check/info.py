@@ -15,16 +15,19 @@ def mesh_info(mesh: TetMesh) -> dict:
     tags, counts = np.unique(mesh.face_tags, return_counts=True)
     mats, mcounts = np.unique(mesh.materials, return_counts=True)
     return {
-        "nodes": mesh.n_points, "tets": mesh.n_tets, "boundary_faces": int(len(mesh.boundary_faces)),
-        "bounds": {"min": lo.tolist(), "max": hi.tolist()}, "volume_m3": vol,
-        "tags": {mesh.tag_names.get(int(t), str(t)): {"id": int(t), "faces": int(c)}
-                 for t, c in zip(tags, counts, strict=True)},
-        "materials": {mesh.material_names.get(int(m), str(m)): {"id": int(m), "tets": int(c)}
-                      for m, c in zip(mats, mcounts, strict=True)},
+        "nodes": mesh.n_points,
+        "tets": mesh.n_tets,
+        "boundary_faces": int(len(mesh.boundary_faces)),
+        "bounds": {"min": lo.tolist(), "max": hi.tolist()},
+        "volume_m3": vol,
+        "tags": {mesh.tag_names.get(int(t), str(t)): {"id": int(t), "faces": int(c)} for t, c in zip(tags, counts, strict=True)},
+        "materials": {mesh.material_names.get(int(m), str(m)): {"id": int(m), "tets": int(c)} for m, c in zip(mats, mcounts, strict=True)},
         "crs": mesh.crs.to_string() if mesh.crs is not None else None,
         "crs_wkt": mesh.crs.to_wkt() if mesh.crs is not None else None,
         "lattice": mesh.lattice.kind if mesh.lattice is not None else None,
         "faults": [f.name for f in mesh.faults],
-        "source": mesh.meta.get("source"), "source_sha256": mesh.meta.get("source_sha256"),
-        "terramesh_version": mesh.meta.get("terramesh_version"), "parameters": mesh.meta.get("parameters"),
+        "source": mesh.meta.get("source"),
+        "source_sha256": mesh.meta.get("source_sha256"),
+        "terramesh_version": mesh.meta.get("terramesh_version"),
+        "parameters": mesh.meta.get("parameters"),
     }

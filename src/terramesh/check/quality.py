@@ -52,8 +52,7 @@ def tet_quality(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray, dtype=np.float32
         return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
     # Outward area vectors (times 2) of the faces opposite a, b, c, d.
-    n = (cross(x21, y21, z21, x31, y31, z31), cross(x3, y3, z3, x2, y2, z2),
-         cross(x1, y1, z1, x3, y3, z3), cross(x2, y2, z2, x1, y1, z1))
+    n = (cross(x21, y21, z21, x31, y31, z31), cross(x3, y3, z3, x2, y2, z2), cross(x1, y1, z1, x3, y3, z3), cross(x2, y2, z2, x1, y1, z1))
     area2 = [np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) for v in n]
     v6 = x1 * (y2 * z3 - z2 * y3) + y1 * (z2 * x3 - x2 * z3) + z1 * (x2 * y3 - y2 * x3)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -65,8 +64,14 @@ def tet_quality(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray, dtype=np.float32
             cmin = c if cmin is None else np.minimum(cmin, c)
         min_dih = np.degrees(np.arccos(np.clip(cmax, -1.0, 1.0)))
         max_dih = np.degrees(np.arccos(np.clip(cmin, -1.0, 1.0)))
-        sq = (x1 * x1 + y1 * y1 + z1 * z1, x2 * x2 + y2 * y2 + z2 * z2, x3 * x3 + y3 * y3 + z3 * z3,
-              x21 * x21 + y21 * y21 + z21 * z21, x31 * x31 + y31 * y31 + z31 * z31, x32 * x32 + y32 * y32 + z32 * z32)
+        sq = (
+            x1 * x1 + y1 * y1 + z1 * z1,
+            x2 * x2 + y2 * y2 + z2 * z2,
+            x3 * x3 + y3 * y3 + z3 * z3,
+            x21 * x21 + y21 * y21 + z21 * z21,
+            x31 * x31 + y31 * y31 + z31 * z31,
+            x32 * x32 + y32 * y32 + z32 * z32,
+        )
         # Opposite edge pairs: (ab, cd), (ac, bd), (ad, bc); R = sqrt(...) / (24 V).
         p, q, r = np.sqrt(sq[0] * sq[5]), np.sqrt(sq[1] * sq[4]), np.sqrt(sq[2] * sq[3])
         circ = np.sqrt(np.maximum((p + q + r) * (p + q - r) * (p - q + r) * (-p + q + r), 0.0)) / (4.0 * v6)
@@ -104,21 +109,31 @@ class QualityStats:
 
     def merge(self, other: "QualityStats", keep: int) -> "QualityStats":
         """Combine the statistics of two disjoint sets of tets."""
-        out = QualityStats(self.n + other.n, self.dihedral_hist + other.dihedral_hist, self.ratio_hist + other.ratio_hist,
-                           min(self.min_dihedral, other.min_dihedral), max(self.max_dihedral, other.max_dihedral),
-                           min(self.min_ratio, other.min_ratio), max(self.max_aspect, other.max_aspect),
-                           self.aspect_sum + other.aspect_sum, sorted(self.worst + other.worst)[:keep],
-                           self.volume_parts + other.volume_parts, min(self.volume_min, other.volume_min),
-                           self.n_nonpositive + other.n_nonpositive)
+        out = QualityStats(
+            self.n + other.n,
+            self.dihedral_hist + other.dihedral_hist,
+            self.ratio_hist + other.ratio_hist,
+            min(self.min_dihedral, other.min_dihedral),
+            max(self.max_dihedral, other.max_dihedral),
+            min(self.min_ratio, other.min_ratio),
+            max(self.max_aspect, other.max_aspect),
+            self.aspect_sum + other.aspect_sum,
+            sorted(self.worst + other.worst)[:keep],
+            self.volume_parts + other.volume_parts,
+            min(self.volume_min, other.volume_min),
+            self.n_nonpositive + other.n_nonpositive,
+        )
         return out
 
     def add(self, first: int, min_dih, max_dih, rr, ar, keep: int):
         """Accumulate a block of tets ``first .. first + len(min_dih) - 1``."""
         self.n += len(min_dih)
-        self.dihedral_hist += np.bincount(np.minimum((min_dih * (1 / DIHEDRAL_BIN)).astype(np.int32), len(self.dihedral_hist) - 1),
-                                          minlength=len(self.dihedral_hist))
-        self.ratio_hist += np.bincount(np.clip((rr * (1 / RATIO_BIN)).astype(np.int32), 0, len(self.ratio_hist) - 1),
-                                       minlength=len(self.ratio_hist))
+        self.dihedral_hist += np.bincount(
+            np.minimum((min_dih * (1 / DIHEDRAL_BIN)).astype(np.int32), len(self.dihedral_hist) - 1), minlength=len(self.dihedral_hist)
+        )
+        self.ratio_hist += np.bincount(
+            np.clip((rr * (1 / RATIO_BIN)).astype(np.int32), 0, len(self.ratio_hist) - 1), minlength=len(self.ratio_hist)
+        )
         if len(min_dih):
             self.min_dihedral = min(self.min_dihedral, float(min_dih.min()))
             self.max_dihedral = max(self.max_dihedral, float(max_dih.max()))
@@ -152,7 +167,7 @@ def mesh_quality(points: np.ndarray, tets: np.ndarray, keep: int = 10, workers: 
     def scan(rng):
         stats = QualityStats()
         for lo in range(rng[0], rng[1], QCHUNK):
-            t = tets[lo:min(lo + QCHUNK, rng[1])]
+            t = tets[lo : min(lo + QCHUNK, rng[1])]
             e1, e2, e3 = tet_edges(points, t)
             v = volume6(e1, e2, e3) / 6.0
             stats.volume_parts.append(float(v.sum()))

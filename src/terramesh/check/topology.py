@@ -60,7 +60,7 @@ def tet_id_spread(tets: np.ndarray) -> int:
     """Largest ``max - min`` of the ids in one tet (bounds the spread of any face)."""
     spread = 0
     for lo in range(0, len(tets), _KCHUNK * 4):
-        t = tets[lo:lo + _KCHUNK * 4]
+        t = tets[lo : lo + _KCHUNK * 4]
         a, b, c, d = t[:, 0], t[:, 1], t[:, 2], t[:, 3]
         hi = np.maximum(np.maximum(a, b), np.maximum(c, d))
         lo_ = np.minimum(np.minimum(a, b), np.minimum(c, d))
@@ -161,13 +161,13 @@ def _analyse(keys: np.ndarray):
         hi = min(lo + _BLOCK, n)
         while hi < n:  # move the cut forward to the end of the run it falls in
             e = min(hi + 64, n)
-            w = np.flatnonzero((keys[hi:e] ^ keys[hi - 1:e - 1]) >= 2)
+            w = np.flatnonzero((keys[hi:e] ^ keys[hi - 1 : e - 1]) >= 2)
             if len(w):
                 hi += int(w[0])
                 break
             hi += 64
         hi = min(hi, n)
-        x = keys[lo + 1:hi] ^ keys[lo:hi - 1]
+        x = keys[lo + 1 : hi] ^ keys[lo : hi - 1]
         counts, single = _runs(x < 2, x == 0, hi - lo)
         totals += counts
         picks.append(keys[lo:hi][single])
@@ -195,13 +195,19 @@ def _runs(eq: np.ndarray, same: np.ndarray, n: int):
     same_full = np.append(same, False)
     misfit = int(np.count_nonzero(pair & same_full))
     single = lengths == 1
-    counts = (int(np.count_nonzero(starts)), int(np.count_nonzero(single)),
-              int(np.count_nonzero(pair)) - misfit, int(np.count_nonzero(lengths >= 3)), misfit)
+    counts = (
+        int(np.count_nonzero(starts)),
+        int(np.count_nonzero(single)),
+        int(np.count_nonzero(pair)) - misfit,
+        int(np.count_nonzero(lengths >= 3)),
+        misfit,
+    )
     return counts, single
 
 
-def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = None,
-                max_keys: int | None = None, workers: int = 2) -> FaceCensus:
+def face_census(
+    tets: np.ndarray, n_points: int, *, query: np.ndarray | None = None, max_keys: int | None = None, workers: int = 2
+) -> FaceCensus:
     """Count every triangular face of the tets, in bounded memory.
 
     Parameters
@@ -239,10 +245,11 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     degenerate = 0
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         if parts == 1:
-            sizes = np.array([[4 * len(tets[t0:t0 + _KCHUNK])] for t0 in starts], np.int64)
+            sizes = np.array([[4 * len(tets[t0 : t0 + _KCHUNK])] for t0 in starts], np.int64)
         else:
+
             def count(t0):
-                k, _ = tet_face_keys(tets[t0:t0 + _KCHUNK], codec.width)
+                k, _ = tet_face_keys(tets[t0 : t0 + _KCHUNK], codec.width)
                 return np.bincount(np.searchsorted(bounds[1:], k, side="right"), minlength=parts)
 
             sizes = np.array(list(pool.map(count, starts)), np.int64).reshape(len(starts), parts)
@@ -255,10 +262,10 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
 
             def fill(i, lo=lo, hi=hi, offsets=offsets, keys=keys):
                 t0 = starts[i]
-                k, dg = tet_face_keys(tets[t0:t0 + _KCHUNK], codec.width)
+                k, dg = tet_face_keys(tets[t0 : t0 + _KCHUNK], codec.width)
                 if parts > 1:
                     k = k[(k >= lo) & (k < hi)]
-                keys[offsets[i]:offsets[i + 1]] = k
+                keys[offsets[i] : offsets[i + 1]] = k
                 return dg
 
             dg = sum(pool.map(fill, range(len(starts))))
@@ -337,7 +344,7 @@ def face_owners(tets: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_
     a = np.column_stack(sorted_faces(tf)[:3])
     b = np.column_stack(sorted_faces(faces)[:3])
     v = row_view(np.vstack([a, b]))
-    av, bv = v[: len(a)], v[len(a):]
+    av, bv = v[: len(a)], v[len(a) :]
     order = np.argsort(av, kind="stable")
     pos = np.searchsorted(av[order], bv)
     pos = np.minimum(pos, len(av) - 1)

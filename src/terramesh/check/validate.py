@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from terramesh.check.geometry import enclosed_volume, total_volume, volume_under
-from terramesh.records import TAG_IDS, TetMesh
 from terramesh.check.quality import mesh_quality, quality_summary
 from terramesh.check.topology import face_census, face_rows, row_view, surface_topology
+from terramesh.records import TAG_IDS, TetMesh
 
 log = logging.getLogger(__name__)
 
@@ -82,8 +82,7 @@ class Report:
             "volume_m3": self.stats.get("volume"),
             "min_dihedral_deg": q.get("min_dihedral_deg"),
             "checks": {k: c.passed for k, c in self.checks.items()},
-            "details": {k: {"passed": c.passed, "value": _jsonable(c.value), "message": c.message}
-                        for k, c in self.checks.items()},
+            "details": {k: {"passed": c.passed, "value": _jsonable(c.value), "message": c.message} for k, c in self.checks.items()},
             "quality": q,
             "seconds": self.stats.get("seconds"),
         }
@@ -124,8 +123,7 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     faces, ftags = mesh.boundary_faces, mesh.face_tags
     qstats = mesh_quality(P, T, keep_worst) if quality else None
     vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
-    checks = {"positive_volumes": Check(nonpos == 0, vmin,
-                                        f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
+    checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
     checks.update(_node_checks(P, T))
     census = face_census(T, len(P), query=faces)
     # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
@@ -133,8 +131,7 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     outer_faces, outer_tags = faces[~internal], ftags[~internal]
     checks.update(_census_checks(census, outer_faces))
     div = enclosed_volume(P, outer_faces)
-    checks["divergence_theorem"] = Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol),
-                                         f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³")
+    checks["divergence_theorem"] = Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol), f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³")
     checks["walls_planar"], z_bottom = _walls(P, outer_faces, outer_tags)
     checks["volume_identity"] = _volume_identity(mesh, vol, z_bottom, shell)
     checks["tags_named"] = _tags_named(mesh)
@@ -157,21 +154,23 @@ def _node_checks(P: np.ndarray, T: np.ndarray) -> dict[str, Check]:
     used[T.ravel()] = True
     unused = int(np.count_nonzero(~used))
     dup = _duplicate_nodes(P)
-    return {"no_unused_nodes": Check(unused == 0, unused, f"{unused} nodes in no tet"),
-            "no_duplicate_nodes": Check(dup == 0, dup, f"{dup} nodes share coordinates with another")}
+    return {
+        "no_unused_nodes": Check(unused == 0, unused, f"{unused} nodes in no tet"),
+        "no_duplicate_nodes": Check(dup == 0, dup, f"{dup} nodes share coordinates with another"),
+    }
 
 
 def _census_checks(census, outer_faces: np.ndarray) -> dict[str, Check]:
     """Checks read off the face census: degenerate tets, conformity, misfits, the recorded
     boundary against the faces of one tet, and the boundary's closure."""
     checks = {
-        "no_degenerate_tets": Check(census.n_degenerate == 0, census.n_degenerate,
-                                    f"{census.n_degenerate} tets repeat a node"),
-        "faces_conform": Check(census.n_nonmanifold == 0, census.n_nonmanifold,
-                               f"{census.n_faces} faces: {census.n_boundary} boundary, {census.n_interior} interior, "
-                               f"{census.n_nonmanifold} in 3+ tets"),
-        "no_misfits": Check(census.n_misfit == 0, census.n_misfit,
-                            f"{census.n_misfit} faces shared by two tets on the same side"),
+        "no_degenerate_tets": Check(census.n_degenerate == 0, census.n_degenerate, f"{census.n_degenerate} tets repeat a node"),
+        "faces_conform": Check(
+            census.n_nonmanifold == 0,
+            census.n_nonmanifold,
+            f"{census.n_faces} faces: {census.n_boundary} boundary, {census.n_interior} interior, {census.n_nonmanifold} in 3+ tets",
+        ),
+        "no_misfits": Check(census.n_misfit == 0, census.n_misfit, f"{census.n_misfit} faces shared by two tets on the same side"),
     }
     outer = np.sort(census.codes(outer_faces))
     same = outer.shape == census.boundary.shape and bool(np.all(outer == census.boundary))
@@ -186,9 +185,11 @@ def _census_checks(census, outer_faces: np.ndarray) -> dict[str, Check]:
             msg += f": {untagged} untagged, {inward} recorded with inward orientation"
     checks["boundary_tagged"] = Check(bool(same), int(len(outer)), msg)
     n_edges, bad, chi = surface_topology(outer_faces) if len(outer_faces) else (0, 1, 0)
-    checks["boundary_closed"] = Check(bad == 0 and chi == 2, chi,
-                                      f"{n_edges} edges, {bad} not shared by exactly two faces in opposite "
-                                      f"directions; Euler characteristic {chi} (2 expected)")
+    checks["boundary_closed"] = Check(
+        bad == 0 and chi == 2,
+        chi,
+        f"{n_edges} edges, {bad} not shared by exactly two faces in opposite directions; Euler characteristic {chi} (2 expected)",
+    )
     return checks
 
 
@@ -205,8 +206,7 @@ def _volume_identity(mesh: TetMesh, vol: float, z_bottom: float | None, shell) -
         src = "mesh's top faces"
     exact = volume_under(top_pts, top_tri, z_bottom) if z_bottom is not None and len(top_tri) else float("nan")
     err = _rel(vol, exact)
-    return Check(err <= VOLUME_RTOL, err, f"tets {vol:.15g} m³ vs exact {exact:.15g} m³ under the {src} "
-                                          f"(rel. error {err:.2e})")
+    return Check(err <= VOLUME_RTOL, err, f"tets {vol:.15g} m³ vs exact {exact:.15g} m³ under the {src} (rel. error {err:.2e})")
 
 
 def _tags_named(mesh: TetMesh) -> Check:
@@ -287,7 +287,7 @@ def _versus_shell(P, faces, shell) -> Check:
     remap = np.full(len(P), -1, np.int64)
     remap[used] = rep[: len(used)]
     a = face_rows(remap[faces])
-    b = face_rows(rep[len(used):][shell.triangles])
+    b = face_rows(rep[len(used) :][shell.triangles])
     ok = a.shape == b.shape and np.array_equal(a, b)
     miss = 0 if ok else int((~np.isin(row_view(b), row_view(a))).sum())
     return Check(bool(ok), miss, f"{len(a)} boundary faces vs {len(b)} shell triangles; {miss} shell triangles not on the boundary")
@@ -301,8 +301,12 @@ def _top_on_dem(P, top_faces, grid) -> Check:
     if structured:
         i = np.minimum(np.searchsorted(grid.x, pts[:, 0]), len(grid.x) - 1)
         j = np.minimum(np.searchsorted(grid.y, pts[:, 1]), len(grid.y) - 1)
-        on_nodes = bool(np.array_equal(grid.x[i], pts[:, 0]) and np.array_equal(grid.y[j], pts[:, 1])
-                        and np.array_equal(grid.z[i, j], pts[:, 2]) and len(np.unique(i * len(grid.y) + j)) == grid.z.size)
+        on_nodes = bool(
+            np.array_equal(grid.x[i], pts[:, 0])
+            and np.array_equal(grid.y[j], pts[:, 1])
+            and np.array_equal(grid.z[i, j], pts[:, 2])
+            and len(np.unique(i * len(grid.y) + j)) == grid.z.size
+        )
     if structured and on_nodes:  # every top node is a grid node with its exact elevation
         worst, outside = 0.0, 0
     else:
@@ -310,5 +314,9 @@ def _top_on_dem(P, top_faces, grid) -> Check:
         worst = float(np.nanmax(dz)) if len(dz) else 0.0
         outside = int(np.count_nonzero(np.isnan(dz)))
     passed = outside == 0 and worst <= 1e-6 and on_nodes
-    return Check(passed, worst, f"{len(ids)} top nodes, max |z - DEM| {worst:.3g} m, {outside} outside the grid"
-                 + ("; exactly the grid's nodes" if structured and on_nodes else ""))
+    return Check(
+        passed,
+        worst,
+        f"{len(ids)} top nodes, max |z - DEM| {worst:.3g} m, {outside} outside the grid"
+        + ("; exactly the grid's nodes" if structured and on_nodes else ""),
+    )

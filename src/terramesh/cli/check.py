@@ -26,7 +26,6 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(report.to_dict(), indent=1, default=str))
     elif not args.quiet:
-        print(f"terramesh check {args.mesh}: {'VALID' if report.valid else 'INVALID'} "
-              f"({mesh.n_points:,} nodes, {mesh.n_tets:,} tets)")
+        print(f"terramesh check {args.mesh}: {'VALID' if report.valid else 'INVALID'} ({mesh.n_points:,} nodes, {mesh.n_tets:,} tets)")
         print("\n".join(report_lines(report)))
     return EXIT_OK if report.valid else EXIT_INVALID

@@ -25,6 +25,8 @@ def run(args) -> int:
     cfg = demo_config(out, overwrite=args.overwrite)
     code = run_and_report(cfg, args, report_path=out / "jacksboro.report.json")
     if not args.quiet and not args.json:
-        print(f"terramesh demo: outputs in {out.resolve()} — open jacksboro.vtu in ParaView, jacksboro.msh in gmsh"
-              + ("" if args.no_report else ", jacksboro_report/index.html in a browser"))
+        print(
+            f"terramesh demo: outputs in {out.resolve()} — open jacksboro.vtu in ParaView, jacksboro.msh in gmsh"
+            + ("" if args.no_report else ", jacksboro_report/index.html in a browser")
+        )
     return code

@@ -13,8 +13,9 @@ def add_parser(sub) -> None:
     e = sub.add_parser("export", help="convert a mesh to another format, or write a runnable CalculiX deck")
     e.add_argument("mesh")
     e.add_argument("output")
-    e.add_argument("--calculix", action="store_true",
-                   help="a complete CalculiX/Abaqus .inp: materials, sections, boundary conditions, gravity step")
+    e.add_argument(
+        "--calculix", action="store_true", help="a complete CalculiX/Abaqus .inp: materials, sections, boundary conditions, gravity step"
+    )
     e.add_argument("--config", help="TOML with FE keys (materials, boundary) for --calculix")
     add_overwrite(e, "output")
     add_common(e, json=False)

@@ -46,8 +46,12 @@ class FeProgress:
         t = time.perf_counter() - self.t0
         if stage == "iteration":
             if self.tty:
-                print(f"\rterramesh fe: CG iteration {info['iteration']}, residual {info['residual']:.2e}",
-                      end="", file=sys.stderr, flush=True)
+                print(
+                    f"\rterramesh fe: CG iteration {info['iteration']}, residual {info['residual']:.2e}",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
             return
         if self.tty and stage != "assemble":
             print(file=sys.stderr)
@@ -78,15 +82,19 @@ def fe_config(args):
 
 
 def _print_summary(s: dict, files) -> None:
-    print(f"terramesh fe: {s['n_points']:,} nodes, {s['n_tets']:,} tets, P{s['degree']}, {s['dofs']:,} DOFs; "
-          f"{s['iterations']} CG iterations, relative residual {s['relative_residual']:.2e}")
-    print(f"  max settlement {s['max_settlement_m']:.4f} m; surface-parallel stress "
-          f"{s['surface_stress_min_Pa'] / 1e6:.2f} .. {s['surface_stress_max_Pa'] / 1e6:.2f} MPa")
+    print(
+        f"terramesh fe: {s['n_points']:,} nodes, {s['n_tets']:,} tets, P{s['degree']}, {s['dofs']:,} DOFs; "
+        f"{s['iterations']} CG iterations, relative residual {s['relative_residual']:.2e}"
+    )
+    print(
+        f"  max settlement {s['max_settlement_m']:.4f} m; surface-parallel stress "
+        f"{s['surface_stress_min_Pa'] / 1e6:.2f} .. {s['surface_stress_max_Pa'] / 1e6:.2f} MPa"
+    )
     for p in s["sigma_zz_probes"]:
-        print(f"  σzz at {p['depth_m']:.0f} m depth: {p['sigma_zz_Pa'] / 1e6:.2f} MPa "
-              f"(lithostatic {p['lithostatic_Pa'] / 1e6:.2f} MPa)")
-    print("  time (s)   " + ", ".join(f"{k} {v:.2f}" for k, v in s["seconds"].items())
-          + f"; peak memory {s['peak_rss_bytes'] / 1e9:.2f} GB")
+        print(f"  σzz at {p['depth_m']:.0f} m depth: {p['sigma_zz_Pa'] / 1e6:.2f} MPa (lithostatic {p['lithostatic_Pa'] / 1e6:.2f} MPa)")
+    print(
+        "  time (s)   " + ", ".join(f"{k} {v:.2f}" for k, v in s["seconds"].items()) + f"; peak memory {s['peak_rss_bytes'] / 1e9:.2f} GB"
+    )
     for f in files:
         print(f"  wrote      {f}")
 
@@ -113,8 +121,7 @@ def run(args) -> int:
     if not args.no_report:
         from terramesh.report import make_report
 
-        files += make_report(mesh, rdir, fe_fields=fields(res)[1], fe_summary=res.summary, title=out.stem,
-                             overwrite=True)[-1:]
+        files += make_report(mesh, rdir, fe_fields=fields(res)[1], fe_summary=res.summary, title=out.stem, overwrite=True)[-1:]
     s = dict(res.summary, files=[str(f) for f in files])
     if args.json:
         print(json.dumps(s, indent=1))

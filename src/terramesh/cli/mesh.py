@@ -28,8 +28,15 @@ class Progress:
     def __init__(self, stages, quiet: bool):
         from tqdm import tqdm
 
-        self.bar = tqdm(total=len(stages), desc="terramesh", unit="stage", disable=True if quiet else None,
-                        file=sys.stderr, leave=False, bar_format="{desc}: {n_fmt}/{total_fmt} stages |{bar}| {elapsed}")
+        self.bar = tqdm(
+            total=len(stages),
+            desc="terramesh",
+            unit="stage",
+            disable=True if quiet else None,
+            file=sys.stderr,
+            leave=False,
+            bar_format="{desc}: {n_fmt}/{total_fmt} stages |{bar}| {elapsed}",
+        )
         self.started = False
 
     def __call__(self, stage):
@@ -73,14 +80,18 @@ def run_and_report(cfg, args, source=None, report_path: Path | None = None) -> i
     if not args.no_report:
         from terramesh.report import make_report
 
-        res = res.with_files(*make_report(res.mesh, rdir, report=res.report, title=Path(cfg.output[0]).stem,
-                                          overwrite=True)[-1:])
+        res = res.with_files(*make_report(res.mesh, rdir, report=res.report, title=Path(cfg.output[0]).stem, overwrite=True)[-1:])
     total = time.perf_counter() - t0
     if args.json:
-        out = {"valid": None if res.report is None else res.report.valid, "nodes": res.mesh.n_points,
-               "tets": res.mesh.n_tets, "files": [str(f) for f in res.files],
-               "seconds": {k: round(v, 4) for k, v in res.seconds.items()}, "total_seconds": round(total, 4),
-               "crs": res.grid.crs.to_string()}
+        out = {
+            "valid": None if res.report is None else res.report.valid,
+            "nodes": res.mesh.n_points,
+            "tets": res.mesh.n_tets,
+            "files": [str(f) for f in res.files],
+            "seconds": {k: round(v, 4) for k, v in res.seconds.items()},
+            "total_seconds": round(total, 4),
+            "crs": res.grid.crs.to_string(),
+        }
         if res.report is not None:
             d = res.report.to_dict()
             out["min_dihedral_deg"] = d["min_dihedral_deg"]

@@ -13,8 +13,13 @@ def add_parser(sub) -> None:
     r = sub.add_parser("report", help="figures and an HTML page of a mesh (and of an FE result)")
     r.add_argument("mesh", help="a mesh file, or an FE result .vtu from terramesh fe")
     r.add_argument("-o", "--output-dir", help="folder (default: MESH_report beside the mesh)")
-    r.add_argument("--section", type=float, nargs=4, metavar=("X0", "Y0", "X1", "Y1"),
-                   help="cross-section line in mesh coordinates, m (default: east-west through the highest point)")
+    r.add_argument(
+        "--section",
+        type=float,
+        nargs=4,
+        metavar=("X0", "Y0", "X1", "Y1"),
+        help="cross-section line in mesh coordinates, m (default: east-west through the highest point)",
+    )
     add_overwrite(r, "report")
     add_common(r, json=False)
     r.set_defaults(handler=run)
@@ -45,8 +50,9 @@ def run(args) -> int:
     mesh = read_mesh(src)
     fe_fields, fe_summary = _fe_result(src)
     out = Path(args.output_dir) if args.output_dir else report_dir(src)
-    files = make_report(mesh, out, fe_fields=fe_fields, fe_summary=fe_summary, section=args.section, title=src.stem,
-                        overwrite=args.overwrite)
+    files = make_report(
+        mesh, out, fe_fields=fe_fields, fe_summary=fe_summary, section=args.section, title=src.stem, overwrite=args.overwrite
+    )
     if not args.quiet:
         print(f"terramesh report: {len(files) - 1} figures and {files[-1]}")
     return 0

@@ -24,25 +24,34 @@ def report_lines(report) -> list[str]:
             f"  quality: min dihedral {q['min_dihedral_deg']:.2f}°, 1st pct {q['min_dihedral_p1_deg']:.2f}°, "
             f"median {q['min_dihedral_median_deg']:.2f}°, <10°: {100 * q['fraction_below_deg']['10']:.2f} %, "
             f"radius ratio min {q['radius_ratio_min']:.3f} / median {q['radius_ratio_median']:.3f}, "
-            f"aspect max {q['aspect_ratio_max']:.1f}")
+            f"aspect max {q['aspect_ratio_max']:.1f}"
+        )
         if q.get("worst"):
             w = q["worst"][0]
-            lines.append(f"  worst tet {w['tet']}: {w['min_dihedral_deg']:.2f}° at "
-                         f"({w['centroid'][0]:.1f}, {w['centroid'][1]:.1f}, {w['centroid'][2]:.1f}) m")
+            lines.append(
+                f"  worst tet {w['tet']}: {w['min_dihedral_deg']:.2f}° at "
+                f"({w['centroid'][0]:.1f}, {w['centroid'][1]:.1f}, {w['centroid'][2]:.1f}) m"
+            )
     return lines
 
 
 def _layers_line(m, lay) -> str:
     kind, lat = m.lattice.kind, m.lattice.info
     if kind == "hybrid":
-        return (f"  layers     {lat['surface_layers']} column layers to {lat['z_interface']:.0f} m, then an unstructured "
-                f"zone ({lat['lower_tets']:,} tets) coarsening {lat['growth']:g} m/m with depth")
+        return (
+            f"  layers     {lat['surface_layers']} column layers to {lat['z_interface']:.0f} m, then an unstructured "
+            f"zone ({lat['lower_tets']:,} tets) coarsening {lat['growth']:g} m/m with depth"
+        )
     if kind == "graded":
         d, lv = lat["depths"], lat["levels"]
-        return (f"  layers     {len(d) - 1} on {max(lv) + 1} levels (graded: spacing doubles at each of "
-                f"{max(lv)} transitions; {sum(lat['transition_cells'])} transition cells)")
-    return (f"  layers     {lay.n_layers} (first {lay.depths[1]:.1f} m, last {lay.depths[-1] - lay.depths[-2]:.1f} m, "
-            f"flat below {lay.flatten_depth:.0f} m)")
+        return (
+            f"  layers     {len(d) - 1} on {max(lv) + 1} levels (graded: spacing doubles at each of "
+            f"{max(lv)} transitions; {sum(lat['transition_cells'])} transition cells)"
+        )
+    return (
+        f"  layers     {lay.n_layers} (first {lay.depths[1]:.1f} m, last {lay.depths[-1] - lay.depths[-2]:.1f} m, "
+        f"flat below {lay.flatten_depth:.0f} m)"
+    )
 
 
 def refinement_saving(res) -> dict:
@@ -52,9 +61,13 @@ def refinement_saving(res) -> dict:
     fine_surface = (int(round((g.x[-1] - g.x[0]) / fs)) + 1) * (int(round((g.y[-1] - g.y[0]) / fs)) + 1)
     # The uniformly fine mesh: the uniform column lattice of the run's layering on that grid.
     columns = res.layering.n_layers + 1
-    return {"surface_nodes": len(res.surface.points), "uniform_surface_nodes": fine_surface,
-            "nodes": res.mesh.n_points, "uniform_nodes": int(round(fine_surface * columns)),
-            "saved_fraction": 1 - len(res.surface.points) / fine_surface}
+    return {
+        "surface_nodes": len(res.surface.points),
+        "uniform_surface_nodes": fine_surface,
+        "nodes": res.mesh.n_points,
+        "uniform_nodes": int(round(fine_surface * columns)),
+        "saved_fraction": 1 - len(res.surface.points) / fine_surface,
+    }
 
 
 def fault_lines(res) -> list[str]:
@@ -65,11 +78,13 @@ def fault_lines(res) -> list[str]:
     faces = ", ".join(f"{f.name} ({int((m.face_tags == ids[f.tag]).sum()):,} faces)" for f in m.faults)
     sm = res.surface.meta
     r = refinement_saving(res)
-    return [f"  faults     {len(res.faults)}: {faces}",
-            f"  surface    adaptive: {r['surface_nodes']:,} nodes, min angle {sm['min_angle_deg']:.1f}°, "
-            f"{sm['fault_size']:g} m at the faults -> {sm['background_size']:g} m beyond {sm['fault_influence']:g} m",
-            f"  refinement {r['nodes']:,} nodes vs {r['uniform_nodes']:,} for a uniform {sm['fault_size']:g} m mesh "
-            f"(saved {100 * r['saved_fraction']:.1f} %)"]
+    return [
+        f"  faults     {len(res.faults)}: {faces}",
+        f"  surface    adaptive: {r['surface_nodes']:,} nodes, min angle {sm['min_angle_deg']:.1f}°, "
+        f"{sm['fault_size']:g} m at the faults -> {sm['background_size']:g} m beyond {sm['fault_influence']:g} m",
+        f"  refinement {r['nodes']:,} nodes vs {r['uniform_nodes']:,} for a uniform {sm['fault_size']:g} m mesh "
+        f"(saved {100 * r['saved_fraction']:.1f} %)",
+    ]
 
 
 def run_summary(res, total_seconds: float) -> str:
@@ -77,24 +92,24 @@ def run_summary(res, total_seconds: float) -> str:
     g = res.grid
     lay = res.layering
     lo, hi = m.bounds()
-    out = ["terramesh: mesh summary",
-           f"  CRS        {g.crs.name} ({g.crs.to_string()})",
-           f"  grid       {g.shape[0]} x {g.shape[1]} nodes, spacing {g.spacing[0]:.1f} x {g.spacing[1]:.1f} m, "
-           f"z {g.z.min():.1f} .. {g.z.max():.1f} m",
-           f"  block      x {lo[0]:.1f} .. {hi[0]:.1f}, y {lo[1]:.1f} .. {hi[1]:.1f}, z {lay.z_bottom:.1f} .. {hi[2]:.1f} m",
-           _layers_line(m, lay),
-           f"  mesh       {m.n_points:,} nodes, {m.n_tets:,} tets, {len(m.boundary_faces):,} boundary faces"]
+    out = [
+        "terramesh: mesh summary",
+        f"  CRS        {g.crs.name} ({g.crs.to_string()})",
+        f"  grid       {g.shape[0]} x {g.shape[1]} nodes, spacing {g.spacing[0]:.1f} x {g.spacing[1]:.1f} m, "
+        f"z {g.z.min():.1f} .. {g.z.max():.1f} m",
+        f"  block      x {lo[0]:.1f} .. {hi[0]:.1f}, y {lo[1]:.1f} .. {hi[1]:.1f}, z {lay.z_bottom:.1f} .. {hi[2]:.1f} m",
+        _layers_line(m, lay),
+        f"  mesh       {m.n_points:,} nodes, {m.n_tets:,} tets, {len(m.boundary_faces):,} boundary faces",
+    ]
     out += fault_lines(res)
     uniform = m.lattice.uniform_tets
     if uniform:
-        out.append(f"  {m.lattice.kind:<10} {m.n_tets:,} tets = {m.n_tets / uniform:.3f} of the {uniform:,} "
-                   "of the uniform lattice")
+        out.append(f"  {m.lattice.kind:<10} {m.n_tets:,} tets = {m.n_tets / uniform:.3f} of the {uniform:,} of the uniform lattice")
     if res.report is not None:
         r = res.report
         q = r.stats.get("quality", {})
         status = "VALID" if r.valid else "INVALID: " + ", ".join(r.failed())
-        out.append(f"  validation {status}; min dihedral {q.get('min_dihedral_deg', float('nan')):.2f}°, "
-                   f"volume {r.stats['volume']:.6e} m³")
+        out.append(f"  validation {status}; min dihedral {q.get('min_dihedral_deg', float('nan')):.2f}°, volume {r.stats['volume']:.6e} m³")
     times = ", ".join(f"{k} {v:.2f}" for k, v in res.seconds.items())
     out.append(f"  time (s)   {times}; total {total_seconds:.2f}")
     for f in res.files:

@@ -12,8 +12,9 @@ from terramesh.records import DEFAULT_MATERIALS, TAGS, TetMesh, from_provenance
 
 def meta_json(mesh: TetMesh) -> str:
     """Provenance and names as one JSON document (stored in every format that can hold it)."""
-    return json.dumps({"meta": mesh.provenance(), "tag_names": mesh.tag_names, "material_names": mesh.material_names},
-                      sort_keys=True, default=_default)
+    return json.dumps(
+        {"meta": mesh.provenance(), "tag_names": mesh.tag_names, "material_names": mesh.material_names}, sort_keys=True, default=_default
+    )
 
 
 def crs_wkt(mesh: TetMesh) -> str:
@@ -38,9 +39,11 @@ def parse_meta(text: str | None) -> dict:
         d = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"expected terramesh provenance as JSON in the file, found invalid JSON ({exc})") from None
-    return {"tag_names": {int(k): v for k, v in d.get("tag_names", TAGS).items()},
-            "material_names": {int(k): v for k, v in d.get("material_names", DEFAULT_MATERIALS).items()},
-            **from_provenance(d.get("meta"))}
+    return {
+        "tag_names": {int(k): v for k, v in d.get("tag_names", TAGS).items()},
+        "material_names": {int(k): v for k, v in d.get("material_names", DEFAULT_MATERIALS).items()},
+        **from_provenance(d.get("meta")),
+    }
 
 
 def from_meshio(m, path, tag_key=None, mat_key=None, meta_text=None) -> TetMesh:
@@ -56,7 +59,11 @@ def from_meshio(m, path, tag_key=None, mat_key=None, meta_text=None) -> TetMesh:
             ftags.append(data.get(tag_key, np.zeros(len(block.data))) if tag_key else np.zeros(len(block.data)))
     if not tets:
         raise InputError(f"expected linear tetrahedra in '{path}', found cell types {[c.type for c in m.cells]}")
-    return TetMesh(np.asarray(m.points, dtype=np.float64), np.concatenate(tets), np.concatenate(mats).astype(np.int32),
-                   np.concatenate(faces) if faces else np.zeros((0, 3), np.int64),
-                   np.concatenate(ftags).astype(np.int32) if ftags else np.zeros(0, np.int32),
-                   **parse_meta(meta_text))
+    return TetMesh(
+        np.asarray(m.points, dtype=np.float64),
+        np.concatenate(tets),
+        np.concatenate(mats).astype(np.int32),
+        np.concatenate(faces) if faces else np.zeros((0, 3), np.int64),
+        np.concatenate(ftags).astype(np.int32) if ftags else np.zeros(0, np.int32),
+        **parse_meta(meta_text),
+    )

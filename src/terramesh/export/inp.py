@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from terramesh.errors import InputError, MeshingError
-from terramesh.records import FAULT_TAG_BASE, TetMesh
 from terramesh.check.topology import face_owners
+from terramesh.errors import InputError, MeshingError
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import crs_wkt, meta_json, parse_meta
+from terramesh.records import FAULT_TAG_BASE, TetMesh
 
 #: C3D4 faces (0-based local nodes) S1..S4.
 C3D4_FACES = np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [2, 3, 0]])
@@ -71,7 +71,7 @@ def _lines(fmt: str, rows: np.ndarray) -> bytes:
     """Format rows with a per-row ``%`` pattern, in chunks (C-speed string formatting)."""
     out = []
     for lo in range(0, len(rows), _CHUNK):
-        r = rows[lo:lo + _CHUNK]
+        r = rows[lo : lo + _CHUNK]
         out.append(((fmt * len(r)) % tuple(r.ravel().tolist())).encode())
     return b"".join(out)
 
@@ -162,8 +162,14 @@ def read(path: Path) -> TetMesh:
             # C3D4 faces are numbered with the normal into the tet: reverse them to outward.
             faces.append(np.take_along_axis(t, C3D4_FACES[s - 1][:, ::-1], axis=1))
             ftags.append(np.full(len(el), tid, np.int32))
-    return TetMesh(nodes[:, 1:], tets, mats, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64),
-                   np.concatenate(ftags) if ftags else np.zeros(0, np.int32), **names)
+    return TetMesh(
+        nodes[:, 1:],
+        tets,
+        mats,
+        np.concatenate(faces) if faces else np.zeros((0, 3), np.int64),
+        np.concatenate(ftags) if ftags else np.zeros(0, np.int32),
+        **names,
+    )
 
 
 def _keyword_blocks(text: str, path: Path):
@@ -185,8 +191,10 @@ def _keyword_blocks(text: str, path: Path):
                 elsets[opts["ELSET"]] = np.array(data.replace(",", " ").split(), dtype=np.int64)
             elif key.startswith("*SURFACE") and "NAME" in opts:
                 parts = data.replace(",", " ").split()
-                surfaces[opts["NAME"]] = (np.array(parts[0::2], dtype=np.int64),
-                                          np.array([int(s[1:]) for s in parts[1::2]], dtype=np.int64))
+                surfaces[opts["NAME"]] = (
+                    np.array(parts[0::2], dtype=np.int64),
+                    np.array([int(s[1:]) for s in parts[1::2]], dtype=np.int64),
+                )
         except ValueError as exc:
             raise InputError(f"expected numbers in the {head.strip()} block of '{path}', found ({exc})") from None
     return nodes, elems, elsets, surfaces

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from terramesh.errors import InputError
-from terramesh.records import TetMesh
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import from_meshio
+from terramesh.records import TetMesh
 
 
 def meshio_format(path: Path) -> str:
@@ -24,8 +24,9 @@ def meshio_format(path: Path) -> str:
     for candidate in (ext.lower(), path.suffix.lower()):
         if candidate in meshio.extension_to_filetypes:
             return meshio.extension_to_filetypes[candidate][0]
-    raise InputError(f"expected an output suffix terramesh or meshio knows (.vtu .msh .inp .xdmf .vtk .mesh ...), "
-                     f"found '{path.suffix or path.name}'")
+    raise InputError(
+        f"expected an output suffix terramesh or meshio knows (.vtu .msh .inp .xdmf .vtk .mesh ...), found '{path.suffix or path.name}'"
+    )
 
 
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
@@ -35,8 +36,10 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     m = meshio.Mesh(
         np.asarray(mesh.points),
         [("tetra", np.asarray(mesh.tets)), ("triangle", np.asarray(mesh.boundary_faces))],
-        cell_data={"material": [mesh.materials, np.zeros(len(mesh.boundary_faces), np.int32)],
-                   "boundary_tag": [np.zeros(len(mesh.tets), np.int32), mesh.face_tags]},
+        cell_data={
+            "material": [mesh.materials, np.zeros(len(mesh.boundary_faces), np.int32)],
+            "boundary_tag": [np.zeros(len(mesh.tets), np.int32), mesh.face_tags],
+        },
     )
     with atomic(path, overwrite) as tmp:
         meshio.write(tmp, m, file_format=fmt)

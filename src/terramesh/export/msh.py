@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from terramesh.errors import InputError
-from terramesh.records import TetMesh
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import from_meshio, meta_json
+from terramesh.records import TetMesh
 
 _CHUNK = 1 << 20
 GMSH_TET, GMSH_TRI = 4, 2
@@ -42,7 +42,7 @@ def _element_block(f, dim, tag, etype, conn, first_tag):
     f.write(_i(dim, tag, etype) + _u(n))
     k = conn.shape[1]
     for lo in range(0, n, _CHUNK):
-        c = conn[lo:lo + _CHUNK]
+        c = conn[lo : lo + _CHUNK]
         rows = np.empty((len(c), k + 1), dtype="<u8")
         rows[:, 0] = np.arange(first_tag + lo, first_tag + lo + len(c), dtype=np.uint64)
         rows[:, 1:] = c
@@ -77,7 +77,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
         for lo_ in range(0, n, _CHUNK):
             f.write(np.arange(lo_ + 1, min(lo_ + _CHUNK, n) + 1, dtype="<u8").tobytes())
         for lo_ in range(0, n, _CHUNK):
-            f.write(memoryview(np.ascontiguousarray(P[lo_:lo_ + _CHUNK], dtype="<f8")).cast("B"))
+            f.write(memoryview(np.ascontiguousarray(P[lo_ : lo_ + _CHUNK], dtype="<f8")).cast("B"))
         f.write(b"\n$EndNodes\n")
         n_el = len(T) + len(F)
         f.write(b"$Elements\n" + _u(len(mats) + len(tags), n_el, 1, n_el))

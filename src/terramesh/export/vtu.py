@@ -21,14 +21,19 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from terramesh.errors import InputError
-from terramesh.records import TetMesh
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import crs_wkt, meta_json, parse_meta
+from terramesh.records import TetMesh
 
 VTK_TETRA, VTK_TRIANGLE = 10, 5
 _BLOCK = 1 << 20
-_VTK_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float32", np.dtype(np.int32): "Int32",
-              np.dtype(np.int64): "Int64", np.dtype(np.uint8): "UInt8"}
+_VTK_TYPES = {
+    np.dtype(np.float64): "Float64",
+    np.dtype(np.float32): "Float32",
+    np.dtype(np.int32): "Int32",
+    np.dtype(np.int64): "Int64",
+    np.dtype(np.uint8): "UInt8",
+}
 _NP_TYPES = {v: k for k, v in _VTK_TYPES.items()}
 
 
@@ -40,8 +45,9 @@ def _string_array(name: str, text: str) -> str:
     """
     data = text.encode("utf-8")
     codes = " ".join(str(b) for b in data) if data else ""
-    return (f'      <Array type="UInt8" Name={quoteattr(name)} NumberOfTuples="{len(data)}" format="ascii">\n'
-            f"        {codes}\n      </Array>\n")
+    return (
+        f'      <Array type="UInt8" Name={quoteattr(name)} NumberOfTuples="{len(data)}" format="ascii">\n        {codes}\n      </Array>\n'
+    )
 
 
 class _Array:
@@ -57,7 +63,7 @@ def _chunked(arrays):
         flat = np.ascontiguousarray(a).reshape(-1)
         step = max(1, _BLOCK // max(flat.itemsize, 1))
         for lo in range(0, len(flat), step):
-            yield flat[lo:lo + step]
+            yield flat[lo : lo + step]
 
 
 def _offsets(n_tets: int, n_faces: int, dtype):
@@ -91,8 +97,16 @@ def _field(name, values, rows: int, pad_to: int | None = None):
     return _Array(name, v.dtype, v.shape[1], lambda v=v: _chunked([v]), v.nbytes)
 
 
-def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, compression: str | None = None,
-          level: int = 1, point_data: dict | None = None, cell_data: dict | None = None) -> list[Path]:
+def write(
+    mesh: TetMesh,
+    path: Path,
+    *,
+    overwrite: bool = False,
+    compression: str | None = None,
+    level: int = 1,
+    point_data: dict | None = None,
+    cell_data: dict | None = None,
+) -> list[Path]:
     """Write ``.vtu``.
 
     Parameters
@@ -119,9 +133,23 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, compression: st
         _Array("Points", np.float64, 3, lambda: _chunked([mesh.points]), mesh.points.nbytes),
         _Array("connectivity", idt, 1, lambda: _chunked(conn_parts), (4 * nt + 3 * nf) * idt.itemsize),
         _Array("offsets", idt, 1, lambda: _offsets(nt, nf, idt), (nt + nf) * idt.itemsize),
-        _Array("types", np.uint8, 1, lambda: (c for g in (_const(VTK_TETRA, nt, np.uint8), _const(VTK_TRIANGLE, nf, np.uint8)) for c in g), nt + nf),
-        _Array("material", np.int32, 1, lambda: (c for g in (_chunked([mesh.materials]), _const(0, nf, np.int32)) for c in g), 4 * (nt + nf)),
-        _Array("boundary_tag", np.int32, 1, lambda: (c for g in (_const(0, nt, np.int32), _chunked([mesh.face_tags])) for c in g), 4 * (nt + nf)),
+        _Array(
+            "types",
+            np.uint8,
+            1,
+            lambda: (c for g in (_const(VTK_TETRA, nt, np.uint8), _const(VTK_TRIANGLE, nf, np.uint8)) for c in g),
+            nt + nf,
+        ),
+        _Array(
+            "material", np.int32, 1, lambda: (c for g in (_chunked([mesh.materials]), _const(0, nf, np.int32)) for c in g), 4 * (nt + nf)
+        ),
+        _Array(
+            "boundary_tag",
+            np.int32,
+            1,
+            lambda: (c for g in (_const(0, nt, np.int32), _chunked([mesh.face_tags])) for c in g),
+            4 * (nt + nf),
+        ),
     ]
     pdata = [_field(k, v, len(mesh.points)) for k, v in (point_data or {}).items()]
     cdata = [_field(k, v, nt, nt + nf) for k, v in (cell_data or {}).items()]
@@ -132,8 +160,9 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, compression: st
     if zl:
         with ThreadPoolExecutor(max_workers=2) as pool:
             for arr in arrays:
-                blocks = list(pool.map(lambda c: zlib.compress(memoryview(np.ascontiguousarray(c)).cast("B"), level),
-                                       _rechunk(arr.chunks(), _BLOCK)))
+                blocks = list(
+                    pool.map(lambda c: zlib.compress(memoryview(np.ascontiguousarray(c)).cast("B"), level), _rechunk(arr.chunks(), _BLOCK))
+                )
                 encoded[arr.name] = blocks
     offset = 0
     offsets = {}
@@ -146,15 +175,18 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, compression: st
             offset += 8 + arr.nbytes
 
     def da(arr):
-        return (f'<DataArray type="{_VTK_TYPES[arr.dtype]}" Name="{arr.name}"'
-                + (f' NumberOfComponents="{arr.ncomp}"' if arr.ncomp > 1 else "")
-                + f' format="appended" offset="{offsets[arr.name]}"/>')
+        return (
+            f'<DataArray type="{_VTK_TYPES[arr.dtype]}" Name="{arr.name}"'
+            + (f' NumberOfComponents="{arr.ncomp}"' if arr.ncomp > 1 else "")
+            + f' format="appended" offset="{offsets[arr.name]}"/>'
+        )
 
     crs = crs_wkt(mesh)
     header = (
         '<?xml version="1.0"?>\n'
         '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64"'
-        + (' compressor="vtkZLibDataCompressor"' if zl else "") + ">\n"
+        + (' compressor="vtkZLibDataCompressor"' if zl else "")
+        + ">\n"
         "  <UnstructuredGrid>\n    <FieldData>\n"
         + _string_array("crs_wkt", crs)
         + _string_array("tag_names", json.dumps(mesh.tag_names, sort_keys=True))
@@ -166,7 +198,8 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, compression: st
         + f"      <Points>\n        {da(arrays[0])}\n      </Points>\n"
         f"      <Cells>\n        {da(arrays[1])}\n        {da(arrays[2])}\n        {da(arrays[3])}\n      </Cells>\n"
         + f'      <CellData Scalars="material">\n        {da(arrays[4])}\n        {da(arrays[5])}\n'
-        + "".join(f"        {da(a)}\n" for a in cdata) + "      </CellData>\n"
+        + "".join(f"        {da(a)}\n" for a in cdata)
+        + "      </CellData>\n"
         "    </Piece>\n  </UnstructuredGrid>\n"
         '  <AppendedData encoding="raw">\n   _'
     )
@@ -231,12 +264,12 @@ def _arrays(path: Path):
                 pos += 8 * (3 + nb)
                 parts = []
                 for size in hdr[3:]:
-                    parts.append(zlib.decompress(raw[pos:pos + int(size)]))
+                    parts.append(zlib.decompress(raw[pos : pos + int(size)]))
                     pos += int(size)
                 buf = b"".join(parts)
             else:
                 nbytes = int(np.frombuffer(raw, "<u8", 1, pos)[0])
-                buf = raw[pos + 8:pos + 8 + nbytes]
+                buf = raw[pos + 8 : pos + 8 + nbytes]
             a = np.frombuffer(buf, dtype=dtype)
         except (ValueError, zlib.error) as exc:
             raise InputError(f"expected a complete .vtu at '{path}', found truncated or corrupt data in '{name}' ({exc})") from None
@@ -266,6 +299,7 @@ def read(path: Path) -> TetMesh:
     parsed = _arrays(path)
     if parsed is None:
         from terramesh.export.meshio_io import read as read_other
+
         return read_other(path)
     arrays, xml = parsed
     need = {"Points", "connectivity", "offsets", "types"}
@@ -281,7 +315,7 @@ def read(path: Path) -> TetMesh:
     if not np.all(tet[:nt]):
         raise InputError(f"expected tets before faces in '{path}'")
     tets = conn[: 4 * nt].reshape(-1, 4)
-    faces = conn[4 * nt:].reshape(-1, 3)
+    faces = conn[4 * nt :].reshape(-1, 3)
     mats = arrays.get("material", np.ones(len(types), np.int32))[:nt]
     tags = arrays.get("boundary_tag", np.zeros(len(types), np.int32))[nt:]
     meta_text = _text(xml, "terramesh")

@@ -16,9 +16,9 @@ from xml.sax.saxutils import escape, quoteattr
 import numpy as np
 
 from terramesh.errors import InputError
-from terramesh.records import TetMesh
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import crs_wkt, meta_json
+from terramesh.records import TetMesh
 
 XDMF_TET, XDMF_TRI = 6, 4
 
@@ -33,27 +33,29 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     topo = np.empty(5 * nt + 4 * nf, np.int64)
     topo[: 5 * nt].reshape(nt, 5)[:, 0] = XDMF_TET
     topo[: 5 * nt].reshape(nt, 5)[:, 1:] = T
-    topo[5 * nt:].reshape(nf, 4)[:, 0] = XDMF_TRI
-    topo[5 * nt:].reshape(nf, 4)[:, 1:] = F
+    topo[5 * nt :].reshape(nf, 4)[:, 0] = XDMF_TRI
+    topo[5 * nt :].reshape(nf, 4)[:, 1:] = F
     mat = np.concatenate([mesh.materials, np.zeros(nf, np.int32)])
     tag = np.concatenate([np.zeros(nt, np.int32), mesh.face_tags])
     n = len(mesh.points)
     h5name = h5path.name
 
     def item(ds, dims, nt_="Int", prec=4):
-        return (f'<DataItem Dimensions="{dims}" NumberType="{nt_}" Precision="{prec}" Format="HDF">'
-                f"{escape(h5name)}:/{ds}</DataItem>")
+        return f'<DataItem Dimensions="{dims}" NumberType="{nt_}" Precision="{prec}" Format="HDF">{escape(h5name)}:/{ds}</DataItem>'
 
     # One <Information>: its text is the name map meshio reads into field_data
     # ({name: [id, dim]}), its attributes carry the CRS and the JSON provenance.
     names = "".join(f'<map key={quoteattr(v)} dim="2">{k}</map>' for k, v in sorted(mesh.tag_names.items()))
     names += "".join(f'<map key={quoteattr(v)} dim="3">{k}</map>' for k, v in sorted(mesh.material_names.items()))
-    info = (f'      <Information Name="terramesh" Value={quoteattr(meta_json(mesh))} '
-            f'crs_wkt={quoteattr(crs_wkt(mesh))}><![CDATA[<main>{names}</main>]]></Information>\n')
+    info = (
+        f'      <Information Name="terramesh" Value={quoteattr(meta_json(mesh))} '
+        f"crs_wkt={quoteattr(crs_wkt(mesh))}><![CDATA[<main>{names}</main>]]></Information>\n"
+    )
     xml = (
         '<?xml version="1.0"?>\n<Xdmf Version="3.0">\n  <Domain>\n'
-        + '    <Grid Name="terramesh" GridType="Uniform">\n' + info +
-        f'      <Topology TopologyType="Mixed" NumberOfElements="{nt + nf}">{item("topology", len(topo), "Int", 8)}</Topology>\n'
+        + '    <Grid Name="terramesh" GridType="Uniform">\n'
+        + info
+        + f'      <Topology TopologyType="Mixed" NumberOfElements="{nt + nf}">{item("topology", len(topo), "Int", 8)}</Topology>\n'
         f'      <Geometry GeometryType="XYZ">{item("points", f"{n} 3", "Float", 8)}</Geometry>\n'
         f'      <Attribute Name="material" AttributeType="Scalar" Center="Cell">{item("material", nt + nf)}</Attribute>\n'
         f'      <Attribute Name="boundary_tag" AttributeType="Scalar" Center="Cell">{item("boundary_tag", nt + nf)}</Attribute>\n'

@@ -12,5 +12,4 @@ from terramesh.fem.recovery import probe_stress, recovered_stress
 from terramesh.fem.result import FeResult
 from terramesh.fem.solve import solve
 
-__all__ = ["DEFAULT_BOUNDARY", "FeConfig", "FeResult", "lame", "load_fe_config", "probe_stress", "recovered_stress",
-           "solve"]
+__all__ = ["DEFAULT_BOUNDARY", "FeConfig", "FeResult", "lame", "load_fe_config", "probe_stress", "recovered_stress", "solve"]

@@ -73,20 +73,20 @@ def savage_ridge(w, *, a: float, b: float, nu: float, rho_g: float):
     wa = w - ai
     z = ridge_map(w, a, b)
     y = z.imag
-    dz = (wa ** 2 - a * b) / wa ** 2  # z'(w)
+    dz = (wa**2 - a * b) / wa**2  # z'(w)
     # phi at w = -ia, and a(w), b(w) of the paper's equations 3, 4 and 7.
     phi_a = -s0 * ((4 * a + b) * k + b) / (8 * k * (2 * a + b))
-    aw = -(i * (4 * a + b) / (8 * wa) + a * b * (w - 3 * ai) / (8 * k * wa ** 3))
-    phi = -aw * s0 / dz + a * b * phi_a / (dz * wa ** 2)
+    aw = -(i * (4 * a + b) / (8 * wa) + a * b * (w - 3 * ai) / (8 * k * wa**3))
+    phi = -aw * s0 / dz + a * b * phi_a / (dz * wa**2)
     # phi'(w) (equation 5).
-    daw = i * (4 * a + b) / (8 * wa ** 2) + 2 * a * b / (8 * k * wa ** 3) - 6 * i * a * a * b / (8 * k * wa ** 4)
-    dphi = -s0 * daw / dz - 2 * a * b * (phi + phi_a) / (dz * wa ** 3)
-    bw = -s0 * (i * (4 * a + b) / (8 * wa) + (1 - 2 * nu) * a * b * (w - 3 * ai) / (8 * k * wa ** 3))
+    daw = i * (4 * a + b) / (8 * wa**2) + 2 * a * b / (8 * k * wa**3) - 6 * i * a * a * b / (8 * k * wa**4)
+    dphi = -s0 * daw / dz - 2 * a * b * (phi + phi_a) / (dz * wa**3)
+    bw = -s0 * (i * (4 * a + b) / (8 * wa) + (1 - 2 * nu) * a * b * (w - 3 * ai) / (8 * k * wa**3))
     wb = w + ai
     near = np.abs(wb) < 1e-9 * a  # w = -ia: the limit of the last term (Taylor expansion)
     wb_safe = np.where(near, 1.0, wb)
-    d2phi = -(2 * phi / wa ** 2 + 4 * dphi / wa + s0 * i * a * a * b / (2 * k * wa ** 5)) / dz
-    psi2 = np.where(near, 0.5 * a * b * d2phi, a * b * dphi / wb_safe - a * b * (phi - phi_a) / wb_safe ** 2)
+    d2phi = -(2 * phi / wa**2 + 4 * dphi / wa + s0 * i * a * a * b / (2 * k * wa**5)) / dz
+    psi2 = np.where(near, 0.5 * a * b * d2phi, a * b * dphi / wb_safe - a * b * (phi - phi_a) / wb_safe**2)
     psi = -(w * dphi + bw + phi + psi2) / dz
     # Kolosov–Muskhelishvili sums and differences, plus the gravity terms.
     s_sum = 4 * phi.real + rho_g * y / k

@@ -42,7 +42,7 @@ class _KeyIndex:
 
     def _keys(self, rows):
         t = np.sort(np.asarray(rows, np.int64), axis=1)
-        if self.n ** self.width < (1 << 63):
+        if self.n**self.width < (1 << 63):
             k = t[:, 0]
             for c in range(1, self.width):
                 k = k * self.n + t[:, c]
@@ -54,8 +54,7 @@ class _KeyIndex:
         pos = np.minimum(np.searchsorted(self.sorted, k), len(self.sorted) - 1)
         found = self.sorted[pos] == k
         if not np.all(found):
-            raise MeshingError(f"expected every tagged {self.what} to be one of the mesh, found {int((~found).sum())} "
-                               "that are not")
+            raise MeshingError(f"expected every tagged {self.what} to be one of the mesh, found {int((~found).sum())} that are not")
         return self.order[pos]
 
 
@@ -104,8 +103,7 @@ def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> 
     skfem = _skfem()
     from skfem.helpers import dot
 
-    fe_mesh = skfem.MeshTet(np.ascontiguousarray(mesh.points.T, dtype=np.float64),
-                            np.ascontiguousarray(mesh.tets.T, dtype=np.int64))
+    fe_mesh = skfem.MeshTet(np.ascontiguousarray(mesh.points.T, dtype=np.float64), np.ascontiguousarray(mesh.tets.T, dtype=np.int64))
     scalar = skfem.ElementTetP1() if config.degree == 1 else skfem.ElementTetP2()
     elem = skfem.ElementVector(scalar)
     # Quadrature exact for each form on straight tets: gradients are of degree p - 1.
@@ -191,8 +189,7 @@ def stiffness_matrix(fe_mesh, scalar, vbasis, lam_t: np.ndarray, mu_t: np.ndarra
         W = W.reshape(ne, nl, 3, nl, 3)
         tr = np.einsum("eakbk->eab", W)
         Ke = lam_t[lo:hi, None, None, None, None] * W
-        Ke += mu_t[lo:hi, None, None, None, None] * (W.transpose(0, 1, 4, 3, 2)
-                                                    + tr[:, :, None, :, None] * eye[None, None, :, None, :])
+        Ke += mu_t[lo:hi, None, None, None, None] * (W.transpose(0, 1, 4, 3, 2) + tr[:, :, None, :, None] * eye[None, None, :, None, :])
         Ke = Ke.reshape(ne, 3 * nl, 3 * nl)
         d = edofs[:, lo:hi].T.astype(itype)  # (ne, 3 nl)
         rows = np.broadcast_to(d[:, :, None], Ke.shape).ravel()
@@ -251,6 +248,8 @@ def roller_axis(points: np.ndarray, faces: np.ndarray, tag: str) -> int:
     axis = int(np.argmax(np.abs(n).sum(axis=0)))
     worst = float(np.abs(n[:, axis]).min())
     if worst < 1 - 1e-9:
-        raise InputError(f"expected the '{tag}' faces to be perpendicular to a coordinate axis for a roller, "
-                         f"found normals off by up to {np.degrees(np.arccos(min(worst, 1.0))):.3f}°")
+        raise InputError(
+            f"expected the '{tag}' faces to be perpendicular to a coordinate axis for a roller, "
+            f"found normals off by up to {np.degrees(np.arccos(min(worst, 1.0))):.3f}°"
+        )
     return axis

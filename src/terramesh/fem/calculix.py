@@ -18,9 +18,9 @@ import numpy as np
 
 from terramesh.errors import InputError
 from terramesh.export import check_writable, inp
-from terramesh.records import TetMesh
-from terramesh.fem.config import FeConfig
 from terramesh.fem.assemble import roller_axis
+from terramesh.fem.config import FeConfig
+from terramesh.records import TetMesh
 
 
 def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
@@ -33,8 +33,14 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
         name = mesh.material_names.get(int(mid), f"material_{mid}")
         rho, young, nu = config.material(name)
         sname = inp.set_name(name)
-        lines += [f"*MATERIAL, NAME={sname}", "*ELASTIC", f"{young:.10g}, {nu:.10g}", "*DENSITY", f"{rho:.10g}",
-                  f"*SOLID SECTION, ELSET={sname}, MATERIAL={sname}"]
+        lines += [
+            f"*MATERIAL, NAME={sname}",
+            "*ELASTIC",
+            f"{young:.10g}, {nu:.10g}",
+            "*DENSITY",
+            f"{rho:.10g}",
+            f"*SOLID SECTION, ELSET={sname}, MATERIAL={sname}",
+        ]
     lines.append("*BOUNDARY")
     held = 0
     for tag, kind in config.boundary_for(mesh.tag_names.values()).items():
@@ -49,9 +55,22 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
         held += 1
     if not held:
         raise InputError("expected boundary conditions that hold the block (e.g. bottom = 'fixed'), found none")
-    lines += ["*STEP", "*STATIC", "*DLOAD", f"EALL, GRAV, {config.gravity:.10g}, 0., 0., -1.",
-              "*NODE FILE", "U", "*EL FILE", "S, E",
-              "*NODE PRINT, NSET=NALL", "U", "*EL PRINT, ELSET=EALL", "S", "*END STEP", ""]
+    lines += [
+        "*STEP",
+        "*STATIC",
+        "*DLOAD",
+        f"EALL, GRAV, {config.gravity:.10g}, 0., 0., -1.",
+        "*NODE FILE",
+        "U",
+        "*EL FILE",
+        "S, E",
+        "*NODE PRINT, NSET=NALL",
+        "U",
+        "*EL PRINT, ELSET=EALL",
+        "S",
+        "*END STEP",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -82,12 +101,13 @@ def read_dat(path: str | Path, n_points: int, n_tets: int) -> tuple[np.ndarray, 
         elif len(a):
             e = a[:, 0].astype(int) - 1
             sxx, syy, szz, sxy, sxz, syz = a[:, 2:8].T
-            s[e] = np.stack([np.stack([sxx, sxy, sxz], -1), np.stack([sxy, syy, syz], -1),
-                             np.stack([sxz, syz, szz], -1)], -2)
+            s[e] = np.stack([np.stack([sxx, sxy, sxz], -1), np.stack([sxy, syy, syz], -1), np.stack([sxz, syz, szz], -1)], -2)
     if np.isnan(u).any() or np.isnan(s).any():
-        raise InputError(f"expected displacements of all {n_points} nodes and stresses of all {n_tets} elements in "
-                         f"'{path}', found {int(np.isnan(u[:, 0]).sum())} nodes and {int(np.isnan(s[:, 0, 0]).sum())} "
-                         "elements missing")
+        raise InputError(
+            f"expected displacements of all {n_points} nodes and stresses of all {n_tets} elements in "
+            f"'{path}', found {int(np.isnan(u[:, 0]).sum())} nodes and {int(np.isnan(s[:, 0, 0]).sum())} "
+            "elements missing"
+        )
     return u, s
 
 

@@ -11,8 +11,7 @@ from terramesh.errors import InputError
 
 #: Boundary conditions by tag name unless overridden: the block sits on a fixed base, its
 #: sides slide vertically (zero normal displacement), its topography is free.
-DEFAULT_BOUNDARY = {"bottom": "fixed", "west": "roller", "east": "roller", "south": "roller", "north": "roller",
-                    "top": "free"}
+DEFAULT_BOUNDARY = {"bottom": "fixed", "west": "roller", "east": "roller", "south": "roller", "north": "roller", "top": "free"}
 KINDS = ("fixed", "roller", "free")
 MATERIAL_KEYS = ("density", "young", "poisson")
 
@@ -47,8 +46,7 @@ class FeConfig:
     def __post_init__(self):
         if self.degree not in (1, 2):
             raise InputError(f"expected degree 1 or 2, found {self.degree!r}")
-        for name, v in [("default", {"density": self.density, "young": self.young, "poisson": self.poisson}),
-                        *self.materials.items()]:
+        for name, v in [("default", {"density": self.density, "young": self.young, "poisson": self.poisson}), *self.materials.items()]:
             if not isinstance(v, dict) or set(v) - set(MATERIAL_KEYS):
                 raise InputError(f"expected material '{name}' to set some of {list(MATERIAL_KEYS)}, found {v!r}")
             _check_material(name, v)
@@ -65,8 +63,7 @@ class FeConfig:
     def material(self, name: str) -> tuple[float, float, float]:
         """(density kg/m³, Young's modulus Pa, Poisson's ratio) of material ``name``."""
         m = self.materials.get(name, {})
-        return (float(m.get("density", self.density)), float(m.get("young", self.young)),
-                float(m.get("poisson", self.poisson)))
+        return (float(m.get("density", self.density)), float(m.get("young", self.young)), float(m.get("poisson", self.poisson)))
 
     def boundary_for(self, tags) -> dict:
         """The condition on each of ``tags`` (the mesh's tag names)."""

@@ -33,9 +33,15 @@ def fields(res: FeResult) -> tuple[dict, dict]:
     surf = np.full((nt + nf, 2), np.nan)
     surf[nt + res.top_faces] = res.surface_stress
     point = {"displacement": res.displacement}
-    cell = {"stress": six(s), "strain": six(res.strain), "principal_stress": res.principal,
-            "mean_stress": mean, "von_mises_stress": von_mises,
-            "surface_stress_min": surf[:, 0], "surface_stress_max": surf[:, 1]}
+    cell = {
+        "stress": six(s),
+        "strain": six(res.strain),
+        "principal_stress": res.principal,
+        "mean_stress": mean,
+        "von_mises_stress": von_mises,
+        "surface_stress_min": surf[:, 0],
+        "surface_stress_max": surf[:, 1],
+    }
     return point, cell
 
 
@@ -53,8 +59,7 @@ def check_outputs(path: str | Path, summary_path: str | Path | None = None, *, o
     summary_path = Path(summary_path) if summary_path is not None else default_summary_path(path)
     check_writable(path, overwrite)
     if summary_path.exists() and not overwrite:
-        raise OutputExistsError(f"expected a new output file, found an existing '{summary_path}'; "
-                                "pass --overwrite to replace it")
+        raise OutputExistsError(f"expected a new output file, found an existing '{summary_path}'; pass --overwrite to replace it")
     return summary_path
 
 

@@ -50,8 +50,9 @@ def _peak_rss() -> int:
     return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
 
 
-def solve(mesh: TetMesh, config: FeConfig | None = None, *, tractions: dict | None = None, pins: dict | None = None,
-          progress=None) -> FeResult:
+def solve(
+    mesh: TetMesh, config: FeConfig | None = None, *, tractions: dict | None = None, pins: dict | None = None, progress=None
+) -> FeResult:
     """Solve static linear elasticity under gravity on ``mesh``: assemble, constrain, solve, recover.
 
     Parameters
@@ -120,8 +121,9 @@ def linear_solve(A, b: np.ndarray, basis, held: np.ndarray, config: FeConfig, re
     report("precondition", {"dofs": N})
     B = _rigid_modes(basis.doflocs)
     B[held] = 0.0
-    ml = pyamg.smoothed_aggregation_solver(A.tobsr(blocksize=(3, 3)), B=B, max_coarse=500,
-                                           strength=("symmetric", {"theta": 0.0}), smooth=SA_SMOOTH)
+    ml = pyamg.smoothed_aggregation_solver(
+        A.tobsr(blocksize=(3, 3)), B=B, max_coarse=500, strength=("symmetric", {"theta": 0.0}), smooth=SA_SMOOTH
+    )
     t_pre = time.perf_counter() - t1
     t1 = time.perf_counter()
     report("solve", {"dofs": N, "levels": len(ml.levels)})
@@ -134,11 +136,13 @@ def linear_solve(A, b: np.ndarray, basis, held: np.ndarray, config: FeConfig, re
         if residuals:
             report("iteration", {"iteration": it[0], "residual": residuals[-1] / bnorm})
 
-    x, info = pyamg.krylov.cg(A, b, tol=config.tol, maxiter=config.maxiter, M=ml.aspreconditioner(cycle="V"),
-                              callback=cb, residuals=residuals)
+    x, info = pyamg.krylov.cg(
+        A, b, tol=config.tol, maxiter=config.maxiter, M=ml.aspreconditioner(cycle="V"), callback=cb, residuals=residuals
+    )
     if info != 0:
-        raise MeshingError(f"expected CG to reach a relative residual of {config.tol:g} in {config.maxiter} "
-                           f"iterations, found {residuals[-1] / bnorm:.3e}")
+        raise MeshingError(
+            f"expected CG to reach a relative residual of {config.tol:g} in {config.maxiter} iterations, found {residuals[-1] / bnorm:.3e}"
+        )
     x[held] = 0.0
     return x, it[0], t_pre, time.perf_counter() - t1
 
@@ -162,25 +166,40 @@ def summarise(res: FeResult, *, times: dict, iterations: int, residual: float, d
     rho_mean = res.config.material(m.material_names.get(int(m.materials[0]), DEFAULT_MATERIAL))[0]
     good = [d for d in depths if 0 < d < thickness]
     if good:
-        pts = np.column_stack([np.full(len(good), m.points[c, 0]), np.full(len(good), m.points[c, 1]),
-                               z_top - np.asarray(good)])
+        pts = np.column_stack([np.full(len(good), m.points[c, 0]), np.full(len(good), m.points[c, 1]), z_top - np.asarray(good)])
         try:
             s = probe_stress(res, pts)
             for d, sk in zip(good, s, strict=True):
-                probes.append({"depth_m": float(d), "x": float(pts[0, 0]), "y": float(pts[0, 1]),
-                               "sigma_zz_Pa": float(sk[2, 2]), "lithostatic_Pa": float(-rho_mean * res.config.gravity * d)})
+                probes.append(
+                    {
+                        "depth_m": float(d),
+                        "x": float(pts[0, 0]),
+                        "y": float(pts[0, 1]),
+                        "sigma_zz_Pa": float(sk[2, 2]),
+                        "lithostatic_Pa": float(-rho_mean * res.config.gravity * d),
+                    }
+                )
         except ValueError:  # a probe outside the mesh (scikit-fem's finder raises)
             pass
     return {
-        "dofs": int(dofs), "constrained_dofs": int(constrained), "degree": res.config.degree,
-        "n_points": m.n_points, "n_tets": m.n_tets,
-        "max_settlement_m": float(-uz[i_max]), "max_settlement_at": m.points[i_max].tolist(),
+        "dofs": int(dofs),
+        "constrained_dofs": int(constrained),
+        "degree": res.config.degree,
+        "n_points": m.n_points,
+        "n_tets": m.n_tets,
+        "max_settlement_m": float(-uz[i_max]),
+        "max_settlement_at": m.points[i_max].tolist(),
         "sigma_zz_probes": probes,
         "surface_stress_min_Pa": float(res.surface_stress.min()) if len(res.surface_stress) else None,
         "surface_stress_max_Pa": float(res.surface_stress.max()) if len(res.surface_stress) else None,
-        "iterations": int(iterations), "relative_residual": residual, "tolerance": res.config.tol,
-        "seconds": {k: round(v, 4) for k, v in times.items()}, "peak_rss_bytes": _peak_rss(),
+        "iterations": int(iterations),
+        "relative_residual": residual,
+        "tolerance": res.config.tol,
+        "seconds": {k: round(v, 4) for k, v in times.items()},
+        "peak_rss_bytes": _peak_rss(),
         "boundary": res.config.boundary_for(m.tag_names.values()),
-        "materials": {name: dict(zip(("density", "young", "poisson"), res.config.material(name), strict=True))
-                      for name in sorted({m.material_names.get(int(i), str(i)) for i in np.unique(m.materials).tolist()})},
+        "materials": {
+            name: dict(zip(("density", "young", "poisson"), res.config.material(name), strict=True))
+            for name in sorted({m.material_names.get(int(i), str(i)) for i in np.unique(m.materials).tolist()})
+        },
     }

@@ -111,8 +111,7 @@ class Points:
         bad = ~np.all(np.isfinite(p), axis=1)
         if bad.any():
             raise InputError(
-                f"expected finite x, y, z in every control point, found {int(bad.sum())} non-finite "
-                f"(first at point {int(np.argmax(bad))})"
+                f"expected finite x, y, z in every control point, found {int(bad.sum())} non-finite (first at point {int(np.argmax(bad))})"
             )
         object.__setattr__(self, "xyz", readonly(p))
 
@@ -132,8 +131,7 @@ def _source_crs(found, src_crs, path) -> CRS:
         return user
     if found is None:
         raise InputError(
-            f"expected a CRS in '{path}', found none; pass the CRS the coordinates are in, "
-            "e.g. --src-crs EPSG:4326 for longitude/latitude"
+            f"expected a CRS in '{path}', found none; pass the CRS the coordinates are in, e.g. --src-crs EPSG:4326 for longitude/latitude"
         )
     return parse_crs(found)
 
@@ -229,14 +227,10 @@ def _read_npz(path: Path, src_crs) -> Dem:
         rows, cols = z.shape
         for lo, hi, step, n, name in ((x0, x1, dx, cols, "x"), (y0, y1, dy, rows, "y")):
             if abs(abs(hi - lo) - n * step) > 1e-3 * step:
-                raise InputError(
-                    f"expected the {name} extent of '{path}' to span {n} cells of {step}, found {abs(hi - lo)}"
-                )
+                raise InputError(f"expected the {name} extent of '{path}' to span {n} cells of {step}, found {abs(hi - lo)}")
         transform = Affine(np.sign(x1 - x0) * dx, 0.0, x0, 0.0, np.sign(y1 - y0) * dy, y0)
     else:
-        raise InputError(
-            f"expected arrays x, y, z (or matplotlib's elevation/xmin/.../dy) in '{path}', found {sorted(arrays)}"
-        )
+        raise InputError(f"expected arrays x, y, z (or matplotlib's elevation/xmin/.../dy) in '{path}', found {sorted(arrays)}")
     if transform.a < 0:  # columns must run east: flip so the transform is north-up convention
         z = z[:, ::-1]
         transform = Affine(-transform.a, 0.0, transform.c + transform.a * z.shape[1], 0.0, transform.e, transform.f)
@@ -260,8 +254,11 @@ def _read_table(path: Path) -> np.ndarray:
         [float(v) for v in first]
     except ValueError:  # a header: pick columns by name
         names = [h.strip().strip('"').lower() for h in first]
-        aliases = (("x", "lon", "longitude", "easting", "e"), ("y", "lat", "latitude", "northing", "n"),
-                   ("z", "elev", "elevation", "height", "alt", "altitude", "h"))
+        aliases = (
+            ("x", "lon", "longitude", "easting", "e"),
+            ("y", "lat", "latitude", "northing", "n"),
+            ("z", "elev", "elevation", "height", "alt", "altitude", "h"),
+        )
         try:
             cols = tuple(next(names.index(a) for a in group if a in names) for group in aliases)
         except StopIteration:

@@ -75,8 +75,7 @@ def parse_dip(value) -> float | None:
     return v
 
 
-_COMPASS = {name: 22.5 * i for i, name in enumerate(
-    "N NNE NE ENE E ESE SE SSE S SSW SW WSW W WNW NW NNW".split())}
+_COMPASS = {name: 22.5 * i for i, name in enumerate("N NNE NE ENE E ESE SE SSE S SSW SW WSW W WNW NW NNW".split())}
 
 
 def parse_azimuth(value) -> float | None:
@@ -104,9 +103,18 @@ def _strike_azimuth(part: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(d[0], d[1])) % 360.0)
 
 
-def read_faults(path: str | Path, crs, bbox: tuple, *, name_field: str = "name", dip_field: str = "average_dip",
-                dip_dir_field: str = "dip_dir", dips: dict | None = None, depth: float | None = None,
-                src_crs=None) -> tuple[Fault, ...]:
+def read_faults(
+    path: str | Path,
+    crs,
+    bbox: tuple,
+    *,
+    name_field: str = "name",
+    dip_field: str = "average_dip",
+    dip_dir_field: str = "dip_dir",
+    dips: dict | None = None,
+    depth: float | None = None,
+    src_crs=None,
+) -> tuple[Fault, ...]:
     """Read fault traces, in the mesh CRS, clipped to ``bbox`` = (x0, y0, x1, y1) (m).
 
     Parameters
@@ -144,7 +152,7 @@ def read_faults(path: str | Path, crs, bbox: tuple, *, name_field: str = "name",
     if name_field not in fields:
         raise InputError(f"expected a name attribute '{name_field}' in '{path}', found attributes {fields}")
     depths = depth if isinstance(depth, dict) else {}
-    for v in (list(depths.values()) if isinstance(depth, dict) else [depth]):
+    for v in list(depths.values()) if isinstance(depth, dict) else [depth]:
         if v is not None and not (isinstance(v, (int, float)) and v > 0):
             raise InputError(f"expected a positive fault depth in metres, found {v!r}")
     col = {f: values[i] for i, f in enumerate(fields)}
@@ -221,8 +229,9 @@ def _dip_direction(name: str, part: np.ndarray, attrs: dict, dip_dir_field: str)
         return (strike + 90.0) % 360.0  # right-hand rule
     off = abs(((ddir - strike) + 180.0) % 360.0 - 180.0)
     if min(off, 180.0 - off) < 10.0:
-        raise InputError(f"expected the dip direction of fault '{name}' across its strike, found "
-                         f"{ddir:g}° within 10° of the strike {strike:.0f}°")
+        raise InputError(
+            f"expected the dip direction of fault '{name}' across its strike, found {ddir:g}° within 10° of the strike {strike:.0f}°"
+        )
     return ddir
 
 

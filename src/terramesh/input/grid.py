@@ -16,10 +16,10 @@ import numpy as np
 from affine import Affine
 from pyproj import CRS
 
+from terramesh.errors import InputError
 from terramesh.input import crs as geo
 from terramesh.input.dem import Dem, Points
 from terramesh.records import readonly
-from terramesh.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -104,8 +104,9 @@ def _target_crs(src: CRS, crs, centre_src: tuple[float, float]) -> CRS:
         log.info("%s: reprojecting to %s (UTM zone of the box centre)", why, out.name)
         return out
     if src.to_epsg() in (3857, 900913):
-        log.warning("the input is in Web Mercator, whose metres are stretched by 1/cos(latitude); "
-                    "pass --crs (e.g. the UTM zone) for true distances")
+        log.warning(
+            "the input is in Web Mercator, whose metres are stretched by 1/cos(latitude); pass --crs (e.g. the UTM zone) for true distances"
+        )
     return src
 
 
@@ -155,8 +156,10 @@ def _describe_cells(dem: Dem, mask: np.ndarray) -> str:
     xc, yc = dem.pixel_centres()
     xs, ys = xc[cols], yc[rows]
     unit = "°" if geo.is_geographic(dem.crs) else " m"
-    return (f"{len(rows)} nodata cells in x {xs.min():.6g}..{xs.max():.6g}{unit}, "
-            f"y {ys.min():.6g}..{ys.max():.6g}{unit} (rows {rows.min()}..{rows.max()}, cols {cols.min()}..{cols.max()})")
+    return (
+        f"{len(rows)} nodata cells in x {xs.min():.6g}..{xs.max():.6g}{unit}, "
+        f"y {ys.min():.6g}..{ys.max():.6g}{unit} (rows {rows.min()}..{rows.max()}, cols {cols.min()}..{cols.max()})"
+    )
 
 
 def to_grid(
@@ -223,7 +226,7 @@ def _dem_to_grid(dem: Dem, bbox, bbox_crs, crs, spacing, fill_nodata, resampling
     else:
         box, bcrs = _bbox_in(bbox, bbox_crs, dem.crs)
     box_src = geo.transform_bbox(box, bcrs, dem.crs)
-    if (box_src[2] <= extent[0] or box_src[0] >= extent[2] or box_src[3] <= extent[1] or box_src[1] >= extent[3]):
+    if box_src[2] <= extent[0] or box_src[0] >= extent[2] or box_src[3] <= extent[1] or box_src[1] >= extent[3]:
         raise InputError(
             f"expected the crop box to overlap the raster, found box {tuple(round(v, 6) for v in box_src)} "
             f"outside the raster's extent {tuple(round(v, 6) for v in extent)} (in {dem.crs.name})"
@@ -241,12 +244,12 @@ def _dem_to_grid(dem: Dem, bbox, bbox_crs, crs, spacing, fill_nodata, resampling
         if len(ci) < 2 or len(ri) < 2:
             raise InputError(f"expected at least 2 x 2 DEM pixels inside the box, found {len(ci)} x {len(ri)}")
         need = np.zeros(dem.shape, bool)
-        need[ri.min():ri.max() + 1, ci.min():ci.max() + 1] = True
+        need[ri.min() : ri.max() + 1, ci.min() : ci.max() + 1] = True
         _check_extent_nodata(dem, need, None, fill_nodata)
         values = _filled(dem) if fill_nodata else dem.values
-        block = values[ri.min():ri.max() + 1, ci.min():ci.max() + 1]
-        x = xc[ci.min():ci.max() + 1]
-        y = yc[ri.min():ri.max() + 1]
+        block = values[ri.min() : ri.max() + 1, ci.min() : ci.max() + 1]
+        x = xc[ci.min() : ci.max() + 1]
+        y = yc[ri.min() : ri.max() + 1]
         z = block.T  # (cols, rows): z[i, j] at (x[i], y[j]) once y is ascending
         if y[0] > y[-1]:
             y, z = y[::-1], z[:, ::-1]
@@ -260,13 +263,18 @@ def _dem_to_grid(dem: Dem, bbox, bbox_crs, crs, spacing, fill_nodata, resampling
         x, y = _nodes(region, float(spacing))
         z = _warp(dem, dst, x, y, resampling, fill_nodata)
         meta = {"resampling": resampling}
-    meta.update(source=dem.source, sha256=dem.sha256, source_crs=dem.crs.to_wkt(),
-                spacing=[float(np.mean(np.diff(x))), float(np.mean(np.diff(y)))],
-                bbox=list(box) if bbox is not None else None,
-                bbox_crs=bcrs.to_string() if bbox is not None else None)
+    meta.update(
+        source=dem.source,
+        sha256=dem.sha256,
+        source_crs=dem.crs.to_wkt(),
+        spacing=[float(np.mean(np.diff(x))), float(np.mean(np.diff(y)))],
+        bbox=list(box) if bbox is not None else None,
+        bbox_crs=bcrs.to_string() if bbox is not None else None,
+    )
     grid = Grid(x, y, z, dst, meta)
-    log.info("grid: %d x %d nodes, spacing %.2f x %.2f m, z %.1f..%.1f m in %s",
-             *grid.shape, *grid.spacing, grid.z.min(), grid.z.max(), dst.name)
+    log.info(
+        "grid: %d x %d nodes, spacing %.2f x %.2f m, z %.1f..%.1f m in %s", *grid.shape, *grid.spacing, grid.z.min(), grid.z.max(), dst.name
+    )
     return grid
 
 
@@ -337,14 +345,33 @@ def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fil
     from rasterio.vrt import WarpedVRT
 
     with MemoryFile() as mem:
-        with mem.open(driver="GTiff", height=window.shape[0], width=window.shape[1], count=1, dtype="float64",
-                      crs=dem.crs.to_wkt(), transform=win_t, nodata=np.nan) as ds:
+        with mem.open(
+            driver="GTiff",
+            height=window.shape[0],
+            width=window.shape[1],
+            count=1,
+            dtype="float64",
+            crs=dem.crs.to_wkt(),
+            transform=win_t,
+            nodata=np.nan,
+        ) as ds:
             ds.write(window, 1)
         # tolerance 1e-6 px: in effect the exact transformation (0 is rejected by rasterio 1.4); the default
         # approximates it to 1/8 source pixel, which shifts a 2′ DEM by up to ~400 m.
-        with mem.open() as ds, WarpedVRT(ds, crs=dst.to_wkt(), transform=dst_t, width=len(x), height=len(y),
-                                         resampling=getattr(Resampling, resampling), tolerance=1e-6,
-                                         src_nodata=np.nan, nodata=np.nan) as vrt:
+        with (
+            mem.open() as ds,
+            WarpedVRT(
+                ds,
+                crs=dst.to_wkt(),
+                transform=dst_t,
+                width=len(x),
+                height=len(y),
+                resampling=getattr(Resampling, resampling),
+                tolerance=1e-6,
+                src_nodata=np.nan,
+                nodata=np.nan,
+            ) as vrt,
+        ):
             out = vrt.read(1)
     z = out[::-1, :].T  # rows north->south to j ascending; (ny, nx) -> (nx, ny)
     missing = ~np.isfinite(z)
@@ -408,9 +435,15 @@ def _points_to_grid(pts: Points, bbox, bbox_crs, crs, spacing, method) -> Grid:
         zz = CloughTocher2DInterpolator(tri, z)(q)
     else:
         zz = RBFInterpolator(xy, z, kernel="thin_plate_spline", neighbors=min(len(z), 64))(q)
-    meta = {"source": pts.source, "sha256": pts.sha256, "source_crs": pts.crs.to_wkt(), "method": method,
-            "spacing": [float(spacing)] * 2, "bbox": list(box) if bbox is not None else None,
-            "bbox_crs": bcrs.to_string() if bbox is not None else None}
+    meta = {
+        "source": pts.source,
+        "sha256": pts.sha256,
+        "source_crs": pts.crs.to_wkt(),
+        "method": method,
+        "spacing": [float(spacing)] * 2,
+        "bbox": list(box) if bbox is not None else None,
+        "bbox_crs": bcrs.to_string() if bbox is not None else None,
+    }
     grid = Grid(x, y, zz.reshape(X.shape), dst, meta)
     log.info("grid from %d points (%s): %d x %d nodes in %s", len(z), method, *grid.shape, dst.name)
     return grid

@@ -52,8 +52,15 @@ def _scale_bar(ax, extent_km: float):
     x = x0 + 0.05 * (x1 - x0)
     y = y0 + 0.06 * (y1 - y0)
     ax.plot([x, x + length], [y, y], color="k", lw=3, solid_capstyle="butt")
-    ax.text(x + length / 2, y + 0.015 * (y1 - y0), f"{length:g} km", ha="center", va="bottom", fontsize=9,
-            bbox={"facecolor": "white", "alpha": 0.7, "edgecolor": "none", "pad": 1})
+    ax.text(
+        x + length / 2,
+        y + 0.015 * (y1 - y0),
+        f"{length:g} km",
+        ha="center",
+        va="bottom",
+        fontsize=9,
+        bbox={"facecolor": "white", "alpha": 0.7, "edgecolor": "none", "pad": 1},
+    )
 
 
 def figure_map(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
@@ -102,8 +109,9 @@ def figure_block(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
     norm = plt.Normalize(zmin, zmax)
     fig = plt.figure(figsize=(9, 7), constrained_layout=True)
     ax = fig.add_subplot(projection="3d")
-    ax.plot_surface(X, Y, Z / 1e3, facecolors=cmap(norm(np.nan_to_num(Z, nan=zmin))), rstride=1, cstride=1,
-                    linewidth=0, antialiased=False, shade=False)
+    ax.plot_surface(
+        X, Y, Z / 1e3, facecolors=cmap(norm(np.nan_to_num(Z, nan=zmin))), rstride=1, cstride=1, linewidth=0, antialiased=False, shade=False
+    )
     Pk = P / 1e3
     for name, color in (("south", "0.78"), ("east", "0.62")):
         F = mesh.boundary_faces[mesh.face_tags == TAG_IDS[name]]
@@ -170,8 +178,9 @@ def figure_section(mesh: TetMesh, path: Path, title: str, a, b) -> Path:
     cb = fig.axes[-1]
     cb.set_yticks(np.arange(len(ids)), [mesh.material_names.get(int(i), str(i)) for i in ids])
     _draw_faults(ax, mesh, a, b)
-    ax.set_title(f"{title}: cross-section ({a[0] / 1e3:.1f}, {a[1] / 1e3:.1f}) → ({b[0] / 1e3:.1f}, {b[1] / 1e3:.1f}) km, "
-                 f"{len(cut):,} tets cut")
+    ax.set_title(
+        f"{title}: cross-section ({a[0] / 1e3:.1f}, {a[1] / 1e3:.1f}) → ({b[0] / 1e3:.1f}, {b[1] / 1e3:.1f}) km, {len(cut):,} tets cut"
+    )
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -192,8 +201,7 @@ def figure_quality(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Pat
     axs[0].set_ylabel("tets")
     axs[0].set_yscale("log")
     axs[0].legend(fontsize=8)
-    axs[0].set_title(f"min dihedral: min {md.min():.2f}°, 1st pct {np.percentile(md, 1):.2f}°, median {np.median(md):.1f}°",
-                     fontsize=10)
+    axs[0].set_title(f"min dihedral: min {md.min():.2f}°, 1st pct {np.percentile(md, 1):.2f}°, median {np.median(md):.1f}°", fontsize=10)
     axs[1].hist(rr, bins=100, range=(0, 1), color="seagreen")
     axs[1].axvline(0.1, color="crimson", ls="--", lw=1, label=f"0.1: {100 * np.mean(rr < 0.1):.2f} % below")
     axs[1].set_xlabel("radius ratio (3 r_in / r_out; 1 = regular)")
@@ -249,11 +257,11 @@ def figure_stress_section(mesh: TetMesh, path: Path, title: str, a, b, stress6: 
     szz = stress6[cut, 2] / 1e6
     vm = von_mises[cut] / 1e6
     fig, axs = plt.subplots(2, 1, figsize=(10, 8), constrained_layout=True)
-    _section_axes(axs[0], mesh, cut, polys, szz, "RdBu_r", CenteredNorm(0.0, halfrange=float(np.abs(szz).max()) or 1.0),
-                  "σzz (MPa; tension > 0)", fig)
+    _section_axes(
+        axs[0], mesh, cut, polys, szz, "RdBu_r", CenteredNorm(0.0, halfrange=float(np.abs(szz).max()) or 1.0), "σzz (MPa; tension > 0)", fig
+    )
     axs[0].set_title("vertical stress σzz")
-    _section_axes(axs[1], mesh, cut, polys, vm, "viridis", Normalize(0, float(vm.max()) or 1.0),
-                  "von Mises stress (MPa)", fig)
+    _section_axes(axs[1], mesh, cut, polys, vm, "viridis", Normalize(0, float(vm.max()) or 1.0), "von Mises stress (MPa)", fig)
     axs[1].set_title("deviatoric stress (von Mises equivalent)")
     for ax in axs:
         _draw_faults(ax, mesh, a, b)

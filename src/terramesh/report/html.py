@@ -36,9 +36,17 @@ def _rows(d: dict) -> str:
     return "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}</td></tr>" for k, v in d.items())
 
 
-def make_report(mesh: TetMesh, out_dir: str | Path, *, report=None, fe_fields: dict | None = None,
-                fe_summary: dict | None = None, section: tuple | None = None, title: str = "terramesh",
-                overwrite: bool = False) -> list[Path]:
+def make_report(
+    mesh: TetMesh,
+    out_dir: str | Path,
+    *,
+    report=None,
+    fe_fields: dict | None = None,
+    fe_summary: dict | None = None,
+    section: tuple | None = None,
+    title: str = "terramesh",
+    overwrite: bool = False,
+) -> list[Path]:
     """Write the figures and ``index.html`` into ``out_dir``; returns the files written.
 
     Parameters
@@ -68,41 +76,58 @@ def make_report(mesh: TetMesh, out_dir: str | Path, *, report=None, fe_fields: d
     view = plan_view(mesh)
     if section is None:
         a, b = default_section(mesh, view.top)
-    figs = [("Topography and surface mesh", figure_map(mesh, view, out / "map.png", title)),
-            ("The block", figure_block(mesh, view, out / "block.png", title)),
-            ("Cross-section", figure_section(mesh, out / "section.png", title, a, b)),
-            ("Element quality", figure_quality(mesh, view, out / "quality.png", title))]
+    figs = [
+        ("Topography and surface mesh", figure_map(mesh, view, out / "map.png", title)),
+        ("The block", figure_block(mesh, view, out / "block.png", title)),
+        ("Cross-section", figure_section(mesh, out / "section.png", title, a, b)),
+        ("Element quality", figure_quality(mesh, view, out / "quality.png", title)),
+    ]
     if fe_fields is not None:
-        figs.append(("Surface-parallel stress", figure_stress_map(mesh, view, out / "stress_map.png", title,
-                                                                  fe_fields["surface_stress_min"].ravel())))
-        figs.append(("Stress on the cross-section",
-                     figure_stress_section(mesh, out / "stress_section.png", title, a, b,
-                                           fe_fields["stress"], fe_fields["von_mises_stress"].ravel())))
+        figs.append(
+            (
+                "Surface-parallel stress",
+                figure_stress_map(mesh, view, out / "stress_map.png", title, fe_fields["surface_stress_min"].ravel()),
+            )
+        )
+        figs.append(
+            (
+                "Stress on the cross-section",
+                figure_stress_section(
+                    mesh, out / "stress_section.png", title, a, b, fe_fields["stress"], fe_fields["von_mises_stress"].ravel()
+                ),
+            )
+        )
     meta = mesh.meta
-    prov = {"input": meta.get("source"), "input SHA-256": meta.get("source_sha256"),
-            "CRS": mesh.crs.to_string() if mesh.crs is not None else None,
-            "terramesh": meta.get("terramesh_version"), "nodes": f"{mesh.n_points:,}", "tets": f"{mesh.n_tets:,}",
-            "lattice": mesh.lattice.kind if mesh.lattice is not None else "unknown (not built by terramesh)"}
+    prov = {
+        "input": meta.get("source"),
+        "input SHA-256": meta.get("source_sha256"),
+        "CRS": mesh.crs.to_string() if mesh.crs is not None else None,
+        "terramesh": meta.get("terramesh_version"),
+        "nodes": f"{mesh.n_points:,}",
+        "tets": f"{mesh.n_tets:,}",
+        "lattice": mesh.lattice.kind if mesh.lattice is not None else "unknown (not built by terramesh)",
+    }
     if meta.get("faults_source"):
         prov["faults"] = meta["faults_source"]
         prov["faults SHA-256"] = meta.get("faults_sha256")
     checks = report.to_dict()["details"]
-    table = "".join(f"<tr class='{'ok' if c['passed'] else 'bad'}'><th>{html.escape(k)}</th>"
-                    f"<td>{'ok' if c['passed'] else 'FAILED'}</td><td>{html.escape(str(c['message']))}</td></tr>"
-                    for k, c in checks.items())
+    table = "".join(
+        f"<tr class='{'ok' if c['passed'] else 'bad'}'><th>{html.escape(k)}</th>"
+        f"<td>{'ok' if c['passed'] else 'FAILED'}</td><td>{html.escape(str(c['message']))}</td></tr>"
+        for k, c in checks.items()
+    )
     body = "".join(f"<h2>{html.escape(t)}</h2><img src='{p.name}' alt='{html.escape(t)}'>" for t, p in figs)
     fe_block = ""
     if fe_summary:
         keep = {k: v for k, v in fe_summary.items() if not isinstance(v, (dict, list))}
         rest = {k: v for k, v in fe_summary.items() if isinstance(v, (dict, list))}
-        fe_block = (f"<h2>FE summary</h2><table>{_rows(keep)}</table>"
-                    f"<pre>{html.escape(json.dumps(rest, indent=1, default=str))}</pre>")
+        fe_block = f"<h2>FE summary</h2><table>{_rows(keep)}</table><pre>{html.escape(json.dumps(rest, indent=1, default=str))}</pre>"
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)} — terramesh report</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}}img{{max-width:100%}}
 table{{border-collapse:collapse;font-size:90%}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:left}}
 tr.bad{{background:#fdd}}tr.ok td:nth-child(2){{color:#070}}pre{{background:#f6f6f6;padding:.5em;overflow:auto}}</style>
-</head><body><h1>{html.escape(title)}: {'VALID' if report.valid else 'INVALID'} mesh</h1>
+</head><body><h1>{html.escape(title)}: {"VALID" if report.valid else "INVALID"} mesh</h1>
 <h2>Provenance</h2><table>{_rows(prov)}</table>
 <h3>Parameters</h3><pre>{html.escape(json.dumps(meta.get("parameters"), indent=1, default=str))}</pre>
 <h2>Validation</h2><table>{table}</table>{fe_block}{body}</body></html>

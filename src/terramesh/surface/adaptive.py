@@ -17,8 +17,9 @@ from terramesh.surface.record import TAG_TOP, Surface
 log = logging.getLogger(__name__)
 
 
-def adaptive_surface(grid: Grid, faults, *, fault_size: float, fault_influence: float,
-                     background_size: float | None = None, slope_size: float | None = None) -> Surface:
+def adaptive_surface(
+    grid: Grid, faults, *, fault_size: float, fault_influence: float, background_size: float | None = None, slope_size: float | None = None
+) -> Surface:
     """An unstructured triangulation of the grid's rectangle that contains every fault trace
     as a chain of edges, sized by distance to the faults; elevations bilinear from the DEM.
 
@@ -69,8 +70,7 @@ def adaptive_surface(grid: Grid, faults, *, fault_size: float, fault_influence: 
         for (fi, _), pieces in zip(owners, out_map[1:], strict=True):
             curves.setdefault(fi, set()).update(t for d, t in pieces if d == 1)
         all_curves = sorted(set().union(*curves.values())) if curves else []
-        thr = gmshtools.threshold_field(gmsh, all_curves, [], size_min=fault_size, size_max=big,
-                                       distance=fault_influence)
+        thr = gmshtools.threshold_field(gmsh, all_curves, [], size_min=fault_size, size_max=big, distance=fault_influence)
         with gmshtools.with_slope(gmsh, thr, grid, slope_size, big, (-1.0, 1.0)) as size:
             gmsh.model.mesh.field.setAsBackgroundMesh(size)
             gmshtools.size_options(gmsh, **{"Mesh.Algorithm": 6})
@@ -78,8 +78,9 @@ def adaptive_surface(grid: Grid, faults, *, fault_size: float, fault_influence: 
         P, index = gmshtools.nodes(gmsh)
         xy = P[:, :2]
         tri = np.concatenate([gmshtools.elements(gmsh, index, 2, t, 2, 3) for _, t in gmsh.model.getEntities(2)])
-        edges = {faults[fi].name: np.concatenate([gmshtools.elements(gmsh, index, 1, c, 1, 2) for c in sorted(cs)])
-                 for fi, cs in curves.items()}
+        edges = {
+            faults[fi].name: np.concatenate([gmshtools.elements(gmsh, index, 1, c, 1, 2) for c in sorted(cs)]) for fi, cs in curves.items()
+        }
     # Compact (gmsh may keep unused geometry nodes), orient counter-clockwise from above.
     used = np.unique(tri)
     remap = np.full(len(xy), -1, np.int64)
@@ -96,9 +97,22 @@ def adaptive_surface(grid: Grid, faults, *, fault_size: float, fault_influence: 
     z = grid.elevation(np.clip(xy, [x0, y0], [x1, y1]))
     idt = index_dtype(len(xy))
     angles = plan_angles(np.column_stack([xy, z]), tri)
-    meta = {"kind": "adaptive", "fault_size": fault_size, "fault_influence": fault_influence,
-            "background_size": big, "slope_size": slope_size, "min_angle_deg": float(angles.min()),
-            "angle_p1_deg": float(np.percentile(angles.min(axis=1), 1))}
+    meta = {
+        "kind": "adaptive",
+        "fault_size": fault_size,
+        "fault_influence": fault_influence,
+        "background_size": big,
+        "slope_size": slope_size,
+        "min_angle_deg": float(angles.min()),
+        "angle_p1_deg": float(np.percentile(angles.min(axis=1), 1)),
+    }
     log.info("adaptive surface: %d nodes, %d triangles, min angle %.1f°", len(xy), len(tri), angles.min())
-    return Surface(np.column_stack([xy, z]), tri.astype(idt), np.full(len(tri), TAG_TOP, np.int32), None, meta,
-                   {k: v.astype(idt) for k, v in edges.items()}, crs=grid.crs)
+    return Surface(
+        np.column_stack([xy, z]),
+        tri.astype(idt),
+        np.full(len(tri), TAG_TOP, np.int32),
+        None,
+        meta,
+        {k: v.astype(idt) for k, v in edges.items()},
+        crs=grid.crs,
+    )

@@ -63,6 +63,7 @@ def quad_split(z: np.ndarray, dx: np.ndarray, dy: np.ndarray, rule: str) -> np.n
         # angle between them; the larger cosine is the flatter (better fitting) split.
         def cosang(n1, n2):
             return np.sum(n1 * n2, axis=0) / np.sqrt(np.sum(n1 * n1, axis=0) * np.sum(n2 * n2, axis=0))
+
         one = np.ones_like(za)
         # a-c split: triangles (a, b, c) and (a, c, d); normals from the planes' gradients.
         n_abc = np.stack([-(zb - za) / DX, -(zc - zb) / DY, one])
@@ -101,5 +102,4 @@ def triangulate_surface(grid: Grid, *, diagonal: str = "alternating") -> Surface
     t1 = np.where(ac[:, None], np.column_stack([a, b, c]), np.column_stack([a, b, d]))
     t2 = np.where(ac[:, None], np.column_stack([a, c, d]), np.column_stack([b, c, d]))
     tris = np.stack([t1, t2], axis=1).reshape(-1, 3).astype(idt)
-    return Surface(points, tris, np.full(len(tris), TAG_TOP, dtype=np.int32), (nx, ny), {"diagonal": diagonal},
-                   crs=grid.crs)
+    return Surface(points, tris, np.full(len(tris), TAG_TOP, dtype=np.int32), (nx, ny), {"diagonal": diagonal}, crs=grid.crs)

@@ -49,8 +49,9 @@ def tag_faults(mesh: TetMesh, surface, layering, faults) -> TetMesh:
         faces.append((cols * (L + 1) + levels).astype(mesh.tets.dtype))
         tags.append(np.full(len(cols), tag, np.int32))
         names[tag] = fault_tag_name(f.name)
-    return replace(mesh, boundary_faces=np.concatenate(faces), face_tags=np.concatenate(tags), tag_names=names,
-                   faults=fault_surfaces(faults))
+    return replace(
+        mesh, boundary_faces=np.concatenate(faces), face_tags=np.concatenate(tags), tag_names=names, faults=fault_surfaces(faults)
+    )
 
 
 def fault_surfaces(faults) -> tuple[FaultSurface, ...]:

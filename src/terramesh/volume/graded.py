@@ -78,8 +78,9 @@ class Plan:
     yi: list
 
 
-def make_plan(nx: int, ny: int, spacing: float, total: float, *, surface_layers: int = 2,
-              layers_per_level: int = 1, max_size: float | None = None) -> Plan:
+def make_plan(
+    nx: int, ny: int, spacing: float, total: float, *, surface_layers: int = 2, layers_per_level: int = 1, max_size: float | None = None
+) -> Plan:
     """Interfaces: ``surface_layers`` layers of the surface spacing, then a transition per
     doubling of the spacing (each followed by ``layers_per_level`` layers of that spacing)
     until ``max_size`` or no further coarsening, then layers of the last spacing to the bottom."""
@@ -344,16 +345,23 @@ def _transition_cells(f: Level, c: Level, P: np.ndarray, base: int):
             wall_lo = np.repeat(first == 0, k)
             wall_hi = np.repeat(first == last, k)
             faces += [flat[wall_lo], flat[wall_hi][:, ::-1]]
-            tags += [np.full(int(wall_lo.sum()), TAG_IDS[lo_tag], np.int32),
-                     np.full(int(wall_hi.sum()), TAG_IDS[hi_tag], np.int32)]
+            tags += [np.full(int(wall_lo.sum()), TAG_IDS[lo_tag], np.int32), np.full(int(wall_hi.sum()), TAG_IDS[hi_tag], np.int32)]
     # Centre nodes: xy of the coarse quad's centre, z the mean of its 8 corners.
     Ic, Jc = np.meshgrid(np.arange(ncx - 1), np.arange(ncy - 1), indexing="ij")
     Ic, Jc = Ic.ravel(), Jc.ravel()
     top = f.n - 1
-    corners = np.column_stack([f.node(fx[Ic], fy[Jc], top), f.node(fx[Ic + 1], fy[Jc], top),
-                               f.node(fx[Ic + 1], fy[Jc + 1], top), f.node(fx[Ic], fy[Jc + 1], top),
-                               c.node(Ic, Jc, 0), c.node(Ic + 1, Jc, 0), c.node(Ic + 1, Jc + 1, 0),
-                               c.node(Ic, Jc + 1, 0)])
+    corners = np.column_stack(
+        [
+            f.node(fx[Ic], fy[Jc], top),
+            f.node(fx[Ic + 1], fy[Jc], top),
+            f.node(fx[Ic + 1], fy[Jc + 1], top),
+            f.node(fx[Ic], fy[Jc + 1], top),
+            c.node(Ic, Jc, 0),
+            c.node(Ic + 1, Jc, 0),
+            c.node(Ic + 1, Jc + 1, 0),
+            c.node(Ic, Jc + 1, 0),
+        ]
+    )
     centre = P[corners].mean(axis=1)
     # Better z: the middle of the interval where the centre sees every top triangle from
     # below and every bottom triangle from above (the cell is star-shaped from it).
@@ -367,8 +375,7 @@ def _transition_cells(f: Level, c: Level, P: np.ndarray, base: int):
     return centre, np.column_stack([F[:, 0], F[:, 2], F[:, 1], cid[O]]), faces, tags
 
 
-def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth: float,
-                   materials: dict | None = None) -> TetMesh:
+def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth: float, materials: dict | None = None) -> TetMesh:
     """Build the graded lattice of ``plan`` under a structured ``surface``.
 
     Parameters
@@ -424,10 +431,20 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
     points = np.concatenate(pts)
     idt = index_dtype(len(points))
     T = np.concatenate(tets).astype(idt)
-    lattice = Lattice("graded", {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref,
-                                 "flatten_depth": flatten_depth, "transition_cells": centres})
-    mesh = TetMesh(points, T, np.ones(len(T), np.int32), np.concatenate(faces).astype(idt),
-                   np.concatenate(tags), dict(TAGS), dict(materials or DEFAULT_MATERIALS), crs=surface.crs, lattice=lattice,
-                   meta={"terramesh_version": __version__})
+    lattice = Lattice(
+        "graded", {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref, "flatten_depth": flatten_depth, "transition_cells": centres}
+    )
+    mesh = TetMesh(
+        points,
+        T,
+        np.ones(len(T), np.int32),
+        np.concatenate(faces).astype(idt),
+        np.concatenate(tags),
+        dict(TAGS),
+        dict(materials or DEFAULT_MATERIALS),
+        crs=surface.crs,
+        lattice=lattice,
+        meta={"terramesh_version": __version__},
+    )
     log.info("graded lattice: %d nodes, %d tets, %d levels", mesh.n_points, mesh.n_tets, int(lv.max()) + 1)
     return mesh

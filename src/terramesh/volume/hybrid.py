@@ -41,8 +41,9 @@ from terramesh.volume.prisms import split_prisms
 log = logging.getLogger(__name__)
 
 
-def _lower_zone(box, z_i, traces, sweeps, *, fault_size, fault_influence, background, growth, max_size,
-                fault_bottoms, grid=None, slope_size=None):
+def _lower_zone(
+    box, z_i, traces, sweeps, *, fault_size, fault_influence, background, growth, max_size, fault_bottoms, grid=None, slope_size=None
+):
     """gmsh mesh of the lower box with the fault surfaces: ``traces[f]`` the fault's parts on
     the interface (lists of (k, 2) arrays), swept down along ``sweeps[f]`` (horizontal shift
     per metre of depth, (2,); zero for vertical faults) to ``fault_bottoms[f]``.
@@ -85,12 +86,14 @@ def _lower_zone(box, z_i, traces, sweeps, *, fault_size, fault_influence, backgr
             target.setdefault(fi, set()).update(t for dd, t in pieces if dd == d and (d == 1 or t in kept))
         # The interface face: the surface at z = z_i (may be split by the traces).
         tol = 1e-6 * (1 + abs(z_i))
-        tops = [t for d, t in gmsh.model.getEntities(2)
-                if abs(gmsh.model.getBoundingBox(d, t)[2] - z_i) < tol and abs(gmsh.model.getBoundingBox(d, t)[5] - z_i) < tol]
+        tops = [
+            t
+            for d, t in gmsh.model.getEntities(2)
+            if abs(gmsh.model.getBoundingBox(d, t)[2] - z_i) < tol and abs(gmsh.model.getBoundingBox(d, t)[5] - z_i) < tol
+        ]
         curves = sorted(set().union(*fault_curves.values())) if fault_curves else []
         surfs = sorted(set().union(*fault_surfs.values())) if fault_surfs else []
-        thr = gmshtools.threshold_field(gmsh, curves, surfs, size_min=fault_size, size_max=background,
-                                       distance=fault_influence)
+        thr = gmshtools.threshold_field(gmsh, curves, surfs, size_min=fault_size, size_max=background, distance=fault_influence)
         with gmshtools.with_slope(gmsh, thr, grid, slope_size, background, (zb - 1.0, z_i + 1.0)) as top_size:
             field = gmsh.model.mesh.field
             grow = field.add("MathEval")
@@ -110,10 +113,22 @@ def _lower_zone(box, z_i, traces, sweeps, *, fault_size, fault_influence, backgr
     return P, T, interface, ftri, fedge
 
 
-def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone: float, surface_layers: int,
-                   fault_size: float, fault_influence: float, background_size: float | None = None,
-                   growth: float = 0.5, max_size: float | None = None, slope_size: float | None = None,
-                   materials: dict | None = None):
+def hybrid_lattice(
+    grid,
+    faults,
+    *,
+    z_ref: float,
+    z_bottom: float,
+    surface_zone: float,
+    surface_layers: int,
+    fault_size: float,
+    fault_influence: float,
+    background_size: float | None = None,
+    growth: float = 0.5,
+    max_size: float | None = None,
+    slope_size: float | None = None,
+    materials: dict | None = None,
+):
     """Build the hybrid lattice; returns (TetMesh, Surface) — the top surface it used.
 
     Parameters
@@ -137,8 +152,7 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
     """
     z_i = z_ref - surface_zone
     if not surface_zone > 0 or not z_i > z_bottom:
-        raise InputError(f"expected a surface zone between 0 and the block depth ({z_ref - z_bottom:g} m), "
-                         f"found {surface_zone}")
+        raise InputError(f"expected a surface zone between 0 and the block depth ({z_ref - z_bottom:g} m), found {surface_zone}")
     if surface_layers < 1:
         raise InputError(f"expected at least 1 surface layer, found {surface_layers}")
     if not growth >= 0:
@@ -150,13 +164,39 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
     sweeps, traces, offsets = _interface_traces(faults, grid, z_i, box)
     # Fault bottoms: a depth extent below the surface, at least through the column zone.
     bottoms = [z_bottom if f.depth is None else max(z_bottom, min(z_i - fault_size, z_ref - f.depth)) for f in faults]
-    P, T, itri, ftri, fedge = _lower_zone((*box, z_bottom), z_i, traces, sweeps, fault_size=fault_size,
-                                          fault_influence=fault_influence, background=background, growth=growth,
-                                          max_size=max_size, fault_bottoms=bottoms, grid=grid, slope_size=slope_size)
+    P, T, itri, ftri, fedge = _lower_zone(
+        (*box, z_bottom),
+        z_i,
+        traces,
+        sweeps,
+        fault_size=fault_size,
+        fault_influence=fault_influence,
+        background=background,
+        growth=growth,
+        max_size=max_size,
+        fault_bottoms=bottoms,
+        grid=grid,
+        slope_size=slope_size,
+    )
     P, T = _snapped(P, T, box, z_bottom, z_i)
-    surface, inodes = _top_surface(P, itri, fedge, grid, faults, traces, offsets, box, fault_influence,
-                                   {"kind": "adaptive", "fault_size": fault_size, "fault_influence": fault_influence,
-                                    "background_size": background, "slope_size": slope_size})
+    surface, inodes = _top_surface(
+        P,
+        itri,
+        fedge,
+        grid,
+        faults,
+        traces,
+        offsets,
+        box,
+        fault_influence,
+        {
+            "kind": "adaptive",
+            "fault_size": fault_size,
+            "fault_influence": fault_influence,
+            "background_size": background,
+            "slope_size": slope_size,
+        },
+    )
     L = int(surface_layers)
     base = len(P)
     col_pts, Tc = _column_zone(surface, P[inodes, :2], inodes, base, L, z_i)
@@ -170,12 +210,31 @@ def hybrid_lattice(grid, faults, *, z_ref: float, z_bottom: float, surface_zone:
 
     faces, ftags, names = _tagged_faces(points, tets, (*box, z_bottom), faults, ftri, surface, L, node)
     idt = index_dtype(len(points))
-    lattice = Lattice("hybrid", {"surface_zone": surface_zone, "surface_layers": L, "z_interface": z_i,
-                                 "growth": growth, "max_size": max_size, "lower_tets": int(len(T)),
-                                 "column_tets": int(len(Tc))})
-    mesh = TetMesh(points, tets.astype(idt), np.ones(len(tets), np.int32), faces.astype(idt), ftags, names,
-                   dict(materials or DEFAULT_MATERIALS), crs=grid.crs, lattice=lattice, faults=fault_surfaces(faults),
-                   meta={"terramesh_version": __version__})
+    lattice = Lattice(
+        "hybrid",
+        {
+            "surface_zone": surface_zone,
+            "surface_layers": L,
+            "z_interface": z_i,
+            "growth": growth,
+            "max_size": max_size,
+            "lower_tets": int(len(T)),
+            "column_tets": int(len(Tc)),
+        },
+    )
+    mesh = TetMesh(
+        points,
+        tets.astype(idt),
+        np.ones(len(tets), np.int32),
+        faces.astype(idt),
+        ftags,
+        names,
+        dict(materials or DEFAULT_MATERIALS),
+        crs=grid.crs,
+        lattice=lattice,
+        faults=fault_surfaces(faults),
+        meta={"terramesh_version": __version__},
+    )
     log.info("hybrid lattice: %d nodes, %d tets (%d in the column zone)", mesh.n_points, mesh.n_tets, len(Tc))
     return mesh, surface
 
@@ -211,8 +270,11 @@ def _interface_traces(faults, grid, z_i: float, box):
             # out of it), it slides along the wall instead: said, not hidden.
             clipped = np.clip(moved, [x0, y0], [x1, y1])
             if np.any(clipped != moved):
-                log.warning("fault '%s': %d trace points would dip out of the block within the surface zone; "
-                            "held on the wall there", f.name, int(np.any(clipped != moved, axis=1).sum()))
+                log.warning(
+                    "fault '%s': %d trace points would dip out of the block within the surface zone; held on the wall there",
+                    f.name,
+                    int(np.any(clipped != moved, axis=1).sum()),
+                )
                 moved = clipped
                 off = moved - top
             parts_i.append(moved)
@@ -255,8 +317,7 @@ def _top_surface(P, itri, fedge, grid, faults, traces, offsets, box, influence, 
     z_top = grid.elevation(np.clip(xy_top, [x0, y0], [x1, y1]))
     angles = plan_angles(np.column_stack([xy_top, z_top]), stri)
     meta = {**meta, "min_angle_deg": float(angles.min()), "angle_p1_deg": float(np.percentile(angles.min(axis=1), 1))}
-    surface = Surface(np.column_stack([xy_top, z_top]), stri, np.full(len(stri), TAG_TOP, np.int32), None, meta,
-                      fault_edges, crs=grid.crs)
+    surface = Surface(np.column_stack([xy_top, z_top]), stri, np.full(len(stri), TAG_TOP, np.int32), None, meta, fault_edges, crs=grid.crs)
     return surface, inodes
 
 
@@ -269,11 +330,12 @@ def _refuse_folds(xy, xy_top, stri, faults, traces) -> None:
 
     bad = np.flatnonzero(area2 <= 0)
     where = shapely.points(xy[stri[bad]].mean(axis=1))
-    near = sorted({faults[int(np.argmin([shapely.distance(shapely.MultiLineString(list(t)), w) for t in traces]))].name
-                   for w in where})
-    raise InputError(f"expected dipping faults whose surfaces do not meet within the surface zone, found the "
-                     f"leaning columns folding {len(bad)} surface triangles near {near}; give those faults other "
-                     f"dips (--dip NAME=DEG), a thinner --surface-zone, or --vertical-faults")
+    near = sorted({faults[int(np.argmin([shapely.distance(shapely.MultiLineString(list(t)), w) for t in traces]))].name for w in where})
+    raise InputError(
+        f"expected dipping faults whose surfaces do not meet within the surface zone, found the "
+        f"leaning columns folding {len(bad)} surface triangles near {near}; give those faults other "
+        f"dips (--dip NAME=DEG), a thinner --surface-zone, or --vertical-faults"
+    )
 
 
 def _column_zone(surface: Surface, xy: np.ndarray, inodes: np.ndarray, base: int, L: int, z_i: float):
@@ -349,8 +411,10 @@ def _column_shift(xy, tri, faults, fault_edges, traces, offsets, box, influence)
     for fi in dipping:
         for fj, other in node_sets.items():
             if fj != fi and fi in node_sets and np.intersect1d(node_sets[fi], other).size:
-                raise InputError(f"expected dipping fault '{faults[fi].name}' not to cross another fault, found it "
-                                 f"crossing '{faults[fj].name}' (crossing dipping faults are not supported)")
+                raise InputError(
+                    f"expected dipping fault '{faults[fi].name}' not to cross another fault, found it "
+                    f"crossing '{faults[fj].name}' (crossing dipping faults are not supported)"
+                )
     for fi, f in enumerate(faults):
         if fi not in node_sets:
             continue

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from terramesh.records import readonly
 from terramesh.errors import InputError
+from terramesh.records import readonly
 
 log = logging.getLogger(__name__)
 
@@ -156,8 +156,7 @@ def make_layering(
     if not (fd > 0):
         raise InputError(f"expected a positive flatten_depth, found {flatten_depth}")
     lay = Layering(depths, z_ref, float(bottom) if bottom is not None else z_ref - total, fd)
-    log.info("layering: %d layers, first %.1f m, bottom at %.1f m (relief %.1f m)",
-             lay.n_layers, depths[1], lay.z_bottom, z_max - z_ref)
+    log.info("layering: %d layers, first %.1f m, bottom at %.1f m (relief %.1f m)", lay.n_layers, depths[1], lay.z_bottom, z_max - z_ref)
     return lay
 
 
@@ -227,14 +226,10 @@ def _default_growth(total: float, n: int | None, m: float | None, spacing: float
     user_first = m is not None
     m = float(m if user_first else (spacing if spacing else total / n))
     if user_first and m * n > total * (1 + 1e-12):
-        raise InputError(
-            f"expected --first-layer x --layers within the block depth {total:.1f} m, found "
-            f"{m:g} m x {n} = {m * n:.1f} m"
-        )
+        raise InputError(f"expected --first-layer x --layers within the block depth {total:.1f} m, found {m:g} m x {n} = {m * n:.1f} m")
     r = _geometric(m, n, total)
     if r == 1.0:
         m = total / n
         if not user_first and spacing:
-            log.info("layers: %d uniform layers of %.1f m (%d spacing-sized layers would not reach the bottom)",
-                     n, m, n)
+            log.info("layers: %d uniform layers of %.1f m (%d spacing-sized layers would not reach the bottom)", n, m, n)
     return n, m, r

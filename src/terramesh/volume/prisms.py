@@ -20,10 +20,16 @@ from terramesh.records import TAG_IDS
 # Prism vertices: V0 V1 V2 the lower triangle (counter-clockwise from above), V3 V4 V5 the
 # upper one, V(i+3) straight above V(i). ROTATIONS[r] brings vertex r to position 0 while
 # keeping the prism's handedness (a flip of top and bottom comes with a mirror).
-_ROTATIONS = np.array([
-    [0, 1, 2, 3, 4, 5], [1, 2, 0, 4, 5, 3], [2, 0, 1, 5, 3, 4],
-    [3, 5, 4, 0, 2, 1], [4, 3, 5, 1, 0, 2], [5, 4, 3, 2, 1, 0],
-])
+_ROTATIONS = np.array(
+    [
+        [0, 1, 2, 3, 4, 5],
+        [1, 2, 0, 4, 5, 3],
+        [2, 0, 1, 5, 3, 4],
+        [3, 5, 4, 0, 2, 1],
+        [4, 3, 5, 1, 0, 2],
+        [5, 4, 3, 2, 1, 0],
+    ]
+)
 # With the lowest index at V0: the face V1 V2 V5 V4 is cut along V1-V5 or V2-V4.
 _SPLIT_15 = np.array([[0, 1, 2, 5], [0, 1, 5, 4], [0, 4, 5, 3]])
 _SPLIT_24 = np.array([[0, 1, 2, 4], [0, 4, 2, 5], [0, 4, 5, 3]])
@@ -74,9 +80,9 @@ def side_tags(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Wall tag of each directed boundary edge from its outward normal (west/east/south/north)."""
     d = points[edges[:, 1], :2] - points[edges[:, 0], :2]
     nx, ny = d[:, 1], -d[:, 0]  # outward normal: right of the edge
-    tags = np.where(np.abs(nx) >= np.abs(ny),
-                    np.where(nx < 0, TAG_IDS["west"], TAG_IDS["east"]),
-                    np.where(ny < 0, TAG_IDS["south"], TAG_IDS["north"]))
+    tags = np.where(
+        np.abs(nx) >= np.abs(ny), np.where(nx < 0, TAG_IDS["west"], TAG_IDS["east"]), np.where(ny < 0, TAG_IDS["south"], TAG_IDS["north"])
+    )
     return tags.astype(np.int32)
 
 

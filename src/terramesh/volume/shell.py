@@ -116,13 +116,11 @@ def close_shell(surface: Surface, layering: Layering) -> Shell:
     rank = np.full(n, -1, np.int64)
     rank[wall_nodes] = np.arange(len(wall_nodes))
     n_wall = len(wall_nodes) * (L - 1)
-    ids = np.where(levels == 0, cols,
-                   np.where(levels == L, n + n_wall + cols, n + rank[cols] * (L - 1) + levels - 1))
+    ids = np.where(levels == 0, cols, np.where(levels == L, n + n_wall + cols, n + rank[cols] * (L - 1) + levels - 1))
     Z = layering.elevations(z_top[wall_nodes])
     xy = surface.points[:, :2]
     wall_pts = np.column_stack([np.repeat(xy[wall_nodes], L - 1, axis=0), Z[:, 1:L].ravel()])
     bottom_pts = np.column_stack([xy, np.full(n, layering.z_bottom)])
     points = np.vstack([surface.points, wall_pts.reshape(-1, 3), bottom_pts])
     idt = index_dtype(len(points))
-    return Shell(points, ids.astype(idt), tags, dict(TAGS), surface, layering,
-                 {"n_wall_columns": int(len(wall_nodes))})
+    return Shell(points, ids.astype(idt), tags, dict(TAGS), surface, layering, {"n_wall_columns": int(len(wall_nodes))})

@@ -26,6 +26,7 @@ from terramesh.volume.shell import Shell, shell_faces
 
 log = logging.getLogger(__name__)
 
+
 def tetrahedralize(shell: Shell, *, materials: dict | None = None) -> TetMesh:
     """Fill a shell with the column lattice.
 
@@ -69,11 +70,28 @@ def tetrahedralize(shell: Shell, *, materials: dict | None = None) -> TetMesh:
     cols, levels, tags = shell_faces(surface, L)
     faces = (cols * (L + 1) + levels).astype(idt)
     mat_names = dict(materials or DEFAULT_MATERIALS)
-    lattice = Lattice("uniform", {"layers": L, "depths": lay.depths.tolist(), "flatten_depth": lay.flatten_depth,
-                                  "z_ref": lay.z_ref, "z_bottom": lay.z_bottom, "columns": n})
-    mesh = TetMesh(points, tets, np.ones(len(tets), np.int32), faces, tags, dict(shell.tag_names), mat_names,
-                   crs=surface.crs, lattice=lattice, meta={"terramesh_version": __version__})
+    lattice = Lattice(
+        "uniform",
+        {
+            "layers": L,
+            "depths": lay.depths.tolist(),
+            "flatten_depth": lay.flatten_depth,
+            "z_ref": lay.z_ref,
+            "z_bottom": lay.z_bottom,
+            "columns": n,
+        },
+    )
+    mesh = TetMesh(
+        points,
+        tets,
+        np.ones(len(tets), np.int32),
+        faces,
+        tags,
+        dict(shell.tag_names),
+        mat_names,
+        crs=surface.crs,
+        lattice=lattice,
+        meta={"terramesh_version": __version__},
+    )
     log.info("lattice: %d nodes, %d tets (%d columns x %d layers)", mesh.n_points, mesh.n_tets, n, L)
     return mesh
-
-
