@@ -1,6 +1,7 @@
 # Two entry points do all the set-up on a fresh machine:
 #   make demo   — create .venv, install terramesh, run `terramesh demo`
-#   make test   — (system libraries if missing) + .venv with test extras + pytest
+#   make test   — (system libraries if missing) + .venv with test extras + ruff + pytest
+# make test-slow runs the heavy cases kept out of the default suite; .ci/run runs both.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -8,16 +9,21 @@ BIN := $(VENV)/bin
 # (test/bench only; Debian names).
 SYSDEPS := libglu1-mesa libxcursor1 libxinerama1 libxft2 libgl1 calculix-ccx
 
-.PHONY: demo test test-slow bench sysdeps clean
+.PHONY: demo test test-slow lint bench sysdeps clean
 
 demo: $(VENV)/.installed
 	$(BIN)/terramesh demo --overwrite
 
-test: sysdeps $(VENV)/.installed-test
+test: sysdeps lint
 	$(BIN)/python -m pytest
 
 test-slow: sysdeps $(VENV)/.installed-test
 	$(BIN)/python -m pytest -m slow
+
+# The habits, enforced (also as a pre-commit hook: .pre-commit-config.yaml).
+lint: $(VENV)/.installed-test
+	$(BIN)/ruff check src tests bench
+	$(BIN)/ruff format --check src tests bench
 
 bench: sysdeps $(VENV)/.installed-bench
 	$(BIN)/python bench/bench_core.py
