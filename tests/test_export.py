@@ -166,3 +166,22 @@ def test_no_overwrite_and_atomic_failure(tmp_path, mesh, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.vtu"]
     with pytest.raises(InputError, match="folder"):
         write_mesh(mesh, tmp_path / "nope" / "m.vtu")
+
+
+@pytest.mark.parametrize("suffix", [".vtu", ".msh", ".inp", ".xdmf"])
+def test_the_crs_travels_through_the_python_api(tmp_path, suffix):
+    # grid -> surface -> shell -> lattice keeps the grid's CRS, and every format stores it
+    # (it was lost on the way once: `terramesh info` said CRS None for the README's example).
+    from terramesh.volume.graded import graded_lattice, make_plan
+
+    g = tm.Grid(500_000 + 100.0 * np.arange(6), 4_100_000 + 80.0 * np.arange(5), np.full((6, 5), 900.0), UTM)
+    s = tm.triangulate_surface(g)
+    assert s.crs == UTM
+    uniform = tm.tetrahedralize(tm.close_shell(s, tm.make_layering(s.points[:, 2], depth=500.0, layers=2)))
+    graded = graded_lattice(s, make_plan(6, 5, 80.0, 500.0), z_ref=900.0, flatten_depth=500.0)
+    for kind, m in (("uniform", uniform), ("graded", graded)):
+        assert m.crs == UTM and m.lattice.kind == kind
+        out = tmp_path / f"{kind}{suffix}"
+        write_mesh(m, out)
+        back = tm.read_mesh(out)
+        assert back.crs == UTM and back.lattice.kind == kind, (kind, suffix)
