@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from terramesh import fem  # scikit-fem and pyamg are imported only when solving
 from terramesh._version import __version__
-from terramesh.check import Report, validate
+from terramesh.check import ValidationReport, validate
 from terramesh.config import MeshConfig
 from terramesh.errors import (
     InputError,
@@ -59,7 +59,7 @@ __all__ = [
     "TetMesh",
     "Lattice",
     "tetrahedralize",
-    "Report",
+    "ValidationReport",
     "validate",
     "read_mesh",
     "write_mesh",

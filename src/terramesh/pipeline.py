@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from terramesh._version import __version__
-from terramesh.check import Report, validate
+from terramesh.check import ValidationReport, validate
 from terramesh.config import MeshConfig
 from terramesh.errors import InputError
 from terramesh.export import check_writable, write_mesh
@@ -46,7 +46,7 @@ class Result:
     shell : Shell, optional
         The uniform lattice's shell (None for the graded and hybrid lattices).
     faults : tuple of terramesh.input.faults.Fault
-    report : Report, optional
+    report : ValidationReport, optional
         None with ``validate = False``.
     seconds : dict[str, float]
         Wall time of each stage that ran.
@@ -60,7 +60,7 @@ class Result:
     mesh: TetMesh
     shell: Shell | None = None
     faults: tuple = ()
-    report: Report | None = None
+    report: ValidationReport | None = None
     seconds: dict = field(default_factory=dict)
     files: tuple = ()
 

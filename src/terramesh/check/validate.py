@@ -52,7 +52,7 @@ class Check:
 
 
 @dataclass(frozen=True)
-class Report:
+class ValidationReport:
     """Validation report of a mesh.
 
     Attributes
@@ -100,7 +100,7 @@ def _rel(a: float, b: float) -> float:
     return abs(a - b) / max(abs(b), 1e-300)
 
 
-def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep_worst: int = 10) -> Report:
+def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep_worst: int = 10) -> ValidationReport:
     """Run every check on a mesh.
 
     Parameters
@@ -116,7 +116,7 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
 
     Returns
     -------
-    Report
+    ValidationReport
     """
     t0 = time.perf_counter()
     P, T = mesh.points, mesh.tets
@@ -146,7 +146,7 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     stats["seconds"] = round(time.perf_counter() - t0, 3)
     for k, c in checks.items():
         (log.debug if c.passed else log.warning)("check %s: %s — %s", k, "ok" if c.passed else "FAILED", c.message)
-    return Report(checks, stats)
+    return ValidationReport(checks, stats)
 
 
 def _node_checks(P: np.ndarray, T: np.ndarray) -> dict[str, Check]:

@@ -15,7 +15,7 @@ from terramesh.fem.result import FeResult
 VOIGT = ((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2))
 
 
-def six(t: np.ndarray) -> np.ndarray:
+def to_voigt(t: np.ndarray) -> np.ndarray:
     """(k, 3, 3) symmetric tensors -> (k, 6) in ParaView's order XX, YY, ZZ, XY, YZ, XZ."""
     return np.stack([t[:, i, j] for i, j in VOIGT], axis=1)
 
@@ -34,8 +34,8 @@ def fields(res: FeResult) -> tuple[dict, dict]:
     surf[nt + res.top_faces] = res.surface_stress
     point = {"displacement": res.displacement}
     cell = {
-        "stress": six(s),
-        "strain": six(res.strain),
+        "stress": to_voigt(s),
+        "strain": to_voigt(res.strain),
         "principal_stress": res.principal,
         "mean_stress": mean,
         "von_mises_stress": von_mises,

@@ -52,7 +52,7 @@ def make_report(
     Parameters
     ----------
     mesh : TetMesh
-    report : terramesh.check.Report, optional
+    report : terramesh.check.ValidationReport, optional
         The validation report (its table goes into the page; computed if None).
     fe_fields : dict, optional
         Cell fields of an FE result (``stress``, ``von_mises_stress``, ``surface_stress_min``

@@ -380,8 +380,8 @@ def _tagged_faces(points, tets, box, faults, ftri, surface: Surface, L: int, nod
         parts = [ftri.get(fi, np.zeros((0, 3), np.int64))]
         e = surface.fault_edges.get(f.name)
         if e is not None and len(e):
-            # Vertical quads under the trace edges, split as the prisms on both sides split
-            # them: along the diagonal through the quad's lowest id.
+            # The quads under the trace edges (vertical, or leaning under a dipping fault), split
+            # as the prisms on both sides split them: along the diagonal through the lowest id.
             parts.append(_quad_faces(e, L, node))
         faces.append(np.concatenate(parts))
         ftags.append(np.full(sum(len(x) for x in parts), tag, np.int32))
@@ -465,7 +465,7 @@ def _column_shift(xy, tri, faults, fault_edges, traces, offsets, box, influence)
 
 
 def _quad_faces(edges: np.ndarray, L: int, node) -> np.ndarray:
-    """The two triangles of each vertical quad under ``edges`` in each column layer, split
+    """The two triangles of each (vertical or leaning) quad under ``edges`` in each column layer, split
     by the diagonal the prisms' lowest-index rule chose: from the lowest id of the quad."""
     a = np.repeat(edges[:, 0].astype(np.int64), L)
     b = np.repeat(edges[:, 1].astype(np.int64), L)
