@@ -71,3 +71,9 @@ def lonlat_tif(tmp_path):
     Z = 1500 + 800 * np.exp(-((LON - 46.5) ** 2) / 0.005) + 300 * (LAT - 38.0)
     path = write_raster(tmp_path / "ll.tif", Z.astype(np.float32), Affine(d, 0, west, 0, -d, north), "EPSG:4326")
     return path, lon, lat, Z
+
+
+def pytest_collection_modifyitems(config, items):
+    """Hand the longest tests (the report's figures) to the workers first, so that no worker
+    is left with one at the end while the other idles."""
+    items.sort(key=lambda item: 0 if item.path.name in ("test_report.py", "test_case_study.py") else 1)
