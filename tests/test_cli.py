@@ -109,6 +109,8 @@ def test_bad_inputs_exit_2_with_one_line_and_no_output(tmp_path, capsys, utm_tif
         (["mesh", path, "-o", out, "--bbox", 1, 2, 3], "expected"),
         (["mesh", path, "-o", out, "--diagonal", "zigzag"], "diagonal"),
         (["mesh", path], "output"),
+        (["mesh", path, "-o", out, "--bottom", 0, "--depth", 500], "--bottom or --depth, found both"),
+        (["mesh", path, "-o", out, "--dip", "North"], "--dip NAME=DEGREES"),
     ]
     for argv, needle in cases:
         _assert_refused(capsys, tmp_path, argv, needle)

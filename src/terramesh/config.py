@@ -162,6 +162,8 @@ def load_config(path: str | Path | None, overrides: dict | None = None, base_dir
         if v is not None:
             values[k] = v
     values = {k: _coerce(k, v) for k, v in values.items()}
+    if values.get("bottom") is not None and values.get("depth") is not None:  # refused before any work
+        raise InputError(f"expected --bottom or --depth, found both (bottom {values['bottom']}, depth {values['depth']})")
     try:
         return MeshConfig(**values)
     except TypeError as exc:
