@@ -13,7 +13,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from terramesh.errors import InputError
+from terramesh.input.horizons import LayerSpec, parse_layers
 from terramesh.records import DEFAULT_MATERIAL, LATTICE_KINDS
+
+#: Default minimum layer thickness (m): thinner parts of a layer collapse to zero thickness there
+#: (terramesh.volume.geology). One metre is below the accuracy of any DEM or horizon.
+MIN_THICKNESS = 1.0
 
 
 def _opt(default=None, help: str | None = None, *, flag: str | None = None, **argparse):
@@ -83,6 +88,18 @@ class MeshConfig:
         help="dip of a fault in degrees, overriding the file's (repeatable)", action="append", metavar="NAME=DEG", parse="dips"
     )
     vertical_faults: bool = _opt(False, "mesh every fault as vertical, whatever its dip", action="store_true")
+    layer: tuple | None = _opt(
+        help="a geological layer, top to bottom (repeatable): NAME=BASE with BASE an elevation (m), a raster or "
+        "points file (@CRS if it has none), depth:M below the surface or thickness:FILE|M; the last layer NAME "
+        "reaches the bottom. In TOML: [[layer]] tables with name, base and optional layers (sub-layers)",
+        action="append",
+        metavar="NAME=BASE",
+        parse="layers",
+    )
+    min_thickness: float = _opt(
+        MIN_THICKNESS, f"layers thinner than this collapse to nothing there, m (default {MIN_THICKNESS:g})", type=float
+    )
+    strict_horizons: bool = _opt(False, "refuse crossing horizons instead of cutting the lower one", action="store_true")
     output: tuple = _opt(
         (),
         "output file; format from the suffix (.vtu .msh .inp .xdmf, or any meshio format); repeatable",
@@ -93,6 +110,10 @@ class MeshConfig:
     overwrite: bool = _opt(False, "replace existing outputs", action="store_true")
     validate: bool = _opt(True, "skip validation", flag="--no-validate", action="store_false")
     extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self):
+        if self.layer is not None and not all(isinstance(x, LayerSpec) for x in self.layer):
+            object.__setattr__(self, "layer", parse_layers(self.layer) or None)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -152,6 +173,8 @@ def load_config(path: str | Path | None, overrides: dict | None = None, base_dir
         for key in ("dem", "faults"):
             if isinstance(data.get(key), str) and not Path(data[key]).is_absolute():
                 data[key] = str(here / data[key])
+        if "layer" in data:
+            data["layer"] = parse_layers(data["layer"], base_dir=here) or None
         if "output" in data:
             outs = [data["output"]] if isinstance(data["output"], str) else data["output"]
             data["output"] = [o if Path(o).is_absolute() else str(here / o) for o in outs]

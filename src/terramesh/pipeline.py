@@ -24,10 +24,11 @@ from terramesh.input.grid import Grid, to_grid
 from terramesh.records import TetMesh
 from terramesh.surface import Surface, triangulate_surface
 from terramesh.volume import Layering, Shell, close_shell, make_layering, tetrahedralize
+from terramesh.volume.geology import GeologicalModel, build_geology
 
 log = logging.getLogger(__name__)
 
-STAGES = ("read", "grid", "faults", "surface", "shell", "volume", "validate", "write")
+STAGES = ("read", "grid", "faults", "surface", "geology", "shell", "volume", "validate", "write")
 #: Peak bytes per tet of build + validate (measured in bench/, with margin).
 BYTES_PER_TET = 64
 
@@ -48,6 +49,8 @@ class Result:
     faults : tuple of terramesh.input.faults.Fault
     report : ValidationReport, optional
         None with ``validate = False``.
+    geology : GeologicalModel, optional
+        The layer bases after the geology rules (with ``layer``).
     seconds : dict[str, float]
         Wall time of each stage that ran.
     files : tuple of Path
@@ -63,6 +66,7 @@ class Result:
     report: ValidationReport | None = None
     seconds: dict = field(default_factory=dict)
     files: tuple = ()
+    geology: GeologicalModel | None = None
 
     def with_files(self, *files: Path) -> Result:
         """This result with ``files`` appended to :attr:`files`."""
@@ -96,7 +100,7 @@ def resolve_lattice(config: MeshConfig) -> str:
     InputError
         An unknown kind, or options that do not belong to it.
     """
-    lattice = config.lattice or ("hybrid" if config.faults else "graded")
+    lattice = config.lattice or ("uniform" if config.layer else "hybrid" if config.faults else "graded")
     if lattice not in ("uniform", "graded", "hybrid"):
         raise InputError(f"expected lattice 'graded', 'hybrid' or 'uniform', found {lattice!r}")
     if config.faults and lattice == "graded":
@@ -108,6 +112,14 @@ def resolve_lattice(config: MeshConfig) -> str:
         raise InputError(
             "expected --faults with --lattice hybrid (without faults the graded lattice coarsens the structured grid), found none"
         )
+    if config.layer and lattice != "uniform":
+        raise InputError(
+            f"expected --lattice uniform with geological layers (their horizons are node levels of the uniform "
+            f"lattice; the {lattice} lattice does not carry them yet), found lattice {lattice}"
+        )
+    if config.layer and (config.first_layer is not None or config.growth is not None or config.layer_depths is not None):
+        raise InputError("expected --layers (a total of sub-layers) or per-layer 'layers' with geological layers, found "
+                         "--first-layer, --growth or layer_depths, which set a single layer's grading")
     layer_opts = [k for k in ("layers", "first_layer", "growth", "layer_depths") if getattr(config, k) is not None]
     if lattice in ("graded", "hybrid") and layer_opts:
         raise InputError(
@@ -201,18 +213,23 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
     z_top = surface.points[:, 2] if surface is not None else grid.z.ravel()
     layering = make_layering(
         z_top,
-        bottom=config.bottom,
+        bottom=_bottom(config),
         depth=config.depth,
-        layers=config.layers,
+        layers=None if config.layer else config.layers,
         first_layer=config.first_layer,
         growth=config.growth,
         layer_depths=config.layer_depths,
         flatten_depth=config.flatten_depth,
         spacing=min(grid.spacing),
     )
-    shell = None
+    shell = geology = None
+    expected = None
     materials = {1: config.material}
-    if lattice == "hybrid":
+    if config.layer:
+        geology = clock("geology", build_geology, config.layer, grid, layering.z_bottom, strict=config.strict_horizons,
+                        min_thickness=config.min_thickness)
+        mesh, expected = clock("volume", _layered, geology, grid, surface, faults, config)
+    elif lattice == "hybrid":
         mesh, surface = clock("volume", _hybrid, grid, layering, faults, config)
     elif lattice == "graded":
         plan = graded_plan(config, grid, surface, layering)
@@ -231,8 +248,39 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
     if config.validate:
         # The graded lattice's walls are not the uniform shell's: its boundary is checked by
         # the face census (boundary_tagged, boundary_closed, divergence) and the volume identity.
-        report = clock("validate", validate, mesh, shell=shell, grid=grid)
-    return Result(grid, surface, layering, mesh, shell, faults, report, clock.seconds)
+        report = clock("validate", validate, mesh, shell=shell, grid=grid, material_volumes=expected)
+    return Result(grid, surface, layering, mesh, shell, faults, report, clock.seconds, geology=geology)
+
+
+def _bottom(config: MeshConfig) -> float | None:
+    """``--bottom``, or the last geological layer's base when it is a constant elevation."""
+    last = config.layer[-1].base if config.layer else None
+    if last is None:
+        return config.bottom
+    if config.bottom is not None or config.depth is not None:
+        raise InputError(f"expected the block bottom once, found --bottom/--depth and the last layer's base "
+                         f"({last.describe()}); drop one")
+    return float(last.value)
+
+
+def _layered(geology, grid: Grid, surface: Surface, faults, config: MeshConfig):
+    """The uniform lattice of the geological model (terramesh.volume.layered); returns the
+    mesh and each material's exact volume between its piecewise-linear bounding surfaces."""
+    from terramesh.volume.layered import layer_volumes, layered_lattice, sublayer_counts
+
+    if faults:
+        raise InputError("expected geological layers without --faults for now (fault surfaces through the layered "
+                         "lattice are not meshed yet), found both")
+    xy, z_top = surface.points[:, :2], surface.points[:, 2]
+    if surface.grid_shape is not None:  # the surface nodes are the grid nodes: the bases exactly
+        bases = geology.bases.reshape(geology.n_layers, -1)
+    else:
+        bases = geology.bases_at(grid, xy, z_top)
+    counts = sublayer_counts(bases, z_top, geology.sublayers, config.layers or 20)
+    _check_size(3 * len(surface.triangles) * sum(counts), len(surface.points) * (sum(counts) + 1))
+    mesh = layered_lattice(surface, bases, counts, geology.names,
+                           info={"dropped_layers": list(geology.dropped), "min_thickness": geology.min_thickness})
+    return mesh, layer_volumes(surface, bases)
 
 
 def _with_provenance(mesh: TetMesh, config: MeshConfig, grid: Grid, surface: Surface, layering: Layering, lattice: str) -> TetMesh:

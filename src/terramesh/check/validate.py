@@ -39,6 +39,7 @@ from terramesh.records import TAG_IDS, TetMesh
 log = logging.getLogger(__name__)
 
 VOLUME_RTOL = 1e-12
+MATERIAL_VOLUME_RTOL = 1e-9
 DIVERGENCE_RTOL = 1e-11
 
 
@@ -84,6 +85,7 @@ class ValidationReport:
             "checks": {k: c.passed for k, c in self.checks.items()},
             "details": {k: {"passed": c.passed, "value": _jsonable(c.value), "message": c.message} for k, c in self.checks.items()},
             "quality": q,
+            "quality_per_material": self.stats.get("quality_per_material"),
             "seconds": self.stats.get("seconds"),
         }
 
@@ -100,7 +102,9 @@ def _rel(a: float, b: float) -> float:
     return abs(a - b) / max(abs(b), 1e-300)
 
 
-def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep_worst: int = 10) -> ValidationReport:
+def validate(
+    mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep_worst: int = 10, material_volumes: dict | None = None
+) -> ValidationReport:
     """Run every check on a mesh.
 
     Parameters
@@ -113,6 +117,11 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
         The DEM grid; enables ``top_on_dem``.
     quality : bool
         Compute quality distributions (min dihedral, radius ratio, aspect ratio).
+    material_volumes : dict[int, float], optional
+        The exact volume of each material between its bounding surfaces (m³); enables
+        ``material_volumes``. Meshes of several materials always get ``materials_tagged``
+        (every face between two materials recorded and tagged ``horizon_*``) and
+        ``materials_closed`` (each material's region bounded by a closed, oriented surface).
 
     Returns
     -------
@@ -135,6 +144,8 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     checks["walls_planar"], z_bottom = _walls(P, outer_faces, outer_tags)
     checks["volume_identity"] = _volume_identity(mesh, vol, z_bottom, shell)
     checks["tags_named"] = _tags_named(mesh)
+    if len(np.unique(mesh.materials)) > 1 or material_volumes:
+        checks.update(_material_checks(mesh, faces, ftags, material_volumes))
     if shell is not None:
         checks["boundary_equals_shell"] = _versus_shell(P, outer_faces, shell)
     if grid is not None:
@@ -143,6 +154,8 @@ def validate(mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep
     stats = {"nodes": int(len(P)), "tets": int(len(T)), "volume": vol, "boundary_faces": int(len(faces))}
     if quality:
         stats["quality"] = quality_summary(qstats, P, T)
+        if len(mesh.material_names) > 1:
+            stats["quality_per_material"] = _quality_per_material(mesh, keep_worst)
     stats["seconds"] = round(time.perf_counter() - t0, 3)
     for k, c in checks.items():
         (log.debug if c.passed else log.warning)("check %s: %s — %s", k, "ok" if c.passed else "FAILED", c.message)
@@ -207,6 +220,90 @@ def _volume_identity(mesh: TetMesh, vol: float, z_bottom: float | None, shell) -
     exact = volume_under(top_pts, top_tri, z_bottom) if z_bottom is not None and len(top_tri) else float("nan")
     err = _rel(vol, exact)
     return Check(err <= VOLUME_RTOL, err, f"tets {vol:.15g} m³ vs exact {exact:.15g} m³ under the {src} (rel. error {err:.2e})")
+
+
+def _material_checks(mesh: TetMesh, faces, ftags, expected: dict | None) -> dict[str, Check]:
+    """Per material: volume against the exact one, interfaces recorded and tagged, regions closed."""
+    from terramesh.check.geometry import signed_volumes
+    from terramesh.check.topology import TET_FACES
+
+    T, M = mesh.tets, mesh.materials
+    out = {}
+    vol = np.bincount(M, weights=signed_volumes(mesh.points, T), minlength=int(M.max()) + 1)
+    if expected:
+        errs = {k: _rel(float(vol[k]), v) for k, v in expected.items()}
+        worst = max(errs, key=errs.get)
+        name = mesh.material_names.get(worst, str(worst))
+        out["material_volumes"] = Check(
+            errs[worst] <= MATERIAL_VOLUME_RTOL,
+            errs[worst],
+            f"{len(errs)} materials, worst '{name}': tets {vol[worst]:.12g} m³ vs exact {expected[worst]:.12g} m³ between "
+            f"its bounding surfaces (rel. error {errs[worst]:.2e})",
+        )
+    # Faces of the tets, grouped: an interior face between two materials must be recorded, with a horizon tag.
+    F = T[:, TET_FACES].reshape(-1, 3)
+    owner = np.repeat(M, 4)
+    S = np.sort(F, axis=1)
+    order = np.lexsort((S[:, 2], S[:, 1], S[:, 0]))
+    S, F, owner = S[order], F[order], owner[order]
+    pair = np.all(S[1:] == S[:-1], axis=1)
+    i = np.flatnonzero(pair)
+    between = i[owner[i] != owner[i + 1]]
+    horizon_ids = [k for k, v in mesh.tag_names.items() if v.startswith("horizon_")]
+    recorded = faces[np.isin(ftags, horizon_ids)]
+    rec = {tuple(r) for r in np.sort(recorded, axis=1).tolist()}
+    missing = sum(tuple(r) not in rec for r in S[between].tolist())
+    out["materials_tagged"] = Check(
+        missing == 0, missing, f"{len(between)} faces between two materials, {missing} not recorded with a horizon tag"
+    )
+    # Each material's outer faces (faces not shared with a tet of the same material) close up.
+    single = np.ones(len(S), bool)
+    single[i[owner[i] == owner[i + 1]]] = False
+    single[i[owner[i] == owner[i + 1]] + 1] = False
+    bad = []
+    for m in np.unique(M).tolist():
+        n_bad = _unbalanced_edges(F[single & (owner == m)])
+        if n_bad:
+            bad.append(f"{mesh.material_names.get(m, m)}: {n_bad} edges not used equally in both directions")
+    out["materials_closed"] = Check(
+        not bad, bad, "; ".join(bad) or f"{len(np.unique(M))} material regions, each bounded by a closed, oriented surface"
+    )
+    return out
+
+
+def _unbalanced_edges(faces: np.ndarray) -> int:
+    """Undirected edges of a triangulated surface not used as often in one direction as in
+    the other: 0 for the closed, consistently oriented boundary of a region — also where the
+    region touches itself along an edge (4 faces there), which a manifold test would reject."""
+    from terramesh.check.topology import triangle_edges
+
+    if len(faces) == 0:
+        return 0
+    e = triangle_edges(faces)
+    lo, hi = np.minimum(e[:, 0], e[:, 1]), np.maximum(e[:, 0], e[:, 1])
+    key = lo * (int(e.max()) + 1) + hi
+    u, inv = np.unique(key, return_inverse=True)
+    balance = np.bincount(inv.ravel(), weights=np.where(e[:, 0] < e[:, 1], 1.0, -1.0), minlength=len(u))
+    return int(np.count_nonzero(balance))
+
+
+def _quality_per_material(mesh: TetMesh, keep: int) -> dict:
+    """Min dihedral (°), its tet and depth below the top per material (thin layers hide slivers)."""
+    from terramesh.check.quality import tet_quality
+
+    P, T = mesh.points, mesh.tets
+    out = {}
+    for m, name in sorted(mesh.material_names.items()):
+        sel = np.flatnonzero(mesh.materials == m)
+        if not len(sel):
+            continue
+        t = T[sel]
+        md = np.asarray(tet_quality(P[t[:, 1]] - P[t[:, 0]], P[t[:, 2]] - P[t[:, 0]], P[t[:, 3]] - P[t[:, 0]])[0], float)
+        w = int(np.argmin(md))
+        c = P[t[w]].mean(axis=0)
+        out[name] = {"tets": int(len(sel)), "min_dihedral_deg": float(md[w]), "min_dihedral_p1_deg": float(np.percentile(md, 1)),
+                     "worst_tet": int(sel[w]), "worst_centroid": c.tolist(), "worst_z_m": float(c[2])}
+    return out
 
 
 def _tags_named(mesh: TetMesh) -> Check:

@@ -52,7 +52,14 @@ def parse_dips(items: list[str] | None) -> dict | None:
     return dips
 
 
-_PARSERS = {"dips": parse_dips}
+def parse_layer_args(items: list[str] | None) -> tuple | None:
+    """``["NAME=BASE", ...]`` -> the checked layer list (terramesh.input.horizons)."""
+    from terramesh.input.horizons import parse_cli_layer, parse_layers
+
+    return parse_layers([parse_cli_layer(t) for t in items]) if items else None
+
+
+_PARSERS = {"dips": parse_dips, "layers": parse_layer_args}
 
 
 def config_overrides(args: argparse.Namespace) -> dict:

@@ -447,3 +447,64 @@ def _points_to_grid(pts: Points, bbox, bbox_crs, crs, spacing, method) -> Grid:
     grid = Grid(x, y, zz.reshape(X.shape), dst, meta)
     log.info("grid from %d points (%s): %d x %d nodes in %s", len(z), method, *grid.shape, dst.name)
     return grid
+
+
+def _describe_nodes(grid: Grid, mask: np.ndarray) -> str:
+    """The nodes of ``mask`` (nx, ny): their count and bounding box in the mesh CRS and in lon/lat."""
+    X, Y = np.meshgrid(grid.x, grid.y, indexing="ij")
+    xs, ys = X[mask], Y[mask]
+    lon, lat = geo.transformer(grid.crs, CRS.from_epsg(4326)).transform(xs, ys)
+    return (
+        f"{int(mask.sum())} of {mask.size} nodes in x {xs.min():.0f}..{xs.max():.0f}, y {ys.min():.0f}..{ys.max():.0f} m "
+        f"({grid.crs.to_string()}), lon {np.min(lon):.4f}..{np.max(lon):.4f}°, lat {np.min(lat):.4f}..{np.max(lat):.4f}°"
+    )
+
+
+def sample_onto(source: Dem | Points, grid: Grid, what: str) -> np.ndarray:
+    """Values of a raster or of scattered points at every node of ``grid``, (nx, ny).
+
+    A raster is reprojected and sampled bilinearly by GDAL, as the DEM is; points are
+    interpolated linearly on their Delaunay triangulation in the grid's CRS. Nodes the source
+    does not cover (beyond a raster's outermost pixel centres, next to a nodata cell, outside
+    the points' convex hull) are an error naming ``what``, the file and the uncovered area.
+    """
+    if isinstance(source, Points):
+        return _points_onto(source, grid, what)
+    X, Y = np.meshgrid(grid.x, grid.y, indexing="ij")
+    sx, sy = geo.transformer(grid.crs, source.crs).transform(X.ravel(), Y.ravel())
+    col, row = ~source.transform @ (np.asarray(sx), np.asarray(sy))
+    col, row = np.asarray(col) - 0.5, np.asarray(row) - 0.5
+    rows, cols = source.shape
+    eps = 1e-6
+    out = (col < -eps) | (col > cols - 1 + eps) | (row < -eps) | (row > rows - 1 + eps)
+    ci = np.clip(np.floor(col).astype(np.int64), 0, max(cols - 2, 0))
+    ri = np.clip(np.floor(row).astype(np.int64), 0, max(rows - 2, 0))
+    nd = source.nodata
+    hole = np.zeros(len(col), bool)
+    for dr, dc in ((0, 0), (0, 1), (1, 0), (1, 1)):  # the 4 pixel centres around each node
+        hole |= nd[np.minimum(ri + dr, rows - 1), np.minimum(ci + dc, cols - 1)]
+    bad = (out | hole).reshape(X.shape)
+    if bad.any():
+        raise InputError(f"expected {what} to cover the block, found '{source.source}' missing {_describe_nodes(grid, bad)}")
+    return _warp(source, grid.crs, grid.x, grid.y, "bilinear", False)
+
+
+def _points_onto(pts: Points, grid: Grid, what: str) -> np.ndarray:
+    from scipy.interpolate import LinearNDInterpolator
+    from scipy.spatial import Delaunay, QhullError
+
+    px, py = geo.transformer(pts.crs, grid.crs).transform(pts.xyz[:, 0], pts.xyz[:, 1])
+    xy, keep = np.unique(np.column_stack([px, py]), axis=0, return_index=True)
+    try:
+        tri = Delaunay(xy)
+    except QhullError as exc:
+        raise InputError(f"expected {what} points spanning an area, found a degenerate set in '{pts.source}' ({exc})") from None
+    X, Y = np.meshgrid(grid.x, grid.y, indexing="ij")
+    q = np.column_stack([X.ravel(), Y.ravel()])
+    outside = (tri.find_simplex(q) < 0).reshape(X.shape)
+    if outside.any():
+        raise InputError(
+            f"expected {what} to cover the block, found the points of '{pts.source}' missing {_describe_nodes(grid, outside)} "
+            "(no extrapolation outside their convex hull)"
+        )
+    return LinearNDInterpolator(tri, pts.xyz[keep, 2])(q).reshape(X.shape)

@@ -1,0 +1,167 @@
+"""The uniform column lattice of a layered model: node levels on every horizon, pinch-outs merged.
+
+Every surface node owns a column of ``L + 1`` nodes; layer ``i`` of the model owns the levels
+``K_{i-1} .. K_i`` (``n_i = K_i - K_{i-1}`` sub-layers of equal thickness in each column), so
+level ``K_i`` lies exactly on the base of layer ``i`` in every column and the level structure
+is the same everywhere — the lowest-index prism split of the plain lattice still conforms
+with no search (:func:`terramesh.volume.prisms.split_prisms`).
+
+Where a layer is absent (outcrop, pinch-out, collapse below the minimum thickness) its levels
+coincide in that column and are merged into one node. The split is made on the unmerged ids
+and then mapped: a prism with one collapsed vertical edge loses the tets holding both ends of
+it and keeps the two tets of the pyramid it has become, with two collapsed edges the one tet,
+with three none. Neighbours see the same merged ids on their shared faces, so the mesh still
+conforms, and every tet left is positive (its doubled vertical edge has positive length:
+volume = area_xy h / 3). Faces between two materials are tagged ``horizon_<upper layer>``,
+oriented up (their normal points into the layer above).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from terramesh._version import __version__
+from terramesh.check.topology import TET_FACES
+from terramesh.errors import MeshingError
+from terramesh.records import Lattice, TetMesh, index_dtype
+from terramesh.surface.record import Surface
+from terramesh.volume.prisms import split_prisms
+from terramesh.volume.shell import shell_faces
+
+log = logging.getLogger(__name__)
+
+#: First tag id of the horizons (``horizon_<name>``), after the walls and before the faults.
+HORIZON_TAG_BASE = 50
+
+
+def sublayer_counts(bases: np.ndarray, z_top: np.ndarray, asked: tuple, total: int) -> list[int]:
+    """Sub-layers per layer: as asked (``asked[k]``), else about ``total`` in all shared in
+    proportion to the layers' mean thickness, at least 1 each."""
+    tops = np.vstack([z_top[None, :], bases[:-1]])
+    mean = np.maximum((tops - bases).mean(axis=1), 0.0)
+    free = [k for k, a in enumerate(asked) if a is None]
+    left = max(total - sum(a for a in asked if a is not None), len(free))
+    share = mean[free] / max(mean[free].sum(), 1e-300) * left if free else []
+    out = list(asked)
+    for k, s in zip(free, share, strict=True):
+        out[k] = max(1, int(round(s)))
+    return [int(n) for n in out]
+
+
+def layer_volumes(surface: Surface, bases: np.ndarray) -> dict[int, float]:
+    """Exact volume (m³) of each layer between its piecewise-linear top and base on the
+    surface's triangles: area_xy times the mean of the three vertex thicknesses, summed."""
+    from terramesh.check.geometry import triangle_areas_xy
+
+    tri = surface.triangles
+    area = triangle_areas_xy(surface.points, tri)
+    tops = np.vstack([surface.points[None, :, 2], bases[:-1]])
+    t = tops - bases  # (layers, nodes)
+    return {k + 1: float(np.sum(area * t[k][tri].mean(axis=1))) for k in range(len(bases))}
+
+
+def _column_levels(z_top: np.ndarray, bases: np.ndarray, counts: list[int]) -> np.ndarray:
+    """Elevations (n, L + 1) of every column's levels: each layer split into equal parts."""
+    n = len(z_top)
+    Z = np.empty((n, sum(counts) + 1))
+    top = z_top
+    k = 0
+    for b, m in zip(bases, counts, strict=True):
+        f = np.arange(m) / m
+        Z[:, k : k + m] = top[:, None] - f[None, :] * (top - b)[:, None]
+        k += m
+        top = b
+    Z[:, -1] = bases[-1]
+    return Z
+
+
+def _horizon_faces(tets: np.ndarray, materials: np.ndarray):
+    """Interior faces between two materials, (k, 3) oriented into the upper (lower id)
+    material, and that material per face."""
+    F = tets[:, TET_FACES].reshape(-1, 3)  # outward faces of each tet, tet-major
+    owner = np.repeat(np.arange(len(tets)), 4)
+    S = np.sort(F, axis=1)
+    order = np.lexsort((S[:, 2], S[:, 1], S[:, 0]))
+    S, F, owner = S[order], F[order], owner[order]
+    same = np.all(S[1:] == S[:-1], axis=1)  # face i and i + 1 are one interior face
+    i = np.flatnonzero(same)
+    ma, mb = materials[owner[i]], materials[owner[i + 1]]
+    diff = ma != mb
+    i, ma, mb = i[diff], ma[diff], mb[diff]
+    # The face as seen from the lower material's tet points up, into the upper material.
+    lower_first = ma > mb
+    faces = np.where(lower_first[:, None], F[i], F[i + 1])
+    return faces, np.minimum(ma, mb)
+
+
+def layered_lattice(surface: Surface, bases: np.ndarray, counts: list[int], names: tuple, *, info: dict | None = None) -> TetMesh:
+    """The uniform column lattice of a layered model under ``surface``.
+
+    Parameters
+    ----------
+    surface : Surface
+        The top surface (structured or adaptive).
+    bases : ndarray, (n_layers, n_nodes)
+        Base elevation of each layer under each surface node (m), non-increasing down the
+        list, at most the topography, the last one the flat bottom (see
+        :meth:`terramesh.volume.geology.GeologicalModel.bases_at`).
+    counts : list of int
+        Sub-layers per layer.
+    names : tuple of str
+        Layer (material) names, top to bottom: material ``k + 1`` is ``names[k]``.
+    info : dict, optional
+        Extra lattice numbers recorded in ``mesh.lattice.info``.
+    """
+    z_top = surface.points[:, 2]
+    n, L = len(z_top), int(sum(counts))
+    if np.any(np.diff(np.vstack([z_top[None, :], bases]), axis=0) > 0):
+        raise MeshingError("expected layer bases non-increasing down every column and under the topography")
+    Z = _column_levels(z_top, bases, counts)  # (n, L + 1)
+    if np.any(Z[:, -1] >= z_top):
+        raise MeshingError("expected the block bottom under the topography in every column")
+    # Merge coincident levels of a column into the first node of their run.
+    level = np.arange(L + 1)
+    new_run = np.ones((n, L + 1), bool)
+    new_run[:, 1:] = Z[:, 1:] != Z[:, :-1]
+    first = np.maximum.accumulate(np.where(new_run, level[None, :], 0), axis=1)
+    rep = (np.arange(n)[:, None] * (L + 1) + first).ravel()
+    used = np.flatnonzero(new_run.ravel())
+    idt = index_dtype(len(used))
+    remap = np.full(n * (L + 1), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    node = remap[rep]  # lattice id (c (L + 1) + k) -> merged, compact id
+    points = np.empty((len(used), 3))
+    points[:, :2] = np.repeat(surface.points[:, :2], L + 1, axis=0)[used]
+    points[:, 2] = Z.ravel()[used]
+    # Split layer 0 once on the unmerged ids, shift it to every layer (as the plain lattice),
+    # map through the merge and drop the tets that lost a vertex.
+    base = surface.triangles.astype(np.int64) * (L + 1)
+    layer0 = split_prisms(np.concatenate([base + 1, base], axis=1))  # (3 m, 4)
+    unit = np.repeat(np.arange(len(counts)), counts)  # layer of each sub-layer
+    tets, mats = [], []
+    for k in range(L):  # a loop over sub-layers, each vectorised over prisms
+        t = node[layer0 + k]
+        s = np.sort(t, axis=1)
+        ok = np.all(s[:, 1:] != s[:, :-1], axis=1)
+        tets.append(t[ok])
+        mats.append(np.full(int(ok.sum()), unit[k] + 1, np.int32))
+    T = np.concatenate(tets).astype(idt)
+    M = np.concatenate(mats)
+    cols, levels, tags = shell_faces(surface, L)
+    F = node[cols * (L + 1) + levels]
+    s = np.sort(F, axis=1)
+    keep = np.all(s[:, 1:] != s[:, :-1], axis=1)
+    hf, hm = _horizon_faces(T, M)
+    tag_names = {1: "top", 2: "bottom", 3: "west", 4: "east", 5: "south", 6: "north"}
+    tag_names.update({HORIZON_TAG_BASE + k: f"horizon_{nm}" for k, nm in enumerate(names[:-1])})
+    faces = np.concatenate([F[keep], hf]).astype(idt)
+    ftags = np.concatenate([tags[keep], HORIZON_TAG_BASE + hm - 1]).astype(np.int32)
+    lattice = Lattice("uniform", {"layers": L, "sublayers": list(counts), "columns": n, "z_bottom": float(Z[0, -1]),
+                                  "merged_nodes": int(n * (L + 1) - len(used)), **(info or {})})
+    mesh = TetMesh(points, T, M, faces, ftags, tag_names, {k + 1: nm for k, nm in enumerate(names)}, crs=surface.crs,
+                   lattice=lattice, meta={"terramesh_version": __version__})
+    log.info("layered lattice: %d nodes (%d merged), %d tets in %d layers", mesh.n_points, n * (L + 1) - len(used),
+             mesh.n_tets, len(names))
+    return mesh
