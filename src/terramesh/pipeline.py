@@ -118,8 +118,10 @@ def resolve_lattice(config: MeshConfig) -> str:
             f"lattice; the {lattice} lattice does not carry them yet), found lattice {lattice}"
         )
     if config.layer and (config.first_layer is not None or config.growth is not None or config.layer_depths is not None):
-        raise InputError("expected --layers (a total of sub-layers) or per-layer 'layers' with geological layers, found "
-                         "--first-layer, --growth or layer_depths, which set a single layer's grading")
+        raise InputError(
+            "expected --layers (a total of sub-layers) or per-layer 'layers' with geological layers, found "
+            "--first-layer, --growth or layer_depths, which set a single layer's grading"
+        )
     layer_opts = [k for k in ("layers", "first_layer", "growth", "layer_depths") if getattr(config, k) is not None]
     if lattice in ("graded", "hybrid") and layer_opts:
         raise InputError(
@@ -226,8 +228,15 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
     expected = None
     materials = {1: config.material}
     if config.layer:
-        geology = clock("geology", build_geology, config.layer, grid, layering.z_bottom, strict=config.strict_horizons,
-                        min_thickness=config.min_thickness)
+        geology = clock(
+            "geology",
+            build_geology,
+            config.layer,
+            grid,
+            layering.z_bottom,
+            strict=config.strict_horizons,
+            min_thickness=config.min_thickness,
+        )
         mesh, expected = clock("volume", _layered, geology, grid, surface, faults, config)
     elif lattice == "hybrid":
         mesh, surface = clock("volume", _hybrid, grid, layering, faults, config)
@@ -258,8 +267,7 @@ def _bottom(config: MeshConfig) -> float | None:
     if last is None:
         return config.bottom
     if config.bottom is not None or config.depth is not None:
-        raise InputError(f"expected the block bottom once, found --bottom/--depth and the last layer's base "
-                         f"({last.describe()}); drop one")
+        raise InputError(f"expected the block bottom once, found --bottom/--depth and the last layer's base ({last.describe()}); drop one")
     return float(last.value)
 
 
@@ -269,8 +277,10 @@ def _layered(geology, grid: Grid, surface: Surface, faults, config: MeshConfig):
     from terramesh.volume.layered import layer_volumes, layered_lattice, sublayer_counts
 
     if faults:
-        raise InputError("expected geological layers without --faults for now (fault surfaces through the layered "
-                         "lattice are not meshed yet), found both")
+        raise InputError(
+            "expected geological layers without --faults for now (fault surfaces through the layered "
+            "lattice are not meshed yet), found both"
+        )
     xy, z_top = surface.points[:, :2], surface.points[:, 2]
     if surface.grid_shape is not None:  # the surface nodes are the grid nodes: the bases exactly
         bases = geology.bases.reshape(geology.n_layers, -1)
@@ -278,8 +288,9 @@ def _layered(geology, grid: Grid, surface: Surface, faults, config: MeshConfig):
         bases = geology.bases_at(grid, xy, z_top)
     counts = sublayer_counts(bases, z_top, geology.sublayers, config.layers or 20)
     _check_size(3 * len(surface.triangles) * sum(counts), len(surface.points) * (sum(counts) + 1))
-    mesh = layered_lattice(surface, bases, counts, geology.names,
-                           info={"dropped_layers": list(geology.dropped), "min_thickness": geology.min_thickness})
+    mesh = layered_lattice(
+        surface, bases, counts, geology.names, info={"dropped_layers": list(geology.dropped), "min_thickness": geology.min_thickness}
+    )
     return mesh, layer_volumes(surface, bases)
 
 

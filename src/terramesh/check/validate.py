@@ -301,8 +301,14 @@ def _quality_per_material(mesh: TetMesh, keep: int) -> dict:
         md = np.asarray(tet_quality(P[t[:, 1]] - P[t[:, 0]], P[t[:, 2]] - P[t[:, 0]], P[t[:, 3]] - P[t[:, 0]])[0], float)
         w = int(np.argmin(md))
         c = P[t[w]].mean(axis=0)
-        out[name] = {"tets": int(len(sel)), "min_dihedral_deg": float(md[w]), "min_dihedral_p1_deg": float(np.percentile(md, 1)),
-                     "worst_tet": int(sel[w]), "worst_centroid": c.tolist(), "worst_z_m": float(c[2])}
+        out[name] = {
+            "tets": int(len(sel)),
+            "min_dihedral_deg": float(md[w]),
+            "min_dihedral_p1_deg": float(np.percentile(md, 1)),
+            "worst_tet": int(sel[w]),
+            "worst_centroid": c.tolist(),
+            "worst_z_m": float(c[2]),
+        }
     return out
 
 

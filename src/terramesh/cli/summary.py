@@ -39,16 +39,20 @@ def _geology_lines(res) -> list[str]:
     g, m = res.geology, res.mesh
     lat = m.lattice.info
     sub = ", ".join(f"{n} ({k})" for n, k in zip(g.names, lat["sublayers"], strict=True))
-    out = [f"  geology    {g.n_layers} layers (sub-layers): {sub}; {lat['merged_nodes']:,} nodes merged where layers "
-           f"are absent or thinner than {g.min_thickness:g} m"]
+    out = [
+        f"  geology    {g.n_layers} layers (sub-layers): {sub}; {lat['merged_nodes']:,} nodes merged where layers "
+        f"are absent or thinner than {g.min_thickness:g} m"
+    ]
     if g.dropped:
         out.append(f"  dropped    {', '.join(g.dropped)} (under the block bottom)")
     q = (res.report.stats.get("quality_per_material") if res.report is not None else None) or {}
     if q:
         worst = min(q, key=lambda k: q[k]["min_dihedral_deg"])
         w = q[worst]
-        out.append(f"  thin       worst tet in '{worst}': {w['min_dihedral_deg']:.2f}° at z {w['worst_z_m']:.0f} m; "
-                   + ", ".join(f"{k} {v['min_dihedral_deg']:.2f}°" for k, v in q.items()))
+        out.append(
+            f"  thin       worst tet in '{worst}': {w['min_dihedral_deg']:.2f}° at z {w['worst_z_m']:.0f} m; "
+            + ", ".join(f"{k} {v['min_dihedral_deg']:.2f}°" for k, v in q.items())
+        )
     return out
 
 
@@ -129,8 +133,10 @@ def run_summary(res, total_seconds: float) -> str:
         out.append(f"  validation {status}; min dihedral {q.get('min_dihedral_deg', float('nan')):.2f}°, volume {r.stats['volume']:.6e} m³")
         below = (q.get("fraction_below_deg") or {}).get("5", 0.0)
         if below:  # said, never hidden behind VALID
-            out.append(f"  warning    {below * r.stats['tets']:,.0f} tets ({100 * below:.3f} %) below 5° — slivers an FE "
-                       "solver may resent; see the quality lines above")
+            out.append(
+                f"  warning    {below * r.stats['tets']:,.0f} tets ({100 * below:.3f} %) below 5° — slivers an FE "
+                "solver may resent; see the quality lines above"
+            )
     times = ", ".join(f"{k} {v:.2f}" for k, v in res.seconds.items())
     out.append(f"  time (s)   {times}; total {total_seconds:.2f}")
     for f in res.files:

@@ -147,6 +147,28 @@ def linear_solve(A, b: np.ndarray, basis, held: np.ndarray, config: FeConfig, re
     return x, it[0], t_pre, time.perf_counter() - t1
 
 
+#: Midpoint samples per probe column for the layered overburden (error ~ thickness / n per interface).
+OVERBURDEN_SAMPLES = 4000
+
+
+def overburden(res: FeResult, x: float, y: float, z_top: float, depths: np.ndarray) -> np.ndarray:
+    """The lithostatic σzz (Pa, negative) at ``depths`` below ``(x, y, z_top)``: -g times the
+    density integrated down the vertical through the mesh, material by material (the layered
+    overburden; the midpoint rule on :data:`OVERBURDEN_SAMPLES` steps per column)."""
+    m = res.mesh
+    rho = np.zeros(int(m.materials.max()) + 1)
+    for mid in np.unique(m.materials).tolist():
+        rho[mid] = res.config.material(m.material_names.get(int(mid), DEFAULT_MATERIAL))[0]
+    dmax = float(np.max(depths))
+    edges = np.linspace(0.0, dmax, OVERBURDEN_SAMPLES + 1)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    finder = res.basis.mesh.element_finder()
+    tets = finder(np.full(len(mid), x), np.full(len(mid), y), z_top - mid)
+    dp = rho[m.materials[tets]] * np.diff(edges)  # kg/m² per step
+    cum = np.concatenate([[0.0], np.cumsum(dp)])
+    return -res.config.gravity * np.interp(depths, edges, cum)
+
+
 def summarise(res: FeResult, *, times: dict, iterations: int, residual: float, dofs: int, constrained: int) -> dict:
     """The JSON summary: settlement, σzz against the lithostatic value at the probe depths
     under the block's centre, solver figures, times and peak memory."""
@@ -163,20 +185,20 @@ def summarise(res: FeResult, *, times: dict, iterations: int, residual: float, d
     thickness = z_top - float(lo[2])
     depths = res.config.depths or tuple(f * thickness for f in (0.25, 0.5, 0.75))
     probes = []
-    rho_mean = res.config.material(m.material_names.get(int(m.materials[0]), DEFAULT_MATERIAL))[0]
     good = [d for d in depths if 0 < d < thickness]
     if good:
         pts = np.column_stack([np.full(len(good), m.points[c, 0]), np.full(len(good), m.points[c, 1]), z_top - np.asarray(good)])
         try:
             s = probe_stress(res, pts)
-            for d, sk in zip(good, s, strict=True):
+            litho = overburden(res, m.points[c, 0], m.points[c, 1], z_top, np.asarray(good))
+            for d, sk, sv in zip(good, s, litho, strict=True):
                 probes.append(
                     {
                         "depth_m": float(d),
                         "x": float(pts[0, 0]),
                         "y": float(pts[0, 1]),
                         "sigma_zz_Pa": float(sk[2, 2]),
-                        "lithostatic_Pa": float(-rho_mean * res.config.gravity * d),
+                        "lithostatic_Pa": float(sv),
                     }
                 )
         except ValueError:  # a probe outside the mesh (scikit-fem's finder raises)

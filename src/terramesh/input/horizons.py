@@ -65,8 +65,7 @@ class LayerSpec:
 
     def to_dict(self) -> dict:
         b = self.base
-        return {"name": self.name, "layers": self.layers,
-                "base": None if b is None else {"kind": b.kind, "value": b.value, "crs": b.crs}}
+        return {"name": self.name, "layers": self.layers, "base": None if b is None else {"kind": b.kind, "value": b.value, "crs": b.crs}}
 
 
 def _number(v, what: str) -> float:
@@ -205,6 +204,8 @@ def sample_base(base: Base, grid, name: str) -> np.ndarray | float:
     values = sample_onto(reader(path, src_crs=base.crs), grid, what)
     if base.kind == "thickness" and np.nanmin(values) < 0:
         bad = values < 0
-        raise InputError(f"expected a thickness of zero or more for layer '{name}', found {int(bad.sum())} negative nodes "
-                         f"in '{path}' (min {values.min():.1f} m)")
+        raise InputError(
+            f"expected a thickness of zero or more for layer '{name}', found {int(bad.sum())} negative nodes "
+            f"in '{path}' (min {values.min():.1f} m)"
+        )
     return values

@@ -33,7 +33,6 @@ from terramesh.records import readonly
 log = logging.getLogger(__name__)
 
 
-
 @dataclass(frozen=True, eq=False)
 class GeologicalModel:
     """Layer bases on the grid nodes after the geology rules.
@@ -91,8 +90,10 @@ class GeologicalModel:
 def _area(grid, mask: np.ndarray) -> str:
     X, Y = np.meshgrid(grid.x, grid.y, indexing="ij")
     xs, ys = X[mask], Y[mask]
-    return (f"{int(mask.sum())} of {mask.size} nodes ({100 * mask.mean():.1f} %) in x {xs.min():.0f}..{xs.max():.0f}, "
-            f"y {ys.min():.0f}..{ys.max():.0f} m")
+    return (
+        f"{int(mask.sum())} of {mask.size} nodes ({100 * mask.mean():.1f} %) in x {xs.min():.0f}..{xs.max():.0f}, "
+        f"y {ys.min():.0f}..{ys.max():.0f} m"
+    )
 
 
 def _collapse(bases: np.ndarray, z_top: np.ndarray, min_t: float) -> np.ndarray:
@@ -112,8 +113,9 @@ def _collapse(bases: np.ndarray, z_top: np.ndarray, min_t: float) -> np.ndarray:
     return counts
 
 
-def build_geology(specs: tuple[LayerSpec, ...], grid, z_bottom: float, *, strict: bool = False,
-                  min_thickness: float = MIN_THICKNESS) -> GeologicalModel:
+def build_geology(
+    specs: tuple[LayerSpec, ...], grid, z_bottom: float, *, strict: bool = False, min_thickness: float = MIN_THICKNESS
+) -> GeologicalModel:
     """Read every layer base onto ``grid`` and apply the geology rules.
 
     Parameters
@@ -155,8 +157,10 @@ def build_geology(specs: tuple[LayerSpec, ...], grid, z_bottom: float, *, strict
     bases = [np.minimum(b, z_top) for b in raw]
     for s, b, r in zip(specs, bases, raw, strict=False):
         if np.all(r >= z_top):
-            raise InputError(f"expected the base of layer '{s.name}' below the topography somewhere, found it at or above "
-                             f"the topography at every node ({s.base.describe()}): the layers down to it would be absent")
+            raise InputError(
+                f"expected the base of layer '{s.name}' below the topography somewhere, found it at or above "
+                f"the topography at every node ({s.base.describe()}): the layers down to it would be absent"
+            )
         out = r > z_top
         if out.any():
             notes.append(f"base of '{s.name}' above the topography at {_area(grid, out)}: the layers above it are absent there")
@@ -177,8 +181,9 @@ def build_geology(specs: tuple[LayerSpec, ...], grid, z_bottom: float, *, strict
         if np.all(b <= z_bottom):
             keep = k + 1
             dropped = names[keep:]
-            log.warning("the base of '%s' lies wholly under the block bottom (%.0f m): dropped; absent: %s", names[k],
-                        z_bottom, ", ".join(dropped))
+            log.warning(
+                "the base of '%s' lies wholly under the block bottom (%.0f m): dropped; absent: %s", names[k], z_bottom, ", ".join(dropped)
+            )
             notes.append(f"base of '{names[k]}' under the bottom: dropped with {dropped}")
             break
     bases = [np.maximum(b, z_bottom) for b in bases[: keep - 1]] + [np.full(z_top.shape, float(z_bottom))]
@@ -194,5 +199,6 @@ def build_geology(specs: tuple[LayerSpec, ...], grid, z_bottom: float, *, strict
             notes.append(f"layer '{names[k]}' thinner than {min_thickness:g} m at {c} nodes: collapsed there")
     for line in notes:
         log.info("geology: %s", line)
-    return GeologicalModel(tuple(names[:keep]), B, tuple(s.layers for s in specs[:keep]), float(min_thickness),
-                           tuple(names[keep:]), tuple(notes))
+    return GeologicalModel(
+        tuple(names[:keep]), B, tuple(s.layers for s in specs[:keep]), float(min_thickness), tuple(names[keep:]), tuple(notes)
+    )

@@ -158,10 +158,28 @@ def layered_lattice(surface: Surface, bases: np.ndarray, counts: list[int], name
     tag_names.update({HORIZON_TAG_BASE + k: f"horizon_{nm}" for k, nm in enumerate(names[:-1])})
     faces = np.concatenate([F[keep], hf]).astype(idt)
     ftags = np.concatenate([tags[keep], HORIZON_TAG_BASE + hm - 1]).astype(np.int32)
-    lattice = Lattice("uniform", {"layers": L, "sublayers": list(counts), "columns": n, "z_bottom": float(Z[0, -1]),
-                                  "merged_nodes": int(n * (L + 1) - len(used)), **(info or {})})
-    mesh = TetMesh(points, T, M, faces, ftags, tag_names, {k + 1: nm for k, nm in enumerate(names)}, crs=surface.crs,
-                   lattice=lattice, meta={"terramesh_version": __version__})
-    log.info("layered lattice: %d nodes (%d merged), %d tets in %d layers", mesh.n_points, n * (L + 1) - len(used),
-             mesh.n_tets, len(names))
+    lattice = Lattice(
+        "uniform",
+        {
+            "layers": L,
+            "sublayers": list(counts),
+            "columns": n,
+            "z_bottom": float(Z[0, -1]),
+            "merged_nodes": int(n * (L + 1) - len(used)),
+            **(info or {}),
+        },
+    )
+    mesh = TetMesh(
+        points,
+        T,
+        M,
+        faces,
+        ftags,
+        tag_names,
+        {k + 1: nm for k, nm in enumerate(names)},
+        crs=surface.crs,
+        lattice=lattice,
+        meta={"terramesh_version": __version__},
+    )
+    log.info("layered lattice: %d nodes (%d merged), %d tets in %d layers", mesh.n_points, n * (L + 1) - len(used), mesh.n_tets, len(names))
     return mesh

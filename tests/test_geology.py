@@ -1,0 +1,253 @@
+"""Geological layers (issue 11): horizons as node levels, the geology rules, materials downstream."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from affine import Affine
+from conftest import write_raster
+
+import terramesh as tm
+from terramesh.cli.main import main
+from terramesh.errors import InputError
+
+UTM = "EPSG:32638"
+D, COLS, ROWS = 100.0, 25, 19
+X0, YTOP = 500_000.0, 4_200_000.0
+
+
+def _xy():
+    xc = X0 + D * (np.arange(COLS) + 0.5)
+    yc = YTOP - D * (np.arange(ROWS) + 0.5)
+    return np.meshgrid(xc, yc)  # (rows, cols)
+
+
+@pytest.fixture
+def model(tmp_path):
+    """A 25 x 19 DEM (a ridge over a valley, 900-1300 m) and horizon rasters slightly larger."""
+    X, Y = _xy()
+    Z = 1000 + 300 * np.exp(-((X - 501_200) ** 2) / 4e5) - 60 * np.exp(-((Y - 4_199_000) ** 2) / 1e5)
+    dem = write_raster(tmp_path / "dem.tif", Z.astype(np.float32), Affine(D, 0, X0, 0, -D, YTOP), UTM)
+    # Horizon rasters on a coarser, larger grid in lon/lat: reprojected and resampled.
+    from pyproj import Transformer
+
+    to_ll = Transformer.from_crs(UTM, "EPSG:4326", always_xy=True)
+    lon0, lat1 = to_ll.transform(X0 - 500, YTOP + 500)
+    lon1, lat0 = to_ll.transform(X0 + COLS * D + 500, YTOP - ROWS * D - 500)
+    n = 40
+    lon = np.linspace(lon0, lon1, n)
+    lat = np.linspace(lat1, lat0, n)
+    LON, LAT = np.meshgrid(lon, lat)
+    ex, ey = Transformer.from_crs("EPSG:4326", UTM, always_xy=True).transform(LON, LAT)
+    # "sed": a smooth surface at 1050 m dipping east: above the valley floor (absent there),
+    # below the ridge. "upper": about 400 m, rising to cross "sed" in the north-east corner.
+    sed = 1050.0 - 0.02 * (ex - X0)
+    upper = 400.0 + 1.2 * np.clip((ey - (YTOP - 400)) + (ex - (X0 + 1800)), 0, None)
+    t = Affine(
+        (lon1 - lon0) / (n - 1), 0, lon0 - (lon1 - lon0) / (n - 1) / 2, 0, (lat0 - lat1) / (n - 1), lat1 - (lat0 - lat1) / (n - 1) / 2
+    )
+    sed_p = write_raster(tmp_path / "sed.tif", sed.astype(np.float32), t, "EPSG:4326")
+    up_p = write_raster(tmp_path / "upper.tif", upper.astype(np.float32), t, "EPSG:4326")
+    return dem, sed_p, up_p, Z
+
+
+def _layers(sed, upper, **last):
+    return [
+        {"name": "sediments", "base": str(sed)},
+        {"name": "upper", "base": str(upper)},
+        {"name": "middle", "base": -800.0},
+        {"name": "lower", **last},
+    ]
+
+
+def test_layered_block_rules_and_checks(model, caplog):
+    dem, sed, upper, Z = model
+    cfg = tm.MeshConfig(dem=str(dem), bottom=-2000.0, layer=_layers(sed, upper), layers=16, diagonal="best_fit")
+    res = tm.build_mesh(cfg)
+    m, g = res.mesh, res.geology
+    assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
+    for k in ("material_volumes", "materials_tagged", "materials_closed"):
+        assert k in res.report.checks
+    assert res.report.checks["material_volumes"].value <= 1e-9
+    assert m.material_names == {1: "sediments", 2: "upper", 3: "middle", 4: "lower"}
+    assert {"horizon_sediments", "horizon_upper", "horizon_middle"} <= set(m.tag_names.values())
+    # Crossing horizons: "upper" rises above "sediments" in a corner and is cut (warned).
+    assert any("above the base of 'sediments'" in r.message for r in caplog.records)
+    # Rule 1 (outcrop): where the sediment base is above the DEM the crust reaches the top.
+    top = m.boundary_faces[m.face_tags == m.tag_ids["top"]]
+    from terramesh.check.topology import face_owners
+
+    owner, _ = face_owners(m.tets, top)
+    top_mats = set(np.unique(m.materials[owner]).tolist())
+    assert {1, 2} <= top_mats
+    # No flat tets: every tet positive, every merged node in one place only.
+    from terramesh.check.geometry import signed_volumes
+
+    assert signed_volumes(m.points, m.tets).min() > 0 and m.lattice.info["merged_nodes"] > 0
+    # The node levels lie exactly on the clipped horizons: every node of a horizon_<name>
+    # face sits at the model's base of <name> at that grid node.
+    grid = res.grid
+    for k, name in enumerate(g.names[:-1]):
+        f = m.boundary_faces[m.face_tags == m.tag_ids[f"horizon_{name}"]]
+        p = m.points[np.unique(f)]
+        i = np.searchsorted(grid.x, p[:, 0])
+        j = np.searchsorted(grid.y, p[:, 1])
+        assert np.array_equal(grid.x[i], p[:, 0]) and np.array_equal(grid.y[j], p[:, 1])
+        assert np.array_equal(g.bases[k][i, j], p[:, 2]), name
+    # Per-material volumes add up to the block, each against its exact value.
+    vols = np.bincount(m.materials, weights=signed_volumes(m.points, m.tets))[1:]
+    assert np.isclose(vols.sum(), res.report.stats["volume"], rtol=1e-12)
+    q = res.report.stats["quality_per_material"]
+    assert set(q) == set(g.names) and all(v["min_dihedral_deg"] > 0 for v in q.values())
+
+
+def test_crossing_strict_bottom_drop_and_collapse(model, caplog):
+    dem, sed, upper, Z = model
+    with pytest.raises(InputError, match="expected horizons that do not cross \\(strict\\), found the base of 'upper' above"):
+        tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-2000.0, layer=_layers(sed, upper), strict_horizons=True))
+    # A bottom above "middle"'s base: it is dropped with the layer under it, warned.
+    res = tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-500.0, layer=_layers(sed, upper)))
+    assert res.geology.names == ("sediments", "upper", "middle") and res.geology.dropped == ("lower",)
+    assert res.report.valid and any("wholly under the block bottom" in r.message for r in caplog.records)
+    # Collapse: a 40 m minimum thickness removes the thin sediment margins entirely.
+    thin = tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-2000.0, layer=_layers(sed, upper), min_thickness=40.0))
+    base = tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-2000.0, layer=_layers(sed, upper), min_thickness=0.0))
+    assert thin.report.valid and base.report.valid
+    for res in (thin, base):
+        g = res.geology
+        t = np.asarray(res.grid.z) - g.bases[0]
+        assert not np.any((t > 0) & (t < g.min_thickness))  # nothing left thinner than the minimum
+    assert thin.mesh.lattice.info["merged_nodes"] > base.mesh.lattice.info["merged_nodes"]
+
+
+def test_every_kind_of_base(model, tmp_path):
+    dem, sed, upper, Z = model
+    X, Y = _xy()
+    picks = tmp_path / "picks.csv"
+    lines = ["x,y,z"] + [f"{x},{y},{-600.0 - 0.05 * (x - X0)}" for x, y in zip(X.ravel()[::3], Y.ravel()[::3], strict=True)]
+    # cover the corners of the block too (the picks' hull must hold every node)
+    for x, y in ((X0 - 200, YTOP + 200), (X0 + 2700, YTOP + 200), (X0 - 200, YTOP - 2100), (X0 + 2700, YTOP - 2100)):
+        lines.append(f"{x},{y},{-600.0 - 0.05 * (x - X0)}")
+    picks.write_text("\n".join(lines))
+    thick = write_raster(
+        tmp_path / "thick.tif", np.full((ROWS + 4, COLS + 4), 150.0, np.float32), Affine(D, 0, X0 - 2 * D, 0, -D, YTOP + 2 * D), UTM
+    )
+    layers = [
+        {"name": "cover", "base": {"depth": 20.0}},
+        {"name": "sand", "base": {"thickness": str(thick)}},
+        {"name": "crust", "base": {"points": str(picks), "crs": UTM}},
+        {"name": "deep", "base": -1500.0},
+    ]
+    res = tm.build_mesh(tm.MeshConfig(dem=str(dem), layer=layers, layers=10))
+    g, grid = res.geology, res.grid
+    assert res.report.valid and res.layering.z_bottom == -1500.0
+    np.testing.assert_allclose(g.bases[0], grid.z - 20.0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(g.bases[1], grid.z - 170.0, rtol=0, atol=1e-3)  # 150 m under the cover
+    Xg, _ = np.meshgrid(grid.x, grid.y, indexing="ij")
+    np.testing.assert_allclose(g.bases[2], -600.0 - 0.05 * (Xg - X0), atol=1e-6)  # linear picks: exact
+
+
+def _refused(capsys, argv, needle, tmp_path):
+    capsys.readouterr()
+    code = main([str(a) for a in argv] + ["--no-report"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and needle in err[0], (argv, err)
+    assert not list(tmp_path.glob("out*")), "partial output left"
+
+
+def test_bad_layer_inputs_exit_2(model, tmp_path, capsys):
+    dem, sed, upper, Z = model
+    out = tmp_path / "out.vtu"
+    small = write_raster(tmp_path / "small.tif", np.zeros((5, 5), np.float32), Affine(D, 0, X0, 0, -D, YTOP), UTM)
+    corrupt = tmp_path / "corrupt.tif"
+    corrupt.write_bytes(sed.read_bytes()[:300])
+    neg = write_raster(
+        tmp_path / "neg.tif", np.full((ROWS + 4, COLS + 4), -5.0, np.float32), Affine(D, 0, X0 - 2 * D, 0, -D, YTOP + 2 * D), UTM
+    )
+    base = ["mesh", dem, "-o", out, "--bottom", -2000]
+    cases = [
+        (["--layer", f"a={tmp_path / 'missing.tif'}", "--layer", "b"], "found nothing"),
+        (["--layer", f"a={corrupt}", "--layer", "b"], "expected"),
+        (["--layer", f"a={small}", "--layer", "b"], "to cover the block, found"),
+        (["--layer", "a=100", "--layer", "a"], "every layer name once"),
+        (["--layer", "a=5000", "--layer", "b"], "below the topography somewhere"),
+        (["--layer", f"a={sed}", "--layer", f"b={upper}", "--layer", "c", "--strict-horizons"], "do not cross"),
+        (["--layer", f"a=thickness:{neg}", "--layer", "b"], "negative"),
+        (["--layer", "a=100", "--layer", "b=-3000"], "the block bottom once"),
+        (["--layer", "a=100", "--layer", "b=depth:50"], "the last layer 'b' to reach the block bottom"),
+    ]
+    for extra, needle in cases:
+        _refused(capsys, base + extra, needle, tmp_path)
+    assert "lon" in _message(capsys, base + ["--layer", f"a={small}", "--layer", "b"])  # the area, also in lon/lat
+    # An FE material for a layer that does not exist.
+    assert main([str(a) for a in base] + ["--layer", "a=100", "--layer", "b", "--no-report", "-q"]) == 0
+    cfg = tmp_path / "fe.toml"
+    cfg.write_text("[fe.materials.granite]\ndensity = 2600.0\n")
+    capsys.readouterr()
+    assert main(["fe", str(out), "--config", str(cfg), "-q", "--no-report"]) == 2
+    assert "unknown ['granite']" in capsys.readouterr().err
+
+
+def _message(capsys, argv):
+    capsys.readouterr()
+    main([str(a) for a in argv] + ["--no-report"])
+    return capsys.readouterr().err
+
+
+def test_layered_overburden_is_exact_with_p2(tmp_path):
+    # Flat top, two layers of different density on a laterally confined block: σzz is the
+    # layered overburden exactly (P2 holds the piecewise-quadratic displacement).
+    from pyproj import CRS
+
+    g = tm.Grid(X0 + 250.0 * np.arange(5), YTOP + 250.0 * np.arange(5), np.full((5, 5), 1000.0), CRS.from_user_input(UTM))
+    from terramesh.volume.geology import build_geology
+    from terramesh.volume.layered import layered_lattice
+
+    specs = tm.MeshConfig(layer=[{"name": "soft", "base": 400.0}, {"name": "hard"}]).layer
+    geo = build_geology(specs, g, -1000.0)
+    s = tm.triangulate_surface(g)
+    m = layered_lattice(s, geo.bases.reshape(2, -1), [3, 5], geo.names)
+    cfg = tm.fem.FeConfig(degree=2, materials={"soft": {"density": 2000.0}, "hard": {"density": 3000.0}}, depths=(300.0, 600.0, 1500.0))
+    res = tm.fem.solve(m, cfg)
+
+    def exact(d):
+        return -9.81 * (2000.0 * np.minimum(d, 600.0) + 3000.0 * np.maximum(d - 600.0, 0.0))
+
+    d = np.array([100.0, 300.0, 550.0, 650.0, 900.0, 1500.0, 1950.0])
+    pts = np.column_stack([np.full(len(d), X0 + 510.0), np.full(len(d), YTOP + 490.0), 1000.0 - d])
+    szz = tm.fem.probe_stress(res, pts, recovered=False)[:, 2, 2]  # the FE stress itself
+    np.testing.assert_allclose(szz, exact(d), rtol=1e-6)
+    for p in res.summary["sigma_zz_probes"]:  # the summary's layered reference
+        assert abs(p["lithostatic_Pa"] / exact(p["depth_m"]) - 1) < 1e-3, p
+
+
+@pytest.mark.skipif(shutil.which("ccx") is None, reason="CalculiX (ccx) not installed: apt-get install calculix-ccx")
+def test_calculix_runs_the_layered_deck_and_agrees(model, tmp_path):
+    from terramesh.fem.calculix import read_dat
+
+    dem, sed, upper, Z = model
+    out = tmp_path / "lay.vtu"
+    layers = ["--layer", f"sediments={sed}", "--layer", "crust"]
+    assert main(["mesh", str(dem), "-o", str(out), "--bottom", "0", "--layers", "4", *layers, "-q", "--no-report"]) == 0
+    cfg = tmp_path / "fe.toml"
+    cfg.write_text(
+        "[fe.materials.sediments]\ndensity = 2100.0\nyoung = 7e9\npoisson = 0.38\n"
+        "[fe.materials.crust]\ndensity = 2650.0\nyoung = 75e9\npoisson = 0.25\n"
+    )
+    assert main(["export", str(out), str(tmp_path / "lay.inp"), "--calculix", "--config", str(cfg), "-q"]) == 0
+    deck = (tmp_path / "lay.inp").read_text()
+    assert deck.count("*MATERIAL") == 2 and deck.count("*SOLID SECTION") == 2
+    p = subprocess.run(["ccx", "-i", "lay"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0 and "Job finished" in p.stdout, p.stdout[-2000:]
+    m = tm.read_mesh(out)
+    _, s = read_dat(tmp_path / "lay.dat", m.n_points, m.n_tets)
+    assert main(["fe", str(out), "--config", str(cfg), "-o", str(tmp_path / "r.vtu"), "-q", "--no-report"]) == 0
+    ours = tm.fem.solve(m, tm.fem.load_fe_config(cfg))
+    err = np.abs(s[:, 2, 2] - ours.stress[:, 2, 2]).max() / np.abs(ours.stress[:, 2, 2]).max()
+    assert err <= 1e-6, err
+    summary = json.loads((tmp_path / "r.fe.json").read_text())
+    assert set(summary["materials"]) == {"sediments", "crust"}
