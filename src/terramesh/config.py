@@ -143,6 +143,27 @@ def read_toml(path: Path) -> dict:
         raise InputError(f"expected valid TOML in '{path}', found: {exc}") from None
 
 
+def _read_mesh_toml(path: Path) -> dict:
+    """The mesh keys of a TOML file, its relative paths made relative to the file's folder."""
+    data = read_toml(path)
+    data.pop("fe", None)  # the [fe] table belongs to `terramesh fe` (terramesh.fem.config)
+    if "mesh" in data and isinstance(data["mesh"], dict):
+        data = {**{k: v for k, v in data.items() if k != "mesh"}, **data["mesh"]}
+    unknown = sorted(set(data) - FIELDS)
+    if unknown:
+        raise InputError(f"expected config keys among {sorted(FIELDS)}, found unknown {unknown} in '{path}'")
+    here = path.resolve().parent
+    for key in ("dem", "faults"):
+        if isinstance(data.get(key), str) and not Path(data[key]).is_absolute():
+            data[key] = str(here / data[key])
+    if "layer" in data:
+        data["layer"] = parse_layers(data["layer"], base_dir=here) or None
+    if "output" in data:
+        outs = [data["output"]] if isinstance(data["output"], str) else data["output"]
+        data["output"] = [o if Path(o).is_absolute() else str(here / o) for o in outs]
+    return data
+
+
 def load_config(path: str | Path | None, overrides: dict | None = None, base_dir: Path | None = None) -> MeshConfig:
     """Merge a TOML file and explicit overrides into a :class:`MeshConfig`.
 
@@ -159,26 +180,7 @@ def load_config(path: str | Path | None, overrides: dict | None = None, base_dir
     InputError
         Unreadable TOML, unknown keys, or values of the wrong kind.
     """
-    values: dict = {}
-    if path is not None:
-        path = Path(path)
-        data = read_toml(path)
-        data.pop("fe", None)  # the [fe] table belongs to `terramesh fe` (terramesh.fem.config)
-        if "mesh" in data and isinstance(data["mesh"], dict):
-            data = {**{k: v for k, v in data.items() if k != "mesh"}, **data["mesh"]}
-        unknown = sorted(set(data) - FIELDS)
-        if unknown:
-            raise InputError(f"expected config keys among {sorted(FIELDS)}, found unknown {unknown} in '{path}'")
-        here = path.resolve().parent
-        for key in ("dem", "faults"):
-            if isinstance(data.get(key), str) and not Path(data[key]).is_absolute():
-                data[key] = str(here / data[key])
-        if "layer" in data:
-            data["layer"] = parse_layers(data["layer"], base_dir=here) or None
-        if "output" in data:
-            outs = [data["output"]] if isinstance(data["output"], str) else data["output"]
-            data["output"] = [o if Path(o).is_absolute() else str(here / o) for o in outs]
-        values.update(data)
+    values: dict = _read_mesh_toml(Path(path)) if path is not None else {}
     for k, v in (overrides or {}).items():
         if k not in FIELDS:
             raise InputError(f"expected a known parameter, found {k!r}")

@@ -140,7 +140,31 @@ def build_geology(
     if not min_thickness >= 0:
         raise InputError(f"expected a minimum layer thickness of zero or more metres, found {min_thickness}")
     z_top = np.asarray(grid.z, dtype=np.float64)
-    notes = []
+    names = [s.name for s in specs]
+    notes: list[str] = []
+    raw = _raw_bases(specs, grid, z_top)
+    bases = _truncate(raw, names, grid, z_top, notes)
+    _cut_crossings(bases, names, grid, strict, notes)
+    keep = _drop_under(bases, names, z_bottom, notes)
+    B = np.array([np.maximum(b, z_bottom) for b in bases[: keep - 1]] + [np.full(z_top.shape, float(z_bottom))])
+    for k in range(keep - 1):
+        under = raw[k] < z_bottom
+        if under.any():
+            notes.append(f"base of '{names[k]}' under the bottom at {_area(grid, under)}: clipped to it")
+    counts = _collapse(B, z_top, min_thickness)
+    for k, c in enumerate(counts):
+        if c:
+            notes.append(f"layer '{names[k]}' thinner than {min_thickness:g} m at {c} nodes: collapsed there")
+    for line in notes:
+        log.info("geology: %s", line)
+    return GeologicalModel(
+        tuple(names[:keep]), B, tuple(s.layers for s in specs[:keep]), float(min_thickness), tuple(names[keep:]), tuple(notes)
+    )
+
+
+def _raw_bases(specs, grid, z_top: np.ndarray) -> list[np.ndarray]:
+    """Each base above the last as elevations on the grid nodes (depths below the topography
+    and thicknesses below the base above converted), before any rule."""
     raw = []
     above = z_top
     for s in specs[:-1]:
@@ -153,52 +177,45 @@ def build_geology(
             b = np.broadcast_to(np.asarray(v, dtype=np.float64), z_top.shape).copy()
         raw.append(b)
         above = np.minimum(b, above)
-    # 1. Truncation by topography.
-    bases = [np.minimum(b, z_top) for b in raw]
-    for s, b, r in zip(specs, bases, raw, strict=False):
+    return raw
+
+
+def _truncate(raw, names, grid, z_top, notes) -> list[np.ndarray]:
+    """Rule 1: bases lowered to the topography (outcrops); a base above it everywhere is refused."""
+    for name, r in zip(names, raw, strict=False):
         if np.all(r >= z_top):
             raise InputError(
-                f"expected the base of layer '{s.name}' below the topography somewhere, found it at or above "
-                f"the topography at every node ({s.base.describe()}): the layers down to it would be absent"
+                f"expected the base of layer '{name}' below the topography somewhere, found it at or above the topography "
+                "at every node: the layers down to it would be absent"
             )
         out = r > z_top
         if out.any():
-            notes.append(f"base of '{s.name}' above the topography at {_area(grid, out)}: the layers above it are absent there")
-    # 2. Upper horizons cut lower ones.
+            notes.append(f"base of '{name}' above the topography at {_area(grid, out)}: the layers above it are absent there")
+    return [np.minimum(r, z_top) for r in raw]
+
+
+def _cut_crossings(bases, names, grid, strict: bool, notes) -> None:
+    """Rule 2 in place: a base above the base over it is cut to it (or refused with ``strict``)."""
     for k in range(1, len(bases)):
         cross = bases[k] > bases[k - 1]
-        if cross.any():
-            pair = f"the base of '{specs[k].name}' above the base of '{specs[k - 1].name}'"
-            if strict:
-                raise InputError(f"expected horizons that do not cross (strict), found {pair} at {_area(grid, cross)}")
-            log.warning("%s at %s: cut to it (layer '%s' pinches out there)", pair, _area(grid, cross), specs[k].name)
-            notes.append(f"{pair} at {_area(grid, cross)}: cut")
-            bases[k] = np.minimum(bases[k], bases[k - 1])
-    # 3. Clipping at the bottom; a base wholly under it is dropped with the layers below it.
-    names = [s.name for s in specs]
-    keep = len(specs)
+        if not cross.any():
+            continue
+        pair = f"the base of '{names[k]}' above the base of '{names[k - 1]}'"
+        if strict:
+            raise InputError(f"expected horizons that do not cross (strict), found {pair} at {_area(grid, cross)}")
+        log.warning("%s at %s: cut to it (layer '%s' pinches out there)", pair, _area(grid, cross), names[k])
+        notes.append(f"{pair} at {_area(grid, cross)}: cut")
+        bases[k] = np.minimum(bases[k], bases[k - 1])
+
+
+def _drop_under(bases, names, z_bottom: float, notes) -> int:
+    """Rule 3: the number of layers kept — up to the first base wholly at or under the bottom."""
     for k, b in enumerate(bases):
         if np.all(b <= z_bottom):
-            keep = k + 1
-            dropped = names[keep:]
+            dropped = names[k + 1 :]
             log.warning(
                 "the base of '%s' lies wholly under the block bottom (%.0f m): dropped; absent: %s", names[k], z_bottom, ", ".join(dropped)
             )
             notes.append(f"base of '{names[k]}' under the bottom: dropped with {dropped}")
-            break
-    bases = [np.maximum(b, z_bottom) for b in bases[: keep - 1]] + [np.full(z_top.shape, float(z_bottom))]
-    for k, b in enumerate(bases[:-1]):
-        under = raw[k] < z_bottom
-        if under.any():
-            notes.append(f"base of '{names[k]}' under the bottom at {_area(grid, under)}: clipped to it")
-    B = np.array(bases)
-    # 4. Collapse below the minimum thickness.
-    counts = _collapse(B, z_top, min_thickness)
-    for k, c in enumerate(counts):
-        if c:
-            notes.append(f"layer '{names[k]}' thinner than {min_thickness:g} m at {c} nodes: collapsed there")
-    for line in notes:
-        log.info("geology: %s", line)
-    return GeologicalModel(
-        tuple(names[:keep]), B, tuple(s.layers for s in specs[:keep]), float(min_thickness), tuple(names[keep:]), tuple(notes)
-    )
+            return k + 1
+    return len(names)
