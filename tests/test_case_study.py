@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from conftest import needs_data
 from pyproj import Transformer
 from scipy import ndimage
@@ -139,3 +141,64 @@ def test_faults_example_config_loads_both_tables(tmp_path):
     assert cfg.faults and Path(cfg.faults).is_file() and cfg.vertical_faults and cfg.fault_size == 1000.0
     fe = load_fe_config(faults_toml)
     assert fe.material("crust") == (2750.0, 60e9, 0.25)
+
+
+LAYERS = Path(__file__).resolve().parents[1] / "examples" / "east_azerbaijan_layers.toml"
+
+
+@needs_data
+@pytest.mark.parametrize("bottom, present", [(-60_000.0, 5), (-30_000.0, 3)])
+def test_east_azerbaijan_layered_litho1(tmp_path, bottom, present, caplog):
+    # ETOPO2 over LITHO1.0: every rule fires on the real data — the sediment base lies above
+    # the topography in the valleys (the crust crops out), the sediments are 10-742 m thick
+    # under a 3.3 km grid (thin-layer slivers, reported), and to -30 km the bases of the
+    # middle crust and the Moho are under the bottom (dropped, warned).
+    cfg = load_config(LAYERS, {"output": [str(tmp_path / "l.vtu"), str(tmp_path / "l.msh")], "bottom": bottom})
+    res = run(cfg)
+    m, g = res.mesh, res.geology
+    assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
+    assert res.report.checks["material_volumes"].value <= 1e-9
+    assert g.n_layers == present and len(m.material_names) == present
+    if present == 3:
+        assert g.dropped == ("lower_crust", "mantle_lid")
+        assert any("wholly under the block bottom" in r.message for r in caplog.records)
+    # Outcrops: the upper crust reaches the top where the sediment base is above ETOPO2.
+    from terramesh.check.topology import face_owners
+
+    top = m.boundary_faces[m.face_tags == TAG_IDS["top"]]
+    owner, _ = face_owners(m.tets, top)
+    share = np.bincount(m.materials[owner], minlength=3)[1:3] / len(top)
+    assert 0.05 < share[1] < 0.95 and share[0] > 0.05, share
+    # The thin sediments are where the slivers are, and the summary/report say so.
+    q = res.report.stats["quality_per_material"]
+    assert q["sediments"]["min_dihedral_deg"] == min(v["min_dihedral_deg"] for v in q.values())
+    assert all(q[n]["min_dihedral_p1_deg"] > 5.0 for n in g.names if n != "sediments")
+    # gmsh's reader lists one physical volume per material and the horizon surfaces.
+    gmsh = pytest.importorskip("gmsh")
+    gmsh.initialize(["gmsh"])
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.open(str(tmp_path / "l.msh"))
+        names = {(d, gmsh.model.getPhysicalName(d, t)) for d, t in gmsh.model.getPhysicalGroups()}
+    finally:
+        gmsh.finalize()
+    assert {(3, n) for n in g.names} <= names
+    assert {(2, f"horizon_{n}") for n in g.names[:-1]} <= names
+
+
+@needs_data
+@pytest.mark.slow
+def test_east_azerbaijan_layered_gravity(tmp_path, capsys):
+    # σzz at 25 km under the block centre within 1 % of the layered LITHO1.0 overburden.
+    from terramesh.cli.main import main
+
+    out = tmp_path / "l.vtu"
+    assert main(["mesh", "--config", str(LAYERS), "-o", str(out), "-q", "--no-report"]) == 0
+    capsys.readouterr()
+    assert main(["fe", str(out), "--config", str(LAYERS), "--depths", "25000", "--json", "--no-report"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    (p,) = s["sigma_zz_probes"]
+    assert abs(p["sigma_zz_Pa"] / p["lithostatic_Pa"] - 1) < 0.01, p
+    # The reference integrates the layers: it is not the top material's density all the way down.
+    assert abs(p["lithostatic_Pa"] / (-2110.0 * 9.81 * 25000.0) - 1) > 0.1
+    assert set(s["materials"]) == {"sediments", "upper_crust", "middle_crust", "lower_crust", "mantle_lid"}
