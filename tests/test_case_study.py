@@ -148,7 +148,7 @@ LAYERS = Path(__file__).resolve().parents[1] / "examples" / "east_azerbaijan_lay
 
 @needs_data
 @pytest.mark.parametrize("bottom, present", [(-60_000.0, 5), (-30_000.0, 3)])
-def test_east_azerbaijan_layered_litho1(tmp_path, bottom, present, caplog):
+def test_east_azerbaijan_layered_litho1(tmp_path, bottom, present):
     # ETOPO2 over LITHO1.0: every rule fires on the real data — the sediment base lies above
     # the topography in the valleys (the crust crops out), the sediments are 10-742 m thick
     # under a 3.3 km grid (thin-layer slivers, reported), and to -30 km the bases of the
@@ -161,7 +161,7 @@ def test_east_azerbaijan_layered_litho1(tmp_path, bottom, present, caplog):
     assert g.n_layers == present and len(m.material_names) == present
     if present == 3:
         assert g.dropped == ("lower_crust", "mantle_lid")
-        assert any("wholly under the block bottom" in r.message for r in caplog.records)
+        assert any("base of 'middle_crust' under the bottom: dropped" in n for n in g.notes)
     # Outcrops: the upper crust reaches the top where the sediment base is above ETOPO2.
     from terramesh.check.topology import face_owners
 

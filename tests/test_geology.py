@@ -64,7 +64,7 @@ def _layers(sed, upper, **last):
     ]
 
 
-def test_layered_block_rules_and_checks(model, caplog):
+def test_layered_block_rules_and_checks(model):
     dem, sed, upper, Z = model
     cfg = tm.MeshConfig(dem=str(dem), bottom=-2000.0, layer=_layers(sed, upper), layers=16, diagonal="best_fit")
     res = tm.build_mesh(cfg)
@@ -76,7 +76,7 @@ def test_layered_block_rules_and_checks(model, caplog):
     assert m.material_names == {1: "sediments", 2: "upper", 3: "middle", 4: "lower"}
     assert {"horizon_sediments", "horizon_upper", "horizon_middle"} <= set(m.tag_names.values())
     # Crossing horizons: "upper" rises above "sediments" in a corner and is cut (warned).
-    assert any("above the base of 'sediments'" in r.message for r in caplog.records)
+    assert any("above the base of 'sediments'" in n and n.endswith("cut") for n in g.notes)
     # Rule 1 (outcrop): where the sediment base is above the DEM the crust reaches the top.
     top = m.boundary_faces[m.face_tags == m.tag_ids["top"]]
     from terramesh.check.topology import face_owners
@@ -105,14 +105,14 @@ def test_layered_block_rules_and_checks(model, caplog):
     assert set(q) == set(g.names) and all(v["min_dihedral_deg"] > 0 for v in q.values())
 
 
-def test_crossing_strict_bottom_drop_and_collapse(model, caplog):
+def test_crossing_strict_bottom_drop_and_collapse(model):
     dem, sed, upper, Z = model
     with pytest.raises(InputError, match="expected horizons that do not cross \\(strict\\), found the base of 'upper' above"):
         tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-2000.0, layer=_layers(sed, upper), strict_horizons=True))
     # A bottom above "middle"'s base: it is dropped with the layer under it, warned.
     res = tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-500.0, layer=_layers(sed, upper)))
     assert res.geology.names == ("sediments", "upper", "middle") and res.geology.dropped == ("lower",)
-    assert res.report.valid and any("wholly under the block bottom" in r.message for r in caplog.records)
+    assert res.report.valid and any("under the bottom: dropped with ['lower']" in n for n in res.geology.notes)
     # Collapse: a 40 m minimum thickness removes the thin sediment margins entirely.
     thin = tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-2000.0, layer=_layers(sed, upper), min_thickness=40.0))
     base = tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-2000.0, layer=_layers(sed, upper), min_thickness=0.0))
