@@ -269,3 +269,33 @@ def figure_stress_section(mesh: TetMesh, path: Path, title: str, a, b, stress6: 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def figure_outcrops(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
+    """Plan view of the material under each top face: where each layer crops out."""
+    plt = _plt()
+    from matplotlib.collections import PolyCollection
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    from terramesh.check.topology import face_owners
+
+    top = view.top
+    owner, _ = face_owners(mesh.tets, top)
+    mats = mesh.materials[owner]
+    ids = np.unique(mesh.materials)
+    cmap = ListedColormap(plt.get_cmap("tab10").colors[: max(len(ids), 1)])
+    norm = BoundaryNorm(np.arange(len(ids) + 1) - 0.5, len(ids))
+    fig, ax = plt.subplots(figsize=(9, 6), constrained_layout=True)
+    pc = PolyCollection(mesh.points[top][:, :, :2] / 1e3, array=np.searchsorted(ids, mats), cmap=cmap, norm=norm, edgecolors="none")
+    ax.add_collection(pc)
+    ax.imshow(view.shade, extent=[view.x[0], view.x[-1], view.y[0], view.y[-1]], origin="lower", cmap="gray", alpha=0.35, aspect="equal")
+    cb = fig.colorbar(pc, ax=ax, shrink=0.8)
+    cb.set_ticks(np.arange(len(ids)), labels=[mesh.material_names.get(int(i), str(i)) for i in ids])
+    area = np.bincount(np.searchsorted(ids, mats), minlength=len(ids)) / max(len(top), 1)
+    ax.set_xlabel("easting (km)")
+    ax.set_ylabel("northing (km)")
+    shares = ", ".join(f"{mesh.material_names.get(int(i), i)} {100 * a:.1f} %" for i, a in zip(ids, area, strict=True) if a)
+    ax.set_title(f"{title}: the layer at the surface\n(share of the top faces: {shares})", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

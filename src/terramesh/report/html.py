@@ -16,6 +16,7 @@ from terramesh.records import TetMesh
 from terramesh.report.figures import (
     figure_block,
     figure_map,
+    figure_outcrops,
     figure_quality,
     figure_section,
     figure_stress_map,
@@ -82,6 +83,8 @@ def make_report(
         ("Cross-section", figure_section(mesh, out / "section.png", title, a, b)),
         ("Element quality", figure_quality(mesh, view, out / "quality.png", title)),
     ]
+    if len(np.unique(mesh.materials)) > 1:
+        figs.insert(3, ("Layers at the surface", figure_outcrops(mesh, view, out / "outcrops.png", title)))
     if fe_fields is not None:
         figs.append(
             (
