@@ -128,8 +128,7 @@ def test_report_shows_the_layers(model, tmp_path):
     # The report of a layered mesh: the section coloured by material, where each layer crops out.
     dem, sed, upper, Z = model
     out = tmp_path / "r.vtu"
-    assert main(["mesh", str(dem), "-o", str(out), "--bottom", "-2000", "--layer", f"sediments={sed}", "--layer", "crust",
-                 "-q"]) == 0
+    assert main(["mesh", str(dem), "-o", str(out), "--bottom", "-2000", "--layer", f"sediments={sed}", "--layer", "crust", "-q"]) == 0
     page = (tmp_path / "r_report" / "index.html").read_text()
     assert "outcrops.png" in page and "Layers at the surface" in page
     from matplotlib.image import imread
@@ -265,3 +264,54 @@ def test_calculix_runs_the_layered_deck_and_agrees(model, tmp_path):
     assert err <= 1e-6, err
     summary = json.loads((tmp_path / "r.fe.json").read_text())
     assert set(summary["materials"]) == {"sediments", "crust"}
+
+
+def test_faults_and_horizons_cut_each_other_conformingly(model, tmp_path):
+    # A vertical fault through the layered block: its surface is split along its intersection
+    # line with each horizon (the line's edges are edges of both surfaces), both stay tagged.
+    pytest.importorskip("gmsh")
+    dem, sed, upper, Z = model
+    trace = tmp_path / "f.geojson"
+    trace.write_text(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "crs": {"type": "name", "properties": {"name": "EPSG:32638"}},
+                "features": [
+                    {
+                        "type": "Feature",
+                        "properties": {"name": "F1", "average_dip": 90},
+                        "geometry": {"type": "LineString", "coordinates": [[500_600, 4_198_300], [501_900, 4_199_800]]},
+                    }
+                ],
+            }
+        )
+    )
+    cfg = tm.MeshConfig(
+        dem=str(dem),
+        bottom=-2000.0,
+        layer=_layers(sed, upper),
+        layers=12,
+        faults=str(trace),
+        fault_size=150.0,
+        fault_influence=800.0,
+        background_size=300.0,
+    )
+    res = tm.build_mesh(cfg)
+    m = res.mesh
+    assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
+    assert [f.name for f in m.faults] == ["F1"] and m.lattice.kind == "uniform"
+
+    def edges(name):
+        F = m.boundary_faces[m.face_tags == m.tag_ids[name]]
+        e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+        return {tuple(x) for x in e.tolist()}
+
+    fault = edges("fault_F1")
+    for h in ("horizon_upper", "horizon_middle"):
+        line = fault & edges(h)
+        assert len(line) > 5, h  # the intersection line, shared edge by edge
+        nodes = np.unique(np.array(sorted(line)))
+        # a line across the block along the trace: its nodes span most of the trace's length
+        span = np.ptp(m.points[nodes, 0])
+        assert span > 0.8 * 1300.0, (h, span)

@@ -276,11 +276,6 @@ def _layered(geology, grid: Grid, surface: Surface, faults, config: MeshConfig):
     mesh and each material's exact volume between its piecewise-linear bounding surfaces."""
     from terramesh.volume.layered import layer_volumes, layered_lattice, sublayer_counts
 
-    if faults:
-        raise InputError(
-            "expected geological layers without --faults for now (fault surfaces through the layered "
-            "lattice are not meshed yet), found both"
-        )
     xy, z_top = surface.points[:, :2], surface.points[:, 2]
     if surface.grid_shape is not None:  # the surface nodes are the grid nodes: the bases exactly
         bases = geology.bases.reshape(geology.n_layers, -1)
@@ -288,9 +283,8 @@ def _layered(geology, grid: Grid, surface: Surface, faults, config: MeshConfig):
         bases = geology.bases_at(grid, xy, z_top)
     counts = sublayer_counts(bases, z_top, geology.sublayers, config.layers or 20)
     _check_size(3 * len(surface.triangles) * sum(counts), len(surface.points) * (sum(counts) + 1))
-    mesh = layered_lattice(
-        surface, bases, counts, geology.names, info={"dropped_layers": list(geology.dropped), "min_thickness": geology.min_thickness}
-    )
+    info = {"dropped_layers": list(geology.dropped), "min_thickness": geology.min_thickness}
+    mesh = layered_lattice(surface, bases, counts, geology.names, faults=faults, info=info)
     return mesh, layer_volumes(surface, bases)
 
 

@@ -32,16 +32,8 @@ def tag_faults(mesh: TetMesh, surface, layering, faults) -> TetMesh:
     L = layering.n_layers
     faces, tags = [mesh.boundary_faces], [mesh.face_tags]
     names = dict(mesh.tag_names)
-    xy = surface.points[:, :2]
     for i, f in enumerate(faults):
-        e = np.asarray(surface.fault_edges.get(f.name, np.zeros((0, 2))), np.int64)
-        if f.dip != 90.0:
-            raise InputError(f"expected vertical faults in the column lattice, found dip {f.dip:g}° for '{f.name}'")
-        if len(e) == 0:
-            raise MeshingError(f"expected surface edges along fault '{f.name}', found none")
-        strike = f.parts[0][-1] - f.parts[0][0]
-        flip = (xy[e[:, 1]] - xy[e[:, 0]]) @ strike < 0
-        e = np.where(flip[:, None], e[:, ::-1], e)
+        e = oriented_trace_edges(surface, f)
         n_f = L if f.depth is None else max(1, int(np.searchsorted(layering.depths, f.depth, side="right")) - 1)
         n_f = min(n_f, L)
         tag = FAULT_TAG_BASE + i
@@ -52,6 +44,21 @@ def tag_faults(mesh: TetMesh, surface, layering, faults) -> TetMesh:
     return replace(
         mesh, boundary_faces=np.concatenate(faces), face_tags=np.concatenate(tags), tag_names=names, faults=fault_surfaces(faults)
     )
+
+
+def oriented_trace_edges(surface, f) -> np.ndarray:
+    """The surface edges along a vertical fault's trace, (k, 2), each oriented along the trace's
+    overall strike (first to last point), so that every face under them has its normal on the
+    same side (to the right of the strike, GEM's dip side)."""
+    e = np.asarray(surface.fault_edges.get(f.name, np.zeros((0, 2))), np.int64)
+    if f.dip != 90.0:
+        raise InputError(f"expected vertical faults in the column lattice, found dip {f.dip:g}° for '{f.name}'")
+    if len(e) == 0:
+        raise MeshingError(f"expected surface edges along fault '{f.name}', found none")
+    xy = surface.points[:, :2]
+    strike = f.parts[0][-1] - f.parts[0][0]
+    flip = (xy[e[:, 1]] - xy[e[:, 0]]) @ strike < 0
+    return np.where(flip[:, None], e[:, ::-1], e)
 
 
 def fault_surfaces(faults) -> tuple[FaultSurface, ...]:

@@ -25,9 +25,10 @@ import numpy as np
 from terramesh._version import __version__
 from terramesh.check.topology import TET_FACES
 from terramesh.errors import MeshingError
-from terramesh.records import Lattice, TetMesh, index_dtype
+from terramesh.records import FAULT_TAG_BASE, Lattice, TetMesh, index_dtype
 from terramesh.surface.record import Surface
-from terramesh.volume.prisms import split_prisms
+from terramesh.volume.fault_faces import fault_surfaces, fault_tag_name, oriented_trace_edges
+from terramesh.volume.prisms import split_prisms, wall_faces
 from terramesh.volume.shell import shell_faces
 
 log = logging.getLogger(__name__)
@@ -96,7 +97,29 @@ def _horizon_faces(tets: np.ndarray, materials: np.ndarray):
     return faces, np.minimum(ma, mb)
 
 
-def layered_lattice(surface: Surface, bases: np.ndarray, counts: list[int], names: tuple, *, info: dict | None = None) -> TetMesh:
+def _fault_faces(surface: Surface, faults, L: int, node: np.ndarray, points: np.ndarray, tag_names: dict):
+    """Each fault's quads under its trace edges in every sub-layer, merged like the tets, those
+    within its depth extent; adds the tag names. Returns (faces (k, 3), tags (k,))."""
+    faces, tags = [np.zeros((0, 3), np.int64)], [np.zeros(0, np.int32)]
+    for i, f in enumerate(faults):
+        e = oriented_trace_edges(surface, f)
+        tag = FAULT_TAG_BASE + i
+        cols, levels, _ = wall_faces(e, np.full(len(e), tag, np.int32), L)
+        ids = node[cols * (L + 1) + levels]
+        s = np.sort(ids, axis=1)
+        ok = np.all(s[:, 1:] != s[:, :-1], axis=1)
+        if f.depth is not None:  # faces wholly within the extent below the local surface
+            depth = surface.points[cols, 2] - points[ids, 2]
+            ok &= np.all(depth <= f.depth * (1 + 1e-12), axis=1)
+        faces.append(ids[ok])
+        tags.append(np.full(int(ok.sum()), tag, np.int32))
+        tag_names[tag] = fault_tag_name(f.name)
+    return np.concatenate(faces), np.concatenate(tags)
+
+
+def layered_lattice(
+    surface: Surface, bases: np.ndarray, counts: list[int], names: tuple, *, faults=(), info: dict | None = None
+) -> TetMesh:
     """The uniform column lattice of a layered model under ``surface``.
 
     Parameters
@@ -111,6 +134,10 @@ def layered_lattice(surface: Surface, bases: np.ndarray, counts: list[int], name
         Sub-layers per layer.
     names : tuple of str
         Layer (material) names, top to bottom: material ``k + 1`` is ``names[k]``.
+    faults : sequence of terramesh.input.faults.Fault, optional
+        Vertical faults whose traces are edges of ``surface`` (adaptive): their quads, split by
+        the prisms' rule and merged like them, are tagged ``fault_<name>`` down to each fault's
+        depth extent below the surface; they cut the horizons conformingly (same lattice).
     info : dict, optional
         Extra lattice numbers recorded in ``mesh.lattice.info``.
     """
@@ -156,8 +183,9 @@ def layered_lattice(surface: Surface, bases: np.ndarray, counts: list[int], name
     hf, hm = _horizon_faces(T, M)
     tag_names = {1: "top", 2: "bottom", 3: "west", 4: "east", 5: "south", 6: "north"}
     tag_names.update({HORIZON_TAG_BASE + k: f"horizon_{nm}" for k, nm in enumerate(names[:-1])})
-    faces = np.concatenate([F[keep], hf]).astype(idt)
-    ftags = np.concatenate([tags[keep], HORIZON_TAG_BASE + hm - 1]).astype(np.int32)
+    ff, ft = _fault_faces(surface, faults, L, node, points, tag_names)
+    faces = np.concatenate([F[keep], hf, ff]).astype(idt)
+    ftags = np.concatenate([tags[keep], HORIZON_TAG_BASE + hm - 1, ft]).astype(np.int32)
     lattice = Lattice(
         "uniform",
         {
@@ -179,6 +207,7 @@ def layered_lattice(surface: Surface, bases: np.ndarray, counts: list[int], name
         {k + 1: nm for k, nm in enumerate(names)},
         crs=surface.crs,
         lattice=lattice,
+        faults=fault_surfaces(faults),
         meta={"terramesh_version": __version__},
     )
     log.info("layered lattice: %d nodes (%d merged), %d tets in %d layers", mesh.n_points, n * (L + 1) - len(used), mesh.n_tets, len(names))
