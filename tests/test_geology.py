@@ -124,19 +124,6 @@ def test_crossing_strict_bottom_drop_and_collapse(model):
     assert thin.mesh.lattice.info["merged_nodes"] > base.mesh.lattice.info["merged_nodes"]
 
 
-def test_report_shows_the_layers(model, tmp_path):
-    # The report of a layered mesh: the section coloured by material, where each layer crops out.
-    dem, sed, upper, Z = model
-    out = tmp_path / "r.vtu"
-    assert main(["mesh", str(dem), "-o", str(out), "--bottom", "-2000", "--layer", f"sediments={sed}", "--layer", "crust", "-q"]) == 0
-    page = (tmp_path / "r_report" / "index.html").read_text()
-    assert "outcrops.png" in page and "Layers at the surface" in page
-    from matplotlib.image import imread
-
-    img = imread(tmp_path / "r_report" / "outcrops.png")
-    assert img.shape[0] > 300 and img[..., :3].std() > 0.05
-
-
 def test_every_kind_of_base(model, tmp_path):
     dem, sed, upper, Z = model
     X, Y = _xy()

@@ -54,11 +54,15 @@ def test_mesh_and_fe_reports(tmp_path, utm_tif, capsys):
     cells, summary = _fe_result(tmp_path / "m.fe.vtu")
     assert {"stress", "von_mises_stress", "surface_stress_min"} <= set(cells) and summary["degree"] == 1
     assert _fe_result(out) == (None, None)
-    # ... and draws a mesh along a custom section line.
-    lo, hi = tm.read_mesh(out).bounds()
+    # ... and draws a layered mesh along a custom section line, with where each layer crops out.
+    layered = tmp_path / "layers.vtu"
+    layers = ["--layer", "cover=depth:40", "--layer", "crust"]
+    assert main(["mesh", str(path), "-o", str(layered), "--depth", "2000", *layers, "-q", "--no-report"]) == 0
+    lo, hi = tm.read_mesh(layered).bounds()
     sec = [str(v) for v in (lo[0], lo[1], hi[0], hi[1])]
-    assert main(["report", str(out), "-o", str(tmp_path / "again"), "--section", *sec, "-q"]) == 0
-    _check_report(tmp_path / "again", {"section.png"})
+    assert main(["report", str(layered), "-o", str(tmp_path / "again"), "--section", *sec, "-q"]) == 0
+    _check_report(tmp_path / "again", {"section.png", "outcrops.png"})
+    assert "Layers at the surface" in (tmp_path / "again" / "index.html").read_text()
     capsys.readouterr()
     assert main(["report", str(out), "-o", str(tmp_path / "bad"), "--section", "0", "0", "1", "1", "-q"]) == 2
     assert "cross the mesh" in capsys.readouterr().err
