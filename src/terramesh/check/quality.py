@@ -101,6 +101,12 @@ class QualityStats:
     volume_parts: list = field(default_factory=list)  # float64 block sums of signed volumes (m³)
     volume_min: float = np.inf
     n_nonpositive: int = 0
+    # Per material id (with ``materials``): dihedral histograms (n_ids, bins), volume sums
+    # (n_ids,) m³, and the worst tet (n_ids,) with its min dihedral.
+    mat_hist: np.ndarray | None = None
+    mat_volume: np.ndarray | None = None
+    mat_worst: np.ndarray | None = None
+    mat_worst_tet: np.ndarray | None = None
 
     @property
     def volume(self) -> float:
@@ -123,7 +129,31 @@ class QualityStats:
             min(self.volume_min, other.volume_min),
             self.n_nonpositive + other.n_nonpositive,
         )
+        if self.mat_hist is not None:
+            take = other.mat_worst < self.mat_worst
+            out.mat_hist = self.mat_hist + other.mat_hist
+            out.mat_volume = self.mat_volume + other.mat_volume
+            out.mat_worst = np.where(take, other.mat_worst, self.mat_worst)
+            out.mat_worst_tet = np.where(take, other.mat_worst_tet, self.mat_worst_tet)
         return out
+
+    def add_materials(self, first: int, mats: np.ndarray, min_dih: np.ndarray, vol: np.ndarray, n_ids: int):
+        """Accumulate the per-material statistics of a block of tets."""
+        nb = len(self.dihedral_hist)
+        if self.mat_hist is None:
+            self.mat_hist = np.zeros((n_ids, nb), np.int64)
+            self.mat_volume = np.zeros(n_ids)
+            self.mat_worst = np.full(n_ids, np.inf)
+            self.mat_worst_tet = np.full(n_ids, -1, np.int64)
+        b = np.minimum((min_dih * (1 / DIHEDRAL_BIN)).astype(np.int64), nb - 1)
+        self.mat_hist += np.bincount(mats * nb + b, minlength=n_ids * nb).reshape(n_ids, nb)
+        self.mat_volume += np.bincount(mats, weights=vol, minlength=n_ids)
+        order = np.lexsort((min_dih, mats))  # by material, then by min dihedral
+        firsts = order[np.flatnonzero(np.r_[True, mats[order][1:] != mats[order][:-1]])]
+        ids = mats[firsts]
+        better = min_dih[firsts] < self.mat_worst[ids]
+        self.mat_worst[ids[better]] = min_dih[firsts][better]
+        self.mat_worst_tet[ids[better]] = first + firsts[better]
 
     def add(self, first: int, min_dih, max_dih, rr, ar, keep: int):
         """Accumulate a block of tets ``first .. first + len(min_dih) - 1``."""
@@ -156,12 +186,16 @@ class QualityStats:
         return float(self.dihedral_hist[: int(round(deg / DIHEDRAL_BIN))].sum() / max(self.n, 1))
 
 
-def mesh_quality(points: np.ndarray, tets: np.ndarray, keep: int = 10, workers: int = 2) -> QualityStats:
+def mesh_quality(
+    points: np.ndarray, tets: np.ndarray, keep: int = 10, workers: int = 2, materials: np.ndarray | None = None
+) -> QualityStats:
     """Signed volumes (float64) and quality distributions of all tets, in one pass.
 
     The tets are cut into ``workers`` contiguous ranges scanned on threads (NumPy releases
-    the GIL), each in cache-sized blocks; the partial statistics are merged.
+    the GIL), each in cache-sized blocks; the partial statistics are merged. With
+    ``materials`` (m,) the same pass also gathers per-material histograms, volumes and worst tets.
     """
+    n_ids = int(materials.max()) + 1 if materials is not None and len(materials) else 0
     from concurrent.futures import ThreadPoolExecutor
 
     def scan(rng):
@@ -174,7 +208,10 @@ def mesh_quality(points: np.ndarray, tets: np.ndarray, keep: int = 10, workers: 
             if len(v):
                 stats.volume_min = min(stats.volume_min, float(v.min()))
             stats.n_nonpositive += int(np.count_nonzero(v <= 0))
-            stats.add(lo, *tet_quality(e1, e2, e3), keep=keep)
+            q = tet_quality(e1, e2, e3)
+            stats.add(lo, *q, keep=keep)
+            if n_ids:
+                stats.add_materials(lo, materials[lo : lo + len(t)].astype(np.int64), q[0], v, n_ids)
         return stats
 
     cuts = np.linspace(0, len(tets), max(1, workers) + 1).astype(np.int64)
@@ -184,6 +221,29 @@ def mesh_quality(points: np.ndarray, tets: np.ndarray, keep: int = 10, workers: 
     out = parts[0]
     for p_ in parts[1:]:
         out = out.merge(p_, keep)
+    return out
+
+
+def quality_per_material(stats: QualityStats, points: np.ndarray, tets: np.ndarray, names: dict) -> dict:
+    """Per material name: tets, min dihedral and its 1st percentile (°, to a bin), the worst
+    tet, its centroid and elevation, and the material's volume (m³)."""
+    out = {}
+    for m, name in sorted(names.items()):
+        if stats.mat_hist is None or m >= len(stats.mat_hist) or not stats.mat_hist[m].sum():
+            continue
+        h = stats.mat_hist[m]
+        w = int(stats.mat_worst_tet[m])
+        c = points[tets[w]].mean(axis=0)
+        p1 = float(np.searchsorted(np.cumsum(h), 0.01 * h.sum(), side="left") * DIHEDRAL_BIN)
+        out[name] = {
+            "tets": int(h.sum()),
+            "min_dihedral_deg": float(stats.mat_worst[m]),
+            "min_dihedral_p1_deg": p1,
+            "worst_tet": w,
+            "worst_centroid": c.tolist(),
+            "worst_z_m": float(c[2]),
+            "volume_m3": float(stats.mat_volume[m]),
+        }
     return out
 
 

@@ -361,6 +361,23 @@ def face_owners(tets: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_
     return t1, s1, t2, s2
 
 
+def pair_faces(faces: np.ndarray, n_points: int):
+    """Group equal triangles (any vertex order): returns (order, first) — ``order`` sorts the
+    faces so that equal ones are adjacent, ``first`` (k,) indexes (into the sorted order) the
+    first of each adjacent equal pair. Packed int64 keys while ``n_points³`` fits, rows else."""
+    S = np.sort(np.asarray(faces, np.int64), axis=1)
+    if n_points**3 < (1 << 62):
+        key = (S[:, 0] * n_points + S[:, 1]) * n_points + S[:, 2]
+        order = np.argsort(key, kind="stable")
+        k = key[order]
+        first = np.flatnonzero(k[1:] == k[:-1])
+    else:
+        order = np.lexsort((S[:, 2], S[:, 1], S[:, 0]))
+        k = S[order]
+        first = np.flatnonzero(np.all(k[1:] == k[:-1], axis=1))
+    return order, first
+
+
 def face_rows(faces: np.ndarray) -> np.ndarray:
     """Rows ``s0, s1, s2, parity`` (k, 4) int64 of faces, in lexicographic order."""
     s0, s1, s2, p = sorted_faces(faces)

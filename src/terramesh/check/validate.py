@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from terramesh.check.geometry import enclosed_volume, total_volume, volume_under
-from terramesh.check.quality import mesh_quality, quality_summary
+from terramesh.check.quality import mesh_quality, quality_per_material, quality_summary
 from terramesh.check.topology import face_census, face_rows, row_view, surface_topology
 from terramesh.records import TAG_IDS, TetMesh
 
@@ -130,7 +130,8 @@ def validate(
     t0 = time.perf_counter()
     P, T = mesh.points, mesh.tets
     faces, ftags = mesh.boundary_faces, mesh.face_tags
-    qstats = mesh_quality(P, T, keep_worst) if quality else None
+    several = len(np.unique(mesh.materials)) > 1
+    qstats = mesh_quality(P, T, keep_worst, materials=mesh.materials if several else None) if quality else None
     vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
     checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
     checks.update(_node_checks(P, T))
@@ -144,8 +145,9 @@ def validate(
     checks["walls_planar"], z_bottom = _walls(P, outer_faces, outer_tags)
     checks["volume_identity"] = _volume_identity(mesh, vol, z_bottom, shell)
     checks["tags_named"] = _tags_named(mesh)
-    if len(np.unique(mesh.materials)) > 1 or material_volumes:
-        checks.update(_material_checks(mesh, faces, ftags, material_volumes))
+    if several or material_volumes:
+        vols = qstats.mat_volume if quality and several else None
+        checks.update(_material_checks(mesh, faces, ftags, material_volumes, vols))
     if shell is not None:
         checks["boundary_equals_shell"] = _versus_shell(P, outer_faces, shell)
     if grid is not None:
@@ -154,8 +156,8 @@ def validate(
     stats = {"nodes": int(len(P)), "tets": int(len(T)), "volume": vol, "boundary_faces": int(len(faces))}
     if quality:
         stats["quality"] = quality_summary(qstats, P, T)
-        if len(mesh.material_names) > 1:
-            stats["quality_per_material"] = _quality_per_material(mesh, keep_worst)
+        if several:
+            stats["quality_per_material"] = quality_per_material(qstats, P, T, mesh.material_names)
     stats["seconds"] = round(time.perf_counter() - t0, 3)
     for k, c in checks.items():
         (log.debug if c.passed else log.warning)("check %s: %s — %s", k, "ok" if c.passed else "FAILED", c.message)
@@ -222,14 +224,15 @@ def _volume_identity(mesh: TetMesh, vol: float, z_bottom: float | None, shell) -
     return Check(err <= VOLUME_RTOL, err, f"tets {vol:.15g} m³ vs exact {exact:.15g} m³ under the {src} (rel. error {err:.2e})")
 
 
-def _material_checks(mesh: TetMesh, faces, ftags, expected: dict | None) -> dict[str, Check]:
+def _material_checks(mesh: TetMesh, faces, ftags, expected: dict | None, vol: np.ndarray | None) -> dict[str, Check]:
     """Per material: volume against the exact one, interfaces recorded and tagged, regions closed."""
     from terramesh.check.geometry import signed_volumes
-    from terramesh.check.topology import TET_FACES
+    from terramesh.check.topology import TET_FACES, pair_faces
 
     T, M = mesh.tets, mesh.materials
     out = {}
-    vol = np.bincount(M, weights=signed_volumes(mesh.points, T), minlength=int(M.max()) + 1)
+    if vol is None:
+        vol = np.bincount(M, weights=signed_volumes(mesh.points, T), minlength=int(M.max()) + 1)
     if expected:
         errs = {k: _rel(float(vol[k]), v) for k, v in expected.items()}
         worst = max(errs, key=errs.get)
@@ -240,26 +243,29 @@ def _material_checks(mesh: TetMesh, faces, ftags, expected: dict | None) -> dict
             f"{len(errs)} materials, worst '{name}': tets {vol[worst]:.12g} m³ vs exact {expected[worst]:.12g} m³ between "
             f"its bounding surfaces (rel. error {errs[worst]:.2e})",
         )
-    # Faces of the tets, grouped: an interior face between two materials must be recorded, with a horizon tag.
+    # Only faces whose nodes all touch two materials or the outer boundary can bound a material
+    # region; the others are interior faces of one material (paired below, or not, alike).
+    touch = np.zeros((int(M.max()) + 1, len(mesh.points)), bool)
+    touch[np.repeat(M, 4), T.ravel()] = True
+    special = touch.sum(axis=0) >= 2
+    special[faces.ravel()] = True
     F = T[:, TET_FACES].reshape(-1, 3)
-    owner = np.repeat(M, 4)
-    S = np.sort(F, axis=1)
-    order = np.lexsort((S[:, 2], S[:, 1], S[:, 0]))
-    S, F, owner = S[order], F[order], owner[order]
-    pair = np.all(S[1:] == S[:-1], axis=1)
-    i = np.flatnonzero(pair)
+    cand = np.flatnonzero(special[F].all(axis=1))
+    F, owner = F[cand], M[cand // 4]
+    order, i = pair_faces(F, len(mesh.points))
+    F, owner = F[order], owner[order]
     between = i[owner[i] != owner[i + 1]]
     horizon_ids = [k for k, v in mesh.tag_names.items() if v.startswith("horizon_")]
     recorded = faces[np.isin(ftags, horizon_ids)]
-    rec = {tuple(r) for r in np.sort(recorded, axis=1).tolist()}
-    missing = sum(tuple(r) not in rec for r in S[between].tolist())
+    missing = int(np.count_nonzero(~np.isin(row_view(np.sort(F[between], axis=1)), row_view(np.sort(recorded, axis=1)))))
     out["materials_tagged"] = Check(
         missing == 0, missing, f"{len(between)} faces between two materials, {missing} not recorded with a horizon tag"
     )
     # Each material's outer faces (faces not shared with a tet of the same material) close up.
-    single = np.ones(len(S), bool)
-    single[i[owner[i] == owner[i + 1]]] = False
-    single[i[owner[i] == owner[i + 1]] + 1] = False
+    single = np.ones(len(F), bool)
+    same = i[owner[i] == owner[i + 1]]
+    single[same] = False
+    single[same + 1] = False
     bad = []
     for m in np.unique(M).tolist():
         n_bad = _unbalanced_edges(F[single & (owner == m)])
@@ -285,31 +291,6 @@ def _unbalanced_edges(faces: np.ndarray) -> int:
     u, inv = np.unique(key, return_inverse=True)
     balance = np.bincount(inv.ravel(), weights=np.where(e[:, 0] < e[:, 1], 1.0, -1.0), minlength=len(u))
     return int(np.count_nonzero(balance))
-
-
-def _quality_per_material(mesh: TetMesh, keep: int) -> dict:
-    """Min dihedral (°), its tet and depth below the top per material (thin layers hide slivers)."""
-    from terramesh.check.quality import tet_quality
-
-    P, T = mesh.points, mesh.tets
-    out = {}
-    for m, name in sorted(mesh.material_names.items()):
-        sel = np.flatnonzero(mesh.materials == m)
-        if not len(sel):
-            continue
-        t = T[sel]
-        md = np.asarray(tet_quality(P[t[:, 1]] - P[t[:, 0]], P[t[:, 2]] - P[t[:, 0]], P[t[:, 3]] - P[t[:, 0]])[0], float)
-        w = int(np.argmin(md))
-        c = P[t[w]].mean(axis=0)
-        out[name] = {
-            "tets": int(len(sel)),
-            "min_dihedral_deg": float(md[w]),
-            "min_dihedral_p1_deg": float(np.percentile(md, 1)),
-            "worst_tet": int(sel[w]),
-            "worst_centroid": c.tolist(),
-            "worst_z_m": float(c[2]),
-        }
-    return out
 
 
 def _tags_named(mesh: TetMesh) -> Check:

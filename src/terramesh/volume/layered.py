@@ -12,8 +12,8 @@ and then mapped: a prism with one collapsed vertical edge loses the tets holding
 it and keeps the two tets of the pyramid it has become, with two collapsed edges the one tet,
 with three none. Neighbours see the same merged ids on their shared faces, so the mesh still
 conforms, and every tet left is positive (its doubled vertical edge has positive length:
-volume = area_xy h / 3). Faces between two materials are tagged ``horizon_<upper layer>``,
-oriented up (their normal points into the layer above).
+volume = area_xy h / 3). Faces between two materials — read off the horizon levels, no search
+— are tagged ``horizon_<upper layer>``, oriented up (their normal points into the layer above).
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import logging
 import numpy as np
 
 from terramesh._version import __version__
-from terramesh.check.topology import TET_FACES
 from terramesh.errors import MeshingError
 from terramesh.records import FAULT_TAG_BASE, Lattice, TetMesh, index_dtype
 from terramesh.surface.record import Surface
@@ -78,23 +77,28 @@ def _column_levels(z_top: np.ndarray, bases: np.ndarray, counts: list[int]) -> n
     return Z
 
 
-def _horizon_faces(tets: np.ndarray, materials: np.ndarray):
-    """Interior faces between two materials, (k, 3) oriented into the upper (lower id)
-    material, and that material per face."""
-    F = tets[:, TET_FACES].reshape(-1, 3)  # outward faces of each tet, tet-major
-    owner = np.repeat(np.arange(len(tets)), 4)
-    S = np.sort(F, axis=1)
-    order = np.lexsort((S[:, 2], S[:, 1], S[:, 0]))
-    S, F, owner = S[order], F[order], owner[order]
-    same = np.all(S[1:] == S[:-1], axis=1)  # face i and i + 1 are one interior face
-    i = np.flatnonzero(same)
-    ma, mb = materials[owner[i]], materials[owner[i + 1]]
-    diff = ma != mb
-    i, ma, mb = i[diff], ma[diff], mb[diff]
-    # The face as seen from the lower material's tet points up, into the upper material.
-    lower_first = ma > mb
-    faces = np.where(lower_first[:, None], F[i], F[i + 1])
-    return faces, np.minimum(ma, mb)
+def _horizon_faces(tri: np.ndarray, node: np.ndarray, counts: list[int], L: int):
+    """The faces between materials, read off the lattice: on each horizon level ``K_j`` the
+    surface's triangles (counter-clockwise from above: oriented up), merged. A face that is
+    degenerate, or the same as the one a level up (the layer between is absent over the whole
+    triangle: the face is the base of a layer higher up, or the top), or the bottom face, is
+    dropped; what remains is the base of layer ``j`` with layer ``j``'s tets above it and the
+    first layer present below. Returns (faces (k, 3), upper material id per face)."""
+    base = tri.astype(np.int64) * (L + 1)
+    levels = np.cumsum(counts)[:-1]
+    up = node[base]  # the top faces
+    bottom = np.sort(node[base + L], axis=1)
+    faces, mats = [], []
+    for j, K in enumerate(levels.tolist()):  # a loop over the horizons, each vectorised over triangles
+        f = node[base + K]
+        s = np.sort(f, axis=1)
+        keep = np.all(s[:, 1:] != s[:, :-1], axis=1) & np.any(f != up, axis=1) & np.any(s != bottom, axis=1)
+        faces.append(f[keep])
+        mats.append(np.full(int(keep.sum()), j + 1, np.int32))
+        up = f
+    if not faces:
+        return np.zeros((0, 3), np.int64), np.zeros(0, np.int32)
+    return np.concatenate(faces), np.concatenate(mats)
 
 
 def _fault_faces(surface: Surface, faults, L: int, node: np.ndarray, points: np.ndarray, tag_names: dict):
@@ -180,7 +184,7 @@ def layered_lattice(
     F = node[cols * (L + 1) + levels]
     s = np.sort(F, axis=1)
     keep = np.all(s[:, 1:] != s[:, :-1], axis=1)
-    hf, hm = _horizon_faces(T, M)
+    hf, hm = _horizon_faces(surface.triangles, node, counts, L)
     tag_names = {1: "top", 2: "bottom", 3: "west", 4: "east", 5: "south", 6: "north"}
     tag_names.update({HORIZON_TAG_BASE + k: f"horizon_{nm}" for k, nm in enumerate(names[:-1])})
     ff, ft = _fault_faces(surface, faults, L, node, points, tag_names)
