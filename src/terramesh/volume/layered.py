@@ -171,12 +171,24 @@ def layered_lattice(
     base = surface.triangles.astype(np.int64) * (L + 1)
     layer0 = split_prisms(np.concatenate([base + 1, base], axis=1))  # (3 m, 4)
     unit = np.repeat(np.arange(len(counts)), counts)  # layer of each sub-layer
+    # A tet can only lose a vertex where a column has a merged level: check just those.
+    merged_col = ~new_run.all(axis=1)  # columns with a merged level
+    col0 = layer0 // (L + 1)  # the column of each vertex (the same in every sub-layer)
+    maybe = merged_col[col0].any(axis=1)
     tets, mats = [], []
     for k in range(L):  # a loop over sub-layers, each vectorised over prisms
         t = node[layer0 + k]
-        s = np.sort(t, axis=1)
-        ok = np.all(s[:, 1:] != s[:, :-1], axis=1)
-        tets.append(t[ok])
+        ok = np.ones(len(t), bool)
+        tm_ = t[maybe]
+        ok[maybe] = (
+            (tm_[:, 0] != tm_[:, 1])
+            & (tm_[:, 0] != tm_[:, 2])
+            & (tm_[:, 0] != tm_[:, 3])
+            & (tm_[:, 1] != tm_[:, 2])
+            & (tm_[:, 1] != tm_[:, 3])
+            & (tm_[:, 2] != tm_[:, 3])
+        )
+        tets.append(t if ok.all() else t[ok])
         mats.append(np.full(int(ok.sum()), unit[k] + 1, np.int32))
     T = np.concatenate(tets).astype(idt)
     M = np.concatenate(mats)
