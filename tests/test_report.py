@@ -6,6 +6,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import terramesh as tm
 
@@ -85,6 +86,7 @@ def test_section_polygons_cover_the_cut():
     assert np.isclose(area.sum(), 1000.0 * 1000.0, rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_report_of_an_untagged_mesh_from_another_tool(tmp_path, utm_tif):
     # A mesh without terramesh's tags (tets only, via meshio): the top is its upward faces.
     import meshio
