@@ -375,6 +375,49 @@ def _transition_cells(f: Level, c: Level, P: np.ndarray, base: int):
     return centre, np.column_stack([F[:, 0], F[:, 2], F[:, 1], cid[O]]), faces, tags
 
 
+def _graded_parts(surface: Surface, plan: Plan, Zfull: np.ndarray):
+    """The graded lattice's pieces for interface elevations ``Zfull`` (K + 1, nx, ny): points,
+    tets with the plan layer of each, faces and tags, the runs (``Level`` records) and the
+    transition cells per transition."""
+    nx, ny = surface.grid_shape
+    d, lv = plan.depths, plan.levels
+    # Runs of consecutive interfaces on one level: prisms inside each, transitions between.
+    runs = np.split(np.arange(len(d)), np.flatnonzero(np.diff(lv)) + 1)
+    pts, tets, layer, faces, tags, levels = [], [], [], [], [], []
+    base = 0
+    for ks in runs:
+        level = int(lv[ks[0]])
+        xi, yi = plan.xi[level], plan.yi[level]
+        cols = (xi[:, None] * ny + yi[None, :]).ravel()  # surface node of each level column
+        n_r = len(ks)
+        Z = Zfull[ks][:, xi[:, None], yi[None, :]].reshape(n_r, -1).T  # (columns, interfaces)
+        xy = surface.points[cols, :2]
+        P = np.empty((len(cols) * n_r, 3))
+        P[:, :2] = np.repeat(xy, n_r, axis=0)
+        P[:, 2] = Z.ravel()
+        pts.append(P)
+        tri = surface.triangles.astype(np.int64) if level == 0 else structured_triangles(len(xi), len(yi))
+        lev = Level(level, base, n_r, xi, yi, tri, cols)
+        levels.append(lev)
+        t, f, g = _level_prisms(lev, xy, top=ks[0] == 0, bottom=ks[-1] == len(d) - 1)
+        tets.append(t)
+        layer.append(ks[0] + np.repeat(np.arange(max(n_r - 1, 0)), 3 * len(tri)))  # prisms are layer-major
+        faces += f
+        tags += g
+        base += len(P)
+    centres = []
+    for r, (fine, coarse) in enumerate(zip(levels[:-1], levels[1:], strict=True)):
+        centre, t, f, g = _transition_cells(fine, coarse, np.concatenate(pts), base)
+        pts.append(centre)
+        base += len(centre)
+        tets.append(t)
+        layer.append(np.full(len(t), runs[r][-1]))  # the transition layer under the run's last interface
+        faces += f
+        tags += g
+        centres.append(len(centre))
+    return np.concatenate(pts), np.concatenate(tets), np.concatenate(layer), faces, tags, levels, runs, centres
+
+
 def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth: float, materials: dict | None = None) -> TetMesh:
     """Build the graded lattice of ``plan`` under a structured ``surface``.
 
@@ -396,41 +439,9 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
     s = np.minimum(d / flatten_depth, 1.0)
     s[-1] = 1.0
     Zfull = _interfaces(surface.points[:, 2].reshape(nx, ny), plan, s, z_ref)
-    # Runs of consecutive interfaces on one level: prisms inside each, transitions between.
-    runs = np.split(np.arange(len(d)), np.flatnonzero(np.diff(lv)) + 1)
-    pts, tets, faces, tags, levels = [], [], [], [], []
-    base = 0
-    for ks in runs:
-        level = int(lv[ks[0]])
-        xi, yi = plan.xi[level], plan.yi[level]
-        cols = (xi[:, None] * ny + yi[None, :]).ravel()  # surface node of each level column
-        n_r = len(ks)
-        Z = Zfull[ks][:, xi[:, None], yi[None, :]].reshape(n_r, -1).T  # (columns, interfaces)
-        xy = surface.points[cols, :2]
-        P = np.empty((len(cols) * n_r, 3))
-        P[:, :2] = np.repeat(xy, n_r, axis=0)
-        P[:, 2] = Z.ravel()
-        pts.append(P)
-        tri = surface.triangles.astype(np.int64) if level == 0 else structured_triangles(len(xi), len(yi))
-        lev = Level(level, base, n_r, xi, yi, tri, cols)
-        levels.append(lev)
-        t, f, g = _level_prisms(lev, xy, top=ks[0] == 0, bottom=ks[-1] == len(d) - 1)
-        tets.append(t)
-        faces += f
-        tags += g
-        base += len(P)
-    centres = []
-    for fine, coarse in zip(levels[:-1], levels[1:], strict=True):
-        centre, t, f, g = _transition_cells(fine, coarse, np.concatenate(pts), base)
-        pts.append(centre)
-        base += len(centre)
-        tets.append(t)
-        faces += f
-        tags += g
-        centres.append(len(centre))
-    points = np.concatenate(pts)
+    points, tets, _, faces, tags, _, _, centres = _graded_parts(surface, plan, Zfull)
     idt = index_dtype(len(points))
-    T = np.concatenate(tets).astype(idt)
+    T = tets.astype(idt)
     lattice = Lattice(
         "graded", {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref, "flatten_depth": flatten_depth, "transition_cells": centres}
     )
