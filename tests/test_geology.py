@@ -66,7 +66,7 @@ def _layers(sed, upper, **last):
 
 def test_layered_block_rules_and_checks(model):
     dem, sed, upper, Z = model
-    cfg = tm.MeshConfig(dem=str(dem), bottom=-2000.0, layer=_layers(sed, upper), layers=16, diagonal="best_fit")
+    cfg = tm.MeshConfig(dem=str(dem), bottom=-2000.0, layer=_layers(sed, upper), lattice="uniform", layers=16, diagonal="best_fit")
     res = tm.build_mesh(cfg)
     m, g = res.mesh, res.geology
     assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
@@ -142,7 +142,7 @@ def test_every_kind_of_base(model, tmp_path):
         {"name": "crust", "base": {"points": str(picks), "crs": UTM}},
         {"name": "deep", "base": -1500.0},
     ]
-    res = tm.build_mesh(tm.MeshConfig(dem=str(dem), layer=layers, layers=10))
+    res = tm.build_mesh(tm.MeshConfig(dem=str(dem), layer=layers, lattice="uniform", layers=10))
     g, grid = res.geology, res.grid
     assert res.report.valid and res.layering.z_bottom == -1500.0
     np.testing.assert_allclose(g.bases[0], grid.z - 20.0, rtol=0, atol=1e-9)
@@ -232,7 +232,8 @@ def test_calculix_runs_the_layered_deck_and_agrees(model, tmp_path):
     dem, sed, upper, Z = model
     out = tmp_path / "lay.vtu"
     layers = ["--layer", f"sediments={sed}", "--layer", "crust"]
-    assert main(["mesh", str(dem), "-o", str(out), "--bottom", "0", "--layers", "4", *layers, "-q", "--no-report"]) == 0
+    argv = ["mesh", str(dem), "-o", str(out), "--bottom", "0", "--lattice", "uniform", "--layers", "4", *layers]
+    assert main([*argv, "-q", "--no-report"]) == 0
     cfg = tmp_path / "fe.toml"
     cfg.write_text(
         "[fe.materials.sediments]\ndensity = 2100.0\nyoung = 7e9\npoisson = 0.38\n"
@@ -302,3 +303,25 @@ def test_faults_and_horizons_cut_each_other_conformingly(model, tmp_path):
         # a line across the block along the trace: its nodes span most of the trace's length
         span = np.ptp(m.points[nodes, 0])
         assert span > 0.8 * 1300.0, (h, span)
+
+
+def test_graded_lattice_carries_the_horizons(model):
+    # The default lattice with layers: each horizon an interface of the graded plan,
+    # represented on the nodes of the level at its depth (misfit measured), coarsening below
+    # the layers that pinch out, exact per-material volumes between the represented surfaces.
+    dem, sed, upper, Z = model
+    res = tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-4000.0, layer=_layers(sed, upper)))
+    m, g = res.mesh, res.geology
+    assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
+    assert m.lattice.kind == "graded" and max(m.lattice.info["levels"]) >= 1  # it does coarsen
+    assert res.report.checks["material_volumes"].value <= 1e-9
+    assert set(m.material_names.values()) == set(g.names)
+    assert {f"horizon_{n}" for n in g.names[:-1]} <= set(m.tag_names.values())
+    misfit = m.lattice.info["horizon_misfit_m"]
+    assert set(misfit) == set(g.names[:-1]) and all(v >= 0 for v in misfit.values())
+    assert misfit["sediments"] == 0.0  # a horizon in the surface-spacing zone is on the DEM's own nodes
+    assert m.n_tets < m.lattice.uniform_tets
+    with pytest.raises(InputError, match="--lattice uniform with --layers"):
+        tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-4000.0, layer=_layers(sed, upper), layers=12))
+    with pytest.raises(InputError, match="expected --faults with --lattice hybrid"):
+        tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-4000.0, layer=_layers(sed, upper), lattice="hybrid"))

@@ -13,6 +13,8 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
+
 from terramesh._version import __version__
 from terramesh.check import ValidationReport, validate
 from terramesh.config import MeshConfig
@@ -100,7 +102,7 @@ def resolve_lattice(config: MeshConfig) -> str:
     InputError
         An unknown kind, or options that do not belong to it.
     """
-    lattice = config.lattice or ("uniform" if config.layer else "hybrid" if config.faults else "graded")
+    lattice = config.lattice or ("hybrid" if config.faults and not config.layer else "uniform" if config.faults else "graded")
     if lattice not in ("uniform", "graded", "hybrid"):
         raise InputError(f"expected lattice 'graded', 'hybrid' or 'uniform', found {lattice!r}")
     if config.faults and lattice == "graded":
@@ -112,10 +114,15 @@ def resolve_lattice(config: MeshConfig) -> str:
         raise InputError(
             "expected --faults with --lattice hybrid (without faults the graded lattice coarsens the structured grid), found none"
         )
-    if config.layer and lattice != "uniform":
+    if config.layer and lattice == "hybrid":
         raise InputError(
-            f"expected --lattice uniform with geological layers (their horizons are node levels of the uniform "
-            f"lattice; the {lattice} lattice does not carry them yet), found lattice {lattice}"
+            "expected --lattice graded or uniform with geological layers (the hybrid lattice does not carry horizons "
+            "yet; with --faults and layers the uniform lattice meshes vertical faults), found lattice hybrid"
+        )
+    if config.layer and lattice == "graded" and (config.layers is not None or any(s.layers for s in config.layer)):
+        raise InputError(
+            "expected --lattice uniform with --layers or per-layer 'layers' (sub-layers of the uniform "
+            "lattice), found lattice graded, whose layers follow the surface spacing"
         )
     if config.layer and (config.first_layer is not None or config.growth is not None or config.layer_depths is not None):
         raise InputError(
@@ -237,7 +244,10 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
             strict=config.strict_horizons,
             min_thickness=config.min_thickness,
         )
-        mesh, expected = clock("volume", _layered, geology, grid, surface, faults, config)
+        if lattice == "graded":
+            mesh, expected = clock("volume", _graded_layered, geology, grid, surface, layering, config)
+        else:
+            mesh, expected = clock("volume", _layered, geology, grid, surface, faults, config)
     elif lattice == "hybrid":
         mesh, surface = clock("volume", _hybrid, grid, layering, faults, config)
     elif lattice == "graded":
@@ -269,6 +279,27 @@ def _bottom(config: MeshConfig) -> float | None:
     if config.bottom is not None or config.depth is not None:
         raise InputError(f"expected the block bottom once, found --bottom/--depth and the last layer's base ({last.describe()}); drop one")
     return float(last.value)
+
+
+def _graded_layered(geology, grid: Grid, surface: Surface, layering: Layering, config: MeshConfig):
+    """The graded lattice of the geological model (horizons as plan interfaces); returns the
+    mesh and each material's exact volume between its represented bounding surfaces."""
+    from terramesh.volume.graded import graded_layered_lattice
+
+    # Coarsening transitions need a layer present everywhere: start them below the deepest base
+    # of any layer that pinches out (outcrops, cut horizons, collapse).
+    z_top = grid.z
+    tops = np.concatenate([z_top[None], geology.bases[:-1]])
+    pinching = [k for k in range(geology.n_layers - 1) if np.any(tops[k] - geology.bases[k] <= 0)]
+    deepest = max((float(np.max(z_top - geology.bases[k])) for k in pinching), default=0.0)
+    plan = graded_plan(config, grid, surface, layering, min_surface_depth=deepest)
+    _check_size(2 * _graded_tets(plan, surface), 2 * len(surface.points) * (plan.levels == 0).sum())
+    mesh, info = graded_layered_lattice(surface, plan, geology.bases.reshape(geology.n_layers, -1), geology.names)
+    lat = mesh.lattice
+    mesh = replace(
+        mesh, lattice=replace(lat, info={**lat.info, "dropped_layers": list(geology.dropped), "min_thickness": geology.min_thickness})
+    )
+    return mesh, info["volumes"]
 
 
 def _layered(geology, grid: Grid, surface: Surface, faults, config: MeshConfig):
@@ -309,8 +340,9 @@ def _with_provenance(mesh: TetMesh, config: MeshConfig, grid: Grid, surface: Sur
     return replace(mesh, crs=grid.crs, lattice=lat, materials=mesh.materials, meta=meta)
 
 
-def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Layering):
-    """The graded lattice's vertical plan for this surface, depth and the user's sizes."""
+def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Layering, *, min_surface_depth: float = 0.0):
+    """The graded lattice's vertical plan for this surface, depth and the user's sizes; the
+    surface-spacing zone reaches at least ``min_surface_depth`` (m) below the topography."""
     from terramesh.volume.graded import make_plan
 
     h = min(grid.spacing)
@@ -321,6 +353,9 @@ def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Laye
         n_surface = max(1, int(round(config.surface_zone / h)))
     if n_surface < 1:
         raise InputError(f"expected at least 1 surface layer, found {n_surface}")
+    if min_surface_depth > n_surface * h:
+        n_surface = int(np.ceil(min_surface_depth / h)) + 1
+        log.info("graded: the surface-spacing zone extended to %d layers, below the layers that pinch out", n_surface)
     if config.max_size is not None and not config.max_size >= h:
         raise InputError(f"expected --max-size at least the surface spacing {h:g} m, found {config.max_size}")
     return make_plan(*surface.grid_shape, h, layering.depths[-1], surface_layers=n_surface, max_size=config.max_size)

@@ -38,9 +38,13 @@ def report_lines(report) -> list[str]:
 def _geology_lines(res) -> list[str]:
     g, m = res.geology, res.mesh
     lat = m.lattice.info
-    sub = ", ".join(f"{n} ({k})" for n, k in zip(g.names, lat["sublayers"], strict=True))
+    if "sublayers" in lat:  # uniform: sub-layers per layer
+        sub = "(sub-layers): " + ", ".join(f"{n} ({k})" for n, k in zip(g.names, lat["sublayers"], strict=True))
+    else:  # graded: each horizon an interface of the plan, represented on its level's nodes
+        misfit = lat["horizon_misfit_m"]
+        sub = "(max misfit of the represented horizon): " + ", ".join(f"{n} {misfit[n]:.0f} m" for n in g.names[:-1])
     out = [
-        f"  geology    {g.n_layers} layers (sub-layers): {sub}; {lat['merged_nodes']:,} nodes merged where layers "
+        f"  geology    {g.n_layers} layers {sub}; {lat['merged_nodes']:,} nodes merged where layers "
         f"are absent or thinner than {g.min_thickness:g} m"
     ]
     if g.dropped:

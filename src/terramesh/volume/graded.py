@@ -459,3 +459,212 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
     )
     log.info("graded lattice: %d nodes, %d tets, %d levels", mesh.n_points, mesh.n_tets, int(lv.max()) + 1)
     return mesh
+
+
+# --------------------------------------------------------------------------------------------
+# With a geological model: horizons as interfaces of the plan.
+
+
+def plan_with_horizons(plan: Plan, depths: np.ndarray) -> tuple[Plan, np.ndarray]:
+    """The plan with an interface for each horizon (mean depths ``depths`` below the surface,
+    increasing): snapped to the nearest interface of a run when it is within 30 % of a layer
+    of it, else inserted into the layer holding it — on that layer's level, or, inside a
+    transition layer, snapped to the transition's top or bottom. Returns (plan, interface
+    index of each horizon)."""
+    d, lv = list(plan.depths), list(plan.levels)
+    used: list[int] = []
+    for D in np.asarray(depths, float).tolist():
+        K = len(d) - 1
+        D = min(max(D, 1e-6 * d[-1]), d[-1] * (1 - 1e-9))
+        k = int(np.searchsorted(d, D))  # d[k - 1] < D <= d[k]
+        lo, hi = k - 1, min(k, K)
+        cands = [i for i in (lo, hi) if 0 < i < K and i not in used and (not used or i > used[-1])]
+        near = min(cands, key=lambda i: abs(d[i] - D)) if cands else None
+        transition = lv[hi] != lv[lo]
+        if near is not None and (transition or abs(d[near] - D) <= 0.3 * (d[hi] - d[lo])):
+            used.append(near)
+            continue
+        if transition:
+            raise InputError(
+                f"expected room for a horizon at {D:.0f} m depth in the graded plan, found both interfaces of "
+                "the coarsening transition there taken; use --lattice uniform"
+            )
+        d.insert(k, D)
+        lv.insert(k, lv[lo])
+        used = [u + 1 if u >= k else u for u in used]
+        used.append(k)
+    return Plan(np.array(d), np.array(lv), plan.xi, plan.yi), np.array(used, np.int64)
+
+
+def _layered_interfaces(z_top: np.ndarray, plan: Plan, hk: np.ndarray, bases: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Elevations (K + 1, nx, ny) of the interfaces: the horizons' on their interfaces, the
+    others blended linearly in reference depth between the anchors (topography, horizons,
+    flat bottom) around them; each evaluated at the nodes of the coarsest level it touches and
+    linear on that level's triangles (as :func:`_interfaces`), then kept from crossing the one
+    above. Returns (Z, clipped: (K + 1,) where that keeping changed an interface)."""
+    nx, ny = z_top.shape
+    d, lv = plan.depths, plan.levels
+    K = len(d) - 1
+    below = np.append(lv[1:], lv[-1])
+    anchors = [0, *hk.tolist(), K]
+    values = [z_top, *bases[:-1], bases[-1]]
+    Z = np.empty((K + 1, nx, ny))
+    clipped = np.zeros(K + 1, bool)
+    Z[0] = z_top
+    for k in range(1, K + 1):
+        a = int(np.searchsorted(anchors, k, side="right")) - 1
+        if anchors[a] == k:
+            v = values[a]
+        else:
+            t = (d[k] - d[anchors[a]]) / (d[anchors[a + 1]] - d[anchors[a]])
+            v = values[a] + t * (values[a + 1] - values[a])
+        if below[k] > 0:
+            xi, yi = plan.xi[below[k]], plan.yi[below[k]]
+            v = _prolong(v[np.ix_(xi, yi)], xi, yi, nx, ny)
+        Z[k] = np.minimum(v, Z[k - 1])
+        clipped[k] = bool(np.any(Z[k] < v))
+    return Z, clipped
+
+
+def graded_layered_lattice(surface: Surface, plan: Plan, bases: np.ndarray, names: tuple) -> tuple[TetMesh, dict]:
+    """The graded lattice of a layered model under a structured surface.
+
+    Each horizon is an interface of the plan (:func:`plan_with_horizons`), represented at the
+    nodes of the coarsest level it touches and linear between them — its vertical misfit
+    against the given horizon is measured and returned. Coarsening transitions stay inside one
+    layer: a transition in a layer that pinches out is refused. Where a layer is absent its
+    levels merge in each column (no flat tets), as in the uniform layered lattice.
+
+    Returns (mesh, info) with ``info['misfit_m']`` {layer: max |represented - given| (m)} and
+    ``info['volumes']`` {material id: exact volume between its represented surfaces (m³)}.
+    """
+    from terramesh.volume.layered import HORIZON_TAG_BASE
+
+    if surface.grid_shape is None:
+        raise InputError("expected a structured surface (from a grid) for the graded lattice")
+    nx, ny = surface.grid_shape
+    z_top = surface.points[:, 2].reshape(nx, ny)
+    B = bases.reshape(len(bases), nx, ny)
+    mean_depth = np.maximum.accumulate([float(np.mean(z_top - b)) for b in B[:-1]]) if len(B) > 1 else np.zeros(0)
+    plan, hk = plan_with_horizons(plan, mean_depth)
+    Zfull, clipped = _layered_interfaces(z_top, plan, hk, B)
+    lv = plan.levels
+    mat_of_layer = 1 + np.searchsorted(hk, np.arange(len(plan.depths) - 1), side="right")
+    _check_transitions(plan, Zfull, clipped, mat_of_layer, names)
+    points, tets, layer, faces, tags, levels, runs, centres = _graded_parts(surface, plan, Zfull)
+    node, used = _merged_columns(points, levels)
+
+    def mapped(a):
+        a = node[np.asarray(a, np.int64)]
+        s = np.sort(a, axis=1)
+        ok = np.all(s[:, 1:] != s[:, :-1], axis=1)
+        return a[ok], ok
+
+    T, ok = mapped(tets)
+    M = mat_of_layer[layer[ok]].astype(np.int32)
+    F, fok = mapped(np.concatenate(faces))
+    G = np.concatenate(tags)[fok]
+    hf, hm = _graded_horizon_faces(node, levels, runs, hk)
+    tag_names = dict(TAGS)
+    tag_names.update({HORIZON_TAG_BASE + j: f"horizon_{nm}" for j, nm in enumerate(names[:-1])})
+    idt = index_dtype(len(used))
+    faces_all = np.concatenate([F, hf]).astype(idt)
+    tags_all = np.concatenate([G, HORIZON_TAG_BASE + hm - 1]).astype(np.int32)
+    misfit = {names[j]: float(np.abs(Zfull[k] - np.minimum(B[j], z_top)).max()) for j, k in enumerate(hk.tolist())}
+    info = {"misfit_m": misfit, "volumes": _layer_volumes_graded(surface, plan, Zfull, levels, runs, hk)}
+    lattice = Lattice(
+        "graded",
+        {
+            "depths": plan.depths.tolist(),
+            "levels": lv.tolist(),
+            "transition_cells": centres,
+            "horizon_interfaces": hk.tolist(),
+            "horizon_misfit_m": misfit,
+            "merged_nodes": int(len(points) - len(used)),
+        },
+    )
+    mesh = TetMesh(
+        points[used],
+        T.astype(idt),
+        M,
+        faces_all,
+        tags_all,
+        tag_names,
+        {k + 1: n for k, n in enumerate(names)},
+        crs=surface.crs,
+        lattice=lattice,
+        meta={"terramesh_version": __version__},
+    )
+    log.info("graded layered lattice: %d nodes (%d merged), %d tets", mesh.n_points, len(points) - len(used), mesh.n_tets)
+    return mesh, info
+
+
+def _check_transitions(plan: Plan, Zfull: np.ndarray, clipped: np.ndarray, mat_of_layer: np.ndarray, names) -> None:
+    """A transition cell needs its layer present everywhere and its top linear on the coarse
+    triangles (not cut by the interface above): refuse otherwise, naming the layer."""
+    for k in np.flatnonzero(np.diff(plan.levels)):  # the transition layers (k, k + 1)
+        thin = Zfull[k] - Zfull[k + 1] <= 0
+        if clipped[k] or thin.any():
+            raise InputError(
+                f"expected the layer '{names[mat_of_layer[k] - 1]}' to be present everywhere around {plan.depths[k]:.0f} m "
+                f"depth, where the graded lattice coarsens, found it pinching out at {int(thin.sum())} nodes; use "
+                "--lattice uniform, or a --max-size that stops the coarsening above it"
+            )
+
+
+def _merged_columns(points: np.ndarray, levels) -> tuple[np.ndarray, np.ndarray]:
+    """Merge the coincident levels of every run's columns (absent layers); centres stay.
+    Returns (old id -> compact merged id, the old ids kept)."""
+    node = np.arange(len(points))
+    for lev in levels:
+        Zr = points[lev.base : lev.base + len(lev.cols) * lev.n, 2].reshape(len(lev.cols), lev.n)
+        new = np.ones(Zr.shape, bool)
+        new[:, 1:] = Zr[:, 1:] != Zr[:, :-1]
+        first = np.maximum.accumulate(np.where(new, np.arange(lev.n)[None, :], 0), axis=1)
+        node[lev.base : lev.base + Zr.size] = (lev.base + np.arange(len(lev.cols))[:, None] * lev.n + first).ravel()
+    used = np.unique(node)
+    compact = np.full(len(points), -1, np.int64)
+    compact[used] = np.arange(len(used))
+    return compact[node], used
+
+
+def _graded_horizon_faces(node: np.ndarray, levels, runs, hk: np.ndarray):
+    """The faces on each horizon's interface (its run's triangles there, oriented up), merged;
+    dropped where degenerate, equal to the face a level up (the layer above absent over the
+    triangle) or to the bottom face. Returns (faces (k, 3), upper material id per face)."""
+    hf, hm = [np.zeros((0, 3), np.int64)], [np.zeros(0, np.int32)]
+    starts = [ks[0] for ks in runs]
+    for j, k in enumerate(hk.tolist()):
+        r = int(np.searchsorted(starts, k, side="right")) - 1
+        lev = levels[r]
+        q = k - runs[r][0]
+        f = node[lev.tri * lev.n + lev.base + q]
+        s = np.sort(f, axis=1)
+        keep = np.all(s[:, 1:] != s[:, :-1], axis=1)
+        others = ([q - 1] if q > 0 else []) + ([lev.n - 1] if r == len(runs) - 1 and q != lev.n - 1 else [])
+        for other in others:
+            g = np.sort(node[lev.tri * lev.n + lev.base + other], axis=1)
+            keep &= np.any(g != s, axis=1)
+        hf.append(f[keep])
+        hm.append(np.full(int(keep.sum()), j + 1, np.int32))
+    return np.concatenate(hf), np.concatenate(hm)
+
+
+def _layer_volumes_graded(surface, plan, Zfull, levels, runs, hk) -> dict[int, float]:
+    """Exact volume between consecutive represented horizons: each interface is piecewise
+    linear on the triangles of the run holding it, so its integral is a sum over them."""
+    from terramesh.check.geometry import triangle_areas_xy
+
+    nx, ny = surface.grid_shape
+
+    def integral(k):
+        r = int(np.searchsorted([ks[0] for ks in runs], k, side="right")) - 1
+        lev = levels[r]
+        xy = surface.points[lev.cols, :2]
+        z = Zfull[k][np.ix_(lev.xi, lev.yi)].ravel()
+        area = triangle_areas_xy(np.column_stack([xy, z]), lev.tri)
+        return float(np.sum(area * z[lev.tri].mean(axis=1)))
+
+    anchors = [0, *hk.tolist(), len(plan.depths) - 1]
+    ints = [integral(k) for k in anchors]
+    return {i + 1: ints[i] - ints[i + 1] for i in range(len(anchors) - 1)}
