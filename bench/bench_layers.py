@@ -3,8 +3,8 @@
 The N x N benchmark DEM (bench/synthetic.py, 100 m, relief 1000-3500 m), bottom at -20 km, and
 three synthetic horizons on a 500 m raster: "cover" at 1800 m (crossed by the topography: absent
 where the ground is lower, an outcrop), "basin" a bowl whose base rises above "cover" in the
-middle (the layer between pinches out there), and "deep" at -8 km. Both runs use the uniform
-lattice with the same 20 levels (the only lattice that takes horizons so far), through the
+middle (the layer between pinches out there), and "deep" at -8 km. For the graded lattice (the
+default) and the uniform one (20 levels), the block with and without the horizons, through the
 CLI in a fresh process each, validation included, `--no-report`.
 
     python bench/bench_layers.py [--sizes 257 513]
