@@ -92,28 +92,31 @@ def main() -> None:
         for n in a.sizes:
             dem = write_dem(tmp / f"dem{n}.tif", n)
             layers = horizons(tmp, n)
-            common = [str(dem), "--bottom", "-20000", "--lattice", "uniform", "--layers", "20", "--overwrite"]
-            plain = run(common + ["-o", str(tmp / "plain.vtu")])
-            lay = run(common + ["-o", str(tmp / "lay.vtu")] + [x for s in layers for x in ("--layer", s)] + ["--layer", "basement"])
-            report = json.loads((tmp / "lay.report.json").read_text())
-            q = report["quality_per_material"]
-            rows.append(
-                {
+            for lattice in ("graded", "uniform"):
+                common = [str(dem), "--bottom", "-20000", "--lattice", lattice, "--overwrite"]
+                if lattice == "uniform":
+                    common += ["--layers", "20"]
+                plain = run(common + ["-o", str(tmp / "plain.vtu")])
+                horizons_args = [x for s in layers for x in ("--layer", s)] + ["--layer", "basement"]
+                lay = run(common + ["-o", str(tmp / "lay.vtu")] + horizons_args)
+                q = json.loads((tmp / "lay.report.json").read_text())["quality_per_material"]
+                row = {
                     "N": n,
+                    "lattice": lattice,
                     "plain": plain,
                     "layered": lay,
                     "per_material": q,
                     "time_ratio": lay["seconds"] / plain["seconds"],
                     "tet_ratio": lay["tets"] / plain["tets"],
                 }
-            )
-            print(
-                f"N={n}: plain {plain['tets']:,} tets {plain['seconds']:.2f} s; layered {lay['tets']:,} tets "
-                f"{lay['seconds']:.2f} s (valid {lay['valid']}); time x{rows[-1]['time_ratio']:.2f}, "
-                f"tets x{rows[-1]['tet_ratio']:.2f}; min dihedral per layer: "
-                + ", ".join(f"{k} {v['min_dihedral_deg']:.2f}°" for k, v in q.items()),
-                flush=True,
-            )
+                rows.append(row)
+                print(
+                    f"N={n} {lattice}: plain {plain['tets']:,} tets {plain['seconds']:.2f} s (min {plain['min_dihedral_deg']:.2f}°); "
+                    f"layered {lay['tets']:,} tets {lay['seconds']:.2f} s (valid {lay['valid']}); "
+                    f"time x{row['time_ratio']:.2f}, tets x{row['tet_ratio']:.2f}; per layer min (p1): "
+                    + ", ".join(f"{k} {v['min_dihedral_deg']:.2f}° ({v['min_dihedral_p1_deg']:.2f}°)" for k, v in q.items()),
+                    flush=True,
+                )
     out = HERE / "results" / "layers.json"
     out.parent.mkdir(exist_ok=True)
     for r in rows:

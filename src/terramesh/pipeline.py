@@ -355,7 +355,12 @@ def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Laye
         raise InputError(f"expected at least 1 surface layer, found {n_surface}")
     if min_surface_depth > n_surface * h:
         n_surface = int(np.ceil(min_surface_depth / h)) + 1
-        log.info("graded: the surface-spacing zone extended to %d layers, below the layers that pinch out", n_surface)
+        log.warning(
+            "graded lattice: the surface-spacing zone extended to %d layers (%.0f m), below the deepest base of the layers "
+            "that pinch out (coarsening transitions need a layer present everywhere); --lattice uniform may need fewer tets",
+            n_surface,
+            n_surface * h,
+        )
     if config.max_size is not None and not config.max_size >= h:
         raise InputError(f"expected --max-size at least the surface spacing {h:g} m, found {config.max_size}")
     return make_plan(*surface.grid_shape, h, layering.depths[-1], surface_layers=n_surface, max_size=config.max_size)
