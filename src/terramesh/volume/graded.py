@@ -79,11 +79,23 @@ class Plan:
 
 
 def make_plan(
-    nx: int, ny: int, spacing: float, total: float, *, surface_layers: int = 2, layers_per_level: int = 1, max_size: float | None = None
+    nx: int,
+    ny: int,
+    spacing: float,
+    total: float,
+    *,
+    surface_layers: int = 2,
+    layers_per_level: int = 1,
+    max_size: float | None = None,
+    fine_depth: float = 0.0,
 ) -> Plan:
     """Interfaces: ``surface_layers`` layers of the surface spacing, then a transition per
     doubling of the spacing (each followed by ``layers_per_level`` layers of that spacing)
-    until ``max_size`` or no further coarsening, then layers of the last spacing to the bottom."""
+    until ``max_size`` or no further coarsening, then layers of the last spacing to the bottom.
+
+    With ``fine_depth`` (m) no coarsening starts above that depth: layers of the surface
+    level, growing by half at each, continue down to it (the geology's pinching layers need
+    it, see :func:`graded_layered_lattice`)."""
     if total <= 0:
         raise InputError(f"expected a positive block depth, found {total}")
     xi, yi = [np.arange(nx)], [np.arange(ny)]
@@ -91,6 +103,11 @@ def make_plan(
     t = spacing
     for _ in range(surface_layers):
         depths.append(depths[-1] + t)
+        levels.append(0)
+    g = spacing
+    while depths[-1] < min(fine_depth, total):  # a few growing layers, not a fine zone of spacing-thick ones
+        g *= 1.5
+        depths.append(min(depths[-1] + g, total))
         levels.append(0)
     while depths[-1] < total:
         cx, cy = xi[-1][coarse_indices(len(xi[-1]))], yi[-1][coarse_indices(len(yi[-1]))]
