@@ -354,12 +354,10 @@ def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Laye
     if n_surface < 1:
         raise InputError(f"expected at least 1 surface layer, found {n_surface}")
     if min_surface_depth > n_surface * h:
-        n_surface = int(np.ceil(min_surface_depth / h)) + 1
         log.warning(
-            "graded lattice: the surface-spacing zone extended to %d layers (%.0f m), below the deepest base of the layers "
-            "that pinch out (coarsening transitions need a layer present everywhere); --lattice uniform may need fewer tets",
-            n_surface,
-            n_surface * h,
+            "graded lattice: no coarsening above %.0f m, the deepest base of the layers that pinch out (coarsening "
+            "transitions need a layer present everywhere): layers growing from the surface spacing reach down to it",
+            min_surface_depth,
         )
     if config.max_size is not None and not config.max_size >= h:
         raise InputError(f"expected --max-size at least the surface spacing {h:g} m, found {config.max_size}")
