@@ -162,18 +162,25 @@ def _section_axes(ax, mesh, cut, polys, values, cmap, norm, label, fig):
     return pc
 
 
+def _material_colours(plt, mesh: TetMesh):
+    """(material ids present, a categorical colour map, its norm): one colour per material,
+    the same in every figure."""
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    ids = np.unique(mesh.materials)
+    cmap = ListedColormap(plt.get_cmap("tab10").colors[: max(len(ids), 1)])
+    return ids, cmap, BoundaryNorm(np.arange(len(ids) + 1) - 0.5, len(ids))
+
+
 def figure_section(mesh: TetMesh, path: Path, title: str, a, b) -> Path:
     plt = _plt()
-    from matplotlib.colors import BoundaryNorm, ListedColormap
 
     cut, polys = section_polygons(mesh, a, b)
     if len(cut) == 0:
         raise InputError(f"expected the section line {a.tolist()} -> {b.tolist()} to cross the mesh, found no tet cut")
     fig, ax = plt.subplots(figsize=(10, 4.5), constrained_layout=True)
     mats = mesh.materials[cut]
-    ids = np.unique(mesh.materials)
-    cmap = ListedColormap(plt.get_cmap("tab10").colors[: max(len(ids), 1)])
-    norm = BoundaryNorm(np.arange(len(ids) + 1) - 0.5, len(ids))
+    ids, cmap, norm = _material_colours(plt, mesh)
     _section_axes(ax, mesh, cut, polys, np.searchsorted(ids, mats), cmap, norm, "material", fig)
     cb = fig.axes[-1]
     cb.set_yticks(np.arange(len(ids)), [mesh.material_names.get(int(i), str(i)) for i in ids])
@@ -275,16 +282,13 @@ def figure_outcrops(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Pa
     """Plan view of the material under each top face: where each layer crops out."""
     plt = _plt()
     from matplotlib.collections import PolyCollection
-    from matplotlib.colors import BoundaryNorm, ListedColormap
 
     from terramesh.check.topology import face_owners
 
     top = view.top
     owner, _ = face_owners(mesh.tets, top)
     mats = mesh.materials[owner]
-    ids = np.unique(mesh.materials)
-    cmap = ListedColormap(plt.get_cmap("tab10").colors[: max(len(ids), 1)])
-    norm = BoundaryNorm(np.arange(len(ids) + 1) - 0.5, len(ids))
+    ids, cmap, norm = _material_colours(plt, mesh)
     fig, ax = plt.subplots(figsize=(9, 6), constrained_layout=True)
     pc = PolyCollection(mesh.points[top][:, :, :2] / 1e3, array=np.searchsorted(ids, mats), cmap=cmap, norm=norm, edgecolors="none")
     ax.add_collection(pc)
