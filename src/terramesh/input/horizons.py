@@ -201,7 +201,14 @@ def sample_base(base: Base, grid, name: str) -> np.ndarray | float:
     if not path.is_file():
         raise InputError(f"expected {what} at '{path}', found nothing")
     reader = read_points if base.kind == "points" else read_dem
-    values = sample_onto(reader(path, src_crs=base.crs), grid, what)
+    try:
+        source = reader(path, src_crs=base.crs)
+    except InputError as exc:
+        if "--src-crs" not in str(exc):
+            raise
+        raise InputError(f"expected a CRS for {what} in '{path}', found none; give it as {name}=FILE@EPSG:... on the "
+                         "command line or crs = \"EPSG:...\" in its [[layer]] base table") from None
+    values = sample_onto(source, grid, what)
     if base.kind == "thickness" and np.nanmin(values) < 0:
         bad = values < 0
         raise InputError(
