@@ -134,7 +134,9 @@ def parse_cli_layer(text: str) -> dict:
         try:
             value = float(rest)
         except ValueError:
-            pass
+            if "@" in rest:  # FILE@CRS
+                path, _, crs = rest.rpartition("@")
+                return {"name": name, "base": {kind: path, "crs": crs}}
         return {"name": name, "base": {kind: value}}
     try:
         return {"name": name, "base": float(base)}
