@@ -325,3 +325,15 @@ def test_graded_lattice_carries_the_horizons(model):
         tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-4000.0, layer=_layers(sed, upper), layers=12))
     with pytest.raises(InputError, match="expected --faults with --lattice hybrid"):
         tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-4000.0, layer=_layers(sed, upper), lattice="hybrid"))
+
+
+def test_cli_layer_syntax():
+    from terramesh.input.horizons import parse_cli_layer
+
+    assert parse_cli_layer("crust") == {"name": "crust"}
+    assert parse_cli_layer("a=-300") == {"name": "a", "base": -300.0}
+    assert parse_cli_layer("a=depth:500") == {"name": "a", "base": {"depth": 500.0}}
+    assert parse_cli_layer("a=thickness:150") == {"name": "a", "base": {"thickness": 150.0}}
+    assert parse_cli_layer("a=x.grd@EPSG:4326") == {"name": "a", "base": {"raster": "x.grd", "crs": "EPSG:4326"}}
+    assert parse_cli_layer("a=points:p.csv@EPSG:32638") == {"name": "a", "base": {"points": "p.csv", "crs": "EPSG:32638"}}
+    assert parse_cli_layer("a=thickness:t.tif") == {"name": "a", "base": {"thickness": "t.tif"}}
