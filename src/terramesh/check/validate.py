@@ -249,9 +249,10 @@ def _material_checks(mesh: TetMesh, faces, ftags, expected: dict | None, vol: np
     touch[np.repeat(M, 4), T.ravel()] = True
     special = touch.sum(axis=0) >= 2
     special[faces.ravel()] = True
-    F = T[:, TET_FACES].reshape(-1, 3)
+    sel = np.flatnonzero(special[T].sum(axis=1) >= 3)  # only these tets have such a face
+    F = T[sel][:, TET_FACES].reshape(-1, 3)
     cand = np.flatnonzero(special[F].all(axis=1))
-    F, owner = F[cand], M[cand // 4]
+    F, owner = F[cand], M[sel[cand // 4]]
     order, i = pair_faces(F, len(mesh.points))
     F, owner = F[order], owner[order]
     between = i[owner[i] != owner[i + 1]]
