@@ -63,7 +63,8 @@ def test_mesh_and_fe_reports(tmp_path, utm_tif, capsys):
     sec = [str(v) for v in (lo[0], lo[1], hi[0], hi[1])]
     assert main(["report", str(layered), "-o", str(tmp_path / "again"), "--section", *sec, "-q"]) == 0
     _check_report(tmp_path / "again", {"section.png", "outcrops.png"})
-    assert "Layers at the surface" in (tmp_path / "again" / "index.html").read_text()
+    page = (tmp_path / "again" / "index.html").read_text()
+    assert "Layers at the surface" in page and "Quality per material" in page and "<th>cover</th>" in page
     capsys.readouterr()
     assert main(["report", str(out), "-o", str(tmp_path / "bad"), "--section", "0", "0", "1", "1", "-q"]) == 2
     assert "cross the mesh" in capsys.readouterr().err

@@ -208,8 +208,10 @@ def sample_base(base: Base, grid, name: str) -> np.ndarray | float:
     except InputError as exc:
         if "--src-crs" not in str(exc):
             raise
-        raise InputError(f"expected a CRS for {what} in '{path}', found none; give it as {name}=FILE@EPSG:... on the "
-                         "command line or crs = \"EPSG:...\" in its [[layer]] base table") from None
+        raise InputError(
+            f"expected a CRS for {what} in '{path}', found none; give it as {name}=FILE@EPSG:... on the "
+            'command line or crs = "EPSG:..." in its [[layer]] base table'
+        ) from None
     values = sample_onto(source, grid, what)
     if base.kind == "thickness" and np.nanmin(values) < 0:
         bad = values < 0

@@ -120,6 +120,18 @@ def make_report(
         for k, c in checks.items()
     )
     body = "".join(f"<h2>{html.escape(t)}</h2><img src='{p.name}' alt='{html.escape(t)}'>" for t, p in figs)
+    per = report.stats.get("quality_per_material") or {}
+    mat_block = ""
+    if per:  # thin layers are where slivers hide: say where, per material
+        rows = "".join(
+            f"<tr><th>{html.escape(n)}</th><td>{q['tets']:,}</td><td>{q['min_dihedral_deg']:.2f}°</td>"
+            f"<td>{q['min_dihedral_p1_deg']:.2f}°</td><td>{q['worst_z_m']:.0f} m</td></tr>"
+            for n, q in per.items()
+        )
+        mat_block = (
+            "<h3>Quality per material</h3><table><tr><th>material</th><th>tets</th><th>min dihedral</th>"
+            f"<th>1st percentile</th><th>worst tet at z</th></tr>{rows}</table>"
+        )
     fe_block = ""
     if fe_summary:
         keep = {k: v for k, v in fe_summary.items() if not isinstance(v, (dict, list))}
@@ -133,7 +145,7 @@ tr.bad{{background:#fdd}}tr.ok td:nth-child(2){{color:#070}}pre{{background:#f6f
 </head><body><h1>{html.escape(title)}: {"VALID" if report.valid else "INVALID"} mesh</h1>
 <h2>Provenance</h2><table>{_rows(prov)}</table>
 <h3>Parameters</h3><pre>{html.escape(json.dumps(meta.get("parameters"), indent=1, default=str))}</pre>
-<h2>Validation</h2><table>{table}</table>{fe_block}{body}</body></html>
+<h2>Validation</h2><table>{table}</table>{mat_block}{fe_block}{body}</body></html>
 """
     index.write_text(page, encoding="utf-8")
     log.info("report: %s", index)
