@@ -337,3 +337,63 @@ def test_cli_layer_syntax():
     assert parse_cli_layer("a=x.grd@EPSG:4326") == {"name": "a", "base": {"raster": "x.grd", "crs": "EPSG:4326"}}
     assert parse_cli_layer("a=points:p.csv@EPSG:32638") == {"name": "a", "base": {"points": "p.csv", "crs": "EPSG:32638"}}
     assert parse_cli_layer("a=thickness:t.tif") == {"name": "a", "base": {"thickness": "t.tif"}}
+
+
+@pytest.mark.parametrize("lattice", ["uniform", "graded"])
+def test_random_layered_blocks_are_valid(lattice):
+    # Property test: random relief and random horizons that cross the topography, cross each
+    # other and pinch out give a valid, conforming mesh whose per-material volumes are exact
+    # (both lattices), whatever the minimum thickness.
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+    from pyproj import CRS
+
+    from terramesh.input.horizons import parse_layers
+    from terramesh.volume.geology import build_geology
+
+    utm = CRS.from_epsg(32638)
+
+    @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(nx=st.integers(5, 14), ny=st.integers(4, 11), seed=st.integers(0, 10_000), min_t=st.sampled_from([0.0, 1.0, 30.0]))
+    def check(nx, ny, seed, min_t):
+        rng = np.random.default_rng(seed)
+        z = 800.0 + np.cumsum(np.cumsum(rng.normal(0, 25, (nx, ny)), axis=0), axis=1)
+        g = tm.Grid(4e5 + 90.0 * np.arange(nx), 4.2e6 + 110.0 * np.arange(ny), z, utm)
+        zmin, zmax = float(z.min()), float(z.max())
+        bases = [
+            zmin + 0.6 * (zmax - zmin) + rng.normal(0, 0.3 * (zmax - zmin) + 1, (nx, ny)),  # crosses the topography
+            zmin - 150.0 + rng.normal(0, 120.0, (nx, ny)),  # and may rise above the one over it
+        ]
+        specs = parse_layers([{"name": "a", "base": 0.0}, {"name": "b", "base": 0.0}, {"name": "c"}])
+        # (constant placeholders, replaced by the random surfaces sampled on the grid)
+        import terramesh.volume.geology as geo_mod
+
+        sampled = iter(bases)
+        orig = geo_mod.sample_base
+        geo_mod.sample_base = lambda base, grid, name: next(sampled)
+        try:
+            model = build_geology(specs, g, zmin - 900.0, min_thickness=min_t)
+        finally:
+            geo_mod.sample_base = orig
+        s = tm.triangulate_surface(g)
+        if lattice == "uniform":
+            from terramesh.volume.layered import layer_volumes, layered_lattice
+
+            B = model.bases.reshape(model.n_layers, -1)
+            m = layered_lattice(s, B, [2] * model.n_layers, model.names)
+            expected = layer_volumes(s, B)
+        else:
+            from terramesh.volume.graded import graded_layered_lattice, make_plan
+
+            def plan_for(fine):
+                return make_plan(nx, ny, 90.0, 900.0, surface_layers=2, fine_depth=fine)
+
+            m, info = graded_layered_lattice(s, plan_for, model.bases.reshape(model.n_layers, -1), model.names)
+            expected = info["volumes"]
+        r = tm.validate(m, material_volumes=expected)
+        assert r.valid, {k: r.checks[k].message for k in r.failed()}
+        built.append(m.lattice.info.get("merged_nodes", 0))
+
+    built = []
+    check()
+    assert len(built) >= 10 and any(built), built  # the examples ran, and some merged absent layers

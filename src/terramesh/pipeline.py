@@ -13,8 +13,6 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
-
 from terramesh._version import __version__
 from terramesh.check import ValidationReport, validate
 from terramesh.config import MeshConfig
@@ -286,15 +284,12 @@ def _graded_layered(geology, grid: Grid, surface: Surface, layering: Layering, c
     mesh and each material's exact volume between its represented bounding surfaces."""
     from terramesh.volume.graded import graded_layered_lattice
 
-    # Coarsening transitions need a layer present everywhere: start them below the deepest base
-    # of any layer that pinches out (outcrops, cut horizons, collapse).
-    z_top = grid.z
-    tops = np.concatenate([z_top[None], geology.bases[:-1]])
-    pinching = [k for k in range(geology.n_layers - 1) if np.any(tops[k] - geology.bases[k] <= 0)]
-    deepest = max((float(np.max(z_top - geology.bases[k])) for k in pinching), default=0.0)
-    plan = graded_plan(config, grid, surface, layering, min_surface_depth=deepest)
-    _check_size(2 * _graded_tets(plan, surface), 2 * len(surface.points) * (plan.levels == 0).sum())
-    mesh, info = graded_layered_lattice(surface, plan, geology.bases.reshape(geology.n_layers, -1), geology.names)
+    def plan_for(fine_depth: float):
+        plan = graded_plan(config, grid, surface, layering, min_surface_depth=fine_depth)
+        _check_size(2 * _graded_tets(plan, surface), 2 * len(surface.points) * (plan.levels == 0).sum())
+        return plan
+
+    mesh, info = graded_layered_lattice(surface, plan_for, geology.bases.reshape(geology.n_layers, -1), geology.names)
     lat = mesh.lattice
     mesh = replace(
         mesh, lattice=replace(lat, info={**lat.info, "dropped_layers": list(geology.dropped), "min_thickness": geology.min_thickness})
@@ -353,12 +348,6 @@ def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Laye
         n_surface = max(1, int(round(config.surface_zone / h)))
     if n_surface < 1:
         raise InputError(f"expected at least 1 surface layer, found {n_surface}")
-    if min_surface_depth > n_surface * h:
-        log.warning(
-            "graded lattice: no coarsening above %.0f m, the deepest base of the layers that pinch out (coarsening "
-            "transitions need a layer present everywhere): layers growing from the surface spacing reach down to it",
-            min_surface_depth,
-        )
     if config.max_size is not None and not config.max_size >= h:
         raise InputError(f"expected --max-size at least the surface spacing {h:g} m, found {config.max_size}")
     return make_plan(

@@ -543,14 +543,17 @@ def _layered_interfaces(z_top: np.ndarray, plan: Plan, hk: np.ndarray, bases: np
     return Z, clipped
 
 
-def graded_layered_lattice(surface: Surface, plan: Plan, bases: np.ndarray, names: tuple) -> tuple[TetMesh, dict]:
+def graded_layered_lattice(surface: Surface, plan_for, bases: np.ndarray, names: tuple) -> tuple[TetMesh, dict]:
     """The graded lattice of a layered model under a structured surface.
 
-    Each horizon is an interface of the plan (:func:`plan_with_horizons`), represented at the
-    nodes of the coarsest level it touches and linear between them — its vertical misfit
-    against the given horizon is measured and returned. Coarsening transitions stay inside one
-    layer: a transition in a layer that pinches out is refused. Where a layer is absent its
-    levels merge in each column (no flat tets), as in the uniform layered lattice.
+    ``plan_for(fine_depth)`` makes the plan (:func:`make_plan` with no coarsening above
+    ``fine_depth`` m). Each horizon is an interface of the plan (:func:`plan_with_horizons`),
+    represented at the nodes of the coarsest level it touches and linear between them — its
+    vertical misfit against the given horizon is measured and returned. Coarsening transitions
+    stay inside one layer: none above the deepest base of a layer that pinches out, and a
+    transition that still meets a layer boundary moves below it (a few tries, then refused).
+    Where a layer is absent its levels merge in each column (no flat tets), as in the uniform
+    layered lattice.
 
     Returns (mesh, info) with ``info['misfit_m']`` {layer: max |represented - given| (m)} and
     ``info['volumes']`` {material id: exact volume between its represented surfaces (m³)}.
@@ -563,11 +566,32 @@ def graded_layered_lattice(surface: Surface, plan: Plan, bases: np.ndarray, name
     z_top = surface.points[:, 2].reshape(nx, ny)
     B = bases.reshape(len(bases), nx, ny)
     mean_depth = np.maximum.accumulate([float(np.mean(z_top - b)) for b in B[:-1]]) if len(B) > 1 else np.zeros(0)
-    plan, hk = plan_with_horizons(plan, mean_depth)
-    Zfull, clipped = _layered_interfaces(z_top, plan, hk, B)
+    tops = np.concatenate([z_top[None], B[:-1]])
+    pinching = [k for k in range(len(B) - 1) if np.any(tops[k] - B[k] <= 0)]
+    fine = max((float(np.max(z_top - B[k])) for k in pinching), default=0.0)
+    if fine > 0:
+        log.warning(
+            "graded lattice: no coarsening above %.0f m, the deepest base of the layers that pinch out "
+            "(coarsening transitions need a layer present everywhere)",
+            fine,
+        )
+    for _ in range(8):
+        plan, hk = plan_with_horizons(plan_for(fine), mean_depth)
+        Zfull, clipped = _layered_interfaces(z_top, plan, hk, B)
+        mat_of_layer = 1 + np.searchsorted(hk, np.arange(len(plan.depths) - 1), side="right")
+        try:
+            _check_transitions(plan, Zfull, clipped, mat_of_layer, names)
+            break
+        except TransitionError as exc:  # coarsen below the layer boundary it met
+            if exc.depth >= plan.depths[-1]:
+                raise
+            fine = exc.depth
+    else:
+        raise InputError(
+            "expected the graded lattice to find room for its coarsening between the layers, found none "
+            "after 8 tries; use --lattice uniform"
+        )
     lv = plan.levels
-    mat_of_layer = 1 + np.searchsorted(hk, np.arange(len(plan.depths) - 1), side="right")
-    _check_transitions(plan, Zfull, clipped, mat_of_layer, names)
     points, tets, layer, faces, tags, levels, runs, centres = _graded_parts(surface, plan, Zfull)
     node, used = _merged_columns(points, levels)
 
@@ -616,16 +640,27 @@ def graded_layered_lattice(surface: Surface, plan: Plan, bases: np.ndarray, name
     return mesh, info
 
 
+class TransitionError(InputError):
+    """A coarsening transition of the graded lattice meets a layer boundary (``depth``: the
+    transition's reference depth, m); the caller may retry with the coarsening deeper."""
+
+    def __init__(self, message: str, depth: float):
+        super().__init__(message)
+        self.depth = depth
+
+
 def _check_transitions(plan: Plan, Zfull: np.ndarray, clipped: np.ndarray, mat_of_layer: np.ndarray, names) -> None:
     """A transition cell needs its layer present everywhere and its top linear on the coarse
     triangles (not cut by the interface above): refuse otherwise, naming the layer."""
     for k in np.flatnonzero(np.diff(plan.levels)):  # the transition layers (k, k + 1)
         thin = Zfull[k] - Zfull[k + 1] <= 0
         if clipped[k] or thin.any():
-            raise InputError(
+            what = f"pinching out at {int(thin.sum())} nodes" if thin.any() else "its top crossed by the layer boundary above"
+            raise TransitionError(
                 f"expected the layer '{names[mat_of_layer[k] - 1]}' to be present everywhere around {plan.depths[k]:.0f} m "
-                f"depth, where the graded lattice coarsens, found it pinching out at {int(thin.sum())} nodes; use "
-                "--lattice uniform, or a --max-size that stops the coarsening above it"
+                f"depth, where the graded lattice coarsens, found {what}; use --lattice uniform, or a --max-size that "
+                "stops the coarsening above it",
+                float(plan.depths[k + 1]),
             )
 
 
