@@ -25,11 +25,10 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from synthetic import write_dem  # noqa: E402
+from synthetic import write_dem, write_geotiff  # noqa: E402
 
 
 def horizons(tmp: Path, n: int) -> list[str]:
-    import rasterio
     from affine import Affine
 
     x0, y0, d = 400_000.0, 4_200_000.0, 500.0
@@ -46,19 +45,7 @@ def horizons(tmp: Path, n: int) -> list[str]:
     }
     out = []
     for name, z in surfaces.items():
-        p = tmp / f"{name}.tif"
-        with rasterio.open(
-            p,
-            "w",
-            driver="GTiff",
-            height=m,
-            width=m,
-            count=1,
-            dtype="float32",
-            crs="EPSG:32638",
-            transform=Affine(d, 0, x0 - 1000.0, 0, -d, y0 + 1000.0),
-        ) as dst:
-            dst.write(z.astype(np.float32), 1)
+        p = write_geotiff(tmp / f"{name}.tif", z, Affine(d, 0, x0 - 1000.0, 0, -d, y0 + 1000.0))
         out.append(f"{name}={p}")
     return out
 

@@ -17,22 +17,20 @@ def synthetic_dem(n: int, seed: int = 0, spacing: float = 100.0) -> np.ndarray:
     return 1000.0 + 2500.0 * z
 
 
-def write_dem(path: Path, n: int, seed: int = 0, spacing: float = 100.0) -> Path:
+def write_geotiff(path: Path, z: np.ndarray, transform) -> Path:
+    """A single-band float32 GeoTIFF in UTM 38N (row 0 = north)."""
     import rasterio
+
+    with rasterio.open(
+        path, "w", driver="GTiff", height=z.shape[0], width=z.shape[1], count=1, dtype="float32", crs="EPSG:32638", transform=transform
+    ) as dst:
+        dst.write(np.asarray(z, np.float32), 1)
+    return Path(path)
+
+
+def write_dem(path: Path, n: int, seed: int = 0, spacing: float = 100.0) -> Path:
     from affine import Affine
 
     z = synthetic_dem(n, seed, spacing).astype(np.float32)
     x0, y0 = 400_000.0, 4_200_000.0
-    with rasterio.open(
-        path,
-        "w",
-        driver="GTiff",
-        height=n,
-        width=n,
-        count=1,
-        dtype="float32",
-        crs="EPSG:32638",
-        transform=Affine(spacing, 0, x0, 0, -spacing, y0),
-    ) as dst:
-        dst.write(z, 1)
-    return Path(path)
+    return write_geotiff(path, z, Affine(spacing, 0, x0, 0, -spacing, y0))
