@@ -204,3 +204,19 @@ def test_east_azerbaijan_layered_gravity(tmp_path, capsys):
     # The reference integrates the layers: it is not the top material's density all the way down.
     assert abs(p["lithostatic_Pa"] / (-2110.0 * 9.81 * 25000.0) - 1) > 0.1
     assert set(s["materials"]) == {"sediments", "upper_crust", "middle_crust", "lower_crust", "mantle_lid"}
+
+
+@needs_data
+@pytest.mark.slow
+def test_east_azerbaijan_layered_with_gem_faults(tmp_path):
+    # LITHO1.0 layers and the GEM faults in one mesh (uniform lattice, faults vertical): every
+    # fault a tagged surface cutting the horizons, per-material volumes exact.
+    pytest.importorskip("gmsh")
+    cfg = load_config(LAYERS, {"output": [str(tmp_path / "lf.vtu")], "faults": str(FAULTS), "vertical_faults": True})
+    res = run(cfg)
+    m = res.mesh
+    assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
+    assert m.lattice.kind == "uniform" and len(m.faults) >= 8 and res.geology.n_layers == 5
+    assert res.report.checks["material_volumes"].value <= 1e-9
+    for f in m.faults:
+        assert np.count_nonzero(m.face_tags == m.tag_ids[f.tag]) > 0, f.name
