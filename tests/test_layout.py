@@ -63,7 +63,17 @@ def _graph() -> dict[str, set[str]]:
 def test_a_subpackage_per_stage():
     assert {p.name for p in PKG.iterdir() if (p / "__init__.py").is_file()} == set(STAGES)
     flat = sorted(p.name for p in PKG.glob("*.py"))
-    assert flat == ["__init__.py", "_version.py", "config.py", "demo.py", "errors.py", "gmshtools.py", "pipeline.py", "records.py"], flat
+    assert flat == [
+        "__init__.py",
+        "__main__.py",
+        "_version.py",
+        "config.py",
+        "demo.py",
+        "errors.py",
+        "gmshtools.py",
+        "pipeline.py",
+        "records.py",
+    ], flat
 
 
 def _cycles(g: dict[str, set[str]]) -> list[list[str]]:
