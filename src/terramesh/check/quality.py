@@ -148,12 +148,12 @@ class QualityStats:
         b = np.minimum((min_dih * (1 / DIHEDRAL_BIN)).astype(np.int64), nb - 1)
         self.mat_hist += np.bincount(mats * nb + b, minlength=n_ids * nb).reshape(n_ids, nb)
         self.mat_volume += np.bincount(mats, weights=vol, minlength=n_ids)
-        order = np.lexsort((min_dih, mats))  # by material, then by min dihedral
-        firsts = order[np.flatnonzero(np.r_[True, mats[order][1:] != mats[order][:-1]])]
-        ids = mats[firsts]
-        better = min_dih[firsts] < self.mat_worst[ids]
-        self.mat_worst[ids[better]] = min_dih[firsts][better]
-        self.mat_worst_tet[ids[better]] = first + firsts[better]
+        for m in np.unique(mats).tolist():  # a loop over the few materials of the block
+            sel = np.flatnonzero(mats == m)
+            w = sel[int(np.argmin(min_dih[sel]))]
+            if min_dih[w] < self.mat_worst[m]:
+                self.mat_worst[m] = min_dih[w]
+                self.mat_worst_tet[m] = first + w
 
     def add(self, first: int, min_dih, max_dih, rr, ar, keep: int):
         """Accumulate a block of tets ``first .. first + len(min_dih) - 1``."""
