@@ -160,3 +160,27 @@ def test_importing_stays_light(module):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out
+
+
+def test_docstring_references_resolve():
+    # Docstrings that drift from the code: every :mod:/:func:/:class:/:meth:/:data: reference
+    # to a terramesh name must name something that exists.
+    import importlib
+    import re
+
+    bad = []
+    for name, path in MODULES.items():
+        for m in re.finditer(r":(?:mod|func|class|meth|data):`~?(terramesh\.[A-Za-z0-9_.]+)`", path.read_text(encoding="utf-8")):
+            parts = m.group(1).split(".")
+            for i in range(len(parts), 0, -1):  # the longest importable prefix, then attributes
+                try:
+                    obj = importlib.import_module(".".join(parts[:i]))
+                except ImportError:
+                    continue
+                try:
+                    for p in parts[i:]:
+                        obj = getattr(obj, p)
+                except AttributeError:
+                    bad.append(f"{name}: {m.group(1)}")
+                break
+    assert not bad, bad

@@ -1,6 +1,6 @@
 """Stage 1: elevation data in, as read — rasters (:class:`Dem`) or control points (:class:`Points`).
 
-Nothing is resampled or reprojected here; that is :mod:`terramesh.grid`'s job. Rasters are
+Nothing is resampled or reprojected here; that is :mod:`terramesh.input.grid`'s job. Rasters are
 read through rasterio/GDAL, so every GDAL raster format works (GeoTIFF, SRTM ``.hgt``, ESRI
 ASCII grid, netCDF / GMT ``.grd``, ...). NumPy files must carry explicit coordinates.
 """

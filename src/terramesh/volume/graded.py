@@ -201,7 +201,7 @@ def _interfaces(z_top: np.ndarray, plan: Plan, s: np.ndarray, z_ref: float) -> n
     """Elevation of every interface at every surface node, (K + 1, nx, ny) (m).
 
     Interface k is defined at the nodes of the coarsest level it touches (the level of the
-    layer below it) by the terrain-following rule of :mod:`terramesh.layering`, and
+    layer below it) by the terrain-following rule of :mod:`terramesh.volume.layering`, and
     interpolated linearly on that level's triangles in between. A transition cell then has a
     top made of two planes, those of its coarse quad's two triangles (straight top edges, so
     planar fanned sides), whatever the fine relief: it is the union of two convex prisms

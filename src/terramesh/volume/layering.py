@@ -10,7 +10,7 @@ so ``z_0 = z_top`` (the DEM itself), interfaces with ``d_k >= flatten_depth`` ar
 planes ``z_ref - d_k``, and the last one is the flat bottom. Because ``z_top >= z_ref``
 everywhere and both ``d_k`` and ``s_k`` increase with ``k``, every layer is thicker than
 ``d_{k+1} - d_k > 0`` under every node: the interfaces can never cross, whatever the relief,
-which is what makes every tetrahedron positive by construction (see :mod:`terramesh.columns`).
+which is what makes every tetrahedron positive by construction (see :mod:`terramesh.volume.uniform`).
 """
 
 from __future__ import annotations

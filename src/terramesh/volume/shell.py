@@ -1,7 +1,7 @@
 """Stage 4: the closed shell — topography on top, a flat bottom, four vertical walls.
 
 The walls are the surface's edge nodes projected straight down. Their vertical
-discretisation is the layering's (:mod:`terramesh.layering`), so the shell is exactly the
+discretisation is the layering's (:mod:`terramesh.volume.layering`), so the shell is exactly the
 boundary the volume mesh will have: each wall quad between two edge columns is split along
 the diagonal that starts at the *upper node of the lower-numbered column* — the same rule
 the lattice's prisms apply on their side faces (lowest global index, :mod:`terramesh.volume.prisms`).

@@ -9,7 +9,7 @@ Why every tet is positive by construction: each tet of a column prism has two ve
 vertical column edge and one on each of the other two columns, so its volume is
 ``area_xy(triangle) * h / 3`` with ``h`` the vertical layer thickness on that edge. Surface
 triangles are counter-clockwise from above and layer thicknesses are positive
-(:mod:`terramesh.layering`), so every volume is positive — on any relief.
+(:mod:`terramesh.volume.layering`), so every volume is positive — on any relief.
 """
 
 from __future__ import annotations
