@@ -164,7 +164,11 @@ def prepare_faults(config: MeshConfig, grid: Grid, lattice: str) -> tuple:
         raise InputError(
             f"expected vertical faults in the uniform lattice (dipping surfaces need the hybrid "
             f"lattice), found dips < 90° for {dipping[:5]}{' ...' if len(dipping) > 5 else ''}; "
-            "use --lattice hybrid, or --vertical-faults to mesh them as vertical"
+            + (
+                "use --vertical-faults to mesh them as vertical (with geological layers the hybrid lattice is not available yet)"
+                if config.layer
+                else "use --lattice hybrid, or --vertical-faults to mesh them as vertical"
+            )
         )
     if dipping and config.vertical_faults:
         log.warning("faults meshed as vertical (--vertical-faults): %s", ", ".join(dipping))
