@@ -59,15 +59,19 @@ def triangle_areas_xy(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
 
 
-def volume_under(points: np.ndarray, top_faces: np.ndarray, z_bottom: float) -> float:
-    """Exact volume between a piecewise-linear top surface and the plane ``z = z_bottom``.
-
-    Over each triangle the column volume is its projected area times the mean height of its
-    three corners above the bottom (the integral of a linear function).
-    """
-    area = triangle_areas_xy(points, top_faces)
-    h = points[top_faces, 2].mean(axis=1) - z_bottom
+def pl_integral(points: np.ndarray, faces: np.ndarray, values: np.ndarray) -> float:
+    """Exact integral over the horizontal projection of triangles ``faces`` of the piecewise-
+    linear function with ``values`` (n,) at the ``points``: each triangle's projected area
+    times the mean of its three corner values, the block sums added exactly (math.fsum)."""
+    area = triangle_areas_xy(points, faces)
+    h = np.asarray(values)[faces].mean(axis=1)
     return math.fsum(np.add.reduceat(area * h, np.arange(0, len(h), CHUNK)).tolist()) if len(h) else 0.0
+
+
+def volume_under(points: np.ndarray, top_faces: np.ndarray, z_bottom: float) -> float:
+    """Exact volume between a piecewise-linear top surface and the plane ``z = z_bottom``
+    (the integral of the height above the bottom over the surface)."""
+    return pl_integral(points, top_faces, points[:, 2] - z_bottom)
 
 
 def total_volume(points: np.ndarray, tets: np.ndarray) -> tuple[float, float, int]:

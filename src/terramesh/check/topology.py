@@ -361,6 +361,17 @@ def face_owners(tets: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_
     return t1, s1, t2, s2
 
 
+def distinct_rows(rows: np.ndarray) -> np.ndarray:
+    """True for each row (k, w) whose ids are all different — the faces or tets a node merge
+    left whole (w(w - 1)/2 comparisons, no sort)."""
+    rows = np.asarray(rows)
+    ok = np.ones(len(rows), bool)
+    for i in range(rows.shape[1]):  # a loop over the row's few columns
+        for j in range(i + 1, rows.shape[1]):
+            ok &= rows[:, i] != rows[:, j]
+    return ok
+
+
 def pair_faces(faces: np.ndarray, n_points: int):
     """Group equal triangles (any vertex order): returns (order, first) — ``order`` sorts the
     faces so that equal ones are adjacent, ``first`` (k,) indexes (into the sorted order) the

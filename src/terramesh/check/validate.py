@@ -130,7 +130,7 @@ def validate(
     t0 = time.perf_counter()
     P, T = mesh.points, mesh.tets
     faces, ftags = mesh.boundary_faces, mesh.face_tags
-    several = len(np.unique(mesh.materials)) > 1
+    several = len(mesh.materials) > 0 and mesh.materials.min() != mesh.materials.max()
     qstats = mesh_quality(P, T, keep_worst, materials=mesh.materials if several else None) if quality else None
     vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
     checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}

@@ -29,10 +29,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from terramesh._version import __version__
+from terramesh.check.topology import distinct_rows
 from terramesh.errors import InputError
 from terramesh.records import DEFAULT_MATERIALS, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype
 from terramesh.surface.record import Surface
-from terramesh.volume.prisms import boundary_edges, side_tags, split_prisms, wall_faces
+from terramesh.volume.prisms import boundary_edges, merged_levels, side_tags, split_prisms, wall_faces
 
 log = logging.getLogger(__name__)
 
@@ -597,8 +598,7 @@ def graded_layered_lattice(surface: Surface, plan_for, bases: np.ndarray, names:
 
     def mapped(a):
         a = node[np.asarray(a, np.int64)]
-        s = np.sort(a, axis=1)
-        ok = np.all(s[:, 1:] != s[:, :-1], axis=1)
+        ok = distinct_rows(a)
         return a[ok], ok
 
     T, ok = mapped(tets)
@@ -670,9 +670,7 @@ def _merged_columns(points: np.ndarray, levels) -> tuple[np.ndarray, np.ndarray]
     node = np.arange(len(points))
     for lev in levels:
         Zr = points[lev.base : lev.base + len(lev.cols) * lev.n, 2].reshape(len(lev.cols), lev.n)
-        new = np.ones(Zr.shape, bool)
-        new[:, 1:] = Zr[:, 1:] != Zr[:, :-1]
-        first = np.maximum.accumulate(np.where(new, np.arange(lev.n)[None, :], 0), axis=1)
+        first = merged_levels(Zr)
         node[lev.base : lev.base + Zr.size] = (lev.base + np.arange(len(lev.cols))[:, None] * lev.n + first).ravel()
     used = np.unique(node)
     compact = np.full(len(points), -1, np.int64)
@@ -692,7 +690,7 @@ def _graded_horizon_faces(node: np.ndarray, levels, runs, hk: np.ndarray):
         q = k - runs[r][0]
         f = node[lev.tri * lev.n + lev.base + q]
         s = np.sort(f, axis=1)
-        keep = np.all(s[:, 1:] != s[:, :-1], axis=1)
+        keep = distinct_rows(f)
         others = ([q - 1] if q > 0 else []) + ([lev.n - 1] if r == len(runs) - 1 and q != lev.n - 1 else [])
         for other in others:
             g = np.sort(node[lev.tri * lev.n + lev.base + other], axis=1)
@@ -705,17 +703,13 @@ def _graded_horizon_faces(node: np.ndarray, levels, runs, hk: np.ndarray):
 def _layer_volumes_graded(surface, plan, Zfull, levels, runs, hk) -> dict[int, float]:
     """Exact volume between consecutive represented horizons: each interface is piecewise
     linear on the triangles of the run holding it, so its integral is a sum over them."""
-    from terramesh.check.geometry import triangle_areas_xy
-
-    nx, ny = surface.grid_shape
+    from terramesh.check.geometry import pl_integral
 
     def integral(k):
         r = int(np.searchsorted([ks[0] for ks in runs], k, side="right")) - 1
         lev = levels[r]
-        xy = surface.points[lev.cols, :2]
         z = Zfull[k][np.ix_(lev.xi, lev.yi)].ravel()
-        area = triangle_areas_xy(np.column_stack([xy, z]), lev.tri)
-        return float(np.sum(area * z[lev.tri].mean(axis=1)))
+        return pl_integral(surface.points[lev.cols], lev.tri, z)
 
     anchors = [0, *hk.tolist(), len(plan.depths) - 1]
     ints = [integral(k) for k in anchors]

@@ -23,11 +23,13 @@ import logging
 import numpy as np
 
 from terramesh._version import __version__
+from terramesh.check.geometry import pl_integral
+from terramesh.check.topology import distinct_rows
 from terramesh.errors import MeshingError
 from terramesh.records import FAULT_TAG_BASE, Lattice, TetMesh, index_dtype
 from terramesh.surface.record import Surface
 from terramesh.volume.fault_faces import fault_surfaces, fault_tag_name, oriented_trace_edges
-from terramesh.volume.prisms import split_prisms, wall_faces
+from terramesh.volume.prisms import merged_levels, split_prisms, wall_faces
 from terramesh.volume.shell import shell_faces
 
 log = logging.getLogger(__name__)
@@ -53,13 +55,9 @@ def sublayer_counts(bases: np.ndarray, z_top: np.ndarray, asked: tuple, total: i
 def layer_volumes(surface: Surface, bases: np.ndarray) -> dict[int, float]:
     """Exact volume (m³) of each layer between its piecewise-linear top and base on the
     surface's triangles: area_xy times the mean of the three vertex thicknesses, summed."""
-    from terramesh.check.geometry import triangle_areas_xy
-
-    tri = surface.triangles
-    area = triangle_areas_xy(surface.points, tri)
     tops = np.vstack([surface.points[None, :, 2], bases[:-1]])
     t = tops - bases  # (layers, nodes)
-    return {k + 1: float(np.sum(area * t[k][tri].mean(axis=1))) for k in range(len(bases))}
+    return {k + 1: pl_integral(surface.points, surface.triangles, t[k]) for k in range(len(bases))}
 
 
 def _column_levels(z_top: np.ndarray, bases: np.ndarray, counts: list[int]) -> np.ndarray:
@@ -91,8 +89,7 @@ def _horizon_faces(tri: np.ndarray, node: np.ndarray, counts: list[int], L: int)
     faces, mats = [], []
     for j, K in enumerate(levels.tolist()):  # a loop over the horizons, each vectorised over triangles
         f = node[base + K]
-        s = np.sort(f, axis=1)
-        keep = np.all(s[:, 1:] != s[:, :-1], axis=1) & np.any(f != up, axis=1) & np.any(s != bottom, axis=1)
+        keep = distinct_rows(f) & np.any(f != up, axis=1) & np.any(np.sort(f, axis=1) != bottom, axis=1)
         faces.append(f[keep])
         mats.append(np.full(int(keep.sum()), j + 1, np.int32))
         up = f
@@ -110,8 +107,7 @@ def _fault_faces(surface: Surface, faults, L: int, node: np.ndarray, points: np.
         tag = FAULT_TAG_BASE + i
         cols, levels, _ = wall_faces(e, np.full(len(e), tag, np.int32), L)
         ids = node[cols * (L + 1) + levels]
-        s = np.sort(ids, axis=1)
-        ok = np.all(s[:, 1:] != s[:, :-1], axis=1)
+        ok = distinct_rows(ids)
         if f.depth is not None:  # faces wholly within the extent below the local surface
             depth = surface.points[cols, 2] - points[ids, 2]
             ok &= np.all(depth <= f.depth * (1 + 1e-12), axis=1)
@@ -153,10 +149,8 @@ def layered_lattice(
     if np.any(Z[:, -1] >= z_top):
         raise MeshingError("expected the block bottom under the topography in every column")
     # Merge coincident levels of a column into the first node of their run.
-    level = np.arange(L + 1)
-    new_run = np.ones((n, L + 1), bool)
-    new_run[:, 1:] = Z[:, 1:] != Z[:, :-1]
-    first = np.maximum.accumulate(np.where(new_run, level[None, :], 0), axis=1)
+    first = merged_levels(Z)
+    new_run = first == np.arange(L + 1)[None, :]
     rep = (np.arange(n)[:, None] * (L + 1) + first).ravel()
     used = np.flatnonzero(new_run.ravel())
     idt = index_dtype(len(used))
@@ -179,23 +173,14 @@ def layered_lattice(
     for k in range(L):  # a loop over sub-layers, each vectorised over prisms
         t = node[layer0 + k]
         ok = np.ones(len(t), bool)
-        tm_ = t[maybe]
-        ok[maybe] = (
-            (tm_[:, 0] != tm_[:, 1])
-            & (tm_[:, 0] != tm_[:, 2])
-            & (tm_[:, 0] != tm_[:, 3])
-            & (tm_[:, 1] != tm_[:, 2])
-            & (tm_[:, 1] != tm_[:, 3])
-            & (tm_[:, 2] != tm_[:, 3])
-        )
+        ok[maybe] = distinct_rows(t[maybe])
         tets.append(t if ok.all() else t[ok])
         mats.append(np.full(int(ok.sum()), unit[k] + 1, np.int32))
     T = np.concatenate(tets).astype(idt)
     M = np.concatenate(mats)
     cols, levels, tags = shell_faces(surface, L)
     F = node[cols * (L + 1) + levels]
-    s = np.sort(F, axis=1)
-    keep = np.all(s[:, 1:] != s[:, :-1], axis=1)
+    keep = distinct_rows(F)
     hf, hm = _horizon_faces(surface.triangles, node, counts, L)
     tag_names = {1: "top", 2: "bottom", 3: "west", 4: "east", 5: "south", 6: "north"}
     tag_names.update({HORIZON_TAG_BASE + k: f"horizon_{nm}" for k, nm in enumerate(names[:-1])})

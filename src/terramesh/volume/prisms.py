@@ -108,3 +108,12 @@ def wall_faces(edges: np.ndarray, edge_tags: np.ndarray, n_layers: int):
     c2 = np.where(low, np.column_stack([a, b, b]), np.column_stack([a, b, a]))
     l2 = np.where(low, np.column_stack([k, k + 1, k]), np.column_stack([k + 1, k, k]))
     return np.concatenate([c1, c2]), np.concatenate([l1, l2]), np.concatenate([tg, tg])
+
+
+def merged_levels(Z: np.ndarray) -> np.ndarray:
+    """For columns of levels with elevations ``Z`` (n, levels), non-increasing down each column:
+    the first level of the run of equal elevations each level belongs to, (n, levels) — where
+    a layer is absent its levels are one node."""
+    new = np.ones(Z.shape, bool)
+    new[:, 1:] = Z[:, 1:] != Z[:, :-1]
+    return np.maximum.accumulate(np.where(new, np.arange(Z.shape[1])[None, :], 0), axis=1)
