@@ -31,9 +31,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from terramesh.check.geometry import enclosed_volume, total_volume, volume_under
+from terramesh.check.geometry import enclosed_volume, signed_volumes, total_volume, volume_under
 from terramesh.check.quality import mesh_quality, quality_per_material, quality_summary
-from terramesh.check.topology import face_census, face_rows, row_view, surface_topology
+from terramesh.check.topology import (
+    TET_FACES,
+    face_census,
+    face_rows,
+    pair_faces,
+    row_view,
+    surface_topology,
+    triangle_edges,
+)
 from terramesh.records import TAG_IDS, TetMesh
 
 log = logging.getLogger(__name__)
@@ -226,9 +234,6 @@ def _volume_identity(mesh: TetMesh, vol: float, z_bottom: float | None, shell) -
 
 def _material_checks(mesh: TetMesh, faces, ftags, expected: dict | None, vol: np.ndarray | None) -> dict[str, Check]:
     """Per material: volume against the exact one, interfaces recorded and tagged, regions closed."""
-    from terramesh.check.geometry import signed_volumes
-    from terramesh.check.topology import TET_FACES, pair_faces
-
     T, M = mesh.tets, mesh.materials
     out = {}
     if vol is None:
@@ -282,8 +287,6 @@ def _unbalanced_edges(faces: np.ndarray) -> int:
     """Undirected edges of a triangulated surface not used as often in one direction as in
     the other: 0 for the closed, consistently oriented boundary of a region — also where the
     region touches itself along an edge (4 faces there), which a manifold test would reject."""
-    from terramesh.check.topology import triangle_edges
-
     if len(faces) == 0:
         return 0
     e = triangle_edges(faces)
