@@ -327,6 +327,11 @@ def test_graded_lattice_carries_the_horizons(model):
         tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-4000.0, layer=_layers(sed, upper), lattice="hybrid"))
 
 
+def test_documented_defaults():
+    # README: "a layer thinner than --min-thickness (default 1 m) is absent there".
+    assert tm.MeshConfig().min_thickness == 1.0 and tm.MeshConfig().strict_horizons is False
+
+
 def test_cli_layer_syntax():
     from terramesh.input.horizons import parse_cli_layer
 
