@@ -209,14 +209,29 @@ def test_east_azerbaijan_layered_gravity(tmp_path, capsys):
 @needs_data
 @pytest.mark.slow
 def test_east_azerbaijan_layered_with_gem_faults(tmp_path):
-    # LITHO1.0 layers and the GEM faults in one mesh (uniform lattice, faults vertical): every
+    # LITHO1.0 layers and the GEM faults in one mesh (hybrid lattice, faults vertical): every
     # fault a tagged surface cutting the horizons, per-material volumes exact.
     pytest.importorskip("gmsh")
     cfg = load_config(LAYERS, {"output": [str(tmp_path / "lf.vtu")], "faults": str(FAULTS), "vertical_faults": True})
     res = run(cfg)
     m = res.mesh
     assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
-    assert m.lattice.kind == "uniform" and len(m.faults) >= 8 and res.geology.n_layers == 5
+    assert m.lattice.kind == "hybrid" and len(m.faults) >= 8 and res.geology.n_layers == 5
     assert res.report.checks["material_volumes"].value <= 1e-9
     for f in m.faults:
         assert np.count_nonzero(m.face_tags == m.tag_ids[f.tag]) > 0, f.name
+    # The deep horizons are surfaces of the unstructured zone, within 1 % of the grid spacing
+    # of the given ones; every full-depth fault cuts the base of the upper crust along a line
+    # of edges both surfaces share.
+    info = m.lattice.info
+    assert info["column_horizons"] == ["sediments"]
+    assert max(info["horizon_misfit_m"][n] for n in ("upper_crust", "middle_crust", "lower_crust")) < 0.01 * min(res.grid.spacing)
+    F, tags = m.boundary_faces, m.face_tags
+
+    def edges(tag):
+        f = F[tags == m.tag_ids[tag]]
+        return {tuple(e) for e in np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1).tolist()}
+
+    horizon = edges("horizon_upper_crust")
+    for f in m.faults:
+        assert len(edges(f.tag) & horizon) >= 1, f.name

@@ -12,6 +12,7 @@ from affine import Affine
 from conftest import write_raster
 
 import terramesh as tm
+from terramesh.check.topology import face_owners
 from terramesh.cli.main import main
 from terramesh.errors import InputError
 
@@ -279,6 +280,7 @@ def test_faults_and_horizons_cut_each_other_conformingly(model, tmp_path):
         dem=str(dem),
         bottom=-2000.0,
         layer=_layers(sed, upper),
+        lattice="uniform",
         layers=12,
         faults=str(trace),
         fault_size=150.0,
@@ -303,6 +305,65 @@ def test_faults_and_horizons_cut_each_other_conformingly(model, tmp_path):
         # a line across the block along the trace: its nodes span most of the trace's length
         span = np.ptp(m.points[nodes, 0])
         assert span > 0.8 * 1300.0, (h, span)
+
+
+def _traces(path, *features):
+    feats = [
+        {"type": "Feature", "properties": props, "geometry": {"type": "LineString", "coordinates": coords}} for props, coords in features
+    ]
+    path.write_text(json.dumps({"type": "FeatureCollection", "crs": {"type": "name", "properties": {"name": UTM}}, "features": feats}))
+    return path
+
+
+def _edges(m, name):
+    F = m.boundary_faces[m.face_tags == m.tag_ids[name]]
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    return {tuple(x) for x in e.tolist()}
+
+
+def test_hybrid_lattice_horizons_and_dipping_faults_cut_each_other(model, tmp_path):
+    # The default lattice with faults and layers: the horizons that crop out or cross (sediments,
+    # upper) are column levels, exact on the columns' nodes and merged where a layer is absent;
+    # the deep one (middle, tilted so that it leaves the block through the bottom) is a surface
+    # of gmsh's zone, clipped exactly by the bottom. A vertical and a dipping fault cut every
+    # horizon along a line of shared edges; per-material volumes are exact.
+    pytest.importorskip("gmsh")
+    dem, sed, upper, Z = model
+    X, Y = _xy()
+    tilt = write_raster(tmp_path / "mid.tif", (-900.0 - 0.9 * (X - X0)).astype(np.float32), Affine(D, 0, X0, 0, -D, YTOP), UTM)
+    trace = _traces(
+        tmp_path / "f.geojson",
+        ({"name": "V", "average_dip": 90}, [[500_600, 4_198_300], [501_900, 4_199_800]]),
+        ({"name": "D", "average_dip": 75, "dip_dir": "S"}, [[500_200, 4_199_550], [501_200, 4_199_650]]),
+    )
+    layers = _layers(sed, upper)
+    layers[2]["base"] = str(tilt)
+    cfg = tm.MeshConfig(
+        dem=str(dem), bottom=-2000.0, layer=layers, faults=str(trace), fault_size=150.0, fault_influence=800.0, background_size=300.0
+    )
+    res = tm.build_mesh(cfg)
+    m, info = res.mesh, res.mesh.lattice.info
+    assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
+    assert m.lattice.kind == "hybrid" and {f.name: f.dip for f in m.faults} == {"V": 90.0, "D": 75.0}
+    assert res.report.checks["material_volumes"].value <= 1e-9
+    assert info["column_horizons"] == ["sediments", "upper"]
+    assert {"horizon_sediments", "horizon_upper", "horizon_middle"} <= set(m.tag_names.values())
+    # The middle base dips under the bottom inside the block: the layer under it is absent
+    # there, and the horizon's faces end on the bottom.
+    hm = np.unique(m.boundary_faces[m.face_tags == m.tag_ids["horizon_middle"]])
+    assert m.points[hm, 2].min() == -2000.0 and np.ptp(m.points[hm, 0]) < 0.9 * np.ptp(m.points[:, 0])
+    # Misfits: column horizons exact on vertical columns (leaning ones within a metre), the
+    # tilted plane exact in gmsh's zone (a plane is its own spline).
+    assert info["horizon_misfit_m"]["upper"] < 1.0 and info["horizon_misfit_m"]["middle"] < 1e-3
+    # Outcrops: the crust reaches the top where the sediment base is above the DEM.
+    top = m.boundary_faces[m.face_tags == m.tag_ids["top"]]
+    owner = face_owners(m.tets, top)[0]
+    assert np.any(m.materials[owner] == 1) and np.any(m.materials[owner] == 2)
+    for fault in ("fault_V", "fault_D"):
+        f = _edges(m, fault)
+        for h in ("horizon_upper", "horizon_middle"):
+            line = f & _edges(m, h)
+            assert len(line) >= 3, (fault, h)  # the intersection line, shared edge by edge
 
 
 def test_graded_lattice_carries_the_horizons(model):

@@ -100,7 +100,7 @@ def resolve_lattice(config: MeshConfig) -> str:
     InputError
         An unknown kind, or options that do not belong to it.
     """
-    lattice = config.lattice or ("hybrid" if config.faults and not config.layer else "uniform" if config.faults else "graded")
+    lattice = config.lattice or ("hybrid" if config.faults else "graded")
     if lattice not in ("uniform", "graded", "hybrid"):
         raise InputError(f"expected lattice 'graded', 'hybrid' or 'uniform', found {lattice!r}")
     if config.faults and lattice == "graded":
@@ -112,15 +112,10 @@ def resolve_lattice(config: MeshConfig) -> str:
         raise InputError(
             "expected --faults with --lattice hybrid (without faults the graded lattice coarsens the structured grid), found none"
         )
-    if config.layer and lattice == "hybrid":
-        raise InputError(
-            "expected --lattice graded or uniform with geological layers (the hybrid lattice does not carry horizons "
-            "yet; with --faults and layers the uniform lattice meshes vertical faults), found lattice hybrid"
-        )
-    if config.layer and lattice == "graded" and (config.layers is not None or any(s.layers for s in config.layer)):
+    if config.layer and lattice != "uniform" and (config.layers is not None or any(s.layers for s in config.layer)):
         raise InputError(
             "expected --lattice uniform with --layers or per-layer 'layers' (sub-layers of the uniform "
-            "lattice), found lattice graded, whose layers follow the surface spacing"
+            f"lattice), found lattice {lattice}, whose layers follow the surface spacing"
         )
     if config.layer and (config.first_layer is not None or config.growth is not None or config.layer_depths is not None):
         raise InputError(
@@ -164,11 +159,7 @@ def prepare_faults(config: MeshConfig, grid: Grid, lattice: str) -> tuple:
         raise InputError(
             f"expected vertical faults in the uniform lattice (dipping surfaces need the hybrid "
             f"lattice), found dips < 90° for {dipping[:5]}{' ...' if len(dipping) > 5 else ''}; "
-            + (
-                "use --vertical-faults to mesh them as vertical (with geological layers the hybrid lattice is not available yet)"
-                if config.layer
-                else "use --lattice hybrid, or --vertical-faults to mesh them as vertical"
-            )
+            + "use --lattice hybrid, or --vertical-faults to mesh them as vertical"
         )
     if dipping and config.vertical_faults:
         log.warning("faults meshed as vertical (--vertical-faults): %s", ", ".join(dipping))
@@ -248,10 +239,12 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         )
         if lattice == "graded":
             mesh, expected = clock("volume", _graded_layered, geology, grid, surface, layering, config)
+        elif lattice == "hybrid":
+            mesh, surface, expected = clock("volume", _hybrid, grid, layering, faults, config, geology)
         else:
             mesh, expected = clock("volume", _layered, geology, grid, surface, faults, config)
     elif lattice == "hybrid":
-        mesh, surface = clock("volume", _hybrid, grid, layering, faults, config)
+        mesh, surface, _ = clock("volume", _hybrid, grid, layering, faults, config)
     elif lattice == "graded":
         plan = graded_plan(config, grid, surface, layering)
         _check_size(_graded_tets(plan, surface), len(surface.points) * (plan.levels == 0).sum())
@@ -359,9 +352,10 @@ def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Laye
     )
 
 
-def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig) -> tuple[TetMesh, Surface]:
+def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig, geology=None):
     """The hybrid lattice (terramesh.volume.hybrid): columns over gmsh's adaptive interface, an
-    unstructured lower zone coarsening with depth; returns the mesh and its top surface."""
+    unstructured lower zone coarsening with depth, the geological model's horizons in both;
+    returns the mesh, its top surface and the materials' exact volumes (None without geology)."""
     from terramesh.volume.hybrid import hybrid_lattice
 
     zone = config.surface_zone if config.surface_zone is not None else 2.0 * config.fault_size
@@ -381,6 +375,7 @@ def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig) -> tuple
         slope_size=config.slope_size,
         growth=config.size_growth,
         materials={1: config.material},
+        geology=geology,
     )
 
 

@@ -51,6 +51,10 @@ class GeologicalModel:
         Layers of the input absent from the block (under its bottom).
     notes : tuple of str
         What the rules did, one line each (also logged).
+    extended : ndarray, (len(names) - 1, nx, ny) float64, optional
+        The horizons (bases above the last) after rules 1 and 2 only: where one dips under
+        the block bottom it goes on below it, so a lattice that cuts surfaces exactly (the
+        hybrid lattice's unstructured zone) clips it at the bottom itself. None: ``bases``.
     """
 
     names: tuple
@@ -59,9 +63,12 @@ class GeologicalModel:
     min_thickness: float
     dropped: tuple = ()
     notes: tuple = field(default_factory=tuple)
+    extended: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "bases", readonly(np.asarray(self.bases, dtype=np.float64)))
+        ext = self.bases[:-1] if self.extended is None else np.asarray(self.extended, dtype=np.float64)
+        object.__setattr__(self, "extended", readonly(ext))
 
     @property
     def n_layers(self) -> int:
@@ -82,9 +89,16 @@ class GeologicalModel:
             f = RegularGridInterpolator((grid.x, grid.y), self.bases[k], method="linear", bounds_error=False, fill_value=None)
             out[k] = f(xy)
         out[-1] = self.bases[-1].min()
-        out = np.minimum(out, z_top[None, :])
-        _collapse(out, z_top, self.min_thickness)
-        return out
+        return settle(out, z_top, self.min_thickness)
+
+
+def settle(bases: np.ndarray, z_top: np.ndarray, min_thickness: float) -> np.ndarray:
+    """Bases (n_layers, k) at points under ``z_top`` (k,) with rules 1, 2 and 4 applied to the
+    point values (a copy): at most the topography, each at most the one above, thin parts
+    collapsed. For bases interpolated off the grid, or sampled where the lattice needs them."""
+    out = np.minimum.accumulate(np.minimum(np.asarray(bases, dtype=np.float64), z_top[None, :]), axis=0)
+    _collapse(out, z_top, min_thickness)
+    return out
 
 
 def _area(grid, mask: np.ndarray) -> str:
@@ -158,7 +172,13 @@ def build_geology(
     for line in notes:
         log.info("geology: %s", line)
     return GeologicalModel(
-        tuple(names[:keep]), B, tuple(s.layers for s in specs[:keep]), float(min_thickness), tuple(names[keep:]), tuple(notes)
+        tuple(names[:keep]),
+        B,
+        tuple(s.layers for s in specs[:keep]),
+        float(min_thickness),
+        tuple(names[keep:]),
+        tuple(notes),
+        extended=np.array(bases[: keep - 1]).reshape(keep - 1, *z_top.shape),
     )
 
 

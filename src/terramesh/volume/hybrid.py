@@ -25,29 +25,49 @@ vertical or leaning quads and gmsh's fault surfaces are tagged ``fault_<name>``.
 from __future__ import annotations
 
 import logging
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from terramesh import gmshtools
 from terramesh._version import __version__
-from terramesh.check.geometry import plan_angles, signed_volumes, triangle_areas_xy
-from terramesh.check.topology import outer_faces
+from terramesh.check.geometry import pl_integral, plan_angles, signed_volumes, triangle_areas_xy
+from terramesh.check.topology import distinct_rows, outer_faces
 from terramesh.errors import InputError, MeshingError
 from terramesh.records import DEFAULT_MATERIALS, FAULT_TAG_BASE, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype
 from terramesh.surface.record import TAG_TOP, Surface
 from terramesh.volume.fault_faces import fault_surfaces, fault_tag_name
-from terramesh.volume.prisms import split_prisms
+from terramesh.volume.geology import settle
+from terramesh.volume.layered import HORIZON_TAG_BASE, column_levels, horizon_faces, sublayer_counts
+from terramesh.volume.prisms import merged_levels, split_prisms
 
 log = logging.getLogger(__name__)
 
 
 def _lower_zone(
-    box, z_i, traces, sweeps, *, fault_size, fault_influence, background, growth, max_size, fault_bottoms, grid=None, slope_size=None
+    box,
+    z_i,
+    traces,
+    sweeps,
+    *,
+    fault_size,
+    fault_influence,
+    background,
+    growth,
+    max_size,
+    fault_bottoms,
+    grid=None,
+    slope_size=None,
+    horizons=(),
 ):
     """gmsh mesh of the lower box with the fault surfaces: ``traces[f]`` the fault's parts on
     the interface (lists of (k, 2) arrays), swept down along ``sweeps[f]`` (horizontal shift
-    per metre of depth, (2,); zero for vertical faults) to ``fault_bottoms[f]``.
-    Returns (points, tets, interface triangles, {fault: triangles}, {fault: interface edges})."""
+    per metre of depth, (2,); zero for vertical faults) to ``fault_bottoms[f]``; and the
+    horizons (:func:`_horizon_spline` records), fragmented with the faults so each cuts the
+    other along their intersection line.
+    Returns (points, tets, interface triangles, {fault: triangles}, {fault: interface edges},
+    [triangles of each horizon], [gmsh volume of each tet])."""
     x0, y0, x1, y1, zb = box
     # One thread: HXT on several threads does not give the same mesh twice, and the same
     # input must give the same files (DESIGN.md).
@@ -66,24 +86,33 @@ def _lower_zone(
                     for d, t in occ.extrude([(1, line)], sx, sy, -h):
                         if d == 2:
                             owners.append((fi, 2, t))
-        tools = [(d, t) for _, d, t in owners]
+        hsurf = [_add_spline_surface(occ, h) for h in horizons]
+        tools = [(d, t) for _, d, t in owners] + [(2, t) for t in hsurf]
         _, out_map = occ.fragment([(3, vol)], tools)
         occ.synchronize()
 
-        # A dipping surface leaving the box through a wall: the pieces outside are dropped
-        # (judged by their centroids; OpenCASCADE's bounding boxes are padded).
+        # A dipping surface leaving the box through a wall, a horizon's rim past the walls:
+        # the pieces outside are dropped, judged by their centroids and those of their
+        # boundary curves (a rim around the box has its centroid inside it; OpenCASCADE's
+        # bounding boxes are padded).
+        tol = 1e-6 * max(x1 - x0, y1 - y0, z_i - zb)
+
+        def out(d, t):
+            c = occ.getCenterOfMass(d, t)
+            return not (x0 - tol <= c[0] <= x1 + tol and y0 - tol <= c[1] <= y1 + tol and zb - tol <= c[2] <= z_i + tol)
+
         def outside_box(t):
-            c = occ.getCenterOfMass(2, t)
-            return not (x0 <= c[0] <= x1 and y0 <= c[1] <= y1 and zb <= c[2] <= z_i)
+            return out(2, t) or any(out(1, abs(c)) for _, c in gmsh.model.getBoundary([(2, t)], oriented=False))
 
         outside = [(2, t) for d, t in gmsh.model.getEntities(2) if outside_box(t)]
         if outside:
             gmsh.model.removeEntities(outside, recursive=True)
         fault_surfs, fault_curves = {}, {}
         kept = {t for _, t in gmsh.model.getEntities(2)}
-        for (fi, d, _), pieces in zip(owners, out_map[1:], strict=True):
+        for (fi, d, _), pieces in zip(owners, out_map[1 : 1 + len(owners)], strict=True):
             target = fault_surfs if d == 2 else fault_curves
             target.setdefault(fi, set()).update(t for dd, t in pieces if dd == d and (d == 1 or t in kept))
+        horizon_surfs = [sorted(t for dd, t in pieces if dd == 2 and t in kept) for pieces in out_map[1 + len(owners) :]]
         # The interface face: the surface at z = z_i (may be split by the traces).
         tol = 1e-6 * (1 + abs(z_i))
         tops = [
@@ -106,11 +135,61 @@ def _lower_zone(
         def elements(dim, tag, etype, k):
             return gmshtools.elements(gmsh, index, dim, tag, etype, k)
 
-        T = np.concatenate([elements(3, t, 4, 4) for _, t in gmsh.model.getEntities(3)])
+        blocks = [elements(3, t, 4, 4) for _, t in gmsh.model.getEntities(3)]
+        T = np.concatenate(blocks)
+        region = np.repeat(np.arange(len(blocks)), [len(b) for b in blocks])
         interface = np.concatenate([elements(2, t, 2, 3) for t in tops])
         ftri = {fi: np.concatenate([elements(2, t, 2, 3) for t in sorted(ss)]) for fi, ss in fault_surfs.items()}
         fedge = {fi: np.concatenate([elements(1, t, 1, 2) for t in sorted(cs)]) for fi, cs in fault_curves.items()}
-    return P, T, interface, ftri, fedge
+        htri = [np.concatenate([elements(2, t, 2, 3) for t in ss] or [np.zeros((0, 3), np.int64)]) for ss in horizon_surfs]
+    return P, T, interface, ftri, fedge, htri, region
+
+
+def _horizon_spline(grid, values: np.ndarray, box, grow: float, n_max: int = 48) -> dict:
+    """A horizon as a bicubic tensor B-spline surface over the box grown by ``grow`` (m) on
+    every side, so that it cuts the walls (OpenCASCADE fragments transversal surfaces
+    robustly, not ones that end on a face): the least-squares fit to a sample of the
+    horizon's bilinear interpolant on the grid (extrapolated linearly past it), with up to
+    ``n_max`` poles a way. Exact for planes; its misfit to the horizon is measured on the
+    mesh's nodes. Returns poles (nu nv, 3) (u fastest), their count along u, and the knots
+    with multiplicities along u and v."""
+    from scipy.interpolate import RegularGridInterpolator, make_lsq_spline
+
+    x0, y0, x1, y1 = box
+    f = RegularGridInterpolator((grid.x, grid.y), values, bounds_error=False, fill_value=None)
+    k = 3
+    axes, knots = [], []
+    for a, b, nodes in ((x0 - grow, x1 + grow, len(grid.x)), (y0 - grow, y1 + grow, len(grid.y))):
+        n = int(np.clip(nodes, k + 1, n_max))
+        t = np.concatenate([[a] * k, np.linspace(a, b, n - k + 1), [b] * k])
+        axes.append(np.linspace(a, b, 3 * n))  # three samples a pole: a well-posed fit
+        knots.append(t)
+    X, Y = np.meshgrid(*axes, indexing="ij")
+    Z = f(np.column_stack([X.ravel(), Y.ravel()])).reshape(X.shape)
+    cx = make_lsq_spline(axes[0], Z, knots[0], k).c  # (nu, samples in y)
+    c = make_lsq_spline(axes[1], cx.T, knots[1], k).c  # (nv, nu)
+    # Poles at the knots' Greville abscissae: x(u), y(v) are then the identity (linear
+    # precision), so the surface is the graph z = s(x, y) of the fitted spline.
+    gu, gv = (np.array([t[i + 1 : i + k + 1].mean() for i in range(len(t) - k - 1)]) for t in knots)
+    G = np.meshgrid(gu, gv, indexing="xy")  # (nv, nu): u fastest when raveled
+    poles = np.column_stack([G[0].ravel(), G[1].ravel(), c.ravel()])
+    (ku, mu), (kv, mv) = (np.unique(t, return_counts=True) for t in knots)
+    return {"poles": poles, "nu": len(gu), "knots_u": ku, "mult_u": mu, "knots_v": kv, "mult_v": mv}
+
+
+def _add_spline_surface(occ, h: dict) -> int:
+    """The OpenCASCADE B-spline surface of a :func:`_horizon_spline` record; its tag."""
+    pts = [occ.addPoint(*map(float, p)) for p in h["poles"]]
+    tag = occ.addBSplineSurface(
+        pts,
+        h["nu"],
+        knotsU=h["knots_u"].tolist(),
+        knotsV=h["knots_v"].tolist(),
+        multiplicitiesU=h["mult_u"].astype(int).tolist(),
+        multiplicitiesV=h["mult_v"].astype(int).tolist(),
+    )
+    occ.remove([(0, p) for p in pts])  # the poles are no model points (gmsh would mesh them as nodes)
+    return tag
 
 
 def hybrid_lattice(
@@ -128,8 +207,11 @@ def hybrid_lattice(
     max_size: float | None = None,
     slope_size: float | None = None,
     materials: dict | None = None,
+    geology=None,
 ):
-    """Build the hybrid lattice; returns (TetMesh, Surface) — the top surface it used.
+    """Build the hybrid lattice; returns (TetMesh, Surface, material volumes) — the top surface
+    it used and, with ``geology``, each material's exact volume between its represented
+    bounding surfaces (else None).
 
     Parameters
     ----------
@@ -142,13 +224,23 @@ def hybrid_lattice(
     surface_zone : float
         Depth of the flat interface below ``z_ref`` (m); the column zone lies above it.
     surface_layers : int
-        Column layers between the topography and the interface.
+        Column layers between the topography and the interface (one more for each horizon
+        in the column zone).
     fault_size, fault_influence, background_size : float
         Surface size field (as :func:`terramesh.surface.adaptive.adaptive_surface`).
     growth : float
         Increase of the element size per metre of depth below the interface.
     max_size : float, optional
         Largest element size (default: a quarter of the lower zone's thickness).
+    materials : dict, optional
+        Material names without ``geology`` (default ``{1: "rock"}``).
+    geology : terramesh.volume.geology.GeologicalModel, optional
+        Layers: the horizons near the surface (those that crop out, pinch out, or come within
+        ``background_size`` of the interface or of each other) are column levels — exact on
+        the columns' nodes, merged where a layer is absent, as in the uniform lattice — and the
+        interface is lowered under them if need be; the deeper ones are B-spline surfaces of
+        the lower zone, fragmented with the faults (each cuts the other along their
+        intersection line) and clipped exactly by the walls and the bottom.
     """
     z_i = z_ref - surface_zone
     if not surface_zone > 0 or not z_i > z_bottom:
@@ -159,12 +251,17 @@ def hybrid_lattice(
         raise InputError(f"expected a non-negative size growth with depth, found {growth}")
     h = float(max(grid.spacing))
     background = float(background_size) if background_size is not None else max(h, fault_size)
-    max_size = float(max_size) if max_size is not None else max(background, 0.25 * (z_i - z_bottom))
     box = (float(grid.x[0]), float(grid.y[0]), float(grid.x[-1]), float(grid.y[-1]))
+    m, deep = 0, []
+    if geology is not None:
+        m, z_i = _split_horizons(geology, z_i, z_bottom, background, surface_zone / surface_layers)
+        grow = 0.05 * max(box[2] - box[0], box[3] - box[1])
+        deep = [_horizon_spline(grid, geology.extended[j], box, grow) for j in range(m, geology.n_layers - 1)]
+    max_size = float(max_size) if max_size is not None else max(background, 0.25 * (z_i - z_bottom))
     sweeps, traces, offsets = _interface_traces(faults, grid, z_i, box)
     # Fault bottoms: a depth extent below the surface, at least through the column zone.
     bottoms = [z_bottom if f.depth is None else max(z_bottom, min(z_i - fault_size, z_ref - f.depth)) for f in faults]
-    P, T, itri, ftri, fedge = _lower_zone(
+    P, T, itri, ftri, fedge, htri, region = _lower_zone(
         (*box, z_bottom),
         z_i,
         traces,
@@ -177,6 +274,7 @@ def hybrid_lattice(
         fault_bottoms=bottoms,
         grid=grid,
         slope_size=slope_size,
+        horizons=deep,
     )
     P, T = _snapped(P, T, box, z_bottom, z_i)
     surface, inodes = _top_surface(
@@ -197,46 +295,124 @@ def hybrid_lattice(
             "slope_size": slope_size,
         },
     )
-    L = int(surface_layers)
     base = len(P)
-    col_pts, Tc = _column_zone(surface, P[inodes, :2], inodes, base, L, z_i)
-    points = np.vstack([P, col_pts])
+    col = _column_zone(surface, P[inodes, :2], inodes, base, int(surface_layers), z_i, grid, geology, m)
+    points = np.vstack([P, col.points])
     # Column prisms come out of split_prisms positive when their columns are vertical
     # (volume/uniform.py); leaning ones are left as split, and the validation measures them.
-    tets = np.vstack([T, Tc])
-
-    def node(c, k):  # node id of (column c, level k): level L is gmsh's interface node
-        return np.where(k < L, base + c * L + np.minimum(k, L - 1), inodes[c])
-
-    faces, ftags, names = _tagged_faces(points, tets, (*box, z_bottom), faults, ftri, surface, L, node)
+    tets = np.vstack([T, col.tets])
+    names = tuple(geology.names) if geology is not None else None
+    if geology is not None:
+        lower_mat = _lower_materials(P, T, region, grid, geology.extended[m:], m)
+        mats = np.concatenate([lower_mat, col.materials]).astype(np.int32)
+        material_names = geology.materials
+    else:
+        mats = np.ones(len(tets), np.int32)
+        material_names = dict(materials or DEFAULT_MATERIALS)
+    faces, ftags, tag_names = _tagged_faces(points, tets, (*box, z_bottom), faults, ftri, surface, col)
+    info = {
+        "surface_zone": z_ref - z_i,
+        "surface_layers": col.n_levels - 1,
+        "z_interface": z_i,
+        "growth": growth,
+        "max_size": max_size,
+        "lower_tets": int(len(T)),
+        "column_tets": int(len(col.tets)),
+    }
+    volumes = None
+    if geology is not None:
+        hf, ht, misfit = _deep_horizon_faces(P, htri, grid, geology, m)
+        faces = np.concatenate([faces, col.horizon_faces, hf])
+        ftags = np.concatenate([ftags, HORIZON_TAG_BASE + col.horizon_upper - 1, ht])
+        tag_names.update({HORIZON_TAG_BASE + k: f"horizon_{nm}" for k, nm in enumerate(names[:-1])})
+        misfit.update(col.misfit)
+        volumes = _material_volumes(col, P, htri, surface, (*box, z_bottom), geology.n_layers, m)
+        info.update(
+            horizon_misfit_m={n: misfit[n] for n in names[:-1]},
+            column_horizons=list(names[:m]),
+            merged_nodes=col.merged,
+            dropped_layers=list(geology.dropped),
+            min_thickness=geology.min_thickness,
+        )
     idt = index_dtype(len(points))
-    lattice = Lattice(
-        "hybrid",
-        {
-            "surface_zone": surface_zone,
-            "surface_layers": L,
-            "z_interface": z_i,
-            "growth": growth,
-            "max_size": max_size,
-            "lower_tets": int(len(T)),
-            "column_tets": int(len(Tc)),
-        },
-    )
     mesh = TetMesh(
         points,
         tets.astype(idt),
-        np.ones(len(tets), np.int32),
+        mats,
         faces.astype(idt),
-        ftags,
-        names,
-        dict(materials or DEFAULT_MATERIALS),
+        ftags.astype(np.int32),
+        tag_names,
+        material_names,
         crs=grid.crs,
-        lattice=lattice,
+        lattice=Lattice("hybrid", info),
         faults=fault_surfaces(faults),
         meta={"terramesh_version": __version__},
     )
-    log.info("hybrid lattice: %d nodes, %d tets (%d in the column zone)", mesh.n_points, mesh.n_tets, len(Tc))
-    return mesh, surface
+    log.info("hybrid lattice: %d nodes, %d tets (%d in the column zone)", mesh.n_points, mesh.n_tets, len(col.tets))
+    return mesh, surface, volumes
+
+
+def _split_horizons(geology, z_i: float, z_bottom: float, gap: float, layer: float) -> tuple[int, float]:
+    """How many horizons (from the top) are column levels, and the interface under them.
+
+    The lower zone's surfaces must be well apart — from the interface and from each other by
+    at least ``gap`` (m, the elements' size there) wherever they are inside the block — or
+    gmsh would need slivers between them; a horizon that crops out, pinches out or is cut by
+    the one above (rules 1, 2, 4) is therefore a column level, where the lattice merges its
+    nodes instead. The first ``m`` horizons for the smallest ``m`` that leaves the rest apart,
+    the interface lowered to a column ``layer`` (m) under the lowest of them if need be."""
+    E, B, names = geology.extended, geology.bases, geology.names
+    for m in range(len(E) + 1):
+        zi = z_i if m == 0 else min(z_i, float(B[m - 1].min()) - layer)
+        if not zi > z_bottom + gap:
+            break
+        deep = E[m:]
+        ok = all(float(d.max()) < zi - gap for d in deep)
+        ok = ok and all(np.all((deep[j - 1] - deep[j] >= gap) | (deep[j - 1] <= z_bottom)) for j in range(1, len(deep)))
+        if ok:
+            if zi < z_i:
+                log.warning("hybrid lattice: surface zone lowered to %.0f m to hold the horizon of '%s' in its columns", zi, names[m - 1])
+            return m, zi
+    raise InputError(
+        f"expected the horizons of the hybrid lattice either in its column zone or {gap:g} m apart below it, found "
+        f"'{names[m - 1] if m else names[0]}' reaching within {gap:g} m of the block bottom (z = {z_bottom:g} m) where "
+        "the horizons above it crop out or pinch out; use a deeper bottom, a smaller --background-size, or --vertical-faults"
+    )
+
+
+def _lower_materials(P, T, region, grid, horizons: np.ndarray, m: int) -> np.ndarray:
+    """Material of each lower-zone tet: one per gmsh volume (its tets vote by their centroids
+    against the bilinear horizons), ``m + 1`` above the first deep horizon."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    c = P[T].mean(axis=1)
+    below = np.zeros(len(T), np.int64)
+    for hz in horizons:
+        f = RegularGridInterpolator((grid.x, grid.y), hz, bounds_error=False, fill_value=None)
+        below += c[:, 2] < f(c[:, :2])
+    votes = np.zeros((int(region.max()) + 1 if len(region) else 0, len(horizons) + 1), np.int64)
+    np.add.at(votes, (region, below), 1)
+    share = votes.max(axis=1) / np.maximum(votes.sum(axis=1), 1)
+    if len(share) and share.min() < 0.9:
+        raise MeshingError(f"expected each region of the lower zone between two horizons, found one whose tets split {share.min():.2f}")
+    return m + 1 + np.argmax(votes, axis=1)[region]
+
+
+def _deep_horizon_faces(P, htri, grid, geology, m: int):
+    """The lower zone's horizon triangles oriented up, their tags, and each horizon's misfit
+    (max |z - horizon| at its nodes, m)."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    faces, tags, misfit = [np.zeros((0, 3), np.int64)], [np.zeros(0, np.int32)], {}
+    for j, tri in enumerate(htri):
+        k = m + j
+        tri = np.where((triangle_areas_xy(P, tri) < 0)[:, None], tri[:, ::-1], tri)
+        faces.append(tri)
+        tags.append(np.full(len(tri), HORIZON_TAG_BASE + k, np.int32))
+        nodes = np.unique(tri)
+        f = RegularGridInterpolator((grid.x, grid.y), geology.extended[k], bounds_error=False, fill_value=None)
+        misfit[geology.names[k]] = float(np.abs(P[nodes, 2] - f(P[nodes, :2])).max()) if len(nodes) else 0.0
+    return np.concatenate(faces), np.concatenate(tags), misfit
 
 
 def _interface_traces(faults, grid, z_i: float, box):
@@ -338,31 +514,153 @@ def _refuse_folds(xy, xy_top, stri, faults, traces) -> None:
     )
 
 
-def _column_zone(surface: Surface, xy: np.ndarray, inodes: np.ndarray, base: int, L: int, z_i: float):
-    """The column zone: ``L`` layers of prisms from each top node straight down to its
-    interface node (``xy``). Returns (points (n L, 3) numbered ``base + c L + k``, tets)."""
+@dataclass(frozen=True, eq=False)
+class _Columns:
+    """The column zone: ``n`` columns of ``n_levels`` levels (the last one gmsh's interface
+    node); ``node[c * n_levels + k]`` the mesh id of level ``k`` of column ``c`` after merging,
+    ``unmerged(c, k)`` the id before it (what the lowest-index split rule is decided on)."""
+
+    points: np.ndarray  # (new nodes, 3), numbered from ``base``
+    tets: np.ndarray
+    materials: np.ndarray
+    node: np.ndarray
+    final: np.ndarray  # unmerged id -> mesh id
+    base: int
+    inodes: np.ndarray
+    n_levels: int
+    levels: np.ndarray  # (n, n_levels, 3) every level's point, merged or not
+    units: np.ndarray  # first level of each geological unit in the columns, and the last level
+    horizon_faces: np.ndarray
+    horizon_upper: np.ndarray
+    misfit: dict
+    merged: int
+
+    def unmerged(self, c, k):
+        L = self.n_levels - 1
+        return np.where(k < L, self.base + c * L + np.minimum(k, L - 1), self.inodes[c])
+
+
+def _column_horizons(xy_top, z_top, xy_i, z_i: float, grid, geology, m: int):
+    """Where each column (straight from its top node to its interface node) meets each of the
+    first ``m`` horizons: a fixed point of "the horizon under the point the level is at", exact
+    on vertical columns. Returns the unit bases (m + 1, n) — the last the interface — and each
+    horizon's misfit (m) on the leaning columns."""
+    n = len(z_top)
+    depth = z_top - z_i
+
+    def horizons(s):  # the horizons (m, n) under the points at fractions s (m, n) down the columns
+        xy = xy_top[None] + s[..., None] * (xy_i - xy_top)[None]
+        b = np.array([geology.bases_at(grid, xy[k], z_top)[k] for k in range(m)])
+        return settle(np.vstack([b, np.full((1, n), z_i)]), z_top, geology.min_thickness)[:m]
+
+    s = np.zeros((m, n))
+    for _ in range(4):
+        s = (z_top - horizons(s)) / depth
+    b = horizons(s)
+    misfit = {geology.names[k]: float(np.abs(b[k] - (z_top - s[k] * depth)).max()) for k in range(m)}
+    return np.vstack([z_top - s * depth, np.full((1, n), z_i)]), misfit
+
+
+def _column_zone(surface: Surface, xy_i, inodes, base: int, layers: int, z_i: float, grid, geology, m: int) -> _Columns:
+    """The column zone: layers of prisms from each top node straight down to its interface
+    node (``xy_i``), the first ``m`` horizons of ``geology`` on its levels.
+
+    Each column goes straight from its top node to its interface node (leaning where faults
+    dip). A horizon's level lies where the column meets it (a fixed point, exact on vertical
+    columns); each geological unit is split into equal sub-layers (``layers`` in all, one
+    more per horizon, shared by thickness), levels that coincide (a layer absent) are merged
+    and the prisms split on the unmerged ids, as in :mod:`terramesh.volume.layered`."""
     xy_top, z_top = surface.points[:, :2], surface.points[:, 2]
-    s = np.linspace(0.0, 1.0, L + 1)
-    Z = z_top[:, None] * (1 - s)[None, :] + z_i * s[None, :]  # straight to the flat interface
-    if np.any(np.diff(Z, axis=1) >= 0):
+    n = len(z_top)
+    depth = z_top - z_i
+    if np.any(depth <= 0):
         raise MeshingError("expected the column zone's layers to decrease down every column")
-    n = len(inodes)
-    col_pts = np.empty((n * L, 3))  # levels 0 .. L - 1 (level L is gmsh's node)
-    frac = s[:L]  # straight columns from the top node to the interface node
-    col_pts[:, :2] = (xy_top[:, None, :] * (1 - frac)[None, :, None] + xy[:, None, :] * frac[None, :, None]).reshape(-1, 2)
-    col_pts[:, 2] = Z[:, :L].ravel()
-    # Every prism is split explicitly by the lowest-index rule (the shifted-copy shortcut of
-    # the uniform lattice needs ids growing down each column; gmsh's interface ids do not).
+    if m:
+        B, misfit = _column_horizons(xy_top, z_top, xy_i, z_i, grid, geology, m)
+        counts = sublayer_counts(B, z_top, (None,) * (m + 1), layers + m)
+    else:
+        B, counts, misfit = np.full((1, n), z_i), [layers], {}
+    Z = column_levels(z_top, B, counts)  # (n, L + 1)
+    L = int(sum(counts))
+    Z[:, -1] = z_i
+    frac = (z_top[:, None] - Z) / depth[:, None]
+    levels = np.empty((n, L + 1, 3))
+    # (as top + f (bottom - top): exact on vertical columns, so the walls stay planes)
+    levels[..., :2] = xy_top[:, None, :] + frac[..., None] * (xy_i - xy_top)[:, None, :]
+    levels[..., 2] = Z
+    levels[:, -1, :2] = xy_i
+    # Merge coincident levels into the first of their run (never the interface: the horizons
+    # of the column zone keep clear of it).
+    first = merged_levels(Z)
+    new_run = first == np.arange(L + 1)[None, :]
+    used = np.flatnonzero(new_run[:, :L].ravel())  # as c L + k
+    comp = np.full(n * L, -1, np.int64)
+    comp[used] = base + np.arange(len(used))
+    c_idx = np.repeat(np.arange(n), L + 1)
+    k_idx = np.tile(np.arange(L + 1), n)
+    f = first.ravel()
+    node = np.where(k_idx < L, comp[c_idx * L + np.minimum(f, L - 1)], inodes[c_idx])
+    final = np.concatenate([np.arange(base), node.reshape(n, L + 1)[:, :L].ravel()])
+    points = levels[:, :L].reshape(-1, 3)[used]
+    # Prisms on the unmerged ids, split by the lowest-index rule, mapped through the merge.
     tri = surface.triangles.astype(np.int64)
-    prisms = []
-    for k in range(L):  # a loop over the few surface layers, each vectorised over triangles
+    unit = np.repeat(np.arange(len(counts)), counts)
+    tets, mats = [], []
+    for k in range(L):  # a loop over the few column layers, each vectorised over triangles
         top = base + tri * L + k
         bot = base + tri * L + k + 1 if k + 1 < L else inodes[tri]
-        prisms.append(np.concatenate([bot, top], axis=1))  # lower triangle first, as split_prisms wants
-    return col_pts, split_prisms(np.concatenate(prisms))
+        t = final[split_prisms(np.concatenate([bot, top], axis=1))]  # lower triangle first
+        ok = distinct_rows(t)
+        tets.append(t[ok])
+        mats.append(np.full(int(ok.sum()), unit[k] + 1, np.int32))
+    hf, hm = horizon_faces(tri, node, counts, L) if m else (np.zeros((0, 3), np.int64), np.zeros(0, np.int32))
+    return _Columns(
+        points,
+        np.concatenate(tets),
+        np.concatenate(mats),
+        node,
+        final,
+        base,
+        inodes,
+        L + 1,
+        levels,
+        np.concatenate([[0], np.cumsum(counts)]),
+        hf,
+        hm,
+        misfit,
+        int(n * L - len(used)),
+    )
 
 
-def _tagged_faces(points, tets, box, faults, ftri, surface: Surface, L: int, node):
+def _material_volumes(col: _Columns, P, htri, surface: Surface, box, n_layers: int, m: int) -> dict[int, float]:
+    """Each material's exact volume between its represented bounding surfaces: the integrals
+    over the plan of the column levels on the horizons (each on its own, leaning points) and
+    of the lower zone's horizon triangles (the bottom where a horizon has left the block),
+    differenced — no tet involved."""
+    x0, y0, x1, y1, zb = box
+    tri = surface.triangles
+
+    def level(k):
+        q = col.levels[:, k]
+        return pl_integral(q, tri, q[:, 2])
+
+    plan = (x1 - x0) * (y1 - y0)
+
+    def deep(t):
+        t = np.where((triangle_areas_xy(P, t) < 0)[:, None], t[:, ::-1], t)
+        covered = math.fsum(triangle_areas_xy(P, t).tolist())
+        return pl_integral(P, t, P[:, 2]) + zb * (plan - covered)
+
+    vol = dict.fromkeys(range(1, n_layers + 1), 0.0)
+    for u in range(m + 1):
+        vol[u + 1] += level(col.units[u]) - level(col.units[u + 1])
+    surfaces = [level(col.units[-1])] + [deep(t) for t in htri] + [zb * plan]
+    for r in range(len(surfaces) - 1):
+        vol[m + 1 + r] += surfaces[r] - surfaces[r + 1]
+    return vol
+
+
+def _tagged_faces(points, tets, box, faults, ftri, surface: Surface, col: _Columns):
     """Boundary faces (the faces of one tet, outward, tagged by the plane they lie on) and
     each fault's faces (gmsh's below, the columns' quads under its trace edges above).
     Returns (faces (k, 3), tags (k,), tag names)."""
@@ -381,8 +679,9 @@ def _tagged_faces(points, tets, box, faults, ftri, surface: Surface, L: int, nod
         e = surface.fault_edges.get(f.name)
         if e is not None and len(e):
             # The quads under the trace edges (vertical, or leaning under a dipping fault), split
-            # as the prisms on both sides split them: along the diagonal through the lowest id.
-            parts.append(_quad_faces(e, L, node))
+            # as the prisms on both sides split them (on the unmerged ids), merged like them.
+            quads = col.final[_quad_faces(e, col.n_levels - 1, col.unmerged)]
+            parts.append(quads[distinct_rows(quads)])
         faces.append(np.concatenate(parts))
         ftags.append(np.full(sum(len(x) for x in parts), tag, np.int32))
     return np.concatenate(faces), np.concatenate(ftags), names

@@ -60,7 +60,7 @@ def layer_volumes(surface: Surface, bases: np.ndarray) -> dict[int, float]:
     return {k + 1: pl_integral(surface.points, surface.triangles, t[k]) for k in range(len(bases))}
 
 
-def _column_levels(z_top: np.ndarray, bases: np.ndarray, counts: list[int]) -> np.ndarray:
+def column_levels(z_top: np.ndarray, bases: np.ndarray, counts: list[int]) -> np.ndarray:
     """Elevations (n, L + 1) of every column's levels: each layer split into equal parts."""
     n = len(z_top)
     Z = np.empty((n, sum(counts) + 1))
@@ -75,7 +75,7 @@ def _column_levels(z_top: np.ndarray, bases: np.ndarray, counts: list[int]) -> n
     return Z
 
 
-def _horizon_faces(tri: np.ndarray, node: np.ndarray, counts: list[int], L: int):
+def horizon_faces(tri: np.ndarray, node: np.ndarray, counts: list[int], L: int):
     """The faces between materials, read off the lattice: on each horizon level ``K_j`` the
     surface's triangles (counter-clockwise from above: oriented up), merged. A face that is
     degenerate, or the same as the one a level up (the layer between is absent over the whole
@@ -145,7 +145,7 @@ def layered_lattice(
     n, L = len(z_top), int(sum(counts))
     if np.any(np.diff(np.vstack([z_top[None, :], bases]), axis=0) > 0):
         raise MeshingError("expected layer bases non-increasing down every column and under the topography")
-    Z = _column_levels(z_top, bases, counts)  # (n, L + 1)
+    Z = column_levels(z_top, bases, counts)  # (n, L + 1)
     if np.any(Z[:, -1] >= z_top):
         raise MeshingError("expected the block bottom under the topography in every column")
     # Merge coincident levels of a column into the first node of their run.
@@ -181,7 +181,7 @@ def layered_lattice(
     cols, levels, tags = shell_faces(surface, L)
     F = node[cols * (L + 1) + levels]
     keep = distinct_rows(F)
-    hf, hm = _horizon_faces(surface.triangles, node, counts, L)
+    hf, hm = horizon_faces(surface.triangles, node, counts, L)
     tag_names = {1: "top", 2: "bottom", 3: "west", 4: "east", 5: "south", 6: "north"}
     tag_names.update({HORIZON_TAG_BASE + k: f"horizon_{nm}" for k, nm in enumerate(names[:-1])})
     ff, ft = _fault_faces(surface, faults, L, node, points, tag_names)
