@@ -208,16 +208,21 @@ def test_east_azerbaijan_layered_gravity(tmp_path, capsys):
 
 @needs_data
 @pytest.mark.slow
-def test_east_azerbaijan_layered_with_gem_faults(tmp_path):
-    # LITHO1.0 layers and the GEM faults in one mesh (hybrid lattice, faults vertical): every
-    # fault a tagged surface cutting the horizons, per-material volumes exact.
+def test_east_azerbaijan_layered_with_gem_faults(tmp_path, capsys):
+    # The README's command: LITHO1.0 layers and the GEM faults in one mesh (hybrid lattice,
+    # faults vertical): every fault a tagged surface cutting the horizons, per-material
+    # volumes exact.
     pytest.importorskip("gmsh")
-    cfg = load_config(LAYERS, {"output": [str(tmp_path / "lf.vtu")], "faults": str(FAULTS), "vertical_faults": True})
-    res = run(cfg)
-    m = res.mesh
-    assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
-    assert m.lattice.kind == "hybrid" and len(m.faults) >= 8 and res.geology.n_layers == 5
-    assert res.report.checks["material_volumes"].value <= 1e-9
+    from terramesh.cli.main import main
+
+    out = tmp_path / "ea_lf.vtu"
+    argv = ["mesh", "--config", str(LAYERS), "--faults", str(FAULTS), "--vertical-faults", "-o", str(out), "--no-report"]
+    assert main(argv) == 0
+    assert "VALID" in capsys.readouterr().out
+    m = tm.read_mesh(out)
+    rep = json.loads(out.with_suffix(".report.json").read_text())
+    assert rep["valid"] and rep["details"]["material_volumes"]["value"] <= 1e-9, rep["details"].get("material_volumes")
+    assert m.lattice.kind == "hybrid" and len(m.faults) >= 8 and len(m.material_names) == 5
     for f in m.faults:
         assert np.count_nonzero(m.face_tags == m.tag_ids[f.tag]) > 0, f.name
     # The deep horizons are surfaces of the unstructured zone, within 1 % of the grid spacing
@@ -225,7 +230,8 @@ def test_east_azerbaijan_layered_with_gem_faults(tmp_path):
     # of edges both surfaces share.
     info = m.lattice.info
     assert info["column_horizons"] == ["sediments"]
-    assert max(info["horizon_misfit_m"][n] for n in ("upper_crust", "middle_crust", "lower_crust")) < 0.01 * min(res.grid.spacing)
+    spacing = m.meta["grid"]["spacing_m"]
+    assert max(info["horizon_misfit_m"][n] for n in ("upper_crust", "middle_crust", "lower_crust")) < 0.01 * min(spacing)
     F, tags = m.boundary_faces, m.face_tags
 
     def edges(tag):

@@ -40,9 +40,14 @@ def _geology_lines(res) -> list[str]:
     lat = m.lattice.info
     if "sublayers" in lat:  # uniform: sub-layers per layer
         sub = "(sub-layers): " + ", ".join(f"{n} ({k})" for n, k in zip(g.names, lat["sublayers"], strict=True))
-    else:  # graded: each horizon an interface of the plan, represented on its level's nodes
+    else:  # graded: each horizon on its level's nodes; hybrid: column levels, then gmsh's surfaces
         misfit = lat["horizon_misfit_m"]
-        sub = "(max misfit of the represented horizon): " + ", ".join(f"{n} {misfit[n]:.0f} m" for n in g.names[:-1])
+        sub = "(max misfit of the represented horizon): " + ", ".join(
+            f"{n} {misfit[n]:.0f} m" if misfit[n] >= 10 else f"{n} {misfit[n]:.2g} m" for n in g.names[:-1]
+        )
+        if "column_horizons" in lat:
+            cols = lat["column_horizons"]
+            sub += f"; on the column levels: {', '.join(cols) or 'none'}, the others surfaces of the unstructured zone"
     out = [
         f"  geology    {g.n_layers} layers {sub}; {lat['merged_nodes']:,} nodes merged where layers "
         f"are absent or thinner than {g.min_thickness:g} m"
