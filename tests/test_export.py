@@ -111,6 +111,11 @@ def test_vtk_reads_vtu(tmp_path, mesh):
         assert CRS.from_wkt(crs).to_epsg() == 32638
         meta = json.loads(bytes(vtk_to_numpy(ug.GetFieldData().GetArray("terramesh"))).decode())
         assert meta["meta"]["source"] == "synthetic"
+        # Names a ParaView user reads: a field array named by each material and tag, holding its id.
+        fd = ug.GetFieldData()
+        named = {fd.GetArrayName(i): fd.GetArray(i).GetValue(0) for i in range(fd.GetNumberOfArrays()) if ":" in fd.GetArrayName(i)}
+        want = {f"material:{v}": k for k, v in mesh.material_names.items()}
+        assert named == {**want, **{f"tag:{v}": k for k, v in mesh.tag_names.items()}}
         # VTK's own cell volumes agree with ours (and are positive: same orientation convention).
         q = vtk.vtkMeshQuality()
         q.SetInputData(ug)
@@ -130,6 +135,8 @@ def test_meshio_reads_vtu_and_xdmf(tmp_path, mesh):
         blocks = {c.type: c.data for c in m.cells}
         np.testing.assert_array_equal(blocks["tetra"], mesh.tets)
         np.testing.assert_array_equal(blocks["triangle"], mesh.boundary_faces)
+        if suffix == ".vtu":
+            assert m.field_data["material:granite"].tolist() == [1] and m.field_data["tag:top"].tolist() == [1]
 
 
 def test_inp_sets_and_surfaces(tmp_path, mesh):

@@ -3,7 +3,11 @@
 Layout: one piece holding the tets (VTK type 10) followed by the tagged boundary faces
 (type 5); cell data ``material`` (0 on faces) and ``boundary_tag`` (0 on tets); field data
 ``crs_wkt``, ``tag_names``, ``material_names`` and ``terramesh`` (JSON provenance) as UTF-8
-bytes in UInt8 arrays (readable by VTK and meshio alike). Binary data is appended after the XML, raw (default; the arrays are written
+bytes in UInt8 arrays (readable by VTK and meshio alike), and every name once more as a
+one-value Int32 array *named* by it — ``material:<name>`` holding the material id,
+``tag:<name>`` the boundary tag id — which ParaView lists by name (Information panel,
+spreadsheet's field data) where the JSON shows as numbers. (A VTK ``String`` array would
+show the names too, but meshio refuses every file holding one.) Binary data is appended after the XML, raw (default; the arrays are written
 straight from memory, no copies) or zlib-compressed in 1 MiB blocks (compressed on two
 threads: zlib releases the GIL). meshio's writer builds a full copy of every array and its
 compressed mode is single-threaded, which is why this format is ours (DESIGN.md).
@@ -47,6 +51,16 @@ def _string_array(name: str, text: str) -> str:
     codes = " ".join(str(b) for b in data) if data else ""
     return (
         f'      <Array type="UInt8" Name={quoteattr(name)} NumberOfTuples="{len(data)}" format="ascii">\n        {codes}\n      </Array>\n'
+    )
+
+
+def _name_arrays(mesh: TetMesh) -> str:
+    """Each material and tag name as a one-value Int32 field-data array named by it (its id)."""
+    items = [(f"material:{v}", k) for k, v in sorted(mesh.material_names.items())]
+    items += [(f"tag:{v}", k) for k, v in sorted(mesh.tag_names.items())]
+    return "".join(
+        f'      <Array type="Int32" Name={quoteattr(name)} NumberOfTuples="1" format="ascii">\n        {int(i)}\n      </Array>\n'
+        for name, i in items
     )
 
 
@@ -192,6 +206,7 @@ def write(
         + _string_array("tag_names", json.dumps(mesh.tag_names, sort_keys=True))
         + _string_array("material_names", json.dumps(mesh.material_names, sort_keys=True))
         + _string_array("terramesh", meta_json(mesh))
+        + _name_arrays(mesh)
         + "    </FieldData>\n"
         f'    <Piece NumberOfPoints="{len(mesh.points)}" NumberOfCells="{nt + nf}">\n'
         + ("      <PointData>\n" + "".join(f"        {da(a)}\n" for a in pdata) + "      </PointData>\n" if pdata else "")
