@@ -95,8 +95,8 @@ def make_plan(
     until ``max_size`` or no further coarsening, then layers of the last spacing to the bottom.
 
     With ``fine_depth`` (m) no coarsening starts above that depth: layers of the surface
-    level, growing by half at each, continue down to it (the geology's pinching layers need
-    it, see :func:`graded_layered_lattice`)."""
+    level, doubling at each, continue down to it, the last one ending on it (the geology's
+    pinching layers need it, see :func:`graded_layered_lattice`)."""
     if total <= 0:
         raise InputError(f"expected a positive block depth, found {total}")
     xi, yi = [np.arange(nx)], [np.arange(ny)]
@@ -107,8 +107,8 @@ def make_plan(
         levels.append(0)
     g = spacing
     while depths[-1] < min(fine_depth, total):  # a few growing layers, not a fine zone of spacing-thick ones
-        g *= 1.5
-        depths.append(min(depths[-1] + g, total))
+        g *= 2.0
+        depths.append(min(depths[-1] + g, fine_depth, total))
         levels.append(0)
     while depths[-1] < total:
         cx, cy = xi[-1][coarse_indices(len(xi[-1]))], yi[-1][coarse_indices(len(yi[-1]))]
@@ -551,8 +551,10 @@ def graded_layered_lattice(surface: Surface, plan_for, bases: np.ndarray, names:
     ``fine_depth`` m). Each horizon is an interface of the plan (:func:`plan_with_horizons`),
     represented at the nodes of the coarsest level it touches and linear between them — its
     vertical misfit against the given horizon is measured and returned. Coarsening transitions
-    stay inside one layer: none above the deepest base of a layer that pinches out, and a
-    transition that still meets a layer boundary moves below it (a few tries, then refused).
+    stay inside one layer: none above the interface of the deepest base of a layer that pinches
+    out (at its mean depth in the plan: the interfaces under it follow it, blended toward the
+    next horizon), and a transition that still meets a layer boundary — its top crossed by the
+    rough horizon above — moves one layer down (a few tries, then refused).
     Where a layer is absent its levels merge in each column (no flat tets), as in the uniform
     layered lattice.
 
@@ -569,11 +571,11 @@ def graded_layered_lattice(surface: Surface, plan_for, bases: np.ndarray, names:
     mean_depth = np.maximum.accumulate([float(np.mean(z_top - b)) for b in B[:-1]]) if len(B) > 1 else np.zeros(0)
     tops = np.concatenate([z_top[None], B[:-1]])
     pinching = [k for k in range(len(B) - 1) if np.any(tops[k] - B[k] <= 0)]
-    fine = max((float(np.max(z_top - B[k])) for k in pinching), default=0.0)
+    fine = max((float(mean_depth[k]) for k in pinching), default=0.0)
     if fine > 0:
         log.warning(
-            "graded lattice: no coarsening above %.0f m, the deepest base of the layers that pinch out "
-            "(coarsening transitions need a layer present everywhere)",
+            "graded lattice: no coarsening above %.0f m, the mean depth of the deepest base of a layer that "
+            "pinches out (coarsening transitions need a layer present everywhere)",
             fine,
         )
     for _ in range(8):
