@@ -184,6 +184,38 @@ def test_validation_catches_broken_meshes():
     assert not r.checks["top_on_dem"].passed and not r.checks["boundary_equals_shell"].passed
 
 
+def test_census_renumbers_badly_numbered_meshes(monkeypatch):
+    # Ids too spread out to pack (here: randomly permuted, with the key limit lowered to this
+    # small mesh's scale): renumbered by x the keys fit again, the counts are the same and
+    # the boundary codes still match the faces given in the original numbering.
+    import terramesh.check.topology as topo
+
+    g, s, sh, m = block(tilted(12, 9, seed=5), layers=5)
+    perm = np.random.default_rng(3).permutation(m.n_points)
+    tets, faces = perm[m.tets], perm[m.boundary_faces]
+    points = np.empty_like(m.points)
+    points[perm] = m.points
+    ref = face_census(tets, m.n_points, query=faces)
+    width = topo.tet_id_spread(tets) + 1
+    monkeypatch.setattr(topo, "KEY_LIMIT", m.n_points * width * width)  # the permuted ids no longer fit
+    assert not topo.FaceCodec(m.n_points, width - 1).fits
+    slow = face_census(tets, m.n_points, query=faces)
+    fast = face_census(tets, m.n_points, query=faces, order=points[:, 0])
+    assert slow.codec is None and fast.codec is not None and fast.codec.relabel is not None
+    for c in (slow, fast):
+        assert (c.n_faces, c.n_boundary, c.n_interior, c.n_nonmanifold, c.n_misfit) == (
+            ref.n_faces,
+            ref.n_boundary,
+            ref.n_interior,
+            ref.n_nonmanifold,
+            ref.n_misfit,
+        )
+        np.testing.assert_array_equal(c.query_counts, ref.query_counts)
+        assert np.array_equal(np.sort(c.codes(faces)), np.sort(c.boundary))
+    r = tm.validate(tm.TetMesh(points, tets, m.materials, faces, m.face_tags), grid=g)
+    assert r.valid, r.failed()
+
+
 def test_census_partitions_and_fallback_agree():
     g, s, sh, m = block(tilted(12, 9, seed=5), layers=5)
     full = face_census(m.tets, m.n_points)

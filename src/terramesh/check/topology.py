@@ -36,14 +36,22 @@ def sorted_faces(faces: np.ndarray):
     return s0, s1, s2, (~even).astype(np.int8)
 
 
-class FaceCodec:
-    """Packs triangles into int64 keys for ``n`` nodes and id spread ``width``."""
+#: Packed keys stay below this (int64 with room for the partition bounds' arithmetic).
+KEY_LIMIT = 1 << 62
 
-    def __init__(self, n_points: int, width: int):
+
+class FaceCodec:
+    """Packs triangles into int64 keys for ``n`` nodes and id spread ``width``; with
+    ``relabel`` (n,), of the faces renumbered by it (the census's own numbering)."""
+
+    def __init__(self, n_points: int, width: int, relabel: np.ndarray | None = None):
         self.width = int(width) + 1
-        self.fits = (n_points * self.width * self.width * 2) < (1 << 62)
+        self.fits = (n_points * self.width * self.width * 2) < KEY_LIMIT
+        self.relabel = relabel
 
     def keys(self, faces: np.ndarray) -> np.ndarray:
+        if self.relabel is not None:
+            faces = self.relabel[faces]
         s0, s1, s2, p = sorted_faces(faces)
         a, b = _coefficients(self.width)
         return a * s0 + b * s1 + 2 * s2 + p
@@ -206,7 +214,13 @@ def _runs(eq: np.ndarray, same: np.ndarray, n: int):
 
 
 def face_census(
-    tets: np.ndarray, n_points: int, *, query: np.ndarray | None = None, max_keys: int | None = None, workers: int = 2
+    tets: np.ndarray,
+    n_points: int,
+    *,
+    query: np.ndarray | None = None,
+    max_keys: int | None = None,
+    workers: int = 2,
+    order: np.ndarray | None = None,
 ) -> FaceCensus:
     """Count every triangular face of the tets, in bounded memory.
 
@@ -225,10 +239,23 @@ def face_census(
         partitions, one more per partition fills and sorts it.
     workers : int
         Threads building keys (NumPy releases the GIL).
+    order : ndarray, (n_points,), optional
+        Node values to renumber by when the ids are too spread out to pack (e.g. the x
+        coordinates: a tet's nodes are then close in the new numbering, so the keys fit and
+        the census stays a sort of int64 — not the row-record fallback, 10x slower). Counts
+        are unchanged by a renumbering; boundary codes are in the new one, and
+        :meth:`FaceCensus.codes` renumbers the faces it is given alike.
     """
     from concurrent.futures import ThreadPoolExecutor
 
     codec = FaceCodec(n_points, tet_id_spread(tets))
+    if not codec.fits and order is not None:
+        rank = np.empty(n_points, tets.dtype)
+        rank[np.argsort(order, kind="stable")] = np.arange(n_points, dtype=tets.dtype)
+        renumbered = rank[tets]
+        relabelled = FaceCodec(n_points, tet_id_spread(renumbered), relabel=rank)
+        if relabelled.fits:
+            tets, codec = renumbered, relabelled
     if not codec.fits:
         return _face_census_lexsort(tets, query)
     n_faces = 4 * len(tets)
@@ -375,10 +402,12 @@ def distinct_rows(rows: np.ndarray) -> np.ndarray:
 def pair_faces(faces: np.ndarray, n_points: int):
     """Group equal triangles (any vertex order): returns (order, first) — ``order`` sorts the
     faces so that equal ones are adjacent, ``first`` (k,) indexes (into the sorted order) the
-    first of each adjacent equal pair. Packed int64 keys while ``n_points³`` fits, rows else."""
+    first of each adjacent equal pair. Packed int64 keys ``(s0 W + s1 - s0) W + s2 - s0`` (W
+    the largest id spread of a face, plus one) while they fit, rows else."""
     S = np.sort(np.asarray(faces, np.int64), axis=1)
-    if n_points**3 < (1 << 62):
-        key = (S[:, 0] * n_points + S[:, 1]) * n_points + S[:, 2]
+    w = int((S[:, 2] - S[:, 0]).max(initial=0)) + 1
+    if n_points * w * w < KEY_LIMIT:
+        key = (S[:, 0] * w + (S[:, 1] - S[:, 0])) * w + (S[:, 2] - S[:, 0])
         order = np.argsort(key, kind="stable")
         k = key[order]
         first = np.flatnonzero(k[1:] == k[:-1])

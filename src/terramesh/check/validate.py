@@ -143,7 +143,7 @@ def validate(
     vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
     checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
     checks.update(_node_checks(P, T))
-    census = face_census(T, len(P), query=faces)
+    census = face_census(T, len(P), query=faces, order=P[:, 0])
     # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
     internal = census.query_counts >= 2
     outer_faces, outer_tags = faces[~internal], ftags[~internal]
