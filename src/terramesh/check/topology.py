@@ -248,14 +248,7 @@ def face_census(
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    codec = FaceCodec(n_points, tet_id_spread(tets))
-    if not codec.fits and order is not None:
-        rank = np.empty(n_points, tets.dtype)
-        rank[np.argsort(order, kind="stable")] = np.arange(n_points, dtype=tets.dtype)
-        renumbered = rank[tets]
-        relabelled = FaceCodec(n_points, tet_id_spread(renumbered), relabel=rank)
-        if relabelled.fits:
-            tets, codec = renumbered, relabelled
+    tets, codec = _packable(tets, n_points, order)
     if not codec.fits:
         return _face_census_lexsort(tets, query)
     n_faces = 4 * len(tets)
@@ -308,6 +301,20 @@ def face_census(
             del keys
         del buffer
     return FaceCensus(*(int(v) for v in totals), degenerate, np.concatenate(bnd), qcounts, codec)
+
+
+def _packable(tets: np.ndarray, n_points: int, order: np.ndarray | None):
+    """(tets, codec): as given when their keys pack, else renumbered by ``order`` if that
+    makes them pack (the codec then renumbers the faces it encodes alike)."""
+    codec = FaceCodec(n_points, tet_id_spread(tets))
+    if not codec.fits and order is not None:
+        rank = np.empty(n_points, tets.dtype)
+        rank[np.argsort(order, kind="stable")] = np.arange(n_points, dtype=tets.dtype)
+        renumbered = rank[tets]
+        relabelled = FaceCodec(n_points, tet_id_spread(renumbered), relabel=rank)
+        if relabelled.fits:
+            return renumbered, relabelled
+    return tets, codec
 
 
 def _face_census_lexsort(tets: np.ndarray, query: np.ndarray | None = None) -> FaceCensus:
