@@ -208,21 +208,26 @@ def test_east_azerbaijan_layered_gravity(tmp_path, capsys):
 
 @needs_data
 @pytest.mark.slow
-def test_east_azerbaijan_layered_with_gem_faults(tmp_path, capsys):
+@pytest.mark.parametrize("bottom", [-60000.0, -30000.0])
+def test_east_azerbaijan_layered_with_gem_faults(tmp_path, capsys, bottom):
     # The README's command: LITHO1.0 layers and the GEM faults in one mesh (hybrid lattice,
     # faults vertical): every fault a tagged surface cutting the horizons, per-material
-    # volumes exact.
+    # volumes exact; to -30 km the middle crust's base and the Moho are under the bottom.
     pytest.importorskip("gmsh")
     from terramesh.cli.main import main
 
     out = tmp_path / "ea_lf.vtu"
     argv = ["mesh", "--config", str(LAYERS), "--faults", str(FAULTS), "--vertical-faults", "-o", str(out), "--no-report"]
-    assert main(argv) == 0
-    assert "VALID" in capsys.readouterr().out
+    assert main([*argv, "--bottom", str(bottom)]) == 0
+    so = capsys.readouterr().out
+    assert "VALID" in so
     m = tm.read_mesh(out)
     rep = json.loads(out.with_suffix(".report.json").read_text())
     assert rep["valid"] and rep["details"]["material_volumes"]["value"] <= 1e-9, rep["details"].get("material_volumes")
-    assert m.lattice.kind == "hybrid" and len(m.faults) >= 8 and len(m.material_names) == 5
+    deep = ("upper_crust", "middle_crust", "lower_crust") if bottom == -60000.0 else ("upper_crust",)
+    assert m.lattice.kind == "hybrid" and len(m.faults) >= 8 and len(m.material_names) == len(deep) + 2
+    if bottom == -30000.0:
+        assert "dropped    lower_crust, mantle_lid" in so and set(m.material_names.values()) == {"sediments", "upper_crust", "middle_crust"}
     for f in m.faults:
         assert np.count_nonzero(m.face_tags == m.tag_ids[f.tag]) > 0, f.name
     # The deep horizons are surfaces of the unstructured zone, within 1 % of the grid spacing
@@ -231,7 +236,7 @@ def test_east_azerbaijan_layered_with_gem_faults(tmp_path, capsys):
     info = m.lattice.info
     assert info["column_horizons"] == ["sediments"]
     spacing = m.meta["grid"]["spacing_m"]
-    assert max(info["horizon_misfit_m"][n] for n in ("upper_crust", "middle_crust", "lower_crust")) < 0.01 * min(spacing)
+    assert max(info["horizon_misfit_m"][n] for n in deep) < 0.01 * min(spacing)
     F, tags = m.boundary_faces, m.face_tags
 
     def edges(tag):
