@@ -317,6 +317,40 @@ def test_calculix_runs_the_deck_and_agrees(tmp_path):
     assert np.abs(u - res.displacement).max() <= 1e-4 * np.abs(res.displacement).max()
 
 
+def test_inp_numbers_fit_calculix_fields(tmp_path):
+    # CalculiX reads at most 20 characters a field: coordinates near zero (round-off such as
+    # -1.1368683772161603e-13, 23 characters in repr), small, negative and large ones are
+    # written within that, exactly where 17 digits fit, and read back; ccx runs the deck.
+    from terramesh.export.inp import FIELD_WIDTH, number
+
+    for v in (-1.1368683772161603e-13, 1e-300, -0.00012345678901234567, 0.1234567890123456, -4024400.0000000005, 1e17, -9.87e20):
+        t = number(v)
+        assert len(t) <= FIELD_WIDTH and abs(float(t) - v) <= 1e-12 * abs(v), (v, t)
+        if abs(v) >= 0.1 and abs(v) < 1e17:
+            assert float(t) == v  # exact
+    m = column(3, 4, H=1000.0)
+    P = m.points.copy()
+    P[:, 2] -= 500.0  # the block straddles z = 0
+    P[np.abs(P[:, 2]) < 1e-9, 2] = -1.1368683772161603e-13  # sea level with round-off
+    P[:, 0] -= X0 + 125.0  # x from -125 to 125 m: small and negative values
+    P[1, 1] += 1e-9
+    odd = tm.TetMesh(P, m.tets, m.materials, m.boundary_faces, m.face_tags, m.tag_names, m.material_names)
+    out = tmp_path / "odd.inp"
+    tm.write_mesh(odd, out)
+    text = out.read_text()
+    nodes = text.split("*NODE, NSET=NALL\n")[1].split("*")[0].splitlines()
+    assert max(len(f.strip()) for line in nodes for f in line.split(",")) <= FIELD_WIDTH
+    back = tm.read_mesh(out)
+    np.testing.assert_allclose(back.points, P, rtol=0, atol=1e-12)
+    if shutil.which("ccx"):
+        from terramesh.cli.main import main
+
+        tm.write_mesh(odd, tmp_path / "odd.vtu")
+        assert main(["export", str(tmp_path / "odd.vtu"), str(tmp_path / "deck.inp"), "--calculix", "-q"]) == 0
+        p = subprocess.run(["ccx", "-i", "deck"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0 and "Job finished" in p.stdout, p.stdout[-2000:]
+
+
 @pytest.mark.parametrize("degree", [1, 2])
 def test_stiffness_matrix_equals_scikit_fem_linear_elasticity(degree):
     import skfem

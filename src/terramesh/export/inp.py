@@ -76,6 +76,47 @@ def _lines(fmt: str, rows: np.ndarray) -> bytes:
     return b"".join(out)
 
 
+#: Longest number field CalculiX reads (its cards are parsed in fields of at most 20 characters).
+FIELD_WIDTH = 20
+
+
+def number(v: float) -> str:
+    """``v`` in at most :data:`FIELD_WIDTH` characters: the shortest string that reads back
+    exactly (Python's ``repr``) when it fits, else the most significant digits that do — only
+    magnitudes below 0.1 or from 1e17 need fewer than 17 (e.g. a coordinate's round-off,
+    -1.1368683772161603e-13, becomes -1.136868377216e-13)."""
+    r = repr(float(v))
+    if len(r) <= FIELD_WIDTH:
+        return r
+    for p in range(16, 0, -1):
+        r = f"{v:.{p}g}"
+        if len(r) <= FIELD_WIDTH:
+            return r
+    raise InputError(f"expected a number CalculiX can read in {FIELD_WIDTH} characters, found {v!r}")
+
+
+def _node_lines(P: np.ndarray) -> bytes:
+    """``id, x, y, z`` lines, every number in at most :data:`FIELD_WIDTH` characters: ``%.17g``
+    (exact, <= 20 characters for magnitudes in [0.1, 1e17) and zero) at C speed, and
+    :func:`number` for the rows holding any other magnitude (rare: round-off near zero)."""
+    a = np.abs(P)
+    odd = np.flatnonzero(np.any(((a < 0.1) & (a > 0)) | (a >= 1e17) | ~np.isfinite(P), axis=1))
+    ids = np.arange(1, len(P) + 1, dtype=np.float64)[:, None]
+    if not len(odd):
+        return _lines("%d, %.17g, %.17g, %.17g\n", np.hstack([ids, P]))
+    if not np.all(np.isfinite(P[odd])):
+        raise InputError("expected finite node coordinates, found NaN or infinite ones")
+    out, lo = [], 0
+    for i in odd.tolist():  # the few odd rows one by one, the runs between them at C speed
+        if i > lo:
+            out.append(_lines("%d, %.17g, %.17g, %.17g\n", np.hstack([ids[lo:i], P[lo:i]])))
+        out.append(f"{i + 1}, {number(P[i, 0])}, {number(P[i, 1])}, {number(P[i, 2])}\n".encode())
+        lo = i + 1
+    if lo < len(P):
+        out.append(_lines("%d, %.17g, %.17g, %.17g\n", np.hstack([ids[lo:], P[lo:]])))
+    return b"".join(out)
+
+
 def _id_lines(ids: np.ndarray) -> bytes:
     """Ids 16 to a line (the Abaqus limit), comma separated."""
     ids = np.asarray(ids, dtype=np.int64)
@@ -97,8 +138,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
         f.write(f"** CRS: {(crs_wkt(mesh) or 'unknown')[:200]}\n".encode())
         f.write(b"** terramesh-meta: " + meta_json(mesh).replace("\n", " ").encode("utf-8") + b"\n")
         f.write(b"*HEADING\nterramesh mesh\n*NODE, NSET=NALL\n")
-        ids = np.arange(1, len(P) + 1, dtype=np.float64)[:, None]
-        f.write(_lines("%d, %.17g, %.17g, %.17g\n", np.hstack([ids, P])))
+        f.write(_node_lines(P))
         f.write(b"*ELEMENT, TYPE=C3D4, ELSET=EALL\n")
         conn = np.empty((len(T), 5), np.int64)
         conn[:, 0] = np.arange(1, len(T) + 1)
