@@ -142,16 +142,23 @@ def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> 
     return System(K, f, basis, lam_t, mu_t, _EdgeIndex(fe_mesh) if config.degree == 2 else None)
 
 
-def constrain(system: System, held: np.ndarray):
+def constrain(system: System, held: np.ndarray, values: np.ndarray | None = None):
     """Symmetric in-place Dirichlet conditions: rows and columns of the ``held`` DOFs
-    replaced by the identity (so the matrix keeps its 3 x 3 nodal blocks). Returns (A, b)."""
+    replaced by the identity (so the matrix keeps its 3 x 3 nodal blocks), the prescribed
+    ``values`` (default zero) lifted into the right-hand side. Returns (A, b)."""
     import scipy.sparse as sp
 
     keep = np.ones(system.basis.N)
     keep[held] = 0.0
     S = sp.diags(keep)
     A = (S @ system.K @ S + sp.diags(1.0 - keep)).tocsr()
-    return A, system.f * keep
+    if values is None or not np.any(values):
+        return A, system.f * keep
+    g = np.zeros(system.basis.N)
+    g[held] = values
+    b = (system.f - system.K @ g) * keep
+    b[held] = values
+    return A, b
 
 
 def stiffness_matrix(fe_mesh, scalar, vbasis, lam_t: np.ndarray, mu_t: np.ndarray, intorder: int, chunk: int = 1 << 16):
@@ -220,22 +227,185 @@ class _EdgeIndex(_KeyIndex):
         super().__init__(fe_mesh.edges.T, fe_mesh.p.shape[1])
 
 
-def constrained_dofs(basis, edges, mesh: TetMesh, config: FeConfig, pins) -> np.ndarray:
-    """DOFs held at zero by the boundary conditions of ``config`` (and ``pins``)."""
+def rigid_modes(doflocs: np.ndarray) -> np.ndarray:
+    """The six rigid-body modes at interleaved DOFs (x, y, z per location), (N, 6)."""
+    x = doflocs[:, 0::3] - doflocs[:, 0::3].mean(axis=1, keepdims=True)
+    n = x.shape[1]
+    B = np.zeros((3 * n, 6))
+    for c in range(3):
+        B[c::3, c] = 1.0
+    X, Y, Z = x
+    B[0::3, 3], B[1::3, 3] = -Y, X  # about z
+    B[1::3, 4], B[2::3, 4] = -Z, Y  # about x
+    B[2::3, 5], B[0::3, 5] = -X, Z  # about y
+    return B
+
+
+WALLS = ("west", "east", "south", "north")
+#: The six rigid motions, in the column order of :func:`rigid_modes`.
+RIGID_MOTIONS = ("translation x", "translation y", "translation z", "rotation about z", "rotation about x", "rotation about y")
+
+
+def _component_dofs(basis, edges, faces: np.ndarray, c: int) -> np.ndarray:
+    return _face_dofs(basis, edges, faces, [c])
+
+
+def prescribed_dofs(basis, edges, mesh: TetMesh, config: FeConfig, pins) -> tuple[np.ndarray, np.ndarray]:
+    """DOFs the boundary conditions prescribe and their values (m): zero for ``fixed``
+    and ``roller``, the table's components, the tectonic strain's wall displacements, and
+    ``pins`` (zero). Where tags share DOFs (edges between faces), non-zero prescriptions are
+    applied after the zero ones and win; among them the later tag in the mesh's tag order."""
     names = mesh.tag_ids
-    fixed = []
-    for tag, kind in config.boundary_for(mesh.tag_names.values()).items():
-        if kind == "free" or not isinstance(kind, str):
-            continue
+    kinds = config.boundary_for(mesh.tag_names.values())
+    E = config.tectonic_strain
+    if E is not None:
+        bad = {w: kinds[w] for w in WALLS if w in kinds and kinds[w] not in ("roller", "fixed")}
+        if bad:
+            raise InputError(
+                f"expected the walls as rollers or fixed with a tectonic strain (their displacement is prescribed), found {bad}"
+            )
+    zero, given = [], []  # [dofs], [(dofs, values)]
+    for tag, kind in kinds.items():
         faces = mesh.boundary_faces[mesh.face_tags == names[tag]]
-        if len(faces) == 0:
+        if len(faces) == 0 or kind in ("free", "confined"):
             continue
-        comps = [0, 1, 2] if kind == "fixed" else [roller_axis(mesh.points, faces, tag)]
-        fixed.append(_face_dofs(basis, edges, faces, comps))
+        if isinstance(kind, dict):
+            given += _table_values(basis, edges, mesh.points, faces, tag, kind)
+        else:
+            z, g = _kind_values(basis, edges, mesh, faces, tag, kind, E)
+            zero += z
+            given += g
     for node, comps in (pins or {}).items():
-        for c in comps:
-            fixed.append(np.array([basis.nodal_dofs[c, node]]))
-    return np.unique(np.concatenate(fixed)) if fixed else np.zeros(0, np.int64)
+        zero += [np.array([basis.nodal_dofs[c, node]]) for c in comps]
+    values = np.zeros(basis.N)
+    held = np.zeros(basis.N, bool)
+    for d in zero:
+        held[d] = True
+    for d, v in given:
+        held[d] = True
+        values[d] = v
+    idx = np.flatnonzero(held)
+    return idx, values[idx]
+
+
+def _table_values(basis, edges, points, faces, tag: str, kind: dict) -> list:
+    """(dofs, value) of a boundary table's displacement components."""
+    out = [(_component_dofs(basis, edges, faces, c), float(kind[k])) for c, k in enumerate(("ux", "uy", "uz")) if k in kind]
+    if "un" in kind:
+        axis, sign = normal_axis(points, faces, tag)
+        out.append((_component_dofs(basis, edges, faces, axis), sign * float(kind["un"])))
+    return out
+
+
+def _kind_values(basis, edges, mesh: TetMesh, faces, tag: str, kind: str, E: dict | None):
+    """([zero dofs], [(dofs, values)]) of a fixed or roller tag; with a tectonic strain the
+    walls' normal components (both horizontal ones when fixed or with shear) and a fixed
+    bottom's horizontal ones follow ``u = E (x - centre)``."""
+    comps = [0, 1, 2] if kind == "fixed" else [roller_axis(mesh.points, faces, tag)]
+    horizontal = []
+    if E is not None and tag in (*WALLS, "bottom"):
+        if kind == "fixed":
+            horizontal = [0, 1]
+        elif tag != "bottom":
+            horizontal = [0, 1] if E.get("exy", 0.0) != 0.0 else comps
+    lo, hi = mesh.bounds()
+    centre = 0.5 * (lo[:2] + hi[:2])
+    given = []
+    for c in horizontal:
+        d = _component_dofs(basis, edges, faces, c)
+        dx, dy = basis.doflocs[0, d] - centre[0], basis.doflocs[1, d] - centre[1]
+        v = E.get("exx", 0.0) * dx + E.get("exy", 0.0) * dy if c == 0 else E.get("exy", 0.0) * dx + E.get("eyy", 0.0) * dy
+        given.append((d, v))
+    rest = [c for c in comps if c not in horizontal]
+    return ([_face_dofs(basis, edges, faces, rest)] if rest else []), given
+
+
+def rigid_rank(basis, held: np.ndarray) -> tuple[int, list[str]]:
+    """How many of the six rigid motions the held DOFs stop, and the names of those left
+    free (the ones whose pure motion the held DOFs do not see; "combinations" otherwise)."""
+    B = rigid_modes(basis.doflocs)[held]
+    if len(B) == 0:
+        return 0, list(RIGID_MOTIONS)
+    scale = np.linalg.norm(rigid_modes(basis.doflocs), axis=0)
+    Bn = B / scale
+    sv = np.linalg.svd(Bn, compute_uv=False)
+    rank = int(np.count_nonzero(sv > 1e-9 * sv.max()))
+    free = [RIGID_MOTIONS[i] for i in range(6) if np.linalg.norm(Bn[:, i]) <= 1e-9 * sv.max()]
+    if rank < 6 and len(free) < 6 - rank:
+        free.append(f"{6 - rank - len(free)} combination(s) of rigid motions")
+    return rank, free
+
+
+def minimal_pins(basis, mesh: TetMesh, held: np.ndarray) -> np.ndarray:
+    """Extra zero DOFs that stop the rigid motions ``held`` leaves free, and nothing more:
+    from three far-apart nodes of the bottom (or of the whole boundary), their components
+    taken one by one while each still stops a new motion (the classic 3-2-1 when none is held)."""
+    tid = mesh.tag_ids.get("bottom")
+    faces = mesh.boundary_faces[mesh.face_tags == tid] if tid is not None else mesh.boundary_faces
+    nodes = np.unique(faces)
+    p = mesh.points[nodes]
+    c = p.mean(axis=0)
+    a = nodes[np.argmin(np.linalg.norm(p - c, axis=1))]
+    b = nodes[np.argmax(np.linalg.norm(p - mesh.points[a], axis=1))]
+    ab = mesh.points[b] - mesh.points[a]
+    ab /= np.linalg.norm(ab) or 1.0
+    r = p - mesh.points[a]
+    off = np.linalg.norm(r - np.outer(r @ ab, ab), axis=1)
+    cc = nodes[np.argmax(off)]
+    modes = rigid_modes(basis.doflocs)
+    modes = modes / np.linalg.norm(modes, axis=0)
+    rows = [modes[h] for h in held]
+    current = np.array(rows).reshape(-1, 6)
+    rank = np.linalg.matrix_rank(current, tol=1e-9) if len(current) else 0
+    extra = []
+    for node in (a, b, cc):
+        for comp in range(3):
+            dof = int(basis.nodal_dofs[comp, node])
+            trial = np.vstack([current, modes[dof]])
+            r_ = np.linalg.matrix_rank(trial, tol=1e-9)
+            if r_ > rank:
+                current, rank = trial, r_
+                extra.append(dof)
+            if rank == 6:
+                return np.array(extra, np.int64)
+    return np.array(extra, np.int64)
+
+
+def boundary_tractions(mesh: TetMesh, config: FeConfig, reference=None) -> dict:
+    """``{tag: traction}`` from the boundary tables (vector, components, pressure) and the
+    ``confined`` kind (the far-field state ``σ n``, with the tectonic stress)."""
+    out = {}
+    for tag, kind in config.boundary_for(mesh.tag_names.values()).items():
+        if kind == "confined":
+            if reference is None:
+                raise MeshingError("expected a reference state for the confined boundary")
+
+            def far_field(x, n, ref=reference):
+                shape = x.shape[1:]
+                S = ref.tensor(x.reshape(3, -1).T, "confined", config.tectonic_stress)  # (k, 3, 3)
+                return np.einsum("kij,jk->ik", S, n.reshape(3, -1)).reshape((3, *shape))
+
+            out[tag] = far_field
+        elif isinstance(kind, dict):
+            if "traction" in kind or any(f"t{c}" in kind for c in "xyz"):
+                t = np.array(kind.get("traction", [kind.get("tx", 0.0), kind.get("ty", 0.0), kind.get("tz", 0.0)]), float)
+                out[tag] = t
+            if "pressure" in kind:
+                p = float(kind["pressure"])
+                out[tag] = lambda x, n, p=p: -p * n
+    if config.tectonic_stress is not None:
+        walls = [w for w in WALLS if w in mesh.tag_ids]
+        if not walls or any(config.boundary_for(mesh.tag_names.values())[w] != "confined" for w in walls):
+            raise InputError("expected the walls with boundary 'confined' to carry the tectonic stress, found other kinds")
+    return out
+
+
+def normal_axis(points: np.ndarray, faces: np.ndarray, tag: str) -> tuple[int, float]:
+    """The axis normal to the axis-aligned ``faces`` and the sign of their outward normal
+    along it (+1 or -1), from the side of the block they are on."""
+    axis = roller_axis(points, faces, tag)
+    mid = 0.5 * (points[:, axis].min() + points[:, axis].max())
+    return axis, (1.0 if points[faces, axis].mean() > mid else -1.0)
 
 
 def roller_axis(points: np.ndarray, faces: np.ndarray, tag: str) -> int:

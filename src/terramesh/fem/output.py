@@ -42,6 +42,10 @@ def fields(res: FeResult) -> tuple[dict, dict]:
         "surface_stress_min": surf[:, 0],
         "surface_stress_max": surf[:, 1],
     }
+    if res.reference is not None:
+        # Named for what it is: the total stress minus the reference state (gravity's far field).
+        cell[f"stress_minus_{res.config.reference}"] = to_voigt(s - res.reference)
+        cell[f"reference_stress_{res.config.reference}"] = to_voigt(res.reference)
     return point, cell
 
 

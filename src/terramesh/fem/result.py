@@ -20,6 +20,8 @@ class FeResult:
     top_faces : (n_top,) indices into ``mesh.boundary_faces`` of the ``top`` faces
     surface_stress : (n_top, 2) in-plane principal stresses on those faces (ascending), Pa
     summary : dict, the JSON summary (see :func:`summarise`)
+    reference : (n_tets, 3, 3) or None, the reference state at the tet centroids (Pa) when
+        ``config.reference`` is not "none"
     """
 
     mesh: TetMesh
@@ -35,3 +37,4 @@ class FeResult:
     basis: object = field(repr=False, default=None)
     u: np.ndarray = field(repr=False, default=None)
     lame: tuple = field(repr=False, default=None)
+    reference: np.ndarray | None = field(repr=False, default=None)

@@ -18,7 +18,16 @@ from dataclasses import replace
 import numpy as np
 
 from terramesh.errors import InputError, MeshingError
-from terramesh.fem.assemble import assemble, constrain, constrained_dofs
+from terramesh.fem.assemble import (
+    assemble,
+    boundary_tractions,
+    constrain,
+    material_params,
+    minimal_pins,
+    prescribed_dofs,
+    rigid_modes,
+    rigid_rank,
+)
 from terramesh.fem.config import FeConfig
 from terramesh.fem.recovery import cell_stress, probe_stress, surface_stress
 from terramesh.fem.result import FeResult
@@ -30,20 +39,6 @@ log = logging.getLogger(__name__)
 DIRECT_MAX_DOFS = 3000
 #: Prolongation smoother of the AMG hierarchy (see bench/README.md for the choice).
 SA_SMOOTH = ("jacobi", {"omega": 4.0 / 3.0})
-
-
-def _rigid_modes(doflocs: np.ndarray) -> np.ndarray:
-    """The six rigid-body modes at interleaved DOFs (x, y, z per location), (N, 6)."""
-    x = doflocs[:, 0::3] - doflocs[:, 0::3].mean(axis=1, keepdims=True)
-    n = x.shape[1]
-    B = np.zeros((3 * n, 6))
-    for c in range(3):
-        B[c::3, c] = 1.0
-    X, Y, Z = x
-    B[0::3, 3], B[1::3, 3] = -Y, X  # about z
-    B[1::3, 4], B[2::3, 4] = -Z, Y  # about x
-    B[2::3, 5], B[0::3, 5] = -X, Z  # about y
-    return B
 
 
 def _peak_rss() -> int:
@@ -82,13 +77,26 @@ def solve(
     times = {}
     t0 = time.perf_counter()
     report("assemble", {})
-    system = assemble(mesh, config, tractions)
-    held = constrained_dofs(system.basis, system.edges, mesh, config, pins)
-    if len(held) == 0:
-        raise InputError("expected boundary conditions that hold the block (e.g. bottom = 'fixed'), found none")
-    A, b = constrain(system, held)
+    reference = reference_state(mesh, config) if config.uses_confined() or config.reference != "none" else None
+    loads = boundary_tractions(mesh, config, reference)
+    loads.update(tractions or {})
+    system = assemble(mesh, config, loads)
+    held, values = prescribed_dofs(system.basis, system.edges, mesh, config, pins)
+    rank, free = rigid_rank(system.basis, held)
+    if rank < 6 and config.uses_confined():
+        # A block held by far-field tractions: minimal pins stop only the rigid motions.
+        extra = minimal_pins(system.basis, mesh, held)
+        order = np.argsort(np.concatenate([held, extra]))
+        held, values = np.concatenate([held, extra])[order], np.concatenate([values, np.zeros(len(extra))])[order]
+        rank, free = rigid_rank(system.basis, held)
+    if rank < 6:
+        raise InputError(
+            "expected boundary conditions that hold the block against rigid motion (e.g. bottom = 'fixed', or "
+            f"'confined' walls and bottom, which pin it), found these motions free: {', '.join(free)}"
+        )
+    A, b = constrain(system, held, values)
     times["assemble"] = time.perf_counter() - t0
-    x, iterations, t_pre, t_solve = linear_solve(A, b, system.basis, held, config, report)
+    x, iterations, t_pre, t_solve = linear_solve(A, b, system.basis, held, config, report, values)
     times["precondition"], times["solve"] = t_pre, t_solve
     rel = float(np.linalg.norm(A @ x - b) / (np.linalg.norm(b) or 1.0))
     t2 = time.perf_counter()
@@ -97,17 +105,32 @@ def solve(
     stress, strain = cell_stress(basis, x, system.lam, system.mu)
     principal = np.linalg.eigvalsh(stress)
     top_faces, surf = surface_stress(mesh, stress)
+    ref = None
+    if config.reference != "none":
+        ref = reference.tensor(mesh.points[mesh.tets].mean(axis=1), config.reference)
     times["postprocess"] = time.perf_counter() - t2
-    res = FeResult(mesh, config, disp, stress, strain, principal, top_faces, surf, {}, basis, x, (system.lam, system.mu))
+    res = FeResult(mesh, config, disp, stress, strain, principal, top_faces, surf, {}, basis, x, (system.lam, system.mu), reference=ref)
     summary = summarise(res, times=times, iterations=iterations, residual=rel, dofs=basis.N, constrained=len(held))
     log.info("fe: %d DOFs, %d iterations, residual %.2e", basis.N, iterations, rel)
     return replace(res, summary=summary)
 
 
-def linear_solve(A, b: np.ndarray, basis, held: np.ndarray, config: FeConfig, report):
+def reference_state(mesh: TetMesh, config: FeConfig):
+    """The :class:`~terramesh.fem.reference.ReferenceState` of the mesh's materials."""
+    from terramesh.fem.reference import ReferenceState
+
+    props = {}
+    for mid, (name, rho, _lam, _mu) in material_params(mesh, config).items():
+        props[mid] = (rho, config.material(name)[2])
+    return ReferenceState(mesh, props, config.gravity)
+
+
+def linear_solve(A, b: np.ndarray, basis, held: np.ndarray, config: FeConfig, report, values: np.ndarray | None = None):
     """Solve ``A x = b``: sparse LU up to :data:`DIRECT_MAX_DOFS`, else CG preconditioned by
-    a pyamg smoothed-aggregation V-cycle on the rigid-body modes. Returns
-    (x, iterations, seconds preconditioning, seconds solving)."""
+    a pyamg smoothed-aggregation V-cycle on the rigid-body modes; the ``held`` DOFs come out
+    exactly as ``values`` (default 0). Returns (x, iterations, seconds preconditioning,
+    seconds solving)."""
+    hv = 0.0 if values is None else values
     import pyamg
 
     N = len(b)
@@ -116,10 +139,10 @@ def linear_solve(A, b: np.ndarray, basis, held: np.ndarray, config: FeConfig, re
         from scipy.sparse.linalg import splu
 
         x = splu(A.tocsc()).solve(b)
-        x[held] = 0.0
+        x[held] = hv
         return x, 0, 0.0, time.perf_counter() - t1
     report("precondition", {"dofs": N})
-    B = _rigid_modes(basis.doflocs)
+    B = rigid_modes(basis.doflocs)
     B[held] = 0.0
     ml = pyamg.smoothed_aggregation_solver(
         A.tobsr(blocksize=(3, 3)), B=B, max_coarse=500, strength=("symmetric", {"theta": 0.0}), smooth=SA_SMOOTH
@@ -143,7 +166,7 @@ def linear_solve(A, b: np.ndarray, basis, held: np.ndarray, config: FeConfig, re
         raise MeshingError(
             f"expected CG to reach a relative residual of {config.tol:g} in {config.maxiter} iterations, found {residuals[-1] / bnorm:.3e}"
         )
-    x[held] = 0.0
+    x[held] = hv
     return x, it[0], t_pre, time.perf_counter() - t1
 
 

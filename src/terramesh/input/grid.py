@@ -65,6 +65,7 @@ class Grid:
             raise InputError("expected strictly ascending grid coordinates x and y")
         if not np.all(np.isfinite(z)):
             raise InputError(f"expected finite elevations on every grid node, found {int((~np.isfinite(z)).sum())} missing")
+        object.__setattr__(self, "crs", geo.parse_crs(self.crs, "grid CRS"))  # "EPSG:32638" as well as a CRS
         geo.require_metric(self.crs, "grid CRS")
         for name, a in (("x", x), ("y", y), ("z", z)):
             object.__setattr__(self, name, readonly(a))

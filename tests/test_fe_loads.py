@@ -1,0 +1,132 @@
+"""FE loads a geoscientist needs (issue 12): prescribed displacements and tractions, the
+laterally confined far field as boundary tractions, tectonic strain and stress, reference states."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import terramesh as tm
+from terramesh.errors import InputError
+from terramesh.fem import FeConfig, solve
+from terramesh.fem.assemble import lame
+
+UTM = "EPSG:32638"
+X0, Y0 = 500_000.0, 4_100_000.0
+RHO, G, E, NU = 2700.0, 9.81, 50e9, 0.25
+LAM, MU = lame(E, NU)
+K0 = NU / (1 - NU)
+
+
+def block(n: int = 3, layers: int = 4, H: float = 1000.0, L: float = 600.0) -> tm.TetMesh:
+    """A flat-topped block [0, L]² x [0, H] (UTM), n x n columns, equal layers."""
+    x = np.linspace(0.0, L, n + 1)
+    g = tm.Grid(X0 + x, Y0 + x, np.full((n + 1, n + 1), H), UTM)
+    s = tm.triangulate_surface(g)
+    lay = tm.make_layering(s.points[:, 2], bottom=0.0, layer_depths=np.linspace(0, H, layers + 1)[1:-1].tolist(), spacing=L / n)
+    return tm.tetrahedralize(tm.close_shell(s, lay))
+
+
+def cfg(**kw) -> FeConfig:
+    return FeConfig(degree=2, density=RHO, gravity=G, young=E, poisson=NU, **kw)
+
+
+def centroids(m):
+    return m.points[m.tets].mean(axis=1)
+
+
+def test_tectonic_strain_on_a_flat_block_is_exact_with_p2():
+    # Gravity plus a uniform horizontal shortening applied as wall (and fixed-bottom)
+    # displacements: the exact field is the confined column plus the uniform strain, with the
+    # vertical strain the free top allows: P2 reproduces it (stress quadratic at most).
+    m = block()
+    exx, eyy = -1e-4, 2e-5
+    res = solve(m, cfg(tectonic_strain={"exx": exx, "eyy": eyy}))
+    z = centroids(m)[:, 2]
+    szz = -RHO * G * (1000.0 - z)
+    ezz = (szz - LAM * (exx + eyy)) / (LAM + 2 * MU)
+    sxx = (LAM + 2 * MU) * exx + LAM * (eyy + ezz)
+    syy = (LAM + 2 * MU) * eyy + LAM * (exx + ezz)
+    scale = RHO * G * 1000.0
+    assert np.abs(res.stress[:, 2, 2] - szz).max() < 1e-6 * scale
+    assert np.abs(res.stress[:, 0, 0] - sxx).max() < 1e-6 * scale
+    assert np.abs(res.stress[:, 1, 1] - syy).max() < 1e-6 * scale
+    # The walls moved as prescribed: u_x = exx (x - centre) on the east wall.
+    east = np.unique(m.boundary_faces[m.face_tags == m.tag_ids["east"]])
+    cx = 0.5 * (m.points[:, 0].min() + m.points[:, 0].max())
+    np.testing.assert_allclose(res.displacement[east, 0], exx * (m.points[east, 0] - cx), rtol=1e-9, atol=1e-12)
+
+
+def test_confined_boundaries_carry_the_far_field_and_pins_only_stop_rigid_motion():
+    # Walls and bottom 'confined': the far-field state (K0 sigma_v horizontally) is the exact
+    # solution of a flat block, so the FE stress equals the reference and the stress minus
+    # the confined reference vanishes; minimal pins (6 DOFs) hold it. A tectonic stress on
+    # the confined walls adds uniformly to the horizontal stresses.
+    m = block()
+    walls = {k: "confined" for k in ("bottom", "west", "east", "south", "north")}
+    sxx = -10e6
+    res = solve(m, cfg(boundary=walls, reference="confined", tectonic_stress={"sxx": sxx}))
+    z = centroids(m)[:, 2]
+    sv = -RHO * G * (1000.0 - z)
+    scale = RHO * G * 1000.0
+    assert res.summary["constrained_dofs"] == 6
+    assert np.abs(res.stress[:, 2, 2] - sv).max() < 1e-6 * scale
+    assert np.abs(res.stress[:, 0, 0] - (K0 * sv + sxx)).max() < 1e-6 * scale
+    assert np.abs(res.stress[:, 1, 1] - K0 * sv).max() < 1e-6 * scale
+    np.testing.assert_allclose(res.reference[:, 2, 2], sv, rtol=1e-12, atol=1e-6)
+    minus = res.stress - res.reference
+    assert np.abs(minus[:, 0, 0] - sxx).max() < 1e-6 * scale and np.abs(minus[:, 2, 2]).max() < 1e-6 * scale
+    from terramesh.fem.output import fields
+
+    point, cell = fields(res)
+    assert "stress_minus_confined" in cell and "reference_stress_confined" in cell
+
+
+def test_prescribed_displacement_and_pressure_tables():
+    # A pressure on the east wall against a fixed west wall, rollers elsewhere, no gravity:
+    # uniaxial-strain-like compression; sigma_xx = -p everywhere. Then the east wall pushed
+    # by a prescribed normal displacement gives the same state for the matching value.
+    m = block()
+    p = 5e6
+    base = {"bottom": "roller", "west": "roller", "south": "roller", "north": "roller", "top": "free"}
+    res = solve(m, FeConfig(degree=2, gravity=0.0, young=E, poisson=NU, boundary={**base, "east": {"pressure": p}}))
+    assert np.abs(res.stress[:, 0, 0] + p).max() < 1e-6 * p
+    ux_east = res.displacement[np.unique(m.boundary_faces[m.face_tags == m.tag_ids["east"]]), 0]
+    un = float(ux_east.mean())
+    assert un < 0 and np.ptp(ux_east) < 1e-9 * abs(un)
+    res2 = solve(m, FeConfig(degree=2, gravity=0.0, young=E, poisson=NU, boundary={**base, "east": {"un": un}}))
+    assert np.abs(res2.stress[:, 0, 0] + p).max() < 1e-6 * p
+    # A traction vector, and per-component tables: shear on the top with the bottom fixed.
+    res3 = solve(m, FeConfig(degree=1, gravity=0.0, young=E, poisson=NU, boundary={"top": {"traction": [1e6, 0, 0]}}))
+    assert res3.displacement[:, 0].max() > 0
+
+
+@pytest.mark.parametrize(
+    ("boundary", "extra", "needle"),
+    [
+        ({"east": {"ux": 0.0, "tx": 1e6}}, {}, "displacement or a traction on component x of 'east', found both"),
+        ({"east": {"ux": 0.0, "traction": [0, 0, 1]}}, {}, "found both"),
+        ({"east": {"un": 0.0, "pressure": 1.0}}, {}, "normal displacement or a pressure"),
+        ({"east": {"ux": float("nan")}}, {}, "finite number"),
+        ({"east": {"speed": 1.0}}, {}, "a table of"),
+        ({"east": "glued"}, {}, "one of"),
+        ({}, {"reference": "hydrostatic"}, "reference"),
+        ({}, {"tectonic_strain": {"ezz": 1e-4}}, "tectonic_strain"),
+    ],
+)
+def test_bad_loads_are_refused(boundary, extra, needle):
+    with pytest.raises(InputError, match=needle):
+        FeConfig(boundary=boundary, **extra)
+
+
+def test_unconstrained_and_misplaced_loads_are_refused():
+    m = block(2, 2)
+    free = {k: "free" for k in ("bottom", "west", "east", "south", "north")}
+    with pytest.raises(InputError, match=r"translation z.*rotation about x.*rotation about y|free: .*translation"):
+        solve(m, FeConfig(boundary={**free, "west": "roller", "south": "roller"}))
+    with pytest.raises(InputError, match="unknown"):
+        solve(m, FeConfig(boundary={"fault_X": "fixed"}))
+    with pytest.raises(InputError, match="tectonic stress"):
+        solve(m, FeConfig(tectonic_stress={"sxx": -1e6}))
+    with pytest.raises(InputError, match="tectonic strain"):
+        solve(m, FeConfig(boundary={"east": "confined"}, tectonic_strain={"exx": -1e-4}))
