@@ -12,7 +12,7 @@ from terramesh.cli.options import add_common, add_no_report, add_overwrite
 from terramesh.errors import InputError
 
 #: FE flags that override the TOML's ``[fe]`` values (terramesh.fem.config).
-FE_KEYS = ("degree", "density", "young", "poisson", "gravity", "tol", "depths")
+FE_KEYS = ("degree", "density", "young", "poisson", "gravity", "tol", "depths", "reference", "tectonic_strain", "tectonic_stress")
 
 
 def add_parser(sub) -> None:
@@ -27,6 +27,27 @@ def add_parser(sub) -> None:
     f.add_argument("--gravity", type=float, help="m/s² (default 9.81)")
     f.add_argument("--tol", type=float, help="CG relative residual (default 1e-8)")
     f.add_argument("--depths", type=float, nargs="+", help="depths below the surface at the centre to report σzz, m")
+    f.add_argument(
+        "--boundary",
+        action="append",
+        metavar="TAG=KIND",
+        help="condition on a tag: fixed, roller, free or confined (the far-field state as tractions; "
+        "tables of displacements / tractions in the TOML's [fe.boundary]); repeatable",
+    )
+    f.add_argument("--confined", action="store_true", help="walls and bottom 'confined': a block in the half-space's far field")
+    f.add_argument("--reference", choices=("none", "lithostatic", "confined"), help="reference state the output subtracts")
+    f.add_argument(
+        "--tectonic-strain",
+        nargs="+",
+        metavar="KEY=VALUE",
+        help="uniform horizontal strain applied as wall displacements, e.g. exx=-1e-4 eyy=0 exy=0 (shortening negative)",
+    )
+    f.add_argument(
+        "--tectonic-stress",
+        nargs="+",
+        metavar="KEY=VALUE",
+        help="uniform horizontal stress on confined walls, Pa, e.g. sxx=-20e6 (compression negative)",
+    )
     add_overwrite(f)
     add_no_report(f)
     add_common(f)
@@ -75,10 +96,41 @@ def read_valid(path):
     return mesh
 
 
+def _pairs(items, flag: str) -> dict:
+    """KEY=VALUE words as {key: float}."""
+    out = {}
+    for item in items:
+        k, sep, v = item.partition("=")
+        try:
+            out[k.strip()] = float(v)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise InputError(f"expected {flag} KEY=VALUE numbers, found {item!r}")
+    return out
+
+
 def fe_config(args):
     from terramesh.fem import load_fe_config
 
-    return load_fe_config(args.config, {k: getattr(args, k, None) for k in FE_KEYS})
+    over = {k: getattr(args, k, None) for k in FE_KEYS}
+    for key in ("tectonic_strain", "tectonic_stress"):
+        if over.get(key) is not None:
+            over[key] = _pairs(over[key], "--" + key.replace("_", "-"))
+    cfg = load_fe_config(args.config, over)
+    boundary = dict(cfg.boundary)
+    if getattr(args, "confined", False):
+        boundary.update(dict.fromkeys(("bottom", "west", "east", "south", "north"), "confined"))
+    for item in getattr(args, "boundary", None) or []:
+        tag, sep, kind = item.partition("=")
+        if not sep or not tag:
+            raise InputError(f"expected --boundary TAG=KIND, found {item!r}")
+        boundary[tag.strip()] = kind.strip()
+    if boundary != cfg.boundary:
+        from dataclasses import replace
+
+        cfg = replace(cfg, boundary=boundary)
+    return cfg
 
 
 def _print_summary(s: dict, files) -> None:
@@ -91,7 +143,10 @@ def _print_summary(s: dict, files) -> None:
         f"{s['surface_stress_min_Pa'] / 1e6:.2f} .. {s['surface_stress_max_Pa'] / 1e6:.2f} MPa"
     )
     for p in s["sigma_zz_probes"]:
-        print(f"  σzz at {p['depth_m']:.0f} m depth: {p['sigma_zz_Pa'] / 1e6:.2f} MPa (lithostatic {p['lithostatic_Pa'] / 1e6:.2f} MPa)")
+        print(
+            f"  σzz at {p['depth_m']:.0f} m depth: {p['sigma_zz_Pa'] / 1e6:.2f} MPa (lithostatic {p['lithostatic_Pa'] / 1e6:.2f} MPa); "
+            f"σxx {p['sigma_xx_Pa'] / 1e6:.2f}, σyy {p['sigma_yy_Pa'] / 1e6:.2f} MPa"
+        )
     print(
         "  time (s)   " + ", ".join(f"{k} {v:.2f}" for k, v in s["seconds"].items()) + f"; peak memory {s['peak_rss_bytes'] / 1e9:.2f} GB"
     )

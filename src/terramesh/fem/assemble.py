@@ -131,7 +131,10 @@ def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> 
             raise InputError(f"expected a traction on one of the tags {sorted(names)}, found '{tag}'")
         faces = mesh.boundary_faces[mesh.face_tags == names[tag]]
         # Tractions may be any smooth function: quadrature beyond the basis' own degree.
-        fb = skfem.FacetBasis(fe_mesh, elem, facets=facets(faces), intorder=2 * config.degree + 2)
+        fids = facets(faces)
+        fb = skfem.FacetBasis(fe_mesh, elem, facets=fids, intorder=2 * config.degree + 2)
+        if isinstance(t, NodalStress):
+            t = t.on_facets(fe_mesh, fids)
 
         @skfem.LinearForm
         def load(v, w, t=t):
@@ -140,6 +143,39 @@ def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> 
 
         f += skfem.asm(load, fb)
     return System(K, f, basis, lam_t, mu_t, _EdgeIndex(fe_mesh) if config.degree == 2 else None)
+
+
+class NodalStress:
+    """A traction ``σ n`` from a stress field evaluated once at the faces' vertices and
+    interpolated linearly over each face (for fields costly to evaluate, like the far field:
+    a few values per node instead of twelve per quadrature point). ``field(x)`` maps points
+    (k, 3) to stresses (k, 3, 3)."""
+
+    def __init__(self, field):
+        self.field = field
+
+    def on_facets(self, fe_mesh, fids: np.ndarray):
+        """The traction callable for scikit-fem's quadrature points on facets ``fids``."""
+        tri = fe_mesh.facets[:, fids]  # (3, nf) vertex ids of each facet, in scikit-fem's order
+        nodes, inv = np.unique(tri, return_inverse=True)
+        S = self.field(fe_mesh.p[:, nodes].T)[inv.reshape(tri.shape)]  # (3, nf, 3, 3)
+        p = fe_mesh.p[:, tri]  # (3 xyz, 3 vertices, nf)
+
+        def traction(x, n):
+            # Barycentric coordinates of the quadrature points in their facet (least squares
+            # on the facet's plane: exact for points on it).
+            a, b, c = p[:, 0], p[:, 1], p[:, 2]  # (3, nf)
+            e1, e2, r = b - a, c - a, x - a[:, :, None]
+            g11, g12, g22 = (e1 * e1).sum(0), (e1 * e2).sum(0), (e2 * e2).sum(0)
+            r1, r2 = (r * e1[:, :, None]).sum(0), (r * e2[:, :, None]).sum(0)
+            det = g11 * g22 - g12 * g12
+            l1 = (g22[:, None] * r1 - g12[:, None] * r2) / det[:, None]
+            l2 = (g11[:, None] * r2 - g12[:, None] * r1) / det[:, None]
+            l0 = 1 - l1 - l2
+            Sq = l0[..., None, None] * S[0][:, None] + l1[..., None, None] * S[1][:, None] + l2[..., None, None] * S[2][:, None]
+            return np.einsum("fqij,jfq->ifq", Sq, n)
+
+        return traction
 
 
 def constrain(system: System, held: np.ndarray, values: np.ndarray | None = None):
@@ -373,19 +409,14 @@ def minimal_pins(basis, mesh: TetMesh, held: np.ndarray) -> np.ndarray:
 
 def boundary_tractions(mesh: TetMesh, config: FeConfig, reference=None) -> dict:
     """``{tag: traction}`` from the boundary tables (vector, components, pressure) and the
-    ``confined`` kind (the far-field state ``σ n``, with the tectonic stress)."""
+    ``confined`` kind (``σ n`` of the far field ``reference``, a
+    :class:`~terramesh.fem.reference.FarField`, with the tectonic stress)."""
     out = {}
     for tag, kind in config.boundary_for(mesh.tag_names.values()).items():
         if kind == "confined":
             if reference is None:
                 raise MeshingError("expected a reference state for the confined boundary")
-
-            def far_field(x, n, ref=reference):
-                shape = x.shape[1:]
-                S = ref.tensor(x.reshape(3, -1).T, "confined", config.tectonic_stress)  # (k, 3, 3)
-                return np.einsum("kij,jk->ik", S, n.reshape(3, -1)).reshape((3, *shape))
-
-            out[tag] = far_field
+            out[tag] = NodalStress(lambda x, ref=reference: ref.tensor(x, config.tectonic_stress))
         elif isinstance(kind, dict):
             if "traction" in kind or any(f"t{c}" in kind for c in "xyz"):
                 t = np.array(kind.get("traction", [kind.get("tx", 0.0), kind.get("ty", 0.0), kind.get("tz", 0.0)]), float)

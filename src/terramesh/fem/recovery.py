@@ -40,50 +40,99 @@ def surface_stress(mesh: TetMesh, stress: np.ndarray):
     return sel, np.linalg.eigvalsh(B.transpose(0, 2, 1) @ stress[owner] @ B)  # the 2 x 2 in-plane stress
 
 
-def recovered_stress(res: FeResult) -> np.ndarray:
+def recovered_stress(res: FeResult, samples=None) -> np.ndarray:
     """Nodal stress (n_points, 3, 3) by superconvergent patch recovery (Zienkiewicz–Zhu):
-    at each node, the linear field fitted by least squares to the tet-mean stresses at the
-    centroids of the tets around it, evaluated at the node.
+    at each node, the linear field fitted by least squares to stress samples of the tets
+    around it, evaluated at the node. Samples: ``(positions (nt, ns, 3), stresses (nt, ns,
+    3, 3), weights (nt, ns))``; default one per tet, its mean at its centroid (P1).
 
     Exact for a linear stress field whatever the patch (a plain volume-weighted mean is
     not: under a graded lattice's transition, where tets below a node are much larger than
-    above, it is biased by the patch's lopsided centroid). Nodes whose patch centroids are
-    (nearly) coplanar fall back to the volume-weighted mean.
+    above, it is biased by the patch's lopsided centroid). Nodes whose patch samples are
+    (nearly) coplanar fall back to the weighted mean.
     """
     m = res.mesh
     n = m.n_points
-    c = m.points[m.tets].mean(axis=1)  # (nt, 3) centroids
-    vol = signed_volumes(m.points, m.tets)
-    S = res.stress.reshape(-1, 9)
-    # Patch scale per node (the largest tet edge around it would do; the RMS distance to
-    # the centroids is cheaper) keeps the normal equations well conditioned in metres.
-    node = m.tets.T.ravel()  # vertex k of every tet, k-major: (4 nt,)
-    offset = np.tile(c, (4, 1)) - m.points[node]  # centroid of each tet around each of its nodes
+    if samples is None:
+        vol = signed_volumes(m.points, m.tets)
+        samples = (m.points[m.tets].mean(axis=1)[:, None], res.stress[:, None], vol[:, None])
+    pos, val, wts = samples
+    ns = pos.shape[1]
+    # One row per (tet vertex, sample): the node, the sample's offset from it, its value.
+    node = np.repeat(m.tets.T.ravel(), ns)  # vertex k of every tet, k-major, each sample
+    offset = np.tile(pos.reshape(-1, 3), (4, 1)) - m.points[node]
+    S = np.tile(val.reshape(-1, 9), (4, 1))
+    w = np.tile(wts.ravel(), 4)
+    # Patch scale per node (RMS distance to its samples) keeps the normal equations well
+    # conditioned in metres.
     d2 = np.bincount(node, weights=(offset**2).sum(axis=1), minlength=n)
     cnt = np.bincount(node, minlength=n)
     scale = np.sqrt(d2 / np.maximum(cnt, 1)) + 1e-300
     q = np.empty((len(node), 4))
     q[:, 0] = 1.0
     q[:, 1:] = offset / scale[node][:, None]
-    S4 = np.tile(S, (4, 1))
-    v4 = np.tile(vol, 4)
 
-    def acc(weights):  # sum of ``weights`` over the tets around each node (bincount, not add.at)
+    def acc(weights):  # sum over the samples around each node (bincount, not add.at)
         return np.bincount(node, weights=weights, minlength=n)
 
     M = np.empty((n, 4, 4))
     for i in range(4):
         for j in range(i, 4):
             M[:, i, j] = M[:, j, i] = acc(q[:, i] * q[:, j])
-    R = np.stack([np.stack([acc(q[:, i] * S4[:, k]) for k in range(9)], axis=1) for i in range(4)], axis=1)
-    mean = np.stack([acc(S4[:, k] * v4) for k in range(9)], axis=1)
-    wsum = acc(v4)
-    out = mean / wsum[:, None]
+    R = np.stack([np.stack([acc(q[:, i] * S[:, k]) for k in range(9)], axis=1) for i in range(4)], axis=1)
+    mean = np.stack([acc(S[:, k] * w) for k in range(9)], axis=1)
+    out = mean / np.maximum(acc(w), 1e-300)[:, None]
     # Well-posed fits only: reciprocal condition number of the normal equations.
     sv = np.linalg.svd(M, compute_uv=False)
     ok = sv[:, -1] > 1e-8 * sv[:, 0]
     out[ok] = np.linalg.solve(M[ok], R[ok])[:, 0, :]
     return out.reshape(n, 3, 3)
+
+
+def nodal_stress(res: FeResult) -> np.ndarray:
+    """Nodal stress (n_points, 3, 3), the field written to the ``.vtu`` and read at the surface:
+    patch recovery (:func:`recovered_stress`) of the tet means (P1) or of the FE stress at each
+    tet's four Gauss points (P2, where the stress is linear in each tet: its accuracy kept,
+    not reduced to tet means)."""
+    if res.config.degree == 1:
+        return recovered_stress(res)
+    basis = res.basis  # P2 vector basis, intorder 2: four Gauss points per tet
+    grad = np.asarray(basis.interpolate(res.u).grad)  # (3, 3, nt, nq)
+    eps = 0.5 * (grad + grad.transpose(1, 0, 2, 3))
+    lam_t, mu_t = res.lame
+    tr = np.trace(eps)  # (nt, nq)
+    sig = 2 * mu_t[None, None, :, None] * eps + (lam_t[:, None] * tr)[None, None] * np.eye(3)[:, :, None, None]
+    pos = np.asarray(basis.global_coordinates()).transpose(1, 2, 0)  # (nt, nq, 3)
+    return recovered_stress(res, (pos, sig.transpose(2, 3, 0, 1), np.asarray(basis.dx)))
+
+
+def surface_nodal_stress(mesh: TetMesh, nodal: np.ndarray):
+    """The surface-parallel principal stresses at the ``top`` nodes and the azimuth of the
+    most compressive one: the nodal tensor rotated into the plane normal to the node's
+    area-weighted normal. Returns (nodes (k,), principal (k, 2) ascending Pa, azimuth (k,)
+    degrees clockwise from north (grid north), in [0, 180))."""
+    tid = mesh.tag_ids.get("top")
+    if tid is None:
+        return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0)
+    faces = mesh.boundary_faces[mesh.face_tags == tid]
+    p = mesh.points
+    fn = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])  # 2 x area, outward
+    nodes, inv = np.unique(faces, return_inverse=True)
+    inv = inv.reshape(-1, 3)
+    n = np.zeros((len(nodes), 3))
+    for k in range(3):
+        np.add.at(n, inv[:, k], fn)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    east = np.array([1.0, 0.0, 0.0])
+    t1 = east - (n @ east)[:, None] * n
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(n, t1)
+    B = np.stack([t1, t2], axis=2)  # (k, 3, 2)
+    S2 = B.transpose(0, 2, 1) @ nodal[nodes] @ B
+    vals, vecs = np.linalg.eigh(S2)
+    v = np.einsum("kij,kj->ki", B, vecs[:, :, 0])  # the most compressive direction, in 3D
+    az = np.degrees(np.arctan2(v[:, 0], v[:, 1])) % 180.0
+    return nodes, vals, az
 
 
 def probe_stress(res: FeResult, points: np.ndarray, *, recovered: bool = True) -> np.ndarray:

@@ -57,7 +57,8 @@ class _Graph:
         q = xy - self.origin
         try:
             tri = mtri.Triangulation(q[:, 0], q[:, 1], local.reshape(-1, 3).astype(np.int32))
-            self.interp = mtri.LinearTriInterpolator(tri, points[nodes, 2])
+            self.finder = tri.get_trifinder()
+            self.interp = mtri.LinearTriInterpolator(tri, points[nodes, 2], trifinder=self.finder)
         except (ValueError, RuntimeError) as exc:  # overlapping projections: not a graph
             raise MeshingError(f"expected material boundaries that are graphs over the plan, found {exc}") from None
 
@@ -125,4 +126,125 @@ class ReferenceState:
             S[:, 1, 1] += tectonic.get("syy", 0.0)
             S[:, 0, 1] += tectonic.get("sxy", 0.0)
             S[:, 1, 0] += tectonic.get("sxy", 0.0)
+        return S
+
+
+def _cells(lo: float, hi: float, size: float, reach: float, growth: float = 1.25) -> tuple[np.ndarray, np.ndarray]:
+    """Cell centres and widths along one axis: cells of ``size`` over [lo, hi], then cells
+    growing by ``growth`` outwards on both sides until ``reach`` beyond it."""
+    n = max(1, int(np.ceil((hi - lo) / size)))
+    edges = list(np.linspace(lo, hi, n + 1))
+    w, left, right = (hi - lo) / n, [lo], [hi]
+    while left[-1] > lo - reach:
+        w *= growth
+        left.append(left[-1] - w)
+        right.append(right[-1] + w)
+    e = np.array(left[:0:-1] + edges + right[1:])
+    return 0.5 * (e[1:] + e[:-1]), np.diff(e)
+
+
+def boussinesq(P, dx, dy, d, nu) -> np.ndarray:
+    """Stress (..., 3, 3), tension positive, z up, at depth ``d`` > 0 and horizontal offset
+    ``(dx, dy)`` from a vertical point load ``P`` (N, downward positive) on the surface of an
+    elastic half-space of Poisson's ratio ``nu`` (Boussinesq 1885; Timoshenko & Goodier,
+    *Theory of Elasticity*, §138), from its polar form written stably on the load's axis
+    (``(R - z) / r² = 1 / (R + z)``). Broadcasts over the arguments."""
+    P, dx, dy, d, nu = np.broadcast_arrays(*(np.asarray(v, float) for v in (P, dx, dy, d, nu)))
+    r2 = dx * dx + dy * dy
+    R2 = r2 + d * d
+    R = np.sqrt(R2)
+    R5 = R2 * R2 * R
+    c = P / (2 * np.pi)
+    k = 1 - 2 * nu
+    s_r = c * (k / (R * (R + d)) - 3 * r2 * d / R5)
+    s_t = c * k * (d / (R2 * R) - 1 / (R * (R + d)))
+    A = s_r - s_t  # -> 0 as r² on the axis
+    inv = np.where(r2 > 0, 1.0 / np.where(r2 > 0, r2, 1.0), 0.0)
+    S = np.empty(P.shape + (3, 3))
+    S[..., 0, 0] = s_t + A * dx * dx * inv
+    S[..., 1, 1] = s_t + A * dy * dy * inv
+    S[..., 0, 1] = S[..., 1, 0] = A * dx * dy * inv
+    S[..., 2, 2] = -3 * c * d**3 / R5
+    # tau_rz (depth down) = -3 c r d² / R⁵; with z up the shears on horizontal planes flip sign.
+    S[..., 0, 2] = S[..., 2, 0] = 3 * c * dx * d * d / R5
+    S[..., 1, 2] = S[..., 2, 1] = 3 * c * dy * d * d / R5
+    return S
+
+
+class FarField:
+    """The half-space far field of a block with topography: the laterally confined state
+    under the local surface plus the elastic response of a half-space to the topography
+    *relative to the local surface* (Boussinesq point loads, :func:`boussinesq`).
+
+    At a point ``x`` under the local surface ``z_s(x)`` the topography elsewhere is a load
+    ``ρ g (z_s(ξ) - z_s(x))`` on the plane ``z = z_s(x)``: its half-space stresses are added
+    to the confined state (exact for a flat surface, where they vanish; a uniform load over
+    the whole plane gives back exactly the confined increment, so only differences matter and
+    no datum is chosen). The load is the DEM continued beyond the block by its edge values
+    (clamped) — an infinitely long ridge for a block cut across one — on cells of about
+    1/8 of the block's depth over the block, growing by 1.25 outwards to 1,000 km (the
+    slowest term of the kernel falls off as 1/r²). This is what lets a block truncated at
+    W = D = 15 half-widths behave like Savage's half-space (tests/test_fe_loads.py).
+    """
+
+    def __init__(self, mesh, state: ReferenceState, *, reach: float = 1.0e6, pairs: int = 1 << 21):
+        from terramesh.check.topology import face_owners
+
+        self.state = state
+        self.pairs = pairs  # (point, source) pairs held at once: ~15 temporaries of 8 B each
+        tid = mesh.tag_ids.get("top")
+        if tid is None:
+            raise MeshingError("expected a 'top' surface for the far field")
+        faces = mesh.boundary_faces[mesh.face_tags == tid]
+        self.top = _Graph(mesh.points, faces)
+        owner, _ = face_owners(mesh.tets, faces)
+        rho_of = dict(zip(state.ids, state.rho, strict=True))
+        self.face_rho = np.array([rho_of[int(m)] for m in mesh.materials[owner]])
+        lo, hi = mesh.bounds()
+        depth = float(np.mean(mesh.points[np.unique(faces), 2]) - lo[2])
+        size = max(depth / 8.0, 1e-3 * max(hi[0] - lo[0], hi[1] - lo[1]))
+        cx, wx = _cells(float(lo[0]), float(hi[0]), size, reach)
+        cy, wy = _cells(float(lo[1]), float(hi[1]), size, reach)
+        X, Y = np.meshgrid(cx, cy, indexing="ij")
+        self.sx, self.sy = X.ravel(), Y.ravel()
+        self.area = np.outer(wx, wy).ravel()
+        # Each cell's load is its mean height (5 x 5 samples), not the height at its centre: a
+        # ridge narrower than a cell keeps its weight. The DEM is continued by its edge values
+        # (samples clamped to the block's plan, just inside it).
+        eps = 1e-9 * max(hi[0] - lo[0], hi[1] - lo[1])
+        f = (np.arange(5) + 0.5) / 5 - 0.5
+        WX, WY = np.meshgrid(wx, wy, indexing="ij")
+        qx = (self.sx[:, None, None] + WX.ravel()[:, None, None] * f[None, :, None]) * np.ones((1, 1, 5))
+        qy = (self.sy[:, None, None] + WY.ravel()[:, None, None] * f[None, None, :]) * np.ones((1, 5, 1))
+        q = np.column_stack([np.clip(qx.ravel(), lo[0] + eps, hi[0] - eps), np.clip(qy.ravel(), lo[1] + eps, hi[1] - eps)])
+        z = self.top(q)
+        if not np.all(np.isfinite(z)):
+            raise MeshingError("expected the top surface to cover the block's plan")
+        rho = self._rho(q)
+        # The load per cell: g times the mean of rho z and the mean of rho (for the local level).
+        self.srz = (rho * z).reshape(len(self.sx), 25).mean(axis=1)
+        self.srho = rho.reshape(len(self.sx), 25).mean(axis=1)
+        self.g = state.g
+
+    def _rho(self, xy: np.ndarray) -> np.ndarray:
+        tri = self.top.finder(xy[:, 0] - self.top.origin[0], xy[:, 1] - self.top.origin[1])
+        return np.where(tri >= 0, self.face_rho[np.maximum(tri, 0)], float(np.mean(self.face_rho)))
+
+    def tensor(self, x: np.ndarray, tectonic: dict | None = None) -> np.ndarray:
+        """The far-field stress (k, 3, 3) at points ``x`` (k, 3)."""
+        x = np.asarray(x, float).reshape(-1, 3)
+        S = self.state.tensor(x, "confined", tectonic)
+        _, k0 = self.state.vertical(x)
+        nu = k0 / (1 + k0)
+        zs = self.top(x[:, :2])
+        zs = np.where(np.isfinite(zs), zs, x[:, 2])
+        zc = self.srz / self.srho  # each cell's (density-weighted) mean height
+        chunk = max(1, self.pairs // len(self.sx))
+        for lo in range(0, len(x), chunk):
+            sl = slice(lo, lo + chunk)
+            P = self.g * (self.srz[None, :] - self.srho[None, :] * zs[sl, None]) * self.area[None, :]
+            # The load acts at the middle of the rock it stands for (between the two levels).
+            dd = np.maximum(0.5 * (zc[None, :] + zs[sl, None]) - x[sl, 2, None], 1e-6)
+            B = boussinesq(P, x[sl, 0, None] - self.sx[None, :], x[sl, 1, None] - self.sy[None, :], dd, nu[sl, None])
+            S[sl] += B.sum(axis=1)
         return S

@@ -22,6 +22,10 @@ class FeResult:
     summary : dict, the JSON summary (see :func:`summarise`)
     reference : (n_tets, 3, 3) or None, the reference state at the tet centroids (Pa) when
         ``config.reference`` is not "none"
+    nodal_stress : (n_points, 3, 3), Pa — recovered (P1) or the P2 field averaged at the nodes
+    surface_nodes : (k,) the ``top`` nodes; surface_nodal : (k, 2) the surface-parallel
+        principal stresses there (ascending, Pa); surface_azimuth : (k,) azimuth of the most
+        compressive one (degrees clockwise from grid north, [0, 180))
     """
 
     mesh: TetMesh
@@ -38,3 +42,7 @@ class FeResult:
     u: np.ndarray = field(repr=False, default=None)
     lame: tuple = field(repr=False, default=None)
     reference: np.ndarray | None = field(repr=False, default=None)
+    nodal_stress: np.ndarray | None = field(repr=False, default=None)
+    surface_nodes: np.ndarray | None = field(repr=False, default=None)
+    surface_nodal: np.ndarray | None = field(repr=False, default=None)
+    surface_azimuth: np.ndarray | None = field(repr=False, default=None)

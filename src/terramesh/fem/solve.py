@@ -29,7 +29,7 @@ from terramesh.fem.assemble import (
     rigid_rank,
 )
 from terramesh.fem.config import FeConfig
-from terramesh.fem.recovery import cell_stress, probe_stress, surface_stress
+from terramesh.fem.recovery import cell_stress, nodal_stress, probe_stress, surface_nodal_stress, surface_stress
 from terramesh.fem.result import FeResult
 from terramesh.records import DEFAULT_MATERIAL, TetMesh
 
@@ -78,7 +78,12 @@ def solve(
     t0 = time.perf_counter()
     report("assemble", {})
     reference = reference_state(mesh, config) if config.uses_confined() or config.reference != "none" else None
-    loads = boundary_tractions(mesh, config, reference)
+    far = None
+    if config.uses_confined():
+        from terramesh.fem.reference import FarField
+
+        far = FarField(mesh, reference)
+    loads = boundary_tractions(mesh, config, far)
     loads.update(tractions or {})
     system = assemble(mesh, config, loads)
     held, values = prescribed_dofs(system.basis, system.edges, mesh, config, pins)
@@ -108,8 +113,11 @@ def solve(
     ref = None
     if config.reference != "none":
         ref = reference.tensor(mesh.points[mesh.tets].mean(axis=1), config.reference)
-    times["postprocess"] = time.perf_counter() - t2
     res = FeResult(mesh, config, disp, stress, strain, principal, top_faces, surf, {}, basis, x, (system.lam, system.mu), reference=ref)
+    nodal = nodal_stress(res)
+    snodes, snodal, saz = surface_nodal_stress(mesh, nodal)
+    res = replace(res, nodal_stress=nodal, surface_nodes=snodes, surface_nodal=snodal, surface_azimuth=saz)
+    times["postprocess"] = time.perf_counter() - t2
     summary = summarise(res, times=times, iterations=iterations, residual=rel, dofs=basis.N, constrained=len(held))
     log.info("fe: %d DOFs, %d iterations, residual %.2e", basis.N, iterations, rel)
     return replace(res, summary=summary)
@@ -221,6 +229,8 @@ def summarise(res: FeResult, *, times: dict, iterations: int, residual: float, d
                         "x": float(pts[0, 0]),
                         "y": float(pts[0, 1]),
                         "sigma_zz_Pa": float(sk[2, 2]),
+                        "sigma_xx_Pa": float(sk[0, 0]),
+                        "sigma_yy_Pa": float(sk[1, 1]),
                         "lithostatic_Pa": float(sv),
                     }
                 )
@@ -235,14 +245,18 @@ def summarise(res: FeResult, *, times: dict, iterations: int, residual: float, d
         "max_settlement_m": float(-uz[i_max]),
         "max_settlement_at": m.points[i_max].tolist(),
         "sigma_zz_probes": probes,
-        "surface_stress_min_Pa": float(res.surface_stress.min()) if len(res.surface_stress) else None,
-        "surface_stress_max_Pa": float(res.surface_stress.max()) if len(res.surface_stress) else None,
+        "surface_stress_min_Pa": float(res.surface_nodal.min()) if res.surface_nodal is not None and len(res.surface_nodal) else None,
+        "surface_stress_max_Pa": float(res.surface_nodal.max()) if res.surface_nodal is not None and len(res.surface_nodal) else None,
         "iterations": int(iterations),
         "relative_residual": residual,
         "tolerance": res.config.tol,
         "seconds": {k: round(v, 4) for k, v in times.items()},
         "peak_rss_bytes": _peak_rss(),
         "boundary": res.config.boundary_for(m.tag_names.values()),
+        "reference": res.config.reference,
+        "tectonic_strain": res.config.tectonic_strain,
+        "tectonic_stress_Pa": res.config.tectonic_stress,
+        "gravity": res.config.gravity,
         "materials": {
             name: dict(zip(("density", "young", "poisson"), res.config.material(name), strict=True))
             for name in sorted({m.material_names.get(int(i), str(i)) for i in np.unique(m.materials).tolist()})
