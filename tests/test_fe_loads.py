@@ -130,3 +130,87 @@ def test_unconstrained_and_misplaced_loads_are_refused():
         solve(m, FeConfig(tectonic_stress={"sxx": -1e6}))
     with pytest.raises(InputError, match="tectonic strain"):
         solve(m, FeConfig(boundary={"east": "confined"}, tectonic_strain={"exx": -1e-4}))
+
+
+def _ridge_dem(path, a: float, b: float, h: float, half: float):
+    """A plane-strain ridge (b > 0) or valley (b < 0) of Savage's profile as a GeoTIFF: 3 rows
+    along the ridge, x from -half a to half a (pixel centres, the crest at x = X0)."""
+    from affine import Affine
+    from conftest import write_raster
+
+    from terramesh.fem.analytic import ridge_profile
+
+    n = int(round(2 * half * a / h)) + 1
+    x = -half * a + h * np.arange(n)
+    Z = np.repeat(ridge_profile(x, a, b)[None, :], 3, axis=0)
+    return write_raster(path, Z.astype(np.float64), Affine(h, 0, X0 - half * a - h / 2, 0, -h, Y0), UTM)
+
+
+def _surface_profile(out, a, b):
+    """(x, FE surface-parallel stress along the profile, Savage's) on the middle row's top nodes."""
+    from terramesh.export.vtu import read_fields
+    from terramesh.fem.analytic import ridge_invert, savage_ridge
+
+    m = tm.read_mesh(out)
+    point, _ = read_fields(out)
+    on = np.isfinite(point["surface_parallel_stress_min"])
+    mid = on & np.isclose(m.points[:, 1], np.median(m.points[on, 1]))
+    idx = np.flatnonzero(mid)
+    idx = idx[np.argsort(m.points[idx, 0])]
+    x, z = m.points[idx, 0] - X0, m.points[idx, 2]
+    t = np.column_stack([np.ones(len(x)), np.zeros(len(x)), np.gradient(z, x)])
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    v = point["stress_nodal"][idx]  # XX YY ZZ XY YZ XZ
+    S = np.zeros((len(idx), 3, 3))
+    for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2))):
+        S[:, i, j] = S[:, j, i] = v[:, k]
+    fe = np.einsum("ki,kij,kj->k", t, S, t)
+    _, _, sxx, syy, sxy = savage_ridge(ridge_invert(x, z, a, b), a=a, b=b, nu=NU, rho_g=RHO * G)
+    c, s = t[:, 0], t[:, 2]
+    return x, fe, sxx * c * c + 2 * sxy * c * s + syy * s * s
+
+
+@pytest.mark.slow
+def test_savage_ridge_in_a_confined_block_through_the_cli(tmp_path):
+    # Savage, Swolfs & Powers (1985), b/a = 0.5, nu = 0.25, in a block truncated at
+    # W = D = 15 a: with the half-space far field on the walls and bottom ('confined') the
+    # P2 surface-parallel stress at the crest is within 1 % of the exact value; the profile's
+    # RMS error within 5 a of the crest is reported (asserted under 2 %).
+    from terramesh.cli.main import main
+
+    a, b = 1000.0, 500.0
+    dem = _ridge_dem(tmp_path / "ridge.tif", a, b, 100.0, 15.0)
+    mesh, out = tmp_path / "r.vtu", tmp_path / "r.fe.vtu"
+    assert main(["mesh", str(dem), "--bottom", "-15000", "-o", str(mesh), "--no-report", "-q"]) == 0
+    argv = ["fe", str(mesh), "--degree", "2", "--confined", "--boundary", "south=roller", "--boundary", "north=roller"]
+    assert main([*argv, "--density", str(RHO), "--poisson", str(NU), "--no-report", "-q"]) == 0
+    x, fe, exact = _surface_profile(out, a, b)
+    crest = np.argmin(np.abs(x))
+    assert abs(exact[crest] / (-RHO * G * b) - 0.4889) < 1e-3
+    err = abs(fe[crest] / exact[crest] - 1)
+    inner = np.abs(x) <= 5 * a
+    rms = float(np.sqrt(np.mean((fe[inner] - exact[inner]) ** 2)) / abs(exact[crest]))
+    print(f"Savage ridge W = D = 15a, P2, confined: crest error {100 * err:.2f} %, profile RMS {100 * rms:.2f} %")
+    assert err < 0.01 and rms < 0.02, (err, rms)
+
+
+def test_a_tensile_valley_floor_turns_compressive_under_tectonic_compression(tmp_path):
+    # Savage et al. (1985): under gravity alone the floor of a valley (b/a = -0.25) is in
+    # tension (+0.83 rho g |b|); Savage & Swolfs (1986): a far-field horizontal compression
+    # of a few rho g |b| closes it. Through the CLI, P1, walls and bottom 'confined'.
+    from terramesh.cli.main import main
+
+    a, b = 1000.0, -250.0
+    dem = _ridge_dem(tmp_path / "valley.tif", a, b, 100.0, 6.0)
+    mesh = tmp_path / "v.vtu"
+    assert main(["mesh", str(dem), "--bottom", "-6000", "-o", str(mesh), "--no-report", "-q"]) == 0
+    floor = {}
+    for name, extra in (("gravity", []), ("tectonic", ["--tectonic-stress", f"sxx={-3 * RHO * G * abs(b)}"])):
+        out = tmp_path / f"{name}.fe.vtu"
+        args = ["fe", str(mesh), "-o", str(out), "--confined", "--boundary", "south=roller", "--boundary", "north=roller"]
+        assert main([*args, *extra, "--density", str(RHO), "--poisson", str(NU), "--no-report", "-q"]) == 0
+        x, fe, exact = _surface_profile(out, a, b)
+        floor[name] = fe[np.argmin(np.abs(x))]
+        if name == "gravity":
+            assert exact[np.argmin(np.abs(x))] > 0
+    assert floor["gravity"] > 0.5 * RHO * G * abs(b) and floor["tectonic"] < -0.5 * RHO * G * abs(b), floor

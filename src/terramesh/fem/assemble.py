@@ -424,10 +424,19 @@ def boundary_tractions(mesh: TetMesh, config: FeConfig, reference=None) -> dict:
             if "pressure" in kind:
                 p = float(kind["pressure"])
                 out[tag] = lambda x, n, p=p: -p * n
-    if config.tectonic_stress is not None:
-        walls = [w for w in WALLS if w in mesh.tag_ids]
-        if not walls or any(config.boundary_for(mesh.tag_names.values())[w] != "confined" for w in walls):
-            raise InputError("expected the walls with boundary 'confined' to carry the tectonic stress, found other kinds")
+    ts = config.tectonic_stress
+    if ts is not None:
+        # Each component needs the walls it acts on confined: sxx the x-walls, syy the y-walls,
+        # sxy both.
+        kinds = config.boundary_for(mesh.tag_names.values())
+        need = set()
+        if ts.get("sxx", 0.0) or ts.get("sxy", 0.0):
+            need |= {"west", "east"}
+        if ts.get("syy", 0.0) or ts.get("sxy", 0.0):
+            need |= {"south", "north"}
+        bad = {w: kinds.get(w, "absent") for w in sorted(need) if kinds.get(w) != "confined"}
+        if bad:
+            raise InputError(f"expected the walls the tectonic stress acts on with boundary 'confined', found {bad}")
     return out
 
 
