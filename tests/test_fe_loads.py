@@ -214,3 +214,43 @@ def test_a_tensile_valley_floor_turns_compressive_under_tectonic_compression(tmp
         if name == "gravity":
             assert exact[np.argmin(np.abs(x))] > 0
     assert floor["gravity"] > 0.5 * RHO * G * abs(b) and floor["tectonic"] < -0.5 * RHO * G * abs(b), floor
+
+
+@pytest.mark.skipif(__import__("shutil").which("ccx") is None, reason="CalculiX (ccx) not installed: apt-get install calculix-ccx")
+@pytest.mark.parametrize(
+    "toml",
+    [
+        # A confined block under gravity and a NE-SW tectonic compression: far-field tractions
+        # (nodal forces) and the minimal pins.
+        "[fe]\ntectonic_stress = {sxx = -20e6, syy = -5e6, sxy = -8e6}\n"
+        '[fe.boundary]\nbottom = "confined"\nwest = "confined"\neast = "confined"\nsouth = "confined"\nnorth = "confined"\n',
+        # Shortening as wall displacements, a pressure on part of the top, no gravity.
+        "[fe]\ngravity = 0.0\ntectonic_strain = {exx = -1e-4, eyy = 3e-5, exy = 2e-5}\n[fe.boundary]\ntop = {pressure = 1e6}\n",
+    ],
+    ids=["confined-tectonic-stress", "tectonic-strain-pressure"],
+)
+def test_calculix_runs_the_tectonic_decks_and_agrees(tmp_path, toml):
+    import subprocess
+
+    from affine import Affine
+    from conftest import write_raster
+
+    from terramesh.cli.main import main
+    from terramesh.fem.calculix import read_dat
+
+    i, j = np.meshgrid(np.arange(9), np.arange(7))
+    Z = 1200 + 150 * np.exp(-((i - 4) ** 2 + (j - 3) ** 2) / 6.0) + 10 * i
+    dem = write_raster(tmp_path / "dem.tif", Z.astype(np.float64), Affine(200.0, 0, X0, 0, -200.0, Y0), UTM)
+    mesh = tmp_path / "m.vtu"
+    assert main(["mesh", str(dem), "--bottom", "-1500", "--lattice", "uniform", "--layers", "5", "-o", str(mesh), "-q", "--no-report"]) == 0
+    cfg = tmp_path / "fe.toml"
+    cfg.write_text(toml)
+    assert main(["export", str(mesh), str(tmp_path / "deck.inp"), "--calculix", "--config", str(cfg), "-q"]) == 0
+    p = subprocess.run(["ccx", "-i", "deck"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0 and "Job finished" in p.stdout, p.stdout[-2000:]
+    m = tm.read_mesh(mesh)
+    u, s = read_dat(tmp_path / "deck.dat", m.n_points, m.n_tets)
+    ours = solve(m, tm.fem.load_fe_config(cfg))
+    scale = np.abs(ours.stress).max()
+    assert np.abs(s - ours.stress).max() <= 1e-6 * scale, np.abs(s - ours.stress).max() / scale
+    assert np.abs(u - ours.displacement).max() <= 1e-6 * np.abs(ours.displacement).max()

@@ -101,7 +101,6 @@ class System:
 def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> System:
     """Stiffness matrix and load vector (gravity along -z, plus ``tractions``) of ``mesh``."""
     skfem = _skfem()
-    from skfem.helpers import dot
 
     fe_mesh = skfem.MeshTet(np.ascontiguousarray(mesh.points.T, dtype=np.float64), np.ascontiguousarray(mesh.tets.T, dtype=np.int64))
     scalar = skfem.ElementTetP1() if config.degree == 1 else skfem.ElementTetP2()
@@ -124,8 +123,19 @@ def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> 
 
     fbasis = basis if max(k_order, 1) == f_order else skfem.Basis(fe_mesh, elem, intorder=f_order)
     f = skfem.asm(weight, fbasis, rho=rho_t[:, None] * np.ones(fbasis.dx.shape[1]))  # density per tet
+    f += traction_load(mesh, config, tractions, fe_mesh, elem)
+    return System(K, f, basis, lam_t, mu_t, _EdgeIndex(fe_mesh) if config.degree == 2 else None)
+
+
+def traction_load(mesh: TetMesh, config: FeConfig, tractions: dict | None, fe_mesh, elem) -> np.ndarray:
+    """The load vector (N,) of surface tractions ``{tag: t}`` (a 3-vector, a callable
+    ``t(x, n)`` of quadrature points and outward normals, or a :class:`NodalStress`)."""
+    skfem = _skfem()
+    from skfem.helpers import dot
+
     names = mesh.tag_ids
     facets = FacetIndex(fe_mesh) if tractions else None
+    f = None
     for tag, t in (tractions or {}).items():
         if tag not in names:
             raise InputError(f"expected a traction on one of the tags {sorted(names)}, found '{tag}'")
@@ -141,8 +151,9 @@ def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> 
             tv = t(np.asarray(w.x), np.asarray(w.n)) if callable(t) else np.asarray(t, float)[:, None, None]
             return dot(tv, v)
 
-        f += skfem.asm(load, fb)
-    return System(K, f, basis, lam_t, mu_t, _EdgeIndex(fe_mesh) if config.degree == 2 else None)
+        part = skfem.asm(load, fb)
+        f = part if f is None else f + part
+    return f if f is not None else 0.0
 
 
 class NodalStress:
@@ -354,6 +365,31 @@ def _kind_values(basis, edges, mesh: TetMesh, faces, tag: str, kind: str, E: dic
         given.append((d, v))
     rest = [c for c in comps if c not in horizontal]
     return ([_face_dofs(basis, edges, faces, rest)] if rest else []), given
+
+
+def constraints(basis, edges, mesh: TetMesh, config: FeConfig, pins=None) -> tuple[np.ndarray, np.ndarray]:
+    """The held DOFs and their values: :func:`prescribed_dofs`, plus — for a block held by
+    ``confined`` far-field tractions — the :func:`minimal_pins` that stop its rigid motions.
+
+    Raises
+    ------
+    InputError
+        Rigid motions left free (named).
+    """
+    held, values = prescribed_dofs(basis, edges, mesh, config, pins)
+    rank, free = rigid_rank(basis, held)
+    if rank < 6 and config.uses_confined():
+        extra = minimal_pins(basis, mesh, held)
+        both = np.concatenate([held, extra])
+        order = np.argsort(both)
+        held, values = both[order], np.concatenate([values, np.zeros(len(extra))])[order]
+        rank, free = rigid_rank(basis, held)
+    if rank < 6:
+        raise InputError(
+            "expected boundary conditions that hold the block against rigid motion (e.g. bottom = 'fixed', or "
+            f"'confined' walls and bottom, which pin it), found these motions free: {', '.join(free)}"
+        )
+    return held, values
 
 
 def rigid_rank(basis, held: np.ndarray) -> tuple[int, list[str]]:

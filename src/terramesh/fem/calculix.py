@@ -2,9 +2,9 @@
 
 The deck is the mesh of :mod:`terramesh.export.inp` (nodes, C3D4 elements, material element
 sets, tag node sets and surfaces) followed by one ``*MATERIAL`` (``*ELASTIC``, ``*DENSITY``)
-and ``*SOLID SECTION`` per material, ``*BOUNDARY`` from the tag node sets (fixed: DOFs 1–3;
-roller: the DOF normal to the face), and one ``*STATIC`` step with ``*DLOAD`` ``GRAV`` on
-every element, writing displacements and stresses to the ``.frd`` (``*NODE FILE``,
+and ``*SOLID SECTION`` per material, ``*BOUNDARY`` node by node (every DOF terramesh holds,
+with its value), and one ``*STATIC`` step with the tractions as ``*CLOAD`` nodal forces
+(terramesh's consistent loads) and ``*DLOAD`` ``GRAV`` on every element, writing displacements and stresses to the ``.frd`` (``*NODE FILE``,
 ``*EL FILE``) and to the ``.dat`` (``*NODE PRINT``, ``*EL PRINT``), which :func:`read_dat`
 parses. Units are SI (m, Pa, kg/m³), as the mesh.
 """
@@ -18,16 +18,24 @@ import numpy as np
 
 from terramesh.errors import InputError
 from terramesh.export import check_writable, inp
-from terramesh.fem.assemble import roller_axis
 from terramesh.fem.config import FeConfig
 from terramesh.records import TetMesh
 
 
 def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
-    """The model and step keywords that follow the mesh part of the deck."""
+    """The model and step keywords that follow the mesh part of the deck: materials and
+    sections, every held DOF with its value (``*BOUNDARY``: fixed, rollers, prescribed
+    displacements, the tectonic strain's wall displacements, the pins of a confined block),
+    the tractions of the boundary tables and of ``confined`` tags as the nodal forces
+    terramesh assembles for them (``*CLOAD``: the same consistent loads, so the two solvers
+    solve the same discrete problem), and gravity (``*DLOAD GRAV``)."""
     if config.degree != 1:
         raise InputError(f"expected degree 1 for a C3D4 CalculiX deck, found {config.degree}")
-    names = mesh.tag_ids
+    import skfem
+
+    from terramesh.fem.assemble import constraints, traction_load
+    from terramesh.fem.solve import config_tractions
+
     lines = []
     for mid in np.unique(mesh.materials).tolist():
         name = mesh.material_names.get(int(mid), f"material_{mid}")
@@ -41,25 +49,27 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
             f"{rho:.10g}",
             f"*SOLID SECTION, ELSET={sname}, MATERIAL={sname}",
         ]
+    fe_mesh = skfem.MeshTet(np.ascontiguousarray(mesh.points.T, dtype=np.float64), np.ascontiguousarray(mesh.tets.T, dtype=np.int64))
+    elem = skfem.ElementVector(skfem.ElementTetP1())
+    basis = skfem.Basis(fe_mesh, elem, intorder=1)
+    held, values = constraints(basis, None, mesh, config)
+    node_of = np.empty(basis.N, np.int64)
+    comp_of = np.empty(basis.N, np.int64)
+    for c in range(3):
+        node_of[basis.nodal_dofs[c]] = np.arange(mesh.n_points)
+        comp_of[basis.nodal_dofs[c]] = c
     lines.append("*BOUNDARY")
-    held = 0
-    for tag, kind in config.boundary_for(mesh.tag_names.values()).items():
-        faces = mesh.boundary_faces[mesh.face_tags == names[tag]]
-        if kind == "free" or len(faces) == 0:
-            continue
-        if kind == "fixed":
-            lines.append(f"{inp.set_name(tag)}, 1, 3")
-        else:
-            dof = roller_axis(mesh.points, faces, tag) + 1
-            lines.append(f"{inp.set_name(tag)}, {dof}, {dof}")
-        held += 1
-    if not held:
-        raise InputError("expected boundary conditions that hold the block (e.g. bottom = 'fixed'), found none")
+    lines += [f"{n + 1}, {c + 1}, {c + 1}, {inp.number(v)}" for n, c, v in zip(node_of[held], comp_of[held], values, strict=True)]
+    lines.append("*STEP")
+    lines.append("*STATIC")
+    f = traction_load(mesh, config, config_tractions(mesh, config), fe_mesh, elem)
+    if np.ndim(f) and np.any(f):
+        lines.append("*CLOAD")
+        nz = np.flatnonzero(f)
+        lines += [f"{n + 1}, {c + 1}, {inp.number(v)}" for n, c, v in zip(node_of[nz], comp_of[nz], f[nz], strict=True)]
+    if config.gravity > 0:
+        lines += ["*DLOAD", f"EALL, GRAV, {config.gravity:.10g}, 0., 0., -1."]
     lines += [
-        "*STEP",
-        "*STATIC",
-        "*DLOAD",
-        f"EALL, GRAV, {config.gravity:.10g}, 0., 0., -1.",
         "*NODE FILE",
         "U",
         "*EL FILE",

@@ -17,17 +17,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from terramesh.errors import InputError, MeshingError
-from terramesh.fem.assemble import (
-    assemble,
-    boundary_tractions,
-    constrain,
-    material_params,
-    minimal_pins,
-    prescribed_dofs,
-    rigid_modes,
-    rigid_rank,
-)
+from terramesh.errors import MeshingError
+from terramesh.fem.assemble import assemble, boundary_tractions, constrain, constraints, material_params, rigid_modes
 from terramesh.fem.config import FeConfig
 from terramesh.fem.recovery import cell_stress, nodal_stress, probe_stress, surface_nodal_stress, surface_stress
 from terramesh.fem.result import FeResult
@@ -78,27 +69,10 @@ def solve(
     t0 = time.perf_counter()
     report("assemble", {})
     reference = reference_state(mesh, config) if config.uses_confined() or config.reference != "none" else None
-    far = None
-    if config.uses_confined():
-        from terramesh.fem.reference import FarField
-
-        far = FarField(mesh, reference)
-    loads = boundary_tractions(mesh, config, far)
+    loads = config_tractions(mesh, config, reference)
     loads.update(tractions or {})
     system = assemble(mesh, config, loads)
-    held, values = prescribed_dofs(system.basis, system.edges, mesh, config, pins)
-    rank, free = rigid_rank(system.basis, held)
-    if rank < 6 and config.uses_confined():
-        # A block held by far-field tractions: minimal pins stop only the rigid motions.
-        extra = minimal_pins(system.basis, mesh, held)
-        order = np.argsort(np.concatenate([held, extra]))
-        held, values = np.concatenate([held, extra])[order], np.concatenate([values, np.zeros(len(extra))])[order]
-        rank, free = rigid_rank(system.basis, held)
-    if rank < 6:
-        raise InputError(
-            "expected boundary conditions that hold the block against rigid motion (e.g. bottom = 'fixed', or "
-            f"'confined' walls and bottom, which pin it), found these motions free: {', '.join(free)}"
-        )
+    held, values = constraints(system.basis, system.edges, mesh, config, pins)
     A, b = constrain(system, held, values)
     times["assemble"] = time.perf_counter() - t0
     x, iterations, t_pre, t_solve = linear_solve(A, b, system.basis, held, config, report, values)
@@ -121,6 +95,17 @@ def solve(
     summary = summarise(res, times=times, iterations=iterations, residual=rel, dofs=basis.N, constrained=len(held))
     log.info("fe: %d DOFs, %d iterations, residual %.2e", basis.N, iterations, rel)
     return replace(res, summary=summary)
+
+
+def config_tractions(mesh: TetMesh, config: FeConfig, reference=None) -> dict:
+    """The tractions the config's boundary tables and ``confined`` tags put on the mesh (the
+    far field built on ``reference``, or on the mesh's own reference state)."""
+    far = None
+    if config.uses_confined():
+        from terramesh.fem.reference import FarField
+
+        far = FarField(mesh, reference if reference is not None else reference_state(mesh, config))
+    return boundary_tractions(mesh, config, far)
 
 
 def reference_state(mesh: TetMesh, config: FeConfig):
