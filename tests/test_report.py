@@ -52,9 +52,10 @@ def test_mesh_and_fe_reports(tmp_path, utm_tif, capsys):
     # terramesh report finds the FE fields and summary of a result file (and none in a mesh) ...
     from terramesh.cli.report import _fe_result
 
-    cells, summary = _fe_result(tmp_path / "m.fe.vtu")
+    cells, points, summary = _fe_result(tmp_path / "m.fe.vtu")
     assert {"stress", "von_mises_stress", "surface_stress_min"} <= set(cells) and summary["degree"] == 1
-    assert _fe_result(out) == (None, None)
+    assert {"stress_nodal", "surface_parallel_stress_min", "surface_parallel_stress_min_azimuth"} <= set(points)
+    assert _fe_result(out) == (None, None, None)
     # ... and draws a layered mesh along a custom section line, with where each layer crops out.
     layered = tmp_path / "layers.vtu"
     layers = ["--layer", "cover=depth:40", "--layer", "crust"]

@@ -176,7 +176,8 @@ def run(args) -> int:
     if not args.no_report:
         from terramesh.report import make_report
 
-        files += make_report(mesh, rdir, fe_fields=fields(res)[1], fe_summary=res.summary, title=out.stem, overwrite=True)[-1:]
+        point, cell = fields(res)
+        files += make_report(mesh, rdir, fe_fields=cell, fe_points=point, fe_summary=res.summary, title=out.stem, overwrite=True)[-1:]
     s = dict(res.summary, files=[str(f) for f in files])
     if args.json:
         print(json.dumps(s, indent=1))

@@ -26,20 +26,20 @@ def add_parser(sub) -> None:
 
 
 def _fe_result(src: Path):
-    """(cell fields, summary) of an FE result .vtu, or (None, None) for a plain mesh."""
+    """(cell fields, point fields, summary) of an FE result .vtu, or Nones for a plain mesh."""
     from terramesh.export.vtu import read_fields
     from terramesh.fem.output import default_summary_path
 
     if src.suffix.lower() != ".vtu":
-        return None, None
+        return None, None, None
     try:
-        _, cells = read_fields(src)
+        points, cells = read_fields(src)
     except InputError:
-        return None, None
+        return None, None, None
     if not {"stress", "von_mises_stress", "surface_stress_min"} <= set(cells):
-        return None, None
+        return None, None, None
     js = default_summary_path(src)
-    return cells, (json.loads(js.read_text()) if js.is_file() else None)
+    return cells, points, (json.loads(js.read_text()) if js.is_file() else None)
 
 
 def run(args) -> int:
@@ -48,10 +48,17 @@ def run(args) -> int:
 
     src = Path(args.mesh)
     mesh = read_mesh(src)
-    fe_fields, fe_summary = _fe_result(src)
+    fe_fields, fe_points, fe_summary = _fe_result(src)
     out = Path(args.output_dir) if args.output_dir else report_dir(src)
     files = make_report(
-        mesh, out, fe_fields=fe_fields, fe_summary=fe_summary, section=args.section, title=src.stem, overwrite=args.overwrite
+        mesh,
+        out,
+        fe_fields=fe_fields,
+        fe_points=fe_points,
+        fe_summary=fe_summary,
+        section=args.section,
+        title=src.stem,
+        overwrite=args.overwrite,
     )
     if not args.quiet:
         print(f"terramesh report: {len(files) - 1} figures and {files[-1]}")

@@ -48,9 +48,13 @@ def recovered_stress(res: FeResult, samples=None) -> np.ndarray:
 
     Exact for a linear stress field whatever the patch (a plain volume-weighted mean is
     not: under a graded lattice's transition, where tets below a node are much larger than
-    above, it is biased by the patch's lopsided centroid). Nodes whose patch samples are
-    (nearly) coplanar fall back to the weighted mean.
+    above, it is biased by the patch's lopsided centroid). A node whose own patch is small or
+    flat (a surface node over one or two thin layers: the fit would extrapolate wildly) takes
+    the patch of its neighbours too; one whose samples are still (nearly) coplanar falls back
+    to the weighted mean.
     """
+    import scipy.sparse as sp
+
     m = res.mesh
     n = m.n_points
     if samples is None:
@@ -58,35 +62,64 @@ def recovered_stress(res: FeResult, samples=None) -> np.ndarray:
         samples = (m.points[m.tets].mean(axis=1)[:, None], res.stress[:, None], vol[:, None])
     pos, val, wts = samples
     ns = pos.shape[1]
-    # One row per (tet vertex, sample): the node, the sample's offset from it, its value.
+    origin = m.points.mean(axis=0)
     node = np.repeat(m.tets.T.ravel(), ns)  # vertex k of every tet, k-major, each sample
-    offset = np.tile(pos.reshape(-1, 3), (4, 1)) - m.points[node]
+    c = np.tile(pos.reshape(-1, 3) - origin, (4, 1))
     S = np.tile(val.reshape(-1, 9), (4, 1))
     w = np.tile(wts.ravel(), 4)
-    # Patch scale per node (RMS distance to its samples) keeps the normal equations well
-    # conditioned in metres.
-    d2 = np.bincount(node, weights=(offset**2).sum(axis=1), minlength=n)
-    cnt = np.bincount(node, minlength=n)
-    scale = np.sqrt(d2 / np.maximum(cnt, 1)) + 1e-300
-    q = np.empty((len(node), 4))
-    q[:, 0] = 1.0
-    q[:, 1:] = offset / scale[node][:, None]
 
     def acc(weights):  # sum over the samples around each node (bincount, not add.at)
         return np.bincount(node, weights=weights, minlength=n)
 
-    M = np.empty((n, 4, 4))
-    for i in range(4):
-        for j in range(i, 4):
-            M[:, i, j] = M[:, j, i] = acc(q[:, i] * q[:, j])
-    R = np.stack([np.stack([acc(q[:, i] * S[:, k]) for k in range(9)], axis=1) for i in range(4)], axis=1)
-    mean = np.stack([acc(S[:, k] * w) for k in range(9)], axis=1)
-    out = mean / np.maximum(acc(w), 1e-300)[:, None]
-    # Well-posed fits only: reciprocal condition number of the normal equations.
-    sv = np.linalg.svd(M, compute_uv=False)
-    ok = sv[:, -1] > 1e-8 * sv[:, 0]
+    # Raw moments per node, in coordinates about the mesh's centre: they add over patches.
+    A0 = acc(np.ones(len(node)))
+    A1 = np.stack([acc(c[:, i]) for i in range(3)], axis=1)
+    A2 = np.stack([np.stack([acc(c[:, i] * c[:, j]) for j in range(3)], axis=1) for i in range(3)], axis=1)
+    B0 = np.stack([acc(S[:, k]) for k in range(9)], axis=1)
+    B1 = np.stack([np.stack([acc(c[:, i] * S[:, k]) for k in range(9)], axis=1) for i in range(3)], axis=1)
+    W0 = acc(w)
+    WS = np.stack([acc(S[:, k] * w) for k in range(9)], axis=1)
+    moments = (A0, A1, A2, B0, B1)
+    p = m.points - origin
+    M, R, rc = _patch_fit(p, *moments)
+    small = np.flatnonzero(rc < 1e-3)
+    if len(small):
+        # Neighbours' patches summed in (raw moments add): the nodes sharing a tet edge.
+        t = m.tets.astype(np.int64)
+        pairs = [(a, b) for a in range(4) for b in range(4) if a != b]
+        i = np.concatenate([t[:, a] for a, _ in pairs])
+        j = np.concatenate([t[:, b] for _, b in pairs])
+        adj = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
+        adj.data[:] = 1.0
+        adj = (adj + sp.identity(n, format="csr"))[small]
+        ring = [np.asarray(adj @ v.reshape(n, -1)).reshape((len(small), *v.shape[1:])) for v in moments]
+        M[small], R[small], rc[small] = _patch_fit(p[small], *ring)
+    out = WS / np.maximum(W0, 1e-300)[:, None]
+    ok = rc > 1e-8
     out[ok] = np.linalg.solve(M[ok], R[ok])[:, 0, :]
-    return out.reshape(n, 3, 3)
+    return out.reshape(m.n_points, 3, 3)
+
+
+def _patch_fit(p, A0, A1, A2, B0, B1):
+    """Normal equations (k, 4, 4), right-hand sides (k, 4, 9) and reciprocal condition numbers
+    (k,) of the linear fit about each of the nodes ``p`` (k, 3), from raw moments of their
+    patches' samples: counts A0, sums of positions A1 (k, 3), of their outer products A2
+    (k, 3, 3), of the stresses B0 (k, 9) and of positions times stresses B1 (k, 3, 9).
+    Offsets are scaled by the patch's RMS radius (well conditioned in metres)."""
+    d2 = np.einsum("kii->k", A2) - 2 * np.einsum("ki,ki->k", A1, p) + A0 * np.einsum("ki,ki->k", p, p)
+    sc = np.sqrt(np.maximum(d2, 0) / np.maximum(A0, 1)) + 1e-300
+    C1 = (A1 - A0[:, None] * p) / sc[:, None]
+    C2 = A2 - A1[:, :, None] * p[:, None, :] - p[:, :, None] * A1[:, None, :] + A0[:, None, None] * p[:, :, None] * p[:, None, :]
+    M = np.empty((len(p), 4, 4))
+    M[:, 0, 0] = A0
+    M[:, 0, 1:] = C1
+    M[:, 1:, 0] = C1
+    M[:, 1:, 1:] = C2 / (sc * sc)[:, None, None]
+    R = np.empty((len(p), 4, 9))
+    R[:, 0] = B0
+    R[:, 1:] = (B1 - p[:, :, None] * B0[:, None, :]) / sc[:, None, None]
+    sv = np.linalg.svd(M, compute_uv=False)
+    return M, R, sv[:, -1] / np.maximum(sv[:, 0], 1e-300)
 
 
 def nodal_stress(res: FeResult) -> np.ndarray:

@@ -230,7 +230,12 @@ def figure_quality(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Pat
     return path
 
 
-def figure_stress_map(mesh: TetMesh, view: PlanView, path: Path, title: str, surface_min: np.ndarray) -> Path:
+def figure_stress_map(
+    mesh: TetMesh, view: PlanView, path: Path, title: str, surface_min: np.ndarray, azimuth: np.ndarray | None = None
+) -> Path:
+    """Plan view of the most compressive surface-parallel stress on the top faces and, with
+    ``azimuth`` (per node, degrees from north, NaN off the surface), its direction as ticks
+    at up to ~600 surface nodes."""
     plt = _plt()
     from matplotlib.colors import CenteredNorm
 
@@ -245,22 +250,53 @@ def figure_stress_map(mesh: TetMesh, view: PlanView, path: Path, title: str, sur
     tp = ax.tripcolor(P[:, 0] / 1e3, P[:, 1] / 1e3, F, facecolors=v, cmap="RdBu_r", norm=norm)
     for seg in view.traces.values():
         ax.plot(seg[:, :, 0].T / 1e3, seg[:, :, 1].T / 1e3, color="k", lw=1.2)
+    if azimuth is not None:
+        nodes = np.flatnonzero(np.isfinite(azimuth))
+        if len(nodes):
+            # An even subsample: a grid of cells over the plan, one node per cell.
+            span = np.ptp(P[nodes, :2], axis=0) + 1e-9
+            cell = float(np.sqrt(span[0] * span[1] / 600.0)) or 1.0
+            key = np.floor((P[nodes, :2] - P[nodes, :2].min(axis=0)) / cell).astype(np.int64)
+            _, first = np.unique(key[:, 0] * (key[:, 1].max() + 1) + key[:, 1], return_index=True)
+            pick = nodes[first]
+            az = np.radians(azimuth[pick])
+            ax.quiver(
+                P[pick, 0] / 1e3,
+                P[pick, 1] / 1e3,
+                np.sin(az),
+                np.cos(az),
+                angles="xy",
+                pivot="middle",
+                headwidth=0,
+                headlength=0,
+                headaxislength=0,
+                scale=45,
+                width=0.002,
+                color="k",
+            )
     ax.set_aspect("equal")
-    fig.colorbar(tp, ax=ax, shrink=0.8, label="most compressive surface-parallel stress (MPa; tension > 0)")
+    fig.colorbar(tp, ax=ax, shrink=0.8, label="most compressive surface-parallel stress (MPa; tension > 0); ticks: its direction")
     ax.set_xlabel("easting (km)")
     ax.set_ylabel("northing (km)")
-    ax.set_title(f"{title}: surface-parallel stress under gravity")
+    ax.set_title(f"{title}: surface-parallel stress at the surface nodes")
     _scale_bar(ax, np.ptp(P[:, 0]) / 1e3)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def figure_stress_section(mesh: TetMesh, path: Path, title: str, a, b, stress6: np.ndarray, von_mises: np.ndarray) -> Path:
+def figure_stress_section(
+    mesh: TetMesh, path: Path, title: str, a, b, stress6: np.ndarray, von_mises: np.ndarray, minus: tuple | None = None
+) -> Path:
+    """Two sections: σzz and the von Mises stress — or, with ``minus`` = (reference name,
+    stress minus the reference (n, 6)), the mean horizontal stress minus the reference and
+    the von Mises stress of the difference (topography's and tectonics' part)."""
     plt = _plt()
     from matplotlib.colors import CenteredNorm, Normalize
 
     cut, polys = section_polygons(mesh, a, b)
+    if minus is not None:
+        return _minus_section(plt, mesh, path, title, a, b, cut, polys, *minus)
     szz = stress6[cut, 2] / 1e6
     vm = von_mises[cut] / 1e6
     fig, axs = plt.subplots(2, 1, figsize=(10, 8), constrained_layout=True)
@@ -273,6 +309,37 @@ def figure_stress_section(mesh: TetMesh, path: Path, title: str, a, b, stress6: 
     for ax in axs:
         _draw_faults(ax, mesh, a, b)
     fig.suptitle(f"{title}: stresses on the cross-section")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _minus_section(plt, mesh, path, title, a, b, cut, polys, name: str, d6: np.ndarray) -> Path:
+    from matplotlib.colors import CenteredNorm, Normalize
+
+    d = d6[cut]
+    h = 0.5 * (d[:, 0] + d[:, 1]) / 1e6
+    mean = d[:, :3].mean(axis=1, keepdims=True)
+    dev = d[:, :3] - mean
+    vm = np.sqrt(1.5 * ((dev**2).sum(axis=1) + 2 * (d[:, 3:] ** 2).sum(axis=1))) / 1e6
+    fig, axs = plt.subplots(2, 1, figsize=(10, 8), constrained_layout=True)
+    _section_axes(
+        axs[0],
+        mesh,
+        cut,
+        polys,
+        h,
+        "RdBu_r",
+        CenteredNorm(0.0, halfrange=float(np.abs(h).max()) or 1.0),
+        f"(σxx + σyy)/2 minus {name} (MPa; tension > 0)",
+        fig,
+    )
+    axs[0].set_title(f"mean horizontal stress minus the {name} reference")
+    _section_axes(axs[1], mesh, cut, polys, vm, "viridis", Normalize(0, float(vm.max()) or 1.0), "von Mises of the difference (MPa)", fig)
+    axs[1].set_title(f"deviatoric stress beyond the {name} state")
+    for ax in axs:
+        _draw_faults(ax, mesh, a, b)
+    fig.suptitle(f"{title}: stress minus the {name} reference on the cross-section")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -37,12 +37,21 @@ def _rows(d: dict) -> str:
     return "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}</td></tr>" for k, v in d.items())
 
 
+def _minus(fields: dict):
+    """(reference name, stress minus it) from the result's cell fields, or None."""
+    for k, v in fields.items():
+        if k.startswith("stress_minus_"):
+            return k[len("stress_minus_") :], np.asarray(v)
+    return None
+
+
 def make_report(
     mesh: TetMesh,
     out_dir: str | Path,
     *,
     report=None,
     fe_fields: dict | None = None,
+    fe_points: dict | None = None,
     fe_summary: dict | None = None,
     section: tuple | None = None,
     title: str = "terramesh",
@@ -57,7 +66,11 @@ def make_report(
         The validation report (its table goes into the page; computed if None).
     fe_fields : dict, optional
         Cell fields of an FE result (``stress``, ``von_mises_stress``, ``surface_stress_min``
-        as written by terramesh.fem.output) to add the stress figures.
+        as written by terramesh.fem.output) to add the stress figures; a ``stress_minus_<ref>``
+        field puts the stress minus that reference on the section.
+    fe_points : dict, optional
+        Point fields of the result: ``surface_parallel_stress_min_azimuth`` adds the
+        direction ticks to the stress map.
     section : (x0, y0, x1, y1), optional
         The cross-section line in mesh coordinates (m); default east–west through the peak.
     """
@@ -89,14 +102,28 @@ def make_report(
         figs.append(
             (
                 "Surface-parallel stress",
-                figure_stress_map(mesh, view, out / "stress_map.png", title, fe_fields["surface_stress_min"].ravel()),
+                figure_stress_map(
+                    mesh,
+                    view,
+                    out / "stress_map.png",
+                    title,
+                    fe_fields["surface_stress_min"].ravel(),
+                    (fe_points or {}).get("surface_parallel_stress_min_azimuth"),
+                ),
             )
         )
         figs.append(
             (
                 "Stress on the cross-section",
                 figure_stress_section(
-                    mesh, out / "stress_section.png", title, a, b, fe_fields["stress"], fe_fields["von_mises_stress"].ravel()
+                    mesh,
+                    out / "stress_section.png",
+                    title,
+                    a,
+                    b,
+                    fe_fields["stress"],
+                    fe_fields["von_mises_stress"].ravel(),
+                    _minus(fe_fields),
                 ),
             )
         )
