@@ -246,3 +246,32 @@ def test_east_azerbaijan_layered_with_gem_faults(tmp_path, capsys, bottom):
     horizon = edges("horizon_upper_crust")
     for f in m.faults:
         assert len(edges(f.tag) & horizon) >= 1, f.name
+
+
+TECTONIC = Path(__file__).resolve().parents[1] / "examples" / "east_azerbaijan_tectonic.toml"
+
+
+@needs_data
+@pytest.mark.slow
+def test_east_azerbaijan_under_gravity_and_ne_sw_shortening(tmp_path):
+    # The example as the README runs it: the block with the GEM faults, gravity plus a
+    # uniaxial NE-SW shortening as wall displacements, the confined reference subtracted.
+    # Away from the walls and the relief's own stresses the most compressive surface-parallel
+    # stress follows the imposed direction (azimuth 45°), and the report draws it.
+    pytest.importorskip("gmsh")
+    from terramesh.cli.main import main
+    from terramesh.export.vtu import read_fields
+
+    mesh, out = tmp_path / "ea_t.vtu", tmp_path / "ea_t.fe.vtu"
+    assert main(["mesh", "--config", str(TECTONIC), "-o", str(mesh), "-q", "--no-report"]) == 0
+    assert main(["fe", str(mesh), "--config", str(TECTONIC), "-o", str(out), "-q"]) == 0
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["tectonic_strain"] == {"exx": -5e-5, "eyy": -5e-5, "exy": -5e-5} and summary["reference"] == "confined"
+    point, cell = read_fields(out)
+    az = point["surface_parallel_stress_min_azimuth"]
+    on = np.isfinite(az)
+    # Axial mean of the azimuths (period 180°): the imposed shortening direction.
+    mean = np.degrees(0.5 * np.arctan2(np.sin(np.radians(2 * az[on])).mean(), np.cos(np.radians(2 * az[on])).mean())) % 180
+    assert abs(mean - 45.0) < 10.0, mean
+    assert "stress_minus_confined" in cell and np.all(np.isfinite(point["stress_nodal"]))
+    assert (tmp_path / "ea_t.fe_report" / "stress_map.png").is_file()
