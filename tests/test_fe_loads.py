@@ -226,8 +226,11 @@ def test_a_tensile_valley_floor_turns_compressive_under_tectonic_compression(tmp
         '[fe.boundary]\nbottom = "confined"\nwest = "confined"\neast = "confined"\nsouth = "confined"\nnorth = "confined"\n',
         # Shortening as wall displacements, a pressure on part of the top, no gravity.
         "[fe]\ngravity = 0.0\ntectonic_strain = {exx = -1e-4, eyy = 3e-5, exy = 2e-5}\n[fe.boundary]\ntop = {pressure = 1e6}\n",
+        # P2 (C3D10) with the far field and a tectonic stress.
+        "[fe]\ndegree = 2\ntectonic_stress = {sxx = -20e6}\n"
+        '[fe.boundary]\nbottom = "confined"\nwest = "confined"\neast = "confined"\nsouth = "confined"\nnorth = "confined"\n',
     ],
-    ids=["confined-tectonic-stress", "tectonic-strain-pressure"],
+    ids=["confined-tectonic-stress", "tectonic-strain-pressure", "p2-c3d10-confined"],
 )
 def test_calculix_runs_the_tectonic_decks_and_agrees(tmp_path, toml):
     import subprocess
@@ -249,8 +252,13 @@ def test_calculix_runs_the_tectonic_decks_and_agrees(tmp_path, toml):
     p = subprocess.run(["ccx", "-i", "deck"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0 and "Job finished" in p.stdout, p.stdout[-2000:]
     m = tm.read_mesh(mesh)
-    u, s = read_dat(tmp_path / "deck.dat", m.n_points, m.n_tets)
-    ours = solve(m, tm.fem.load_fe_config(cfg))
+    fe = tm.fem.load_fe_config(cfg)
+    pairs = np.sort(m.tets[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2), axis=1)
+    n_nodes = m.n_points + (len(np.unique(pairs, axis=0)) if fe.degree == 2 else 0)  # + mid-edge nodes
+    u, s = read_dat(tmp_path / "deck.dat", n_nodes, m.n_tets)
+    if fe.degree == 2:
+        assert "TYPE=C3D10" in (tmp_path / "deck.inp").read_text()
+    ours = solve(m, fe)
     scale = np.abs(ours.stress).max()
     assert np.abs(s - ours.stress).max() <= 1e-6 * scale, np.abs(s - ours.stress).max() / scale
-    assert np.abs(u - ours.displacement).max() <= 1e-6 * np.abs(ours.displacement).max()
+    assert np.abs(u[: m.n_points] - ours.displacement).max() <= 1e-6 * np.abs(ours.displacement).max()

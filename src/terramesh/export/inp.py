@@ -117,6 +117,17 @@ def _node_lines(P: np.ndarray) -> bytes:
     return b"".join(out)
 
 
+def _face_edges(edges: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Indices (unique) into ``edges`` (k, 2) of the edges of ``faces``."""
+    key = np.sort(edges, axis=1)
+    n = int(key.max()) + 1
+    k = key[:, 0].astype(np.int64) * n + key[:, 1]
+    order = np.argsort(k)
+    fe = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1).astype(np.int64)
+    q = np.unique(fe[:, 0] * n + fe[:, 1])
+    return order[np.searchsorted(k[order], q)]
+
+
 def _id_lines(ids: np.ndarray) -> bytes:
     """Ids 16 to a line (the Abaqus limit), comma separated."""
     ids = np.asarray(ids, dtype=np.int64)
@@ -128,10 +139,22 @@ def _id_lines(ids: np.ndarray) -> bytes:
     return text
 
 
-def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b"") -> list[Path]:
+#: Abaqus/CalculiX C3D10 mid-edge nodes 5..10: the edges (1-2, 2-3, 3-1, 1-4, 2-4, 3-4).
+C3D10_EDGES = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
+
+
+def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b"", quadratic: tuple | None = None) -> list[Path]:
     """Write the mesh, sets and surfaces as an Abaqus/CalculiX input file, then ``deck``
-    (model and step keywords) if given."""
+    (model and step keywords) if given.
+
+    ``quadratic = (edges (k, 2), tet_edges (n_tets, 6))`` writes C3D10 elements instead: node
+    ``n_points + 1 + e`` at the midpoint of edge ``e``, each tet's mid-edge nodes in the order of
+    :data:`C3D10_EDGES` (``tet_edges[t, j]`` the edge of its local pair ``C3D10_EDGES[j]``), and
+    every tag's node set with the mid-edge nodes of its faces."""
     P, T, F = mesh.points, mesh.tets, mesh.boundary_faces
+    if quadratic is not None:
+        edges, tet_edges = quadratic
+        P = np.vstack([P, 0.5 * (P[edges[:, 0]] + P[edges[:, 1]])])
     owner, side = face_owners(T, F, local=C3D4_FACES) if len(F) else (np.zeros(0, np.int64), np.zeros(0, np.int64))
     with atomic(path, overwrite) as tmp, open(tmp, "wb") as f:
         f.write(b"** terramesh: linear tetrahedral mesh (C3D4)\n")
@@ -139,11 +162,20 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
         f.write(b"** terramesh-meta: " + meta_json(mesh).replace("\n", " ").encode("utf-8") + b"\n")
         f.write(b"*HEADING\nterramesh mesh\n*NODE, NSET=NALL\n")
         f.write(_node_lines(P))
-        f.write(b"*ELEMENT, TYPE=C3D4, ELSET=EALL\n")
-        conn = np.empty((len(T), 5), np.int64)
-        conn[:, 0] = np.arange(1, len(T) + 1)
-        conn[:, 1:] = T + 1
-        f.write(_lines("%d, %d, %d, %d, %d\n", conn))
+        if quadratic is None:
+            f.write(b"*ELEMENT, TYPE=C3D4, ELSET=EALL\n")
+            conn = np.empty((len(T), 5), np.int64)
+            conn[:, 0] = np.arange(1, len(T) + 1)
+            conn[:, 1:] = T + 1
+            f.write(_lines("%d, %d, %d, %d, %d\n", conn))
+        else:
+            # Abaqus allows at most 16 entries a line: id and 10 nodes fit on one.
+            f.write(b"*ELEMENT, TYPE=C3D10, ELSET=EALL\n")
+            conn = np.empty((len(T), 11), np.int64)
+            conn[:, 0] = np.arange(1, len(T) + 1)
+            conn[:, 1:5] = T + 1
+            conn[:, 5:] = mesh.n_points + 1 + tet_edges
+            f.write(_lines("%d, " * 10 + "%d\n", conn))
         del conn
         for m in np.unique(mesh.materials).tolist():
             name = set_name(mesh.material_names.get(m, f"material_{m}"))
@@ -153,7 +185,10 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
         for t in np.unique(mesh.face_tags).tolist():
             name = set_name(mesh.tag_names.get(t, f"tag_{t}"))
             sel = mesh.face_tags == t
-            f.write(f"*NSET, NSET={name}\n".encode() + _id_lines(np.unique(F[sel]) + 1))
+            tag_nodes = np.unique(F[sel])
+            if quadratic is not None:
+                tag_nodes = np.concatenate([tag_nodes, mesh.n_points + _face_edges(edges, F[sel])])
+            f.write(f"*NSET, NSET={name}\n".encode() + _id_lines(tag_nodes + 1))
             if t >= FAULT_TAG_BASE:
                 # An internal surface: both sides, for split nodes or cohesive elements.
                 # NEG: the tets its normals point away from (read back as these faces).

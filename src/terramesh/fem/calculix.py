@@ -1,6 +1,7 @@
 """A complete CalculiX (Abaqus-syntax) deck for gravity loading, and its results read back.
 
-The deck is the mesh of :mod:`terramesh.export.inp` (nodes, C3D4 elements, material element
+The deck is the mesh of :mod:`terramesh.export.inp` (nodes, C3D4 elements — C3D10 with their
+mid-edge nodes for ``degree = 2`` —, material element
 sets, tag node sets and surfaces) followed by one ``*MATERIAL`` (``*ELASTIC``, ``*DENSITY``)
 and ``*SOLID SECTION`` per material, ``*BOUNDARY`` node by node (every DOF terramesh holds,
 with its value), and one ``*STATIC`` step with the tractions as ``*CLOAD`` nodal forces
@@ -29,11 +30,7 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
     the tractions of the boundary tables and of ``confined`` tags as the nodal forces
     terramesh assembles for them (``*CLOAD``: the same consistent loads, so the two solvers
     solve the same discrete problem), and gravity (``*DLOAD GRAV``)."""
-    if config.degree != 1:
-        raise InputError(f"expected degree 1 for a C3D4 CalculiX deck, found {config.degree}")
-    import skfem
-
-    from terramesh.fem.assemble import constraints, traction_load
+    from terramesh.fem.assemble import _EdgeIndex, constraints, traction_load
     from terramesh.fem.solve import config_tractions
 
     lines = []
@@ -49,15 +46,16 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
             f"{rho:.10g}",
             f"*SOLID SECTION, ELSET={sname}, MATERIAL={sname}",
         ]
-    fe_mesh = skfem.MeshTet(np.ascontiguousarray(mesh.points.T, dtype=np.float64), np.ascontiguousarray(mesh.tets.T, dtype=np.int64))
-    elem = skfem.ElementVector(skfem.ElementTetP1())
-    basis = skfem.Basis(fe_mesh, elem, intorder=1)
-    held, values = constraints(basis, None, mesh, config)
+    fe_mesh, basis, elem, edges = _fe_space(mesh, config)
+    held, values = constraints(basis, _EdgeIndex(fe_mesh) if edges is not None else None, mesh, config)
     node_of = np.empty(basis.N, np.int64)
     comp_of = np.empty(basis.N, np.int64)
     for c in range(3):
         node_of[basis.nodal_dofs[c]] = np.arange(mesh.n_points)
         comp_of[basis.nodal_dofs[c]] = c
+        if edges is not None:  # P2: the mid-edge nodes follow the vertices, in skfem's edge order
+            node_of[basis.edge_dofs[c]] = mesh.n_points + np.arange(basis.edge_dofs.shape[1])
+            comp_of[basis.edge_dofs[c]] = c
     lines.append("*BOUNDARY")
     lines += [f"{n + 1}, {c + 1}, {c + 1}, {inp.number(v)}" for n, c, v in zip(node_of[held], comp_of[held], values, strict=True)]
     lines.append("*STEP")
@@ -84,20 +82,48 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
     return "\n".join(lines)
 
 
+def _fe_space(mesh: TetMesh, config: FeConfig):
+    """(scikit-fem mesh, vector basis, element, edges (k, 2) or None) of the deck's degree."""
+    import skfem
+
+    fe_mesh = skfem.MeshTet(np.ascontiguousarray(mesh.points.T, dtype=np.float64), np.ascontiguousarray(mesh.tets.T, dtype=np.int64))
+    scalar = skfem.ElementTetP1() if config.degree == 1 else skfem.ElementTetP2()
+    elem = skfem.ElementVector(scalar)
+    basis = skfem.Basis(fe_mesh, elem, intorder=1)
+    return fe_mesh, basis, elem, (fe_mesh.edges.T.copy() if config.degree == 2 else None)
+
+
+def _tet_edges(fe_mesh, tets: np.ndarray) -> np.ndarray:
+    """(n_tets, 6): scikit-fem's edge number of each tet's C3D10 edge pair."""
+    from terramesh.export.inp import C3D10_EDGES
+    from terramesh.fem.assemble import _EdgeIndex
+
+    index = _EdgeIndex(fe_mesh)
+    pairs = tets[:, C3D10_EDGES].reshape(-1, 2)
+    return index(pairs).reshape(len(tets), 6)
+
+
 def write_deck(mesh: TetMesh, path: str | Path, config: FeConfig | None = None, *, overwrite: bool = False) -> list[Path]:
     """Write a runnable CalculiX deck (``ccx -i <stem>``) for gravity loading of ``mesh``."""
     path = Path(path)
     if path.suffix.lower() != ".inp":
         raise InputError(f"expected a CalculiX deck ending in .inp, found '{path.name}'")
     check_writable(path, overwrite)
-    deck = deck_keywords(mesh, config or FeConfig())
-    return inp.write(mesh, path, overwrite=overwrite, deck=deck.encode("ascii"))
+    config = config or FeConfig()
+    deck = deck_keywords(mesh, config)
+    quadratic = None
+    if config.degree == 2:  # C3D10: the mid-edge nodes, numbered as the deck's P2 DOFs are
+        fe_mesh, _, _, edges = _fe_space(mesh, config)
+        quadratic = (edges, _tet_edges(fe_mesh, np.asarray(mesh.tets)))
+    return inp.write(mesh, path, overwrite=overwrite, deck=deck.encode("ascii"), quadratic=quadratic)
 
 
 def read_dat(path: str | Path, n_points: int, n_tets: int) -> tuple[np.ndarray, np.ndarray]:
     """Displacements (n_points, 3) and element stresses (n_tets, 3, 3) from CalculiX's
-    ``.dat`` of a deck by :func:`write_deck` (the last step's values; C3D4 has one
-    integration point). CalculiX orders stress sxx, syy, szz, sxy, sxz, syz."""
+    ``.dat`` of a deck by :func:`write_deck` (the last step's values; the mean over each
+    element's integration points: one for C3D4, four of equal weight for C3D10 — the element's
+    mean stress, as terramesh's). ``n_points`` counts the mid-edge nodes of a C3D10 deck.
+    CalculiX orders stress sxx, syy, szz, sxy, sxz, syz."""
     text = Path(path).read_text(errors="replace")
     blocks = re.split(r"\n\s*(displacements|stresses) \(", text)
     u = np.full((n_points, 3), np.nan)
@@ -110,8 +136,12 @@ def read_dat(path: str | Path, n_points: int, n_tets: int) -> tuple[np.ndarray, 
             u[a[:, 0].astype(int) - 1] = a[:, 1:4]
         elif len(a):
             e = a[:, 0].astype(int) - 1
-            sxx, syy, szz, sxy, sxz, syz = a[:, 2:8].T
-            s[e] = np.stack([np.stack([sxx, sxy, sxz], -1), np.stack([sxy, syy, syz], -1), np.stack([sxz, syz, szz], -1)], -2)
+            cnt = np.bincount(e, minlength=n_tets)
+            mean = np.stack([np.bincount(e, weights=a[:, 2 + k], minlength=n_tets) for k in range(6)], axis=1) / np.maximum(cnt, 1)[:, None]
+            sxx, syy, szz, sxy, sxz, syz = mean.T
+            got = cnt > 0
+            full = np.stack([np.stack([sxx, sxy, sxz], -1), np.stack([sxy, syy, syz], -1), np.stack([sxz, syz, szz], -1)], -2)
+            s[got] = full[got]
     if np.isnan(u).any() or np.isnan(s).any():
         raise InputError(
             f"expected displacements of all {n_points} nodes and stresses of all {n_tets} elements in "
