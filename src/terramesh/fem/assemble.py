@@ -136,10 +136,16 @@ def traction_load(mesh: TetMesh, config: FeConfig, tractions: dict | None, fe_me
     names = mesh.tag_ids
     facets = FacetIndex(fe_mesh) if tractions else None
     f = None
+    # Tags sharing one traction object (the far field on every confined tag) are assembled
+    # together: one facet basis, one evaluation of the field.
+    groups: dict[int, tuple] = {}
     for tag, t in (tractions or {}).items():
         if tag not in names:
             raise InputError(f"expected a traction on one of the tags {sorted(names)}, found '{tag}'")
-        faces = mesh.boundary_faces[mesh.face_tags == names[tag]]
+        key = id(t) if isinstance(t, NodalStress) or callable(t) else id(tag)
+        groups.setdefault(key, (t, []))[1].append(tag)
+    for t, tags in groups.values():
+        faces = mesh.boundary_faces[np.isin(mesh.face_tags, [names[tag] for tag in tags])]
         # Tractions may be any smooth function: quadrature beyond the basis' own degree.
         fids = facets(faces)
         fb = skfem.FacetBasis(fe_mesh, elem, facets=fids, intorder=2 * config.degree + 2)
@@ -448,11 +454,14 @@ def boundary_tractions(mesh: TetMesh, config: FeConfig, reference=None) -> dict:
     ``confined`` kind (``σ n`` of the far field ``reference``, a
     :class:`~terramesh.fem.reference.FarField`, with the tectonic stress)."""
     out = {}
+    far = None
     for tag, kind in config.boundary_for(mesh.tag_names.values()).items():
         if kind == "confined":
             if reference is None:
                 raise MeshingError("expected a reference state for the confined boundary")
-            out[tag] = NodalStress(lambda x, ref=reference: ref.tensor(x, config.tectonic_stress))
+            if far is None:  # one object for every confined tag: assembled together
+                far = NodalStress(lambda x, ref=reference: ref.tensor(x, config.tectonic_stress))
+            out[tag] = far
         elif isinstance(kind, dict):
             if "traction" in kind or any(f"t{c}" in kind for c in "xyz"):
                 t = np.array(kind.get("traction", [kind.get("tx", 0.0), kind.get("ty", 0.0), kind.get("tz", 0.0)]), float)

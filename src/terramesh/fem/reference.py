@@ -25,9 +25,42 @@ from terramesh.check.topology import TET_FACES
 from terramesh.errors import MeshingError
 
 
-def _region_surfaces(points: np.ndarray, tets: np.ndarray, mats: np.ndarray):
-    """Per material id: (upper faces, lower faces) of its region's boundary (faces of one of
-    its tets, outward; near-vertical ones dropped)."""
+def _region_surfaces(mesh) -> dict:
+    """Per material id: (upper faces, lower faces) of its region's boundary, near-vertical ones
+    dropped. From the recorded faces (outer faces and the tagged horizons between materials,
+    found in their tets by :func:`~terramesh.check.topology.face_owners`: no sort of every tet
+    face) when they hold every interface — one material, or ``horizon_*`` tags —, else from
+    all tet faces."""
+    from terramesh.check.topology import face_owners
+
+    points, tets, mats = mesh.points, mesh.tets, mesh.materials
+    several = len(np.unique(mats)) > 1
+    if several and not any(v.startswith("horizon_") for v in mesh.tag_names.values()):
+        return _region_surfaces_all(points, tets, mats)
+    F = mesh.boundary_faces
+    t1, _, t2, _ = face_owners(tets, F, second=True)
+    m1 = mats[t1]
+    m2 = np.where(t2 >= 0, mats[np.maximum(t2, 0)], -1)
+    out = {}
+    p = points[F]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    for m in np.unique(mats).tolist():
+        side1, side2 = (m1 == m), (m2 == m)
+        one = side1 ^ side2  # on the region's boundary (both sides m: an internal fault face)
+        tet = np.where(side1, t1, t2)[one]
+        f, nn = F[one], n[one]
+        # The apex of the region's tet lies inside: the outward normal points away from it.
+        apex = points[tets[tet]].mean(axis=1)
+        sgn = -np.sign(np.einsum("ij,ij->i", nn, apex - points[f[:, 0]]))
+        nz = sgn * nn[:, 2]
+        out[int(m)] = (f[nz > 1e-9], f[nz < -1e-9])
+    return out
+
+
+def _region_surfaces_all(points: np.ndarray, tets: np.ndarray, mats: np.ndarray):
+    """As :func:`_region_surfaces`, from every tet face (meshes whose material interfaces are
+    not recorded)."""
     out = {}
     for m in np.unique(mats).tolist():
         T = tets[mats == m]
@@ -88,7 +121,7 @@ class ReferenceState:
         self.rho = np.array([props[m][0] for m in self.ids])
         nu = np.array([props[m][1] for m in self.ids])
         self.k0 = nu / (1 - nu)
-        surfaces = _region_surfaces(mesh.points, mesh.tets, mesh.materials)
+        surfaces = _region_surfaces(mesh)
         self.top = [_Graph(mesh.points, surfaces[m][0]) for m in self.ids]
         self.bottom = [_Graph(mesh.points, surfaces[m][1]) for m in self.ids]
 
