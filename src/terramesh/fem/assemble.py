@@ -123,18 +123,22 @@ def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> 
 
     fbasis = basis if max(k_order, 1) == f_order else skfem.Basis(fe_mesh, elem, intorder=f_order)
     f = skfem.asm(weight, fbasis, rho=rho_t[:, None] * np.ones(fbasis.dx.shape[1]))  # density per tet
-    f += traction_load(mesh, config, tractions, fe_mesh, elem)
+    f += traction_load(mesh, config, tractions, basis)
     return System(K, f, basis, lam_t, mu_t, _EdgeIndex(fe_mesh) if config.degree == 2 else None)
 
 
-def traction_load(mesh: TetMesh, config: FeConfig, tractions: dict | None, fe_mesh, elem) -> np.ndarray:
+def traction_load(mesh: TetMesh, config: FeConfig, tractions: dict | None, basis) -> np.ndarray:
     """The load vector (N,) of surface tractions ``{tag: t}`` (a 3-vector, a callable
-    ``t(x, n)`` of quadrature points and outward normals, or a :class:`NodalStress`)."""
+    ``t(x, n)`` of quadrature points and outward normals, or a :class:`NodalStress`) for the
+    vector ``basis``. P1 with a constant or :class:`NodalStress` traction (linear over each
+    face) is integrated in closed form on the recorded faces — ``A / 12 (2 t_i + t_j + t_k)``
+    at vertex ``i``, what the quadrature gives — without building scikit-fem's facets."""
     skfem = _skfem()
     from skfem.helpers import dot
 
+    fe_mesh, elem = basis.mesh, basis.elem
     names = mesh.tag_ids
-    facets = FacetIndex(fe_mesh) if tractions else None
+    facets = None
     f = None
     # Tags sharing one traction object (the far field on every confined tag) are assembled
     # together: one facet basis, one evaluation of the field.
@@ -146,7 +150,12 @@ def traction_load(mesh: TetMesh, config: FeConfig, tractions: dict | None, fe_me
         groups.setdefault(key, (t, []))[1].append(tag)
     for t, tags in groups.values():
         faces = mesh.boundary_faces[np.isin(mesh.face_tags, [names[tag] for tag in tags])]
+        if config.degree == 1 and (isinstance(t, NodalStress) or not callable(t)):
+            part = _linear_face_load(mesh.points, mesh.tets, faces, t, basis)
+            f = part if f is None else f + part
+            continue
         # Tractions may be any smooth function: quadrature beyond the basis' own degree.
+        facets = facets or FacetIndex(fe_mesh)
         fids = facets(faces)
         fb = skfem.FacetBasis(fe_mesh, elem, facets=fids, intorder=2 * config.degree + 2)
         if isinstance(t, NodalStress):
@@ -160,6 +169,34 @@ def traction_load(mesh: TetMesh, config: FeConfig, tractions: dict | None, fe_me
         part = skfem.asm(load, fb)
         f = part if f is None else f + part
     return f if f is not None else 0.0
+
+
+def _linear_face_load(points: np.ndarray, tets: np.ndarray, faces: np.ndarray, t, basis) -> np.ndarray:
+    """Consistent P1 nodal forces (N,) of a traction linear over each of ``faces``: ``t`` a
+    3-vector or a :class:`NodalStress` (``σ n`` at the vertices, ``n`` the normal pointing out
+    of the face's tet whatever the recorded orientation)."""
+    from terramesh.check.topology import face_owners
+
+    p = points[faces]
+    cr = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    area = 0.5 * np.linalg.norm(cr, axis=1)
+    n = cr / (2 * area)[:, None]
+    owner, _ = face_owners(tets, faces)
+    inward = np.einsum("ij,ij->i", n, points[tets[owner]].mean(axis=1) - p[:, 0]) > 0
+    n[inward] *= -1
+    if isinstance(t, NodalStress):
+        nodes, inv = np.unique(faces, return_inverse=True)
+        S = t.field(points[nodes])[inv.reshape(faces.shape)]  # (k, 3, 3, 3): face, vertex, tensor
+        tv = np.einsum("kvij,kj->kvi", S, n)
+    else:
+        tv = np.broadcast_to(np.asarray(t, float), (len(faces), 3, 3))
+    total = tv.sum(axis=1)  # (k, 3)
+    out = np.zeros(basis.N)
+    for v in range(3):
+        fv = (area / 12.0)[:, None] * (tv[:, v] + total)  # 2 t_v + the other two
+        for c in range(3):
+            out += np.bincount(basis.nodal_dofs[c, faces[:, v]], weights=fv[:, c], minlength=basis.N)
+    return out
 
 
 class NodalStress:
@@ -466,9 +503,9 @@ def boundary_tractions(mesh: TetMesh, config: FeConfig, reference=None) -> dict:
             if "traction" in kind or any(f"t{c}" in kind for c in "xyz"):
                 t = np.array(kind.get("traction", [kind.get("tx", 0.0), kind.get("ty", 0.0), kind.get("tz", 0.0)]), float)
                 out[tag] = t
-            if "pressure" in kind:
+            if "pressure" in kind:  # t = -p n: the stress -p I
                 p = float(kind["pressure"])
-                out[tag] = lambda x, n, p=p: -p * n
+                out[tag] = NodalStress(lambda x, p=p: np.broadcast_to(-p * np.eye(3), (len(x), 3, 3)).copy())
     ts = config.tectonic_stress
     if ts is not None:
         # Each component needs the walls it acts on confined: sxx the x-walls, syy the y-walls,

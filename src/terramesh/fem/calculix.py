@@ -60,7 +60,7 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
     lines += [f"{n + 1}, {c + 1}, {c + 1}, {inp.number(v)}" for n, c, v in zip(node_of[held], comp_of[held], values, strict=True)]
     lines.append("*STEP")
     lines.append("*STATIC")
-    f = traction_load(mesh, config, config_tractions(mesh, config), fe_mesh, elem)
+    f = traction_load(mesh, config, config_tractions(mesh, config), basis)
     if np.ndim(f) and np.any(f):
         lines.append("*CLOAD")
         nz = np.flatnonzero(f)
