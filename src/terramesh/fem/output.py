@@ -38,7 +38,7 @@ def fields(res: FeResult) -> tuple[dict, dict]:
         at[res.surface_nodes] = res.surface_nodal
         az = np.full(m.n_points, np.nan)
         az[res.surface_nodes] = res.surface_azimuth
-        surf[nt + res.top_faces] = at[m.boundary_faces[res.top_faces]].mean(axis=1)
+        surf[nt + res.top_faces] = res.surface_stress
         point.update(
             stress_nodal=to_voigt(res.nodal_stress),
             surface_parallel_stress_min=at[:, 0],

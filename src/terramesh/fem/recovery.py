@@ -1,12 +1,11 @@
-"""From the DOF vector to stresses: tet means, the in-plane stress on the topography,
-superconvergent nodal recovery and point probes."""
+"""From the DOF vector to stresses: tet means, nodal stress by superconvergent patch
+recovery, the surface-parallel stress at the surface nodes, and point probes."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from terramesh.check.geometry import signed_volumes
-from terramesh.check.topology import face_owners
 from terramesh.fem.assemble import _skfem
 from terramesh.fem.result import FeResult
 from terramesh.records import TetMesh
@@ -21,23 +20,6 @@ def cell_stress(basis, x, lam_t, mu_t):
     tr = np.trace(eps, axis1=1, axis2=2)
     sig = 2 * mu_t[:, None, None] * eps + (lam_t * tr)[:, None, None] * np.eye(3)
     return sig, eps
-
-
-def surface_stress(mesh: TetMesh, stress: np.ndarray):
-    """In-plane principal stresses on each ``top`` face, from the tet under it."""
-    tid = mesh.tag_ids.get("top")
-    if tid is None:
-        return np.zeros(0, np.int64), np.zeros((0, 2))
-    sel = np.flatnonzero(mesh.face_tags == tid)
-    faces = mesh.boundary_faces[sel]
-    owner, _ = face_owners(mesh.tets, faces)
-    p = mesh.points
-    t1 = p[faces[:, 1]] - p[faces[:, 0]]
-    n = np.cross(t1, p[faces[:, 2]] - p[faces[:, 0]])
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(n / np.linalg.norm(n, axis=1, keepdims=True), t1)
-    B = np.stack([t1, t2], axis=2)  # (k, 3, 2): an orthonormal basis of each face's plane
-    return sel, np.linalg.eigvalsh(B.transpose(0, 2, 1) @ stress[owner] @ B)  # the 2 x 2 in-plane stress
 
 
 def recovered_stress(res: FeResult, samples=None) -> np.ndarray:
@@ -63,35 +45,40 @@ def recovered_stress(res: FeResult, samples=None) -> np.ndarray:
     pos, val, wts = samples
     ns = pos.shape[1]
     origin = m.points.mean(axis=0)
-    node = np.repeat(m.tets.T.ravel(), ns)  # vertex k of every tet, k-major, each sample
-    c = np.tile(pos.reshape(-1, 3) - origin, (4, 1))
-    S = np.tile(val.reshape(-1, 9), (4, 1))
-    w = np.tile(wts.ravel(), 4)
+    nt = len(m.tets)
+    c = pos - origin  # (nt, ns, 3)
+    S = val.reshape(nt, ns, 9)
+    w = wts.reshape(nt, ns)
+    # Every sample of a tet goes to the same four nodes: sum the sample terms per tet, then
+    # add them up at the nodes with the (nodes x tets) incidence matrix — one sparse product
+    # per group of terms instead of a bincount per term over every (vertex, sample) pair.
+    # CSC built directly (each tet's column holds its four nodes): no COO sort.
+    inc = sp.csc_matrix((np.ones(4 * nt), m.tets.ravel().astype(np.int64), np.arange(0, 4 * nt + 1, 4)), shape=(n, nt))
 
-    def acc(weights):  # sum over the samples around each node (bincount, not add.at)
-        return np.bincount(node, weights=weights, minlength=n)
+    def at_nodes(per_tet):  # (nt, k) -> (n, k)
+        return np.asarray(inc @ per_tet)
 
-    # Raw moments per node, in coordinates about the mesh's centre: they add over patches.
-    A0 = acc(np.ones(len(node)))
-    A1 = np.stack([acc(c[:, i]) for i in range(3)], axis=1)
-    A2 = np.stack([np.stack([acc(c[:, i] * c[:, j]) for j in range(3)], axis=1) for i in range(3)], axis=1)
-    B0 = np.stack([acc(S[:, k]) for k in range(9)], axis=1)
-    B1 = np.stack([np.stack([acc(c[:, i] * S[:, k]) for k in range(9)], axis=1) for i in range(3)], axis=1)
-    W0 = acc(w)
-    WS = np.stack([acc(S[:, k] * w) for k in range(9)], axis=1)
+    g1 = at_nodes(np.concatenate([np.full((nt, 1), float(ns)), c.sum(axis=1), np.einsum("tsi,tsj->tij", c, c).reshape(nt, 9)], axis=1))
+    A0, A1, A2 = g1[:, 0], g1[:, 1:4], g1[:, 4:13].reshape(n, 3, 3)
+    g2 = at_nodes(np.concatenate([S.sum(axis=1), w.sum(axis=1)[:, None], np.einsum("ts,tsk->tk", w, S)], axis=1))
+    B0, W0, WS = g2[:, :9], g2[:, 9], g2[:, 10:19]
+    B1 = at_nodes(np.einsum("tsi,tsk->tik", c, S).reshape(nt, 27)).reshape(n, 3, 9)
     moments = (A0, A1, A2, B0, B1)
     p = m.points - origin
     M, R, rc = _patch_fit(p, *moments)
     small = np.flatnonzero(rc < 1e-3)
     if len(small):
-        # Neighbours' patches summed in (raw moments add): the nodes sharing a tet edge.
-        t = m.tets.astype(np.int64)
-        pairs = [(a, b) for a in range(4) for b in range(4) if a != b]
-        i = np.concatenate([t[:, a] for a, _ in pairs])
-        j = np.concatenate([t[:, b] for _, b in pairs])
-        adj = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
-        adj.data[:] = 1.0
-        adj = (adj + sp.identity(n, format="csr"))[small]
+        # Neighbours' patches summed in (raw moments add): the nodes sharing a tet with it,
+        # from the tets around the few nodes concerned only.
+        pos_of = np.full(n, -1, np.int64)
+        pos_of[small] = np.arange(len(small))
+        touching = np.flatnonzero((pos_of[m.tets] >= 0).any(axis=1))
+        t = m.tets[touching].astype(np.int64)
+        rows = np.repeat(pos_of[t], 4, axis=1).ravel()  # (small node of corner a) x (corner b)
+        cols = np.tile(t, (1, 4)).ravel()
+        keep = rows >= 0
+        adj = sp.coo_matrix((np.ones(int(keep.sum())), (rows[keep], cols[keep])), shape=(len(small), n)).tocsr()
+        adj.data[:] = 1.0  # each neighbour once (itself included: a tet holds both)
         ring = [np.asarray(adj @ v.reshape(n, -1)).reshape((len(small), *v.shape[1:])) for v in moments]
         M[small], R[small], rc[small] = _patch_fit(p[small], *ring)
     out = WS / np.maximum(W0, 1e-300)[:, None]
@@ -169,14 +156,15 @@ def surface_nodal_stress(mesh: TetMesh, nodal: np.ndarray):
 
 
 def probe_stress(res: FeResult, points: np.ndarray, *, recovered: bool = True) -> np.ndarray:
-    """Stress (k, 3, 3) at ``points`` (k, 3): linear interpolation of the recovered nodal
-    stress in the tet holding each point (default), or the FE stress itself there."""
+    """Stress (k, 3, 3) at ``points`` (k, 3): linear interpolation of the nodal stress
+    (:func:`nodal_stress`, the result's own when it has one) in the tet holding each point
+    (default), or the FE stress itself there."""
     skfem = _skfem()
     fe_mesh = res.basis.mesh
     pts = np.atleast_2d(np.asarray(points, float))
     elems = fe_mesh.element_finder()(*pts.T)
     if recovered:
-        nodal = recovered_stress(res)
+        nodal = res.nodal_stress if res.nodal_stress is not None else nodal_stress(res)
         X = fe_mesh.mapping().invF(pts.T[:, :, None], tind=elems)[:, :, 0]  # (3, k) reference coords
         lam = np.vstack([1 - X.sum(axis=0), X])  # P1 reference basis: 1 - x - y - z, x, y, z
         t = res.mesh.tets[elems]

@@ -18,7 +18,8 @@ class FeResult:
     stress, strain : (n_tets, 3, 3) float64, Pa and 1, mean over each tet (tension positive)
     principal : (n_tets, 3) principal stresses ascending (most compressive first), Pa
     top_faces : (n_top,) indices into ``mesh.boundary_faces`` of the ``top`` faces
-    surface_stress : (n_top, 2) in-plane principal stresses on those faces (ascending), Pa
+    surface_stress : (n_top, 2) on those faces, the mean of their nodes' surface-parallel
+        principal stresses (ascending), Pa
     summary : dict, the JSON summary (see :func:`summarise`)
     reference : (n_tets, 3, 3) or None, the reference state at the tet centroids (Pa) when
         ``config.reference`` is not "none"

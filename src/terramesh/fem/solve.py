@@ -20,7 +20,7 @@ import numpy as np
 from terramesh.errors import MeshingError
 from terramesh.fem.assemble import assemble, boundary_tractions, constrain, constraints, material_params, rigid_modes
 from terramesh.fem.config import FeConfig
-from terramesh.fem.recovery import cell_stress, nodal_stress, probe_stress, surface_nodal_stress, surface_stress
+from terramesh.fem.recovery import cell_stress, nodal_stress, probe_stress, surface_nodal_stress
 from terramesh.fem.result import FeResult
 from terramesh.records import DEFAULT_MATERIAL, TetMesh
 
@@ -83,14 +83,21 @@ def solve(
     disp = x[basis.nodal_dofs.T]  # (n_points, 3): vertex DOFs
     stress, strain = cell_stress(basis, x, system.lam, system.mu)
     principal = np.linalg.eigvalsh(stress)
-    top_faces, surf = surface_stress(mesh, stress)
+    tid = mesh.tag_ids.get("top")
+    top_faces = np.flatnonzero(mesh.face_tags == tid) if tid is not None else np.zeros(0, np.int64)
     ref = None
     if config.reference != "none":
         ref = reference.tensor(mesh.points[mesh.tets].mean(axis=1), config.reference)
-    res = FeResult(mesh, config, disp, stress, strain, principal, top_faces, surf, {}, basis, x, (system.lam, system.mu), reference=ref)
+    res = FeResult(
+        mesh, config, disp, stress, strain, principal, top_faces, np.zeros((0, 2)), {}, basis, x, (system.lam, system.mu), reference=ref
+    )
     nodal = nodal_stress(res)
     snodes, snodal, saz = surface_nodal_stress(mesh, nodal)
-    res = replace(res, nodal_stress=nodal, surface_nodes=snodes, surface_nodal=snodal, surface_azimuth=saz)
+    # Each top face: the mean of its nodes' surface-parallel stresses (at the surface itself).
+    at = np.full((mesh.n_points, 2), np.nan)
+    at[snodes] = snodal
+    surf = at[mesh.boundary_faces[top_faces]].mean(axis=1) if len(top_faces) else np.zeros((0, 2))
+    res = replace(res, nodal_stress=nodal, surface_nodes=snodes, surface_nodal=snodal, surface_azimuth=saz, surface_stress=surf)
     times["postprocess"] = time.perf_counter() - t2
     summary = summarise(res, times=times, iterations=iterations, residual=rel, dofs=basis.N, constrained=len(held))
     log.info("fe: %d DOFs, %d iterations, residual %.2e", basis.N, iterations, rel)
