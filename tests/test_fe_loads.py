@@ -262,3 +262,29 @@ def test_calculix_runs_the_tectonic_decks_and_agrees(tmp_path, toml):
     scale = np.abs(ours.stress).max()
     assert np.abs(s - ours.stress).max() <= 1e-6 * scale, np.abs(s - ours.stress).max() / scale
     assert np.abs(u[: m.n_points] - ours.displacement).max() <= 1e-6 * np.abs(ours.displacement).max()
+
+
+def test_bad_loads_through_the_cli_exit_2_with_one_line(tmp_path, capsys):
+    from terramesh.cli.main import main
+
+    m = block(2, 2)
+    mesh = tmp_path / "b.vtu"
+    tm.write_mesh(m, mesh)
+    bad = tmp_path / "bad.toml"
+    cases = [
+        (["--boundary", "east"], "TAG=KIND"),
+        (["--boundary", "east=glued"], "one of"),
+        (["--boundary", "fault_X=fixed"], "unknown"),
+        (["--tectonic-strain", "exx=abc"], "KEY=VALUE"),
+        (["--tectonic-strain", "ezz=1e-4"], "tectonic_strain"),
+        (["--tectonic-stress", "sxx=-1e6"], "tectonic stress acts on"),
+        (["--config", str(bad)], "displacement or a traction on component x"),
+        (["-q", *(x for t in ("bottom", "west", "east", "south", "north") for x in ("--boundary", f"{t}=free"))], "rigid motion"),
+    ]
+    bad.write_text("[fe.boundary]\neast = {ux = 0.0, traction = [1e6, 0, 0]}\n")
+    for extra, needle in cases:
+        capsys.readouterr()
+        assert main(["fe", str(mesh), "-o", str(tmp_path / "r.vtu"), "--no-report", *extra]) == 2, extra
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("terramesh: error: expected") and needle in err[0], (extra, err)
+        assert not (tmp_path / "r.vtu").exists() and not (tmp_path / "r.fe.json").exists()

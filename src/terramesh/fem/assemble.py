@@ -348,12 +348,7 @@ def prescribed_dofs(basis, edges, mesh: TetMesh, config: FeConfig, pins) -> tupl
     names = mesh.tag_ids
     kinds = config.boundary_for(mesh.tag_names.values())
     E = config.tectonic_strain
-    if E is not None:
-        bad = {w: kinds[w] for w in WALLS if w in kinds and kinds[w] not in ("roller", "fixed")}
-        if bad:
-            raise InputError(
-                f"expected the walls as rollers or fixed with a tectonic strain (their displacement is prescribed), found {bad}"
-            )
+    check_tectonic_walls(mesh, config)
     zero, given = [], []  # [dofs], [(dofs, values)]
     for tag, kind in kinds.items():
         faces = mesh.boundary_faces[mesh.face_tags == names[tag]]
@@ -376,6 +371,30 @@ def prescribed_dofs(basis, edges, mesh: TetMesh, config: FeConfig, pins) -> tupl
         values[d] = v
     idx = np.flatnonzero(held)
     return idx, values[idx]
+
+
+def check_tectonic_walls(mesh: TetMesh, config: FeConfig) -> None:
+    """Refuse a tectonic strain on walls that are not rollers or fixed (their displacement is
+    prescribed) and a tectonic stress on walls it acts on that are not confined."""
+    kinds = config.boundary_for(mesh.tag_names.values())
+    if config.tectonic_strain is not None:
+        bad = {w: kinds[w] for w in WALLS if w in kinds and kinds[w] not in ("roller", "fixed")}
+        if bad:
+            raise InputError(
+                f"expected the walls as rollers or fixed with a tectonic strain (their displacement is prescribed), found {bad}"
+            )
+    ts = config.tectonic_stress
+    if ts is not None:
+        # Each component needs the walls it acts on confined: sxx the x-walls, syy the y-walls,
+        # sxy both.
+        need = set()
+        if ts.get("sxx", 0.0) or ts.get("sxy", 0.0):
+            need |= {"west", "east"}
+        if ts.get("syy", 0.0) or ts.get("sxy", 0.0):
+            need |= {"south", "north"}
+        bad = {w: kinds.get(w, "absent") for w in sorted(need) if kinds.get(w) != "confined"}
+        if bad:
+            raise InputError(f"expected the walls the tectonic stress acts on with boundary 'confined', found {bad}")
 
 
 def _table_values(basis, edges, points, faces, tag: str, kind: dict) -> list:
@@ -506,19 +525,7 @@ def boundary_tractions(mesh: TetMesh, config: FeConfig, reference=None) -> dict:
             if "pressure" in kind:  # t = -p n: the stress -p I
                 p = float(kind["pressure"])
                 out[tag] = NodalStress(lambda x, p=p: np.broadcast_to(-p * np.eye(3), (len(x), 3, 3)).copy())
-    ts = config.tectonic_stress
-    if ts is not None:
-        # Each component needs the walls it acts on confined: sxx the x-walls, syy the y-walls,
-        # sxy both.
-        kinds = config.boundary_for(mesh.tag_names.values())
-        need = set()
-        if ts.get("sxx", 0.0) or ts.get("sxy", 0.0):
-            need |= {"west", "east"}
-        if ts.get("syy", 0.0) or ts.get("sxy", 0.0):
-            need |= {"south", "north"}
-        bad = {w: kinds.get(w, "absent") for w in sorted(need) if kinds.get(w) != "confined"}
-        if bad:
-            raise InputError(f"expected the walls the tectonic stress acts on with boundary 'confined', found {bad}")
+    check_tectonic_walls(mesh, config)
     return out
 
 

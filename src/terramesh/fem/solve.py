@@ -18,7 +18,15 @@ from dataclasses import replace
 import numpy as np
 
 from terramesh.errors import MeshingError
-from terramesh.fem.assemble import assemble, boundary_tractions, constrain, constraints, material_params, rigid_modes
+from terramesh.fem.assemble import (
+    assemble,
+    boundary_tractions,
+    check_tectonic_walls,
+    constrain,
+    constraints,
+    material_params,
+    rigid_modes,
+)
 from terramesh.fem.config import FeConfig
 from terramesh.fem.recovery import cell_stress, nodal_stress, probe_stress, surface_nodal_stress
 from terramesh.fem.result import FeResult
@@ -67,9 +75,13 @@ def solve(
     report = progress or (lambda stage, info: None)
     times = {}
     t0 = time.perf_counter()
-    report("assemble", {})
+    # The config against the mesh first (unknown tags or materials, tectonic loads on walls
+    # that cannot carry them), before any progress is reported.
+    material_params(mesh, config)
     reference = reference_state(mesh, config) if config.uses_confined() or config.reference != "none" else None
     loads = config_tractions(mesh, config, reference)
+    check_tectonic_walls(mesh, config)
+    report("assemble", {})
     loads.update(tractions or {})
     system = assemble(mesh, config, loads)
     held, values = constraints(system.basis, system.edges, mesh, config, pins)
