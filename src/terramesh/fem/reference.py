@@ -148,7 +148,11 @@ class ReferenceState:
         """The reference stress (k, 3, 3) at points ``x`` (k, 3): ``kind`` "lithostatic"
         (σv I) or "confined" (K0 σv horizontally, σv vertically), plus the uniform
         horizontal ``tectonic`` stress {sxx, syy, sxy} (Pa) when given."""
-        sv, k0 = self.vertical(x)
+        return self.assemble_tensor(*self.vertical(x), kind, tectonic)
+
+    @staticmethod
+    def assemble_tensor(sv: np.ndarray, k0: np.ndarray, kind: str, tectonic: dict | None = None) -> np.ndarray:
+        """The state (k, 3, 3) of :meth:`tensor` from σv and K0 already evaluated."""
         S = np.zeros((len(sv), 3, 3))
         h = sv if kind == "lithostatic" else k0 * sv
         S[:, 0, 0] = h
@@ -266,8 +270,8 @@ class FarField:
     def tensor(self, x: np.ndarray, tectonic: dict | None = None) -> np.ndarray:
         """The far-field stress (k, 3, 3) at points ``x`` (k, 3)."""
         x = np.asarray(x, float).reshape(-1, 3)
-        S = self.state.tensor(x, "confined", tectonic)
-        _, k0 = self.state.vertical(x)
+        sv, k0 = self.state.vertical(x)
+        S = self.state.assemble_tensor(sv, k0, "confined", tectonic)
         nu = k0 / (1 + k0)
         zs = self.top(x[:, :2])
         zs = np.where(np.isfinite(zs), zs, x[:, 2])

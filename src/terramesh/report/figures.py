@@ -306,9 +306,14 @@ def figure_stress_section(
     axs[0].set_title("vertical stress σzz")
     _section_axes(axs[1], mesh, cut, polys, vm, "viridis", Normalize(0, float(vm.max()) or 1.0), "von Mises stress (MPa)", fig)
     axs[1].set_title("deviatoric stress (von Mises equivalent)")
+    return _save_sections(plt, fig, axs, mesh, a, b, f"{title}: stresses on the cross-section", path)
+
+
+def _save_sections(plt, fig, axs, mesh, a, b, suptitle: str, path: Path) -> Path:
+    """The faults on each section panel, the title, the file."""
     for ax in axs:
         _draw_faults(ax, mesh, a, b)
-    fig.suptitle(f"{title}: stresses on the cross-section")
+    fig.suptitle(suptitle)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -337,12 +342,7 @@ def _minus_section(plt, mesh, path, title, a, b, cut, polys, name: str, d6: np.n
     axs[0].set_title(f"mean horizontal stress minus the {name} reference")
     _section_axes(axs[1], mesh, cut, polys, vm, "viridis", Normalize(0, float(vm.max()) or 1.0), "von Mises of the difference (MPa)", fig)
     axs[1].set_title(f"deviatoric stress beyond the {name} state")
-    for ax in axs:
-        _draw_faults(ax, mesh, a, b)
-    fig.suptitle(f"{title}: stress minus the {name} reference on the cross-section")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save_sections(plt, fig, axs, mesh, a, b, f"{title}: stress minus the {name} reference on the cross-section", path)
 
 
 def figure_outcrops(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
