@@ -184,6 +184,10 @@ def test_validation_catches_broken_meshes():
     assert not r.checks["top_on_dem"].passed and not r.checks["boundary_equals_shell"].passed
 
 
+def _counts(c):
+    return (c.n_faces, c.n_boundary, c.n_interior, c.n_nonmanifold, c.n_misfit)
+
+
 def test_census_renumbers_badly_numbered_meshes(monkeypatch):
     # Ids too spread out to pack (here: randomly permuted, with the key limit lowered to this
     # small mesh's scale): renumbered by x the keys fit again, the counts are the same and
@@ -203,13 +207,7 @@ def test_census_renumbers_badly_numbered_meshes(monkeypatch):
     fast = face_census(tets, m.n_points, query=faces, order=points[:, 0])
     assert slow.codec is None and fast.codec is not None and fast.codec.relabel is not None
     for c in (slow, fast):
-        assert (c.n_faces, c.n_boundary, c.n_interior, c.n_nonmanifold, c.n_misfit) == (
-            ref.n_faces,
-            ref.n_boundary,
-            ref.n_interior,
-            ref.n_nonmanifold,
-            ref.n_misfit,
-        )
+        assert _counts(c) == _counts(ref)
         np.testing.assert_array_equal(c.query_counts, ref.query_counts)
         assert np.array_equal(np.sort(c.codes(faces)), np.sort(c.boundary))
     r = tm.validate(tm.TetMesh(points, tets, m.materials, faces, m.face_tags), grid=g)
@@ -224,13 +222,7 @@ def test_census_partitions_and_fallback_agree():
 
     slow = _face_census_lexsort(m.tets)
     for c in (parts, slow):
-        assert (c.n_faces, c.n_boundary, c.n_interior, c.n_nonmanifold, c.n_misfit) == (
-            full.n_faces,
-            full.n_boundary,
-            full.n_interior,
-            full.n_nonmanifold,
-            full.n_misfit,
-        )
+        assert _counts(c) == _counts(full)
     np.testing.assert_array_equal(parts.boundary, full.boundary)
     # Euler: for a ball, V - E + F - T = 1 (vertices, edges, faces, tets).
     e = m.tets[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2)

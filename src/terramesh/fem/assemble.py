@@ -336,10 +336,6 @@ WALLS = ("west", "east", "south", "north")
 RIGID_MOTIONS = ("translation x", "translation y", "translation z", "rotation about z", "rotation about x", "rotation about y")
 
 
-def _component_dofs(basis, edges, faces: np.ndarray, c: int) -> np.ndarray:
-    return _face_dofs(basis, edges, faces, [c])
-
-
 def prescribed_dofs(basis, edges, mesh: TetMesh, config: FeConfig, pins) -> tuple[np.ndarray, np.ndarray]:
     """DOFs the boundary conditions prescribe and their values (m): zero for ``fixed``
     and ``roller``, the table's components, the tectonic strain's wall displacements, and
@@ -347,8 +343,7 @@ def prescribed_dofs(basis, edges, mesh: TetMesh, config: FeConfig, pins) -> tupl
     applied after the zero ones and win; among them the later tag in the mesh's tag order."""
     names = mesh.tag_ids
     kinds = config.boundary_for(mesh.tag_names.values())
-    E = config.tectonic_strain
-    check_tectonic_walls(mesh, config)
+    E = config.tectonic_strain  # its walls are checked with the loads (boundary_tractions)
     zero, given = [], []  # [dofs], [(dofs, values)]
     for tag, kind in kinds.items():
         faces = mesh.boundary_faces[mesh.face_tags == names[tag]]
@@ -399,10 +394,10 @@ def check_tectonic_walls(mesh: TetMesh, config: FeConfig) -> None:
 
 def _table_values(basis, edges, points, faces, tag: str, kind: dict) -> list:
     """(dofs, value) of a boundary table's displacement components."""
-    out = [(_component_dofs(basis, edges, faces, c), float(kind[k])) for c, k in enumerate(("ux", "uy", "uz")) if k in kind]
+    out = [(_face_dofs(basis, edges, faces, [c]), float(kind[k])) for c, k in enumerate(("ux", "uy", "uz")) if k in kind]
     if "un" in kind:
         axis, sign = normal_axis(points, faces, tag)
-        out.append((_component_dofs(basis, edges, faces, axis), sign * float(kind["un"])))
+        out.append((_face_dofs(basis, edges, faces, [axis]), sign * float(kind["un"])))
     return out
 
 
@@ -421,7 +416,7 @@ def _kind_values(basis, edges, mesh: TetMesh, faces, tag: str, kind: str, E: dic
     centre = 0.5 * (lo[:2] + hi[:2])
     given = []
     for c in horizontal:
-        d = _component_dofs(basis, edges, faces, c)
+        d = _face_dofs(basis, edges, faces, [c])
         dx, dy = basis.doflocs[0, d] - centre[0], basis.doflocs[1, d] - centre[1]
         v = E.get("exx", 0.0) * dx + E.get("exy", 0.0) * dy if c == 0 else E.get("exy", 0.0) * dx + E.get("eyy", 0.0) * dy
         given.append((d, v))
@@ -439,13 +434,15 @@ def constraints(basis, edges, mesh: TetMesh, config: FeConfig, pins=None) -> tup
         Rigid motions left free (named).
     """
     held, values = prescribed_dofs(basis, edges, mesh, config, pins)
-    rank, free = rigid_rank(basis, held)
+    modes = rigid_modes(basis.doflocs)
+    modes /= np.linalg.norm(modes, axis=0)  # unit columns: ranks compare motions fairly
+    rank, free = rigid_rank(modes, held)
     if rank < 6 and config.uses_confined():
-        extra = minimal_pins(basis, mesh, held)
+        extra = minimal_pins(basis, mesh, modes, held)
         both = np.concatenate([held, extra])
         order = np.argsort(both)
         held, values = both[order], np.concatenate([values, np.zeros(len(extra))])[order]
-        rank, free = rigid_rank(basis, held)
+        rank, free = rigid_rank(modes, held)
     if rank < 6:
         raise InputError(
             "expected boundary conditions that hold the block against rigid motion (e.g. bottom = 'fixed', or "
@@ -454,14 +451,13 @@ def constraints(basis, edges, mesh: TetMesh, config: FeConfig, pins=None) -> tup
     return held, values
 
 
-def rigid_rank(basis, held: np.ndarray) -> tuple[int, list[str]]:
-    """How many of the six rigid motions the held DOFs stop, and the names of those left
-    free (the ones whose pure motion the held DOFs do not see; "combinations" otherwise)."""
-    B = rigid_modes(basis.doflocs)[held]
-    if len(B) == 0:
+def rigid_rank(modes: np.ndarray, held: np.ndarray) -> tuple[int, list[str]]:
+    """How many of the six rigid motions (``modes`` (N, 6), unit columns) the held DOFs stop,
+    and the names of those left free (the ones whose pure motion the held DOFs do not see;
+    "combinations" otherwise)."""
+    Bn = modes[held]
+    if len(Bn) == 0:
         return 0, list(RIGID_MOTIONS)
-    scale = np.linalg.norm(rigid_modes(basis.doflocs), axis=0)
-    Bn = B / scale
     sv = np.linalg.svd(Bn, compute_uv=False)
     rank = int(np.count_nonzero(sv > 1e-9 * sv.max()))
     free = [RIGID_MOTIONS[i] for i in range(6) if np.linalg.norm(Bn[:, i]) <= 1e-9 * sv.max()]
@@ -470,7 +466,7 @@ def rigid_rank(basis, held: np.ndarray) -> tuple[int, list[str]]:
     return rank, free
 
 
-def minimal_pins(basis, mesh: TetMesh, held: np.ndarray) -> np.ndarray:
+def minimal_pins(basis, mesh: TetMesh, modes: np.ndarray, held: np.ndarray) -> np.ndarray:
     """Extra zero DOFs that stop the rigid motions ``held`` leaves free, and nothing more:
     from three far-apart nodes of the bottom (or of the whole boundary), their components
     taken one by one while each still stops a new motion (the classic 3-2-1 when none is held)."""
@@ -486,10 +482,7 @@ def minimal_pins(basis, mesh: TetMesh, held: np.ndarray) -> np.ndarray:
     r = p - mesh.points[a]
     off = np.linalg.norm(r - np.outer(r @ ab, ab), axis=1)
     cc = nodes[np.argmax(off)]
-    modes = rigid_modes(basis.doflocs)
-    modes = modes / np.linalg.norm(modes, axis=0)
-    rows = [modes[h] for h in held]
-    current = np.array(rows).reshape(-1, 6)
+    current = modes[held]
     rank = np.linalg.matrix_rank(current, tol=1e-9) if len(current) else 0
     extra = []
     for node in (a, b, cc):
@@ -525,7 +518,7 @@ def boundary_tractions(mesh: TetMesh, config: FeConfig, reference=None) -> dict:
             if "pressure" in kind:  # t = -p n: the stress -p I
                 p = float(kind["pressure"])
                 out[tag] = NodalStress(lambda x, p=p: np.broadcast_to(-p * np.eye(3), (len(x), 3, 3)).copy())
-    check_tectonic_walls(mesh, config)
+    check_tectonic_walls(mesh, config)  # the one check of the tectonic loads' walls
     return out
 
 

@@ -31,6 +31,7 @@ def fields(res: FeResult) -> tuple[dict, dict]:
     dev = s - mean[:, None, None] * np.eye(3)
     von_mises = np.sqrt(1.5 * np.einsum("kij,kij->k", dev, dev))
     surf = np.full((nt + nf, 2), np.nan)
+    surf[nt + res.top_faces] = res.surface_stress
     point = {"displacement": res.displacement}
     if res.surface_nodal is not None:
         # On the surface, at the surface: the top faces carry the mean of their nodes' values.
@@ -38,15 +39,12 @@ def fields(res: FeResult) -> tuple[dict, dict]:
         at[res.surface_nodes] = res.surface_nodal
         az = np.full(m.n_points, np.nan)
         az[res.surface_nodes] = res.surface_azimuth
-        surf[nt + res.top_faces] = res.surface_stress
         point.update(
             stress_nodal=to_voigt(res.nodal_stress),
             surface_parallel_stress_min=at[:, 0],
             surface_parallel_stress_max=at[:, 1],
             surface_parallel_stress_min_azimuth=az,
         )
-    else:
-        surf[nt + res.top_faces] = res.surface_stress
     cell = {
         "stress": to_voigt(s),
         "strain": to_voigt(res.strain),

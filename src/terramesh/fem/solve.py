@@ -21,7 +21,6 @@ from terramesh.errors import MeshingError
 from terramesh.fem.assemble import (
     assemble,
     boundary_tractions,
-    check_tectonic_walls,
     constrain,
     constraints,
     material_params,
@@ -79,8 +78,7 @@ def solve(
     # that cannot carry them), before any progress is reported.
     material_params(mesh, config)
     reference = reference_state(mesh, config) if config.uses_confined() or config.reference != "none" else None
-    loads = config_tractions(mesh, config, reference)
-    check_tectonic_walls(mesh, config)
+    loads = config_tractions(mesh, config, reference)  # also checks the tectonic loads' walls
     report("assemble", {})
     loads.update(tractions or {})
     system = assemble(mesh, config, loads)
