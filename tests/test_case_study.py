@@ -85,8 +85,8 @@ def test_east_azerbaijan_under_gravity(tmp_path):
         s = probe_stress(fe, np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, z)]))[:, 2, 2]
         assert abs(s.mean() / (-2700.0 * 9.81 * (z_top - z)) - 1) < 0.02
     # Topographic stress pattern (Savage et al. 1985, gravity alone): the surface-parallel
-    # stress is more compressive under ridge crests than in valley floors (which can be in
-    # tension). Ridges and valleys: the top quartiles of the DEM minus its 10 km smoothing.
+    # stress at the surface is more compressive under ridge crests than in valley floors
+    # (which can be in tension). Ridges and valleys: the top quartiles of the DEM minus its 10 km smoothing.
     g = res.grid
     relief = g.z - ndimage.gaussian_filter(g.z, 3.0, mode="nearest")
     c = m.points[m.boundary_faces[fe.top_faces]].mean(axis=1)
@@ -94,7 +94,7 @@ def test_east_azerbaijan_under_gravity(tmp_path):
     lo_q, hi_q = np.percentile(r, [25, 75])
     mean_tt = fe.surface_stress.mean(axis=1)
     ridge, valley = mean_tt[r > hi_q].mean(), mean_tt[r < lo_q].mean()
-    assert ridge < valley < 0, (ridge, valley)
+    assert ridge < 0 and ridge < valley, (ridge, valley)
     assert valley - ridge > 2e6  # MPa-scale difference, not noise
 
 

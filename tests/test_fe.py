@@ -30,51 +30,106 @@ def column(n: int, layers: int, H: float = 1000.0, L: float = 250.0) -> tm.TetMe
     return tm.tetrahedralize(tm.close_shell(s, lay))
 
 
+# Two materials in the column (upper half light and soft): the exact solution is piecewise
+# quadratic with a kink at mid-height, which the gravity column the FE solves around (one
+# mean density and modulus) does not hold, so P1 has an error to converge.
+UPPER, LOWER = (2400.0, 20e9), (3000.0, 80e9)
+
+
+def two_materials(m: tm.TetMesh, H: float) -> tm.TetMesh:
+    from dataclasses import replace
+
+    upper = m.points[m.tets].mean(axis=1)[:, 2] > H / 2
+    return replace(m, materials=np.where(upper, 1, 2).astype(np.int32), material_names={1: "upper", 2: "lower"})
+
+
+TWO = {"upper": {"density": UPPER[0], "young": UPPER[1]}, "lower": {"density": LOWER[0], "young": LOWER[1]}}
+
+
+def two_material_column(z, H):
+    """(uz, szz, M) of the confined two-material column (fixed base at 0, free top at H)."""
+    z = np.asarray(z, float)
+    (r1, e1), (r2, e2) = UPPER, LOWER
+    M1, M2 = (sum(lame(e, NU)) + lame(e, NU)[1] for e in (e1, e2))
+    h = H / 2
+    szz = np.where(z >= h, -G * r1 * (H - z), -G * (r1 * h + r2 * (h - z)))
+    M = np.where(z >= h, M1, M2)
+    # uz = integral of szz / M from 0 to z, in closed form per layer.
+    low = -G * (r1 * h * np.minimum(z, h) + r2 * (h * np.minimum(z, h) - 0.5 * np.minimum(z, h) ** 2)) / M2
+    zu = np.maximum(z - h, 0.0)
+    up = -G * r1 * ((H - h) * zu - 0.5 * zu**2) / M1
+    return low + up, szz, M
+
+
 def column_errors(res, H):
-    """L2 norm of u - u_exact and energy norm of the error, with 4th-order quadrature."""
+    """L2 norm of u - u_exact and energy norm of the error (4th-order quadrature) for the
+    two-material column; the FE displacement is the DOF vector plus the gravity column."""
     import skfem
     from skfem.helpers import ddot
 
-    lam, mu = lame(E, NU)
+    lam_t, mu_t = res.lame
     eb = skfem.Basis(res.basis.mesh, res.basis.elem, intorder=4)
     uh = eb.interpolate(res.u)
+    col = res.column
+    nq = eb.dx.shape[1]
 
     @skfem.Functional
     def l2(w):
-        uz, _, _ = confined_column(w.x[2], H=H, rho=RHO, g=G, lam=lam, mu=mu)
+        uz, _, _ = two_material_column(w.x[2], H)
         u = np.asarray(w["uh"])
-        return u[0] ** 2 + u[1] ** 2 + (u[2] - uz) ** 2
+        return u[0] ** 2 + u[1] ** 2 + (u[2] + col.w(w.x[2]) - uz) ** 2
 
     @skfem.Functional
     def energy(w):
-        ezz = -(RHO * G / (lam + 2 * mu)) * (H - w.x[2])
+        _, szz, M = two_material_column(w.x[2], H)
         e = 0.5 * (w["uh"].grad + np.swapaxes(w["uh"].grad, 0, 1))
-        e = e - np.einsum("ij,...->ij...", np.diag([0.0, 0.0, 1.0]), ezz)
+        e = e + np.einsum("ij,...->ij...", np.diag([0.0, 0.0, 1.0]), col.dw(w.x[2]) - szz / M)
         tr = e[0, 0] + e[1, 1] + e[2, 2]
-        return lam * tr * tr + 2 * mu * ddot(e, e)
+        return w["lam"] * tr * tr + 2 * w["mu"] * ddot(e, e)
 
-    return np.sqrt(skfem.asm(l2, eb, uh=uh)), np.sqrt(skfem.asm(energy, eb, uh=uh))
+    kw = {"lam": lam_t[:, None] * np.ones(nq), "mu": mu_t[:, None] * np.ones(nq)}
+    return np.sqrt(skfem.asm(l2, eb, uh=uh)), np.sqrt(skfem.asm(energy, eb, uh=uh, **kw))
 
 
-def test_confined_column_p1_convergence_rates_and_mid_depth_stress():
+def test_confined_column_is_exact_with_p1_on_every_lattice():
+    # One material: the exact solution is the gravity column the FE solves around, so P1 is
+    # exact on any mesh — the uniform lattice, and the graded one with its transitions.
+    H = 1000.0
+    lam, mu = lame(E, NU)
+    x = np.linspace(0.0, 1200.0, 13)
+    g = tm.Grid(X0 + x, Y0 + x, np.full((13, 13), H), UTM)
+    graded = graded_lattice(tm.triangulate_surface(g), make_plan(13, 13, 100.0, H), z_ref=H, flatten_depth=H)
+    assert sum(graded.lattice.info["transition_cells"]) > 0
+    for m in (column(2, 4, H), graded):
+        res = solve(m, FeConfig(density=RHO, gravity=G, young=E, poisson=NU))
+        uz, sxx, szz = confined_column(m.points[:, 2], H=H, rho=RHO, g=G, lam=lam, mu=mu)
+        assert np.abs(res.displacement[:, 2] - uz).max() <= 1e-9 * np.abs(uz).max()
+        assert np.abs(res.displacement[:, :2]).max() <= 1e-9 * np.abs(uz).max()
+        _, sxx_c, szz_c = confined_column(m.points[m.tets].mean(axis=1)[:, 2], H=H, rho=RHO, g=G, lam=lam, mu=mu)
+        assert np.allclose(res.stress[:, 2, 2], szz_c, atol=1e-6 * RHO * G * H)
+        assert np.allclose(res.stress[:, 0, 0], sxx_c, atol=1e-6 * RHO * G * H)
+
+
+def test_two_material_column_p1_convergence_rates_and_mid_depth_stress():
     H = 1000.0
     l2, en = [], []
     for n, k in [(1, 4), (2, 8), (4, 16), (8, 32)]:
-        res = solve(column(n, k, H), FeConfig(density=RHO, gravity=G, young=E, poisson=NU))
+        res = solve(two_materials(column(n, k, H), H), FeConfig(density=RHO, gravity=G, young=E, poisson=NU, materials=TWO))
         a, b = column_errors(res, H)
         l2.append(a)
         en.append(b)
     rl2 = np.log2(np.array(l2[:-1]) / np.array(l2[1:]))
     ren = np.log2(np.array(en[:-1]) / np.array(en[1:]))
-    assert np.all(np.abs(rl2 - 2) <= 0.15), rl2
-    assert np.all(np.abs(ren - 1) <= 0.15), ren
-    # σzz at mid-depth on the finest mesh, against -ρ g H / 2; the lateral stress too.
-    s = probe_stress(res, [[X0 + 125.0, Y0 + 125.0, H / 2]])[0]
-    lam, mu = lame(E, NU)
-    _, sxx, szz = confined_column(H / 2, H=H, rho=RHO, g=G, lam=lam, mu=mu)
+    # The asymptotic rates (the coarsest mesh, one column, is pre-asymptotic).
+    assert np.all(np.abs(rl2[1:] - 2) <= 0.2) and rl2[0] > 1.5, rl2
+    assert np.all(np.abs(ren[1:] - 1) <= 0.15), ren
+    # σzz a quarter of the way down (inside the upper material) on the finest mesh.
+    s = probe_stress(res, [[X0 + 125.0, Y0 + 125.0, 0.75 * H]])[0]
+    _, szz, _ = two_material_column(0.75 * H, H)
+    lam1 = lame(UPPER[1], NU)[0]
     assert abs(s[2, 2] / szz - 1) < 0.01
+    sxx = lam1 / (lam1 + 2 * lame(UPPER[1], NU)[1]) * szz
     assert abs(s[0, 0] / sxx - 1) < 0.01 and abs(s[1, 1] / sxx - 1) < 0.01
-    assert abs(sxx / szz - NU / (1 - NU)) < 1e-12
 
 
 def test_confined_column_p2_is_exact():
@@ -288,7 +343,7 @@ needs_ccx = pytest.mark.skipif(shutil.which("ccx") is None, reason="CalculiX (cc
 @needs_ccx
 def test_calculix_runs_the_deck_and_agrees(tmp_path):
     from terramesh.cli.main import main
-    from terramesh.fem.calculix import read_dat
+    from terramesh.fem.calculix import deck_column, read_dat
 
     # 1. The lithostatic column: CalculiX's σzz against the exact value.
     H = 1000.0
@@ -311,10 +366,10 @@ def test_calculix_runs_the_deck_and_agrees(tmp_path):
     assert p.returncode == 0, p.stdout[-2000:]
     u, s = read_dat(tmp_path / "r.dat", m.n_points, m.n_tets)
     res = solve(m, FeConfig())
-    deep = m.points[m.tets].mean(axis=1)[:, 2] < m.bounds()[0][2] + 1500.0
-    ratio = s[deep, 2, 2].mean() / res.stress[deep, 2, 2].mean()
-    assert abs(ratio - 1) < 0.01
-    assert np.abs(u - res.displacement).max() <= 1e-4 * np.abs(res.displacement).max()
+    u[:, 2] += deck_column(m, FeConfig())[0].w(m.points[:, 2])  # U is relative to the gravity column
+    scale = np.abs(res.stress).max()
+    assert np.abs(s - res.stress).max() <= 1e-6 * scale, np.abs(s - res.stress).max() / scale
+    assert np.abs(u - res.displacement).max() <= 1e-6 * np.abs(res.displacement).max()
 
 
 def test_inp_numbers_fit_calculix_fields(tmp_path):

@@ -239,7 +239,7 @@ def test_calculix_runs_the_tectonic_decks_and_agrees(tmp_path, toml):
     from conftest import write_raster
 
     from terramesh.cli.main import main
-    from terramesh.fem.calculix import read_dat
+    from terramesh.fem.calculix import deck_column, read_dat
 
     i, j = np.meshgrid(np.arange(9), np.arange(7))
     Z = 1200 + 150 * np.exp(-((i - 4) ** 2 + (j - 3) ** 2) / 6.0) + 10 * i
@@ -259,6 +259,7 @@ def test_calculix_runs_the_tectonic_decks_and_agrees(tmp_path, toml):
     if fe.degree == 2:
         assert "TYPE=C3D10" in (tmp_path / "deck.inp").read_text()
     ours = solve(m, fe)
+    u[: m.n_points, 2] += deck_column(m, fe)[0].w(m.points[:, 2])  # U is relative to the gravity column
     scale = np.abs(ours.stress).max()
     assert np.abs(s - ours.stress).max() <= 1e-6 * scale, np.abs(s - ours.stress).max() / scale
     assert np.abs(u[: m.n_points] - ours.displacement).max() <= 1e-6 * np.abs(ours.displacement).max()

@@ -66,7 +66,9 @@ class MeshConfig:
     )
     surface_layers: int = _opt(2, "graded/hybrid: layers of the surface spacing at the top (default 2)", type=int)
     surface_zone: float | None = _opt(help="graded/hybrid: thickness of the surface layers, m", type=float)
-    max_size: float | None = _opt(help="graded/hybrid: largest element size at depth, m", type=float)
+    max_size: float | None = _opt(
+        help="graded/hybrid: largest element size at depth, m (graded default: 8 x the surface spacing)", type=float
+    )
     size_growth: float = _opt(0.5, "hybrid: element size added per metre of depth (default 0.5)", type=float)
     faults: str | None = _opt(help="fault traces (GeoJSON, Shapefile, GeoPackage, ...): conforming tagged surfaces")
     fault_crs: str | None = _opt(help="CRS of the trace file when it declares none")

@@ -86,8 +86,8 @@ class System:
     """The assembled linear system before boundary conditions.
 
     K : (N, N) CSR stiffness matrix; f : (N,) load vector (N); basis : scikit-fem vector
-    basis (DOF maps, locations); lam, mu : (n_tets,) Lamé parameters (Pa); edges : the P2
-    edge index (None for P1).
+    basis (DOF maps, locations); lam, mu : (n_tets,) Lamé parameters (Pa); rho : (n_tets,)
+    densities (kg/m³); edges : the P2 edge index (None for P1).
     """
 
     K: object
@@ -95,6 +95,7 @@ class System:
     basis: object
     lam: np.ndarray
     mu: np.ndarray
+    rho: np.ndarray
     edges: object = None
 
 
@@ -124,7 +125,7 @@ def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> 
     fbasis = basis if max(k_order, 1) == f_order else skfem.Basis(fe_mesh, elem, intorder=f_order)
     f = skfem.asm(weight, fbasis, rho=rho_t[:, None] * np.ones(fbasis.dx.shape[1]))  # density per tet
     f += traction_load(mesh, config, tractions, basis)
-    return System(K, f, basis, lam_t, mu_t, _EdgeIndex(fe_mesh) if config.degree == 2 else None)
+    return System(K, f, basis, lam_t, mu_t, rho_t, _EdgeIndex(fe_mesh) if config.degree == 2 else None)
 
 
 def traction_load(mesh: TetMesh, config: FeConfig, tractions: dict | None, basis) -> np.ndarray:

@@ -3,11 +3,15 @@
 The deck is the mesh of :mod:`terramesh.export.inp` (nodes, C3D4 elements — C3D10 with their
 mid-edge nodes for ``degree = 2`` —, material element
 sets, tag node sets and surfaces) followed by one ``*MATERIAL`` (``*ELASTIC``, ``*DENSITY``)
-and ``*SOLID SECTION`` per material, ``*BOUNDARY`` node by node (every DOF terramesh holds,
-with its value), and one ``*STATIC`` step with the tractions as ``*CLOAD`` nodal forces
+and ``*SOLID SECTION`` per material, the gravity column terramesh solves around as an initial
+stress (``*INITIAL CONDITIONS, TYPE=STRESS`` at every integration point: see
+:mod:`terramesh.fem.column`), ``*BOUNDARY`` node by node (every DOF terramesh holds, with its
+value relative to the column), and one ``*STATIC`` step with the tractions as ``*CLOAD`` nodal forces
 (terramesh's consistent loads) and ``*DLOAD`` ``GRAV`` on every element, writing displacements and stresses to the ``.frd`` (``*NODE FILE``,
 ``*EL FILE``) and to the ``.dat`` (``*NODE PRINT``, ``*EL PRINT``), which :func:`read_dat`
-parses. Units are SI (m, Pa, kg/m³), as the mesh.
+parses. Units are SI (m, Pa, kg/m³), as the mesh. CalculiX's stresses ``S`` are then the total
+stress and its displacements ``U`` are relative to the column: add ``w(z)`` (the deck's header
+comment gives it; :func:`deck_column`) for the total displacement.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
     terramesh assembles for them (``*CLOAD``: the same consistent loads, so the two solvers
     solve the same discrete problem), and gravity (``*DLOAD GRAV``)."""
     from terramesh.fem.assemble import _EdgeIndex, constraints, traction_load
-    from terramesh.fem.solve import config_tractions
+    from terramesh.fem.solve import column_shifted, config_tractions
 
     lines = []
     for mid in np.unique(mesh.materials).tolist():
@@ -48,6 +52,14 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
         ]
     fe_mesh, basis, elem, edges = _fe_space(mesh, config)
     held, values = constraints(basis, _EdgeIndex(fe_mesh) if edges is not None else None, mesh, config)
+    column, lam, mu = deck_column(mesh, config)
+    values = column_shifted(basis, column, held, values)  # displacements relative to the column
+    lines += [
+        "** Initial stress: the gravity column terramesh solves around (terramesh.fem.column); S is the",
+        "** total stress, U the displacement relative to the column: add (0, 0, w(z)) with",
+        f"** w(z) = -k ((z0 z - z^2 / 2) - (z0 zb - zb^2 / 2)), k = {column.k:.17g} /m, z0 = {column.z0:.17g} m, zb = {column.zb:.17g} m",
+        *_initial_stress(mesh, config, column, lam, mu),
+    ]
     node_of = np.empty(basis.N, np.int64)
     comp_of = np.empty(basis.N, np.int64)
     for c in range(3):
@@ -80,6 +92,53 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def deck_column(mesh: TetMesh, config: FeConfig):
+    """(the :class:`~terramesh.fem.column.GravityColumn` the deck's displacements are relative
+    to, per-tet lambda, mu): the same as ``terramesh fe`` solves around."""
+    from terramesh.fem.assemble import material_params
+    from terramesh.fem.column import gravity_column
+
+    lam, mu, rho = (np.empty(mesh.n_tets) for _ in range(3))
+    for mid, (_name, r, la, m) in material_params(mesh, config).items():
+        sel = mesh.materials == mid
+        lam[sel], mu[sel], rho[sel] = la, m, r
+    return gravity_column(mesh, lam, mu, rho, config.gravity), lam, mu
+
+
+#: CalculiX's integration points of C3D10 (its 4-point rule, natural coordinates of nodes 2, 3, 4).
+C3D10_POINTS = np.array(
+    [
+        [0.138196601125011] * 3,
+        [0.585410196624968, 0.138196601125011, 0.138196601125011],
+        [0.138196601125011, 0.585410196624968, 0.138196601125011],
+        [0.138196601125011, 0.138196601125011, 0.585410196624968],
+    ]
+)
+
+
+def _initial_stress(mesh: TetMesh, config: FeConfig, column, lam, mu) -> list[str]:
+    """``*INITIAL CONDITIONS, TYPE=STRESS``: the gravity column's stress at every integration
+    point (C3D4: the centroid; C3D10: its four points), sxx syy szz sxy sxz syz."""
+    if column.k == 0:
+        return []
+    P = mesh.points[mesh.tets]  # (n, 4, 3)
+    if config.degree == 1:
+        X = P.mean(axis=1)[:, None]
+    else:
+        L = np.column_stack([1 - C3D10_POINTS.sum(axis=1), C3D10_POINTS])  # (4 points, 4 nodes)
+        X = np.einsum("qa,tai->tqi", L, P)
+    S = column.stress(X, lam[:, None], mu[:, None])  # (n, q, 3, 3)
+    e = np.repeat(np.arange(1, mesh.n_tets + 1), X.shape[1])
+    q = np.tile(np.arange(1, X.shape[1] + 1), mesh.n_tets)
+    S = S.reshape(-1, 3, 3)
+    lines = ["*INITIAL CONDITIONS, TYPE=STRESS"]
+    lines += [
+        f"{a}, {b}, {inp.number(x)}, {inp.number(y)}, {inp.number(z)}, 0., 0., 0."
+        for a, b, x, y, z in zip(e, q, S[:, 0, 0], S[:, 1, 1], S[:, 2, 2], strict=True)
+    ]
+    return lines
 
 
 def _fe_space(mesh: TetMesh, config: FeConfig):

@@ -8,7 +8,6 @@ import numpy as np
 from terramesh.check.geometry import signed_volumes
 from terramesh.fem.assemble import _skfem
 from terramesh.fem.result import FeResult
-from terramesh.records import TetMesh
 
 
 def cell_stress(basis, x, lam_t, mu_t):
@@ -123,36 +122,125 @@ def nodal_stress(res: FeResult) -> np.ndarray:
     tr = np.trace(eps)  # (nt, nq)
     sig = 2 * mu_t[None, None, :, None] * eps + (lam_t[:, None] * tr)[None, None] * np.eye(3)[:, :, None, None]
     pos = np.asarray(basis.global_coordinates()).transpose(1, 2, 0)  # (nt, nq, 3)
-    return recovered_stress(res, (pos, sig.transpose(2, 3, 0, 1), np.asarray(basis.dx)))
+    sig = sig.transpose(2, 3, 0, 1)  # (nt, nq, 3, 3)
+    if res.column is not None:
+        sig = sig + res.column.stress(pos, lam_t[:, None], mu_t[:, None])
+    return recovered_stress(res, (pos, sig, np.asarray(basis.dx)))
 
 
-def surface_nodal_stress(mesh: TetMesh, nodal: np.ndarray):
-    """The surface-parallel principal stresses at the ``top`` nodes and the azimuth of the
-    most compressive one: the nodal tensor rotated into the plane normal to the node's
-    area-weighted normal. Returns (nodes (k,), principal (k, 2) ascending Pa, azimuth (k,)
-    degrees clockwise from north (grid north), in [0, 180))."""
+def surface_nodal_stress(res: FeResult, nodal: np.ndarray):
+    """The stress at the ``top`` nodes and its surface-parallel principal values.
+
+    Where the surface's traction is known (``free``: zero; a traction or pressure table), the
+    tensor at a top node is recovered with that condition. P1 (:func:`_surface_tensors`): the
+    tangential strain of the surface itself, which the FE displacement gives to full accuracy,
+    plus the known traction — not extrapolated from tets below (P1 tets in a layer of prisms
+    zig-zag through its depth, and a linear fit to them turns that into a gradient). P2: the
+    patch-recovered ``nodal`` tensor (a fit to Gauss-point stresses, already accurate) with its
+    normal part replaced by the known traction. Elsewhere (a top held by displacements) the
+    patch-recovered tensor as it is.
+
+    Returns (nodes (k,), tensors (k, 3, 3) Pa, principal (k, 2) ascending Pa, azimuth (k,)
+    of the most compressive one, degrees clockwise from grid north, in [0, 180)), the
+    principal values from the tensor rotated into the plane normal to the node's
+    area-weighted normal."""
+    mesh = res.mesh
     tid = mesh.tag_ids.get("top")
     if tid is None:
-        return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0)
+        return np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros((0, 2)), np.zeros(0)
     faces = mesh.boundary_faces[mesh.face_tags == tid]
     p = mesh.points
     fn = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])  # 2 x area, outward
     nodes, inv = np.unique(faces, return_inverse=True)
     inv = inv.reshape(-1, 3)
-    n = np.zeros((len(nodes), 3))
-    for k in range(3):
-        np.add.at(n, inv[:, k], fn)
+    k = len(nodes)
+    n = np.zeros((k, 3))
+    for c in range(3):
+        np.add.at(n, inv[:, c], fn)
     n /= np.linalg.norm(n, axis=1, keepdims=True)
+    tensors = nodal[nodes]
+    per_face = _surface_tensors(res, faces, fn) if res.config.degree == 1 else None
+    if res.config.degree > 1 and (t := _top_traction(res.config, n)) is not None:
+        # P2: the patch-recovered tensor (its Gauss-point fit keeps P2's accuracy), with the
+        # known traction imposed on its normal part: σ n = t, the tangential block kept.
+        sn = np.einsum("kij,kj->ki", tensors, n)
+        nn = np.einsum("ki,kj->kij", n, n)
+        outer = np.einsum("ki,kj->kij", n, t - sn)
+        tensors = tensors + outer + outer.transpose(0, 2, 1) - np.einsum("ki,ki->k", n, t - sn)[:, None, None] * nn
+    if per_face is not None:
+        # Area-weighted mean of the faces' tensors at each node's corners.
+        area = 0.5 * np.linalg.norm(fn, axis=1)
+        acc = np.zeros((k, 9))
+        wsum = np.zeros(k)
+        for c in range(3):
+            np.add.at(acc, inv[:, c], area[:, None] * per_face[:, c].reshape(-1, 9))
+            np.add.at(wsum, inv[:, c], area)
+        tensors = (acc / wsum[:, None]).reshape(k, 3, 3)
+    B = _tangent_frame(n)
+    vals, vecs = np.linalg.eigh(B.transpose(0, 2, 1) @ tensors @ B)
+    v = np.einsum("kij,kj->ki", B, vecs[:, :, 0])  # the most compressive direction, in 3D
+    az = np.degrees(np.arctan2(v[:, 0], v[:, 1])) % 180.0
+    return nodes, tensors, vals, az
+
+
+def _tangent_frame(n: np.ndarray) -> np.ndarray:
+    """(k, 3, 2) unit tangents (east-most, then n x it) of the planes normal to ``n`` (k, 3)."""
     east = np.array([1.0, 0.0, 0.0])
     t1 = east - (n @ east)[:, None] * n
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(n, t1)
-    B = np.stack([t1, t2], axis=2)  # (k, 3, 2)
-    S2 = B.transpose(0, 2, 1) @ nodal[nodes] @ B
-    vals, vecs = np.linalg.eigh(S2)
-    v = np.einsum("kij,kj->ki", B, vecs[:, :, 0])  # the most compressive direction, in 3D
-    az = np.degrees(np.arctan2(v[:, 0], v[:, 1])) % 180.0
-    return nodes, vals, az
+    return np.stack([t1, np.cross(n, t1)], axis=2)
+
+
+def _top_traction(config, n: np.ndarray) -> np.ndarray | None:
+    """The traction (k, 3) Pa on top faces of unit outward normals ``n`` when the top's
+    condition fixes it (free, or a traction / pressure table without displacements), else None."""
+    kind = config.boundary.get("top", "free")
+    if kind == "free":
+        return np.zeros_like(n)
+    if not isinstance(kind, dict) or any(c in kind for c in ("ux", "uy", "uz", "un")):
+        return None
+    t = np.zeros_like(n)
+    if "traction" in kind or any(f"t{c}" in kind for c in "xyz"):
+        t += np.asarray(kind.get("traction", [kind.get("tx", 0.0), kind.get("ty", 0.0), kind.get("tz", 0.0)]), float)
+    if "pressure" in kind:
+        t -= float(kind["pressure"]) * n
+    return t
+
+
+def _surface_tensors(res: FeResult, faces: np.ndarray, fn: np.ndarray) -> np.ndarray | None:
+    """P1 stress tensors (m, 3, 3, 3) Pa at the three corners of each top face from the surface
+    condition: in the face's frame (t1, t2, n) the normal and shear parts are the known
+    traction ``t``, and the tangential block follows from the tangential strain with
+    ``σ_nn`` given (eliminating ε_nn from Hooke's law):
+    ``σ_ab = 2 μ ε_ab + (2 λ μ / (λ + 2 μ)) (ε_11 + ε_22) δ_ab + λ / (λ + 2 μ) σ_nn δ_ab``.
+    The tangential strain is that of the FE displacement along the face (its tet's constant
+    strain, with the gravity column's own at the corner), continuous across faces.
+    None when the top's traction is not prescribed."""
+    from terramesh.check.topology import face_owners
+
+    n = fn / np.linalg.norm(fn, axis=1, keepdims=True)
+    t = _top_traction(res.config, n)
+    if t is None:
+        return None
+    mesh = res.mesh
+    owner, _ = face_owners(mesh.tets, faces)
+    eps = np.repeat(res.strain[owner][:, None], 3, axis=1)  # (m, 3, 3, 3): P1, constant per tet
+    if res.column is not None:  # the column's part at the corners themselves, not the tet mean
+        c = mesh.points[mesh.tets[owner]].mean(axis=1)
+        eps = eps - res.column.strain(c)[:, None] + res.column.strain(mesh.points[faces])
+    lam, mu = res.lame[0][owner], res.lame[1][owner]
+    B = _tangent_frame(n)  # (m, 3, 2)
+    es = np.einsum("mia,mcij,mjb->mcab", B, eps, B)  # (m, 3, 2, 2)
+    s_nn = np.einsum("mi,mi->m", t, n)
+    s_na = np.einsum("mi,mia->ma", t, B)
+    tr = es[:, :, 0, 0] + es[:, :, 1, 1]
+    iso = (2 * lam * mu / (lam + 2 * mu))[:, None] * tr + (lam / (lam + 2 * mu) * s_nn)[:, None]
+    ss = 2 * mu[:, None, None, None] * es + iso[:, :, None, None] * np.eye(2)
+    out = np.einsum("mia,mcab,mjb->mcij", B, ss, B)
+    shear = np.einsum("ma,mia->mi", s_na, B)  # the tangential traction as a 3-vector
+    normal = np.einsum("mi,mj->mij", shear, n)
+    out += (normal + normal.transpose(0, 2, 1) + s_nn[:, None, None] * np.einsum("mi,mj->mij", n, n))[:, None]
+    return out
 
 
 def probe_stress(res: FeResult, points: np.ndarray, *, recovered: bool = True) -> np.ndarray:
@@ -177,4 +265,6 @@ def probe_stress(res: FeResult, points: np.ndarray, *, recovered: bool = True) -
         gm = np.asarray(sub.interpolate(res.u).grad)[:, :, 0, 0]
         eps = 0.5 * (gm + gm.T)
         out[k] = 2 * mu_t[e] * eps + lam_t[e] * np.trace(eps) * np.eye(3)
+    if res.column is not None:
+        out += res.column.stress(pts, lam_t[elems], mu_t[elems])
     return out

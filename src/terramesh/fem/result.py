@@ -24,6 +24,8 @@ class FeResult:
     reference : (n_tets, 3, 3) or None, the reference state at the tet centroids (Pa) when
         ``config.reference`` is not "none"
     nodal_stress : (n_points, 3, 3), Pa — recovered (P1) or the P2 field averaged at the nodes
+    column : the :class:`~terramesh.fem.column.GravityColumn` the DOF vector ``u`` is
+        relative to (``displacement`` and the stresses include it)
     surface_nodes : (k,) the ``top`` nodes; surface_nodal : (k, 2) the surface-parallel
         principal stresses there (ascending, Pa); surface_azimuth : (k,) azimuth of the most
         compressive one (degrees clockwise from grid north, [0, 180))
@@ -47,3 +49,5 @@ class FeResult:
     surface_nodes: np.ndarray | None = field(repr=False, default=None)
     surface_nodal: np.ndarray | None = field(repr=False, default=None)
     surface_azimuth: np.ndarray | None = field(repr=False, default=None)
+    # The gravity column the DOF vector ``u`` is relative to (fem/column.py).
+    column: object = field(repr=False, default=None)

@@ -26,6 +26,7 @@ from terramesh.fem.assemble import (
     material_params,
     rigid_modes,
 )
+from terramesh.fem.column import column_load, gravity_column
 from terramesh.fem.config import FeConfig
 from terramesh.fem.recovery import cell_stress, nodal_stress, probe_stress, surface_nodal_stress
 from terramesh.fem.result import FeResult
@@ -82,7 +83,12 @@ def solve(
     report("assemble", {})
     loads.update(tractions or {})
     system = assemble(mesh, config, loads)
+    # Solve for the displacement relative to the gravity column (fem/column.py): same
+    # continuous problem, the column's quadratic part exact instead of interpolated.
+    column = gravity_column(mesh, system.lam, system.mu, system.rho, config.gravity)
+    system = replace(system, f=system.f - column_load(system.basis, column, system.lam, system.mu))
     held, values = constraints(system.basis, system.edges, mesh, config, pins)
+    values = column_shifted(system.basis, column, held, values)
     A, b = constrain(system, held, values)
     times["assemble"] = time.perf_counter() - t0
     x, iterations, t_pre, t_solve = linear_solve(A, b, system.basis, held, config, report, values)
@@ -90,8 +96,12 @@ def solve(
     rel = float(np.linalg.norm(A @ x - b) / (np.linalg.norm(b) or 1.0))
     t2 = time.perf_counter()
     basis = system.basis
-    disp = x[basis.nodal_dofs.T]  # (n_points, 3): vertex DOFs
+    disp = x[basis.nodal_dofs.T]  # (n_points, 3): vertex DOFs, relative to the column
+    disp[:, 2] += column.w(mesh.points[:, 2])
     stress, strain = cell_stress(basis, x, system.lam, system.mu)
+    centroids = mesh.points[mesh.tets].mean(axis=1)
+    stress += column.stress(centroids, system.lam, system.mu)  # linear: its tet mean
+    strain += column.strain(centroids)
     principal = np.linalg.eigvalsh(stress)
     tid = mesh.tag_ids.get("top")
     top_faces = np.flatnonzero(mesh.face_tags == tid) if tid is not None else np.zeros(0, np.int64)
@@ -99,10 +109,24 @@ def solve(
     if config.reference != "none":
         ref = reference.tensor(mesh.points[mesh.tets].mean(axis=1), config.reference)
     res = FeResult(
-        mesh, config, disp, stress, strain, principal, top_faces, np.zeros((0, 2)), {}, basis, x, (system.lam, system.mu), reference=ref
+        mesh,
+        config,
+        disp,
+        stress,
+        strain,
+        principal,
+        top_faces,
+        np.zeros((0, 2)),
+        {},
+        basis,
+        x,
+        (system.lam, system.mu),
+        reference=ref,
+        column=column,
     )
     nodal = nodal_stress(res)
-    snodes, snodal, saz = surface_nodal_stress(mesh, nodal)
+    snodes, stensor, snodal, saz = surface_nodal_stress(res, nodal)
+    nodal[snodes] = stensor  # the surface nodes' tensors recovered with the surface's traction
     # Each top face: the mean of its nodes' surface-parallel stresses (at the surface itself).
     at = np.full((mesh.n_points, 2), np.nan)
     at[snodes] = snodal
@@ -112,6 +136,19 @@ def solve(
     summary = summarise(res, times=times, iterations=iterations, residual=rel, dofs=basis.N, constrained=len(held))
     log.info("fe: %d DOFs, %d iterations, residual %.2e", basis.N, iterations, rel)
     return replace(res, summary=summary)
+
+
+def column_shifted(basis, column, held: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Prescribed values of the ``held`` DOFs for the displacement relative to ``column``:
+    minus the column's ``w`` at the vertical ones."""
+    vertical = np.zeros(basis.N, bool)
+    vertical[basis.nodal_dofs[2]] = True
+    if basis.edge_dofs.size:
+        vertical[basis.edge_dofs[2]] = True
+    out = np.asarray(values, float).copy()
+    z = held[vertical[held]]
+    out[vertical[held]] -= column.w(basis.doflocs[2, z])
+    return out
 
 
 def config_tractions(mesh: TetMesh, config: FeConfig, reference=None) -> dict:

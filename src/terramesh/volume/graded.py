@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from terramesh._version import __version__
+from terramesh.check.geometry import signed_volumes
 from terramesh.check.topology import distinct_rows
 from terramesh.errors import InputError
 from terramesh.records import DEFAULT_MATERIALS, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype
@@ -64,6 +65,17 @@ def structured_triangles(nx: int, ny: int, ac: np.ndarray | None = None) -> np.n
     return np.stack([t1, t2], axis=1).reshape(-1, 3)
 
 
+#: Layers of each coarser spacing after its transition, and the default largest spacing as a
+#: multiple of the surface spacing. Chosen for P1 accuracy, not only for shape (bench/bench_fe_
+#: accuracy.py): with spacing growing as fast as depth (one layer per level, no limit) the cells
+#: at a given depth are the same whatever the DEM spacing, so refining the DEM stops improving
+#: the solution — on Savage's ridge the P1 crest stress stalled at -6 %; capped at 8 h they
+#: shrink with h (the error falls at rate ~1), and three layers per level keep the growth
+#: gentle. Both cost little: the levels they add are 1/64 of the surface grid's nodes.
+LAYERS_PER_LEVEL = 3
+MAX_SIZE_FACTOR = 8.0
+
+
 @dataclass(frozen=True)
 class Plan:
     """Vertical plan of a graded lattice.
@@ -86,19 +98,22 @@ def make_plan(
     total: float,
     *,
     surface_layers: int = 2,
-    layers_per_level: int = 1,
+    layers_per_level: int = LAYERS_PER_LEVEL,
     max_size: float | None = None,
     fine_depth: float = 0.0,
 ) -> Plan:
     """Interfaces: ``surface_layers`` layers of the surface spacing, then a transition per
     doubling of the spacing (each followed by ``layers_per_level`` layers of that spacing)
-    until ``max_size`` or no further coarsening, then layers of the last spacing to the bottom.
+    until ``max_size`` (default :data:`MAX_SIZE_FACTOR` x ``spacing``; ``inf`` for none) or
+    no further coarsening, then layers of the last spacing to the bottom.
 
     With ``fine_depth`` (m) no coarsening starts above that depth: layers of the surface
     level, doubling at each, continue down to it, the last one ending on it (the geology's
     pinching layers need it, see :func:`graded_layered_lattice`)."""
     if total <= 0:
         raise InputError(f"expected a positive block depth, found {total}")
+    if max_size is None:
+        max_size = MAX_SIZE_FACTOR * spacing
     xi, yi = [np.arange(nx)], [np.arange(ny)]
     depths, levels = [0.0], [0]
     t = spacing
@@ -112,7 +127,7 @@ def make_plan(
         levels.append(0)
     while depths[-1] < total:
         cx, cy = xi[-1][coarse_indices(len(xi[-1]))], yi[-1][coarse_indices(len(yi[-1]))]
-        can = (len(cx) < len(xi[-1]) or len(cy) < len(yi[-1])) and (max_size is None or 2 * t <= max_size)
+        can = (len(cx) < len(xi[-1]) or len(cy) < len(yi[-1])) and 2 * t <= max_size
         if can and depths[-1] + 2 * t < total:
             t *= 2
             xi.append(cx)
@@ -323,10 +338,12 @@ def _transition_sides(f: Level, c: Level, fx, fy, horizontal: bool):
 def _transition_cells(f: Level, c: Level, P: np.ndarray, base: int):
     """The transition layer between the last interface of run ``f`` and the first of the
     coarser run ``c``: one cell per coarse quad, its boundary fixed (fine triangles on top,
-    the coarse quad's two triangles below, fanned sides), coned to a centre node.
+    the coarse quad's two triangles below, fanned sides), filled by :func:`_template_tets`,
+    or where that is not positive coned to a centre node (:func:`_coned_cells`).
 
-    Returns (centres (n_cells, 3), tets (k, 4), wall faces [..], wall tags [..]); the centre
-    nodes are numbered from ``base`` (the lattice's points ``P`` so far precede them)."""
+    Returns (centres (k, 3) of the coned cells, tets (m, 4), wall faces [..], wall tags [..]);
+    the centre nodes are numbered from ``base`` (the lattice's points ``P`` so far precede
+    them)."""
     nfy = len(f.yi)
     ncx, ncy = len(c.xi), len(c.yi)
     fx, fy = np.searchsorted(f.xi, c.xi), np.searchsorted(f.yi, c.yi)
@@ -364,9 +381,78 @@ def _transition_cells(f: Level, c: Level, P: np.ndarray, base: int):
             wall_hi = np.repeat(first == last, k)
             faces += [flat[wall_lo], flat[wall_hi][:, ::-1]]
             tags += [np.full(int(wall_lo.sum()), TAG_IDS[lo_tag], np.int32), np.full(int(wall_hi.sum()), TAG_IDS[hi_tag], np.int32)]
-    # Centre nodes: xy of the coarse quad's centre, z the mean of its 8 corners.
-    Ic, Jc = np.meshgrid(np.arange(ncx - 1), np.arange(ncy - 1), indexing="ij")
-    Ic, Jc = Ic.ravel(), Jc.ravel()
+    tets, owner = _template_tets(f, c, fx, fy, own_f[0], own_t[0], own_f[1], own_t[1])
+    # A cell whose template is not positive (steep relief over a thin layer) is coned to a
+    # centre node instead: same boundary, so the choice is per cell and conforming.
+    vol = signed_volumes(P, tets)
+    low = np.full(n_cells, np.inf)
+    np.minimum.at(low, owner, vol)
+    ext = np.ptp(P[np.concatenate([own_f[0], own_f[1]]).ravel()], axis=0)  # the layer's extent: a scale
+    bad = low <= 1e-9 * float(np.prod(np.maximum(ext, 1e-300))) / n_cells
+    centre, coned = _coned_cells(f, c, fx, fy, P, own_f, own_t, np.flatnonzero(bad), base)
+    keep = ~bad[owner]
+    return centre, np.concatenate([tets[keep], coned]), faces, tags
+
+
+def _template_tets(f: Level, c: Level, fx, fy, top_f, top_o, bot_f, bot_o):
+    """The transition cells' tets without an interior node (every node on the two
+    interfaces, so a field linear in depth between them stays in the P1 space; an interior
+    node's hat sees the body force but not the layer's constant stress). For a coarse quad of
+    a x b fine quads, with the split (mx, my) = (a // 2, b // 2) of its sides' fans:
+
+    - each fine top triangle is coned to the bottom corner of its quarter (quads left of mx
+      to the west corners, below my to the south ones): 2 a b tets;
+    - along the top lines x = mx and y = my, each fine edge with the two bottom corners on
+      its quarters' sides: a + b tets, ending on the sides' middle fan triangles;
+    - the bottom quad's two triangles coned to the top node (mx, my): 2 tets.
+
+    Returns (tets (k, 4), owner cell (k,))."""
+    ncx, ncy = len(c.xi), len(c.yi)
+    top = f.n - 1
+    sx, sy = np.diff(fx), np.diff(fy)
+    mx, my = sx // 2, sy // 2
+    nfy = len(f.yi)
+    # 1. Top triangles to their quarter's corner.
+    q = np.arange(len(f.tri)) // 2
+    ci, cj = top_o // (ncy - 1), top_o % (ncy - 1)
+    di = (q // (nfy - 1) - fx[ci] >= mx[ci]).astype(np.int64)
+    dj = (q % (nfy - 1) - fy[cj] >= my[cj]).astype(np.int64)
+    tets = [np.column_stack([top_f[:, 0], top_f[:, 2], top_f[:, 1], c.node(ci + di, cj + dj, 0)])]
+    owner = [top_o]
+    I, J = np.meshgrid(np.arange(ncx - 1), np.arange(ncy - 1), indexing="ij")
+    I, J = I.ravel(), J.ravel()
+    cells = np.arange(len(I))
+    xm, ym = fx[I] + mx[I], fy[J] + my[J]
+    # 2. The edges of the lines x = mx (along y) and y = my (along x), cell groups by span.
+    for span in np.unique(sy):
+        g = sy[J] == span
+        for j in range(int(span)):
+            d = int(j >= span // 2)
+            t0, t1 = f.node(xm[g], fy[J[g]] + j, top), f.node(xm[g], fy[J[g]] + j + 1, top)
+            tets.append(np.column_stack([c.node(I[g], J[g] + d, 0), c.node(I[g] + 1, J[g] + d, 0), t1, t0]))
+            owner.append(cells[g])
+    for span in np.unique(sx):
+        g = sx[I] == span
+        for i in range(int(span)):
+            d = int(i >= span // 2)
+            t0, t1 = f.node(fx[I[g]] + i, ym[g], top), f.node(fx[I[g]] + i + 1, ym[g], top)
+            tets.append(np.column_stack([c.node(I[g] + d, J[g], 0), c.node(I[g] + d, J[g] + 1, 0), t0, t1]))
+            owner.append(cells[g])
+    # 3. The bottom triangles (outward: down) to the top node (mx, my).
+    tets.append(np.column_stack([bot_f[:, 0], bot_f[:, 2], bot_f[:, 1], f.node(xm[bot_o], ym[bot_o], top)]))
+    owner.append(bot_o)
+    return np.concatenate(tets), np.concatenate(owner)
+
+
+def _coned_cells(f: Level, c: Level, fx, fy, P, own_f, own_t, which: np.ndarray, base: int):
+    """Cells ``which`` coned from a centre node (numbered from ``base``): every boundary
+    triangle (``own_f``, outward, with owner cells ``own_t``) to it. The centre: the coarse
+    quad's centre in plan, in height the middle of the interval from which it sees every top
+    triangle from below and every bottom triangle from above (star-shaped: positive).
+    Returns (centres (len(which), 3), tets (k, 4))."""
+    ncy = len(c.yi)
+    n_cells = (len(c.xi) - 1) * (ncy - 1)
+    Ic, Jc = which // (ncy - 1), which % (ncy - 1)
     top = f.n - 1
     corners = np.column_stack(
         [
@@ -380,17 +466,21 @@ def _transition_cells(f: Level, c: Level, P: np.ndarray, base: int):
             c.node(Ic, Jc + 1, 0),
         ]
     )
-    centre = P[corners].mean(axis=1)
-    # Better z: the middle of the interval where the centre sees every top triangle from
-    # below and every bottom triangle from above (the cell is star-shaped from it).
-    lo_z, hi_z = _feasible_z(P, own_f[0], own_t[0], own_f[1], own_t[1], centre[:, :2], n_cells)
-    ok = lo_z < hi_z
-    centre[ok, 2] = 0.5 * (lo_z[ok] + hi_z[ok])
-    cid = base + np.arange(n_cells)
+    centre = P[corners].mean(axis=1).reshape(-1, 3)
+    slot = np.full(n_cells, -1, np.int64)
+    slot[which] = np.arange(len(which))
     F = np.concatenate(own_f)
-    O = np.concatenate(own_t)
+    O = slot[np.concatenate(own_t)]
+    sel = O >= 0
+    F, O = F[sel], O[sel]
+    if len(which):
+        n_top, n_bot = len(own_f[0]), len(own_f[1])
+        st, sb = sel[:n_top], sel[n_top : n_top + n_bot]
+        lo_z, hi_z = _feasible_z(P, own_f[0][st], slot[own_t[0][st]], own_f[1][sb], slot[own_t[1][sb]], centre[:, :2], len(which))
+        ok = lo_z < hi_z
+        centre[ok, 2] = 0.5 * (lo_z[ok] + hi_z[ok])
     # Outward face (a, b, c) and an inside point e: (a, c, b, e) is positive.
-    return centre, np.column_stack([F[:, 0], F[:, 2], F[:, 1], cid[O]]), faces, tags
+    return centre, np.column_stack([F[:, 0], F[:, 2], F[:, 1], base + O])
 
 
 def _graded_parts(surface: Surface, plan: Plan, Zfull: np.ndarray):
@@ -432,7 +522,7 @@ def _graded_parts(surface: Surface, plan: Plan, Zfull: np.ndarray):
         layer.append(np.full(len(t), runs[r][-1]))  # the transition layer under the run's last interface
         faces += f
         tags += g
-        centres.append(len(centre))
+        centres.append(((len(coarse.xi) - 1) * (len(coarse.yi) - 1), len(centre)))
     return np.concatenate(pts), np.concatenate(tets), np.concatenate(layer), faces, tags, levels, runs, centres
 
 
@@ -460,9 +550,8 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
     points, tets, _, faces, tags, _, _, centres = _graded_parts(surface, plan, Zfull)
     idt = index_dtype(len(points))
     T = tets.astype(idt)
-    lattice = Lattice(
-        "graded", {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref, "flatten_depth": flatten_depth, "transition_cells": centres}
-    )
+    cells = {"transition_cells": [n for n, _ in centres], "coned_cells": [k for _, k in centres]}
+    lattice = Lattice("graded", {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref, "flatten_depth": flatten_depth, **cells})
     mesh = TetMesh(
         points,
         T,
@@ -620,7 +709,8 @@ def graded_layered_lattice(surface: Surface, plan_for, bases: np.ndarray, names:
         {
             "depths": plan.depths.tolist(),
             "levels": lv.tolist(),
-            "transition_cells": centres,
+            "transition_cells": [n for n, _ in centres],
+            "coned_cells": [k for _, k in centres],
             "horizon_interfaces": hk.tolist(),
             "horizon_misfit_m": misfit,
             "merged_nodes": int(len(points) - len(used)),
