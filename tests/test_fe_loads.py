@@ -289,3 +289,100 @@ def test_bad_loads_through_the_cli_exit_2_with_one_line(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("terramesh: error: expected") and needle in err[0], (extra, err)
         assert not (tmp_path / "r.vtu").exists() and not (tmp_path / "r.fe.json").exists()
+
+
+@pytest.mark.parametrize("confined", [False, True], ids=["default-boundaries", "confined"])
+def test_flat_column_p1_on_the_default_graded_lattice_through_the_cli(tmp_path, confined):
+    # Issue 12: a flat 8 x 8 x 5 km block, default (graded) lattice with its transitions,
+    # P1: σzz at mid-depth within 1 % of ρ g d, horizontal displacement ≤ 1e-3 of the
+    # vertical one, and the recovered surface-parallel stress at the surface (exact: 0)
+    # within 2 % of ρ g h, h the first layer's depth — at the walls too.
+    from affine import Affine
+    from conftest import write_raster
+
+    from terramesh.cli.main import main
+    from terramesh.export.vtu import read_fields
+
+    L, h, D, top = 8000.0, 400.0, 5000.0, 300.0
+    n = int(L / h) + 1
+    dem = write_raster(tmp_path / "flat.tif", np.full((n, n), top), Affine(h, 0, X0 - h / 2, 0, -h, Y0 + L + h / 2), UTM)
+    mesh, out = tmp_path / "f.vtu", tmp_path / "f.fe.vtu"
+    assert main(["mesh", str(dem), "--bottom", str(top - D), "-o", str(mesh), "--no-report", "-q"]) == 0
+    m = tm.read_mesh(mesh)
+    assert m.lattice.kind == "graded" and sum(m.lattice.info["transition_cells"]) > 0
+    argv = ["fe", str(mesh), "--density", str(RHO), "--poisson", str(NU), "--no-report", "-q"]
+    assert main(argv + (["--confined"] if confined else [])) == 0
+    point, _ = read_fields(out)
+    u = point["displacement"]
+    assert np.abs(u[:, :2]).max() <= 1e-3 * np.abs(u[:, 2]).max()
+    surf = np.isfinite(point["surface_parallel_stress_min"])
+    s_top = np.abs(np.concatenate([point["surface_parallel_stress_min"][surf], point["surface_parallel_stress_max"][surf]]))
+    assert s_top.max() <= 0.02 * RHO * G * h, s_top.max()
+    # σzz at mid-depth: the recovered nodal stress of the nodes nearest to it (walls included).
+    d = top - m.points[:, 2]
+    mid = np.isclose(d, d[np.argmin(np.abs(d - D / 2))])
+    szz = point["stress_nodal"][mid, 2]  # XX YY ZZ XY YZ XZ
+    assert mid.sum() > 4 and np.abs(szz / (-RHO * G * d[mid]) - 1).max() < 0.01
+
+
+def _ridge_crest(tmp_path, a, b, h, degree, half=15.0, toml=""):
+    """(x, FE, exact-gravity) surface profile of the ridge/valley block W = D = half a, meshed
+    and solved through the CLI: default lattice, walls and bottom 'confined', rollers south
+    and north (plane strain), the extra ``[fe]`` TOML lines ``toml``."""
+    from terramesh.cli.main import main
+
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    dem = _ridge_dem(tmp_path / f"r{h:g}.tif", a, b, h, half)
+    mesh, out = tmp_path / f"r{h:g}_{degree}.vtu", tmp_path / f"r{h:g}_{degree}.fe.vtu"
+    assert main(["mesh", str(dem), "--bottom", str(-half * a), "-o", str(mesh), "--no-report", "-q"]) == 0
+    cfg = tmp_path / f"fe{h:g}_{degree}.toml"
+    cfg.write_text(
+        f"[fe]\ndegree = {degree}\ndensity = {RHO}\npoisson = {NU}\n{toml}\n"
+        "[fe.boundary]\nwest = 'confined'\neast = 'confined'\nbottom = 'confined'\nsouth = 'roller'\nnorth = 'roller'\n"
+    )
+    assert main(["fe", str(mesh), "--config", str(cfg), "--no-report", "-q"]) == 0
+    return _surface_profile(out, a, b)
+
+
+@pytest.mark.slow
+def test_savage_ridge_p1_on_the_default_graded_lattice_converges(tmp_path):
+    # P1 on the default graded lattice, through the CLI: the recovered surface-parallel stress
+    # at the crest against the truncated block's limit (P2 at 100 m on the same block, itself
+    # within 1 % of Savage's half-space value) falls at rate >= 1 in h, is within 3 % at
+    # 100 m, and within 2 % of Savage's exact value at 50 m.
+    a, b = 1000.0, 500.0
+    err, exact_err, rms = {}, {}, {}
+    x2, p2, ex = _ridge_crest(tmp_path, a, b, 100.0, 2)
+    c = np.argmin(np.abs(x2))
+    limit = p2[c]
+    assert abs(limit / ex[c] - 1) < 0.01
+    for h in (200.0, 100.0, 50.0):
+        x, fe, exact = _ridge_crest(tmp_path, a, b, h, 1)
+        k = np.argmin(np.abs(x))
+        err[h] = abs(fe[k] / limit - 1)
+        exact_err[h] = fe[k] / exact[k] - 1
+        inner = np.abs(x) <= 5 * a
+        rms[h] = float(np.sqrt(np.mean((fe[inner] - exact[inner]) ** 2)) / abs(exact[k]))
+    rates = [np.log2(err[200.0] / err[100.0]), np.log2(err[100.0] / err[50.0])]
+    print(f"P1 crest vs limit {err}, vs exact {exact_err}, rates {rates}, profile RMS {rms}")
+    assert min(rates) >= 1.0, rates
+    assert err[100.0] <= 0.03 and abs(exact_err[50.0]) <= 0.02
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("b,h", [(500.0, 100.0), (-250.0, 50.0)], ids=["ridge", "valley"])
+def test_savage_swolfs_tectonic_stress_at_the_crest_and_valley_floor(tmp_path, b, h):
+    # Savage & Swolfs (1986): gravity plus a far-field horizontal stress ts = ±ρ g |b| (the
+    # 'confined' walls carry it at every depth); P2 through the CLI at the crest / floor
+    # within 2 % of the closed form (of ρ g |b| where the total nearly cancels).
+    from terramesh.fem.analytic import tectonic_surface_stress
+
+    a = 1000.0
+    for sign in (1.0, -1.0):
+        ts = sign * RHO * G * abs(b)
+        x, fe, grav = _ridge_crest(tmp_path / f"s{sign:+.0f}", a, b, h, 2, toml=f"tectonic_stress = {{sxx = {ts}}}")
+        exact = grav + tectonic_surface_stress(x, a=a, b=b, ts=ts)
+        k = np.argmin(np.abs(x))
+        scale = max(abs(exact[k]), RHO * G * abs(b))
+        print(f"b = {b}, ts = {sign:+.0f} rho g |b|: floor/crest FE {fe[k] / (RHO * G * abs(b)):+.4f}, exact {exact[k] / (RHO * G * abs(b)):+.4f}")
+        assert abs(fe[k] - exact[k]) <= 0.02 * scale

@@ -6,6 +6,10 @@
   stresses in long symmetric ridges and valleys", Int. J. Rock Mech. Min. Sci. 22(5),
   291–302; formulas as programmed in the public-domain USGS Open-File Report 84-827
   ("RVT", Savage, Powers & Swolfs 1984). Plane strain, gravity only (no tectonic stress).
+- :func:`tectonic_surface_stress`: the tectonic part of W. Z. Savage & H. S. Swolfs (1986),
+  "Tectonic and gravitational stress in long symmetric ridges and valleys", J. Geophys. Res.
+  91(B3), 3677–3685: a uniform far-field horizontal stress ``ts`` in the same body, traction
+  free on the surface; by linearity the total is this plus :func:`savage_ridge`.
 """
 
 from __future__ import annotations
@@ -96,3 +100,24 @@ def savage_ridge(w, *, a: float, b: float, nu: float, rho_g: float):
     sxx = 0.5 * (s_sum - dif)
     syy = 0.5 * (s_sum + dif)
     return z.real, y, sxx, syy, sxy
+
+
+def tectonic_surface_stress(x, *, a: float, b: float, ts: float) -> np.ndarray:
+    """Surface-parallel stress (Pa) at the surface points of abscissa ``x`` of the ridge or
+    valley under a far-field horizontal stress ``ts`` (Pa, tension positive), gravity apart.
+
+    Kolosov–Muskhelishvili potentials in the lower half w-plane mapped by
+    :func:`ridge_map` (``ω(w) = w + ab / (w - ia)``): with ``φ(w) = Γ w + φ0(w)``, ``Γ = ts / 4``,
+    the traction-free condition on the real axis gives ``φ0`` as minus the principal part at
+    ``w = ia`` of ``ω(w) φ'(w̄)‾ / ω'(w̄)‾``, i.e. ``φ0(w) = -ab K / (w - ia)`` with
+    ``K = 2 a Γ / (2 a + b)``. On the traction-free surface the tangential stress is
+    ``σxx + σyy = 4 Re(φ'(w) / ω'(w))``: at the crest ``ts a (2a - b) / ((2a + b)(a + b))``
+    (0.4 ts for b / a = 0.5; a valley concentrates it: 1.714 ts for b / a = -0.25).
+    """
+    x = np.asarray(x, float)
+    u = ridge_invert(x, ridge_profile(x, a, b), a, b).real + 0j  # on the surface: w real
+    gam = ts / 4.0
+    K = 2 * a * gam / (2 * a + b)
+    dphi = gam + a * b * K / (u - 1j * a) ** 2
+    dom = 1 - a * b / (u - 1j * a) ** 2
+    return 4 * (dphi / dom).real

@@ -66,14 +66,13 @@ def structured_triangles(nx: int, ny: int, ac: np.ndarray | None = None) -> np.n
 
 
 #: Layers of each coarser spacing after its transition, and the default largest spacing as a
-#: multiple of the surface spacing. Chosen for P1 accuracy, not only for shape (bench/bench_fe_
-#: accuracy.py): with spacing growing as fast as depth (one layer per level, no limit) the cells
-#: at a given depth are the same whatever the DEM spacing, so refining the DEM stops improving
-#: the solution — on Savage's ridge the P1 crest stress stalled at -6 %; capped at 8 h they
-#: shrink with h (the error falls at rate ~1), and three layers per level keep the growth
-#: gentle. Both cost little: the levels they add are 1/64 of the surface grid's nodes.
-LAYERS_PER_LEVEL = 3
-MAX_SIZE_FACTOR = 8.0
+#: multiple of the surface spacing h. Chosen for P1 accuracy, not only for shape (measured in
+#: bench/bench_fe_accuracy.py): with the spacing growing as fast as depth and no cap, the cells
+#: at a given depth are the same whatever h, so refining the DEM stopped improving the solution
+#: (Savage's ridge: the P1 crest stress stalled near -6 %); capped at 4 h the whole lattice
+#: scales with h and the error falls at rate ~1; two layers per level keep the growth gentle.
+LAYERS_PER_LEVEL = 2
+MAX_SIZE_FACTOR = 4.0
 
 
 @dataclass(frozen=True)
