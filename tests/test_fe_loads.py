@@ -171,27 +171,22 @@ def _surface_profile(out, a, b):
 
 
 @pytest.mark.slow
-def test_savage_ridge_in_a_confined_block_through_the_cli(tmp_path):
+@pytest.mark.parametrize("half,tol", [(15.0, 0.01), (25.0, 0.005)], ids=["15a-1%", "25a-0.5%"])
+def test_savage_ridge_in_a_confined_block_through_the_cli(tmp_path, half, tol):
     # Savage, Swolfs & Powers (1985), b/a = 0.5, nu = 0.25, in a block truncated at
-    # W = D = 15 a: with the half-space far field on the walls and bottom ('confined') the
-    # P2 surface-parallel stress at the crest is within 1 % of the exact value; the profile's
-    # RMS error within 5 a of the crest is reported (asserted under 2 %).
-    from terramesh.cli.main import main
-
+    # W = D = 15 a or 25 a: with the half-space far field on the walls and bottom ('confined')
+    # the P2 surface-parallel stress at the crest is within 1 % (15 a) / 0.5 % (25 a) of the
+    # exact value; the profile's RMS error within 5 a of the crest is reported (asserted
+    # under 2 %).
     a, b = 1000.0, 500.0
-    dem = _ridge_dem(tmp_path / "ridge.tif", a, b, 100.0, 15.0)
-    mesh, out = tmp_path / "r.vtu", tmp_path / "r.fe.vtu"
-    assert main(["mesh", str(dem), "--bottom", "-15000", "-o", str(mesh), "--no-report", "-q"]) == 0
-    argv = ["fe", str(mesh), "--degree", "2", "--confined", "--boundary", "south=roller", "--boundary", "north=roller"]
-    assert main([*argv, "--density", str(RHO), "--poisson", str(NU), "--no-report", "-q"]) == 0
-    x, fe, exact = _surface_profile(out, a, b)
+    x, fe, exact = _ridge_crest(tmp_path, a, b, 100.0, 2, half=half)
     crest = np.argmin(np.abs(x))
     assert abs(exact[crest] / (-RHO * G * b) - 0.4889) < 1e-3
     err = abs(fe[crest] / exact[crest] - 1)
     inner = np.abs(x) <= 5 * a
     rms = float(np.sqrt(np.mean((fe[inner] - exact[inner]) ** 2)) / abs(exact[crest]))
-    print(f"Savage ridge W = D = 15a, P2, confined: crest error {100 * err:.2f} %, profile RMS {100 * rms:.2f} %")
-    assert err < 0.01 and rms < 0.02, (err, rms)
+    print(f"Savage ridge W = D = {half:g}a, P2, confined: crest error {100 * err:.2f} %, profile RMS {100 * rms:.2f} %")
+    assert err < tol and rms < 0.02, (err, rms)
 
 
 def test_a_tensile_valley_floor_turns_compressive_under_tectonic_compression(tmp_path):
@@ -384,5 +379,6 @@ def test_savage_swolfs_tectonic_stress_at_the_crest_and_valley_floor(tmp_path, b
         exact = grav + tectonic_surface_stress(x, a=a, b=b, ts=ts)
         k = np.argmin(np.abs(x))
         scale = max(abs(exact[k]), RHO * G * abs(b))
-        print(f"b = {b}, ts = {sign:+.0f} rho g |b|: floor/crest FE {fe[k] / (RHO * G * abs(b)):+.4f}, exact {exact[k] / (RHO * G * abs(b)):+.4f}")
+        unit = RHO * G * abs(b)
+        print(f"b = {b}, ts = {sign:+.0f} rho g |b|: floor/crest FE {fe[k] / unit:+.4f}, exact {exact[k] / unit:+.4f}")
         assert abs(fe[k] - exact[k]) <= 0.02 * scale
