@@ -42,8 +42,9 @@ def test_flat_block_is_valid_and_well_shaped(shape):
     r = tm.validate(m, grid=g)
     assert r.valid, {k: r.checks[k].message for k in r.failed()}
     q = r.stats["quality"]
-    # 2:1 cells only (counts 2^k + 1) keep 25°; a 3:1 remainder cell still stays above 5°.
-    assert q["min_dihedral_deg"] >= (25.0 if shape == (9, 9) else 5.0)
+    # 2:1 cells only (counts 2^k + 1) keep 20° (the flat template's least angle is 24.1°, in
+    # the tets along the quarter lines); a 3:1 remainder cell still stays above 5°.
+    assert q["min_dihedral_deg"] >= (20.0 if shape == (9, 9) else 5.0)
     assert q["min_dihedral_p1_deg"] >= 15.0
     assert plan.levels.max() >= 2  # it did coarsen
 
@@ -67,7 +68,7 @@ def test_transition_faces_conform_at_every_level():
     from terramesh.check.topology import face_census
 
     z = smooth(41, 29, relief=300.0)
-    g, s, plan, m = graded(z, total=8000.0, surface_layers=1, layers_per_level=0)
+    g, s, plan, m = graded(z, total=8000.0, surface_layers=1, layers_per_level=0, max_size=np.inf)
     c = face_census(m.tets, m.n_points)
     assert c.n_nonmanifold == 0 and c.n_misfit == 0 and c.n_boundary == len(m.boundary_faces)
     assert np.all(tm.check.geometry.signed_volumes(m.points, m.tets) > 0)
@@ -153,3 +154,27 @@ def test_interfaces_are_linear_on_their_level_triangles():
     assert np.allclose(full[np.ix_(xi, yi)], v)
     # Along every coarse edge the interpolant is linear.
     assert np.allclose(full[xi[0] + 1, :][yi], 0.5 * (v[0] + v[1]))
+
+
+def test_coned_fallback_cells_conform_with_template_cells(monkeypatch):
+    # Where the node-free template is not positive a cell is coned to a centre node instead
+    # (same boundary): force the fallback on every other cell and the mesh still conforms.
+    import terramesh.volume.graded as gr
+    from terramesh.check.topology import face_census
+
+    real = gr.signed_volumes
+    calls = []
+
+    def every_other_cell_bad(P, T):
+        v = real(P, T)
+        calls.append(len(T))
+        return np.where(np.arange(len(T)) % 2 == 0, -1.0, v) if len(calls) == 1 else v
+
+    monkeypatch.setattr(gr, "signed_volumes", every_other_cell_bad)
+    z = smooth(33, 20, relief=300.0)
+    g, s, plan, m = graded(z, total=5000.0)
+    assert sum(m.lattice.info["coned_cells"]) > 0 and sum(m.lattice.info["coned_cells"]) < sum(m.lattice.info["transition_cells"])
+    c = face_census(m.tets, m.n_points)
+    assert c.n_nonmanifold == 0 and c.n_misfit == 0 and c.n_boundary == len(m.boundary_faces)
+    assert np.all(real(m.points, m.tets) > 0)
+    assert tm.validate(m, grid=g).valid
