@@ -425,6 +425,43 @@ def test_stiffness_matrix_equals_scikit_fem_linear_elasticity(degree):
     assert abs(reference - ours).max() <= 1e-12 * abs(reference).max()
 
 
+def test_linear_basis_is_scikit_fems_p1_vector_basis():
+    # The light P1 basis numbers DOFs, takes gradients and builds loads as scikit-fem does.
+    import skfem
+    from skfem.helpers import ddot, sym_grad
+
+    from terramesh.fem.assemble import LinearBasis, stiffness_matrix
+    from terramesh.fem.column import GravityColumn, column_load
+
+    m = skfem.MeshTet().refined(2)
+    m = skfem.MeshTet(m.p + 0.05 * np.sin(7 * m.p[[1, 2, 0]]), m.t)
+    elem = skfem.ElementVector(skfem.ElementTetP1())
+    vb, lb = skfem.Basis(m, elem, intorder=1), LinearBasis(m, elem)
+    assert lb.N == vb.N and np.array_equal(lb.nodal_dofs, vb.nodal_dofs) and np.array_equal(lb.element_dofs, vb.element_dofs)
+    assert np.allclose(lb.doflocs, vb.doflocs) and np.allclose(lb.dx, vb.dx)
+    x = np.sin(np.arange(vb.N) * 0.37)
+    assert np.allclose(lb.gradient(x), np.asarray(vb.interpolate(x).grad)[:, :, :, 0].transpose(2, 0, 1))
+    lam, mu = np.full(m.t.shape[1], 3e10), np.full(m.t.shape[1], 2e10)
+    assert (
+        abs(stiffness_matrix(m, skfem.ElementTetP1(), lb, lam, mu, 0) - stiffness_matrix(m, skfem.ElementTetP1(), vb, lam, mu, 0)).max()
+        == 0
+    )
+
+    @skfem.LinearForm
+    def weight(v, w):
+        return -9.81 * 2700.0 * v[2]
+
+    assert np.allclose(lb.nodal_load(-9.81 * 2700.0 * lb.dx[:, 0], 2), skfem.asm(weight, vb))
+    col = GravityColumn(1.0, 0.0, 1e-3)
+
+    @skfem.LinearForm
+    def pre(v, w):
+        S = col.stress(np.moveaxis(np.asarray(w.x), 0, -1), 3e10, 2e10)  # (ne, nq, 3, 3)
+        return ddot(np.moveaxis(S, (2, 3), (0, 1)), sym_grad(v))
+
+    assert np.allclose(column_load(lb, col, lam, mu), skfem.asm(pre, vb))
+
+
 @pytest.mark.parametrize("degree", [1, 2])
 def test_boundary_dofs_are_scikit_fems(degree):
     import skfem

@@ -99,16 +99,69 @@ class System:
     edges: object = None
 
 
+class LinearBasis:
+    """What the solver uses of scikit-fem's P1 vector basis, without its per-element tables of
+    every basis function's values and gradients (12 functions x 12 numbers: 1.4 kB per tet,
+    the largest array of a P1 solve). DOF ``3 n + i`` is component i at node n, as
+    scikit-fem's ``ElementVector(ElementTetP1())`` numbers them (a test checks).
+
+    mesh : the scikit-fem ``MeshTet``; elem : the vector element (for facet and sub-bases);
+    grads : (n_tets, 4, 3) gradients of the barycentric coordinates (1/m); dx : (n_tets, 1)
+    volumes (m³, the one-point rule's weights).
+    """
+
+    def __init__(self, fe_mesh, elem):
+        self.mesh, self.elem = fe_mesh, elem
+        P = fe_mesh.p.T[fe_mesh.t.T]  # (ne, 4, 3)
+        J = (P[:, 1:] - P[:, :1]).transpose(0, 2, 1)  # columns x_a - x_0
+        inv = np.linalg.inv(J)  # rows: gradients of the barycentric coordinates 1..3
+        self.grads = np.concatenate([-inv.sum(axis=1, keepdims=True), inv], axis=1)
+        self.dx = (np.abs(np.linalg.det(J)) / 6.0)[:, None]
+        n = fe_mesh.p.shape[1]
+        self.N = 3 * n
+        self.nodal_dofs = 3 * np.arange(n)[None, :] + np.arange(3)[:, None]
+        self.edge_dofs = np.zeros((3, 0), np.int64)
+
+    @property
+    def element_dofs(self) -> np.ndarray:
+        """(12, n_tets): local DOF 3 a + i is component i at the tet's node a."""
+        return (3 * self.mesh.t[:, None, :] + np.arange(3)[None, :, None]).reshape(12, -1)
+
+    @property
+    def doflocs(self) -> np.ndarray:
+        return np.repeat(self.mesh.p, 3, axis=1)
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        """Displacement gradient (n_tets, 3, 3), du_i / dx_j, of the DOF vector ``x``."""
+        U = x.reshape(-1, 3)[self.mesh.t.T]  # (ne, 4, 3)
+        return np.einsum("eai,eaj->eij", U, self.grads)
+
+    def nodal_load(self, per_tet: np.ndarray, comp: int) -> np.ndarray:
+        """(N,): ``per_tet`` (n_tets,) shared equally by each tet's four nodes, on component ``comp``."""
+        out = np.zeros(self.N)
+        out[comp::3] = np.bincount(self.mesh.t.ravel(), weights=np.repeat(per_tet[None, :] / 4, 4, axis=0).ravel(), minlength=self.N // 3)
+        return out
+
+
+def fe_space(mesh: TetMesh, degree: int):
+    """(scikit-fem mesh, scalar element, vector basis) of ``degree``: :class:`LinearBasis` for
+    P1, scikit-fem's own P2 basis (order-2 quadrature: exact for the P2 forms)."""
+    skfem = _skfem()
+    fe_mesh = skfem.MeshTet(np.ascontiguousarray(mesh.points.T, dtype=np.float64), np.ascontiguousarray(mesh.tets.T, dtype=np.int64))
+    scalar = skfem.ElementTetP1() if degree == 1 else skfem.ElementTetP2()
+    elem = skfem.ElementVector(scalar)
+    basis = LinearBasis(fe_mesh, elem) if degree == 1 else skfem.Basis(fe_mesh, elem, intorder=2)
+    return fe_mesh, scalar, basis
+
+
 def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> System:
     """Stiffness matrix and load vector (gravity along -z, plus ``tractions``) of ``mesh``."""
     skfem = _skfem()
 
-    fe_mesh = skfem.MeshTet(np.ascontiguousarray(mesh.points.T, dtype=np.float64), np.ascontiguousarray(mesh.tets.T, dtype=np.int64))
-    scalar = skfem.ElementTetP1() if config.degree == 1 else skfem.ElementTetP2()
-    elem = skfem.ElementVector(scalar)
-    # Quadrature exact for each form on straight tets: gradients are of degree p - 1.
-    k_order, f_order = 2 * (config.degree - 1), config.degree
-    basis = skfem.Basis(fe_mesh, elem, intorder=max(k_order, 1))
+    fe_mesh, scalar, basis = fe_space(mesh, config.degree)
+    # Quadrature exact for the stiffness on straight tets (gradients of degree p - 1); the P2
+    # basis' order-2 rule is exact for the gravity load too.
+    k_order = 2 * (config.degree - 1)
     lam_t = np.empty(mesh.n_tets)
     mu_t = np.empty(mesh.n_tets)
     rho_t = np.empty(mesh.n_tets)
@@ -117,13 +170,15 @@ def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> 
         lam_t[idx], mu_t[idx], rho_t[idx] = lam, mu, rho
     K = stiffness_matrix(fe_mesh, scalar, basis, lam_t, mu_t, k_order)
     g = config.gravity
+    if isinstance(basis, LinearBasis):  # P1: each node carries a quarter of each tet's weight
+        f = basis.nodal_load(-g * rho_t * basis.dx[:, 0], 2)
+    else:
 
-    @skfem.LinearForm
-    def weight(v, w):
-        return -g * w["rho"] * v[2]
+        @skfem.LinearForm
+        def weight(v, w):
+            return -g * w["rho"] * v[2]
 
-    fbasis = basis if max(k_order, 1) == f_order else skfem.Basis(fe_mesh, elem, intorder=f_order)
-    f = skfem.asm(weight, fbasis, rho=rho_t[:, None] * np.ones(fbasis.dx.shape[1]))  # density per tet
+        f = skfem.asm(weight, basis, rho=rho_t[:, None] * np.ones(basis.dx.shape[1]))  # density per tet
     f += traction_load(mesh, config, tractions, basis)
     return System(K, f, basis, lam_t, mu_t, rho_t, _EdgeIndex(fe_mesh) if config.degree == 2 else None)
 
@@ -233,26 +288,31 @@ class NodalStress:
         return traction
 
 
-def constrain(system: System, held: np.ndarray, values: np.ndarray | None = None):
-    """Symmetric in-place Dirichlet conditions: rows and columns of the ``held`` DOFs
-    replaced by the identity (so the matrix keeps its 3 x 3 nodal blocks), the prescribed
-    ``values`` (default zero) lifted into the right-hand side. Returns (A, b)."""
-    import scipy.sparse as sp
-
-    keep = np.ones(system.basis.N)
+def constrain(system: System, held: np.ndarray, values: np.ndarray | None = None, *, in_place: bool = False):
+    """Symmetric Dirichlet conditions: rows and columns of the ``held`` DOFs replaced by the
+    identity (so the matrix keeps its 3 x 3 nodal blocks and its pattern), the prescribed
+    ``values`` (default zero) lifted into the right-hand side. Returns (A, b). With
+    ``in_place`` the values of ``system.K`` itself are overwritten (no copy of the matrix:
+    for a caller that does not use K again)."""
+    K = system.K if in_place else system.K.copy()
+    N = system.basis.N
+    keep = np.ones(N)
     keep[held] = 0.0
-    S = sp.diags(keep)
-    A = (S @ system.K @ S + sp.diags(1.0 - keep)).tocsr()
-    if values is None or not np.any(values):
-        return A, system.f * keep
-    g = np.zeros(system.basis.N)
-    g[held] = values
-    b = (system.f - system.K @ g) * keep
-    b[held] = values
-    return A, b
+    g = None
+    if values is not None and np.any(values):
+        g = np.zeros(N)
+        g[held] = values
+        b = (system.f - K @ g) * keep  # before K's held rows and columns are cleared
+        b[held] = values
+    else:
+        b = system.f * keep
+    rows = np.repeat(np.arange(N), np.diff(K.indptr))
+    K.data *= keep[rows] * keep[K.indices]
+    K.data[(rows == K.indices) & (keep[rows] == 0)] = 1.0  # every DOF has its diagonal entry
+    return K, b
 
 
-def stiffness_matrix(fe_mesh, scalar, vbasis, lam_t: np.ndarray, mu_t: np.ndarray, intorder: int, chunk: int = 1 << 16):
+def stiffness_matrix(fe_mesh, scalar, vbasis, lam_t: np.ndarray, mu_t: np.ndarray, intorder: int, chunk: int = 1 << 14):
     """Global stiffness matrix of isotropic linear elasticity, (N, N) CSR.
 
     The same weak form as ``skfem.models.elasticity.linear_elasticity`` (checked against it

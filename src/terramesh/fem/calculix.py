@@ -143,13 +143,10 @@ def _initial_stress(mesh: TetMesh, config: FeConfig, column, lam, mu) -> list[st
 
 def _fe_space(mesh: TetMesh, config: FeConfig):
     """(scikit-fem mesh, vector basis, element, edges (k, 2) or None) of the deck's degree."""
-    import skfem
+    from terramesh.fem.assemble import fe_space
 
-    fe_mesh = skfem.MeshTet(np.ascontiguousarray(mesh.points.T, dtype=np.float64), np.ascontiguousarray(mesh.tets.T, dtype=np.int64))
-    scalar = skfem.ElementTetP1() if config.degree == 1 else skfem.ElementTetP2()
-    elem = skfem.ElementVector(scalar)
-    basis = skfem.Basis(fe_mesh, elem, intorder=1)
-    return fe_mesh, basis, elem, (fe_mesh.edges.T.copy() if config.degree == 2 else None)
+    fe_mesh, _, basis = fe_space(mesh, config.degree)
+    return fe_mesh, basis, basis.elem, (fe_mesh.edges.T.copy() if config.degree == 2 else None)
 
 
 def _tet_edges(fe_mesh, tets: np.ndarray) -> np.ndarray:

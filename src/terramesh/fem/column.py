@@ -88,6 +88,14 @@ def column_load(basis, column: GravityColumn, lam: np.ndarray, mu: np.ndarray) -
     linear stress against the basis' strains), per-tet Lamé parameters ``lam``, ``mu``."""
     import skfem
 
+    from terramesh.fem.assemble import LinearBasis
+
+    if isinstance(basis, LinearBasis):  # P1: σ_c at the centroid (linear), ε(v) constant per tet
+        c = basis.mesh.p.T[basis.mesh.t.T].mean(axis=1)
+        S = column.stress(c, lam, mu) * basis.dx[:, :, None]  # (ne, 3, 3) x volume
+        F = np.einsum("eij,eaj->eai", S, basis.grads)  # (ne, 4 nodes, 3 comps)
+        return np.bincount(basis.element_dofs.T.ravel(), weights=F.ravel(), minlength=basis.N)
+
     @skfem.LinearForm
     def load(v, w):
         e = column.dw(w.x[2])

@@ -12,9 +12,14 @@ from terramesh.fem.result import FeResult
 
 def cell_stress(basis, x, lam_t, mu_t):
     """Mean strain and stress over each tet, (n_tets, 3, 3) each."""
-    grad = np.asarray(basis.interpolate(x).grad)  # (3, 3, n_tets, n_qp): du_i / dx_j
-    w = np.asarray(basis.dx)  # (n_tets, n_qp) quadrature weights x |J|
-    gm = np.einsum("ijeq,eq->eij", grad, w) / w.sum(axis=1)[:, None, None]
+    from terramesh.fem.assemble import LinearBasis
+
+    if isinstance(basis, LinearBasis):
+        gm = basis.gradient(x)
+    else:
+        grad = np.asarray(basis.interpolate(x).grad)  # (3, 3, n_tets, n_qp): du_i / dx_j
+        w = np.asarray(basis.dx)  # (n_tets, n_qp) quadrature weights x |J|
+        gm = np.einsum("ijeq,eq->eij", grad, w) / w.sum(axis=1)[:, None, None]
     eps = 0.5 * (gm + gm.transpose(0, 2, 1))
     tr = np.trace(eps, axis1=1, axis2=2)
     sig = 2 * mu_t[:, None, None] * eps + (lam_t * tr)[:, None, None] * np.eye(3)

@@ -89,7 +89,8 @@ def solve(
     system = replace(system, f=system.f - column_load(system.basis, column, system.lam, system.mu))
     held, values = constraints(system.basis, system.edges, mesh, config, pins)
     values = column_shifted(system.basis, column, held, values)
-    A, b = constrain(system, held, values)
+    A, b = constrain(system, held, values, in_place=True)
+    system = replace(system, K=None)  # A is K, constrained in place: one matrix in memory
     times["assemble"] = time.perf_counter() - t0
     x, iterations, t_pre, t_solve = linear_solve(A, b, system.basis, held, config, report, values)
     times["precondition"], times["solve"] = t_pre, t_solve
@@ -192,7 +193,7 @@ def linear_solve(A, b: np.ndarray, basis, held: np.ndarray, config: FeConfig, re
     B = rigid_modes(basis.doflocs)
     B[held] = 0.0
     ml = pyamg.smoothed_aggregation_solver(
-        A.tobsr(blocksize=(3, 3)), B=B, max_coarse=500, strength=("symmetric", {"theta": 0.0}), smooth=SA_SMOOTH
+        A.tobsr(blocksize=(3, 3), copy=False), B=B, max_coarse=500, strength=("symmetric", {"theta": 0.0}), smooth=SA_SMOOTH
     )
     t_pre = time.perf_counter() - t1
     t1 = time.perf_counter()
