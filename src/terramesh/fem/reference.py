@@ -180,12 +180,14 @@ def _cells(lo: float, hi: float, size: float, reach: float, growth: float = 1.25
     return 0.5 * (e[1:] + e[:-1]), np.diff(e)
 
 
-def boussinesq(P, dx, dy, d, nu) -> np.ndarray:
+def boussinesq(P, dx, dy, d, nu, *, summed: bool = False) -> np.ndarray:
     """Stress (..., 3, 3), tension positive, z up, at depth ``d`` > 0 and horizontal offset
     ``(dx, dy)`` from a vertical point load ``P`` (N, downward positive) on the surface of an
     elastic half-space of Poisson's ratio ``nu`` (Boussinesq 1885; Timoshenko & Goodier,
     *Theory of Elasticity*, §138), from its polar form written stably on the load's axis
-    (``(R - z) / r² = 1 / (R + z)``). Broadcasts over the arguments."""
+    (``(R - z) / r² = 1 / (R + z)``). Broadcasts over the arguments. With ``summed``, the sum
+    over the last axis (the loads) of the six components xx yy zz xy yz xz, (..., 6): no
+    (..., 3, 3) array of every pair."""
     P, dx, dy, d, nu = np.broadcast_arrays(*(np.asarray(v, float) for v in (P, dx, dy, d, nu)))
     r2 = dx * dx + dy * dy
     R2 = r2 + d * d
@@ -197,14 +199,17 @@ def boussinesq(P, dx, dy, d, nu) -> np.ndarray:
     s_t = c * k * (d / (R2 * R) - 1 / (R * (R + d)))
     A = s_r - s_t  # -> 0 as r² on the axis
     inv = np.where(r2 > 0, 1.0 / np.where(r2 > 0, r2, 1.0), 0.0)
-    S = np.empty(P.shape + (3, 3))
-    S[..., 0, 0] = s_t + A * dx * dx * inv
-    S[..., 1, 1] = s_t + A * dy * dy * inv
-    S[..., 0, 1] = S[..., 1, 0] = A * dx * dy * inv
-    S[..., 2, 2] = -3 * c * d**3 / R5
+    Ai = A * inv
+    q = 3 * c * d * d / R5
     # tau_rz (depth down) = -3 c r d² / R⁵; with z up the shears on horizontal planes flip sign.
-    S[..., 0, 2] = S[..., 2, 0] = 3 * c * dx * d * d / R5
-    S[..., 1, 2] = S[..., 2, 1] = 3 * c * dy * d * d / R5
+    xx, yy, xy, zz, xz, yz = s_t + Ai * dx * dx, s_t + Ai * dy * dy, Ai * dx * dy, -q * d, q * dx, q * dy
+    if summed:
+        return np.stack([v.sum(axis=-1) for v in (xx, yy, zz, xy, yz, xz)], axis=-1)
+    S = np.empty(P.shape + (3, 3))
+    S[..., 0, 0], S[..., 1, 1], S[..., 2, 2] = xx, yy, zz
+    S[..., 0, 1] = S[..., 1, 0] = xy
+    S[..., 0, 2] = S[..., 2, 0] = xz
+    S[..., 1, 2] = S[..., 2, 1] = yz
     return S
 
 
@@ -282,6 +287,9 @@ class FarField:
             P = self.g * (self.srz[None, :] - self.srho[None, :] * zs[sl, None]) * self.area[None, :]
             # The load acts at the middle of the rock it stands for (between the two levels).
             dd = np.maximum(0.5 * (zc[None, :] + zs[sl, None]) - x[sl, 2, None], 1e-6)
-            B = boussinesq(P, x[sl, 0, None] - self.sx[None, :], x[sl, 1, None] - self.sy[None, :], dd, nu[sl, None])
-            S[sl] += B.sum(axis=1)
+            B = boussinesq(P, x[sl, 0, None] - self.sx[None, :], x[sl, 1, None] - self.sy[None, :], dd, nu[sl, None], summed=True)
+            for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2))):
+                S[sl, i, j] += B[:, k]
+                if i != j:
+                    S[sl, j, i] += B[:, k]
         return S
