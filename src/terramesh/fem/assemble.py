@@ -352,10 +352,17 @@ def stiffness_matrix(fe_mesh, scalar, vbasis, lam_t: np.ndarray, mu_t: np.ndarra
         d = edofs[:, lo:hi].T.astype(itype)  # (ne, 3 nl)
         rows = np.broadcast_to(d[:, :, None], Ke.shape).ravel()
         cols = np.broadcast_to(d[:, None, :], Ke.shape).ravel()
-        parts.append(sp.csr_matrix((Ke.ravel(), (rows, cols)), shape=(N, N)))
-    while len(parts) > 1:  # pairwise sums: O(nnz log k) rather than O(nnz k)
-        parts = [parts[i] + parts[i + 1] if i + 1 < len(parts) else parts[i] for i in range(0, len(parts), 2)]
-    return parts[0]
+        # Pairwise sums as the chunks come (a binary counter): O(nnz log k) time, and only
+        # O(log k) partial matrices alive (each holds an (N + 1) row index).
+        M, level = sp.csr_matrix((Ke.ravel(), (rows, cols)), shape=(N, N)), 0
+        while parts and parts[-1][0] == level:
+            M = parts.pop()[1] + M
+            level += 1
+        parts.append((level, M))
+    K = parts.pop()[1]
+    while parts:
+        K = parts.pop()[1] + K
+    return K
 
 
 def _face_dofs(basis, edges, faces: np.ndarray, comps) -> np.ndarray:
