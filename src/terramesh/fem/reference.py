@@ -19,6 +19,8 @@ when given. These are the tractions of the ``confined`` boundary kind and the st
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from terramesh.check.topology import TET_FACES
@@ -180,14 +182,13 @@ def _cells(lo: float, hi: float, size: float, reach: float, growth: float = 1.25
     return 0.5 * (e[1:] + e[:-1]), np.diff(e)
 
 
-def boussinesq(P, dx, dy, d, nu, *, summed: bool = False) -> np.ndarray:
+def boussinesq(P, dx, dy, d, nu) -> np.ndarray:
     """Stress (..., 3, 3), tension positive, z up, at depth ``d`` > 0 and horizontal offset
     ``(dx, dy)`` from a vertical point load ``P`` (N, downward positive) on the surface of an
     elastic half-space of Poisson's ratio ``nu`` (Boussinesq 1885; Timoshenko & Goodier,
     *Theory of Elasticity*, §138), from its polar form written stably on the load's axis
-    (``(R - z) / r² = 1 / (R + z)``). Broadcasts over the arguments. With ``summed``, the sum
-    over the last axis (the loads) of the six components xx yy zz xy yz xz, (..., 6): no
-    (..., 3, 3) array of every pair."""
+    (``(R - z) / r² = 1 / (R + z)``). Broadcasts over the arguments. (The far field sums it
+    over its source cells in a compiled loop, :func:`_boussinesq_kernel`, the same formula.)"""
     P, dx, dy, d, nu = np.broadcast_arrays(*(np.asarray(v, float) for v in (P, dx, dy, d, nu)))
     r2 = dx * dx + dy * dy
     R2 = r2 + d * d
@@ -203,8 +204,6 @@ def boussinesq(P, dx, dy, d, nu, *, summed: bool = False) -> np.ndarray:
     q = 3 * c * d * d / R5
     # tau_rz (depth down) = -3 c r d² / R⁵; with z up the shears on horizontal planes flip sign.
     xx, yy, xy, zz, xz, yz = s_t + Ai * dx * dx, s_t + Ai * dy * dy, Ai * dx * dy, -q * d, q * dx, q * dy
-    if summed:
-        return np.stack([v.sum(axis=-1) for v in (xx, yy, zz, xy, yz, xz)], axis=-1)
     S = np.empty(P.shape + (3, 3))
     S[..., 0, 0], S[..., 1, 1], S[..., 2, 2] = xx, yy, zz
     S[..., 0, 1] = S[..., 1, 0] = xy
@@ -229,11 +228,10 @@ class FarField:
     W = D = 15 half-widths behave like Savage's half-space (tests/test_fe_loads.py).
     """
 
-    def __init__(self, mesh, state: ReferenceState, *, reach: float = 1.0e6, pairs: int = 1 << 21):
+    def __init__(self, mesh, state: ReferenceState, *, reach: float = 1.0e6):
         from terramesh.check.topology import face_owners
 
         self.state = state
-        self.pairs = pairs  # (point, source) pairs held at once: ~15 temporaries of 8 B each
         tid = mesh.tag_ids.get("top")
         if tid is None:
             raise MeshingError("expected a 'top' surface for the far field")
@@ -281,15 +279,55 @@ class FarField:
         zs = self.top(x[:, :2])
         zs = np.where(np.isfinite(zs), zs, x[:, 2])
         zc = self.srz / self.srho  # each cell's (density-weighted) mean height
-        chunk = max(1, self.pairs // len(self.sx))
-        for lo in range(0, len(x), chunk):
-            sl = slice(lo, lo + chunk)
-            P = self.g * (self.srz[None, :] - self.srho[None, :] * zs[sl, None]) * self.area[None, :]
-            # The load acts at the middle of the rock it stands for (between the two levels).
-            dd = np.maximum(0.5 * (zc[None, :] + zs[sl, None]) - x[sl, 2, None], 1e-6)
-            B = boussinesq(P, x[sl, 0, None] - self.sx[None, :], x[sl, 1, None] - self.sy[None, :], dd, nu[sl, None], summed=True)
-            for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2))):
-                S[sl, i, j] += B[:, k]
-                if i != j:
-                    S[sl, j, i] += B[:, k]
+        B = np.zeros((len(x), 6))
+        # Every (point, cell) pair: a compiled loop (numba), ~25x numpy's temporaries.
+        _boussinesq_kernel()(x, zs, nu, self.sx, self.sy, self.srz, self.srho, zc, self.area, self.g, B)
+        for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2))):
+            S[:, i, j] += B[:, k]
+            if i != j:
+                S[:, j, i] += B[:, k]
         return S
+
+
+@functools.cache
+def _boussinesq_kernel():
+    """The far field's sum over source cells, compiled once per process (numba, cached on
+    disk): the same formula as :func:`boussinesq`, each point's loads at the middle of the rock
+    they stand for, summed into ``out`` (k, 6) as xx yy zz xy yz xz."""
+    from terramesh.errors import require
+
+    numba = require("numba")
+
+    @numba.njit(parallel=True, cache=True)
+    def kernel(x, zs, nu, sx, sy, srz, srho, zc, area, g, out):  # pragma: no cover - compiled
+        for i in numba.prange(x.shape[0]):
+            k = 1.0 - 2.0 * nu[i]
+            a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+            for j in range(sx.shape[0]):
+                P = g * (srz[j] - srho[j] * zs[i]) * area[j]
+                d = max(0.5 * (zc[j] + zs[i]) - x[i, 2], 1e-6)
+                dx = x[i, 0] - sx[j]
+                dy = x[i, 1] - sy[j]
+                r2 = dx * dx + dy * dy
+                R2 = r2 + d * d
+                R = np.sqrt(R2)
+                R5 = R2 * R2 * R
+                c = P / (2.0 * np.pi)
+                s_r = c * (k / (R * (R + d)) - 3.0 * r2 * d / R5)
+                s_t = c * k * (d / (R2 * R) - 1.0 / (R * (R + d)))
+                Ai = (s_r - s_t) / r2 if r2 > 0.0 else 0.0
+                q = 3.0 * c * d * d / R5
+                a0 += s_t + Ai * dx * dx
+                a1 += s_t + Ai * dy * dy
+                a2 += -q * d
+                a3 += Ai * dx * dy
+                a4 += q * dy
+                a5 += q * dx
+            out[i, 0] += a0
+            out[i, 1] += a1
+            out[i, 2] += a2
+            out[i, 3] += a3
+            out[i, 4] += a4
+            out[i, 5] += a5
+
+    return kernel
