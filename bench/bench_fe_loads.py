@@ -6,7 +6,7 @@ each case in its own process (its peak RSS is its own): P1 gravity (fixed base, 
 with the walls and bottom 'confined' plus a tectonic stress and the confined reference, P1
 with a tectonic strain (wall displacements), and P2 gravity at the smallest size.
 
-    python bench/bench_fe_loads.py [--sizes 129 257] [--p2-size 65]
+    python bench/bench_fe_loads.py [--sizes 129 257] [--p2-size 65] [--large 513]
 
 Prints a table; writes bench/results/fe_loads.json.
 """
@@ -52,12 +52,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[129, 257])
     ap.add_argument("--p2-size", type=int, default=65)
+    ap.add_argument("--large", type=int, nargs="*", default=[], help="sizes run with P1 gravity only (memory at scale), e.g. 513")
     a = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         plan = [(n, c) for n in a.sizes for c in ("gravity", "confined+tectonic+reference", "tectonic-strain")]
         plan.append((a.p2_size, "p2-gravity"))
+        plan += [(n, "gravity") for n in a.large]
         for n, case in plan:
             dem = tmp / f"dem{n}.tif"
             if not dem.exists():
@@ -71,17 +73,18 @@ def main() -> None:
             r["total"] = sum(sec.values())
             r["bytes_per_tet"] = (r["peak_rss"] - r["mesh_rss"]) / r["tets"]
             r["recovery_over_solve"] = sec["postprocess"] / sec["solve"]
+            r["recovery_over_fe"] = sec["postprocess"] / (sec["assemble"] + sec["precondition"] + sec["solve"])
             rows.append(r)
             print(
                 f"N={n} {case}: {r['tets']:,} tets, {r['dofs']:,} DOFs, {r['iterations']} it; "
                 + ", ".join(f"{k} {v:.2f}" for k, v in sec.items())
                 + f"; total {r['total']:.2f} s ({r['total'] / r['tets'] * 1e6:.1f} s per M tets); "
                 f"peak {r['peak_rss'] / 1e9:.2f} GB, {r['bytes_per_tet']:.0f} B/tet over the mesh; "
-                f"recovery / solve {r['recovery_over_solve']:.2f}",
+                f"recovery / CG {r['recovery_over_solve']:.2f}, / (assembly + AMG + CG) {r['recovery_over_fe']:.2f}",
                 flush=True,
             )
     for n in a.sizes:
-        g = next(r for r in rows if r["N"] == n and r["case"] == "gravity")
+        g = next(r for r in rows if r["N"] == n and r["case"] == "gravity")  # the first: not a --large repeat
         for case in ("confined+tectonic+reference", "tectonic-strain"):
             r = next(r for r in rows if r["N"] == n and r["case"] == case)
             print(f"N={n} {case} / gravity: time x{r['total'] / g['total']:.2f}, peak x{r['peak_rss'] / g['peak_rss']:.2f}")
