@@ -382,3 +382,49 @@ def test_savage_swolfs_tectonic_stress_at_the_crest_and_valley_floor(tmp_path, b
         unit = RHO * G * abs(b)
         print(f"b = {b}, ts = {sign:+.0f} rho g |b|: floor/crest FE {fe[k] / unit:+.4f}, exact {exact[k] / unit:+.4f}")
         assert abs(fe[k] - exact[k]) <= 0.02 * scale
+
+
+def test_boussinesq_point_load_and_the_far_fields_compiled_sum():
+    # Boussinesq (1885): in equilibrium (div σ = 0, checked by central differences), the
+    # vertical stress over a deep horizontal plane carries the load (∫ σzz dA = -P), the
+    # surface is traction free off the load's axis; and the far field's compiled sum over
+    # source cells is the same formula summed.
+    from terramesh.fem.reference import _boussinesq_kernel, boussinesq
+
+    P, nu = 1e9, 0.25
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-300, 300, (50, 3))
+    x[:, 2] = rng.uniform(50, 400, 50)  # depth d > 0
+
+    def S(dx, dy, d):
+        return boussinesq(P, dx, dy, d, nu)
+
+    h = 1e-3
+    div = np.zeros((50, 3))
+    for a, (ex, ey, ez) in enumerate(((h, 0, 0), (0, h, 0), (0, 0, h))):
+        # z up: the depth d decreases when z increases.
+        dS = (S(x[:, 0] + ex, x[:, 1] + ey, x[:, 2] - ez) - S(x[:, 0] - ex, x[:, 1] - ey, x[:, 2] + ez)) / (2 * h)
+        div += dS[:, :, a]
+    assert np.abs(div).max() < 1e-6 * P / 50.0**3
+    r = np.linspace(0, 4e5, 400001)[1:]
+    szz = S(r, 0.0, 100.0)[:, 2, 2]
+    force = np.sum(szz * 2 * np.pi * r) * (r[1] - r[0])
+    assert abs(force / -P - 1) < 1e-3
+    off = S(np.array([30.0, 200.0]), 10.0, 1e-9)
+    assert np.abs(off[:, :, 2]).max() < 1e-12 * P
+    # The compiled sum: points (k, 3) z up, sources on the plane of each point's local surface.
+    k, ns = 7, 11
+    pts = np.column_stack([rng.uniform(-1e3, 1e3, (k, 2)), rng.uniform(-900, -100, k)])
+    zs = rng.uniform(-50, 50, k)
+    nus = np.full(k, nu)
+    sx, sy = rng.uniform(-2e3, 2e3, ns), rng.uniform(-2e3, 2e3, ns)
+    srho, area = np.full(ns, 2700.0), rng.uniform(1e4, 1e5, ns)
+    srz = srho * rng.uniform(-100, 300, ns)
+    zc = srz / srho
+    out = np.zeros((k, 6))
+    _boussinesq_kernel()(pts, zs, nus, sx, sy, srz, srho, zc, area, 9.81, out)
+    Pl = 9.81 * (srz[None, :] - srho[None, :] * zs[:, None]) * area[None, :]
+    dd = np.maximum(0.5 * (zc[None, :] + zs[:, None]) - pts[:, 2, None], 1e-6)
+    ref = boussinesq(Pl, pts[:, 0, None] - sx[None, :], pts[:, 1, None] - sy[None, :], dd, nus[:, None]).sum(axis=1)
+    want = np.stack([ref[:, 0, 0], ref[:, 1, 1], ref[:, 2, 2], ref[:, 0, 1], ref[:, 1, 2], ref[:, 0, 2]], axis=1)
+    assert np.allclose(out, want, rtol=1e-10, atol=1e-9 * np.abs(want).max())
