@@ -108,7 +108,7 @@ def solve(
     top_faces = np.flatnonzero(mesh.face_tags == tid) if tid is not None else np.zeros(0, np.int64)
     ref = None
     if config.reference != "none":
-        ref = reference.tensor(mesh.points[mesh.tets].mean(axis=1), config.reference)
+        ref = reference.tensor(centroids, config.reference)
     res = FeResult(
         mesh,
         config,
