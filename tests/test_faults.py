@@ -325,6 +325,37 @@ def test_leaning_columns_that_would_fold_are_refused(block, tmp_path):
         build(dem, traces, "hybrid", surface_zone=3000.0)
 
 
+def test_leaning_columns_that_would_fold_thin_the_default_zone(block, tmp_path, caplog):
+    # The same two faults with the default zone (2 x the fault size, 4 km here): the zone is
+    # thinned (4 -> 2 -> 1 km) until the columns no longer fold, the dips are kept, and the
+    # run says so.
+    import logging
+    from dataclasses import replace
+
+    dem, _, _ = block
+    traces = geojson(
+        tmp_path / "fold.geojson",
+        [
+            ({"name": "A", "average_dip": 45, "dip_dir": 0}, [[506_000, 4_212_000], [534_000, 4_212_000]]),
+            ({"name": "B", "average_dip": 45, "dip_dir": 180}, [[506_000, 4_215_000], [534_000, 4_215_000]]),
+        ],
+    )
+    cfg = tm.MeshConfig(dem=str(dem), faults=str(traces), depth=15_000.0, fault_size=2000.0, fault_influence=5000.0, background_size=2000.0)
+    with caplog.at_level(logging.WARNING, logger="terramesh"):
+        res = tm.build_mesh(cfg)
+    assert res.report.valid
+    assert res.mesh.lattice.info["surface_zone"] == pytest.approx(1000.0, rel=1e-6)
+    assert any("instead of the default 4000 m" in r.getMessage() for r in caplog.records)
+    m = res.mesh
+    for name in ("A", "B"):  # each fault's fitted plane keeps the file's 45° dip
+        tid = {v: k for k, v in m.tag_names.items()}[f"fault_{name}"]
+        x = m.points[np.unique(m.boundary_faces[m.face_tags == tid])]
+        normal = np.linalg.svd(x - x.mean(axis=0), full_matrices=False)[2][-1]
+        assert abs(np.degrees(np.arccos(abs(normal[2]))) - 45.0) < 2.0
+    with pytest.raises(InputError, match="folding"):  # a zone the user chose is refused as it is
+        tm.build_mesh(replace(cfg, surface_zone=4000.0))
+
+
 @pytest.mark.parametrize("driver,suffix", [("ESRI Shapefile", ".shp"), ("GPKG", ".gpkg")])
 def test_shapefile_and_geopackage_traces_in_another_crs(block, tmp_path, driver, suffix):
     import pyogrio

@@ -356,27 +356,46 @@ def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig, geology=
     """The hybrid lattice (terramesh.volume.hybrid): columns over gmsh's adaptive interface, an
     unstructured lower zone coarsening with depth, the geological model's horizons in both;
     returns the mesh, its top surface and the materials' exact volumes (None without geology)."""
-    from terramesh.volume.hybrid import hybrid_lattice
+    from terramesh.volume.hybrid import FoldError, hybrid_lattice
 
     zone = config.surface_zone if config.surface_zone is not None else 2.0 * config.fault_size
     if not zone > 0:
         raise InputError(f"expected a positive --surface-zone in metres, found {zone}")
-    return hybrid_lattice(
-        grid,
-        faults,
-        z_ref=layering.z_ref,
-        z_bottom=layering.z_bottom,
-        surface_zone=zone,
-        surface_layers=config.surface_layers,
-        fault_size=config.fault_size,
-        fault_influence=config.fault_influence,
-        background_size=config.background_size,
-        max_size=config.max_size,
-        slope_size=config.slope_size,
-        growth=config.size_growth,
-        materials={1: config.material},
-        geology=geology,
-    )
+    default = zone
+    while True:
+        try:
+            out = hybrid_lattice(
+                grid,
+                faults,
+                z_ref=layering.z_ref,
+                z_bottom=layering.z_bottom,
+                surface_zone=zone,
+                surface_layers=config.surface_layers,
+                fault_size=config.fault_size,
+                fault_influence=config.fault_influence,
+                background_size=config.background_size,
+                max_size=config.max_size,
+                slope_size=config.slope_size,
+                growth=config.size_growth,
+                materials={1: config.material},
+                geology=geology,
+            )
+        except FoldError:
+            # Dipping faults that meet within the column zone fold its leaning columns; with
+            # the default zone, thin it (the columns lean less, the dips are kept) down to a
+            # quarter of the fault size. A zone the user chose is theirs: refused as it is.
+            if config.surface_zone is not None or zone / 2 < config.fault_size / 4:
+                raise
+            zone /= 2
+            continue
+        if zone < default:
+            log.warning(
+                "the surface (column) zone is %g m instead of the default %g m: thicker, the leaning columns of the "
+                "dipping faults that meet in it would fold",
+                zone,
+                default,
+            )
+        return out
 
 
 def _graded_tets(plan, surface: Surface) -> int:

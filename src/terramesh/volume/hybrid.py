@@ -497,6 +497,11 @@ def _top_surface(P, itri, fedge, grid, faults, traces, offsets, box, influence, 
     return surface, inodes
 
 
+class FoldError(InputError):
+    """Leaning columns of dipping faults fold a surface triangle within the column zone; the
+    caller may retry with a thinner zone (the columns then lean less)."""
+
+
 def _refuse_folds(xy, xy_top, stri, faults, traces) -> None:
     """Refuse leaning columns that fold a surface triangle, naming the faults nearest to them."""
     area2 = triangle_areas_xy(xy_top, stri)
@@ -507,7 +512,7 @@ def _refuse_folds(xy, xy_top, stri, faults, traces) -> None:
     bad = np.flatnonzero(area2 <= 0)
     where = shapely.points(xy[stri[bad]].mean(axis=1))
     near = sorted({faults[int(np.argmin([shapely.distance(shapely.MultiLineString(list(t)), w) for t in traces]))].name for w in where})
-    raise InputError(
+    raise FoldError(
         f"expected dipping faults whose surfaces do not meet within the surface zone, found the "
         f"leaning columns folding {len(bad)} surface triangles near {near}; give those faults other "
         f"dips (--dip NAME=DEG), a thinner --surface-zone, or --vertical-faults"
