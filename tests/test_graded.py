@@ -178,3 +178,23 @@ def test_coned_fallback_cells_conform_with_template_cells(monkeypatch):
     assert c.n_nonmanifold == 0 and c.n_misfit == 0 and c.n_boundary == len(m.boundary_faces)
     assert np.all(real(m.points, m.tets) > 0)
     assert tm.validate(m, grid=g).valid
+
+
+def test_plan_of_an_absurdly_deep_block_is_refused_at_once(tmp_path, capsys):
+    # The layers under the coarsening are counted before they are made: a 10⁹ km deep block
+    # is refused in well under a second (it used to loop over 3e8 layers), exit 2, no file.
+    import time
+
+    from terramesh.cli.main import main
+    from terramesh.errors import InputError
+
+    t = time.perf_counter()
+    with pytest.raises(InputError, match="at most 100,000 layers"):
+        make_plan(100, 100, 100.0, 1e12)
+    assert time.perf_counter() - t < 0.5
+    z = smooth(9, 9, relief=100.0)
+    path = tmp_path / "dem.npz"
+    np.savez(path, x=5e5 + 100.0 * np.arange(9), y=4e6 + 100.0 * np.arange(9), z=z, crs=UTM.to_wkt())
+    out = tmp_path / "deep.vtu"
+    assert main(["mesh", str(path), "--depth", "1e12", "-o", str(out), "-q", "--no-report"]) == 2
+    assert "at most 100,000 layers" in capsys.readouterr().err and not out.exists()

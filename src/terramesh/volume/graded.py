@@ -73,6 +73,8 @@ def structured_triangles(nx: int, ny: int, ac: np.ndarray | None = None) -> np.n
 #: scales with h and the error falls at rate ~1; two layers per level keep the growth gentle.
 LAYERS_PER_LEVEL = 2
 MAX_SIZE_FACTOR = 4.0
+#: Most interfaces a plan may have (a sanity bound, checked before the layers are made).
+MAX_LAYERS = 100_000
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,8 @@ def make_plan(
         raise InputError(f"expected a positive block depth, found {total}")
     if max_size is None:
         max_size = MAX_SIZE_FACTOR * spacing
+    if surface_layers > MAX_LAYERS:
+        raise InputError(f"expected at most {MAX_LAYERS:,} surface layers, found {surface_layers:,}")
     xi, yi = [np.arange(nx)], [np.arange(ny)]
     depths, levels = [0.0], [0]
     t = spacing
@@ -124,22 +128,23 @@ def make_plan(
         g *= 2.0
         depths.append(min(depths[-1] + g, fine_depth, total))
         levels.append(0)
-    while depths[-1] < total:
+    while depths[-1] < total:  # the transitions: one per doubling, so a few dozen at most
         cx, cy = xi[-1][coarse_indices(len(xi[-1]))], yi[-1][coarse_indices(len(yi[-1]))]
         can = (len(cx) < len(xi[-1]) or len(cy) < len(yi[-1])) and 2 * t <= max_size
-        if can and depths[-1] + 2 * t < total:
-            t *= 2
-            xi.append(cx)
-            yi.append(cy)
-            depths.append(depths[-1] + t)
-            levels.append(levels[-1] + 1)
-            for _ in range(layers_per_level):
-                if depths[-1] + t < total:
-                    depths.append(depths[-1] + t)
-                    levels.append(levels[-1])
-            continue
-        depths.append(min(depths[-1] + t, total))
-        levels.append(levels[-1])
+        if not (can and depths[-1] + 2 * t < total):
+            break
+        t *= 2
+        xi.append(cx)
+        yi.append(cy)
+        depths.append(depths[-1] + t)
+        levels.append(levels[-1] + 1)
+        for _ in range(layers_per_level):
+            if depths[-1] + t < total:
+                depths.append(depths[-1] + t)
+                levels.append(levels[-1])
+    tail = _tail_layers(depths[-1], t, total, len(depths))
+    depths += tail
+    levels += [levels[-1]] * len(tail)
     d = np.array(depths)
     lv = np.array(levels)
     # Merge a thin last layer (< half the spacing) into the one above, unless it is a transition.
@@ -147,6 +152,23 @@ def make_plan(
         d = np.delete(d, -2)
         lv = np.delete(lv, -2)
     return Plan(d, lv, xi, yi)
+
+
+def _tail_layers(depth: float, t: float, total: float, count: int) -> list:
+    """Interface depths below ``depth`` at spacing ``t`` down to ``total``, the last one on it:
+    counted before they are made (a block thousands of kilometres deep is refused, not looped
+    over; ``count`` interfaces come before them) and summed in order, as repeated additions."""
+    n = int(np.ceil((total - depth) / t)) + 1 if depth < total else 0
+    if count + n > MAX_LAYERS:
+        raise InputError(
+            f"expected a block the graded lattice can layer in at most {MAX_LAYERS:,} layers, found {total:g} m "
+            f"below the surface at {t:g} m a layer under the coarsening (~{count + n:,} layers); give a "
+            "shallower --depth / --bottom or a larger --max-size"
+        )
+    if not n:
+        return []
+    tail = np.cumsum(np.concatenate([[depth], np.full(n, t)]))[1:]
+    return np.minimum(tail[: int(np.searchsorted(tail, total)) + 1], total).tolist()
 
 
 def _fan(top: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
