@@ -241,3 +241,16 @@ def test_too_big_for_memory_is_refused_before_allocating():
     with pytest.raises(InputError, match="fits in memory"):
         _check_size(3 * 10**11, 10**11)
     _check_size(60_000, 12_000)
+
+
+def test_fill_nodata_on_an_all_nodata_raster_is_refused(tmp_path, capsys):
+    # Nothing to fill from: --fill-nodata must not invent a flat surface (exit 2, no file).
+    from terramesh.cli.main import main
+
+    Z = np.full((8, 9), -9999.0)
+    path = write_raster(tmp_path / "empty.tif", Z, Affine(100, 0, 500_000, 0, -100, 4_200_000), "EPSG:32638", nodata=-9999.0)
+    with pytest.raises(InputError, match="all nodata"):
+        tm.to_grid(tm.read_dem(path), fill_nodata=True)
+    out = tmp_path / "m.vtu"
+    assert main(["mesh", str(path), "--fill-nodata", "-o", str(out), "-q", "--no-report"]) == 2
+    assert "all nodata" in capsys.readouterr().err and not out.exists()

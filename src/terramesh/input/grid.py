@@ -285,6 +285,8 @@ def _filled(dem: Dem) -> np.ndarray:
 
     if not dem.nodata.any():
         return dem.values
+    if dem.nodata.all():  # nothing to fill from: a made-up surface is not a DEM
+        raise InputError(f"expected some elevations to fill the nodata cells from (--fill-nodata), found '{dem.source}' all nodata")
     v = np.where(dem.nodata, 0.0, dem.values)
     out = fillnodata(v, mask=(~dem.nodata).astype(np.uint8), max_search_distance=max(dem.shape))
     log.warning("filled %d nodata cells (--fill-nodata, GDAL inverse-distance)", int(dem.nodata.sum()))
