@@ -254,3 +254,31 @@ def test_fill_nodata_on_an_all_nodata_raster_is_refused(tmp_path, capsys):
     out = tmp_path / "m.vtu"
     assert main(["mesh", str(path), "--fill-nodata", "-o", str(out), "-q", "--no-report"]) == 2
     assert "all nodata" in capsys.readouterr().err and not out.exists()
+
+
+def test_elevations_beyond_earths_range_are_refused_unless_asked(tmp_path, capsys, utm_tif):
+    # A 1e9 m spike (a nodata value left unmasked, or the wrong units) is not called VALID: it
+    # is refused with the range found (exit 2, no file); --any-elevation meshes it, and the
+    # quality measures survive the scale (no overflow warning; the smallest angle is the one
+    # double precision gives).
+    import warnings
+
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    dem = tm.read_dem(path)
+    Z = dem.values.copy()
+    Z[3, 4] = 1e9
+    spike = write_raster(tmp_path / "spike.tif", Z, dem.transform, "EPSG:32638")
+    out = tmp_path / "m.vtu"
+    assert main(["mesh", str(spike), "--depth", "2000", "-o", str(out), "-q", "--no-report"]) == 2
+    err = capsys.readouterr().err
+    assert "expected elevations within Earth's range" in err and "1e+09" in err and not out.exists()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        res = tm.build_mesh(tm.MeshConfig(dem=str(spike), depth=2000.0, any_elevation=True, output=(str(out),)))
+    q = res.report.stats["quality"]
+    m = res.mesh
+    P = m.points[m.tets]
+    exact = tm.check.quality.tet_quality(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0], P[:, 3] - P[:, 0], dtype=np.float64)[0].min()
+    assert res.report.valid and q["min_dihedral_deg"] == pytest.approx(float(exact), rel=1e-3, abs=1e-12)

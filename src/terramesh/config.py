@@ -47,6 +47,7 @@ class MeshConfig:
     crs: str | None = _opt(help="mesh CRS (projected, metres); default UTM of the box centre for degrees")
     spacing: float | None = _opt(help="surface node spacing, m (default: native)", type=float)
     fill_nodata: bool = _opt(False, "fill nodata cells instead of refusing them", action="store_true")
+    any_elevation: bool = _opt(False, "accept elevations outside Earth's range (-11 .. 9 km), e.g. a synthetic model", action="store_true")
     resampling: str = _opt("bilinear", "raster resampling: bilinear (default), cubic, cubic_spline, lanczos, average, nearest")
     method: str = _opt("linear", "control-point interpolation: linear (default), cubic, thin_plate")
     diagonal: str = _opt("alternating", "quad diagonal rule: alternating (default), shorter, best_fit")

@@ -195,6 +195,7 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         resampling=config.resampling,
         method=config.method,
     )
+    _check_elevations(grid, config)
     faults = clock("faults", prepare_faults, config, grid, lattice) if config.faults else ()
     surface = None
     if lattice == "uniform" and faults:
@@ -264,6 +265,18 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         # the face census (boundary_tagged, boundary_closed, divergence) and the volume identity.
         report = clock("validate", validate, mesh, shell=shell, grid=grid, material_volumes=expected)
     return Result(grid, surface, layering, mesh, shell, faults, report, clock.seconds, geology=geology)
+
+
+def _check_elevations(grid: Grid, config: MeshConfig) -> None:
+    """Refuse a grid beyond Earth's elevation range unless ``any_elevation``."""
+    from terramesh.input.crs import EARTH_MAX_ELEVATION, EARTH_MIN_ELEVATION
+
+    lo, hi = float(grid.z.min()), float(grid.z.max())
+    if not config.any_elevation and (lo < EARTH_MIN_ELEVATION or hi > EARTH_MAX_ELEVATION):
+        raise InputError(
+            f"expected elevations within Earth's range ({EARTH_MIN_ELEVATION:g} .. {EARTH_MAX_ELEVATION:g} m), found "
+            f"{lo:g} .. {hi:g} m; check the units (feet, centimetres?) and the nodata value, or pass --any-elevation"
+        )
 
 
 def _bottom(config: MeshConfig) -> float | None:

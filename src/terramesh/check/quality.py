@@ -41,6 +41,13 @@ def tet_quality(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray, dtype=np.float32
     radius_ratio : ndarray, (m,) — 0 for non-positive tets
     aspect_ratio : ndarray, (m,) — inf for non-positive tets
     """
+    if dtype == np.float32:
+        # Every measure is scale-free: each tet's edges are divided by its longest edge from a
+        # (in float64) so that squares of squares cannot overflow single precision whatever
+        # the coordinates (a 1e9 m spike overflowed, and the angles came out 0).
+        scale = np.sqrt(np.maximum(np.maximum(np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2)), np.einsum("ij,ij->i", e3, e3)))
+        scale = np.where(scale > 0, scale, 1.0)[:, None]
+        e1, e2, e3 = e1 / scale, e2 / scale, e3 / scale
     x1, y1, z1 = e1.astype(dtype, copy=False).T
     x2, y2, z2 = e2.astype(dtype, copy=False).T
     x3, y3, z3 = e3.astype(dtype, copy=False).T
@@ -82,6 +89,13 @@ def tet_quality(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray, dtype=np.float32
     bad = ~(v6 > 0)
     if bad.any():
         min_dih[bad], rr[bad], ar[bad] = 0.0, 0.0, np.inf
+    # Below ~0.5° single precision cannot resolve arccos near 1 (1e-7 of cos is 0.03°): those
+    # few tets again in double precision.
+    fine = np.flatnonzero((min_dih < 0.5) & ~bad) if dtype == np.float32 else np.zeros(0, np.int64)
+    if len(fine):
+        d = tet_quality(e1[fine], e2[fine], e3[fine], dtype=np.float64)
+        min_dih, max_dih, rr, ar = (a.astype(np.float64) for a in (min_dih, max_dih, rr, ar))
+        min_dih[fine], max_dih[fine], rr[fine], ar[fine] = d
     return min_dih, max_dih, rr, ar
 
 

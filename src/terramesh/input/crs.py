@@ -20,6 +20,12 @@ from terramesh.errors import InputError
 
 BBox = tuple[float, float, float, float]  # (west, south, east, north) = (xmin, ymin, xmax, ymax)
 
+#: Earth's elevation range (m): the deepest trench (Challenger Deep, -10,935 m) and the highest
+#: summit (8,849 m), rounded out. Elevations beyond it are refused unless the user says so
+#: (--any-elevation): they are usually feet, centimetres or an unmasked nodata value.
+EARTH_MIN_ELEVATION = -11_000.0
+EARTH_MAX_ELEVATION = 9_000.0
+
 
 def parse_crs(value, what: str = "CRS") -> CRS:
     """Parse a user CRS (``"EPSG:32638"``, WKT, PROJ string, int EPSG code or CRS).
