@@ -213,3 +213,20 @@ def test_default_lattice_is_graded_and_uniform_options_need_uniform(tmp_path, ca
     code, so, se = run(capsys, "mesh", path, "-o", out2, "--layers", 5)
     assert code == 2 and "expected --lattice uniform with layers" in se and se.count("\n") == 1
     assert not out2.exists()
+
+
+def test_unwritable_output_folders_exit_2_before_any_work(tmp_path, utm_tif, capsys):
+    # A folder that exists but cannot be written (here /proc, whatever the user): the check
+    # creates a temp file there before any work, so the first output of two is not left behind.
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    first = tmp_path / "a.vtu"
+    assert main(["mesh", str(path), "--depth", "1000", "-o", str(first), "-o", "/proc/b.msh", "-q", "--no-report"]) == 2
+    err = capsys.readouterr().err
+    assert "not writable" in err and not first.exists()
+    assert main(["mesh", str(path), "--depth", "1000", "-o", str(first), "-q", "--no-report"]) == 0
+    assert main(["fe", str(first), "-o", "/proc/f.vtu", "-q", "--no-report"]) == 2
+    assert main(["export", str(first), "/proc/f.inp", "--calculix", "-q"]) == 2
+    assert main(["report", str(first), "-o", "/proc/rep", "-q"]) == 2
+    assert all(line.startswith("terramesh: error: expected") for line in capsys.readouterr().err.strip().splitlines())

@@ -43,6 +43,18 @@ def check_writable(path: str | Path, overwrite: bool = False) -> None:
     parent = Path(path).resolve().parent
     if not parent.is_dir():
         raise InputError(f"expected an existing output folder, found no folder '{parent}'")
+    # Writable is what a temp file there says (permissions, read-only mounts, /sys ...), not a
+    # guess from mode bits: one is created and removed before any work.
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".terramesh-probe.", dir=parent)
+    except OSError as exc:
+        raise InputError(f"expected an output folder terramesh can write in, found '{parent}' not writable ({exc.strerror})") from exc
+    import os
+
+    os.close(fd)
+    os.unlink(probe)
     if Path(path).suffix.lower() not in FORMATS:
         import_module("terramesh.export.meshio_io").meshio_format(Path(path))
 

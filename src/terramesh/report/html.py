@@ -45,6 +45,20 @@ def _minus(fields: dict):
     return None
 
 
+def _report_folder(out_dir: str | Path, overwrite: bool) -> Path:
+    """The report folder, created: refused if it holds a report (without ``overwrite``) or
+    cannot be created."""
+    out = Path(out_dir)
+    index = out / "index.html"
+    if index.exists() and not overwrite:
+        raise InputError(f"expected a new report folder, found an existing '{index}'; pass --overwrite to replace it")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"expected a report folder terramesh can create, found '{out}' refused ({exc.strerror})") from exc
+    return out
+
+
 def make_report(
     mesh: TetMesh,
     out_dir: str | Path,
@@ -74,11 +88,7 @@ def make_report(
     section : (x0, y0, x1, y1), optional
         The cross-section line in mesh coordinates (m); default east–west through the peak.
     """
-    out = Path(out_dir)
-    index = out / "index.html"
-    if index.exists() and not overwrite:
-        raise InputError(f"expected a new report folder, found an existing '{index}'; pass --overwrite to replace it")
-    out.mkdir(parents=True, exist_ok=True)
+    out = _report_folder(out_dir, overwrite)
     if report is None:
         report = validate(mesh)
     if section is not None:
@@ -174,6 +184,7 @@ tr.bad{{background:#fdd}}tr.ok td:nth-child(2){{color:#070}}pre{{background:#f6f
 <h3>Parameters</h3><pre>{html.escape(json.dumps(meta.get("parameters"), indent=1, default=str))}</pre>
 <h2>Validation</h2><table>{table}</table>{mat_block}{fe_block}{body}</body></html>
 """
+    index = out / "index.html"
     index.write_text(page, encoding="utf-8")
     log.info("report: %s", index)
     return [p for _, p in figs] + [index]
