@@ -7,6 +7,7 @@ the stages in order.
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import time
@@ -374,25 +375,27 @@ def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig, geology=
     zone = config.surface_zone if config.surface_zone is not None else 2.0 * config.fault_size
     if not zone > 0:
         raise InputError(f"expected a positive --surface-zone in metres, found {zone}")
+    build = functools.partial(
+        hybrid_lattice,
+        grid,
+        faults,
+        z_ref=layering.z_ref,
+        z_bottom=layering.z_bottom,
+        surface_layers=config.surface_layers,
+        fault_size=config.fault_size,
+        fault_influence=config.fault_influence,
+        background_size=config.background_size,
+        max_size=config.max_size,
+        slope_size=config.slope_size,
+        growth=config.size_growth,
+        materials={1: config.material},
+        geology=geology,
+    )
     default = zone
     while True:
         try:
-            out = hybrid_lattice(
-                grid,
-                faults,
-                z_ref=layering.z_ref,
-                z_bottom=layering.z_bottom,
-                surface_zone=zone,
-                surface_layers=config.surface_layers,
-                fault_size=config.fault_size,
-                fault_influence=config.fault_influence,
-                background_size=config.background_size,
-                max_size=config.max_size,
-                slope_size=config.slope_size,
-                growth=config.size_growth,
-                materials={1: config.material},
-                geology=geology,
-            )
+            out = build(surface_zone=zone)
+            break
         except FoldError:
             # Dipping faults that meet within the column zone fold its leaning columns; with
             # the default zone, thin it (the columns lean less, the dips are kept) down to a
@@ -400,15 +403,14 @@ def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig, geology=
             if config.surface_zone is not None or zone / 2 < config.fault_size / 4:
                 raise
             zone /= 2
-            continue
-        if zone < default:
-            log.warning(
-                "the surface (column) zone is %g m instead of the default %g m: thicker, the leaning columns of the "
-                "dipping faults that meet in it would fold",
-                zone,
-                default,
-            )
-        return out
+    if zone < default:
+        log.warning(
+            "the surface (column) zone is %g m instead of the default %g m: thicker, the leaning columns of the "
+            "dipping faults that meet in it would fold",
+            zone,
+            default,
+        )
+    return out
 
 
 def _graded_tets(plan, surface: Surface) -> int:

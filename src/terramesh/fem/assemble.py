@@ -81,6 +81,15 @@ def material_params(mesh: TetMesh, config: FeConfig):
     return out
 
 
+def material_arrays(mesh: TetMesh, config: FeConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per tet: Lamé lambda and mu (Pa) and density (kg/m³), (n_tets,) each."""
+    lam_t, mu_t, rho_t = (np.empty(mesh.n_tets) for _ in range(3))
+    for mid, (_name, rho, lam, mu) in material_params(mesh, config).items():
+        idx = mesh.materials == mid
+        lam_t[idx], mu_t[idx], rho_t[idx] = lam, mu, rho
+    return lam_t, mu_t, rho_t
+
+
 @dataclass(frozen=True)
 class System:
     """The assembled linear system before boundary conditions.
@@ -162,12 +171,7 @@ def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> 
     # Quadrature exact for the stiffness on straight tets (gradients of degree p - 1); the P2
     # basis' order-2 rule is exact for the gravity load too.
     k_order = 2 * (config.degree - 1)
-    lam_t = np.empty(mesh.n_tets)
-    mu_t = np.empty(mesh.n_tets)
-    rho_t = np.empty(mesh.n_tets)
-    for mid, (_name, rho, lam, mu) in material_params(mesh, config).items():
-        idx = mesh.materials == mid
-        lam_t[idx], mu_t[idx], rho_t[idx] = lam, mu, rho
+    lam_t, mu_t, rho_t = material_arrays(mesh, config)
     K = stiffness_matrix(fe_mesh, scalar, basis, lam_t, mu_t, k_order)
     g = config.gravity
     if isinstance(basis, LinearBasis):  # P1: each node carries a quarter of each tet's weight
@@ -298,7 +302,6 @@ def constrain(system: System, held: np.ndarray, values: np.ndarray | None = None
     N = system.basis.N
     keep = np.ones(N)
     keep[held] = 0.0
-    g = None
     if values is not None and np.any(values):
         g = np.zeros(N)
         g[held] = values
@@ -579,15 +582,27 @@ def boundary_tractions(mesh: TetMesh, config: FeConfig, reference=None) -> dict:
             if far is None:  # one object for every confined tag: assembled together
                 far = NodalStress(lambda x, ref=reference: ref.tensor(x, config.tectonic_stress))
             out[tag] = far
-        elif isinstance(kind, dict):
-            if "traction" in kind or any(f"t{c}" in kind for c in "xyz"):
-                t = np.array(kind.get("traction", [kind.get("tx", 0.0), kind.get("ty", 0.0), kind.get("tz", 0.0)]), float)
-                out[tag] = t
-            if "pressure" in kind:  # t = -p n: the stress -p I
-                p = float(kind["pressure"])
-                out[tag] = NodalStress(lambda x, p=p: np.broadcast_to(-p * np.eye(3), (len(x), 3, 3)).copy())
+        elif (table := table_traction(kind)) is not None:
+            what, v = table
+            if what == "vector":
+                out[tag] = v
+            else:  # t = -p n: the stress -p I
+                out[tag] = NodalStress(lambda x, p=v: np.broadcast_to(-p * np.eye(3), (len(x), 3, 3)).copy())
     check_tectonic_walls(mesh, config)  # the one check of the tectonic loads' walls
     return out
+
+
+def table_traction(kind) -> tuple[str, object] | None:
+    """The traction a boundary table prescribes: ``("vector", t (3,) Pa)`` for ``traction`` /
+    ``tx ty tz``, ``("pressure", p Pa)`` for ``pressure`` (the config refuses both at once), or
+    None (a kind name, or a table of displacements only)."""
+    if not isinstance(kind, dict):
+        return None
+    if "pressure" in kind:
+        return "pressure", float(kind["pressure"])
+    if "traction" in kind or any(f"t{c}" in kind for c in "xyz"):
+        return "vector", np.array(kind.get("traction", [kind.get("tx", 0.0), kind.get("ty", 0.0), kind.get("tz", 0.0)]), float)
+    return None
 
 
 def normal_axis(points: np.ndarray, faces: np.ndarray, tag: str) -> tuple[int, float]:

@@ -97,13 +97,10 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
 def deck_column(mesh: TetMesh, config: FeConfig):
     """(the :class:`~terramesh.fem.column.GravityColumn` the deck's displacements are relative
     to, per-tet lambda, mu): the same as ``terramesh fe`` solves around."""
-    from terramesh.fem.assemble import material_params
+    from terramesh.fem.assemble import material_arrays
     from terramesh.fem.column import gravity_column
 
-    lam, mu, rho = (np.empty(mesh.n_tets) for _ in range(3))
-    for mid, (_name, r, la, m) in material_params(mesh, config).items():
-        sel = mesh.materials == mid
-        lam[sel], mu[sel], rho[sel] = la, m, r
+    lam, mu, rho = material_arrays(mesh, config)
     return gravity_column(mesh, lam, mu, rho, config.gravity), lam, mu
 
 

@@ -199,17 +199,16 @@ def _tangent_frame(n: np.ndarray) -> np.ndarray:
 def _top_traction(config, n: np.ndarray) -> np.ndarray | None:
     """The traction (k, 3) Pa on top faces of unit outward normals ``n`` when the top's
     condition fixes it (free, or a traction / pressure table without displacements), else None."""
+    from terramesh.fem.assemble import table_traction
+
     kind = config.boundary.get("top", "free")
     if kind == "free":
         return np.zeros_like(n)
-    if not isinstance(kind, dict) or any(c in kind for c in ("ux", "uy", "uz", "un")):
+    table = table_traction(kind)
+    if table is None or any(c in kind for c in ("ux", "uy", "uz", "un")):
         return None
-    t = np.zeros_like(n)
-    if "traction" in kind or any(f"t{c}" in kind for c in "xyz"):
-        t += np.asarray(kind.get("traction", [kind.get("tx", 0.0), kind.get("ty", 0.0), kind.get("tz", 0.0)]), float)
-    if "pressure" in kind:
-        t -= float(kind["pressure"]) * n
-    return t
+    what, v = table
+    return np.broadcast_to(v, n.shape).copy() if what == "vector" else -v * n
 
 
 def _surface_tensors(res: FeResult, faces: np.ndarray, fn: np.ndarray) -> np.ndarray | None:

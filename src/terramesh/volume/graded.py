@@ -504,6 +504,11 @@ def _coned_cells(f: Level, c: Level, fx, fy, P, own_f, own_t, which: np.ndarray,
     return centre, np.column_stack([F[:, 0], F[:, 2], F[:, 1], base + O])
 
 
+def _cell_counts(centres: list) -> dict:
+    """``transition_cells`` and ``coned_cells`` (the fallbacks) per transition, for the lattice info."""
+    return {"transition_cells": [n for n, _ in centres], "coned_cells": [k for _, k in centres]}
+
+
 def _graded_parts(surface: Surface, plan: Plan, Zfull: np.ndarray):
     """The graded lattice's pieces for interface elevations ``Zfull`` (K + 1, nx, ny): points,
     tets with the plan layer of each, faces and tags, the runs (``Level`` records) and the
@@ -571,8 +576,8 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
     points, tets, _, faces, tags, _, _, centres = _graded_parts(surface, plan, Zfull)
     idt = index_dtype(len(points))
     T = tets.astype(idt)
-    cells = {"transition_cells": [n for n, _ in centres], "coned_cells": [k for _, k in centres]}
-    lattice = Lattice("graded", {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref, "flatten_depth": flatten_depth, **cells})
+    info = {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref, "flatten_depth": flatten_depth, **_cell_counts(centres)}
+    lattice = Lattice("graded", info)
     mesh = TetMesh(
         points,
         T,
@@ -730,8 +735,7 @@ def graded_layered_lattice(surface: Surface, plan_for, bases: np.ndarray, names:
         {
             "depths": plan.depths.tolist(),
             "levels": lv.tolist(),
-            "transition_cells": [n for n, _ in centres],
-            "coned_cells": [k for _, k in centres],
+            **_cell_counts(centres),
             "horizon_interfaces": hk.tolist(),
             "horizon_misfit_m": misfit,
             "merged_nodes": int(len(points) - len(used)),
