@@ -400,7 +400,10 @@ def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig, geology=
             # Dipping faults that meet within the column zone fold its leaning columns; with
             # the default zone, thin it (the columns lean less, the dips are kept) down to a
             # quarter of the fault size. A zone the user chose is theirs: refused as it is.
-            if config.surface_zone is not None or zone / 2 < config.fault_size / 4:
+            # Not with horizons: a thinner zone moves them between the column levels and the
+            # unstructured zone, and on East Azerbaijan with LITHO1.0 that left unused nodes
+            # (an invalid mesh) — refused as before until issue 13 meshes it.
+            if config.surface_zone is not None or geology is not None or zone / 2 < config.fault_size / 4:
                 raise
             zone /= 2
     if zone < default:
