@@ -19,6 +19,35 @@ needs_data = pytest.mark.skipif(
 )
 
 
+def fault_faces(mesh, name) -> np.ndarray:
+    """The faces (k, 3) tagged ``fault_<name>``."""
+    tid = {v: k for k, v in mesh.tag_names.items()}[f"fault_{name}"]
+    return mesh.boundary_faces[mesh.face_tags == tid].astype(np.int64)
+
+
+def fault_dip(mesh, name) -> float:
+    """A fault's dip (degrees): the area-weighted mean of its faces' dips (a curved trace has
+    no single plane, each face has a dip)."""
+    q = mesh.points[fault_faces(mesh, name)]
+    n = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
+    a = np.linalg.norm(n, axis=1)
+    return float(np.degrees(np.arccos(np.abs(n[:, 2]) / a)) @ a / a.sum())
+
+
+def shared_edges(mesh, a, b) -> np.ndarray:
+    """The edges (k, 2) of both faults' faces: their intersection line."""
+
+    def edges(name):
+        f = fault_faces(mesh, name)
+        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        return np.unique(e, axis=0)
+
+    ea, eb = edges(a), edges(b)
+    both = np.concatenate([ea, eb])
+    u, c = np.unique(both, axis=0, return_counts=True)
+    return u[c == 2]
+
+
 def write_raster(path, values, transform, crs, nodata=None, driver="GTiff"):
     """Write a single-band raster (row 0 = north) with rasterio."""
     import rasterio

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import fault_dip, fault_faces, shared_edges
 from pyproj import Transformer
 
 import terramesh as tm
@@ -297,19 +298,6 @@ def test_planar_dipping_fault_has_the_requested_dip(block, tmp_path):
     assert res.surface.meta["min_angle_deg"] >= 25.0  # the leaning columns keep the top triangles
 
 
-def test_crossing_dipping_faults_are_refused(block, tmp_path):
-    dem, _, _ = block
-    traces = geojson(
-        tmp_path / "x.geojson",
-        [
-            ({"name": "A", "average_dip": 60}, [[508_000, 4_210_000], [532_000, 4_225_000]]),
-            ({"name": "B", "average_dip": 90}, [[508_000, 4_225_000], [532_000, 4_210_000]]),
-        ],
-    )
-    with pytest.raises(InputError, match="dipping fault 'A' not to cross another fault"):
-        build(dem, traces, "hybrid")
-
-
 def test_leaning_columns_that_would_fold_are_refused(block, tmp_path):
     # Two parallel faults 3 km apart dipping 45° towards each other: over a 3 km surface zone
     # their columns lean ~4.5 km each way and would cross, folding the top triangles between.
@@ -327,8 +315,9 @@ def test_leaning_columns_that_would_fold_are_refused(block, tmp_path):
 
 def test_leaning_columns_that_would_fold_thin_the_default_zone(block, tmp_path, caplog):
     # The same two faults with the default zone (2 x the fault size, 4 km here): the zone is
-    # thinned (4 -> 2 -> 1 km) until the columns no longer fold, the dips are kept, and the
-    # run says so.
+    # halved until the columns neither fold nor make slivers, the dips are kept, and the run
+    # says so. These two meet 1.5 km down, within the ~800 m of relief above the thinnest
+    # zone: slivers remain there, and the report says where and what to change.
     import logging
     from dataclasses import replace
 
@@ -344,14 +333,24 @@ def test_leaning_columns_that_would_fold_thin_the_default_zone(block, tmp_path, 
     with caplog.at_level(logging.WARNING, logger="terramesh"):
         res = tm.build_mesh(cfg)
     assert res.report.valid
-    assert res.mesh.lattice.info["surface_zone"] == pytest.approx(1000.0, rel=1e-6)
-    assert any("instead of the default 4000 m" in r.getMessage() for r in caplog.records)
+    zone = res.mesh.lattice.info["surface_zone"]
+    assert zone in (2000.0, 1000.0, 500.0)
+    assert any(f"is {zone:g} m instead of the default 4000 m" in r.getMessage() for r in caplog.records)
+    q = res.report.stats["quality"]
+    if q["min_dihedral_deg"] < 5.0:
+        assert zone == 500.0  # (the thinnest zone tried: a quarter of the fault size)
+        place = q["sliver"]
+        assert {"A", "B"} == {n for n, _ in place["faults"][:2]} and "'A'" in place["advice"] and "'B'" in place["advice"]
+        assert len(place["centroid"]) == 3 and len(place["lonlat"]) == 2
     m = res.mesh
-    for name in ("A", "B"):  # each fault's fitted plane keeps the file's 45° dip
-        tid = {v: k for k, v in m.tag_names.items()}[f"fault_{name}"]
-        x = m.points[np.unique(m.boundary_faces[m.face_tags == tid])]
-        normal = np.linalg.svd(x - x.mean(axis=0), full_matrices=False)[2][-1]
-        assert abs(np.degrees(np.arccos(abs(normal[2]))) - 45.0) < 2.0
+    for name in ("A", "B"):  # each fault keeps the file's 45° dip
+        assert abs(fault_dip(m, name) - 45.0) < 2.0
+    # They dip towards each other and meet 1.5 km below the surface (their traces 3 km apart):
+    # B (as long as A, later in the file) ends on A along a line of edges both share.
+    line = shared_edges(m, "A", "B")
+    assert len(line) >= 10
+    zb = m.points[np.unique(fault_faces(m, "B")), 2]
+    assert zb.min() == pytest.approx(m.points[np.unique(line), 2].min()) and zb.min() > -5_000
     with pytest.raises(InputError, match="folding"):  # a zone the user chose is refused as it is
         tm.build_mesh(replace(cfg, surface_zone=4000.0))
 

@@ -65,7 +65,11 @@ class MeshConfig:
         "coarsening zone below; uniform: one column per surface node down to the bottom",
         choices=LATTICE_KINDS,
     )
-    surface_layers: int = _opt(2, "graded/hybrid: layers of the surface spacing at the top (default 2)", type=int)
+    surface_layers: int | None = _opt(
+        help="graded: layers of the surface spacing at the top (default 2); hybrid: column layers (default: as many, 1 to 4, "
+        "as keep the column tets closest to isotropic)",
+        type=int,
+    )
     surface_zone: float | None = _opt(help="graded/hybrid: thickness of the surface layers, m", type=float)
     max_size: float | None = _opt(
         help="graded/hybrid: largest element size at depth, m (graded default: 8 x the surface spacing)", type=float
@@ -112,6 +116,9 @@ class MeshConfig:
     vtu_compression: str = _opt("raw", "VTU binary encoding (default raw)", choices=("raw", "zlib"))
     overwrite: bool = _opt(False, "replace existing outputs", action="store_true")
     validate: bool = _opt(True, "skip validation", flag="--no-validate", action="store_false")
+    min_dihedral: float | None = _opt(
+        help="refuse (exit 2, nothing written) a mesh whose smallest dihedral angle is below this, degrees", type=float
+    )
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):

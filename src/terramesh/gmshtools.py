@@ -32,15 +32,17 @@ def session(name: str, threads: int = 1):
                 gmsh.finalize()
 
 
-def threshold_field(gmsh, curves, surfaces, *, size_min: float, size_max: float, distance: float) -> int:
-    """Distance to ``curves``/``surfaces`` → Threshold: ``size_min`` within half of it,
-    linear to ``size_max`` at ``distance``. Returns the field id."""
+def threshold_field(gmsh, curves, surfaces, *, size_min: float, size_max: float, distance: float, points=()) -> int:
+    """Distance to ``curves``/``surfaces``/``points`` → Threshold: ``size_min`` within half of
+    it, linear to ``size_max`` at ``distance``. Returns the field id."""
     field = gmsh.model.mesh.field
     dist = field.add("Distance")
+    if points:
+        field.setNumbers(dist, "PointsList", list(points))
     field.setNumbers(dist, "CurvesList", list(curves))
     if surfaces:
         field.setNumbers(dist, "SurfacesList", list(surfaces))
-    field.setNumber(dist, "Sampling", 200 if not surfaces else 100)
+    field.setNumber(dist, "Sampling", 200 if not surfaces else 20)
     thr = field.add("Threshold")
     field.setNumber(thr, "InField", dist)
     field.setNumber(thr, "SizeMin", size_min)
@@ -100,6 +102,23 @@ def slope_field(gmsh, grid, sizes: np.ndarray, z_range: tuple, path) -> int:
     gmsh.model.mesh.field.setString(fid, "FileName", str(path))
     gmsh.model.mesh.field.setNumber(fid, "SetOutsideValue", 1)
     gmsh.model.mesh.field.setNumber(fid, "OutsideValue", float(sizes.max()))
+    return fid
+
+
+def structured_field(gmsh, origin, spacing, values: np.ndarray, path) -> int:
+    """A gmsh ``Structured`` size field: ``values`` (nx, ny, nz) on the grid of ``origin``
+    (3,) and ``spacing`` (3,), trilinear inside, no constraint (1e22) outside; written to
+    ``path`` in gmsh's binary layout (3 doubles origin, 3 doubles spacing, 3 ints counts,
+    the values with z innermost), which gmsh reads while meshing."""
+    with open(path, "wb") as f:
+        f.write(np.asarray(origin, "<f8").tobytes() + np.asarray(spacing, "<f8").tobytes())
+        f.write(np.asarray(values.shape, "<i4").tobytes())
+        f.write(np.ascontiguousarray(values, "<f8").tobytes())
+    fid = gmsh.model.mesh.field.add("Structured")
+    gmsh.model.mesh.field.setNumber(fid, "TextFormat", 0)
+    gmsh.model.mesh.field.setString(fid, "FileName", str(path))
+    gmsh.model.mesh.field.setNumber(fid, "SetOutsideValue", 1)
+    gmsh.model.mesh.field.setNumber(fid, "OutsideValue", 1e22)
     return fid
 
 

@@ -268,6 +268,25 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
     return Result(grid, surface, layering, mesh, shell, faults, report, clock.seconds, geology=geology)
 
 
+def _check_min_dihedral(res: Result, config: MeshConfig) -> None:
+    """Refuse, before anything is written, a mesh below ``config.min_dihedral``."""
+    if config.min_dihedral is None:
+        return
+    if not 0 <= config.min_dihedral < 70.6:  # (the regular tet's dihedral is 70.53°)
+        raise InputError(f"expected --min-dihedral between 0 and 70.5 degrees, found {config.min_dihedral:g}")
+    if res.report is None:
+        raise InputError("expected validation with --min-dihedral (it measures the angles), found --no-validate")
+    q = res.report.stats.get("quality") or {}
+    if q.get("min_dihedral_deg", float("inf")) < config.min_dihedral:
+        from terramesh.check.quality import place_text, sliver_place
+
+        place = q.get("sliver") or sliver_place(res.mesh, q)
+        raise InputError(
+            f"expected every tet's dihedral angles at least {config.min_dihedral:g}° (--min-dihedral), found "
+            f"{q['min_dihedral_deg']:.2f}°: {place_text(place)}"
+        )
+
+
 def _check_elevations(grid: Grid, config: MeshConfig) -> None:
     """Refuse a grid beyond Earth's elevation range unless ``any_elevation``."""
     from terramesh.input.crs import EARTH_MAX_ELEVATION, EARTH_MIN_ELEVATION
@@ -352,7 +371,7 @@ def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Laye
     from terramesh.volume.graded import make_plan
 
     h = min(grid.spacing)
-    n_surface = config.surface_layers
+    n_surface = config.surface_layers if config.surface_layers is not None else 2
     if config.surface_zone is not None:
         if not config.surface_zone > 0:
             raise InputError(f"expected a positive --surface-zone in metres, found {config.surface_zone}")
@@ -364,6 +383,10 @@ def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Laye
     return make_plan(
         *surface.grid_shape, h, layering.depths[-1], surface_layers=n_surface, max_size=config.max_size, fine_depth=min_surface_depth
     )
+
+
+#: The default hybrid zone thins while leaning columns squeeze a top triangle below this (°).
+SQUEEZE_DEG = 5.0
 
 
 def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig, geology=None):
@@ -393,17 +416,23 @@ def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig, geology=
     )
     default = zone
     while True:
+        # Retries only with the default zone, and not with horizons: a thinner zone moves them
+        # between the column levels and the unstructured zone, and on East Azerbaijan with
+        # LITHO1.0 that left unused nodes (an invalid mesh) — refused as before.
+        retry = config.surface_zone is None and geology is None and zone / 2 >= config.fault_size / 4
         try:
-            out = build(surface_zone=zone)
+            # Columns squeezed into slivers count as folded while the zone can still thin;
+            # a quick probe of the interface alone finds most folds before the volume is
+            # meshed, the real build the rest.
+            if retry:
+                build(surface_zone=zone, squeeze=SQUEEZE_DEG, probe=True)
+            out = build(surface_zone=zone, squeeze=SQUEEZE_DEG if retry else None)
             break
         except FoldError:
             # Dipping faults that meet within the column zone fold its leaning columns; with
             # the default zone, thin it (the columns lean less, the dips are kept) down to a
             # quarter of the fault size. A zone the user chose is theirs: refused as it is.
-            # Not with horizons: a thinner zone moves them between the column levels and the
-            # unstructured zone, and on East Azerbaijan with LITHO1.0 that left unused nodes
-            # (an invalid mesh) — refused as before until issue 13 meshes it.
-            if config.surface_zone is not None or geology is not None or zone / 2 < config.fault_size / 4:
+            if not retry:
                 raise
             zone /= 2
     if zone < default:
@@ -469,6 +498,7 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
     for o in outs:
         check_writable(o, config.overwrite)
     res = build_mesh(config, progress=progress, source=source)
+    _check_min_dihedral(res, config)
     t = time.perf_counter()
     if progress:
         progress("write")

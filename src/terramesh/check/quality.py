@@ -296,3 +296,83 @@ def _coarse(hist: np.ndarray, width: float, step: float) -> dict:
     counts = counts.reshape(n, f).sum(axis=1)
     last = int(np.flatnonzero(counts).max(initial=0)) + 1
     return {"edges": [round(i * step, 6) for i in range(last + 1)], "counts": counts[:last].tolist()}
+
+
+def sliver_place(mesh, quality: dict) -> dict | None:
+    """Where the worst tet of ``quality`` (:func:`quality_summary`) is and what to do about it.
+
+    Returns None without a worst tet; else ``tet``, ``min_dihedral_deg``, ``centroid`` (m, the
+    mesh CRS), ``lonlat`` (or None without a CRS), ``faults`` — ``[name, distance m]`` of the
+    faults within twice the tet's longest edge, nearest first — and ``advice``, one line.
+    """
+    if not quality.get("worst"):
+        return None
+    w = quality["worst"][0]
+    c = np.asarray(w["centroid"], float)
+    q = mesh.points[mesh.tets[int(w["tet"])]]
+    reach = 2.0 * float(max(np.linalg.norm(q[i] - q[j]) for i in range(4) for j in range(i + 1, 4)))
+    near, faces = [], {}
+    for f in mesh.faults:
+        tid = mesh.tag_ids.get(f.tag)
+        if tid is not None and np.any(mesh.face_tags == tid):
+            faces[f.name] = mesh.boundary_faces[mesh.face_tags == tid]
+            d = _distance_to_faces(mesh.points, faces[f.name], c)
+            if d <= reach:
+                near.append([f.name, round(d, 1)])
+    near.sort(key=lambda x: x[1])
+    gap = None
+    if len(near) >= 2:  # how close the two nearest faults come there: from the nodes of one near c to the other
+        nodes = np.unique(faces[near[0][0]])
+        nodes = nodes[np.argsort(np.linalg.norm(mesh.points[nodes] - c, axis=1))[:32]]
+        gap = min(_distance_to_faces(mesh.points, faces[near[1][0]], mesh.points[v]) for v in nodes)
+    lonlat = None
+    if mesh.crs is not None:
+        from terramesh.input.crs import transformer
+
+        lon, lat = transformer(mesh.crs, "EPSG:4326").transform(c[0], c[1])
+        lonlat = [round(float(lon), 5), round(float(lat), 5)]
+    if len(near) >= 2:
+        a, b = near[0][0], near[1][0]
+        advice = (
+            f"faults '{a}' and '{b}' come within {gap:.0f} m of each other there: a --fault-size "
+            f"under that, other --dip values for them, or --vertical-faults"
+        )
+    elif near:
+        advice = f"next to fault '{near[0][0]}': a smaller --fault-size, or another --dip {near[0][0]}=DEG"
+    else:
+        advice = "a finer or smoother surface there (--spacing, --surface-layers, a smoothed DEM)"
+    return {
+        "tet": int(w["tet"]),
+        "min_dihedral_deg": float(w["min_dihedral_deg"]),
+        "centroid": c.tolist(),
+        "lonlat": lonlat,
+        "faults": near,
+        "advice": advice,
+    }
+
+
+def _distance_to_faces(points: np.ndarray, faces: np.ndarray, c: np.ndarray, k: int = 16) -> float:
+    """Distance (m) from ``c`` (3,) to the triangles ``faces``: to the planes of the ``k``
+    faces with the nearest centroids where ``c`` projects inside them, else to their
+    vertices (exact for the faces that matter, not a scan of them all)."""
+    q = points[faces]
+    near = np.argsort(np.linalg.norm(q.mean(axis=1) - c, axis=1))[:k]
+    a, b, d = q[near, 0], q[near, 1], q[near, 2]
+    n = np.cross(b - a, d - a)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    h = np.einsum("ij,ij->i", c - a, n)
+    p = c - h[:, None] * n  # projections on the planes
+    inside = np.ones(len(near), bool)
+    for u, v in ((a, b), (b, d), (d, a)):
+        inside &= np.einsum("ij,ij->i", np.cross(v - u, p - u), n) >= 0
+    best = float(np.min(np.linalg.norm(q[near] - c, axis=2)))
+    return min(best, float(np.min(np.abs(h[inside])))) if inside.any() else best
+
+
+def place_text(place: dict) -> str:
+    """``place`` (:func:`sliver_place`) as one line."""
+    c = place["centroid"]
+    where = f"({c[0]:.0f}, {c[1]:.0f}, {c[2]:.0f}) m"
+    if place["lonlat"]:
+        where += f" (lon {place['lonlat'][0]:.4f}, lat {place['lonlat'][1]:.4f})"
+    return f"worst {place['min_dihedral_deg']:.2f}° at {where}; {place['advice']}"

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from terramesh.check.geometry import enclosed_volume, signed_volumes, total_volume, volume_under
-from terramesh.check.quality import mesh_quality, quality_per_material, quality_summary
+from terramesh.check.quality import mesh_quality, quality_per_material, quality_summary, sliver_place
 from terramesh.check.topology import (
     TET_FACES,
     face_census,
@@ -164,6 +164,9 @@ def validate(
     stats = {"nodes": int(len(P)), "tets": int(len(T)), "volume": vol, "boundary_faces": int(len(faces))}
     if quality:
         stats["quality"] = quality_summary(qstats, P, T)
+        if stats["quality"]["fraction_below_deg"].get("5"):
+            # where the worst sliver is and what to change, said with every report
+            stats["quality"]["sliver"] = sliver_place(mesh, stats["quality"])
         if several:
             stats["quality_per_material"] = quality_per_material(qstats, P, T, mesh.material_names)
     stats["seconds"] = round(time.perf_counter() - t0, 3)

@@ -18,7 +18,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from terramesh.check import validate
-    from terramesh.cli.summary import report_lines
+    from terramesh.cli.summary import report_lines, sliver_lines
     from terramesh.export import read_mesh
 
     mesh = read_mesh(args.mesh)
@@ -27,5 +27,5 @@ def run(args) -> int:
         print(json.dumps(report.to_dict(), indent=1, default=str))
     elif not args.quiet:
         print(f"terramesh check {args.mesh}: {'VALID' if report.valid else 'INVALID'} ({mesh.n_points:,} nodes, {mesh.n_tets:,} tets)")
-        print("\n".join(report_lines(report)))
+        print("\n".join(report_lines(report) + sliver_lines(report)))
     return EXIT_OK if report.valid else EXIT_INVALID

@@ -13,6 +13,19 @@ def _fmt_bytes(n: int) -> str:
     return f"{n}"
 
 
+def sliver_lines(report) -> list[str]:
+    """The warning for tets below 5° — how many, the worst one's place and what to change —
+    whichever lattice made them (said, never hidden behind VALID)."""
+    from terramesh.check.quality import place_text
+
+    q = report.stats.get("quality") or {}
+    below = (q.get("fraction_below_deg") or {}).get("5", 0.0)
+    if not below:
+        return []
+    line = f"  warning    {below * report.stats['tets']:,.0f} tets ({100 * below:.3f} %) below 5° — slivers an FE solver may resent"
+    return [line] + ([f"             {place_text(q['sliver'])}"] if q.get("sliver") else [])
+
+
 def report_lines(report) -> list[str]:
     d = report.to_dict()
     q = d.get("quality") or {}
@@ -140,12 +153,7 @@ def run_summary(res, total_seconds: float) -> str:
         q = r.stats.get("quality", {})
         status = "VALID" if r.valid else "INVALID: " + ", ".join(r.failed())
         out.append(f"  validation {status}; min dihedral {q.get('min_dihedral_deg', float('nan')):.2f}°, volume {r.stats['volume']:.6e} m³")
-        below = (q.get("fraction_below_deg") or {}).get("5", 0.0)
-        if below:  # said, never hidden behind VALID
-            out.append(
-                f"  warning    {below * r.stats['tets']:,.0f} tets ({100 * below:.3f} %) below 5° — slivers an FE "
-                "solver may resent; see the quality lines above"
-            )
+        out += sliver_lines(r)
     times = ", ".join(f"{k} {v:.2f}" for k, v in res.seconds.items())
     out.append(f"  time (s)   {times}; total {total_seconds:.2f}")
     for f in res.files:

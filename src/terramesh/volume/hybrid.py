@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import tempfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +40,7 @@ from terramesh.errors import InputError, MeshingError
 from terramesh.records import DEFAULT_MATERIALS, FAULT_TAG_BASE, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype
 from terramesh.surface.record import TAG_TOP, Surface
 from terramesh.volume.fault_faces import fault_surfaces, fault_tag_name
+from terramesh.volume.fault_traces import column_shift, gap_sizes, interface_traces, surface_samples
 from terramesh.volume.geology import settle
 from terramesh.volume.layered import HORIZON_TAG_BASE, column_levels, horizon_faces, sublayer_counts
 from terramesh.volume.prisms import merged_levels, split_prisms
@@ -49,7 +52,6 @@ def _lower_zone(
     box,
     z_i,
     traces,
-    sweeps,
     *,
     fault_size,
     fault_influence,
@@ -57,15 +59,20 @@ def _lower_zone(
     growth,
     max_size,
     fault_bottoms,
+    lengths,
     grid=None,
     slope_size=None,
     horizons=(),
+    precheck=None,
 ):
-    """gmsh mesh of the lower box with the fault surfaces: ``traces[f]`` the fault's parts on
-    the interface (lists of (k, 2) arrays), swept down along ``sweeps[f]`` (horizontal shift
-    per metre of depth, (2,); zero for vertical faults) to ``fault_bottoms[f]``; and the
+    """gmsh mesh of the lower box with the fault surfaces: ``traces.sweeps[f]`` the fault's
+    polylines on the interface, swept down along ``traces.leans[f]`` (horizontal shift per
+    metre of depth, (2,); zero for vertical faults) to ``fault_bottoms[f]``, a fault that
+    meets a longer one at depth ending on it (``lengths``: the traces' lengths); and the
     horizons (:func:`_horizon_spline` records), fragmented with the faults so each cuts the
     other along their intersection line.
+    ``precheck(points, interface triangles, {fault: interface edges})`` runs on the surface
+    mesh, before the volume is meshed.
     Returns (points, tets, interface triangles, {fault: triangles}, {fault: interface edges},
     [triangles of each horizon], [gmsh volume of each tet])."""
     x0, y0, x1, y1, zb = box
@@ -74,45 +81,21 @@ def _lower_zone(
     with gmshtools.session("terramesh_lower", threads=1) as gmsh:
         occ = gmsh.model.occ
         vol = occ.addBox(x0, y0, zb, x1 - x0, y1 - y0, z_i - zb)
-        owners = []  # (fault index, dim, tag) of the fault entities given to the fragment
-        for fi, parts in enumerate(traces):
-            h = z_i - fault_bottoms[fi]
-            sx, sy = (float(v) * h for v in sweeps[fi])
-            for part in parts:
-                pts = [occ.addPoint(float(x), float(y), z_i) for x, y in part]
-                for a, b in zip(pts[:-1], pts[1:], strict=True):
-                    line = occ.addLine(a, b)
-                    owners.append((fi, 1, line))
-                    for d, t in occ.extrude([(1, line)], sx, sy, -h):
-                        if d == 2:
-                            owners.append((fi, 2, t))
+        owners = _swept_faults(occ, traces, z_i, fault_bottoms)
+        if len(traces.sweeps) > 1:
+            owners = _ended_on_longer(gmsh, owners, lengths)
         hsurf = [_add_spline_surface(occ, h) for h in horizons]
         tools = [(d, t) for _, d, t in owners] + [(2, t) for t in hsurf]
         _, out_map = occ.fragment([(3, vol)], tools)
         occ.synchronize()
 
-        # A dipping surface leaving the box through a wall, a horizon's rim past the walls:
-        # the pieces outside are dropped, judged by their centroids and those of their
-        # boundary curves (a rim around the box has its centroid inside it; OpenCASCADE's
-        # bounding boxes are padded).
-        tol = 1e-6 * max(x1 - x0, y1 - y0, z_i - zb)
-
-        def out(d, t):
-            c = occ.getCenterOfMass(d, t)
-            return not (x0 - tol <= c[0] <= x1 + tol and y0 - tol <= c[1] <= y1 + tol and zb - tol <= c[2] <= z_i + tol)
-
-        def outside_box(t):
-            return out(2, t) or any(out(1, abs(c)) for _, c in gmsh.model.getBoundary([(2, t)], oriented=False))
-
-        outside = [(2, t) for d, t in gmsh.model.getEntities(2) if outside_box(t)]
-        if outside:
-            gmsh.model.removeEntities(outside, recursive=True)
+        _drop_outside(gmsh, box, z_i)
         fault_surfs, fault_curves = {}, {}
-        kept = {t for _, t in gmsh.model.getEntities(2)}
+        kept = {d: {t for _, t in gmsh.model.getEntities(d)} for d in (1, 2)}
         for (fi, d, _), pieces in zip(owners, out_map[1 : 1 + len(owners)], strict=True):
             target = fault_surfs if d == 2 else fault_curves
-            target.setdefault(fi, set()).update(t for dd, t in pieces if dd == d and (d == 1 or t in kept))
-        horizon_surfs = [sorted(t for dd, t in pieces if dd == 2 and t in kept) for pieces in out_map[1 + len(owners) :]]
+            target.setdefault(fi, set()).update(t for dd, t in pieces if dd == d and t in kept[d])
+        horizon_surfs = [sorted(t for dd, t in pieces if dd == 2 and t in kept[2]) for pieces in out_map[1 + len(owners) :]]
         # The interface face: the surface at z = z_i (may be split by the traces).
         tol = 1e-6 * (1 + abs(z_i))
         tops = [
@@ -123,12 +106,24 @@ def _lower_zone(
         curves = sorted(set().union(*fault_curves.values())) if fault_curves else []
         surfs = sorted(set().union(*fault_surfs.values())) if fault_surfs else []
         thr = gmshtools.threshold_field(gmsh, curves, surfs, size_min=fault_size, size_max=background, distance=fault_influence)
-        with gmshtools.with_slope(gmsh, thr, grid, slope_size, background, (zb - 1.0, z_i + 1.0)) as top_size:
-            field = gmsh.model.mesh.field
-            grow = field.add("MathEval")
-            field.setString(grow, "F", f"min({max_size}, F{top_size} + {growth} * ({z_i} - z))")
-            field.setAsBackgroundMesh(grow)
+        with (
+            gmshtools.with_slope(gmsh, thr, grid, slope_size, background, (zb - 1.0, z_i + 1.0)) as top_size,
+            tempfile.TemporaryDirectory() as tmp,
+        ):
+            sizes = _depth_sizes(gmsh, top_size, traces, fault_surfs, z_i, fault_bottoms, box, fault_size, growth, max_size, tmp)
+            gmsh.model.mesh.field.setAsBackgroundMesh(sizes)
             gmshtools.size_options(gmsh, **{"Mesh.Algorithm": 6, "Mesh.Algorithm3D": 10, "Mesh.Optimize": 1})
+            gmsh.model.mesh.generate(2)
+            if precheck is not None:  # (before the costly volume mesh: a fold is found on the interface)
+                P, index = gmshtools.nodes(gmsh)
+                precheck(
+                    P,
+                    np.concatenate([gmshtools.elements(gmsh, index, 2, t, 2, 3) for t in tops]),
+                    {
+                        fi: np.concatenate([gmshtools.elements(gmsh, index, 1, t, 1, 2) for t in sorted(cs)])
+                        for fi, cs in fault_curves.items()
+                    },
+                )
             gmsh.model.mesh.generate(3)
         P, index = gmshtools.nodes(gmsh)
 
@@ -143,6 +138,198 @@ def _lower_zone(
         fedge = {fi: np.concatenate([elements(1, t, 1, 2) for t in sorted(cs)]) for fi, cs in fault_curves.items()}
         htri = [np.concatenate([elements(2, t, 2, 3) for t in ss] or [np.zeros((0, 3), np.int64)]) for ss in horizon_surfs]
     return P, T, interface, ftri, fedge, htri, region
+
+
+def _probe_interface(box, z_i, traces, fault_size, background, influence, grid, slope_size):
+    """A quick gmsh triangulation of the interface alone (the box's top face with the
+    faults' interface traces, the lower zone's size field there): (points, triangles,
+    {fault: trace edges}) as :func:`_lower_zone` gives them, for :func:`hybrid_lattice`'s
+    probe."""
+    x0, y0, x1, y1 = box
+    with gmshtools.session("terramesh_probe", threads=1) as gmsh:
+        occ = gmsh.model.occ
+        face = occ.addRectangle(x0, y0, z_i, x1 - x0, y1 - y0)
+        owners = []
+        for fi, parts in enumerate(traces.parts):
+            for part in parts:
+                pts = [occ.addPoint(float(x), float(y), z_i) for x, y in part]
+                owners += [(fi, occ.addLine(a, b)) for a, b in zip(pts[:-1], pts[1:], strict=True)]
+        _, out_map = occ.fragment([(2, face)], [(1, t) for _, t in owners])
+        occ.synchronize()
+        curves = {}
+        for (fi, _), pieces in zip(owners, out_map[1:], strict=True):
+            curves.setdefault(fi, set()).update(t for d, t in pieces if d == 1)
+        every = sorted(set().union(*curves.values())) if curves else []
+        thr = gmshtools.threshold_field(gmsh, every, [], size_min=fault_size, size_max=background, distance=influence)
+        with gmshtools.with_slope(gmsh, thr, grid, slope_size, background, (z_i - 1.0, z_i + 1.0)) as size:
+            gmsh.model.mesh.field.setAsBackgroundMesh(size)
+            gmshtools.size_options(gmsh, **{"Mesh.Algorithm": 6})
+            gmsh.model.mesh.generate(2)
+        P, index = gmshtools.nodes(gmsh)
+        tri = np.concatenate([gmshtools.elements(gmsh, index, 2, t, 2, 3) for _, t in gmsh.model.getEntities(2)])
+        edges = {fi: np.concatenate([gmshtools.elements(gmsh, index, 1, t, 1, 2) for t in sorted(cs)]) for fi, cs in curves.items()}
+    return P, tri, edges
+
+
+def _depth_sizes(gmsh, top_size, traces, fault_surfs, z_i, bottoms, box, fault_size, growth, max_size, folder) -> int:
+    """The lower zone's size field: ``top_size`` (the interface's) grown by ``growth`` per
+    metre of depth, up to ``max_size``; finer between faults that come close and around
+    corners that nearly touch another curve. Returns the field id."""
+    field = gmsh.model.mesh.field
+    grow = field.add("MathEval")
+    field.setString(grow, "F", f"min({max_size}, F{top_size} + {growth} * ({z_i} - z))")
+    sizes = [grow]
+    # Between two faults that come close (or meet) the size grows with the sum of the
+    # distances to both, not with depth: a gap narrower than the size at depth would
+    # otherwise be bridged by slivers.
+    sizes += _gap_fields(gmsh, traces, fault_surfs, z_i, bottoms, box, fault_size, growth, max_size, folder)
+    # A corner closer to a curve than the size (one fault's edge passing by another fault's
+    # edge): sizes down to that gap around it, or the faces there get caps. One field per
+    # factor-2 class of gaps (each field costs every evaluation).
+    near = {}
+    for p, gap in _near_misses(gmsh, 0.5 * fault_size):
+        near.setdefault(int(np.floor(np.log2(gap))), []).append((p, gap))
+    for group in near.values():
+        size = min(g for _, g in group)
+        sizes.append(
+            gmshtools.threshold_field(gmsh, [], [], size_min=size, size_max=max_size, distance=max_size, points=[p for p, _ in group])
+        )
+    if len(sizes) == 1:
+        return grow
+    both = field.add("Min")
+    field.setNumbers(both, "FieldsList", sizes)
+    return both
+
+
+def _near_misses(gmsh, within: float, floor: float = 0.02) -> list[tuple[int, float]]:
+    """Model points closer than ``within`` to a curve they are not on (a fault's corner by
+    another fault's edge): (point, distance), the distance no less than ``floor`` times
+    ``within``."""
+    occ = gmsh.model.occ
+    curves = [t for _, t in gmsh.model.getEntities(1)]
+    boxes = np.array([gmsh.model.getBoundingBox(1, c) for c in curves]).reshape(-1, 6)
+    out = []
+    for _, p in gmsh.model.getEntities(0):
+        x = np.array(gmsh.model.getValue(0, p, []))
+        own = {abs(c) for c in gmsh.model.getAdjacencies(0, p)[0]}
+        gap = np.maximum(0.0, np.maximum(boxes[:, :3] - x, x - boxes[:, 3:]))
+        near = [c for c, g in zip(curves, np.linalg.norm(gap, axis=1), strict=True) if g < within and c not in own]
+        d = min((occ.getDistance(0, p, 1, c)[0] for c in near), default=np.inf)
+        if d < within:
+            out.append((p, max(float(d), floor * within)))
+    return out
+
+
+def _gap_fields(gmsh, traces, fault_surfs, z_i, bottoms, box, fault_size, growth, max_size, folder) -> list[int]:
+    """Structured size fields (:func:`fault_traces.gap_sizes`) between the faults that come
+    within ``max_size`` of each other; their files in ``folder``."""
+    step = 0.5 * fault_size
+    clouds = {}
+    for fi, ss in fault_surfs.items():
+        if not ss:
+            continue
+        # sampled on the swept strips, within the box of what is left of them (a fault that
+        # ends on another keeps no samples past it)
+        bb = np.array([gmsh.model.getBoundingBox(2, t) for t in sorted(ss)])
+        lo, hi = bb[:, :3].min(axis=0) - step, bb[:, 3:].max(axis=0) + step
+        p = surface_samples(traces, fi, z_i, bottoms[fi], box[:4], step)
+        clouds[fi] = p[np.all((p >= lo) & (p <= hi), axis=1)]
+    pairs = [(i, j) for i in sorted(clouds) for j in sorted(clouds) if i < j]
+    grids = gap_sizes(clouds, pairs, size=fault_size, growth=growth, within=max_size)
+    return [gmshtools.structured_field(gmsh, o, d, v, os.path.join(folder, f"gap{k}.bin")) for k, (o, d, v) in enumerate(grids)]
+
+
+def _swept_faults(occ, traces, z_i: float, bottoms) -> list:
+    """Each fault's interface polylines (``traces.sweeps``) as OpenCASCADE lines at ``z_i``,
+    each swept down along the fault's lean to its bottom. Returns (fault, dim, tag) of every
+    line and surface."""
+    owners = []
+    for fi, parts in enumerate(traces.sweeps):
+        h = z_i - bottoms[fi]
+        sx, sy = (float(v) * h for v in traces.leans[fi])
+        for part in parts:
+            pts = [occ.addPoint(float(x), float(y), z_i) for x, y in part]
+            for a, b in zip(pts[:-1], pts[1:], strict=True):
+                line = occ.addLine(a, b)
+                owners.append((fi, 1, line))
+                owners += [(fi, 2, t) for d, t in occ.extrude([(1, line)], sx, sy, -h) if d == 2]
+    return owners
+
+
+def _drop_outside(gmsh, box, z_i: float) -> None:
+    """Remove what the fragment left outside the box ``(x0, y0, x1, y1, z_bottom)``.
+
+    A dipping surface leaving the box through a wall (or extended past it), a horizon's rim
+    past the walls: the pieces outside are dropped, judged by their centroids and those of
+    their boundary curves (a rim around the box has its centroid inside it; OpenCASCADE's
+    bounding boxes are padded); then the curves and points left outside (two dropped
+    pieces' common curve, say), which gmsh would mesh as free nodes."""
+    x0, y0, x1, y1, zb = box
+    occ = gmsh.model.occ
+    tol = 1e-6 * max(x1 - x0, y1 - y0, z_i - zb)
+
+    def out(d, t):
+        c = occ.getCenterOfMass(d, t)
+        return not (x0 - tol <= c[0] <= x1 + tol and y0 - tol <= c[1] <= y1 + tol and zb - tol <= c[2] <= z_i + tol)
+
+    def outside_box(t):
+        return out(2, t) or any(out(1, abs(c)) for _, c in gmsh.model.getBoundary([(2, t)], oriented=False))
+
+    outside = [(2, t) for d, t in gmsh.model.getEntities(2) if outside_box(t)]
+    if outside:
+        gmsh.model.removeEntities(outside, recursive=True)
+    for dim in (1, 0):
+        loose = [(dim, t) for _, t in gmsh.model.getEntities(dim) if out(dim, t)]
+        if loose:
+            gmsh.model.removeEntities(loose, recursive=True)
+
+
+def _ended_on_longer(gmsh, owners: list, lengths) -> list:
+    """The fault entities ``owners`` ((fault, dim, tag)) fragmented with each other, each
+    fault ending on the longer faults it meets at depth (traces' lengths to the metre; of two
+    as long, the later in the file ends on the earlier): of a fault's surface pieces, only
+    those connected to its interface trace without crossing a curve that lies on a longer
+    fault are kept (a splay ends on its main fault; faults whose traces cross keep both
+    halves, each reaching the interface). Returns the new owners."""
+    occ = gmsh.model.occ
+    _, pieces = occ.fragment([(d, t) for _, d, t in owners], [])
+    occ.synchronize()
+    new = sorted({(fi, dd, t) for (fi, d, _), out in zip(owners, pieces, strict=True) for dd, t in out if dd == d})
+    surfs = {fi: sorted(t for f, d, t in new if f == fi and d == 2) for fi in {f for f, _, _ in new}}
+    lines = {fi: {t for f, d, t in new if f == fi and d == 1} for fi in surfs}
+    bound = {t: {abs(c) for _, c in gmsh.model.getBoundary([(2, t)], oriented=False)} for ss in surfs.values() for t in ss}
+    x0, y0, z0, x1, y1, z1 = gmsh.model.getBoundingBox(-1, -1)
+    tol = 1e-7 * max(x1 - x0, y1 - y0, z1 - z0)
+
+    def on_any(curve, faces) -> bool:  # the curve's midpoint lies on one of the faces
+        a, b = gmsh.model.getParametrizationBounds(1, curve)
+        p = occ.addPoint(*gmsh.model.getValue(1, curve, [0.5 * (a[0] + b[0])]))
+        hit = any(0 <= occ.getDistance(0, p, 2, f)[0] <= tol for f in faces)
+        occ.remove([(0, p)])
+        return hit
+
+    drop = set()
+    rank = {f: (round(lengths[f]), -f) for f in surfs}  # to the metre; a tie: the earlier in the file is the longer
+    for fi in sorted(surfs, key=lambda f: rank[f], reverse=True):  # longest first: what blocks a fault is final
+        if len(surfs[fi]) < 2:
+            continue
+        longer = [t for f in surfs if rank[f] > rank[fi] for t in surfs[f] if t not in drop]
+        # The curves between two of its pieces that lie on a longer fault: where it ends.
+        inner = {c for i, t in enumerate(surfs[fi]) for u in surfs[fi][i + 1 :] for c in bound[t] & bound[u]}
+        blocking = {c for c in inner if on_any(c, longer)}
+        keep = {t for t in surfs[fi] if bound[t] & lines[fi]}
+        grow = True
+        while grow:
+            more = {t for t in surfs[fi] if t not in keep and any((bound[t] & bound[k]) - blocking for k in keep)}
+            keep |= more
+            grow = bool(more)
+        drop |= set(surfs[fi]) - keep
+    if drop:
+        log.info("hybrid lattice: %d fault surface pieces past a longer fault dropped", len(drop))
+        occ.remove([(2, t) for t in sorted(drop)], recursive=True)
+    occ.synchronize()
+    alive = {d: {t for _, t in gmsh.model.getEntities(d)} for d in (1, 2)}
+    return [(fi, d, t) for fi, d, t in new if t in alive[d] and not (d == 2 and t in drop)]
 
 
 def _horizon_spline(grid, values: np.ndarray, box, grow: float, n_max: int = 48) -> dict:
@@ -199,7 +386,7 @@ def hybrid_lattice(
     z_ref: float,
     z_bottom: float,
     surface_zone: float,
-    surface_layers: int,
+    surface_layers: int | None,
     fault_size: float,
     fault_influence: float,
     background_size: float | None = None,
@@ -208,6 +395,8 @@ def hybrid_lattice(
     slope_size: float | None = None,
     materials: dict | None = None,
     geology=None,
+    squeeze: float | None = None,
+    probe: bool = False,
 ):
     """Build the hybrid lattice; returns (TetMesh, Surface, material volumes) — the top surface
     it used and, with ``geology``, each material's exact volume between its represented
@@ -223,9 +412,10 @@ def hybrid_lattice(
         Lowest topography and the flat bottom (m).
     surface_zone : float
         Depth of the flat interface below ``z_ref`` (m); the column zone lies above it.
-    surface_layers : int
+    surface_layers : int, optional
         Column layers between the topography and the interface (one more for each horizon
-        in the column zone).
+        in the column zone); None: from 1 to 4, whichever gives the best 1st percentile of
+        the column tets' predicted dihedral angle (:func:`_column_layers`).
     fault_size, fault_influence, background_size : float
         Surface size field (as :func:`terramesh.surface.adaptive.adaptive_surface`).
     growth : float
@@ -241,62 +431,66 @@ def hybrid_lattice(
         interface is lowered under them if need be; the deeper ones are B-spline surfaces of
         the lower zone, fragmented with the faults (each cuts the other along their
         intersection line) and clipped exactly by the walls and the bottom.
+    squeeze : float, optional
+        Refuse (:class:`FoldError`) leaning columns that squeeze a top triangle to a
+        smallest angle below this (degrees) as well as those that fold one.
+    probe : bool
+        Only try the column zone over a quick triangulation of the interface (its traces
+        and size field, no volume): raises :class:`FoldError` where the real one would most
+        likely fold, returns None otherwise — a cheap way to pick the zone.
     """
     z_i = z_ref - surface_zone
-    if not surface_zone > 0 or not z_i > z_bottom:
-        raise InputError(f"expected a surface zone between 0 and the block depth ({z_ref - z_bottom:g} m), found {surface_zone}")
-    if surface_layers < 1:
-        raise InputError(f"expected at least 1 surface layer, found {surface_layers}")
-    if not growth >= 0:
-        raise InputError(f"expected a non-negative size growth with depth, found {growth}")
-    h = float(max(grid.spacing))
-    background = float(background_size) if background_size is not None else max(h, fault_size)
+    _check_params(surface_zone, z_ref, z_bottom, surface_layers, growth)
+    background = float(background_size) if background_size is not None else max(float(max(grid.spacing)), fault_size)
     box = (float(grid.x[0]), float(grid.y[0]), float(grid.x[-1]), float(grid.y[-1]))
     m, deep = 0, []
     if geology is not None:
-        m, z_i = _split_horizons(geology, z_i, z_bottom, background, surface_zone / surface_layers)
+        m, z_i = _split_horizons(geology, z_i, z_bottom, background, surface_zone / (surface_layers or 2))
         grow = 0.05 * max(box[2] - box[0], box[3] - box[1])
         deep = [_horizon_spline(grid, geology.extended[j], box, grow) for j in range(m, geology.n_layers - 1)]
     max_size = float(max_size) if max_size is not None else max(background, 0.25 * (z_i - z_bottom))
-    sweeps, traces, offsets = _interface_traces(faults, grid, z_i, box)
+    traces = interface_traces(faults, grid, z_i, box, z_i - z_bottom, step=max_size)
     # Fault bottoms: a depth extent below the surface, at least through the column zone.
     bottoms = [z_bottom if f.depth is None else max(z_bottom, min(z_i - fault_size, z_ref - f.depth)) for f in faults]
+    surface_meta = {
+        "kind": "adaptive",
+        "fault_size": fault_size,
+        "fault_influence": fault_influence,
+        "background_size": background,
+        "slope_size": slope_size,
+    }
+
+    def columns(P, itri, fedge):
+        """The top surface and the column zone over gmsh's interface (P, itri, fedge);
+        with ``squeeze``, leaning columns that make slivers are refused (FoldError)."""
+        surface, inodes = _top_surface(P, itri, fedge, grid, faults, traces, box, fault_influence, surface_meta, squeeze)
+        layers = int(surface_layers) if surface_layers is not None else _column_layers(surface, z_i)
+        col = _column_zone(surface, P[inodes, :2], inodes, len(P), layers, z_i, grid, geology, m)
+        if squeeze is not None:
+            _refuse_slivers(np.vstack([P, col.points]), col.tets, squeeze, faults, traces.parts)
+        return surface, inodes, col
+
+    if probe:
+        columns(*_probe_interface(box, z_i, traces, fault_size, background, fault_influence, grid, slope_size))
+        return None
     P, T, itri, ftri, fedge, htri, region = _lower_zone(
         (*box, z_bottom),
         z_i,
         traces,
-        sweeps,
         fault_size=fault_size,
         fault_influence=fault_influence,
         background=background,
         growth=growth,
         max_size=max_size,
         fault_bottoms=bottoms,
+        lengths=[f.length for f in faults],
         grid=grid,
         slope_size=slope_size,
         horizons=deep,
+        precheck=columns,
     )
     P, T = _snapped(P, T, box, z_bottom, z_i)
-    surface, inodes = _top_surface(
-        P,
-        itri,
-        fedge,
-        grid,
-        faults,
-        traces,
-        offsets,
-        box,
-        fault_influence,
-        {
-            "kind": "adaptive",
-            "fault_size": fault_size,
-            "fault_influence": fault_influence,
-            "background_size": background,
-            "slope_size": slope_size,
-        },
-    )
-    base = len(P)
-    col = _column_zone(surface, P[inodes, :2], inodes, base, int(surface_layers), z_i, grid, geology, m)
+    surface, inodes, col = columns(P, itri, fedge)
     points = np.vstack([P, col.points])
     # Column prisms come out of split_prisms positive when their columns are vertical
     # (volume/uniform.py); leaning ones are left as split, and the validation measures them.
@@ -350,6 +544,15 @@ def hybrid_lattice(
     )
     log.info("hybrid lattice: %d nodes, %d tets (%d in the column zone)", mesh.n_points, mesh.n_tets, len(col.tets))
     return mesh, surface, volumes
+
+
+def _check_params(surface_zone, z_ref, z_bottom, surface_layers, growth) -> None:
+    if not surface_zone > 0 or not z_ref - surface_zone > z_bottom:
+        raise InputError(f"expected a surface zone between 0 and the block depth ({z_ref - z_bottom:g} m), found {surface_zone}")
+    if surface_layers is not None and surface_layers < 1:
+        raise InputError(f"expected at least 1 surface layer, found {surface_layers}")
+    if not growth >= 0:
+        raise InputError(f"expected a non-negative size growth with depth, found {growth}")
 
 
 def _split_horizons(geology, z_i: float, z_bottom: float, gap: float, layer: float) -> tuple[int, float]:
@@ -415,52 +618,6 @@ def _deep_horizon_faces(P, htri, grid, geology, m: int):
     return np.concatenate(faces), np.concatenate(tags), misfit
 
 
-def _interface_traces(faults, grid, z_i: float, box):
-    """Each fault on the interface: (sweeps, traces, offsets) — per fault its horizontal shift
-    per metre of depth (2,), its parts moved down-dip to ``z = z_i``, and the shifts (k, 2)
-    of those parts' vertices from the surface trace.
-
-    The trace's vertices move down-dip by (z_top - z_i) cot(dip). The trace is not densified:
-    every vertex makes a strip of the swept surface, and strips much narrower than the
-    elements at depth would force slivers there; between vertices the shift is linear."""
-    x0, y0, x1, y1 = box
-    sweeps, traces, offsets = [], [], []
-    for f in faults:
-        if f.dip == 90.0:
-            u = np.zeros(2)
-        else:
-            az = np.radians(f.dip_direction)
-            u = np.array([np.sin(az), np.cos(az)]) / np.tan(np.radians(f.dip))
-        parts_i, parts_o = [], []
-        for part in f.parts:
-            top = np.asarray(part, float)
-            off = (grid.elevation(top) - z_i)[:, None] * u[None, :]
-            # A trace ending on a wall turns vertical there (columns on walls stay vertical),
-            # tapering linearly from its next vertex: said, not hidden.
-            on_wall = (top[:, 0] == x0) | (top[:, 0] == x1) | (top[:, 1] == y0) | (top[:, 1] == y1)
-            if u.any() and on_wall.any():
-                log.warning("fault '%s' meets a wall: its surface turns vertical there", f.name)
-                off[on_wall] = 0.0
-            moved = top + off
-            # Where the down-dip image leaves the block (a trace clipped at a wall, dipping
-            # out of it), it slides along the wall instead: said, not hidden.
-            clipped = np.clip(moved, [x0, y0], [x1, y1])
-            if np.any(clipped != moved):
-                log.warning(
-                    "fault '%s': %d trace points would dip out of the block within the surface zone; held on the wall there",
-                    f.name,
-                    int(np.any(clipped != moved, axis=1).sum()),
-                )
-                moved = clipped
-                off = moved - top
-            parts_i.append(moved)
-            parts_o.append(off)
-        sweeps.append(u)
-        traces.append(parts_i)
-        offsets.append(parts_o)
-    return sweeps, traces, offsets
-
-
 def _snapped(P: np.ndarray, T: np.ndarray, box, z_bottom: float, z_i: float):
     """gmsh's tets oriented positive (our convention), nodes snapped exactly onto the walls,
     the bottom and the interface (OCC round-off would tilt them)."""
@@ -473,7 +630,7 @@ def _snapped(P: np.ndarray, T: np.ndarray, box, z_bottom: float, z_i: float):
     return P, T
 
 
-def _top_surface(P, itri, fedge, grid, faults, traces, offsets, box, influence, meta: dict):
+def _top_surface(P, itri, fedge, grid, faults, traces, box, influence, meta: dict, squeeze=None):
     """The top surface: gmsh's interface triangles, each node moved up-dip where faults dip
     and lifted to the DEM. Returns (Surface, interface node ids)."""
     x0, y0, x1, y1 = box
@@ -487,9 +644,9 @@ def _top_surface(P, itri, fedge, grid, faults, traces, offsets, box, influence, 
     # Columns lean where faults dip: each interface node's top node is up-dip of it by the
     # shift d, exact on the traces and harmonic in between (zero far from dipping faults,
     # tangent to the walls), so the top surface keeps the interface's triangles.
-    shift = _column_shift(xy, stri, faults, fault_edges, traces, offsets, box, influence)
+    shift = column_shift(xy, stri, faults, fault_edges, traces, box, influence)
     xy_top = xy - shift
-    _refuse_folds(xy, xy_top, stri, faults, traces)
+    _refuse_folds(xy, xy_top, stri, faults, traces.parts, squeeze)
     z_top = grid.elevation(np.clip(xy_top, [x0, y0], [x1, y1]))
     angles = plan_angles(np.column_stack([xy_top, z_top]), stri)
     meta = {**meta, "min_angle_deg": float(angles.min()), "angle_p1_deg": float(np.percentile(angles.min(axis=1), 1))}
@@ -497,26 +654,88 @@ def _top_surface(P, itri, fedge, grid, faults, traces, offsets, box, influence, 
     return surface, inodes
 
 
+# Smallest dihedral angle (degrees) of a right prism over an equilateral triangle split
+# into three tets, against height / edge (computed with split_prisms and tet_quality):
+# flat prisms give flat tets, tall ones needles.
+_PRISM_RATIO = np.array([0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 5.0])
+_PRISM_DIHEDRAL = np.array([6.6, 12.9, 18.8, 29.0, 36.6, 40.9, 30.0, 23.4, 16.1, 9.8])
+
+
+def _column_layers(surface: Surface, z_i: float, most: int = 4) -> int:
+    """The number of column layers (1 to ``most``) whose prisms are closest to isotropic:
+    the one with the best 1st percentile of the predicted smallest dihedral angle (from each
+    prism's height over its triangle's mean edge; :data:`_PRISM_RATIO`)."""
+    p, t = surface.points, surface.triangles
+    q = p[t]
+    edge = (
+        np.linalg.norm(q[:, 1] - q[:, 0], axis=1) + np.linalg.norm(q[:, 2] - q[:, 1], axis=1) + np.linalg.norm(q[:, 0] - q[:, 2], axis=1)
+    ) / 3
+    height = q[:, :, 2].mean(axis=1) - z_i
+    best, score = 1, -np.inf
+    for k in range(1, most + 1):
+        r = np.log(np.maximum(height / k / edge, 1e-6))
+        angle = np.interp(r, np.log(_PRISM_RATIO), _PRISM_DIHEDRAL)
+        if (s := float(np.percentile(angle, 1))) > score + 1e-9:
+            best, score = k, s
+    return best
+
+
 class FoldError(InputError):
     """Leaning columns of dipping faults fold a surface triangle within the column zone; the
     caller may retry with a thinner zone (the columns then lean less)."""
 
 
-def _refuse_folds(xy, xy_top, stri, faults, traces) -> None:
-    """Refuse leaning columns that fold a surface triangle, naming the faults nearest to them."""
+def _refuse_folds(xy, xy_top, stri, faults, traces, squeeze: float | None = None) -> None:
+    """Refuse leaning columns that fold a surface triangle — or, with ``squeeze`` (degrees),
+    squeeze one to a smallest angle below it from a larger one on the interface (its prisms
+    would be slivers) — naming the faults nearest to them."""
     area2 = triangle_areas_xy(xy_top, stri)
-    if not np.any(area2 <= 0):
+    folded = area2 <= 0
+    squeezed = np.zeros_like(folded)
+    if squeeze is not None:
+        top, below = (
+            plan_angles(np.column_stack([xy_top, np.zeros(len(xy))]), stri).min(axis=1),
+            plan_angles(np.column_stack([xy, np.zeros(len(xy))]), stri).min(axis=1),
+        )
+        squeezed = (top < squeeze) & (below >= squeeze) & ~folded
+    if not np.any(folded | squeezed):
         return
     import shapely
 
-    bad = np.flatnonzero(area2 <= 0)
+    bad = np.flatnonzero(folded | squeezed)
     where = shapely.points(xy[stri[bad]].mean(axis=1))
     near = sorted({faults[int(np.argmin([shapely.distance(shapely.MultiLineString(list(t)), w) for t in traces]))].name for w in where})
+    what = f"folding {int(folded.sum())} surface triangles" + (
+        f" and squeezing {int(squeezed.sum())} below {squeeze:g}°" if squeezed.any() else ""
+    )
     raise FoldError(
         f"expected dipping faults whose surfaces do not meet within the surface zone, found the "
-        f"leaning columns folding {len(bad)} surface triangles near {near}; give those faults other "
+        f"leaning columns {what} near {near}; give those faults other "
         f"dips (--dip NAME=DEG), a thinner --surface-zone, or --vertical-faults"
     )
+
+
+def _refuse_slivers(points, tets, squeeze: float, faults, traces) -> None:
+    """Refuse (FoldError) column tets whose smallest dihedral angle is below ``squeeze``
+    (degrees): leaning columns sheared by faults that dip towards each other, or that lean
+    hard at a trace's end. The caller thins the zone."""
+    from terramesh.check.quality import tet_quality
+
+    q = points[tets]
+    d = tet_quality(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0], q[:, 3] - q[:, 0])[0]
+    bad = d < squeeze
+    if not bad.any():
+        return
+    import shapely
+
+    c = q[bad].mean(axis=1)
+    near = sorted(
+        {
+            faults[int(np.argmin([shapely.distance(shapely.MultiLineString(list(t)), shapely.Point(*w[:2])) for t in traces]))].name
+            for w in c
+        }
+    )
+    raise FoldError(f"expected column tets of at least {squeeze:g}°, found {int(bad.sum())} below ({d.min():.2f}°) near {near}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -690,82 +909,6 @@ def _tagged_faces(points, tets, box, faults, ftri, surface: Surface, col: _Colum
         faces.append(np.concatenate(parts))
         ftags.append(np.full(sum(len(x) for x in parts), tag, np.int32))
     return np.concatenate(faces), np.concatenate(ftags), names
-
-
-def _column_shift(xy, tri, faults, fault_edges, traces, offsets, box, influence):
-    """Horizontal shift (n, 2) from each top node to its interface node.
-
-    On a dipping fault's interface trace: the down-dip offset of the trace point it sits on
-    (linear along the trace, so top nodes fall on the surface trace exactly); zero beyond
-    3 x ``influence`` from every dipping trace and on vertical faults; the wall-normal
-    component zero on the walls. Between: the discrete harmonic interpolant (cotangent
-    weights; a sparse solve in 2D), which stays within the offsets' range.
-    """
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
-    import shapely
-
-    n = len(xy)
-    shift = np.zeros((n, 2))
-    fixed = np.zeros((n, 2), bool)
-    dipping = [fi for fi, f in enumerate(faults) if f.dip != 90.0]
-    if not dipping:
-        return shift
-    node_sets = {fi: np.unique(fault_edges[f.name]) for fi, f in enumerate(faults) if len(fault_edges.get(f.name, ()))}
-    for fi in dipping:
-        for fj, other in node_sets.items():
-            if fj != fi and fi in node_sets and np.intersect1d(node_sets[fi], other).size:
-                raise InputError(
-                    f"expected dipping fault '{faults[fi].name}' not to cross another fault, found it "
-                    f"crossing '{faults[fj].name}' (crossing dipping faults are not supported)"
-                )
-    for fi, f in enumerate(faults):
-        if fi not in node_sets:
-            continue
-        nodes = node_sets[fi]
-        if f.dip != 90.0:
-            for line, off in zip(traces[fi], offsets[fi], strict=True):
-                ls = shapely.LineString(line)
-                on = nodes[shapely.distance(ls, shapely.points(xy[nodes])) < 1e-6 * max(1.0, ls.length)]
-                s_node = shapely.line_locate_point(ls, shapely.points(xy[on]))
-                s_vert = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
-                shift[on, 0] = np.interp(s_node, s_vert, off[:, 0])
-                shift[on, 1] = np.interp(s_node, s_vert, off[:, 1])
-                fixed[on] = True
-        else:
-            fixed[nodes] = True  # vertical faults stay vertical
-    lines = shapely.MultiLineString([ln for fi in dipping for ln in traces[fi]])
-    far = shapely.distance(lines, shapely.points(xy)) >= 3.0 * influence
-    fixed[far] = True
-    # Columns on the walls stay vertical (walls stay the planes the other lattices give): a
-    # trace ending on a wall turns vertical there, which is said.
-    x0, y0, x1, y1 = box
-    wall = (xy[:, 0] == x0) | (xy[:, 0] == x1) | (xy[:, 1] == y0) | (xy[:, 1] == y1)
-    fixed[wall] = True
-    shift[wall] = 0.0
-    # Cotangent Laplacian (the P1 stiffness of -div grad on the plan-view triangles): a
-    # harmonic shift in physical space, so it varies as slowly in the fine triangles near
-    # faults as in the coarse ones (unit graph weights would crowd its change where
-    # triangles are small). Weights clipped at zero keep the maximum principle.
-    p = xy[tri]
-    rows, cols, w = [], [], []
-    for k in range(3):
-        i, j, o = tri[:, (k + 1) % 3], tri[:, (k + 2) % 3], k
-        u = p[:, (k + 1) % 3] - p[:, o]
-        v = p[:, (k + 2) % 3] - p[:, o]
-        cot = np.sum(u * v, axis=1) / np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
-        rows += [i, j]
-        cols += [j, i]
-        w += [0.5 * cot, 0.5 * cot]
-    A = sp.coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
-    A.data = np.maximum(A.data, 0.0)
-    Lap = sp.diags(np.asarray(A.sum(axis=1)).ravel()) - A
-    for c in range(2):
-        free = ~fixed[:, c]
-        if free.any():
-            rhs = -Lap[free][:, ~free] @ shift[~free, c]
-            shift[free, c] = spla.spsolve(Lap[free][:, free].tocsc(), rhs)
-    return shift
 
 
 def _quad_faces(edges: np.ndarray, L: int, node) -> np.ndarray:
