@@ -19,6 +19,31 @@ needs_data = pytest.mark.skipif(
 )
 
 
+def geojson(path, features, crs="urn:ogc:def:crs:OGC:1.3:CRS84"):
+    """Write LineString features given in UTM 38N as lon/lat GeoJSON (so reading reprojects)."""
+    import json
+
+    from pyproj import Transformer
+
+    to_ll = Transformer.from_crs("EPSG:32638", "EPSG:4326", always_xy=True)
+    feats = []
+    for props, coords in features:
+        c = np.asarray(coords, float)
+        lon, lat = to_ll.transform(c[:, 0], c[:, 1])
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": props,
+                "geometry": {"type": "LineString", "coordinates": np.column_stack([lon, lat]).tolist()},
+            }
+        )
+    doc = {"type": "FeatureCollection", "features": feats}
+    if crs:
+        doc["crs"] = {"type": "name", "properties": {"name": crs}}
+    path.write_text(json.dumps(doc))
+    return path
+
+
 def fault_faces(mesh, name) -> np.ndarray:
     """The faces (k, 3) tagged ``fault_<name>``."""
     tid = {v: k for k, v in mesh.tag_names.items()}[f"fault_{name}"]

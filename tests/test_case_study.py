@@ -101,35 +101,54 @@ def test_east_azerbaijan_under_gravity(tmp_path):
 FAULTS = EXAMPLE.parents[2] / "shared" / "data" / "faults" / "gem_gaf_2017_east_azerbaijan_clipped.geojson"
 
 
+def _components(faces: np.ndarray) -> int:
+    """How many edge-connected surfaces the triangles (k, 3) form (sort + unique over edges)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    _, inv = np.unique(e, axis=0, return_inverse=True)
+    owner = np.tile(np.arange(len(faces)), 3)
+    g = sp.coo_matrix((np.ones(len(owner)), (owner, inv.ravel())), shape=(len(faces), inv.max() + 1)).tocsr()
+    return connected_components(g @ g.T, directed=False)[0]
+
+
 @needs_data
 def test_east_azerbaijan_with_gem_faults(tmp_path):
-    # The case study with the GEM traces that fall in the block, 1 km near the faults and the
-    # DEM's own 3.3 km elsewhere; every fault a tagged conforming surface (meshed vertical, as
-    # examples/east_azerbaijan_faults.toml: the GEM dips of the closely spaced faults fold the
-    # leaning columns near IRCS067 — the open issue on real dips).
-    import pytest
-
+    # The case study with every GEM trace of the clipped file that falls in the block, with
+    # the file's dips and dip directions (right-hand rule), through the CLI as the README
+    # runs it: 1 km near the faults, the DEM's own 3.3 km elsewhere. Each fault is one
+    # connected conforming surface tagged fault_<name> at the file's dip, and no tet is a
+    # sliver.
     pytest.importorskip("gmsh")
-    cfg = load_config(
-        EXAMPLE, {"output": [str(tmp_path / "eaf.vtu")], "faults": str(FAULTS), "fault_size": 1000.0, "vertical_faults": True}
-    )  # lattice: the hybrid one, the default with faults
-    res = run(cfg)
-    assert res.report.valid, res.report.failed()
-    m = res.mesh
-    names = {v: k for k, v in m.tag_names.items()}
-    assert "fault_IR2s3s1" in names  # North Tabriz
-    tabriz = m.boundary_faces[m.face_tags == names["fault_IR2s3s1"]]
+    from conftest import fault_dip, fault_faces
+
+    from terramesh.cli.main import main
+
+    out = tmp_path / "eaf.vtu"
+    assert main(["mesh", "--config", str(EXAMPLE.with_name("east_azerbaijan_faults.toml")), "-o", str(out), "-q", "--no-report"]) == 0
+    report = json.loads(out.with_suffix(".report.json").read_text())
+    assert report["valid"]
+    q = report["quality"]
+    assert q["min_dihedral_deg"] >= 5.0 and q["min_dihedral_p1_deg"] >= 15.0, (q["min_dihedral_deg"], q["min_dihedral_p1_deg"])
+    m = tm.read_mesh(out)
+    assert len(m.faults) >= 8 and all(f.dip < 90.0 for f in m.faults)  # the file's dips, none made vertical
+    lo, hi = m.bounds()
+    from terramesh.input.faults import read_faults
+
+    parts = {f.name: len(f.parts) for f in read_faults(FAULTS, m.crs, (lo[0], lo[1], hi[0], hi[1]))}
+    for f in m.faults:
+        assert f.tag == "fault_" + f.name
+        # one connected surface per trace part at most (IR2s3s1 and IRCS016 are each two GEM
+        # features ~5 km apart; two parts may meet at depth)
+        assert 1 <= _components(fault_faces(m, f.name)) <= parts[f.name], f.name
+        assert abs(fault_dip(m, f.name) - f.dip) < 2.0, (f.name, fault_dip(m, f.name), f.dip)
+    tabriz = fault_faces(m, "IR2s3s1")  # North Tabriz
     lon, lat = Transformer.from_crs(32638, 4326, always_xy=True).transform(*m.points[np.unique(tabriz), :2].T)
     # (two GEM features carry this id: the trace of the data README, 46.07–47.20°E, and a
-    # segment south-east of it to 47.29°E, 37.53°N)
-    assert 46.0 < lon.min() and lon.max() < 47.35 and 37.5 < lat.min() and lat.max() < 38.3
-    assert len(res.faults) >= 8 and res.surface.meta["min_angle_deg"] >= 25.0
-    from terramesh.cli.summary import refinement_saving
-
-    saving = refinement_saving(res)
-    assert saving["saved_fraction"] > 0.5 and saving["nodes"] < saving["uniform_nodes"]
-    back = tm.read_mesh(tmp_path / "eaf.vtu")
-    assert set(m.tag_names.values()) == set(back.tag_names.values())
+    # segment south-east of it to 47.29°E, 37.53°N; dipping 75° NE, its surface reaches
+    # further north-east at depth)
+    assert 46.0 < lon.min() and lon.max() < 47.6 and 37.5 < lat.min() and lat.max() < 38.6
 
 
 @needs_data
@@ -138,7 +157,7 @@ def test_faults_example_config_loads_both_tables(tmp_path):
 
     faults_toml = EXAMPLE.with_name("east_azerbaijan_faults.toml")
     cfg = load_config(faults_toml, {"output": [str(tmp_path / "x.vtu")]})
-    assert cfg.faults and Path(cfg.faults).is_file() and cfg.vertical_faults and cfg.fault_size == 1000.0
+    assert cfg.faults and Path(cfg.faults).is_file() and not cfg.vertical_faults and cfg.fault_size == 1000.0  # the dips, as given
     fe = load_fe_config(faults_toml)
     assert fe.material("crust") == (2750.0, 60e9, 0.25)
 

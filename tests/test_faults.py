@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
-from conftest import fault_dip, fault_faces, shared_edges
+from conftest import fault_dip, fault_faces, geojson, shared_edges
 from pyproj import Transformer
 
 import terramesh as tm
@@ -17,26 +15,6 @@ pytest.importorskip("gmsh")
 
 UTM = "EPSG:32638"
 TO_LL = Transformer.from_crs(UTM, "EPSG:4326", always_xy=True)
-
-
-def geojson(path, features, crs="urn:ogc:def:crs:OGC:1.3:CRS84"):
-    """Write LineString features given in UTM 38N as lon/lat GeoJSON (so reading reprojects)."""
-    feats = []
-    for props, coords in features:
-        c = np.asarray(coords, float)
-        lon, lat = TO_LL.transform(c[:, 0], c[:, 1])
-        feats.append(
-            {
-                "type": "Feature",
-                "properties": props,
-                "geometry": {"type": "LineString", "coordinates": np.column_stack([lon, lat]).tolist()},
-            }
-        )
-    doc = {"type": "FeatureCollection", "features": feats}
-    if crs:
-        doc["crs"] = {"type": "name", "properties": {"name": crs}}
-    path.write_text(json.dumps(doc))
-    return path
 
 
 @pytest.fixture

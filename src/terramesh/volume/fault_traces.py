@@ -62,6 +62,9 @@ class InterfaceTraces:
     joints : tuple of (str, str, ndarray (2,))
         Where two faults' traces cross or one ends on another: their names and the surface
         point.
+    ends_on : list of set
+        Per fault, the faults one of its trace ends lies on (a splay on its main fault): it
+        ends on them at depth too, whichever is longer.
     """
 
     leans: list
@@ -69,6 +72,7 @@ class InterfaceTraces:
     offsets: list
     sweeps: list
     joints: tuple
+    ends_on: list
 
 
 def lean(f) -> np.ndarray:
@@ -125,7 +129,7 @@ def densified(line: np.ndarray, step: float) -> np.ndarray:
     return np.vstack([line[start] + t[:, None] * seg[start], line[-1:]])
 
 
-def interface_traces(faults, grid, z_i: float, box, reach: float, step: float = np.inf) -> InterfaceTraces:
+def interface_traces(faults, grid, z_i: float, box, reach: float, step: float = np.inf, margin: float = 0.0) -> InterfaceTraces:
     """Each fault's trace moved down its columns onto the interface ``z = z_i``.
 
     Parameters
@@ -145,6 +149,9 @@ def interface_traces(faults, grid, z_i: float, box, reach: float, step: float = 
         points' elevations, so relief along a long straight segment tilts its columns; a
         strip much narrower than the elements at depth would force slivers there (the lower
         zone's largest size is the right step).
+    margin : float
+        How far past a wall or the fault it ends on a trace's sweep reaches beyond what the
+        dips need (m; the pieces past it are dropped).
     """
     x0, y0, x1, y1 = box
     v = _Vertices(faults, grid, box, step)
@@ -170,11 +177,11 @@ def interface_traces(faults, grid, z_i: float, box, reach: float, step: float = 
                 off = moved - top
             parts_i.append(moved)
             parts_o.append(off)
-            parts_s.append(_extended(moved, top, box, v.leans[fi], reach) if v.leans[fi].any() else moved)
+            parts_s.append(_extended(moved, v.stops[fi][len(parts_s)], v.leans[fi], reach, margin))
         parts.append(parts_i)
         offsets.append(parts_o)
         sweeps.append(parts_s)
-    return InterfaceTraces(v.leans, parts, offsets, sweeps, tuple(v.joints))
+    return InterfaceTraces(v.leans, parts, offsets, sweeps, tuple(v.joints), v.ends_on)
 
 
 class _Vertices:
@@ -188,6 +195,10 @@ class _Vertices:
         self.W = [[np.repeat(u[None], len(p), axis=0) for p in parts] for u, parts in zip(self.leans, self.tops, strict=True)]
         self.joints = []
         self.tol = 1e-9 * max(box[2] - box[0], box[3] - box[1])
+        # per part, {end (0 or -1): (outward normal (2,), lean of what it stops on (2,))} for
+        # ends on a wall or on another fault: the sweep goes on past it
+        self.stops = [[{} for _ in parts] for parts in self.tops]
+        self.ends_on = [set() for _ in faults]
 
     def z(self, p):
         return self.grid.elevation(np.atleast_2d(p))
@@ -201,11 +212,23 @@ class _Vertices:
         return _plane(np.array([*a, za]), np.array([*b, zb]), self.leans[fi])
 
     def join(self, fi, pi, fj, pj, p):
-        """Make ``p`` a vertex of both faults, leaning along both planes."""
+        """Make ``p`` a vertex of both faults, leaning along both planes; a trace that ends
+        there (and not the other) stops on the other fault."""
         w = _joint_lean(self.plane(fi, pi, p), self.plane(fj, pj, p), 0.5 * (self.leans[fi] + self.leans[fj]))
         for f, k in ((fi, pi), (fj, pj)):
             self.tops[f][k], self.W[f][k] = _insert(self.tops[f][k], self.W[f][k], p, w, self.tol)
         self.joints.append((self.faults[fi].name, self.faults[fj].name, p))
+        ends = {f: [e for e in (0, -1) if np.hypot(*(self.tops[f][k][e] - p)) <= self.tol] for f, k in ((fi, pi), (fj, pj))}
+        for (f, k), (g, h) in (((fi, pi), (fj, pj)), ((fj, pj), (fi, pi))):
+            if ends[f] and not ends[g]:  # f ends on g: its sweep goes on past g's plane
+                line = self.tops[g][h]
+                sg = _segment_at(line, p)
+                t = line[sg + 1] - line[sg]
+                n = np.array([t[1], -t[0]]) / np.hypot(*t)
+                e = ends[f][0]
+                inward = self.tops[f][k][1 if e == 0 else -2] - p
+                self.stops[f][k][e] = (n if n @ inward < 0 else -n, self.leans[g])
+                self.ends_on[f].add(g)
 
     def taper(self, z_i: float):
         """Spread each joint's lean over the trace around it: a vertex within
@@ -269,6 +292,9 @@ class _Vertices:
                     wall = [np.array(n) for (axis, at), n in walls if abs(p[axis] - at) <= self.tol]
                     if wall:
                         if self.leans[fi].any():
+                            inward = self.tops[fi][pi][1 if end == 0 else -2] - p
+                            n = wall[0][:2] * (-1.0 if wall[0][:2] @ inward > 0 else 1.0)
+                            self.stops[fi][pi][end] = (n, np.zeros(2))
                             self.W[fi][pi][end] = _joint_lean(self.plane(fi, pi, p), wall[0], np.zeros(2))
                             if not self.W[fi][pi][end].any():
                                 log.warning("fault '%s' meets a wall almost along its dip direction: it turns vertical there", f.name)
@@ -287,27 +313,22 @@ class _Vertices:
                             break
 
 
-def _extended(moved: np.ndarray, top: np.ndarray, box, u: np.ndarray, reach: float) -> np.ndarray:
-    """``moved`` with each end on a wall moved straight on past it, far enough that the
-    extension swept ``reach`` metres down along ``u`` stays outside the block. The end is
-    moved, not kept: a vertex on the wall would start a strip edge along ``u``, which leaves
-    the wall at a grazing angle (slivers all down the wall)."""
-    x0, y0, x1, y1 = box
-    tol = 1e-9 * max(x1 - x0, y1 - y0)
+def _extended(moved: np.ndarray, stops: dict, u: np.ndarray, reach: float, margin: float) -> np.ndarray:
+    """``moved`` with each end that stops on a wall or another fault (``stops``: end ->
+    (outward normal (2,), that surface's lean (2,))) moved straight on past it, far enough
+    that the extension swept ``reach`` metres down along ``u`` stays ``margin`` past it.
+    The end is moved, not kept: a vertex there would start a strip edge along ``u``, which
+    leaves the wall at a grazing angle (slivers all down the wall)."""
     out = moved.copy()
-    for end, prev in ((0, 1), (-1, -2)):
-        p = top[end]
-        on = ((p[0] - x0 <= tol, (-1, 0)), (x1 - p[0] <= tol, (1, 0)), (p[1] - y0 <= tol, (0, -1)), (y1 - p[1] <= tol, (0, 1)))
-        normals = [n for hit, n in on if hit]
-        if not normals or len(moved) < 2:
+    for end, (n, other) in stops.items():
+        if len(moved) < 2:
             continue
-        n = np.asarray(normals[0], float)
-        s = moved[end] - moved[prev]
+        s = moved[end] - moved[1 if end == 0 else -2]
         s /= np.linalg.norm(s)
         across = float(s @ n)
         if across <= 1e-3:  # along the wall or back into the block: nothing to extend
             continue
-        length = (reach * max(0.0, -float(u @ n)) + 0.05 * max(x1 - x0, y1 - y0)) / across
+        length = (reach * max(0.0, float((other - u) @ n)) + margin) / across
         out[end] = moved[end] + length * s
     return out
 

@@ -83,7 +83,7 @@ def _lower_zone(
         vol = occ.addBox(x0, y0, zb, x1 - x0, y1 - y0, z_i - zb)
         owners = _swept_faults(occ, traces, z_i, fault_bottoms)
         if len(traces.sweeps) > 1:
-            owners = _ended_on_longer(gmsh, owners, lengths)
+            owners = _ended_on_longer(gmsh, owners, lengths, traces)
         hsurf = [_add_spline_surface(occ, h) for h in horizons]
         tools = [(d, t) for _, d, t in owners] + [(2, t) for t in hsurf]
         _, out_map = occ.fragment([(3, vol)], tools)
@@ -284,26 +284,39 @@ def _drop_outside(gmsh, box, z_i: float) -> None:
             gmsh.model.removeEntities(loose, recursive=True)
 
 
-def _ended_on_longer(gmsh, owners: list, lengths) -> list:
+def _ended_on_longer(gmsh, owners: list, lengths, traces) -> list:
     """The fault entities ``owners`` ((fault, dim, tag)) fragmented with each other, each
     fault ending on the longer faults it meets at depth (traces' lengths to the metre; of two
-    as long, the later in the file ends on the earlier): of a fault's surface pieces, only
-    those connected to its interface trace without crossing a curve that lies on a longer
-    fault are kept (a splay ends on its main fault; faults whose traces cross keep both
-    halves, each reaching the interface). Returns the new owners."""
+    as long, the later in the file ends on the earlier) and on those its trace ends on
+    (``traces.ends_on``, whose sweeps go on past them): of a fault's surface pieces, only
+    those connected to its interface trace (``traces.parts``, not the extensions) without
+    crossing a curve that lies on such a fault are kept (a splay ends on its main fault;
+    faults whose traces cross keep both halves, each reaching the interface). Returns the
+    new owners."""
+    import shapely
+
     occ = gmsh.model.occ
     _, pieces = occ.fragment([(d, t) for _, d, t in owners], [])
     occ.synchronize()
     new = sorted({(fi, dd, t) for (fi, d, _), out in zip(owners, pieces, strict=True) for dd, t in out if dd == d})
     surfs = {fi: sorted(t for f, d, t in new if f == fi and d == 2) for fi in {f for f, _, _ in new}}
-    lines = {fi: {t for f, d, t in new if f == fi and d == 1} for fi in surfs}
     bound = {t: {abs(c) for _, c in gmsh.model.getBoundary([(2, t)], oriented=False)} for ss in surfs.values() for t in ss}
     x0, y0, z0, x1, y1, z1 = gmsh.model.getBoundingBox(-1, -1)
     tol = 1e-7 * max(x1 - x0, y1 - y0, z1 - z0)
 
-    def on_any(curve, faces) -> bool:  # the curve's midpoint lies on one of the faces
+    def midpoint(curve):
         a, b = gmsh.model.getParametrizationBounds(1, curve)
-        p = occ.addPoint(*gmsh.model.getValue(1, curve, [0.5 * (a[0] + b[0])]))
+        return gmsh.model.getValue(1, curve, [0.5 * (a[0] + b[0])])
+
+    def on_trace(fi, curve):  # (partly) a piece of the fault's own interface trace, not only an extension past a wall or fault
+        a, b = gmsh.model.getParametrizationBounds(1, curve)
+        xyz = np.reshape(gmsh.model.getValue(1, curve, list(np.linspace(a[0], b[0], 7)[1:-1])), (-1, 3))
+        return bool(np.any(shapely.distance(shapely.MultiLineString(traces.parts[fi]), shapely.points(xyz[:, :2])) <= max(tol, 1e-3)))
+
+    lines = {fi: {t for f, d, t in new if f == fi and d == 1 and on_trace(fi, t)} for fi in surfs}
+
+    def on_any(curve, faces) -> bool:  # the curve's midpoint lies on one of the faces
+        p = occ.addPoint(*midpoint(curve))
         hit = any(0 <= occ.getDistance(0, p, 2, f)[0] <= tol for f in faces)
         occ.remove([(0, p)])
         return hit
@@ -313,7 +326,7 @@ def _ended_on_longer(gmsh, owners: list, lengths) -> list:
     for fi in sorted(surfs, key=lambda f: rank[f], reverse=True):  # longest first: what blocks a fault is final
         if len(surfs[fi]) < 2:
             continue
-        longer = [t for f in surfs if rank[f] > rank[fi] for t in surfs[f] if t not in drop]
+        longer = [t for f in surfs if rank[f] > rank[fi] or f in traces.ends_on[fi] for t in surfs[f] if t not in drop]
         # The curves between two of its pieces that lie on a longer fault: where it ends.
         inner = {c for i, t in enumerate(surfs[fi]) for u in surfs[fi][i + 1 :] for c in bound[t] & bound[u]}
         blocking = {c for c in inner if on_any(c, longer)}
@@ -449,7 +462,7 @@ def hybrid_lattice(
         grow = 0.05 * max(box[2] - box[0], box[3] - box[1])
         deep = [_horizon_spline(grid, geology.extended[j], box, grow) for j in range(m, geology.n_layers - 1)]
     max_size = float(max_size) if max_size is not None else max(background, 0.25 * (z_i - z_bottom))
-    traces = interface_traces(faults, grid, z_i, box, z_i - z_bottom, step=max_size)
+    traces = interface_traces(faults, grid, z_i, box, z_i - z_bottom, step=max_size, margin=max_size)
     # Fault bottoms: a depth extent below the surface, at least through the column zone.
     bottoms = [z_bottom if f.depth is None else max(z_bottom, min(z_i - fault_size, z_ref - f.depth)) for f in faults]
     surface_meta = {

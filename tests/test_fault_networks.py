@@ -1,0 +1,153 @@
+"""Fault networks (issue 13): faults that cross, branch, end on one another or inside the
+block, sit close together or reach a wall — each meshed conformingly at its dip, without
+slivers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import fault_dip, fault_faces, geojson, shared_edges
+
+import terramesh as tm
+
+pytest.importorskip("gmsh")
+
+Y_MAIN = 4_215_000.0
+
+
+@pytest.fixture(scope="module")
+def dem(tmp_path_factory):
+    """40 x 30 km of rolling ground in UTM 38N (500 m pixels, 1100–1900 m)."""
+    from affine import Affine
+    from conftest import write_raster
+
+    d, cols, rows = 500.0, 80, 60
+    x0, ytop = 500_000.0, 4_230_000.0
+    X, Y = np.meshgrid(x0 + d * (np.arange(cols) + 0.5), ytop - d * (np.arange(rows) + 0.5))
+    Z = 1500 + 400 * np.sin(X / 6000.0) * np.cos(Y / 9000.0)
+    return write_raster(tmp_path_factory.mktemp("net") / "dem.tif", Z.astype(np.float32), Affine(d, 0, x0, 0, -d, ytop), "EPSG:32638")
+
+
+def mesh(dem, tmp_path, features, **kw):
+    traces = geojson(tmp_path / "faults.geojson", features)
+    opts = {"depth": 15_000.0, "fault_size": 500.0, "fault_influence": 5000.0, "background_size": 2000.0, **kw}
+    res = tm.build_mesh(tm.MeshConfig(dem=str(dem), faults=str(traces), **opts))
+    assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
+    return res
+
+
+def assert_no_slivers(res):
+    q = res.report.stats["quality"]
+    assert q["min_dihedral_deg"] >= 5.0, q.get("sliver")
+
+
+def test_crossing_dipping_faults_share_their_intersection_line(dem, tmp_path):
+    # Two traces crossing at 1/3 of their length, dipping 60° and 75° to opposite sides of
+    # the crossing (A to the south-east, B to the north-east): both surfaces go through the
+    # whole block, cut each other along one line of shared edges from the surface crossing
+    # to the bottom, and keep their dips.
+    res = mesh(
+        dem,
+        tmp_path,
+        [
+            ({"name": "A", "average_dip": 60, "dip_dir": 140}, [[508_000, 4_205_000], [532_000, 4_225_000]]),
+            ({"name": "B", "average_dip": 75, "dip_dir": 40}, [[508_000, 4_225_000], [532_000, 4_205_000]]),
+        ],
+    )
+    m = res.mesh
+    assert_no_slivers(res)
+    assert abs(fault_dip(m, "A") - 60.0) < 2.0 and abs(fault_dip(m, "B") - 75.0) < 2.0
+    line = shared_edges(m, "A", "B")
+    nodes = m.points[np.unique(line)]
+    assert len(line) >= 10
+    # from the crossing of the traces (520 km, 4215 km) on the surface down to the bottom
+    top = nodes[np.argmax(nodes[:, 2])]
+    assert np.hypot(top[0] - 520_000, top[1] - 4_215_000) < 1.0 and top[2] > 1000.0
+    assert nodes[:, 2].min() == pytest.approx(m.points[:, 2].min())
+    # every node of the line on both surfaces (their faces share the edges), and the line
+    # straight: the planes' intersection
+    c = nodes.mean(axis=0)
+    axis = np.linalg.svd(nodes - c)[2][0]
+    assert np.linalg.norm(np.cross(nodes - c, axis), axis=1).max() < 150.0
+
+
+def test_splay_ends_on_the_main_fault_at_depth(dem, tmp_path):
+    # A splay 2.887 km north of a vertical main fault dipping 60° towards it (30° to the
+    # main's plane): it meets the main 5 km down and ends there, along edges both share;
+    # nothing of it crosses to the other side.
+    res = mesh(
+        dem,
+        tmp_path,
+        [
+            ({"name": "Main", "average_dip": 90}, [[504_000, Y_MAIN], [536_000, Y_MAIN]]),
+            ({"name": "Splay", "average_dip": 60, "dip_dir": 180}, [[510_000, Y_MAIN + 2887], [530_000, Y_MAIN + 2887]]),
+        ],
+    )
+    m = res.mesh
+    assert_no_slivers(res)
+    splay = m.points[np.unique(fault_faces(m, "Splay"))]
+    assert splay[:, 1].min() > Y_MAIN - 1.0  # not past the main fault
+    line = m.points[np.unique(shared_edges(m, "Main", "Splay"))]
+    assert len(line) >= 10
+    surface_z = splay[splay[:, 1] > Y_MAIN + 2880, 2].mean()  # its trace
+    depth = surface_z - line[:, 2]
+    assert np.all(np.abs(depth - 5000.0) < 600.0), depth  # 5 km down (+- the relief along it)
+    assert splay[:, 2].min() == pytest.approx(line[:, 2].min())  # and no deeper
+    assert abs(fault_dip(m, "Splay") - 60.0) < 2.0
+
+
+def test_splay_branching_from_a_fault_at_the_surface(dem, tmp_path):
+    # A splay whose trace leaves the main trace at 30°, dipping 70° away from it: the two
+    # share the line from the branch point down, and the branch's column lies in both.
+    x, y = 515_000.0, Y_MAIN
+    end = [x + 12_000 * np.cos(np.radians(30)), y + 12_000 * np.sin(np.radians(30))]
+    res = mesh(
+        dem,
+        tmp_path,
+        [
+            ({"name": "Main", "average_dip": 90}, [[504_000, Y_MAIN], [536_000, Y_MAIN]]),
+            ({"name": "Branch", "average_dip": 70, "dip_dir": 330}, [[x, y], end]),
+        ],
+    )
+    m = res.mesh
+    assert_no_slivers(res)
+    line = m.points[np.unique(shared_edges(m, "Main", "Branch"))]
+    assert len(line) >= 5
+    top = line[np.argmax(line[:, 2])]
+    assert np.hypot(top[0] - x, top[1] - y) < 1.0  # from the branch point on the surface
+    assert np.allclose(line[:, 1], Y_MAIN)  # down the vertical main fault
+    assert abs(fault_dip(m, "Branch") - 70.0) < 2.0
+
+
+def test_three_faults_300_m_apart(dem, tmp_path):
+    # Closer together than the element size at depth: the lower zone refines between them
+    # (the sum of the distances to both), so no sliver bridges a gap.
+    res = mesh(
+        dem,
+        tmp_path,
+        [({"name": f"F{i}", "average_dip": 90}, [[506_000, 4_212_000 + 300 * i], [534_000, 4_212_000 + 300 * i]]) for i in range(3)],
+    )
+    assert_no_slivers(res)
+    for i in range(3):
+        y = res.mesh.points[np.unique(fault_faces(res.mesh, f"F{i}")), 1]
+        assert np.allclose(y, 4_212_000 + 300 * i)
+
+
+def test_dipping_fault_meets_the_east_wall_at_its_dip(dem, tmp_path):
+    # A 60° fault whose trace reaches the east wall: it meets the wall along the line where
+    # its plane cuts the wall (not turned vertical there), and keeps its dip.
+    dip, az = 60.0, 169.0
+    res = mesh(dem, tmp_path, [({"name": "East", "average_dip": dip, "dip_dir": az}, [[520_000, 4_210_000], [540_000, 4_214_000]])])
+    m = res.mesh
+    assert_no_slivers(res)
+    assert abs(fault_dip(m, "East") - dip) < 2.0
+    nodes = m.points[np.unique(fault_faces(m, "East"))]
+    wall = nodes[nodes[:, 0] == m.points[:, 0].max()]
+    assert len(wall) >= 5 and np.ptp(wall[:, 2]) > 10_000  # down the whole wall
+    a = np.radians(az)
+    normal = np.array([np.sin(np.radians(dip)) * np.sin(a), np.sin(np.radians(dip)) * np.cos(a), np.cos(np.radians(dip))])
+    expected = np.cross(normal, [1.0, 0.0, 0.0])
+    c = wall.mean(axis=0)
+    got = np.linalg.svd(wall - c)[2][0]
+    angle = np.degrees(np.arccos(abs(got @ expected) / np.linalg.norm(expected)))
+    assert angle < 2.0, angle
