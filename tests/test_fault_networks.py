@@ -151,3 +151,47 @@ def test_dipping_fault_meets_the_east_wall_at_its_dip(dem, tmp_path):
     got = np.linalg.svd(wall - c)[2][0]
     angle = np.degrees(np.arccos(abs(got @ expected) / np.linalg.norm(expected)))
     assert angle < 2.0, angle
+
+
+def test_buried_fault_has_tagged_tip_edges(dem, tmp_path):
+    # A fault whose trace ends 10 km inside the block on both sides and which stops 8 km
+    # down: its tip edges (the two lateral lines and the bottom line) are a physical curve
+    # fault_<name>_edges in .msh (read back by gmsh itself) and a node set in .inp; the
+    # edges where it reaches the surface are not tips.
+    import gmsh
+
+    from terramesh.check.topology import fault_tip_edges
+
+    res = mesh(
+        dem, tmp_path, [({"name": "Buried", "average_dip": 70, "dip_dir": 180}, [[510_000, Y_MAIN], [530_000, Y_MAIN]])], fault_depth=8000.0
+    )
+    m = res.mesh
+    assert_no_slivers(res)
+    tips = fault_tip_edges(m)[m.tag_ids["fault_Buried"]]
+    p = m.points[np.unique(tips)]
+    z_ref = res.layering.z_ref
+    bottom = np.isclose(p[:, 2], z_ref - 8000.0)
+    assert bottom.sum() >= 5 and np.all(p[~bottom, 2] > z_ref - 8000.0)
+    # the rest: the two lateral tip lines, down-dip from the trace's ends
+    ends = p[~bottom]
+    assert len(ends) >= 4 and np.all((ends[:, 0] < 510_000 + 1.0) | (ends[:, 0] > 530_000 - 1.0))
+    top_nodes = np.unique(m.boundary_faces[m.face_tags == m.tag_ids["top"]])
+    assert not np.any(np.all(np.isin(tips, top_nodes), axis=1))  # no tip edge on the surface
+    msh, inp = tmp_path / "b.msh", tmp_path / "b.inp"
+    tm.write_mesh(m, msh)
+    tm.write_mesh(m, inp)
+    gmsh.initialize(["-v", "0"])
+    try:
+        gmsh.open(str(msh))
+        groups = {gmsh.model.getPhysicalName(d, t): (d, t) for d, t in gmsh.model.getPhysicalGroups()}
+        d, t = groups["fault_Buried_edges"]
+        assert d == 1
+        nodes, _ = gmsh.model.mesh.getNodesForPhysicalGroup(d, t)
+        assert set(nodes.astype(int) - 1) == set(np.unique(tips).tolist())
+    finally:
+        gmsh.finalize()
+    text = inp.read_text()
+    block = text.split("*NSET, NSET=FAULT_BURIED_EDGES\n")[1].split("*")[0]
+    assert set(int(v) - 1 for v in block.replace(",", " ").split()) == set(np.unique(tips).tolist())
+    back = tm.read_mesh(msh)  # our reader takes the line elements in its stride
+    assert back.n_tets == m.n_tets

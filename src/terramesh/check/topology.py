@@ -458,3 +458,34 @@ def surface_topology(faces: np.ndarray) -> tuple[int, int, int]:
     good = (counts == 2) & ((key[starts] & 1) == 0) & ((key[np.minimum(starts + 1, len(key) - 1)] & 1) == 1)
     n_vertices = int(np.count_nonzero(np.bincount(faces.ravel().astype(np.int64), minlength=n)))
     return len(starts), int(np.count_nonzero(~good)), n_vertices - len(starts) + len(faces)
+
+
+def fault_tip_edges(mesh) -> dict[int, np.ndarray]:
+    """Each fault's tip edges: the edges (k, 2), each sorted, where its surface ends inside
+    the block — at its depth extent, under a trace end away from the walls, or on another
+    fault it ends on — i.e. the edges of one of its faces only that lie on no outer face
+    (where a fault reaches the top, a wall or the bottom, its edge is not a tip). What
+    cohesive-cell solvers (PyLith) need to close a buried rupture. ``{fault tag id: edges}``,
+    faults with no tip edge left out. Derived from the faces each time (no state to go
+    stale)."""
+    from terramesh.records import TAG_IDS
+
+    def edges(faces):
+        return np.sort(triangle_edges(faces), axis=1)
+
+    outer = mesh.boundary_faces[np.isin(mesh.face_tags, list(TAG_IDS.values()))]
+    known = np.unique(row_view(edges(outer)))
+    out = {}
+    for f in mesh.faults:
+        tid = mesh.tag_ids.get(f.tag)
+        if tid is None:
+            continue
+        u, c = np.unique(edges(mesh.boundary_faces[mesh.face_tags == tid]), axis=0, return_counts=True)
+        rim = u[c == 1]
+        if len(rim) and len(known):
+            keys = row_view(rim)
+            at = np.minimum(np.searchsorted(known, keys), len(known) - 1)
+            rim = rim[known[at] != keys]
+        if len(rim):
+            out[tid] = rim
+    return out

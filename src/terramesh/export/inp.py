@@ -11,7 +11,9 @@ Written:
   faces S1 = 1-2-3, S2 = 1-4-2, S3 = 2-4-3, S4 = 3-4-1);
 - per internal (fault) tag: the ``*NSET`` and both sides as surfaces, ``<TAG>_NEG`` (faces
   of the tets the recorded normals point away from) and ``<TAG>_POS`` (the other side), with
-  their ``*ELSET``s, ready for split nodes or cohesive elements;
+  their ``*ELSET``s, ready for split nodes or cohesive elements; and ``<TAG>_EDGES``, the
+  ``*NSET`` of its tip edges where it ends inside the block
+  (:func:`terramesh.check.topology.fault_tip_edges`);
 - provenance as ``**`` comment lines (``** terramesh-meta: {json}``).
 """
 
@@ -22,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from terramesh.check.topology import face_owners
+from terramesh.check.topology import face_owners, fault_tip_edges
 from terramesh.errors import InputError, MeshingError
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import crs_wkt, meta_json, parse_meta
@@ -128,6 +130,21 @@ def _face_edges(edges: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return order[np.searchsorted(k[order], q)]
 
 
+def _tip_sets(mesh: TetMesh, quadratic) -> bytes:
+    """``*NSET, NSET=<FAULT>_EDGES`` of each fault's tip edges (where it ends inside the
+    block: the nodes a split keeps shared), with their mid-side nodes for C3D10."""
+    out = []
+    for t, e in fault_tip_edges(mesh).items():
+        nodes = np.unique(e)
+        if quadratic is not None:
+            key = np.sort(quadratic[0], axis=1).astype(np.int64)
+            n = int(max(key.max(), e.max())) + 1
+            mid = np.flatnonzero(np.isin(key[:, 0] * n + key[:, 1], e[:, 0] * n + e[:, 1]))
+            nodes = np.concatenate([nodes, mesh.n_points + mid])
+        out.append(f"*NSET, NSET={set_name(mesh.tag_names[t])}_EDGES\n".encode() + _id_lines(nodes + 1))
+    return b"".join(out)
+
+
 def _id_lines(ids: np.ndarray) -> bytes:
     """Ids 16 to a line (the Abaqus limit), comma separated."""
     ids = np.asarray(ids, dtype=np.int64)
@@ -203,6 +220,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
             # One data line per face: element, S<k>.
             rows = np.column_stack([owner[sel] + 1, side[sel] + 1])
             f.write(_lines("%d, S%d\n", rows))
+        f.write(_tip_sets(mesh, quadratic))
         f.write(deck)
     return [path]
 

@@ -2,7 +2,10 @@
 
 One volume entity and physical group per material (dim 3, tag = material id, named),
 one surface entity and physical group per boundary tag (dim 2, tag = tag id, named ``top``,
-``bottom``, ...). Node tags are 1-based ids; tets are element type 4, triangles type 2.
+``bottom``, ...), and one curve entity and physical group per fault with tip edges (dim 1,
+tag = the fault's tag id, named ``fault_<name>_edges``: where it ends inside the block,
+:func:`terramesh.check.topology.fault_tip_edges`). Node tags are 1-based ids; tets are
+element type 4, triangles type 2, tip edges type 1.
 Provenance goes in a ``$Terramesh`` section (one JSON line), which gmsh and meshio skip as
 an unknown section, as the format allows.
 """
@@ -21,7 +24,7 @@ from terramesh.export._meta import from_meshio, meta_json
 from terramesh.records import TetMesh
 
 _CHUNK = 1 << 20
-GMSH_TET, GMSH_TRI = 4, 2
+GMSH_TET, GMSH_TRI, GMSH_LINE = 4, 2, 1
 
 
 def _i(*v):
@@ -52,7 +55,10 @@ def _element_block(f, dim, tag, etype, conn, first_tag):
 
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     """Write binary MSH 4.1 with named physical groups."""
+    from terramesh.check.topology import fault_tip_edges
+
     P, T, F = mesh.points, mesh.tets, mesh.boundary_faces
+    tips = fault_tip_edges(mesh)
     mats = np.unique(mesh.materials).tolist()
     tags = np.unique(mesh.face_tags).tolist()
     lo, hi = P.min(axis=0), P.max(axis=0)
@@ -62,11 +68,14 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
         f.write(b"$Terramesh\n" + meta_json(mesh).replace("\n", " ").encode("utf-8") + b"\n$EndTerramesh\n")
         names = [(3, m, mesh.material_names.get(m, f"material_{m}")) for m in mats]
         names += [(2, t, mesh.tag_names.get(t, f"tag_{t}")) for t in tags]
+        names += [(1, t, f"{mesh.tag_names[t]}_edges") for t in tips]
         f.write(b"$PhysicalNames\n" + f"{len(names)}\n".encode())
         for dim, tag, name in names:
             f.write(f'{dim} {tag} "{name}"\n'.encode("utf-8"))
         f.write(b"$EndPhysicalNames\n")
-        f.write(b"$Entities\n" + _u(0, 0, len(tags), len(mats)))
+        f.write(b"$Entities\n" + _u(0, len(tips), len(tags), len(mats)))
+        for t in tips:
+            f.write(_i(t) + box + _u(1) + _i(t) + _u(0))
         for t in tags:
             f.write(_i(t) + box + _u(1) + _i(t) + _u(0))
         for m in mats:
@@ -79,8 +88,8 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
         for lo_ in range(0, n, _CHUNK):
             f.write(memoryview(np.ascontiguousarray(P[lo_ : lo_ + _CHUNK], dtype="<f8")).cast("B"))
         f.write(b"\n$EndNodes\n")
-        n_el = len(T) + len(F)
-        f.write(b"$Elements\n" + _u(len(mats) + len(tags), n_el, 1, n_el))
+        n_el = len(T) + len(F) + sum(len(e) for e in tips.values())
+        f.write(b"$Elements\n" + _u(len(mats) + len(tags) + len(tips), n_el, 1, n_el))
         first = 1
         for m in mats:
             conn = T if len(mats) == 1 else T[mesh.materials == m]
@@ -90,6 +99,9 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
             conn = F[mesh.face_tags == t]
             _element_block(f, 2, t, GMSH_TRI, conn, first)
             first += len(conn)
+        for t, e in tips.items():
+            _element_block(f, 1, t, GMSH_LINE, e, first)
+            first += len(e)
         f.write(b"\n$EndElements\n")
     return [path]
 
