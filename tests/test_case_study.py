@@ -114,6 +114,7 @@ def _components(faces: np.ndarray) -> int:
 
 
 @needs_data
+@pytest.mark.slow
 def test_east_azerbaijan_with_gem_faults(tmp_path):
     # The case study with every GEM trace of the clipped file that falls in the block, with
     # the file's dips and dip directions (right-hand rule), through the CLI as the README

@@ -195,3 +195,45 @@ def test_buried_fault_has_tagged_tip_edges(dem, tmp_path):
     assert set(int(v) - 1 for v in block.replace(",", " ").split()) == set(np.unique(tips).tolist())
     back = tm.read_mesh(msh)  # our reader takes the line elements in its stride
     assert back.n_tets == m.n_tets
+
+
+def test_split_faults_duplicate_each_side_and_keep_tips_shared(dem, tmp_path, capsys):
+    # --split-faults on two crossing faults, one of them buried (8 km deep, its trace ending
+    # inside the block): every fault face exists once per side on different copies of its
+    # nodes (four sides on the crossing line), tip edges stay shared, the pairs are listed,
+    # and the split mesh passes the validation (its volume unchanged) as written and read.
+    from terramesh.check.topology import fault_tip_edges
+    from terramesh.cli.main import main
+
+    features = [
+        ({"name": "A", "average_dip": 60, "dip_dir": 140}, [[508_000, 4_205_000], [532_000, 4_225_000]]),
+        ({"name": "B", "average_dip": 75, "dip_dir": 40}, [[508_000, 4_225_000], [532_000, 4_205_000]]),
+    ]
+    from terramesh.check import validate
+    from terramesh.volume.fault_split import split_faults
+
+    whole = mesh(dem, tmp_path, features).mesh
+    m, pairs = split_faults(whole)
+    report = validate(m)
+    assert report.valid, report.failed()
+    assert m.meta["split_faults"] and m.n_points == whole.n_points + len(pairs) and m.n_tets == whole.n_tets
+    assert report.stats["volume"] == pytest.approx(validate(whole, quality=False).stats["volume"], rel=1e-12)
+    assert np.array_equal(m.points[pairs[:, 1]], m.points[pairs[:, 2]])
+    for name in ("A", "B"):
+        neg, pos = fault_faces(m, name), m.boundary_faces[m.face_tags == m.tag_ids[f"fault_{name}_pos"]]
+        assert len(neg) == len(pos) == len(fault_faces(whole, name))
+        # the same places, different nodes (but for a tip, every face has a node split)
+        assert np.allclose(np.sort(m.points[neg].mean(axis=1), axis=0), np.sort(m.points[pos].mean(axis=1), axis=0))
+        assert not set(map(tuple, np.sort(neg, axis=1).tolist())) & set(map(tuple, np.sort(pos, axis=1).tolist()))
+    tips = np.unique(np.concatenate(list(fault_tip_edges(whole).values())))
+    line = np.unique(shared_edges(whole, "A", "B"))
+    assert not np.isin(pairs[:, 1], np.setdiff1d(tips, line)).any()  # tips shared
+    copies = np.bincount(pairs[:, 1], minlength=whole.n_points)
+    assert np.all(copies[np.setdiff1d(line, tips)] == 3)  # four sides along the crossing line
+    out = tmp_path / "split.vtu"
+    traces = tmp_path / "faults.geojson"
+    args = ["mesh", str(dem), "--faults", str(traces), "--depth", "15000", "--fault-size", "500", "--fault-influence", "5000"]
+    assert main([*args, "--background-size", "2000", "--split-faults", "-o", str(out), "-q", "--no-report"]) == 0
+    rows = (tmp_path / "split.fault_pairs.csv").read_text().splitlines()
+    assert rows[0] == "fault,node,copy,x,y,z" and len(rows) == len(pairs) + 1
+    assert main(["check", str(out), "-q"]) == 0

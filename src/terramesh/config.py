@@ -116,6 +116,12 @@ class MeshConfig:
     vtu_compression: str = _opt("raw", "VTU binary encoding (default raw)", choices=("raw", "zlib"))
     overwrite: bool = _opt(False, "replace existing outputs", action="store_true")
     validate: bool = _opt(True, "skip validation", flag="--no-validate", action="store_false")
+    split_faults: bool = _opt(
+        False,
+        "duplicate each fault surface's nodes, one copy per side (tip edges stay shared), for contact or cohesive "
+        "elements; the pairs go to OUT.fault_pairs.csv",
+        action="store_true",
+    )
     min_dihedral: float | None = _opt(
         help="refuse (exit 2, nothing written) a mesh whose smallest dihedral angle is below this, degrees", type=float
     )

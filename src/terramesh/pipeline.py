@@ -17,7 +17,7 @@ from pathlib import Path
 from terramesh._version import __version__
 from terramesh.check import ValidationReport, validate
 from terramesh.config import MeshConfig
-from terramesh.errors import InputError
+from terramesh.errors import InputError, OutputExistsError
 from terramesh.export import check_writable, write_mesh
 from terramesh.input.crs import sha256_file
 from terramesh.input.dem import Dem, Points, is_points_file, read_dem, read_points
@@ -29,7 +29,7 @@ from terramesh.volume.geology import GeologicalModel, build_geology
 
 log = logging.getLogger(__name__)
 
-STAGES = ("read", "grid", "faults", "surface", "geology", "shell", "volume", "validate", "write")
+STAGES = ("read", "grid", "faults", "surface", "geology", "shell", "volume", "split", "validate", "write")
 #: Peak bytes per tet of build + validate (measured in bench/, with margin).
 BYTES_PER_TET = 64
 
@@ -52,6 +52,9 @@ class Result:
         None with ``validate = False``.
     geology : GeologicalModel, optional
         The layer bases after the geology rules (with ``layer``).
+    split_pairs : ndarray, optional
+        With ``split_faults``: (k, 3) fault tag id, node, its copy on the other side
+        (:func:`terramesh.volume.fault_split.split_faults`).
     seconds : dict[str, float]
         Wall time of each stage that ran.
     files : tuple of Path
@@ -68,6 +71,7 @@ class Result:
     seconds: dict = field(default_factory=dict)
     files: tuple = ()
     geology: GeologicalModel | None = None
+    split_pairs: object = None  # (k, 3) int ndarray
 
     def with_files(self, *files: Path) -> Result:
         """This result with ``files`` appended to :attr:`files`."""
@@ -260,12 +264,17 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
 
             mesh = tag_faults(mesh, surface, layering, faults)
     mesh = _with_provenance(mesh, config, grid, surface, layering, lattice)
+    pairs = None
+    if config.split_faults:
+        from terramesh.volume.fault_split import split_faults
+
+        mesh, pairs = clock("split", split_faults, mesh)
     report = None
     if config.validate:
         # The graded lattice's walls are not the uniform shell's: its boundary is checked by
         # the face census (boundary_tagged, boundary_closed, divergence) and the volume identity.
         report = clock("validate", validate, mesh, shell=shell, grid=grid, material_volumes=expected)
-    return Result(grid, surface, layering, mesh, shell, faults, report, clock.seconds, geology=geology)
+    return Result(grid, surface, layering, mesh, shell, faults, report, clock.seconds, geology=geology, split_pairs=pairs)
 
 
 def _check_min_dihedral(res: Result, config: MeshConfig) -> None:
@@ -497,6 +506,9 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
     outs = [Path(o) for o in config.output]
     for o in outs:
         check_writable(o, config.overwrite)
+    pairs_csv = outs[0].with_suffix(".fault_pairs.csv")
+    if config.split_faults and pairs_csv.exists() and not config.overwrite:  # (its folder: checked with outs[0])
+        raise OutputExistsError(f"expected a new output file, found an existing '{pairs_csv}'; pass --overwrite to replace it")
     res = build_mesh(config, progress=progress, source=source)
     _check_min_dihedral(res, config)
     t = time.perf_counter()
@@ -510,4 +522,8 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
             else {}
         )
         files += write_mesh(res.mesh, o, overwrite=config.overwrite, **opts)
+    if res.split_pairs is not None:
+        from terramesh.export import write_pairs
+
+        files.append(write_pairs(res.mesh, res.split_pairs, pairs_csv, overwrite=config.overwrite))
     return replace(res, seconds={**res.seconds, "write": time.perf_counter() - t}).with_files(*files)

@@ -142,12 +142,13 @@ def validate(
     qstats = mesh_quality(P, T, keep_worst, materials=mesh.materials if several else None) if quality else None
     vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
     checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
-    checks.update(_node_checks(P, T))
+    split = bool(mesh.meta.get("split_faults"))
+    checks.update(_node_checks(P, T, _split_nodes(mesh) if split else None))
     census = face_census(T, len(P), query=faces, order=P[:, 0])
     # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
     internal = census.query_counts >= 2
     outer_faces, outer_tags = faces[~internal], ftags[~internal]
-    checks.update(_census_checks(census, outer_faces))
+    checks.update(_census_checks(census, outer_faces, _euler(T, census.n_faces) if split else 1))
     div = enclosed_volume(P, outer_faces)
     checks["divergence_theorem"] = Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol), f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³")
     checks["walls_planar"], z_bottom = _walls(P, outer_faces, outer_tags)
@@ -175,20 +176,43 @@ def validate(
     return ValidationReport(checks, stats)
 
 
-def _node_checks(P: np.ndarray, T: np.ndarray) -> dict[str, Check]:
+def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) -> dict[str, Check]:
+    """Unused and coincident nodes; with ``split`` (a mask of the nodes on split fault faces,
+    whose copies coincide by design) those are left out of the coincidence check."""
     used = np.zeros(len(P), bool)
     used[T.ravel()] = True
     unused = int(np.count_nonzero(~used))
-    dup = _duplicate_nodes(P)
+    dup = _duplicate_nodes(P if split is None else P[~split])
+    note = "" if split is None else f" (the {int(split.sum())} nodes of the split faults left out)"
     return {
         "no_unused_nodes": Check(unused == 0, unused, f"{unused} nodes in no tet"),
-        "no_duplicate_nodes": Check(dup == 0, dup, f"{dup} nodes share coordinates with another"),
+        "no_duplicate_nodes": Check(dup == 0, dup, f"{dup} nodes share coordinates with another{note}"),
     }
 
 
-def _census_checks(census, outer_faces: np.ndarray) -> dict[str, Check]:
+def _split_nodes(mesh: TetMesh) -> np.ndarray:
+    """Mask of the nodes on fault faces (both sides) of a mesh with split faults."""
+    ids = [mesh.tag_ids[f.tag] for f in mesh.faults if f.tag in mesh.tag_ids]
+    ids += [
+        t for t, name in mesh.tag_names.items() if name.endswith("_pos") and name[:-4] in mesh.tag_ids and mesh.tag_ids[name[:-4]] in ids
+    ]
+    mask = np.zeros(mesh.n_points, bool)
+    mask[mesh.boundary_faces[np.isin(mesh.face_tags, ids)].ravel()] = True
+    return mask
+
+
+def _euler(T: np.ndarray, n_faces: int) -> int:
+    """The Euler characteristic V - E + F - C of the tet complex (a ball: 1)."""
+    e = np.sort(T[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2), axis=1)
+    n_edges = len(np.unique(e[:, 0].astype(np.int64) * (int(T.max()) + 1) + e[:, 1]))
+    return int(len(np.unique(T)) - n_edges + n_faces - len(T))
+
+
+def _census_checks(census, outer_faces: np.ndarray, euler: int = 1) -> dict[str, Check]:
     """Checks read off the face census: degenerate tets, conformity, misfits, the recorded
-    boundary against the faces of one tet, and the boundary's closure."""
+    boundary against the faces of one tet, and the boundary's closure: a closed oriented
+    surface of Euler characteristic ``2 euler`` (``euler`` that of the volume: 1, a ball,
+    unless faults are split, which can leave handles)."""
     checks = {
         "no_degenerate_tets": Check(census.n_degenerate == 0, census.n_degenerate, f"{census.n_degenerate} tets repeat a node"),
         "faces_conform": Check(
@@ -212,9 +236,9 @@ def _census_checks(census, outer_faces: np.ndarray) -> dict[str, Check]:
     checks["boundary_tagged"] = Check(bool(same), int(len(outer)), msg)
     n_edges, bad, chi = surface_topology(outer_faces) if len(outer_faces) else (0, 1, 0)
     checks["boundary_closed"] = Check(
-        bad == 0 and chi == 2,
+        bad == 0 and chi == 2 * euler,
         chi,
-        f"{n_edges} edges, {bad} not shared by exactly two faces in opposite directions; Euler characteristic {chi} (2 expected)",
+        f"{n_edges} edges, {bad} not shared by exactly two faces in opposite directions; Euler characteristic {chi} ({2 * euler} expected)",
     )
     return checks
 

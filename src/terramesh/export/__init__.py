@@ -26,7 +26,7 @@ from terramesh.records import TetMesh
 
 #: Suffix -> module of this package; anything else goes through :mod:`.meshio_io`.
 FORMATS = {".vtu": "vtu", ".msh": "msh", ".inp": "inp", ".xdmf": "xdmf"}
-__all__ = ["FORMATS", "atomic", "check_writable", "outputs_for", "read_mesh", "write_mesh"]
+__all__ = ["FORMATS", "atomic", "check_writable", "outputs_for", "read_mesh", "write_mesh", "write_pairs"]
 
 
 def outputs_for(path: str | Path) -> list[Path]:
@@ -91,3 +91,15 @@ def read_mesh(path: str | Path) -> TetMesh:
     kind = FORMATS.get(path.suffix.lower(), "meshio_io")
     module = import_module(f".{kind}", __name__)
     return module.read(path)
+
+
+def write_pairs(mesh: TetMesh, pairs, path: Path, *, overwrite: bool = False) -> Path:
+    """The split node pairs as CSV: ``fault,node,copy,x,y,z`` (1-based node ids, as in
+    ``.msh`` and ``.inp``; the coordinates, which both share, in the mesh CRS)."""
+    names = mesh.tag_names
+    with atomic(path, overwrite) as tmp, open(tmp, "w") as f:
+        f.write("fault,node,copy,x,y,z\n")
+        for t, a, b in pairs.tolist():
+            x, y, z = mesh.points[a].tolist()
+            f.write(f"{names.get(int(t), t)},{a + 1},{b + 1},{x!r},{y!r},{z!r}\n")
+    return path

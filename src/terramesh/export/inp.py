@@ -199,6 +199,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
             sel = np.flatnonzero(mesh.materials == m)
             f.write(f"*ELSET, ELSET={name}\n".encode() + _id_lines(sel + 1))
             f.write(f"*NSET, NSET={name}_NODES\n".encode() + _id_lines(np.unique(T[sel]) + 1))
+        split = bool(mesh.meta.get("split_faults"))  # each fault side a surface of its own tets
         for t in np.unique(mesh.face_tags).tolist():
             name = set_name(mesh.tag_names.get(t, f"tag_{t}"))
             sel = mesh.face_tags == t
@@ -206,7 +207,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
             if quadratic is not None:
                 tag_nodes = np.concatenate([tag_nodes, mesh.n_points + _face_edges(edges, F[sel])])
             f.write(f"*NSET, NSET={name}\n".encode() + _id_lines(tag_nodes + 1))
-            if t >= FAULT_TAG_BASE:
+            if t >= FAULT_TAG_BASE and not split:
                 # An internal surface: both sides, for split nodes or cohesive elements.
                 # NEG: the tets its normals point away from (read back as these faces).
                 nt_, ns_, pt_, ps_ = face_sides(T, P, F[sel])
