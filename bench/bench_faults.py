@@ -1,6 +1,9 @@
-"""Faults benchmark (issue 5): adaptive surface + fault surfaces vs a uniformly fine mesh of
-the same near-fault size; time per stage. Cases: East Azerbaijan with the GEM traces (needs
-../shared/data) and a synthetic DEM with several crossing-free faults.
+"""Faults benchmark (issues 5, 13): adaptive surface + fault surfaces vs a uniformly fine mesh
+of the same near-fault size; time per stage. Cases: East Azerbaijan with the GEM traces at
+their dips (the default) and vertical (needs ../shared/data), the same end to end through
+the CLI, a synthetic DEM with several crossing-free faults, and the fault networks of the
+tests (crossing dipping faults, a splay ending 5 km down, three faults 300 m apart, a buried
+fault, a dipping fault at a wall) on a 40 x 30 km block.
 
     python bench/bench_faults.py
 
@@ -50,6 +53,68 @@ def synthetic_faults(path: Path, dem: Path, n: int = 6) -> Path:
         )
     path.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
     return path
+
+
+def network_dem(path: Path) -> Path:
+    """The 40 x 30 km rolling block of the network tests (500 m pixels, UTM 38N)."""
+    import rasterio
+    from affine import Affine
+
+    d, cols, rows = 500.0, 80, 60
+    x0, ytop = 500_000.0, 4_230_000.0
+    X, Y = np.meshgrid(x0 + d * (np.arange(cols) + 0.5), ytop - d * (np.arange(rows) + 0.5))
+    Z = (1500 + 400 * np.sin(X / 6000.0) * np.cos(Y / 9000.0)).astype(np.float32)
+    prof = dict(
+        driver="GTiff", height=rows, width=cols, count=1, dtype="float32", crs="EPSG:32638", transform=Affine(d, 0, x0, 0, -d, ytop)
+    )
+    with rasterio.open(path, "w", **prof) as dst:
+        dst.write(Z, 1)
+    return path
+
+
+NETWORKS = {
+    "crossing 60/75°": [
+        ({"name": "A", "average_dip": 60, "dip_dir": 140}, [[508_000, 4_205_000], [532_000, 4_225_000]]),
+        ({"name": "B", "average_dip": 75, "dip_dir": 40}, [[508_000, 4_225_000], [532_000, 4_205_000]]),
+    ],
+    "splay ending 5 km down": [
+        ({"name": "Main", "average_dip": 90}, [[504_000, 4_215_000], [536_000, 4_215_000]]),
+        ({"name": "Splay", "average_dip": 60, "dip_dir": 180}, [[510_000, 4_217_887], [530_000, 4_217_887]]),
+    ],
+    "three faults 300 m apart": [
+        ({"name": f"F{i}", "average_dip": 90}, [[506_000, 4_212_000 + 300 * i], [534_000, 4_212_000 + 300 * i]]) for i in range(3)
+    ],
+    "buried, 8 km deep": [({"name": "Buried", "average_dip": 70, "dip_dir": 180}, [[510_000, 4_215_000], [530_000, 4_215_000]])],
+    "60° fault at the east wall": [({"name": "East", "average_dip": 60, "dip_dir": 169}, [[520_000, 4_210_000], [540_000, 4_214_000]])],
+}
+
+
+def traces_file(path: Path, features) -> Path:
+    from pyproj import Transformer
+
+    tr = Transformer.from_crs("EPSG:32638", "EPSG:4326", always_xy=True)
+    feats = []
+    for props, c in features:
+        c = np.asarray(c, float)
+        lon, lat = tr.transform(c[:, 0], c[:, 1])
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": props,
+                "geometry": {"type": "LineString", "coordinates": np.column_stack([lon, lat]).tolist()},
+            }
+        )
+    path.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+    return path
+
+
+def cli_seconds(args) -> float:
+    """Wall time of ``terramesh mesh ARGS`` in a fresh process (start-up, writing included)."""
+    import subprocess
+
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "terramesh", "mesh", *args, "-q", "--no-report", "--overwrite"], check=True)
+    return time.perf_counter() - t
 
 
 def case(name, cfg_faults, cfg_uniform):
@@ -102,7 +167,20 @@ def main():
             uniform = tm.MeshConfig(**ea, spacing=1000.0, layers=20, lattice="uniform")
             g = dict(faults=str(gem), fault_size=1000.0, vertical_faults=True)
             rows.append(case("East Azerbaijan + GEM, uniform", tm.MeshConfig(**ea, **g, layers=20, lattice="uniform"), uniform))
-            rows.append(case("East Azerbaijan + GEM, hybrid", tm.MeshConfig(**ea, **g), uniform))
+            rows.append(case("East Azerbaijan + GEM vertical, hybrid", tm.MeshConfig(**ea, **g), uniform))
+            dips = dict(faults=str(gem), fault_size=1000.0)
+            rows.append(case("East Azerbaijan + GEM dips, hybrid", tm.MeshConfig(**ea, **dips), uniform))
+            example = ROOT / "examples" / "east_azerbaijan_faults.toml"
+            rows[-1]["cli_s"] = cli_seconds(["--config", str(example), "-o", str(tmp / "ea.vtu")])
+        net = network_dem(tmp / "net.tif")
+        uniform = tm.MeshConfig(dem=str(net), depth=15_000.0, spacing=500.0, layers=20, lattice="uniform")
+        for k, (label, features) in enumerate(NETWORKS.items()):
+            f = traces_file(tmp / f"net{k}.geojson", features)
+            extra = {"fault_depth": 8000.0} if label.startswith("buried") else {}
+            cfg = tm.MeshConfig(
+                dem=str(net), faults=str(f), depth=15_000.0, fault_size=500.0, fault_influence=5000.0, background_size=2000.0, **extra
+            )
+            rows.append(case(label, cfg, uniform))
     print(
         f"{'case':<34} {'faults':>6} {'nodes':>9} {'tets':>10} {'uniform nodes':>13} {'uniform tets':>12} "
         f"{'node ratio':>10} {'surf min°':>9} {'min dih':>7} {'p1':>6} {'total s':>7} {'stages (s)'}"
@@ -113,6 +191,7 @@ def main():
             f"{r['case']:<34} {r['faults']:>6} {r['nodes']:>9,} {r['tets']:>10,} {r['uniform_nodes']:>13,} "
             f"{r['uniform_tets']:>12,} {r['nodes'] / r['uniform_nodes']:>10.3f} {r['min_surface_angle']:>9.1f} "
             f"{r['min_dihedral']:>7.2f} {r['p1']:>6.2f} {r['total_s']:>7.2f} {st}"
+            + (f"; CLI end to end {r['cli_s']:.2f} s" if "cli_s" in r else "")
         )
     out = HERE / "results" / "faults.json"
     out.parent.mkdir(parents=True, exist_ok=True)

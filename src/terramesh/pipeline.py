@@ -428,7 +428,7 @@ def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig, geology=
         # Retries only with the default zone, and not with horizons: a thinner zone moves them
         # between the column levels and the unstructured zone, and on East Azerbaijan with
         # LITHO1.0 that left unused nodes (an invalid mesh) — refused as before.
-        retry = config.surface_zone is None and geology is None and zone / 2 >= config.fault_size / 4
+        retry = config.surface_zone is None and zone / 2 >= config.fault_size / 4
         try:
             # Columns squeezed into slivers count as folded while the zone can still thin;
             # a quick probe of the interface alone finds most folds before the volume is

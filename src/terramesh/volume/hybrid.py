@@ -184,16 +184,18 @@ def _depth_sizes(gmsh, top_size, traces, fault_surfs, z_i, bottoms, box, fault_s
     # otherwise be bridged by slivers.
     sizes += _gap_fields(gmsh, traces, fault_surfs, z_i, bottoms, box, fault_size, growth, max_size, folder)
     # A corner closer to a curve than the size (one fault's edge passing by another fault's
-    # edge): sizes down to that gap around it, or the faces there get caps. One field per
-    # factor-2 class of gaps (each field costs every evaluation).
-    near = {}
+    # edge): sizes down to that gap around it, or the faces there get caps. A Ball field
+    # each (analytic, cheaper at every evaluation than a distance query): the gap's size
+    # within the gap, growing to the largest size over that distance.
     for p, gap in _near_misses(gmsh, 0.5 * fault_size):
-        near.setdefault(int(np.floor(np.log2(gap))), []).append((p, gap))
-    for group in near.values():
-        size = min(g for _, g in group)
-        sizes.append(
-            gmshtools.threshold_field(gmsh, [], [], size_min=size, size_max=max_size, distance=max_size, points=[p for p, _ in group])
-        )
+        ball = field.add("Ball")
+        for k, v in zip(("XCenter", "YCenter", "ZCenter"), gmsh.model.getValue(0, p, []), strict=True):
+            field.setNumber(ball, k, float(v))
+        field.setNumber(ball, "Radius", gap)
+        field.setNumber(ball, "Thickness", max_size)
+        field.setNumber(ball, "VIn", gap)
+        field.setNumber(ball, "VOut", max_size)
+        sizes.append(ball)
     if len(sizes) == 1:
         return grow
     both = field.add("Min")
@@ -480,7 +482,7 @@ def hybrid_lattice(
         layers = int(surface_layers) if surface_layers is not None else _column_layers(surface, z_i)
         col = _column_zone(surface, P[inodes, :2], inodes, len(P), layers, z_i, grid, geology, m)
         if squeeze is not None:
-            _refuse_slivers(np.vstack([P, col.points]), col.tets, squeeze, faults, traces.parts)
+            _refuse_slivers(np.vstack([P, col.points]), col, squeeze, faults, traces.parts, surface.points[:, :2], P[inodes, :2])
         return surface, inodes, col
 
     if probe:
@@ -728,27 +730,39 @@ def _refuse_folds(xy, xy_top, stri, faults, traces, squeeze: float | None = None
     )
 
 
-def _refuse_slivers(points, tets, squeeze: float, faults, traces) -> None:
-    """Refuse (FoldError) column tets whose smallest dihedral angle is below ``squeeze``
-    (degrees): leaning columns sheared by faults that dip towards each other, or that lean
-    hard at a trace's end. The caller thins the zone."""
+def _refuse_slivers(points, col, squeeze: float, faults, traces, tops, bottoms) -> None:
+    """Refuse (FoldError) column tets (``col.tets``) whose smallest dihedral angle is below
+    ``squeeze`` (degrees) where the columns lean (from ``tops`` to ``bottoms``, (n, 2)):
+    columns sheared by faults that dip towards each other, or that lean hard at a trace's
+    end. The caller thins the zone. Slivers of vertical columns (steep ground) are not the
+    zone's doing: thinning would not help, they are left to the quality report."""
+    from scipy.spatial import cKDTree
+
     from terramesh.check.quality import tet_quality
 
-    q = points[tets]
+    lean = np.hypot(*(bottoms - tops).T)
+    q = points[col.tets]
     d = tet_quality(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0], q[:, 3] - q[:, 0])[0]
-    bad = d < squeeze
-    if not bad.any():
+    bad = np.flatnonzero(d < squeeze)
+    if not len(bad):
+        return
+    c = q[bad].mean(axis=1)
+    _, near = cKDTree(tops).query(c[:, :2], k=3)
+    leaning = (lean[near] > 1.0).any(axis=1)
+    if not leaning.any():
         return
     import shapely
 
-    c = q[bad].mean(axis=1)
-    near = sorted(
+    where = c[leaning]
+    names = sorted(
         {
             faults[int(np.argmin([shapely.distance(shapely.MultiLineString(list(t)), shapely.Point(*w[:2])) for t in traces]))].name
-            for w in c
+            for w in where
         }
     )
-    raise FoldError(f"expected column tets of at least {squeeze:g}°, found {int(bad.sum())} below ({d.min():.2f}°) near {near}")
+    raise FoldError(
+        f"expected column tets of at least {squeeze:g}°, found {int(leaning.sum())} below ({d[bad][leaning].min():.2f}°) near {names}"
+    )
 
 
 @dataclass(frozen=True, eq=False)
