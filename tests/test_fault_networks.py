@@ -15,6 +15,15 @@ pytest.importorskip("gmsh")
 Y_MAIN = 4_215_000.0
 
 
+def _layers():
+    from terramesh.input.horizons import parse_cli_layer, parse_layers
+
+    return parse_layers([parse_cli_layer("upper=-5000"), parse_cli_layer("lower")])
+
+
+LAYERS = _layers()
+
+
 @pytest.fixture(scope="module")
 def dem(tmp_path_factory):
     """40 x 30 km of rolling ground in UTM 38N (500 m pixels, 1100–1900 m)."""
@@ -237,3 +246,61 @@ def test_split_faults_duplicate_each_side_and_keep_tips_shared(dem, tmp_path, ca
     rows = (tmp_path / "split.fault_pairs.csv").read_text().splitlines()
     assert rows[0] == "fault,node,copy,x,y,z" and len(rows) == len(pairs) + 1
     assert main(["check", str(out), "-q"]) == 0
+
+
+@pytest.mark.parametrize("dip", [90, 60])
+def test_horizon_offset_across_a_fault(dem, tmp_path, dip):
+    # A layer base at -5 km and a fault crossing the block wall to wall with a 1 km throw:
+    # on the hanging wall (south: the side it dips to, or right of the trace if vertical) the
+    # base is at -6 km; the two levels meet the fault on either side, the fault faces between
+    # them separate the two materials, and each material's volume is the exact one.
+    from terramesh.check.geometry import pl_integral, signed_volumes
+
+    trace = [[499_000, 4_215_000], [541_000, 4_216_000]]
+    props = {"name": "Step", "average_dip": dip} | ({"dip_dir": 170} if dip != 90 else {})
+    res = mesh(dem, tmp_path, [(props, trace)], layer=LAYERS, throw={"Step": 1000.0})
+    m = res.mesh
+    checks = res.report.checks
+    assert checks["material_volumes"].passed and checks["materials_tagged"].passed
+    h = m.boundary_faces[m.face_tags == m.tag_ids["horizon_upper"]]
+    z = m.points[np.unique(h), 2]
+    assert (
+        np.all(np.isclose(z, -5000.0) | np.isclose(z, -6000.0)) and np.isclose(z, -6000.0).sum() > 10 and np.isclose(z, -5000.0).sum() > 10
+    )
+    c = m.points[h].mean(axis=1)
+    y_fault = 4_215_000 + (c[:, 0] - 499_000) / 42_000 * 1000
+    south = c[:, 1] < y_fault - (0 if dip == 90 else 6000)  # (the dipping fault is ~4 km south at that depth)
+    north = c[:, 1] > y_fault
+    assert np.allclose(c[south, 2], -6000.0) and np.allclose(c[north, 2], -5000.0)
+    # the fault faces between the two materials: the step, from -6 to -5 km
+    from terramesh.check.topology import face_owners
+
+    f = m.boundary_faces[m.face_tags == m.tag_ids["fault_Step"]]
+    t1, _, t2, _ = face_owners(m.tets, f, second=True)
+    between = m.materials[t1] != m.materials[t2]
+    zb = m.points[f[between], 2]
+    assert between.sum() >= 5 and zb.min() >= -6000.0 - 1e-6 and zb.max() <= -5000.0 + 1e-6
+    if dip == 90:  # exact: the top's integral over the plan minus each side's base times its area
+        top = m.boundary_faces[m.face_tags == m.tag_ids["top"]]
+        lo, hi = m.bounds()
+        x0, x1, y0, y1 = lo[0], hi[0], lo[1], hi[1]
+        ya, yb = (4_215_000 + (x - 499_000) / 42_000 * 1000 for x in (x0, x1))
+        a_south = (x1 - x0) * (0.5 * (ya + yb) - y0)
+        a_north = (x1 - x0) * (y1 - y0) - a_south
+        exact = pl_integral(m.points, top, m.points[:, 2]) - (-5000.0 * a_north - 6000.0 * a_south)
+        upper = signed_volumes(m.points, m.tets)[m.materials == 1].sum()
+        assert upper == pytest.approx(exact, rel=1e-9)
+
+
+def test_throw_input_errors(dem, tmp_path):
+    from terramesh.errors import InputError
+
+    layers = LAYERS
+    across = [({"name": "Step", "average_dip": 90}, [[499_000, 4_215_000], [541_000, 4_216_000]])]
+    inside = [({"name": "Short", "average_dip": 90}, [[505_000, 4_215_000], [535_000, 4_216_000]])]
+    with pytest.raises(InputError, match="expected --throw for faults"):
+        mesh(dem, tmp_path, across, layer=layers, throw={"Nope": 10.0})
+    with pytest.raises(InputError, match="expected layers"):
+        mesh(dem, tmp_path, across, throw={"Step": 10.0})
+    with pytest.raises(InputError, match="wall to wall"):
+        mesh(dem, tmp_path, inside, layer=layers, throw={"Short": 10.0})

@@ -95,6 +95,13 @@ class MeshConfig:
         help="dip of a fault in degrees, overriding the file's (repeatable)", action="append", metavar="NAME=DEG", parse="dips"
     )
     vertical_faults: bool = _opt(False, "mesh every fault as vertical, whatever its dip", action="store_true")
+    throw: dict | None = _opt(
+        help="throw of a fault crossing the block, m: its hanging wall (the side it dips towards; right of the trace "
+        "if vertical) lowers every horizon below the column zone by it (repeatable; needs --layer)",
+        action="append",
+        metavar="NAME=M",
+        parse="throws",
+    )
     layer: tuple | None = _opt(
         help="a geological layer, top to bottom (repeatable): NAME=BASE with BASE an elevation (m), a raster or "
         "points file (@CRS if it has none), depth:M below the surface or thickness:FILE|M; the last layer NAME "

@@ -185,6 +185,8 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         Already-read input (skips ``read``; used by the demo).
     """
     lattice = resolve_lattice(config)
+    if config.throw and lattice != "hybrid":
+        raise InputError(f"expected the hybrid lattice (--faults) with --throw, found the {lattice} lattice")
     clock = _Clock(progress)
     if source is None:
         source = clock("read", read_source, config)
@@ -422,6 +424,7 @@ def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig, geology=
         growth=config.size_growth,
         materials={1: config.material},
         geology=geology,
+        throws=config.throw,
     )
     default = zone
     while True:

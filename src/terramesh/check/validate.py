@@ -288,11 +288,12 @@ def _material_checks(mesh: TetMesh, faces, ftags, expected: dict | None, vol: np
     order, i = pair_faces(F, len(mesh.points))
     F, owner = F[order], owner[order]
     between = i[owner[i] != owner[i + 1]]
-    horizon_ids = [k for k, v in mesh.tag_names.items() if v.startswith("horizon_")]
+    # (a fault face between two materials: a horizon offset across it)
+    horizon_ids = [k for k, v in mesh.tag_names.items() if v.startswith("horizon_") or v.startswith("fault_")]
     recorded = faces[np.isin(ftags, horizon_ids)]
     missing = int(np.count_nonzero(~np.isin(row_view(np.sort(F[between], axis=1)), row_view(np.sort(recorded, axis=1)))))
     out["materials_tagged"] = Check(
-        missing == 0, missing, f"{len(between)} faces between two materials, {missing} not recorded with a horizon tag"
+        missing == 0, missing, f"{len(between)} faces between two materials, {missing} not recorded with a horizon or fault tag"
     )
     # Each material's outer faces (faces not shared with a tet of the same material) close up.
     single = np.ones(len(F), bool)

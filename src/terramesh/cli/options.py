@@ -36,20 +36,30 @@ def add_config_flags(p: argparse.ArgumentParser) -> None:
             p.add_argument(*flag.split("/"), dest=f.name, default=None, **cli)
 
 
-def parse_dips(items: list[str] | None) -> dict | None:
-    """``["NAME=DEG", ...]`` -> ``{NAME: DEG}``; a malformed item is an InputError."""
+def _named_numbers(items: list[str] | None, flag: str, unit: str) -> dict | None:
+    """``["NAME=V", ...]`` -> ``{NAME: V}``; a malformed item is an InputError."""
     if not items:
         return None
-    dips = {}
+    out = {}
     for item in items:
-        name, sep, deg = item.rpartition("=")
+        name, sep, v = item.rpartition("=")
         try:
-            dips[name] = float(deg)
+            out[name] = float(v)
         except ValueError:
             name = ""
         if not sep or not name:
-            raise InputError(f"expected --dip NAME=DEGREES, found {item!r}")
-    return dips
+            raise InputError(f"expected {flag} NAME={unit}, found {item!r}")
+    return out
+
+
+def parse_dips(items: list[str] | None) -> dict | None:
+    """``["NAME=DEG", ...]`` -> ``{NAME: DEG}``; a malformed item is an InputError."""
+    return _named_numbers(items, "--dip", "DEGREES")
+
+
+def parse_throws(items: list[str] | None) -> dict | None:
+    """``["NAME=M", ...]`` -> ``{NAME: M}``; a malformed item is an InputError."""
+    return _named_numbers(items, "--throw", "METRES")
 
 
 def parse_layer_args(items: list[str] | None) -> tuple | None:
@@ -59,7 +69,7 @@ def parse_layer_args(items: list[str] | None) -> tuple | None:
     return parse_layers([parse_cli_layer(t) for t in items]) if items else None
 
 
-_PARSERS = {"dips": parse_dips, "layers": parse_layer_args}
+_PARSERS = {"dips": parse_dips, "throws": parse_throws, "layers": parse_layer_args}
 
 
 def config_overrides(args: argparse.Namespace) -> dict:

@@ -129,7 +129,9 @@ def densified(line: np.ndarray, step: float) -> np.ndarray:
     return np.vstack([line[start] + t[:, None] * seg[start], line[-1:]])
 
 
-def interface_traces(faults, grid, z_i: float, box, reach: float, step: float = np.inf, margin: float = 0.0) -> InterfaceTraces:
+def interface_traces(
+    faults, grid, z_i: float, box, reach: float, step: float = np.inf, margin: float = 0.0, through: frozenset = frozenset()
+) -> InterfaceTraces:
     """Each fault's trace moved down its columns onto the interface ``z = z_i``.
 
     Parameters
@@ -152,9 +154,12 @@ def interface_traces(faults, grid, z_i: float, box, reach: float, step: float = 
     margin : float
         How far past a wall or the fault it ends on a trace's sweep reaches beyond what the
         dips need (m; the pieces past it are dropped).
+    through : frozenset of int
+        Faults swept past the walls even when vertical (those with a throw: they must cut the
+        horizons, which reach past the walls, in two).
     """
     x0, y0, x1, y1 = box
-    v = _Vertices(faults, grid, box, step)
+    v = _Vertices(faults, grid, box, step, through)
     v.crossings()
     v.ends()
     v.taper(z_i)
@@ -188,8 +193,8 @@ class _Vertices:
     """Working state of :func:`interface_traces`: each fault's surface polylines (``tops``)
     and their vertices' leans (``W``), joints inserted as vertices of both faults."""
 
-    def __init__(self, faults, grid, box, step):
-        self.faults, self.grid, self.box = faults, grid, box
+    def __init__(self, faults, grid, box, step, through=frozenset()):
+        self.faults, self.grid, self.box, self.through = faults, grid, box, through
         self.leans = [lean(f) for f in faults]
         self.tops = [[densified(np.asarray(p, float), step) for p in f.parts] for f in faults]
         self.W = [[np.repeat(u[None], len(p), axis=0) for p in parts] for u, parts in zip(self.leans, self.tops, strict=True)]
@@ -291,12 +296,12 @@ class _Vertices:
                     p = self.tops[fi][pi][end]
                     wall = [np.array(n) for (axis, at), n in walls if abs(p[axis] - at) <= self.tol]
                     if wall:
-                        if self.leans[fi].any():
+                        if self.leans[fi].any() or fi in self.through:
                             inward = self.tops[fi][pi][1 if end == 0 else -2] - p
                             n = wall[0][:2] * (-1.0 if wall[0][:2] @ inward > 0 else 1.0)
                             self.stops[fi][pi][end] = (n, np.zeros(2))
                             self.W[fi][pi][end] = _joint_lean(self.plane(fi, pi, p), wall[0], np.zeros(2))
-                            if not self.W[fi][pi][end].any():
+                            if self.leans[fi].any() and not self.W[fi][pi][end].any():
                                 log.warning("fault '%s' meets a wall almost along its dip direction: it turns vertical there", f.name)
                         continue
                     if any(np.hypot(*(p - jp)) <= JUNCTION_TOL for _, _, jp in self.joints):
@@ -455,3 +460,31 @@ def gap_sizes(clouds: dict, pairs, *, size: float, growth: float, within: float,
         v = np.minimum(size + growth * (a + b), 1e22)
         out.append((lo, np.full(3, step), v.reshape(n)))
     return out
+
+
+def hanging(traces: InterfaceTraces, fi: int, points: np.ndarray, z_i: float) -> np.ndarray:
+    """Whether each point (k, 3) is on fault ``fi``'s hanging wall: the side its surface dips
+    towards (for a vertical fault, the right of its trace's direction, GEM's dip side),
+    judged where the point's depth meets the fault: the point moved up-dip to the interface
+    and compared with the interface trace (the nearest segment's side)."""
+    u = traces.leans[fi]
+    xy = points[:, :2] - (z_i - points[:, 2])[:, None] * u[None, :]
+    best = np.full(len(points), np.inf)
+    side = np.zeros(len(points), bool)
+    for line in traces.sweeps[fi]:
+        a, b = line[:-1], line[1:]
+        d = b - a
+        t = np.clip(np.einsum("kij,ij->ki", xy[:, None, :] - a[None], d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0, 1)
+        foot = a[None] + t[..., None] * d[None]
+        dist = np.hypot(*(xy[:, None, :] - foot).transpose(2, 0, 1))
+        k = np.argmin(dist, axis=1)
+        r = np.arange(len(points))
+        dk = d[k]
+        right = np.column_stack([dk[:, 1], -dk[:, 0]])  # the right normal of the segment
+        if u.any():
+            right *= np.sign(np.einsum("ij,j->i", right, u))[:, None] + (np.einsum("ij,j->i", right, u) == 0)[:, None]
+        s = np.einsum("ij,ij->i", xy - foot[r, k], right) > 0
+        closer = dist[r, k] < best
+        best = np.where(closer, dist[r, k], best)
+        side = np.where(closer, s, side)
+    return side

@@ -40,7 +40,7 @@ from terramesh.errors import InputError, MeshingError
 from terramesh.records import DEFAULT_MATERIALS, FAULT_TAG_BASE, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype
 from terramesh.surface.record import TAG_TOP, Surface
 from terramesh.volume.fault_faces import fault_surfaces, fault_tag_name
-from terramesh.volume.fault_traces import column_shift, gap_sizes, interface_traces, surface_samples
+from terramesh.volume.fault_traces import column_shift, gap_sizes, hanging, interface_traces, surface_samples
 from terramesh.volume.geology import settle
 from terramesh.volume.layered import HORIZON_TAG_BASE, column_levels, horizon_faces, sublayer_counts
 from terramesh.volume.prisms import merged_levels, split_prisms
@@ -64,6 +64,7 @@ def _lower_zone(
     slope_size=None,
     horizons=(),
     precheck=None,
+    sides=None,
 ):
     """gmsh mesh of the lower box with the fault surfaces: ``traces.sweeps[f]`` the fault's
     polylines on the interface, swept down along ``traces.leans[f]`` (horizontal shift per
@@ -72,7 +73,9 @@ def _lower_zone(
     horizons (:func:`_horizon_spline` records), fragmented with the faults so each cuts the
     other along their intersection line.
     ``precheck(points, interface triangles, {fault: interface edges})`` runs on the surface
-    mesh, before the volume is meshed.
+    mesh, before the volume is meshed. With ``sides`` (points (k, 3) -> (k, n) hanging-wall
+    flags of the faults with a throw), each horizon is a list of (spline, flags) variants,
+    each kept only on its own side of those faults (:func:`_offset_horizons`).
     Returns (points, tets, interface triangles, {fault: triangles}, {fault: interface edges},
     [triangles of each horizon], [gmsh volume of each tet])."""
     x0, y0, x1, y1, zb = box
@@ -84,8 +87,12 @@ def _lower_zone(
         owners = _swept_faults(occ, traces, z_i, fault_bottoms)
         if len(traces.sweeps) > 1:
             owners = _ended_on_longer(gmsh, owners, lengths, traces)
-        hsurf = [_add_spline_surface(occ, h) for h in horizons]
-        tools = [(d, t) for _, d, t in owners] + [(2, t) for t in hsurf]
+        if sides is None:
+            hsurf = [[_add_spline_surface(occ, h)] for h in horizons]
+        else:
+            hsurf, owners = _offset_horizons(gmsh, horizons, owners, sides)
+        flat = [t for hs in hsurf for t in hs]
+        tools = [(d, t) for _, d, t in owners] + [(2, t) for t in flat]
         _, out_map = occ.fragment([(3, vol)], tools)
         occ.synchronize()
 
@@ -95,7 +102,12 @@ def _lower_zone(
         for (fi, d, _), pieces in zip(owners, out_map[1 : 1 + len(owners)], strict=True):
             target = fault_surfs if d == 2 else fault_curves
             target.setdefault(fi, set()).update(t for dd, t in pieces if dd == d and t in kept[d])
-        horizon_surfs = [sorted(t for dd, t in pieces if dd == 2 and t in kept[2]) for pieces in out_map[1 + len(owners) :]]
+        hpieces = out_map[1 + len(owners) :]
+        starts = np.cumsum([0] + [len(hs) for hs in hsurf])
+        horizon_surfs = [
+            sorted({t for pieces in hpieces[a:b] for dd, t in pieces if dd == 2 and t in kept[2]})
+            for a, b in zip(starts[:-1], starts[1:], strict=True)
+        ]
         # The interface face: the surface at z = z_i (may be split by the traces).
         tol = 1e-6 * (1 + abs(z_i))
         tops = [
@@ -239,6 +251,33 @@ def _gap_fields(gmsh, traces, fault_surfs, z_i, bottoms, box, fault_size, growth
     pairs = [(i, j) for i in sorted(clouds) for j in sorted(clouds) if i < j]
     grids = gap_sizes(clouds, pairs, size=fault_size, growth=growth, within=max_size)
     return [gmshtools.structured_field(gmsh, o, d, v, os.path.join(folder, f"gap{k}.bin")) for k, (o, d, v) in enumerate(grids)]
+
+
+def _offset_horizons(gmsh, variants, owners, sides):
+    """Horizons offset across faults: every variant spline (one per combination of
+    hanging-wall flags found in the block, shifted by its throws) fragmented with the fault
+    surfaces, each piece kept only where its centroid's flags are the variant's. Returns
+    (per horizon the kept piece tags, the fault owners after the fragment)."""
+    occ = gmsh.model.occ
+    tags = [[_add_spline_surface(occ, rec) for rec, _ in hv] for hv in variants]
+    flat = [t for ts in tags for t in ts]
+    faults = [(d, t) for _, d, t in owners]
+    _, pieces = occ.fragment([(2, t) for t in flat] + faults, [])
+    occ.synchronize()
+    out, drop, k = [], [], 0
+    for hv, ts in zip(variants, tags, strict=True):
+        keep = []
+        for (_, combo), _t in zip(hv, ts, strict=True):
+            for d, t in pieces[k]:
+                c = np.asarray(occ.getCenterOfMass(d, t))[None]
+                (keep if tuple(bool(v) for v in sides(c)[0]) == tuple(combo) else drop).append(t)
+            k += 1
+        out.append(sorted(set(keep)))
+    if drop:
+        occ.remove([(2, t) for t in sorted(set(drop))], recursive=True)
+        occ.synchronize()
+    new = sorted({(fi, dd, t) for (fi, d, _), got in zip(owners, pieces[len(flat) :], strict=True) for dd, t in got if dd == d})
+    return out, new
 
 
 def _swept_faults(occ, traces, z_i: float, bottoms) -> list:
@@ -412,6 +451,7 @@ def hybrid_lattice(
     geology=None,
     squeeze: float | None = None,
     probe: bool = False,
+    throws: dict | None = None,
 ):
     """Build the hybrid lattice; returns (TetMesh, Surface, material volumes) — the top surface
     it used and, with ``geology``, each material's exact volume between its represented
@@ -449,6 +489,12 @@ def hybrid_lattice(
     squeeze : float, optional
         Refuse (:class:`FoldError`) leaning columns that squeeze a top triangle to a
         smallest angle below this (degrees) as well as those that fold one.
+    throws : dict, optional
+        ``{fault name: metres}``: the fault offsets every horizon of the unstructured zone,
+        its hanging wall (the side it dips towards; right of the trace for a vertical fault)
+        that much lower (a negative throw: higher). Each such horizon is then two (or more)
+        surfaces, one per fault block, meeting the fault on either side; the fault faces
+        between them separate two materials. The fault must cross the block wall to wall.
     probe : bool
         Only try the column zone over a quick triangulation of the interface (its traces
         and size field, no volume): raises :class:`FoldError` where the real one would most
@@ -464,7 +510,21 @@ def hybrid_lattice(
         grow = 0.05 * max(box[2] - box[0], box[3] - box[1])
         deep = [_horizon_spline(grid, geology.extended[j], box, grow) for j in range(m, geology.n_layers - 1)]
     max_size = float(max_size) if max_size is not None else max(background, 0.25 * (z_i - z_bottom))
-    traces = interface_traces(faults, grid, z_i, box, z_i - z_bottom, step=max_size, margin=max_size)
+    thrown = _thrown(faults, throws, geology, box, m)
+    # (faults with a throw are swept past the walls by more than the horizons reach past them)
+    margin = max_size + (0.05 * max(box[2] - box[0], box[3] - box[1]) if thrown else 0.0)
+    traces = interface_traces(faults, grid, z_i, box, z_i - z_bottom, step=max_size, margin=margin, through=frozenset(thrown))
+    sides, offset = None, None
+    if thrown:
+        order = sorted(thrown)
+
+        def sides(pts):  # hanging-wall flags (k, n) of the faults with a throw
+            return np.column_stack([hanging(traces, fi, pts, z_i) for fi in order])
+
+        def offset(pts):  # the horizons' offset (k,) at the points: down by the throws of the hanging walls they are on
+            return -(sides(pts) * np.array([thrown[fi] for fi in order])).sum(axis=1)
+
+        deep = _horizon_variants(deep, grid, geology, m, sides, [thrown[fi] for fi in order])
     # Fault bottoms: a depth extent below the surface, at least through the column zone.
     bottoms = [z_bottom if f.depth is None else max(z_bottom, min(z_i - fault_size, z_ref - f.depth)) for f in faults]
     surface_meta = {
@@ -503,6 +563,7 @@ def hybrid_lattice(
         slope_size=slope_size,
         horizons=deep,
         precheck=columns,
+        sides=sides,
     )
     P, T = _snapped(P, T, box, z_bottom, z_i)
     surface, inodes, col = columns(P, itri, fedge)
@@ -512,7 +573,7 @@ def hybrid_lattice(
     tets = np.vstack([T, col.tets])
     names = tuple(geology.names) if geology is not None else None
     if geology is not None:
-        lower_mat = _lower_materials(P, T, region, grid, geology.extended[m:], m)
+        lower_mat = _lower_materials(P, T, region, grid, geology.extended[m:], m, offset)
         mats = np.concatenate([lower_mat, col.materials]).astype(np.int32)
         material_names = geology.materials
     else:
@@ -530,12 +591,13 @@ def hybrid_lattice(
     }
     volumes = None
     if geology is not None:
-        hf, ht, misfit = _deep_horizon_faces(P, htri, grid, geology, m)
+        hf, ht, misfit = _deep_horizon_faces(P, htri, grid, geology, m, offset)
         faces = np.concatenate([faces, col.horizon_faces, hf])
         ftags = np.concatenate([ftags, HORIZON_TAG_BASE + col.horizon_upper - 1, ht])
         tag_names.update({HORIZON_TAG_BASE + k: f"horizon_{nm}" for k, nm in enumerate(names[:-1])})
         misfit.update(col.misfit)
-        volumes = _material_volumes(col, P, htri, surface, (*box, z_bottom), geology.n_layers, m)
+        steps = _steps(P, T, ftri, lower_mat, m, len(htri)) if thrown else None
+        volumes = _material_volumes(col, P, htri, surface, (*box, z_bottom), geology.n_layers, m, steps)
         info.update(
             horizon_misfit_m={n: misfit[n] for n in names[:-1]},
             column_horizons=list(names[:m]),
@@ -570,6 +632,50 @@ def _check_params(surface_zone, z_ref, z_bottom, surface_layers, growth) -> None
         raise InputError(f"expected a non-negative size growth with depth, found {growth}")
 
 
+def _thrown(faults, throws, geology, box, m: int) -> dict[int, float]:
+    """``{fault index: throw (m)}`` of ``throws`` (``{name: metres}``), checked: known faults,
+    a geological model, traces that cross the block wall to wall."""
+    if not throws:
+        return {}
+    names = {f.name: i for i, f in enumerate(faults)}
+    unknown = sorted(set(throws) - set(names))
+    if unknown:
+        raise InputError(f"expected --throw for faults of the file inside the block ({', '.join(sorted(names))}), found {unknown}")
+    if geology is None or geology.n_layers < 2:
+        raise InputError("expected layers (--layer) with --throw (a throw offsets the horizons), found none")
+    x0, y0, x1, y1 = box
+    tol = 1e-6 * max(x1 - x0, y1 - y0)
+    for name in throws:
+        for part in faults[names[name]].parts:
+            for p in (part[0], part[-1]):
+                if min(abs(p[0] - x0), abs(p[0] - x1), abs(p[1] - y0), abs(p[1] - y1)) > tol:
+                    raise InputError(
+                        f"expected fault '{name}' with a throw to cross the block wall to wall (a horizon offset by a "
+                        f"fault that ends inside has no closed step), found its trace ending inside at ({p[0]:.0f}, {p[1]:.0f})"
+                    )
+    if m:
+        log.warning("--throw offsets the horizons of the unstructured zone only: not %s (column levels)", ", ".join(geology.names[:m]))
+    return {names[n]: float(t) for n, t in throws.items() if float(t) != 0.0}
+
+
+def _horizon_variants(deep, grid, geology, m: int, sides, throws) -> list:
+    """Each deep horizon's variants: ``(spline, flags)`` for every combination of
+    hanging-wall flags its grid nodes show, the spline moved by those throws."""
+    X, Y = np.meshgrid(grid.x, grid.y, indexing="ij")
+    out = []
+    for j, rec in enumerate(deep):
+        pts = np.column_stack([X.ravel(), Y.ravel(), geology.extended[m + j].ravel()])
+        combos = np.unique(sides(pts), axis=0)
+        hv = []
+        for c in combos:
+            shift = -float(np.dot(c, throws))
+            poles = rec["poles"].copy()
+            poles[:, 2] += shift
+            hv.append(({**rec, "poles": poles}, tuple(bool(v) for v in c)))
+        out.append(hv)
+    return out
+
+
 def _split_horizons(geology, z_i: float, z_bottom: float, gap: float, layer: float) -> tuple[int, float]:
     """How many horizons (from the top) are column levels, and the interface under them.
 
@@ -598,16 +704,18 @@ def _split_horizons(geology, z_i: float, z_bottom: float, gap: float, layer: flo
     )
 
 
-def _lower_materials(P, T, region, grid, horizons: np.ndarray, m: int) -> np.ndarray:
+def _lower_materials(P, T, region, grid, horizons: np.ndarray, m: int, offset=None) -> np.ndarray:
     """Material of each lower-zone tet: one per gmsh volume (its tets vote by their centroids
-    against the bilinear horizons), ``m + 1`` above the first deep horizon."""
+    against the bilinear horizons, offset by ``offset(points)`` across faults with a throw),
+    ``m + 1`` above the first deep horizon."""
     from scipy.interpolate import RegularGridInterpolator
 
     c = P[T].mean(axis=1)
     below = np.zeros(len(T), np.int64)
+    shift = offset(c) if offset is not None else 0.0
     for hz in horizons:
         f = RegularGridInterpolator((grid.x, grid.y), hz, bounds_error=False, fill_value=None)
-        below += c[:, 2] < f(c[:, :2])
+        below += c[:, 2] < f(c[:, :2]) + shift
     votes = np.zeros((int(region.max()) + 1 if len(region) else 0, len(horizons) + 1), np.int64)
     np.add.at(votes, (region, below), 1)
     share = votes.max(axis=1) / np.maximum(votes.sum(axis=1), 1)
@@ -616,9 +724,10 @@ def _lower_materials(P, T, region, grid, horizons: np.ndarray, m: int) -> np.nda
     return m + 1 + np.argmax(votes, axis=1)[region]
 
 
-def _deep_horizon_faces(P, htri, grid, geology, m: int):
+def _deep_horizon_faces(P, htri, grid, geology, m: int, offset=None):
     """The lower zone's horizon triangles oriented up, their tags, and each horizon's misfit
-    (max |z - horizon| at its nodes, m)."""
+    (max |z - horizon| at its nodes, m; the horizon offset by ``offset`` on the side of each
+    triangle's centroid)."""
     from scipy.interpolate import RegularGridInterpolator
 
     faces, tags, misfit = [np.zeros((0, 3), np.int64)], [np.zeros(0, np.int32)], {}
@@ -627,9 +736,13 @@ def _deep_horizon_faces(P, htri, grid, geology, m: int):
         tri = np.where((triangle_areas_xy(P, tri) < 0)[:, None], tri[:, ::-1], tri)
         faces.append(tri)
         tags.append(np.full(len(tri), HORIZON_TAG_BASE + k, np.int32))
-        nodes = np.unique(tri)
         f = RegularGridInterpolator((grid.x, grid.y), geology.extended[k], bounds_error=False, fill_value=None)
-        misfit[geology.names[k]] = float(np.abs(P[nodes, 2] - f(P[nodes, :2])).max()) if len(nodes) else 0.0
+        if not len(tri):
+            misfit[geology.names[k]] = 0.0
+            continue
+        shift = np.repeat(offset(P[tri].mean(axis=1)), 3) if offset is not None else 0.0
+        nodes = tri.ravel()
+        misfit[geology.names[k]] = float(np.abs(P[nodes, 2] - f(P[nodes, :2]) - shift).max())
     return np.concatenate(faces), np.concatenate(tags), misfit
 
 
@@ -883,11 +996,40 @@ def _column_zone(surface: Surface, xy_i, inodes, base: int, layers: int, z_i: fl
     )
 
 
-def _material_volumes(col: _Columns, P, htri, surface: Surface, box, n_layers: int, m: int) -> dict[int, float]:
+def _steps(P, T, ftri: dict, mats, m: int, n: int) -> list:
+    """For each deep horizon j (material ``m + 1 + j`` above it), the lower zone's fault
+    triangles between a material at or above it and one below, oriented towards the upper
+    one: the step of a horizon offset across a fault."""
+    from terramesh.check.topology import face_owners
+
+    faces = np.concatenate([f for f in ftri.values()] or [np.zeros((0, 3), np.int64)])
+    out = []
+    if not len(faces):
+        return [faces] * n
+    t1, s1, t2, _ = face_owners(T, faces, second=True)
+    inner = t2 >= 0
+    faces, t1, s1, t2 = faces[inner], t1[inner], s1[inner], t2[inner]
+    a, b = mats[t1], mats[t2]
+    apex = T[t1, s1]  # TET_FACES row s is opposite local vertex s
+    normal = np.cross(P[faces[:, 1]] - P[faces[:, 0]], P[faces[:, 2]] - P[faces[:, 0]])
+    t1_plus = np.einsum("ij,ij->i", P[apex] - P[faces[:, 0]], normal) > 0
+    for j in range(n):
+        top = m + 1 + j  # the material right above horizon j
+        sel = ((a <= top) & (b > top)) | ((b <= top) & (a > top))
+        upper_is_t1 = a[sel] <= top
+        towards = upper_is_t1 == t1_plus[sel]  # the normal points into the upper material
+        f = faces[sel]
+        out.append(np.where(towards[:, None], f, f[:, ::-1]))
+    return out
+
+
+def _material_volumes(col: _Columns, P, htri, surface: Surface, box, n_layers: int, m: int, steps=None) -> dict[int, float]:
     """Each material's exact volume between its represented bounding surfaces: the integrals
     over the plan of the column levels on the horizons (each on its own, leaning points) and
     of the lower zone's horizon triangles (the bottom where a horizon has left the block),
-    differenced — no tet involved."""
+    differenced — no tet involved. ``steps[j]``: the fault triangles that close horizon j's
+    step across a fault with a throw, oriented towards the material above it (their signed
+    plan areas fill the gap, or cancel the overlap, between the two levels)."""
     x0, y0, x1, y1, zb = box
     tri = surface.triangles
 
@@ -897,15 +1039,17 @@ def _material_volumes(col: _Columns, P, htri, surface: Surface, box, n_layers: i
 
     plan = (x1 - x0) * (y1 - y0)
 
-    def deep(t):
+    def deep(t, step):
         t = np.where((triangle_areas_xy(P, t) < 0)[:, None], t[:, ::-1], t)
+        t = np.concatenate([t, step])  # (the step faces keep their orientation: signed)
         covered = math.fsum(triangle_areas_xy(P, t).tolist())
         return pl_integral(P, t, P[:, 2]) + zb * (plan - covered)
 
     vol = dict.fromkeys(range(1, n_layers + 1), 0.0)
     for u in range(m + 1):
         vol[u + 1] += level(col.units[u]) - level(col.units[u + 1])
-    surfaces = [level(col.units[-1])] + [deep(t) for t in htri] + [zb * plan]
+    steps = steps or [np.zeros((0, 3), np.int64)] * len(htri)
+    surfaces = [level(col.units[-1])] + [deep(t, st) for t, st in zip(htri, steps, strict=True)] + [zb * plan]
     for r in range(len(surfaces) - 1):
         vol[m + 1 + r] += surfaces[r] - surfaces[r + 1]
     return vol
