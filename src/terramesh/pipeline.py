@@ -117,6 +117,8 @@ def resolve_lattice(config: MeshConfig) -> str:
         raise InputError(
             "expected --faults with --lattice hybrid (without faults the graded lattice coarsens the structured grid), found none"
         )
+    if config.throw and lattice != "hybrid":
+        raise InputError(f"expected the hybrid lattice (--faults) with --throw, found the {lattice} lattice")
     if config.layer and lattice != "uniform" and (config.layers is not None or any(s.layers for s in config.layer)):
         raise InputError(
             "expected --lattice uniform with --layers or per-layer 'layers' (sub-layers of the uniform "
@@ -185,8 +187,6 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         Already-read input (skips ``read``; used by the demo).
     """
     lattice = resolve_lattice(config)
-    if config.throw and lattice != "hybrid":
-        raise InputError(f"expected the hybrid lattice (--faults) with --throw, found the {lattice} lattice")
     clock = _Clock(progress)
     if source is None:
         source = clock("read", read_source, config)

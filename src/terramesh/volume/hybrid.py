@@ -514,17 +514,9 @@ def hybrid_lattice(
     # (faults with a throw are swept past the walls by more than the horizons reach past them)
     margin = max_size + (0.05 * max(box[2] - box[0], box[3] - box[1]) if thrown else 0.0)
     traces = interface_traces(faults, grid, z_i, box, z_i - z_bottom, step=max_size, margin=margin, through=frozenset(thrown))
-    sides, offset = None, None
+    sides, offset = _offsets(traces, thrown, z_i)
     if thrown:
-        order = sorted(thrown)
-
-        def sides(pts):  # hanging-wall flags (k, n) of the faults with a throw
-            return np.column_stack([hanging(traces, fi, pts, z_i) for fi in order])
-
-        def offset(pts):  # the horizons' offset (k,) at the points: down by the throws of the hanging walls they are on
-            return -(sides(pts) * np.array([thrown[fi] for fi in order])).sum(axis=1)
-
-        deep = _horizon_variants(deep, grid, geology, m, sides, [thrown[fi] for fi in order])
+        deep = _horizon_variants(deep, grid, geology, m, sides, [thrown[fi] for fi in sorted(thrown)])
     # Fault bottoms: a depth extent below the surface, at least through the column zone.
     bottoms = [z_bottom if f.depth is None else max(z_bottom, min(z_i - fault_size, z_ref - f.depth)) for f in faults]
     surface_meta = {
@@ -571,7 +563,6 @@ def hybrid_lattice(
     # Column prisms come out of split_prisms positive when their columns are vertical
     # (volume/uniform.py); leaning ones are left as split, and the validation measures them.
     tets = np.vstack([T, col.tets])
-    names = tuple(geology.names) if geology is not None else None
     if geology is not None:
         lower_mat = _lower_materials(P, T, region, grid, geology.extended[m:], m, offset)
         mats = np.concatenate([lower_mat, col.materials]).astype(np.int32)
@@ -591,19 +582,23 @@ def hybrid_lattice(
     }
     volumes = None
     if geology is not None:
-        hf, ht, misfit = _deep_horizon_faces(P, htri, grid, geology, m, offset)
-        faces = np.concatenate([faces, col.horizon_faces, hf])
-        ftags = np.concatenate([ftags, HORIZON_TAG_BASE + col.horizon_upper - 1, ht])
-        tag_names.update({HORIZON_TAG_BASE + k: f"horizon_{nm}" for k, nm in enumerate(names[:-1])})
-        misfit.update(col.misfit)
-        steps = _steps(P, T, ftri, lower_mat, m, len(htri)) if thrown else None
-        volumes = _material_volumes(col, P, htri, surface, (*box, z_bottom), geology.n_layers, m, steps)
-        info.update(
-            horizon_misfit_m={n: misfit[n] for n in names[:-1]},
-            column_horizons=list(names[:m]),
-            merged_nodes=col.merged,
-            dropped_layers=list(geology.dropped),
-            min_thickness=geology.min_thickness,
+        faces, ftags, volumes = _geology_faces(
+            P,
+            T,
+            htri,
+            ftri,
+            col,
+            surface,
+            (*box, z_bottom),
+            grid,
+            geology,
+            m,
+            offset,
+            lower_mat if thrown else None,
+            faces,
+            ftags,
+            tag_names,
+            info,
         )
     idt = index_dtype(len(points))
     mesh = TetMesh(
@@ -656,6 +651,47 @@ def _thrown(faults, throws, geology, box, m: int) -> dict[int, float]:
     if m:
         log.warning("--throw offsets the horizons of the unstructured zone only: not %s (column levels)", ", ".join(geology.names[:m]))
     return {names[n]: float(t) for n, t in throws.items() if float(t) != 0.0}
+
+
+def _geology_faces(P, T, htri, ftri, col, surface, box, grid, geology, m, offset, thrown_mats, faces, ftags, tag_names, info):
+    """The horizon faces appended to (faces, ftags), their names to ``tag_names``, the
+    horizons' misfits and the merge counts to ``info``; and each material's exact volume
+    (with the step faces of the faults with a throw, whose lower-zone materials are
+    ``thrown_mats``)."""
+    names = tuple(geology.names)
+    hf, ht, misfit = _deep_horizon_faces(P, htri, grid, geology, m, offset)
+    faces = np.concatenate([faces, col.horizon_faces, hf])
+    ftags = np.concatenate([ftags, HORIZON_TAG_BASE + col.horizon_upper - 1, ht])
+    tag_names.update({HORIZON_TAG_BASE + k: f"horizon_{nm}" for k, nm in enumerate(names[:-1])})
+    misfit.update(col.misfit)
+    steps = _steps(P, T, ftri, thrown_mats, m, len(htri)) if thrown_mats is not None else None
+    volumes = _material_volumes(col, P, htri, surface, box, geology.n_layers, m, steps)
+    info.update(
+        horizon_misfit_m={n: misfit[n] for n in names[:-1]},
+        column_horizons=list(names[:m]),
+        merged_nodes=col.merged,
+        dropped_layers=list(geology.dropped),
+        min_thickness=geology.min_thickness,
+    )
+    return faces, ftags, volumes
+
+
+def _offsets(traces, thrown: dict, z_i: float):
+    """(sides, offset) for the faults with a throw: ``sides(points (k, 3))`` their
+    hanging-wall flags (k, n), ``offset(points)`` the horizons' offset there (k,), down by the
+    throws of the hanging walls they are on; (None, None) without throws."""
+    if not thrown:
+        return None, None
+    order = sorted(thrown)
+    throws = np.array([thrown[fi] for fi in order])
+
+    def sides(pts):
+        return np.column_stack([hanging(traces, fi, pts, z_i) for fi in order])
+
+    def offset(pts):
+        return -(sides(pts) * throws).sum(axis=1)
+
+    return sides, offset
 
 
 def _horizon_variants(deep, grid, geology, m: int, sides, throws) -> list:
