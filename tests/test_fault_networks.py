@@ -304,3 +304,30 @@ def test_throw_input_errors(dem, tmp_path):
         mesh(dem, tmp_path, across, throw={"Step": 10.0})
     with pytest.raises(InputError, match="wall to wall"):
         mesh(dem, tmp_path, inside, layer=layers, throw={"Short": 10.0})
+
+
+@pytest.mark.slow
+def test_faults_too_close_for_the_size_are_said_and_refused_on_request(dem, tmp_path, capsys):
+    # Two faults 50 m apart under a 1 km fault size: slivers cannot be avoided. The summary
+    # and `terramesh check` say where the worst is and what to change; --min-dihedral 5 makes
+    # it an error (exit 2, nothing written).
+    from terramesh.cli.main import main
+
+    traces = geojson(
+        tmp_path / "close.geojson",
+        [
+            ({"name": "P", "average_dip": 90}, [[515_000, 4_212_000], [523_000, 4_212_000]]),
+            ({"name": "Q", "average_dip": 90}, [[515_000, 4_212_050], [523_000, 4_212_050]]),
+        ],
+    )
+    out = tmp_path / "close.vtu"
+    args = ["mesh", str(dem), "--faults", str(traces), "--depth", "4000", "--fault-size", "1000", "--no-report"]
+    assert main([*args, "-o", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert "below 5°" in said and "come within 50 m of each other there" in said and "lon " in said and "--fault-size under that" in said
+    assert main(["check", str(out)]) == 0
+    assert "come within 50 m" in capsys.readouterr().out
+    refused = tmp_path / "refused.vtu"
+    assert main([*args, "-o", str(refused), "--min-dihedral", "5"]) == 2
+    err = capsys.readouterr().err
+    assert "--min-dihedral" in err and "come within 50 m" in err and not refused.exists() and not list(tmp_path.glob("refused*"))

@@ -331,12 +331,11 @@ def sliver_place(mesh, quality: dict) -> dict | None:
 
         lon, lat = transformer(mesh.crs, "EPSG:4326").transform(c[0], c[1])
         lonlat = [round(float(lon), 5), round(float(lat), 5)]
+    dips = {f.name: f.dip for f in mesh.faults}
     if len(near) >= 2:
         a, b = near[0][0], near[1][0]
-        advice = (
-            f"faults '{a}' and '{b}' come within {gap:.0f} m of each other there: a --fault-size "
-            f"under that, other --dip values for them, or --vertical-faults"
-        )
+        other = "or one trace for both" if dips.get(a) == dips.get(b) == 90.0 else "other --dip values for them, or --vertical-faults"
+        advice = f"faults '{a}' and '{b}' come within {gap:.0f} m of each other there: a --fault-size under that, {other}"
     elif near:
         advice = f"next to fault '{near[0][0]}': a smaller --fault-size, or another --dip {near[0][0]}=DEG"
     else:
