@@ -295,3 +295,22 @@ def test_east_azerbaijan_under_gravity_and_ne_sw_shortening(tmp_path):
     assert abs(mean - 45.0) < 10.0, mean
     assert "stress_minus_confined" in cell and np.all(np.isfinite(point["stress_nodal"]))
     assert (tmp_path / "ea_t.fe_report" / "stress_map.png").is_file()
+
+
+@needs_data
+@pytest.mark.slow
+def test_east_azerbaijan_layered_with_gem_faults_at_their_dips(tmp_path, capsys):
+    # LITHO1.0 and the GEM faults at the file's dips: valid (the column zone thinned where
+    # dipping faults meet in it), material volumes exact; the thin sediments' slivers said.
+    pytest.importorskip("gmsh")
+    from terramesh.cli.main import main
+
+    out = tmp_path / "ea_ld.vtu"
+    assert main(["mesh", "--config", str(LAYERS), "--faults", str(FAULTS), "-o", str(out), "--no-report"]) == 0
+    so = capsys.readouterr().out
+    rep = json.loads(out.with_suffix(".report.json").read_text())
+    assert rep["valid"] and rep["details"]["material_volumes"]["value"] <= 1e-9
+    m = tm.read_mesh(out)
+    assert len(m.faults) >= 8 and all(f.dip < 90.0 for f in m.faults)
+    if rep["quality"]["min_dihedral_deg"] < 5.0:
+        assert "below 5°" in so and "worst" in so
