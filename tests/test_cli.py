@@ -230,3 +230,50 @@ def test_unwritable_output_folders_exit_2_before_any_work(tmp_path, utm_tif, cap
     assert main(["export", str(first), "/proc/f.inp", "--calculix", "-q"]) == 2
     assert main(["report", str(first), "-o", "/proc/rep", "-q"]) == 2
     assert all(line.startswith("terramesh: error: expected") for line in capsys.readouterr().err.strip().splitlines())
+
+
+def test_sigterm_leaves_nothing_behind(tmp_path):
+    # SIGTERM (a scheduler's kill) ends a run like Ctrl-C: exit 130, one line, no output and
+    # no temporary left, whatever stage it lands in.
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from affine import Affine
+    from conftest import write_raster
+
+    n = 400
+    X, Y = np.meshgrid(np.arange(n) * 100.0, np.arange(n) * 100.0)
+    dem = write_raster(
+        tmp_path / "big.tif",
+        (1000 + 300 * np.sin(X / 5e3) * np.cos(Y / 7e3)).astype(np.float32),
+        Affine(100, 0, 500_000, 0, -100, 4_240_000),
+        "EPSG:32638",
+    )
+    out = tmp_path / "o"
+    out.mkdir()
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "terramesh",
+            "mesh",
+            str(dem),
+            "-o",
+            str(out / "m.vtu"),
+            "-o",
+            str(out / "m.msh"),
+            "-o",
+            str(out / "m.inp"),
+            "-q",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(4.0)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    # (the whole run, with its report, takes a minute or more: 4 s is mid-run)
+    assert p.returncode == 130 and err.strip().splitlines()[-1] == "terramesh: interrupted; no partial output was left", err
+    assert list(out.iterdir()) == []

@@ -192,3 +192,46 @@ def test_the_crs_travels_through_the_python_api(tmp_path, suffix):
         write_mesh(m, out)
         back = tm.read_mesh(out)
         assert back.crs == UTM and back.lattice.kind == kind, (kind, suffix)
+
+
+def test_outputs_are_placed_together_and_never_over_another_runs_file(tmp_path, utm_tif):
+    # Two runs racing for one name: the later one to place its files finds the other's
+    # there, refuses, and removes what it had placed itself — its outputs appear all
+    # together or not at all, and the other run's file is untouched; no temporaries left.
+    from terramesh.errors import OutputExistsError
+    from terramesh.export import transaction
+
+    path, *_ = utm_tif
+    m = tm.build_mesh(tm.MeshConfig(dem=str(path), depth=2000.0)).mesh
+    a, b = tmp_path / "x.vtu", tmp_path / "x.msh"
+    with pytest.raises(OutputExistsError, match="x.msh"), transaction():
+        tm.write_mesh(m, a)
+        tm.write_mesh(m, b)
+        assert not a.exists() and not b.exists()  # staged, not placed yet
+        b.write_text("the other run's file")  # placed meanwhile by another run
+    assert not a.exists() and b.read_text() == "the other run's file"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["utm.tif", "x.msh"]
+    # without a transaction a single write is still no-replace at the moment it is placed
+    with transaction():
+        tm.write_mesh(m, a)
+    assert a.exists()
+    with pytest.raises(OutputExistsError):
+        tm.write_mesh(m, a)
+
+
+def test_an_interrupted_report_leaves_no_folder(tmp_path, utm_tif, monkeypatch):
+    from terramesh.report import html, make_report
+
+    path, *_ = utm_tif
+    m = tm.build_mesh(tm.MeshConfig(dem=str(path), depth=2000.0)).mesh
+
+    def fail(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(html, "figure_section", fail)
+    with pytest.raises(KeyboardInterrupt):
+        make_report(m, tmp_path / "r_report")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["utm.tif"]
+    monkeypatch.undo()
+    files = make_report(m, tmp_path / "r_report")
+    assert all(f.is_file() and f.parent == tmp_path / "r_report" for f in files)

@@ -517,16 +517,19 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
     t = time.perf_counter()
     if progress:
         progress("write")
-    files = []
-    for o in outs:
-        opts = (
-            {"compression": None if config.vtu_compression in ("raw", "none") else config.vtu_compression}
-            if o.suffix.lower() == ".vtu"
-            else {}
-        )
-        files += write_mesh(res.mesh, o, overwrite=config.overwrite, **opts)
-    if res.split_pairs is not None:
-        from terramesh.export import write_pairs
+    from terramesh.export import transaction
 
-        files.append(write_pairs(res.mesh, res.split_pairs, pairs_csv, overwrite=config.overwrite))
+    files = []
+    with transaction():  # all the outputs, or none (a file another run placed meanwhile stops this one)
+        for o in outs:
+            opts = (
+                {"compression": None if config.vtu_compression in ("raw", "none") else config.vtu_compression}
+                if o.suffix.lower() == ".vtu"
+                else {}
+            )
+            files += write_mesh(res.mesh, o, overwrite=config.overwrite, **opts)
+        if res.split_pairs is not None:
+            from terramesh.export import write_pairs
+
+            files.append(write_pairs(res.mesh, res.split_pairs, pairs_csv, overwrite=config.overwrite))
     return replace(res, seconds={**res.seconds, "write": time.perf_counter() - t}).with_files(*files)

@@ -63,6 +63,21 @@ def _no_hugepage_madvise() -> None:
             setter(False)
 
 
+def _sigterm_interrupts():
+    """SIGTERM (a scheduler's kill, ``timeout``) ends the run as Ctrl-C does: the temporary
+    files are removed and nothing partial is left (only the main thread can set it).
+    Returns the previous handler (None off the main thread)."""
+    import signal
+    import threading
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        return signal.signal(signal.SIGTERM, interrupt)
+    return None
+
+
 def main(argv=None) -> int:
     """Entry point; returns the exit code (the console script passes it to ``sys.exit``)."""
     _no_hugepage_madvise()
@@ -76,6 +91,7 @@ def main(argv=None) -> int:
         p.print_help(sys.stderr)
         return EXIT_INPUT
     _logging(args.verbose, args.quiet)
+    previous = _sigterm_interrupts()
     try:
         return args.handler(args)
     except InputError as exc:
@@ -85,8 +101,15 @@ def main(argv=None) -> int:
         print(f"terramesh: error: {exc}", file=sys.stderr)
         return EXIT_INVALID
     except KeyboardInterrupt:
+        # (true: every output is written to a temporary and placed only when all are done;
+        # the temporaries are removed on the way out)
         print("terramesh: interrupted; no partial output was left", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, previous)
 
 
 def entry() -> None:  # pragma: no cover - thin wrapper for the console script

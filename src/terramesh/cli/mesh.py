@@ -58,29 +58,31 @@ def check_new_report(rdir: Path | None, args, overwrite: bool) -> None:
 def run_and_report(cfg, args, source=None, report_path: Path | None = None) -> int:
     """Run the pipeline on ``cfg``, write the validation JSON and the figures, print the summary."""
     from terramesh.cli.summary import report_lines, run_summary
-    from terramesh.export import atomic
+    from terramesh.export import atomic, transaction
     from terramesh.pipeline import STAGES, run
     from terramesh.report import report_dir
 
     t0 = time.perf_counter()
     prog = Progress(STAGES, args.quiet)
     rdir = report_dir(cfg.output[0]) if cfg.output else None
-    try:
-        if report_path is not None and report_path.exists() and not cfg.overwrite:
-            raise InputError(f"expected a new output file, found an existing '{report_path}'; pass --overwrite to replace it")
-        check_new_report(rdir, args, cfg.overwrite)
-        res = run(cfg, progress=prog, source=source)
-    finally:
-        prog.close()
-    if res.report is not None:
-        rp = report_path or Path(str(Path(cfg.output[0]).with_suffix("")) + ".report.json")
-        with atomic(rp, overwrite=True) as tmp:
-            tmp.write_text(json.dumps(res.report.to_dict(), indent=1, default=str), encoding="utf-8")
-        res = res.with_files(rp)
-    if not args.no_report:
-        from terramesh.report import make_report
+    # The mesh files, the validation JSON and the report folder appear together or not at all.
+    with transaction():
+        try:
+            if report_path is not None and report_path.exists() and not cfg.overwrite:
+                raise InputError(f"expected a new output file, found an existing '{report_path}'; pass --overwrite to replace it")
+            check_new_report(rdir, args, cfg.overwrite)
+            res = run(cfg, progress=prog, source=source)
+        finally:
+            prog.close()
+        if res.report is not None:
+            rp = report_path or Path(str(Path(cfg.output[0]).with_suffix("")) + ".report.json")
+            with atomic(rp, overwrite=True) as tmp:
+                tmp.write_text(json.dumps(res.report.to_dict(), indent=1, default=str), encoding="utf-8")
+            res = res.with_files(rp)
+        if not args.no_report:
+            from terramesh.report import make_report
 
-        res = res.with_files(*make_report(res.mesh, rdir, report=res.report, title=Path(cfg.output[0]).stem, overwrite=True)[-1:])
+            res = res.with_files(*make_report(res.mesh, rdir, report=res.report, title=Path(cfg.output[0]).stem, overwrite=True)[-1:])
     total = time.perf_counter() - t0
     if args.json:
         out = {

@@ -21,12 +21,12 @@ from importlib import import_module
 from pathlib import Path
 
 from terramesh.errors import InputError, OutputExistsError
-from terramesh.export._atomic import atomic
+from terramesh.export._atomic import atomic, atomic_dir, transaction
 from terramesh.records import TetMesh
 
 #: Suffix -> module of this package; anything else goes through :mod:`.meshio_io`.
 FORMATS = {".vtu": "vtu", ".msh": "msh", ".inp": "inp", ".xdmf": "xdmf"}
-__all__ = ["FORMATS", "atomic", "check_writable", "outputs_for", "read_mesh", "write_mesh", "write_pairs"]
+__all__ = ["FORMATS", "atomic", "atomic_dir", "check_writable", "outputs_for", "read_mesh", "transaction", "write_mesh", "write_pairs"]
 
 
 def outputs_for(path: str | Path) -> list[Path]:

@@ -6,12 +6,14 @@ from __future__ import annotations
 import html
 import json
 import logging
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from terramesh.check.validate import validate
 from terramesh.errors import InputError
+from terramesh.export import atomic_dir
 from terramesh.records import TetMesh
 from terramesh.report.figures import (
     figure_block,
@@ -46,14 +48,17 @@ def _minus(fields: dict):
 
 
 def _report_folder(out_dir: str | Path, overwrite: bool) -> Path:
-    """The report folder, created: refused if it holds a report (without ``overwrite``) or
-    cannot be created."""
+    """The report folder's path, checked: refused if it holds a report (without
+    ``overwrite``) or its parent cannot be written in (the folder itself is written as a
+    temporary folder beside it and renamed when complete)."""
     out = Path(out_dir)
     index = out / "index.html"
     if index.exists() and not overwrite:
         raise InputError(f"expected a new report folder, found an existing '{index}'; pass --overwrite to replace it")
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        probe = Path(tempfile.mkdtemp(prefix=f".{out.name}.probe", dir=out.parent))
+        probe.rmdir()
     except OSError as exc:
         raise InputError(f"expected a report folder terramesh can create, found '{out}' refused ({exc.strerror})") from exc
     return out
@@ -88,7 +93,7 @@ def make_report(
     section : (x0, y0, x1, y1), optional
         The cross-section line in mesh coordinates (m); default east–west through the peak.
     """
-    out = _report_folder(out_dir, overwrite)
+    final = _report_folder(out_dir, overwrite)
     if report is None:
         report = validate(mesh)
     if section is not None:
@@ -100,6 +105,15 @@ def make_report(
     view = plan_view(mesh)
     if section is None:
         a, b = default_section(mesh, view.top)
+    with atomic_dir(final, overwrite) as out:
+        figs = _figures(mesh, view, out, title, a, b, fe_fields, fe_points)
+        _page(mesh, report, figs, fe_summary, title, out)
+    log.info("report: %s", final / "index.html")
+    return [final / p.name for _, p in figs] + [final / "index.html"]
+
+
+def _figures(mesh, view, out: Path, title, a, b, fe_fields, fe_points) -> list:
+    """The report's figures written into ``out``: (title, path) each."""
     figs = [
         ("Topography and surface mesh", figure_map(mesh, view, out / "map.png", title)),
         ("The block", figure_block(mesh, view, out / "block.png", title)),
@@ -137,6 +151,12 @@ def make_report(
                 ),
             )
         )
+    return figs
+
+
+def _page(mesh, report, figs, fe_summary, title, out: Path) -> None:
+    """``index.html`` in ``out``: provenance, validation, quality per material, FE summary,
+    the figures."""
     meta = mesh.meta
     prov = {
         "input": meta.get("source"),
@@ -184,7 +204,4 @@ tr.bad{{background:#fdd}}tr.ok td:nth-child(2){{color:#070}}pre{{background:#f6f
 <h3>Parameters</h3><pre>{html.escape(json.dumps(meta.get("parameters"), indent=1, default=str))}</pre>
 <h2>Validation</h2><table>{table}</table>{mat_block}{fe_block}{body}</body></html>
 """
-    index = out / "index.html"
-    index.write_text(page, encoding="utf-8")
-    log.info("report: %s", index)
-    return [p for _, p in figs] + [index]
+    (out / "index.html").write_text(page, encoding="utf-8")
