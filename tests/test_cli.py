@@ -277,3 +277,19 @@ def test_sigterm_leaves_nothing_behind(tmp_path):
     # (the whole run, with its report, takes a minute or more: 4 s is mid-run)
     assert p.returncode == 130 and err.strip().splitlines()[-1] == "terramesh: interrupted; no partial output was left", err
     assert list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "flag, value",
+    [("--fault-size", "-5"), ("--fault-influence", "-1"), ("--background-size", "0"), ("--fault-size", "nan"), ("--slope-size", "-2")],
+)
+def test_bad_fault_sizes_exit_2_before_any_work(tmp_path, utm_tif, capsys, flag, value):
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    traces = tmp_path / "f.geojson"
+    traces.write_text('{"type": "FeatureCollection", "features": []}')
+    assert main(["mesh", str(path), "--faults", str(traces), flag, value, "-o", str(tmp_path / "x.vtu"), "--no-report"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and flag in err[0] and "positive length" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.geojson", "utm.tif"]

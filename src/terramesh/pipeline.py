@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import os
 import time
 from dataclasses import dataclass, field, replace
@@ -187,6 +188,7 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         Already-read input (skips ``read``; used by the demo).
     """
     lattice = resolve_lattice(config)
+    _check_sizes(config)
     clock = _Clock(progress)
     if source is None:
         source = clock("read", read_source, config)
@@ -277,6 +279,23 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         # the face census (boundary_tagged, boundary_closed, divergence) and the volume identity.
         report = clock("validate", validate, mesh, shell=shell, grid=grid, material_volumes=expected)
     return Result(grid, surface, layering, mesh, shell, faults, report, clock.seconds, geology=geology, split_pairs=pairs)
+
+
+def _check_sizes(config: MeshConfig) -> None:
+    """Refuse sizes that cannot be lengths (before any work: gmsh would crash on them)."""
+    for flag, v, optional in (
+        ("--fault-size", config.fault_size, False),
+        ("--fault-influence", config.fault_influence, False),
+        ("--background-size", config.background_size, True),
+        ("--slope-size", config.slope_size, True),
+        ("--surface-zone", config.surface_zone, True),
+        ("--max-size", config.max_size, True),
+    ):
+        ok = isinstance(v, (int, float)) and v > 0 and (math.isfinite(v) or flag == "--max-size")  # (max size inf: no cap)
+        if (v is not None or not optional) and not ok:
+            raise InputError(f"expected {flag} a positive length in metres, found {v!r}")
+    if not (math.isfinite(config.size_growth) and config.size_growth >= 0):
+        raise InputError(f"expected --size-growth a non-negative number (metres of size per metre of depth), found {config.size_growth!r}")
 
 
 def _check_min_dihedral(res: Result, config: MeshConfig) -> None:
