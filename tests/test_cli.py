@@ -293,3 +293,41 @@ def test_bad_fault_sizes_exit_2_before_any_work(tmp_path, utm_tif, capsys, flag,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and flag in err[0] and "positive length" in err[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.geojson", "utm.tif"]
+
+
+@pytest.mark.parametrize(
+    "line, key",
+    [
+        ('spacing = "abc"', "spacing"),
+        ("bbox = 5", "bbox"),
+        ("depth = [1, 2]", "depth"),
+        ("dip = 45", "dip"),
+        ("layers = 2.5", "layers"),
+        ("fill_nodata = 1", "fill_nodata"),
+        ('output = [1, "a.vtu"]', "output"),
+        ("crs = 32638", "crs"),
+    ],
+)
+def test_toml_values_of_the_wrong_type_exit_2_naming_the_key(tmp_path, utm_tif, capsys, line, key):
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'dem = "{path}"\n{line}\n')
+    assert main(["mesh", "--config", str(cfg), "-o", str(tmp_path / "x.vtu"), "--no-report"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"'{key}'" in err[0] and "Traceback" not in err[0]
+    assert not (tmp_path / "x.vtu").exists()
+
+
+def test_a_toml_that_is_no_text_or_names_a_number_as_dem(tmp_path, capsys):
+    from terramesh.cli.main import main
+
+    binary = tmp_path / "b.toml"
+    binary.write_bytes(bytes(range(256)))
+    assert main(["mesh", "--config", str(binary), "-o", str(tmp_path / "x.vtu")]) == 2
+    assert "binary data" in capsys.readouterr().err
+    numeric = tmp_path / "n.toml"
+    numeric.write_text("dem = 5\n")
+    assert main(["mesh", "--config", str(numeric), "-o", str(tmp_path / "x.vtu")]) == 2
+    assert "'dem'" in capsys.readouterr().err

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from terramesh.errors import InputError
@@ -156,6 +156,36 @@ def _coerce(key, value):
     return value
 
 
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_type(key: str, value, path: Path) -> None:
+    """Refuse a TOML value of the wrong kind for its key (the key named, the value shown)."""
+    if key == "layer":  # (checked by terramesh.input.horizons.parse_layers)
+        return
+    kind = str(next(f.type for f in fields(MeshConfig) if f.name == key))
+    if key == "bbox":
+        ok, want = isinstance(value, list) and len(value) == 4 and all(_is_number(v) for v in value), "a list of 4 numbers [W, S, E, N]"
+    elif key == "output":
+        ok = isinstance(value, str) or (isinstance(value, list) and all(isinstance(v, str) for v in value))
+        want = "a path or a list of paths"
+    elif kind.startswith("tuple"):
+        ok, want = isinstance(value, list) and all(_is_number(v) for v in value), "a list of numbers"
+    elif kind.startswith("dict"):
+        ok, want = isinstance(value, dict) and all(_is_number(v) for v in value.values()), "a table of NAME = number"
+    elif kind.startswith("bool"):
+        ok, want = isinstance(value, bool), "true or false"
+    elif kind.startswith("int"):
+        ok, want = isinstance(value, int) and not isinstance(value, bool), "a whole number"
+    elif kind.startswith("float"):
+        ok, want = _is_number(value), "a number"
+    else:
+        ok, want = isinstance(value, str), "a string"
+    if not ok:
+        raise InputError(f"expected '{key}' in '{path}' to be {want}, found {value!r} ({type(value).__name__})")
+
+
 def read_toml(path: Path) -> dict:
     """A TOML file as a dict; a missing or malformed file is an InputError saying which."""
     try:
@@ -164,6 +194,10 @@ def read_toml(path: Path) -> dict:
         raise InputError(f"expected a TOML config at '{path}', found nothing") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"expected valid TOML in '{path}', found: {exc}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"expected a UTF-8 TOML text file at '{path}', found binary data") from None
+    except IsADirectoryError:
+        raise InputError(f"expected a TOML config file at '{path}', found a folder") from None
 
 
 def _read_mesh_toml(path: Path) -> dict:
@@ -175,6 +209,8 @@ def _read_mesh_toml(path: Path) -> dict:
     unknown = sorted(set(data) - FIELDS)
     if unknown:
         raise InputError(f"expected config keys among {sorted(FIELDS)}, found unknown {unknown} in '{path}'")
+    for key, value in data.items():
+        _check_type(key, value, path)
     here = path.resolve().parent
     for key in ("dem", "faults"):
         if isinstance(data.get(key), str) and not Path(data[key]).is_absolute():
