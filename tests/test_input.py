@@ -282,3 +282,24 @@ def test_elevations_beyond_earths_range_are_refused_unless_asked(tmp_path, capsy
     P = m.points[m.tets]
     exact = tm.check.quality.tet_quality(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0], P[:, 3] - P[:, 0], dtype=np.float64)[0].min()
     assert res.report.valid and q["min_dihedral_deg"] == pytest.approx(float(exact), rel=1e-3, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "transform, crs, says",
+    [
+        ((0.01, 0, 46.0, 0, -0.01, 38.5), "EPSG:32638", "look like longitude/latitude"),
+        ((100, 0, 500_000, 0, -100, 4_200_000), "EPSG:4326", "look like projected metres"),
+    ],
+)
+def test_coordinates_that_cannot_be_in_the_declared_units_are_refused(tmp_path, transform, crs, says):
+    # Degrees declared metric made a 0.01 m spacing and 62,508 layers; metres declared as
+    # degrees lie off the globe: both refused at once, naming the likely cause.
+    from affine import Affine
+    from conftest import write_raster
+
+    from terramesh.errors import InputError
+    from terramesh.input.dem import read_dem
+
+    path = write_raster(tmp_path / "d.tif", np.full((40, 50), 1000, np.float32), Affine(*transform), None)
+    with pytest.raises(InputError, match=says):
+        read_dem(path, src_crs=crs)

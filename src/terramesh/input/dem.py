@@ -188,9 +188,36 @@ def read_dem(path: str | Path, *, src_crs=None, band: int = 1) -> Dem:
     mask = np.ma.getmaskarray(data)
     if transform.is_identity:
         raise InputError(f"expected georeferenced pixels in '{path}', found no geotransform")
+    _check_units(transform, values.shape, crs, path)
     dem = Dem(values, transform, crs, mask, str(path), sha256_file(path), meta)
     log.info("read %s: %d x %d %s, CRS %s", path.name, *dem.shape, meta["driver"], crs.name)
     return dem
+
+
+#: Finer than this (m) no DEM is sampled: such a spacing in a metric CRS is degrees mistaken for metres.
+MIN_METRIC_SPACING = 0.05
+
+
+def _check_units(transform, shape, crs: CRS, path) -> None:
+    """Refuse coordinates that cannot be in the CRS's units, naming the likely cause: a
+    metric CRS with a spacing under :data:`MIN_METRIC_SPACING` inside ±180° / ±90° (degrees
+    declared as metres), or a geographic CRS with coordinates past ±360° / ±90° (metres
+    declared as degrees)."""
+    rows, cols = shape
+    xs = [transform.c, transform.c + transform.a * cols]
+    ys = [transform.f, transform.f + transform.e * rows]
+    step = min(abs(transform.a), abs(transform.e))
+    in_degrees = max(map(abs, xs)) <= 180.0 and max(map(abs, ys)) <= 90.0
+    if not crs.is_geographic and step < MIN_METRIC_SPACING and in_degrees:
+        raise InputError(
+            f"expected a DEM in the metres of {crs.name}, found a {step:.3g} m spacing and coordinates within "
+            f"±180 / ±90 in '{path}': they look like longitude/latitude — pass --src-crs EPSG:4326 (or the file's real CRS)"
+        )
+    if crs.is_geographic and (max(map(abs, xs)) > 360.0 or max(map(abs, ys)) > 90.0 + 1e-6):
+        raise InputError(
+            f"expected longitudes and latitudes for {crs.name}, found x {min(xs):.6g} .. {max(xs):.6g}, "
+            f"y {min(ys):.6g} .. {max(ys):.6g} in '{path}': they look like projected metres — pass the file's real CRS with --src-crs"
+        )
 
 
 def _uniform_step(v: np.ndarray, name: str, path) -> float:
@@ -237,6 +264,7 @@ def _read_npz(path: Path, src_crs) -> Dem:
     if transform.e > 0:  # rows run north: flip so row 0 is north
         z = z[::-1, :]
         transform = Affine(transform.a, 0.0, transform.c, 0.0, -transform.e, transform.f + transform.e * z.shape[0])
+    _check_units(transform, z.shape, crs, path)
     dem = Dem(z, transform, crs, ~np.isfinite(z), str(path), sha256_file(path), {"driver": "npz"})
     log.info("read %s: %d x %d npz, CRS %s", path.name, *dem.shape, crs.name)
     return dem
