@@ -303,3 +303,48 @@ def test_coordinates_that_cannot_be_in_the_declared_units_are_refused(tmp_path, 
     path = write_raster(tmp_path / "d.tif", np.full((40, 50), 1000, np.float32), Affine(*transform), None)
     with pytest.raises(InputError, match=says):
         read_dem(path, src_crs=crs)
+
+
+def _raster_with_unit(path, z, unit):
+    import rasterio
+    from affine import Affine
+
+    prof = dict(
+        driver="GTiff",
+        height=z.shape[0],
+        width=z.shape[1],
+        count=1,
+        dtype="float32",
+        crs="EPSG:32638",
+        transform=Affine(100, 0, 500_000, 0, -100, 4_200_000),
+    )
+    with rasterio.open(path, "w", **prof) as d:
+        d.write(z.astype(np.float32), 1)
+        if unit:
+            d.set_band_unit(1, unit)
+    return path
+
+
+def test_elevation_units_are_read_converted_or_refused(tmp_path, caplog):
+    # A DEM in feet (GDAL band unit "ft") is converted to metres and said; an unknown unit is
+    # refused; --z-unit overrides the band's; relief beyond the extent is warned of.
+    import logging
+
+    from terramesh.errors import InputError
+    from terramesh.input.dem import read_dem
+
+    z = 1000.0 + 3000.0 * np.random.default_rng(0).random((40, 50))
+    ft = _raster_with_unit(tmp_path / "ft.tif", z, "ft")
+    with caplog.at_level(logging.WARNING, logger="terramesh"):
+        d = read_dem(ft)
+    assert np.allclose(d.values, z.astype(np.float32) * 0.3048) and d.meta["z_unit"] == "ft"
+    assert any("converted to metres" in r.getMessage() for r in caplog.records)
+    assert np.allclose(read_dem(ft, z_unit="m").values, z.astype(np.float32))
+    with pytest.raises(InputError, match="'fathoms'"):
+        read_dem(_raster_with_unit(tmp_path / "f.tif", z, "fathoms"))
+    with pytest.raises(InputError, match="--z-unit 'parsec'"):
+        read_dem(ft, z_unit="parsec")
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="terramesh"):
+        read_dem(_raster_with_unit(tmp_path / "mm.tif", z * 1000.0, None))  # millimetres with no unit
+    assert any("check their unit" in r.getMessage() for r in caplog.records)

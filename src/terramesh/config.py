@@ -41,6 +41,9 @@ class MeshConfig:
 
     dem: str | None = _opt(help="DEM raster (GeoTIFF, .hgt, .asc, .grd/.nc, .npz) or points (.csv/.xyz/.npy)", flag="dem", nargs="?")
     src_crs: str | None = _opt(help="CRS of the input when the file has none (e.g. EPSG:4326)")
+    z_unit: str | None = _opt(
+        help="unit of the DEM's elevations (m, ft, us-ft, km, ...), overriding the band's own (default: the band's, else m)"
+    )
     points: bool | None = _opt(help="read the input as scattered x, y, z control points (default: from the suffix)", action="store_true")
     bbox: tuple | None = _opt(help="crop box", nargs=4, type=float, metavar=("W", "S", "E", "N"))
     bbox_crs: str = _opt("EPSG:4326", "CRS of --bbox: default lon/lat EPSG:4326; 'raster' for the input's CRS")

@@ -136,7 +136,28 @@ def _source_crs(found, src_crs, path) -> CRS:
     return parse_crs(found)
 
 
-def read_dem(path: str | Path, *, src_crs=None, band: int = 1) -> Dem:
+#: Length units GDAL writes for a band (lower case), in metres. A band without a unit is in metres.
+Z_UNITS = {
+    "": 1.0, "m": 1.0, "metre": 1.0, "metres": 1.0, "meter": 1.0, "meters": 1.0,
+    "ft": 0.3048, "foot": 0.3048, "feet": 0.3048, "international foot": 0.3048,
+    "us survey foot": 1200.0 / 3937.0, "us-ft": 1200.0 / 3937.0, "ftus": 1200.0 / 3937.0,
+    "km": 1000.0, "cm": 0.01, "dm": 0.1, "mm": 0.001,
+}  # fmt: skip
+
+
+def z_scale(unit: str | None, path, given: str | None = None) -> tuple[float, str]:
+    """Metres per unit of the band's elevations: ``given`` (--z-unit) first, else the band's
+    own unit; an unknown unit is refused (nothing guessed)."""
+    name = (given if given is not None else unit or "").strip().lower()
+    if name not in Z_UNITS:
+        what = f"--z-unit {given!r}" if given is not None else f"the band unit {unit!r} of '{path}'"
+        raise InputError(
+            f"expected elevations in a length unit ({', '.join(sorted(k for k in Z_UNITS if k))}), found {what}; give --z-unit"
+        )
+    return Z_UNITS[name], name or "m"
+
+
+def read_dem(path: str | Path, *, src_crs=None, band: int = 1, z_unit: str | None = None) -> Dem:
     """Read a DEM raster.
 
     Parameters
@@ -148,6 +169,9 @@ def read_dem(path: str | Path, *, src_crs=None, band: int = 1) -> Dem:
         (``elevation``, ``xmin``, ``xmax``, ``ymin``, ``ymax``, ``dx``, ``dy``; edges).
     src_crs : str, optional
         CRS of the file when the file does not say (GMT grids, ``.npz`` without ``crs``).
+    z_unit : str, optional
+        Unit of the elevations (``ft``, ``m``, ...) overriding the band's own (GDAL
+        ``units``); elevations are converted to metres (logged).
     band : int
         Raster band, 1-based.
 
@@ -182,16 +206,40 @@ def read_dem(path: str | Path, *, src_crs=None, band: int = 1) -> Dem:
             transform = ds.transform
             crs = _source_crs(ds.crs, src_crs, path)
             meta = {"driver": ds.driver, "dtype": ds.dtypes[band - 1], "nodata": ds.nodata}
+            band_unit = ds.units[band - 1] if ds.units else None
     except RasterioError as exc:
         raise InputError(f"expected a raster GDAL can read at '{path}', found an unreadable file ({exc})") from None
-    values = np.ma.filled(data.astype(np.float64), np.nan)
+    scale, unit = z_scale(band_unit, path, z_unit)
+    values = np.ma.filled(data.astype(np.float64), np.nan) * scale
     mask = np.ma.getmaskarray(data)
+    meta["z_unit"] = unit
+    if scale != 1.0:
+        log.warning("%s: elevations in %s, converted to metres (x %.10g)", path.name, unit, scale)
     if transform.is_identity:
         raise InputError(f"expected georeferenced pixels in '{path}', found no geotransform")
     _check_units(transform, values.shape, crs, path)
+    _check_relief(values, transform, crs, path, unit)
     dem = Dem(values, transform, crs, mask, str(path), sha256_file(path), meta)
     log.info("read %s: %d x %d %s, CRS %s", path.name, *dem.shape, meta["driver"], crs.name)
     return dem
+
+
+def _check_relief(z: np.ndarray, transform, crs: CRS, path, unit: str) -> None:
+    """Warn when the relief exceeds the horizontal extent (a mean slope over 45° across the
+    whole DEM): most likely elevations in another unit than the one read."""
+    if crs.is_geographic or not np.isfinite(z).any():
+        return
+    rows, cols = z.shape
+    extent = max(abs(transform.a) * cols, abs(transform.e) * rows)
+    relief = float(np.nanmax(z) - np.nanmin(z))
+    if relief > extent:
+        log.warning(
+            "%s: %.0f m of relief over %.0f m across (elevations read in %s): check their unit (--z-unit)",
+            Path(path).name,
+            relief,
+            extent,
+            unit,
+        )
 
 
 #: Finer than this (m) no DEM is sampled: such a spacing in a metric CRS is degrees mistaken for metres.
