@@ -331,3 +331,17 @@ def test_a_toml_that_is_no_text_or_names_a_number_as_dem(tmp_path, capsys):
     numeric.write_text("dem = 5\n")
     assert main(["mesh", "--config", str(numeric), "-o", str(tmp_path / "x.vtu")]) == 2
     assert "'dem'" in capsys.readouterr().err
+
+
+def test_an_output_given_twice_and_fe_depths_outside_the_block_exit_2(tmp_path, utm_tif, capsys):
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    out = tmp_path / "m.vtu"
+    assert main(["mesh", str(path), "-o", str(out), "-o", str(tmp_path / "." / "m.vtu"), "--depth", "2000", "--no-report"]) == 2
+    assert "given twice" in capsys.readouterr().err and not out.exists()
+    assert main(["mesh", str(path), "-o", str(out), "--depth", "2000", "--no-report", "-q"]) == 0
+    assert main(["fe", str(out), "--depths", "500", "5000", "-q", "--no-report"]) == 2
+    err = capsys.readouterr().err
+    assert "expected --depths between 0 and" in err and "5000" in err
+    assert not (tmp_path / "m.fe.vtu").exists()

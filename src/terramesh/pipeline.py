@@ -530,6 +530,12 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
     if not config.output:
         raise InputError("expected at least one output file (-o OUT.vtu), found none")
     outs = [Path(o) for o in config.output]
+    seen = {}
+    for o in outs:
+        key = o.resolve()
+        if key in seen:
+            raise InputError(f"expected each output once, found '{o}' given twice (as '{seen[key]}' too)")
+        seen[key] = o
     for o in outs:
         check_writable(o, config.overwrite)
     pairs_csv = outs[0].with_suffix(".fault_pairs.csv")

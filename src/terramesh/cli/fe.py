@@ -167,6 +167,9 @@ def run(args) -> int:
     rdir = report_dir(out)
     check_new_report(rdir, args, args.overwrite)
     mesh = read_valid(src)
+    from terramesh.fem.solve import check_depths
+
+    check_depths(mesh, cfg.depths)
     prog = FeProgress(args.quiet or args.json)
     try:
         res = solve(mesh, cfg, progress=prog)

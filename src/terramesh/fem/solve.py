@@ -17,7 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from terramesh.errors import MeshingError
+from terramesh.errors import InputError, MeshingError
 from terramesh.fem.assemble import (
     assemble,
     boundary_tractions,
@@ -240,20 +240,35 @@ def overburden(res: FeResult, x: float, y: float, z_top: float, depths: np.ndarr
     return -res.config.gravity * np.interp(depths, edges, cum)
 
 
+def centre_column(m) -> tuple[int, float, float]:
+    """The top node nearest the block's centre, its elevation and the block's thickness
+    under it (m): where the σzz probes are."""
+    lo, hi = m.bounds()
+    centre = 0.5 * (lo[:2] + hi[:2])
+    tid = m.tag_ids.get("top")
+    top_nodes = np.unique(m.boundary_faces[m.face_tags == tid]) if tid is not None else np.arange(m.n_points)
+    c = int(top_nodes[np.argmin(np.hypot(*(m.points[top_nodes, :2] - centre).T))])
+    z_top = float(m.points[c, 2])
+    return c, z_top, z_top - float(lo[2])
+
+
+def check_depths(m, depths) -> None:
+    """Refuse probe depths outside the block under its centre (before any solving)."""
+    if not depths:
+        return
+    _, _, thickness = centre_column(m)
+    bad = [d for d in depths if not 0 < d < thickness]
+    if bad:
+        raise InputError(f"expected --depths between 0 and {thickness:.0f} m (the block under its centre), found {bad}")
+
+
 def summarise(res: FeResult, *, times: dict, iterations: int, residual: float, dofs: int, constrained: int) -> dict:
     """The JSON summary: settlement, σzz against the lithostatic value at the probe depths
     under the block's centre, solver figures, times and peak memory."""
     m = res.mesh
-    lo, hi = m.bounds()
     uz = res.displacement[:, 2]
     i_max = int(np.argmin(uz))
-    centre = 0.5 * (lo[:2] + hi[:2])
-    # Surface elevation at the centre: the top node nearest to it.
-    tid = m.tag_ids.get("top")
-    top_nodes = np.unique(m.boundary_faces[m.face_tags == tid]) if tid is not None else np.arange(m.n_points)
-    c = top_nodes[np.argmin(np.hypot(*(m.points[top_nodes, :2] - centre).T))]
-    z_top = float(m.points[c, 2])
-    thickness = z_top - float(lo[2])
+    c, z_top, thickness = centre_column(m)  # (the surface at the centre: the top node nearest to it)
     depths = res.config.depths or tuple(f * thickness for f in (0.25, 0.5, 0.75))
     probes = []
     good = [d for d in depths if 0 < d < thickness]
@@ -274,8 +289,8 @@ def summarise(res: FeResult, *, times: dict, iterations: int, residual: float, d
                         "lithostatic_Pa": float(sv),
                     }
                 )
-        except ValueError:  # a probe outside the mesh (scikit-fem's finder raises)
-            pass
+        except ValueError:  # a probe outside the mesh (scikit-fem's finder raises): said, not hidden
+            log.warning("the σzz probes under the block's centre fall outside the mesh: none reported")
     return {
         "dofs": int(dofs),
         "constrained_dofs": int(constrained),
