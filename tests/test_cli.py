@@ -345,3 +345,24 @@ def test_an_output_given_twice_and_fe_depths_outside_the_block_exit_2(tmp_path, 
     err = capsys.readouterr().err
     assert "expected --depths between 0 and" in err and "5000" in err
     assert not (tmp_path / "m.fe.vtu").exists()
+
+
+def test_a_grid_too_big_for_the_memory_is_refused_at_once(tmp_path, capsys):
+    # 30 km at --spacing 0.5 is 3.6e9 surface nodes: refused from the estimate, within
+    # seconds, before the warp allocates anything (it was OOM-killed at 23.7 GB).
+    import time
+
+    from affine import Affine
+    from conftest import write_raster
+
+    from terramesh.cli.main import main
+
+    dem = write_raster(
+        tmp_path / "d.tif", np.full((300, 300), 1000.0, np.float32), Affine(100, 0, 500_000, 0, -100, 4_240_000), "EPSG:32638"
+    )
+    t = time.perf_counter()
+    assert main(["mesh", str(dem), "--spacing", "0.5", "-o", str(tmp_path / "x.vtu"), "--no-report"]) == 2
+    assert time.perf_counter() - t < 10.0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "memory available" in err[0] and "--spacing" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]

@@ -207,6 +207,7 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         fill_nodata=config.fill_nodata,
         resampling=config.resampling,
         method=config.method,
+        max_nodes=_max_grid_nodes(),
     )
     _check_elevations(grid, config)
     faults = clock("faults", prepare_faults, config, grid, lattice) if config.faults else ()
@@ -495,6 +496,20 @@ def _graded(surface: Surface, layering: Layering, plan, config: MeshConfig) -> T
     return graded_lattice(
         surface, plan, z_ref=layering.z_ref, flatten_depth=config.flatten_depth or layering.depths[-1], materials={1: config.material}
     )
+
+
+#: The least any lattice needs per surface node: two surface layers of two triangles per cell,
+#: three tets each (the graded default; the uniform lattice needs more), and the grid itself.
+MIN_BYTES_PER_GRID_NODE = 12 * BYTES_PER_TET + 64
+
+
+def _max_grid_nodes() -> int | None:
+    """The most grid nodes the memory available could mesh (None where it is unknown)."""
+    try:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return None
+    return int(0.9 * avail / MIN_BYTES_PER_GRID_NODE)
 
 
 def _check_size(tets: int, nodes: int) -> None:

@@ -125,9 +125,17 @@ def _bbox_in(bbox, bbox_crs, src: CRS):
     return (w, s, e, n), bcrs
 
 
-def _nodes(region, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Node vectors filling ``region`` at ``spacing``, centred in it (metres)."""
+def _nodes(region, spacing: float, max_nodes: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Node vectors filling ``region`` at ``spacing``, centred in it (metres); refused, before
+    anything is allocated, past ``max_nodes`` nodes."""
     w, s, e, n = region
+    counts = [math.floor((hi - lo) / spacing * (1 + 1e-12)) + 1 for lo, hi in ((w, e), (s, n))]
+    if max_nodes is not None and counts[0] * counts[1] > max_nodes:
+        raise InputError(
+            f"expected a grid that can be meshed in the memory available (at most about {max_nodes:,} nodes), found "
+            f"{counts[0]:,} x {counts[1]:,} = {counts[0] * counts[1]:,.0f} nodes at --spacing {spacing:g} m over "
+            f"{e - w:.0f} x {n - s:.0f} m; give a coarser --spacing or a smaller --bbox"
+        )
     out = []
     for lo, hi, name in ((w, e, "x"), (s, n, "y")):
         count = int(math.floor((hi - lo) / spacing * (1 + 1e-12))) + 1
@@ -173,6 +181,7 @@ def to_grid(
     fill_nodata: bool = False,
     resampling: str = "bilinear",
     method: str = "linear",
+    max_nodes: int | None = None,
 ) -> Grid:
     """Turn a DEM or control points into a metric structured :class:`Grid`.
 
@@ -197,6 +206,9 @@ def to_grid(
     method : str
         Interpolation of control points: ``linear`` (default), ``cubic`` (C1 Clough–Tocher)
         or ``thin_plate`` (RBF, smoothest).
+    max_nodes : int, optional
+        Refuse (before allocating) a resampled grid of more nodes: the caller's estimate of
+        what the memory available can mesh.
 
     Returns
     -------
@@ -210,13 +222,13 @@ def to_grid(
     if spacing is not None and not (float(spacing) > 0 and math.isfinite(float(spacing))):
         raise InputError(f"expected --spacing as a positive number of metres, found {spacing}")
     if isinstance(source, Points):
-        return _points_to_grid(source, bbox, bbox_crs, crs, spacing, method)
+        return _points_to_grid(source, bbox, bbox_crs, crs, spacing, method, max_nodes)
     if resampling not in RESAMPLING:
         raise InputError(f"expected resampling one of {RESAMPLING}, found {resampling!r}")
-    return _dem_to_grid(source, bbox, bbox_crs, crs, spacing, fill_nodata, resampling)
+    return _dem_to_grid(source, bbox, bbox_crs, crs, spacing, fill_nodata, resampling, max_nodes)
 
 
-def _dem_to_grid(dem: Dem, bbox, bbox_crs, crs, spacing, fill_nodata, resampling) -> Grid:
+def _dem_to_grid(dem: Dem, bbox, bbox_crs, crs, spacing, fill_nodata, resampling, max_nodes=None) -> Grid:
     rows, cols = dem.shape
     xc, yc = dem.pixel_centres()
     if rows < 2 or cols < 2:
@@ -261,7 +273,7 @@ def _dem_to_grid(dem: Dem, bbox, bbox_crs, crs, spacing, fill_nodata, resampling
         if spacing is None:
             spacing = _native_spacing(dem, dst, centre)
             log.info("spacing not given: using the native pixel size, %.2f m", spacing)
-        x, y = _nodes(region, float(spacing))
+        x, y = _nodes(region, float(spacing), max_nodes)
         z = _warp(dem, dst, x, y, resampling, fill_nodata)
         meta = {"resampling": resampling}
     meta.update(
@@ -386,7 +398,7 @@ def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fil
     return z
 
 
-def _points_to_grid(pts: Points, bbox, bbox_crs, crs, spacing, method) -> Grid:
+def _points_to_grid(pts: Points, bbox, bbox_crs, crs, spacing, method, max_nodes=None) -> Grid:
     from scipy.interpolate import CloughTocher2DInterpolator, LinearNDInterpolator, RBFInterpolator
     from scipy.spatial import Delaunay, QhullError
 
@@ -417,7 +429,7 @@ def _points_to_grid(pts: Points, bbox, bbox_crs, crs, spacing, method) -> Grid:
             raise InputError(f"expected one elevation per control-point location, found {clash} locations with differing z")
         keep = np.unique(inv.ravel(), return_index=True)[1]
         xy, z = xy[keep], z[keep]
-    x, y = _nodes(region, float(spacing))
+    x, y = _nodes(region, float(spacing), max_nodes)
     X, Y = np.meshgrid(x, y, indexing="ij")
     q = np.column_stack([X.ravel(), Y.ravel()])
     try:
