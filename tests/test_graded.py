@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pyproj import CRS
 
 import terramesh as tm
@@ -198,3 +200,25 @@ def test_plan_of_an_absurdly_deep_block_is_refused_at_once(tmp_path, capsys):
     out = tmp_path / "deep.vtu"
     assert main(["mesh", str(path), "--depth", "1e12", "-o", str(out), "-q", "--no-report"]) == 2
     assert "at most 100,000 layers" in capsys.readouterr().err and not out.exists()
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    nx=st.integers(2, 400),
+    ny=st.integers(2, 400),
+    h=st.floats(5.0, 2000.0),
+    depth=st.floats(0.1, 300.0),
+    surface_layers=st.integers(1, 4),
+)
+def test_the_plan_reaches_the_bottom_asked_and_its_last_layer_is_never_thin(nx, ny, h, depth, surface_layers):
+    # The last layers absorb the remainder: the bottom layer is at least half its level's
+    # spacing (a 6.2 m layer under 6.8 km cells made a 0.028° tet), and the plan ends exactly
+    # on the depth asked for (a block shallower than its surface layers ended deeper).
+    from terramesh.volume.graded import make_plan
+
+    total = depth * h
+    p = make_plan(nx, ny, h, total, surface_layers=surface_layers)
+    th = np.diff(p.depths)
+    assert p.depths[-1] == pytest.approx(total, rel=1e-12) and np.all(th > 0)
+    spacing = h * 2.0 ** p.levels[1:]  # each layer's level spacing (that of the interface under it)
+    assert th[-1] >= 0.5 * min(spacing[-1], total) * (1 - 1e-9), (th[-1], spacing[-1])

@@ -118,6 +118,11 @@ def make_plan(
     if surface_layers > MAX_LAYERS:
         raise InputError(f"expected at most {MAX_LAYERS:,} surface layers, found {surface_layers:,}")
     xi, yi = [np.arange(nx)], [np.arange(ny)]
+    if surface_layers * spacing >= total:
+        # A block no deeper than its surface layers: equal layers as close to the spacing as a
+        # whole number of them allows, down to the bottom asked for (never past it).
+        n = max(1, int(round(total / spacing)))
+        return Plan(total * np.arange(n + 1) / n, np.zeros(n + 1, np.int64), xi, yi)
     depths, levels = [0.0], [0]
     t = spacing
     for _ in range(surface_layers):
@@ -142,23 +147,22 @@ def make_plan(
             if depths[-1] + t < total:
                 depths.append(depths[-1] + t)
                 levels.append(levels[-1])
+    if 0 < total - depths[-1] < 0.5 * t and len(depths) > 1:
+        depths[-1] = total  # less than half a layer left: the last layer absorbs it
     tail = _tail_layers(depths[-1], t, total, len(depths))
     depths += tail
     levels += [levels[-1]] * len(tail)
     d = np.array(depths)
     lv = np.array(levels)
-    # Merge a thin last layer (< half the spacing) into the one above, unless it is a transition.
-    if len(d) > 2 and d[-1] - d[-2] < 0.5 * t and lv[-2] == lv[-1] and lv[-3] == lv[-1]:
-        d = np.delete(d, -2)
-        lv = np.delete(lv, -2)
     return Plan(d, lv, xi, yi)
 
 
 def _tail_layers(depth: float, t: float, total: float, count: int) -> list:
-    """Interface depths below ``depth`` at spacing ``t`` down to ``total``, the last one on it:
-    counted before they are made (a block thousands of kilometres deep is refused, not looped
-    over; ``count`` interfaces come before them) and summed in order, as repeated additions."""
-    n = int(np.ceil((total - depth) / t)) + 1 if depth < total else 0
+    """Interface depths below ``depth`` down to ``total``, the last one on it, in equal layers
+    as close to ``t`` as a whole number of them allows (so no thin last layer: the layers
+    absorb the remainder): counted before they are made (a block thousands of kilometres
+    deep is refused, not looped over; ``count`` interfaces come before them)."""
+    n = max(1, int(round((total - depth) / t))) if depth < total else 0
     if count + n > MAX_LAYERS:
         raise InputError(
             f"expected a block the graded lattice can layer in at most {MAX_LAYERS:,} layers, found {total:g} m "
@@ -167,8 +171,9 @@ def _tail_layers(depth: float, t: float, total: float, count: int) -> list:
         )
     if not n:
         return []
-    tail = np.cumsum(np.concatenate([[depth], np.full(n, t)]))[1:]
-    return np.minimum(tail[: int(np.searchsorted(tail, total)) + 1], total).tolist()
+    tail = depth + (total - depth) * np.arange(1, n + 1) / n
+    tail[-1] = total
+    return tail.tolist()
 
 
 def _fan(top: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
