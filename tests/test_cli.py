@@ -366,3 +366,19 @@ def test_a_grid_too_big_for_the_memory_is_refused_at_once(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "memory available" in err[0] and "--spacing" in err[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]
+
+
+def test_meshio_formats_that_cannot_be_written_exit_2_in_one_line(tmp_path, utm_tif, capsys):
+    # .bdf: meshio's nastran writer asserts on this mesh; both end in one line, exit 2, no
+    # file left (.exo needs netCDF4: said before any work where it is missing).
+    import importlib.util
+
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    cases = [("x.bdf", "nastran")] + ([("x.exo", "netCDF4")] if importlib.util.find_spec("netCDF4") is None else [])
+    for name, says in cases:
+        assert main(["mesh", str(path), "--depth", "2000", "-o", str(tmp_path / name), "--no-report"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["utm.tif"]

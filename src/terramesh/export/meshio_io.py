@@ -15,15 +15,27 @@ from terramesh.export._atomic import atomic
 from terramesh.export._meta import from_meshio
 from terramesh.records import TetMesh
 
+#: meshio formats whose writer imports a module meshio does not require.
+NEEDS = {"exodus": ("netCDF4", "netCDF4")}
+
 
 def meshio_format(path: Path) -> str:
-    """meshio's format name for a file suffix, or a clear error."""
+    """meshio's format name for a file suffix, its writer's own dependency checked, or a
+    clear error (before any work: the caller checks outputs first)."""
+    import importlib.util
+
     import meshio
 
     ext = "".join(path.suffixes[-2:]) if len(path.suffixes) > 1 else path.suffix
     for candidate in (ext.lower(), path.suffix.lower()):
         if candidate in meshio.extension_to_filetypes:
-            return meshio.extension_to_filetypes[candidate][0]
+            fmt = meshio.extension_to_filetypes[candidate][0]
+            module, package = NEEDS.get(fmt, (None, None))
+            if module is not None and importlib.util.find_spec(module) is None:
+                raise InputError(
+                    f"expected the '{fmt}' writer's dependency for '{path.name}', found {module} not installed: pip install {package}"
+                )
+            return fmt
     raise InputError(
         f"expected an output suffix terramesh or meshio knows (.vtu .msh .inp .xdmf .vtk .mesh ...), found '{path.suffix or path.name}'"
     )
@@ -42,7 +54,14 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
         },
     )
     with atomic(path, overwrite) as tmp:
-        meshio.write(tmp, m, file_format=fmt)
+        try:
+            meshio.write(tmp, m, file_format=fmt)
+        except (ImportError, AssertionError, ValueError, KeyError, TypeError, NotImplementedError) as exc:
+            # meshio's writers refuse what they cannot hold in assorted ways: one line, exit 2
+            raise InputError(
+                f"expected a format meshio can write tetrahedra and tagged triangles to, found its '{fmt}' writer refusing "
+                f"this mesh ({type(exc).__name__}: {str(exc)[:120] or 'no message'}); use .vtu, .msh, .inp or .xdmf"
+            ) from None
     return [path]
 
 
