@@ -348,3 +348,29 @@ def test_elevation_units_are_read_converted_or_refused(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="terramesh"):
         read_dem(_raster_with_unit(tmp_path / "mm.tif", z * 1000.0, None))  # millimetres with no unit
     assert any("check their unit" in r.getMessage() for r in caplog.records)
+
+
+def test_random_control_points_mesh_by_default_on_the_largest_box_inside_their_hull(tmp_path, caplog):
+    # By default the grid box was the points' bounding box, whose corners lie outside their
+    # hull, and random points were refused; now the box is the largest rectangle inside the
+    # hull (said), and every node is interpolated, none extrapolated.
+    import logging
+
+    import shapely
+
+    from terramesh.input.grid import inner_rectangle
+
+    rng = np.random.default_rng(7)
+    xy = rng.random((300, 2)) * 10_000 + [500_000, 4_200_000]
+    z = 1000 + 100 * np.sin(xy[:, 0] / 1000)
+    pts = tmp_path / "p.csv"
+    np.savetxt(pts, np.column_stack([xy, z]), delimiter=",", header="x,y,z", comments="")
+    with caplog.at_level(logging.WARNING, logger="terramesh"):
+        res = tm.build_mesh(tm.MeshConfig(dem=str(pts), src_crs="EPSG:32638", spacing=250.0, depth=2000.0))
+    assert res.report.valid and any("inside the control points' hull" in r.getMessage() for r in caplog.records)
+    g = res.grid
+    hull = shapely.convex_hull(shapely.MultiPoint(xy))
+    corners = shapely.points([[g.x[0], g.y[0]], [g.x[-1], g.y[0]], [g.x[0], g.y[-1]], [g.x[-1], g.y[-1]]])
+    assert shapely.contains(hull, corners).all()
+    w, s, e, n = inner_rectangle(xy)
+    assert (e - w) * (n - s) > 0.6 * hull.area  # a large share of the hull, not a sliver of it

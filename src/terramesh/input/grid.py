@@ -417,18 +417,17 @@ def _points_to_grid(pts: Points, bbox, bbox_crs, crs, spacing, method, max_nodes
     region = geo.inner_bbox(box, bcrs, dst)
     px, py = geo.transformer(pts.crs, dst).transform(pts.xyz[:, 0], pts.xyz[:, 1])
     xy = np.column_stack([px, py])
+    if bbox is None:
+        # Without a box: the largest axis-aligned rectangle inside the points' hull (nothing
+        # extrapolated; said), not their bounding box, whose corners lie outside the hull.
+        region = inner_rectangle(xy)
+        log.warning(
+            "grid box: the largest rectangle inside the control points' hull, x %.1f..%.1f, y %.1f..%.1f m (give --bbox to choose)",
+            *region[::2],
+            *region[1::2],
+        )
     z = pts.xyz[:, 2]
-    uniq, inv = np.unique(xy, axis=0, return_inverse=True)
-    if len(uniq) < len(xy):
-        zmin = np.full(len(uniq), np.inf)
-        zmax = np.full(len(uniq), -np.inf)
-        np.minimum.at(zmin, inv.ravel(), z)
-        np.maximum.at(zmax, inv.ravel(), z)
-        clash = int(np.count_nonzero(zmax > zmin))
-        if clash:
-            raise InputError(f"expected one elevation per control-point location, found {clash} locations with differing z")
-        keep = np.unique(inv.ravel(), return_index=True)[1]
-        xy, z = xy[keep], z[keep]
+    xy, z = _distinct_points(xy, z)
     x, y = _nodes(region, float(spacing), max_nodes)
     X, Y = np.meshgrid(x, y, indexing="ij")
     q = np.column_stack([X.ravel(), Y.ravel()])
@@ -462,6 +461,45 @@ def _points_to_grid(pts: Points, bbox, bbox_crs, crs, spacing, method, max_nodes
     grid = Grid(x, y, zz.reshape(X.shape), dst, meta)
     log.info("grid from %d points (%s): %d x %d nodes in %s", len(z), method, *grid.shape, dst.name)
     return grid
+
+
+def _distinct_points(xy: np.ndarray, z: np.ndarray):
+    """Control points with repeated locations kept once (refused if their z differ)."""
+    uniq, inv = np.unique(xy, axis=0, return_inverse=True)
+    if len(uniq) == len(xy):
+        return xy, z
+    zmin = np.full(len(uniq), np.inf)
+    zmax = np.full(len(uniq), -np.inf)
+    np.minimum.at(zmin, inv.ravel(), z)
+    np.maximum.at(zmax, inv.ravel(), z)
+    clash = int(np.count_nonzero(zmax > zmin))
+    if clash:
+        raise InputError(f"expected one elevation per control-point location, found {clash} locations with differing z")
+    keep = np.unique(inv.ravel(), return_index=True)[1]
+    return xy[keep], z[keep]
+
+
+def inner_rectangle(xy: np.ndarray, samples: int = 257) -> tuple[float, float, float, float]:
+    """The largest axis-aligned rectangle (W, S, E, N) inside the convex hull of points
+    ``xy`` (k, 2): over pairs of abscissae a < b (``samples`` across the hull), the hull's
+    lower edge is convex and its upper edge concave, so the tallest rectangle on [a, b] is
+    bounded by their values at a and b; the pair of largest area wins (shrunk by 1e-9 of
+    the hull's size, so its corners are inside, not on it)."""
+    import shapely
+
+    hull = shapely.convex_hull(shapely.MultiPoint(xy))
+    x0, y0, x1, y1 = hull.bounds
+    xs = np.linspace(x0, x1, samples)[1:-1]
+    cuts = shapely.intersection(shapely.linestrings([[[x, y0 - 1.0], [x, y1 + 1.0]] for x in xs]), hull)
+    b = shapely.bounds(cuts)  # (n, 4): x, lo, x, hi per vertical cut
+    lo, hi = b[:, 1], b[:, 3]
+    A, B = np.triu_indices(len(xs), 1)
+    height = np.minimum(hi[A], hi[B]) - np.maximum(lo[A], lo[B])
+    area = (xs[B] - xs[A]) * np.maximum(height, 0.0)
+    k = int(np.nanargmax(area))
+    a, c = A[k], B[k]
+    pad = 1e-9 * max(x1 - x0, y1 - y0)
+    return (float(xs[a]) + pad, float(max(lo[a], lo[c])) + pad, float(xs[c]) - pad, float(min(hi[a], hi[c])) - pad)
 
 
 def _describe_nodes(grid: Grid, mask: np.ndarray) -> str:
