@@ -382,3 +382,13 @@ def test_meshio_formats_that_cannot_be_written_exit_2_in_one_line(tmp_path, utm_
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and says in err[0], err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["utm.tif"]
+
+
+def test_messages_show_plain_numbers(tmp_path, utm_tif, capsys):
+    # (numpy scalars printed as np.float64(500050.0) in the crop-box message)
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    assert main(["mesh", str(path), "--bbox", "0", "0", "1", "1", "-o", str(tmp_path / "x.vtu")]) == 2
+    err = capsys.readouterr().err
+    assert "crop box" in err and "np.float" not in err and "np.int" not in err

@@ -241,8 +241,8 @@ def _dem_to_grid(dem: Dem, bbox, bbox_crs, crs, spacing, fill_nodata, resampling
     box_src = geo.transform_bbox(box, bcrs, dem.crs)
     if box_src[2] <= extent[0] or box_src[0] >= extent[2] or box_src[3] <= extent[1] or box_src[1] >= extent[3]:
         raise InputError(
-            f"expected the crop box to overlap the raster, found box {tuple(round(v, 6) for v in box_src)} "
-            f"outside the raster's extent {tuple(round(v, 6) for v in extent)} (in {dem.crs.name})"
+            f"expected the crop box to overlap the raster, found box {tuple(round(float(v), 6) for v in box_src)} "
+            f"outside the raster's extent {tuple(round(float(v), 6) for v in extent)} (in {dem.crs.name})"
         )
     centre = ((box_src[0] + box_src[2]) / 2, (box_src[1] + box_src[3]) / 2)
     dst = _target_crs(dem.crs, crs, centre)
