@@ -102,3 +102,25 @@ def test_report_of_an_untagged_mesh_from_another_tool(tmp_path, utm_tif):
     assert main(["report", str(tmp_path / "plain.vtk"), "-o", str(tmp_path / "r"), "-q"]) == 0
     _check_report(tmp_path / "r", {"map.png", "block.png", "section.png", "quality.png"})
     assert "INVALID" in (tmp_path / "r" / "index.html").read_text()  # no tags: the validation says so
+
+
+def test_a_section_is_cut_between_its_endpoints(tmp_path, utm_tif):
+    # --section X0 Y0 X1 Y1 was extended to the walls (a 100 km line drawn from -10 to 152 km):
+    # only the tets between the endpoints are cut, and the axes end on them.
+    from terramesh.report.section import section_faults, section_polygons
+
+    path, xc, yc, _ = utm_tif
+    m = tm.build_mesh(tm.MeshConfig(dem=str(path), depth=2000.0)).mesh
+    a = np.array([xc[3], yc[4] + 1e-3])
+    b = np.array([xc[8], yc[4] + 1e-3])
+    length = float(np.linalg.norm(b - a))
+    cut, polys = section_polygons(m, a, b)
+    edge = float(np.ptp(m.points[m.tets][:, :, :2], axis=1).max())  # the largest tet's plan extent
+    assert len(cut) > 0 and np.nanmin(polys[:, :, 0]) > -edge and np.nanmax(polys[:, :, 0]) <= length + edge + 1e-6
+    whole, _ = section_polygons(m, np.array([xc[0] - 50, a[1]]), np.array([xc[-1] + 50, a[1]]))
+    assert len(cut) < len(whole) and set(cut.tolist()) < set(whole.tolist())
+    assert section_faults(m, a, b) == {}
+    from terramesh.report import make_report
+
+    files = make_report(m, tmp_path / "s_report", section=(a[0], a[1], b[0], b[1]))
+    assert any(f.name == "section.png" for f in files)

@@ -63,7 +63,7 @@ def _scale_bar(ax, extent_km: float):
     )
 
 
-def figure_map(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
+def figure_map(mesh: TetMesh, view: PlanView, path: Path, title: str, section=None) -> Path:
     plt = _plt()
     top = view.top
     used = np.unique(top)
@@ -81,6 +81,11 @@ def figure_map(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
         ax.plot(segs[:, :, 0].T, segs[:, :, 1].T, color="crimson", lw=1.6)
         if k == 0:
             ax.plot([], [], color="crimson", lw=1.6, label="fault traces")
+    if section is not None:  # the cross-section's line, A to B
+        (ax_, ay_), (bx_, by_) = (np.asarray(p, float) / 1e3 for p in section)
+        ax.plot([ax_, bx_], [ay_, by_], color="navy", lw=1.8, label="cross-section")
+        for (px, py), label in (((ax_, ay_), "A"), ((bx_, by_), "B")):
+            ax.annotate(label, (px, py), xytext=(4, 4), textcoords="offset points", color="navy", fontsize=10, fontweight="bold")
     fig.colorbar(im, ax=ax, shrink=0.8, label="elevation (m)")
     crs = mesh.crs.to_string() if mesh.crs is not None else "mesh CRS"
     ax.set_xlabel(f"easting (km, {crs})")
@@ -146,7 +151,7 @@ def _draw_faults(ax, mesh, a, b):
         ax.legend(loc="lower right", fontsize=8)
 
 
-def _section_axes(ax, mesh, cut, polys, values, cmap, norm, label, fig):
+def _section_axes(ax, mesh, cut, polys, values, cmap, norm, label, fig, length=None):
     from matplotlib.collections import PolyCollection
 
     verts = polys.copy()
@@ -154,7 +159,10 @@ def _section_axes(ax, mesh, cut, polys, values, cmap, norm, label, fig):
     verts[:, :, 1] /= 1e3
     pc = PolyCollection(verts, array=values, cmap=cmap, norm=norm, edgecolors="k", linewidths=0.15)
     ax.add_collection(pc)
-    ax.set_xlim(np.nanmin(verts[:, :, 0]), np.nanmax(verts[:, :, 0]))
+    lo, hi = np.nanmin(verts[:, :, 0]), np.nanmax(verts[:, :, 0])
+    if length is not None:  # the section's own endpoints, not the cut tets' extent past them
+        lo, hi = max(lo, 0.0), min(hi, length / 1e3)
+    ax.set_xlim(lo, hi)
     ax.set_ylim(np.nanmin(verts[:, :, 1]), np.nanmax(verts[:, :, 1]))
     ax.set_xlabel("distance along the section (km)")
     ax.set_ylabel("z (km)")
@@ -181,7 +189,7 @@ def figure_section(mesh: TetMesh, path: Path, title: str, a, b) -> Path:
     fig, ax = plt.subplots(figsize=(10, 4.5), constrained_layout=True)
     mats = mesh.materials[cut]
     ids, cmap, norm = _material_colours(plt, mesh)
-    _section_axes(ax, mesh, cut, polys, np.searchsorted(ids, mats), cmap, norm, "material", fig)
+    _section_axes(ax, mesh, cut, polys, np.searchsorted(ids, mats), cmap, norm, "material", fig, float(np.linalg.norm(b - a)))
     cb = fig.axes[-1]
     cb.set_yticks(np.arange(len(ids)), [mesh.material_names.get(int(i), str(i)) for i in ids])
     _draw_faults(ax, mesh, a, b)

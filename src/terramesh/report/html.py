@@ -115,7 +115,7 @@ def make_report(
 def _figures(mesh, view, out: Path, title, a, b, fe_fields, fe_points) -> list:
     """The report's figures written into ``out``: (title, path) each."""
     figs = [
-        ("Topography and surface mesh", figure_map(mesh, view, out / "map.png", title)),
+        ("Topography and surface mesh", figure_map(mesh, view, out / "map.png", title, (a, b))),
         ("The block", figure_block(mesh, view, out / "block.png", title)),
         ("Cross-section", figure_section(mesh, out / "section.png", title, a, b)),
         ("Element quality", figure_quality(mesh, view, out / "quality.png", title)),

@@ -9,14 +9,18 @@ from terramesh.records import FAULT_TAG_BASE, TetMesh
 
 
 def section_polygons(mesh: TetMesh, a: np.ndarray, b: np.ndarray):
-    """The tets cut by the vertical plane through xy points ``a`` and ``b``: their indices
-    and polygons (k, 4, 2) in (distance along a→b, z) — triangles repeat their last vertex."""
+    """The tets cut by the vertical plane through xy points ``a`` and ``b``, between them
+    (the endpoints honoured, not the line extended to the walls): their indices and polygons
+    (k, 4, 2) in (distance along a→b, z) — triangles repeat their last vertex."""
     P, T = mesh.points, mesh.tets
-    d = (b - a) / np.linalg.norm(b - a)
+    length = float(np.linalg.norm(b - a))
+    d = (b - a) / length
     nrm = np.array([-d[1], d[0]])
     side = (P[:, :2] - a) @ nrm
+    along = (P[:, :2] - a) @ d
     s = side[T]
-    cut = np.flatnonzero((s.min(axis=1) < 0) & (s.max(axis=1) > 0))
+    t = along[T]
+    cut = np.flatnonzero((s.min(axis=1) < 0) & (s.max(axis=1) > 0) & (t.max(axis=1) >= 0) & (t.min(axis=1) <= length))
     s = s[cut]
     pts = P[T[cut]]
     polys = np.full((len(cut), 4, 2), np.nan)
@@ -42,16 +46,18 @@ def section_polygons(mesh: TetMesh, a: np.ndarray, b: np.ndarray):
 def section_faults(mesh: TetMesh, a: np.ndarray, b: np.ndarray) -> dict:
     """Where each fault surface crosses the vertical plane through ``a``, ``b``:
     {name: (k, 2, 2) segments in (distance along a→b, z)}."""
-    d = (b - a) / np.linalg.norm(b - a)
+    length = float(np.linalg.norm(b - a))
+    d = (b - a) / length
     nrm = np.array([-d[1], d[0]])
     side = (mesh.points[:, :2] - a) @ nrm
+    along = (mesh.points[:, :2] - a) @ d
     out = {}
     for tag, name in mesh.tag_names.items():
         if tag < FAULT_TAG_BASE:
             continue
         F = mesh.boundary_faces[mesh.face_tags == tag]
-        sv = side[F]
-        F = F[(sv.min(axis=1) < 0) & (sv.max(axis=1) > 0)]
+        sv, tv = side[F], along[F]
+        F = F[(sv.min(axis=1) < 0) & (sv.max(axis=1) > 0) & (tv.max(axis=1) >= 0) & (tv.min(axis=1) <= length)]
         if not len(F):
             continue
         sv = side[F]
