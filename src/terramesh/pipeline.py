@@ -474,7 +474,7 @@ def _hybrid(grid: Grid, layering: Layering, faults, config: MeshConfig, geology=
     if zone < default:
         log.warning(
             "the surface (column) zone is %g m instead of the default %g m: thicker, the leaning columns of the "
-            "dipping faults that meet in it would fold",
+            "dipping faults that meet in it would fold or shear into slivers",
             zone,
             default,
         )

@@ -81,8 +81,9 @@ def _geology_lines(res) -> list[str]:
 def _layers_line(m, lay) -> str:
     kind, lat = m.lattice.kind, m.lattice.info
     if kind == "hybrid":
+        n = lat["surface_layers"]
         return (
-            f"  layers     {lat['surface_layers']} column layers to {lat['z_interface']:.0f} m, then an unstructured "
+            f"  layers     {n} column layer{'s' if n != 1 else ''} to {lat['z_interface']:.0f} m, then an unstructured "
             f"zone ({lat['lower_tets']:,} tets) coarsening {lat['growth']:g} m/m with depth"
         )
     if kind == "graded":
