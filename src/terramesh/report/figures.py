@@ -104,9 +104,10 @@ def figure_block(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     P = mesh.points
-    # The top as the plan view's resampling, thinned to ~160 columns (3D surfaces draw slowly),
-    # coloured by elevation; the two walls facing the viewer with their lattice edges.
-    k = max(1, len(view.x) // 160)
+    # The top as the plan view's resampling, thinned to ~64 columns (mplot3d draws every quad:
+    # 160 columns took 1.7 s on a 9 x 13 DEM), coloured by elevation; the two walls facing the
+    # viewer with their lattice edges.
+    k = max(1, len(view.x) // 64)
     x, y, Z = view.x[::k], view.y[::k], view.Z[::k, ::k]
     X, Y = np.meshgrid(x, y)
     zmin, zmax = np.nanmin(Z), np.nanmax(Z)
@@ -208,7 +209,9 @@ def figure_quality(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Pat
     P, T = mesh.points, mesh.tets
     md, _, rr, _ = tet_quality(P[T[:, 1]] - P[T[:, 0]], P[T[:, 2]] - P[T[:, 0]], P[T[:, 3]] - P[T[:, 0]])
     md, rr = np.asarray(md, float), np.asarray(rr, float)
-    fig, axs = plt.subplots(1, 3, figsize=(14, 4.2), constrained_layout=True)
+    # Fixed margins: constrained layout measured every log-axis tick label, half of the figure's time.
+    fig, axs = plt.subplots(1, 3, figsize=(14, 4.2))
+    fig.subplots_adjust(left=0.05, right=0.985, bottom=0.13, top=0.85, wspace=0.22)
     axs[0].hist(md, bins=90, range=(0, 90), color="steelblue")
     for t, c in ((5, "crimson"), (10, "darkorange"), (15, "goldenrod")):
         axs[0].axvline(t, color=c, ls="--", lw=1, label=f"{t}°: {100 * np.mean(md < t):.2f} % below")
