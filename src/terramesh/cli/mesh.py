@@ -80,9 +80,15 @@ def run_and_report(cfg, args, source=None, report_path: Path | None = None) -> i
                 tmp.write_text(json.dumps(res.report.to_dict(), indent=1, default=str), encoding="utf-8")
             res = res.with_files(rp)
         if not args.no_report:
+            from dataclasses import replace
+
             from terramesh.report import make_report
 
-            res = res.with_files(*make_report(res.mesh, rdir, report=res.report, title=Path(cfg.output[0]).stem, overwrite=True)[-1:])
+            t = time.perf_counter()
+            if not (args.quiet or args.json):
+                print("terramesh: drawing the report ...", file=sys.stderr, flush=True)
+            files = make_report(res.mesh, rdir, report=res.report, title=Path(cfg.output[0]).stem, overwrite=True)
+            res = replace(res, seconds={**res.seconds, "report": time.perf_counter() - t}).with_files(files[-1])
     total = time.perf_counter() - t0
     if args.json:
         out = {
