@@ -392,3 +392,17 @@ def test_messages_show_plain_numbers(tmp_path, utm_tif, capsys):
     assert main(["mesh", str(path), "--bbox", "0", "0", "1", "1", "-o", str(tmp_path / "x.vtu")]) == 2
     err = capsys.readouterr().err
     assert "crop box" in err and "np.float" not in err and "np.int" not in err
+
+
+def test_a_file_name_that_is_not_utf8_exits_2_in_one_line(tmp_path, utm_tif, capsys):
+    import os
+    import shutil
+
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    odd = os.fsdecode(os.fsencode(str(tmp_path)) + b"/\xffdem.tif")
+    shutil.copy(path, os.fsencode(odd))
+    assert main(["mesh", odd, "--depth", "2000", "-o", str(tmp_path / "x.vtu"), "--no-report"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "UTF-8" in err[0] and not (tmp_path / "x.vtu").exists()

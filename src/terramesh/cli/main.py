@@ -100,6 +100,14 @@ def main(argv=None) -> int:
     except TerrameshError as exc:
         print(f"terramesh: error: {exc}", file=sys.stderr)
         return EXIT_INVALID
+    except UnicodeEncodeError as exc:
+        # A file name with bytes that are not UTF-8 (surrogate escapes from the command line):
+        # GDAL, OGR and most writers cannot take it. A user's name, not a bug: one line.
+        if not any(0xDC80 <= ord(c) <= 0xDCFF for c in str(exc.object)):
+            raise
+        shown = str(exc.object).encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+        print(f"terramesh: error: expected file names in UTF-8, found '{shown}' with bytes that are not; rename it", file=sys.stderr)
+        return EXIT_INPUT
     except KeyboardInterrupt:
         # (true: every output is written to a temporary and placed only when all are done;
         # the temporaries are removed on the way out)
