@@ -476,3 +476,22 @@ def test_boundary_dofs_are_scikit_fems(degree):
         ref = b.get_dofs(facets=FacetIndex(fm)(faces))
         assert np.array_equal(np.sort(_face_dofs(b, _EdgeIndex(fm), faces, [0, 1, 2])), np.sort(ref.all()))
         assert np.array_equal(np.sort(_face_dofs(b, _EdgeIndex(fm), faces, [2])), np.sort(ref.all("u^3")))
+
+
+def test_an_fe_problem_too_big_for_the_memory_is_refused_before_assembly(tmp_path, utm_tif, capsys, monkeypatch):
+    # The estimate (measured bytes per tet, P1 and P2) against the memory available, before
+    # anything is assembled: one line, exit 2, nothing written.
+    import importlib
+
+    from terramesh.cli.main import main
+
+    fs = importlib.import_module("terramesh.fem.solve")  # (the module: terramesh.fem.solve is also the function)
+    path, *_ = utm_tif
+    mesh = tmp_path / "m.vtu"
+    assert main(["mesh", str(path), "--depth", "2000", "-o", str(mesh), "-q", "--no-report"]) == 0
+    with pytest.raises(InputError, match="--degree 1"):
+        fs.check_memory(10**12, 2)
+    monkeypatch.setitem(fs.FE_BYTES_PER_TET, 1, 10**12)
+    assert main(["fe", str(mesh), "-q", "--no-report"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "fits in memory" in err[0] and not (tmp_path / "m.fe.vtu").exists()

@@ -75,6 +75,7 @@ def solve(
     report = progress or (lambda stage, info: None)
     times = {}
     t0 = time.perf_counter()
+    check_memory(mesh.n_tets, config.degree)
     # The config against the mesh first (unknown tags or materials, tectonic loads on walls
     # that cannot carry them), before any progress is reported.
     material_params(mesh, config)
@@ -238,6 +239,29 @@ def overburden(res: FeResult, x: float, y: float, z_top: float, depths: np.ndarr
     dp = rho[m.materials[tets]] * np.diff(edges)  # kg/m² per step
     cum = np.concatenate([[0.0], np.cumsum(dp)])
     return -res.config.gravity * np.interp(depths, edges, cum)
+
+
+#: Peak bytes per tet of a solve (assembly, AMG preconditioner, CG, recovery), measured on
+#: 0.3 M tets (P1 2.05 kB, P2 19.7 kB with the process's 0.3 GB) and 10 M (P1 1.42 kB), with margin.
+FE_BYTES_PER_TET = {1: 1_800, 2: 20_000}
+FE_BASE_BYTES = 400e6
+
+
+def check_memory(n_tets: int, degree: int) -> None:
+    """Refuse, before assembling, a solve that cannot fit in the memory available."""
+    import os
+
+    need = FE_BASE_BYTES + n_tets * FE_BYTES_PER_TET.get(degree, FE_BYTES_PER_TET[2])
+    try:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return
+    if need > 0.9 * avail:
+        raise InputError(
+            f"expected an FE problem that fits in memory, found {n_tets:,} tets at degree {degree} needing about "
+            f"{need / 1e9:.1f} GB with {avail / 1e9:.1f} GB available; mesh coarser"
+            + (" or use --degree 1 (a tenth of the memory)" if degree == 2 else "")
+        )
 
 
 def centre_column(m) -> tuple[int, float, float]:
