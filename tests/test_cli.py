@@ -406,3 +406,19 @@ def test_a_file_name_that_is_not_utf8_exits_2_in_one_line(tmp_path, utm_tif, cap
     assert main(["mesh", odd, "--depth", "2000", "-o", str(tmp_path / "x.vtu"), "--no-report"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "UTF-8" in err[0] and not (tmp_path / "x.vtu").exists()
+
+
+def test_a_cliff_is_meshed_and_its_slivers_said_with_the_slope(tmp_path, capsys):
+    # Steeper than 60° the default lattice cannot promise 5°: the run meshes, and the summary
+    # says where the worst tet is, how steep the ground is there, and which options help.
+    from affine import Affine
+    from conftest import write_raster
+
+    from terramesh.cli.main import main
+
+    z = np.full((20, 30), 500.0, np.float32)
+    z[:, 15:] = 2500.0
+    dem = write_raster(tmp_path / "cliff.tif", z, Affine(100, 0, 500_000, 0, -100, 4_200_000), "EPSG:32638")
+    assert main(["mesh", str(dem), "-o", str(tmp_path / "c.vtu"), "--no-report"]) == 0
+    out = capsys.readouterr().out
+    assert "below 5°" in out and "° steep" in out and "--surface-layers" in out

@@ -339,7 +339,9 @@ def sliver_place(mesh, quality: dict) -> dict | None:
     elif near:
         advice = f"next to fault '{near[0][0]}': a smaller --fault-size, or another --dip {near[0][0]}=DEG"
     else:
-        advice = "a finer or smoother surface there (--spacing, --surface-layers, a smoothed DEM)"
+        steep = _top_slope(mesh, c)
+        ground = f"the ground there is {steep:.0f}° steep: " if steep is not None and steep > 45.0 else ""
+        advice = f"{ground}a finer or smoother surface there (--spacing, --surface-layers, --slope-size with faults, a smoothed DEM)"
     return {
         "tet": int(w["tet"]),
         "min_dihedral_deg": float(w["min_dihedral_deg"]),
@@ -348,6 +350,18 @@ def sliver_place(mesh, quality: dict) -> dict | None:
         "faults": near,
         "advice": advice,
     }
+
+
+def _top_slope(mesh, c: np.ndarray) -> float | None:
+    """Slope (degrees) of the top face nearest to ``c`` in plan, None without top faces."""
+    tid = mesh.tag_ids.get("top")
+    if tid is None or not np.any(mesh.face_tags == tid):
+        return None
+    top = mesh.boundary_faces[mesh.face_tags == tid]
+    q = mesh.points[top]
+    k = int(np.argmin(np.linalg.norm(q[:, :, :2].mean(axis=1) - c[:2], axis=1)))
+    n = np.cross(q[k, 1] - q[k, 0], q[k, 2] - q[k, 0])
+    return float(np.degrees(np.arccos(abs(n[2]) / max(np.linalg.norm(n), 1e-300))))
 
 
 def _distance_to_faces(points: np.ndarray, faces: np.ndarray, c: np.ndarray, k: int = 16) -> float:
