@@ -73,6 +73,7 @@ def test_a_subpackage_per_stage():
         "gmshtools.py",
         "pipeline.py",
         "records.py",
+        "resources.py",
     ], flat
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import functools
 import logging
 import math
-import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -24,6 +23,7 @@ from terramesh.input.crs import sha256_file
 from terramesh.input.dem import Dem, Points, is_points_file, read_dem, read_points
 from terramesh.input.grid import Grid, to_grid
 from terramesh.records import TetMesh
+from terramesh.resources import available_memory
 from terramesh.surface import Surface, triangulate_surface
 from terramesh.volume import Layering, Shell, close_shell, make_layering, tetrahedralize
 from terramesh.volume.geology import GeologicalModel, build_geology
@@ -505,22 +505,16 @@ MIN_BYTES_PER_GRID_NODE = 12 * BYTES_PER_TET + 64
 
 def _max_grid_nodes() -> int | None:
     """The most grid nodes the memory available could mesh (None where it is unknown)."""
-    try:
-        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
-        return None
-    return int(0.9 * avail / MIN_BYTES_PER_GRID_NODE)
+    avail = available_memory()
+    return None if avail is None else int(0.9 * avail / MIN_BYTES_PER_GRID_NODE)
 
 
 def _check_size(tets: int, nodes: int) -> None:
     """Refuse, before allocating, a lattice of ``tets`` tets and about ``nodes`` nodes that
     cannot fit in the memory available."""
     need = tets * BYTES_PER_TET + nodes * 24
-    try:
-        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
-        return
-    if need > 0.9 * avail:
+    avail = available_memory()
+    if avail is not None and need > 0.9 * avail:
         raise InputError(
             f"expected a mesh that fits in memory, found {tets:,} tets needing about {need / 1e9:.1f} GB "
             f"with {avail / 1e9:.1f} GB available; coarsen with --spacing, crop with --bbox or use fewer --layers"

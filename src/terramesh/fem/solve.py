@@ -249,14 +249,11 @@ FE_BASE_BYTES = 400e6
 
 def check_memory(n_tets: int, degree: int) -> None:
     """Refuse, before assembling, a solve that cannot fit in the memory available."""
-    import os
+    from terramesh.resources import available_memory
 
     need = FE_BASE_BYTES + n_tets * FE_BYTES_PER_TET.get(degree, FE_BYTES_PER_TET[2])
-    try:
-        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
-        return
-    if need > 0.9 * avail:
+    avail = available_memory()
+    if avail is not None and need > 0.9 * avail:
         raise InputError(
             f"expected an FE problem that fits in memory, found {n_tets:,} tets at degree {degree} needing about "
             f"{need / 1e9:.1f} GB with {avail / 1e9:.1f} GB available; mesh coarser"
