@@ -395,6 +395,32 @@ def face_owners(tets: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_
     return t1, s1, t2, s2
 
 
+def face_sides(tets: np.ndarray, points: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_FACES, strict: bool = True):
+    """For internal faces: the tet and local face number (a row of ``local``) on the side each
+    face's normal points away from (``neg``) and towards (``pos``): (neg_tet, neg_side,
+    pos_tet, pos_side). With ``strict=False`` a face on one tet only has that tet as ``neg``
+    and -1 as ``pos``.
+
+    Raises
+    ------
+    MeshingError
+        With ``strict``, if a face is not shared by two tets.
+    """
+    t1, s1, t2, s2 = face_owners(tets, faces, second=True, local=local)
+    one = t2 < 0
+    if strict and one.any():
+        raise MeshingError(f"expected internal faces in two tets, found {int(one.sum())} on one")
+    a, b, c = (points[faces[:, k]] for k in range(3))
+    n = np.cross(b - a, c - a)
+    # The node of tet 1 not on the face: on the normal's side means tet 1 is the + side.
+    apex_local = np.array([({0, 1, 2, 3} - set(row.tolist())).pop() for row in np.asarray(local)])
+    other = tets[t1, apex_local[s1]]
+    plus1 = (np.einsum("ij,ij->i", points[other] - a, n) > 0) & ~one
+    neg_t, neg_s = np.where(plus1, t2, t1), np.where(plus1, s2, s1)
+    pos_t, pos_s = np.where(plus1, t1, t2), np.where(plus1, s1, s2)
+    return neg_t, neg_s, pos_t, pos_s
+
+
 def distinct_rows(rows: np.ndarray) -> np.ndarray:
     """True for each row (k, w) whose ids are all different — the faces or tets a node merge
     left whole (w(w - 1)/2 comparisons, no sort)."""

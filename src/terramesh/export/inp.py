@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from terramesh.check.topology import face_owners, fault_tip_edges
-from terramesh.errors import InputError, MeshingError
+from terramesh.check.topology import face_owners, face_sides, fault_tip_edges
+from terramesh.errors import InputError
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import crs_wkt, meta_json, parse_meta
 from terramesh.records import FAULT_TAG_BASE, TetMesh
@@ -39,34 +39,6 @@ def set_name(name: str) -> str:
     """A name Abaqus and CalculiX accept: letters, digits, underscore; starts with a letter."""
     s = re.sub(r"[^A-Za-z0-9_]", "_", name).upper()
     return s if s[:1].isalpha() else f"S_{s}"
-
-
-def face_sides(tets: np.ndarray, points: np.ndarray, faces: np.ndarray):
-    """For internal faces: the tet and C3D4 face number on the side each face's normal
-    points away from (``neg``) and towards (``pos``): (neg_tet, neg_side, pos_tet, pos_side).
-
-    Raises
-    ------
-    MeshingError
-        If a face is not shared by two tets.
-    """
-    t1, s1, t2, s2 = face_owners(tets, faces, second=True, local=C3D4_FACES)
-    if np.any(t2 < 0):
-        raise MeshingError(f"expected internal faces in two tets, found {int((t2 < 0).sum())} on one")
-    a, b, c = (points[faces[:, k]] for k in range(3))
-    n = np.cross(b - a, c - a)
-    # The node of tet 1 not on the face: on the normal's side means tet 1 is the + side.
-    other = _apex(tets[t1], s1)
-    plus1 = np.einsum("ij,ij->i", points[other] - a, n) > 0
-    neg_t, neg_s = np.where(plus1, t2, t1), np.where(plus1, s2, s1)
-    pos_t, pos_s = np.where(plus1, t1, t2), np.where(plus1, s1, s2)
-    return neg_t, neg_s, pos_t, pos_s
-
-
-def _apex(tet_rows: np.ndarray, side: np.ndarray) -> np.ndarray:
-    """The node of each tet that is not on its C3D4 face ``side``."""
-    apex_local = np.array([3, 2, 0, 1])  # S1 = 1-2-3 -> node 4, S2 = 1-4-2 -> 3, S3 = 2-4-3 -> 1, S4 = 3-4-1 -> 2
-    return tet_rows[np.arange(len(tet_rows)), apex_local[side]]
 
 
 def _lines(fmt: str, rows: np.ndarray) -> bytes:
@@ -210,7 +182,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
             if t >= FAULT_TAG_BASE and not split:
                 # An internal surface: both sides, for split nodes or cohesive elements.
                 # NEG: the tets its normals point away from (read back as these faces).
-                nt_, ns_, pt_, ps_ = face_sides(T, P, F[sel])
+                nt_, ns_, pt_, ps_ = face_sides(T, P, F[sel], local=C3D4_FACES)
                 for suffix, tt, ss in (("NEG", nt_, ns_), ("POS", pt_, ps_)):
                     f.write(f"*ELSET, ELSET={name}_{suffix}_ELEMENTS\n".encode() + _id_lines(np.unique(tt) + 1))
                     f.write(f"*SURFACE, NAME={name}_{suffix}, TYPE=ELEMENT\n".encode())

@@ -20,7 +20,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from terramesh.check.topology import TET_FACES, face_owners, row_view
+from terramesh.check.topology import TET_FACES, face_owners, face_sides, row_view
 from terramesh.errors import InputError
 from terramesh.records import TetMesh, index_dtype
 
@@ -119,23 +119,19 @@ def _split_faces(mesh: TetMesh, T: np.ndarray, T2: np.ndarray, faces: np.ndarray
     """Every face through the nodes of the tet holding it after the split (``T2``); fault
     faces once per side, the ``+`` side reversed and tagged ``fault_<name>_pos`` (tag id +
     1000). Returns (faces, tags, tag names)."""
-    t1, s1, t2, _ = face_owners(T, faces, second=True)
-    p = mesh.points
-    apex = T[t1, s1]  # TET_FACES row s is opposite local vertex s
-    normal = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
-    t1_plus = np.einsum("ij,ij->i", p[apex] - p[faces[:, 0]], normal) > 0
-    neg_t = np.where(on_fault & t1_plus, t2, t1)
-    pos_t = np.where(on_fault & t1_plus, t1, t2)
+    neg_t, _ = face_owners(T, faces)  # (every face but the faults': the tet holding it)
+    fpos = np.flatnonzero(on_fault)
+    fneg, _, pos_t, _ = face_sides(T, mesh.points, faces[fpos])
+    neg_t[fpos] = fneg
 
     def through(owner, f):  # the face's nodes as the owner tet has them after the split
         local = np.argmax(T[owner][:, None, :] == f[:, :, None], axis=2)
         return T2[owner[:, None], local]
 
-    fpos = np.flatnonzero(on_fault)
     pos_tags = mesh.face_tags[fpos] + 1000
     names = dict(mesh.tag_names)
     for t in np.unique(pos_tags).tolist():
         names[int(t)] = names[int(t) - 1000] + "_pos"
-    out_faces = np.concatenate([through(neg_t, faces), through(pos_t[fpos], faces[fpos])[:, ::-1]])
+    out_faces = np.concatenate([through(neg_t, faces), through(pos_t, faces[fpos])[:, ::-1]])
     out_tags = np.concatenate([mesh.face_tags, pos_tags]).astype(np.int64)
     return out_faces, out_tags, names

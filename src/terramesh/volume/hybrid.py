@@ -849,6 +849,16 @@ class FoldError(InputError):
     caller may retry with a thinner zone (the columns then lean less)."""
 
 
+def _nearest_faults(xy: np.ndarray, faults, traces) -> list[str]:
+    """The names (sorted) of the faults whose interface traces (``traces[f]``: polylines) are
+    nearest to the points ``xy`` (k, 2)."""
+    import shapely
+
+    pts = shapely.points(xy)
+    d = np.column_stack([shapely.distance(shapely.MultiLineString(list(t)), pts) for t in traces])
+    return sorted({faults[int(i)].name for i in np.argmin(d, axis=1)})
+
+
 def _refuse_folds(xy, xy_top, stri, faults, traces, squeeze: float | None = None) -> None:
     """Refuse leaning columns that fold a surface triangle — or, with ``squeeze`` (degrees),
     squeeze one to a smallest angle below it from a larger one on the interface (its prisms
@@ -864,11 +874,8 @@ def _refuse_folds(xy, xy_top, stri, faults, traces, squeeze: float | None = None
         squeezed = (top < squeeze) & (below >= squeeze) & ~folded
     if not np.any(folded | squeezed):
         return
-    import shapely
-
     bad = np.flatnonzero(folded | squeezed)
-    where = shapely.points(xy[stri[bad]].mean(axis=1))
-    near = sorted({faults[int(np.argmin([shapely.distance(shapely.MultiLineString(list(t)), w) for t in traces]))].name for w in where})
+    near = _nearest_faults(xy[stri[bad]].mean(axis=1), faults, traces)
     what = f"folding {int(folded.sum())} surface triangles" + (
         f" and squeezing {int(squeezed.sum())} below {squeeze:g}°" if squeezed.any() else ""
     )
@@ -900,15 +907,7 @@ def _refuse_slivers(points, col, squeeze: float, faults, traces, tops, bottoms) 
     leaning = (lean[near] > 1.0).any(axis=1)
     if not leaning.any():
         return
-    import shapely
-
-    where = c[leaning]
-    names = sorted(
-        {
-            faults[int(np.argmin([shapely.distance(shapely.MultiLineString(list(t)), shapely.Point(*w[:2])) for t in traces]))].name
-            for w in where
-        }
-    )
+    names = _nearest_faults(c[leaning, :2], faults, traces)
     raise FoldError(
         f"expected column tets of at least {squeeze:g}°, found {int(leaning.sum())} below ({d[bad][leaning].min():.2f}°) near {names}"
     )
@@ -1036,24 +1035,19 @@ def _steps(P, T, ftri: dict, mats, m: int, n: int) -> list:
     """For each deep horizon j (material ``m + 1 + j`` above it), the lower zone's fault
     triangles between a material at or above it and one below, oriented towards the upper
     one: the step of a horizon offset across a fault."""
-    from terramesh.check.topology import face_owners
+    from terramesh.check.topology import face_sides
 
     faces = np.concatenate([f for f in ftri.values()] or [np.zeros((0, 3), np.int64)])
-    out = []
     if not len(faces):
         return [faces] * n
-    t1, s1, t2, _ = face_owners(T, faces, second=True)
-    inner = t2 >= 0
-    faces, t1, s1, t2 = faces[inner], t1[inner], s1[inner], t2[inner]
-    a, b = mats[t1], mats[t2]
-    apex = T[t1, s1]  # TET_FACES row s is opposite local vertex s
-    normal = np.cross(P[faces[:, 1]] - P[faces[:, 0]], P[faces[:, 2]] - P[faces[:, 0]])
-    t1_plus = np.einsum("ij,ij->i", P[apex] - P[faces[:, 0]], normal) > 0
+    neg, _, pos, _ = face_sides(T, P, faces, strict=False)
+    inner = pos >= 0
+    faces, a, b = faces[inner], mats[neg[inner]], mats[pos[inner]]  # b: the side the normal points to
+    out = []
     for j in range(n):
         top = m + 1 + j  # the material right above horizon j
         sel = ((a <= top) & (b > top)) | ((b <= top) & (a > top))
-        upper_is_t1 = a[sel] <= top
-        towards = upper_is_t1 == t1_plus[sel]  # the normal points into the upper material
+        towards = b[sel] <= top  # the normal points into the upper material
         f = faces[sel]
         out.append(np.where(towards[:, None], f, f[:, ::-1]))
     return out
