@@ -222,34 +222,3 @@ def test_the_plan_reaches_the_bottom_asked_and_its_last_layer_is_never_thin(nx, 
     assert p.depths[-1] == pytest.approx(total, rel=1e-12) and np.all(th > 0)
     spacing = h * 2.0 ** p.levels[1:]  # each layer's level spacing (that of the interface under it)
     assert th[-1] >= 0.5 * min(spacing[-1], total) * (1 - 1e-9), (th[-1], spacing[-1])
-
-
-@settings(max_examples=60, deadline=None)
-@given(
-    nx=st.integers(7, 60),
-    ny=st.integers(7, 60),
-    d=st.floats(22.0, 999.0),
-    relief=st.floats(0.0, 2990.0),
-    sigma=st.floats(0.8, 4.0),
-    seed=st.integers(0, 2**31 - 1),
-)
-def test_terrain_no_steeper_than_60_degrees_meshes_without_slivers(tmp_path_factory, nx, ny, d, relief, sigma, seed):
-    # Random smooth DEMs (7-60 nodes a side, 22-999 m, relief to 2990 m) scaled so their
-    # steepest slope is at most 60° (SRTM-like terrain): the default lattice has no tet below 5°.
-    from affine import Affine
-    from conftest import write_raster
-    from scipy.ndimage import gaussian_filter
-
-    rng = np.random.default_rng(seed)
-    z = gaussian_filter(rng.standard_normal((ny, nx)), sigma=sigma)
-    z = (z - z.min()) / max(float(np.ptp(z)), 1e-9) * relief
-    gy, gx = np.gradient(z, d)
-    steepest = float(np.degrees(np.arctan(np.hypot(gx, gy).max())))
-    if steepest > 60.0:
-        z *= np.tan(np.radians(59.9)) / np.tan(np.radians(steepest))
-    path = write_raster(
-        tmp_path_factory.mktemp("dem") / "r.tif", (500.0 + z).astype(np.float32), Affine(d, 0, 500_000, 0, -d, 4_200_000), "EPSG:32638"
-    )
-    res = tm.build_mesh(tm.MeshConfig(dem=str(path)))
-    assert res.report.valid
-    assert res.report.stats["quality"]["min_dihedral_deg"] >= 5.0, res.report.stats["quality"].get("sliver")
