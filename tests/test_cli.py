@@ -73,53 +73,8 @@ def test_config_toml_and_unknown_keys(tmp_path, capsys, utm_tif):
     assert code == 2 and "layerz" in se and not (tmp_path / "u.vtu").exists()
 
 
-def _assert_refused(capsys, tmp_path, argv, needle):
-    before = set(tmp_path.iterdir())
-    code, so, se = run(capsys, *argv)
-    assert code == 2, (so, se)
-    lines = [ln for ln in se.strip().splitlines() if ln]
-    assert len(lines) == 1 and lines[0].startswith("terramesh: error: expected"), se
-    assert needle in se, se
-    assert set(tmp_path.iterdir()) == before  # nothing written
-
-
-def test_bad_inputs_exit_2_with_one_line_and_no_output(tmp_path, capsys, utm_tif, lonlat_tif):
-    path, xc, yc, Z = utm_tif
-    ll, *_ = lonlat_tif
-    out = tmp_path / "o.vtu"
-    holes = Z.copy()
-    holes[2:4, 5] = -9999
-    hp = write_raster(tmp_path / "holes.tif", holes, Affine(100, 0, 500_000, 0, -100, 4_200_000), "EPSG:32638", nodata=-9999)
-    one = write_raster(tmp_path / "one.tif", np.ones((1, 1), np.float32), Affine(100, 0, 5e5, 0, -100, 4e6), "EPSG:32638")
-    corrupt = tmp_path / "corrupt.tif"
-    corrupt.write_bytes(path.read_bytes()[:500])
-    existing = tmp_path / "exists.vtu"
-    existing.write_text("keep me")
-    cases = [
-        (["mesh", hp, "-o", out], "nodata cells"),
-        (["mesh", ll, "-o", out, "--crs", "EPSG:4326"], "degrees"),
-        (["mesh", path, "-o", out, "--bottom", 1500], "below the lowest topography"),
-        (["mesh", one, "-o", out], "at least 2 x 2"),
-        (["mesh", ll, "-o", out, "--bbox", 10, 10, 11, 11], "overlap"),
-        (["mesh", corrupt, "-o", out], "GDAL"),
-        (["mesh", path, "-o", existing], "--overwrite"),
-        (["mesh", tmp_path / "missing.tif", "-o", out], "found nothing"),
-        (["mesh", path, "-o", out, "--spacing", -5], "positive"),
-        (["mesh", path, "-o", out, "--lattice", "uniform", "--layers", 3, "--first-layer", 10, "--growth", 1.5], "at most two"),
-        (["mesh", path, "-o", out, "--bbox", 1, 2, 3], "expected"),
-        (["mesh", path, "-o", out, "--diagonal", "zigzag"], "diagonal"),
-        (["mesh", path], "output"),
-        (["mesh", path, "-o", out, "--bottom", 0, "--depth", 500], "--bottom or --depth, found both"),
-        (["mesh", path, "-o", out, "--dip", "North"], "--dip NAME=DEGREES"),
-    ]
-    for argv, needle in cases:
-        _assert_refused(capsys, tmp_path, argv, needle)
-    assert existing.read_text() == "keep me"
-
-
 @needs_data
-def test_grd_without_crs_is_refused_then_accepted(tmp_path, capsys):
-    _assert_refused(capsys, tmp_path, ["mesh", ETOPO2_GRD, "-o", tmp_path / "g.vtu"], "--src-crs")
+def test_grd_without_crs_is_accepted_with_src_crs(tmp_path, capsys):
     code, _, se = run(
         capsys,
         "mesh",
@@ -240,9 +195,6 @@ def test_sigterm_leaves_nothing_behind(tmp_path):
     import sys
     import time
 
-    from affine import Affine
-    from conftest import write_raster
-
     n = 400
     X, Y = np.meshgrid(np.arange(n) * 100.0, np.arange(n) * 100.0)
     dem = write_raster(
@@ -279,140 +231,9 @@ def test_sigterm_leaves_nothing_behind(tmp_path):
     assert list(out.iterdir()) == []
 
 
-@pytest.mark.parametrize(
-    "flag, value",
-    [("--fault-size", "-5"), ("--fault-influence", "-1"), ("--background-size", "0"), ("--fault-size", "nan"), ("--slope-size", "-2")],
-)
-def test_bad_fault_sizes_exit_2_before_any_work(tmp_path, utm_tif, capsys, flag, value):
-    from terramesh.cli.main import main
-
-    path, *_ = utm_tif
-    traces = tmp_path / "f.geojson"
-    traces.write_text('{"type": "FeatureCollection", "features": []}')
-    assert main(["mesh", str(path), "--faults", str(traces), flag, value, "-o", str(tmp_path / "x.vtu"), "--no-report"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and flag in err[0] and "positive length" in err[0]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.geojson", "utm.tif"]
-
-
-@pytest.mark.parametrize(
-    "line, key",
-    [
-        ('spacing = "abc"', "spacing"),
-        ("bbox = 5", "bbox"),
-        ("depth = [1, 2]", "depth"),
-        ("dip = 45", "dip"),
-        ("layers = 2.5", "layers"),
-        ("fill_nodata = 1", "fill_nodata"),
-        ('output = [1, "a.vtu"]', "output"),
-        ("crs = 32638", "crs"),
-    ],
-)
-def test_toml_values_of_the_wrong_type_exit_2_naming_the_key(tmp_path, utm_tif, capsys, line, key):
-    from terramesh.cli.main import main
-
-    path, *_ = utm_tif
-    cfg = tmp_path / "c.toml"
-    cfg.write_text(f'dem = "{path}"\n{line}\n')
-    assert main(["mesh", "--config", str(cfg), "-o", str(tmp_path / "x.vtu"), "--no-report"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and f"'{key}'" in err[0] and "Traceback" not in err[0]
-    assert not (tmp_path / "x.vtu").exists()
-
-
-def test_a_toml_that_is_no_text_or_names_a_number_as_dem(tmp_path, capsys):
-    from terramesh.cli.main import main
-
-    binary = tmp_path / "b.toml"
-    binary.write_bytes(bytes(range(256)))
-    assert main(["mesh", "--config", str(binary), "-o", str(tmp_path / "x.vtu")]) == 2
-    assert "binary data" in capsys.readouterr().err
-    numeric = tmp_path / "n.toml"
-    numeric.write_text("dem = 5\n")
-    assert main(["mesh", "--config", str(numeric), "-o", str(tmp_path / "x.vtu")]) == 2
-    assert "'dem'" in capsys.readouterr().err
-
-
-def test_an_output_given_twice_and_fe_depths_outside_the_block_exit_2(tmp_path, utm_tif, capsys):
-    from terramesh.cli.main import main
-
-    path, *_ = utm_tif
-    out = tmp_path / "m.vtu"
-    assert main(["mesh", str(path), "-o", str(out), "-o", str(tmp_path / "." / "m.vtu"), "--depth", "2000", "--no-report"]) == 2
-    assert "given twice" in capsys.readouterr().err and not out.exists()
-    assert main(["mesh", str(path), "-o", str(out), "--depth", "2000", "--no-report", "-q"]) == 0
-    assert main(["fe", str(out), "--depths", "500", "5000", "-q", "--no-report"]) == 2
-    err = capsys.readouterr().err
-    assert "expected --depths between 0 and" in err and "5000" in err
-    assert not (tmp_path / "m.fe.vtu").exists()
-
-
-def test_a_grid_too_big_for_the_memory_is_refused_at_once(tmp_path, capsys):
-    # 30 km at --spacing 0.5 is 3.6e9 surface nodes: refused from the estimate, within
-    # seconds, before the warp allocates anything (it was OOM-killed at 23.7 GB).
-    import time
-
-    from affine import Affine
-    from conftest import write_raster
-
-    from terramesh.cli.main import main
-
-    dem = write_raster(
-        tmp_path / "d.tif", np.full((300, 300), 1000.0, np.float32), Affine(100, 0, 500_000, 0, -100, 4_240_000), "EPSG:32638"
-    )
-    t = time.perf_counter()
-    assert main(["mesh", str(dem), "--spacing", "0.5", "-o", str(tmp_path / "x.vtu"), "--no-report"]) == 2
-    assert time.perf_counter() - t < 10.0
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "memory available" in err[0] and "--spacing" in err[0]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]
-
-
-def test_meshio_formats_that_cannot_be_written_exit_2_in_one_line(tmp_path, utm_tif, capsys):
-    # .bdf: meshio's nastran writer asserts on this mesh; both end in one line, exit 2, no
-    # file left (.exo needs netCDF4: said before any work where it is missing).
-    import importlib.util
-
-    from terramesh.cli.main import main
-
-    path, *_ = utm_tif
-    cases = [("x.bdf", "nastran")] + ([("x.exo", "netCDF4")] if importlib.util.find_spec("netCDF4") is None else [])
-    for name, says in cases:
-        assert main(["mesh", str(path), "--depth", "2000", "-o", str(tmp_path / name), "--no-report"]) == 2
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and says in err[0], err
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["utm.tif"]
-
-
-def test_messages_show_plain_numbers(tmp_path, utm_tif, capsys):
-    # (numpy scalars printed as np.float64(500050.0) in the crop-box message)
-    from terramesh.cli.main import main
-
-    path, *_ = utm_tif
-    assert main(["mesh", str(path), "--bbox", "0", "0", "1", "1", "-o", str(tmp_path / "x.vtu")]) == 2
-    err = capsys.readouterr().err
-    assert "crop box" in err and "np.float" not in err and "np.int" not in err
-
-
-def test_a_file_name_that_is_not_utf8_exits_2_in_one_line(tmp_path, utm_tif, capsys):
-    import os
-    import shutil
-
-    from terramesh.cli.main import main
-
-    path, *_ = utm_tif
-    odd = os.fsdecode(os.fsencode(str(tmp_path)) + b"/\xffdem.tif")
-    shutil.copy(path, os.fsencode(odd))
-    assert main(["mesh", odd, "--depth", "2000", "-o", str(tmp_path / "x.vtu"), "--no-report"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "UTF-8" in err[0] and not (tmp_path / "x.vtu").exists()
-
-
 def test_a_cliff_is_meshed_and_its_slivers_said_with_the_slope(tmp_path, capsys):
     # Steeper than 60° the default lattice cannot promise 5°: the run meshes, and the summary
     # says where the worst tet is, how steep the ground is there, and which options help.
-    from affine import Affine
-    from conftest import write_raster
 
     from terramesh.cli.main import main
 

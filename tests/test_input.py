@@ -140,7 +140,7 @@ def test_gmt_grd_needs_src_crs_and_reads_with_it():
     tif = tm.to_grid(tm.read_dem(ETOPO2_TIF), bbox=(46.0, 37.9, 46.6, 38.3), spacing=2000.0)
     # The GeoTIFF is a clip of the same grid: same values after the same resampling.
     np.testing.assert_allclose(g.z, tif.z, atol=1e-3)
-    with pytest.raises(InputError, match="contradicts"):
+    with pytest.raises(InputError, match="agree with the CRS stored"):
         tm.read_dem(ETOPO2_TIF, src_crs="EPSG:32638")
 
 
@@ -346,7 +346,8 @@ def test_elevation_units_are_read_converted_or_refused(tmp_path, caplog):
         read_dem(ft, z_unit="parsec")
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="terramesh"):
-        read_dem(_raster_with_unit(tmp_path / "mm.tif", z * 1000.0, None))  # millimetres with no unit
+        # 7.8 km of relief across 5 km (a 78 m hill in centimetres, with no unit said): warned
+        read_dem(_raster_with_unit(tmp_path / "cm.tif", (z - 1000.0) * 2.6, None))
     assert any("check their unit" in r.getMessage() for r in caplog.records)
 
 

@@ -31,8 +31,12 @@ from terramesh.volume.geology import GeologicalModel, build_geology
 log = logging.getLogger(__name__)
 
 STAGES = ("read", "grid", "faults", "surface", "geology", "shell", "volume", "split", "validate", "write")
-#: Peak bytes per tet of build + validate (measured in bench/, with margin).
+#: Peak bytes per tet of build + validate (measured in bench/, with margin): the graded and
+#: hybrid lattices; the uniform one's prisms cost more (80 B/tet measured at 11.5 M tets).
 BYTES_PER_TET = 64
+UNIFORM_BYTES_PER_TET = 96
+#: The finished mesh held while it is written (tets, points, faces and their tags).
+MESH_BYTES_PER_TET = 28
 
 
 @dataclass(frozen=True)
@@ -262,10 +266,15 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         mesh, surface, _ = clock("volume", _hybrid, grid, layering, faults, config)
     elif lattice == "graded":
         plan = graded_plan(config, grid, surface, layering)
-        _check_size(_graded_tets(plan, surface), len(surface.points) * (plan.levels == 0).sum())
+        _check_size(_graded_tets(plan, surface), len(surface.points) * (plan.levels == 0).sum(), config.output)
         mesh = clock("volume", _graded, surface, layering, plan, config)
     else:
-        _check_size(3 * len(surface.triangles) * layering.n_layers, len(surface.points) * (layering.n_layers + 1))
+        _check_size(
+            3 * len(surface.triangles) * layering.n_layers,
+            len(surface.points) * (layering.n_layers + 1),
+            config.output,
+            UNIFORM_BYTES_PER_TET,
+        )
         shell = clock("shell", close_shell, surface, layering)
         mesh = clock("volume", tetrahedralize, shell, materials=materials)
         if faults:
@@ -351,7 +360,7 @@ def _graded_layered(geology, grid: Grid, surface: Surface, layering: Layering, c
 
     def plan_for(fine_depth: float):
         plan = graded_plan(config, grid, surface, layering, min_surface_depth=fine_depth)
-        _check_size(2 * _graded_tets(plan, surface), 2 * len(surface.points) * (plan.levels == 0).sum())
+        _check_size(2 * _graded_tets(plan, surface), 2 * len(surface.points) * (plan.levels == 0).sum(), config.output)
         return plan
 
     mesh, info = graded_layered_lattice(surface, plan_for, geology.bases.reshape(geology.n_layers, -1), geology.names)
@@ -373,7 +382,7 @@ def _layered(geology, grid: Grid, surface: Surface, faults, config: MeshConfig):
     else:
         bases = geology.bases_at(grid, xy, z_top)
     counts = sublayer_counts(bases, z_top, geology.sublayers, config.layers or 20)
-    _check_size(3 * len(surface.triangles) * sum(counts), len(surface.points) * (sum(counts) + 1))
+    _check_size(3 * len(surface.triangles) * sum(counts), len(surface.points) * (sum(counts) + 1), config.output, UNIFORM_BYTES_PER_TET)
     info = {"dropped_layers": list(geology.dropped), "min_thickness": geology.min_thickness}
     mesh = layered_lattice(surface, bases, counts, geology.names, faults=faults, info=info)
     return mesh, layer_volumes(surface, bases)
@@ -509,10 +518,13 @@ def _max_grid_nodes() -> int | None:
     return None if avail is None else int(0.9 * avail / MIN_BYTES_PER_GRID_NODE)
 
 
-def _check_size(tets: int, nodes: int) -> None:
+def _check_size(tets: int, nodes: int, outputs=(), per_tet: int = BYTES_PER_TET) -> None:
     """Refuse, before allocating, a lattice of ``tets`` tets and about ``nodes`` nodes that
-    cannot fit in the memory available."""
-    need = tets * BYTES_PER_TET + nodes * 24
+    cannot fit in the memory available: the peak of building and validating it, or of the
+    finished mesh plus the hungriest writer of ``outputs``, whichever is larger."""
+    from terramesh.export import write_bytes
+
+    need = max(tets * per_tet, tets * MESH_BYTES_PER_TET + write_bytes(outputs, tets)) + nodes * 24
     avail = available_memory()
     if avail is not None and need > 0.9 * avail:
         raise InputError(
@@ -555,8 +567,9 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
     t = time.perf_counter()
     if progress:
         progress("write")
-    from terramesh.export import transaction
+    from terramesh.export import check_write_memory, transaction
 
+    check_write_memory(outs, res.mesh.n_tets)  # (what is free now, with the mesh held)
     files = []
     with transaction():  # all the outputs, or none (a file another run placed meanwhile stops this one)
         for o in outs:

@@ -23,7 +23,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from terramesh.export import read_mesh, write_mesh
+    from terramesh.export import check_write_memory, read_mesh, write_mesh
 
     out = Path(args.output)
     if args.calculix:
@@ -33,7 +33,9 @@ def run(args) -> int:
     else:
         if args.config:
             raise InputError("expected --config only with --calculix, found it without")
-        files = write_mesh(read_mesh(args.mesh), out, overwrite=args.overwrite)
+        mesh = read_mesh(args.mesh)
+        check_write_memory([out], mesh.n_tets)
+        files = write_mesh(mesh, out, overwrite=args.overwrite)
     if not args.quiet:
         for f in files:
             print(f"terramesh export: wrote {f}")

@@ -26,7 +26,27 @@ from terramesh.records import TetMesh
 
 #: Suffix -> module of this package; anything else goes through :mod:`.meshio_io`.
 FORMATS = {".vtu": "vtu", ".msh": "msh", ".inp": "inp", ".xdmf": "xdmf"}
-__all__ = ["FORMATS", "atomic", "atomic_dir", "check_writable", "outputs_for", "read_mesh", "transaction", "write_mesh", "write_pairs"]
+#: Peak bytes per tet a writer allocates beyond the mesh it writes (tracemalloc on a 2.4 M-tet
+#: graded mesh, bench/bench_core.py's DEM at 257², with about 40 % margin): the .vtu writer
+#: streams the lattice arrays; .msh, .xdmf build their blocks; .inp formats text; meshio copies
+#: the mesh into its own record first (its writers measured 13-46 B/tet).
+WRITE_BYTES_PER_TET = {".vtu": 4, ".msh": 48, ".inp": 170, ".xdmf": 80}
+MESHIO_BYTES_PER_TET = 100
+__all__ = [
+    "FORMATS",
+    "MESHIO_BYTES_PER_TET",
+    "WRITE_BYTES_PER_TET",
+    "atomic",
+    "atomic_dir",
+    "check_writable",
+    "check_write_memory",
+    "outputs_for",
+    "read_mesh",
+    "transaction",
+    "write_bytes",
+    "write_mesh",
+    "write_pairs",
+]
 
 
 def outputs_for(path: str | Path) -> list[Path]:
@@ -57,6 +77,26 @@ def check_writable(path: str | Path, overwrite: bool = False) -> None:
     os.unlink(probe)
     if Path(path).suffix.lower() not in FORMATS:
         import_module("terramesh.export.meshio_io").meshio_format(Path(path))
+
+
+def write_bytes(paths, n_tets: int) -> int:
+    """The most memory (bytes) writing ``n_tets`` tets to any of ``paths`` allocates beyond the
+    mesh (the writes run one after another, so the largest one counts)."""
+    per_tet = [WRITE_BYTES_PER_TET.get(Path(p).suffix.lower(), MESHIO_BYTES_PER_TET) for p in paths]
+    return int(max(per_tet, default=0) * n_tets)
+
+
+def check_write_memory(paths, n_tets: int) -> None:
+    """Refuse, before writing, outputs whose writers would not fit in the memory available."""
+    from terramesh.resources import available_memory
+
+    need, avail = write_bytes(paths, n_tets), available_memory()
+    if avail is not None and need > 0.9 * avail:
+        worst = max(paths, key=lambda p: WRITE_BYTES_PER_TET.get(Path(p).suffix.lower(), MESHIO_BYTES_PER_TET))
+        raise InputError(
+            f"expected outputs that can be written in the memory available, found '{worst}' needing about "
+            f"{need / 1e9:.1f} GB for {n_tets:,} tets with {avail / 1e9:.1f} GB available; write .vtu (it streams) or coarsen"
+        )
 
 
 def write_mesh(mesh: TetMesh, path: str | Path, *, overwrite: bool = False, **options) -> list[Path]:

@@ -125,8 +125,8 @@ def _source_crs(found, src_crs, path) -> CRS:
         user = parse_crs(src_crs, "--src-crs")
         if found is not None and not parse_crs(found).equals(user, ignore_axis_order=True):
             raise InputError(
-                f"--src-crs {user.to_string()} contradicts the CRS stored in '{path}' "
-                f"({parse_crs(found).name}); drop --src-crs or fix the file"
+                f"expected --src-crs to agree with the CRS stored in '{path}', found --src-crs {user.to_string()} "
+                f"against the file's {parse_crs(found).name}; drop --src-crs or fix the file"
             )
         return user
     if found is None:
@@ -227,8 +227,12 @@ def read_dem(path: str | Path, *, src_crs=None, band: int = 1, z_unit: str | Non
 def _check_relief(z: np.ndarray, transform, crs: CRS, path, unit: str) -> None:
     """Warn when the relief exceeds the horizontal extent (a mean slope over 45° across the
     whole DEM): most likely elevations in another unit than the one read."""
+    from terramesh.input.crs import EARTH_MAX_ELEVATION, EARTH_MIN_ELEVATION
+
     if crs.is_geographic or not np.isfinite(z).any():
         return
+    if np.nanmax(z) > EARTH_MAX_ELEVATION or np.nanmin(z) < EARTH_MIN_ELEVATION:
+        return  # (refused with the range found, unless --any-elevation: one message, not two)
     rows, cols = z.shape
     extent = max(abs(transform.a) * cols, abs(transform.e) * rows)
     relief = float(np.nanmax(z) - np.nanmin(z))

@@ -34,6 +34,7 @@ from terramesh.check.topology import distinct_rows
 from terramesh.errors import InputError
 from terramesh.records import DEFAULT_MATERIALS, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype
 from terramesh.surface.record import Surface
+from terramesh.volume.layering import MAX_LAYERS
 from terramesh.volume.prisms import boundary_edges, merged_levels, side_tags, split_prisms, wall_faces
 
 log = logging.getLogger(__name__)
@@ -73,8 +74,6 @@ def structured_triangles(nx: int, ny: int, ac: np.ndarray | None = None) -> np.n
 #: scales with h and the error falls at rate ~1; two layers per level keep the growth gentle.
 LAYERS_PER_LEVEL = 2
 MAX_SIZE_FACTOR = 4.0
-#: Most interfaces a plan may have (a sanity bound, checked before the layers are made).
-MAX_LAYERS = 100_000
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,9 @@ log = logging.getLogger(__name__)
 
 DEFAULT_DEPTH = 20_000.0
 DEFAULT_LAYERS = 20
+#: Most layers (or interfaces of a graded plan) a block may have: a sanity bound checked in
+#: closed form before any layer is made.
+MAX_LAYERS = 100_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,7 +186,15 @@ def _explicit_depths(layer_depths, total: float) -> np.ndarray:
     inner = np.asarray(layer_depths, dtype=np.float64).ravel()
     if np.any(~np.isfinite(inner)) or np.any(inner <= 0) or np.any(inner >= total) or np.any(np.diff(inner) <= 0):
         raise InputError(f"expected layer_depths strictly increasing inside (0, {total:g}) m, found {inner.tolist()}")
+    _check_count(len(inner) + 1)
     return np.concatenate([[0.0], inner, [total]])
+
+
+def _check_count(n: int) -> None:
+    """Refuse more than :data:`MAX_LAYERS` layers before they are made (a sanity bound: the
+    lattice's memory is checked later, from the surface)."""
+    if n > MAX_LAYERS:
+        raise InputError(f"expected at most {MAX_LAYERS:,} layers, found {n:,}; use fewer --layers or a thicker --first-layer")
 
 
 def _geometric_depths(total: float, layers, first_layer, growth, spacing) -> np.ndarray:
@@ -198,6 +209,8 @@ def _geometric_depths(total: float, layers, first_layer, growth, spacing) -> np.
     if growth is not None and growth < 1:
         raise InputError(f"expected --growth >= 1 (layers thicken with depth), found {growth}")
     n, m, r = (int(layers) if layers is not None else None), first_layer, growth
+    if n is not None:
+        _check_count(n)
     if n is not None and m is not None and r is not None:
         implied = m * (n if r == 1 else (r**n - 1) / (r - 1))
         if abs(implied - total) > 1e-6 * total:
@@ -213,6 +226,7 @@ def _geometric_depths(total: float, layers, first_layer, growth, spacing) -> np.
         m = total / (n if r == 1 else (r**n - 1) / (r - 1))
     else:
         n, m, r = _default_growth(total, n, m, spacing)
+    _check_count(n)
     k = np.arange(n + 1, dtype=np.float64)
     depths = m * k if r == 1.0 else m * (np.power(r, k) - 1.0) / (r - 1.0)
     depths[-1] = total
