@@ -235,3 +235,16 @@ def test_an_interrupted_report_leaves_no_folder(tmp_path, utm_tif, monkeypatch):
     monkeypatch.undo()
     files = make_report(m, tmp_path / "r_report")
     assert all(f.is_file() and f.parent == tmp_path / "r_report" for f in files)
+
+
+def test_meshio_chatter_goes_through_the_log(tmp_path, utm_tif, capsys):
+    # meshio prints its warnings to stderr itself; terramesh logs them (prefixed, one line
+    # each) so that -q silences them.
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    assert main(["mesh", str(path), "--depth", "2000", "-o", str(tmp_path / "a.mesh"), "--no-report"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["terramesh: WARNING: meshio: Medit can only write one cell data array. Picking material, skipping boundary_tag."]
+    assert main(["mesh", str(path), "--depth", "2000", "-o", str(tmp_path / "b.mesh"), "--no-report", "-q"]) == 0
+    assert capsys.readouterr().err == ""

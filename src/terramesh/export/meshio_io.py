@@ -6,6 +6,9 @@ DESIGN.md (1 top, 2 bottom, 3 west, 4 east, 5 south, 6 north).
 
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +17,8 @@ from terramesh.errors import InputError
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import from_meshio
 from terramesh.records import TetMesh
+
+log = logging.getLogger(__name__)
 
 #: meshio formats whose writer imports a module meshio does not require.
 NEEDS = {"exodus": ("netCDF4", "netCDF4")}
@@ -41,6 +46,21 @@ def meshio_format(path: Path) -> str:
     )
 
 
+@contextlib.contextmanager
+def _chatter_to_log():
+    """meshio prints its warnings to stderr itself (with rich); they go to our log instead, as
+    one warning each, so that -q silences them and nothing reaches a user unprefixed."""
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(buf):
+            yield
+    finally:
+        for part in buf.getvalue().split("Warning:"):
+            text = " ".join(part.split())
+            if text:
+                log.warning("meshio: %s", text)
+
+
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     import meshio
 
@@ -55,7 +75,8 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     )
     with atomic(path, overwrite) as tmp:
         try:
-            meshio.write(tmp, m, file_format=fmt)
+            with _chatter_to_log():
+                meshio.write(tmp, m, file_format=fmt)
         except (ImportError, AssertionError, ValueError, KeyError, TypeError, NotImplementedError) as exc:
             # meshio's writers refuse what they cannot hold in assorted ways: one line, exit 2
             raise InputError(
@@ -69,7 +90,8 @@ def read(path: Path) -> TetMesh:
     import meshio
 
     try:
-        m = meshio.read(path)
+        with _chatter_to_log():
+            m = meshio.read(path)
     except (Exception, SystemExit) as exc:  # meshio exits on some read errors
         raise InputError(f"expected a mesh file meshio can read at '{path}', found ({exc})") from None
     tag_key = next((k for k in ("boundary_tag", "gmsh:physical", "medit:ref", "cell_tags") if k in m.cell_data), None)
