@@ -222,3 +222,50 @@ def test_the_plan_reaches_the_bottom_asked_and_its_last_layer_is_never_thin(nx, 
     assert p.depths[-1] == pytest.approx(total, rel=1e-12) and np.all(th > 0)
     spacing = h * 2.0 ** p.levels[1:]  # each layer's level spacing (that of the interface under it)
     assert th[-1] >= 0.5 * min(spacing[-1], total) * (1 - 1e-9), (th[-1], spacing[-1])
+
+
+def steepest_slope_deg(z: np.ndarray, d: float) -> float:
+    """The steepest ground (degrees) any top triangle of a grid ``z`` (spacing ``d``) can have:
+    each cell's two triangles have legs along x and y meeting at one of its corners, whichever
+    diagonal splits it; the steepest of the four corners' planes bounds them."""
+    dx, dy = np.diff(z, axis=1) / d, np.diff(z, axis=0) / d  # (ny, nx-1), (ny-1, nx)
+    corners = [(dx[a, :], dy[:, b]) for a in (slice(None, -1), slice(1, None)) for b in (slice(None, -1), slice(1, None))]
+    return float(np.degrees(np.arctan(max(np.hypot(gx, gy).max() for gx, gy in corners))))
+
+
+def sixty_degree_terrain(nx, ny, d, relief, sigma, seed) -> np.ndarray:
+    """A random smooth DEM (ny, nx) of ``relief`` m, flattened where needed so that its
+    steepest triangle is at most 60° (SRTM-like terrain: steeper is a cliff)."""
+    from scipy.ndimage import gaussian_filter
+
+    rng = np.random.default_rng(seed)
+    z = gaussian_filter(rng.standard_normal((ny, nx)), sigma=sigma)
+    z = (z - z.min()) / max(float(np.ptp(z)), 1e-9) * relief
+    steepest = steepest_slope_deg(z, d)
+    if steepest > 59.9:
+        z *= np.tan(np.radians(59.9)) / np.tan(np.radians(steepest))
+    return z
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    nx=st.integers(7, 60),
+    ny=st.integers(7, 60),
+    d=st.floats(22.0, 999.0),
+    relief=st.floats(0.0, 2990.0),
+    sigma=st.floats(0.5, 4.0),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_terrain_no_steeper_than_60_degrees_meshes_without_slivers(tmp_path_factory, nx, ny, d, relief, sigma, seed):
+    # Random DEMs (7-60 nodes a side, 22-999 m spacing, relief to 2990 m) whose steepest
+    # triangle is at most 60°: the default lattice has no tet below 5°.
+    from affine import Affine
+    from conftest import write_raster
+
+    z = sixty_degree_terrain(nx, ny, d, relief, sigma, seed)
+    path = write_raster(
+        tmp_path_factory.mktemp("dem") / "r.tif", (500.0 + z).astype(np.float32), Affine(d, 0, 500_000, 0, -d, 4_200_000), "EPSG:32638"
+    )
+    res = tm.build_mesh(tm.MeshConfig(dem=str(path)))
+    q = res.report.stats["quality"]
+    assert res.report.valid and q["min_dihedral_deg"] >= 5.0, q.get("sliver")

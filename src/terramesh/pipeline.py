@@ -425,7 +425,14 @@ def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Laye
     if config.max_size is not None and not config.max_size >= h:
         raise InputError(f"expected --max-size at least the surface spacing {h:g} m, found {config.max_size}")
     return make_plan(
-        *surface.grid_shape, h, layering.depths[-1], surface_layers=n_surface, max_size=config.max_size, fine_depth=min_surface_depth
+        *surface.grid_shape,
+        h,
+        layering.depths[-1],
+        surface_layers=n_surface,
+        max_size=config.max_size,
+        fine_depth=min_surface_depth,
+        z_top=surface.points[:, 2].reshape(surface.grid_shape),
+        adapt_surface=config.surface_layers is None and config.surface_zone is None,
     )
 
 

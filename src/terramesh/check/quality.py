@@ -71,6 +71,13 @@ def tet_quality(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray, dtype=np.float32
             cmin = c if cmin is None else np.minimum(cmin, c)
         min_dih = np.degrees(np.arccos(np.clip(cmax, -1.0, 1.0)))
         max_dih = np.degrees(np.arccos(np.clip(cmin, -1.0, 1.0)))
+        if dtype == np.float64:  # (the few refined tets) atan2 of |n_i x n_j| and -n_i . n_j:
+            # exact to round-off however small the angle, where arccos of a cosine within
+            # 1e-16 of 1 is not
+            angles = [np.arctan2(np.linalg.norm(np.cross(np.stack(n[i], -1), np.stack(n[j], -1)), axis=-1),
+                                 -(n[i][0] * n[j][0] + n[i][1] * n[j][1] + n[i][2] * n[j][2]))
+                      for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))]  # fmt: skip
+            min_dih, max_dih = np.degrees(np.minimum.reduce(angles)), np.degrees(np.maximum.reduce(angles))
         sq = (
             x1 * x1 + y1 * y1 + z1 * z1,
             x2 * x2 + y2 * y2 + z2 * z2,
@@ -89,9 +96,9 @@ def tet_quality(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray, dtype=np.float32
     bad = ~(v6 > 0)
     if bad.any():
         min_dih[bad], rr[bad], ar[bad] = 0.0, 0.0, np.inf
-    # Below ~0.5° single precision cannot resolve arccos near 1 (1e-7 of cos is 0.03°): those
-    # few tets again in double precision.
-    fine = np.flatnonzero((min_dih < 0.5) & ~bad) if dtype == np.float32 else np.zeros(0, np.int64)
+    # Below ~0.5° single precision cannot resolve arccos near 1 (1e-7 of cos is 0.03°), nor
+    # the sign of a tiny volume: those few tets (and any it calls non-positive) again in double.
+    fine = np.flatnonzero(min_dih < 0.5) if dtype == np.float32 else np.zeros(0, np.int64)
     if len(fine):
         d = tet_quality(e1[fine], e2[fine], e3[fine], dtype=np.float64)
         min_dih, max_dih, rr, ar = (a.astype(np.float64) for a in (min_dih, max_dih, rr, ar))

@@ -101,6 +101,8 @@ def make_plan(
     layers_per_level: int = LAYERS_PER_LEVEL,
     max_size: float | None = None,
     fine_depth: float = 0.0,
+    z_top: np.ndarray | None = None,
+    adapt_surface: bool = True,
 ) -> Plan:
     """Interfaces: ``surface_layers`` layers of the surface spacing, then a transition per
     doubling of the spacing (each followed by ``layers_per_level`` layers of that spacing)
@@ -109,7 +111,13 @@ def make_plan(
 
     With ``fine_depth`` (m) no coarsening starts above that depth: layers of the surface
     level, doubling at each, continue down to it, the last one ending on it (the geology's
-    pinching layers need it, see :func:`graded_layered_lattice`)."""
+    pinching layers need it, see :func:`graded_layered_lattice`).
+
+    With the surface's elevations ``z_top`` (nx, ny) (m), a level keeps more layers where its
+    interfaces must bend further to reach the next level's coarser shape (see
+    :func:`_interfaces`): enough that no layer thins below :data:`MIN_BLEND_THICKNESS` of its
+    own thickness, at most :data:`MAX_BLEND_LAYERS`; the surface level too unless
+    ``adapt_surface`` is false (the user chose its layers)."""
     if total <= 0:
         raise InputError(f"expected a positive block depth, found {total}")
     if max_size is None:
@@ -124,6 +132,8 @@ def make_plan(
         return Plan(total * np.arange(n + 1) / n, np.zeros(n + 1, np.int64), xi, yi)
     depths, levels = [0.0], [0]
     t = spacing
+    if z_top is not None and adapt_surface:
+        surface_layers = max(surface_layers, _blend_layers(z_top, xi[-1], yi[-1], t))
     for _ in range(surface_layers):
         depths.append(depths[-1] + t)
         levels.append(0)
@@ -132,7 +142,23 @@ def make_plan(
         g *= 2.0
         depths.append(min(depths[-1] + g, fine_depth, total))
         levels.append(0)
-    while depths[-1] < total:  # the transitions: one per doubling, so a few dozen at most
+    t = _coarsen(depths, levels, xi, yi, t, total, max_size, layers_per_level, z_top)
+    if 0 < total - depths[-1] < 0.5 * t and len(depths) > 1:
+        depths[-1] = total  # less than half a layer left: the last layer absorbs it
+    tail = _tail_layers(depths[-1], t, total, len(depths))
+    depths += tail
+    levels += [levels[-1]] * len(tail)
+    d = np.array(depths)
+    lv = np.array(levels)
+    return Plan(d, lv, xi, yi)
+
+
+def _coarsen(depths: list, levels: list, xi: list, yi: list, t: float, total: float, max_size: float, per_level: int, z_top) -> float:
+    """Append (in place) the transitions — one per doubling of the spacing while the grid can
+    coarsen, ``max_size`` allows and the block is deep enough: a few dozen at most — each
+    followed by ``per_level`` layers of its spacing (more where :func:`_blend_layers` asks);
+    returns the last layer thickness (m)."""
+    while depths[-1] < total:
         cx, cy = xi[-1][coarse_indices(len(xi[-1]))], yi[-1][coarse_indices(len(yi[-1]))]
         can = (len(cx) < len(xi[-1]) or len(cy) < len(yi[-1])) and 2 * t <= max_size
         if not (can and depths[-1] + 2 * t < total):
@@ -142,18 +168,41 @@ def make_plan(
         yi.append(cy)
         depths.append(depths[-1] + t)
         levels.append(levels[-1] + 1)
-        for _ in range(layers_per_level):
+        n_level = per_level if z_top is None else max(per_level, _blend_layers(z_top, cx, cy, t))
+        for _ in range(n_level):
             if depths[-1] + t < total:
                 depths.append(depths[-1] + t)
                 levels.append(levels[-1])
-    if 0 < total - depths[-1] < 0.5 * t and len(depths) > 1:
-        depths[-1] = total  # less than half a layer left: the last layer absorbs it
-    tail = _tail_layers(depths[-1], t, total, len(depths))
-    depths += tail
-    levels += [levels[-1]] * len(tail)
-    d = np.array(depths)
-    lv = np.array(levels)
-    return Plan(d, lv, xi, yi)
+    return t
+
+
+#: Least thickness of a layer of a level's run where its interfaces bend from the level's
+#: shape to the next one's, as a fraction of its reference thickness (the plan adds layers
+#: to keep it), and the most layers a level is given for that.
+MIN_BLEND_THICKNESS = 0.5
+MAX_BLEND_LAYERS = 6
+
+
+def _blend_layers(z_top: np.ndarray, xi: np.ndarray, yi: np.ndarray, t: float) -> int:
+    """Layers (of thickness ``t``, m) a level of nodes ``xi`` x ``yi`` needs so that bending its
+    interfaces from the terrain as this level sees it to the terrain as the next coarser level
+    sees it (the largest difference e, m, spread evenly over them) thins none below
+    :data:`MIN_BLEND_THICKNESS`: ceil(e / ((1 - f) t)), at most :data:`MAX_BLEND_LAYERS`; 0
+    where the level cannot coarsen."""
+    cx, cy = xi[coarse_indices(len(xi))], yi[coarse_indices(len(yi))]
+    if len(cx) == len(xi) and len(cy) == len(yi):
+        return 0
+    e = float(np.abs(_level_shape(z_top, xi, yi) - _level_shape(z_top, cx, cy)).max())
+    return min(MAX_BLEND_LAYERS, int(np.ceil(e / ((1.0 - MIN_BLEND_THICKNESS) * t) - 1e-9)))
+
+
+def _level_shape(z_top: np.ndarray, xi: np.ndarray, yi: np.ndarray) -> np.ndarray:
+    """The terrain as the level of nodes ``xi`` x ``yi`` sees it: ``z_top`` at those nodes,
+    linear on the level's triangles, on every surface node (nx, ny)."""
+    nx, ny = z_top.shape
+    if len(xi) == nx and len(yi) == ny:
+        return z_top
+    return _prolong(z_top[np.ix_(xi, yi)], xi, yi, nx, ny)
 
 
 def _tail_layers(depth: float, t: float, total: float, count: int) -> list:
@@ -258,17 +307,37 @@ def _interfaces(z_top: np.ndarray, plan: Plan, s: np.ndarray, z_ref: float) -> n
     nx, ny = z_top.shape
     d, lv = plan.depths, plan.levels
     below = np.append(lv[1:], lv[-1])  # level of the layer under each interface
+    w = _blend_weights(lv, len(plan.xi))
+    shapes = {}  # level -> the terrain as it sees it (only the levels a blend needs)
     Z = np.empty((len(d), nx, ny))
     Z[0] = z_top
     for k in range(1, len(d)):  # a loop over the ~20 interfaces, each vectorised over nodes
         xi, yi = plan.xi[below[k]], plan.yi[below[k]]
         bound = Z[k - 1] - MIN_THICKNESS * (d[k] - d[k - 1])
-        v = z_top[np.ix_(xi, yi)] * (1.0 - s[k]) + (s[k] * z_ref - d[k])
+        shape = z_top[np.ix_(xi, yi)]
+        if 0 < w[k] < 1:
+            nxt = lv[k] + 1
+            if nxt not in shapes:
+                shapes[nxt] = _level_shape(z_top, plan.xi[nxt], plan.yi[nxt])
+            shape = (1.0 - w[k]) * shape + w[k] * shapes[nxt][np.ix_(xi, yi)]
+        v = shape * (1.0 - s[k]) + (s[k] * z_ref - d[k])
         if below[k] == 0:
             Z[k] = np.minimum(v, bound)
         else:
             Z[k] = _prolong(np.minimum(v, _star_min(bound, xi, yi)), xi, yi, nx, ny)
     return Z
+
+
+def _blend_weights(levels: np.ndarray, n_levels: int) -> np.ndarray:
+    """For each interface, how far (0..1) its shape has gone from its level's terrain to the
+    next level's: 0 at the first interface of a level's run, 1 at its last (the top of the
+    transition, which must be linear on the coarse triangles), linear in between; 0 on the
+    last level. (K + 1,)."""
+    k = np.arange(len(levels))
+    first = np.searchsorted(levels, levels, side="left")
+    last = np.searchsorted(levels, levels, side="right") - 1
+    w = np.where(last > first, (k - first) / np.maximum(last - first, 1), 0.0)
+    return np.where(levels + 1 < n_levels, w, 0.0)
 
 
 def _plane_z(P: np.ndarray, tri: np.ndarray, xy: np.ndarray) -> np.ndarray:
