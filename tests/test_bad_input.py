@@ -175,6 +175,8 @@ CASES = [
     ("export-existing", ["export", "{mesh}", "{exists}"], "--overwrite"),
     ("export-unwritable", ["export", "{mesh}", "/proc/f.inp", "--calculix"], "not writable"),
     ("report-section-outside", ["report", "{mesh}", "-o", "{tmp}/rep", "--section", "0", "0", "1", "1"], "section"),
+    ("report-exaggeration-negative", ["report", "{mesh}", "-o", "{tmp}/rep", "--vertical-exaggeration", "-2"], "--vertical-exaggeration"),
+    ("mesh-exaggeration-nan", [*MESH, "--vertical-exaggeration", "nan"], "--vertical-exaggeration"),
     ("report-unwritable", ["report", "{mesh}", "-o", "/proc/rep"], "report folder"),
 ]
 if importlib.util.find_spec("netCDF4") is None:  # (Exodus needs it: said before any work where missing)

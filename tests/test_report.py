@@ -124,3 +124,117 @@ def test_a_section_is_cut_between_its_endpoints(tmp_path, utm_tif):
 
     files = make_report(m, tmp_path / "s_report", section=(a[0], a[1], b[0], b[1]))
     assert any(f.name == "section.png" for f in files)
+
+
+def _figure_texts(monkeypatch) -> dict:
+    """Capture every figure's texts (titles, labels, annotations, colour bars) as it is saved:
+    {file name: (texts, figure)}; drawn in this process (the forked workers' figures are lost
+    to a capture)."""
+    import terramesh.report.figures as F
+
+    monkeypatch.setenv("TERRAMESH_REPORT_SERIAL", "1")
+    seen = {}
+    save = F._save
+
+    def capture(plt, fig, path):
+        from matplotlib.text import Text
+
+        texts = [t.get_text() for t in fig.findobj(Text)]
+        seen[Path(path).name] = (texts, [ax for ax in fig.axes])
+        save(plt, fig, path)
+
+    monkeypatch.setattr(F, "_save", capture)
+    return seen
+
+
+def test_figures_say_their_exaggeration_and_show_faults_graticule_and_land(tmp_path, monkeypatch):
+    # Issue 14: the vertical exaggeration stated in the 3D block and the section (and set by
+    # --vertical-exaggeration), a land colour map (no blue) for land-only terrain, a lon/lat
+    # graticule, the fault names on the map, the faults in the 3D block, and no colour bar for a
+    # single material.
+    from conftest import geojson
+    from test_faults import build
+
+    from terramesh.report import make_report
+
+    seen = _figure_texts(monkeypatch)
+    from affine import Affine
+    from conftest import write_raster
+
+    d, cols, rows = 500.0, 40, 30
+    X, Y = np.meshgrid(500_000 + d * (np.arange(cols) + 0.5), 4_215_000 - d * (np.arange(rows) + 0.5))
+    Z = 1500 + 400 * np.sin(X / 6000.0) * np.cos(Y / 9000.0)
+    dem = write_raster(tmp_path / "dem.tif", Z.astype(np.float32), Affine(d, 0, 500_000, 0, -d, 4_215_000), "EPSG:32638")
+    faults = geojson(tmp_path / "f.geojson", [({"name": "Tabriz", "average_dip": 90}, [[504_000, 4_205_000], [516_000, 4_207_000]])])
+    res = build(dem, faults, lattice="hybrid")
+    make_report(res.mesh, tmp_path / "r", report=res.report, title="t", exaggeration=3.0)
+    block_texts, block_axes = seen["block.png"]
+    assert any("vertical exaggeration ×3" in t for t in block_texts)
+    assert any("faults" in t for t in block_texts)  # the 3D fault surfaces' legend
+    section_texts, section_axes = seen["section.png"]
+    assert any("vertical exaggeration ×3" in t for t in section_texts) and section_axes[0].get_aspect() == 3.0
+    assert len(section_axes) == 1 and any("one material: rock" in t for t in section_texts)  # no colour bar
+    map_texts, map_axes = seen["map.png"]
+    assert "Tabriz" in map_texts
+    assert any(t.endswith("°E") for t in map_texts) and any(t.endswith("°N") for t in map_texts)
+    image = map_axes[0].images[0]
+    r, g, b, _ = image.cmap(image.norm(np.nanmin(image.get_array())))
+    assert b < g, "low land painted blue"
+    # Without the option: the exaggeration chosen is stated, at least 1.
+    seen.clear()
+    make_report(res.mesh, tmp_path / "r2", report=res.report, title="t")
+    assert any("vertical exaggeration ×" in t for t in seen["section.png"][0])
+
+
+def test_colour_scales_and_edge_legibility():
+    from terramesh.report.figures import _edges_legible, _zoom_window, land_colours, stress_colours
+    from terramesh.report.figures import _plt as plt_
+
+    assert stress_colours(np.array([-3.0, -1.0]))[0] == "Blues_r"  # all compressive: sequential
+    assert stress_colours(np.array([1.0, 2.0]))[0] == "Reds"
+    name, norm = stress_colours(np.array([-3.0, 1.0]))
+    assert name == "RdBu_r" and norm(0.0) == pytest.approx(0.5)  # signs change: diverging, centred
+    cmap, norm = land_colours(plt_(), -2000.0, 1000.0)  # bathymetry: blue below sea level only
+    assert cmap(norm(-1000.0))[2] > cmap(norm(-1000.0))[1] and cmap(norm(100.0))[2] < cmap(norm(100.0))[1]
+    # 100 m edges at 25 px/km are 2.5 px: not legible (an inset instead); at 40 px/km they are.
+    P = np.array([[0.0, 0, 0], [100.0, 0, 0], [0, 100.0, 0]] + [[5e3, 5e3, 0]])
+    top = np.array([[0, 1, 2]])
+    assert not _edges_legible(P, top, 25.0) and _edges_legible(P, top, 40.0)
+    x0, x1, y0, y1 = _zoom_window(P, top, np.array([4e3, 4e3, 0.0]), cells=10)
+    assert x1 - x0 == pytest.approx(1.0) and x1 <= 5.0 + 1e-9  # 10 edges wide, inside the plan
+
+
+def test_report_command_prints_every_file_it_wrote(tmp_path, utm_tif, capsys):
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    out = tmp_path / "m.vtu"
+    assert main(["mesh", str(path), "-o", str(out), "--depth", "2000", "-q", "--no-report"]) == 0
+    capsys.readouterr()
+    assert main(["report", str(out), "-o", str(tmp_path / "rep"), "--vertical-exaggeration", "2"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    written = [Path(ln.removeprefix("terramesh report: wrote ")) for ln in lines]
+    assert all(ln.startswith("terramesh report: wrote ") for ln in lines)
+    assert {p.name for p in written} == {"map.png", "block.png", "section.png", "quality.png", "index.html"}
+    assert all(p.is_file() for p in written)
+
+
+def test_a_cli_process_draws_its_figures_in_two_workers(tmp_path, utm_tif):
+    # A single-threaded CLI process forks two figure workers (in this test runner, whose I/O
+    # thread could hold a lock at a fork, the report draws serially): the same files result.
+    import subprocess
+    import sys
+
+    from terramesh.report.html import draw_all
+
+    path, *_ = utm_tif
+    out = tmp_path / "m.vtu"
+    run = subprocess.run([sys.executable, "-m", "terramesh", "mesh", str(path), "-o", str(out), "--depth", "2000", "-q"], timeout=120)
+    assert run.returncode == 0
+    _check_report(tmp_path / "m_report", {"map.png", "block.png", "section.png", "quality.png"})
+    assert draw_all([lambda: 1, lambda: 2]) == [1, 2]
+    # A worker that dies (the OOM killer) does not leave the run waiting: drawn here instead.
+    import os
+
+    parent = os.getpid()
+    assert draw_all([lambda: os._exit(3) if os.getpid() != parent else "drawn", lambda: 2]) == ["drawn", 2]

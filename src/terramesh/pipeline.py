@@ -359,7 +359,7 @@ def _graded_layered(geology, grid: Grid, surface: Surface, layering: Layering, c
     from terramesh.volume.graded import graded_layered_lattice
 
     def plan_for(fine_depth: float):
-        plan = graded_plan(config, grid, surface, layering, min_surface_depth=fine_depth)
+        plan = graded_plan(config, grid, surface, layering, min_surface_depth=fine_depth, blend=False)
         _check_size(2 * _graded_tets(plan, surface), 2 * len(surface.points) * (plan.levels == 0).sum(), config.output)
         return plan
 
@@ -409,9 +409,13 @@ def _with_provenance(mesh: TetMesh, config: MeshConfig, grid: Grid, surface: Sur
     return replace(mesh, crs=grid.crs, lattice=lat, materials=mesh.materials, meta=meta)
 
 
-def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Layering, *, min_surface_depth: float = 0.0):
+def graded_plan(
+    config: MeshConfig, grid: Grid, surface: Surface, layering: Layering, *, min_surface_depth: float = 0.0, blend: bool = True
+):
     """The graded lattice's vertical plan for this surface, depth and the user's sizes; the
-    surface-spacing zone reaches at least ``min_surface_depth`` (m) below the topography."""
+    surface-spacing zone reaches at least ``min_surface_depth`` (m) below the topography.
+    With ``blend`` (the lattice without horizons, whose interfaces bend level to level) each
+    level has as many layers as its bend needs (:func:`terramesh.volume.graded.make_plan`)."""
     from terramesh.volume.graded import make_plan
 
     h = min(grid.spacing)
@@ -431,7 +435,7 @@ def graded_plan(config: MeshConfig, grid: Grid, surface: Surface, layering: Laye
         surface_layers=n_surface,
         max_size=config.max_size,
         fine_depth=min_surface_depth,
-        z_top=surface.points[:, 2].reshape(surface.grid_shape),
+        z_top=surface.points[:, 2].reshape(surface.grid_shape) if blend else None,
         adapt_surface=config.surface_layers is None and config.surface_zone is None,
     )
 

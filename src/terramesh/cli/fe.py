@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from terramesh.cli.mesh import check_new_report
-from terramesh.cli.options import add_common, add_no_report, add_overwrite
+from terramesh.cli.options import add_common, add_no_report, add_overwrite, check_exaggeration
 from terramesh.errors import InputError
 
 #: FE flags that override the TOML's ``[fe]`` values (terramesh.fem.config).
@@ -170,6 +170,7 @@ def run(args) -> int:
     from terramesh.fem.solve import check_depths
 
     check_depths(mesh, cfg.depths)
+    check_exaggeration(args)
     prog = FeProgress(args.quiet or args.json)
     try:
         res = solve(mesh, cfg, progress=prog)
@@ -180,7 +181,16 @@ def run(args) -> int:
         from terramesh.report import make_report
 
         point, cell = fields(res)
-        files += make_report(mesh, rdir, fe_fields=cell, fe_points=point, fe_summary=res.summary, title=out.stem, overwrite=True)[-1:]
+        files += make_report(
+            mesh,
+            rdir,
+            fe_fields=cell,
+            fe_points=point,
+            fe_summary=res.summary,
+            title=out.stem,
+            overwrite=True,
+            exaggeration=args.vertical_exaggeration,
+        )[-1:]
     s = dict(res.summary, files=[str(f) for f in files])
     if args.json:
         print(json.dumps(s, indent=1))

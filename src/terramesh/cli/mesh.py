@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from terramesh.cli.options import add_common, add_config_flags, add_no_report, config_overrides
+from terramesh.cli.options import add_common, add_config_flags, add_no_report, check_exaggeration, config_overrides
 from terramesh.errors import InputError
 
 EXIT_OK, EXIT_INVALID = 0, 1
@@ -28,6 +28,7 @@ class Progress:
     def __init__(self, stages, quiet: bool):
         from tqdm import tqdm
 
+        tqdm.monitor_interval = 0  # (no monitor thread: the report forks its figure workers)
         self.bar = tqdm(
             total=len(stages),
             desc="terramesh",
@@ -62,6 +63,7 @@ def run_and_report(cfg, args, source=None, report_path: Path | None = None) -> i
     from terramesh.pipeline import STAGES, run
     from terramesh.report import report_dir
 
+    check_exaggeration(args)
     t0 = time.perf_counter()
     prog = Progress(STAGES, args.quiet)
     rdir = report_dir(cfg.output[0]) if cfg.output else None
@@ -87,7 +89,9 @@ def run_and_report(cfg, args, source=None, report_path: Path | None = None) -> i
             t = time.perf_counter()
             if not (args.quiet or args.json):
                 print("terramesh: drawing the report ...", file=sys.stderr, flush=True)
-            files = make_report(res.mesh, rdir, report=res.report, title=Path(cfg.output[0]).stem, overwrite=True)
+            files = make_report(
+                res.mesh, rdir, report=res.report, title=Path(cfg.output[0]).stem, overwrite=True, exaggeration=args.vertical_exaggeration
+            )
             res = replace(res, seconds={**res.seconds, "report": time.perf_counter() - t}).with_files(files[-1])
     total = time.perf_counter() - t0
     if args.json:

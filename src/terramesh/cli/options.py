@@ -95,4 +95,24 @@ def add_overwrite(p: argparse.ArgumentParser, what: str = "outputs") -> None:
 
 
 def add_no_report(p: argparse.ArgumentParser) -> None:
+    """The report's options: ``--no-report`` and ``--vertical-exaggeration``."""
     p.add_argument("--no-report", action="store_true", help="no figures / HTML report (default: OUT_report/)")
+    add_exaggeration(p)
+
+
+def check_exaggeration(args) -> None:
+    """Refuse a bad ``--vertical-exaggeration`` before any work (the report comes last)."""
+    import math
+
+    ve = getattr(args, "vertical_exaggeration", None)
+    if ve is not None and not (math.isfinite(ve) and ve > 0):
+        raise InputError(f"expected a positive --vertical-exaggeration, found {ve}")
+
+
+def add_exaggeration(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--vertical-exaggeration",
+        type=float,
+        metavar="X",
+        help="vertical exaggeration of the report's 3D block and sections (default: chosen per figure, stated on it)",
+    )

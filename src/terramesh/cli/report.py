@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from terramesh.cli.options import add_common, add_overwrite
+from terramesh.cli.options import add_common, add_exaggeration, add_overwrite
 from terramesh.errors import InputError
 
 
@@ -20,6 +20,7 @@ def add_parser(sub) -> None:
         metavar=("X0", "Y0", "X1", "Y1"),
         help="cross-section line in mesh coordinates, m (default: east-west through the highest point)",
     )
+    add_exaggeration(r)
     add_overwrite(r, "report")
     add_common(r, json=False)
     r.set_defaults(handler=run)
@@ -59,7 +60,9 @@ def run(args) -> int:
         section=args.section,
         title=src.stem,
         overwrite=args.overwrite,
+        exaggeration=args.vertical_exaggeration,
     )
     if not args.quiet:
-        print(f"terramesh report: {len(files) - 1} figures and {files[-1]}")
+        for f in files:
+            print(f"terramesh report: wrote {f}")
     return 0

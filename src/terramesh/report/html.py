@@ -75,6 +75,7 @@ def make_report(
     section: tuple | None = None,
     title: str = "terramesh",
     overwrite: bool = False,
+    exaggeration: float | None = None,
 ) -> list[Path]:
     """Write the figures and ``index.html`` into ``out_dir``; returns the files written.
 
@@ -92,7 +93,12 @@ def make_report(
         direction ticks to the stress map.
     section : (x0, y0, x1, y1), optional
         The cross-section line in mesh coordinates (m); default east–west through the peak.
+    exaggeration : float, optional
+        Vertical exaggeration of the 3D block and the sections (default: chosen per figure so
+        the block and the section read well; stated on each).
     """
+    if exaggeration is not None and not (np.isfinite(exaggeration) and exaggeration > 0):
+        raise InputError(f"expected a positive --vertical-exaggeration, found {exaggeration}")
     final = _report_folder(out_dir, overwrite)
     if report is None:
         report = validate(mesh)
@@ -106,40 +112,37 @@ def make_report(
     if section is None:
         a, b = default_section(mesh, view.top)
     with atomic_dir(final, overwrite) as out:
-        figs = _figures(mesh, view, out, title, a, b, fe_fields, fe_points)
+        figs = _figures(mesh, view, out, title, a, b, fe_fields, fe_points, exaggeration)
         _page(mesh, report, figs, fe_summary, title, out)
     log.info("report: %s", final / "index.html")
     return [final / p.name for _, p in figs] + [final / "index.html"]
 
 
-def _figures(mesh, view, out: Path, title, a, b, fe_fields, fe_points) -> list:
+def _figures(mesh, view, out: Path, title, a, b, fe_fields, fe_points, ve=None) -> list:
     """The report's figures written into ``out``: (title, path) each."""
+    from functools import partial as later
+
     figs = [
-        ("Topography and surface mesh", figure_map(mesh, view, out / "map.png", title, (a, b))),
-        ("The block", figure_block(mesh, view, out / "block.png", title)),
-        ("Cross-section", figure_section(mesh, out / "section.png", title, a, b)),
-        ("Element quality", figure_quality(mesh, view, out / "quality.png", title)),
+        ("Topography and surface mesh", later(figure_map, mesh, view, out / "map.png", title, (a, b))),
+        ("The block", later(figure_block, mesh, view, out / "block.png", title, ve)),
+        ("Cross-section", later(figure_section, mesh, out / "section.png", title, a, b, ve)),
+        ("Element quality", later(figure_quality, mesh, view, out / "quality.png", title)),
     ]
     if len(np.unique(mesh.materials)) > 1:
-        figs.insert(3, ("Layers at the surface", figure_outcrops(mesh, view, out / "outcrops.png", title)))
+        figs.insert(3, ("Layers at the surface", later(figure_outcrops, mesh, view, out / "outcrops.png", title)))
     if fe_fields is not None:
+        azimuth = (fe_points or {}).get("surface_parallel_stress_min_azimuth")
         figs.append(
             (
                 "Surface-parallel stress",
-                figure_stress_map(
-                    mesh,
-                    view,
-                    out / "stress_map.png",
-                    title,
-                    fe_fields["surface_stress_min"].ravel(),
-                    (fe_points or {}).get("surface_parallel_stress_min_azimuth"),
-                ),
+                later(figure_stress_map, mesh, view, out / "stress_map.png", title, fe_fields["surface_stress_min"].ravel(), azimuth),
             )
         )
         figs.append(
             (
                 "Stress on the cross-section",
-                figure_stress_section(
+                later(
+                    figure_stress_section,
                     mesh,
                     out / "stress_section.png",
                     title,
@@ -148,10 +151,60 @@ def _figures(mesh, view, out: Path, title, a, b, fe_fields, fe_points) -> list:
                     fe_fields["stress"],
                     fe_fields["von_mises_stress"].ravel(),
                     _minus(fe_fields),
+                    ve,
                 ),
             )
         )
-    return figs
+    paths = draw_all([f for _, f in figs])
+    return [(t, p) for (t, _), p in zip(figs, paths, strict=True)]
+
+
+#: The figures a forked worker draws: set just before the fork, so a worker inherits them
+#: (the mesh included) instead of having them pickled.
+_PENDING: list = []
+
+
+def _draw(i: int) -> Path:
+    return _PENDING[i]()
+
+
+def draw_all(figures: list) -> list[Path]:
+    """Call each figure function; in two forked processes where the platform forks, the
+    machine has two cores and this process runs no other Python thread (the figures are
+    independent, and drawing them is most of a small run's time), else one after another.
+    Returns their paths, in order.
+
+    Forking while another thread may hold a lock (a test runner's I/O thread, a progress
+    bar's monitor) can leave the child waiting on it for ever: such processes draw serially.
+    """
+    import multiprocessing
+    import os
+    import threading
+
+    from terramesh.report.figures import _plt
+
+    _plt()  # (imported once, before any fork)
+    workers = min(len(figures), os.cpu_count() or 1, 2)
+    forkable = "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
+    if workers < 2 or not forkable or os.environ.get("TERRAMESH_REPORT_SERIAL"):
+        return [f() for f in figures]
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    global _PENDING
+    _PENDING = list(figures)
+    # (concurrent.futures, not multiprocessing.Pool: a worker that dies or is interrupted
+    # raises here instead of leaving the parent waiting for ever)
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+    try:
+        futures = [pool.submit(_draw, i) for i in range(len(figures))]
+        return [f.result() for f in futures]
+    except BrokenProcessPool:
+        log.warning("a report worker died (out of memory?): drawing the figures in this process")
+        return [f() for f in figures]
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)  # (no worker still writing into the folder)
+        _PENDING = []
 
 
 def _page(mesh, report, figs, fe_summary, title, out: Path) -> None:

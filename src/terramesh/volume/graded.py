@@ -742,7 +742,8 @@ def graded_layered_lattice(surface: Surface, plan_for, bases: np.ndarray, names:
     stay inside one layer: none above the interface of the deepest base of a layer that pinches
     out (at its mean depth in the plan: the interfaces under it follow it, blended toward the
     next horizon), and a transition that still meets a layer boundary — its top crossed by the
-    rough horizon above — moves one layer down (a few tries, then refused).
+    rough horizon above — moves one layer down (a few tries; then no coarsening at all, said
+    in a warning: more tets, never a refusal).
     Where a layer is absent its levels merge in each column (no flat tets), as in the uniform
     layered lattice.
 
@@ -766,22 +767,22 @@ def graded_layered_lattice(surface: Surface, plan_for, bases: np.ndarray, names:
             "pinches out (coarsening transitions need a layer present everywhere)",
             fine,
         )
-    for _ in range(8):
+    for attempt in range(8):
         plan, hk = plan_with_horizons(plan_for(fine), mean_depth)
         Zfull, clipped = _layered_interfaces(z_top, plan, hk, B)
         mat_of_layer = 1 + np.searchsorted(hk, np.arange(len(plan.depths) - 1), side="right")
         try:
             _check_transitions(plan, Zfull, clipped, mat_of_layer, names)
             break
-        except TransitionError as exc:  # coarsen below the layer boundary it met
-            if exc.depth >= plan.depths[-1]:
-                raise
-            fine = exc.depth
-    else:
-        raise InputError(
-            "expected the graded lattice to find room for its coarsening between the layers, found none "
-            "after 8 tries; use --lattice uniform"
-        )
+        except TransitionError as exc:  # coarsen below the layer boundary it met ...
+            bottom = float(plan.depths[-1])
+            if fine >= bottom:
+                raise  # (a plan without transitions has none to fail: cannot happen)
+            if exc.depth < bottom and attempt < 6:
+                fine = exc.depth
+            else:  # ... or, with no room left for it, not at all (more tets, never a refusal)
+                log.warning("graded lattice: no room for a coarsening between the layers (%s): none made", exc)
+                fine = bottom
     lv = plan.levels
     points, tets, layer, faces, tags, levels, runs, centres = _graded_parts(surface, plan, Zfull)
     node, used = _merged_columns(points, levels)
