@@ -111,7 +111,7 @@ def _rel(a: float, b: float) -> float:
 
 
 def validate(
-    mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep_worst: int = 10, material_volumes: dict | None = None
+    mesh: TetMesh, *, shell=None, grid=None, quality: bool = True, keep_worst: int = 50, material_volumes: dict | None = None
 ) -> ValidationReport:
     """Run every check on a mesh.
 

@@ -265,7 +265,7 @@ def figure_block(mesh: TetMesh, view: PlanView, path: Path, title: str, exaggera
         F = mesh.boundary_faces[mesh.face_tags == TAG_IDS[name]]
         if not len(F):  # an untagged mesh: no walls to show
             continue
-        ax.add_collection3d(Poly3DCollection(Pk[F], facecolors=color, edgecolors="none", alpha=1.0))
+        ax.add_collection3d(Poly3DCollection(Pk[F], facecolors=color, edgecolors="none", alpha=1.0, antialiased=False))
         e = triangle_edges(F)
         ax.add_collection3d(Line3DCollection(Pk[e], colors="k", linewidths=0.2, alpha=0.7))
     faults = [t for t, n in mesh.tag_names.items() if n.startswith("fault_")]
@@ -320,7 +320,7 @@ def _section_axes(ax, mesh, cut, polys, values, cmap, norm, label, fig, length=N
     verts = polys.copy()
     verts[:, :, 0] /= 1e3
     verts[:, :, 1] /= 1e3
-    pc = PolyCollection(verts, array=values, cmap=cmap, norm=norm, edgecolors="k", linewidths=0.15)
+    pc = PolyCollection(verts, array=values, cmap=cmap, norm=norm, edgecolors="k", linewidths=0.15, antialiased=False)
     ax.add_collection(pc)
     lo, hi = np.nanmin(verts[:, :, 0]), np.nanmax(verts[:, :, 0])
     if length is not None:  # the section's own endpoints, not the cut tets' extent past them
@@ -371,39 +371,53 @@ def figure_section(mesh: TetMesh, path: Path, title: str, a, b, exaggeration: fl
     return path
 
 
-def figure_quality(mesh: TetMesh, view: PlanView, path: Path, title: str) -> Path:
+def figure_quality(mesh: TetMesh, view: PlanView, path: Path, title: str, quality: dict | None = None) -> Path:
+    """Histograms of the min dihedral and the radius ratio, and where the worst tets are —
+    from the validation's quality summary ``quality`` (its histograms and worst tets: nothing
+    is measured again), computed here when not given."""
     plt = _plt()
-    from terramesh.check.quality import tet_quality
+    if quality is None or "histograms" not in quality:
+        from terramesh.check.quality import mesh_quality, quality_summary
 
-    P, T = mesh.points, mesh.tets
-    md, _, rr, _ = tet_quality(P[T[:, 1]] - P[T[:, 0]], P[T[:, 2]] - P[T[:, 0]], P[T[:, 3]] - P[T[:, 0]])
-    md, rr = np.asarray(md, float), np.asarray(rr, float)
+        quality = quality_summary(mesh_quality(mesh.points, mesh.tets, keep=50), mesh.points, mesh.tets)
+    hd, hr = quality["histograms"]["min_dihedral_deg"], quality["histograms"]["radius_ratio"]
+    n = max(int(np.sum(hd["counts"])), 1)
     # Fixed margins: constrained layout measured every log-axis tick label, half of the figure's time.
     fig, axs = plt.subplots(1, 3, figsize=(14, 4.2), dpi=DPI)
     fig.subplots_adjust(left=0.05, right=0.985, bottom=0.13, top=0.85, wspace=0.22)
-    # (stairs: one artist, where hist drew 90 bars and was a third of the figure's time)
-    axs[0].stairs(*np.histogram(md, bins=90, range=(0, 90)), fill=True, color="steelblue")
+    # (stairs: one artist, where hist drew a bar per bin and was a third of the figure's time)
+    axs[0].stairs(hd["counts"], hd["edges"], fill=True, color="steelblue")
+    below = quality["fraction_below_deg"]
     for t, c in ((5, "crimson"), (10, "darkorange"), (15, "goldenrod")):
-        axs[0].axvline(t, color=c, ls="--", lw=1, label=f"{t}°: {100 * np.mean(md < t):.2f} % below")
+        axs[0].axvline(t, color=c, ls="--", lw=1, label=f"{t}°: {100 * below[f'{t:g}']:.2f} % below")
+    axs[0].set_xlim(0, 90)
     axs[0].set_xlabel("min dihedral angle (°)")
     axs[0].set_ylabel("tets")
     axs[0].set_yscale("log")
     axs[0].legend(fontsize=8)
     axs[0].set_title(
-        f"min dihedral: min {md.min():.2f}°, 1st pct {np.percentile(md, 1):.2f}°, median {np.median(md):.1f}°", fontsize=10, y=1.0
+        f"min dihedral: min {quality['min_dihedral_deg']:.2f}°, 1st pct {quality['min_dihedral_p1_deg']:.2f}°, "
+        f"median {quality['min_dihedral_median_deg']:.1f}°",
+        fontsize=10,
+        y=1.0,
     )
-    axs[1].stairs(*np.histogram(rr, bins=100, range=(0, 1)), fill=True, color="seagreen")
-    axs[1].axvline(0.1, color="crimson", ls="--", lw=1, label=f"0.1: {100 * np.mean(rr < 0.1):.2f} % below")
+    axs[1].stairs(hr["counts"], hr["edges"], fill=True, color="seagreen")
+    edges = np.asarray(hr["edges"])
+    low = float(np.sum(np.asarray(hr["counts"])[edges[1:] <= 0.1 + 1e-9])) / n
+    axs[1].axvline(0.1, color="crimson", ls="--", lw=1, label=f"0.1: {100 * low:.2f} % below")
+    axs[1].set_xlim(0, 1)
     axs[1].set_xlabel("radius ratio (3 r_in / r_out; 1 = regular)")
     axs[1].set_yscale("log")
     axs[1].legend(fontsize=8)
-    axs[1].set_title(f"radius ratio: min {rr.min():.3f}, median {np.median(rr):.3f}", fontsize=10, y=1.0)
+    axs[1].set_title(
+        f"radius ratio: min {quality['radius_ratio_min']:.3f}, median {quality['radius_ratio_median']:.3f}", fontsize=10, y=1.0
+    )
     x, y, shade = view.x, view.y, view.shade
     axs[2].imshow(shade, extent=[x[0], x[-1], y[0], y[-1]], origin="lower", cmap="gray", aspect="equal")
-    worst = np.argsort(md)[:50]
-    c = P[T[worst]].mean(axis=1) / 1e3
-    sc = axs[2].scatter(c[:, 0], c[:, 1], c=md[worst], cmap="autumn", s=18, edgecolors="k", linewidths=0.3)
-    fig.colorbar(sc, ax=axs[2], label="min dihedral of the 50 worst tets (°)", shrink=0.9)
+    worst = quality["worst"]
+    c = np.array([w["centroid"] for w in worst], float).reshape(-1, 3) / 1e3
+    sc = axs[2].scatter(c[:, 0], c[:, 1], c=[w["min_dihedral_deg"] for w in worst], cmap="autumn", s=18, edgecolors="k", linewidths=0.3)
+    fig.colorbar(sc, ax=axs[2], label=f"min dihedral of the {len(worst)} worst tets (°)", shrink=0.9)
     axs[2].set_xlabel("easting (km)")
     axs[2].set_ylabel("northing (km)")
     axs[2].set_title("where the worst tets are (plan view)", fontsize=10, y=1.0)

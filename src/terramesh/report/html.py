@@ -112,13 +112,13 @@ def make_report(
     if section is None:
         a, b = default_section(mesh, view.top)
     with atomic_dir(final, overwrite) as out:
-        figs = _figures(mesh, view, out, title, a, b, fe_fields, fe_points, exaggeration)
+        figs = _figures(mesh, view, out, title, a, b, fe_fields, fe_points, exaggeration, report.stats.get("quality"))
         _page(mesh, report, figs, fe_summary, title, out)
     log.info("report: %s", final / "index.html")
     return [final / p.name for _, p in figs] + [final / "index.html"]
 
 
-def _figures(mesh, view, out: Path, title, a, b, fe_fields, fe_points, ve=None) -> list:
+def _figures(mesh, view, out: Path, title, a, b, fe_fields, fe_points, ve=None, quality=None) -> list:
     """The report's figures written into ``out``: (title, path) each."""
     from functools import partial as later
 
@@ -126,7 +126,7 @@ def _figures(mesh, view, out: Path, title, a, b, fe_fields, fe_points, ve=None) 
         ("Topography and surface mesh", later(figure_map, mesh, view, out / "map.png", title, (a, b))),
         ("The block", later(figure_block, mesh, view, out / "block.png", title, ve)),
         ("Cross-section", later(figure_section, mesh, out / "section.png", title, a, b, ve)),
-        ("Element quality", later(figure_quality, mesh, view, out / "quality.png", title)),
+        ("Element quality", later(figure_quality, mesh, view, out / "quality.png", title, quality)),
     ]
     if len(np.unique(mesh.materials)) > 1:
         figs.insert(3, ("Layers at the surface", later(figure_outcrops, mesh, view, out / "outcrops.png", title)))

@@ -18,10 +18,8 @@ def section_polygons(mesh: TetMesh, a: np.ndarray, b: np.ndarray):
     nrm = np.array([-d[1], d[0]])
     side = (P[:, :2] - a) @ nrm
     along = (P[:, :2] - a) @ d
-    s = side[T]
-    t = along[T]
-    cut = np.flatnonzero((s.min(axis=1) < 0) & (s.max(axis=1) > 0) & (t.max(axis=1) >= 0) & (t.min(axis=1) <= length))
-    s = s[cut]
+    cut = np.flatnonzero(_straddles(side, T, 0.0, 0.0) & _straddles(along, T, length, 0.0, closed=True))
+    s = side[T[cut]]
     pts = P[T[cut]]
     polys = np.full((len(cut), 4, 2), np.nan)
     count = np.zeros(len(cut), int)
@@ -41,6 +39,19 @@ def section_polygons(mesh: TetMesh, a: np.ndarray, b: np.ndarray):
     order = np.argsort(ang, axis=1)
     polys = np.take_along_axis(polys, order[:, :, None], axis=1)
     return cut, polys
+
+
+def _straddles(v: np.ndarray, cells: np.ndarray, hi: float, lo: float, closed: bool = False) -> np.ndarray:
+    """Whether each cell's node values ``v[cells]`` reach below ``hi`` and above ``lo`` (strictly,
+    or not with ``closed``): elementwise over the columns (numpy's row reductions over rows of
+    four were most of a large mesh's section time)."""
+    vals = v[cells]  # (one gather over the contiguous cells)
+    cols = [vals[:, i] for i in range(cells.shape[1])]
+    vmin, vmax = cols[0].copy(), cols[0].copy()
+    for c in cols[1:]:
+        np.minimum(vmin, c, out=vmin)
+        np.maximum(vmax, c, out=vmax)
+    return ((vmin <= hi) & (vmax >= lo)) if closed else ((vmin < hi) & (vmax > lo))
 
 
 def section_faults(mesh: TetMesh, a: np.ndarray, b: np.ndarray) -> dict:

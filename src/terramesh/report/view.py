@@ -73,11 +73,22 @@ def _hillshade_grid(P, top, n=400):
     import matplotlib.tri as mtri
     from matplotlib.colors import LightSource
 
-    tri = mtri.Triangulation(P[:, 0] / 1e3, P[:, 1] / 1e3, top)
     x = np.linspace(P[:, 0].min() / 1e3, P[:, 0].max() / 1e3, n)
     y = np.linspace(P[:, 1].min() / 1e3, P[:, 1].max() / 1e3, max(2, int(n * np.ptp(P[:, 1]) / max(np.ptp(P[:, 0]), 1))))
     X, Y = np.meshgrid(x, y)
-    Z = mtri.LinearTriInterpolator(tri, P[:, 2])(X, Y).filled(np.nan)
+    if len(top) > X.size / 4:
+        # Triangles smaller than two pixels: each pixel takes its nearest top node (a KD-tree
+        # query; matplotlib's triangle finder took seconds on a few hundred thousand), none
+        # farther than two typical edges (outside the surface: NaN).
+        from scipy.spatial import cKDTree
+
+        nodes = np.unique(top)
+        dist, near = cKDTree(P[nodes, :2] / 1e3).query(np.column_stack([X.ravel(), Y.ravel()]))
+        edge = float(np.median(np.linalg.norm(P[top[:, 1], :2] - P[top[:, 0], :2], axis=1))) / 1e3
+        Z = np.where(dist <= 2.0 * edge, P[nodes[near], 2], np.nan).reshape(X.shape)
+    else:
+        tri = mtri.Triangulation(P[:, 0] / 1e3, P[:, 1] / 1e3, top)
+        Z = mtri.LinearTriInterpolator(tri, P[:, 2])(X, Y).filled(np.nan)
     dx = (x[1] - x[0]) * 1e3
     ls = LightSource(azdeg=315, altdeg=45)
     shade = ls.hillshade(np.nan_to_num(Z, nan=np.nanmean(Z)), vert_exag=2.0, dx=dx, dy=dx)
