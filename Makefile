@@ -5,9 +5,10 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-# Shared libraries the gmsh wheel links against, and CalculiX for the FE cross-check
-# (test/bench only; Debian names).
-SYSDEPS := libglu1-mesa libxcursor1 libxinerama1 libxft2 libgl1 calculix-ccx
+# Shared libraries the gmsh wheel links against, CalculiX for the FE cross-check and
+# petsc4py (PETSc 3.18, the system Python) for the DMPlex reader PyLith uses (test/bench only;
+# Debian names).
+SYSDEPS := libglu1-mesa libxcursor1 libxinerama1 libxft2 libgl1 calculix-ccx python3-petsc4py
 
 .PHONY: demo test test-slow lint bench sysdeps clean
 
@@ -46,7 +47,7 @@ sysdeps:
 	@if command -v dpkg >/dev/null 2>&1; then \
 	  missing=""; for p in $(SYSDEPS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	  if [ -n "$$missing" ]; then echo "installing system packages:$$missing"; \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; fi; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; fi; \
 	fi
 
 clean:

@@ -17,6 +17,9 @@ def add_parser(sub) -> None:
         "--calculix", action="store_true", help="a complete CalculiX/Abaqus .inp: materials, sections, boundary conditions, gravity step"
     )
     e.add_argument("--config", help="TOML with FE keys (materials, boundary) for --calculix")
+    e.add_argument(
+        "--pylith", action="store_true", help="with OUT.msh: also OUT.pylith.cfg, PyLith 3's reader and every group of the mesh by name"
+    )
     add_overwrite(e, "output")
     add_common(e, json=False)
     e.set_defaults(handler=run)
@@ -33,9 +36,23 @@ def run(args) -> int:
     else:
         if args.config:
             raise InputError("expected --config only with --calculix, found it without")
+        if args.pylith and out.suffix.lower() != ".msh":
+            raise InputError(f"expected an OUT.msh with --pylith (PyLith reads gmsh through PETSc), found '{out.name}'")
+        cfg = out.with_suffix(".pylith.cfg")
+        if args.pylith and cfg.exists() and not args.overwrite:
+            raise InputError(f"expected a new output file, found an existing '{cfg}'; pass --overwrite to replace it")
         mesh = read_mesh(args.mesh)
         check_write_memory([out], mesh.n_tets)
-        files = write_mesh(mesh, out, overwrite=args.overwrite)
+        from terramesh.export import atomic, transaction
+
+        with transaction():  # (the mesh and its .cfg together, or neither)
+            files = write_mesh(mesh, out, overwrite=args.overwrite)
+            if args.pylith:
+                from terramesh.export.msh import pylith_cfg
+
+                with atomic(cfg, args.overwrite) as tmp:
+                    tmp.write_text(pylith_cfg(mesh, out), encoding="utf-8")
+                files.append(cfg)
     if not args.quiet:
         for f in files:
             print(f"terramesh export: wrote {f}")

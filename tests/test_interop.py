@@ -1,0 +1,152 @@
+"""Each solver's own reader on terramesh's files (issue 15): PETSc's DMPlex gmsh reader (the
+one PyLith uses), under the system Python where Debian's python3-petsc4py lives."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import terramesh as tm
+
+PETSC_DIR = Path("/usr/lib/petscdir/petsc3.18/x86_64-linux-gnu-real")
+SYSTEM_PYTHON = Path("/usr/bin/python3")
+
+#: Reads a .msh with DMPlex and prints the sizes of its label strata as JSON.
+DMPLEX = """
+import json, sys, petsc4py
+petsc4py.init(sys.argv[2:])
+from petsc4py import PETSc
+dm = PETSc.DMPlex().createFromFile(sys.argv[1], interpolate=True)
+out = {"dim": dm.getDimension(), "cells": dm.getHeightStratum(0)[1] - dm.getHeightStratum(0)[0]}
+depth = dm.getLabel("depth")
+for i in range(dm.getNumLabels()):
+    name = dm.getLabelName(i)
+    if name in ("depth", "celltype"):
+        continue
+    lab = dm.getLabel(name)
+    out[name] = {}
+    for v in lab.getValueIS().getIndices():
+        pts = lab.getStratumIS(int(v)).getIndices()
+        by_depth = [0, 0, 0, 0]
+        for p_ in pts:
+            by_depth[depth.getValue(int(p_))] += 1
+        out[name][int(v)] = by_depth  # points of the stratum at depth 0 (vertices) .. 3 (cells)
+print(json.dumps(out))
+"""
+#: The options PyLith sets for a Gmsh mesh: a label per physical group name, and the
+#: vertices of every labelled element marked too (its fault edges are vertex groups).
+PYLITH_OPTIONS = ("-dm_plex_gmsh_use_regions", "-dm_plex_gmsh_mark_vertices")
+
+
+def _petsc_ok() -> bool:
+    if not SYSTEM_PYTHON.is_file() or not PETSC_DIR.is_dir():
+        return False
+    env = {"PETSC_DIR": str(PETSC_DIR), "PATH": "/usr/bin:/bin"}
+    return subprocess.run([str(SYSTEM_PYTHON), "-c", "import petsc4py"], env=env, capture_output=True).returncode == 0
+
+
+needs_petsc = pytest.mark.skipif(not _petsc_ok(), reason="PETSc's python3-petsc4py not installed (apt-get install python3-petsc4py)")
+
+
+def dmplex_sets(path: Path, *options: str) -> dict:
+    """{label name: {value: stratum size}} of the DMPlex PETSc reads from ``path`` (and the
+    dimension and cell count)."""
+    env = {"PETSC_DIR": str(PETSC_DIR), "PATH": "/usr/bin:/bin"}
+    run = subprocess.run([str(SYSTEM_PYTHON), "-c", DMPLEX, str(path), *options], env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    return {k: ({int(i): n for i, n in v.items()} if isinstance(v, dict) else v) for k, v in out.items()}
+
+
+@needs_petsc
+def test_petsc_dmplex_reads_materials_boundaries_faults_and_tip_edges(tmp_path):
+    # A layered block with a buried fault: Cell Sets per material, Face Sets per boundary,
+    # horizon and fault tag, their sizes those of the mesh; with PyLith's options a label per
+    # name, the fault's buried edges a vertex group.
+    from affine import Affine
+    from conftest import geojson, write_raster
+
+    d, cols, rows = 500.0, 40, 30
+    X, Y = np.meshgrid(500_000 + d * (np.arange(cols) + 0.5), 4_215_000 - d * (np.arange(rows) + 0.5))
+    Z = 1500 + 400 * np.sin(X / 6000.0) * np.cos(Y / 9000.0)
+    dem = write_raster(tmp_path / "dem.tif", Z.astype(np.float32), Affine(d, 0, 500_000, 0, -d, 4_215_000), "EPSG:32638")
+    faults = geojson(tmp_path / "f.geojson", [({"name": "Buried", "average_dip": 90}, [[504_000, 4_205_000], [512_000, 4_207_000]])])
+    cfg = tm.MeshConfig(
+        dem=str(dem), faults=str(faults), depth=8000.0, fault_size=500.0, background_size=2000.0,
+        layer=({"name": "cover", "base": {"depth": 1500.0}}, {"name": "crust"}),
+    )  # fmt: skip
+    mesh = tm.build_mesh(cfg).mesh
+    out = tmp_path / "m.msh"
+    tm.write_mesh(mesh, out)
+    sets = dmplex_sets(out)
+    assert sets["dim"] == 3 and sets["cells"] == mesh.n_tets
+    want_cells = {int(m): int(c) for m, c in zip(*np.unique(mesh.materials, return_counts=True), strict=True)}
+    assert {m: d[3] for m, d in sets["Cell Sets"].items()} == want_cells and len(want_cells) == 2
+    want_faces = {int(t): int(c) for t, c in zip(*np.unique(mesh.face_tags, return_counts=True), strict=True)}
+    assert {t: d[2] for t, d in sets["Face Sets"].items()} == want_faces
+    names = mesh.tag_names
+    assert any(names[t].startswith("fault_") for t in want_faces) and any(names[t].startswith("horizon_") for t in want_faces)
+    # As PyLith reads it: a label per name — materials, boundaries, horizon, fault (its faces
+    # and their vertices) and the fault's buried edges as the vertex group PyLith's `edge` names.
+    from terramesh.check.topology import fault_tip_edges
+
+    named = dmplex_sets(out, *PYLITH_OPTIONS)
+    for m, n in want_cells.items():
+        assert named[mesh.material_names[m]][m][3] == n
+    for t, n in want_faces.items():
+        assert named[names[t]][t][2] == n
+    tips = fault_tip_edges(mesh)
+    assert tips
+    for t, e in tips.items():
+        assert named[f"{names[t]}_edges"] == {t: [len(np.unique(e)), 0, 0, 0]}
+    # Every group the PyLith .cfg names is a label PETSc made, with that value.
+    import configparser
+
+    from terramesh.export.msh import pylith_cfg
+
+    cfg = configparser.ConfigParser()
+    cfg.read_string(pylith_cfg(mesh, out))
+    groups = [(c["label"], c["label_value"]) for k, c in cfg.items() if "label" in c]
+    groups += [(c["edge"], c["edge_value"]) for k, c in cfg.items() if "edge" in c]
+    assert len(groups) == len(want_cells) + len(want_faces) - 1 + len(tips)  # (the horizon is no group of PyLith's)
+    for label, value in groups:
+        assert int(value) in named[label], (label, value)
+    assert cfg["pylithapp.problem.interfaces.fault_Buried"]["edge"] == "fault_Buried_edges"
+    # and terramesh still reads its provenance back from the section after $Elements
+    back = tm.read_mesh(out)
+    assert back.meta.get("source_sha256") == mesh.meta.get("source_sha256") and back.tag_names == mesh.tag_names
+
+
+def test_pylith_cfg_names_every_group_of_the_mesh(tmp_path, utm_tif, capsys):
+    # `export OUT.msh --pylith`: the reader, PETSc's options, and each material, boundary and
+    # fault group by the label name and value the .msh gives them (a layered block here);
+    # the .cfg parses as INI (PyLith's cfg syntax) and its labels are the mesh's.
+    import configparser
+
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    src = tmp_path / "m.vtu"
+    layers = ["--layer", "cover=depth:40", "--layer", "crust"]
+    assert main(["mesh", str(path), "-o", str(src), "--depth", "2000", *layers, "-q", "--no-report"]) == 0
+    assert main(["export", str(src), str(tmp_path / "m.msh"), "--pylith"]) == 0
+    assert "m.pylith.cfg" in capsys.readouterr().out
+    cfg = configparser.ConfigParser()
+    cfg.read(tmp_path / "m.pylith.cfg")
+    mesh = tm.read_mesh(tmp_path / "m.msh")
+    assert cfg["pylithapp.mesh_generator"]["reader.filename"] == "m.msh"
+    assert cfg["pylithapp.petsc"]["dm_plex_gmsh_use_regions"] == "true"
+    assert cfg["pylithapp.problem"]["materials"] == "[cover, crust]"
+    for m, name in mesh.material_names.items():
+        assert cfg[f"pylithapp.problem.materials.{name}"]["label_value"] == str(m)
+    bcs = cfg["pylithapp.problem"]["bc"].strip("[]").split(", ")
+    assert set(bcs) == {"top", "bottom", "west", "east", "south", "north"}
+    for t, name in mesh.tag_names.items():
+        if name in bcs:
+            assert cfg[f"pylithapp.problem.bc.{name}"] == {"label": name, "label_value": str(t)} | dict(cfg.defaults())
+    assert main(["export", str(src), str(tmp_path / "m.inp"), "--pylith"]) == 2
+    assert "--pylith" in capsys.readouterr().err
