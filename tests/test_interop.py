@@ -150,3 +150,26 @@ def test_pylith_cfg_names_every_group_of_the_mesh(tmp_path, utm_tif, capsys):
             assert cfg[f"pylithapp.problem.bc.{name}"] == {"label": name, "label_value": str(t)} | dict(cfg.defaults())
     assert main(["export", str(src), str(tmp_path / "m.inp"), "--pylith"]) == 2
     assert "--pylith" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("degree", [1, 2])
+def test_check_and_info_read_terramesh_s_own_calculix_decks(tmp_path, utm_tif, capsys, degree):
+    # `terramesh check ea.inp` refused its own deck ("found 'U'": the *NODE PRINT block read as
+    # nodes); a C3D10 deck reads as its corner tets, the same mesh as the .vtu it came from.
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    src = tmp_path / "m.vtu"
+    assert main(["mesh", str(path), "-o", str(src), "--depth", "2000", "-q", "--no-report"]) == 0
+    cfg = tmp_path / "fe.toml"
+    cfg.write_text(f"degree = {degree}\n")
+    deck = tmp_path / "deck.inp"
+    assert main(["export", str(src), str(deck), "--calculix", "--config", str(cfg), "-q"]) == 0
+    assert ("C3D10" in deck.read_text()) == (degree == 2)
+    capsys.readouterr()
+    assert main(["check", str(deck)]) == 0 and "VALID" in capsys.readouterr().out
+    assert main(["info", str(deck)]) == 0
+    a, b = tm.read_mesh(src), tm.read_mesh(deck)
+    np.testing.assert_allclose(b.points, a.points, rtol=0, atol=1e-6)
+    assert np.array_equal(b.tets, a.tets) and np.array_equal(b.materials, a.materials)
+    assert sorted(map(tuple, np.sort(b.boundary_faces, axis=1))) == sorted(map(tuple, np.sort(a.boundary_faces, axis=1)))

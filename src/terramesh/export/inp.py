@@ -199,7 +199,9 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
 
 
 def read(path: Path) -> TetMesh:
-    """Read an ``.inp`` written by :func:`write` (nodes, C3D4, material ELSETs, SURFACEs)."""
+    """Read an ``.inp`` written by :func:`write` or a CalculiX deck of ``export --calculix``
+    (nodes, C3D4 or C3D10 — its corners —, material ELSETs, SURFACEs; the deck's steps and
+    output requests are skipped)."""
     text = path.read_text(encoding="utf-8", errors="replace")
     if "*NODE" not in text.upper():
         raise InputError(f"expected an Abaqus/CalculiX .inp with *NODE at '{path}', found none")
@@ -213,6 +215,11 @@ def read(path: Path) -> TetMesh:
     lookup = np.full(node_ids.max() + 1, -1, np.int64)
     lookup[node_ids] = np.arange(len(node_ids))
     tets = lookup[elems[:, 1:]]
+    used = np.unique(tets)
+    if len(used) < len(nodes):  # (the mid-edge nodes of a C3D10 deck: not vertices of the mesh)
+        keep = np.full(len(nodes), -1, np.int64)
+        keep[used] = np.arange(len(used))
+        nodes, tets = nodes[used], keep[tets]
     elem_lookup = np.full(elems[:, 0].max() + 1, -1, np.int64)
     elem_lookup[elems[:, 0]] = np.arange(len(elems))
     mats = np.ones(len(tets), np.int32)
@@ -248,14 +255,17 @@ def _keyword_blocks(text: str, path: Path):
         key = head.upper().replace(" ", "")
         data = "\n".join(ln for ln in body.splitlines() if not ln.startswith("**"))
         opts = dict(kv.split("=", 1) for kv in key.split(",")[1:] if "=" in kv)
+        word = key.split(",")[0]  # (the keyword itself: *NODE, not *NODE PRINT or *NODE FILE)
         try:
-            if key.startswith("*NODE") and not key.startswith("*NODEOUTPUT") and not key.startswith("*NODEFILE"):
+            if word == "*NODE":
                 nodes = np.array(data.replace(",", " ").split(), dtype=np.float64).reshape(-1, 4)
-            elif key.startswith("*ELEMENT") and opts.get("TYPE") == "C3D4":
-                elems = np.array(data.replace(",", " ").split(), dtype=np.int64).reshape(-1, 5)
-            elif key.startswith("*ELSET") and "ELSET" in opts:
+            elif word == "*ELEMENT" and opts.get("TYPE") in ("C3D4", "C3D10"):
+                # (a C3D10 deck: its corners are the tet, the mid-edge nodes are dropped)
+                width = 5 if opts["TYPE"] == "C3D4" else 11
+                elems = np.array(data.replace(",", " ").split(), dtype=np.int64).reshape(-1, width)[:, :5]
+            elif word == "*ELSET" and "ELSET" in opts:
                 elsets[opts["ELSET"]] = np.array(data.replace(",", " ").split(), dtype=np.int64)
-            elif key.startswith("*SURFACE") and "NAME" in opts:
+            elif word == "*SURFACE" and "NAME" in opts:
                 parts = data.replace(",", " ").split()
                 surfaces[opts["NAME"]] = (
                     np.array(parts[0::2], dtype=np.int64),
