@@ -114,7 +114,10 @@ CASES = [
     ("dem-is-a-folder", ["mesh", "{tmp}", "-o", "{out}"], "expected"),
     ("corrupt-geotiff", ["mesh", "{corrupt}", "-o", "{out}"], "GDAL"),
     ("non-utf8-file-name", ["mesh", "{odd}", "-o", "{out}"], "UTF-8"),
-    ("nastran-writer-fails", [*MESH[:-1], "{tmp}/x.bdf"], "nastran"),
+    ("nastran-refused-up-front", [*MESH[:-1], "{tmp}/x.bdf"], "found '.bdf'"),
+    ("stl-holds-no-tets", [*MESH[:-1], "{tmp}/x.stl"], "output suffix terramesh writes (.vtu .msh .inp .xdmf"),
+    ("ply-holds-no-tets", [*MESH[:-1], "{tmp}/x.ply"], "found '.ply'"),
+    ("unknown-suffix", [*MESH[:-1], "{tmp}/x.foo"], "found '.foo'"),
     # Input checks: TOML types.
     ("toml-binary", ["mesh", "--config", "{binary}", "-o", "{out}"], "binary data"),
     ("toml-dem-number", ["mesh", "--config", "toml:dem = 5", "-o", "{out}"], "'dem'"),

@@ -24,16 +24,44 @@ log = logging.getLogger(__name__)
 NEEDS = {"exodus": ("netCDF4", "netCDF4")}
 
 
+#: The meshio formats that hold this mesh — tets, tagged triangles — and read back to it
+#: (each tried: .stl, .ply, .obj, .off keep only triangles; .bdf, .su2, .f3grid writers fail
+#: on it; .ugrid, .h5m, .avs, .hmf, .tec do not read back), and Exodus (with netCDF4).
+ROUND_TRIP = (
+    ".vtk",
+    ".xmf",
+    ".med",
+    ".mesh",
+    ".meshb",
+    ".cgns",
+    ".xml",
+    ".mdpa",
+    ".vol",
+    ".node",
+    ".post",
+    ".post.gz",
+    ".dato",
+    ".dato.gz",
+)
+EXODUS = (".e", ".exo", ".ex2")
+
+
+def supported() -> str:
+    """The output suffixes terramesh writes, as a message lists them."""
+    return " ".join((".vtu", ".msh", ".inp", ".xdmf") + ROUND_TRIP + EXODUS)
+
+
 def meshio_format(path: Path) -> str:
     """meshio's format name for a file suffix, its writer's own dependency checked, or a
-    clear error (before any work: the caller checks outputs first)."""
+    clear error naming the supported suffixes (before any work: the caller checks outputs
+    first)."""
     import importlib.util
 
     import meshio
 
     ext = "".join(path.suffixes[-2:]) if len(path.suffixes) > 1 else path.suffix
     for candidate in (ext.lower(), path.suffix.lower()):
-        if candidate in meshio.extension_to_filetypes:
+        if candidate in ROUND_TRIP + EXODUS:
             fmt = meshio.extension_to_filetypes[candidate][0]
             module, package = NEEDS.get(fmt, (None, None))
             if module is not None and importlib.util.find_spec(module) is None:
@@ -41,9 +69,7 @@ def meshio_format(path: Path) -> str:
                     f"expected the '{fmt}' writer's dependency for '{path.name}', found {module} not installed: pip install {package}"
                 )
             return fmt
-    raise InputError(
-        f"expected an output suffix terramesh or meshio knows (.vtu .msh .inp .xdmf .vtk .mesh ...), found '{path.suffix or path.name}'"
-    )
+    raise InputError(f"expected an output suffix terramesh writes ({supported()}), found '{path.suffix or path.name}'")
 
 
 @contextlib.contextmanager
