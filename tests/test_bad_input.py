@@ -9,7 +9,6 @@ is ``(id, argv, needle)``: ``argv`` names the files of the :func:`files` fixture
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import shutil
@@ -182,8 +181,6 @@ CASES = [
     ("mesh-exaggeration-nan", [*MESH, "--vertical-exaggeration", "nan"], "--vertical-exaggeration"),
     ("report-unwritable", ["report", "{mesh}", "-o", "/proc/rep"], "report folder"),
 ]
-if importlib.util.find_spec("netCDF4") is None:  # (Exodus needs it: said before any work where missing)
-    CASES.append(("exodus-without-netcdf4", [*MESH[:-1], "{tmp}/x.exo"], "netCDF4"))
 
 
 def _argv(files, argv):

@@ -62,11 +62,9 @@ def dmplex_sets(path: Path, *options: str) -> dict:
     return {k: ({int(i): n for i, n in v.items()} if isinstance(v, dict) else v) for k, v in out.items()}
 
 
-@needs_petsc
-def test_petsc_dmplex_reads_materials_boundaries_faults_and_tip_edges(tmp_path):
-    # A layered block with a buried fault: Cell Sets per material, Face Sets per boundary,
-    # horizon and fault tag, their sizes those of the mesh; with PyLith's options a label per
-    # name, the fault's buried edges a vertex group.
+@pytest.fixture
+def faulted_layers(tmp_path):
+    """A two-layer block (cover over crust) with a fault ending inside it (buried edges)."""
     from affine import Affine
     from conftest import geojson, write_raster
 
@@ -74,12 +72,20 @@ def test_petsc_dmplex_reads_materials_boundaries_faults_and_tip_edges(tmp_path):
     X, Y = np.meshgrid(500_000 + d * (np.arange(cols) + 0.5), 4_215_000 - d * (np.arange(rows) + 0.5))
     Z = 1500 + 400 * np.sin(X / 6000.0) * np.cos(Y / 9000.0)
     dem = write_raster(tmp_path / "dem.tif", Z.astype(np.float32), Affine(d, 0, 500_000, 0, -d, 4_215_000), "EPSG:32638")
-    faults = geojson(tmp_path / "f.geojson", [({"name": "Buried", "average_dip": 90}, [[504_000, 4_205_000], [512_000, 4_207_000]])])
+    faults = geojson(tmp_path / "f.geojson", [({"name": "Buried", "average_dip": 60}, [[504_000, 4_205_000], [512_000, 4_207_000]])])
     cfg = tm.MeshConfig(
         dem=str(dem), faults=str(faults), depth=8000.0, fault_size=500.0, background_size=2000.0,
         layer=({"name": "cover", "base": {"depth": 1500.0}}, {"name": "crust"}),
     )  # fmt: skip
-    mesh = tm.build_mesh(cfg).mesh
+    return tm.build_mesh(cfg).mesh
+
+
+@needs_petsc
+def test_petsc_dmplex_reads_materials_boundaries_faults_and_tip_edges(tmp_path, faulted_layers):
+    # A layered block with a buried fault: Cell Sets per material, Face Sets per boundary,
+    # horizon and fault tag, their sizes those of the mesh; with PyLith's options a label per
+    # name, the fault's buried edges a vertex group.
+    mesh = faulted_layers
     out = tmp_path / "m.msh"
     tm.write_mesh(mesh, out)
     sets = dmplex_sets(out)
@@ -173,3 +179,71 @@ def test_check_and_info_read_terramesh_s_own_calculix_decks(tmp_path, utm_tif, c
     np.testing.assert_allclose(b.points, a.points, rtol=0, atol=1e-6)
     assert np.array_equal(b.tets, a.tets) and np.array_equal(b.materials, a.materials)
     assert sorted(map(tuple, np.sort(b.boundary_faces, axis=1))) == sorted(map(tuple, np.sort(a.boundary_faces, axis=1)))
+
+
+def test_exodus_blocks_side_sets_and_node_sets_as_vtk_and_meshio_read_them(tmp_path, faulted_layers):
+    # Exodus II through netCDF4: an element block per material, a side set and a node set per
+    # tag (the faults' buried edges as node sets too), named; VTK's vtkExodusIIReader reads
+    # every block, side set and node set with the right counts, meshio the cells; terramesh
+    # reads it back bit-exact (points, tets in their order, materials, faces, names, CRS).
+    from vtkmodules.vtkIOExodus import vtkExodusIIReader
+
+    from terramesh.check.topology import fault_tip_edges
+
+    mesh = faulted_layers
+    out = tmp_path / "m.exo"
+    tm.write_mesh(mesh, out)
+    r = vtkExodusIIReader()
+    r.SetFileName(str(out))
+    r.UpdateInformation()
+    blocks = {r.GetObjectName(r.ELEM_BLOCK, i).split(":")[0].strip(): r.GetNumberOfEntriesInObject(r.ELEM_BLOCK, i)
+              for i in range(r.GetNumberOfObjects(r.ELEM_BLOCK))}  # fmt: skip
+    assert blocks == {mesh.material_names[int(m)]: int(c) for m, c in zip(*np.unique(mesh.materials, return_counts=True), strict=True)}
+    sides = {r.GetObjectName(r.SIDE_SET, i).split(":")[0].strip(): r.GetNumberOfEntriesInObject(r.SIDE_SET, i)
+             for i in range(r.GetNumberOfObjects(r.SIDE_SET))}  # fmt: skip
+    want = {mesh.tag_names[int(t)]: int(c) for t, c in zip(*np.unique(mesh.face_tags, return_counts=True), strict=True)}
+    assert sides == want and {"fault_Buried", "horizon_cover", "top"} <= set(sides)
+    nodes = {r.GetObjectName(r.NODE_SET, i).split(":")[0].strip(): r.GetNumberOfEntriesInObject(r.NODE_SET, i)
+             for i in range(r.GetNumberOfObjects(r.NODE_SET))}  # fmt: skip
+    tips = fault_tip_edges(mesh)
+    assert tips and nodes["fault_Buried_edges"] == len(np.unique(next(iter(tips.values()))))
+    assert nodes["top"] == len(np.unique(mesh.boundary_faces[mesh.face_tags == 1]))
+    # VTK's side sets are the faces terramesh wrote (the side numbering agrees): same node triples
+    faces = [np.sort(np.sort(mesh.boundary_faces[mesh.face_tags == t], axis=1), axis=0) for t in np.unique(mesh.face_tags)]
+    got = _vtk_side_sets(r)
+    assert len(got) == len(sides)
+    for g in got:  # every side set VTK made is one of the mesh's tags, node for node
+        assert any(g.shape == f.shape and np.array_equal(g, f) for f in faces)
+    import meshio
+
+    m = meshio.read(out)
+    assert sum(len(c.data) for c in m.cells if c.type == "tetra") == mesh.n_tets
+    back = tm.read_mesh(out)
+    assert np.array_equal(back.points, mesh.points) and np.array_equal(back.tets, mesh.tets)
+    assert np.array_equal(back.materials, mesh.materials) and back.tag_names == mesh.tag_names
+    a = np.sort(np.column_stack([np.sort(mesh.boundary_faces, axis=1), mesh.face_tags]), axis=0)
+    b = np.sort(np.column_stack([np.sort(back.boundary_faces, axis=1), back.face_tags]), axis=0)
+    assert np.array_equal(a, b) and back.crs.equals(mesh.crs)
+    assert tm.validate(back).valid
+
+
+def _vtk_side_sets(r) -> list:
+    """Each side set VTK's Exodus reader makes, as sorted rows of sorted global node ids."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+
+    r.SetGenerateGlobalNodeIdArray(1)
+    for i in range(r.GetNumberOfObjects(r.ELEM_BLOCK)):
+        r.SetObjectStatus(r.ELEM_BLOCK, i, 0)
+    for i in range(r.GetNumberOfObjects(r.SIDE_SET)):
+        r.SetObjectStatus(r.SIDE_SET, i, 1)
+    r.Update()
+    it = r.GetOutput().NewIterator()
+    it.InitTraversal()
+    out = []
+    while not it.IsDoneWithTraversal():
+        grid = it.GetCurrentDataObject()
+        ids = vtk_to_numpy(grid.GetPointData().GetArray("GlobalNodeId")) - 1
+        cells = vtk_to_numpy(grid.GetCells().GetConnectivityArray()).reshape(-1, 3)
+        out.append(np.sort(np.sort(ids[cells], axis=1), axis=0))
+        it.GoToNextItem()
+    return out

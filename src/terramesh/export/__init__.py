@@ -7,6 +7,7 @@ suffix     format                                                          modul
 ``.msh``   Gmsh MSH 4.1 binary, named physical groups                      :mod:`.msh`
 ``.inp``   Abaqus / CalculiX input, NSET/ELSET per tag, SURFACE per tag    :mod:`.inp`
 ``.xdmf``  XDMF 3 + HDF5 (``.h5`` beside it), mixed topology               :mod:`.xdmf`
+``.exo``   Exodus II (netCDF4): blocks per material, side/node sets per tag :mod:`.exodus`
 other      whatever meshio writes (tags as cell data)                      :mod:`.meshio_io`
 =========  ==============================================================  ===========
 
@@ -25,12 +26,12 @@ from terramesh.export._atomic import atomic, atomic_dir, transaction
 from terramesh.records import TetMesh
 
 #: Suffix -> module of this package; anything else goes through :mod:`.meshio_io`.
-FORMATS = {".vtu": "vtu", ".msh": "msh", ".inp": "inp", ".xdmf": "xdmf"}
+FORMATS = {".vtu": "vtu", ".msh": "msh", ".inp": "inp", ".xdmf": "xdmf", ".exo": "exodus", ".e": "exodus"}
 #: Peak bytes per tet a writer allocates beyond the mesh it writes (tracemalloc on a 2.4 M-tet
 #: graded mesh, bench/bench_core.py's DEM at 257², with about 40 % margin): the .vtu writer
 #: streams the lattice arrays; .msh, .xdmf build their blocks; .inp formats text; meshio copies
 #: the mesh into its own record first (its writers measured 13-46 B/tet).
-WRITE_BYTES_PER_TET = {".vtu": 4, ".msh": 48, ".inp": 170, ".xdmf": 80}
+WRITE_BYTES_PER_TET = {".vtu": 4, ".msh": 48, ".inp": 170, ".xdmf": 80, ".exo": 80, ".e": 80}
 MESHIO_BYTES_PER_TET = 100
 __all__ = [
     "FORMATS",

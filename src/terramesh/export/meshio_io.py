@@ -20,13 +20,10 @@ from terramesh.records import TetMesh
 
 log = logging.getLogger(__name__)
 
-#: meshio formats whose writer imports a module meshio does not require.
-NEEDS = {"exodus": ("netCDF4", "netCDF4")}
-
-
 #: The meshio formats that hold this mesh — tets, tagged triangles — and read back to it
 #: (each tried: .stl, .ply, .obj, .off keep only triangles; .bdf, .su2, .f3grid writers fail
-#: on it; .ugrid, .h5m, .avs, .hmf, .tec do not read back), and Exodus (with netCDF4).
+#: on it; .ugrid, .h5m, .avs, .hmf, .tec do not read back). Exodus is terramesh's own
+#: (:mod:`.exodus`).
 ROUND_TRIP = (
     ".vtk",
     ".xmf",
@@ -43,32 +40,24 @@ ROUND_TRIP = (
     ".dato",
     ".dato.gz",
 )
-EXODUS = (".e", ".exo", ".ex2")
 
 
 def supported() -> str:
     """The output suffixes terramesh writes, as a message lists them."""
-    return " ".join((".vtu", ".msh", ".inp", ".xdmf") + ROUND_TRIP + EXODUS)
+    from terramesh.export import FORMATS
+
+    return " ".join(tuple(FORMATS) + ROUND_TRIP)
 
 
 def meshio_format(path: Path) -> str:
-    """meshio's format name for a file suffix, its writer's own dependency checked, or a
-    clear error naming the supported suffixes (before any work: the caller checks outputs
-    first)."""
-    import importlib.util
-
+    """meshio's format name for a file suffix, or a clear error naming the supported suffixes
+    (before any work: the caller checks outputs first)."""
     import meshio
 
     ext = "".join(path.suffixes[-2:]) if len(path.suffixes) > 1 else path.suffix
     for candidate in (ext.lower(), path.suffix.lower()):
-        if candidate in ROUND_TRIP + EXODUS:
-            fmt = meshio.extension_to_filetypes[candidate][0]
-            module, package = NEEDS.get(fmt, (None, None))
-            if module is not None and importlib.util.find_spec(module) is None:
-                raise InputError(
-                    f"expected the '{fmt}' writer's dependency for '{path.name}', found {module} not installed: pip install {package}"
-                )
-            return fmt
+        if candidate in ROUND_TRIP:
+            return meshio.extension_to_filetypes[candidate][0]
     raise InputError(f"expected an output suffix terramesh writes ({supported()}), found '{path.suffix or path.name}'")
 
 
