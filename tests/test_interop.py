@@ -247,3 +247,50 @@ def _vtk_side_sets(r) -> list:
         out.append(np.sort(np.sort(ids[cells], axis=1), axis=0))
         it.GoToNextItem()
     return out
+
+
+def test_ogs_bulk_and_boundary_meshes_point_into_the_bulk(tmp_path, faulted_layers, capsys):
+    # `export OUT.vtu --ogs`: a tets-only bulk mesh with Int32 MaterialIDs and a boundary mesh
+    # per tag whose bulk_node_ids / bulk_element_ids / bulk_face_ids (UInt64) name, for every
+    # face, the bulk tet and its local face (OGS's tet rule) — read with VTK's own XML reader.
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
+
+    from terramesh.cli.main import main
+    from terramesh.export.ogs import OGS_TET_FACES
+
+    mesh = faulted_layers
+    src = tmp_path / "m.vtu"
+    tm.write_mesh(mesh, src)
+    assert main(["export", str(src), str(tmp_path / "ogs.vtu"), "--ogs", "-q"]) == 0
+
+    def read(path):
+        r = vtkXMLUnstructuredGridReader()
+        r.SetFileName(str(path))
+        r.Update()
+        return r.GetOutput()
+
+    bulk = read(tmp_path / "ogs.vtu")
+    cells = vtk_to_numpy(bulk.GetCells().GetConnectivityArray()).reshape(-1, 4)
+    mat = bulk.GetCellData().GetArray("MaterialIDs")
+    assert mat.GetDataTypeAsString() == "int" and cells.shape == mesh.tets.shape
+    assert np.array_equal(vtk_to_numpy(mat), mesh.materials) and np.array_equal(cells, mesh.tets)
+    for t, name in mesh.tag_names.items():
+        if not np.any(mesh.face_tags == t):
+            continue
+        part = read(tmp_path / f"ogs_{name}.vtu")
+        pd, cd = part.GetPointData(), part.GetCellData()
+        assert all(
+            a.GetDataTypeAsString().startswith("unsigned long") and a.GetDataTypeSize() == 8
+            for a in (pd.GetArray("bulk_node_ids"), cd.GetArray("bulk_element_ids"))
+        )
+        nodes = vtk_to_numpy(pd.GetArray("bulk_node_ids")).astype(np.int64)
+        elem = vtk_to_numpy(cd.GetArray("bulk_element_ids")).astype(np.int64)
+        face = vtk_to_numpy(cd.GetArray("bulk_face_ids")).astype(np.int64)
+        tri = nodes[vtk_to_numpy(part.GetCells().GetConnectivityArray()).reshape(-1, 3)]
+        np.testing.assert_array_equal(tri, np.take_along_axis(cells[elem], OGS_TET_FACES[face], axis=1))  # every face its bulk tet's
+        np.testing.assert_allclose(vtk_to_numpy(part.GetPoints().GetData()), mesh.points[nodes])
+        want = np.sort(np.sort(mesh.boundary_faces[mesh.face_tags == t], axis=1), axis=0)
+        assert np.array_equal(np.sort(np.sort(tri, axis=1), axis=0), want)  # and the tag's faces, all of them
+    assert main(["export", str(src), str(tmp_path / "ogs.msh"), "--ogs"]) == 2
+    assert "--ogs" in capsys.readouterr().err

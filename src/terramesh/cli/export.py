@@ -18,6 +18,9 @@ def add_parser(sub) -> None:
     )
     e.add_argument("--config", help="TOML with FE keys (materials, boundary) for --calculix")
     e.add_argument(
+        "--ogs", action="store_true", help="OpenGeoSys: OUT.vtu of tets with MaterialIDs, and OUT_<tag>.vtu per tag with bulk ids"
+    )
+    e.add_argument(
         "--pylith", action="store_true", help="with OUT.msh: also OUT.pylith.cfg, PyLith 3's reader and every group of the mesh by name"
     )
     add_overwrite(e, "output")
@@ -36,6 +39,8 @@ def run(args) -> int:
     else:
         if args.config:
             raise InputError("expected --config only with --calculix, found it without")
+        if args.ogs:
+            return _ogs(args, out)
         if args.pylith and out.suffix.lower() != ".msh":
             raise InputError(f"expected an OUT.msh with --pylith (PyLith reads gmsh through PETSc), found '{out.name}'")
         cfg = out.with_suffix(".pylith.cfg")
@@ -53,6 +58,28 @@ def run(args) -> int:
                 with atomic(cfg, args.overwrite) as tmp:
                     tmp.write_text(pylith_cfg(mesh, out), encoding="utf-8")
                 files.append(cfg)
+    if not args.quiet:
+        for f in files:
+            print(f"terramesh export: wrote {f}")
+    return 0
+
+
+def _ogs(args, out: Path) -> int:
+    """``export MESH OUT.vtu --ogs``: the OGS bulk and boundary meshes, checked first."""
+    from terramesh.export import check_write_memory, ogs, read_mesh, transaction
+
+    if out.suffix.lower() != ".vtu":
+        raise InputError(f"expected an OUT.vtu with --ogs (OpenGeoSys reads VTK unstructured grids), found '{out.name}'")
+    if args.pylith:
+        raise InputError("expected one of --ogs or --pylith, found both")
+    mesh = read_mesh(args.mesh)
+    files = ogs.outputs(mesh, out)
+    for f in files:
+        if f.exists() and not args.overwrite:
+            raise InputError(f"expected a new output file, found an existing '{f}'; pass --overwrite to replace it")
+    check_write_memory([Path("x.vtk")], mesh.n_tets)  # (meshio's writer: its estimate)
+    with transaction():
+        files = ogs.write(mesh, out, overwrite=args.overwrite)
     if not args.quiet:
         for f in files:
             print(f"terramesh export: wrote {f}")
