@@ -23,10 +23,9 @@ from pathlib import Path
 
 from terramesh.errors import InputError, OutputExistsError
 from terramesh.export._atomic import atomic, atomic_dir, transaction
+from terramesh.export._formats import FORMATS
 from terramesh.records import TetMesh
 
-#: Suffix -> module of this package; anything else goes through :mod:`.meshio_io`.
-FORMATS = {".vtu": "vtu", ".msh": "msh", ".inp": "inp", ".xdmf": "xdmf", ".exo": "exodus", ".e": "exodus"}
 #: Peak bytes per tet a writer allocates beyond the mesh it writes (tracemalloc on a 2.4 M-tet
 #: graded mesh, bench/bench_core.py's DEM at 257², with about 40 % margin): the .vtu writer
 #: streams the lattice arrays; .msh, .xdmf build their blocks; .inp formats text; meshio copies

@@ -44,7 +44,7 @@ ROUND_TRIP = (
 
 def supported() -> str:
     """The output suffixes terramesh writes, as a message lists them."""
-    from terramesh.export import FORMATS
+    from terramesh.export._formats import FORMATS
 
     return " ".join(tuple(FORMATS) + ROUND_TRIP)
 
