@@ -238,3 +238,16 @@ def test_a_cli_process_draws_its_figures_in_two_workers(tmp_path, utm_tif):
 
     parent = os.getpid()
     assert draw_all([lambda: os._exit(3) if os.getpid() != parent else "drawn", lambda: 2]) == ["drawn", 2]
+
+
+def test_default_exaggerations_fit_flat_and_deep_blocks():
+    # The 3D block: none for a block 1-4 times as wide as deep, a flat one stretched to a
+    # quarter of its width, a deep narrow one shrunk (below 1); a section ~0.4 as tall as long.
+    from terramesh.report.figures import block_exaggeration, section_exaggeration
+
+    assert block_exaggeration(2.0) == 1.0 and block_exaggeration(40.0) == 10.0
+    assert block_exaggeration(0.065) == pytest.approx(0.05)  # 1.3 km wide, 20 km deep
+    polys = np.array([[[0.0, -20_000.0], [1.0, 1000.0], [0, 0], [0, 0]]])  # z in m
+    assert section_exaggeration(polys, 100.0, None) == 1.0  # 100 km over 21 km: 0.4 x 4.8 = 1.9, within 1..2.5
+    assert section_exaggeration(polys, 1.3, None) == pytest.approx(0.02)
+    assert section_exaggeration(polys, 1000.0, None) == 15.0 and section_exaggeration(polys, 5.0, 3.0) == 3.0

@@ -110,9 +110,7 @@ def stress_colours(values: np.ndarray):
 
 
 def _nice(v: float) -> float:
-    """The nice number (1, 1.5, 2, 2.5, 3, 4, 5 x 10^k) nearest ``v`` from below, at least 1."""
-    if v <= 1.0:
-        return 1.0
+    """The nice number (1, 1.5, 2, 2.5, 3, 4, 5 x 10^k) nearest ``v`` from below."""
     e = 10.0 ** np.floor(np.log10(v))
     return float(max(m * e for m in (1, 1.5, 2, 2.5, 3, 4, 5, 10) if m * e <= v * (1 + 1e-9)))
 
@@ -265,7 +263,7 @@ def figure_block(mesh: TetMesh, view: PlanView, path: Path, title: str, exaggera
         F = mesh.boundary_faces[mesh.face_tags == TAG_IDS[name]]
         if not len(F):  # an untagged mesh: no walls to show
             continue
-        ax.add_collection3d(Poly3DCollection(Pk[F], facecolors=color, edgecolors="none", alpha=1.0, antialiased=False))
+        ax.add_collection3d(Poly3DCollection(Pk[F], facecolors=color, edgecolors="none", alpha=1.0))
         e = triangle_edges(F)
         ax.add_collection3d(Line3DCollection(Pk[e], colors="k", linewidths=0.2, alpha=0.7))
     faults = [t for t, n in mesh.tag_names.items() if n.startswith("fault_")]
@@ -279,7 +277,7 @@ def figure_block(mesh: TetMesh, view: PlanView, path: Path, title: str, exaggera
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
     width, depth = max(hi[0] - lo[0], hi[1] - lo[1]), max(hi[2] - lo[2], 1e-9)
-    ve = float(exaggeration) if exaggeration else max(1.0, 0.25 * width / depth)
+    ve = float(exaggeration) if exaggeration else block_exaggeration(width / depth)
     ax.set_box_aspect((hi[0] - lo[0], hi[1] - lo[1], ve * depth))
     ax.view_init(elev=28, azim=-60)
     ax.set_xlabel("easting (km)")
@@ -287,11 +285,8 @@ def figure_block(mesh: TetMesh, view: PlanView, path: Path, title: str, exaggera
     ax.set_zlabel("z (km)")
     sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
     fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.1, label="elevation (m)")
-    ax.set_title(
-        f"{title}: the block ({mesh.n_tets:,} tets), vertical exaggeration ×{ve:.3g}\nthe south and east walls show the lattice",
-        fontsize=11,
-        y=1.0,
-    )
+    # (a figure title: an axes title sits inside a 3D axes' box and the block can cover it)
+    fig.suptitle(f"{title}: the block ({mesh.n_tets:,} tets), vertical exaggeration ×{ve:.3g}\nthe south and east walls show the lattice")
     _save(plt, fig, path)
     return path
 
@@ -305,13 +300,23 @@ def _draw_faults(ax, mesh, a, b):
         ax.legend(loc="lower right", fontsize=8)
 
 
+def block_exaggeration(ratio: float) -> float:
+    """The 3D block's default vertical exaggeration for a block ``ratio`` times as wide as it
+    is deep: none for 1..4; a flat block stretched to a quarter of its width, a block deeper
+    than wide shrunk to a cube (an exaggeration below 1, stated as such)."""
+    return ratio / 4.0 if ratio > 4.0 else (_nice(ratio) if ratio < 1.0 else 1.0)
+
+
 def section_exaggeration(polys: np.ndarray, length: float, exaggeration: float | None) -> float:
-    """The vertical exaggeration of a section: the user's, or the nice number (at least 1)
-    that makes the section about 0.4 as tall as it is long on the page."""
+    """The vertical exaggeration of a section ``length`` km long whose cut polygons are
+    ``polys`` (z in m): the user's, or the nice number that makes the
+    section about 0.4 as tall as it is long on the page (below 1 for a section shorter than
+    the block is deep), 1 where that is within 1..2.5."""
     if exaggeration:
         return float(exaggeration)
-    depth = float(np.nanmax(polys[:, :, 1]) - np.nanmin(polys[:, :, 1])) or 1.0
-    return _nice(0.4 * length / depth)
+    depth = float(np.nanmax(polys[:, :, 1]) - np.nanmin(polys[:, :, 1])) / 1e3 or 1.0  # (km, as ``length``)
+    v = 0.4 * length / depth
+    return 1.0 if 1.0 <= v < 2.5 else _nice(v)
 
 
 def _section_axes(ax, mesh, cut, polys, values, cmap, norm, label, fig, length=None, ve=1.0, colorbar=True):
@@ -320,7 +325,7 @@ def _section_axes(ax, mesh, cut, polys, values, cmap, norm, label, fig, length=N
     verts = polys.copy()
     verts[:, :, 0] /= 1e3
     verts[:, :, 1] /= 1e3
-    pc = PolyCollection(verts, array=values, cmap=cmap, norm=norm, edgecolors="k", linewidths=0.15, antialiased=False)
+    pc = PolyCollection(verts, array=values, cmap=cmap, norm=norm, edgecolors="k", linewidths=0.15)
     ax.add_collection(pc)
     lo, hi = np.nanmin(verts[:, :, 0]), np.nanmax(verts[:, :, 0])
     if length is not None:  # the section's own endpoints, not the cut tets' extent past them
