@@ -5,10 +5,10 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-# Shared libraries the gmsh wheel links against, CalculiX for the FE cross-check and
-# petsc4py (PETSc 3.18, the system Python) for the DMPlex reader PyLith uses (test/bench only;
-# Debian names).
-SYSDEPS := libglu1-mesa libxcursor1 libxinerama1 libxft2 libgl1 calculix-ccx python3-petsc4py
+# Shared libraries the gmsh wheel links against, CalculiX for the FE cross-check,
+# petsc4py (PETSc 3.18, the system Python) for the DMPlex reader PyLith uses and dolfinx 0.5
+# for FEniCSx's XDMF reader (test/bench only; Debian names).
+SYSDEPS := libglu1-mesa libxcursor1 libxinerama1 libxft2 libgl1 calculix-ccx python3-petsc4py python3-dolfinx
 
 .PHONY: demo test test-slow lint bench sysdeps clean
 

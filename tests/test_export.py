@@ -125,10 +125,12 @@ def test_vtk_reads_vtu(tmp_path, mesh):
         np.testing.assert_allclose(vol, tm.check.geometry.signed_volumes(mesh.points, mesh.tets), rtol=1e-9)
 
 
-def test_meshio_reads_vtu_and_xdmf(tmp_path, mesh):
+def test_meshio_reads_vtu(tmp_path, mesh):
+    # (and the .xdmf? meshio reads one grid only; the .xdmf has two, as dolfinx reads them:
+    # tests/test_interop.py)
     import meshio
 
-    for suffix in (".vtu", ".xdmf"):
+    for suffix in (".vtu",):
         out = tmp_path / f"m{suffix}"
         write_mesh(mesh, out)
         m = meshio.read(out)

@@ -294,3 +294,71 @@ def test_ogs_bulk_and_boundary_meshes_point_into_the_bulk(tmp_path, faulted_laye
         assert np.array_equal(np.sort(np.sort(tri, axis=1), axis=0), want)  # and the tag's faces, all of them
     assert main(["export", str(src), str(tmp_path / "ogs.msh"), "--ogs"]) == 2
     assert "--ogs" in capsys.readouterr().err
+
+
+DOLFINX_GRAVITY = """
+import json, sys
+import numpy as np, ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+from dolfinx import fem, geometry, io
+from dolfinx.fem.petsc import LinearProblem
+
+path, E, nu, rho, g, x, y, z = sys.argv[1], *map(float, sys.argv[2:])
+with io.XDMFFile(MPI.COMM_WORLD, path, "r") as f:
+    mesh = f.read_mesh(name="mesh")
+    cells = f.read_meshtags(mesh, name="mesh")
+    mesh.topology.create_connectivity(2, 3)
+    facets = f.read_meshtags(mesh, name="facets")
+V = fem.VectorFunctionSpace(mesh, ("CG", 1))
+mu, lam = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
+eps = lambda w: ufl.sym(ufl.grad(w))
+sig = lambda w: 2 * mu * eps(w) + lam * ufl.tr(eps(w)) * ufl.Identity(3)
+u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+f_ = fem.Constant(mesh, PETSc.ScalarType((0.0, 0.0, -rho * g)))
+# terramesh fe's defaults: bottom fixed, the walls on rollers, the top free
+bcs = [fem.dirichletbc(PETSc.ScalarType(0), fem.locate_dofs_topological(V.sub(c), 2, facets.find(t)), V.sub(c))
+       for t, comps in ((2, (0, 1, 2)), (3, (0,)), (4, (0,)), (5, (1,)), (6, (1,))) for c in comps]
+uh = LinearProblem(ufl.inner(sig(u), eps(v)) * ufl.dx, ufl.dot(f_, v) * ufl.dx, bcs=bcs,
+                   petsc_options={"ksp_type": "cg", "pc_type": "gamg", "ksp_rtol": 1e-12}).solve()
+W = fem.TensorFunctionSpace(mesh, ("DG", 0))
+s = fem.Function(W)
+s.interpolate(fem.Expression(sig(uh), W.element.interpolation_points()))
+pt = np.array([[x, y, z]])
+hit = geometry.compute_colliding_cells(mesh, geometry.compute_collisions(geometry.BoundingBoxTree(mesh, 3), pt), pt)
+tags = {int(t): int((facets.values == t).sum()) for t in set(facets.values.tolist())}
+print(json.dumps({"sigma_zz": float(s.eval(pt, hit.links(0)[:1])[8]), "cells": int(mesh.topology.index_map(3).size_local),
+                  "materials": sorted(set(cells.values.tolist())), "facets": tags}))
+"""
+
+
+def _dolfinx_ok() -> bool:
+    return SYSTEM_PYTHON.is_file() and subprocess.run([str(SYSTEM_PYTHON), "-c", "import dolfinx"], capture_output=True).returncode == 0
+
+
+@pytest.mark.skipif(not _dolfinx_ok(), reason="dolfinx not installed (apt-get install python3-dolfinx)")
+def test_dolfinx_reads_the_xdmf_and_its_gravity_solve_agrees_with_terramesh_fe(tmp_path, utm_tif):
+    # dolfinx's XDMFFile.read_mesh / read_meshtags read the mesh, its materials (cell tags) and
+    # its boundary tags (facet tags); a gravity solve in dolfinx on it reproduces terramesh fe's
+    # sigma_zz at mid-depth within 1 %.
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    mesh_file = tmp_path / "m.vtu"
+    assert main(["mesh", str(path), "-o", str(mesh_file), "-o", str(tmp_path / "m.xdmf"), "--depth", "2000", "-q", "--no-report"]) == 0
+    assert main(["fe", str(mesh_file), "-q", "--no-report"]) == 0
+    fe = json.loads((tmp_path / "m.fe.json").read_text())
+    probe = next(p for p in fe["sigma_zz_probes"] if abs(p["depth_m"] - 1000.0) < 50.0)
+    mat = next(iter(fe["materials"].values()))
+    mesh = tm.read_mesh(mesh_file)
+    col = np.flatnonzero(np.hypot(mesh.points[:, 0] - probe["x"], mesh.points[:, 1] - probe["y"]) < 1e-6)
+    z = mesh.points[col, 2].max() - probe["depth_m"]
+    args = [mat["young"], mat["poisson"], mat["density"], fe["gravity"], probe["x"] + 1e-3, probe["y"] + 1e-3, z]
+    env = {"PATH": "/usr/bin:/bin", "PETSC_DIR": str(PETSC_DIR), "OMP_NUM_THREADS": "1"}
+    run = subprocess.run([str(SYSTEM_PYTHON), "-c", DOLFINX_GRAVITY, str(tmp_path / "m.xdmf"), *map(str, args)],
+                         env=env, capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert run.returncode == 0, run.stderr[-2000:]
+    got = json.loads(run.stdout.strip().splitlines()[-1])
+    assert got["cells"] == mesh.n_tets and got["materials"] == sorted(np.unique(mesh.materials).tolist())
+    assert got["facets"] == {str(t): int(c) for t, c in zip(*np.unique(mesh.face_tags, return_counts=True), strict=True)}
+    assert got["sigma_zz"] == pytest.approx(probe["sigma_zz_Pa"], rel=0.01)
