@@ -117,6 +117,9 @@ CASES = [
     ("stl-holds-no-tets", [*MESH[:-1], "{tmp}/x.stl"], "output suffix terramesh writes (.vtu .msh .inp .xdmf"),
     ("ply-holds-no-tets", [*MESH[:-1], "{tmp}/x.ply"], "found '.ply'"),
     ("unknown-suffix", [*MESH[:-1], "{tmp}/x.foo"], "found '.foo'"),
+    ("pvtu-without-partitions", [*MESH[:-1], "{tmp}/x.pvtu"], "--partitions N"),
+    ("partitions-without-pvtu", [*MESH, "--partitions", "4"], "OUT.pvtu"),
+    ("partitions-zero", [*MESH[:-1], "{tmp}/x.pvtu", "--partitions", "0"], "--partitions N"),
     # Input checks: TOML types.
     ("toml-binary", ["mesh", "--config", "{binary}", "-o", "{out}"], "binary data"),
     ("toml-dem-number", ["mesh", "--config", "toml:dem = 5", "-o", "{out}"], "'dem'"),

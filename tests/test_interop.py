@@ -362,3 +362,49 @@ def test_dolfinx_reads_the_xdmf_and_its_gravity_solve_agrees_with_terramesh_fe(t
     assert got["cells"] == mesh.n_tets and got["materials"] == sorted(np.unique(mesh.materials).tolist())
     assert got["facets"] == {str(t): int(c) for t, c in zip(*np.unique(mesh.face_tags, return_counts=True), strict=True)}
     assert got["sigma_zz"] == pytest.approx(probe["sigma_zz_Pa"], rel=0.01)
+
+
+def test_partitioned_pvtu_is_balanced_conforming_and_reads_back_as_the_whole(tmp_path, faulted_layers, capsys):
+    # `--partitions 4` with an OUT.pvtu: four METIS parts within 5 % of the mean, each piece with
+    # GlobalNodeId / GlobalCellId and its interface nodes flagged as duplicates (vtkGhostType);
+    # VTK's parallel reader reads all pieces; terramesh reads the union back as the whole mesh
+    # (every tet once, shared nodes at one place) and `check` validates it.
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkIOXML import vtkXMLPUnstructuredGridReader, vtkXMLUnstructuredGridReader
+
+    from terramesh.cli.main import main
+    from terramesh.export.pvtu import partition
+
+    mesh = faulted_layers
+    src = tmp_path / "m.vtu"
+    tm.write_mesh(mesh, src)
+    parts = partition(mesh, 4)
+    sizes = np.bincount(parts, minlength=4)
+    assert sizes.min() > 0 and np.abs(sizes / sizes.mean() - 1).max() <= 0.05
+    out = tmp_path / "p.pvtu"
+    tm.write_mesh(mesh, out, partitions=4)
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == [f"p_{k}.vtu" for k in range(4)]
+    gids, ghosts, n_tets = [], 0, 0
+    for k in range(4):
+        r = vtkXMLUnstructuredGridReader()
+        r.SetFileName(str(tmp_path / "p" / f"p_{k}.vtu"))
+        r.Update()
+        g = r.GetOutput()
+        gids.append(vtk_to_numpy(g.GetPointData().GetArray("GlobalNodeId")))
+        ghosts += int(vtk_to_numpy(g.GetPointData().GetArray("vtkGhostType")).sum())
+        n_tets += int((vtk_to_numpy(g.GetCellData().GetArray("GlobalCellId")) >= 0).sum())
+    assert n_tets == mesh.n_tets and np.array_equal(np.unique(np.concatenate(gids)), np.arange(mesh.n_points))
+    assert ghosts == sum(len(g) for g in gids) - mesh.n_points  # every duplicate flagged once it is not the owner's
+    pr = vtkXMLPUnstructuredGridReader()
+    pr.SetFileName(str(out))
+    pr.Update()
+    assert pr.GetOutput().GetNumberOfCells() == mesh.n_tets + len(mesh.boundary_faces)
+    back = tm.read_mesh(out)
+    assert np.array_equal(back.points, mesh.points) and np.array_equal(back.tets, mesh.tets)
+    assert np.array_equal(back.materials, mesh.materials) and back.tag_names == mesh.tag_names
+    a = np.sort(np.column_stack([np.sort(mesh.boundary_faces, axis=1), mesh.face_tags]), axis=0)
+    assert np.array_equal(a, np.sort(np.column_stack([np.sort(back.boundary_faces, axis=1), back.face_tags]), axis=0))
+    capsys.readouterr()
+    assert main(["check", str(out)]) == 0 and "VALID" in capsys.readouterr().out
+    (tmp_path / "p" / "p_2.vtu").unlink()  # a piece lost: said, exit 2
+    assert main(["check", str(out)]) == 2 and "p_2.vtu" in capsys.readouterr().err

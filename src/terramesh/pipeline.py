@@ -570,6 +570,11 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
         seen[key] = o
     for o in outs:
         check_writable(o, config.overwrite)
+    partitioned = any(o.suffix.lower() == ".pvtu" for o in outs)
+    if partitioned and not (config.partitions and config.partitions >= 1):
+        raise InputError(f"expected --partitions N (N >= 1) with a .pvtu output, found {config.partitions}")
+    if config.partitions is not None and not partitioned:
+        raise InputError("expected an OUT.pvtu output with --partitions (the parts are its pieces), found none")
     pairs_csv = outs[0].with_suffix(".fault_pairs.csv")
     if config.split_faults and pairs_csv.exists() and not config.overwrite:  # (its folder: checked with outs[0])
         raise OutputExistsError(f"expected a new output file, found an existing '{pairs_csv}'; pass --overwrite to replace it")
@@ -587,6 +592,8 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
             opts = (
                 {"compression": None if config.vtu_compression in ("raw", "none") else config.vtu_compression}
                 if o.suffix.lower() == ".vtu"
+                else {"partitions": config.partitions}
+                if o.suffix.lower() == ".pvtu"
                 else {}
             )
             files += write_mesh(res.mesh, o, overwrite=config.overwrite, **opts)

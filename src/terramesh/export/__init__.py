@@ -8,6 +8,7 @@ suffix     format                                                          modul
 ``.inp``   Abaqus / CalculiX input, NSET/ELSET per tag, SURFACE per tag    :mod:`.inp`
 ``.xdmf``  XDMF 3 + HDF5 (``.h5`` beside it), mixed topology               :mod:`.xdmf`
 ``.exo``   Exodus II (netCDF4): blocks per material, side/node sets per tag :mod:`.exodus`
+``.pvtu``  partitioned VTK (METIS parts with global ids; ``--partitions N``)  :mod:`.pvtu`
 other      whatever meshio writes (tags as cell data)                      :mod:`.meshio_io`
 =========  ==============================================================  ===========
 
@@ -30,7 +31,7 @@ from terramesh.records import TetMesh
 #: graded mesh, bench/bench_core.py's DEM at 257², with about 40 % margin): the .vtu writer
 #: streams the lattice arrays; .msh, .xdmf build their blocks; .inp formats text; meshio copies
 #: the mesh into its own record first (its writers measured 13-46 B/tet).
-WRITE_BYTES_PER_TET = {".vtu": 4, ".msh": 48, ".inp": 170, ".xdmf": 80, ".exo": 80, ".e": 80}
+WRITE_BYTES_PER_TET = {".vtu": 4, ".msh": 48, ".inp": 170, ".xdmf": 80, ".exo": 80, ".e": 80, ".pvtu": 120}
 MESHIO_BYTES_PER_TET = 100
 __all__ = [
     "FORMATS",
@@ -50,9 +51,11 @@ __all__ = [
 
 
 def outputs_for(path: str | Path) -> list[Path]:
-    """Every file a write to ``path`` creates (``.xdmf`` also makes ``.h5``)."""
+    """Every file a write to ``path`` creates (``.xdmf`` also makes ``.h5``, ``.pvtu`` the
+    folder of its pieces)."""
     path = Path(path)
-    return [path, path.with_suffix(".h5")] if path.suffix.lower() == ".xdmf" else [path]
+    extra = {".xdmf": [path.with_suffix(".h5")], ".pvtu": [path.with_suffix("")]}
+    return [path, *extra.get(path.suffix.lower(), [])]
 
 
 def check_writable(path: str | Path, overwrite: bool = False) -> None:

@@ -2,4 +2,4 @@
 both need the table, and a format module never imports its package)."""
 
 #: Suffix -> module of this package; anything else goes through :mod:`.meshio_io`.
-FORMATS = {".vtu": "vtu", ".msh": "msh", ".inp": "inp", ".xdmf": "xdmf", ".exo": "exodus", ".e": "exodus"}
+FORMATS = {".vtu": "vtu", ".msh": "msh", ".inp": "inp", ".xdmf": "xdmf", ".exo": "exodus", ".e": "exodus", ".pvtu": "pvtu"}

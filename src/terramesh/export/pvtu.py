@@ -1,0 +1,146 @@
+"""Partitioned output for MPI solvers: ``OUT.pvtu`` and its pieces ``OUT/OUT_<k>.vtu``.
+
+The tets are split into ``partitions`` parts by METIS (pymetis, on the dual graph of shared
+faces; balanced within METIS' 3 % default imbalance). Each piece is a ``.vtu`` of its tets and
+of the tagged faces they hold (a face goes with the tet it was written from), with
+``GlobalNodeId`` (Int64, point data), ``GlobalCellId`` (Int64, cell data; -1 on faces) and
+``vtkGhostType`` (UInt8, point data: 1 = a duplicate of a node owned by a lower-numbered piece —
+the interface nodes — as VTK marks duplicate points), besides the usual ``material``,
+``boundary_tag`` and names. The ``.pvtu`` lists the pieces; ParaView and VTK's
+``vtkXMLPUnstructuredGridReader`` read it. Reading it back (:func:`read`) assembles the whole
+mesh from the global ids and checks that the pieces' union is it: every tet once, shared
+nodes at one place.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from terramesh.errors import InputError
+from terramesh.export._atomic import atomic, atomic_dir
+from terramesh.records import TetMesh
+
+
+def partition(mesh: TetMesh, n: int) -> np.ndarray:
+    """Part of each tet (n_tets,) int: METIS on the tets' face-sharing graph."""
+    import pymetis
+
+    if not (isinstance(n, int) and 1 <= n <= max(1, mesh.n_tets)):
+        raise InputError(f"expected --partitions between 1 and the {mesh.n_tets:,} tets, found {n}")
+    if n == 1:
+        return np.zeros(mesh.n_tets, np.int64)
+    res = pymetis.part_mesh(n, np.asarray(mesh.tets), gtype=pymetis.GType.DUAL, ncommon=3)
+    return np.asarray(res.element_part, np.int64)
+
+
+def pieces_folder(path: Path) -> Path:
+    return Path(path).with_suffix("")
+
+
+def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int | None = None) -> list[Path]:
+    """Write ``path`` (.pvtu) and its pieces (a folder beside it, all or nothing)."""
+    from dataclasses import replace
+
+    from terramesh.check.topology import face_owners
+    from terramesh.export import vtu
+
+    if partitions is None:
+        raise InputError(f"expected --partitions N with a .pvtu output, found none for '{path.name}'")
+    parts = partition(mesh, int(partitions))
+    owner, _ = face_owners(mesh.tets, mesh.boundary_faces)
+    node_part = np.full(mesh.n_points, np.iinfo(np.int64).max)
+    np.minimum.at(node_part, mesh.tets.ravel(), np.repeat(parts, 4))  # each node's owner: its lowest piece
+    folder = pieces_folder(path)
+    names = []
+    with atomic_dir(folder, overwrite) as tmp_dir:
+        for k in range(int(partitions)):
+            cells = np.flatnonzero(parts == k)
+            faces = np.flatnonzero(parts[owner] == k)
+            nodes, local = np.unique(mesh.tets[cells], return_inverse=True)
+            lookup = np.full(mesh.n_points, -1, np.int64)
+            lookup[nodes] = np.arange(len(nodes))
+            piece = replace(
+                mesh,
+                points=mesh.points[nodes],
+                tets=local.reshape(-1, 4),
+                materials=mesh.materials[cells],
+                boundary_faces=lookup[mesh.boundary_faces[faces]],
+                face_tags=mesh.face_tags[faces],
+            )
+            name = f"{folder.name}_{k}.vtu"
+            vtu.write(
+                piece,
+                tmp_dir / name,
+                point_data={"GlobalNodeId": nodes.astype(np.int64), "vtkGhostType": (node_part[nodes] != k).astype(np.uint8)},
+                cell_data={"GlobalCellId": np.concatenate([cells, np.full(len(faces), -1)]).astype(np.int64)},
+            )
+            names.append(name)
+        with atomic(path, overwrite) as tmp:
+            tmp.write_text(_pvtu_xml(folder.name, names), encoding="utf-8")
+    return [path, folder]
+
+
+def _pvtu_xml(folder: str, names: list[str]) -> str:
+    pieces = "".join(f"    <Piece Source={quoteattr(f'{folder}/{n}')}/>\n" for n in names)
+    return (
+        '<?xml version="1.0"?>\n<VTKFile type="PUnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n'
+        '  <PUnstructuredGrid GhostLevel="0">\n'
+        '    <PPointData><PDataArray type="Int64" Name="GlobalNodeId"/><PDataArray type="UInt8" Name="vtkGhostType"/></PPointData>\n'
+        '    <PCellData><PDataArray type="Int32" Name="material"/><PDataArray type="Int32" Name="boundary_tag"/>'
+        '<PDataArray type="Int64" Name="GlobalCellId"/></PCellData>\n'
+        '    <PPoints><PDataArray type="Float64" NumberOfComponents="3"/></PPoints>\n'
+        f"{pieces}  </PUnstructuredGrid>\n</VTKFile>\n"
+    )
+
+
+def read(path: Path) -> TetMesh:
+    """Assemble the whole mesh from a ``.pvtu`` and its pieces, checking that they are one
+    mesh: every global tet exactly once, every shared node at one place."""
+    import re
+    from dataclasses import replace
+
+    from terramesh.export import vtu
+
+    text = Path(path).read_text(encoding="utf-8", errors="replace")
+    sources = re.findall(r'<Piece\s+Source="([^"]+)"', text)
+    if not sources:
+        raise InputError(f"expected <Piece Source=...> entries in '{path}', found none")
+    parts = []
+    for s in sources:
+        p = Path(path).parent / s
+        if not p.is_file():
+            raise InputError(f"expected the piece '{s}' of '{path}', found nothing at '{p}'")
+        points, cells = vtu.read_fields(p)
+        if "GlobalNodeId" not in points or "GlobalCellId" not in cells:
+            raise InputError(f"expected GlobalNodeId and GlobalCellId in the piece '{p}', found {sorted(points)} / {sorted(cells)}")
+        parts.append((vtu.read(p), points["GlobalNodeId"].ravel().astype(np.int64), cells["GlobalCellId"].ravel().astype(np.int64)))
+    n_nodes = 1 + max(int(g.max()) for _, g, _ in parts)
+    n_tets = sum(int((c >= 0).sum()) for _, _, c in parts)
+    P = np.full((n_nodes, 3), np.nan)
+    T = np.full((n_tets, 4), -1, np.int64)
+    M = np.zeros(n_tets, np.int32)
+    seen = np.zeros(n_tets, np.int64)
+    faces, tags = [], []
+    for piece, gn, gc in parts:
+        shared = ~np.isnan(P[gn, 0])
+        if np.any(np.abs(P[gn[shared]] - piece.points[shared]) > 0):
+            raise InputError(f"expected the pieces of '{path}' to agree on their shared nodes, found different coordinates")
+        P[gn] = piece.points
+        cells = gc[gc >= 0][: piece.n_tets]
+        if cells.max(initial=-1) >= n_tets:
+            raise InputError(f"expected global tet ids below {n_tets:,} in '{path}', found {int(cells.max())}")
+        np.add.at(seen, cells, 1)
+        T[cells] = gn[piece.tets]
+        M[cells] = piece.materials
+        faces.append(gn[piece.boundary_faces])
+        tags.append(piece.face_tags)
+    if np.any(seen != 1) or np.isnan(P).any():
+        raise InputError(
+            f"expected the pieces of '{path}' to hold every tet once and every node, found {int((seen == 0).sum())} tets missing, "
+            f"{int((seen > 1).sum())} repeated, {int(np.isnan(P[:, 0]).sum())} nodes missing"
+        )
+    first = parts[0][0]
+    return replace(first, points=P, tets=T, materials=M, boundary_faces=np.concatenate(faces), face_tags=np.concatenate(tags))
