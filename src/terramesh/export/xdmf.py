@@ -5,8 +5,8 @@ Heavy data goes to ``<name>.h5`` (``/points``, ``/tets``, ``/faces``, ``/materia
 ``/boundary_tag``); the ``.xdmf`` XML references it and carries, in one ``<Information>``
 element, the tag and material names, and the CRS and provenance as attributes. Readers:
 dolfinx (``XDMFFile.read_mesh(name="mesh")``, ``read_meshtags(mesh, name="mesh")`` for the
-materials, ``read_meshtags(mesh, name="facets")`` for the tags), ParaView (two blocks).
-meshio reads one grid only: it reads the ``.vtu``.
+materials, ``read_meshtags(mesh, name="facets")`` for the tags) and terramesh (ParaView's
+XDMF reader not tried here). meshio reads one grid only: it reads the ``.vtu``.
 """
 
 from __future__ import annotations
