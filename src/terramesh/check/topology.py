@@ -496,6 +496,9 @@ def fault_tip_edges(mesh) -> dict[int, np.ndarray]:
     stale)."""
     from terramesh.records import TAG_IDS
 
+    if not mesh.faults:
+        return {}
+
     def edges(faces):
         return np.sort(triangle_edges(faces), axis=1)
 

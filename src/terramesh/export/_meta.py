@@ -67,3 +67,11 @@ def from_meshio(m, path, tag_key=None, mat_key=None, meta_text=None) -> TetMesh:
         np.concatenate(ftags).astype(np.int32) if ftags else np.zeros(0, np.int32),
         **parse_meta(meta_text),
     )
+
+
+def distinct_ids(values: np.ndarray) -> list[int]:
+    """The distinct ids in ``values``, ascending: a count, not a sort of every tet's id (a
+    sort of millions of material ids was a third of a .msh write)."""
+    if len(values) and values.min() >= 0:
+        return np.flatnonzero(np.bincount(values)).tolist()
+    return np.unique(values).tolist()

@@ -26,7 +26,7 @@ import numpy as np
 
 from terramesh.errors import InputError
 from terramesh.export._atomic import atomic
-from terramesh.export._meta import meta_json, parse_meta
+from terramesh.export._meta import distinct_ids, meta_json, parse_meta
 from terramesh.records import TetMesh
 
 #: Exodus TETRA4 side numbering (0-based node triples of each side 1..4).
@@ -57,7 +57,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     from terramesh.check.topology import face_owners, fault_tip_edges
 
     T = mesh.tets
-    mats = [int(m) for m in np.unique(mesh.materials)]
+    mats = distinct_ids(mesh.materials)
     order = np.argsort(mesh.materials, kind="stable")  # elements block after block
     position = np.empty(len(T), np.int64)
     position[order] = np.arange(len(T))  # tet -> its 0-based Exodus element number

@@ -22,7 +22,7 @@ import numpy as np
 
 from terramesh.errors import InputError
 from terramesh.export._atomic import atomic
-from terramesh.export._meta import from_meshio, meta_json
+from terramesh.export._meta import distinct_ids, from_meshio, meta_json
 from terramesh.records import TetMesh
 
 _CHUNK = 1 << 20
@@ -65,7 +65,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
 
     P, T, F = mesh.points, mesh.tets, mesh.boundary_faces
     tips = fault_tip_edges(mesh)
-    mats = np.unique(mesh.materials).tolist()
+    mats = distinct_ids(mesh.materials)
     tags = np.unique(mesh.face_tags).tolist()
     lo, hi = P.min(axis=0), P.max(axis=0)
     box = _d(*lo, *hi)
