@@ -233,11 +233,14 @@ def test_a_cli_process_draws_its_figures_in_two_workers(tmp_path, utm_tif):
     assert run.returncode == 0
     _check_report(tmp_path / "m_report", {"map.png", "block.png", "section.png", "quality.png"})
     assert draw_all([lambda: 1, lambda: 2]) == [1, 2]
-    # A worker that dies (the OOM killer) does not leave the run waiting: drawn here instead.
-    import os
-
-    parent = os.getpid()
-    assert draw_all([lambda: os._exit(3) if os.getpid() != parent else "drawn", lambda: 2]) == ["drawn", 2]
+    # A worker that dies (the OOM killer) does not leave the run waiting: drawn here instead —
+    # in a process of its own (a single-threaded one forks; this runner's worker must not).
+    script = (
+        "import os\nfrom terramesh.report.html import draw_all\nparent = os.getpid()\n"
+        "print(draw_all([lambda: os._exit(3) if os.getpid() != parent else 'drawn', lambda: 2]))\n"
+    )
+    dying = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert dying.returncode == 0 and dying.stdout.strip() == "['drawn', 2]", dying.stderr[-500:]
 
 
 def test_default_exaggerations_fit_flat_and_deep_blocks():
