@@ -66,7 +66,7 @@ def run(args) -> int:
 
 def _ogs(args, out: Path) -> int:
     """``export MESH OUT.vtu --ogs``: the OGS bulk and boundary meshes, checked first."""
-    from terramesh.export import check_write_memory, ogs, read_mesh, transaction
+    from terramesh.export import MESHIO_BYTES_PER_TET, check_writable, check_write_memory, ogs, read_mesh, transaction
 
     if out.suffix.lower() != ".vtu":
         raise InputError(f"expected an OUT.vtu with --ogs (OpenGeoSys reads VTK unstructured grids), found '{out.name}'")
@@ -75,9 +75,8 @@ def _ogs(args, out: Path) -> int:
     mesh = read_mesh(args.mesh)
     files = ogs.outputs(mesh, out)
     for f in files:
-        if f.exists() and not args.overwrite:
-            raise InputError(f"expected a new output file, found an existing '{f}'; pass --overwrite to replace it")
-    check_write_memory([Path("x.vtk")], mesh.n_tets)  # (meshio's writer: its estimate)
+        check_writable(f, args.overwrite)
+    check_write_memory(files, mesh.n_tets, per_tet=MESHIO_BYTES_PER_TET)  # (written with meshio)
     with transaction():
         files = ogs.write(mesh, out, overwrite=args.overwrite)
     if not args.quiet:

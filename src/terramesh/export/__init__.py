@@ -83,18 +83,21 @@ def check_writable(path: str | Path, overwrite: bool = False) -> None:
         import_module("terramesh.export.meshio_io").meshio_format(Path(path))
 
 
-def write_bytes(paths, n_tets: int) -> int:
+def write_bytes(paths, n_tets: int, per_tet: int | None = None) -> int:
     """The most memory (bytes) writing ``n_tets`` tets to any of ``paths`` allocates beyond the
-    mesh (the writes run one after another, so the largest one counts)."""
-    per_tet = [WRITE_BYTES_PER_TET.get(Path(p).suffix.lower(), MESHIO_BYTES_PER_TET) for p in paths]
-    return int(max(per_tet, default=0) * n_tets)
+    mesh (the writes run one after another, so the largest one counts); ``per_tet`` instead of
+    the table where the caller knows the writer (e.g. meshio for OGS's ``.vtu`` files)."""
+    if per_tet is not None:
+        return int(per_tet * n_tets) if len(paths) else 0
+    each = [WRITE_BYTES_PER_TET.get(Path(p).suffix.lower(), MESHIO_BYTES_PER_TET) for p in paths]
+    return int(max(each, default=0) * n_tets)
 
 
-def check_write_memory(paths, n_tets: int) -> None:
+def check_write_memory(paths, n_tets: int, per_tet: int | None = None) -> None:
     """Refuse, before writing, outputs whose writers would not fit in the memory available."""
     from terramesh.resources import available_memory
 
-    need, avail = write_bytes(paths, n_tets), available_memory()
+    need, avail = write_bytes(paths, n_tets, per_tet), available_memory()
     if avail is not None and need > 0.9 * avail:
         worst = max(paths, key=lambda p: WRITE_BYTES_PER_TET.get(Path(p).suffix.lower(), MESHIO_BYTES_PER_TET))
         raise InputError(
