@@ -91,54 +91,110 @@ def test_gmsh_reads_msh_and_lists_the_names(tmp_path, mesh):
         gmsh.finalize()
 
 
+def _vtk_grid(path):
+    import vtk
+
+    r = vtk.vtkXMLUnstructuredGridReader()
+    r.SetFileName(str(path))
+    r.Update()
+    return r.GetOutput()
+
+
+def _vtk_strings(array):
+    return [array.GetValue(i) for i in range(array.GetNumberOfValues())]
+
+
 def test_vtk_reads_vtu(tmp_path, mesh):
+    """The .vtu as ParaView sees it (VTK's own reader): tets only, names as text; the faces
+    in the companion, each on the volume's node it names."""
     vtk = pytest.importorskip("vtk")
     from vtk.util.numpy_support import vtk_to_numpy
 
     for comp in (None, "zlib"):
         out = tmp_path / f"m_{comp}.vtu"
-        write_mesh(mesh, out, compression=comp)
-        r = vtk.vtkXMLUnstructuredGridReader()
-        r.SetFileName(str(out))
-        r.Update()
-        ug = r.GetOutput()
-        assert ug.GetNumberOfPoints() == mesh.n_points
-        assert ug.GetNumberOfCells() == mesh.n_tets + len(mesh.boundary_faces)
+        assert write_mesh(mesh, out, compression=comp) == [out, tmp_path / f"m_{comp}_faces.vtu"]
+        ug = _vtk_grid(out)
+        assert ug.GetNumberOfPoints() == mesh.n_points and ug.GetNumberOfCells() == mesh.n_tets
+        assert set(vtk_to_numpy(ug.GetDistinctCellTypesArray()).tolist()) == {vtk.VTK_TETRA}
         np.testing.assert_array_equal(vtk_to_numpy(ug.GetPoints().GetData()), mesh.points)
-        tags = vtk_to_numpy(ug.GetCellData().GetArray("boundary_tag"))
-        np.testing.assert_array_equal(tags[mesh.n_tets :], mesh.face_tags)
-        crs = bytes(vtk_to_numpy(ug.GetFieldData().GetArray("crs_wkt"))).decode()
-        assert CRS.from_wkt(crs).to_epsg() == 32638
-        meta = json.loads(bytes(vtk_to_numpy(ug.GetFieldData().GetArray("terramesh"))).decode())
-        assert meta["meta"]["source"] == "synthetic"
-        # Names a ParaView user reads: a field array named by each material and tag, holding its id.
+        np.testing.assert_array_equal(vtk_to_numpy(ug.GetCellData().GetArray("material")), mesh.materials)
+        names = ug.GetCellData().GetAbstractArray("material_name")
+        assert isinstance(names, vtk.vtkStringArray) and names.GetNumberOfValues() == mesh.n_tets
+        assert set(_vtk_strings(names)) == {mesh.material_names[int(i)] for i in np.unique(mesh.materials)}
         fd = ug.GetFieldData()
-        named = {fd.GetArrayName(i): fd.GetArray(i).GetValue(0) for i in range(fd.GetNumberOfArrays()) if ":" in fd.GetArrayName(i)}
-        want = {f"material:{v}": k for k, v in mesh.material_names.items()}
-        assert named == {**want, **{f"tag:{v}": k for k, v in mesh.tag_names.items()}}
+        crs = fd.GetAbstractArray("crs_wkt")
+        assert isinstance(crs, vtk.vtkStringArray) and CRS.from_wkt(crs.GetValue(0)).to_epsg() == 32638
+        assert json.loads(fd.GetAbstractArray("terramesh").GetValue(0))["meta"]["source"] == "synthetic"
+        ids = vtk_to_numpy(fd.GetArray("material_ids")).tolist()
+        assert dict(zip(ids, _vtk_strings(fd.GetAbstractArray("material_names")), strict=True)) == mesh.material_names
+        ids = vtk_to_numpy(fd.GetArray("tag_ids")).tolist()
+        assert dict(zip(ids, _vtk_strings(fd.GetAbstractArray("tag_names")), strict=True)) == mesh.tag_names
+        assert fd.GetAbstractArray("faces_file").GetValue(0) == f"m_{comp}_faces.vtu"
         # VTK's own cell volumes agree with ours (and are positive: same orientation convention).
         q = vtk.vtkMeshQuality()
         q.SetInputData(ug)
         q.SetTetQualityMeasureToVolume()
         q.Update()
-        vol = vtk_to_numpy(q.GetOutput().GetCellData().GetArray("Quality"))[: mesh.n_tets]
+        vol = vtk_to_numpy(q.GetOutput().GetCellData().GetArray("Quality"))
         np.testing.assert_allclose(vol, tm.check.geometry.signed_volumes(mesh.points, mesh.tets), rtol=1e-9)
+        # The companion: triangles only, each tagged by id and by name, on the volume's nodes.
+        fg = _vtk_grid(tmp_path / f"m_{comp}_faces.vtu")
+        assert fg.GetNumberOfCells() == len(mesh.boundary_faces)
+        assert set(vtk_to_numpy(fg.GetDistinctCellTypesArray()).tolist()) == {vtk.VTK_TRIANGLE}
+        bulk = vtk_to_numpy(fg.GetPointData().GetArray("bulk_node_ids"))
+        np.testing.assert_array_equal(vtk_to_numpy(fg.GetPoints().GetData()), mesh.points[bulk])
+        conn = vtk_to_numpy(fg.GetCells().GetConnectivityArray()).reshape(-1, 3)
+        np.testing.assert_array_equal(bulk[conn], mesh.boundary_faces)
+        tags = vtk_to_numpy(fg.GetCellData().GetArray("boundary_tag"))
+        np.testing.assert_array_equal(tags, mesh.face_tags)
+        assert _vtk_strings(fg.GetCellData().GetAbstractArray("tag_name")) == [mesh.tag_names[int(t)] for t in tags]
+        assert CRS.from_wkt(fg.GetFieldData().GetAbstractArray("crs_wkt").GetValue(0)).to_epsg() == 32638
 
 
-def test_meshio_reads_vtu(tmp_path, mesh):
-    # (and the .xdmf? meshio reads one grid only; the .xdmf has two, as dolfinx reads them:
-    # tests/test_interop.py)
+def test_vtu_companion_missing_or_foreign(tmp_path, mesh):
+    """A volume whose faces file is gone, or belongs to another mesh, is refused by name."""
+    from dataclasses import replace
+
+    out = tmp_path / "m.vtu"
+    write_mesh(mesh, out)
+    write_mesh(replace(mesh, points=mesh.points + 1.0), tmp_path / "o.vtu")
+    (tmp_path / "o_faces.vtu").replace(tmp_path / "m_faces.vtu")
+    with pytest.raises(InputError, match="another mesh's faces"):
+        tm.read_mesh(out)
+    (tmp_path / "m_faces.vtu").unlink()
+    with pytest.raises(InputError, match="expected the faces file 'm_faces.vtu'"):
+        tm.read_mesh(out)
+
+
+def test_vtu_names_unicode_and_unnamed_ids(tmp_path, mesh):
+    """Material names in any script, and ids without a name, come out as text per cell."""
+    from dataclasses import replace
+
+    vtk = pytest.importorskip("vtk")
+    mats = np.where(np.arange(mesh.n_tets) % 3 == 0, 7, 2).astype(np.int32)
+    named = replace(mesh, materials=mats, material_names={2: "گرانیت Tabriz", 9: "unused"})
+    out = tmp_path / "u.vtu"
+    write_mesh(named, out)
+    grid = _vtk_grid(out)
+    assert _vtk_strings(grid.GetCellData().GetAbstractArray("material_name")) == ["material_7" if m == 7 else "گرانیت Tabriz" for m in mats]
+    assert isinstance(grid.GetFieldData().GetAbstractArray("material_names"), vtk.vtkStringArray)
+    back = tm.read_mesh(out)
+    assert back.material_names == named.material_names
+    np.testing.assert_array_equal(back.materials, mats)
+
+
+def test_meshio_reads_msh(tmp_path, mesh):
+    """meshio users (who cannot read the .vtu's String arrays) read the .msh: tets, faces,
+    their physical groups."""
     import meshio
 
-    for suffix in (".vtu",):
-        out = tmp_path / f"m{suffix}"
-        write_mesh(mesh, out)
-        m = meshio.read(out)
-        blocks = {c.type: c.data for c in m.cells}
-        np.testing.assert_array_equal(blocks["tetra"], mesh.tets)
-        np.testing.assert_array_equal(blocks["triangle"], mesh.boundary_faces)
-        if suffix == ".vtu":
-            assert m.field_data["material:granite"].tolist() == [1] and m.field_data["tag:top"].tolist() == [1]
+    out = tmp_path / "m.msh"
+    write_mesh(mesh, out)
+    m = meshio.read(out)
+    np.testing.assert_array_equal(m.cells_dict["tetra"], mesh.tets)
+    got = zip(m.cells_dict["triangle"].tolist(), m.cell_data_dict["gmsh:physical"]["triangle"].tolist(), strict=True)
+    want = zip(mesh.boundary_faces.tolist(), mesh.face_tags.tolist(), strict=True)
+    assert sorted((tuple(f), t) for f, t in got) == sorted((tuple(f), t) for f, t in want)  # (grouped by tag in the file)
 
 
 def test_inp_sets_and_surfaces(tmp_path, mesh):
@@ -166,13 +222,17 @@ def test_no_overwrite_and_atomic_failure(tmp_path, mesh, monkeypatch):
     # A failure halfway through a write leaves neither the file nor a temporary behind.
     from terramesh.export import vtu
 
-    def boom(*a, **k):
-        raise RuntimeError("disk full")
+    real = vtu._offsets
+
+    def boom(n, k, dtype):  # the volume is written, its faces file fails: neither stays
+        if k == 3:
+            raise RuntimeError("disk full")
+        return real(n, k, dtype)
 
     monkeypatch.setattr(vtu, "_offsets", boom)
     with pytest.raises(RuntimeError):
         write_mesh(mesh, tmp_path / "new.vtu")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.vtu"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.vtu", "m_faces.vtu"]
     with pytest.raises(InputError, match="folder"):
         write_mesh(mesh, tmp_path / "nope" / "m.vtu")
 

@@ -300,7 +300,7 @@ def test_cli_fe_writes_fields_vtk_reads_them(tmp_path, utm_tif, capsys):
     point, cell = read_fields(out)
     m = tm.read_mesh(out)
     assert point["displacement"].shape == (m.n_points, 3)
-    assert cell["stress"].shape == (m.n_tets + len(m.boundary_faces), 6)
+    assert cell["stress"].shape == (m.n_tets, 6)
     vtk = pytest.importorskip("vtk")
     r = vtk.vtkXMLUnstructuredGridReader()
     r.SetFileName(str(out))
@@ -310,10 +310,13 @@ def test_cli_fe_writes_fields_vtk_reads_them(tmp_path, utm_tif, capsys):
 
     assert np.allclose(vtk_to_numpy(grid.GetPointData().GetArray("displacement")), point["displacement"])
     st = vtk_to_numpy(grid.GetCellData().GetArray("stress"))
-    assert st.shape[1] == 6 and np.isfinite(st[: m.n_tets]).all() and np.isnan(st[m.n_tets :]).all()
-    top = vtk_to_numpy(grid.GetCellData().GetArray("surface_stress_min"))
-    tid = {v: k for k, v in m.tag_names.items()}["top"]
-    assert np.isfinite(top[m.n_tets :][m.face_tags == tid]).all()
+    assert st.shape == (m.n_tets, 6) and np.isfinite(st).all()
+    # The surface-parallel stresses live on the faces, in the companion file (NaN off the top).
+    r.SetFileName(str(tmp_path / "r_faces.vtu"))
+    r.Update()
+    top = vtk_to_numpy(r.GetOutput().GetCellData().GetArray("surface_stress_min"))
+    on_top = m.face_tags == {v: k for k, v in m.tag_names.items()}["top"]
+    assert len(top) == len(m.boundary_faces) and np.isfinite(top[on_top]).all() and np.isnan(top[~on_top]).all()
     # P2 from the command line: the same files, vertex displacements, a finer residual path.
     capsys.readouterr()
     assert main(["fe", str(mesh), "-o", str(tmp_path / "p2.vtu"), "--config", str(cfg), "--degree", "2", "--no-report"]) == 0

@@ -78,7 +78,7 @@ def test_confined_boundaries_carry_the_far_field_and_pins_only_stop_rigid_motion
     assert np.abs(minus[:, 0, 0] - sxx).max() < 1e-6 * scale and np.abs(minus[:, 2, 2]).max() < 1e-6 * scale
     from terramesh.fem.output import fields
 
-    point, cell = fields(res)
+    point, cell, face = fields(res)
     assert "stress_minus_confined" in cell and "reference_stress_confined" in cell
 
 

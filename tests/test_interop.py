@@ -383,7 +383,7 @@ def test_partitioned_pvtu_is_balanced_conforming_and_reads_back_as_the_whole(tmp
     assert sizes.min() > 0 and np.abs(sizes / sizes.mean() - 1).max() <= 0.05
     out = tmp_path / "p.pvtu"
     tm.write_mesh(mesh, out, partitions=4)
-    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == [f"p_{k}.vtu" for k in range(4)]
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == [f"p_{k}.vtu" for k in range(4)] + ["p_faces.vtu"]
     gids, ghosts, n_tets = [], 0, 0
     for k in range(4):
         r = vtkXMLUnstructuredGridReader()
@@ -398,12 +398,20 @@ def test_partitioned_pvtu_is_balanced_conforming_and_reads_back_as_the_whole(tmp
     pr = vtkXMLPUnstructuredGridReader()
     pr.SetFileName(str(out))
     pr.Update()
-    assert pr.GetOutput().GetNumberOfCells() == mesh.n_tets + len(mesh.boundary_faces)
+    assert pr.GetOutput().GetNumberOfCells() == mesh.n_tets
+    # The faces file: every tagged face on its global nodes, with the piece of the tet it bounds.
+    r = vtkXMLUnstructuredGridReader()
+    r.SetFileName(str(tmp_path / "p" / "p_faces.vtu"))
+    r.Update()
+    g = r.GetOutput()
+    bulk = vtk_to_numpy(g.GetPointData().GetArray("bulk_node_ids"))
+    assert np.array_equal(bulk[vtk_to_numpy(g.GetCells().GetConnectivityArray()).reshape(-1, 3)], mesh.boundary_faces)
+    owner, _ = tm.check.topology.face_owners(mesh.tets, mesh.boundary_faces)
+    assert np.array_equal(vtk_to_numpy(g.GetCellData().GetArray("partition")), parts[owner])
     back = tm.read_mesh(out)
     assert np.array_equal(back.points, mesh.points) and np.array_equal(back.tets, mesh.tets)
     assert np.array_equal(back.materials, mesh.materials) and back.tag_names == mesh.tag_names
-    a = np.sort(np.column_stack([np.sort(mesh.boundary_faces, axis=1), mesh.face_tags]), axis=0)
-    assert np.array_equal(a, np.sort(np.column_stack([np.sort(back.boundary_faces, axis=1), back.face_tags]), axis=0))
+    assert np.array_equal(back.boundary_faces, mesh.boundary_faces) and np.array_equal(back.face_tags, mesh.face_tags)
     capsys.readouterr()
     assert main(["check", str(out)]) == 0 and "VALID" in capsys.readouterr().out
     (tmp_path / "p" / "p_2.vtu").unlink()  # a piece lost: said, exit 2

@@ -26,7 +26,7 @@ def run(args) -> int:
     code = run_and_report(cfg, args, report_path=out / "jacksboro.report.json")
     if not args.quiet and not args.json:
         print(
-            f"terramesh demo: outputs in {out.resolve()} — open jacksboro.vtu in ParaView, jacksboro.msh in gmsh"
+            f"terramesh demo: outputs in {out.resolve()} — open jacksboro.vtu and jacksboro_faces.vtu in ParaView, jacksboro.msh in gmsh"
             + ("" if args.no_report else ", jacksboro_report/index.html in a browser")
         )
     return code

@@ -180,11 +180,11 @@ def run(args) -> int:
     if not args.no_report:
         from terramesh.report import make_report
 
-        point, cell = fields(res)
+        point, cell, face = fields(res)
         files += make_report(
             mesh,
             rdir,
-            fe_fields=cell,
+            fe_fields={**cell, **face},
             fe_points=point,
             fe_summary=res.summary,
             title=out.stem,

@@ -28,13 +28,14 @@ def add_parser(sub) -> None:
 
 def _fe_result(src: Path):
     """(cell fields, point fields, summary) of an FE result .vtu, or Nones for a plain mesh."""
-    from terramesh.export.vtu import read_fields
+    from terramesh.export.vtu import read_face_fields, read_fields
     from terramesh.fem.output import default_summary_path
 
     if src.suffix.lower() != ".vtu":
         return None, None, None
     try:
         points, cells = read_fields(src)
+        cells = {**cells, **read_face_fields(src)}
     except InputError:
         return None, None, None
     if not {"stress", "von_mises_stress", "surface_stress_min"} <= set(cells):

@@ -3,10 +3,10 @@
 =========  ==============================================================  ===========
 suffix     format                                                          module
 =========  ==============================================================  ===========
-``.vtu``   VTK XML unstructured grid, binary (raw appended or zlib)        :mod:`.vtu`
+``.vtu``   VTK XML unstructured grid of the tets + ``_faces.vtu`` of the tags :mod:`.vtu`
 ``.msh``   Gmsh MSH 4.1 binary, named physical groups                      :mod:`.msh`
 ``.inp``   Abaqus / CalculiX input, NSET/ELSET per tag, SURFACE per tag    :mod:`.inp`
-``.xdmf``  XDMF 3 + HDF5 (``.h5`` beside it), mixed topology               :mod:`.xdmf`
+``.xdmf``  XDMF 3 + HDF5 (``.h5`` beside it), tets and tagged faces grids  :mod:`.xdmf`
 ``.exo``   Exodus II (netCDF4): blocks per material, side/node sets per tag :mod:`.exodus`
 ``.pvtu``  partitioned VTK (METIS parts with global ids; ``--partitions N``)  :mod:`.pvtu`
 other      whatever meshio writes (tags as cell data)                      :mod:`.meshio_io`
@@ -52,10 +52,10 @@ __all__ = [
 
 
 def outputs_for(path: str | Path) -> list[Path]:
-    """Every file a write to ``path`` creates (``.xdmf`` also makes ``.h5``, ``.pvtu`` the
-    folder of its pieces)."""
+    """Every file a write to ``path`` creates (``.vtu`` also makes ``_faces.vtu``, ``.xdmf``
+    ``.h5``, ``.pvtu`` the folder of its pieces)."""
     path = Path(path)
-    extra = {".xdmf": [path.with_suffix(".h5")], ".pvtu": [path.with_suffix("")]}
+    extra = {".xdmf": [path.with_suffix(".h5")], ".pvtu": [path.with_suffix("")], ".vtu": [path.with_name(f"{path.stem}_faces.vtu")]}
     return [path, *extra.get(path.suffix.lower(), [])]
 
 

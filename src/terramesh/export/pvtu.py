@@ -1,15 +1,17 @@
-"""Partitioned output for MPI solvers: ``OUT.pvtu`` and its pieces ``OUT/OUT_<k>.vtu``.
+"""Partitioned output for MPI solvers: ``OUT.pvtu``, its pieces ``OUT/OUT_<k>.vtu`` and
+the tagged faces ``OUT/OUT_faces.vtu``.
 
 The tets are split into ``partitions`` parts by METIS (pymetis, on the dual graph of shared
-faces; balanced within METIS' 3 % default imbalance). Each piece is a ``.vtu`` of its tets and
-of the tagged faces they hold (a face goes with the tet it was written from), with
-``GlobalNodeId`` (Int64, point data), ``GlobalCellId`` (Int64, cell data; -1 on faces) and
-``vtkGhostType`` (UInt8, point data: 1 = a duplicate of a node owned by a lower-numbered piece —
-the interface nodes — as VTK marks duplicate points), besides the usual ``material``,
-``boundary_tag`` and names. The ``.pvtu`` lists the pieces; ParaView and VTK's
+faces; balanced within METIS' 3 % default imbalance). Each piece is a volume ``.vtu`` of its
+tets (as :mod:`.vtu` writes them: ``material``, ``material_name``, the names) with
+``GlobalNodeId`` (Int64, point data), ``GlobalCellId`` (Int64, cell data) and ``vtkGhostType``
+(UInt8, point data: 1 = a duplicate of a node owned by a lower-numbered piece — the interface
+nodes — as VTK marks duplicate points). The faces file is the whole mesh's tagged faces in
+global node numbers (``bulk_node_ids``) with ``partition``, the piece of the tet each face
+belongs to. The ``.pvtu`` lists the pieces; ParaView and VTK's
 ``vtkXMLPUnstructuredGridReader`` read it. Reading it back (:func:`read`) assembles the whole
 mesh from the global ids and checks that the pieces' union is it: every tet once, shared
-nodes at one place.
+nodes at one place, the faces on those nodes.
 """
 
 from __future__ import annotations
@@ -40,6 +42,11 @@ def pieces_folder(path: Path) -> Path:
     return Path(path).with_suffix("")
 
 
+def faces_name(folder: Path) -> str:
+    """The faces file's name in the pieces' folder."""
+    return f"{Path(folder).name}_faces.vtu"
+
+
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int | None = None) -> list[Path]:
     """Write ``path`` (.pvtu) and its pieces (a folder beside it, all or nothing)."""
     from dataclasses import replace
@@ -55,29 +62,29 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
     np.minimum.at(node_part, mesh.tets.ravel(), np.repeat(parts, 4))  # each node's owner: its lowest piece
     folder = pieces_folder(path)
     names = []
+    empty = np.zeros((0, 3), np.int64)
     with atomic_dir(folder, overwrite) as tmp_dir:
         for k in range(int(partitions)):
             cells = np.flatnonzero(parts == k)
-            faces = np.flatnonzero(parts[owner] == k)
             nodes, local = np.unique(mesh.tets[cells], return_inverse=True)
-            lookup = np.full(mesh.n_points, -1, np.int64)
-            lookup[nodes] = np.arange(len(nodes))
             piece = replace(
                 mesh,
                 points=mesh.points[nodes],
                 tets=local.reshape(-1, 4),
                 materials=mesh.materials[cells],
-                boundary_faces=lookup[mesh.boundary_faces[faces]],
-                face_tags=mesh.face_tags[faces],
+                boundary_faces=empty,
+                face_tags=np.zeros(0, np.int32),
             )
             name = f"{folder.name}_{k}.vtu"
             vtu.write(
                 piece,
                 tmp_dir / name,
                 point_data={"GlobalNodeId": nodes.astype(np.int64), "vtkGhostType": (node_part[nodes] != k).astype(np.uint8)},
-                cell_data={"GlobalCellId": np.concatenate([cells, np.full(len(faces), -1)]).astype(np.int64)},
+                cell_data={"GlobalCellId": cells.astype(np.int64)},
+                faces=False,
             )
             names.append(name)
+        vtu.write_faces(mesh, tmp_dir / faces_name(folder), face_data={"partition": parts[owner].astype(np.int32)}, volume=path.name)
         with atomic(path, overwrite) as tmp:
             tmp.write_text(_pvtu_xml(folder.name, names), encoding="utf-8")
     return [path, folder]
@@ -89,7 +96,7 @@ def _pvtu_xml(folder: str, names: list[str]) -> str:
         '<?xml version="1.0"?>\n<VTKFile type="PUnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n'
         '  <PUnstructuredGrid GhostLevel="0">\n'
         '    <PPointData><PDataArray type="Int64" Name="GlobalNodeId"/><PDataArray type="UInt8" Name="vtkGhostType"/></PPointData>\n'
-        '    <PCellData><PDataArray type="Int32" Name="material"/><PDataArray type="Int32" Name="boundary_tag"/>'
+        '    <PCellData Scalars="material"><PDataArray type="Int32" Name="material"/><PDataArray type="String" Name="material_name"/>'
         '<PDataArray type="Int64" Name="GlobalCellId"/></PCellData>\n'
         '    <PPoints><PDataArray type="Float64" NumberOfComponents="3"/></PPoints>\n'
         f"{pieces}  </PUnstructuredGrid>\n</VTKFile>\n"
@@ -118,29 +125,27 @@ def read(path: Path) -> TetMesh:
             raise InputError(f"expected GlobalNodeId and GlobalCellId in the piece '{p}', found {sorted(points)} / {sorted(cells)}")
         parts.append((vtu.read(p), points["GlobalNodeId"].ravel().astype(np.int64), cells["GlobalCellId"].ravel().astype(np.int64)))
     n_nodes = 1 + max(int(g.max()) for _, g, _ in parts)
-    n_tets = sum(int((c >= 0).sum()) for _, _, c in parts)
+    n_tets = sum(len(c) for _, _, c in parts)
     P = np.full((n_nodes, 3), np.nan)
     T = np.full((n_tets, 4), -1, np.int64)
     M = np.zeros(n_tets, np.int32)
     seen = np.zeros(n_tets, np.int64)
-    faces, tags = [], []
     for piece, gn, gc in parts:
         shared = ~np.isnan(P[gn, 0])
         if np.any(np.abs(P[gn[shared]] - piece.points[shared]) > 0):
             raise InputError(f"expected the pieces of '{path}' to agree on their shared nodes, found different coordinates")
         P[gn] = piece.points
-        cells = gc[gc >= 0][: piece.n_tets]
-        if cells.max(initial=-1) >= n_tets:
-            raise InputError(f"expected global tet ids below {n_tets:,} in '{path}', found {int(cells.max())}")
+        cells = gc
+        if len(cells) != piece.n_tets or cells.min(initial=0) < 0 or cells.max(initial=-1) >= n_tets:
+            raise InputError(f"expected one global tet id below {n_tets:,} per tet in the pieces of '{path}', found others")
         np.add.at(seen, cells, 1)
         T[cells] = gn[piece.tets]
         M[cells] = piece.materials
-        faces.append(gn[piece.boundary_faces])
-        tags.append(piece.face_tags)
     if np.any(seen != 1) or np.isnan(P).any():
         raise InputError(
             f"expected the pieces of '{path}' to hold every tet once and every node, found {int((seen == 0).sum())} tets missing, "
             f"{int((seen > 1).sum())} repeated, {int(np.isnan(P[:, 0]).sum())} nodes missing"
         )
-    first = parts[0][0]
-    return replace(first, points=P, tets=T, materials=M, boundary_faces=np.concatenate(faces), face_tags=np.concatenate(tags))
+    folder = Path(path).parent / Path(sources[0]).parent
+    faces, tags = vtu.read_companion(Path(path), folder / faces_name(folder), P)
+    return replace(parts[0][0], points=P, tets=T, materials=M, boundary_faces=faces, face_tags=tags)

@@ -1,21 +1,25 @@
 """VTK XML unstructured grid (``.vtu``), written by hand for speed.
 
-Layout: one piece holding the tets (VTK type 10) followed by the tagged boundary faces
-(type 5); cell data ``material`` (0 on faces) and ``boundary_tag`` (0 on tets); field data
-``crs_wkt``, ``tag_names``, ``material_names`` and ``terramesh`` (JSON provenance) as UTF-8
-bytes in UInt8 arrays (readable by VTK and meshio alike), and every name once more as a
-one-value Int32 array *named* by it — ``material:<name>`` holding the material id,
-``tag:<name>`` the boundary tag id — which ParaView lists by name (Information panel,
-spreadsheet's field data) where the JSON shows as numbers. (A VTK ``String`` array would
-show the names too, but meshio refuses every file holding one.) Binary data is appended after the XML, raw (default; the arrays are written
-straight from memory, no copies) or zlib-compressed in 1 MiB blocks (compressed on two
-threads: zlib releases the GIL). meshio's writer builds a full copy of every array and its
-compressed mode is single-threaded, which is why this format is ours (DESIGN.md).
+Layout (what a ParaView user opens): ``OUT.vtu`` holds the volume only — the tets (VTK type
+10), cell data ``material`` (Int32) and ``material_name`` (String) — and its companion
+``OUT_faces.vtu`` the tagged faces: the outer boundary, faults and horizons as triangles (type
+5) on the nodes they use, with cell data ``boundary_tag`` (Int32) and ``tag_name`` (String) and
+point data ``bulk_node_ids`` (Int64, each node's index in ``OUT.vtu``). Both carry field data
+``crs_wkt``, ``terramesh`` (JSON provenance), ``material_names`` / ``tag_names`` (String, the
+names in id order, beside Int32 ``material_ids`` / ``tag_ids``); the volume names its companion
+in ``faces_file``. VTK ``String`` arrays are what ParaView shows as text (spreadsheet view,
+Information panel, categorical colouring); meshio 5.3 refuses any file holding one, so meshio
+users read the ``.msh`` or ``.exo`` instead (DESIGN.md). Reading keeps the older one-file
+layout (tets, then faces, in one grid) working.
+
+Binary data is appended after the XML, raw (default; the arrays are written straight from
+memory, no copies) or zlib-compressed in 1 MiB blocks (compressed on two threads: zlib
+releases the GIL). meshio's writer builds a full copy of every array and its compressed mode
+is single-threaded, which is why this format is ours (DESIGN.md).
 """
 
 from __future__ import annotations
 
-import json
 import re
 import zlib
 from concurrent.futures import ThreadPoolExecutor
@@ -25,7 +29,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from terramesh.errors import InputError
-from terramesh.export._atomic import atomic
+from terramesh.export._atomic import atomic, transaction
 from terramesh.export._meta import crs_wkt, meta_json, parse_meta
 from terramesh.records import TetMesh
 
@@ -37,38 +41,27 @@ _VTK_TYPES = {
     np.dtype(np.int32): "Int32",
     np.dtype(np.int64): "Int64",
     np.dtype(np.uint8): "UInt8",
+    np.dtype(np.uint64): "UInt64",
 }
-_NP_TYPES = {v: k for k, v in _VTK_TYPES.items()}
+_NP_TYPES = {v: k for k, v in _VTK_TYPES.items()} | {"String": np.dtype(np.uint8)}
 
 
-def _string_array(name: str, text: str) -> str:
-    """A text as a UInt8 field-data array of its UTF-8 bytes.
-
-    VTK's own ``String`` arrays would be nicer in ParaView, but meshio cannot read them;
-    bytes are read by both (``bytes(array).decode()``).
-    """
-    data = text.encode("utf-8")
-    codes = " ".join(str(b) for b in data) if data else ""
-    return (
-        f'      <Array type="UInt8" Name={quoteattr(name)} NumberOfTuples="{len(data)}" format="ascii">\n        {codes}\n      </Array>\n'
-    )
-
-
-def _name_arrays(mesh: TetMesh) -> str:
-    """Each material and tag name as a one-value Int32 field-data array named by it (its id)."""
-    items = [(f"material:{v}", k) for k, v in sorted(mesh.material_names.items())]
-    items += [(f"tag:{v}", k) for k, v in sorted(mesh.tag_names.items())]
-    return "".join(
-        f'      <Array type="Int32" Name={quoteattr(name)} NumberOfTuples="1" format="ascii">\n        {int(i)}\n      </Array>\n'
-        for name, i in items
-    )
+def faces_path(path: Path) -> Path:
+    """The companion of ``OUT.vtu`` holding its tagged faces: ``OUT_faces.vtu``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}_faces.vtu")
 
 
 class _Array:
-    """An appended array given as a list of contiguous chunks (written without concatenation)."""
+    """An appended array given as a list of contiguous chunks (written without concatenation).
 
-    def __init__(self, name, dtype, ncomp, chunks, nbytes):
+    ``vtk_type`` "String" marks bytes holding NUL-terminated UTF-8 strings (VTK's layout);
+    ``tuples`` is written for field data, whose length no piece gives."""
+
+    def __init__(self, name, dtype, ncomp, chunks, nbytes, vtk_type=None, tuples=None):
         self.name, self.dtype, self.ncomp, self.chunks, self.nbytes = name, np.dtype(dtype), ncomp, chunks, nbytes
+        self.vtk_type = vtk_type or _VTK_TYPES[self.dtype]
+        self.tuples = tuples
 
 
 def _chunked(arrays):
@@ -80,14 +73,11 @@ def _chunked(arrays):
             yield flat[lo : lo + step]
 
 
-def _offsets(n_tets: int, n_faces: int, dtype):
-    """Offsets array, generated chunk by chunk (4, 8, ..., 4T, 4T + 3, ...)."""
+def _offsets(n: int, k: int, dtype):
+    """Offsets of ``n`` cells of ``k`` nodes each, generated chunk by chunk (k, 2k, ..., nk)."""
     step = _BLOCK // np.dtype(dtype).itemsize
-    for lo in range(0, n_tets, step):
-        yield (np.arange(lo + 1, min(lo + step, n_tets) + 1, dtype=dtype) * 4)
-    base = 4 * n_tets
-    for lo in range(0, n_faces, step):
-        yield (base + np.arange(lo + 1, min(lo + step, n_faces) + 1, dtype=dtype) * 3)
+    for lo in range(0, n, step):
+        yield (np.arange(lo + 1, min(lo + step, n) + 1, dtype=dtype) * k)
 
 
 def _const(value, count: int, dtype):
@@ -96,19 +86,134 @@ def _const(value, count: int, dtype):
         yield np.full(min(step, count - lo), value, dtype=dtype)
 
 
-def _field(name, values, rows: int, pad_to: int | None = None):
-    """An extra data array: ``values`` (rows, k) or (rows,), padded with NaN to ``pad_to``."""
+def _field(name, values, rows: int, what: str):
+    """An extra data array: ``values`` (rows, k) or (rows,)."""
     v = np.asarray(values)
     if v.ndim == 1:
         v = v[:, None]
-    if len(v) != rows and not (pad_to is not None and len(v) == pad_to):
-        raise InputError(f"expected {rows} rows for field '{name}', found {len(v)}")
-    if pad_to is not None and len(v) == rows and pad_to > rows:
-        v = np.vstack([v.astype(np.float64), np.full((pad_to - rows, v.shape[1]), np.nan)])
+    if len(v) != rows:
+        raise InputError(f"expected {rows} rows ({what}) for field '{name}', found {len(v)}")
     if v.dtype not in _VTK_TYPES:
         v = v.astype(np.float64)
     v = np.ascontiguousarray(v)
     return _Array(name, v.dtype, v.shape[1], lambda v=v: _chunked([v]), v.nbytes)
+
+
+def _strings(name: str, values: list[str]) -> _Array:
+    """A field-data String array (NUL-terminated UTF-8, VTK's layout)."""
+    data = np.frombuffer(b"".join(s.encode("utf-8") + b"\0" for s in values), np.uint8)
+    return _Array(name, np.uint8, 1, lambda: _chunked([data]), data.nbytes, "String", len(values))
+
+
+def _cell_strings(name: str, ids: np.ndarray, names: dict, default: str) -> _Array:
+    """A String cell array naming each cell's id (``names[id]``, else ``default.format(id)``),
+    built chunk by chunk from a per-id byte table (no Python loop over cells)."""
+    ids = np.asarray(ids)
+    present = np.flatnonzero(np.bincount(ids)) if len(ids) and ids.min() >= 0 else np.unique(ids)
+    keys = np.union1d(np.fromiter(names, np.int64, len(names)), present).astype(np.int64)
+    enc = [names.get(int(k), default.format(int(k))).encode("utf-8") + b"\0" for k in keys]
+    lens = np.array([len(e) for e in enc], np.int64)
+    width = int(lens.max(initial=1))
+    table = np.zeros((len(keys), width), np.uint8)
+    for i, e in enumerate(enc):  # (one row per distinct id: a handful)
+        table[i, : len(e)] = np.frombuffer(e, np.uint8)
+    mask = np.arange(width) < lens[:, None]
+    same = bool(np.all(lens == width))
+    rows = np.searchsorted(keys, ids) if len(ids) else np.zeros(0, np.int64)
+    nbytes = int(np.bincount(rows, minlength=len(keys)) @ lens) if len(ids) else 0
+    step = max(1, (4 * _BLOCK) // width)
+
+    def chunks():
+        for lo in range(0, len(rows), step):
+            r = rows[lo : lo + step]
+            yield table[r].reshape(-1) if same else table[r][mask[r]]
+
+    return _Array(name, np.uint8, 1, chunks, nbytes, "String")
+
+
+def _names(kind: str, names: dict) -> list[_Array]:
+    """``<kind>_names`` (String) and ``<kind>_ids`` (Int32), the names in id order."""
+    ids = np.array(sorted(names), np.int32)
+    return [_strings(f"{kind}_names", [names[int(i)] for i in ids]), _Array(f"{kind}_ids", np.int32, 1, lambda: [ids], ids.nbytes, tuples=len(ids))]
+
+
+def _encode(arrays, zl: bool, level: int) -> dict:
+    """Each array's zlib blocks (compressed on two threads), or {} for raw data."""
+    if not zl:
+        return {}
+    encoded = {}
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for arr in arrays:
+            chunks = _rechunk(arr.chunks(), _BLOCK)
+            encoded[id(arr)] = list(pool.map(lambda c: zlib.compress(memoryview(np.ascontiguousarray(c)).cast("B"), level), chunks))
+    return encoded
+
+
+def _write_grid(path, overwrite, *, field, points, cells, pdata, cdata, n_points, n_cells, zl, level, scalars) -> None:
+    """One VTK XML unstructured grid: ``cells`` = [connectivity, offsets, types] arrays."""
+    arrays = [*field, points, *cells, *pdata, *cdata]
+    # Offsets within the appended block need each array's stored size: for zlib that is only
+    # known after compressing, so compressed arrays are produced first and kept.
+    encoded = _encode(arrays, zl, level)
+    offset, offsets = 0, {}
+    for arr in arrays:
+        offsets[id(arr)] = offset
+        if zl:
+            blocks = encoded[id(arr)]
+            offset += 8 * (3 + len(blocks)) + sum(len(b) for b in blocks)
+        else:
+            offset += 8 + arr.nbytes
+
+    def da(arr, tag="DataArray"):
+        tag = "Array" if arr.vtk_type == "String" else tag
+        return (
+            f"<{tag} type={quoteattr(arr.vtk_type)} Name={quoteattr(arr.name)}"
+            + (f' NumberOfTuples="{arr.tuples}"' if arr.tuples is not None else "")
+            + (f' NumberOfComponents="{arr.ncomp}"' if arr.ncomp > 1 else "")
+            + f' format="appended" offset="{offsets[id(arr)]}"/>'
+        )
+
+    def section(tag, items, attrs=""):
+        return f"      <{tag}{attrs}>\n" + "".join(f"        {da(a)}\n" for a in items) + f"      </{tag}>\n" if items else ""
+
+    header = (
+        '<?xml version="1.0"?>\n'
+        '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64"'
+        + (' compressor="vtkZLibDataCompressor"' if zl else "")
+        + ">\n  <UnstructuredGrid>\n    <FieldData>\n"
+        + "".join(f"      {da(a, 'Array')}\n" for a in field)
+        + "    </FieldData>\n"
+        + f'    <Piece NumberOfPoints="{n_points}" NumberOfCells="{n_cells}">\n'
+        + section("PointData", pdata)
+        + f"      <Points>\n        {da(points)}\n      </Points>\n"
+        + section("Cells", cells)
+        + section("CellData", cdata, f" Scalars={quoteattr(scalars)}")
+        + "    </Piece>\n  </UnstructuredGrid>\n"
+        '  <AppendedData encoding="raw">\n   _'
+    )
+    with atomic(path, overwrite) as tmp, open(tmp, "wb", buffering=0) as f:
+        f.write(header.encode("utf-8"))
+        for arr in arrays:
+            if zl:
+                blocks = encoded[id(arr)]
+                last = arr.nbytes - _BLOCK * (len(blocks) - 1) if blocks else 0
+                f.write(np.array([len(blocks), _BLOCK, last] + [len(b) for b in blocks], dtype="<u8").tobytes())
+                for b in blocks:
+                    f.write(b)
+            else:
+                f.write(np.uint64(arr.nbytes).tobytes())
+                for c in arr.chunks():
+                    f.write(memoryview(np.ascontiguousarray(c)).cast("B"))
+        f.write(b"\n  </AppendedData>\n</VTKFile>\n")
+
+
+def _common_field(mesh: TetMesh) -> list[_Array]:
+    return [
+        _strings("crs_wkt", [crs_wkt(mesh)]),
+        _strings("terramesh", [meta_json(mesh)]),
+        *_names("material", mesh.material_names),
+        *_names("tag", mesh.tag_names),
+    ]
 
 
 def write(
@@ -120,8 +225,10 @@ def write(
     level: int = 1,
     point_data: dict | None = None,
     cell_data: dict | None = None,
+    face_data: dict | None = None,
+    faces: bool = True,
 ) -> list[Path]:
-    """Write ``.vtu``.
+    """Write ``path`` (.vtu, the tets) and, with ``faces``, ``OUT_faces.vtu`` (the tagged faces).
 
     Parameters
     ----------
@@ -130,109 +237,88 @@ def write(
     level : int
         zlib level (1 = fastest).
     point_data : dict, optional
-        ``{name: (n_points, k) array}`` extra nodal fields.
+        ``{name: (n_points, k) array}`` extra nodal fields (volume file).
     cell_data : dict, optional
-        ``{name: array}`` extra cell fields, (n_tets, k) (NaN on the boundary faces) or
-        (n_tets + n_faces, k) (tets first, then the faces in ``mesh.boundary_faces`` order).
-        Six-component fields are symmetric tensors in ParaView's order XX, YY, ZZ, XY, YZ, XZ.
+        ``{name: (n_tets, k) array}`` extra tet fields. Six-component fields are symmetric
+        tensors in ParaView's order XX, YY, ZZ, XY, YZ, XZ.
+    face_data : dict, optional
+        ``{name: (n_faces, k) array}`` extra fields of the faces (companion file), in
+        ``mesh.boundary_faces`` order.
+    faces : bool
+        Write the companion (default). False: the volume file only (e.g. a partition's piece).
+
+    Returns
+    -------
+    list of Path
+        ``[path, faces_path(path)]`` (or ``[path]``).
     """
     if compression not in (None, "none", "raw", "zlib"):
         raise InputError(f"expected vtu compression 'raw' or 'zlib', found {compression!r}")
     zl = compression == "zlib"
-    T, F = mesh.tets, mesh.boundary_faces
-    nt, nf = len(T), len(F)
-    idt = np.dtype(np.int64) if (4 * nt + 3 * nf) >= np.iinfo(np.int32).max else np.dtype(T.dtype)
-    conn_parts = [T.astype(idt, copy=False), F.astype(idt, copy=False)]
-    arrays = [
-        _Array("Points", np.float64, 3, lambda: _chunked([mesh.points]), mesh.points.nbytes),
-        _Array("connectivity", idt, 1, lambda: _chunked(conn_parts), (4 * nt + 3 * nf) * idt.itemsize),
-        _Array("offsets", idt, 1, lambda: _offsets(nt, nf, idt), (nt + nf) * idt.itemsize),
-        _Array(
-            "types",
-            np.uint8,
-            1,
-            lambda: (c for g in (_const(VTK_TETRA, nt, np.uint8), _const(VTK_TRIANGLE, nf, np.uint8)) for c in g),
-            nt + nf,
-        ),
-        _Array(
-            "material", np.int32, 1, lambda: (c for g in (_chunked([mesh.materials]), _const(0, nf, np.int32)) for c in g), 4 * (nt + nf)
-        ),
-        _Array(
-            "boundary_tag",
-            np.int32,
-            1,
-            lambda: (c for g in (_const(0, nt, np.int32), _chunked([mesh.face_tags])) for c in g),
-            4 * (nt + nf),
-        ),
+    T = mesh.tets
+    nt = len(T)
+    idt = np.dtype(np.int64) if 4 * nt >= np.iinfo(np.int32).max else np.dtype(T.dtype)
+    cells = [
+        _Array("connectivity", idt, 1, lambda: _chunked([T.astype(idt, copy=False)]), 4 * nt * idt.itemsize),
+        _Array("offsets", idt, 1, lambda: _offsets(nt, 4, idt), nt * idt.itemsize),
+        _Array("types", np.uint8, 1, lambda: _const(VTK_TETRA, nt, np.uint8), nt),
     ]
-    pdata = [_field(k, v, len(mesh.points)) for k, v in (point_data or {}).items()]
-    cdata = [_field(k, v, nt, nt + nf) for k, v in (cell_data or {}).items()]
-    arrays += pdata + cdata
-    # Offsets within the appended block need each array's stored size: for zlib that is only
-    # known after compressing, so compressed arrays are produced first and kept.
-    encoded = {}
-    if zl:
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            for arr in arrays:
-                blocks = list(
-                    pool.map(lambda c: zlib.compress(memoryview(np.ascontiguousarray(c)).cast("B"), level), _rechunk(arr.chunks(), _BLOCK))
-                )
-                encoded[arr.name] = blocks
-    offset = 0
-    offsets = {}
-    for arr in arrays:
-        offsets[arr.name] = offset
-        if zl:
-            blocks = encoded[arr.name]
-            offset += 8 * (3 + len(blocks)) + sum(len(b) for b in blocks)
-        else:
-            offset += 8 + arr.nbytes
+    mats = np.asarray(mesh.materials, np.int32)
+    cdata = [
+        _Array("material", np.int32, 1, lambda: _chunked([mats]), 4 * nt),
+        _cell_strings("material_name", mats, mesh.material_names, "material_{}"),
+        *(_field(k, v, nt, "one per tet") for k, v in (cell_data or {}).items()),
+    ]
+    pdata = [_field(k, v, mesh.n_points, "one per node") for k, v in (point_data or {}).items()]
+    companion = faces_path(path)
+    field = _common_field(mesh) + ([_strings("faces_file", [companion.name])] if faces else [])
+    points = _Array("Points", np.float64, 3, lambda: _chunked([mesh.points]), mesh.points.nbytes)
+    with transaction():  # (both files, or neither)
+        _write_grid(
+            path, overwrite, field=field, points=points, cells=cells, pdata=pdata, cdata=cdata,
+            n_points=mesh.n_points, n_cells=nt, zl=zl, level=level, scalars="material",
+        )  # fmt: skip
+        if faces:
+            write_faces(mesh, companion, overwrite=overwrite, compression=compression, level=level, face_data=face_data, volume=path.name)
+    return [path, companion] if faces else [path]
 
-    def da(arr):
-        return (
-            f'<DataArray type="{_VTK_TYPES[arr.dtype]}" Name="{arr.name}"'
-            + (f' NumberOfComponents="{arr.ncomp}"' if arr.ncomp > 1 else "")
-            + f' format="appended" offset="{offsets[arr.name]}"/>'
-        )
 
-    crs = crs_wkt(mesh)
-    header = (
-        '<?xml version="1.0"?>\n'
-        '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64"'
-        + (' compressor="vtkZLibDataCompressor"' if zl else "")
-        + ">\n"
-        "  <UnstructuredGrid>\n    <FieldData>\n"
-        + _string_array("crs_wkt", crs)
-        + _string_array("tag_names", json.dumps(mesh.tag_names, sort_keys=True))
-        + _string_array("material_names", json.dumps(mesh.material_names, sort_keys=True))
-        + _string_array("terramesh", meta_json(mesh))
-        + _name_arrays(mesh)
-        + "    </FieldData>\n"
-        f'    <Piece NumberOfPoints="{len(mesh.points)}" NumberOfCells="{nt + nf}">\n'
-        + ("      <PointData>\n" + "".join(f"        {da(a)}\n" for a in pdata) + "      </PointData>\n" if pdata else "")
-        + f"      <Points>\n        {da(arrays[0])}\n      </Points>\n"
-        f"      <Cells>\n        {da(arrays[1])}\n        {da(arrays[2])}\n        {da(arrays[3])}\n      </Cells>\n"
-        + f'      <CellData Scalars="material">\n        {da(arrays[4])}\n        {da(arrays[5])}\n'
-        + "".join(f"        {da(a)}\n" for a in cdata)
-        + "      </CellData>\n"
-        "    </Piece>\n  </UnstructuredGrid>\n"
-        '  <AppendedData encoding="raw">\n   _'
-    )
-    with atomic(path, overwrite) as tmp:
-        with open(tmp, "wb", buffering=0) as f:
-            f.write(header.encode("utf-8"))
-            for arr in arrays:
-                if zl:
-                    blocks = encoded[arr.name]
-                    last = arr.nbytes - _BLOCK * (len(blocks) - 1) if blocks else 0
-                    f.write(np.array([len(blocks), _BLOCK, last] + [len(b) for b in blocks], dtype="<u8").tobytes())
-                    for b in blocks:
-                        f.write(b)
-                else:
-                    f.write(np.uint64(arr.nbytes).tobytes())
-                    for c in arr.chunks():
-                        f.write(memoryview(np.ascontiguousarray(c)).cast("B"))
-            f.write(b"\n  </AppendedData>\n</VTKFile>\n")
+def write_faces(
+    mesh: TetMesh,
+    path: Path,
+    *,
+    overwrite: bool = False,
+    compression: str | None = None,
+    level: int = 1,
+    face_data: dict | None = None,
+    volume: str = "",
+) -> list[Path]:
+    """Write the tagged faces of ``mesh`` as their own ``.vtu`` (see the module docstring)."""
+    zl = compression == "zlib"
+    F = np.asarray(mesh.boundary_faces)
+    nodes, local = np.unique(F, return_inverse=True)
+    local = local.reshape(-1, 3).astype(np.int64)
+    nf = len(F)
+    cells = [
+        _Array("connectivity", np.int64, 1, lambda: _chunked([local]), local.nbytes),
+        _Array("offsets", np.int64, 1, lambda: _offsets(nf, 3, np.int64), 8 * nf),
+        _Array("types", np.uint8, 1, lambda: _const(VTK_TRIANGLE, nf, np.uint8), nf),
+    ]
+    tags = np.asarray(mesh.face_tags, np.int32)
+    cdata = [
+        _Array("boundary_tag", np.int32, 1, lambda: _chunked([tags]), 4 * nf),
+        _cell_strings("tag_name", tags, mesh.tag_names, "tag_{}"),
+        *(_field(k, v, nf, "one per face") for k, v in (face_data or {}).items()),
+    ]
+    bulk = nodes.astype(np.int64)
+    pdata = [_Array("bulk_node_ids", np.int64, 1, lambda: [bulk], bulk.nbytes)]
+    xyz = np.ascontiguousarray(np.asarray(mesh.points)[nodes])
+    points = _Array("Points", np.float64, 3, lambda: _chunked([xyz]), xyz.nbytes)
+    field = _common_field(mesh) + [_strings("volume_file", [volume])]
+    _write_grid(
+        path, overwrite, field=field, points=points, cells=cells, pdata=pdata, cdata=cdata,
+        n_points=len(nodes), n_cells=nf, zl=zl, level=level, scalars="boundary_tag",
+    )  # fmt: skip
     return [path]
 
 
@@ -250,15 +336,25 @@ def _rechunk(chunks, size):
 
 # ---------------------------------------------------------------------------------------------
 
+_ARRAY = re.compile(
+    r'<(?:Data)?Array type="(\w+)" Name="([^"]+)"(?: NumberOfTuples="(\d+)")?(?: NumberOfComponents="(\d+)")? '
+    r'format="appended" offset="(\d+)"/>'
+)
+
 
 def _text(xml: str, name: str) -> str | None:
-    """A UInt8 field-data array (see :func:`_string_array`) decoded back to text."""
+    """An ascii UInt8 field-data array of UTF-8 bytes (the layout before String arrays)."""
     m = re.search(rf'<Array type="UInt8" Name="{name}"[^>]*format="ascii">(.*?)</Array>', xml, re.S)
     return bytes(int(v) for v in m.group(1).split()).decode("utf-8") if m else None
 
 
+def _decode(buf: bytes) -> list[str]:
+    return [s.decode("utf-8") for s in buf.split(b"\0")[:-1]]
+
+
 def _arrays(path: Path):
-    """({name: array}, xml header) of a ``.vtu`` in our layout, or None for any other .vtu."""
+    """({name: array}, {name: [str]} of field strings, xml header) of a ``.vtu`` in our
+    layout, or None for any other .vtu."""
     raw = path.read_bytes()
     start = raw.find(b'<AppendedData encoding="raw">')
     if not raw.startswith(b"<?xml") and not raw.startswith(b"<VTKFile"):
@@ -268,9 +364,11 @@ def _arrays(path: Path):
     data_start = raw.index(b"_", start) + 1
     xml = raw[:start].decode("utf-8", errors="replace")
     zl = "vtkZLibDataCompressor" in xml
-    arrays = {}
-    for m in re.finditer(r'<DataArray type="(\w+)" Name="(\w+)"(?: NumberOfComponents="(\d+)")? format="appended" offset="(\d+)"/>', xml):
-        dtype, name, ncomp, off = _NP_TYPES[m.group(1)], m.group(2), int(m.group(3) or 1), int(m.group(4))
+    arrays, strings = {}, {}
+    for m in _ARRAY.finditer(xml):
+        vtk_type, name, tuples, ncomp, off = m.group(1), m.group(2), m.group(3), int(m.group(4) or 1), int(m.group(5))
+        if vtk_type not in _NP_TYPES:
+            return None
         pos = data_start + off
         try:
             if zl:
@@ -285,53 +383,102 @@ def _arrays(path: Path):
             else:
                 nbytes = int(np.frombuffer(raw, "<u8", 1, pos)[0])
                 buf = raw[pos + 8 : pos + 8 + nbytes]
-            a = np.frombuffer(buf, dtype=dtype)
-        except (ValueError, zlib.error) as exc:
+            if vtk_type == "String":
+                if tuples is not None:  # (field data: names and texts; cell strings are not needed back)
+                    strings[name] = _decode(buf)
+                continue
+            a = np.frombuffer(buf, dtype=_NP_TYPES[vtk_type])
+        except (ValueError, zlib.error, UnicodeDecodeError) as exc:
             raise InputError(f"expected a complete .vtu at '{path}', found truncated or corrupt data in '{name}' ({exc})") from None
         arrays[name] = a.reshape(-1, ncomp) if ncomp > 1 else a
-    return arrays, xml
+    return arrays, strings, xml
 
 
-def read_fields(path: Path) -> tuple[dict, dict]:
-    """The extra point and cell fields of a ``.vtu`` written by :func:`write`:
-    ({name: (n_points, k)}, {name: (n_tets + n_faces, k)}), ``material``/``boundary_tag`` excluded."""
+def _parsed(path: Path):
     parsed = _arrays(Path(path))
     if parsed is None:
         raise InputError(f"expected a .vtu written by terramesh at '{path}', found another layout")
-    arrays, xml = parsed
+    return parsed
 
-    def names(section):
-        m = re.search(rf"<{section}[^>]*>(.*?)</{section}>", xml, re.S)
-        return re.findall(r'Name="(\w+)"', m.group(1)) if m else []
 
-    point = {n: arrays[n] for n in names("PointData")}
-    cell = {n: arrays[n] for n in names("CellData") if n not in ("material", "boundary_tag")}
+def _section_names(xml: str, section: str) -> list[str]:
+    m = re.search(rf"<{section}[^>]*>(.*?)</{section}>", xml, re.S)
+    return re.findall(r'<DataArray type="\w+" Name="([^"]+)"', m.group(1)) if m else []
+
+
+_OWN = {"material", "boundary_tag", "bulk_node_ids"}
+
+
+def read_fields(path: Path) -> tuple[dict, dict]:
+    """The extra point and tet fields of a ``.vtu`` written by :func:`write`:
+    ({name: (n_points, k)}, {name: (n_tets, k)}), terramesh's own arrays excluded."""
+    arrays, _, xml = _parsed(path)
+    point = {n: arrays[n] for n in _section_names(xml, "PointData") if n not in _OWN}
+    cell = {n: arrays[n] for n in _section_names(xml, "CellData") if n not in _OWN}
     return point, cell
 
 
+def read_face_fields(path: Path) -> dict:
+    """The extra face fields ({name: (n_faces, k)}) in the companion of ``path``."""
+    companion = faces_path(path)
+    if not companion.is_file():
+        return {}
+    arrays, _, xml = _parsed(companion)
+    return {n: arrays[n] for n in _section_names(xml, "CellData") if n not in _OWN}
+
+
+def _meta_text(strings: dict, xml: str) -> str | None:
+    return strings["terramesh"][0] if strings.get("terramesh") else _text(xml, "terramesh")
+
+
 def read(path: Path) -> TetMesh:
-    """Read a ``.vtu`` written by :func:`write` (appended raw or zlib); others via meshio."""
+    """Read a ``.vtu`` written by :func:`write` (appended raw or zlib) with its companion
+    faces file; any other .vtu via meshio."""
+    path = Path(path)
     parsed = _arrays(path)
     if parsed is None:
         from terramesh.export.meshio_io import read as read_other
 
         return read_other(path)
-    arrays, xml = parsed
+    arrays, strings, xml = parsed
     need = {"Points", "connectivity", "offsets", "types"}
     if not need <= arrays.keys():
         raise InputError(f"expected arrays {sorted(need)} in '{path}', found {sorted(arrays)}")
-    types = arrays["types"]
-    conn = arrays["connectivity"]
-    tet = types == VTK_TETRA
-    tri = types == VTK_TRIANGLE
+    types, conn = arrays["types"], arrays["connectivity"]
+    tet, tri = types == VTK_TETRA, types == VTK_TRIANGLE
     if not np.all(tet | tri):
         raise InputError(f"expected only tets and triangles in '{path}', found VTK types {sorted(set(types.tolist()))}")
     nt = int(tet.sum())
     if not np.all(tet[:nt]):
         raise InputError(f"expected tets before faces in '{path}'")
+    if len(conn) != 4 * nt + 3 * (len(types) - nt):
+        raise InputError(f"expected {4 * nt + 3 * (len(types) - nt):,} connectivity entries in '{path}', found {len(conn):,}")
+    points = arrays["Points"]
     tets = conn[: 4 * nt].reshape(-1, 4)
-    faces = conn[4 * nt :].reshape(-1, 3)
     mats = arrays.get("material", np.ones(len(types), np.int32))[:nt]
+    faces = conn[4 * nt :].reshape(-1, 3)  # (the one-file layout; empty in the two-file one)
     tags = arrays.get("boundary_tag", np.zeros(len(types), np.int32))[nt:]
-    meta_text = _text(xml, "terramesh")
-    return TetMesh(arrays["Points"], tets, mats, faces, tags, **parse_meta(meta_text))
+    if strings.get("faces_file"):
+        faces, tags = read_companion(path, path.parent / strings["faces_file"][0], points)
+    return TetMesh(points, tets, mats, faces, tags, **parse_meta(_meta_text(strings, xml)))
+
+
+def read_companion(volume: Path, path: Path, points: np.ndarray):
+    """(faces in the volume's node numbers, tags) from a companion faces file, checked to be
+    the faces of this volume (its nodes are the volume's nodes, at the same places)."""
+    if not path.is_file():
+        raise InputError(f"expected the faces file '{path.name}' next to '{volume.name}' (its boundary and fault tags), found none")
+    parsed = _arrays(path)
+    if parsed is None:
+        raise InputError(f"expected the faces file '{path}' written by terramesh, found another layout")
+    arrays, _, _ = parsed
+    need = {"Points", "connectivity", "types", "bulk_node_ids", "boundary_tag"}
+    if not need <= arrays.keys() or np.any(arrays["types"] != VTK_TRIANGLE):
+        raise InputError(f"expected triangles with {sorted(need)} in '{path}', found {sorted(arrays)}")
+    bulk = arrays["bulk_node_ids"].ravel()
+    tri = arrays["connectivity"]
+    if len(tri) != 3 * len(arrays["types"]) or (len(tri) and (tri.min() < 0 or tri.max() >= len(bulk))):
+        raise InputError(f"expected {3 * len(arrays['types']):,} node indices below {len(bulk):,} in '{path}', found others")
+    if len(bulk) and (bulk.min() < 0 or bulk.max() >= len(points) or not np.array_equal(points[bulk], arrays["Points"])):
+        raise InputError(f"expected the faces in '{path.name}' to lie on the nodes of '{volume.name}', found another mesh's faces")
+    return bulk[tri.reshape(-1, 3)], arrays["boundary_tag"]

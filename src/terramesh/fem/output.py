@@ -1,4 +1,4 @@
-"""FE results as fields of the mesh's ``.vtu`` (ParaView-ready) and as JSON."""
+"""FE results as fields of the mesh's ``.vtu`` and its ``_faces.vtu`` (ParaView-ready) and as JSON."""
 
 from __future__ import annotations
 
@@ -20,18 +20,19 @@ def to_voigt(t: np.ndarray) -> np.ndarray:
     return np.stack([t[:, i, j] for i, j in VOIGT], axis=1)
 
 
-def fields(res: FeResult) -> tuple[dict, dict]:
-    """(point_data, cell_data) of a result: displacement (m) at nodes; per tet stress and
-    strain (6 components), principal stresses (ascending), mean stress and von Mises
-    equivalent stress (Pa); on the ``top`` faces the in-plane principal stresses (Pa)."""
+def fields(res: FeResult) -> tuple[dict, dict, dict]:
+    """(point_data, cell_data, face_data) of a result: displacement (m) at nodes; per tet
+    stress and strain (6 components), principal stresses (ascending), mean stress and von
+    Mises equivalent stress (Pa); on the ``top`` faces the in-plane principal stresses (Pa,
+    NaN on the other faces)."""
     m = res.mesh
-    nt, nf = m.n_tets, len(m.boundary_faces)
+    nf = len(m.boundary_faces)
     s = res.stress
     mean = np.trace(s, axis1=1, axis2=2) / 3.0
     dev = s - mean[:, None, None] * np.eye(3)
     von_mises = np.sqrt(1.5 * np.einsum("kij,kij->k", dev, dev))
-    surf = np.full((nt + nf, 2), np.nan)
-    surf[nt + res.top_faces] = res.surface_stress
+    surf = np.full((nf, 2), np.nan)
+    surf[res.top_faces] = res.surface_stress
     point = {"displacement": res.displacement}
     if res.surface_nodal is not None:
         # On the surface, at the surface: the top faces carry the mean of their nodes' values.
@@ -51,14 +52,13 @@ def fields(res: FeResult) -> tuple[dict, dict]:
         "principal_stress": res.principal,
         "mean_stress": mean,
         "von_mises_stress": von_mises,
-        "surface_stress_min": surf[:, 0],
-        "surface_stress_max": surf[:, 1],
     }
+    face = {"surface_stress_min": surf[:, 0], "surface_stress_max": surf[:, 1]}
     if res.reference is not None:
         # Named for what it is: the total stress minus the reference state (gravity's far field).
         cell[f"stress_minus_{res.config.reference}"] = to_voigt(s - res.reference)
         cell[f"reference_stress_{res.config.reference}"] = to_voigt(res.reference)
-    return point, cell
+    return point, cell, face
 
 
 def default_summary_path(path: Path) -> Path:
@@ -84,8 +84,8 @@ def write_result(res: FeResult, path: str | Path, *, overwrite: bool = False, su
     ``summary_path`` (default: ``path`` with ``.fe.json``). Returns the files written."""
     path = Path(path)
     summary_path = check_outputs(path, summary_path, overwrite=overwrite)
-    point, cell = fields(res)
-    files = vtu.write(res.mesh, path, overwrite=overwrite, point_data=point, cell_data=cell)
+    point, cell, face = fields(res)
+    files = vtu.write(res.mesh, path, overwrite=overwrite, point_data=point, cell_data=cell, face_data=face)
     with atomic(summary_path, overwrite) as tmp:
         Path(tmp).write_text(json.dumps(res.summary, indent=2) + "\n", encoding="utf-8")
     return files + [summary_path]

@@ -441,7 +441,7 @@ def figure_stress_map(
     top_sel = np.flatnonzero(mesh.face_tags == TAG_IDS["top"])
     if not len(top_sel):
         raise InputError("expected 'top' faces carrying the surface-parallel stress, found none")
-    v = surface_min[len(mesh.tets) + top_sel] / 1e6
+    v = surface_min[top_sel] / 1e6
     F = mesh.boundary_faces[top_sel]
     P = mesh.points
     fig, ax = _subplots(plt, (9, 7), (0.09, 0.99, 0.08, 0.93))

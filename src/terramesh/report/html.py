@@ -85,9 +85,9 @@ def make_report(
     report : terramesh.check.ValidationReport, optional
         The validation report (its table goes into the page; computed if None).
     fe_fields : dict, optional
-        Cell fields of an FE result (``stress``, ``von_mises_stress``, ``surface_stress_min``
-        as written by terramesh.fem.output) to add the stress figures; a ``stress_minus_<ref>``
-        field puts the stress minus that reference on the section.
+        Cell fields of an FE result (``stress``, ``von_mises_stress``: one row per tet;
+        ``surface_stress_min``: one per boundary face; as written by terramesh.fem.output)
+        to add the stress figures; a ``stress_minus_<ref>`` field puts the stress minus that reference on the section.
     fe_points : dict, optional
         Point fields of the result: ``surface_parallel_stress_min_azimuth`` adds the
         direction ticks to the stress map.
