@@ -134,7 +134,10 @@ def _cell_strings(name: str, ids: np.ndarray, names: dict, default: str) -> _Arr
 def _names(kind: str, names: dict) -> list[_Array]:
     """``<kind>_names`` (String) and ``<kind>_ids`` (Int32), the names in id order."""
     ids = np.array(sorted(names), np.int32)
-    return [_strings(f"{kind}_names", [names[int(i)] for i in ids]), _Array(f"{kind}_ids", np.int32, 1, lambda: [ids], ids.nbytes, tuples=len(ids))]
+    return [
+        _strings(f"{kind}_names", [names[int(i)] for i in ids]),
+        _Array(f"{kind}_ids", np.int32, 1, lambda: [ids], ids.nbytes, tuples=len(ids)),
+    ]
 
 
 def _encode(arrays, zl: bool, level: int) -> dict:
