@@ -107,26 +107,45 @@ def _strings(name: str, values: list[str]) -> _Array:
 
 def _cell_strings(name: str, ids: np.ndarray, names: dict, default: str) -> _Array:
     """A String cell array naming each cell's id (``names[id]``, else ``default.format(id)``),
-    built chunk by chunk from a per-id byte table (no Python loop over cells)."""
+    built chunk by chunk from a byte table of the ids present (no Python loop over cells)."""
     ids = np.asarray(ids)
-    present = np.flatnonzero(np.bincount(ids)) if len(ids) and ids.min() >= 0 else np.unique(ids)
-    keys = np.union1d(np.fromiter(names, np.int64, len(names)), present).astype(np.int64)
+    dense = bool(len(ids)) and ids.min() >= 0 and ids.max() < 1 << 20
+    if dense:
+        counts = np.bincount(ids)
+        keys = np.flatnonzero(counts)
+        counts = counts[keys]
+    else:
+        keys, counts = np.unique(ids, return_counts=True)
     enc = [names.get(int(k), default.format(int(k))).encode("utf-8") + b"\0" for k in keys]
     lens = np.array([len(e) for e in enc], np.int64)
     width = int(lens.max(initial=1))
     table = np.zeros((len(keys), width), np.uint8)
     for i, e in enumerate(enc):  # (one row per distinct id: a handful)
         table[i, : len(e)] = np.frombuffer(e, np.uint8)
-    mask = np.arange(width) < lens[:, None]
-    same = bool(np.all(lens == width))
-    rows = np.searchsorted(keys, ids) if len(ids) else np.zeros(0, np.int64)
-    nbytes = int(np.bincount(rows, minlength=len(keys)) @ lens) if len(ids) else 0
+    nbytes = int(counts @ lens)
     step = max(1, (4 * _BLOCK) // width)
+    if len(keys) <= 1:  # one material (the common case): the same bytes repeated
+
+        def chunks():
+            for lo in range(0, len(ids), step):
+                yield np.tile(table[0], min(step, len(ids) - lo))
+
+        return _Array(name, np.uint8, 1, chunks, nbytes, "String")
+    if dense:
+        lut = np.zeros(int(keys.max()) + 1, np.intp)
+        lut[keys] = np.arange(len(keys))
+    same = bool(np.all(lens == width))
+    # Equal lengths: each cell's string is one row of the table, gathered as 8/4/2/1-byte
+    # words rather than byte by byte; otherwise the rows' used bytes through a mask.
+    word = next(w for w in (8, 4, 2, 1) if width % w == 0) if same else 1
+    words = table.view(f"<u{word}")
+    mask = np.arange(width) < lens[:, None]
 
     def chunks():
-        for lo in range(0, len(rows), step):
-            r = rows[lo : lo + step]
-            yield table[r].reshape(-1) if same else table[r][mask[r]]
+        for lo in range(0, len(ids), step):
+            part = ids[lo : lo + step]
+            r = lut[part] if dense else np.searchsorted(keys, part)
+            yield (words[:, 0].take(r) if words.shape[1] == 1 else words[r]) if same else table[r][mask[r]]
 
     return _Array(name, np.uint8, 1, chunks, nbytes, "String")
 
