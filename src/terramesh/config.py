@@ -124,7 +124,7 @@ class MeshConfig:
         action="append",
     )
     vtu_compression: str = _opt("raw", "VTU binary encoding (default raw)", choices=("raw", "zlib"))
-    partitions: int | None = _opt(None, "with an OUT.pvtu output: N METIS parts, OUT/OUT_<k>.vtu with global ids", type=int)
+    partitions: int | None = _opt(None, "N METIS parts: OUT.pvtu pieces, OUT.msh partitioned entities (global node ids)", type=int)
     overwrite: bool = _opt(False, "replace existing outputs", action="store_true")
     validate: bool = _opt(True, "skip validation", flag="--no-validate", action="store_false")
     split_faults: bool = _opt(

@@ -18,7 +18,7 @@ from terramesh._version import __version__
 from terramesh.check import ValidationReport, validate
 from terramesh.config import MeshConfig
 from terramesh.errors import InputError, OutputExistsError
-from terramesh.export import check_writable, write_mesh
+from terramesh.export import PARTITIONED, check_partitions, check_writable, write_mesh
 from terramesh.input.crs import sha256_file
 from terramesh.input.dem import Dem, Points, is_points_file, read_dem, read_points
 from terramesh.input.grid import Grid, to_grid
@@ -570,11 +570,7 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
         seen[key] = o
     for o in outs:
         check_writable(o, config.overwrite)
-    partitioned = any(o.suffix.lower() == ".pvtu" for o in outs)
-    if partitioned and not (config.partitions and config.partitions >= 1):
-        raise InputError(f"expected --partitions N (N >= 1) with a .pvtu output, found {config.partitions}")
-    if config.partitions is not None and not partitioned:
-        raise InputError("expected an OUT.pvtu output with --partitions (the parts are its pieces), found none")
+    check_partitions(outs, config.partitions)
     pairs_csv = outs[0].with_suffix(".fault_pairs.csv")
     if config.split_faults and pairs_csv.exists() and not config.overwrite:  # (its folder: checked with outs[0])
         raise OutputExistsError(f"expected a new output file, found an existing '{pairs_csv}'; pass --overwrite to replace it")
@@ -593,7 +589,7 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
                 {"compression": None if config.vtu_compression in ("raw", "none") else config.vtu_compression}
                 if o.suffix.lower() == ".vtu"
                 else {"partitions": config.partitions}
-                if o.suffix.lower() == ".pvtu"
+                if o.suffix.lower() in PARTITIONED
                 else {}
             )
             files += write_mesh(res.mesh, o, overwrite=config.overwrite, **opts)

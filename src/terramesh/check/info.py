@@ -8,8 +8,24 @@ from terramesh.check.geometry import total_volume
 from terramesh.records import TetMesh
 
 
-def mesh_info(mesh: TetMesh) -> dict:
-    """Counts, bounds, volume, tags and CRS of a mesh, JSON-ready."""
+def partition_info(parts: np.ndarray | None) -> dict | None:
+    """Tets per part and the imbalance (largest part over the mean, minus 1) of a partition."""
+    if parts is None:
+        return None
+    sizes = np.bincount(np.asarray(parts))
+    return {"count": int(len(sizes)), "tets": sizes.tolist(), "imbalance": float(sizes.max() / sizes.mean() - 1) if len(sizes) else 0.0}
+
+
+def partition_line(info: dict | None) -> list[str]:
+    """The summary line of :func:`partition_info` (none for a whole mesh)."""
+    if not info:
+        return []
+    t = info["tets"]
+    return [f"  partitions {info['count']}: {min(t):,} .. {max(t):,} tets per part ({100 * info['imbalance']:.1f} % over the mean)"]
+
+
+def mesh_info(mesh: TetMesh, parts: np.ndarray | None = None) -> dict:
+    """Counts, bounds, volume, tags and CRS of a mesh (and its partition, if given), JSON-ready."""
     lo, hi = mesh.bounds()
     vol, _, _ = total_volume(mesh.points, mesh.tets)
     tags, counts = np.unique(mesh.face_tags, return_counts=True)
@@ -30,4 +46,5 @@ def mesh_info(mesh: TetMesh) -> dict:
         "source_sha256": mesh.meta.get("source_sha256"),
         "terramesh_version": mesh.meta.get("terramesh_version"),
         "parameters": mesh.meta.get("parameters"),
+        "partitions": partition_info(parts),
     }

@@ -18,14 +18,18 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from terramesh.check import validate
+    from terramesh.check.info import partition_info, partition_line
     from terramesh.cli.summary import report_lines, sliver_lines
-    from terramesh.export import read_mesh
+    from terramesh.export import read_partitions
 
-    mesh = read_mesh(args.mesh)
+    # (a partitioned file is read whole: its parts are checked to be one mesh as they are
+    # assembled, and the union is validated like any mesh)
+    mesh, parts = read_partitions(args.mesh)
     report = validate(mesh)
+    parts_info = partition_info(parts)
     if args.json:
-        print(json.dumps(report.to_dict(), indent=1, default=str))
+        print(json.dumps({**report.to_dict(), **({"partitions": parts_info} if parts_info else {})}, indent=1, default=str))
     elif not args.quiet:
         print(f"terramesh check {args.mesh}: {'VALID' if report.valid else 'INVALID'} ({mesh.n_points:,} nodes, {mesh.n_tets:,} tets)")
-        print("\n".join(report_lines(report) + sliver_lines(report)))
+        print("\n".join(report_lines(report) + sliver_lines(report) + partition_line(parts_info)))
     return EXIT_OK if report.valid else EXIT_INVALID

@@ -23,6 +23,7 @@ def add_parser(sub) -> None:
     e.add_argument(
         "--pylith", action="store_true", help="with OUT.msh: also OUT.pylith.cfg, PyLith 3's reader and every group of the mesh by name"
     )
+    e.add_argument("--partitions", type=int, metavar="N", help="N METIS parts: an OUT.pvtu's pieces, or an OUT.msh's partitioned entities")
     add_overwrite(e, "output")
     add_common(e, json=False)
     e.set_defaults(handler=run)
@@ -46,12 +47,15 @@ def run(args) -> int:
         cfg = out.with_suffix(".pylith.cfg")
         if args.pylith and cfg.exists() and not args.overwrite:
             raise InputError(f"expected a new output file, found an existing '{cfg}'; pass --overwrite to replace it")
+        from terramesh.export import check_partitions
+
+        check_partitions([out], args.partitions)
         mesh = read_mesh(args.mesh)
         check_write_memory([out], mesh.n_tets)
         from terramesh.export import atomic, transaction
 
         with transaction():  # (the mesh and its .cfg together, or neither)
-            files = write_mesh(mesh, out, overwrite=args.overwrite)
+            files = write_mesh(mesh, out, overwrite=args.overwrite, **({"partitions": args.partitions} if args.partitions else {}))
             if args.pylith:
                 from terramesh.export.msh import pylith_cfg
 

@@ -15,10 +15,10 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from terramesh.check import mesh_info
-    from terramesh.export import read_mesh
+    from terramesh.check.info import mesh_info, partition_line
+    from terramesh.export import read_partitions
 
-    info = mesh_info(read_mesh(args.mesh))
+    info = mesh_info(*read_partitions(args.mesh))
     if args.json:
         print(json.dumps(info, indent=1, default=str))
     elif not args.quiet:
@@ -27,4 +27,6 @@ def run(args) -> int:
         print(f"  volume  {info['volume_m3']:.6e} m³; CRS {info['crs']}; lattice {info['lattice']}")
         print("  tags    " + ", ".join(f"{k} ({v['id']}): {v['faces']}" for k, v in info["tags"].items()))
         print("  materials " + ", ".join(f"{k} ({v['id']}): {v['tets']}" for k, v in info["materials"].items()))
+        for line in partition_line(info["partitions"]):
+            print(line)
     return 0

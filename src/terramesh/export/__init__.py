@@ -36,19 +36,37 @@ WRITE_BYTES_PER_TET = {".vtu": 4, ".msh": 48, ".inp": 170, ".xdmf": 80, ".exo": 
 MESHIO_BYTES_PER_TET = 100
 __all__ = [
     "FORMATS",
+    "PARTITIONED",
     "MESHIO_BYTES_PER_TET",
     "WRITE_BYTES_PER_TET",
     "atomic",
     "atomic_dir",
+    "check_partitions",
     "check_writable",
     "check_write_memory",
     "outputs_for",
     "read_mesh",
+    "read_partitions",
     "transaction",
     "write_bytes",
     "write_mesh",
     "write_pairs",
 ]
+
+
+#: The formats that hold partitions (``--partitions N``): pieces, or gmsh's partitioned entities.
+PARTITIONED = (".pvtu", ".msh")
+
+
+def check_partitions(outputs, partitions) -> None:
+    """Refuse ``--partitions`` without an output that holds them, and a ``.pvtu`` without it."""
+    suffixes = {Path(o).suffix.lower() for o in outputs}
+    if partitions is not None and not (isinstance(partitions, int) and not isinstance(partitions, bool) and partitions >= 1):
+        raise InputError(f"expected --partitions N with N >= 1, found {partitions}")
+    if ".pvtu" in suffixes and partitions is None:
+        raise InputError("expected --partitions N with a .pvtu output (its pieces are the parts), found none")
+    if partitions is not None and not suffixes & set(PARTITIONED):
+        raise InputError(f"expected an OUT.pvtu or OUT.msh output with --partitions (they hold the parts), found {sorted(suffixes)}")
 
 
 def outputs_for(path: str | Path) -> list[Path]:
@@ -138,6 +156,16 @@ def read_mesh(path: str | Path) -> TetMesh:
     kind = FORMATS.get(path.suffix.lower(), "meshio_io")
     module = import_module(f".{kind}", __name__)
     return module.read(path)
+
+
+def read_partitions(path: str | Path):
+    """(TetMesh, the part of each tet (n_tets,) or None) of a mesh file: the parts of a
+    ``.pvtu`` (its pieces) or of a partitioned ``.msh``; None for a whole mesh."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix in PARTITIONED and path.is_file():
+        return import_module(f".{FORMATS[suffix]}", __name__).read_partitioned(path)
+    return read_mesh(path), None
 
 
 def write_pairs(mesh: TetMesh, pairs, path: Path, *, overwrite: bool = False) -> Path:

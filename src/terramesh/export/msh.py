@@ -22,7 +22,7 @@ import numpy as np
 
 from terramesh.errors import InputError
 from terramesh.export._atomic import atomic
-from terramesh.export._meta import distinct_ids, from_meshio, meta_json
+from terramesh.export._meta import distinct_ids, from_meshio, meta_json, parse_meta
 from terramesh.records import TetMesh
 
 _CHUNK = 1 << 20
@@ -41,26 +41,44 @@ def _d(*v):
     return np.array(v, dtype="<f8").tobytes()
 
 
-def _element_block(f, dim, tag, etype, conn, first_tag):
-    """Write one element block: header, then rows (tag, node tags...) as uint64, chunked."""
+def _element_block(f, dim, tag, etype, conn, elem_tags):
+    """Write one element block: header, then rows (tag, node tags...) as uint64, chunked.
+    ``elem_tags``: the elements' tags (n,), or the first of consecutive ones."""
     n = len(conn)
     f.write(_i(dim, tag, etype) + _u(n))
     k = conn.shape[1]
     for lo in range(0, n, _CHUNK):
         c = conn[lo : lo + _CHUNK]
         rows = np.empty((len(c), k + 1), dtype="<u8")
-        rows[:, 0] = np.arange(first_tag + lo, first_tag + lo + len(c), dtype=np.uint64)
+        if np.ndim(elem_tags):
+            rows[:, 0] = elem_tags[lo : lo + _CHUNK]
+        else:
+            rows[:, 0] = np.arange(elem_tags + lo, elem_tags + lo + len(c), dtype=np.uint64)
         rows[:, 1:] = c
         rows[:, 1:] += 1
         f.write(memoryview(rows).cast("B"))
 
 
-#: Bytes read from the end of a file for the ``$Terramesh`` section (one JSON line).
-_TAIL = 1 << 22
+def _node_block(f, dim, tag, P, nodes):
+    """One ``$Nodes`` block: ``nodes`` (ascending 0-based indices) of entity (dim, tag)."""
+    f.write(_i(dim, tag, 0) + _u(len(nodes)))
+    for lo in range(0, len(nodes), _CHUNK):
+        f.write((np.asarray(nodes[lo : lo + _CHUNK], dtype="<u8") + 1).tobytes())
+    for lo in range(0, len(nodes), _CHUNK):
+        f.write(memoryview(np.ascontiguousarray(P[nodes[lo : lo + _CHUNK]], dtype="<f8")).cast("B"))
 
 
-def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
-    """Write binary MSH 4.1 with named physical groups."""
+def _runs(key: np.ndarray):
+    """(value, indices) of each distinct ``key``, ascending; indices ascending within a run."""
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    cut = np.flatnonzero(k[1:] != k[:-1]) + 1
+    return [(int(k[i0]), order[i0:i1]) for i0, i1 in zip(np.r_[0, cut], np.r_[cut, len(k)], strict=True) if i1 > i0]
+
+
+def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int | None = None) -> list[Path]:
+    """Write binary MSH 4.1 with named physical groups; with ``partitions`` N (> 1) as gmsh
+    writes a partitioned mesh (see :func:`_partitioned`)."""
     from terramesh.check.topology import fault_tip_edges
 
     P, T, F = mesh.points, mesh.tets, mesh.boundary_faces
@@ -69,47 +87,35 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     tags = np.unique(mesh.face_tags).tolist()
     lo, hi = P.min(axis=0), P.max(axis=0)
     box = _d(*lo, *hi)
+    split = None
+    if partitions is not None and int(partitions) > 1:
+        from terramesh.export._partition import partition
+
+        split = _partitioned(mesh, partition(mesh, int(partitions)), int(partitions), mats, tags, tips, box)
     with atomic(path, overwrite) as tmp, open(tmp, "wb") as f:
-        f.write(b"$MeshFormat\n4.1 1 8\n" + _i(1) + b"\n$EndMeshFormat\n")
-        names = [(3, m, mesh.material_names.get(m, f"material_{m}")) for m in mats]
-        names += [(2, t, mesh.tag_names.get(t, f"tag_{t}")) for t in tags]
-        names += [(1, t, f"{mesh.tag_names[t]}_edges") for t in tips]
-        # The tip edges' vertices too (dim 0): PETSc 3.18's DMPlex reader makes "Vertex Sets"
-        # of point elements but skips line elements in a 3D mesh.
-        tip_nodes = {t: np.unique(e) for t, e in tips.items()}
-        names += [(0, t, f"{mesh.tag_names[t]}_edges") for t in tips]
-        f.write(b"$PhysicalNames\n" + f"{len(names)}\n".encode())
-        for dim, tag, name in names:
-            f.write(f'{dim} {tag} "{name}"\n'.encode("utf-8"))
-        f.write(b"$EndPhysicalNames\n")
-        f.write(b"$Entities\n" + _u(len(tips), len(tips), len(tags), len(mats)))
-        for t, v in tip_nodes.items():
-            f.write(_i(t) + _d(*P[v[0]]) + _u(1) + _i(t))
-        for t in tips:
-            f.write(_i(t) + box + _u(1) + _i(t) + _u(0))
-        for t in tags:
-            f.write(_i(t) + box + _u(1) + _i(t) + _u(0))
-        for m in mats:
-            f.write(_i(m) + box + _u(1) + _i(m) + _u(len(tags)) + _i(*tags))
-        f.write(b"\n$EndEntities\n")
+        tip_nodes = _head(f, mesh, mats, tags, tips, box)
         n = len(P)
-        f.write(b"$Nodes\n" + _u(1, n, 1, n) + _i(3, mats[0], 0) + _u(n))
-        for lo_ in range(0, n, _CHUNK):
-            f.write(np.arange(lo_ + 1, min(lo_ + _CHUNK, n) + 1, dtype="<u8").tobytes())
-        for lo_ in range(0, n, _CHUNK):
-            f.write(memoryview(np.ascontiguousarray(P[lo_ : lo_ + _CHUNK], dtype="<f8")).cast("B"))
+        if split is None:
+            f.write(b"$Nodes\n" + _u(1, n, 1, n))
+            _node_block(f, 3, mats[0], P, np.arange(n))
+            vol = [(m, np.arange(len(T)) if len(mats) == 1 else np.flatnonzero(mesh.materials == m)) for m in mats]
+            surf = [(t, np.flatnonzero(mesh.face_tags == t)) for t in tags]
+        else:
+            f.write(split["entities"])
+            f.write(b"$Nodes\n" + _u(len(split["nodes"]), n, 1, n))
+            for dim, tag, nodes in split["nodes"]:
+                _node_block(f, dim, tag, P, nodes)
+            vol, surf = split["tets"], split["faces"]
         f.write(b"\n$EndNodes\n")
         n_el = len(T) + len(F) + sum(len(e) for e in tips.values()) + sum(len(v) for v in tip_nodes.values())
-        f.write(b"$Elements\n" + _u(len(mats) + len(tags) + 2 * len(tips), n_el, 1, n_el))
-        first = 1
-        for m in mats:
-            conn = T if len(mats) == 1 else T[mesh.materials == m]
-            _element_block(f, 3, m, GMSH_TET, conn, first)
-            first += len(conn)
-        for t in tags:
-            conn = F[mesh.face_tags == t]
-            _element_block(f, 2, t, GMSH_TRI, conn, first)
-            first += len(conn)
+        f.write(b"$Elements\n" + _u(len(vol) + len(surf) + 2 * len(tips), n_el, 1, n_el))
+        # Element tags keep the mesh's order (tets 1..n_tets, then the faces) though the blocks
+        # group them by entity: a reader sorting by tag gets the tets back as they were.
+        for ent, idx in vol:
+            _element_block(f, 3, ent, GMSH_TET, T if len(idx) == len(T) else T[idx], idx.astype(np.uint64) + 1)
+        for ent, idx in surf:
+            _element_block(f, 2, ent, GMSH_TRI, F[idx], idx.astype(np.uint64) + 1 + len(T))
+        first = len(T) + len(F) + 1
         for t, e in tips.items():
             _element_block(f, 1, t, GMSH_LINE, e, first)
             first += len(e)
@@ -123,26 +129,358 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     return [path]
 
 
+def _head(f, mesh: TetMesh, mats, tags, tips, box) -> dict:
+    """$MeshFormat, $PhysicalNames and the model's $Entities; returns the tip edges' nodes."""
+    P = mesh.points
+    f.write(b"$MeshFormat\n4.1 1 8\n" + _i(1) + b"\n$EndMeshFormat\n")
+    names = [(3, m, mesh.material_names.get(m, f"material_{m}")) for m in mats]
+    names += [(2, t, mesh.tag_names.get(t, f"tag_{t}")) for t in tags]
+    names += [(1, t, f"{mesh.tag_names[t]}_edges") for t in tips]
+    # The tip edges' vertices too (dim 0): PETSc 3.18's DMPlex reader makes "Vertex Sets"
+    # of point elements but skips line elements in a 3D mesh.
+    tip_nodes = {t: np.unique(e) for t, e in tips.items()}
+    names += [(0, t, f"{mesh.tag_names[t]}_edges") for t in tips]
+    f.write(b"$PhysicalNames\n" + f"{len(names)}\n".encode())
+    for dim, tag, name in names:
+        f.write(f'{dim} {tag} "{name}"\n'.encode("utf-8"))
+    f.write(b"$EndPhysicalNames\n")
+    f.write(b"$Entities\n" + _u(len(tips), len(tips), len(tags), len(mats)))
+    for t, v in tip_nodes.items():
+        f.write(_i(t) + _d(*P[v[0]]) + _u(1) + _i(t))
+    for t in tips:
+        f.write(_i(t) + box + _u(1) + _i(t) + _u(0))
+    for t in tags:
+        f.write(_i(t) + box + _u(1) + _i(t) + _u(0))
+    for m in mats:
+        f.write(_i(m) + box + _u(1) + _i(m) + _u(len(tags)) + _i(*tags))
+    f.write(b"\n$EndEntities\n")
+    return tip_nodes
+
+
+def _partitioned(mesh: TetMesh, parts: np.ndarray, n: int, mats, tags, tips, box) -> dict:
+    """The partitioned layout of gmsh's MSH 4.1 for ``parts`` (each tet's part, 0-based).
+
+    Gmsh numbers partitions from 1. Each (partition, material) is a volume entity and each
+    (partition, tag) a surface entity (a face goes with the tet it bounds), children of the
+    model's entities carrying their physical groups, so a solver reading groups sees the whole
+    mesh's. The interface — nodes shared by 2, 3 or 4+ partitions — is a surface, curve or
+    point entity per set of partitions sharing it (as gmsh's partitioner makes them), without
+    elements. Node tags are the global node ids (1-based); no ghost cells (gmsh's default).
+    The buried fault edges stay on the model's curves and points, whole.
+    """
+    from terramesh.check.topology import face_owners
+    from terramesh.export._partition import node_parts
+
+    P, T = mesh.points, mesh.tets
+    nm, nt = len(mats), max(len(tags), 1)
+    vol_key = parts * nm + np.searchsorted(mats, mesh.materials)
+    vol_runs = _runs(vol_key)
+    lut3 = np.zeros(n * nm, np.int64)  # (volume entity tag of each key)
+    lut3[[k for k, _ in vol_runs]] = max(mats) + 1 + np.arange(len(vol_runs))
+    owner, _ = face_owners(T, mesh.boundary_faces)
+    face_runs = _runs(parts[owner] * nt + np.searchsorted(tags, mesh.face_tags)) if len(owner) else []
+    base2 = max(tags, default=0) + 1
+    _, set_id, sets = node_parts(T, parts, len(P))
+    dims = np.array([max(0, 4 - len(s)) for s in sets], np.int64)  # (2 parts: a surface, 3: a curve, 4+: a point)
+    first = {0: max(tips, default=0) + 1, 1: max(tips, default=0) + 1, 2: base2 + len(face_runs)}
+    iface = np.zeros(len(sets), np.int64)
+    for d in (0, 1, 2):
+        sel = np.flatnonzero(dims == d)
+        iface[sel] = first[d] + np.arange(len(sel))
+    # Each node's entity: its interface's, else its part's volume of its (any) tet's material.
+    node_key = np.empty(len(P), np.int64)
+    node_key[T.ravel()] = np.repeat(vol_key, 4)
+    ent_dim, ent_tag = np.full(len(P), 3, np.int64), lut3[node_key]
+    inter = set_id >= 0
+    ent_dim[inter], ent_tag[inter] = dims[set_id[inter]], iface[set_id[inter]]
+    node_blocks = [(k >> 32, k & 0xFFFFFFFF, idx) for k, idx in _runs((ent_dim << 32) + ent_tag)]
+
+    def interface(j, d):
+        where = _d(*P[np.flatnonzero(set_id == j)[0]]) if d == 0 else box
+        return _i(int(iface[j]), 3, mats[0]) + _u(len(sets[j])) + _i(*[p + 1 for p in sets[j]]) + where + _u(0) + (_u(0) if d else b"")
+
+    ent = bytearray(b"$PartitionedEntities\n" + _u(n) + _u(0))
+    ent += _u(int((dims == 0).sum()), int((dims == 1).sum()), len(face_runs) + int((dims == 2).sum()), len(vol_runs))
+    for d in (0, 1):
+        for j in np.flatnonzero(dims == d):
+            ent += interface(j, d)
+    for j, (key, _) in enumerate(face_runs):
+        k, t = divmod(key, nt)
+        ent += _i(base2 + j, 2, tags[t]) + _u(1) + _i(k + 1) + box + _u(1) + _i(tags[t]) + _u(0)
+    for j in np.flatnonzero(dims == 2):
+        ent += interface(j, 2)
+    for key, _ in vol_runs:
+        k, m = divmod(key, nm)
+        ent += _i(int(lut3[key]), 3, mats[m]) + _u(1) + _i(k + 1) + box + _u(1) + _i(mats[m]) + _u(0)
+    ent += b"\n$EndPartitionedEntities\n"
+    return {
+        "entities": bytes(ent),
+        "nodes": node_blocks,
+        "tets": [(int(lut3[key]), idx) for key, idx in vol_runs],
+        "faces": [(base2 + j, idx) for j, (_, idx) in enumerate(face_runs)],
+    }
+
+
+#: Nodes per element of the MSH element types a tet mesh file may hold; 4 and 11 (tet10, read
+#: as its corner tets) are volumes, 2 and 9 triangles, 1/8 lines, 15 points.
+_NODES = {1: 2, 2: 3, 4: 4, 8: 3, 9: 6, 11: 10, 15: 1}
+_NAMES = {3: "quadrangle", 5: "hexahedron", 6: "prism", 7: "pyramid", 10: "quadrangle9", 12: "hexahedron27", 17: "hexahedron20"}
+
+
+class _Cursor:
+    """Values of one MSH 4.1 section in file order: binary (``<i4`` ints, size_t of the
+    header's data size, ``<f8``) or ASCII (every token of the section as a float)."""
+
+    def __init__(self, raw: bytes, pos: int, end: int | None, binary: bool, size_t: str, endian: str):
+        self.raw, self.pos, self.binary = raw, pos, binary
+        self.i4, self.st, self.f8 = np.dtype(f"{endian}i4"), np.dtype(f"{endian}{size_t}"), np.dtype(f"{endian}f8")
+        if not binary:
+            self.tok = np.array(raw[pos:end].split(), dtype=np.float64)
+            self.i = 0
+
+    def _take(self, dtype, n: int) -> np.ndarray:
+        n = int(n)
+        if n < 0:
+            raise ValueError(f"negative count {n}")
+        if self.binary:
+            a = np.frombuffer(self.raw, dtype, n, self.pos)
+            self.pos += n * dtype.itemsize
+            return a
+        a = self.tok[self.i : self.i + n]
+        if len(a) != n:
+            raise ValueError("section ends early")
+        self.i += n
+        return a
+
+    def ints(self, n=1) -> np.ndarray:
+        return self._take(self.i4, n).astype(np.int64)
+
+    def sizes(self, n=1) -> np.ndarray:
+        return self._take(self.st, n).astype(np.int64)
+
+    def doubles(self, n=1) -> np.ndarray:
+        return self._take(self.f8, n).astype(np.float64, copy=False)
+
+    def int(self) -> int:
+        return int(self.ints(1)[0])
+
+    def size(self) -> int:
+        return int(self.sizes(1)[0])
+
+
+def _entities(c: _Cursor, partitioned: bool) -> dict:
+    """{(dim, tag): (physical tags, partitions)} of an ``$Entities`` or ``$PartitionedEntities``
+    section; for the latter also the ghost entities under key "ghosts"."""
+    out = {}
+    if partitioned:
+        c.size()  # (number of partitions)
+        n_ghost = c.size()
+        out["ghosts"] = {int(t) for t in c.ints(2 * n_ghost)[0::2]}
+    counts = c.sizes(4)
+    for dim in range(4):
+        for _ in range(int(counts[dim])):
+            tag = c.int()
+            parts = ()
+            if partitioned:
+                c.ints(2)  # (parent dim and tag)
+                parts = tuple(c.ints(c.size()).tolist())
+            c.doubles(3 if dim == 0 else 6)
+            phys = tuple(c.ints(c.size()).tolist())
+            if dim > 0:
+                c.ints(c.size())  # (bounding entities)
+            out[(dim, tag)] = (phys, parts)
+    return out
+
+
+def _nodes(c: _Cursor):
+    n_blocks, n_nodes = c.size(), c.size()
+    c.sizes(2)
+    tags, xyz = [], []
+    for _ in range(n_blocks):
+        dim, _tag, parametric = c.ints(3).tolist()
+        n = c.size()
+        tags.append(c.sizes(n))
+        x = c.doubles(n * (3 + (dim if parametric else 0))).reshape(n, -1)
+        xyz.append(x[:, :3])
+    tags = np.concatenate(tags) if tags else np.zeros(0, np.int64)
+    if len(tags) != n_nodes:
+        raise ValueError(f"{len(tags)} nodes in the blocks, {n_nodes} in the header")
+    return tags, (np.concatenate(xyz) if xyz else np.zeros((0, 3)))
+
+
+def _elements(c: _Cursor):
+    """[(dim, entity tag, element type, element tags, node tags (n, k))] of ``$Elements``."""
+    n_blocks = c.size()
+    c.sizes(3)
+    blocks = []
+    for _ in range(n_blocks):
+        dim, ent, etype = c.ints(3).tolist()
+        n = c.size()
+        k = _NODES.get(etype)
+        if k is None:
+            what = _NAMES.get(etype, f"element type {etype}")
+            raise InputError(f"expected linear tetrahedra (and triangles, lines, points) in the .msh, found {what} elements")
+        rows = c.sizes(n * (1 + k)).reshape(n, 1 + k)
+        blocks.append((dim, ent, etype, rows[:, 0], rows[:, 1:]))
+    return blocks
+
+
+def _sections(raw: bytes):
+    """Yield (name, content start, cursor factory) for each ``$Section`` of a MSH 4.1 file,
+    parsing the binary ones in order (their bytes may hold anything, ``$`` included)."""
+    first = raw.index(b"\n") + 1
+    fmt = raw[first : raw.index(b"\n", first)].split()
+    version, binary, size = fmt[0].decode(), fmt[1] == b"1", int(fmt[2])
+    pos = raw.index(b"\n", first) + 1
+    endian = "<"
+    if binary:
+        one = raw[pos : pos + 4]
+        endian = "<" if np.frombuffer(one, "<i4")[0] == 1 else ">"
+        pos += 4
+    pos = raw.index(b"$EndMeshFormat", pos) + len(b"$EndMeshFormat")
+    return version, binary, {4: "u4", 8: "u8"}.get(size, "u8"), endian, pos
+
+
+def _read41(path: Path, raw: bytes):
+    """(points, tets, materials, faces, tags, physical names, meta text, partition of each
+    tet or None) of a MSH 4.1 file, ours or any gmsh wrote (partitioned or not)."""
+    version, binary, size_t, endian, pos = _sections(raw)
+    names, ents, nodes, blocks, meta = {}, {}, None, [], None
+    while True:
+        start = raw.find(b"$", pos)
+        if start < 0:
+            break
+        eol = raw.index(b"\n", start)
+        name = raw[start + 1 : eol].strip().decode("ascii", errors="replace")
+        body = eol + 1
+        end_marker = f"$End{name}".encode()
+        if name in ("Entities", "PartitionedEntities", "Nodes", "Elements"):
+            end = None if binary else raw.index(end_marker, body)
+            c = _Cursor(raw, body, end, binary, size_t, endian)
+            if name == "Entities":
+                ents.update(_entities(c, False))
+            elif name == "PartitionedEntities":
+                ents.update(_entities(c, True))
+            elif name == "Nodes":
+                nodes = _nodes(c)
+            else:
+                blocks = _elements(c)
+            after = c.pos if binary else body
+        else:
+            after = body
+        close = raw.index(end_marker, after)
+        text = raw[body:close]
+        if name == "PhysicalNames":
+            for line in text.decode("utf-8").splitlines()[1:]:
+                m = re.match(r'\s*(\d+)\s+(-?\d+)\s+"(.*)"\s*$', line)
+                if m:
+                    names[(int(m.group(1)), int(m.group(2)))] = m.group(3)
+        elif name == "Terramesh":
+            # (one JSON line as written; gmsh, re-saving a file, wraps it at 1024 characters)
+            meta = text.replace(b"\r", b"").replace(b"\n", b"").decode("utf-8").strip()
+        pos = close + len(end_marker)
+    if nodes is None:
+        raise InputError(f"expected a $Nodes section in '{path}', found none")
+    return names, ents, nodes, blocks, meta
+
+
+def _unique_nodes(path: Path, node_tags: np.ndarray, xyz: np.ndarray):
+    """Nodes sorted by tag, each once (a node given twice must be at one place)."""
+    order = np.argsort(node_tags, kind="stable")
+    node_tags, xyz = node_tags[order], xyz[order]
+    dup = np.flatnonzero(node_tags[1:] == node_tags[:-1])
+    if len(dup):
+        if np.any(xyz[dup] != xyz[dup + 1]):
+            raise InputError(f"expected each node of '{path}' once, found node {int(node_tags[dup[0]])} at two places")
+        keep = np.ones(len(node_tags), bool)
+        keep[dup + 1] = False
+        node_tags, xyz = node_tags[keep], xyz[keep]
+    return node_tags, xyz
+
+
+def _assemble(path: Path, names, ents, nodes, blocks, meta):
+    """The TetMesh (and the tets' partitions, or None) of a parsed MSH 4.1 file."""
+    node_tags, xyz = _unique_nodes(path, *nodes)
+
+    def index(t):
+        i = np.searchsorted(node_tags, t)
+        i = np.minimum(i, len(node_tags) - 1)
+        if t.size and np.any(node_tags[i] != t):
+            raise InputError(f"expected every element's nodes in the $Nodes of '{path}', found an element on a missing node")
+        return i
+
+    ghosts = ents.get("ghosts", set())
+    phys = {k: v for k, v in ents.items() if k != "ghosts"}
+    vol, tri = [], []
+    for dim, ent, etype, etags, conn in blocks:
+        if dim == 3 and ent in ghosts:
+            continue  # (ghost cells: copies of a neighbouring partition's tets)
+        p, parts = phys.get((dim, ent), ((), ()))
+        group = p[0] if p else (1 if dim == 3 else 0)
+        if etype in (4, 11):
+            vol.append((etags, conn[:, :4], group, parts[0] - 1 if len(parts) == 1 else -1))
+        elif etype in (2, 9):
+            tri.append((etags, conn[:, :3], group))
+    if not vol:
+        raise InputError(f"expected linear tetrahedra in '{path}', found none")
+    etags = np.concatenate([v[0] for v in vol])
+    o = np.argsort(etags, kind="stable")  # (element tags give the tets' order: ours write it)
+    if np.any(etags[o][1:] == etags[o][:-1]):
+        raise InputError(f"expected each tet of '{path}' once, found element {int(etags[o][1:][etags[o][1:] == etags[o][:-1]][0])} twice")
+    tets = index(np.concatenate([v[1] for v in vol])[o])
+    mats = np.concatenate([np.full(len(v[0]), v[2]) for v in vol])[o].astype(np.int32)
+    part = np.concatenate([np.full(len(v[0]), v[3]) for v in vol])[o]
+    if tri:
+        ftags = np.concatenate([t[0] for t in tri])
+        fo = np.argsort(ftags, kind="stable")
+        faces = index(np.concatenate([t[1] for t in tri])[fo])
+        tags = np.concatenate([np.full(len(t[0]), t[2]) for t in tri])[fo].astype(np.int32)
+    else:
+        faces, tags = np.zeros((0, 3), np.int64), np.zeros(0, np.int32)
+    kw = parse_meta(meta)
+    if meta is None:  # a foreign file: names from the physical groups
+        kw["tag_names"] = {t: n for (d, t), n in names.items() if d == 2} or kw["tag_names"]
+        kw["material_names"] = {t: n for (d, t), n in names.items() if d == 3} or kw["material_names"]
+    partitioned = bool(np.all(part >= 0)) and any(len(v[1]) for v in phys.values())
+    return TetMesh(xyz, tets, mats, faces, tags, **kw), (part if partitioned else None)
+
+
+def read_partitioned(path: Path):
+    """(TetMesh, partition of each tet or None) of a ``.msh``: MSH 4.1 (binary or ASCII,
+    partitioned or not) by our reader; older versions through meshio (no partitions)."""
+    path = Path(path)
+    raw = path.read_bytes()
+    if not raw.startswith(b"$MeshFormat"):
+        raise InputError(f"expected a Gmsh .msh file at '{path}', found {raw[:20]!r}")
+    try:
+        version = raw[raw.index(b"\n") + 1 :].split(None, 1)[0].decode()
+    except (ValueError, IndexError, UnicodeDecodeError):
+        raise InputError(f"expected a MSH version after $MeshFormat in '{path}', found none") from None
+    if version != "4.1":
+        return _read_meshio(path, raw), None
+    try:
+        parsed = _read41(path, raw)
+    except (ValueError, IndexError, KeyError, UnicodeDecodeError) as exc:
+        raise InputError(f"expected a complete MSH 4.1 file at '{path}', found a truncated or corrupt one ({exc})") from None
+    return _assemble(path, *parsed)
+
+
 def read(path: Path) -> TetMesh:
-    """Read a ``.msh`` (ours or any gmsh tet mesh) through meshio; names from physical groups."""
+    """Read a ``.msh`` (ours or any gmsh tet mesh, partitioned or not)."""
+    return read_partitioned(path)[0]
+
+
+def _read_meshio(path: Path, raw: bytes) -> TetMesh:
+    """MSH 2.2 / 4.0 through meshio; names from the physical groups."""
     import meshio
 
-    with open(path, "rb") as fh:
-        head = fh.read(1 << 16)
-        fh.seek(max(0, path.stat().st_size - _TAIL))
-        tail = fh.read()
-    if not head.startswith(b"$MeshFormat"):
-        raise InputError(f"expected a Gmsh .msh file at '{path}', found {head[:20]!r}")
-    # Our provenance: the last section (older files have it right after $MeshFormat)
-    m_meta = re.search(rb"\$Terramesh\n(.*?)\n\$EndTerramesh\n?$", tail, re.S) or re.search(
-        rb"\$Terramesh\n(.*?)\n\$EndTerramesh", head, re.S
-    )
     try:
         m = meshio.read(path, file_format="gmsh")
     except (Exception, SystemExit) as exc:  # meshio raises assorted errors, and exits on some
         raise InputError(f"expected a readable .msh at '{path}', found a corrupt file ({exc})") from None
+    m_meta = re.search(rb"\$Terramesh\n(.*?)\n\$EndTerramesh", raw, re.S)
     mesh = from_meshio(m, path, "gmsh:physical", "gmsh:physical", m_meta.group(1).decode() if m_meta else None)
-    if not m_meta:  # a foreign file: names from the physical groups
+    if not m_meta:
         tag_names = {int(v[0]): k for k, v in m.field_data.items() if int(v[1]) == 2}
         mat_names = {int(v[0]): k for k, v in m.field_data.items() if int(v[1]) == 3}
         mesh = replace(mesh, tag_names=tag_names or mesh.tag_names, material_names=mat_names or mesh.material_names)

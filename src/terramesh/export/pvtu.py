@@ -23,19 +23,8 @@ import numpy as np
 
 from terramesh.errors import InputError
 from terramesh.export._atomic import atomic, atomic_dir
+from terramesh.export._partition import partition
 from terramesh.records import TetMesh
-
-
-def partition(mesh: TetMesh, n: int) -> np.ndarray:
-    """Part of each tet (n_tets,) int: METIS on the tets' face-sharing graph."""
-    import pymetis
-
-    if not (isinstance(n, int) and 1 <= n <= max(1, mesh.n_tets)):
-        raise InputError(f"expected --partitions between 1 and the {mesh.n_tets:,} tets, found {n}")
-    if n == 1:
-        return np.zeros(mesh.n_tets, np.int64)
-    res = pymetis.part_mesh(n, np.asarray(mesh.tets), gtype=pymetis.GType.DUAL, ncommon=3)
-    return np.asarray(res.element_part, np.int64)
 
 
 def pieces_folder(path: Path) -> Path:
@@ -104,8 +93,14 @@ def _pvtu_xml(folder: str, names: list[str]) -> str:
 
 
 def read(path: Path) -> TetMesh:
-    """Assemble the whole mesh from a ``.pvtu`` and its pieces, checking that they are one
-    mesh: every global tet exactly once, every shared node at one place."""
+    """The whole mesh of a ``.pvtu`` (see :func:`read_partitioned`)."""
+    return read_partitioned(path)[0]
+
+
+def read_partitioned(path: Path):
+    """(TetMesh, piece of each tet): the whole mesh assembled from a ``.pvtu`` and its pieces,
+    checked to be one mesh: every global tet exactly once, every shared node at one place,
+    the faces on those nodes."""
     import re
     from dataclasses import replace
 
@@ -130,7 +125,8 @@ def read(path: Path) -> TetMesh:
     T = np.full((n_tets, 4), -1, np.int64)
     M = np.zeros(n_tets, np.int32)
     seen = np.zeros(n_tets, np.int64)
-    for piece, gn, gc in parts:
+    piece_of = np.zeros(n_tets, np.int64)
+    for k, (piece, gn, gc) in enumerate(parts):
         shared = ~np.isnan(P[gn, 0])
         if np.any(np.abs(P[gn[shared]] - piece.points[shared]) > 0):
             raise InputError(f"expected the pieces of '{path}' to agree on their shared nodes, found different coordinates")
@@ -141,6 +137,7 @@ def read(path: Path) -> TetMesh:
         np.add.at(seen, cells, 1)
         T[cells] = gn[piece.tets]
         M[cells] = piece.materials
+        piece_of[cells] = k
     if np.any(seen != 1) or np.isnan(P).any():
         raise InputError(
             f"expected the pieces of '{path}' to hold every tet once and every node, found {int((seen == 0).sum())} tets missing, "
@@ -148,4 +145,4 @@ def read(path: Path) -> TetMesh:
         )
     folder = Path(path).parent / Path(sources[0]).parent
     faces, tags = vtu.read_companion(Path(path), folder / faces_name(folder), P)
-    return replace(parts[0][0], points=P, tets=T, materials=M, boundary_faces=faces, face_tags=tags)
+    return replace(parts[0][0], points=P, tets=T, materials=M, boundary_faces=faces, face_tags=tags), piece_of
