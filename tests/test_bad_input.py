@@ -64,6 +64,21 @@ def files(tmp_path, mesh_file):
     f["big"] = write_raster(tmp_path / "big.tif", np.full((300, 300), 1000.0, np.float32), T, UTM)
     (tmp_path / "corrupt.tif").write_bytes(f["dem"].read_bytes()[:500])
     f["corrupt"] = tmp_path / "corrupt.tif"
+    import terramesh as tm
+
+    tm.write_mesh(tm.read_mesh(mesh_file), tmp_path / "whole.msh")
+    f["cutmsh"] = tmp_path / "cut.msh"
+    f["cutmsh"].write_bytes((tmp_path / "whole.msh").read_bytes()[:-5000])
+    (tmp_path / "whole.msh").unlink()
+    f["hexmsh"] = tmp_path / "hex.msh"
+    f["hexmsh"].write_text(
+        "$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Nodes\n1 8 1 8\n3 1 0 8\n"
+        + "".join(f"{i + 1}\n" for i in range(8))
+        + "".join(f"{i & 1} {i >> 1 & 1} {i >> 2}\n" for i in range(8))
+        + "$EndNodes\n$Elements\n1 1 1 1\n3 1 5 1\n1 1 2 4 3 5 6 8 7\n$EndElements\n"
+    )
+    f["lonevtu"] = tmp_path / "lone.vtu"
+    shutil.copy(mesh_file, f["lonevtu"])  # (its faces file stays behind: the volume names m_faces.vtu)
     (tmp_path / "exists.vtu").write_text("keep me")
     f["exists"] = tmp_path / "exists.vtu"
     f["nofaults"] = tmp_path / "f.geojson"
@@ -177,6 +192,10 @@ CASES = [
     ("check-missing", ["check", "{tmp}/none.vtu"], "found nothing"),
     ("check-not-a-mesh", ["check", "{textmesh}"], "expected"),
     ("info-not-a-mesh", ["info", "{textmesh}"], "expected"),
+    ("check-msh-truncated", ["check", "{cutmsh}"], "truncated or corrupt"),
+    ("check-msh-hexahedra", ["check", "{hexmsh}"], "found hexahedron elements"),
+    ("check-vtu-faces-file-gone", ["check", "{lonevtu}"], "faces file 'm_faces.vtu' next to 'lone.vtu'"),
+    ("export-partitions-to-inp", ["export", "{mesh}", "{tmp}/p.inp", "--partitions", "2"], "OUT.pvtu or OUT.msh"),
     ("export-existing", ["export", "{mesh}", "{exists}"], "--overwrite"),
     ("export-unwritable", ["export", "{mesh}", "/proc/f.inp", "--calculix"], "not writable"),
     ("report-section-outside", ["report", "{mesh}", "-o", "{tmp}/rep", "--section", "0", "0", "1", "1"], "section"),

@@ -416,3 +416,112 @@ def test_partitioned_pvtu_is_balanced_conforming_and_reads_back_as_the_whole(tmp
     assert main(["check", str(out)]) == 0 and "VALID" in capsys.readouterr().out
     (tmp_path / "p" / "p_2.vtu").unlink()  # a piece lost: said, exit 2
     assert main(["check", str(out)]) == 2 and "p_2.vtu" in capsys.readouterr().err
+
+
+def _gmsh():
+    gmsh = pytest.importorskip("gmsh")
+    gmsh.initialize(["gmsh", "-noenv"])
+    gmsh.option.setNumber("General.Terminal", 0)
+    return gmsh
+
+
+def _gmsh_sees_the_partitions(out, mesh, parts):
+    """gmsh's reader on a partitioned .msh: its partitions are ``parts`` (see the test below)."""
+    shared = {}
+    for k in range(4):
+        for v in np.unique(mesh.tets[parts == k]):
+            shared.setdefault(int(v), set()).add(k + 1)
+    gmsh = _gmsh()
+    try:
+        gmsh.open(str(out))
+        assert gmsh.model.getNumberOfPartitions() == 4
+        tets_in = np.zeros(4, np.int64)
+        for dim, tag in gmsh.model.getEntities(3):
+            ps = gmsh.model.getPartitions(dim, tag)
+            types, etags, _ = gmsh.model.mesh.getElements(dim, tag)
+            if not len(ps):
+                assert not len(types)  # (the model's volume: its mesh is on the partitions)
+                continue
+            assert len(ps) == 1 and list(types) == [4]
+            got = np.asarray(etags[0], np.int64) - 1
+            assert np.all(parts[got] == ps[0] - 1)
+            parent = gmsh.model.getParent(dim, tag)
+            assert set(mesh.materials[got].tolist()) == {parent[1]}
+            assert list(gmsh.model.getPhysicalGroupsForEntity(dim, tag)) == [parent[1]]
+            tets_in[ps[0] - 1] += len(got)
+        assert tets_in.tolist() == np.bincount(parts).tolist()
+        interface = 0
+        for dim in (0, 1, 2):
+            for d, tag in gmsh.model.getEntities(dim):
+                ps = set(int(p) for p in gmsh.model.getPartitions(d, tag))
+                if len(ps) < 2:
+                    continue
+                nodes, _, _ = gmsh.model.mesh.getNodes(d, tag)
+                assert all(shared[int(n) - 1] == ps for n in nodes)
+                interface += len(nodes)
+        assert interface == sum(len(s) > 1 for s in shared.values()) > 0
+        node_tags, xyz, _ = gmsh.model.mesh.getNodes()
+        np.testing.assert_array_equal(np.reshape(xyz, (-1, 3)), mesh.points[np.asarray(node_tags, np.int64) - 1])
+    finally:
+        gmsh.finalize()
+
+
+def test_partitioned_msh_is_what_gmsh_reads_as_partitions(tmp_path, faulted_layers, capsys):
+    # `export M OUT.msh --partitions 4`: gmsh's own reader sees 4 partitions; each partition's
+    # volume entities hold its METIS part's tets (within 5 % of the mean) under the material's
+    # physical group, its surface entities the tagged faces of those tets; the interface
+    # entities hold exactly the nodes each set of partitions shares; node tags are global ids.
+    from terramesh.cli.main import main
+    from terramesh.export._partition import partition
+
+    mesh = faulted_layers
+    src = tmp_path / "m.vtu"
+    tm.write_mesh(mesh, src)
+    out = tmp_path / "p.msh"
+    assert main(["export", str(src), str(out), "--partitions", "4", "-q"]) == 0
+    parts = partition(mesh, 4)
+    assert np.abs(np.bincount(parts) / np.bincount(parts).mean() - 1).max() <= 0.05
+    _gmsh_sees_the_partitions(out, mesh, parts)
+    # terramesh reads it back whole, with its parts, and says so.
+    back, got = tm.export.read_partitions(out)
+    assert np.array_equal(got, parts) and np.array_equal(back.points, mesh.points) and np.array_equal(back.tets, mesh.tets)
+    assert np.array_equal(back.boundary_faces, mesh.boundary_faces) and np.array_equal(back.face_tags, mesh.face_tags)
+    capsys.readouterr()
+    assert main(["check", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "VALID" in printed and f"partitions 4: {np.bincount(parts).min():,} .. {np.bincount(parts).max():,} tets" in printed
+    assert main(["info", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["partitions"]["tets"] == np.bincount(parts).tolist()
+
+
+@pytest.mark.parametrize("binary", [1, 0])
+def test_check_reads_a_msh_gmsh_partitioned(tmp_path, faulted_layers, capsys, binary):
+    # The issue's case: a user partitions terramesh's .msh in gmsh (binary or ASCII); `check`
+    # reads it (was "corrupt file (np.int32(110))"), validates the union and lists the parts.
+    from terramesh.cli.main import main
+
+    mesh = faulted_layers
+    src = tmp_path / "m.msh"
+    tm.write_mesh(mesh, src)
+    out = tmp_path / "g.msh"
+    gmsh = _gmsh()
+    try:
+        gmsh.open(str(src))
+        gmsh.model.mesh.partition(3)
+        gmsh.option.setNumber("Mesh.Binary", binary)
+        gmsh.write(str(out))
+    finally:
+        gmsh.finalize()
+    capsys.readouterr()
+    assert main(["check", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "VALID" in printed and "partitions 3:" in printed
+    back, parts = tm.export.read_partitions(out)
+    assert np.bincount(parts).sum() == mesh.n_tets and len(np.bincount(parts)) == 3
+    # (binary: bit-exact; gmsh's ASCII has 16 significant digits)
+    np.testing.assert_allclose(back.points, mesh.points, rtol=0 if binary else 1e-15)
+    np.testing.assert_array_equal(back.tets, mesh.tets)  # (gmsh keeps the element tags: the order)
+    assert back.tag_names == mesh.tag_names and back.material_names == mesh.material_names
+    a = sorted(zip(map(tuple, np.sort(mesh.boundary_faces, axis=1).tolist()), mesh.face_tags.tolist(), strict=True))
+    b = sorted(zip(map(tuple, np.sort(back.boundary_faces, axis=1).tolist()), back.face_tags.tolist(), strict=True))
+    assert a == b

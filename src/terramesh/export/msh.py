@@ -300,7 +300,8 @@ def _nodes(c: _Cursor):
         dim, _tag, parametric = c.ints(3).tolist()
         n = c.size()
         tags.append(c.sizes(n))
-        x = c.doubles(n * (3 + (dim if parametric else 0))).reshape(n, -1)
+        width = 3 + (dim if parametric else 0)
+        x = c.doubles(n * width).reshape(n, width)
         xyz.append(x[:, :3])
     tags = np.concatenate(tags) if tags else np.zeros(0, np.int64)
     if len(tags) != n_nodes:
