@@ -42,30 +42,52 @@ def same(a: tm.TetMesh, b: tm.TetMesh, exact=True):
     assert a.tag_names == b.tag_names and a.material_names == b.material_names
 
 
-@pytest.mark.parametrize("suffix,opts", [(".vtu", {}), (".vtu", {"compression": "zlib"}), (".msh", {}), (".inp", {}), (".xdmf", {})])
-def test_round_trip(tmp_path, mesh, suffix, opts):
+def _every_format():
+    from terramesh.export import FORMATS
+    from terramesh.export.meshio_io import ROUND_TRIP
+
+    cases = [(s, {}) for s in FORMATS if s != ".pvtu"] + [(".vtu", {"compression": "zlib"}), (".pvtu", {"partitions": 3})]
+    return cases + [(".msh", {"partitions": 3})] + [(s, {}) for s in ROUND_TRIP]
+
+
+@pytest.fixture(scope="module")
+def two_materials(mesh):
+    mats = np.where(np.arange(mesh.n_tets) % 5 == 0, 3, 1).astype(np.int32)
+    return dataclasses.replace(mesh, materials=mats, material_names={1: "granite", 3: "basalt"})
+
+
+@pytest.mark.parametrize("suffix,opts", _every_format(), ids=lambda v: v if isinstance(v, str) else "-".join(map(str, v.items())))
+def test_every_format_round_trips(tmp_path, two_materials, suffix, opts):
+    """Every output terramesh accepts, written and read back: points bit-exact (every format
+    here stores binary doubles, or 17 digits in .inp), tets in their order, materials and tags
+    where the format keeps them (meshio_io.KEEPS, no more and no less), names, CRS and the
+    provenance in terramesh's own formats; no temporary left behind."""
+    from terramesh.export import FORMATS
+    from terramesh.export.meshio_io import keeps
+
+    mesh = two_materials
     out = tmp_path / f"m{suffix}"
     files = write_mesh(mesh, out, **opts)
-    assert all(f.exists() for f in files)
+    assert files[0] == out and all(f.exists() for f in files)
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporaries
     back = tm.read_mesh(out)
-    same(mesh, back)
-    assert back.crs == UTM and back.meta.get("source_sha256") == "0" * 64
-    assert back.lattice == mesh.lattice and back.lattice.kind == "uniform"
-    assert tm.validate(back).valid
-    assert not list(tmp_path.glob(".*tmp*"))  # no temporaries left
-
-
-@pytest.mark.parametrize("suffix", [".vtk", ".mesh"])
-def test_meshio_long_tail(tmp_path, mesh, suffix):
-    out = tmp_path / f"m{suffix}"
-    write_mesh(mesh, out)
-    import meshio
-
-    m = meshio.read(out)
-    assert {c.type for c in m.cells} == {"tetra", "triangle"}
-    back = tm.read_mesh(out)
-    np.testing.assert_allclose(back.points, mesh.points)
+    np.testing.assert_array_equal(back.points, mesh.points)
     np.testing.assert_array_equal(back.tets, mesh.tets)
+    ours = suffix in FORMATS
+    kept = {"materials", "tags"} if ours else keeps(out)
+    assert np.array_equal(back.materials, mesh.materials) == ("materials" in kept)
+
+    def faces(m):
+        return sorted((tuple(np.roll(f, -np.argmin(f))), t) for f, t in zip(m.boundary_faces.tolist(), m.face_tags.tolist(), strict=True))
+
+    assert (faces(back) == faces(mesh)) == ("tags" in kept)  # same faces, same orientation, same tags
+    if ours:
+        assert back.tag_names == mesh.tag_names and back.material_names == mesh.material_names
+        assert back.crs == UTM and back.meta.get("source_sha256") == "0" * 64
+        assert back.lattice == mesh.lattice and back.lattice.kind == "uniform"
+        # (the two materials are arbitrary, not layers: validation says so for both alike)
+        before, after = tm.validate(mesh), tm.validate(back)
+        assert {k: c.passed for k, c in before.checks.items()} == {k: c.passed for k, c in after.checks.items()}
 
 
 def test_gmsh_reads_msh_and_lists_the_names(tmp_path, mesh):
@@ -299,14 +321,31 @@ def test_an_interrupted_report_leaves_no_folder(tmp_path, utm_tif, monkeypatch):
     assert all(f.is_file() and f.parent == tmp_path / "r_report" for f in files)
 
 
-def test_meshio_chatter_goes_through_the_log(tmp_path, utm_tif, capsys):
+def test_meshio_chatter_goes_through_the_log(tmp_path, utm_tif, capsys, monkeypatch):
     # meshio prints its warnings to stderr itself; terramesh logs them (prefixed, one line
-    # each) so that -q silences them.
+    # each) so that -q silences them; a format that drops the tags is said, once.
+    import meshio
+
     from terramesh.cli.main import main
 
     path, *_ = utm_tif
-    assert main(["mesh", str(path), "--depth", "2000", "-o", str(tmp_path / "a.mesh"), "--no-report"]) == 0
+    assert main(["mesh", str(path), "--depth", "2000", "-o", str(tmp_path / "a.cgns"), "--no-report"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["terramesh: WARNING: meshio: Medit can only write one cell data array. Picking material, skipping boundary_tag."]
-    assert main(["mesh", str(path), "--depth", "2000", "-o", str(tmp_path / "b.mesh"), "--no-report", "-q"]) == 0
+    assert err == [
+        "terramesh: WARNING: a.cgns keeps the points and tets but not the materials or the tags: "
+        "write .vtu, .msh, .exo, .inp or .xdmf to keep them"
+    ]
+    assert main(["mesh", str(path), "--depth", "2000", "-o", str(tmp_path / "b.cgns"), "--no-report", "-q"]) == 0
     assert capsys.readouterr().err == ""
+    real = meshio.write
+
+    def chatty(*a, **k):
+        import sys
+
+        print("Warning: first thing\nWarning: second thing", file=sys.stderr)
+        return real(*a, **k)
+
+    monkeypatch.setattr(meshio, "write", chatty)
+    assert main(["mesh", str(path), "--depth", "2000", "-o", str(tmp_path / "c.vtk"), "--no-report"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["terramesh: WARNING: meshio: first thing", "terramesh: WARNING: meshio: second thing"]

@@ -18,7 +18,7 @@ from terramesh._version import __version__
 from terramesh.check import ValidationReport, validate
 from terramesh.config import MeshConfig
 from terramesh.errors import InputError, OutputExistsError
-from terramesh.export import PARTITIONED, check_partitions, check_writable, write_mesh
+from terramesh.export import PARTITIONED, check_partitions, check_writable, outputs_for, write_mesh
 from terramesh.input.crs import sha256_file
 from terramesh.input.dem import Dem, Points, is_points_file, read_dem, read_points
 from terramesh.input.grid import Grid, to_grid
@@ -564,10 +564,11 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
     outs = [Path(o) for o in config.output]
     seen = {}
     for o in outs:
-        key = o.resolve()
-        if key in seen:
-            raise InputError(f"expected each output once, found '{o}' given twice (as '{seen[key]}' too)")
-        seen[key] = o
+        for f in outputs_for(o):  # (an .xdmf and an .xmf of one name would share the .h5)
+            key = f.resolve()
+            if key in seen:
+                raise InputError(f"expected each output once, found '{f}' written by '{o}' and '{seen[key]}' both")
+            seen[key] = o
     for o in outs:
         check_writable(o, config.overwrite)
     check_partitions(outs, config.partitions)

@@ -73,7 +73,12 @@ def outputs_for(path: str | Path) -> list[Path]:
     """Every file a write to ``path`` creates (``.vtu`` also makes ``_faces.vtu``, ``.xdmf``
     ``.h5``, ``.pvtu`` the folder of its pieces)."""
     path = Path(path)
-    extra = {".xdmf": [path.with_suffix(".h5")], ".pvtu": [path.with_suffix("")], ".vtu": [path.with_name(f"{path.stem}_faces.vtu")]}
+    extra = {
+        ".xdmf": [path.with_suffix(".h5")],
+        ".xmf": [path.with_suffix(".h5")],
+        ".pvtu": [path.with_suffix("")],
+        ".vtu": [path.with_name(f"{path.stem}_faces.vtu")],
+    }
     return [path, *extra.get(path.suffix.lower(), [])]
 
 

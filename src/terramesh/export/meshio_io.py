@@ -1,7 +1,9 @@
 """Every other format, through meshio: tets and tagged triangles, tags as cell data.
 
-Names of tags cannot be stored in most of these formats; the integer ids are those of
-DESIGN.md (1 top, 2 bottom, 3 west, 4 east, 5 south, 6 north).
+Names of tags and the CRS are stored by none of these formats; the integer ids are those of
+DESIGN.md (1 top, 2 bottom, 3 west, 4 east, 5 south, 6 north). What each keeps beyond the
+points and tets is :data:`KEEPS` (a round-trip test holds every format to it); writing one that
+drops the materials or the tags says so in a warning.
 """
 
 from __future__ import annotations
@@ -9,12 +11,14 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from terramesh.errors import InputError
-from terramesh.export._atomic import atomic
+from terramesh.export._atomic import atomic, transaction
 from terramesh.export._meta import from_meshio
 from terramesh.records import TetMesh
 
@@ -31,15 +35,19 @@ ROUND_TRIP = (
     ".mesh",
     ".meshb",
     ".cgns",
-    ".xml",
     ".mdpa",
     ".vol",
-    ".node",
     ".post",
     ".post.gz",
     ".dato",
     ".dato.gz",
 )
+#: What each format keeps of the materials and the face tags (tests/test_export.py checks every
+#: one by writing and reading back; Medit's one reference per element carries the material on
+#: tets and the tag on triangles). (DOLFIN .xml and TetGen .node/.ele were dropped: they keep
+#: tets only and came back as several files, one of them not read back.)
+KEEPS = {".vtk": {"materials", "tags"}, ".xmf": {"materials", "tags"}, ".med": {"materials", "tags"}}
+KEEPS |= {".mesh": {"materials", "tags"}, ".meshb": {"materials", "tags"}}
 
 
 def supported() -> str:
@@ -76,29 +84,52 @@ def _chatter_to_log():
                 log.warning("meshio: %s", text)
 
 
+def keeps(path: Path) -> set:
+    """What the format of ``path`` keeps of the materials and tags ({"materials", "tags"} or less)."""
+    ext = "".join(Path(path).suffixes[-2:]).lower() if len(Path(path).suffixes) > 1 else Path(path).suffix.lower()
+    return KEEPS.get(ext, KEEPS.get(Path(path).suffix.lower(), set()))
+
+
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
+    """Write through meshio. meshio is given a file in a temporary folder beside ``path``, and
+    every file it makes there (an ``.xmf``'s ``.h5``) is placed together (all or none)."""
     import meshio
 
+    path = Path(path)
     fmt = meshio_format(path)
-    m = meshio.Mesh(
-        np.asarray(mesh.points),
-        [("tetra", np.asarray(mesh.tets)), ("triangle", np.asarray(mesh.boundary_faces))],
-        cell_data={
+    if fmt == "medit":  # (one reference per element: the material of a tet, the tag of a face)
+        cell_data = {"medit:ref": [mesh.materials, mesh.face_tags]}
+    else:
+        cell_data = {
             "material": [mesh.materials, np.zeros(len(mesh.boundary_faces), np.int32)],
             "boundary_tag": [np.zeros(len(mesh.tets), np.int32), mesh.face_tags],
-        },
+        }
+    m = meshio.Mesh(
+        np.asarray(mesh.points), [("tetra", np.asarray(mesh.tets)), ("triangle", np.asarray(mesh.boundary_faces))], cell_data=cell_data
     )
-    with atomic(path, overwrite) as tmp:
+    lost = {"materials", "tags"} - keeps(path)
+    if lost:
+        log.warning(
+            "%s keeps the points and tets but not the %s: write .vtu, .msh, .exo, .inp or .xdmf to keep them",
+            path.name,
+            " or the ".join(sorted(lost)),
+        )
+    with tempfile.TemporaryDirectory(prefix=f".{path.stem}.", suffix=".tmp", dir=path.resolve().parent) as folder:
         try:
             with _chatter_to_log():
-                meshio.write(tmp, m, file_format=fmt)
+                meshio.write(Path(folder) / path.name, m, file_format=fmt)
         except (ImportError, AssertionError, ValueError, KeyError, TypeError, NotImplementedError) as exc:
             # meshio's writers refuse what they cannot hold in assorted ways: one line, exit 2
             raise InputError(
                 f"expected a format meshio can write tetrahedra and tagged triangles to, found its '{fmt}' writer refusing "
                 f"this mesh ({type(exc).__name__}: {str(exc)[:120] or 'no message'}); use .vtu, .msh, .inp or .xdmf"
             ) from None
-    return [path]
+        made = sorted(Path(folder).iterdir(), key=lambda p: p.name != path.name)
+        with transaction():
+            for f in made:
+                with atomic(path.parent / f.name, overwrite) as tmp:
+                    os.replace(f, tmp)
+    return [path.parent / f.name for f in made]
 
 
 def read(path: Path) -> TetMesh:
