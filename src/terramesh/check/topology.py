@@ -364,7 +364,9 @@ def face_owners(tets: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_
     ``local``, (4, 3) local node triples: :data:`TET_FACES`, or a format's numbering); with
     ``second``, also the second tet and face number (-1 where the face is on one tet only).
 
-    Only tets with three or more nodes on the faces are candidates, so the sort stays small.
+    Only the faces of tets whose three nodes all lie on the given faces are candidates, and
+    the nodes are renumbered among those on the faces, so the keys pack into one int64 (two
+    for more than ~1.6 M face nodes) and the sort stays small.
 
     Raises
     ------
@@ -373,26 +375,43 @@ def face_owners(tets: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_
     """
     on = np.zeros(int(max(tets.max(initial=0), faces.max(initial=0))) + 1, bool)
     on[faces.ravel()] = True
-    cand = np.flatnonzero(on[tets].sum(axis=1) >= 3)
-    tf = tets[cand][:, local].reshape(-1, 3)
-    a = np.column_stack(sorted_faces(tf)[:3])
-    b = np.column_stack(sorted_faces(faces)[:3])
-    v = row_view(np.vstack([a, b]))
-    av, bv = v[: len(a)], v[len(a) :]
+    relabel = np.cumsum(on) - 1  # (a node's index among the face nodes)
+    n_on = int(on.sum())
+    g = on.view(np.uint8)[tets]  # (a bytes' sum of columns: twice as fast as a bool sum)
+    cand = np.flatnonzero(g[:, 0] + g[:, 1] + g[:, 2] + g[:, 3] >= 3)
+    del g
+    tf = tets[cand][:, local]  # (c, 4, 3)
+    whole = on[tf].all(axis=2)
+    slot = np.flatnonzero(whole.ravel())  # (candidate tet * 4 + local face)
+    av = _triple_keys(relabel[tf.reshape(-1, 3)[slot]], n_on)
+    bv = _triple_keys(relabel[faces], n_on)
     order = np.argsort(av, kind="stable")
     pos = np.searchsorted(av[order], bv)
     pos = np.minimum(pos, len(av) - 1)
-    hit = order[pos]
-    if not np.all(av[hit] == bv):
-        raise MeshingError(f"expected every boundary face on a tet, found {int((av[hit] != bv).sum())} faces on none")
+    hit = order[pos] if len(av) else np.zeros(len(bv), np.int64)
+    if not len(av) or not np.all(av[hit] == bv):
+        missing = len(bv) if not len(av) else int((av[hit] != bv).sum())
+        raise MeshingError(f"expected every boundary face on a tet, found {missing} faces on none")
+    hit_slot = slot[hit]
     if not second:
         # A face in two tets (internal surfaces) takes the first; callers pass outer faces.
-        return cand[hit // 4], hit % 4
+        return cand[hit_slot // 4], hit_slot % 4
     nxt = order[np.minimum(pos + 1, len(av) - 1)]
     has2 = (pos + 1 < len(av)) & (av[nxt] == bv)
-    t1, s1 = cand[hit // 4], hit % 4
-    t2, s2 = np.where(has2, cand[nxt // 4], -1), np.where(has2, nxt % 4, -1)
+    nxt_slot = slot[nxt]
+    t1, s1 = cand[hit_slot // 4], hit_slot % 4
+    t2, s2 = np.where(has2, cand[nxt_slot // 4], -1), np.where(has2, nxt_slot % 4, -1)
     return t1, s1, t2, s2
+
+
+def _triple_keys(faces: np.ndarray, n: int) -> np.ndarray:
+    """One sortable key per face (k, 3), equal for the same three nodes in any order: a
+    packed int64 when ``n``³ fits, else a 16-byte record of (s0, s1 n + s2)."""
+    s0, s1, s2, _ = sorted_faces(faces)
+    n = max(int(n), 1)
+    if n**3 < KEY_LIMIT:
+        return (s0 * n + s1) * n + s2
+    return row_view(np.column_stack([s0, s1 * n + s2]))
 
 
 def face_sides(tets: np.ndarray, points: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_FACES, strict: bool = True):

@@ -8,38 +8,103 @@ import numpy as np
 from terramesh.errors import InputError
 from terramesh.records import TetMesh
 
+#: Up to this many tets METIS partitions the tets' own dual graph; beyond, a graph of spatial
+#: bins (the dual graph of 5.6 M tets took METIS 6 s and ~640 B/tet).
+DUAL_MAX_TETS = 200_000
+#: Bins per part of the binned graph: a bin holds far less than 1 % of a part, so balancing
+#: the bins' weights balances the tets.
+BINS_PER_PART = 2000
 
-def partition(mesh: TetMesh, n: int) -> np.ndarray:
-    """Part of each tet (n_tets,) int64 in 0..n-1: METIS on the tets' face-sharing graph."""
+
+def partition(mesh: TetMesh, n: int, *, method: str | None = None) -> np.ndarray:
+    """Part of each tet (n_tets,) int64 in 0..n-1, by METIS (pymetis).
+
+    ``method`` "dual": the tets' face-sharing graph; "bins": the 6-neighbour graph of a grid of
+    near-cubic bins over the block, each weighted by the tets whose first node lies in it, the
+    tets taking their bin's part — METIS' 3 % imbalance on the bins, a tiny fraction of a part
+    each, is the tets' too, and the cuts run along bin faces (vertical walls for a block wider
+    than deep, which is what a layered model's solver wants). Default: "dual" up to
+    :data:`DUAL_MAX_TETS` tets, "bins" beyond.
+    """
     import pymetis
 
     if not (isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= max(1, mesh.n_tets)):
         raise InputError(f"expected --partitions between 1 and the {mesh.n_tets:,} tets, found {n}")
     if n == 1:
         return np.zeros(mesh.n_tets, np.int64)
-    res = pymetis.part_mesh(n, np.asarray(mesh.tets), gtype=pymetis.GType.DUAL, ncommon=3)
-    return np.asarray(res.element_part, np.int64)
+    method = method or ("dual" if mesh.n_tets <= DUAL_MAX_TETS else "bins")
+    if method == "dual":
+        res = pymetis.part_mesh(n, np.asarray(mesh.tets), gtype=pymetis.GType.DUAL, ncommon=3)
+        return np.asarray(res.element_part, np.int64)
+    bins, shape = _bins(mesh, max(BINS_PER_PART * n, 20_000))
+    weights = np.bincount(bins, minlength=int(np.prod(shape)))
+    _, part = pymetis.part_graph(n, adjacency=_grid_graph(shape), vweights=weights)
+    return np.asarray(part, np.int64)[bins]
 
 
-def node_parts(tets: np.ndarray, parts: np.ndarray, n_points: int):
+def _bins(mesh: TetMesh, target: int):
+    """The bin of each tet (its first node's) in a grid of about ``target`` near-cubic bins,
+    and the grid's shape (nx, ny, nz)."""
+    P = np.asarray(mesh.points)
+    lo, ext = P.min(axis=0), np.ptp(P, axis=0)
+    ext = np.where(ext > 0, ext, 1.0)
+    h = float(np.prod(ext) / target) ** (1 / 3)
+    shape = np.maximum(1, np.ceil(ext / h).astype(np.int64))
+    ijk = np.minimum(((P - lo) / ext * shape).astype(np.int64), shape - 1)
+    node_bin = (ijk[:, 0] * shape[1] + ijk[:, 1]) * shape[2] + ijk[:, 2]
+    first = np.ascontiguousarray(mesh.tets[:, 0])
+    return node_bin[first], tuple(int(v) for v in shape)
+
+
+def _grid_graph(shape):
+    """The 6-neighbour graph of a grid of bins, as pymetis' CSR adjacency."""
+    import pymetis
+
+    idx = np.arange(int(np.prod(shape))).reshape(shape)
+    pairs = []
+    for ax in range(3):
+        a = np.take(idx, np.arange(shape[ax] - 1), axis=ax).ravel()
+        b = np.take(idx, np.arange(1, shape[ax]), axis=ax).ravel()
+        pairs += [np.column_stack([a, b]), np.column_stack([b, a])]
+    e = np.concatenate(pairs)
+    e = e[np.lexsort((e[:, 1], e[:, 0]))]
+    xadj = np.r_[0, np.cumsum(np.bincount(e[:, 0], minlength=idx.size))]
+    return pymetis.CSRAdjacency(xadj, e[:, 1])
+
+
+def part_cells(parts: np.ndarray, n: int) -> list[np.ndarray]:
+    """The tets of each part, ascending: one stable sort instead of ``n`` scans."""
+    # (a stable sort of 16-bit keys is numpy's radix sort: linear)
+    order = np.argsort(parts.astype(np.int16) if n < 1 << 15 else parts, kind="stable")
+    bounds = np.r_[0, np.cumsum(np.bincount(parts, minlength=n))]
+    return [order[bounds[k] : bounds[k + 1]] for k in range(n)]
+
+
+def node_parts(tets: np.ndarray, parts: np.ndarray, n_points: int, cells: list | None = None):
     """Where each node lies: (lowest part (n_points,), set id (n_points,), sets).
 
     ``sets`` lists the distinct sets of two or more parts that share nodes (the interfaces),
     as sorted tuples; ``set id`` is a node's index in it, or -1 for a node inside one part.
-    Only the tets touching an interface node are looked at twice."""
+    The lowest and highest part of each node are plain assignments part by part (the last
+    write wins), ``ufunc.at`` being ~10× slower; only the tets touching an interface node are
+    looked at again."""
+    n = int(parts.max(initial=0)) + 1
+    cells = part_cells(parts, n) if cells is None else cells
     lo = np.full(n_points, np.iinfo(np.int64).max)
     hi = np.full(n_points, -1, np.int64)
-    rep = np.repeat(parts, 4)
-    np.minimum.at(lo, tets.ravel(), rep)
-    np.maximum.at(hi, tets.ravel(), rep)
+    for k in reversed(range(n)):
+        lo[tets[cells[k]]] = k
+    for k in range(n):
+        hi[tets[cells[k]]] = k
     shared = lo != hi
     set_id = np.full(n_points, -1, np.int64)
     if not shared.any():
         return lo, set_id, []
-    touch = np.flatnonzero(shared[tets].any(axis=1))
-    k = int(parts.max()) + 1
-    pairs = np.unique(tets[touch].astype(np.int64).ravel() * k + np.repeat(parts[touch], 4))
-    node, part = pairs // k, pairs % k
+    g = shared.view(np.uint8)[tets]
+    touch = np.flatnonzero(g.max(axis=1) > 0)
+    del g
+    pairs = np.unique(tets[touch].astype(np.int64).ravel() * n + np.repeat(parts[touch], 4))
+    node, part = pairs // n, pairs % n
     keep = shared[node]
     node, part = node[keep], part[keep]
     start = np.searchsorted(node, node, side="left")

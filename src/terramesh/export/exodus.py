@@ -50,6 +50,10 @@ def _lines(text: str, width: int = LEN_LINE - 1) -> list[str]:
     return [text[i : i + width] for i in range(0, len(text), width)] or [""]
 
 
+#: Rows per chunk written to netCDF (bounded temporaries).
+_ROWS = 1 << 20
+
+
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     """Write Exodus II (netCDF4 classic model, 64-bit floats)."""
     import netCDF4
@@ -58,11 +62,16 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
 
     T = mesh.tets
     mats = distinct_ids(mesh.materials)
-    order = np.argsort(mesh.materials, kind="stable")  # elements block after block
-    position = np.empty(len(T), np.int64)
-    position[order] = np.arange(len(T))  # tet -> its 0-based Exodus element number
     tags = [int(t) for t in np.unique(mesh.face_tags)]
     owner, side = face_owners(T, mesh.boundary_faces, local=EXODUS_TET_SIDES)
+    if len(mats) > 1:
+        order = np.argsort(mesh.materials, kind="stable")  # elements block after block
+        position = np.empty(len(T), np.int64)
+        position[order] = np.arange(len(T))  # tet -> its 0-based Exodus element number
+        elem = position[owner] + 1
+        del position
+    else:  # (one block: the Exodus numbering is the mesh's)
+        order, elem = None, owner + 1
     tips = fault_tip_edges(mesh)
     info = ["terramesh mesh; CRS (WKT) then provenance (JSON) follow, split in lines of 80"]
     info += ["crs_wkt: " + (mesh.crs.to_wkt() if mesh.crs is not None else "")]
@@ -76,8 +85,11 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
             _blocks(ds, mesh, mats)
             # The element number map: each Exodus element's tet index + 1 (blocks regroup the
             # tets by material; reading restores the mesh's own order from it).
-            ds.createVariable("elem_num_map", "i4", ("num_elem",))[:] = order.astype(np.int32) + 1
-            _sets(ds, mesh, tags, position[owner] + 1, side + 1, tips)
+            enm = ds.createVariable("elem_num_map", "i4", ("num_elem",))
+            for lo in range(0, len(T), _ROWS):
+                hi = min(lo + _ROWS, len(T))
+                enm[lo:hi] = (np.arange(lo, hi) if order is None else order[lo:hi]).astype(np.int32) + 1
+            _sets(ds, mesh, tags, elem, side + 1, tips)
         finally:
             ds.close()
     return [path]
@@ -118,12 +130,17 @@ def _blocks(ds, mesh: TetMesh, mats: list[int]) -> None:
         [mesh.material_names.get(m, f"material_{m}") for m in mats], LEN_NAME
     )
     for i, m in enumerate(mats, start=1):
-        conn = mesh.tets[mesh.materials == m]  # (in tet order: the block's slice of the order)
-        ds.createDimension(f"num_el_in_blk{i}", len(conn))
+        # (in tet order: the block's slice of the order; written a chunk at a time, so the
+        # 1-based int32 copy never exists whole)
+        sel = None if len(mats) == 1 else np.flatnonzero(mesh.materials == m)
+        n = len(mesh.tets) if sel is None else len(sel)
+        ds.createDimension(f"num_el_in_blk{i}", n)
         ds.createDimension(f"num_nod_per_el{i}", 4)
         c = ds.createVariable(f"connect{i}", "i4", (f"num_el_in_blk{i}", f"num_nod_per_el{i}"))
         c.setncattr("elem_type", "TETRA")  # (meshio knows TETRA, not TETRA4; VTK both)
-        c[:] = conn.astype(np.int32) + 1
+        for lo in range(0, n, _ROWS):
+            rows = mesh.tets[lo : lo + _ROWS] if sel is None else mesh.tets[sel[lo : lo + _ROWS]]
+            c[lo : lo + len(rows)] = rows.astype(np.int32) + 1
 
 
 def _sets(ds, mesh: TetMesh, tags: list[int], elem: np.ndarray, side: np.ndarray, tips: dict) -> None:

@@ -112,7 +112,8 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
         # Element tags keep the mesh's order (tets 1..n_tets, then the faces) though the blocks
         # group them by entity: a reader sorting by tag gets the tets back as they were.
         for ent, idx in vol:
-            _element_block(f, 3, ent, GMSH_TET, T if len(idx) == len(T) else T[idx], idx.astype(np.uint64) + 1)
+            whole = len(idx) == len(T)  # (one block of every tet in order: tags 1..n, generated)
+            _element_block(f, 3, ent, GMSH_TET, T if whole else T[idx], 1 if whole else idx.astype(np.uint64) + 1)
         for ent, idx in surf:
             _element_block(f, 2, ent, GMSH_TRI, F[idx], idx.astype(np.uint64) + 1 + len(T))
         first = len(T) + len(F) + 1

@@ -23,7 +23,7 @@ import numpy as np
 
 from terramesh.errors import InputError
 from terramesh.export._atomic import atomic, atomic_dir
-from terramesh.export._partition import partition
+from terramesh.export._partition import part_cells, partition
 from terramesh.records import TetMesh
 
 
@@ -45,21 +45,30 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
 
     if partitions is None:
         raise InputError(f"expected --partitions N with a .pvtu output, found none for '{path.name}'")
-    parts = partition(mesh, int(partitions))
+    n = int(partitions)
+    parts = partition(mesh, n)
     owner, _ = face_owners(mesh.tets, mesh.boundary_faces)
-    node_part = np.full(mesh.n_points, np.iinfo(np.int64).max)
-    np.minimum.at(node_part, mesh.tets.ravel(), np.repeat(parts, 4))  # each node's owner: its lowest piece
+    cells_of = part_cells(parts, n)
     folder = pieces_folder(path)
     names = []
     empty = np.zeros((0, 3), np.int64)
+    lookup = np.full(mesh.n_points, -1, np.int64)
+    earlier = np.zeros(mesh.n_points, bool)  # (nodes of the pieces written so far)
     with atomic_dir(folder, overwrite) as tmp_dir:
-        for k in range(int(partitions)):
-            cells = np.flatnonzero(parts == k)
-            nodes, local = np.unique(mesh.tets[cells], return_inverse=True)
+        for k in range(n):
+            cells = cells_of[k]
+            conn = mesh.tets[cells]
+            # The piece's nodes, ascending, by marking (no sort of its 4 x tets ids).
+            used = np.zeros(mesh.n_points, bool)
+            used[conn] = True
+            nodes = np.flatnonzero(used)
+            lookup[nodes] = np.arange(len(nodes))
+            ghost = earlier[nodes].astype(np.uint8)  # (a node a lower piece holds: its duplicate here)
+            earlier[nodes] = True
             piece = replace(
                 mesh,
                 points=mesh.points[nodes],
-                tets=local.reshape(-1, 4),
+                tets=lookup[conn],
                 materials=mesh.materials[cells],
                 boundary_faces=empty,
                 face_tags=np.zeros(0, np.int32),
@@ -68,7 +77,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
             vtu.write(
                 piece,
                 tmp_dir / name,
-                point_data={"GlobalNodeId": nodes.astype(np.int64), "vtkGhostType": (node_part[nodes] != k).astype(np.uint8)},
+                point_data={"GlobalNodeId": nodes.astype(np.int64), "vtkGhostType": ghost},
                 cell_data={"GlobalCellId": cells.astype(np.int64)},
                 faces=False,
             )
