@@ -525,3 +525,21 @@ def test_check_reads_a_msh_gmsh_partitioned(tmp_path, faulted_layers, capsys, bi
     a = sorted(zip(map(tuple, np.sort(mesh.boundary_faces, axis=1).tolist()), mesh.face_tags.tolist(), strict=True))
     b = sorted(zip(map(tuple, np.sort(back.boundary_faces, axis=1).tolist()), back.face_tags.tolist(), strict=True))
     assert a == b
+
+
+def test_binned_partition_is_balanced_and_the_pieces_are_the_whole(tmp_path, faulted_layers, monkeypatch):
+    # Beyond DUAL_MAX_TETS the parts come from METIS on a grid of spatial bins: still within
+    # 5 % of the mean, and the pieces (written from them) read back as the whole mesh.
+    from terramesh.export import _partition
+
+    mesh = faulted_layers
+    for n in (2, 4, 7):
+        sizes = np.bincount(_partition.partition(mesh, n, method="bins"), minlength=n)
+        assert sizes.min() > 0 and np.abs(sizes / sizes.mean() - 1).max() <= 0.05, (n, sizes)
+    monkeypatch.setattr(_partition, "DUAL_MAX_TETS", 0)
+    tm.write_mesh(mesh, tmp_path / "b.pvtu", partitions=4)
+    back, parts = tm.export.read_partitions(tmp_path / "b.pvtu")
+    assert np.array_equal(back.tets, mesh.tets) and np.array_equal(parts, _partition.partition(mesh, 4))
+    tm.write_mesh(mesh, tmp_path / "b.msh", partitions=4)
+    back, got = tm.export.read_partitions(tmp_path / "b.msh")
+    assert np.array_equal(back.tets, mesh.tets) and np.array_equal(got, parts)
