@@ -27,7 +27,7 @@ import numpy as np
 from terramesh.check.topology import face_owners, face_sides, fault_tip_edges
 from terramesh.errors import InputError
 from terramesh.export._atomic import atomic
-from terramesh.export._meta import crs_wkt, meta_json, parse_meta
+from terramesh.export._meta import crs_wkt, distinct_ids, meta_json, parse_meta
 from terramesh.records import FAULT_TAG_BASE, TetMesh
 
 #: C3D4 faces (0-based local nodes) S1..S4.
@@ -132,6 +132,17 @@ def _id_lines(ids: np.ndarray) -> bytes:
 C3D10_EDGES = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
 
 
+def _material_sets(f, mesh: TetMesh) -> None:
+    """``*ELSET`` of each material's tets and ``*NSET`` of its nodes."""
+    for m in distinct_ids(mesh.materials):
+        name = set_name(mesh.material_names.get(m, f"material_{m}"))
+        sel = np.flatnonzero(mesh.materials == m)
+        f.write(f"*ELSET, ELSET={name}\n".encode() + _id_lines(sel + 1))
+        used = np.zeros(mesh.n_points, bool)  # (the material's nodes by marking: no sort of 4 x tets ids)
+        used[mesh.tets[sel]] = True
+        f.write(f"*NSET, NSET={name}_NODES\n".encode() + _id_lines(np.flatnonzero(used) + 1))
+
+
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b"", quadratic: tuple | None = None) -> list[Path]:
     """Write the mesh, sets and surfaces as an Abaqus/CalculiX input file, then ``deck``
     (model and step keywords) if given.
@@ -166,11 +177,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
             conn[:, 5:] = mesh.n_points + 1 + tet_edges
             f.write(_lines("%d, " * 10 + "%d\n", conn))
         del conn
-        for m in np.unique(mesh.materials).tolist():
-            name = set_name(mesh.material_names.get(m, f"material_{m}"))
-            sel = np.flatnonzero(mesh.materials == m)
-            f.write(f"*ELSET, ELSET={name}\n".encode() + _id_lines(sel + 1))
-            f.write(f"*NSET, NSET={name}_NODES\n".encode() + _id_lines(np.unique(T[sel]) + 1))
+        _material_sets(f, mesh)
         split = bool(mesh.meta.get("split_faults"))  # each fault side a surface of its own tets
         for t in np.unique(mesh.face_tags).tolist():
             name = set_name(mesh.tag_names.get(t, f"tag_{t}"))
