@@ -26,6 +26,7 @@ import numpy as np
 
 from terramesh.check.topology import face_owners, face_sides, fault_tip_edges
 from terramesh.errors import InputError
+from terramesh.export import _text
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import crs_wkt, distinct_ids, meta_json, parse_meta
 from terramesh.records import FAULT_TAG_BASE, TetMesh
@@ -71,23 +72,35 @@ def number(v: float) -> str:
 
 def _node_lines(P: np.ndarray) -> bytes:
     """``id, x, y, z`` lines, every number in at most :data:`FIELD_WIDTH` characters: ``%.17g``
-    (exact, <= 20 characters for magnitudes in [0.1, 1e17) and zero) at C speed, and
-    :func:`number` for the rows holding any other magnitude (rare: round-off near zero)."""
+    (exact, <= 20 characters for magnitudes in [0.1, 1e17) and zero) at array speed
+    (:mod:`._text`), and :func:`number` for the rows holding any other magnitude (rare:
+    round-off near zero)."""
     a = np.abs(P)
-    odd = np.flatnonzero(np.any(((a < 0.1) & (a > 0)) | (a >= 1e17) | ~np.isfinite(P), axis=1))
-    ids = np.arange(1, len(P) + 1, dtype=np.float64)[:, None]
-    if not len(odd):
-        return _lines("%d, %.17g, %.17g, %.17g\n", np.hstack([ids, P]))
-    if not np.all(np.isfinite(P[odd])):
+    odd = np.flatnonzero(np.any(((a < _text.FLOAT_MIN) & (a > 0)) | (a >= _text.FLOAT_MAX) | ~np.isfinite(P), axis=1))
+    if len(odd) and not np.all(np.isfinite(P[odd])):
         raise InputError("expected finite node coordinates, found NaN or infinite ones")
     out, lo = [], 0
-    for i in odd.tolist():  # the few odd rows one by one, the runs between them at C speed
+    for i in [*odd.tolist(), len(P)]:  # the few odd rows one by one, the runs between them at array speed
         if i > lo:
-            out.append(_lines("%d, %.17g, %.17g, %.17g\n", np.hstack([ids[lo:i], P[lo:i]])))
-        out.append(f"{i + 1}, {number(P[i, 0])}, {number(P[i, 1])}, {number(P[i, 2])}\n".encode())
+            out.append(_node_run(P, lo, i))
+        if i < len(P):
+            out.append(f"{i + 1}, {number(P[i, 0])}, {number(P[i, 1])}, {number(P[i, 2])}\n".encode())
         lo = i + 1
-    if lo < len(P):
-        out.append(_lines("%d, %.17g, %.17g, %.17g\n", np.hstack([ids[lo:], P[lo:]])))
+    return b"".join(out)
+
+
+def _node_run(P: np.ndarray, lo: int, hi: int) -> bytes:
+    """The node lines of rows ``lo:hi`` (no odd magnitude among them)."""
+    if not _text.exact_floats():  # (no 64-bit long double here: C's %.17g, slower)
+        ids = np.arange(lo + 1, hi + 1, dtype=np.float64)[:, None]
+        return _lines("%d, %.17g, %.17g, %.17g\n", np.hstack([ids, P[lo:hi]]))
+    out = []
+    for a in range(lo, hi, _text.ROWS):
+        b = min(a + _text.ROWS, hi)
+        p = P[a:b]
+        blocks = [_text.int_block(np.arange(a + 1, b + 1)), b", "]
+        blocks += [_text.float_block(p[:, 0]), b", ", _text.float_block(p[:, 1]), b", ", _text.float_block(p[:, 2]), b"\n"]
+        out.append(_text.lines(blocks))
     return b"".join(out)
 
 
@@ -121,7 +134,7 @@ def _id_lines(ids: np.ndarray) -> bytes:
     """Ids 16 to a line (the Abaqus limit), comma separated."""
     ids = np.asarray(ids, dtype=np.int64)
     full = len(ids) // 16 * 16
-    text = _lines("%d, " * 15 + "%d\n", ids[:full].reshape(-1, 16)) if full else b""
+    text = _text.int_lines(ids[:full].reshape(-1, 16), [b", "] * 15 + [b"\n"]) if full else b""
     if full < len(ids):
         rest = ids[full:]
         text += (", ".join(str(v) for v in rest.tolist()) + "\n").encode()
@@ -167,7 +180,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
             conn = np.empty((len(T), 5), np.int64)
             conn[:, 0] = np.arange(1, len(T) + 1)
             conn[:, 1:] = T + 1
-            f.write(_lines("%d, %d, %d, %d, %d\n", conn))
+            f.write(_text.int_lines(conn, [b", "] * 4 + [b"\n"]))
         else:
             # Abaqus allows at most 16 entries a line: id and 10 nodes fit on one.
             f.write(b"*ELEMENT, TYPE=C3D10, ELSET=EALL\n")
@@ -175,7 +188,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
             conn[:, 0] = np.arange(1, len(T) + 1)
             conn[:, 1:5] = T + 1
             conn[:, 5:] = mesh.n_points + 1 + tet_edges
-            f.write(_lines("%d, " * 10 + "%d\n", conn))
+            f.write(_text.int_lines(conn, [b", "] * 10 + [b"\n"]))
         del conn
         _material_sets(f, mesh)
         split = bool(mesh.meta.get("split_faults"))  # each fault side a surface of its own tets
@@ -193,13 +206,13 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
                 for suffix, tt, ss in (("NEG", nt_, ns_), ("POS", pt_, ps_)):
                     f.write(f"*ELSET, ELSET={name}_{suffix}_ELEMENTS\n".encode() + _id_lines(np.unique(tt) + 1))
                     f.write(f"*SURFACE, NAME={name}_{suffix}, TYPE=ELEMENT\n".encode())
-                    f.write(_lines("%d, S%d\n", np.column_stack([tt + 1, ss + 1])))
+                    f.write(_text.int_lines(np.column_stack([tt + 1, ss + 1]), [b", S", b"\n"]))
                 continue
             f.write(f"*ELSET, ELSET={name}_ELEMENTS\n".encode() + _id_lines(np.unique(owner[sel]) + 1))
             f.write(f"*SURFACE, NAME={name}, TYPE=ELEMENT\n".encode())
             # One data line per face: element, S<k>.
             rows = np.column_stack([owner[sel] + 1, side[sel] + 1])
-            f.write(_lines("%d, S%d\n", rows))
+            f.write(_text.int_lines(rows, [b", S", b"\n"]))
         f.write(_tip_sets(mesh, quadratic))
         f.write(deck)
     return [path]
