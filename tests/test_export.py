@@ -351,28 +351,29 @@ def test_meshio_chatter_goes_through_the_log(tmp_path, utm_tif, capsys, monkeypa
     assert err == ["terramesh: WARNING: meshio: first thing", "terramesh: WARNING: meshio: second thing"]
 
 
-def test_array_speed_text_is_exactly_printf():
-    """The .inp's numbers at array speed (export/_text.py): integers exactly as %d; floats read
-    back bit for bit (as %.17g: 17 significant digits, trailing zeros dropped, -0 kept), in at
-    most CalculiX's 20 characters, at every magnitude and exponent edge they are used for."""
+@pytest.mark.parametrize("chunks", [False, True])
+def test_fast_text_is_exactly_printf(monkeypatch, chunks):
+    """The .inp's numbers from export/_text.py's kernels: integers exactly as %d; floats
+    exactly as %.17g (17 significant digits, trailing zeros dropped, -0 kept), reading back bit
+    for bit, in at most CalculiX's 20 characters, at every magnitude and exponent edge used."""
     from terramesh.export import _text
 
+    if chunks:  # (many chunks of many parallel blocks, each block's text where it belongs)
+        monkeypatch.setattr(_text, "ROWS", 1000)
+        monkeypatch.setattr(_text, "BLOCK", 37)
     rng = np.random.default_rng(7)
     ints = np.concatenate([[0, 1, 9, 10, 99, 100, 9999, 10_000, 99_999_999, 10**8, 10**12 + 7, 10**17 - 1], rng.integers(0, 10**9, 5000)])
     rows = ints.reshape(-1, 4)
     want = ("%d, %d, %d, S%d\n" * len(rows)) % tuple(rows.ravel().tolist())
     assert _text.int_lines(rows, [b", ", b", ", b", S", b"\n"]) == want.encode()
-    if not _text.exact_floats():
-        pytest.skip("no 64-bit long double on this platform: .inp keeps C's %.17g")
     edges = [0.0, -0.0, 0.1, 0.5, 1.0, 10.0, 1200.0, 0.30000000000000004, 0.9999999999999999, 9.999999999999999e16, 1e16, 99999999999999.99]
-    mags = 10.0 ** rng.uniform(-1, 17, 20000) * rng.choice([-1.0, 1.0], 20000)
-    x = np.concatenate([edges, mags, rng.uniform(-1e7, 1e7, 20000), np.nextafter(10.0 ** np.arange(0, 17), 0)])
+    mags = 10.0 ** rng.uniform(-1, 17, 30000) * rng.choice([-1.0, 1.0], 30000)
+    x = np.concatenate([edges, mags, rng.uniform(-1e7, 1e7, 30000), np.nextafter(10.0 ** np.arange(0, 17), 0), 10.0 ** np.arange(-1, 17)])
     x = x[(x == 0) | ((np.abs(x) >= _text.FLOAT_MIN) & (np.abs(x) < _text.FLOAT_MAX))]
-    chars, keep = _text.float_block(x)
-    text = [bytes(c[k]).decode() for c, k in zip(chars, keep, strict=True)]
-    back = np.array([float(t) for t in text])
-    assert np.array_equal(back, x) and np.array_equal(np.signbit(back), np.signbit(x))
-    assert max(map(len, text)) <= 20
-    same = np.mean([t == "%.17g" % v for t, v in zip(text, x, strict=True)])
-    assert same > 0.99  # (the rest differ from C's correctly rounded digit by one in the 17th: still exact)
-    assert [text[i] for i in range(4)] == ["0", "-0", "0.10000000000000001", "0.5"]
+    x = np.resize(x, (len(x) // 3 * 3,)).reshape(-1, 3)
+    text = _text.node_lines(5, x).decode()
+    want = "".join(f"{i + 5}, %.17g, %.17g, %.17g\n" % tuple(r) for i, r in enumerate(x.tolist()))
+    assert text == want
+    fields = [f for line in text.splitlines() for f in line.split(", ")[1:]]
+    back = np.array([float(f) for f in fields]).reshape(-1, 3)
+    assert np.array_equal(back, x) and np.array_equal(np.signbit(back), np.signbit(x)) and max(map(len, fields)) <= 20

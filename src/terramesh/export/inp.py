@@ -70,7 +70,7 @@ def number(v: float) -> str:
     raise InputError(f"expected a number CalculiX can read in {FIELD_WIDTH} characters, found {v!r}")
 
 
-def _node_lines(P: np.ndarray) -> bytes:
+def _node_lines(P: np.ndarray, f) -> None:
     """``id, x, y, z`` lines, every number in at most :data:`FIELD_WIDTH` characters: ``%.17g``
     (exact, <= 20 characters for magnitudes in [0.1, 1e17) and zero) at array speed
     (:mod:`._text`), and :func:`number` for the rows holding any other magnitude (rare:
@@ -79,29 +79,13 @@ def _node_lines(P: np.ndarray) -> bytes:
     odd = np.flatnonzero(np.any(((a < _text.FLOAT_MIN) & (a > 0)) | (a >= _text.FLOAT_MAX) | ~np.isfinite(P), axis=1))
     if len(odd) and not np.all(np.isfinite(P[odd])):
         raise InputError("expected finite node coordinates, found NaN or infinite ones")
-    out, lo = [], 0
-    for i in [*odd.tolist(), len(P)]:  # the few odd rows one by one, the runs between them at array speed
+    lo = 0
+    for i in [*odd.tolist(), len(P)]:  # the few odd rows one by one, the runs between them at machine speed
         if i > lo:
-            out.append(_node_run(P, lo, i))
+            _text.node_lines(lo + 1, P[lo:i], f)
         if i < len(P):
-            out.append(f"{i + 1}, {number(P[i, 0])}, {number(P[i, 1])}, {number(P[i, 2])}\n".encode())
+            f.write(f"{i + 1}, {number(P[i, 0])}, {number(P[i, 1])}, {number(P[i, 2])}\n".encode())
         lo = i + 1
-    return b"".join(out)
-
-
-def _node_run(P: np.ndarray, lo: int, hi: int) -> bytes:
-    """The node lines of rows ``lo:hi`` (no odd magnitude among them)."""
-    if not _text.exact_floats():  # (no 64-bit long double here: C's %.17g, slower)
-        ids = np.arange(lo + 1, hi + 1, dtype=np.float64)[:, None]
-        return _lines("%d, %.17g, %.17g, %.17g\n", np.hstack([ids, P[lo:hi]]))
-    out = []
-    for a in range(lo, hi, _text.ROWS):
-        b = min(a + _text.ROWS, hi)
-        p = P[a:b]
-        blocks = [_text.int_block(np.arange(a + 1, b + 1)), b", "]
-        blocks += [_text.float_block(p[:, 0]), b", ", _text.float_block(p[:, 1]), b", ", _text.float_block(p[:, 2]), b"\n"]
-        out.append(_text.lines(blocks))
-    return b"".join(out)
 
 
 def _face_edges(edges: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -130,30 +114,43 @@ def _tip_sets(mesh: TetMesh, quadratic) -> bytes:
     return b"".join(out)
 
 
-def _id_lines(ids: np.ndarray) -> bytes:
-    """Ids 16 to a line (the Abaqus limit), comma separated."""
+def _id_lines(ids: np.ndarray, f=None) -> bytes:
+    """Ids 16 to a line (the Abaqus limit), comma separated; written to ``f`` if given (then
+    b"" is returned), else returned."""
     ids = np.asarray(ids, dtype=np.int64)
     full = len(ids) // 16 * 16
-    text = _text.int_lines(ids[:full].reshape(-1, 16), [b", "] * 15 + [b"\n"]) if full else b""
-    if full < len(ids):
-        rest = ids[full:]
-        text += (", ".join(str(v) for v in rest.tolist()) + "\n").encode()
-    return text
+    rest = (", ".join(str(v) for v in ids[full:].tolist()) + "\n").encode() if full < len(ids) else b""
+    if f is not None:
+        if full:
+            _text.int_lines(ids[:full].reshape(-1, 16), [b", "] * 15 + [b"\n"], f)
+        f.write(rest)
+        return b""
+    return (_text.int_lines(ids[:full].reshape(-1, 16), [b", "] * 15 + [b"\n"]) if full else b"") + rest
 
 
 #: Abaqus/CalculiX C3D10 mid-edge nodes 5..10: the edges (1-2, 2-3, 3-1, 1-4, 2-4, 3-4).
 C3D10_EDGES = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
 
 
+def _marked(ids: np.ndarray, n: int) -> np.ndarray:
+    """The distinct ``ids`` (< n), ascending: by marking, not sorting (np.unique of millions)."""
+    used = np.zeros(n, bool)
+    used[ids] = True
+    return np.flatnonzero(used)
+
+
 def _material_sets(f, mesh: TetMesh) -> None:
     """``*ELSET`` of each material's tets and ``*NSET`` of its nodes."""
-    for m in distinct_ids(mesh.materials):
+    mats = distinct_ids(mesh.materials)
+    for m in mats:
         name = set_name(mesh.material_names.get(m, f"material_{m}"))
-        sel = np.flatnonzero(mesh.materials == m)
-        f.write(f"*ELSET, ELSET={name}\n".encode() + _id_lines(sel + 1))
+        sel = np.arange(mesh.n_tets) if len(mats) == 1 else np.flatnonzero(mesh.materials == m)
+        f.write(f"*ELSET, ELSET={name}\n".encode())
+        _id_lines(sel + 1, f)
         used = np.zeros(mesh.n_points, bool)  # (the material's nodes by marking: no sort of 4 x tets ids)
-        used[mesh.tets[sel]] = True
-        f.write(f"*NSET, NSET={name}_NODES\n".encode() + _id_lines(np.flatnonzero(used) + 1))
+        used[mesh.tets if len(mats) == 1 else mesh.tets[sel]] = True
+        f.write(f"*NSET, NSET={name}_NODES\n".encode())
+        _id_lines(np.flatnonzero(used) + 1, f)
 
 
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b"", quadratic: tuple | None = None) -> list[Path]:
@@ -174,28 +171,21 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
         f.write(f"** CRS: {(crs_wkt(mesh) or 'unknown')[:200]}\n".encode())
         f.write(b"** terramesh-meta: " + meta_json(mesh).replace("\n", " ").encode("utf-8") + b"\n")
         f.write(b"*HEADING\nterramesh mesh\n*NODE, NSET=NALL\n")
-        f.write(_node_lines(P))
-        if quadratic is None:
-            f.write(b"*ELEMENT, TYPE=C3D4, ELSET=EALL\n")
-            conn = np.empty((len(T), 5), np.int64)
-            conn[:, 0] = np.arange(1, len(T) + 1)
-            conn[:, 1:] = T + 1
-            f.write(_text.int_lines(conn, [b", "] * 4 + [b"\n"]))
-        else:
-            # Abaqus allows at most 16 entries a line: id and 10 nodes fit on one.
-            f.write(b"*ELEMENT, TYPE=C3D10, ELSET=EALL\n")
-            conn = np.empty((len(T), 11), np.int64)
-            conn[:, 0] = np.arange(1, len(T) + 1)
-            conn[:, 1:5] = T + 1
-            conn[:, 5:] = mesh.n_points + 1 + tet_edges
-            f.write(_text.int_lines(conn, [b", "] * 10 + [b"\n"]))
-        del conn
+        _node_lines(P, f)
+        # (Abaqus allows at most 16 entries a line: id and 10 nodes fit on one)
+        f.write(b"*ELEMENT, TYPE=C3D4, ELSET=EALL\n" if quadratic is None else b"*ELEMENT, TYPE=C3D10, ELSET=EALL\n")
+        for lo in range(0, len(T), _text.ROWS):  # (the 1-based rows a chunk at a time: no copy of the mesh)
+            hi = min(lo + _text.ROWS, len(T))
+            cols = [np.arange(lo + 1, hi + 1)[:, None], T[lo:hi] + 1]
+            if quadratic is not None:
+                cols.append(mesh.n_points + 1 + tet_edges[lo:hi])
+            _text.int_lines(np.hstack(cols), [b", "] * (4 if quadratic is None else 10) + [b"\n"], f)
         _material_sets(f, mesh)
         split = bool(mesh.meta.get("split_faults"))  # each fault side a surface of its own tets
         for t in np.unique(mesh.face_tags).tolist():
             name = set_name(mesh.tag_names.get(t, f"tag_{t}"))
             sel = mesh.face_tags == t
-            tag_nodes = np.unique(F[sel])
+            tag_nodes = _marked(F[sel], len(P))
             if quadratic is not None:
                 tag_nodes = np.concatenate([tag_nodes, mesh.n_points + _face_edges(edges, F[sel])])
             f.write(f"*NSET, NSET={name}\n".encode() + _id_lines(tag_nodes + 1))
@@ -208,7 +198,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
                     f.write(f"*SURFACE, NAME={name}_{suffix}, TYPE=ELEMENT\n".encode())
                     f.write(_text.int_lines(np.column_stack([tt + 1, ss + 1]), [b", S", b"\n"]))
                 continue
-            f.write(f"*ELSET, ELSET={name}_ELEMENTS\n".encode() + _id_lines(np.unique(owner[sel]) + 1))
+            f.write(f"*ELSET, ELSET={name}_ELEMENTS\n".encode() + _id_lines(_marked(owner[sel], len(T)) + 1))
             f.write(f"*SURFACE, NAME={name}, TYPE=ELEMENT\n".encode())
             # One data line per face: element, S<k>.
             rows = np.column_stack([owner[sel] + 1, side[sel] + 1])
