@@ -5,7 +5,10 @@ Builds the graded mesh of the bench DEM (bench/synthetic.py, N x N at 100 m) onc
 the write alone and reading the process's peak RSS (``ru_maxrss``) against the mesh's own
 bytes (points, tets, materials, faces, tags). Prints the table, writes bench/results/writers.json.
 
-    python bench/bench_writers.py [--n 513] [--formats .vtu .msh .inp .xdmf .exo .vtk]
+    python bench/bench_writers.py [--n 513] [--formats .vtu .msh .msh/4 .inp .xdmf .exo .pvtu/4 .vtk]
+
+(``.msh/4``: the .msh partitioned in 4; ``.pvtu/4``: 4 pieces. The write time includes what a
+fresh process pays once: numba loading the .inp kernels from its cache, ~0.9 s.)
 """
 
 from __future__ import annotations
@@ -26,12 +29,12 @@ ONE = """
 import json, resource, sys, time
 from pathlib import Path
 import terramesh as tm
-src, out = sys.argv[1], Path(sys.argv[2])
+src, out, parts = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
 m = tm.read_mesh(src)
 base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 mesh_bytes = m.points.nbytes + m.tets.nbytes + m.materials.nbytes + m.boundary_faces.nbytes + m.face_tags.nbytes
 t = time.perf_counter()
-files = tm.write_mesh(m, out, overwrite=True, **({"partitions": 4} if out.suffix == ".pvtu" else {}))
+files = tm.write_mesh(m, out, overwrite=True, **({"partitions": parts} if parts else {}))
 dt = time.perf_counter() - t
 size = sum((f.stat().st_size if f.is_file() else sum(p.stat().st_size for p in f.iterdir())) for f in files)
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
@@ -42,7 +45,7 @@ print(json.dumps({"seconds": dt, "bytes": size, "mesh_bytes": mesh_bytes, "peak_
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=513)
-    ap.add_argument("--formats", nargs="+", default=[".vtu", ".msh", ".inp", ".xdmf", ".exo", ".pvtu", ".vtk"])
+    ap.add_argument("--formats", nargs="+", default=[".vtu", ".msh", ".msh/4", ".inp", ".xdmf", ".exo", ".pvtu/4", ".vtk"])
     ap.add_argument("--out", default=str(HERE / "results" / "writers.json"))
     args = ap.parse_args(argv)
     rows = []
@@ -53,7 +56,9 @@ def main(argv=None):
         subprocess.run([sys.executable, "-m", "terramesh", "mesh", str(dem), "-o", str(src), "-q", "--no-report"], check=True)
         print(f"{'format':<7} {'MB':>9} {'s':>7} {'MB/s':>8} {'peak over read (x mesh)':>24}")
         for fmt in args.formats:
-            run = subprocess.run([sys.executable, "-c", ONE, str(src), str(t / f"out{fmt}")], capture_output=True, text=True)
+            suffix, _, parts = fmt.partition("/")
+            cmd = [sys.executable, "-c", ONE, str(src), str(t / f"out{suffix}"), parts or "0"]
+            run = subprocess.run(cmd, capture_output=True, text=True)
             if run.returncode != 0:
                 print(f"{fmt:<7} failed: {run.stderr.strip().splitlines()[-1] if run.stderr.strip() else run.returncode}")
                 continue

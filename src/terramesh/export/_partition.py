@@ -81,39 +81,36 @@ def part_cells(parts: np.ndarray, n: int) -> list[np.ndarray]:
 
 
 def node_parts(tets: np.ndarray, parts: np.ndarray, n_points: int, cells: list | None = None):
-    """Where each node lies: (lowest part (n_points,), set id (n_points,), sets).
+    """The interfaces: (set id (n_points,), sets).
 
-    ``sets`` lists the distinct sets of two or more parts that share nodes (the interfaces),
-    as sorted tuples; ``set id`` is a node's index in it, or -1 for a node inside one part.
-    The lowest and highest part of each node are plain assignments part by part (the last
-    write wins), ``ufunc.at`` being ~10× slower; only the tets touching an interface node are
-    looked at again."""
+    ``sets`` lists the distinct sets of two or more parts that share nodes, as sorted tuples;
+    ``set id`` is a node's index in it, or -1 for a node inside one part. One pass over the
+    parts marks each one's nodes (no sort of the tets' ids, no ``ufunc.at``); a node marked by
+    a second part is shared."""
     n = int(parts.max(initial=0)) + 1
     cells = part_cells(parts, n) if cells is None else cells
-    lo = np.full(n_points, np.iinfo(np.int64).max)
-    hi = np.full(n_points, -1, np.int64)
-    for k in reversed(range(n)):
-        lo[tets[cells[k]]] = k
+    seen = np.zeros(n_points, bool)
+    shared = np.zeros(n_points, bool)
+    nodes_of = []
     for k in range(n):
-        hi[tets[cells[k]]] = k
-    shared = lo != hi
+        used = np.zeros(n_points, bool)
+        used[tets[cells[k]]] = True
+        nodes = np.flatnonzero(used)
+        shared[nodes[seen[nodes]]] = True
+        seen[nodes] = True
+        nodes_of.append(nodes)
     set_id = np.full(n_points, -1, np.int64)
     if not shared.any():
-        return lo, set_id, []
-    g = shared.view(np.uint8)[tets]
-    touch = np.flatnonzero(g.max(axis=1) > 0)
-    del g
-    pairs = np.unique(tets[touch].astype(np.int64).ravel() * n + np.repeat(parts[touch], 4))
-    node, part = pairs // n, pairs % n
-    keep = shared[node]
-    node, part = node[keep], part[keep]
+        return set_id, []
+    node = np.concatenate([v[shared[v]] for v in nodes_of])
+    part = np.concatenate([np.full(int(shared[v].sum()), k, np.int64) for k, v in enumerate(nodes_of)])
+    order = np.lexsort((part, node))  # (by node, then part: each node's parts ascending)
+    node, part = node[order], part[order]
     start = np.searchsorted(node, node, side="left")
     rank = np.arange(len(node)) - start
     ids = np.unique(node)
-    width = int(rank.max()) + 1
-    rows = np.full((len(ids), width), -1, np.int64)
+    rows = np.full((len(ids), int(rank.max()) + 1), -1, np.int64)
     rows[np.searchsorted(ids, node), rank] = part
     uniq, inverse = np.unique(rows, axis=0, return_inverse=True)
     set_id[ids] = inverse.ravel()
-    sets = [tuple(int(p) for p in r if p >= 0) for r in uniq]
-    return lo, set_id, sets
+    return set_id, [tuple(int(p) for p in r if p >= 0) for r in uniq]

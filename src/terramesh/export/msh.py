@@ -70,7 +70,8 @@ def _node_block(f, dim, tag, P, nodes):
 
 def _runs(key: np.ndarray):
     """(value, indices) of each distinct ``key``, ascending; indices ascending within a run."""
-    order = np.argsort(key, kind="stable")
+    small = len(key) and key.min() >= 0 and key.max() < 1 << 15
+    order = np.argsort(key.astype(np.int16) if small else key, kind="stable")  # (16-bit keys: a radix sort)
     k = key[order]
     cut = np.flatnonzero(k[1:] != k[:-1]) + 1
     return [(int(k[i0]), order[i0:i1]) for i0, i1 in zip(np.r_[0, cut], np.r_[cut, len(k)], strict=True) if i1 > i0]
@@ -181,7 +182,7 @@ def _partitioned(mesh: TetMesh, parts: np.ndarray, n: int, mats, tags, tips, box
     owner, _ = face_owners(T, mesh.boundary_faces)
     face_runs = _runs(parts[owner] * nt + np.searchsorted(tags, mesh.face_tags)) if len(owner) else []
     base2 = max(tags, default=0) + 1
-    _, set_id, sets = node_parts(T, parts, len(P))
+    set_id, sets = node_parts(T, parts, len(P))
     dims = np.array([max(0, 4 - len(s)) for s in sets], np.int64)  # (2 parts: a surface, 3: a curve, 4+: a point)
     first = {0: max(tips, default=0) + 1, 1: max(tips, default=0) + 1, 2: base2 + len(face_runs)}
     iface = np.zeros(len(sets), np.int64)
@@ -194,7 +195,8 @@ def _partitioned(mesh: TetMesh, parts: np.ndarray, n: int, mats, tags, tips, box
     ent_dim, ent_tag = np.full(len(P), 3, np.int64), lut3[node_key]
     inter = set_id >= 0
     ent_dim[inter], ent_tag[inter] = dims[set_id[inter]], iface[set_id[inter]]
-    node_blocks = [(k >> 32, k & 0xFFFFFFFF, idx) for k, idx in _runs((ent_dim << 32) + ent_tag)]
+    ents, ent_key = np.unique((ent_dim << 32) + ent_tag, return_inverse=True)  # (a few entities: small keys)
+    node_blocks = [(int(ents[k]) >> 32, int(ents[k]) & 0xFFFFFFFF, idx) for k, idx in _runs(ent_key.ravel())]
 
     def interface(j, d):
         where = _d(*P[np.flatnonzero(set_id == j)[0]]) if d == 0 else box
