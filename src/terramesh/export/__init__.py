@@ -28,11 +28,12 @@ from terramesh.export._formats import FORMATS
 from terramesh.records import TetMesh
 
 #: Peak bytes per tet a writer allocates beyond the mesh it writes (tracemalloc on a 2.4 M-tet
-#: graded mesh, bench/bench_core.py's DEM at 257², with about 40 % margin): the .vtu writer
-#: streams the lattice arrays; .msh, .xdmf build their blocks; .inp formats text; meshio copies
-#: the mesh into its own record first (its writers measured 13-46 B/tet); .pvtu's METIS call
-#: builds the dual graph (bench/bench_writers.py: ~640 B/tet at 5.6 M tets).
-WRITE_BYTES_PER_TET = {".vtu": 4, ".msh": 48, ".inp": 170, ".xdmf": 80, ".exo": 80, ".e": 80, ".pvtu": 900}
+#: graded mesh, bench/bench_core.py's DEM at 257², with about 40 % margin; bench/bench_writers.py
+#: at 9.7 M tets for the partitioned ones): the .vtu writer streams the lattice arrays; .msh,
+#: .xdmf build their blocks; .inp writes text a chunk at a time; meshio copies the mesh into
+#: its own record first (its writers measured 13-46 B/tet); a partitioned .msh holds its
+#: entities' index runs (~22 B/tet measured), .pvtu its pieces (~4 B/tet; METIS on spatial bins).
+WRITE_BYTES_PER_TET = {".vtu": 4, ".msh": 48, ".inp": 48, ".xdmf": 80, ".exo": 80, ".e": 80, ".pvtu": 48}
 MESHIO_BYTES_PER_TET = 100
 __all__ = [
     "FORMATS",
