@@ -543,3 +543,16 @@ def test_binned_partition_is_balanced_and_the_pieces_are_the_whole(tmp_path, fau
     tm.write_mesh(mesh, tmp_path / "b.msh", partitions=4)
     back, got = tm.export.read_partitions(tmp_path / "b.msh")
     assert np.array_equal(back.tets, mesh.tets) and np.array_equal(got, parts)
+
+
+def test_mesh_writes_the_same_parts_to_pvtu_and_msh(tmp_path, utm_tif, capsys):
+    # `terramesh mesh DEM -o p.pvtu -o p.msh --partitions 3`: one partition, in both files.
+    from terramesh.cli.main import main
+
+    path, *_ = utm_tif
+    argv = ["mesh", str(path), "--depth", "2000", "-o", str(tmp_path / "p.pvtu"), "-o", str(tmp_path / "p.msh"), "--partitions", "3"]
+    assert main([*argv, "-q", "--no-report"]) == 0
+    a, pa = tm.export.read_partitions(tmp_path / "p.pvtu")
+    b, pb = tm.export.read_partitions(tmp_path / "p.msh")
+    assert np.array_equal(a.tets, b.tets) and np.array_equal(pa, pb) and len(np.bincount(pa)) == 3
+    assert np.abs(np.bincount(pa) / np.bincount(pa).mean() - 1).max() <= 0.05
