@@ -230,6 +230,39 @@ def test_census_partitions_and_fallback_agree():
     assert m.n_points - len(edges) + full.n_faces - m.n_tets == 1
 
 
+def test_census_of_ids_too_spread_to_pack_is_the_same(monkeypatch):
+    # Past ~4 M lattice nodes the packed int64 face key no longer fits (issue 16's cliff); the
+    # census then keys each face relative to its lowest id's range. Forced here by a tiny key
+    # limit: the counts, the boundary codes and the query counts are the packed census's and
+    # the row-record sort's, on a clean block and on one with a misfit, a duplicate tet
+    # (non-manifold faces) and a degenerate tet.
+    from terramesh.check import topology
+
+    _, _, _, m = block(tilted(11, 8, seed=3), layers=4)
+    T = m.tets
+    bad = np.vstack([T, T[5:6], T[7:8][:, [1, 0, 2, 3]]])
+    degenerate = np.vstack([T, [[T[0, 0], T[0, 0], T[0, 1], T[0, 2]]]])  # (its faces' orientation is moot)
+    for tets in (T, bad, degenerate):
+        query = np.vstack([m.boundary_faces, tets[:40, [0, 1, 2]], [[0, 1, m.n_points - 1]]])
+        packed = face_census(tets, m.n_points, query=query)
+        slow = topology._face_census_lexsort(tets, query)
+        monkeypatch.setattr(topology, "KEY_LIMIT", 1 << 18)  # (so that nothing packs)
+        for max_keys in (None, 500):
+            local = face_census(tets, m.n_points, query=query, max_keys=max_keys)
+            assert local.codec is None and _counts(local) == _counts(packed) == _counts(slow)
+            assert local.n_degenerate == packed.n_degenerate == slow.n_degenerate
+            np.testing.assert_array_equal(local.query_counts, packed.query_counts)
+            if tets is not degenerate:
+                np.testing.assert_array_equal(local.boundary, slow.boundary)
+            np.testing.assert_array_equal(np.sort(local.codes(m.boundary_faces)), np.sort(slow.codes(m.boundary_faces)))
+        monkeypatch.undo()
+    # The validation on top of it: the same verdicts, check by check.
+    before = tm.validate(m)
+    monkeypatch.setattr(topology, "KEY_LIMIT", 1 << 18)
+    after = tm.validate(m)
+    assert {k: c.passed for k, c in after.checks.items()} == {k: c.passed for k, c in before.checks.items()} and after.valid
+
+
 def test_quality_of_the_regular_tet():
     from terramesh.check.quality import tet_quality
 

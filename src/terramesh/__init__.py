@@ -17,10 +17,9 @@ The pipeline is a chain of pure functions, one subpackage per stage::
 
 from __future__ import annotations
 
-from terramesh import fem  # scikit-fem and pyamg are imported only when solving
+from importlib import import_module
+
 from terramesh._version import __version__
-from terramesh.check import ValidationReport, validate
-from terramesh.config import MeshConfig
 from terramesh.errors import (
     InputError,
     MeshingError,
@@ -29,12 +28,49 @@ from terramesh.errors import (
     TerrameshError,
     ValidationError,
 )
-from terramesh.export import read_mesh, write_mesh
-from terramesh.input import Dem, Grid, Points, read_dem, read_points, to_grid
-from terramesh.pipeline import build_mesh
-from terramesh.records import Lattice, TetMesh
-from terramesh.surface import Surface, triangulate_surface
-from terramesh.volume import Layering, Shell, close_shell, make_layering, tetrahedralize
+
+#: The public names and the module each lives in, imported on first use (PEP 562): the CLI's
+#: start-up stays light (``terramesh --version`` need not import SciPy, PyProj, rasterio).
+_LAZY = {
+    "fem": "terramesh.fem",
+    "ValidationReport": "terramesh.check",
+    "validate": "terramesh.check",
+    "MeshConfig": "terramesh.config",
+    "read_mesh": "terramesh.export",
+    "write_mesh": "terramesh.export",
+    "Dem": "terramesh.input",
+    "Grid": "terramesh.input",
+    "Points": "terramesh.input",
+    "read_dem": "terramesh.input",
+    "read_points": "terramesh.input",
+    "to_grid": "terramesh.input",
+    "build_mesh": "terramesh.pipeline",
+    "Lattice": "terramesh.records",
+    "TetMesh": "terramesh.records",
+    "Surface": "terramesh.surface",
+    "triangulate_surface": "terramesh.surface",
+    "Layering": "terramesh.volume",
+    "Shell": "terramesh.volume",
+    "close_shell": "terramesh.volume",
+    "make_layering": "terramesh.volume",
+    "tetrahedralize": "terramesh.volume",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        module = import_module(_LAZY[name])
+        value = module if name == "fem" else getattr(module, name)
+        globals()[name] = value  # (once: later lookups are plain attributes)
+        return value
+    if name in ("check", "export", "input", "surface", "volume", "report", "records", "pipeline", "config"):
+        return import_module(f"terramesh.{name}")
+    raise AttributeError(f"module 'terramesh' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "__version__",

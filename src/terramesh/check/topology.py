@@ -76,16 +76,18 @@ def tet_id_spread(tets: np.ndarray) -> int:
     return spread
 
 
-def tet_face_keys(tets: np.ndarray, width: int) -> tuple[np.ndarray, int]:
+def tet_face_keys(tets: np.ndarray, width: int, lowest: bool = False):
     """Packed keys (4 m,) of the four outward faces of each tet, and the count of tets
-    that repeat a node.
+    that repeat a node (with ``lowest``, also each face's lowest node id (4 m,)).
 
     The four ids are sorted once per tet by a five-comparator network that tracks the
     permutation's parity ``sigma``; the faces of the sorted tet ``v0 < v1 < v2 < v3`` are then
     already sorted triples, and each one's orientation parity is its parity in
     :data:`TET_FACES` (0, 1, 0, 1) xor ``sigma``. The packed key is linear in the sorted
     ids, ``A s0 + B s1 + C s2 + parity`` (A = 2W² - 2W - 2, B = 2W, C = 2), so the four
-    keys share most of their terms. Five times faster than sorting 4 m faces.
+    keys share most of their terms. Five times faster than sorting 4 m faces. The arithmetic
+    is int64 and wraps where the ids do not pack: the keys are then right modulo 2**64, which
+    :func:`_face_census_local` relies on.
     """
     v = [tets[:, i] for i in range(4)]  # network in the index dtype (int32: half the traffic)
     par = np.zeros(len(tets), bool)
@@ -105,6 +107,8 @@ def tet_face_keys(tets: np.ndarray, width: int) -> tuple[np.ndarray, int]:
     out[:, 1] = a0 + t23 + q
     out[:, 2] = t01 + 2 * v3 + p
     out[:, 3] = t01 + 2 * v2 + q
+    if lowest:  # (each face's lowest id: v1 for the face without v0, else v0)
+        return out.reshape(-1), degenerate, np.column_stack([v1, v0, v0, v0]).reshape(-1)
     return out.reshape(-1), degenerate
 
 
@@ -250,7 +254,7 @@ def face_census(
 
     tets, codec = _packable(tets, n_points, order)
     if not codec.fits:
-        return _face_census_lexsort(tets, query)
+        return _face_census_local(tets, n_points, codec.width, query, max_keys, workers)
     n_faces = 4 * len(tets)
     if max_keys is None:
         max_keys = n_faces if n_faces <= (1 << 25) else max(1 << 25, 2 * len(tets))
@@ -315,6 +319,84 @@ def _packable(tets: np.ndarray, n_points: int, order: np.ndarray | None):
         if relabelled.fits:
             return renumbered, relabelled
     return tets, codec
+
+
+def _wrapped(v: int) -> np.int64:
+    """A Python integer as the int64 it is modulo 2**64."""
+    v %= 1 << 64
+    return np.int64(v - (1 << 64) if v >= 1 << 63 else v)
+
+
+def _face_census_local(tets, n_points: int, width: int, query, max_keys, workers: int) -> FaceCensus:
+    """The census for ids too spread out to pack into one int64 (4 M lattice nodes and more):
+    the faces are split by their lowest id into ranges narrow enough that a key relative to
+    the range's start packs, ``key - lo 2 W²`` (exact: the wrapped int64 arithmetic of
+    :func:`tet_face_keys` is right modulo 2**64, and the relative key lies in [0, 2**62)).
+    Each range is a sort of int64 like the packed census (the row-record sort this replaces
+    took 98 s of 105 at 22 M tets); the boundary codes come back as (s0, s1, s2, parity)
+    records, as :meth:`FaceCensus.codes` gives them without a codec."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    w = int(width)
+    span = 2 * w * w
+    per = max(1, KEY_LIMIT // span)  # (lowest ids per range for the relative keys to pack)
+    n_faces = 4 * len(tets)
+    if max_keys is None:
+        max_keys = n_faces if n_faces <= (1 << 25) else max(1 << 25, 2 * len(tets))
+    parts = max(-(-n_faces // max_keys), -(-int(n_points) // per), 1)
+    bounds = np.linspace(0, n_points, parts + 1).astype(np.int64)
+    bounds[-1] = max(int(bounds[-1]), int(n_points))
+    starts = list(range(0, len(tets), _KCHUNK))
+    if query is not None and len(query):
+        q0, q1, q2, _ = sorted_faces(query)
+        q_ok = q2 - q0 < w  # (a wider face is on no tet: its relative key would alias)
+    qcounts = np.zeros(len(query), np.int64) if query is not None else None
+    totals, bnd, degenerate = np.zeros(5, np.int64), [], 0
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+
+        def count(t0):
+            _, _, s0 = tet_face_keys(tets[t0 : t0 + _KCHUNK], w, lowest=True)
+            return np.bincount(np.searchsorted(bounds[1:], s0, side="right"), minlength=parts)[:parts]
+
+        sizes = np.array(list(pool.map(count, starts)), np.int64).reshape(len(starts), parts)
+        buffer = np.empty(int(sizes.sum(axis=0).max(initial=0)), np.int64)
+        for p in range(parts):
+            lo, hi = int(bounds[p]), int(bounds[p + 1])
+            offsets = np.concatenate([[0], np.cumsum(sizes[:, p])])
+            keys = buffer[: int(offsets[-1])]
+            shift = _wrapped(lo * span)
+
+            def fill(i, lo=lo, hi=hi, offsets=offsets, keys=keys, shift=shift):
+                k, dg, s0 = tet_face_keys(tets[starts[i] : starts[i] + _KCHUNK], w, lowest=True)
+                sel = (s0 >= lo) & (s0 < hi)
+                keys[offsets[i] : offsets[i + 1]] = k[sel] - shift
+                return dg
+
+            dg = sum(pool.map(fill, range(len(starts))))
+            degenerate += dg if p == 0 else 0
+            keys.sort()
+            *counts, b = _analyse(keys)
+            totals += counts
+            bnd.append(_decode_local(b, lo, w))
+            if qcounts is not None and len(query):
+                sel = np.flatnonzero(q_ok & (q0 >= lo) & (q0 < hi))
+                q = (((q0[sel] - lo) * w + (q1[sel] - q0[sel])) * w + (q2[sel] - q0[sel])) * 2
+                qcounts[sel] = np.searchsorted(keys, q + 2, side="left") - np.searchsorted(keys, q, side="left")
+            del keys
+        del buffer
+    rows = np.concatenate(bnd) if bnd else np.zeros((0, 4), np.int64)
+    return FaceCensus(*(int(v) for v in totals), degenerate, np.sort(row_view(rows)), qcounts, None)
+
+
+def _decode_local(keys: np.ndarray, lo: int, w: int) -> np.ndarray:
+    """(s0, s1, s2, parity) rows (k, 4) of relative keys ``((s0 - lo) W + d1) W + d2) 2 + p``."""
+    p = keys & 1
+    t = keys >> 1
+    d2 = t % w
+    t //= w
+    d1 = t % w
+    s0 = t // w + lo
+    return np.column_stack([s0, s0 + d1, s0 + d2, p])
 
 
 def _face_census_lexsort(tets: np.ndarray, query: np.ndarray | None = None) -> FaceCensus:
