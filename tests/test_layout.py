@@ -185,3 +185,15 @@ def test_docstring_references_resolve():
                     bad.append(f"{name}: {m.group(1)}")
                 break
     assert not bad, bad
+
+
+def test_the_cli_starts_without_the_heavy_libraries():
+    # (issue 16: start-up <= 0.25 s, measured in bench/README.md; what keeps it there is that
+    # parsing the command line imports none of these — each command imports what it needs)
+    import subprocess
+    import sys
+
+    heavy = ("scipy", "pyproj", "rasterio", "matplotlib", "numba", "meshio", "h5py")
+    code = f"import sys, terramesh.cli.main, terramesh; print(sorted(m for m in {heavy!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"
