@@ -87,7 +87,7 @@ def tet_face_keys(tets: np.ndarray, width: int, lowest: bool = False):
     ids, ``A s0 + B s1 + C s2 + parity`` (A = 2W² - 2W - 2, B = 2W, C = 2), so the four
     keys share most of their terms. Five times faster than sorting 4 m faces. The arithmetic
     is int64 and wraps where the ids do not pack: the keys are then right modulo 2**64, which
-    :func:`_face_census_local` relies on.
+    :func:`_census` relies on (its numba loops make the same keys).
     """
     v = [tets[:, i] for i in range(4)]  # network in the index dtype (int32: half the traffic)
     par = np.zeros(len(tets), bool)
@@ -155,36 +155,18 @@ def row_view(rows: np.ndarray) -> np.ndarray:
     return rows.view(np.dtype((np.void, 8 * rows.shape[1]))).ravel()
 
 
-_BLOCK = 1 << 22  # elements per block when scanning sorted keys
-
-
 def _analyse(keys: np.ndarray):
     """Counts and boundary codes of one sorted partition of packed face keys.
 
     Runs of equal ``key >> 1`` are the copies of one face: length 1 boundary, 2 interior (a
-    misfit when both copies have the same orientation), 3+ non-manifold. Scanned in blocks
-    cut between runs, so each block is analysed on its own with temporaries of a few MB.
-    """
-    n = len(keys)
-    totals = np.zeros(5, np.int64)
-    picks = []
-    lo = 0
-    while lo < n:
-        hi = min(lo + _BLOCK, n)
-        while hi < n:  # move the cut forward to the end of the run it falls in
-            e = min(hi + 64, n)
-            w = np.flatnonzero((keys[hi:e] ^ keys[hi - 1 : e - 1]) >= 2)
-            if len(w):
-                hi += int(w[0])
-                break
-            hi += 64
-        hi = min(hi, n)
-        x = keys[lo + 1 : hi] ^ keys[lo : hi - 1]
-        counts, single = _runs(x < 2, x == 0, hi - lo)
-        totals += counts
-        picks.append(keys[lo:hi][single])
-        lo = hi
-    return (*(int(v) for v in totals), np.concatenate(picks) if picks else keys[:0])
+    misfit when both copies have the same orientation), 3+ non-manifold. One pass of a numba
+    loop (:mod:`._census_kernel`); :func:`_runs` is the NumPy statement of the same rule (the
+    row-record census uses it)."""
+    from terramesh.check._census_kernel import analyse_sorted
+
+    single = np.zeros(len(keys), bool)
+    counts = analyse_sorted(keys, single)
+    return (*(int(v) for v in counts), keys[single])
 
 
 def _run_lengths(eq: np.ndarray, n: int) -> np.ndarray:
@@ -242,7 +224,7 @@ def face_census(
         lowest vertex id (every copy of a face has the same lowest id): one pass counts the
         partitions, one more per partition fills and sorts it.
     workers : int
-        Threads building keys (NumPy releases the GIL).
+        Unused (kept for callers): the numba loops that build the keys use every core.
     order : ndarray, (n_points,), optional
         Node values to renumber by when the ids are too spread out to pack (e.g. the x
         coordinates: a tet's nodes are then close in the new numbering, so the keys fit and
@@ -250,61 +232,8 @@ def face_census(
         are unchanged by a renumbering; boundary codes are in the new one, and
         :meth:`FaceCensus.codes` renumbers the faces it is given alike.
     """
-    from concurrent.futures import ThreadPoolExecutor
-
     tets, codec = _packable(tets, n_points, order)
-    if not codec.fits:
-        return _face_census_local(tets, n_points, codec.width, query, max_keys, workers)
-    n_faces = 4 * len(tets)
-    if max_keys is None:
-        max_keys = n_faces if n_faces <= (1 << 25) else max(1 << 25, 2 * len(tets))
-    parts = max(1, -(-n_faces // max_keys))
-    bounds = np.linspace(0, n_points, parts + 1).astype(np.int64) * (np.int64(codec.width) ** 2 * 2)
-    bounds[-1] = np.iinfo(np.int64).max
-    starts = list(range(0, len(tets), _KCHUNK))
-    qkeys = codec.keys(query) & ~np.int64(1) if query is not None and len(query) else None
-    qcounts = np.zeros(len(query), np.int64) if query is not None else None
-    totals = np.zeros(5, np.int64)
-    bnd = []
-    degenerate = 0
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        if parts == 1:
-            sizes = np.array([[4 * len(tets[t0 : t0 + _KCHUNK])] for t0 in starts], np.int64)
-        else:
-
-            def count(t0):
-                k, _ = tet_face_keys(tets[t0 : t0 + _KCHUNK], codec.width)
-                return np.bincount(np.searchsorted(bounds[1:], k, side="right"), minlength=parts)
-
-            sizes = np.array(list(pool.map(count, starts)), np.int64).reshape(len(starts), parts)
-        # One buffer, reused by every partition: fresh pages are costly to touch.
-        buffer = np.empty(int(sizes.sum(axis=0).max(initial=0)), np.int64)
-        for p in range(parts):
-            lo, hi = bounds[p], bounds[p + 1]
-            offsets = np.concatenate([[0], np.cumsum(sizes[:, p])])
-            keys = buffer[: int(offsets[-1])]
-
-            def fill(i, lo=lo, hi=hi, offsets=offsets, keys=keys):
-                t0 = starts[i]
-                k, dg = tet_face_keys(tets[t0 : t0 + _KCHUNK], codec.width)
-                if parts > 1:
-                    k = k[(k >= lo) & (k < hi)]
-                keys[offsets[i] : offsets[i + 1]] = k
-                return dg
-
-            dg = sum(pool.map(fill, range(len(starts))))
-            degenerate += dg if p == 0 else 0  # every tet is seen in every pass
-            keys.sort()
-            *counts, b = _analyse(keys)
-            totals += counts
-            bnd.append(b)
-            if qkeys is not None:
-                sel = np.flatnonzero((qkeys >= lo) & (qkeys < hi))
-                q = qkeys[sel]
-                qcounts[sel] = np.searchsorted(keys, q + 2, side="left") - np.searchsorted(keys, q, side="left")
-            del keys
-        del buffer
-    return FaceCensus(*(int(v) for v in totals), degenerate, np.concatenate(bnd), qcounts, codec)
+    return _census(tets, n_points, codec, query, max_keys)
 
 
 def _packable(tets: np.ndarray, n_points: int, order: np.ndarray | None):
@@ -327,65 +256,83 @@ def _wrapped(v: int) -> np.int64:
     return np.int64(v - (1 << 64) if v >= 1 << 63 else v)
 
 
-def _face_census_local(tets, n_points: int, width: int, query, max_keys, workers: int) -> FaceCensus:
-    """The census for ids too spread out to pack into one int64 (4 M lattice nodes and more):
-    the faces are split by their lowest id into ranges narrow enough that a key relative to
-    the range's start packs, ``key - lo 2 W²`` (exact: the wrapped int64 arithmetic of
-    :func:`tet_face_keys` is right modulo 2**64, and the relative key lies in [0, 2**62)).
-    Each range is a sort of int64 like the packed census (the row-record sort this replaces
-    took 98 s of 105 at 22 M tets); the boundary codes come back as (s0, s1, s2, parity)
-    records, as :meth:`FaceCensus.codes` gives them without a codec."""
-    from concurrent.futures import ThreadPoolExecutor
+def _census(tets, n_points: int, codec: FaceCodec, query, max_keys) -> FaceCensus:
+    """The census proper (see :func:`face_census`), in ranges of the faces' lowest id.
 
-    w = int(width)
+    Keys are ``A s0 + B s1 + 2 s2 + parity`` (:func:`tet_face_keys`), made by numba loops
+    on every core (:mod:`._census_kernel`: a count pass, then one fill per range into one
+    reused buffer) and sorted range by range. When the ids are too spread out to pack
+    (``codec.fits`` False: from ~4 M lattice nodes on) the ranges are also narrow enough that
+    the key relative to the range's start, ``key - lo 2 W²``, packs: exact, since the wrapped
+    int64 arithmetic is right modulo 2**64 and the relative key lies in [0, 2**62). (The
+    row-record lexsort this replaced took 98 s of 105 at 22 M tets.) The boundary codes then
+    come back as (s0, s1, s2, parity) records, as :meth:`FaceCensus.codes` gives them
+    without a codec."""
+    from terramesh.check._census_kernel import count_faces, fill_faces
+
+    w = int(codec.width)
     span = 2 * w * w
-    per = max(1, KEY_LIMIT // span)  # (lowest ids per range for the relative keys to pack)
+    a, b = _coefficients(w)
+    local = not codec.fits
     n_faces = 4 * len(tets)
     if max_keys is None:
         max_keys = n_faces if n_faces <= (1 << 25) else max(1 << 25, 2 * len(tets))
-    parts = max(-(-n_faces // max_keys), -(-int(n_points) // per), 1)
-    bounds = np.linspace(0, n_points, parts + 1).astype(np.int64)
-    bounds[-1] = max(int(bounds[-1]), int(n_points))
-    starts = list(range(0, len(tets), _KCHUNK))
-    if query is not None and len(query):
-        q0, q1, q2, _ = sorted_faces(query)
-        q_ok = q2 - q0 < w  # (a wider face is on no tet: its relative key would alias)
+    parts = max(1, -(-n_faces // max_keys))
+    if local:
+        parts = max(parts, -(-int(n_points) // max(1, KEY_LIMIT // span)))
+    top = max(int(n_points), int(tets.max(initial=-1)) + 1)
+    bounds = np.linspace(0, top, parts + 1).astype(np.int64)
+    bounds[-1] = top
+    chunk = _KCHUNK
+    n_chunks = max(1, -(-len(tets) // chunk))
+    sizes = np.zeros((n_chunks, parts), np.int64)
+    degenerate = np.zeros(n_chunks, np.int64)
+    if len(tets):
+        count_faces(tets, bounds, chunk, sizes, degenerate)
     qcounts = np.zeros(len(query), np.int64) if query is not None else None
-    totals, bnd, degenerate = np.zeros(5, np.int64), [], 0
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+    prep = _query_prep(query, codec, local, w) if query is not None and len(query) else None
+    totals, bnd = np.zeros(5, np.int64), []
+    buffer = np.empty(int(sizes.sum(axis=0).max(initial=0)), np.int64)  # (one, reused: fresh pages cost)
+    for p in range(parts):
+        lo, hi = int(bounds[p]), int(bounds[p + 1])
+        offsets = np.concatenate([[0], np.cumsum(sizes[:, p])])
+        keys = buffer[: int(offsets[-1])]
+        if len(tets):
+            fill_faces(tets, a, b, lo, hi, _wrapped(lo * span) if local else np.int64(0), chunk, offsets[:-1], keys)
+        keys.sort()
+        *counts, bkeys = _analyse(keys)
+        totals += counts
+        bnd.append(_decode_local(bkeys, lo, w) if local else bkeys)
+        if prep is not None:
+            sel, q = _query_keys(prep, lo, hi, w)
+            qcounts[sel] = np.searchsorted(keys, q + 2, side="left") - np.searchsorted(keys, q, side="left")
+        del keys
+    del buffer
+    n_dg = int(degenerate.sum())
+    if local:
+        rows = np.concatenate(bnd) if bnd else np.zeros((0, 4), np.int64)
+        return FaceCensus(*(int(v) for v in totals), n_dg, np.sort(row_view(rows)), qcounts, None)
+    return FaceCensus(*(int(v) for v in totals), n_dg, np.concatenate(bnd), qcounts, codec)
 
-        def count(t0):
-            _, _, s0 = tet_face_keys(tets[t0 : t0 + _KCHUNK], w, lowest=True)
-            return np.bincount(np.searchsorted(bounds[1:], s0, side="right"), minlength=parts)[:parts]
 
-        sizes = np.array(list(pool.map(count, starts)), np.int64).reshape(len(starts), parts)
-        buffer = np.empty(int(sizes.sum(axis=0).max(initial=0)), np.int64)
-        for p in range(parts):
-            lo, hi = int(bounds[p]), int(bounds[p + 1])
-            offsets = np.concatenate([[0], np.cumsum(sizes[:, p])])
-            keys = buffer[: int(offsets[-1])]
-            shift = _wrapped(lo * span)
+def _query_prep(query, codec: FaceCodec, local: bool, w: int):
+    """What :func:`_query_keys` needs of the query faces: their sorted ids (relative keys),
+    or their packed keys without the orientation bit."""
+    if local:
+        q0, q1, q2, _ = sorted_faces(query)
+        return ("local", q0, q1, q2, q2 - q0 < w)  # (a wider face is on no tet: its relative key would alias)
+    return ("packed", codec.keys(query) & ~np.int64(1))
 
-            def fill(i, lo=lo, hi=hi, offsets=offsets, keys=keys, shift=shift):
-                k, dg, s0 = tet_face_keys(tets[starts[i] : starts[i] + _KCHUNK], w, lowest=True)
-                sel = (s0 >= lo) & (s0 < hi)
-                keys[offsets[i] : offsets[i + 1]] = k[sel] - shift
-                return dg
 
-            dg = sum(pool.map(fill, range(len(starts))))
-            degenerate += dg if p == 0 else 0
-            keys.sort()
-            *counts, b = _analyse(keys)
-            totals += counts
-            bnd.append(_decode_local(b, lo, w))
-            if qcounts is not None and len(query):
-                sel = np.flatnonzero(q_ok & (q0 >= lo) & (q0 < hi))
-                q = (((q0[sel] - lo) * w + (q1[sel] - q0[sel])) * w + (q2[sel] - q0[sel])) * 2
-                qcounts[sel] = np.searchsorted(keys, q + 2, side="left") - np.searchsorted(keys, q, side="left")
-            del keys
-        del buffer
-    rows = np.concatenate(bnd) if bnd else np.zeros((0, 4), np.int64)
-    return FaceCensus(*(int(v) for v in totals), degenerate, np.sort(row_view(rows)), qcounts, None)
+def _query_keys(prep, lo: int, hi: int, w: int):
+    """(indices, keys) of the query faces of lowest id in [lo, hi), as that range's keys."""
+    if prep[0] == "packed":
+        k = prep[1]
+        sel = np.flatnonzero((k >= lo * 2 * w * w) & (k < hi * 2 * w * w))
+        return sel, k[sel]
+    _, q0, q1, q2, ok = prep
+    sel = np.flatnonzero(ok & (q0 >= lo) & (q0 < hi))
+    return sel, (((q0[sel] - lo) * w + (q1[sel] - q0[sel])) * w + (q2[sel] - q0[sel])) * 2
 
 
 def _decode_local(keys: np.ndarray, lo: int, w: int) -> np.ndarray:
