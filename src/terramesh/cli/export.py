@@ -79,7 +79,7 @@ def _ogs(args, out: Path) -> int:
     mesh = read_mesh(args.mesh)
     files = ogs.outputs(mesh, out)
     for f in files:
-        check_writable(f, args.overwrite)
+        check_writable(f, args.overwrite, companions=False)  # (meshio's .vtu files: no _faces.vtu)
     check_write_memory(files, mesh.n_tets, per_tet=MESHIO_BYTES_PER_TET)  # (written with meshio)
     with transaction():
         files = ogs.write(mesh, out, overwrite=args.overwrite)

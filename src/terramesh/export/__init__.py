@@ -83,9 +83,11 @@ def outputs_for(path: str | Path) -> list[Path]:
     return [path, *extra.get(path.suffix.lower(), [])]
 
 
-def check_writable(path: str | Path, overwrite: bool = False) -> None:
-    """Fail early when an output exists (without ``overwrite``) or its folder is missing."""
-    for p in outputs_for(path):
+def check_writable(path: str | Path, overwrite: bool = False, *, companions: bool = True) -> None:
+    """Fail early when an output exists (without ``overwrite``) or its folder is missing;
+    with ``companions`` the files a terramesh writer makes beside it too (:func:`outputs_for`;
+    False for a file another writer makes alone, e.g. OpenGeoSys' ``.vtu``)."""
+    for p in outputs_for(path) if companions else [Path(path)]:
         if p.exists() and not overwrite:
             raise OutputExistsError(f"expected a new output file, found an existing '{p}'; pass --overwrite to replace it")
     parent = Path(path).resolve().parent
