@@ -263,6 +263,32 @@ def test_census_of_ids_too_spread_to_pack_is_the_same(monkeypatch):
     assert {k: c.passed for k, c in after.checks.items()} == {k: c.passed for k, c in before.checks.items()} and after.valid
 
 
+def test_quality_kernel_agrees_with_the_numpy_statement():
+    # check/_quality_kernel.py (what mesh_quality runs) against tet_quality (NumPy, float32
+    # with float64 below 0.5°): the same measures per tet, on random tets, thin and inverted ones.
+    from terramesh.check import _quality_kernel
+    from terramesh.check.geometry import tet_edges
+    from terramesh.check.quality import tet_quality
+
+    rng = np.random.default_rng(11)
+    P = rng.normal(size=(4000, 3)) * [1000.0, 1000.0, 100.0] + [500_000.0, 4_100_000.0, 1500.0]
+    T = rng.integers(0, len(P), (3000, 4))
+    T = T[np.all(np.sort(T, axis=1)[:, 1:] != np.sort(T, axis=1)[:, :-1], axis=1)]
+    P[T[:5, 3]] = (P[T[:5, 0]] + P[T[:5, 1]] + P[T[:5, 2]]) / 3 + 1e-4  # (slivers: a node near its face)
+    out = [np.empty(len(T)) for _ in range(5)]
+    _quality_kernel.tet_measures(P, T, 0, len(T), *out)
+    vol, mn, mx, rr, ar = out
+    e1, e2, e3 = tet_edges(P, T)
+    q = tet_quality(e1, e2, e3)
+    np.testing.assert_allclose(vol * 6, np.einsum("ij,ij->i", e1, np.cross(e2, e3)), rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(mn, q[0], atol=2e-3)
+    pos = vol > 0
+    np.testing.assert_allclose(mx[pos], q[1][pos], atol=2e-3)
+    np.testing.assert_allclose(rr, q[2], atol=1e-4)
+    np.testing.assert_allclose(ar[pos], q[3][pos], rtol=1e-4)
+    assert (~pos).any() and np.all(mn[~pos] == 0) and np.all(np.isinf(ar[~pos]))
+
+
 def test_quality_of_the_regular_tet():
     from terramesh.check.quality import tet_quality
 

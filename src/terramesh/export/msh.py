@@ -329,9 +329,9 @@ def _elements(c: _Cursor):
     return blocks
 
 
-def _sections(raw: bytes):
-    """Yield (name, content start, cursor factory) for each ``$Section`` of a MSH 4.1 file,
-    parsing the binary ones in order (their bytes may hold anything, ``$`` included)."""
+def _mesh_format(raw: bytes):
+    """(version, binary, size_t dtype code, endianness prefix, offset after
+    ``$EndMeshFormat``) of a MSH file's ``$MeshFormat`` section."""
     first = raw.index(b"\n") + 1
     fmt = raw[first : raw.index(b"\n", first)].split()
     version, binary, size = fmt[0].decode(), fmt[1] == b"1", int(fmt[2])
@@ -346,9 +346,12 @@ def _sections(raw: bytes):
 
 
 def _read41(path: Path, raw: bytes):
-    """(points, tets, materials, faces, tags, physical names, meta text, partition of each
-    tet or None) of a MSH 4.1 file, ours or any gmsh wrote (partitioned or not)."""
-    version, binary, size_t, endian, pos = _sections(raw)
+    """(physical names {(dim, tag): name}, entities {(dim, tag): (physical tags, partitions)}
+    with "ghosts", nodes (tags, xyz), element blocks, ``$Terramesh`` text or None) of a MSH
+    4.1 file, ours or any gmsh wrote (partitioned or not). Sections are read in order, the
+    binary ones by parsing them (their bytes may hold anything, ``$`` included); unknown
+    sections are skipped."""
+    version, binary, size_t, endian, pos = _mesh_format(raw)
     names, ents, nodes, blocks, meta = {}, {}, None, [], None
     while True:
         start = raw.find(b"$", pos)
