@@ -406,9 +406,13 @@ def face_owners(tets: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_
     on[faces.ravel()] = True
     relabel = np.cumsum(on) - 1  # (a node's index among the face nodes)
     n_on = int(on.sum())
-    g = on.view(np.uint8)[tets]  # (a bytes' sum of columns: twice as fast as a bool sum)
-    cand = np.flatnonzero(g[:, 0] + g[:, 1] + g[:, 2] + g[:, 3] >= 3)
-    del g
+    # A tet with three nodes on the faces has node 0 or node 1 among them: two columns first,
+    # then the bytes' sum of all four on the few that pass (twice as fast as a bool sum).
+    u = on.view(np.uint8)
+    pre = np.flatnonzero(u[tets[:, 0]] | u[tets[:, 1]])
+    g = u[tets[pre]]
+    cand = pre[g[:, 0] + g[:, 1] + g[:, 2] + g[:, 3] >= 3]
+    del g, pre
     tf = tets[cand][:, local]  # (c, 4, 3)
     whole = on[tf].all(axis=2)
     slot = np.flatnonzero(whole.ravel())  # (candidate tet * 4 + local face)

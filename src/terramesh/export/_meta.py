@@ -72,6 +72,11 @@ def from_meshio(m, path, tag_key=None, mat_key=None, meta_text=None) -> TetMesh:
 def distinct_ids(values: np.ndarray) -> list[int]:
     """The distinct ids in ``values``, ascending: a count, not a sort of every tet's id (a
     sort of millions of material ids was a third of a .msh write)."""
-    if len(values) and values.min() >= 0:
+    if not len(values):
+        return []
+    lo, hi = int(values.min()), int(values.max())
+    if lo == hi:  # (one material: the common case, two reductions)
+        return [lo]
+    if lo >= 0:
         return np.flatnonzero(np.bincount(values)).tolist()
     return np.unique(values).tolist()
