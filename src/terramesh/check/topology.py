@@ -268,6 +268,8 @@ def _census(tets, n_points: int, codec: FaceCodec, query, max_keys) -> FaceCensu
     row-record lexsort this replaced took 98 s of 105 at 22 M tets.) The boundary codes then
     come back as (s0, s1, s2, parity) records, as :meth:`FaceCensus.codes` gives them
     without a codec."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from terramesh.check._census_kernel import count_faces, fill_faces
 
     w = int(codec.width)
@@ -280,33 +282,42 @@ def _census(tets, n_points: int, codec: FaceCodec, query, max_keys) -> FaceCensu
     parts = max(1, -(-n_faces // max_keys))
     if local:
         parts = max(parts, -(-int(n_points) // max(1, KEY_LIMIT // span)))
+    # Each partition is two ranges filled into one buffer and sorted on two threads (NumPy's
+    # sort releases the GIL): the memory of one partition, half its sort time.
+    ranges = 2 * parts
     top = max(int(n_points), int(tets.max(initial=-1)) + 1)
-    bounds = np.linspace(0, top, parts + 1).astype(np.int64)
+    bounds = np.linspace(0, top, ranges + 1).astype(np.int64)
     bounds[-1] = top
     chunk = _KCHUNK
     n_chunks = max(1, -(-len(tets) // chunk))
-    sizes = np.zeros((n_chunks, parts), np.int64)
+    sizes = np.zeros((n_chunks, ranges), np.int64)
     degenerate = np.zeros(n_chunks, np.int64)
     if len(tets):
         count_faces(tets, bounds, chunk, sizes, degenerate)
     qcounts = np.zeros(len(query), np.int64) if query is not None else None
     prep = _query_prep(query, codec, local, w) if query is not None and len(query) else None
     totals, bnd = np.zeros(5, np.int64), []
-    buffer = np.empty(int(sizes.sum(axis=0).max(initial=0)), np.int64)  # (one, reused: fresh pages cost)
-    for p in range(parts):
-        lo, hi = int(bounds[p]), int(bounds[p + 1])
-        offsets = np.concatenate([[0], np.cumsum(sizes[:, p])])
-        keys = buffer[: int(offsets[-1])]
-        if len(tets):
-            fill_faces(tets, a, b, lo, hi, _wrapped(lo * span) if local else np.int64(0), chunk, offsets[:-1], keys)
-        keys.sort()
-        *counts, bkeys = _analyse(keys)
-        totals += counts
-        bnd.append(_decode_local(bkeys, lo, w) if local else bkeys)
-        if prep is not None:
-            sel, q = _query_keys(prep, lo, hi, w)
-            qcounts[sel] = np.searchsorted(keys, q + 2, side="left") - np.searchsorted(keys, q, side="left")
-        del keys
+    per_range = sizes.sum(axis=0)
+    buffer = np.empty(int(max(per_range[r : r + 2].sum() for r in range(0, ranges, 2))), np.int64)  # (one, reused)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for r0 in range(0, ranges, 2):
+            views, at = [], 0
+            for r in (r0, r0 + 1):
+                lo, hi = int(bounds[r]), int(bounds[r + 1])
+                offsets = at + np.concatenate([[0], np.cumsum(sizes[:, r])])
+                if len(tets):
+                    fill_faces(tets, a, b, lo, hi, _wrapped(lo * span) if local else np.int64(0), chunk, offsets[:-1], buffer)
+                views.append((lo, hi, buffer[at : int(offsets[-1])]))
+                at = int(offsets[-1])
+            list(pool.map(lambda v: v[2].sort(), views))
+            for lo, hi, keys in views:
+                *counts, bkeys = _analyse(keys)
+                totals += counts
+                bnd.append(_decode_local(bkeys, lo, w) if local else bkeys)
+                if prep is not None:
+                    sel, q = _query_keys(prep, lo, hi, w)
+                    qcounts[sel] = np.searchsorted(keys, q + 2, side="left") - np.searchsorted(keys, q, side="left")
+            del views
     del buffer
     n_dg = int(degenerate.sum())
     if local:
