@@ -370,12 +370,19 @@ def _walls(P, faces, tags):
         if len(f) == 0:
             problems.append(f"no {name} faces")
             continue
-        v = P[np.unique(f), axis]
+        v = P[_distinct(f, len(P)), axis]
         if v.max() != v.min():
             problems.append(f"{name} spans {v.min():.6g}..{v.max():.6g} on axis {'xyz'[axis]}")
         if name == "bottom":
             z_bottom = float(v.min())
     return Check(not problems, problems, "; ".join(problems) or "bottom flat, walls vertical planes"), z_bottom
+
+
+def _distinct(ids: np.ndarray, n: int) -> np.ndarray:
+    """The distinct values of ``ids`` (0 <= id < n), ascending: by marking, not sorting."""
+    seen = np.zeros(n, bool)
+    seen[ids] = True
+    return np.flatnonzero(seen)
 
 
 def _same_points(coords: np.ndarray) -> np.ndarray:
@@ -387,8 +394,13 @@ def _same_points(coords: np.ndarray) -> np.ndarray:
     """
     bits = np.ascontiguousarray(coords + 0.0).view(np.int64).reshape(-1, 3)  # +0.0: -0.0 -> 0.0
     h = _hash3(bits)
-    _, first, inv = np.unique(h, return_index=True, return_inverse=True)
-    rep = first[inv.ravel()]
+    # Each run of equal hashes in sorted order takes the first of the run as its representative
+    # (any member would do, the same for all): an unstable argsort, 4x faster than np.unique's.
+    order = np.argsort(h)
+    hs = h[order]
+    start = np.flatnonzero(np.r_[True, hs[1:] != hs[:-1]])
+    rep = np.empty(len(h), np.int64)
+    rep[order] = order[np.repeat(start, np.diff(np.r_[start, len(h)]))]
     if np.array_equal(bits[rep], bits):
         return rep
     _, first, inv = np.unique(bits, axis=0, return_index=True, return_inverse=True)
@@ -397,7 +409,7 @@ def _same_points(coords: np.ndarray) -> np.ndarray:
 
 def _versus_shell(P, faces, shell) -> Check:
     """Compare boundary faces and shell triangles through shared exact coordinates."""
-    used = np.unique(faces)
+    used = _distinct(faces, len(P))
     coords = np.vstack([P[used], shell.points])
     rep = _same_points(coords)
     remap = np.full(len(P), -1, np.int64)
@@ -410,7 +422,7 @@ def _versus_shell(P, faces, shell) -> Check:
 
 
 def _top_on_dem(P, top_faces, grid) -> Check:
-    ids = np.unique(top_faces)
+    ids = _distinct(top_faces, len(P))
     pts = P[ids]
     structured = len(ids) == grid.z.size
     on_nodes = True
@@ -421,7 +433,7 @@ def _top_on_dem(P, top_faces, grid) -> Check:
             np.array_equal(grid.x[i], pts[:, 0])
             and np.array_equal(grid.y[j], pts[:, 1])
             and np.array_equal(grid.z[i, j], pts[:, 2])
-            and len(np.unique(i * len(grid.y) + j)) == grid.z.size
+            and len(_distinct(i * len(grid.y) + j, grid.z.size)) == grid.z.size
         )
     if structured and on_nodes:  # every top node is a grid node with its exact elevation
         worst, outside = 0.0, 0
