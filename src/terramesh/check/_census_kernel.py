@@ -101,3 +101,12 @@ def fill_faces(tets, a, b, lo, hi, shift, chunk, offsets, out):
                 out[pos + 1] = a * v0 + b * v1 + 2 * v3 + p - shift
                 out[pos + 2] = a * v0 + b * v1 + 2 * v2 + q - shift
                 pos += 3
+
+
+@numba.njit(cache=True, parallel=True)
+def mark_used(tets, used):
+    """``used[v] = True`` for every node of every tet (NumPy's scatter of 4 m indices was
+    ~0.5 s at 31 M tets; racing threads all store True, so the result is the same)."""
+    for t in numba.prange(tets.shape[0]):
+        for j in range(4):
+            used[tets[t, j]] = True

@@ -179,8 +179,10 @@ def validate(
 def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) -> dict[str, Check]:
     """Unused and coincident nodes; with ``split`` (a mask of the nodes on split fault faces,
     whose copies coincide by design) those are left out of the coincidence check."""
+    from terramesh.check._census_kernel import mark_used
+
     used = np.zeros(len(P), bool)
-    used[T.ravel()] = True
+    mark_used(np.ascontiguousarray(T), used)
     unused = int(np.count_nonzero(~used))
     dup = _duplicate_nodes(P if split is None else P[~split])
     note = "" if split is None else f" (the {int(split.sum())} nodes of the split faults left out)"
