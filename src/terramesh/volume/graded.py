@@ -243,26 +243,53 @@ def _prolong(v: np.ndarray, xi: np.ndarray, yi: np.ndarray, nx: int, ny: int) ->
     ``xi`` x ``yi``, onto every node of the nx x ny grid, on the triangles of
     :func:`structured_triangles` of the coarse grid (alternating diagonals; index space, the
     grid being uniform in each direction). Linear on each coarse triangle, hence also along
-    every coarse edge and diagonal."""
+    every coarse edge and diagonal. (One call; :class:`_Prolongation` for many of one level.)"""
+    return _Prolongation(xi, yi, nx, ny)(v)
 
-    def locate(c, n):
-        k = np.clip(np.searchsorted(c, np.arange(n), side="right") - 1, 0, max(len(c) - 2, 0))
-        if len(c) == 1:
-            return k, k, np.zeros(n)
-        return k, k + 1, (np.arange(n) - c[k]) / (c[k + 1] - c[k])
 
-    i0, i1, u = locate(xi, nx)
-    j0, j1, w = locate(yi, ny)
-    I0, J0 = np.meshgrid(i0, j0, indexing="ij")
-    I1, J1 = np.meshgrid(i1, j1, indexing="ij")
-    U, W = np.meshgrid(u, w, indexing="ij")
-    za, zb, zc, zd = v[I0, J0], v[I1, J0], v[I1, J1], v[I0, J1]  # corners a b c d, ccw
-    ac = (I0 + J0) % 2 == 0  # the coarse quad's a-c diagonal, as structured_triangles
-    lower = U >= W  # triangle abc of an a-c quad
-    z_ac = np.where(lower, za + U * (zb - za) + W * (zc - zb), za + W * (zd - za) + U * (zc - zd))
-    near = U + W <= 1  # triangle abd of a b-d quad
-    z_bd = np.where(near, za + U * (zb - za) + W * (zd - za), zc + (1 - U) * (zd - zc) + (1 - W) * (zb - zc))
-    return np.where(ac, z_ac, z_bd)
+class _Prolongation:
+    """:func:`_prolong` from one level's nodes onto the nx x ny grid, its cells, corners and
+    weights worked out once: a level's ~20 interfaces share them (that setup was half of each
+    call). Each fine node is evaluated on its own coarse triangle only — the same arithmetic,
+    node for node, as evaluating all four triangle formulas and selecting (bit-identical),
+    a quarter of the work."""
+
+    def __init__(self, xi: np.ndarray, yi: np.ndarray, nx: int, ny: int):
+        def locate(c, n):
+            k = np.clip(np.searchsorted(c, np.arange(n), side="right") - 1, 0, max(len(c) - 2, 0))
+            if len(c) == 1:
+                return k, k, np.zeros(n)
+            return k, k + 1, (np.arange(n) - c[k]) / (c[k + 1] - c[k])
+
+        i0, i1, u = locate(xi, nx)
+        j0, j1, w = locate(yi, ny)
+        I0, J0 = np.meshgrid(i0, j0, indexing="ij")
+        I1, J1 = np.meshgrid(i1, j1, indexing="ij")
+        U, W = np.meshgrid(u, w, indexing="ij")
+        m = len(yi)
+        corners = (I0 * m + J0, I1 * m + J0, I1 * m + J1, I0 * m + J1)  # a b c d, ccw (flat)
+        ac = (I0 + J0) % 2 == 0  # the coarse quad's a-c diagonal, as structured_triangles
+        cases = (ac & (U >= W), ac & ~(U >= W), ~ac & (U + W <= 1), ~ac & ~(U + W <= 1))
+        self.shape = (nx, ny)
+        self.parts = []
+        for case in cases:
+            sel = np.flatnonzero(case)
+            self.parts.append((sel, *(c.ravel()[sel] for c in corners), U.ravel()[sel], W.ravel()[sel]))
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:
+        f = np.ravel(v)
+        out = np.empty(self.shape[0] * self.shape[1])
+        for case, (sel, a, b, c, d, U, W) in enumerate(self.parts):
+            za, zb, zc, zd = f[a], f[b], f[c], f[d]
+            if case == 0:  # triangle abc of an a-c quad
+                out[sel] = za + U * (zb - za) + W * (zc - zb)
+            elif case == 1:  # triangle acd of an a-c quad
+                out[sel] = za + W * (zd - za) + U * (zc - zd)
+            elif case == 2:  # triangle abd of a b-d quad
+                out[sel] = za + U * (zb - za) + W * (zd - za)
+            else:  # triangle bcd of a b-d quad
+                out[sel] = zc + (1 - U) * (zd - zc) + (1 - W) * (zb - zc)
+        return out.reshape(self.shape)
 
 
 #: Least thickness of a layer, as a fraction of its reference thickness d_k - d_{k-1}.
@@ -309,6 +336,7 @@ def _interfaces(z_top: np.ndarray, plan: Plan, s: np.ndarray, z_ref: float) -> n
     below = np.append(lv[1:], lv[-1])  # level of the layer under each interface
     w = _blend_weights(lv, len(plan.xi))
     shapes = {}  # level -> the terrain as it sees it (only the levels a blend needs)
+    onto = {}  # level -> its prolongation onto the grid (the setup, once per level)
     Z = np.empty((len(d), nx, ny))
     Z[0] = z_top
     for k in range(1, len(d)):  # a loop over the ~20 interfaces, each vectorised over nodes
@@ -324,7 +352,9 @@ def _interfaces(z_top: np.ndarray, plan: Plan, s: np.ndarray, z_ref: float) -> n
         if below[k] == 0:
             Z[k] = np.minimum(v, bound)
         else:
-            Z[k] = _prolong(np.minimum(v, _star_min(bound, xi, yi)), xi, yi, nx, ny)
+            if below[k] not in onto:
+                onto[below[k]] = _Prolongation(xi, yi, nx, ny)
+            Z[k] = onto[below[k]](np.minimum(v, _star_min(bound, xi, yi)))
     return Z
 
 
@@ -715,6 +745,7 @@ def _layered_interfaces(z_top: np.ndarray, plan: Plan, hk: np.ndarray, bases: np
     anchors = [0, *hk.tolist(), K]
     values = [z_top, *bases[:-1], bases[-1]]
     Z = np.empty((K + 1, nx, ny))
+    onto = {}  # level -> its prolongation onto the grid (the setup, once per level)
     clipped = np.zeros(K + 1, bool)
     Z[0] = z_top
     for k in range(1, K + 1):
@@ -726,7 +757,9 @@ def _layered_interfaces(z_top: np.ndarray, plan: Plan, hk: np.ndarray, bases: np
             v = values[a] + t * (values[a + 1] - values[a])
         if below[k] > 0:
             xi, yi = plan.xi[below[k]], plan.yi[below[k]]
-            v = _prolong(v[np.ix_(xi, yi)], xi, yi, nx, ny)
+            if below[k] not in onto:
+                onto[below[k]] = _Prolongation(xi, yi, nx, ny)
+            v = onto[below[k]](v[np.ix_(xi, yi)])
         Z[k] = np.minimum(v, Z[k - 1])
         clipped[k] = bool(np.any(Z[k] < v))
     return Z, clipped
