@@ -31,9 +31,13 @@ from terramesh.volume.geology import GeologicalModel, build_geology
 log = logging.getLogger(__name__)
 
 STAGES = ("read", "grid", "faults", "surface", "geology", "shell", "volume", "split", "validate", "write")
-#: Peak bytes per tet of build + validate (measured in bench/, with margin): the graded and
-#: hybrid lattices; the uniform one's prisms cost more (80 B/tet measured at 11.5 M tets).
-BYTES_PER_TET = 64
+#: Peak bytes per tet of build + validate: the process's peak RSS through the CLI less ~0.2 GB of
+#: interpreter and libraries (bench/README.md, issue 16: the graded default 102 / 110 / 104 B/tet
+#: at 9.7 / 38.8 / 155 M tets), the largest, rounded up; the 10 % kept free by the check is the
+#: margin. The uniform lattice measured 53-80 B/tet (55 at 31.5 M tets, 80 at 11.5 M). (It was 64
+#: for the graded one, from tracemalloc, which misses what the allocator keeps: a 2049² run needing
+#: 16.4 GB passed the check as 10 GB.)
+BYTES_PER_TET = 112
 UNIFORM_BYTES_PER_TET = 96
 #: The finished mesh held while it is written (tets, points, faces and their tags).
 MESH_BYTES_PER_TET = 28
