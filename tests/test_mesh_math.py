@@ -263,6 +263,32 @@ def test_census_of_ids_too_spread_to_pack_is_the_same(monkeypatch):
     assert {k: c.passed for k, c in after.checks.items()} == {k: c.passed for k, c in before.checks.items()} and after.valid
 
 
+def test_census_kernels_make_the_keys_of_the_numpy_statement():
+    # check/_census_kernel.py's count and fill against tet_face_keys (NumPy): per range of
+    # lowest ids, the same multiset of keys and the same degenerate count.
+    from terramesh.check import _census_kernel
+    from terramesh.check.topology import _coefficients, tet_face_keys, tet_id_spread
+
+    _, _, _, m = block(tilted(9, 7, seed=4), layers=3)
+    T = np.vstack([m.tets, [[m.tets[0, 0], m.tets[0, 0], m.tets[0, 1], m.tets[0, 2]]]])
+    w = tet_id_spread(T) + 1
+    want, dg = tet_face_keys(T, w)
+    bounds = np.array([0, m.n_points // 3, m.n_points], np.int64)
+    chunk = 64
+    n_chunks = -(-len(T) // chunk)
+    sizes, degenerate = np.zeros((n_chunks, 2), np.int64), np.zeros(n_chunks, np.int64)
+    _census_kernel.count_faces(T, bounds, chunk, sizes, degenerate)
+    assert int(degenerate.sum()) == dg == 1 and int(sizes.sum()) == len(want)
+    a, b = _coefficients(w)
+    got = []
+    for p in range(2):
+        offsets = np.concatenate([[0], np.cumsum(sizes[:, p])])
+        out = np.empty(int(offsets[-1]), np.int64)
+        _census_kernel.fill_faces(T, a, b, bounds[p], bounds[p + 1], np.int64(0), chunk, offsets[:-1], out)
+        got.append(out)
+    np.testing.assert_array_equal(np.sort(np.concatenate(got)), np.sort(want))
+
+
 def test_quality_kernel_agrees_with_the_numpy_statement():
     # check/_quality_kernel.py (what mesh_quality runs) against tet_quality (NumPy, float32
     # with float64 below 0.5°): the same measures per tet, on random tets, thin and inverted ones.

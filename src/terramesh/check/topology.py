@@ -76,9 +76,10 @@ def tet_id_spread(tets: np.ndarray) -> int:
     return spread
 
 
-def tet_face_keys(tets: np.ndarray, width: int, lowest: bool = False):
+def tet_face_keys(tets: np.ndarray, width: int) -> tuple[np.ndarray, int]:
     """Packed keys (4 m,) of the four outward faces of each tet, and the count of tets
-    that repeat a node (with ``lowest``, also each face's lowest node id (4 m,)).
+    that repeat a node: the NumPy statement of the census kernels' keys
+    (:mod:`._census_kernel`, which a test holds to it).
 
     The four ids are sorted once per tet by a five-comparator network that tracks the
     permutation's parity ``sigma``; the faces of the sorted tet ``v0 < v1 < v2 < v3`` are then
@@ -107,8 +108,6 @@ def tet_face_keys(tets: np.ndarray, width: int, lowest: bool = False):
     out[:, 1] = a0 + t23 + q
     out[:, 2] = t01 + 2 * v3 + p
     out[:, 3] = t01 + 2 * v2 + q
-    if lowest:  # (each face's lowest id: v1 for the face without v0, else v0)
-        return out.reshape(-1), degenerate, np.column_stack([v1, v0, v0, v0]).reshape(-1)
     return out.reshape(-1), degenerate
 
 
@@ -358,7 +357,8 @@ def _decode_local(keys: np.ndarray, lo: int, w: int) -> np.ndarray:
 
 
 def _face_census_lexsort(tets: np.ndarray, query: np.ndarray | None = None) -> FaceCensus:
-    """The same census on row records, for meshes whose ids do not pack into 63 bits."""
+    """The same census on row records (lexsort): the plain NumPy statement the tests hold the
+    keyed census to (it was the fallback for ids that do not pack, ~10x slower)."""
     f = tets[:, TET_FACES].reshape(-1, 3)
     s0, s1, s2, p = sorted_faces(f)
     order = np.lexsort((p, s2, s1, s0))
@@ -379,6 +379,14 @@ def _face_census_lexsort(tets: np.ndarray, query: np.ndarray | None = None) -> F
         qcounts = np.where(uniq[pos] == qv, cnt[pos], 0)
     # Void records sort bytewise, not numerically: re-sort so codes() results compare alike.
     return FaceCensus(*(int(v) for v in counts), degenerate, np.sort(row_view(b)), qcounts, None)
+
+
+def marked(ids: np.ndarray, n: int) -> np.ndarray:
+    """The distinct values of ``ids`` (0 <= id < n), ascending: by marking, not sorting
+    (``np.unique`` of millions of node ids was seconds)."""
+    seen = np.zeros(n, bool)
+    seen[ids] = True
+    return np.flatnonzero(seen)
 
 
 def outer_faces(tets: np.ndarray) -> np.ndarray:

@@ -37,6 +37,7 @@ from terramesh.check.topology import (
     TET_FACES,
     face_census,
     face_rows,
+    marked,
     pair_faces,
     row_view,
     surface_topology,
@@ -372,19 +373,12 @@ def _walls(P, faces, tags):
         if len(f) == 0:
             problems.append(f"no {name} faces")
             continue
-        v = P[_distinct(f, len(P)), axis]
+        v = P[marked(f, len(P)), axis]
         if v.max() != v.min():
             problems.append(f"{name} spans {v.min():.6g}..{v.max():.6g} on axis {'xyz'[axis]}")
         if name == "bottom":
             z_bottom = float(v.min())
     return Check(not problems, problems, "; ".join(problems) or "bottom flat, walls vertical planes"), z_bottom
-
-
-def _distinct(ids: np.ndarray, n: int) -> np.ndarray:
-    """The distinct values of ``ids`` (0 <= id < n), ascending: by marking, not sorting."""
-    seen = np.zeros(n, bool)
-    seen[ids] = True
-    return np.flatnonzero(seen)
 
 
 def _same_points(coords: np.ndarray) -> np.ndarray:
@@ -411,7 +405,7 @@ def _same_points(coords: np.ndarray) -> np.ndarray:
 
 def _versus_shell(P, faces, shell) -> Check:
     """Compare boundary faces and shell triangles through shared exact coordinates."""
-    used = _distinct(faces, len(P))
+    used = marked(faces, len(P))
     coords = np.vstack([P[used], shell.points])
     rep = _same_points(coords)
     remap = np.full(len(P), -1, np.int64)
@@ -424,7 +418,7 @@ def _versus_shell(P, faces, shell) -> Check:
 
 
 def _top_on_dem(P, top_faces, grid) -> Check:
-    ids = _distinct(top_faces, len(P))
+    ids = marked(top_faces, len(P))
     pts = P[ids]
     structured = len(ids) == grid.z.size
     on_nodes = True
@@ -435,7 +429,7 @@ def _top_on_dem(P, top_faces, grid) -> Check:
             np.array_equal(grid.x[i], pts[:, 0])
             and np.array_equal(grid.y[j], pts[:, 1])
             and np.array_equal(grid.z[i, j], pts[:, 2])
-            and len(_distinct(i * len(grid.y) + j, grid.z.size)) == grid.z.size
+            and len(marked(i * len(grid.y) + j, grid.z.size)) == grid.z.size
         )
     if structured and on_nodes:  # every top node is a grid node with its exact elevation
         worst, outside = 0.0, 0

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from terramesh.check.topology import face_owners, face_sides, fault_tip_edges
+from terramesh.check.topology import face_owners, face_sides, fault_tip_edges, marked
 from terramesh.errors import InputError
 from terramesh.export import _text
 from terramesh.export._atomic import atomic
@@ -33,22 +33,12 @@ from terramesh.records import FAULT_TAG_BASE, TetMesh
 
 #: C3D4 faces (0-based local nodes) S1..S4.
 C3D4_FACES = np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [2, 3, 0]])
-_CHUNK = 1 << 18
 
 
 def set_name(name: str) -> str:
     """A name Abaqus and CalculiX accept: letters, digits, underscore; starts with a letter."""
     s = re.sub(r"[^A-Za-z0-9_]", "_", name).upper()
     return s if s[:1].isalpha() else f"S_{s}"
-
-
-def _lines(fmt: str, rows: np.ndarray) -> bytes:
-    """Format rows with a per-row ``%`` pattern, in chunks (C-speed string formatting)."""
-    out = []
-    for lo in range(0, len(rows), _CHUNK):
-        r = rows[lo : lo + _CHUNK]
-        out.append(((fmt * len(r)) % tuple(r.ravel().tolist())).encode())
-    return b"".join(out)
 
 
 #: Longest number field CalculiX reads (its cards are parsed in fields of at most 20 characters).
@@ -132,13 +122,6 @@ def _id_lines(ids: np.ndarray, f=None) -> bytes:
 C3D10_EDGES = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
 
 
-def _marked(ids: np.ndarray, n: int) -> np.ndarray:
-    """The distinct ``ids`` (< n), ascending: by marking, not sorting (np.unique of millions)."""
-    used = np.zeros(n, bool)
-    used[ids] = True
-    return np.flatnonzero(used)
-
-
 def _material_sets(f, mesh: TetMesh) -> None:
     """``*ELSET`` of each material's tets and ``*NSET`` of its nodes."""
     mats = distinct_ids(mesh.materials)
@@ -147,10 +130,8 @@ def _material_sets(f, mesh: TetMesh) -> None:
         sel = np.arange(mesh.n_tets) if len(mats) == 1 else np.flatnonzero(mesh.materials == m)
         f.write(f"*ELSET, ELSET={name}\n".encode())
         _id_lines(sel + 1, f)
-        used = np.zeros(mesh.n_points, bool)  # (the material's nodes by marking: no sort of 4 x tets ids)
-        used[mesh.tets if len(mats) == 1 else mesh.tets[sel]] = True
         f.write(f"*NSET, NSET={name}_NODES\n".encode())
-        _id_lines(np.flatnonzero(used) + 1, f)
+        _id_lines(marked(mesh.tets if len(mats) == 1 else mesh.tets[sel], mesh.n_points) + 1, f)
 
 
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b"", quadratic: tuple | None = None) -> list[Path]:
@@ -185,7 +166,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
         for t in np.unique(mesh.face_tags).tolist():
             name = set_name(mesh.tag_names.get(t, f"tag_{t}"))
             sel = mesh.face_tags == t
-            tag_nodes = _marked(F[sel], len(P))
+            tag_nodes = marked(F[sel], len(P))
             if quadratic is not None:
                 tag_nodes = np.concatenate([tag_nodes, mesh.n_points + _face_edges(edges, F[sel])])
             f.write(f"*NSET, NSET={name}\n".encode() + _id_lines(tag_nodes + 1))
@@ -198,7 +179,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
                     f.write(f"*SURFACE, NAME={name}_{suffix}, TYPE=ELEMENT\n".encode())
                     f.write(_text.int_lines(np.column_stack([tt + 1, ss + 1]), [b", S", b"\n"]))
                 continue
-            f.write(f"*ELSET, ELSET={name}_ELEMENTS\n".encode() + _id_lines(_marked(owner[sel], len(T)) + 1))
+            f.write(f"*ELSET, ELSET={name}_ELEMENTS\n".encode() + _id_lines(marked(owner[sel], len(T)) + 1))
             f.write(f"*SURFACE, NAME={name}, TYPE=ELEMENT\n".encode())
             # One data line per face: element, S<k>.
             rows = np.column_stack([owner[sel] + 1, side[sel] + 1])

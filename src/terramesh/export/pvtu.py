@@ -40,7 +40,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
     """Write ``path`` (.pvtu) and its pieces (a folder beside it, all or nothing)."""
     from dataclasses import replace
 
-    from terramesh.check.topology import face_owners
+    from terramesh.check.topology import face_owners, marked
     from terramesh.export import vtu
 
     if partitions is None:
@@ -58,10 +58,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
         for k in range(n):
             cells = cells_of[k]
             conn = mesh.tets[cells]
-            # The piece's nodes, ascending, by marking (no sort of its 4 x tets ids).
-            used = np.zeros(mesh.n_points, bool)
-            used[conn] = True
-            nodes = np.flatnonzero(used)
+            nodes = marked(conn, mesh.n_points)  # (the piece's nodes, ascending)
             lookup[nodes] = np.arange(len(nodes))
             ghost = earlier[nodes].astype(np.uint8)  # (a node a lower piece holds: its duplicate here)
             earlier[nodes] = True
