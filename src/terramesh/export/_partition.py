@@ -46,14 +46,21 @@ def _bins(mesh: TetMesh, target: int):
     """The bin of each tet (its first node's) in a grid of about ``target`` near-cubic bins,
     and the grid's shape (nx, ny, nz)."""
     P = np.asarray(mesh.points)
-    lo, ext = P.min(axis=0), np.ptp(P, axis=0)
-    ext = np.where(ext > 0, ext, 1.0)
+    lo, hi = bounds(P)
+    ext = np.where(hi > lo, hi - lo, 1.0)
     h = float(np.prod(ext) / target) ** (1 / 3)
     shape = np.maximum(1, np.ceil(ext / h).astype(np.int64))
-    ijk = np.minimum(((P - lo) / ext * shape).astype(np.int64), shape - 1)
-    node_bin = (ijk[:, 0] * shape[1] + ijk[:, 1]) * shape[2] + ijk[:, 2]
-    first = np.ascontiguousarray(mesh.tets[:, 0])
-    return node_bin[first], tuple(int(v) for v in shape)
+    node_bin = np.zeros(len(P), np.int64)
+    for ax, stride in enumerate((shape[1] * shape[2], shape[2], 1)):  # (a column at a time: no (n, 3) temporaries)
+        i = ((P[:, ax] - lo[ax]) * (shape[ax] / ext[ax])).astype(np.int64)
+        node_bin += np.minimum(i, shape[ax] - 1) * stride
+    return node_bin[mesh.tets[:, 0]], tuple(int(v) for v in shape)
+
+
+def bounds(P: np.ndarray):
+    """(min, max) of the points (n, 3) per axis, a column at a time (numpy's axis-0 reduction
+    of an (n, 3) array is ~10x slower)."""
+    return np.array([P[:, k].min() for k in range(3)]), np.array([P[:, k].max() for k in range(3)])
 
 
 def _grid_graph(shape):
@@ -73,35 +80,41 @@ def _grid_graph(shape):
 
 
 def part_cells(parts: np.ndarray, n: int) -> list[np.ndarray]:
-    """The tets of each part, ascending: one stable sort instead of ``n`` scans."""
+    """The tets of each part (or the items of each small key, 0..n-1), ascending: one stable
+    sort instead of ``n`` scans."""
     # (a stable sort of 16-bit keys is numpy's radix sort: linear)
     order = np.argsort(parts.astype(np.int16) if n < 1 << 15 else parts, kind="stable")
     bounds = np.r_[0, np.cumsum(np.bincount(parts, minlength=n))]
     return [order[bounds[k] : bounds[k + 1]] for k in range(n)]
 
 
-def node_parts(tets: np.ndarray, parts: np.ndarray, n_points: int, cells: list | None = None):
-    """The interfaces: (set id (n_points,), sets).
+def node_parts(tets: np.ndarray, parts: np.ndarray, n_points: int, cells: list | None = None, pool=None):
+    """The interfaces: (set id (n_points,), sets, home (n_points,)).
 
     ``sets`` lists the distinct sets of two or more parts that share nodes, as sorted tuples;
-    ``set id`` is a node's index in it, or -1 for a node inside one part. One pass over the
-    parts marks each one's nodes (no sort of the tets' ids, no ``ufunc.at``); a node marked by
-    a second part is shared."""
+    ``set id`` is a node's index in it, or -1 for a node inside one part; ``home`` is a node's
+    highest part (its only one off the interfaces). Each part's nodes are marked (no sort of
+    the tets' ids, no ``ufunc.at``: on ``pool``'s threads too if given, a
+    ``concurrent.futures`` executor); a node marked by two parts is shared. ``cells``: the tets
+    of each part (:func:`part_cells`), or of its pieces (a tuple of arrays per part)."""
     n = int(parts.max(initial=0)) + 1
     cells = part_cells(parts, n) if cells is None else cells
-    seen = np.zeros(n_points, bool)
-    shared = np.zeros(n_points, bool)
-    nodes_of = []
-    for k in range(n):
+
+    def nodes(k):
         used = np.zeros(n_points, bool)
-        used[tets[cells[k]]] = True
-        nodes = np.flatnonzero(used)
-        shared[nodes[seen[nodes]]] = True
-        seen[nodes] = True
-        nodes_of.append(nodes)
+        for c in cells[k] if isinstance(cells[k], tuple) else (cells[k],):
+            used[tets[c]] = True
+        return np.flatnonzero(used)
+
+    nodes_of = list(pool.map(nodes, range(n)) if pool is not None else map(nodes, range(n)))
+    home = np.full(n_points, -1, np.int64)
+    shared = np.zeros(n_points, bool)
+    for k, v in enumerate(nodes_of):
+        shared[v[home[v] >= 0]] = True
+        home[v] = k
     set_id = np.full(n_points, -1, np.int64)
     if not shared.any():
-        return set_id, []
+        return set_id, [], home
     node = np.concatenate([v[shared[v]] for v in nodes_of])
     part = np.concatenate([np.full(int(shared[v].sum()), k, np.int64) for k, v in enumerate(nodes_of)])
     order = np.lexsort((part, node))  # (by node, then part: each node's parts ascending)
@@ -113,4 +126,4 @@ def node_parts(tets: np.ndarray, parts: np.ndarray, n_points: int, cells: list |
     rows[np.searchsorted(ids, node), rank] = part
     uniq, inverse = np.unique(rows, axis=0, return_inverse=True)
     set_id[ids] = inverse.ravel()
-    return set_id, [tuple(int(p) for p in r if p >= 0) for r in uniq]
+    return set_id, [tuple(int(p) for p in r if p >= 0) for r in uniq], home

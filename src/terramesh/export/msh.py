@@ -23,6 +23,7 @@ import numpy as np
 from terramesh.errors import InputError
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import distinct_ids, from_meshio, meta_json, parse_meta
+from terramesh.export._partition import bounds, node_parts, part_cells, partition
 from terramesh.records import TetMesh
 
 _CHUNK = 1 << 20
@@ -43,20 +44,23 @@ def _d(*v):
 
 def _element_block(f, dim, tag, etype, conn, elem_tags):
     """Write one element block: header, then rows (tag, node tags...) as uint64, chunked.
-    ``elem_tags``: the elements' tags (n,), or the first of consecutive ones."""
-    n = len(conn)
+    ``elem_tags``: the elements' tags (n,), or the first of consecutive ones; ``conn``: the
+    rows' nodes (n, k), or (tets, indices) to write ``tets[indices]`` (gathered a chunk at a
+    time: no copy of a part's tets)."""
+    src, sel = conn if isinstance(conn, tuple) else (conn, None)
+    n = len(src) if sel is None else len(sel)
     f.write(_i(dim, tag, etype) + _u(n))
-    k = conn.shape[1]
+    k = src.shape[1]
+    rows = np.empty((min(n, _CHUNK), k + 1), dtype="<u8")
     for lo in range(0, n, _CHUNK):
-        c = conn[lo : lo + _CHUNK]
-        rows = np.empty((len(c), k + 1), dtype="<u8")
+        c = src[lo : lo + _CHUNK] if sel is None else src[sel[lo : lo + _CHUNK]]
+        r = rows[: len(c)]
         if np.ndim(elem_tags):
-            rows[:, 0] = elem_tags[lo : lo + _CHUNK]
+            np.add(elem_tags[lo : lo + _CHUNK], 1, out=r[:, 0], casting="unsafe", dtype=np.int64)
         else:
-            rows[:, 0] = np.arange(elem_tags + lo, elem_tags + lo + len(c), dtype=np.uint64)
-        rows[:, 1:] = c
-        rows[:, 1:] += 1
-        f.write(memoryview(rows).cast("B"))
+            r[:, 0] = np.arange(elem_tags + lo, elem_tags + lo + len(c), dtype=np.uint64)
+        np.add(c, 1, out=r[:, 1:], casting="unsafe", dtype=np.int64)  # (1-based, in one pass)
+        f.write(memoryview(r).cast("B"))
 
 
 def _node_block(f, dim, tag, P, nodes):
@@ -68,15 +72,6 @@ def _node_block(f, dim, tag, P, nodes):
         f.write(memoryview(np.ascontiguousarray(P[nodes[lo : lo + _CHUNK]], dtype="<f8")).cast("B"))
 
 
-def _runs(key: np.ndarray):
-    """(value, indices) of each distinct ``key``, ascending; indices ascending within a run."""
-    small = len(key) and key.min() >= 0 and key.max() < 1 << 15
-    order = np.argsort(key.astype(np.int16) if small else key, kind="stable")  # (16-bit keys: a radix sort)
-    k = key[order]
-    cut = np.flatnonzero(k[1:] != k[:-1]) + 1
-    return [(int(k[i0]), order[i0:i1]) for i0, i1 in zip(np.r_[0, cut], np.r_[cut, len(k)], strict=True) if i1 > i0]
-
-
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int | None = None) -> list[Path]:
     """Write binary MSH 4.1 with named physical groups; with ``partitions`` N (> 1) as gmsh
     writes a partitioned mesh (see :func:`_partitioned`)."""
@@ -86,13 +81,20 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
     tips = fault_tip_edges(mesh)
     mats = distinct_ids(mesh.materials)
     tags = np.unique(mesh.face_tags).tolist()
-    lo, hi = P.min(axis=0), P.max(axis=0)
+    lo, hi = bounds(P)
     box = _d(*lo, *hi)
     split = None
     if partitions is not None and int(partitions) > 1:
-        from terramesh.export._partition import partition
+        from concurrent.futures import ThreadPoolExecutor
 
-        split = _partitioned(mesh, partition(mesh, int(partitions)), int(partitions), mats, tags, tips, box)
+        from terramesh.check.topology import face_owners
+
+        # (the faces' owners on a second thread while METIS and the interfaces take this one:
+        # NumPy's gathers and sorts run without the GIL)
+        with ThreadPoolExecutor(2) as pool:
+            owners = pool.submit(face_owners, T, F)
+            parts = partition(mesh, int(partitions))
+            split = _partitioned(mesh, parts, int(partitions), mats, tags, tips, box, owners, pool)
     with atomic(path, overwrite) as tmp, open(tmp, "wb") as f:
         tip_nodes = _head(f, mesh, mats, tags, tips, box)
         n = len(P)
@@ -114,9 +116,9 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
         # group them by entity: a reader sorting by tag gets the tets back as they were.
         for ent, idx in vol:
             whole = len(idx) == len(T)  # (one block of every tet in order: tags 1..n, generated)
-            _element_block(f, 3, ent, GMSH_TET, T if whole else T[idx], 1 if whole else idx.astype(np.uint64) + 1)
+            _element_block(f, 3, ent, GMSH_TET, T if whole else (T, idx), 1 if whole else idx)
         for ent, idx in surf:
-            _element_block(f, 2, ent, GMSH_TRI, F[idx], idx.astype(np.uint64) + 1 + len(T))
+            _element_block(f, 2, ent, GMSH_TRI, (F, idx), idx + len(T))
         first = len(T) + len(F) + 1
         for t, e in tips.items():
             _element_block(f, 1, t, GMSH_LINE, e, first)
@@ -159,7 +161,7 @@ def _head(f, mesh: TetMesh, mats, tags, tips, box) -> dict:
     return tip_nodes
 
 
-def _partitioned(mesh: TetMesh, parts: np.ndarray, n: int, mats, tags, tips, box) -> dict:
+def _partitioned(mesh: TetMesh, parts: np.ndarray, n: int, mats, tags, tips, box, owners, pool) -> dict:
     """The partitioned layout of gmsh's MSH 4.1 for ``parts`` (each tet's part, 0-based).
 
     Gmsh numbers partitions from 1. Each (partition, material) is a volume entity and each
@@ -170,19 +172,17 @@ def _partitioned(mesh: TetMesh, parts: np.ndarray, n: int, mats, tags, tips, box
     elements. Node tags are the global node ids (1-based); no ghost cells (gmsh's default).
     The buried fault edges stay on the model's curves and points, whole.
     """
-    from terramesh.check.topology import face_owners
-    from terramesh.export._partition import node_parts
-
     P, T = mesh.points, mesh.tets
     nm, nt = len(mats), max(len(tags), 1)
-    vol_key = parts * nm + np.searchsorted(mats, mesh.materials)
-    vol_runs = _runs(vol_key)
+    vol_key = parts if nm == 1 else parts * nm + np.searchsorted(mats, mesh.materials)
+    vol_runs = [(k, idx) for k, idx in enumerate(part_cells(vol_key, n * nm)) if len(idx)]
     lut3 = np.zeros(n * nm, np.int64)  # (volume entity tag of each key)
     lut3[[k for k, _ in vol_runs]] = max(mats) + 1 + np.arange(len(vol_runs))
-    owner, _ = face_owners(T, mesh.boundary_faces)
-    face_runs = _runs(parts[owner] * nt + np.searchsorted(tags, mesh.face_tags)) if len(owner) else []
+    set_id, sets, home = node_parts(T, parts, len(P), [tuple(idx for k, idx in vol_runs if k // nm == p) for p in range(n)], pool)
+    owner, _ = owners.result()
+    face_key = parts[owner] * nt + np.searchsorted(tags, mesh.face_tags)
+    face_runs = [(k, idx) for k, idx in enumerate(part_cells(face_key, n * nt)) if len(idx)] if len(owner) else []
     base2 = max(tags, default=0) + 1
-    set_id, sets = node_parts(T, parts, len(P))
     dims = np.array([max(0, 4 - len(s)) for s in sets], np.int64)  # (2 parts: a surface, 3: a curve, 4+: a point)
     first = {0: max(tips, default=0) + 1, 1: max(tips, default=0) + 1, 2: base2 + len(face_runs)}
     iface = np.zeros(len(sets), np.int64)
@@ -190,13 +190,25 @@ def _partitioned(mesh: TetMesh, parts: np.ndarray, n: int, mats, tags, tips, box
         sel = np.flatnonzero(dims == d)
         iface[sel] = first[d] + np.arange(len(sel))
     # Each node's entity: its interface's, else its part's volume of its (any) tet's material.
-    node_key = np.empty(len(P), np.int64)
-    node_key[T.ravel()] = np.repeat(vol_key, 4)
-    ent_dim, ent_tag = np.full(len(P), 3, np.int64), lut3[node_key]
-    inter = set_id >= 0
-    ent_dim[inter], ent_tag[inter] = dims[set_id[inter]], iface[set_id[inter]]
-    ents, ent_key = np.unique((ent_dim << 32) + ent_tag, return_inverse=True)  # (a few entities: small keys)
-    node_blocks = [(int(ents[k]) >> 32, int(ents[k]) & 0xFFFFFFFF, idx) for k, idx in _runs(ent_key.ravel())]
+    if nm == 1:
+        node_key = home
+    else:
+        mat = np.empty(len(P), np.int64)
+        for c in range(4):  # (a column at a time: no 4x repeat of the keys)
+            mat[T[:, c]] = vol_key % nm
+        node_key = home * nm + mat
+    # Entities as small codes (dim << 32) + tag: the volumes' then the interfaces'; a node's
+    # entity index among them, in (dim, tag) order, groups the nodes in one stable sort.
+    codes = np.r_[(3 << 32) + lut3[[k for k, _ in vol_runs]], (dims << 32) + iface]
+    rank = np.empty(len(codes), np.int64)
+    rank[np.argsort(codes)] = np.arange(len(codes))
+    where = np.zeros(n * nm, np.int64)
+    where[[k for k, _ in vol_runs]] = np.arange(len(vol_runs))
+    node_ent = rank[np.where(set_id >= 0, len(vol_runs) + set_id, where[node_key])]
+    ordered = np.sort(codes)
+    node_blocks = [
+        (int(ordered[j]) >> 32, int(ordered[j]) & 0xFFFFFFFF, idx) for j, idx in enumerate(part_cells(node_ent, len(codes))) if len(idx)
+    ]
 
     def interface(j, d):
         where = _d(*P[np.flatnonzero(set_id == j)[0]]) if d == 0 else box
