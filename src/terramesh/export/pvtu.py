@@ -38,6 +38,8 @@ def faces_name(folder: Path) -> str:
 
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int | None = None) -> list[Path]:
     """Write ``path`` (.pvtu) and its pieces (a folder beside it, all or nothing)."""
+    import contextvars
+    from concurrent.futures import ThreadPoolExecutor
     from dataclasses import replace
 
     from terramesh.check.topology import face_owners, marked
@@ -46,40 +48,45 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
     if partitions is None:
         raise InputError(f"expected --partitions N with a .pvtu output, found none for '{path.name}'")
     n = int(partitions)
-    parts = partition(mesh, n)
-    owner, _ = face_owners(mesh.tets, mesh.boundary_faces)
-    cells_of = part_cells(parts, n)
     folder = pieces_folder(path)
-    names = []
+    names = [f"{folder.name}_{k}.vtu" for k in range(n)]
     empty = np.zeros((0, 3), np.int64)
-    lookup = np.full(mesh.n_points, -1, np.int64)
-    earlier = np.zeros(mesh.n_points, bool)  # (nodes of the pieces written so far)
-    with atomic_dir(folder, overwrite) as tmp_dir:
-        for k in range(n):
-            cells = cells_of[k]
-            conn = mesh.tets[cells]
-            nodes = marked(conn, mesh.n_points)  # (the piece's nodes, ascending)
-            lookup[nodes] = np.arange(len(nodes))
-            ghost = earlier[nodes].astype(np.uint8)  # (a node a lower piece holds: its duplicate here)
-            earlier[nodes] = True
-            piece = replace(
-                mesh,
-                points=mesh.points[nodes],
-                tets=lookup[conn],
-                materials=mesh.materials[cells],
-                boundary_faces=empty,
-                face_tags=np.zeros(0, np.int32),
-            )
-            name = f"{folder.name}_{k}.vtu"
-            vtu.write(
-                piece,
-                tmp_dir / name,
-                point_data={"GlobalNodeId": nodes.astype(np.int64), "vtkGhostType": ghost},
-                cell_data={"GlobalCellId": cells.astype(np.int64)},
-                faces=False,
-            )
-            names.append(name)
-        vtu.write_faces(mesh, tmp_dir / faces_name(folder), face_data={"partition": parts[owner].astype(np.int32)}, volume=path.name)
+    T = mesh.tets
+
+    def piece(tmp_dir, k, cells, nodes, ghost):
+        lookup = np.empty(mesh.n_points, np.int32 if len(nodes) < 1 << 31 else np.int64)  # (a piece's own: pieces run on two threads)
+        lookup[nodes] = np.arange(len(nodes))
+        part = replace(
+            mesh,
+            points=mesh.points[nodes],
+            tets=lookup[T[cells]],
+            materials=mesh.materials[cells],
+            boundary_faces=empty,
+            face_tags=np.zeros(0, np.int32),
+        )
+        point_data = {"GlobalNodeId": nodes.astype(np.int64), "vtkGhostType": ghost}
+        vtu.write(part, tmp_dir / names[k], point_data=point_data, cell_data={"GlobalCellId": cells.astype(np.int64)}, faces=False)
+
+    def run(pool, fn, *args, **kwargs):  # (in a copy of this context: the writes join this transaction)
+        return pool.submit(contextvars.copy_context().run, fn, *args, **kwargs)
+
+    # Two threads (NumPy's gathers and the file writes run without the GIL): the faces'
+    # owners beside METIS; then each piece's nodes; then the pieces, each with its own lookup.
+    with ThreadPoolExecutor(2) as pool, atomic_dir(folder, overwrite) as tmp_dir:
+        owners = run(pool, face_owners, T, mesh.boundary_faces)
+        parts = partition(mesh, n)
+        cells_of = part_cells(parts, n)
+        nodes_of = list(pool.map(lambda c: marked(T[c], mesh.n_points), cells_of))  # (each ascending)
+        lowest = np.empty(mesh.n_points, np.int64)  # (the lowest piece holding each node)
+        for k in range(n - 1, -1, -1):
+            lowest[nodes_of[k]] = k
+        # (a node a lower piece holds is its duplicate here: the ghost flag VTK's readers use)
+        jobs = [run(pool, piece, tmp_dir, k, cells_of[k], nodes_of[k], (lowest[nodes_of[k]] < k).astype(np.uint8)) for k in range(n)]
+        owner, _ = owners.result()
+        faces_data = {"partition": parts[owner].astype(np.int32)}
+        jobs.append(run(pool, vtu.write_faces, mesh, tmp_dir / faces_name(folder), face_data=faces_data, volume=path.name))
+        for j in jobs:
+            j.result()
         with atomic(path, overwrite) as tmp:
             tmp.write_text(_pvtu_xml(folder.name, names), encoding="utf-8")
     return [path, folder]
