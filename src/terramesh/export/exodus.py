@@ -56,6 +56,8 @@ _ROWS = 1 << 20
 
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     """Write Exodus II (netCDF4 classic model, 64-bit floats)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     import netCDF4
 
     from terramesh.check.topology import face_owners, fault_tip_edges
@@ -63,22 +65,17 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
     T = mesh.tets
     mats = distinct_ids(mesh.materials)
     tags = [int(t) for t in np.unique(mesh.face_tags)]
-    owner, side = face_owners(T, mesh.boundary_faces, local=EXODUS_TET_SIDES)
-    if len(mats) > 1:
-        order = np.argsort(mesh.materials, kind="stable")  # elements block after block
-        position = np.empty(len(T), np.int64)
-        position[order] = np.arange(len(T))  # tet -> its 0-based Exodus element number
-        elem = position[owner] + 1
-        del position
-    else:  # (one block: the Exodus numbering is the mesh's)
-        order, elem = None, owner + 1
+    order = np.argsort(mesh.materials, kind="stable") if len(mats) > 1 else None  # (elements block after block)
     tips = fault_tip_edges(mesh)
     info = ["terramesh mesh; CRS (WKT) then provenance (JSON) follow, split in lines of 80"]
     info += ["crs_wkt: " + (mesh.crs.to_wkt() if mesh.crs is not None else "")]
     info = [ln for text in info for ln in _lines(text)]
     meta_lines = _lines("terramesh-meta: " + meta_json(mesh).replace("\n", " "))
     info += meta_lines
-    with atomic(path, overwrite) as tmp:
+    # (the faces' owners on a second thread while the coordinates and blocks are written:
+    # NumPy's gathers and sorts run without the GIL)
+    with ThreadPoolExecutor(1) as pool, atomic(path, overwrite) as tmp:
+        owners = pool.submit(face_owners, T, mesh.boundary_faces, local=EXODUS_TET_SIDES)
         ds = netCDF4.Dataset(tmp, "w", format="NETCDF4_CLASSIC")
         try:
             _header(ds, mesh, info, len(mats))
@@ -89,6 +86,14 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
             for lo in range(0, len(T), _ROWS):
                 hi = min(lo + _ROWS, len(T))
                 enm[lo:hi] = (np.arange(lo, hi) if order is None else order[lo:hi]).astype(np.int32) + 1
+            owner, side = owners.result()
+            if order is None:  # (one block: the Exodus numbering is the mesh's)
+                elem = owner + 1
+            else:
+                position = np.empty(len(T), np.int64)
+                position[order] = np.arange(len(T))  # tet -> its 0-based Exodus element number
+                elem = position[owner] + 1
+                del position
             _sets(ds, mesh, tags, elem, side + 1, tips)
         finally:
             ds.close()
@@ -145,6 +150,8 @@ def _blocks(ds, mesh: TetMesh, mats: list[int]) -> None:
 
 def _sets(ds, mesh: TetMesh, tags: list[int], elem: np.ndarray, side: np.ndarray, tips: dict) -> None:
     """The side sets (one per tag) and node sets (per tag, and per fault's buried edges)."""
+    from terramesh.check.topology import marked
+
     names = mesh.tag_names
     if tags:
         ds.createDimension("num_side_sets", len(tags))
@@ -158,7 +165,8 @@ def _sets(ds, mesh: TetMesh, tags: list[int], elem: np.ndarray, side: np.ndarray
             ds.createDimension(f"num_side_ss{i}", int(sel.sum()))
             ds.createVariable(f"elem_ss{i}", "i4", (f"num_side_ss{i}",))[:] = elem[sel].astype(np.int32)
             ds.createVariable(f"side_ss{i}", "i4", (f"num_side_ss{i}",))[:] = side[sel].astype(np.int32)
-    node_sets = [(t, names.get(t, f"tag_{t}"), np.unique(mesh.boundary_faces[mesh.face_tags == t])) for t in tags]
+    n = mesh.n_points
+    node_sets = [(t, names.get(t, f"tag_{t}"), marked(mesh.boundary_faces[mesh.face_tags == t], n)) for t in tags]
     node_sets += [(t + EDGE_SET_OFFSET, f"{names[t]}_edges", np.unique(e)) for t, e in tips.items()]
     if node_sets:
         ds.createDimension("num_node_sets", len(node_sets))
