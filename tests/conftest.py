@@ -149,4 +149,5 @@ def pytest_sessionstart(session):
     m = tm.tetrahedralize(tm.close_shell(s, tm.make_layering(s.points[:, 2], depth=500.0, layers=2)))
     tm.validate(m)  # (the census, marks and quality kernels)
     _text.int_lines(np.ones((3, 3), np.int64), [b", ", b", ", b"\n"])
+    _text.int_lines(np.ones((3, 3), np.int32), [b", "] * 3 + [b"\n"], first=1, add=1)
     _text.node_lines(1, m.points[:3])

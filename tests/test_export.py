@@ -366,6 +366,10 @@ def test_fast_text_is_exactly_printf(monkeypatch, chunks):
     rows = ints.reshape(-1, 4)
     want = ("%d, %d, %d, S%d\n" * len(rows)) % tuple(rows.ravel().tolist())
     assert _text.int_lines(rows, [b", ", b", ", b", S", b"\n"]) == want.encode()
+    # numbered lines and 1-based values of an int32 array, as .inp writes its elements
+    small = rng.integers(0, 2**31 - 1, (3001, 4)).astype(np.int32)
+    want = "".join("%d, %d, %d, %d, %d\n" % (i + 7, *(int(v) + 1 for v in r)) for i, r in enumerate(small))
+    assert _text.int_lines(small, [b", "] * 4 + [b"\n"], first=7, add=1) == want.encode()
     edges = [0.0, -0.0, 0.1, 0.5, 1.0, 10.0, 1200.0, 0.30000000000000004, 0.9999999999999999, 9.999999999999999e16, 1e16, 99999999999999.99]
     mags = 10.0 ** rng.uniform(-1, 17, 30000) * rng.choice([-1.0, 1.0], 30000)
     x = np.concatenate([edges, mags, rng.uniform(-1e7, 1e7, 30000), np.nextafter(10.0 ** np.arange(0, 17), 0), 10.0 ** np.arange(-1, 17)])

@@ -50,24 +50,29 @@ def _pieces(buf, lengths, width):
         yield memoryview(buf[b * BLOCK * width : b * BLOCK * width + n])
 
 
-def int_lines(rows: np.ndarray, seps: list[bytes], f=None) -> bytes | None:
-    """Rows of non-negative integers (n, k), column j followed by ``seps[j]`` (e.g. ``b", "``
-    and ``b"\n"`` last): exactly ``%d`` would write them. Written to the binary file ``f``
-    chunk by chunk if given, else returned."""
+def int_lines(rows: np.ndarray, seps: list[bytes], f=None, *, first: int | None = None, add: int = 0) -> bytes | None:
+    """Rows of integers (n, k), column j followed by ``seps[j]`` (e.g. ``b", "`` and
+    ``b"\n"`` last): exactly ``%d`` would write them. ``add`` is added to every value (1 for
+    1-based ids: no copy of the rows); with ``first``, each line starts with its number
+    (``first``, ``first + 1``, ...) and ``seps[0]``, the columns taking ``seps[1:]``. The
+    values written must be non-negative. Written to the binary file ``f`` chunk by chunk if
+    given, else returned."""
     rows = np.asarray(rows)
-    if len(rows) and rows.min() < 0:
+    if rows.dtype not in (np.int32, np.int64):  # (the two types the kernels are compiled for)
+        rows = rows.astype(np.int64)
+    if len(rows) and int(rows.min()) + add < 0 or (first is not None and first < 0):
         raise ValueError("expected non-negative integers")
     kern = _kernels()
     sep = np.frombuffer(b"".join(seps), np.uint8)
     sep_at = np.r_[0, np.cumsum([len(s) for s in seps])].astype(np.int64)
-    width = 19 * rows.shape[1] + len(sep) if rows.ndim == 2 else 0
+    width = 19 * (rows.shape[1] + (first is not None)) + len(sep) if rows.ndim == 2 else 0
     buf = np.empty(min(len(rows), ROWS) * width, np.uint8)
 
     def parts():
         for lo in range(0, len(rows), ROWS):
-            r = np.ascontiguousarray(rows[lo : lo + ROWS], dtype=np.int64)
+            r = np.ascontiguousarray(rows[lo : lo + ROWS])
             lengths = np.zeros(-(-len(r) // BLOCK), np.int64)
-            kern.int_blocks(r, BLOCK, width, sep, sep_at, buf, _PAIRS, lengths)
+            kern.int_blocks(r, -1 if first is None else first + lo, add, BLOCK, width, sep, sep_at, buf, _PAIRS, lengths)
             yield from _pieces(buf, lengths, width)
 
     return _emit(parts(), f)

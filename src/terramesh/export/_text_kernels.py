@@ -40,16 +40,33 @@ def mantissa(a, e, pow10):
     return np.int64(p) + np.int64(np.rint(err))
 
 
+@numba.njit(cache=True, inline="always")
+def exponent(a, pow10):
+    """The e in [-1, 16] with 10^e <= a < 10^(e+1), for a in [0.1, 1e17): a binary search of
+    the exact powers of ten (no log10, no off-by-one to correct)."""
+    lo, hi = 0, 17
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if pow10[mid] <= a:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo - 1
+
+
 # The digit writing is spelt out in each kernel: as a function of its own writing into the
 # caller's buffer it ran 3x slower here, inline="always" or not (the buffer's stores were no
-# longer optimised); pure helpers (n_digits, mantissa) cost nothing.
+# longer optimised); pure helpers (n_digits, mantissa, exponent) cost nothing.
 
 
 @numba.njit(cache=True)
-def int_rows(rows, lo, hi, seps, sep_at, buf, pos, pairs):
+def int_rows(rows, lo, hi, first, add, seps, sep_at, buf, pos, pairs):  # noqa: C901 (one loop: see above)
+    # (first >= 0: each line starts with its number first + i and seps[0]; add: added to
+    # every value, e.g. 1 for 1-based ids, so the caller makes no copy)
+    c0 = 1 if first >= 0 else 0
     for i in range(lo, hi):
-        for j in range(rows.shape[1]):
-            v = rows[i, j]
+        for j in range(rows.shape[1] + c0):
+            v = first + i if j < c0 else np.int64(rows[i, j - c0]) + add
             n = n_digits(v)
             p = pos + n
             while v >= 100:  # (right to left, two digits a step)
@@ -73,7 +90,7 @@ def int_rows(rows, lo, hi, seps, sep_at, buf, pos, pairs):
 
 @numba.njit(cache=True)
 def node_rows(first, points, lo, hi, buf, pos, pairs, pow10):  # noqa: C901, PLR0915 (one loop: see above)
-    digits = np.empty(17, np.int64)
+    digits = np.empty(17, np.uint8)
     for i in range(lo, hi):
         v = first + i
         n = n_digits(v)
@@ -104,37 +121,39 @@ def node_rows(first, points, lo, hi, buf, pos, pairs, pow10):  # noqa: C901, PLR
                 buf[pos] = 48
                 pos += 1
                 continue
-            e = min(max(int(np.floor(np.log10(a))), -1), 16)
-            m = mantissa(a, e, pow10)
-            if m < 10**16 and e > -1:  # (log10 one off at a power of ten)
-                e -= 1
-                m = mantissa(a, e, pow10)
-            elif m >= 10**17 and e < 16:
+            e = exponent(a, pow10)
+            m = mantissa(a, e, pow10)  # (>= 10^16: a >= 10^e exactly)
+            if m >= 10**17 and e < 16:  # (rounded up to the next power of ten)
                 e += 1
                 m = mantissa(a, e, pow10)
-            for k in range(16, -1, -1):
-                q = m // 10
-                digits[k] = m - q * 10
+            k = 17  # (the 17 digits as ASCII, right to left, two a step)
+            while k > 1:
+                q = m // 100
+                r = 2 * (m - q * 100)
+                digits[k - 2] = pairs[r]
+                digits[k - 1] = pairs[r + 1]
                 m = q
+                k -= 2
+            digits[0] = 48 + m
             last = 16
-            while last > 0 and digits[last] == 0:  # (trailing zeros dropped, as %g does)
+            while last > 0 and digits[last] == 48:  # (trailing zeros dropped, as %g does)
                 last -= 1
             if e < 0:  # 0.ddd
                 buf[pos] = 48
                 buf[pos + 1] = 46
                 pos += 2
                 for k in range(last + 1):
-                    buf[pos] = 48 + digits[k]
+                    buf[pos] = digits[k]
                     pos += 1
                 continue
             for k in range(e + 1):
-                buf[pos] = 48 + digits[k]
+                buf[pos] = digits[k]
                 pos += 1
             if last > e:
                 buf[pos] = 46  # "."
                 pos += 1
                 for k in range(e + 1, last + 1):
-                    buf[pos] = 48 + digits[k]
+                    buf[pos] = digits[k]
                     pos += 1
         buf[pos] = 10
         pos += 1
@@ -142,13 +161,13 @@ def node_rows(first, points, lo, hi, buf, pos, pairs, pow10):  # noqa: C901, PLR
 
 
 @numba.njit(cache=True, parallel=True)
-def int_blocks(rows, block, width, seps, sep_at, buf, pairs, lengths):
+def int_blocks(rows, first, add, block, width, seps, sep_at, buf, pairs, lengths):
     """Blocks of ``block`` rows in parallel, block b written from ``b * block * width``."""
     for b in numba.prange(len(lengths)):
         lo = b * block
         hi = min(lo + block, rows.shape[0])
         start = lo * width
-        lengths[b] = int_rows(rows, lo, hi, seps, sep_at, buf, start, pairs) - start
+        lengths[b] = int_rows(rows, lo, hi, first, add, seps, sep_at, buf, start, pairs) - start
 
 
 @numba.njit(cache=True, parallel=True)

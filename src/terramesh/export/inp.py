@@ -20,6 +20,7 @@ Written:
 from __future__ import annotations
 
 import re
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -122,16 +123,25 @@ def _id_lines(ids: np.ndarray, f=None) -> bytes:
 C3D10_EDGES = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
 
 
-def _material_sets(f, mesh: TetMesh) -> None:
-    """``*ELSET`` of each material's tets and ``*NSET`` of its nodes."""
+def _material_sets(f, mesh: TetMesh, nodes_of) -> None:
+    """``*ELSET`` of each material's tets and ``*NSET`` of its nodes (``nodes_of``: a
+    material's index -> its nodes, ascending)."""
     mats = distinct_ids(mesh.materials)
-    for m in mats:
+    for i, m in enumerate(mats):
         name = set_name(mesh.material_names.get(m, f"material_{m}"))
         sel = np.arange(mesh.n_tets) if len(mats) == 1 else np.flatnonzero(mesh.materials == m)
         f.write(f"*ELSET, ELSET={name}\n".encode())
         _id_lines(sel + 1, f)
         f.write(f"*NSET, NSET={name}_NODES\n".encode())
-        _id_lines(marked(mesh.tets if len(mats) == 1 else mesh.tets[sel], mesh.n_points) + 1, f)
+        _id_lines(nodes_of(i) + 1, f)
+
+
+def _material_nodes(mesh: TetMesh) -> list[np.ndarray]:
+    """Each material's nodes, ascending (by marking)."""
+    mats = distinct_ids(mesh.materials)
+    if len(mats) == 1:
+        return [marked(mesh.tets, mesh.n_points)]
+    return [marked(mesh.tets[mesh.materials == m], mesh.n_points) for m in mats]
 
 
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b"", quadratic: tuple | None = None) -> list[Path]:
@@ -146,8 +156,15 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
     if quadratic is not None:
         edges, tet_edges = quadratic
         P = np.vstack([P, 0.5 * (P[edges[:, 0]] + P[edges[:, 1]])])
-    owner, side = face_owners(T, F, local=C3D4_FACES) if len(F) else (np.zeros(0, np.int64), np.zeros(0, np.int64))
-    with atomic(path, overwrite) as tmp, open(tmp, "wb") as f:
+
+    def owners():
+        return face_owners(T, F, local=C3D4_FACES) if len(F) else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+
+    # (the faces' owners and the materials' nodes on a second thread while the nodes and
+    # elements are formatted: NumPy's gathers and sorts run without the GIL)
+    with ThreadPoolExecutor(1) as pool, atomic(path, overwrite) as tmp, open(tmp, "wb") as f:
+        found = pool.submit(owners)
+        material_nodes = pool.submit(_material_nodes, mesh)
         f.write(b"** terramesh: linear tetrahedral mesh (C3D4)\n")
         f.write(f"** CRS: {(crs_wkt(mesh) or 'unknown')[:200]}\n".encode())
         f.write(b"** terramesh-meta: " + meta_json(mesh).replace("\n", " ").encode("utf-8") + b"\n")
@@ -155,13 +172,13 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, deck: bytes = b
         _node_lines(P, f)
         # (Abaqus allows at most 16 entries a line: id and 10 nodes fit on one)
         f.write(b"*ELEMENT, TYPE=C3D4, ELSET=EALL\n" if quadratic is None else b"*ELEMENT, TYPE=C3D10, ELSET=EALL\n")
-        for lo in range(0, len(T), _text.ROWS):  # (the 1-based rows a chunk at a time: no copy of the mesh)
+        if quadratic is None:  # (numbered and 1-based by the kernel: no copy of the mesh)
+            _text.int_lines(T, [b", "] * 4 + [b"\n"], f, first=1, add=1)
+        for lo in range(0, len(T) if quadratic is not None else 0, _text.ROWS):  # (C3D10: a chunk at a time)
             hi = min(lo + _text.ROWS, len(T))
-            cols = [np.arange(lo + 1, hi + 1)[:, None], T[lo:hi] + 1]
-            if quadratic is not None:
-                cols.append(mesh.n_points + 1 + tet_edges[lo:hi])
-            _text.int_lines(np.hstack(cols), [b", "] * (4 if quadratic is None else 10) + [b"\n"], f)
-        _material_sets(f, mesh)
+            _text.int_lines(np.hstack([T[lo:hi], mesh.n_points + tet_edges[lo:hi]]), [b", "] * 10 + [b"\n"], f, first=lo + 1, add=1)
+        _material_sets(f, mesh, lambda i: material_nodes.result()[i])
+        owner, side = found.result()
         split = bool(mesh.meta.get("split_faults"))  # each fault side a surface of its own tets
         for t in np.unique(mesh.face_tags).tolist():
             name = set_name(mesh.tag_names.get(t, f"tag_{t}"))
