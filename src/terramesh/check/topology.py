@@ -429,10 +429,10 @@ def face_owners(tets: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_
     # then the bytes' sum of all four on the few that pass (twice as fast as a bool sum).
     u = on.view(np.uint8)
     pre = np.flatnonzero(u[tets[:, 0]] | u[tets[:, 1]])
-    g = u[tets[pre]]
+    g = u[np.take(tets, pre, axis=0)]  # (take: 4-7x a fancy index of rows)
     cand = pre[g[:, 0] + g[:, 1] + g[:, 2] + g[:, 3] >= 3]
     del g, pre
-    tf = tets[cand][:, local]  # (c, 4, 3)
+    tf = np.take(tets, cand, axis=0)[:, local]  # (c, 4, 3)
     whole = on[tf].all(axis=2)
     slot = np.flatnonzero(whole.ravel())  # (candidate tet * 4 + local face)
     av = _triple_keys(relabel[tf.reshape(-1, 3)[slot]], n_on)

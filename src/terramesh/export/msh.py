@@ -53,7 +53,7 @@ def _element_block(f, dim, tag, etype, conn, elem_tags):
     k = src.shape[1]
     rows = np.empty((min(n, _CHUNK), k + 1), dtype="<u8")
     for lo in range(0, n, _CHUNK):
-        c = src[lo : lo + _CHUNK] if sel is None else src[sel[lo : lo + _CHUNK]]
+        c = src[lo : lo + _CHUNK] if sel is None else np.take(src, sel[lo : lo + _CHUNK], axis=0)  # (take: 4-7x a fancy index)
         r = rows[: len(c)]
         if np.ndim(elem_tags):
             np.add(elem_tags[lo : lo + _CHUNK], 1, out=r[:, 0], casting="unsafe", dtype=np.int64)
@@ -69,7 +69,7 @@ def _node_block(f, dim, tag, P, nodes):
     for lo in range(0, len(nodes), _CHUNK):
         f.write((np.asarray(nodes[lo : lo + _CHUNK], dtype="<u8") + 1).tobytes())
     for lo in range(0, len(nodes), _CHUNK):
-        f.write(memoryview(np.ascontiguousarray(P[nodes[lo : lo + _CHUNK]], dtype="<f8")).cast("B"))
+        f.write(memoryview(np.ascontiguousarray(np.take(P, nodes[lo : lo + _CHUNK], axis=0), dtype="<f8")).cast("B"))
 
 
 def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int | None = None) -> list[Path]:

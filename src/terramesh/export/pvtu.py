@@ -58,8 +58,8 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
         lookup[nodes] = np.arange(len(nodes))
         part = replace(
             mesh,
-            points=mesh.points[nodes],
-            tets=lookup[T[cells]],
+            points=np.take(mesh.points, nodes, axis=0),  # (take: 4-7x a fancy index of rows)
+            tets=lookup[np.take(T, cells, axis=0)],
             materials=mesh.materials[cells],
             boundary_faces=empty,
             face_tags=np.zeros(0, np.int32),
@@ -76,7 +76,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
         owners = run(pool, face_owners, T, mesh.boundary_faces)
         parts = partition(mesh, n)
         cells_of = part_cells(parts, n)
-        nodes_of = list(pool.map(lambda c: marked(T[c], mesh.n_points), cells_of))  # (each ascending)
+        nodes_of = list(pool.map(lambda c: marked(np.take(T, c, axis=0), mesh.n_points), cells_of))  # (each ascending)
         lowest = np.empty(mesh.n_points, np.int64)  # (the lowest piece holding each node)
         for k in range(n - 1, -1, -1):
             lowest[nodes_of[k]] = k
