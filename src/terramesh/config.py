@@ -125,6 +125,15 @@ class MeshConfig:
     )
     vtu_compression: str = _opt("raw", "VTU binary encoding (default raw)", choices=("raw", "zlib"))
     partitions: int | None = _opt(None, "N METIS parts: OUT.pvtu pieces, OUT.msh partitioned entities (global node ids)", type=int)
+    tiles: tuple | None = _opt(
+        help="build in NX x NY tiles on Dask distributed, each worker reading its DEM window and writing its piece of "
+        "OUT.pvtu (uniform lattice, projected DEM at its pixel centres)",
+        nargs=2,
+        type=int,
+        metavar=("NX", "NY"),
+    )
+    scheduler: str | None = _opt(help="with --tiles: a Dask scheduler's address (default: a local cluster)")
+    workers: int | None = _opt(help="with --tiles and no --scheduler: local worker processes (default: one per core)", type=int)
     overwrite: bool = _opt(False, "replace existing outputs", action="store_true")
     validate: bool = _opt(True, "skip validation", flag="--no-validate", action="store_false")
     split_faults: bool = _opt(
@@ -149,7 +158,7 @@ class MeshConfig:
 
 
 FIELDS = {f.name for f in dataclasses.fields(MeshConfig)} - {"extra"}
-_TYPES = {"bbox": tuple, "layer_depths": tuple, "output": tuple}
+_TYPES = {"bbox": tuple, "layer_depths": tuple, "output": tuple, "tiles": tuple}
 
 
 def _coerce(key, value):

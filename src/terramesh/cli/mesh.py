@@ -116,7 +116,54 @@ def run_and_report(cfg, args, source=None, report_path: Path | None = None) -> i
     return EXIT_OK if res.report is None or res.report.valid else EXIT_INVALID
 
 
+def run_tiled_and_report(cfg, args) -> int:
+    """A tiled run (``--tiles``): the tiles on Dask, the distributed checks, the summary (the
+    report's figures need the whole mesh: not drawn)."""
+    from terramesh.export import atomic
+    from terramesh.tiles import run_tiled
+
+    t0 = time.perf_counter()
+    prog = Progress(("range", "tiles", "check"), args.quiet)
+    try:
+        res = run_tiled(cfg, progress=prog)
+    finally:
+        prog.close()
+    out = Path(cfg.output[0])
+    rp = Path(str(out.with_suffix("")) + ".report.json")
+    doc = {"valid": res.valid, "checks": res.checks, "tiles": res.tiles, "nodes": res.nodes, "tets": res.tets,
+           "min_dihedral_deg": res.min_dihedral_deg, "fraction_below_deg": res.below, "workers": res.workers}  # fmt: skip
+    with atomic(rp, overwrite=True) as tmp:
+        tmp.write_text(json.dumps(doc, indent=1, default=str), encoding="utf-8")
+    total = time.perf_counter() - t0
+    if args.json:
+        doc.update(
+            files=[str(f) for f in [*res.files, rp]],
+            seconds={k: round(v, 4) for k, v in res.seconds.items()},
+            total_seconds=round(total, 4),
+        )
+        doc.pop("tiles")
+        print(json.dumps(doc, indent=1, default=str))
+    elif not args.quiet:
+        verdict = "VALID" if res.valid else "INVALID"
+        worst = res.below.get("5", 0.0)
+        lines = [
+            f"terramesh: {verdict} — {res.tets:,} tets, {res.nodes:,} nodes in {len(res.tiles)} tiles "
+            f"on {res.workers} workers, {total:.1f} s",
+            f"  min dihedral {res.min_dihedral_deg:.1f}°" + (f"; {worst:.2%} of tets below 5°: distrust them" if worst else ""),
+            *(f"  {'ok  ' if c['passed'] else 'FAIL'} {name}: {c['message']}" for name, c in res.checks.items()),
+            f"  wrote {res.files[0]} (+ {len(res.tiles)} pieces and the faces in {res.files[1]}/), {rp}",
+            "  report: not drawn for a tiled run (its figures need the whole mesh: terramesh report OUT.pvtu)",
+        ]
+        print("\n".join(lines))
+    return EXIT_OK if res.valid else EXIT_INVALID
+
+
 def run(args) -> int:
     from terramesh.config import load_config
 
-    return run_and_report(load_config(args.config, config_overrides(args)), args)
+    cfg = load_config(args.config, config_overrides(args))
+    if cfg.tiles:
+        return run_tiled_and_report(cfg, args)
+    if cfg.scheduler is not None or cfg.workers is not None:
+        raise InputError(f"expected --tiles NX NY with {'--scheduler' if cfg.scheduler is not None else '--workers'}, found it without")
+    return run_and_report(cfg, args)

@@ -88,11 +88,11 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
         for j in jobs:
             j.result()
         with atomic(path, overwrite) as tmp:
-            tmp.write_text(_pvtu_xml(folder.name, names), encoding="utf-8")
+            tmp.write_text(pvtu_xml(folder.name, names), encoding="utf-8")
     return [path, folder]
 
 
-def _pvtu_xml(folder: str, names: list[str]) -> str:
+def pvtu_xml(folder: str, names: list[str]) -> str:
     pieces = "".join(f"    <Piece Source={quoteattr(f'{folder}/{n}')}/>\n" for n in names)
     return (
         '<?xml version="1.0"?>\n<VTKFile type="PUnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n'

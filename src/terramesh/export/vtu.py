@@ -28,7 +28,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from terramesh.errors import InputError
+from terramesh.errors import InputError, MeshingError
 from terramesh.export._atomic import atomic, transaction
 from terramesh.export._meta import crs_wkt, meta_json, parse_meta
 from terramesh.records import TetMesh
@@ -314,10 +314,18 @@ def write_faces(
     level: int = 1,
     face_data: dict | None = None,
     volume: str = "",
+    faces: np.ndarray | None = None,
+    tags: np.ndarray | None = None,
+    points: tuple | None = None,
 ) -> list[Path]:
-    """Write the tagged faces of ``mesh`` as their own ``.vtu`` (see the module docstring)."""
+    """Write the tagged faces of ``mesh`` as their own ``.vtu`` (see the module docstring).
+
+    ``faces`` (k, 3) and ``tags`` (k,) replace the mesh's own, and ``points`` = (ids (n,)
+    ascending, xyz (n, 3)) gives the coordinates of every node they use by global id, for a
+    caller that holds no whole mesh (a tiled run's driver: ``mesh`` then carries the names,
+    CRS and provenance only)."""
     zl = compression == "zlib"
-    F = np.asarray(mesh.boundary_faces)
+    F = np.asarray(mesh.boundary_faces if faces is None else faces)
     nodes, local = np.unique(F, return_inverse=True)
     local = local.reshape(-1, 3).astype(np.int64)
     nf = len(F)
@@ -326,7 +334,7 @@ def write_faces(
         _Array("offsets", np.int64, 1, lambda: _offsets(nf, 3, np.int64), 8 * nf),
         _Array("types", np.uint8, 1, lambda: _const(VTK_TRIANGLE, nf, np.uint8), nf),
     ]
-    tags = np.asarray(mesh.face_tags, np.int32)
+    tags = np.asarray(mesh.face_tags if tags is None else tags, np.int32)
     cdata = [
         _Array("boundary_tag", np.int32, 1, lambda: _chunked([tags]), 4 * nf),
         _cell_strings("tag_name", tags, mesh.tag_names, "tag_{}"),
@@ -334,7 +342,14 @@ def write_faces(
     ]
     bulk = nodes.astype(np.int64)
     pdata = [_Array("bulk_node_ids", np.int64, 1, lambda: [bulk], bulk.nbytes)]
-    xyz = np.ascontiguousarray(np.asarray(mesh.points)[nodes])
+    if points is None:
+        xyz = np.ascontiguousarray(np.take(np.asarray(mesh.points), nodes, axis=0))
+    else:
+        ids, at = np.asarray(points[0]), np.asarray(points[1])
+        where = np.searchsorted(ids, nodes)
+        if np.any(where >= len(ids)) or not np.array_equal(ids[np.minimum(where, len(ids) - 1)], nodes):
+            raise MeshingError("expected the coordinates of every face node, found faces on nodes without them")
+        xyz = np.ascontiguousarray(at[where])
     points = _Array("Points", np.float64, 3, lambda: _chunked([xyz]), xyz.nbytes)
     field = _common_field(mesh) + [_strings("volume_file", [volume])]
     _write_grid(

@@ -1,0 +1,684 @@
+"""Tiled meshing on Dask distributed: ``terramesh mesh DEM --tiles NX NY [--scheduler ADDRESS]``.
+
+The block is cut into NX x NY tiles of the surface grid's node index space, neighbours sharing
+their boundary node line. Each tile is one task on a Dask worker, which reads only its DEM
+window (rasterio windows; the shared line is the only halo the uniform column lattice needs),
+builds the tile's surface, shell and lattice, validates the tile as a block of its own, and
+writes its piece ``OUT/OUT_<k>.vtu``. Global ids come from the lattice's index arithmetic (no
+gather of points): surface node (i, j) is column ``i ny + j``, its node k is
+``column (L + 1) + k``, and tet ``s`` of layer k's prism under triangle h of quad (i, j) is
+``(k m + 2 (i (ny - 1) + j) + h) 3 + s`` (m the surface's triangles) — exactly the numbering of
+the single-machine lattice (:mod:`terramesh.volume.uniform`). A tile's local numbering is
+monotone in the global one, so the lowest-index prism split picks the same tets, and tile
+origins at even indices keep the alternating diagonals: pieces conform across tiles by
+construction, and the assembled mesh *is* the single-machine mesh, array for array.
+
+Two passes over the tiles: the first reads each window for the elevations' range (the
+layering's reference, the lowest topography, is a global minimum) and refuses nodata; the
+second builds. The driver then checks the tiles together ("distributed validation"): every
+tile valid, neighbours' interface walls the same triangles in opposite orientation on nodes of
+identical coordinates, every global tet and node present once (counts), the union's volume
+equal to the exact volume under the whole surface, and the boundary faces (top, bottom, the
+block's four walls) gathered into ``OUT/OUT_faces.vtu``. The pieces go into a temporary folder
+beside OUT that becomes ``OUT/`` only when every tile and check has passed: a lost worker's tile
+is retried by Dask (a piece is written whole or not at all), and a failed run leaves nothing.
+
+Scope (refused with a one-line error otherwise): the uniform lattice (the graded lattice's
+coarsening couples columns across tile lines: not yet), a DEM in a projected CRS used at its
+pixel centres (no --spacing / reprojection: a warp of windows is not bit-identical to the warp
+of the whole), no --faults, --layer, --fill-nodata or --split-faults, one ``.pvtu`` output.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from terramesh.errors import InputError, MeshingError
+
+log = logging.getLogger(__name__)
+
+#: Seconds to wait for a scheduler given by address before refusing it.
+CONNECT_TIMEOUT = 5.0
+#: Least quads a tile spans along each axis (tile origins sit at even node indices).
+MIN_TILE_CELLS = 2
+
+
+@dataclass(frozen=True)
+class TilePlan:
+    """What every tile task needs: the DEM window arithmetic and the global layering.
+
+    dem, band, src_crs, z_unit : the source as given
+    crs_wkt : the mesh CRS (the DEM's own, projected)
+    col0, row0 : DEM column and row of grid node (0, 0); ``col_step``, ``row_step`` (+1 or -1)
+        the DEM step per grid index (grid y ascends, a north-up DEM's rows descend)
+    x, y : (nx,), (ny,) grid node coordinates (m), ascending
+    ix, iy : (NX + 1,), (NY + 1,) tile boundaries: tile (a, b) holds nodes ix[a]..ix[a+1] x
+        iy[b]..iy[b+1] (inclusive; neighbours share the line)
+    layering : the global :class:`~terramesh.volume.layering.Layering` (None before pass 1)
+    diagonal : the surface's diagonal rule
+    folder : where pieces are written (the run's temporary folder), ``name`` their stem
+    meta : provenance for every piece
+    """
+
+    dem: str
+    band: int
+    src_crs: str | None
+    z_unit: str | None
+    crs_wkt: str
+    col0: int
+    row0: int
+    col_step: int
+    row_step: int
+    x: np.ndarray
+    y: np.ndarray
+    ix: np.ndarray
+    iy: np.ndarray
+    diagonal: str = "alternating"
+    layering: object = None
+    folder: str = ""
+    name: str = ""
+    material: str = "rock"
+    meta: dict | None = None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return len(self.x), len(self.y)
+
+    @property
+    def tiles(self) -> list[tuple[int, int]]:
+        """(a, b) of every tile, piece order (k = a NY + b)."""
+        return [(a, b) for a in range(len(self.ix) - 1) for b in range(len(self.iy) - 1)]
+
+
+def tile_bounds(n_nodes: int, n_tiles: int, axis: str) -> np.ndarray:
+    """Node index bounds of ``n_tiles`` tiles along an axis of ``n_nodes`` nodes: near-equal,
+    every inner bound even (the alternating diagonals' parity), each tile at least
+    :data:`MIN_TILE_CELLS` quads wide.
+
+    Raises
+    ------
+    InputError
+        More tiles than the axis has room for.
+    """
+    cells = n_nodes - 1
+    most = cells // MIN_TILE_CELLS
+    if not (isinstance(n_tiles, int) and 1 <= n_tiles <= most):
+        raise InputError(
+            f"expected between 1 and {most} tiles along {axis} for a grid of {n_nodes} nodes (each tile at least "
+            f"{MIN_TILE_CELLS} cells wide, as the shared node line its neighbours need), found {n_tiles}"
+        )
+    inner = 2 * np.round(np.arange(1, n_tiles) * cells / n_tiles / 2).astype(np.int64)
+    bounds = np.r_[0, inner, cells]
+    if np.any(np.diff(bounds) < MIN_TILE_CELLS):
+        raise InputError(f"expected tiles at least {MIN_TILE_CELLS} cells wide along {axis}, found {n_tiles} tiles on {cells} cells")
+    return bounds
+
+
+def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TilePlan:
+    """Check the run can be tiled and lay out the tiles from the DEM's header alone."""
+    import rasterio
+    from rasterio.errors import RasterioError
+
+    from terramesh.input.crs import parse_crs
+    from terramesh.input.dem import _source_crs
+
+    refused = [
+        (config.faults, "--faults"),
+        (config.layer, "--layer"),
+        (config.fill_nodata, "--fill-nodata"),
+        (config.split_faults, "--split-faults"),
+        (config.spacing is not None, "--spacing"),
+        (config.bbox is not None, "--bbox"),
+        (config.crs is not None, "--crs"),
+        (config.points, "--points"),
+    ]
+    given = [flag for on, flag in refused if on]
+    if given:
+        raise InputError(
+            f"expected --tiles without {', '.join(given)} (tiled runs mesh a projected DEM at its pixel centres on the uniform "
+            "lattice; crop or reproject the DEM first, e.g. with gdalwarp), found them together"
+        )
+    if (config.lattice or "graded") != "uniform":
+        raise InputError(
+            f"expected --lattice uniform with --tiles (the graded lattice's coarsening couples columns across tile lines: "
+            f"not built in tiles yet), found lattice {config.lattice or 'graded'}"
+        )
+    path = Path(config.dem or "")
+    if not path.is_file():
+        raise InputError(f"expected a DEM file, found nothing at '{path}'")
+    try:
+        with rasterio.open(path) as ds:
+            transform, rows, cols = ds.transform, ds.height, ds.width
+            crs = _source_crs(ds.crs, config.src_crs, path)
+    except RasterioError as exc:
+        raise InputError(f"expected a raster GDAL can read at '{path}', found an unreadable file ({exc})") from None
+    if crs.is_geographic:
+        raise InputError(
+            f"expected a DEM in a projected CRS (metres) with --tiles, found {crs.name} in '{path}'; reproject it first, "
+            "e.g. gdalwarp -t_srs EPSG:32638 (the tiles read its pixels as the grid)"
+        )
+    if transform.b != 0 or transform.d != 0:
+        raise InputError(f"expected a north-up raster without rotation, found transform {tuple(transform)[:6]}")
+    if rows < 2 or cols < 2:
+        raise InputError(f"expected a DEM of at least 2 x 2 pixels, found {rows} x {cols} in '{path}'")
+    xc = transform.c + transform.a * (np.arange(cols) + 0.5)
+    yc = transform.f + transform.e * (np.arange(rows) + 0.5)
+    col_step, row_step = (1 if transform.a > 0 else -1), (1 if transform.e > 0 else -1)
+    x = xc if col_step > 0 else xc[::-1]
+    y = yc if row_step > 0 else yc[::-1]
+    ix = tile_bounds(len(x), int(tiles[0]), "x")
+    iy = tile_bounds(len(y), int(tiles[1]), "y")
+    return TilePlan(
+        str(path),
+        1,
+        config.src_crs,
+        config.z_unit,
+        parse_crs(crs).to_wkt(),
+        0 if col_step > 0 else cols - 1,
+        0 if row_step > 0 else rows - 1,
+        col_step,
+        row_step,
+        x,
+        y,
+        ix,
+        iy,
+        config.diagonal,
+        folder=str(folder),
+        name=name,
+        material=config.material,
+    )
+
+
+def read_tile(plan: TilePlan, a: int, b: int) -> np.ndarray:
+    """The elevations (m) of tile (a, b)'s nodes, (ni, nj), from its DEM window only.
+
+    Raises
+    ------
+    InputError
+        Nodata in the window (named by its grid rows and columns).
+    """
+    import rasterio
+    from rasterio.windows import Window
+
+    from terramesh.input.dem import z_scale
+
+    i0, i1, j0, j1 = int(plan.ix[a]), int(plan.ix[a + 1]), int(plan.iy[b]), int(plan.iy[b + 1])
+    c_lo = min(plan.col0 + plan.col_step * i0, plan.col0 + plan.col_step * i1)
+    r_lo = min(plan.row0 + plan.row_step * j0, plan.row0 + plan.row_step * j1)
+    with rasterio.open(plan.dem) as ds:
+        data = ds.read(plan.band, window=Window(c_lo, r_lo, i1 - i0 + 1, j1 - j0 + 1), masked=True)
+        unit = ds.units[plan.band - 1] if ds.units else None
+    scale, _ = z_scale(unit, plan.dem, plan.z_unit)
+    values = np.ma.filled(data.astype(np.float64), np.nan) * scale
+    z = values.T  # (cols, rows) as the grid's (x, y)
+    if plan.col_step < 0:
+        z = z[::-1, :]
+    if plan.row_step < 0:
+        z = z[:, ::-1]
+    bad = ~np.isfinite(z)
+    if bad.any():
+        i, j = np.nonzero(bad)
+        raise InputError(
+            f"expected elevations in every DEM cell the mesh needs, found {int(bad.sum())} nodata cells in tile ({a}, {b}) "
+            f"(grid columns {i0 + i.min()}..{i0 + i.max()}, rows {j0 + j.min()}..{j0 + j.max()}); crop them out or fill them first"
+        )
+    return np.ascontiguousarray(z)
+
+
+def tile_range(plan: TilePlan, a: int, b: int) -> tuple[float, float]:
+    """Pass 1: the lowest and highest elevation of tile (a, b) (m)."""
+    z = read_tile(plan, a, b)
+    return float(z.min()), float(z.max())
+
+
+def _global_ids(plan: TilePlan, a: int, b: int, L: int, n_tets: int):
+    """The global node ids of a tile's nodes (local order) and of its tets (local order)."""
+    nx, ny = plan.shape
+    i0, j0 = int(plan.ix[a]), int(plan.iy[b])
+    ni, nj = int(plan.ix[a + 1]) - i0 + 1, int(plan.iy[b + 1]) - j0 + 1
+    L1 = L + 1
+    il, jl = np.divmod(np.arange(ni * nj, dtype=np.int64), nj)
+    column = (il + i0) * ny + (jl + j0)
+    nodes = (column[:, None] * L1 + np.arange(L1)).ravel()
+    # tet = (k, local triangle p, split s) with p = 2 (il (nj - 1) + jl) + h
+    m_local, m = 2 * (ni - 1) * (nj - 1), 2 * (nx - 1) * (ny - 1)
+    q = np.arange(m_local, dtype=np.int64)
+    quad, h = np.divmod(q, 2)
+    qi, qj = np.divmod(quad, nj - 1)
+    p_global = 2 * ((qi + i0) * (ny - 1) + (qj + j0)) + h
+    k = np.arange(L, dtype=np.int64)[:, None]
+    tets = ((k * m + p_global[None, :])[:, :, None] * 3 + np.arange(3)).ravel()
+    if len(tets) != n_tets:
+        raise MeshingError(f"expected {len(tets)} tets in tile ({a}, {b}), found {n_tets}")
+    return nodes, tets
+
+
+def _owner_piece(plan: TilePlan, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """The lowest piece holding grid node (i, j): a node on a tile line belongs to both sides."""
+    a = np.maximum(np.searchsorted(plan.ix, i, side="left") - 1, 0)
+    b = np.maximum(np.searchsorted(plan.iy, j, side="left") - 1, 0)
+    return a * (len(plan.iy) - 1) + b
+
+
+def build_tile(plan: TilePlan, a: int, b: int) -> dict:
+    """Pass 2 on a worker: tile (a, b)'s lattice, validated, written as its piece.
+
+    Returns the tile's summary for the driver: sizes, validation, volume, quality, its
+    interface walls and its share of the block's boundary faces (global ids), peak memory."""
+    import resource
+
+    from terramesh.check import validate
+    from terramesh.check.geometry import volume_under
+    from terramesh.export import vtu
+    from terramesh.input.grid import Grid
+    from terramesh.records import TAG_IDS
+    from terramesh.surface import triangulate_surface
+    from terramesh.volume.shell import close_shell
+    from terramesh.volume.uniform import tetrahedralize
+
+    t0 = time.perf_counter()
+    i0, i1, j0, j1 = int(plan.ix[a]), int(plan.ix[a + 1]), int(plan.iy[b]), int(plan.iy[b + 1])
+    z = read_tile(plan, a, b)
+    grid = Grid(plan.x[i0 : i1 + 1], plan.y[j0 : j1 + 1], z, plan.crs_wkt, {"resampling": "none (pixel centres)"})
+    surface = triangulate_surface(grid, diagonal=plan.diagonal)
+    shell = close_shell(surface, plan.layering)
+    mesh = tetrahedralize(shell, materials={1: plan.material})
+    report = validate(mesh, shell=shell, grid=grid)
+    L = plan.layering.n_layers
+    gn, gt = _global_ids(plan, a, b, L, mesh.n_tets)
+    k = a * (len(plan.iy) - 1) + b
+    # Ghosts: nodes a lower piece holds too (its copy is the owner's).
+    col = np.arange(mesh.n_points) // (L + 1)
+    ci, cj = np.divmod(col, j1 - j0 + 1)
+    ghost = (_owner_piece(plan, ci + i0, cj + j0) < k).astype(np.uint8)
+    # Faces: the tile's walls on the block's walls, top and bottom go to the faces file; the
+    # walls on tile lines are the interfaces its neighbours must match.
+    F, tags = np.asarray(mesh.boundary_faces), np.asarray(mesh.face_tags)
+    inner = {
+        TAG_IDS["west"]: i0 > 0,
+        TAG_IDS["east"]: i1 < len(plan.x) - 1,
+        TAG_IDS["south"]: j0 > 0,
+        TAG_IDS["north"]: j1 < len(plan.y) - 1,
+    }
+    on_line = np.zeros(len(F), bool)
+    interfaces = {}
+    for tag, is_inner in inner.items():
+        sel = tags == tag
+        if is_inner:
+            on_line |= sel
+            f = gn[F[sel]]
+            nodes = np.unique(F[sel])
+            interfaces[int(tag)] = {"faces": f, "nodes": gn[nodes], "xyz": np.asarray(mesh.points)[nodes]}
+    keep = ~on_line
+    outer = F[keep]
+    used = np.unique(outer)
+    piece = replace(mesh, boundary_faces=np.zeros((0, 3), np.int64), face_tags=np.zeros(0, np.int32), meta=dict(plan.meta or {}))
+    name = f"{plan.name}_{k}.vtu"
+    # (vtu.write places the piece whole: a retried tile replaces it, never mixes with it)
+    point_data = {"GlobalNodeId": gn, "vtkGhostType": ghost}
+    vtu.write(piece, Path(plan.folder) / name, overwrite=True, point_data=point_data, cell_data={"GlobalCellId": gt}, faces=False)
+    q = report.stats.get("quality", {})
+    return {
+        "tile": (a, b),
+        "piece": k,
+        "name": name,
+        "nodes": mesh.n_points,
+        "owned_nodes": int(np.count_nonzero(ghost == 0)),
+        "tets": mesh.n_tets,
+        "valid": report.valid,
+        "failed": [c for c, v in report.checks.items() if not v.passed],
+        "volume": float(report.stats["volume"]),
+        "exact_volume": volume_under(surface.points, surface.triangles, plan.layering.z_bottom),
+        "min_dihedral_deg": q.get("min_dihedral_deg"),
+        "dihedral_hist": q.get("dihedral_hist"),
+        "below": {d: f * mesh.n_tets for d, f in q.get("fraction_below_deg", {}).items()},
+        "faces": gn[outer],
+        "face_tags": tags[keep],
+        "face_nodes": gn[used],
+        "face_xyz": np.asarray(mesh.points)[used],
+        "interfaces": interfaces,
+        "seconds": time.perf_counter() - t0,
+        "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+    }
+
+
+def _warm() -> bool:
+    """Validate a tiny block on one worker first: numba compiles (or loads) its kernels once,
+    so the workers' first tiles never write its disk cache at the same time (numba #10434)."""
+    import terramesh as tm
+
+    z = np.add.outer(np.arange(3.0), np.arange(3.0)) * 10.0 + 1000.0
+    g = tm.Grid(500_000.0 + 100.0 * np.arange(3), 4_100_000.0 + 100.0 * np.arange(3), z, "EPSG:32638")
+    s = tm.triangulate_surface(g)
+    tm.validate(tm.tetrahedralize(tm.close_shell(s, tm.make_layering(s.points[:, 2], depth=500.0, layers=2))))
+    return True
+
+
+class _Client:
+    """A Dask client on the scheduler at ``address`` (refused within :data:`CONNECT_TIMEOUT`
+    if none answers), or on a :class:`distributed.LocalCluster` of ``workers`` single-threaded
+    processes (default: one per core); closed, with its cluster, on exit."""
+
+    def __init__(self, address: str | None, workers: int | None):
+        self.address, self.workers = address, workers
+        self.client = self.cluster = None
+
+    def __enter__(self):
+        import os
+
+        from distributed import Client, LocalCluster
+
+        if self.address:
+            try:
+                self.client = Client(self.address, timeout=f"{CONNECT_TIMEOUT}s")
+            except (OSError, TimeoutError) as exc:
+                raise InputError(
+                    f"expected a Dask scheduler at '{self.address}', found none answering within {CONNECT_TIMEOUT:g} s "
+                    f"({type(exc).__name__}); start one (dask scheduler) or drop --scheduler for a local cluster"
+                ) from None
+            return self.client
+        n = self.workers or os.cpu_count() or 1
+        if not (isinstance(n, int) and n >= 1):
+            raise InputError(f"expected --workers as a positive number of processes, found {self.workers}")
+        # One thread a worker, and one for its numba kernels: the workers share the cores.
+        self.cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.CRITICAL,  # (a tile's error reaches the user once, as one line)
+            env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"},
+        )
+        self.client = Client(self.cluster)
+        return self.client
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        return False
+
+
+@dataclass(frozen=True)
+class TiledResult:
+    """A tiled run: the global sizes, the distributed checks and the tiles' summaries."""
+
+    files: list
+    nodes: int
+    tets: int
+    checks: dict
+    tiles: list
+    seconds: dict
+    min_dihedral_deg: float
+    below: dict
+    workers: int
+
+    @property
+    def valid(self) -> bool:
+        return all(c["passed"] for c in self.checks.values())
+
+
+def _canonical(faces: np.ndarray, flip: bool = False) -> np.ndarray:
+    """Oriented triangles (k, 3) as rows starting at their lowest id (orientation kept, or
+    reversed with ``flip``), sorted: equal arrays mean the same oriented faces."""
+    f = np.asarray(faces, np.int64)
+    if flip:
+        f = f[:, [0, 2, 1]]
+    r = np.argmin(f, axis=1)
+    idx = (r[:, None] + np.arange(3)) % 3
+    f = np.take_along_axis(f, idx, axis=1)
+    return f[np.lexsort((f[:, 2], f[:, 1], f[:, 0]))] if len(f) else f
+
+
+def _interfaces_match(plan: TilePlan, results: list) -> tuple[bool, str]:
+    """Every tile line: the two sides' walls the same triangles, opposite orientation, on
+    the same nodes at bitwise-identical coordinates."""
+    from terramesh.records import TAG_IDS
+
+    by_tile = {tuple(r["tile"]): r for r in results}
+    pairs = [((a, b), (a + 1, b), TAG_IDS["east"], TAG_IDS["west"]) for a, b in plan.tiles if a + 1 < len(plan.ix) - 1]
+    pairs += [((a, b), (a, b + 1), TAG_IDS["north"], TAG_IDS["south"]) for a, b in plan.tiles if b + 1 < len(plan.iy) - 1]
+    bad = []
+    n_faces = 0
+    for t, u, side_t, side_u in pairs:
+        ft, fu = by_tile[t]["interfaces"][side_t], by_tile[u]["interfaces"][side_u]
+        same_faces = np.array_equal(_canonical(ft["faces"]), _canonical(fu["faces"], flip=True))
+        ot, ou = np.argsort(ft["nodes"]), np.argsort(fu["nodes"])
+        same_nodes = np.array_equal(ft["nodes"][ot], fu["nodes"][ou]) and np.array_equal(ft["xyz"][ot], fu["xyz"][ou])
+        n_faces += len(ft["faces"])
+        if not (same_faces and same_nodes):
+            bad.append(f"{t}-{u}" + ("" if same_faces else " faces differ") + ("" if same_nodes else " nodes differ"))
+    msg = f"{len(pairs)} tile lines, {n_faces} interface faces: " + ("every one matched" if not bad else "; ".join(bad))
+    return not bad, msg
+
+
+def _checks(plan: TilePlan, results: list) -> dict:
+    """The distributed validation (see the module docstring), as {name: {passed, message}}."""
+    from terramesh.check.validate import VOLUME_RTOL
+
+    nx, ny = plan.shape
+    L = plan.layering.n_layers
+    want_tets, want_nodes = 3 * L * 2 * (nx - 1) * (ny - 1), nx * ny * (L + 1)
+    tets, owned = sum(r["tets"] for r in results), sum(r["owned_nodes"] for r in results)
+    vol = math.fsum(r["volume"] for r in results)
+    exact = math.fsum(r["exact_volume"] for r in results)
+    err = abs(vol - exact) / abs(exact) if exact else float("inf")
+    invalid = [f"{tuple(r['tile'])}: {', '.join(r['failed'])}" for r in results if not r["valid"]]
+    same, msg = _interfaces_match(plan, results)
+    faces = sum(len(r["faces"]) for r in results)
+    want_faces = 2 * 2 * (nx - 1) * (ny - 1) + 2 * L * 2 * ((nx - 1) + (ny - 1))
+    return {
+        "tiles_valid": {
+            "passed": not invalid,
+            "message": f"{len(results)} tiles, each validated as a block" + (": " + "; ".join(invalid) if invalid else ""),
+        },
+        "interfaces_conform": {"passed": same, "message": msg},
+        "every_tet_once": {"passed": tets == want_tets, "message": f"{tets:,} tets in the pieces, {want_tets:,} in the lattice"},
+        "every_node_once": {
+            "passed": owned == want_nodes,
+            "message": f"{owned:,} nodes owned by the pieces, {want_nodes:,} in the lattice",
+        },
+        "union_volume": {
+            "passed": err <= VOLUME_RTOL,
+            "message": f"tets {vol:.15g} m³ vs exact {exact:.15g} m³ under the whole surface (rel. error {err:.2e})",
+        },
+        "boundary_faces": {"passed": faces == want_faces, "message": f"{faces:,} boundary faces gathered, {want_faces:,} on the block"},
+    }
+
+
+def _layering(config, zmin: float, zmax: float, spacing: float):
+    """The global layering: :func:`make_layering` sees only the elevations' range."""
+    from terramesh.pipeline import _bottom
+    from terramesh.volume.layering import make_layering
+
+    return make_layering(
+        np.array([zmin, zmax]),
+        bottom=_bottom(config),
+        depth=config.depth,
+        layers=config.layers,
+        first_layer=config.first_layer,
+        growth=config.growth,
+        layer_depths=config.layer_depths,
+        flatten_depth=config.flatten_depth,
+        spacing=spacing,
+    )
+
+
+def _provenance(config, plan: TilePlan, layering, zmin: float, zmax: float) -> dict:
+    from terramesh._version import __version__
+    from terramesh.input.crs import sha256_file
+
+    nx, ny = plan.shape
+    return {
+        "terramesh_version": __version__,
+        "source": plan.dem,
+        "source_sha256": sha256_file(plan.dem),
+        "parameters": config.to_dict(),
+        "grid": {
+            "nx": nx,
+            "ny": ny,
+            "spacing_m": [float(np.mean(np.diff(plan.x))), float(np.mean(np.diff(plan.y)))],
+            "x": [float(plan.x[0]), float(plan.x[-1])],
+            "y": [float(plan.y[0]), float(plan.y[-1])],
+            "z": [zmin, zmax],
+            "resampling": "none (pixel centres)",
+        },
+        "tiles": {"nx": len(plan.ix) - 1, "ny": len(plan.iy) - 1, "x_bounds": plan.ix.tolist(), "y_bounds": plan.iy.tolist()},
+        "layering": {"depths": layering.depths.tolist(), "z_ref": layering.z_ref, "z_bottom": layering.z_bottom},
+    }
+
+
+def _check_tile_memory(plan: TilePlan, client) -> None:
+    """Refuse, before any tile runs, tiles too big for the smallest worker's memory."""
+    from terramesh.pipeline import UNIFORM_BYTES_PER_TET
+
+    L = plan.layering.n_layers
+    cells = max(int(np.diff(plan.ix).max()) * int(np.diff(plan.iy).max()), 1)
+    need = 6 * L * cells * UNIFORM_BYTES_PER_TET
+    limits = [w.get("memory_limit") or 0 for w in client.scheduler_info()["workers"].values()]
+    limit = min((v for v in limits if v), default=0)
+    if limit and need > 0.9 * limit:
+        raise InputError(
+            f"expected tiles that fit a worker's memory, found tiles of {6 * L * cells:,} tets needing about {need / 1e9:.1f} GB "
+            f"with {limit / 1e9:.1f} GB a worker; give more --tiles"
+        )
+
+
+def run_tiled(config, *, progress=None) -> TiledResult:
+    """Mesh ``config.dem`` in ``config.tiles`` tiles on Dask and write ``config.output`` (one
+    ``.pvtu``): pass 1 (elevation range), the global layering, pass 2 (tiles built, validated,
+    written by the workers), the distributed checks, the faces file and the ``.pvtu``.
+
+    Raises
+    ------
+    InputError
+        A run that cannot be tiled (see the module docstring), an unreachable scheduler, tiles
+        too small or too big, nodata.
+    MeshingError
+        A tile that failed on every retry (no output is left).
+    """
+    from terramesh.export import check_writable, pvtu, transaction
+    from terramesh.export._atomic import atomic, atomic_dir
+
+    outs = [Path(o) for o in config.output]
+    if len(outs) != 1 or outs[0].suffix.lower() != ".pvtu":
+        raise InputError(
+            f"expected one -o OUT.pvtu with --tiles (each worker writes its piece), found {', '.join(map(str, outs)) or 'none'}; "
+            "convert it afterwards with terramesh export"
+        )
+    out = outs[0]
+    check_writable(out, config.overwrite)
+    folder = pvtu.pieces_folder(out)
+    plan = plan_tiles(config, tuple(config.tiles), folder, folder.name)
+    seconds = {}
+    t = time.perf_counter()
+    with _Client(config.scheduler, config.workers) as client:
+        seconds["cluster"] = time.perf_counter() - t
+        n_workers = len(client.scheduler_info()["workers"])
+        if progress:
+            progress("range")
+        t = time.perf_counter()
+        plan = _first_pass(config, plan, client)
+        seconds["range"] = time.perf_counter() - t
+        client.submit(_warm, pure=False).result()
+        with transaction(), atomic_dir(folder, config.overwrite) as tmp:
+            plan = replace(plan, folder=str(tmp))
+            if progress:
+                progress("tiles")
+            t = time.perf_counter()
+            futures = client.map(build_tile, [plan] * len(plan.tiles), *zip(*plan.tiles, strict=True), pure=False)
+            try:
+                results = client.gather(futures)
+            except (InputError, MeshingError):
+                raise
+            except Exception as exc:  # (a worker lost past Dask's retries, a tile's own failure)
+                raise MeshingError(
+                    f"expected every tile built, found a tile failed on the cluster ({type(exc).__name__}: {exc}); nothing written"
+                ) from None
+            seconds["tiles"] = time.perf_counter() - t
+            if progress:
+                progress("check")
+            t = time.perf_counter()
+            checks = _checks(plan, results)
+            _faces_file(config, plan, results, tmp / pvtu.faces_name(folder), out.name)
+            seconds["check"] = time.perf_counter() - t
+            results.sort(key=lambda r: r["piece"])
+            with atomic(out, config.overwrite) as tmp_out:
+                tmp_out.write_text(pvtu.pvtu_xml(folder.name, [r["name"] for r in results]), encoding="utf-8")
+    return _result(out, folder, plan, checks, results, seconds, n_workers)
+
+
+def _first_pass(config, plan: TilePlan, client) -> TilePlan:
+    """Pass 1: the elevations' range from every tile's window, checked; the plan with the
+    global layering and the provenance, its tiles checked against the workers' memory."""
+    from terramesh.input.crs import EARTH_MAX_ELEVATION, EARTH_MIN_ELEVATION
+
+    ranges = client.gather(client.map(tile_range, [plan] * len(plan.tiles), *zip(*plan.tiles, strict=True), pure=False))
+    zmin, zmax = min(r[0] for r in ranges), max(r[1] for r in ranges)
+    if not config.any_elevation and (zmin < EARTH_MIN_ELEVATION or zmax > EARTH_MAX_ELEVATION):
+        raise InputError(
+            f"expected elevations within Earth's range ({EARTH_MIN_ELEVATION:g} .. {EARTH_MAX_ELEVATION:g} m), found "
+            f"{zmin:g} .. {zmax:g} m; check the units and the nodata value, or pass --any-elevation"
+        )
+    spacing = min(float(np.mean(np.diff(plan.x))), float(np.mean(np.diff(plan.y))))
+    layering = _layering(config, zmin, zmax, spacing)
+    plan = replace(plan, layering=layering, meta=_provenance(config, plan, layering, zmin, zmax))
+    _check_tile_memory(plan, client)
+    return plan
+
+
+def _faces_file(config, plan: TilePlan, results: list, path: Path, volume: str) -> None:
+    """``OUT/OUT_faces.vtu``: the block's boundary faces gathered from the tiles, on global
+    node ids, each with the piece of its tet."""
+    from terramesh.export import vtu
+    from terramesh.records import TAGS, TetMesh
+
+    names = TetMesh(
+        np.zeros((1, 3)),
+        np.zeros((0, 4), np.int64),
+        np.zeros(0, np.int32),
+        np.zeros((0, 3), np.int64),
+        np.zeros(0, np.int32),
+        dict(TAGS),
+        {1: config.material},
+        crs=plan.crs_wkt,
+        meta=plan.meta,
+    )  # (names, CRS and provenance only)
+    ids, first = np.unique(np.concatenate([r["face_nodes"] for r in results]), return_index=True)
+    xyz = np.concatenate([r["face_xyz"] for r in results])[first]
+    vtu.write_faces(
+        names,
+        path,
+        faces=np.concatenate([r["faces"] for r in results]),
+        tags=np.concatenate([r["face_tags"] for r in results]),
+        points=(ids, xyz),
+        face_data={"partition": np.concatenate([np.full(len(r["faces"]), r["piece"], np.int32) for r in results])},
+        volume=volume,
+    )
+
+
+def _result(out: Path, folder: Path, plan: TilePlan, checks: dict, results: list, seconds: dict, n_workers: int) -> TiledResult:
+    tets = sum(r["tets"] for r in results)
+    below = {}
+    for r in results:
+        for d, v in r["below"].items():
+            below[d] = below.get(d, 0.0) + v
+    keys = ("tile", "piece", "nodes", "tets", "valid", "failed", "seconds", "peak_rss", "min_dihedral_deg")
+    return TiledResult(
+        [out, folder],
+        plan.shape[0] * plan.shape[1] * (plan.layering.n_layers + 1),
+        tets,
+        checks,
+        [{k: r[k] for k in keys} for r in results],
+        seconds,
+        min(r["min_dihedral_deg"] for r in results),
+        {d: v / max(tets, 1) for d, v in below.items()},
+        n_workers,
+    )
