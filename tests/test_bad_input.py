@@ -203,6 +203,19 @@ CASES = [
     ("report-exaggeration-negative", ["report", "{mesh}", "-o", "{tmp}/rep", "--vertical-exaggeration", "-2"], "--vertical-exaggeration"),
     ("mesh-exaggeration-nan", [*MESH, "--vertical-exaggeration", "nan"], "--vertical-exaggeration"),
     ("report-unwritable", ["report", "{mesh}", "-o", "/proc/rep"], "report folder"),
+    # Tiled runs (--tiles): refused before any cluster starts.
+    ("tiles-graded-lattice", ["mesh", "{dem}", "--tiles", "2", "2", "-o", "{tmp}/t.pvtu"], "--lattice uniform with --tiles"),
+    ("tiles-not-pvtu", [*MESH, "--lattice", "uniform", "--tiles", "2", "2"], "one -o OUT.pvtu"),
+    ("tiles-smaller-than-the-halo", ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "7", "1", "-o", "{tmp}/t.pvtu"], "tiles along x"),
+    ("tiles-zero", ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "1", "0", "-o", "{tmp}/t.pvtu"], "tiles along y"),
+    ("tiles-lonlat-dem", ["mesh", "{ll}", "--lattice", "uniform", "--tiles", "2", "2", "-o", "{tmp}/t.pvtu"], "projected CRS"),
+    (
+        "tiles-with-faults",
+        ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "2", "2", "--faults", "{nofaults}", "-o", "{tmp}/t.pvtu"],
+        "--faults",
+    ),
+    ("scheduler-without-tiles", [*MESH, "--scheduler", "tcp://127.0.0.1:9"], "--tiles NX NY"),
+    ("workers-without-tiles", [*MESH, "--workers", "2"], "--tiles NX NY"),
 ]
 
 

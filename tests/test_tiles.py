@@ -1,0 +1,169 @@
+"""Tiled runs on Dask distributed (terramesh/tiles.py): the assembled pieces are the
+single-machine mesh, array for array; the distributed checks; a lost worker; bad input."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+from affine import Affine
+from conftest import write_raster
+
+from terramesh.cli.main import main
+
+UTM = "EPSG:32638"
+
+
+def _terrain(rows: int, cols: int) -> np.ndarray:
+    """Rough relief: two hills and a valley, no symmetry a wrong index could hide behind."""
+    x, y = np.meshgrid(np.arange(cols) * 100.0, np.arange(rows) * 100.0)
+    z = 1500 + 400 * np.exp(-((x - 900) ** 2 + (y - 700) ** 2) / 4e5) + 250 * np.sin(x / 700.0) * np.cos(y / 900.0) + 0.05 * x
+    return z.astype(np.float32)
+
+
+def _single_and_tiled(tmp_path, dem, tiles, capsys, extra=()):
+    """Run the single-machine uniform lattice and the tiled one; the meshes and the JSON."""
+    import terramesh as tm
+    from terramesh.export import pvtu
+
+    common = ["--lattice", "uniform", "--layers", "6", "--depth", "3000", "--no-report", *extra]
+    assert main(["mesh", str(dem), "-o", str(tmp_path / "s.vtu"), "-q", *common]) == 0
+    capsys.readouterr()
+    code = main(["mesh", str(dem), "-o", str(tmp_path / "t.pvtu"), "--tiles", *map(str, tiles), "--workers", "2", "--json", *common])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0, out
+    whole, parts = pvtu.read_partitioned(tmp_path / "t.pvtu")
+    return tm.read_mesh(tmp_path / "s.vtu"), whole, parts, out
+
+
+def _face_rows(mesh) -> np.ndarray:
+    f = np.sort(np.asarray(mesh.boundary_faces, np.int64), axis=1)
+    rows = np.column_stack([f, mesh.face_tags])
+    return rows[np.lexsort(rows.T[::-1])]
+
+
+@pytest.mark.parametrize(
+    "rows, cols, tiles, north_up",
+    [(21, 29, (2, 2), True), (17, 23, (3, 1), False)],
+    ids=["2x2-north-up", "3x1-south-up-odd-sizes"],
+)
+def test_tiled_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, cols, tiles, north_up):
+    """Points and tets bit for bit and in the same order (global ids by index arithmetic),
+    the tagged faces the same set, every distributed check passed, and `check` reads it."""
+    z = _terrain(rows, cols)
+    t = Affine(100, 0, 400_000, 0, -100, 4_200_000) if north_up else Affine(100, 0, 400_000, 0, 100, 4_100_000)
+    dem = write_raster(tmp_path / "d.tif", z if north_up else z[::-1], t, UTM)
+    single, tiled, parts, out = _single_and_tiled(tmp_path, dem, tiles, capsys)
+    assert np.array_equal(tiled.points, single.points)
+    assert np.array_equal(tiled.tets, single.tets)
+    assert np.array_equal(_face_rows(tiled), _face_rows(single))
+    assert tiled.tag_names == single.tag_names and tiled.material_names == single.material_names
+    assert out["valid"] and all(c["passed"] for c in out["checks"].values()), out["checks"]
+    assert out["tets"] == single.n_tets and out["nodes"] == single.n_points
+    assert len(np.unique(parts)) == tiles[0] * tiles[1]
+    assert main(["check", str(tmp_path / "t.pvtu")]) == 0
+    said = capsys.readouterr().out
+    assert "VALID" in said and f"partitions {tiles[0] * tiles[1]}:" in said
+
+
+def test_the_distributed_checks_catch_a_mismatched_interface():
+    """The tile-line check is not a formality: a neighbour's wall on one moved node fails it."""
+    from terramesh.records import TAG_IDS
+    from terramesh.tiles import TilePlan, _interfaces_match
+
+    plan = TilePlan("d.tif", 1, None, None, "", 0, 0, 1, 1, np.arange(5.0), np.arange(3.0), np.array([0, 2, 4]), np.array([0, 2]))
+    wall = np.array([[10, 11, 20], [11, 21, 20]])
+    nodes, xyz = np.array([10, 11, 20, 21]), np.arange(12.0).reshape(4, 3)
+    good = [
+        {"tile": (0, 0), "interfaces": {TAG_IDS["east"]: {"faces": wall, "nodes": nodes, "xyz": xyz}}},
+        {"tile": (1, 0), "interfaces": {TAG_IDS["west"]: {"faces": wall[:, ::-1], "nodes": nodes[::-1], "xyz": xyz[::-1]}}},
+    ]
+    assert _interfaces_match(plan, good)[0]
+    moved = xyz[::-1].copy()
+    moved[1, 2] += 1e-9
+    bad = [good[0], {"tile": (1, 0), "interfaces": {TAG_IDS["west"]: {"faces": wall[:, ::-1], "nodes": nodes[::-1], "xyz": moved}}}]
+    ok, msg = _interfaces_match(plan, bad)
+    assert not ok and "nodes differ" in msg
+    same_side = [good[0], {"tile": (1, 0), "interfaces": {TAG_IDS["west"]: {"faces": wall, "nodes": nodes, "xyz": xyz}}}]
+    ok, msg = _interfaces_match(plan, same_side)
+    assert not ok and "faces differ" in msg  # (the same orientation on both sides: an overlap, not a shared wall)
+
+
+def test_a_worker_lost_mid_run_is_retried_and_the_output_is_whole(tmp_path, capsys):
+    """A worker killed by its first tile: Dask reschedules the tile on a restarted worker; the
+    output is the single-machine mesh and nothing of the lost attempt remains."""
+    from distributed import LocalCluster
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class KillOnce(WorkerPlugin):
+        def __init__(self, marker):
+            self.marker = marker
+
+        def transition(self, key, start, finish, **kw):
+            import os
+            from pathlib import Path
+
+            if finish == "executing" and "build_tile" in str(key) and not Path(self.marker).exists():
+                Path(self.marker).write_text("killed")
+                os._exit(1)
+
+    dem = write_raster(tmp_path / "d.tif", _terrain(15, 19), Affine(100, 0, 400_000, 0, -100, 4_200_000), UTM)
+    common = ["--lattice", "uniform", "--layers", "4", "--depth", "2000", "--no-report", "-q"]
+    assert main(["mesh", str(dem), "-o", str(tmp_path / "s.vtu"), *common]) == 0
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=50) as cluster:
+        from distributed import Client
+
+        with Client(cluster) as c:
+            c.register_plugin(KillOnce(str(tmp_path / "killed")))
+        code = main(
+            ["mesh", str(dem), "-o", str(tmp_path / "t.pvtu"), "--tiles", "2", "2", "--scheduler", cluster.scheduler_address, *common]
+        )
+    assert (tmp_path / "killed").exists(), "the plugin never killed a worker"
+    assert code == 0
+    import terramesh as tm
+    from terramesh.export import pvtu
+
+    single, (tiled, _) = tm.read_mesh(tmp_path / "s.vtu"), pvtu.read_partitioned(tmp_path / "t.pvtu")
+    assert np.array_equal(tiled.points, single.points) and np.array_equal(tiled.tets, single.tets)
+    assert sorted(p.name for p in (tmp_path / "t").iterdir()) == ["t_0.vtu", "t_1.vtu", "t_2.vtu", "t_3.vtu", "t_faces.vtu"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "temporaries left"
+
+
+def test_an_unreachable_scheduler_is_refused_within_10_s(tmp_path, capsys):
+    dem = write_raster(tmp_path / "d.tif", _terrain(9, 13), Affine(100, 0, 400_000, 0, -100, 4_200_000), UTM)
+    capsys.readouterr()
+    t = time.perf_counter()
+    argv = [
+        "mesh",
+        str(dem),
+        "--lattice",
+        "uniform",
+        "--tiles",
+        "2",
+        "2",
+        "--scheduler",
+        "tcp://127.0.0.1:9",
+        "-o",
+        str(tmp_path / "t.pvtu"),
+    ]
+    code = main([*argv, "--no-report"])
+    took = time.perf_counter() - t
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert code == 2 and took < 10, (code, took)
+    assert len(err) == 1 and "Dask scheduler" in err[0] and "Traceback" not in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]
+
+
+def test_nodata_in_a_tile_is_refused_from_the_worker_in_one_line(tmp_path, capsys):
+    z = _terrain(11, 13)
+    z[7, 9] = -9999
+    dem = write_raster(tmp_path / "d.tif", z, Affine(100, 0, 400_000, 0, -100, 4_200_000), UTM, nodata=-9999)
+    capsys.readouterr()
+    argv = ["mesh", str(dem), "--lattice", "uniform", "--tiles", "2", "2", "--workers", "2", "-o", str(tmp_path / "t.pvtu"), "--no-report"]
+    code = main(argv)
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert code == 2, err
+    assert len(err) == 1 and "nodata" in err[0] and "tile (1, 0)" in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]
