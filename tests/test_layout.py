@@ -74,6 +74,7 @@ def test_a_subpackage_per_stage():
         "pipeline.py",
         "records.py",
         "resources.py",
+        "tiles.py",  # (the pipeline's composition on a Dask cluster, beside pipeline.py)
     ], flat
 
 

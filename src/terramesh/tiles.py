@@ -126,7 +126,7 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TileP
     from rasterio.errors import RasterioError
 
     from terramesh.input.crs import parse_crs
-    from terramesh.input.dem import _source_crs
+    from terramesh.input.dem import source_crs
 
     refused = [
         (config.faults, "--faults"),
@@ -155,7 +155,7 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TileP
     try:
         with rasterio.open(path) as ds:
             transform, rows, cols = ds.transform, ds.height, ds.width
-            crs = _source_crs(ds.crs, config.src_crs, path)
+            crs = source_crs(ds.crs, config.src_crs, path)
     except RasterioError as exc:
         raise InputError(f"expected a raster GDAL can read at '{path}', found an unreadable file ({exc})") from None
     if crs.is_geographic:
@@ -564,8 +564,7 @@ def run_tiled(config, *, progress=None) -> TiledResult:
     MeshingError
         A tile that failed on every retry (no output is left).
     """
-    from terramesh.export import check_writable, pvtu, transaction
-    from terramesh.export._atomic import atomic, atomic_dir
+    from terramesh.export import atomic, atomic_dir, check_writable, pvtu, transaction
 
     outs = [Path(o) for o in config.output]
     if len(outs) != 1 or outs[0].suffix.lower() != ".pvtu":
@@ -587,7 +586,8 @@ def run_tiled(config, *, progress=None) -> TiledResult:
         t = time.perf_counter()
         plan = _first_pass(config, plan, client)
         seconds["range"] = time.perf_counter() - t
-        client.submit(_warm, pure=False).result()
+        client.submit(_warm, pure=False).result()  # (compiles, if need be, on one worker)
+        client.run(_warm)  # (then every worker loads the kernels before its first tile)
         with transaction(), atomic_dir(folder, config.overwrite) as tmp:
             plan = replace(plan, folder=str(tmp))
             if progress:

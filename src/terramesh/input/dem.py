@@ -119,7 +119,7 @@ class Points:
 # ---------------------------------------------------------------------------------------------
 
 
-def _source_crs(found, src_crs, path) -> CRS:
+def source_crs(found, src_crs, path) -> CRS:
     """The raster's CRS; ``src_crs`` fills a missing one and must agree with a present one."""
     if src_crs is not None:
         user = parse_crs(src_crs, "--src-crs")
@@ -204,7 +204,7 @@ def read_dem(path: str | Path, *, src_crs=None, band: int = 1, z_unit: str | Non
                 raise InputError(f"expected band 1..{ds.count} of '{path}', found band {band}")
             data = ds.read(band, masked=True)
             transform = ds.transform
-            crs = _source_crs(ds.crs, src_crs, path)
+            crs = source_crs(ds.crs, src_crs, path)
             meta = {"driver": ds.driver, "dtype": ds.dtypes[band - 1], "nodata": ds.nodata}
             band_unit = ds.units[band - 1] if ds.units else None
     except RasterioError as exc:
@@ -289,7 +289,7 @@ def _read_npz(path: Path, src_crs) -> Dem:
     except Exception as exc:  # numpy raises several unrelated types for a corrupt zip
         raise InputError(f"expected a readable .npz at '{path}', found a corrupt file ({exc})") from None
     stored = str(arrays["crs"]) if "crs" in arrays else None
-    crs = _source_crs(stored, src_crs, path)
+    crs = source_crs(stored, src_crs, path)
     if {"x", "y", "z"} <= arrays.keys():
         x, y, z = (np.asarray(arrays[k], dtype=np.float64) for k in ("x", "y", "z"))
         if z.ndim == 1:
@@ -393,7 +393,7 @@ def read_points(path: str | Path, *, src_crs=None) -> Points:
             raise InputError(f"expected a readable .npz at '{path}', found a corrupt file ({exc})") from None
     else:
         xyz = _read_table(path)
-    crs = _source_crs(stored, src_crs, path)
+    crs = source_crs(stored, src_crs, path)
     pts = Points(xyz, crs, str(path), sha256_file(path))
     log.info("read %s: %d control points, CRS %s", path.name, len(pts.xyz), crs.name)
     return pts

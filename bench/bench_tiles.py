@@ -1,0 +1,94 @@
+"""Tiled runs on Dask distributed (issue 16): weak scaling with 1 and 2 workers, and the
+study area's 3-arc-second block built in tiles.
+
+Weak scaling: a synthetic DEM of N x (N W) nodes (100 m, UTM 38N) for W = 1, 2 workers, cut in
+W x 1 tiles (one tile a worker), meshed on the uniform lattice (20 layers) through the CLI on a
+LocalCluster of W single-threaded worker processes; throughput = tets / seconds of the tile
+pass (and of the whole process), peak RSS of each worker from its tiles' reports. ``--study-area``
+also builds a synthetic DEM of the paper's block at 3" (270 x 140 km at 90 m: 1557 x 3001
+pixels) in ``--study-tiles`` tiles with 2 workers and reports it.
+
+    python bench/bench_tiles.py [--n 385] [--study-area] [--study-tiles 8 4] [--layers 20]
+
+Prints a table, writes bench/results/tiles.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from synthetic import write_rect_dem  # noqa: E402
+
+
+def tiled_run(dem: Path, out: Path, tiles: tuple[int, int], workers: int, layers: int) -> dict:
+    """One CLI run: its JSON, the whole process's wall time, the tiles' peak RSS."""
+    cmd = [sys.executable, "-m", "terramesh", "mesh", str(dem), "--lattice", "uniform", "--layers", str(layers),
+           "--tiles", str(tiles[0]), str(tiles[1]), "--workers", str(workers), "-o", str(out), "--no-report", "--json"]  # fmt: skip
+    t = time.perf_counter()
+    run = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    if run.returncode != 0:
+        raise SystemExit(f"tiled run failed: {run.stderr.strip()[-500:]}")
+    r = json.loads(run.stdout)
+    rep = json.loads(out.with_suffix(".report.json").read_text())
+    r["wall"] = wall
+    r["tile_peak_rss"] = [t["peak_rss"] for t in rep["tiles"]]
+    r["tile_seconds"] = [t["seconds"] for t in rep["tiles"]]
+    r["disk_bytes"] = sum(p.stat().st_size for p in out.with_suffix("").iterdir()) + out.stat().st_size
+    return r
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=385)
+    ap.add_argument("--layers", type=int, default=20)
+    ap.add_argument("--study-area", action="store_true")
+    ap.add_argument("--study-tiles", type=int, nargs=2, default=(8, 4))
+    ap.add_argument("--out", default=str(HERE / "results" / "tiles.json"))
+    args = ap.parse_args(argv)
+    rows = {"weak": [], "study_area": None}
+    with tempfile.TemporaryDirectory() as tmp:
+        t = Path(tmp)
+        print(f"{'workers':>7} {'DEM':>11} {'M tets':>8} {'tile pass s':>12} {'wall s':>7} {'M tets/s':>9} {'peak GB/worker':>15}")
+        for w in (1, 2):
+            dem = write_rect_dem(t / f"d{w}.tif", args.n, args.n * w - (w - 1), seed=w)
+            r = tiled_run(dem, t / f"w{w}.pvtu", (w, 1), w, args.layers)
+            r.update(workers=w, dem=[args.n, args.n * w - (w - 1)], rate=r["tets"] / r["seconds"]["tiles"])
+            rows["weak"].append(r)
+            peak = max(r["tile_peak_rss"]) / 1e9
+            print(f"{w:>7} {args.n:>5}x{args.n * w - (w - 1):<5} {r['tets'] / 1e6:>8.1f} {r['seconds']['tiles']:>12.2f} {r['wall']:>7.1f} "
+                  f"{r['rate'] / 1e6:>9.2f} {peak:>15.2f}")  # fmt: skip
+            shutil.rmtree(t / f"w{w}")
+        one, two = rows["weak"]
+        rows["weak_ratio"] = two["rate"] / one["rate"]
+        rows["weak_ratio_wall"] = (two["tets"] / two["wall"]) / (one["tets"] / one["wall"])
+        print(f"throughput with 2 workers: {rows['weak_ratio']:.2f}x (tile pass), {rows['weak_ratio_wall']:.2f}x (whole process)")
+        if args.study_area:
+            dem = write_rect_dem(t / "study.tif", 1557, 3001, seed=3, spacing=90.0)
+            r = tiled_run(dem, t / "study.pvtu", tuple(args.study_tiles), 2, args.layers)
+            r["dem"] = [1557, 3001]
+            rows["study_area"] = r
+            print(
+                f'study area 3" (1557 x 3001 at 90 m) in {args.study_tiles[0]}x{args.study_tiles[1]} tiles on 2 workers: '
+                f"{r['tets'] / 1e6:.1f} M tets, {r['nodes'] / 1e6:.1f} M nodes, VALID={r['valid']}, "
+                f"tile pass {r['seconds']['tiles']:.1f} s, "
+                f"wall {r['wall']:.1f} s, peak {max(r['tile_peak_rss']) / 1e9:.2f} GB a worker, {r['disk_bytes'] / 1e9:.1f} GB written, "
+                f"min dihedral {r['min_dihedral_deg']:.1f}°"
+            )
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(rows, indent=1, default=str))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
