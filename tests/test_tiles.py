@@ -66,6 +66,12 @@ def test_tiled_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, cols, til
     assert main(["check", str(tmp_path / "t.pvtu")]) == 0
     said = capsys.readouterr().out
     assert "VALID" in said and f"partitions {tiles[0] * tiles[1]}:" in said
+    # The partitioned .msh of the same tiles: `export --keep-partitions` (gmsh's layout, the tiles as its partitions).
+    from terramesh.export import read_partitions
+
+    assert main(["export", str(tmp_path / "t.pvtu"), str(tmp_path / "t.msh"), "--keep-partitions", "-q"]) == 0
+    as_msh, msh_parts = read_partitions(tmp_path / "t.msh")
+    assert np.array_equal(msh_parts, parts) and np.array_equal(as_msh.points, single.points) and np.array_equal(as_msh.tets, single.tets)
 
 
 def test_the_distributed_checks_catch_a_mismatched_interface():

@@ -24,6 +24,11 @@ def add_parser(sub) -> None:
         "--pylith", action="store_true", help="with OUT.msh: also OUT.pylith.cfg, PyLith 3's reader and every group of the mesh by name"
     )
     e.add_argument("--partitions", type=int, metavar="N", help="N METIS parts: an OUT.pvtu's pieces, or an OUT.msh's partitioned entities")
+    e.add_argument(
+        "--keep-partitions",
+        action="store_true",
+        help="write the input's own parts (a .pvtu's pieces, e.g. a tiled run's tiles, or a partitioned .msh's) to OUT.pvtu / OUT.msh",
+    )
     add_overwrite(e, "output")
     add_common(e, json=False)
     e.set_defaults(handler=run)
@@ -47,15 +52,27 @@ def run(args) -> int:
         cfg = out.with_suffix(".pylith.cfg")
         if args.pylith and cfg.exists() and not args.overwrite:
             raise InputError(f"expected a new output file, found an existing '{cfg}'; pass --overwrite to replace it")
-        from terramesh.export import check_partitions
+        from terramesh.export import PARTITIONED, check_partitions, read_partitions
 
-        check_partitions([out], args.partitions)
-        mesh = read_mesh(args.mesh)
+        parts = None
+        if args.keep_partitions:
+            if args.partitions is not None or out.suffix.lower() not in PARTITIONED:
+                found = "--partitions too" if args.partitions is not None else out.name
+                raise InputError(f"expected --keep-partitions alone with an OUT.pvtu or OUT.msh, found {found}")
+            mesh, parts = read_partitions(args.mesh)
+            if parts is None:
+                raise InputError(
+                    f"expected a partitioned input (.pvtu or partitioned .msh) with --keep-partitions, found '{args.mesh}' whole"
+                )
+        else:
+            check_partitions([out], args.partitions)
+            mesh = read_mesh(args.mesh)
         check_write_memory([out], mesh.n_tets)
         from terramesh.export import atomic, transaction
 
         with transaction():  # (the mesh and its .cfg together, or neither)
-            files = write_mesh(mesh, out, overwrite=args.overwrite, **({"partitions": args.partitions} if args.partitions else {}))
+            split = parts if parts is not None else args.partitions
+            files = write_mesh(mesh, out, overwrite=args.overwrite, **({"partitions": split} if split is not None else {}))
             if args.pylith:
                 from terramesh.export.msh import pylith_cfg
 

@@ -42,6 +42,18 @@ def partition(mesh: TetMesh, n: int, *, method: str | None = None) -> np.ndarray
     return np.asarray(part, np.int64)[bins]
 
 
+def given_parts(parts, n_tets: int) -> np.ndarray:
+    """A caller's parts (one per tet, 0..n-1, every part used) as int64, checked."""
+    parts = np.asarray(parts)
+    if parts.shape != (n_tets,) or not np.issubdtype(parts.dtype, np.integer) or (len(parts) and parts.min() < 0):
+        raise InputError(f"expected one part id >= 0 per tet ({n_tets:,}), found {parts.shape} {parts.dtype}")
+    parts = parts.astype(np.int64)
+    n = int(parts.max(initial=-1)) + 1
+    if n and np.count_nonzero(np.bincount(parts, minlength=n)) != n:
+        raise InputError(f"expected every part 0..{n - 1} to hold tets, found empty parts")
+    return parts
+
+
 def _bins(mesh: TetMesh, target: int):
     """The bin of each tet (its first node's) in a grid of about ``target`` near-cubic bins,
     and the grid's shape (nx, ny, nz)."""

@@ -23,7 +23,7 @@ import numpy as np
 from terramesh.errors import InputError
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import distinct_ids, from_meshio, meta_json, parse_meta
-from terramesh.export._partition import bounds, node_parts, part_cells, partition
+from terramesh.export._partition import bounds, given_parts, node_parts, part_cells, partition
 from terramesh.records import TetMesh
 
 _CHUNK = 1 << 20
@@ -72,9 +72,10 @@ def _node_block(f, dim, tag, P, nodes):
         f.write(memoryview(np.ascontiguousarray(np.take(P, nodes[lo : lo + _CHUNK], axis=0), dtype="<f8")).cast("B"))
 
 
-def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int | None = None) -> list[Path]:
-    """Write binary MSH 4.1 with named physical groups; with ``partitions`` N (> 1) as gmsh
-    writes a partitioned mesh (see :func:`_partitioned`)."""
+def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int | np.ndarray | None = None) -> list[Path]:
+    """Write binary MSH 4.1 with named physical groups; with ``partitions`` N (> 1) — or the
+    part of each tet (n_tets,), e.g. a tiled run's pieces — as gmsh writes a partitioned mesh
+    (see :func:`_partitioned`)."""
     from terramesh.check.topology import fault_tip_edges
 
     P, T, F = mesh.points, mesh.tets, mesh.boundary_faces
@@ -84,7 +85,8 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
     lo, hi = bounds(P)
     box = _d(*lo, *hi)
     split = None
-    if partitions is not None and int(partitions) > 1:
+    given = np.ndim(partitions) == 1
+    if given or (partitions is not None and int(partitions) > 1):
         from concurrent.futures import ThreadPoolExecutor
 
         from terramesh.check.topology import face_owners
@@ -93,8 +95,8 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
         # NumPy's gathers and sorts run without the GIL)
         with ThreadPoolExecutor(2) as pool:
             owners = pool.submit(face_owners, T, F)
-            parts = partition(mesh, int(partitions))
-            split = _partitioned(mesh, parts, int(partitions), mats, tags, tips, box, owners, pool)
+            parts = given_parts(partitions, mesh.n_tets) if given else partition(mesh, int(partitions))
+            split = _partitioned(mesh, parts, int(parts.max(initial=0)) + 1, mats, tags, tips, box, owners, pool)
     with atomic(path, overwrite) as tmp, open(tmp, "wb") as f:
         tip_nodes = _head(f, mesh, mats, tags, tips, box)
         n = len(P)

@@ -23,7 +23,7 @@ import numpy as np
 
 from terramesh.errors import InputError
 from terramesh.export._atomic import atomic, atomic_dir
-from terramesh.export._partition import part_cells, partition
+from terramesh.export._partition import given_parts, part_cells, partition
 from terramesh.records import TetMesh
 
 
@@ -36,8 +36,9 @@ def faces_name(folder: Path) -> str:
     return f"{Path(folder).name}_faces.vtu"
 
 
-def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int | None = None) -> list[Path]:
-    """Write ``path`` (.pvtu) and its pieces (a folder beside it, all or nothing)."""
+def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int | np.ndarray | None = None) -> list[Path]:
+    """Write ``path`` (.pvtu) and its pieces (a folder beside it, all or nothing): METIS'
+    ``partitions`` parts, or the part of each tet given as an array (n_tets,)."""
     import contextvars
     from concurrent.futures import ThreadPoolExecutor
     from dataclasses import replace
@@ -47,7 +48,9 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
 
     if partitions is None:
         raise InputError(f"expected --partitions N with a .pvtu output, found none for '{path.name}'")
-    n = int(partitions)
+    given = np.ndim(partitions) == 1  # (the part of each tet, e.g. a tiled run's pieces)
+    fixed = given_parts(partitions, mesh.n_tets) if given else None
+    n = int(fixed.max(initial=0)) + 1 if given else int(partitions)
     folder = pieces_folder(path)
     names = [f"{folder.name}_{k}.vtu" for k in range(n)]
     empty = np.zeros((0, 3), np.int64)
@@ -74,7 +77,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
     # owners beside METIS; then each piece's nodes; then the pieces, each with its own lookup.
     with ThreadPoolExecutor(2) as pool, atomic_dir(folder, overwrite) as tmp_dir:
         owners = run(pool, face_owners, T, mesh.boundary_faces)
-        parts = partition(mesh, n)
+        parts = fixed if given else partition(mesh, n)
         cells_of = part_cells(parts, n)
         nodes_of = list(pool.map(lambda c: marked(np.take(T, c, axis=0), mesh.n_points), cells_of))  # (each ascending)
         lowest = np.empty(mesh.n_points, np.int64)  # (the lowest piece holding each node)
