@@ -250,6 +250,7 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
     shell = geology = None
     expected = None
     materials = {1: config.material}
+    warm = _warm_validation() if config.validate else None
     if config.layer:
         geology = clock(
             "geology",
@@ -291,12 +292,35 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         from terramesh.volume.fault_split import split_faults
 
         mesh, pairs = clock("split", split_faults, mesh)
-    report = None
-    if config.validate:
-        # The graded lattice's walls are not the uniform shell's: its boundary is checked by
-        # the face census (boundary_tagged, boundary_closed, divergence) and the volume identity.
-        report = clock("validate", validate, mesh, shell=shell, grid=grid, material_volumes=expected)
+    # The graded lattice's walls are not the uniform shell's: its boundary is checked by
+    # the face census (boundary_tagged, boundary_closed, divergence) and the volume identity.
+    report = clock("validate", _validated, warm, mesh, shell=shell, grid=grid, material_volumes=expected) if warm else None
     return Result(grid, surface, layering, mesh, shell, faults, report, clock.seconds, geology=geology, split_pairs=pairs)
+
+
+def _validated(warm, mesh: TetMesh, **kw):
+    """:func:`validate` once the kernels ``warm`` loads on its thread are in."""
+    warm.join()
+    return validate(mesh, **kw)
+
+
+def _warm_validation():
+    """numba's import and kernel loading (~0.5 s) on a thread while the volume is built (the
+    volume stage is NumPy, which leaves the GIL in its loops); joined before validation. Its
+    failure is harmless — validation loads the kernels itself and says what went wrong."""
+    import threading
+
+    from terramesh.check.validate import warm_kernels
+
+    def run():
+        try:
+            warm_kernels()
+        except Exception as exc:  # (validation meets the same error and reports it)
+            log.debug("warming the validation kernels failed: %s", exc)
+
+    t = threading.Thread(target=run, name="terramesh-warm", daemon=True)
+    t.start()
+    return t
 
 
 def _check_sizes(config: MeshConfig) -> None:

@@ -349,14 +349,11 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
 
 
 def _warm() -> bool:
-    """Validate a tiny block on one worker first: numba compiles (or loads) its kernels once,
-    so the workers' first tiles never write its disk cache at the same time (numba #10434)."""
-    import terramesh as tm
+    """:func:`~terramesh.check.validate.warm_kernels` on a worker (numba #10434: compile once
+    on one worker, then load everywhere, so no two write its disk cache at the same time)."""
+    from terramesh.check.validate import warm_kernels
 
-    z = np.add.outer(np.arange(3.0), np.arange(3.0)) * 10.0 + 1000.0
-    g = tm.Grid(500_000.0 + 100.0 * np.arange(3), 4_100_000.0 + 100.0 * np.arange(3), z, "EPSG:32638")
-    s = tm.triangulate_surface(g)
-    tm.validate(tm.tetrahedralize(tm.close_shell(s, tm.make_layering(s.points[:, 2], depth=500.0, layers=2))))
+    warm_kernels()
     return True
 
 

@@ -15,8 +15,9 @@ CHUNK = 1 << 20
 
 def tet_edges(points: np.ndarray, tets: np.ndarray):
     """Edge vectors ``b - a``, ``c - a``, ``d - a`` of each tet, each (m, 3) float64."""
-    a = points[tets[:, 0]]
-    return points[tets[:, 1]] - a, points[tets[:, 2]] - a, points[tets[:, 3]] - a
+    # (np.take of rows: NumPy's fancy index of an (n, 3) array takes several times as long)
+    a = np.take(points, tets[:, 0], axis=0)
+    return tuple(np.take(points, tets[:, k], axis=0) - a for k in (1, 2, 3))
 
 
 def volume6(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray) -> np.ndarray:
@@ -44,18 +45,18 @@ def enclosed_volume(points: np.ndarray, faces: np.ndarray) -> float:
     """
     if len(faces) == 0:
         return 0.0
-    o = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    o = 0.5 * (np.array([points[:, k].min() for k in range(3)]) + np.array([points[:, k].max() for k in range(3)]))
     parts = []
     for lo in range(0, len(faces), CHUNK):
         f = faces[lo : lo + CHUNK]
-        a, b, c = points[f[:, 0]] - o, points[f[:, 1]] - o, points[f[:, 2]] - o
+        a, b, c = (np.take(points, f[:, k], axis=0) - o for k in range(3))
         parts.append(float(np.sum(volume6(a, b, c))))
     return math.fsum(parts) / 6.0
 
 
 def triangle_areas_xy(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Signed area of each triangle's horizontal projection (m², > 0 counter-clockwise)."""
-    a, b, c = points[faces[:, 0], :2], points[faces[:, 1], :2], points[faces[:, 2], :2]
+    a, b, c = (np.take(points, faces[:, k], axis=0)[:, :2] for k in range(3))
     return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
 
 

@@ -177,6 +177,21 @@ def validate(
     return ValidationReport(checks, stats)
 
 
+def warm_kernels() -> None:
+    """Validate a tiny block: numba imports and loads (or, the first time, compiles) every
+    kernel the validation runs, ~0.5 s in a fresh process — e.g. on a thread while the volume
+    stage runs, or on each worker of a tiled run before its first tile."""
+    from terramesh.input.grid import Grid
+    from terramesh.surface.structured import triangulate_surface
+    from terramesh.volume.layering import make_layering
+    from terramesh.volume.shell import close_shell
+    from terramesh.volume.uniform import tetrahedralize
+
+    z = np.add.outer(np.arange(3.0), np.arange(3.0)) * 10.0 + 1000.0
+    s = triangulate_surface(Grid(500_000.0 + 100.0 * np.arange(3), 4_100_000.0 + 100.0 * np.arange(3), z, "EPSG:32638"))
+    validate(tetrahedralize(close_shell(s, make_layering(s.points[:, 2], depth=500.0, layers=2))))
+
+
 def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) -> dict[str, Check]:
     """Unused and coincident nodes; with ``split`` (a mask of the nodes on split fault faces,
     whose copies coincide by design) those are left out of the coincidence check."""
@@ -352,8 +367,11 @@ def _duplicate_nodes(P: np.ndarray) -> int:
     """
     if len(P) < 2:
         return 0
-    span = float(np.max(P.max(axis=0) - P.min(axis=0))) or 1.0
-    q = np.round((P - P.min(axis=0)) / (1e-9 * span)).astype(np.int64)
+    lo = np.array([P[:, k].min() for k in range(3)])  # (a column at a time: axis-0 reductions are slow)
+    span = float(max(P[:, k].max() - lo[k] for k in range(3))) or 1.0
+    q = np.empty(P.shape, np.int64)
+    for k in range(3):
+        q[:, k] = np.round((P[:, k] - lo[k]) / (1e-9 * span))
     h = _hash3(q)
     hs = np.sort(h)
     clash = hs[1:][hs[1:] == hs[:-1]]
