@@ -44,18 +44,23 @@ def _face_rows(mesh) -> np.ndarray:
     return rows[np.lexsort(rows.T[::-1])]
 
 
+BOX = ["--bbox", "400420", "4198300", "402400", "4199700", "--bbox-crs", "raster"]
+
+
 @pytest.mark.parametrize(
-    "rows, cols, tiles, north_up",
-    [(21, 29, (2, 2), True), (17, 23, (3, 1), False)],
-    ids=["2x2-north-up", "3x1-south-up-odd-sizes"],
+    "rows, cols, tiles, north_up, extra",
+    [(21, 29, (2, 2), True, ()), (17, 23, (3, 1), False, ()), (21, 29, (2, 3), True, BOX)],
+    ids=["2x2-north-up", "3x1-south-up-odd-sizes", "2x3-cropped-by-bbox"],
 )
-def test_tiled_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, cols, tiles, north_up):
+def test_tiled_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, cols, tiles, north_up, extra):
     """Points and tets bit for bit and in the same order (global ids by index arithmetic),
     the tagged faces the same set, every distributed check passed, and `check` reads it."""
     z = _terrain(rows, cols)
     t = Affine(100, 0, 400_000, 0, -100, 4_200_000) if north_up else Affine(100, 0, 400_000, 0, 100, 4_100_000)
     dem = write_raster(tmp_path / "d.tif", z if north_up else z[::-1], t, UTM)
-    single, tiled, parts, out = _single_and_tiled(tmp_path, dem, tiles, capsys)
+    single, tiled, parts, out = _single_and_tiled(tmp_path, dem, tiles, capsys, extra)
+    if extra:  # (the box crops the DEM: the tiles read windows of its pixels only)
+        assert single.n_points < rows * cols * 7
     assert np.array_equal(tiled.points, single.points)
     assert np.array_equal(tiled.tets, single.tets)
     assert np.array_equal(_face_rows(tiled), _face_rows(single))
@@ -118,7 +123,7 @@ def test_a_worker_lost_mid_run_is_retried_and_the_output_is_whole(tmp_path, caps
     dem = write_raster(tmp_path / "d.tif", _terrain(15, 19), Affine(100, 0, 400_000, 0, -100, 4_200_000), UTM)
     common = ["--lattice", "uniform", "--layers", "4", "--depth", "2000", "--no-report", "-q"]
     assert main(["mesh", str(dem), "-o", str(tmp_path / "s.vtu"), *common]) == 0
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=50) as cluster:
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0", silence_logs=50) as cluster:
         from distributed import Client
 
         with Client(cluster) as c:

@@ -127,6 +127,7 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TileP
 
     from terramesh.input.crs import parse_crs
     from terramesh.input.dem import source_crs
+    from terramesh.input.grid import crop_region, pixel_span
 
     refused = [
         (config.faults, "--faults"),
@@ -134,15 +135,13 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TileP
         (config.fill_nodata, "--fill-nodata"),
         (config.split_faults, "--split-faults"),
         (config.spacing is not None, "--spacing"),
-        (config.bbox is not None, "--bbox"),
-        (config.crs is not None, "--crs"),
         (config.points, "--points"),
     ]
     given = [flag for on, flag in refused if on]
     if given:
         raise InputError(
             f"expected --tiles without {', '.join(given)} (tiled runs mesh a projected DEM at its pixel centres on the uniform "
-            "lattice; crop or reproject the DEM first, e.g. with gdalwarp), found them together"
+            "lattice; reproject or fill the DEM first, e.g. with gdalwarp), found them together"
         )
     if (config.lattice or "graded") != "uniform":
         raise InputError(
@@ -169,9 +168,19 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TileP
         raise InputError(f"expected a DEM of at least 2 x 2 pixels, found {rows} x {cols} in '{path}'")
     xc = transform.c + transform.a * (np.arange(cols) + 0.5)
     yc = transform.f + transform.e * (np.arange(rows) + 0.5)
+    # The pixels the single-machine grid keeps (the whole DEM, or --bbox's), by its own rule.
+    _, _, dst, region, _ = crop_region(xc, yc, crs, config.bbox, config.bbox_crs, config.crs)
+    if not dst.equals(crs):
+        raise InputError(
+            f"expected the mesh CRS to be the DEM's own ({crs.name}) with --tiles, found {dst.name}; reproject the DEM first "
+            "(gdalwarp -t_srs ...): the tiles read its pixels as the grid"
+        )
+    ci, ri = pixel_span(xc, yc, region, max(abs(transform.a), abs(transform.e)))
+    c_lo, c_hi, r_lo, r_hi = int(ci.min()), int(ci.max()), int(ri.min()), int(ri.max())
     col_step, row_step = (1 if transform.a > 0 else -1), (1 if transform.e > 0 else -1)
-    x = xc if col_step > 0 else xc[::-1]
-    y = yc if row_step > 0 else yc[::-1]
+    x, y = xc[c_lo : c_hi + 1], yc[r_lo : r_hi + 1]
+    x = x if col_step > 0 else x[::-1]
+    y = y if row_step > 0 else y[::-1]
     ix = tile_bounds(len(x), int(tiles[0]), "x")
     iy = tile_bounds(len(y), int(tiles[1]), "y")
     return TilePlan(
@@ -180,8 +189,8 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TileP
         config.src_crs,
         config.z_unit,
         parse_crs(crs).to_wkt(),
-        0 if col_step > 0 else cols - 1,
-        0 if row_step > 0 else rows - 1,
+        c_lo if col_step > 0 else c_hi,
+        r_lo if row_step > 0 else r_hi,
         col_step,
         row_step,
         x,
@@ -388,7 +397,7 @@ class _Client:
             n_workers=n,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=None,
+            dashboard_address=":0",  # (any free port: a second run beside this one says nothing)
             silence_logs=logging.CRITICAL,  # (a tile's error reaches the user once, as one line)
             env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"},
         )

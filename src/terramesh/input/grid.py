@@ -228,34 +228,60 @@ def to_grid(
     return _dem_to_grid(source, bbox, bbox_crs, crs, spacing, fill_nodata, resampling, max_nodes)
 
 
+def crop_region(xc: np.ndarray, yc: np.ndarray, src: CRS, bbox, bbox_crs, crs):
+    """(box, its CRS, the mesh CRS, the region (W, S, E, N) in it, the box centre in ``src``) for a raster of pixel centres
+    ``xc``, ``yc`` in ``src``: the whole raster, or the largest rectangle of the mesh CRS
+    inside ``bbox``.
+
+    Raises
+    ------
+    InputError
+        A box that does not overlap the raster.
+    """
+    extent = (float(xc.min()), float(yc.min()), float(xc.max()), float(yc.max()))  # pixel centres
+    if bbox is None:
+        box, bcrs = extent, src
+    else:
+        box, bcrs = _bbox_in(bbox, bbox_crs, src)
+    box_src = geo.transform_bbox(box, bcrs, src)
+    if box_src[2] <= extent[0] or box_src[0] >= extent[2] or box_src[3] <= extent[1] or box_src[1] >= extent[3]:
+        raise InputError(
+            f"expected the crop box to overlap the raster, found box {tuple(round(float(v), 6) for v in box_src)} "
+            f"outside the raster's extent {tuple(round(float(v), 6) for v in extent)} (in {src.name})"
+        )
+    centre = ((box_src[0] + box_src[2]) / 2, (box_src[1] + box_src[3]) / 2)
+    dst = _target_crs(src, crs, centre)
+    return box, bcrs, dst, geo.inner_bbox(box, bcrs, dst), centre
+
+
+def pixel_span(xc: np.ndarray, yc: np.ndarray, region, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """The column and row indices of the pixel centres inside ``region`` (to 1e-9 of the
+    pixel ``step``): the grid of a DEM used as it is.
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 x 2 of them.
+    """
+    tol = 1e-9 * step
+    ci = np.nonzero((xc >= region[0] - tol) & (xc <= region[2] + tol))[0]
+    ri = np.nonzero((yc >= region[1] - tol) & (yc <= region[3] + tol))[0]
+    if len(ci) < 2 or len(ri) < 2:
+        raise InputError(f"expected at least 2 x 2 DEM pixels inside the box, found {len(ci)} x {len(ri)}")
+    return ci, ri
+
+
 def _dem_to_grid(dem: Dem, bbox, bbox_crs, crs, spacing, fill_nodata, resampling, max_nodes=None) -> Grid:
     rows, cols = dem.shape
     xc, yc = dem.pixel_centres()
     if rows < 2 or cols < 2:
         raise InputError(f"expected a DEM of at least 2 x 2 pixels, found {rows} x {cols} in '{dem.source}'")
-    extent = (float(xc.min()), float(yc.min()), float(xc.max()), float(yc.max()))  # pixel centres
-    if bbox is None:
-        box, bcrs = extent, dem.crs
-    else:
-        box, bcrs = _bbox_in(bbox, bbox_crs, dem.crs)
-    box_src = geo.transform_bbox(box, bcrs, dem.crs)
-    if box_src[2] <= extent[0] or box_src[0] >= extent[2] or box_src[3] <= extent[1] or box_src[1] >= extent[3]:
-        raise InputError(
-            f"expected the crop box to overlap the raster, found box {tuple(round(float(v), 6) for v in box_src)} "
-            f"outside the raster's extent {tuple(round(float(v), 6) for v in extent)} (in {dem.crs.name})"
-        )
-    centre = ((box_src[0] + box_src[2]) / 2, (box_src[1] + box_src[3]) / 2)
-    dst = _target_crs(dem.crs, crs, centre)
-    region = geo.inner_bbox(box, bcrs, dst)
+    box, bcrs, dst, region, centre = crop_region(xc, yc, dem.crs, bbox, bbox_crs, crs)
     same = dst.equals(dem.crs) if not geo.is_geographic(dem.crs) else False
 
     if same and spacing is None:
         # No reprojection, no resampling: the grid nodes are the DEM's pixel centres themselves.
-        tol = 1e-9 * max(abs(dem.transform.a), abs(dem.transform.e))
-        ci = np.nonzero((xc >= region[0] - tol) & (xc <= region[2] + tol))[0]
-        ri = np.nonzero((yc >= region[1] - tol) & (yc <= region[3] + tol))[0]
-        if len(ci) < 2 or len(ri) < 2:
-            raise InputError(f"expected at least 2 x 2 DEM pixels inside the box, found {len(ci)} x {len(ri)}")
+        ci, ri = pixel_span(xc, yc, region, max(abs(dem.transform.a), abs(dem.transform.e)))
         need = np.zeros(dem.shape, bool)
         need[ri.min() : ri.max() + 1, ci.min() : ci.max() + 1] = True
         _check_extent_nodata(dem, need, None, fill_nodata)
