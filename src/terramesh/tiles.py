@@ -24,9 +24,11 @@ beside OUT that becomes ``OUT/`` only when every tile and check has passed: a lo
 is retried by Dask (a piece is written whole or not at all), and a failed run leaves nothing.
 
 Scope (refused with a one-line error otherwise): the uniform lattice (the graded lattice's
-coarsening couples columns across tile lines: not yet), a DEM in a projected CRS used at its
-pixel centres (no --spacing / reprojection: a warp of windows is not bit-identical to the warp
-of the whole), no --faults, --layer, --fill-nodata or --split-faults, one ``.pvtu`` output.
+interfaces are bounded by the one above over each coarse node's star, a chain that couples
+columns ever further across tile lines: not yet), a DEM in a projected CRS used at its pixel
+centres, whole or cropped by ``--bbox`` (no --spacing or reprojection: a warp of windows is not
+bit-identical to the warp of the whole), no --faults, --layer, --fill-nodata or --split-faults,
+one ``.pvtu`` output (``terramesh export OUT.pvtu OUT.msh --keep-partitions`` for gmsh's).
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ CONNECT_TIMEOUT = 5.0
 MIN_TILE_CELLS = 2
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TilePlan:
     """What every tile task needs: the DEM window arithmetic and the global layering.
 
@@ -412,7 +414,7 @@ class _Client:
         return False
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TiledResult:
     """A tiled run: the global sizes, the distributed checks and the tiles' summaries."""
 
