@@ -30,7 +30,7 @@ from terramesh.volume.geology import GeologicalModel, build_geology
 
 log = logging.getLogger(__name__)
 
-STAGES = ("read", "grid", "faults", "surface", "geology", "shell", "volume", "split", "validate", "write")
+STAGES = ("read", "grid", "faults", "surface", "geology", "plan", "shell", "volume", "split", "validate", "write")
 #: Peak bytes per tet of build + validate: the process's peak RSS through the CLI less ~0.2 GB of
 #: interpreter and libraries (bench/README.md, issue 16: the graded default 102 / 110 / 104 B/tet
 #: at 9.7 / 38.8 / 155 M tets), the largest, rounded up; the 10 % kept free by the check is the
@@ -270,7 +270,7 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
     elif lattice == "hybrid":
         mesh, surface, _ = clock("volume", _hybrid, grid, layering, faults, config)
     elif lattice == "graded":
-        plan = graded_plan(config, grid, surface, layering)
+        plan = clock("plan", graded_plan, config, grid, surface, layering)  # (the graded lattice's layers, from the terrain)
         _check_size(_graded_tets(plan, surface), len(surface.points) * (plan.levels == 0).sum(), config.output)
         mesh = clock("volume", _graded, surface, layering, plan, config)
     else:

@@ -132,8 +132,9 @@ def make_plan(
         return Plan(total * np.arange(n + 1) / n, np.zeros(n + 1, np.int64), xi, yi)
     depths, levels = [0.0], [0]
     t = spacing
+    shapes = {}  # (the terrain as each level sees it: each is the next level's and then its own)
     if z_top is not None and adapt_surface:
-        surface_layers = max(surface_layers, _blend_layers(z_top, xi[-1], yi[-1], t))
+        surface_layers = max(surface_layers, _blend_layers(z_top, xi[-1], yi[-1], t, shapes))
     for _ in range(surface_layers):
         depths.append(depths[-1] + t)
         levels.append(0)
@@ -142,7 +143,7 @@ def make_plan(
         g *= 2.0
         depths.append(min(depths[-1] + g, fine_depth, total))
         levels.append(0)
-    t = _coarsen(depths, levels, xi, yi, t, total, max_size, layers_per_level, z_top)
+    t = _coarsen(depths, levels, xi, yi, t, total, max_size, layers_per_level, z_top, shapes)
     if 0 < total - depths[-1] < 0.5 * t and len(depths) > 1:
         depths[-1] = total  # less than half a layer left: the last layer absorbs it
     tail = _tail_layers(depths[-1], t, total, len(depths))
@@ -153,7 +154,9 @@ def make_plan(
     return Plan(d, lv, xi, yi)
 
 
-def _coarsen(depths: list, levels: list, xi: list, yi: list, t: float, total: float, max_size: float, per_level: int, z_top) -> float:
+def _coarsen(
+    depths: list, levels: list, xi: list, yi: list, t: float, total: float, max_size: float, per_level: int, z_top, shapes: dict
+) -> float:
     """Append (in place) the transitions — one per doubling of the spacing while the grid can
     coarsen, ``max_size`` allows and the block is deep enough: a few dozen at most — each
     followed by ``per_level`` layers of its spacing (more where :func:`_blend_layers` asks);
@@ -168,7 +171,7 @@ def _coarsen(depths: list, levels: list, xi: list, yi: list, t: float, total: fl
         yi.append(cy)
         depths.append(depths[-1] + t)
         levels.append(levels[-1] + 1)
-        n_level = per_level if z_top is None else max(per_level, _blend_layers(z_top, cx, cy, t))
+        n_level = per_level if z_top is None else max(per_level, _blend_layers(z_top, cx, cy, t, shapes))
         for _ in range(n_level):
             if depths[-1] + t < total:
                 depths.append(depths[-1] + t)
@@ -183,7 +186,7 @@ MIN_BLEND_THICKNESS = 0.5
 MAX_BLEND_LAYERS = 6
 
 
-def _blend_layers(z_top: np.ndarray, xi: np.ndarray, yi: np.ndarray, t: float) -> int:
+def _blend_layers(z_top: np.ndarray, xi: np.ndarray, yi: np.ndarray, t: float, shapes: dict | None = None) -> int:
     """Layers (of thickness ``t``, m) a level of nodes ``xi`` x ``yi`` needs so that bending its
     interfaces from the terrain as this level sees it to the terrain as the next coarser level
     sees it (the largest difference e, m, spread evenly over them) thins none below
@@ -192,7 +195,15 @@ def _blend_layers(z_top: np.ndarray, xi: np.ndarray, yi: np.ndarray, t: float) -
     cx, cy = xi[coarse_indices(len(xi))], yi[coarse_indices(len(yi))]
     if len(cx) == len(xi) and len(cy) == len(yi):
         return 0
-    e = float(np.abs(_level_shape(z_top, xi, yi) - _level_shape(z_top, cx, cy)).max())
+    shapes = {} if shapes is None else shapes  # ({(len(xi), len(yi)): shape}, the caller's for one plan)
+
+    def shape(a, b):
+        key = (len(a), len(b))
+        if key not in shapes:
+            shapes[key] = _level_shape(z_top, a, b)
+        return shapes[key]
+
+    e = float(np.abs(shape(xi, yi) - shape(cx, cy)).max())
     return min(MAX_BLEND_LAYERS, int(np.ceil(e / ((1.0 - MIN_BLEND_THICKNESS) * t) - 1e-9)))
 
 

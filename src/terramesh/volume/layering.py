@@ -20,7 +20,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from terramesh.errors import InputError
 from terramesh.records import readonly
@@ -103,7 +102,19 @@ def _geometric(first: float, n: int, total: float) -> float:
     hi = 2.0
     while f(hi) < 0:
         hi *= 2.0
-    return brentq(f, 1.0 + 1e-12, hi, xtol=1e-15, rtol=1e-15)
+    # Bisection of the increasing f to adjacent doubles (~60 halvings): exact to an ulp like
+    # scipy's brentq at xtol = rtol = 1e-15, without importing scipy.optimize (0.35 s of every
+    # run's start).
+    lo = 1.0 + 1e-12
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if not lo < mid < hi:
+            break
+        if f(mid) < 0:
+            lo = mid
+        else:
+            hi = mid
+    return lo if abs(f(lo)) <= abs(f(hi)) else hi
 
 
 def make_layering(

@@ -1,0 +1,87 @@
+"""End to end through the CLI process vs Gmsh HXT in the same run (issue 16's ratios).
+
+For each N (bench/synthetic.py DEMs, 100 m, bottom at -20 km): the wall time of a fresh
+``terramesh mesh DEM -o OUT.vtu --no-report --json`` process — Python's start, the imports,
+reading, meshing, every validation check and the writing included — for the graded default and
+for ``--lattice uniform --layers 20``; and HXT on the same block (bench/_run_one.py, its own
+process, in-process timing as bench_core.py). Ratio = terramesh's tets/s over HXT's.
+
+    python bench/bench_cli.py [--sizes 257 513] [--repeat 3]
+
+Prints a table, writes bench/results/cli.json (each terramesh figure the median of --repeat runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from bench_core import one  # noqa: E402
+from synthetic import write_dem  # noqa: E402
+
+LATTICES = {"graded": [], "uniform": ["--lattice", "uniform", "--layers", "20"]}
+
+
+def cli(dem: Path, out: Path, extra: list[str]) -> dict:
+    cmd = [
+        sys.executable,
+        "-m",
+        "terramesh",
+        "mesh",
+        str(dem),
+        "--bottom",
+        "-20000",
+        "-o",
+        str(out),
+        "--no-report",
+        "--json",
+        "--overwrite",
+        *extra,
+    ]
+    t = time.perf_counter()
+    run = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    wall = time.perf_counter() - t
+    r = json.loads(run.stdout)
+    return {"wall": wall, "tets": r["tets"], "valid": r["valid"], "seconds": r["seconds"]}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", type=int, nargs="+", default=[257, 513])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--out", default=str(HERE / "results" / "cli.json"))
+    args = ap.parse_args(argv)
+    rows = []
+    print(f"{'N':>5} {'tool':<20} {'tets':>11} {'wall s':>8} {'M tets/s':>9} {'validate share':>15} {'x HXT':>7}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in args.sizes:
+            dem = write_dem(Path(tmp) / f"syn{n}.tif", n)
+            hxt = one("hxt", dem)
+            rate_hxt = hxt["tets_per_s"]
+            print(f"{n:>5} {'gmsh-hxt':<20} {hxt['tets']:>11,} {hxt['seconds']['total']:>8.2f} {rate_hxt / 1e6:>9.3f}")
+            for name, extra in LATTICES.items():
+                runs = [cli(dem, Path(tmp) / f"{name}{n}.vtu", extra) for _ in range(args.repeat)]
+                wall = statistics.median(r["wall"] for r in runs)
+                share = statistics.median(r["seconds"]["validate"] / sum(r["seconds"].values()) for r in runs)
+                r = dict(runs[0], N=n, lattice=name, wall=wall, walls=[x["wall"] for x in runs], validate_share=share)
+                r["ratio"] = r["tets"] / wall / rate_hxt
+                rows.append(r)
+                tool, rate = "terramesh CLI " + name, r["tets"] / wall / 1e6
+                print(f"{n:>5} {tool:<20} {r['tets']:>11,} {wall:>8.2f} {rate:>9.2f} {share:>15.1%} {r['ratio']:>7.1f}")
+            rows.append(dict(hxt, N=n))
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(rows, indent=1, default=str))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
