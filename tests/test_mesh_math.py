@@ -272,6 +272,8 @@ def test_census_kernels_make_the_keys_of_the_numpy_statement():
     _, _, _, m = block(tilted(9, 7, seed=4), layers=3)
     T = np.vstack([m.tets, [[m.tets[0, 0], m.tets[0, 0], m.tets[0, 1], m.tets[0, 2]]]])
     w = tet_id_spread(T) + 1
+    t64 = T.astype(np.int64)  # (the spread kernel against NumPy's statement, several chunks)
+    assert w - 1 == int((t64.max(axis=1) - t64.min(axis=1)).max()) == _census_kernel.id_spread(np.ascontiguousarray(T), 7)
     want, dg = tet_face_keys(T, w)
     bounds = np.array([0, m.n_points // 3, m.n_points], np.int64)
     chunk = 64

@@ -8,7 +8,7 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)  # (nogil: the census analyses its two sorted ranges on two threads)
 def analyse_sorted(keys, single):
     """Counts of sorted non-negative face keys (``key >> 1`` the face, bit 0 its orientation):
     (runs, boundary, interior, non-manifold, misfit); ``single`` (n,) bool is set True at the
@@ -110,3 +110,21 @@ def mark_used(tets, used):
     for t in numba.prange(tets.shape[0]):
         for j in range(4):
             used[tets[t, j]] = True
+
+
+@numba.njit(cache=True, parallel=True)
+def id_spread(tets, chunk):
+    """The largest ``max - min`` of the four ids of one tet: per chunk of ``chunk`` tets on
+    every core, then the largest (NumPy's min/max chains took ~0.2 s at 31 M tets)."""
+    n = tets.shape[0]
+    parts = (n + chunk - 1) // chunk
+    best = np.zeros(max(parts, 1), np.int64)
+    for c in numba.prange(parts):
+        m = 0
+        for t in range(c * chunk, min(n, (c + 1) * chunk)):
+            a, b, d, e = tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]
+            s = max(max(a, b), max(d, e)) - min(min(a, b), min(d, e))
+            if s > m:
+                m = s
+        best[c] = m
+    return best.max()

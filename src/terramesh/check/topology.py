@@ -65,7 +65,12 @@ def _coefficients(width: int) -> tuple[np.int64, np.int64]:
 
 
 def tet_id_spread(tets: np.ndarray) -> int:
-    """Largest ``max - min`` of the ids in one tet (bounds the spread of any face)."""
+    """Largest ``max - min`` of the ids in one tet (bounds the spread of any face): a numba
+    loop on every core for int32/int64 tets, else NumPy."""
+    if tets.ndim == 2 and tets.shape[1] == 4 and tets.dtype in (np.int32, np.int64) and len(tets):
+        from terramesh.check._census_kernel import id_spread
+
+        return int(id_spread(np.ascontiguousarray(tets), _KCHUNK * 4))
     spread = 0
     for lo in range(0, len(tets), _KCHUNK * 4):
         t = tets[lo : lo + _KCHUNK * 4]
@@ -308,14 +313,12 @@ def _census(tets, n_points: int, codec: FaceCodec, query, max_keys) -> FaceCensu
                     fill_faces(tets, a, b, lo, hi, _wrapped(lo * span) if local else np.int64(0), chunk, offsets[:-1], buffer)
                 views.append((lo, hi, buffer[at : int(offsets[-1])]))
                 at = int(offsets[-1])
-            list(pool.map(lambda v: v[2].sort(), views))
-            for lo, hi, keys in views:
-                *counts, bkeys = _analyse(keys)
+            # (each range on a thread of its own: the sort, the run scan and the searches leave the GIL)
+            for counts, bkeys, found in pool.map(lambda v: _sorted_range(v, prep, w, local), views):  # (in range order)
                 totals += counts
-                bnd.append(_decode_local(bkeys, lo, w) if local else bkeys)
-                if prep is not None:
-                    sel, q = _query_keys(prep, lo, hi, w)
-                    qcounts[sel] = np.searchsorted(keys, q + 2, side="left") - np.searchsorted(keys, q, side="left")
+                bnd.append(bkeys)
+                if found is not None:
+                    qcounts[found[0]] = found[1]
             del views
     del buffer
     n_dg = int(degenerate.sum())
@@ -323,6 +326,19 @@ def _census(tets, n_points: int, codec: FaceCodec, query, max_keys) -> FaceCensu
         rows = np.concatenate(bnd) if bnd else np.zeros((0, 4), np.int64)
         return FaceCensus(*(int(v) for v in totals), n_dg, np.sort(row_view(rows)), qcounts, None)
     return FaceCensus(*(int(v) for v in totals), n_dg, np.concatenate(bnd), qcounts, codec)
+
+
+def _sorted_range(view, prep, w: int, local: bool):
+    """One range of the census: its keys sorted in place and scanned — (counts, boundary codes
+    (decoded if ``local``), (query selection, their counts) or None)."""
+    lo, hi, keys = view
+    keys.sort()
+    *counts, bkeys = _analyse(keys)
+    found = None
+    if prep is not None:
+        sel, q = _query_keys(prep, lo, hi, w)
+        found = (sel, np.searchsorted(keys, q + 2, side="left") - np.searchsorted(keys, q, side="left"))
+    return counts, (_decode_local(bkeys, lo, w) if local else bkeys), found
 
 
 def _query_prep(query, codec: FaceCodec, local: bool, w: int):
