@@ -327,3 +327,31 @@ def test_quality_of_the_regular_tet():
     mn, mx, rr, ar = tet_quality(*e, dtype=np.float64)
     assert abs(mn[0] - math.degrees(math.acos(1 / 3))) < 1e-9 and abs(mx[0] - mn[0]) < 1e-9
     assert abs(rr[0] - 1) < 1e-12 and abs(ar[0] - 1) < 1e-12
+
+
+def test_quality_block_summary_is_the_numpy_statement():
+    # QualityStats.add (one numba pass, check/_quality_kernel.block_summary) against bincount,
+    # min/max and the sum on the same values; the worst list the `keep` smallest (value, id)
+    # pairs, ties to the lower id, across blocks.
+    from terramesh.check.quality import DIHEDRAL_BIN, RATIO_BIN, QualityStats
+
+    rng = np.random.default_rng(5)
+    n = 50_003
+    mn = np.round(rng.uniform(0, 70.5, n), 1)  # (rounded: many ties)
+    mn[[7, 70, 40_000]] = 0.0
+    mx = mn + rng.uniform(0, 110, n)
+    rr = rng.uniform(0, 1, n)
+    rr[3] = 1.0
+    ar = rng.uniform(1, 30, n)
+    ar[[5, 9]] = np.inf
+    st = QualityStats()
+    for lo in range(0, n, 20_000):
+        hi = min(lo + 20_000, n)
+        st.add(lo, mn[lo:hi], mx[lo:hi], rr[lo:hi], ar[lo:hi], keep=25)
+    nd, nr = len(st.dihedral_hist), len(st.ratio_hist)
+    assert np.array_equal(st.dihedral_hist, np.bincount(np.minimum((mn * (1 / DIHEDRAL_BIN)).astype(np.int32), nd - 1), minlength=nd))
+    assert np.array_equal(st.ratio_hist, np.bincount(np.clip((rr * (1 / RATIO_BIN)).astype(np.int32), 0, nr - 1), minlength=nr))
+    assert (st.min_dihedral, st.max_dihedral, st.min_ratio, st.max_aspect) == (mn.min(), mx.max(), rr.min(), ar.max())
+    assert abs(st.aspect_sum - float(ar[np.isfinite(ar)].sum())) <= 1e-12 * st.aspect_sum
+    want = sorted(zip(mn.tolist(), range(n), strict=True))[:25]
+    assert st.worst == want

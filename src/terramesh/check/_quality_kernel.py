@@ -104,3 +104,29 @@ def tet_measures(points, tets, lo, hi, vol, min_dih, max_dih, rr, ar):
         inr = 0.5 * v6 / (0.5 * area)  # 3 V / S
         rr[k] = 3.0 * inr / circ
         ar[k] = math.sqrt(max(s0, s1, s2, s3, s4, s5)) / (2.0 * math.sqrt(6.0) * inr)
+
+
+@numba.njit(cache=True, parallel=True)
+def block_summary(mn, mx, rr, ar, inv_d, inv_r, chunk, hist_d, hist_r, red):
+    """Histograms and extremes of a block's measures in one pass on every core: chunk c of
+    ``chunk`` tets counts into row c of ``hist_d`` (min dihedral, bins of 1 / ``inv_d``°, the
+    last bin open) and ``hist_r`` (radius ratio, bins of 1 / ``inv_r``, clipped at both ends)
+    and writes ``red[c]`` = (min of mn, max of mx, min of rr, max of ar, sum of the finite ar).
+    The same bins as NumPy's ``bincount`` of the truncated, clipped values (a test holds them)."""
+    n = len(mn)
+    nd, nr = hist_d.shape[1], hist_r.shape[1]
+    parts = (n + chunk - 1) // chunk
+    for c in numba.prange(parts):
+        lo_mn, hi_mx, lo_rr, hi_ar, s_ar = np.inf, 0.0, np.inf, 0.0, 0.0
+        for t in range(c * chunk, min(n, (c + 1) * chunk)):
+            d = int(mn[t] * inv_d)  # (NaN, never made by tet_measures, would land in bin 0, not out of bounds)
+            hist_d[c, min(max(d, 0), nd - 1)] += 1
+            r = int(rr[t] * inv_r)
+            hist_r[c, min(max(r, 0), nr - 1)] += 1
+            lo_mn = min(lo_mn, mn[t])
+            hi_mx = max(hi_mx, mx[t])
+            lo_rr = min(lo_rr, rr[t])
+            hi_ar = max(hi_ar, ar[t])
+            if math.isfinite(ar[t]):
+                s_ar += ar[t]
+        red[c, 0], red[c, 1], red[c, 2], red[c, 3], red[c, 4] = lo_mn, hi_mx, lo_rr, hi_ar, s_ar

@@ -173,24 +173,39 @@ class QualityStats:
                 self.mat_worst_tet[m] = first + w
 
     def add(self, first: int, min_dih, max_dih, rr, ar, keep: int):
-        """Accumulate a block of tets ``first .. first + len(min_dih) - 1``."""
-        self.n += len(min_dih)
-        self.dihedral_hist += np.bincount(
-            np.minimum((min_dih * (1 / DIHEDRAL_BIN)).astype(np.int32), len(self.dihedral_hist) - 1), minlength=len(self.dihedral_hist)
-        )
-        self.ratio_hist += np.bincount(
-            np.clip((rr * (1 / RATIO_BIN)).astype(np.int32), 0, len(self.ratio_hist) - 1), minlength=len(self.ratio_hist)
-        )
-        if len(min_dih):
-            self.min_dihedral = min(self.min_dihedral, float(min_dih.min()))
-            self.max_dihedral = max(self.max_dihedral, float(max_dih.max()))
-            self.min_ratio = min(self.min_ratio, float(rr.min()))
-            self.max_aspect = max(self.max_aspect, float(ar.max()))
-            self.aspect_sum += float(np.sum(ar[np.isfinite(ar)]))
-            k = min(keep, len(min_dih))
-            sel = np.argpartition(min_dih, k - 1)[:k]
-            if not self.worst or min_dih[sel].min() < self.worst[-1][0] or len(self.worst) < keep:
-                self.worst = sorted(self.worst + list(zip(min_dih[sel].tolist(), (sel + first).tolist(), strict=True)))[:keep]
+        """Accumulate a block of tets ``first .. first + len(min_dih) - 1``: the histograms and
+        extremes in one numba pass (:func:`._quality_kernel.block_summary`), the ``keep`` worst
+        tets by (min dihedral, id) — ties to the lower id, so the list is canonical."""
+        from terramesh.check._quality_kernel import block_summary
+
+        n = len(min_dih)
+        self.n += n
+        if not n:
+            return
+        chunk = 1 << 16  # (16 chunks a block of 1 M: few histogram rows to clear and add)
+        parts = -(-n // chunk)
+        hist_d = np.zeros((parts, len(self.dihedral_hist)), np.int64)
+        hist_r = np.zeros((parts, len(self.ratio_hist)), np.int64)
+        red = np.empty((parts, 5))
+        block_summary(min_dih, max_dih, rr, ar, 1 / DIHEDRAL_BIN, 1 / RATIO_BIN, chunk, hist_d, hist_r, red)
+        self.dihedral_hist += hist_d.sum(axis=0)
+        self.ratio_hist += hist_r.sum(axis=0)
+        self.min_dihedral = min(self.min_dihedral, float(red[:, 0].min()))
+        self.max_dihedral = max(self.max_dihedral, float(red[:, 1].max()))
+        self.min_ratio = min(self.min_ratio, float(red[:, 2].min()))
+        self.max_aspect = max(self.max_aspect, float(red[:, 3].max()))
+        self.aspect_sum += math.fsum(red[:, 4].tolist())
+        # The worst: once the list is full only tets strictly below its last can enter (a tie
+        # would come after it: blocks arrive in id order), found in one pass.
+        full = len(self.worst) >= keep
+        cand = np.flatnonzero(min_dih < self.worst[-1][0]) if full else np.arange(n)
+        if len(cand) > keep:
+            vals = min_dih[cand]
+            kth = np.partition(vals, keep - 1)[keep - 1]
+            below, at = cand[vals < kth], cand[vals == kth]
+            cand = np.concatenate([below, at[: keep - len(below)]])
+        if len(cand):
+            self.worst = sorted(self.worst + list(zip(min_dih[cand].tolist(), (cand + first).tolist(), strict=True)))[:keep]
 
     def percentile(self, hist: np.ndarray, width: float, q: float) -> float:
         """Lower edge of the bin holding the ``q``-th percentile (exact to the bin width)."""
