@@ -541,7 +541,11 @@ def pair_faces(faces: np.ndarray, n_points: int):
 def face_rows(faces: np.ndarray) -> np.ndarray:
     """Rows ``s0, s1, s2, parity`` (k, 4) int64 of faces, in lexicographic order."""
     s0, s1, s2, p = sorted_faces(faces)
-    order = np.lexsort((p, s2, s1, s0))
+    n = int(s2.max(initial=0)) + 1
+    if n * n < KEY_LIMIT and s0.min(initial=0) >= 0:  # (two sort keys of (s0, s1) and (s2, p) packed: the same order, half the lexsort)
+        order = np.lexsort((s2 * 2 + p, s0 * n + s1))
+    else:
+        order = np.lexsort((p, s2, s1, s0))
     return np.column_stack([s0, s1, s2, p.astype(np.int64)])[order]
 
 

@@ -350,13 +350,24 @@ def _tags_named(mesh: TetMesh) -> Check:
     return Check(not unnamed and not missing, missing, f"unnamed tag ids {unnamed}; missing standard tags {missing}")
 
 
-# Odd 64-bit multipliers (the golden ratio's and xxHash's) as wrapped int64.
-_MIX = (np.int64(0x9E3779B97F4A7C15 - (1 << 64)), np.int64(0xC2B2AE3D27D4EB4F - (1 << 64)))
+# Odd 64-bit multipliers (the golden ratio's, xxHash's and splitmix64's).
+_MIX = (np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0xBF58476D1CE4E5B9))
 
 
 def _hash3(q: np.ndarray) -> np.ndarray:
-    """One int64 per row of an int64 array (k, 3); equal rows hash alike (collisions possible)."""
-    return (q[:, 0] * _MIX[0]) ^ (q[:, 1] * _MIX[1]) ^ q[:, 2]
+    """One int64 per row of an int64 array (k, 3); equal rows hash alike (collisions possible).
+
+    Each column is folded in with a multiply and an xor-shift (splitmix64's finaliser): the
+    bit patterns of round coordinates end in long runs of zeros, which a plain multiply-xor
+    keeps, and that made tens of collisions among a lattice's 1.1 M boundary points (each one
+    sending :func:`_same_points` to its exact fallback, 0.6 s)."""
+    u = np.ascontiguousarray(q).view(np.uint64)
+    h = u[:, 0] * _MIX[0]
+    for k, m in ((1, _MIX[1]), (2, _MIX[2])):
+        h ^= h >> np.uint64(31)
+        h = (h ^ u[:, k]) * m
+    h ^= h >> np.uint64(29)
+    return h.view(np.int64)
 
 
 def _duplicate_nodes(P: np.ndarray) -> int:
