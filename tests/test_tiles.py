@@ -49,7 +49,11 @@ BOX = ["--bbox", "400420", "4198300", "402400", "4199700", "--bbox-crs", "raster
 
 @pytest.mark.parametrize(
     "rows, cols, tiles, north_up, extra",
-    [(21, 29, (2, 2), True, ()), (17, 23, (3, 1), False, ()), (21, 29, (2, 3), True, BOX)],
+    [
+        (21, 29, (2, 2), True, ()),
+        pytest.param(17, 23, (3, 1), False, (), marks=pytest.mark.slow),  # (a local cluster each: ~6 s)
+        pytest.param(21, 29, (2, 3), True, BOX, marks=pytest.mark.slow),
+    ],
     ids=["2x2-north-up", "3x1-south-up-odd-sizes", "2x3-cropped-by-bbox"],
 )
 def test_tiled_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, cols, tiles, north_up, extra):
@@ -102,6 +106,7 @@ def test_the_distributed_checks_catch_a_mismatched_interface():
     assert not ok and "faces differ" in msg  # (the same orientation on both sides: an overlap, not a shared wall)
 
 
+@pytest.mark.slow
 def test_a_worker_lost_mid_run_is_retried_and_the_output_is_whole(tmp_path, capsys):
     """A worker killed by its first tile: Dask reschedules the tile on a restarted worker; the
     output is the single-machine mesh and nothing of the lost attempt remains."""

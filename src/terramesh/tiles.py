@@ -46,7 +46,7 @@ from terramesh.errors import InputError, MeshingError
 log = logging.getLogger(__name__)
 
 #: Seconds to wait for a scheduler given by address before refusing it.
-CONNECT_TIMEOUT = 5.0
+CONNECT_TIMEOUT = 3.0
 #: Least quads a tile spans along each axis (tile origins sit at even node indices).
 MIN_TILE_CELLS = 2
 
