@@ -236,17 +236,7 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
     elif lattice != "hybrid":  # (the hybrid lattice makes its surface with the volume)
         surface = clock("surface", triangulate_surface, grid, diagonal=config.diagonal)
     z_top = surface.points[:, 2] if surface is not None else grid.z.ravel()
-    layering = make_layering(
-        z_top,
-        bottom=_bottom(config),
-        depth=config.depth,
-        layers=None if config.layer else config.layers,
-        first_layer=config.first_layer,
-        growth=config.growth,
-        layer_depths=config.layer_depths,
-        flatten_depth=config.flatten_depth,
-        spacing=min(grid.spacing),
-    )
+    layering = layering_for(config, z_top, min(grid.spacing))
     shell = geology = None
     expected = None
     materials = {1: config.material}
@@ -361,14 +351,36 @@ def _check_min_dihedral(res: Result, config: MeshConfig) -> None:
 
 def _check_elevations(grid: Grid, config: MeshConfig) -> None:
     """Refuse a grid beyond Earth's elevation range unless ``any_elevation``."""
+    check_elevation_range(float(grid.z.min()), float(grid.z.max()), config)
+
+
+def check_elevation_range(lo: float, hi: float, config: MeshConfig) -> None:
+    """Refuse elevations ``lo`` .. ``hi`` (m) beyond Earth's range unless ``any_elevation``
+    (a grid's, or a tiled run's gathered from its tiles)."""
     from terramesh.input.crs import EARTH_MAX_ELEVATION, EARTH_MIN_ELEVATION
 
-    lo, hi = float(grid.z.min()), float(grid.z.max())
     if not config.any_elevation and (lo < EARTH_MIN_ELEVATION or hi > EARTH_MAX_ELEVATION):
         raise InputError(
             f"expected elevations within Earth's range ({EARTH_MIN_ELEVATION:g} .. {EARTH_MAX_ELEVATION:g} m), found "
             f"{lo:g} .. {hi:g} m; check the units (feet, centimetres?) and the nodata value, or pass --any-elevation"
         )
+
+
+def layering_for(config: MeshConfig, z_top, spacing: float):
+    """The run's :class:`~terramesh.volume.layering.Layering` over elevations ``z_top`` (m, an
+    array: :func:`~terramesh.volume.layering.make_layering` uses its range only) and the grid's
+    ``spacing`` (m)."""
+    return make_layering(
+        z_top,
+        bottom=_bottom(config),
+        depth=config.depth,
+        layers=None if config.layer else config.layers,
+        first_layer=config.first_layer,
+        growth=config.growth,
+        layer_depths=config.layer_depths,
+        flatten_depth=config.flatten_depth,
+        spacing=spacing,
+    )
 
 
 def _bottom(config: MeshConfig) -> float | None:

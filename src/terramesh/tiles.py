@@ -501,24 +501,6 @@ def _checks(plan: TilePlan, results: list) -> dict:
     }
 
 
-def _layering(config, zmin: float, zmax: float, spacing: float):
-    """The global layering: :func:`make_layering` sees only the elevations' range."""
-    from terramesh.pipeline import _bottom
-    from terramesh.volume.layering import make_layering
-
-    return make_layering(
-        np.array([zmin, zmax]),
-        bottom=_bottom(config),
-        depth=config.depth,
-        layers=config.layers,
-        first_layer=config.first_layer,
-        growth=config.growth,
-        layer_depths=config.layer_depths,
-        flatten_depth=config.flatten_depth,
-        spacing=spacing,
-    )
-
-
 def _provenance(config, plan: TilePlan, layering, zmin: float, zmax: float) -> dict:
     from terramesh._version import __version__
     from terramesh.input.crs import sha256_file
@@ -626,17 +608,13 @@ def run_tiled(config, *, progress=None) -> TiledResult:
 def _first_pass(config, plan: TilePlan, client) -> TilePlan:
     """Pass 1: the elevations' range from every tile's window, checked; the plan with the
     global layering and the provenance, its tiles checked against the workers' memory."""
-    from terramesh.input.crs import EARTH_MAX_ELEVATION, EARTH_MIN_ELEVATION
+    from terramesh.pipeline import check_elevation_range, layering_for
 
     ranges = client.gather(client.map(tile_range, [plan] * len(plan.tiles), *zip(*plan.tiles, strict=True), pure=False))
     zmin, zmax = min(r[0] for r in ranges), max(r[1] for r in ranges)
-    if not config.any_elevation and (zmin < EARTH_MIN_ELEVATION or zmax > EARTH_MAX_ELEVATION):
-        raise InputError(
-            f"expected elevations within Earth's range ({EARTH_MIN_ELEVATION:g} .. {EARTH_MAX_ELEVATION:g} m), found "
-            f"{zmin:g} .. {zmax:g} m; check the units and the nodata value, or pass --any-elevation"
-        )
+    check_elevation_range(zmin, zmax, config)
     spacing = min(float(np.mean(np.diff(plan.x))), float(np.mean(np.diff(plan.y))))
-    layering = _layering(config, zmin, zmax, spacing)
+    layering = layering_for(config, np.array([zmin, zmax]), spacing)  # (the range is all it uses)
     plan = replace(plan, layering=layering, meta=_provenance(config, plan, layering, zmin, zmax))
     _check_tile_memory(plan, client)
     return plan

@@ -20,6 +20,13 @@ def tet_edges(points: np.ndarray, tets: np.ndarray):
     return tuple(np.take(points, tets[:, k], axis=0) - a for k in (1, 2, 3))
 
 
+def axis_bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(min (3,), max (3,)) of points (n, 3) per axis, a column at a time (NumPy's axis-0
+    reduction of an (n, 3) array is ~10x slower)."""
+    P = np.asarray(points)
+    return np.array([P[:, k].min() for k in range(3)]), np.array([P[:, k].max() for k in range(3)])
+
+
 def volume6(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray) -> np.ndarray:
     """Six times the signed volume, ``dot(e1, cross(e2, e3))`` (m,)."""
     return (
@@ -45,7 +52,8 @@ def enclosed_volume(points: np.ndarray, faces: np.ndarray) -> float:
     """
     if len(faces) == 0:
         return 0.0
-    o = 0.5 * (np.array([points[:, k].min() for k in range(3)]) + np.array([points[:, k].max() for k in range(3)]))
+    lo, hi = axis_bounds(points)
+    o = 0.5 * (lo + hi)
     parts = []
     for lo in range(0, len(faces), CHUNK):
         f = faces[lo : lo + CHUNK]

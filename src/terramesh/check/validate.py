@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from terramesh.check.geometry import enclosed_volume, signed_volumes, total_volume, volume_under
+from terramesh.check.geometry import axis_bounds, enclosed_volume, signed_volumes, total_volume, volume_under
 from terramesh.check.quality import mesh_quality, quality_per_material, quality_summary, sliver_place
 from terramesh.check.topology import (
     TET_FACES,
@@ -378,8 +378,8 @@ def _duplicate_nodes(P: np.ndarray) -> int:
     """
     if len(P) < 2:
         return 0
-    lo = np.array([P[:, k].min() for k in range(3)])  # (a column at a time: axis-0 reductions are slow)
-    span = float(max(P[:, k].max() - lo[k] for k in range(3))) or 1.0
+    lo, hi = axis_bounds(P)
+    span = float(np.max(hi - lo)) or 1.0
     q = np.empty(P.shape, np.int64)
     for k in range(3):
         q[:, k] = np.round((P[:, k] - lo[k]) / (1e-9 * span))

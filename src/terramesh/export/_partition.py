@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from terramesh.check.geometry import axis_bounds
 from terramesh.errors import InputError
 from terramesh.records import TetMesh
 
@@ -58,7 +59,7 @@ def _bins(mesh: TetMesh, target: int):
     """The bin of each tet (its first node's) in a grid of about ``target`` near-cubic bins,
     and the grid's shape (nx, ny, nz)."""
     P = np.asarray(mesh.points)
-    lo, hi = bounds(P)
+    lo, hi = axis_bounds(P)
     ext = np.where(hi > lo, hi - lo, 1.0)
     h = float(np.prod(ext) / target) ** (1 / 3)
     shape = np.maximum(1, np.ceil(ext / h).astype(np.int64))
@@ -67,12 +68,6 @@ def _bins(mesh: TetMesh, target: int):
         i = ((P[:, ax] - lo[ax]) * (shape[ax] / ext[ax])).astype(np.int64)
         node_bin += np.minimum(i, shape[ax] - 1) * stride
     return node_bin[mesh.tets[:, 0]], tuple(int(v) for v in shape)
-
-
-def bounds(P: np.ndarray):
-    """(min, max) of the points (n, 3) per axis, a column at a time (numpy's axis-0 reduction
-    of an (n, 3) array is ~10x slower)."""
-    return np.array([P[:, k].min() for k in range(3)]), np.array([P[:, k].max() for k in range(3)])
 
 
 def _grid_graph(shape):

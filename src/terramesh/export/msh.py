@@ -20,10 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
+from terramesh.check.geometry import axis_bounds
 from terramesh.errors import InputError
 from terramesh.export._atomic import atomic
 from terramesh.export._meta import distinct_ids, from_meshio, meta_json, parse_meta
-from terramesh.export._partition import bounds, given_parts, node_parts, part_cells, partition
+from terramesh.export._partition import given_parts, node_parts, part_cells, partition
 from terramesh.records import TetMesh
 
 _CHUNK = 1 << 20
@@ -82,7 +83,7 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False, partitions: int
     tips = fault_tip_edges(mesh)
     mats = distinct_ids(mesh.materials)
     tags = np.unique(mesh.face_tags).tolist()
-    lo, hi = bounds(P)
+    lo, hi = axis_bounds(P)
     box = _d(*lo, *hi)
     split = None
     given = np.ndim(partitions) == 1
