@@ -214,6 +214,11 @@ CASES = [
         ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "2", "2", "--faults", "{nofaults}", "-o", "{tmp}/t.pvtu"],
         "--faults",
     ),
+    (
+        "tiles-without-validation",
+        ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "2", "2", "--no-validate", "-o", "{tmp}/t.pvtu"],
+        "--no-validate",
+    ),
     ("scheduler-without-tiles", [*MESH, "--scheduler", "tcp://127.0.0.1:9"], "--tiles NX NY"),
     ("workers-without-tiles", [*MESH, "--workers", "2"], "--tiles NX NY"),
     ("keep-partitions-of-a-whole-mesh", ["export", "{mesh}", "{tmp}/k.msh", "--keep-partitions"], "partitioned input"),

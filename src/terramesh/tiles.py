@@ -138,6 +138,7 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TileP
         (config.split_faults, "--split-faults"),
         (config.spacing is not None, "--spacing"),
         (config.points, "--points"),
+        (not config.validate, "--no-validate"),  # (each tile's validation is part of the distributed checks)
     ]
     given = [flag for on, flag in refused if on]
     if given:
