@@ -208,7 +208,7 @@ CASES = [
     ("tiles-not-pvtu", [*MESH, "--lattice", "uniform", "--tiles", "2", "2"], "one -o OUT.pvtu"),
     ("tiles-smaller-than-the-halo", ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "7", "1", "-o", "{tmp}/t.pvtu"], "tiles along x"),
     ("tiles-zero", ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "1", "0", "-o", "{tmp}/t.pvtu"], "tiles along y"),
-    ("tiles-lonlat-dem", ["mesh", "{ll}", "--lattice", "uniform", "--tiles", "2", "2", "-o", "{tmp}/t.pvtu"], "projected CRS"),
+    ("tiles-of-points", ["mesh", "{twopoints}", "--lattice", "uniform", "--tiles", "2", "2", "-o", "{tmp}/t.pvtu"], "control points"),
     (
         "tiles-with-faults",
         ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "2", "2", "--faults", "{nofaults}", "-o", "{tmp}/t.pvtu"],

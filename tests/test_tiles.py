@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 from affine import Affine
-from conftest import write_raster
+from conftest import ETOPO2_TIF, needs_data, write_raster
 
 from terramesh.cli.main import main
 
@@ -81,6 +81,36 @@ def test_tiled_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, cols, til
     assert main(["export", str(tmp_path / "t.pvtu"), str(tmp_path / "t.msh"), "--keep-partitions", "-q"]) == 0
     as_msh, msh_parts = read_partitions(tmp_path / "t.msh")
     assert np.array_equal(msh_parts, parts) and np.array_equal(as_msh.points, single.points) and np.array_equal(as_msh.tets, single.tets)
+
+
+def test_a_lonlat_dem_is_gridded_once_by_the_driver_and_tiled(tmp_path, capsys, lonlat_tif):
+    """A DEM in degrees (reprojected to UTM, resampled): the driver makes the single-machine
+    grid once and the workers read its windows — still the single-machine mesh, bit for bit,
+    and the driver's grid file is gone afterwards."""
+    dem = lonlat_tif[0]
+    single, tiled, parts, out = _single_and_tiled(tmp_path, dem, (2, 2), capsys)
+    assert single.crs.to_epsg() == 32638 and tiled.crs.to_epsg() == 32638
+    assert np.array_equal(tiled.points, single.points) and np.array_equal(tiled.tets, single.tets)
+    assert np.array_equal(_face_rows(tiled), _face_rows(single))
+    assert out["valid"] and len(np.unique(parts)) == 4
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")], "the driver's grid left behind"
+
+
+@needs_data
+@pytest.mark.slow
+def test_the_case_study_block_in_tiles_is_its_single_machine_mesh(tmp_path, capsys):
+    """The real data as given: ETOPO2 in degrees, the paper's box, UTM 38N, the best-fit
+    diagonals (examples/east_azerbaijan.toml's options) on the uniform lattice in 2 x 2 tiles."""
+    box = ["--bbox", "45", "37.5", "48", "38.75", "--crs", "EPSG:32638", "--diagonal", "best_fit", "--material", "crust"]
+    import terramesh as tm
+    from terramesh.export import pvtu
+
+    common = ["--lattice", "uniform", "--bottom", "-30000", "--no-report", "-q", *box]
+    assert main(["mesh", str(ETOPO2_TIF), "-o", str(tmp_path / "s.vtu"), *common]) == 0
+    assert main(["mesh", str(ETOPO2_TIF), "-o", str(tmp_path / "t.pvtu"), "--tiles", "2", "2", "--workers", "2", *common]) == 0
+    single, (tiled, _) = tm.read_mesh(tmp_path / "s.vtu"), pvtu.read_partitioned(tmp_path / "t.pvtu")
+    assert np.array_equal(tiled.points, single.points) and np.array_equal(tiled.tets, single.tets)
+    assert tiled.material_names == single.material_names == {1: "crust"}
 
 
 def test_the_distributed_checks_catch_a_mismatched_interface():

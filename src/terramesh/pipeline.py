@@ -159,6 +159,22 @@ def read_source(config: MeshConfig) -> Dem | Points:
     return read_dem(config.dem, src_crs=config.src_crs, z_unit=config.z_unit)
 
 
+def grid_for(config: MeshConfig, source: Dem | Points) -> Grid:
+    """The run's :class:`~terramesh.input.grid.Grid` of ``source`` (crop, CRS, spacing,
+    nodata and resampling as ``config`` asks; refused past what the memory can mesh)."""
+    return to_grid(
+        source,
+        bbox=config.bbox,
+        bbox_crs=config.bbox_crs,
+        crs=config.crs,
+        spacing=config.spacing,
+        fill_nodata=config.fill_nodata,
+        resampling=config.resampling,
+        method=config.method,
+        max_nodes=_max_grid_nodes(),
+    )
+
+
 def prepare_faults(config: MeshConfig, grid: Grid, lattice: str) -> tuple:
     """The fault traces in the grid's CRS and rectangle, dips as the lattice can mesh them."""
     from terramesh.input.faults import read_faults
@@ -204,19 +220,7 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
     clock = _Clock(progress)
     if source is None:
         source = clock("read", read_source, config)
-    grid = clock(
-        "grid",
-        to_grid,
-        source,
-        bbox=config.bbox,
-        bbox_crs=config.bbox_crs,
-        crs=config.crs,
-        spacing=config.spacing,
-        fill_nodata=config.fill_nodata,
-        resampling=config.resampling,
-        method=config.method,
-        max_nodes=_max_grid_nodes(),
-    )
+    grid = clock("grid", grid_for, config, source)
     _check_elevations(grid, config)
     faults = clock("faults", prepare_faults, config, grid, lattice) if config.faults else ()
     surface = None

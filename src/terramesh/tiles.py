@@ -25,10 +25,14 @@ is retried by Dask (a piece is written whole or not at all), and a failed run le
 
 Scope (refused with a one-line error otherwise): the uniform lattice (the graded lattice's
 interfaces are bounded by the one above over each coarse node's star, a chain that couples
-columns ever further across tile lines: not yet), a DEM in a projected CRS used at its pixel
-centres, whole or cropped by ``--bbox`` (no --spacing or reprojection: a warp of windows is not
-bit-identical to the warp of the whole), no --faults, --layer, --fill-nodata or --split-faults,
-one ``.pvtu`` output (``terramesh export OUT.pvtu OUT.msh --keep-partitions`` for gmsh's).
+columns ever further across tile lines: not yet), no --faults, --layer, --split-faults or
+--points, one ``.pvtu`` output (``terramesh export OUT.pvtu OUT.msh --keep-partitions`` for
+gmsh's). A projected DEM used at its pixel centres (whole or cropped by ``--bbox``) is read by
+the workers in windows of the file itself; a DEM that must be reprojected, resampled or filled
+(degrees, ``--crs``, ``--spacing``, ``--fill-nodata``) is gridded once by the driver with the
+single-machine functions and written to a float64 GeoTIFF beside the output (removed at the
+end) whose windows the workers read — a warp of windows would not be bit-identical to the warp
+of the whole, and the driver then holds the grid (8 B a node).
 """
 
 from __future__ import annotations
@@ -122,29 +126,29 @@ def tile_bounds(n_nodes: int, n_tiles: int, axis: str) -> np.ndarray:
     return bounds
 
 
-def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TilePlan:
-    """Check the run can be tiled and lay out the tiles from the DEM's header alone."""
+def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_file: Path) -> TilePlan:
+    """Check the run can be tiled and lay out the tiles: from the DEM's header alone when its
+    pixel centres are the grid (a projected DEM, no --spacing, --crs of another CRS or
+    --fill-nodata), else from the grid the driver makes once (:func:`_warped_plan`)."""
     import rasterio
     from rasterio.errors import RasterioError
 
     from terramesh.input.crs import parse_crs
-    from terramesh.input.dem import source_crs
+    from terramesh.input.dem import is_points_file, source_crs
     from terramesh.input.grid import crop_region, pixel_span
 
     refused = [
         (config.faults, "--faults"),
         (config.layer, "--layer"),
-        (config.fill_nodata, "--fill-nodata"),
         (config.split_faults, "--split-faults"),
-        (config.spacing is not None, "--spacing"),
-        (config.points, "--points"),
+        (config.points if config.points is not None else is_points_file(config.dem or ""), "control points"),
         (not config.validate, "--no-validate"),  # (each tile's validation is part of the distributed checks)
     ]
     given = [flag for on, flag in refused if on]
     if given:
         raise InputError(
-            f"expected --tiles without {', '.join(given)} (tiled runs mesh a projected DEM at its pixel centres on the uniform "
-            "lattice; reproject or fill the DEM first, e.g. with gdalwarp), found them together"
+            f"expected --tiles without {', '.join(given)} (tiled runs mesh a DEM on the uniform lattice, without faults or "
+            "layers yet), found them together"
         )
     if (config.lattice or "graded") != "uniform":
         raise InputError(
@@ -160,11 +164,6 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TileP
             crs = source_crs(ds.crs, config.src_crs, path)
     except RasterioError as exc:
         raise InputError(f"expected a raster GDAL can read at '{path}', found an unreadable file ({exc})") from None
-    if crs.is_geographic:
-        raise InputError(
-            f"expected a DEM in a projected CRS (metres) with --tiles, found {crs.name} in '{path}'; reproject it first, "
-            "e.g. gdalwarp -t_srs EPSG:32638 (the tiles read its pixels as the grid)"
-        )
     if transform.b != 0 or transform.d != 0:
         raise InputError(f"expected a north-up raster without rotation, found transform {tuple(transform)[:6]}")
     if rows < 2 or cols < 2:
@@ -173,11 +172,8 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TileP
     yc = transform.f + transform.e * (np.arange(rows) + 0.5)
     # The pixels the single-machine grid keeps (the whole DEM, or --bbox's), by its own rule.
     _, _, dst, region, _ = crop_region(xc, yc, crs, config.bbox, config.bbox_crs, config.crs)
-    if not dst.equals(crs):
-        raise InputError(
-            f"expected the mesh CRS to be the DEM's own ({crs.name}) with --tiles, found {dst.name}; reproject the DEM first "
-            "(gdalwarp -t_srs ...): the tiles read its pixels as the grid"
-        )
+    if crs.is_geographic or not dst.equals(crs) or config.spacing is not None or config.fill_nodata:
+        return _warped_plan(config, tiles, folder, name, grid_file)
     ci, ri = pixel_span(xc, yc, region, max(abs(transform.a), abs(transform.e)))
     c_lo, c_hi, r_lo, r_hi = int(ci.min()), int(ci.max()), int(ri.min()), int(ri.max())
     col_step, row_step = (1 if transform.a > 0 else -1), (1 if transform.e > 0 else -1)
@@ -200,6 +196,45 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str) -> TileP
         y,
         ix,
         iy,
+        config.diagonal,
+        folder=str(folder),
+        name=name,
+        material=config.material,
+    )
+
+
+def _warped_plan(config, tiles, folder: Path, name: str, grid_file: Path) -> TilePlan:
+    """The tiles of a grid the driver makes with the single-machine functions — reprojected,
+    resampled or filled as ``config`` asks (``pipeline.grid_for``) — written to ``grid_file``
+    (float64 GeoTIFF, row j = grid row j, so nothing is flipped) for the workers to read in
+    windows. A warp of windows would not be bit-identical to the warp of the whole; this grid is
+    the single-machine run's own, exactly."""
+    import rasterio
+    from affine import Affine
+
+    from terramesh.pipeline import grid_for, read_source
+
+    grid = grid_for(config, read_source(config))
+    nx, ny = grid.shape
+    dx, dy = grid.spacing
+    transform = Affine(dx, 0.0, float(grid.x[0]) - dx / 2, 0.0, dy, float(grid.y[0]) - dy / 2)  # (south-up: row j is y[j])
+    profile = dict(driver="GTiff", width=nx, height=ny, count=1, dtype="float64", crs=grid.crs.to_wkt(), transform=transform)
+    with rasterio.open(grid_file, "w", **profile) as dst:
+        dst.write(np.ascontiguousarray(grid.z.T), 1)  # (rows y, columns x)
+    return TilePlan(
+        str(grid_file),
+        1,
+        grid.crs.to_wkt(),
+        "m",
+        grid.crs.to_wkt(),
+        0,
+        0,
+        1,
+        1,
+        np.asarray(grid.x),
+        np.asarray(grid.y),
+        tile_bounds(nx, int(tiles[0]), "x"),
+        tile_bounds(ny, int(tiles[1]), "y"),
         config.diagonal,
         folder=str(folder),
         name=name,
@@ -509,8 +544,8 @@ def _provenance(config, plan: TilePlan, layering, zmin: float, zmax: float) -> d
     nx, ny = plan.shape
     return {
         "terramesh_version": __version__,
-        "source": plan.dem,
-        "source_sha256": sha256_file(plan.dem),
+        "source": str(config.dem),
+        "source_sha256": sha256_file(config.dem),
         "parameters": config.to_dict(),
         "grid": {
             "nx": nx,
@@ -519,7 +554,7 @@ def _provenance(config, plan: TilePlan, layering, zmin: float, zmax: float) -> d
             "x": [float(plan.x[0]), float(plan.x[-1])],
             "y": [float(plan.y[0]), float(plan.y[-1])],
             "z": [zmin, zmax],
-            "resampling": "none (pixel centres)",
+            "resampling": "none (pixel centres)" if Path(plan.dem) == Path(config.dem) else config.resampling,
         },
         "tiles": {"nx": len(plan.ix) - 1, "ny": len(plan.iy) - 1, "x_bounds": plan.ix.tolist(), "y_bounds": plan.iy.tolist()},
         "layering": {"depths": layering.depths.tolist(), "z_ref": layering.z_ref, "z_bottom": layering.z_bottom},
@@ -555,7 +590,10 @@ def run_tiled(config, *, progress=None) -> TiledResult:
     MeshingError
         A tile that failed on every retry (no output is left).
     """
-    from terramesh.export import atomic, atomic_dir, check_writable, pvtu, transaction
+    import os
+    import tempfile
+
+    from terramesh.export import check_writable, pvtu
 
     outs = [Path(o) for o in config.output]
     if len(outs) != 1 or outs[0].suffix.lower() != ".pvtu":
@@ -566,7 +604,18 @@ def run_tiled(config, *, progress=None) -> TiledResult:
     out = outs[0]
     check_writable(out, config.overwrite)
     folder = pvtu.pieces_folder(out)
-    plan = plan_tiles(config, tuple(config.tiles), folder, folder.name)
+    fd, grid_file = tempfile.mkstemp(prefix=f".{out.stem}.grid.", suffix=".tif", dir=out.resolve().parent)
+    os.close(fd)
+    try:
+        return _run(config, out, folder, Path(grid_file), progress)
+    finally:
+        Path(grid_file).unlink(missing_ok=True)  # (the driver's grid, when it made one: never left behind)
+
+
+def _run(config, out: Path, folder: Path, grid_file: Path, progress) -> TiledResult:
+    from terramesh.export import atomic, atomic_dir, pvtu, transaction
+
+    plan = plan_tiles(config, tuple(config.tiles), folder, folder.name, grid_file)
     seconds = {}
     t = time.perf_counter()
     with _Client(config.scheduler, config.workers) as client:
