@@ -288,7 +288,7 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         mesh, pairs = clock("split", split_faults, mesh)
     # The graded lattice's walls are not the uniform shell's: its boundary is checked by
     # the face census (boundary_tagged, boundary_closed, divergence) and the volume identity.
-    report = clock("validate", _validated, warm, mesh, shell=shell, grid=grid, material_volumes=expected) if warm else None
+    report = clock("validate", _validated, warm, mesh, shell=shell, grid=grid, material_volumes=expected) if config.validate else None
     return Result(grid, surface, layering, mesh, shell, faults, report, clock.seconds, geology=geology, split_pairs=pairs)
 
 

@@ -13,7 +13,7 @@ monotone in the global one, so the lowest-index prism split picks the same tets,
 origins at even indices keep the alternating diagonals: pieces conform across tiles by
 construction, and the assembled mesh *is* the single-machine mesh, array for array.
 
-Two passes over the tiles: the first reads each window for the elevations' range (the
+Two passes over the tiles: the first (not needed when the driver made the grid) reads each window for the elevations' range (the
 layering's reference, the lowest topography, is a global minimum) and refuses nodata; the
 second builds. The driver then checks the tiles together ("distributed validation"): every
 tile valid, neighbours' interface walls the same triangles in opposite orientation on nodes of
@@ -59,8 +59,8 @@ MIN_TILE_CELLS = 2
 class TilePlan:
     """What every tile task needs: the DEM window arithmetic and the global layering.
 
-    dem, band, src_crs, z_unit : the source as given
-    crs_wkt : the mesh CRS (the DEM's own, projected)
+    dem, band, src_crs, z_unit : the raster the workers read (the DEM, or the driver's grid)
+    crs_wkt : the mesh CRS (the raster's own, projected)
     col0, row0 : DEM column and row of grid node (0, 0); ``col_step``, ``row_step`` (+1 or -1)
         the DEM step per grid index (grid y ascends, a north-up DEM's rows descend)
     x, y : (nx,), (ny,) grid node coordinates (m), ascending
@@ -70,6 +70,8 @@ class TilePlan:
     diagonal : the surface's diagonal rule
     folder : where pieces are written (the run's temporary folder), ``name`` their stem
     meta : provenance for every piece
+    z_range : (lowest, highest) elevation (m) when the driver knows it (its own grid): pass 1 is
+        then not run
     """
 
     dem: str
@@ -91,6 +93,7 @@ class TilePlan:
     name: str = ""
     material: str = "rock"
     meta: dict | None = None
+    z_range: tuple | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -180,27 +183,18 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     x, y = xc[c_lo : c_hi + 1], yc[r_lo : r_hi + 1]
     x = x if col_step > 0 else x[::-1]
     y = y if row_step > 0 else y[::-1]
-    ix = tile_bounds(len(x), int(tiles[0]), "x")
-    iy = tile_bounds(len(y), int(tiles[1]), "y")
-    return TilePlan(
-        str(path),
-        1,
-        config.src_crs,
-        config.z_unit,
-        parse_crs(crs).to_wkt(),
-        c_lo if col_step > 0 else c_hi,
-        r_lo if row_step > 0 else r_hi,
-        col_step,
-        row_step,
-        x,
-        y,
-        ix,
-        iy,
-        config.diagonal,
-        folder=str(folder),
-        name=name,
-        material=config.material,
-    )
+    return _layout(
+        config, tiles, folder, name, dem=str(path), src_crs=config.src_crs, z_unit=config.z_unit, crs_wkt=parse_crs(crs).to_wkt(),
+        col0=c_lo if col_step > 0 else c_hi, row0=r_lo if row_step > 0 else r_hi, col_step=col_step, row_step=row_step, x=x, y=y,
+    )  # fmt: skip
+
+
+def _layout(config, tiles, folder: Path, name: str, **raster) -> TilePlan:
+    """The plan of ``tiles`` over a raster's grid (``raster``: the :class:`TilePlan` fields of
+    the file the workers read and of its grid)."""
+    ix = tile_bounds(len(raster["x"]), int(tiles[0]), "x")
+    iy = tile_bounds(len(raster["y"]), int(tiles[1]), "y")
+    return TilePlan(band=1, ix=ix, iy=iy, diagonal=config.diagonal, folder=str(folder), name=name, material=config.material, **raster)
 
 
 def _warped_plan(config, tiles, folder: Path, name: str, grid_file: Path) -> TilePlan:
@@ -221,25 +215,11 @@ def _warped_plan(config, tiles, folder: Path, name: str, grid_file: Path) -> Til
     profile = dict(driver="GTiff", width=nx, height=ny, count=1, dtype="float64", crs=grid.crs.to_wkt(), transform=transform)
     with rasterio.open(grid_file, "w", **profile) as dst:
         dst.write(np.ascontiguousarray(grid.z.T), 1)  # (rows y, columns x)
-    return TilePlan(
-        str(grid_file),
-        1,
-        grid.crs.to_wkt(),
-        "m",
-        grid.crs.to_wkt(),
-        0,
-        0,
-        1,
-        1,
-        np.asarray(grid.x),
-        np.asarray(grid.y),
-        tile_bounds(nx, int(tiles[0]), "x"),
-        tile_bounds(ny, int(tiles[1]), "y"),
-        config.diagonal,
-        folder=str(folder),
-        name=name,
-        material=config.material,
-    )
+    return _layout(
+        config, tiles, folder, name, dem=str(grid_file), src_crs=grid.crs.to_wkt(), z_unit="m", crs_wkt=grid.crs.to_wkt(),
+        col0=0, row0=0, col_step=1, row_step=1, x=np.asarray(grid.x), y=np.asarray(grid.y),
+        z_range=(float(grid.z.min()), float(grid.z.max())),  # (the grid is here: no pass over it)
+    )  # fmt: skip
 
 
 def read_tile(plan: TilePlan, a: int, b: int) -> np.ndarray:
@@ -322,6 +302,7 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
 
     from terramesh.check import validate
     from terramesh.check.geometry import volume_under
+    from terramesh.check.topology import marked
     from terramesh.export import vtu
     from terramesh.input.grid import Grid
     from terramesh.records import TAG_IDS
@@ -359,12 +340,11 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
         sel = tags == tag
         if is_inner:
             on_line |= sel
-            f = gn[F[sel]]
-            nodes = np.unique(F[sel])
-            interfaces[int(tag)] = {"faces": f, "nodes": gn[nodes], "xyz": np.asarray(mesh.points)[nodes]}
+            nodes = marked(F[sel], mesh.n_points)
+            interfaces[int(tag)] = {"faces": gn[F[sel]], "nodes": gn[nodes], "xyz": np.take(mesh.points, nodes, axis=0)}
     keep = ~on_line
     outer = F[keep]
-    used = np.unique(outer)
+    used = marked(outer, mesh.n_points)
     piece = replace(mesh, boundary_faces=np.zeros((0, 3), np.int64), face_tags=np.zeros(0, np.int32), meta=dict(plan.meta or {}))
     name = f"{plan.name}_{k}.vtu"
     # (vtu.write places the piece whole: a retried tile replaces it, never mixes with it)
@@ -383,12 +363,11 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
         "volume": float(report.stats["volume"]),
         "exact_volume": volume_under(surface.points, surface.triangles, plan.layering.z_bottom),
         "min_dihedral_deg": q.get("min_dihedral_deg"),
-        "dihedral_hist": q.get("dihedral_hist"),
         "below": {d: f * mesh.n_tets for d, f in q.get("fraction_below_deg", {}).items()},
         "faces": gn[outer],
         "face_tags": tags[keep],
         "face_nodes": gn[used],
-        "face_xyz": np.asarray(mesh.points)[used],
+        "face_xyz": np.take(mesh.points, used, axis=0),
         "interfaces": interfaces,
         "seconds": time.perf_counter() - t0,
         "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
@@ -656,12 +635,15 @@ def _run(config, out: Path, folder: Path, grid_file: Path, progress) -> TiledRes
 
 
 def _first_pass(config, plan: TilePlan, client) -> TilePlan:
-    """Pass 1: the elevations' range from every tile's window, checked; the plan with the
+    """Pass 1: the elevations' range from every tile's window (unless the plan knows it), checked; the plan with the
     global layering and the provenance, its tiles checked against the workers' memory."""
     from terramesh.pipeline import check_elevation_range, layering_for
 
-    ranges = client.gather(client.map(tile_range, [plan] * len(plan.tiles), *zip(*plan.tiles, strict=True), pure=False))
-    zmin, zmax = min(r[0] for r in ranges), max(r[1] for r in ranges)
+    if plan.z_range is None:
+        ranges = client.gather(client.map(tile_range, [plan] * len(plan.tiles), *zip(*plan.tiles, strict=True), pure=False))
+        zmin, zmax = min(r[0] for r in ranges), max(r[1] for r in ranges)
+    else:
+        zmin, zmax = plan.z_range
     check_elevation_range(zmin, zmax, config)
     spacing = min(float(np.mean(np.diff(plan.x))), float(np.mean(np.diff(plan.y))))
     layering = layering_for(config, np.array([zmin, zmax]), spacing)  # (the range is all it uses)
