@@ -221,6 +221,11 @@ CASES = [
     ),
     ("scheduler-without-tiles", [*MESH, "--scheduler", "tcp://127.0.0.1:9"], "--tiles NX NY"),
     ("workers-without-tiles", [*MESH, "--workers", "2"], "--tiles NX NY"),
+    (
+        "tiles-zero-workers",
+        ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "2", "2", "--workers", "0", "-o", "{tmp}/t.pvtu"],
+        "--workers",
+    ),
     ("keep-partitions-of-a-whole-mesh", ["export", "{mesh}", "{tmp}/k.msh", "--keep-partitions"], "partitioned input"),
     ("keep-partitions-to-inp", ["export", "{mesh}", "{tmp}/k.inp", "--keep-partitions"], "OUT.pvtu or OUT.msh"),
 ]

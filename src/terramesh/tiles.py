@@ -406,9 +406,7 @@ class _Client:
                     f"({type(exc).__name__}); start one (dask scheduler) or drop --scheduler for a local cluster"
                 ) from None
             return self.client
-        n = self.workers or os.cpu_count() or 1
-        if not (isinstance(n, int) and n >= 1):
-            raise InputError(f"expected --workers as a positive number of processes, found {self.workers}")
+        n = (os.cpu_count() or 1) if self.workers is None else self.workers
         # One thread a worker, and one for its numba kernels: the workers share the cores.
         self.cluster = LocalCluster(
             n_workers=n,
@@ -580,6 +578,8 @@ def run_tiled(config, *, progress=None) -> TiledResult:
             f"expected one -o OUT.pvtu with --tiles (each worker writes its piece), found {', '.join(map(str, outs)) or 'none'}; "
             "convert it afterwards with terramesh export"
         )
+    if config.workers is not None and not (isinstance(config.workers, int) and config.workers >= 1):
+        raise InputError(f"expected --workers as a positive number of processes, found {config.workers}")
     out = outs[0]
     check_writable(out, config.overwrite)
     folder = pvtu.pieces_folder(out)
