@@ -125,7 +125,7 @@ def test_steep_short_wavelength_relief_stays_valid(relief, wavelength):
     # Slopes of 75-80° between nodes 100 m apart: the interfaces under the surface zone
     # follow the terrain as their own level sees it, so every transition cell stays
     # star-shaped, and no layer gets thinner than MIN_THICKNESS of its reference.
-    from terramesh.volume.graded import MIN_THICKNESS, _interfaces
+    from terramesh.volume.graded import MIN_THICKNESS, _interfaces, on_grid
 
     z = smooth(65, 65, relief=relief, wavelength=wavelength)
     g, s, plan, m = graded(z, total=20_000.0)
@@ -133,7 +133,7 @@ def test_steep_short_wavelength_relief_stays_valid(relief, wavelength):
     assert r.valid, {k: r.checks[k].message for k in r.failed()}
     assert r.stats["quality"]["min_dihedral_deg"] > 0.5
     sk = np.minimum(plan.depths / 20_000.0, 1.0)
-    Z = _interfaces(z, plan, sk, float(z.min()))
+    Z = on_grid(_interfaces(z, plan, sk, float(z.min())), plan, z.shape)
     gap = (Z[:-1] - Z[1:]) / np.diff(plan.depths)[:, None, None]
     assert gap.min() >= MIN_THICKNESS - 1e-9
     assert np.array_equal(Z[0], z) and np.allclose(Z[-1], z.min() - 20_000.0)

@@ -23,6 +23,7 @@ star-shaped from its centre (always for flat interfaces; checked by the validati
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -102,6 +103,7 @@ def make_plan(
     max_size: float | None = None,
     fine_depth: float = 0.0,
     z_top: np.ndarray | None = None,
+    bends=None,
     adapt_surface: bool = True,
 ) -> Plan:
     """Interfaces: ``surface_layers`` layers of the surface spacing, then a transition per
@@ -117,7 +119,9 @@ def make_plan(
     interfaces must bend further to reach the next level's coarser shape (see
     :func:`_interfaces`): enough that no layer thins below :data:`MIN_BLEND_THICKNESS` of its
     own thickness, at most :data:`MAX_BLEND_LAYERS`; the surface level too unless
-    ``adapt_surface`` is false (the user chose its layers)."""
+    ``adapt_surface`` is false (the user chose its layers). ``bends``, instead of ``z_top``:
+    a function of the level l giving that largest difference between levels l and l + 1 (m)
+    — a tiled run's, gathered from its tiles (:func:`level_bend`)."""
     if total <= 0:
         raise InputError(f"expected a positive block depth, found {total}")
     if max_size is None:
@@ -132,9 +136,10 @@ def make_plan(
         return Plan(total * np.arange(n + 1) / n, np.zeros(n + 1, np.int64), xi, yi)
     depths, levels = [0.0], [0]
     t = spacing
-    shapes = {}  # (the terrain as each level sees it: each is the next level's and then its own)
-    if z_top is not None and adapt_surface:
-        surface_layers = max(surface_layers, _blend_layers(z_top, xi[-1], yi[-1], t, shapes))
+    if bends is None and z_top is not None:
+        bends = functools.partial(_grid_bend, z_top)
+    if bends is not None and adapt_surface:
+        surface_layers = max(surface_layers, _blend_layers(bends, xi, yi, t))
     for _ in range(surface_layers):
         depths.append(depths[-1] + t)
         levels.append(0)
@@ -143,7 +148,7 @@ def make_plan(
         g *= 2.0
         depths.append(min(depths[-1] + g, fine_depth, total))
         levels.append(0)
-    t = _coarsen(depths, levels, xi, yi, t, total, max_size, layers_per_level, z_top, shapes)
+    t = _coarsen(depths, levels, xi, yi, t, total, max_size, layers_per_level, bends)
     if 0 < total - depths[-1] < 0.5 * t and len(depths) > 1:
         depths[-1] = total  # less than half a layer left: the last layer absorbs it
     tail = _tail_layers(depths[-1], t, total, len(depths))
@@ -154,9 +159,7 @@ def make_plan(
     return Plan(d, lv, xi, yi)
 
 
-def _coarsen(
-    depths: list, levels: list, xi: list, yi: list, t: float, total: float, max_size: float, per_level: int, z_top, shapes: dict
-) -> float:
+def _coarsen(depths: list, levels: list, xi: list, yi: list, t: float, total: float, max_size: float, per_level: int, bends) -> float:
     """Append (in place) the transitions — one per doubling of the spacing while the grid can
     coarsen, ``max_size`` allows and the block is deep enough: a few dozen at most — each
     followed by ``per_level`` layers of its spacing (more where :func:`_blend_layers` asks);
@@ -171,7 +174,7 @@ def _coarsen(
         yi.append(cy)
         depths.append(depths[-1] + t)
         levels.append(levels[-1] + 1)
-        n_level = per_level if z_top is None else max(per_level, _blend_layers(z_top, cx, cy, t, shapes))
+        n_level = per_level if bends is None else max(per_level, _blend_layers(bends, xi, yi, t))
         for _ in range(n_level):
             if depths[-1] + t < total:
                 depths.append(depths[-1] + t)
@@ -186,34 +189,55 @@ MIN_BLEND_THICKNESS = 0.5
 MAX_BLEND_LAYERS = 6
 
 
-def _blend_layers(z_top: np.ndarray, xi: np.ndarray, yi: np.ndarray, t: float, shapes: dict | None = None) -> int:
-    """Layers (of thickness ``t``, m) a level of nodes ``xi`` x ``yi`` needs so that bending its
-    interfaces from the terrain as this level sees it to the terrain as the next coarser level
-    sees it (the largest difference e, m, spread evenly over them) thins none below
-    :data:`MIN_BLEND_THICKNESS`: ceil(e / ((1 - f) t)), at most :data:`MAX_BLEND_LAYERS`; 0
-    where the level cannot coarsen."""
-    cx, cy = xi[coarse_indices(len(xi))], yi[coarse_indices(len(yi))]
-    if len(cx) == len(xi) and len(cy) == len(yi):
-        return 0
-    shapes = {} if shapes is None else shapes  # ({(len(xi), len(yi)): shape}, the caller's for one plan)
-
-    def shape(a, b):
-        key = (len(a), len(b))
-        if key not in shapes:
-            shapes[key] = _level_shape(z_top, a, b)
-        return shapes[key]
-
-    e = float(np.abs(shape(xi, yi) - shape(cx, cy)).max())
-    return min(MAX_BLEND_LAYERS, int(np.ceil(e / ((1.0 - MIN_BLEND_THICKNESS) * t) - 1e-9)))
+def level_lists(nx: int, ny: int, n_levels: int) -> tuple[list, list]:
+    """The grid indices of every level's nodes, levels 0 .. n_levels - 1 (fewer where the grid
+    stops coarsening): (xi list, yi list)."""
+    xi, yi = [np.arange(nx)], [np.arange(ny)]
+    while len(xi) < n_levels:
+        cx, cy = xi[-1][coarse_indices(len(xi[-1]))], yi[-1][coarse_indices(len(yi[-1]))]
+        if len(cx) == len(xi[-1]) and len(cy) == len(yi[-1]):
+            break
+        xi.append(cx)
+        yi.append(cy)
+    return xi, yi
 
 
-def _level_shape(z_top: np.ndarray, xi: np.ndarray, yi: np.ndarray) -> np.ndarray:
-    """The terrain as the level of nodes ``xi`` x ``yi`` sees it: ``z_top`` at those nodes,
-    linear on the level's triangles, on every surface node (nx, ny)."""
+def level_bend(z_top: np.ndarray, xi: np.ndarray, yi: np.ndarray, cx: np.ndarray, cy: np.ndarray, at=None) -> float:
+    """The largest difference (m) between the terrain as the level of nodes ``xi`` x ``yi``
+    sees it and as the next level's nodes ``cx`` x ``cy`` see it (each linear on its level's
+    triangles; the coarse triangles are unions of the fine ones, so the difference is linear
+    on the fine triangles and its largest value is at the fine level's nodes). ``at``
+    ((p0, p1), (q0, q1)): only the nodes xi[p0..p1] x yi[q0..q1] (a tile of a window)."""
     nx, ny = z_top.shape
-    if len(xi) == nx and len(yi) == ny:
-        return z_top
-    return _prolong(z_top[np.ix_(xi, yi)], xi, yi, nx, ny)
+    fine = z_top[np.ix_(xi, yi)]
+    coarse = _Prolongation(cx, cy, nx, ny, xi, yi)(z_top[np.ix_(cx, cy)])
+    diff = np.abs(fine - coarse)
+    if at is not None:
+        (p0, p1), (q0, q1) = at
+        diff = diff[p0 : p1 + 1, q0 : q1 + 1]
+    return float(diff.max()) if diff.size else 0.0
+
+
+def _grid_bend(z_top: np.ndarray, level: int) -> float:
+    """:func:`level_bend` between ``level`` and the next on the whole grid (0 where it cannot coarsen)."""
+    xi, yi = level_lists(*z_top.shape, level + 2)
+    if len(xi) < level + 2:
+        return 0.0
+    return level_bend(z_top, xi[level], yi[level], xi[level + 1], yi[level + 1])
+
+
+def _blend_layers(bends, xi: list, yi: list, t: float) -> int:
+    """Layers (of thickness ``t``, m) the level last in ``xi``/``yi`` needs so that bending its
+    interfaces from the terrain as this level sees it to the terrain as the next coarser level
+    sees it (the largest difference e = ``bends(level)``, m, spread evenly over them) thins
+    none below :data:`MIN_BLEND_THICKNESS`: ceil(e / ((1 - f) t)), at most
+    :data:`MAX_BLEND_LAYERS`; 0 where the level cannot coarsen."""
+    a, b = xi[-1], yi[-1]
+    cx, cy = a[coarse_indices(len(a))], b[coarse_indices(len(b))]
+    if len(cx) == len(a) and len(cy) == len(b):
+        return 0
+    e = float(bends(len(xi) - 1))
+    return min(MAX_BLEND_LAYERS, int(np.ceil(e / ((1.0 - MIN_BLEND_THICKNESS) * t) - 1e-9)))
 
 
 def _tail_layers(depth: float, t: float, total: float, count: int) -> list:
@@ -259,21 +283,25 @@ def _prolong(v: np.ndarray, xi: np.ndarray, yi: np.ndarray, nx: int, ny: int) ->
 
 
 class _Prolongation:
-    """:func:`_prolong` from one level's nodes onto the nx x ny grid, its cells, corners and
-    weights worked out once: a level's ~20 interfaces share them (that setup was half of each
-    call). Each fine node is evaluated on its own coarse triangle only — the same arithmetic,
-    node for node, as evaluating all four triangle formulas and selecting (bit-identical),
-    a quarter of the work."""
+    """:func:`_prolong` from one level's nodes onto the nodes ``at_x`` x ``at_y`` of the grid
+    (default every node of an nx x ny grid), its cells, corners and weights worked out once: a
+    level's ~20 interfaces share them (that setup was half of each call). Each node is
+    evaluated on its own coarse triangle only — the same arithmetic, node for node, as
+    evaluating all four triangle formulas and selecting (bit-identical), a quarter of the work;
+    and a node's value does not depend on which other nodes are evaluated (so evaluating a
+    coarser level's nodes only gives, bit for bit, the full grid's values there)."""
 
-    def __init__(self, xi: np.ndarray, yi: np.ndarray, nx: int, ny: int):
-        def locate(c, n):
-            k = np.clip(np.searchsorted(c, np.arange(n), side="right") - 1, 0, max(len(c) - 2, 0))
+    def __init__(self, xi: np.ndarray, yi: np.ndarray, nx, ny, at_x: np.ndarray | None = None, at_y: np.ndarray | None = None):
+        def locate(c, at):
+            k = np.clip(np.searchsorted(c, at, side="right") - 1, 0, max(len(c) - 2, 0))
             if len(c) == 1:
-                return k, k, np.zeros(n)
-            return k, k + 1, (np.arange(n) - c[k]) / (c[k + 1] - c[k])
+                return k, k, np.zeros(len(at))
+            return k, k + 1, (at - c[k]) / (c[k + 1] - c[k])
 
-        i0, i1, u = locate(xi, nx)
-        j0, j1, w = locate(yi, ny)
+        at_x = np.arange(nx) if at_x is None else np.asarray(at_x)
+        at_y = np.arange(ny) if at_y is None else np.asarray(at_y)
+        i0, i1, u = locate(xi, at_x)
+        j0, j1, w = locate(yi, at_y)
         I0, J0 = np.meshgrid(i0, j0, indexing="ij")
         I1, J1 = np.meshgrid(i1, j1, indexing="ij")
         U, W = np.meshgrid(u, w, indexing="ij")
@@ -281,7 +309,7 @@ class _Prolongation:
         corners = (I0 * m + J0, I1 * m + J0, I1 * m + J1, I0 * m + J1)  # a b c d, ccw (flat)
         ac = (I0 + J0) % 2 == 0  # the coarse quad's a-c diagonal, as structured_triangles
         cases = (ac & (U >= W), ac & ~(U >= W), ~ac & (U + W <= 1), ~ac & ~(U + W <= 1))
-        self.shape = (nx, ny)
+        self.shape = (len(at_x), len(at_y))
         self.parts = []
         for case in cases:
             sel = np.flatnonzero(case)
@@ -325,8 +353,10 @@ def _star_min(B: np.ndarray, xi: np.ndarray, yi: np.ndarray) -> np.ndarray:
     return along(along(B, xi, 0), yi, 1)
 
 
-def _interfaces(z_top: np.ndarray, plan: Plan, s: np.ndarray, z_ref: float) -> np.ndarray:
-    """Elevation of every interface at every surface node, (K + 1, nx, ny) (m).
+def _interfaces(z_top: np.ndarray, plan: Plan, s: np.ndarray, z_ref: float) -> list:
+    """Elevation of every interface at the nodes of its own level (m): a list of K + 1 arrays,
+    interface k's (len(plan.xi[l]), len(plan.yi[l])) for its level l = ``plan.levels[k]``
+    (:func:`on_grid` gives them on every surface node).
 
     Interface k is defined at the nodes of the coarsest level it touches (the level of the
     layer below it) by the terrain-following rule of :mod:`terramesh.volume.layering`, and
@@ -341,32 +371,74 @@ def _interfaces(z_top: np.ndarray, plan: Plan, s: np.ndarray, z_ref: float) -> n
     of its reference thickness to interface k - 1, its coarse node values are lowered to the
     minimum of that bound over the node's star, so the linear interpolant stays under the
     bound everywhere and stays linear. The surface is the DEM; the flat bottom is never
-    lowered (every bound stays above z_ref - d_K)."""
-    nx, ny = z_top.shape
+    lowered (every bound stays above z_ref - d_K).
+
+    Each interface is computed on its level's nodes only — the deep interfaces, most of them,
+    on a sixteenth of the grid's nodes at the default plan — and the star's minimum is taken
+    over the nodes the interface above is given at (its interpolant's minimum over the star
+    is at one of them). Its values there are those of its interpolant onto the whole grid,
+    bit for bit. A value at a node depends on the interface above within one star, so an
+    interface's reach across the grid is bounded by the stars above it (the tiled runs' halo,
+    :func:`interface_reach`)."""
     d, lv = plan.depths, plan.levels
     below = np.append(lv[1:], lv[-1])  # level of the layer under each interface
     w = _blend_weights(lv, len(plan.xi))
-    shapes = {}  # level -> the terrain as it sees it (only the levels a blend needs)
-    onto = {}  # level -> its prolongation onto the grid (the setup, once per level)
-    Z = np.empty((len(d), nx, ny))
-    Z[0] = z_top
-    for k in range(1, len(d)):  # a loop over the ~20 interfaces, each vectorised over nodes
-        xi, yi = plan.xi[below[k]], plan.yi[below[k]]
-        bound = Z[k - 1] - MIN_THICKNESS * (d[k] - d[k - 1])
+    nx, ny = z_top.shape
+    onto = {}  # (from level, to level) -> its prolongation (the setup, once per pair)
+
+    def prolong(src: int, dst: int) -> _Prolongation:
+        if (src, dst) not in onto:
+            onto[src, dst] = _Prolongation(plan.xi[src], plan.yi[src], nx, ny, plan.xi[dst], plan.yi[dst])
+        return onto[src, dst]
+
+    shapes = {}  # level -> the next level's terrain at its nodes (only the levels a blend needs)
+    Z = [z_top]
+    for k in range(1, len(d)):  # a loop over the interfaces, each vectorised over its level's nodes
+        lb = int(below[k])
+        xi, yi = plan.xi[lb], plan.yi[lb]
+        bound = Z[k - 1] - MIN_THICKNESS * (d[k] - d[k - 1])  # (at interface k - 1's level's nodes)
         shape = z_top[np.ix_(xi, yi)]
         if 0 < w[k] < 1:
-            nxt = lv[k] + 1
-            if nxt not in shapes:
-                shapes[nxt] = _level_shape(z_top, plan.xi[nxt], plan.yi[nxt])
-            shape = (1.0 - w[k]) * shape + w[k] * shapes[nxt][np.ix_(xi, yi)]
+            nxt = int(lv[k]) + 1
+            if lb not in shapes:
+                shapes[lb] = prolong(nxt, lb)(z_top[np.ix_(plan.xi[nxt], plan.yi[nxt])])
+            shape = (1.0 - w[k]) * shape + w[k] * shapes[lb]
         v = shape * (1.0 - s[k]) + (s[k] * z_ref - d[k])
-        if below[k] == 0:
-            Z[k] = np.minimum(v, bound)
+        if lb == 0:
+            Z.append(np.minimum(v, bound))
         else:
-            if below[k] not in onto:
-                onto[below[k]] = _Prolongation(xi, yi, nx, ny)
-            Z[k] = onto[below[k]](np.minimum(v, _star_min(bound, xi, yi)))
+            up = int(lv[k - 1])
+            star = _star_min(bound, np.searchsorted(plan.xi[up], xi), np.searchsorted(plan.yi[up], yi))
+            Z.append(prolong(lb, int(lv[k]))(np.minimum(v, star)))
     return Z
+
+
+def on_grid(Z: list, plan: Plan, shape: tuple) -> np.ndarray:
+    """Interfaces given at their levels' nodes (:func:`_interfaces`) on every node of the
+    ``shape`` (nx, ny) surface grid, each linear on its level's triangles: (K + 1, nx, ny)."""
+    nx, ny = shape
+    out = np.empty((len(Z), nx, ny))
+    for k, z in enumerate(Z):
+        lv = int(plan.levels[k])
+        out[k] = z if lv == 0 else _prolong(z, plan.xi[lv], plan.yi[lv], nx, ny)
+    return out
+
+
+def at_levels(Zfull: np.ndarray, plan: Plan) -> list:
+    """Interfaces given on every surface node (K + 1, nx, ny) at their own levels' nodes only."""
+    return [Zfull[k][np.ix_(plan.xi[lv], plan.yi[lv])] for k, lv in enumerate(plan.levels.tolist())]
+
+
+def interface_reach(plan: Plan) -> int:
+    """How far (fine grid intervals) a change of the terrain can move the interfaces of
+    ``plan``: each interface on a level l >= 1 takes a minimum over a star of the one above
+    (up to 3 x 2^(l - 1) intervals each way) and a blend the next level's interpolated terrain
+    (within one of its cells). A tile's interfaces computed on a window this much wider than
+    the tile are the whole grid's on the tile (tiled runs)."""
+    lv = plan.levels
+    below = np.append(lv[1:], lv[-1])
+    star = [3 * 2 ** (int(b) - 1) if b > 0 else 0 for b in below[1:]]
+    return int(sum(star) + 3 * 2 ** int(lv.max()) + 2)
 
 
 def _blend_weights(levels: np.ndarray, n_levels: int) -> np.ndarray:
@@ -522,11 +594,26 @@ def _transition_cells(f: Level, c: Level, P: np.ndarray, base: int):
     vol = signed_volumes(P, tets)
     low = np.full(n_cells, np.inf)
     np.minimum.at(low, owner, vol)
-    ext = np.ptp(P[np.concatenate([own_f[0], own_f[1]]).ravel()], axis=0)  # the layer's extent: a scale
-    bad = low <= 1e-9 * float(np.prod(np.maximum(ext, 1e-300))) / n_cells
+    bad = low <= 1e-9 * _cell_scale(f, c, fx, fy, P)
     centre, coned = _coned_cells(f, c, fx, fy, P, own_f, own_t, np.flatnonzero(bad), base)
     keep = ~bad[owner]
     return centre, np.concatenate([tets[keep], coned]), faces, tags
+
+
+def _cell_scale(f: Level, c: Level, fx, fy, P: np.ndarray) -> np.ndarray:
+    """A volume scale of each transition cell (m³): the plan area of its coarse quad times the
+    z-extent of its eight corners. A cell's own (not the layer's), so whether a cell is coned
+    depends on that cell alone — as it must for a tile to decide it as the whole block does."""
+    ncy = len(c.yi)
+    n_cells = (len(c.xi) - 1) * (ncy - 1)
+    Ic, Jc = np.divmod(np.arange(n_cells), ncy - 1)
+    top = f.n - 1
+    corner_ids = [f.node(fx[Ic + di], fy[Jc + dj], top) for di in (0, 1) for dj in (0, 1)]
+    corner_ids += [c.node(Ic + di, Jc + dj, 0) for di in (0, 1) for dj in (0, 1)]
+    z = np.stack([np.take(P[:, 2], ids) for ids in corner_ids])
+    a, b = corner_ids[0], corner_ids[3]  # (the quad's south-west and north-east top corners)
+    area = np.abs(np.take(P[:, 0], b) - np.take(P[:, 0], a)) * np.abs(np.take(P[:, 1], b) - np.take(P[:, 1], a))
+    return area * np.ptp(z, axis=0)
 
 
 def _template_tets(f: Level, c: Level, fx, fy, top_f, top_o, bot_f, bot_o):
@@ -623,8 +710,9 @@ def _cell_counts(centres: list) -> dict:
     return {"transition_cells": [n for n, _ in centres], "coned_cells": [k for _, k in centres]}
 
 
-def _graded_parts(surface: Surface, plan: Plan, Zfull: np.ndarray):
-    """The graded lattice's pieces for interface elevations ``Zfull`` (K + 1, nx, ny): points,
+def _graded_parts(surface: Surface, plan: Plan, Zlev: list):
+    """The graded lattice's pieces for interface elevations ``Zlev`` (each at its own level's
+    nodes, as :func:`_interfaces` gives them): points,
     tets with the plan layer of each, faces and tags, the runs (``Level`` records) and the
     transition cells per transition."""
     nx, ny = surface.grid_shape
@@ -638,7 +726,7 @@ def _graded_parts(surface: Surface, plan: Plan, Zfull: np.ndarray):
         xi, yi = plan.xi[level], plan.yi[level]
         cols = (xi[:, None] * ny + yi[None, :]).ravel()  # surface node of each level column
         n_r = len(ks)
-        Z = Zfull[ks][:, xi[:, None], yi[None, :]].reshape(n_r, -1).T  # (columns, interfaces)
+        Z = np.stack([Zlev[k] for k in ks]).reshape(n_r, -1).T  # (columns, interfaces)
         xy = surface.points[cols, :2]
         P = np.empty((len(cols) * n_r, 3))
         P[:, :2] = np.repeat(xy, n_r, axis=0)
@@ -686,8 +774,8 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
     d, lv = plan.depths, plan.levels
     s = np.minimum(d / flatten_depth, 1.0)
     s[-1] = 1.0
-    Zfull = _interfaces(surface.points[:, 2].reshape(nx, ny), plan, s, z_ref)
-    points, tets, _, faces, tags, _, _, centres = _graded_parts(surface, plan, Zfull)
+    Zlev = _interfaces(surface.points[:, 2].reshape(nx, ny), plan, s, z_ref)
+    points, tets, _, faces, tags, _, _, centres = _graded_parts(surface, plan, Zlev)
     idt = index_dtype(len(points))
     T = tets.astype(idt)
     info = {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref, "flatten_depth": flatten_depth, **_cell_counts(centres)}
@@ -828,7 +916,7 @@ def graded_layered_lattice(surface: Surface, plan_for, bases: np.ndarray, names:
                 log.warning("graded lattice: no room for a coarsening between the layers (%s): none made", exc)
                 fine = bottom
     lv = plan.levels
-    points, tets, layer, faces, tags, levels, runs, centres = _graded_parts(surface, plan, Zfull)
+    points, tets, layer, faces, tags, levels, runs, centres = _graded_parts(surface, plan, at_levels(Zfull, plan))
     node, used = _merged_columns(points, levels)
 
     def mapped(a):
