@@ -204,7 +204,7 @@ CASES = [
     ("mesh-exaggeration-nan", [*MESH, "--vertical-exaggeration", "nan"], "--vertical-exaggeration"),
     ("report-unwritable", ["report", "{mesh}", "-o", "/proc/rep"], "report folder"),
     # Tiled runs (--tiles): refused before any cluster starts.
-    ("tiles-graded-lattice", ["mesh", "{dem}", "--tiles", "2", "2", "-o", "{tmp}/t.pvtu"], "--lattice uniform with --tiles"),
+    ("tiles-smaller-than-coarse-cells", ["mesh", "{dem}", "--tiles", "2", "2", "-o", "{tmp}/t.pvtu"], "whole coarse cells"),
     ("tiles-not-pvtu", [*MESH, "--lattice", "uniform", "--tiles", "2", "2"], "one -o OUT.pvtu"),
     ("tiles-smaller-than-the-halo", ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "7", "1", "-o", "{tmp}/t.pvtu"], "tiles along x"),
     ("tiles-zero", ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "1", "0", "-o", "{tmp}/t.pvtu"], "tiles along y"),

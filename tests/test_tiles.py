@@ -83,6 +83,57 @@ def test_tiled_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, cols, til
     assert np.array_equal(msh_parts, parts) and np.array_equal(as_msh.points, single.points) and np.array_equal(as_msh.tets, single.tets)
 
 
+def _steep(rows: int, cols: int) -> np.ndarray:
+    """Relief of ±12 km on 3 km wavelengths (with --any-elevation): the graded interfaces'
+    no-crossing bound binds, its star minima chain ~460 fine cells across the grid."""
+    x, y = np.meshgrid(np.arange(cols) * 100.0, np.arange(rows) * 100.0)
+    return (1500 + 12000 * np.sin(x / 300.0) * np.cos(y / 410.0)).astype(np.float32)
+
+
+@pytest.mark.parametrize(
+    "rows, cols, tiles, terrain, extra",
+    [
+        (41, 49, (2, 2), _terrain, ()),
+        pytest.param(130, 97, (4, 3), _terrain, ("--depth", "20000", "--diagonal", "best_fit"), marks=pytest.mark.slow),
+        pytest.param(120, 900, (5, 1), _steep, ("--depth", "6000", "--any-elevation"), marks=pytest.mark.slow),
+    ],
+    ids=["2x2", "4x3-deep-best-fit", "5x1-steep-bound-binding"],
+)
+def test_tiled_graded_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, cols, tiles, terrain, extra):
+    """The graded default in tiles: each tile's interfaces computed on a window wider than it
+    by their reach and cut to it, its levels the whole grid's — the assembled pieces are the
+    single-machine mesh bit for bit and in the same order, every distributed check passed.
+    The steep case: the bound binds (a layer at MIN_THICKNESS) and the reach (~460 cells) is
+    shorter than the grid, so the tiles' windows are cut (tile 0 reads columns 0..~640 of 900)."""
+    import terramesh as tm
+    from terramesh.export import pvtu
+    from terramesh.volume.graded import MIN_THICKNESS, on_grid
+
+    z = terrain(rows, cols)
+    dem = write_raster(tmp_path / "d.tif", z, Affine(100, 0, 400_000, 0, -100, 4_200_000), UTM)
+    common = ["--no-report", *(extra or ("--depth", "3000"))]
+    assert main(["mesh", str(dem), "-o", str(tmp_path / "s.vtu"), "-q", *common]) == 0
+    capsys.readouterr()
+    code = main(["mesh", str(dem), "-o", str(tmp_path / "t.pvtu"), "--tiles", *map(str, tiles), "--workers", "2", "--json", *common])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0, out
+    single, (tiled, parts) = tm.read_mesh(tmp_path / "s.vtu"), pvtu.read_partitioned(tmp_path / "t.pvtu")
+    assert single.lattice.kind == "graded" and single.n_tets < 3 * 2 * (rows - 1) * (cols - 1) * 40
+    assert np.array_equal(tiled.points, single.points) and np.array_equal(tiled.tets, single.tets)
+    assert np.array_equal(_face_rows(tiled), _face_rows(single))
+    assert out["valid"] and all(c["passed"] for c in out["checks"].values()), out["checks"]
+    assert out["tets"] == single.n_tets and out["nodes"] == single.n_points
+    assert len(np.unique(parts)) == tiles[0] * tiles[1]
+    if terrain is _steep:  # (the case is only a test of the halo if the bound binds)
+        from terramesh.volume.graded import interface_reach, interfaces, make_plan
+
+        zt = np.asarray(z, np.float64).T
+        plan = make_plan(cols, rows, 100.0, 6000.0 + zt.max() - zt.min(), z_top=zt)
+        Z = on_grid(interfaces(zt, plan, z_ref=float(zt.min()), flatten_depth=float(plan.depths[-1])), plan, zt.shape)
+        gap = (Z[:-1] - Z[1:]) / np.diff(plan.depths)[:, None, None]
+        assert gap.min() < MIN_THICKNESS + 1e-6 and interface_reach(plan) + cols // tiles[0] + 16 < cols - 1  # (window cut)
+
+
 def test_a_lonlat_dem_is_gridded_once_by_the_driver_and_tiled(tmp_path, capsys, lonlat_tif):
     """A DEM in degrees (reprojected to UTM, resampled): the driver makes the single-machine
     grid once and the workers read its windows — still the single-machine mesh, bit for bit,
@@ -98,14 +149,16 @@ def test_a_lonlat_dem_is_gridded_once_by_the_driver_and_tiled(tmp_path, capsys, 
 
 @needs_data
 @pytest.mark.slow
-def test_the_case_study_block_in_tiles_is_its_single_machine_mesh(tmp_path, capsys):
+@pytest.mark.parametrize("lattice", ["graded", "uniform"])
+def test_the_case_study_block_in_tiles_is_its_single_machine_mesh(tmp_path, capsys, lattice):
     """The real data as given: ETOPO2 in degrees, the paper's box, UTM 38N, the best-fit
-    diagonals (examples/east_azerbaijan.toml's options) on the uniform lattice in 2 x 2 tiles."""
+    diagonals (examples/east_azerbaijan.toml's options) on the graded default and the
+    uniform lattice in 2 x 2 tiles."""
     box = ["--bbox", "45", "37.5", "48", "38.75", "--crs", "EPSG:32638", "--diagonal", "best_fit", "--material", "crust"]
     import terramesh as tm
     from terramesh.export import pvtu
 
-    common = ["--lattice", "uniform", "--bottom", "-30000", "--no-report", "-q", *box]
+    common = ["--lattice", lattice, "--bottom", "-30000", "--no-report", "-q", *box]
     assert main(["mesh", str(ETOPO2_TIF), "-o", str(tmp_path / "s.vtu"), *common]) == 0
     assert main(["mesh", str(ETOPO2_TIF), "-o", str(tmp_path / "t.pvtu"), "--tiles", "2", "2", "--workers", "2", *common]) == 0
     single, (tiled, _) = tm.read_mesh(tmp_path / "s.vtu"), pvtu.read_partitioned(tmp_path / "t.pvtu")

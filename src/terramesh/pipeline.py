@@ -460,9 +460,15 @@ def graded_plan(
     surface-spacing zone reaches at least ``min_surface_depth`` (m) below the topography.
     With ``blend`` (the lattice without horizons, whose interfaces bend level to level) each
     level has as many layers as its bend needs (:func:`terramesh.volume.graded.make_plan`)."""
+    z_top = surface.points[:, 2].reshape(surface.grid_shape) if blend else None
+    return plan_graded(config, surface.grid_shape, min(grid.spacing), layering.depths[-1], z_top=z_top, min_surface_depth=min_surface_depth)
+
+
+def plan_graded(config: MeshConfig, shape: tuple, h: float, total: float, *, z_top=None, bends=None, min_surface_depth: float = 0.0):
+    """:func:`graded_plan` for a grid of ``shape`` (nx, ny) and spacing ``h`` (m), ``total`` m
+    deep, its bends from the terrain ``z_top`` or given by level (``bends``: a tiled run's)."""
     from terramesh.volume.graded import make_plan
 
-    h = min(grid.spacing)
     n_surface = config.surface_layers if config.surface_layers is not None else 2
     if config.surface_zone is not None:
         if not config.surface_zone > 0:
@@ -473,13 +479,14 @@ def graded_plan(
     if config.max_size is not None and not config.max_size >= h:
         raise InputError(f"expected --max-size at least the surface spacing {h:g} m, found {config.max_size}")
     return make_plan(
-        *surface.grid_shape,
+        *shape,
         h,
-        layering.depths[-1],
+        total,
         surface_layers=n_surface,
         max_size=config.max_size,
         fine_depth=min_surface_depth,
-        z_top=surface.points[:, 2].reshape(surface.grid_shape) if blend else None,
+        z_top=z_top,
+        bends=bends,
         adapt_surface=config.surface_layers is None and config.surface_zone is None,
     )
 

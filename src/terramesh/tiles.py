@@ -72,6 +72,12 @@ class TilePlan:
     meta : provenance for every piece
     z_range : (lowest, highest) elevation (m) when the driver knows it (its own grid): pass 1 is
         then not run
+    lattice : "uniform" or "graded"
+    level_x, level_y : the graded levels' node indices on the whole grid, the deepest level the
+        plan can reach and the one below it (for its bend); tile bounds are nodes of them all
+    bends : per level, the largest difference between its terrain and the next level's (m),
+        gathered in pass 1 (or from the driver's grid); ``graded`` the global
+        :class:`~terramesh.volume.graded.Plan` made from them, ``flatten_depth`` its flattening (m)
     """
 
     dem: str
@@ -94,6 +100,12 @@ class TilePlan:
     material: str = "rock"
     meta: dict | None = None
     z_range: tuple | None = None
+    lattice: str = "uniform"
+    level_x: tuple = ()
+    level_y: tuple = ()
+    bends: tuple | None = None
+    graded: object = None
+    flatten_depth: float | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -105,10 +117,11 @@ class TilePlan:
         return [(a, b) for a in range(len(self.ix) - 1) for b in range(len(self.iy) - 1)]
 
 
-def tile_bounds(n_nodes: int, n_tiles: int, axis: str) -> np.ndarray:
+def tile_bounds(n_nodes: int, n_tiles: int, axis: str, step: int = MIN_TILE_CELLS) -> np.ndarray:
     """Node index bounds of ``n_tiles`` tiles along an axis of ``n_nodes`` nodes: near-equal,
-    every inner bound even (the alternating diagonals' parity), each tile at least
-    :data:`MIN_TILE_CELLS` quads wide.
+    every inner bound a multiple of ``step`` (even: the alternating diagonals' parity; for the
+    graded lattice a node of its coarsest level of even parity), each tile at least
+    max(:data:`MIN_TILE_CELLS`, ``step``) quads wide.
 
     Raises
     ------
@@ -116,16 +129,18 @@ def tile_bounds(n_nodes: int, n_tiles: int, axis: str) -> np.ndarray:
         More tiles than the axis has room for.
     """
     cells = n_nodes - 1
-    most = cells // MIN_TILE_CELLS
+    least = max(MIN_TILE_CELLS, step)
+    most = cells // least
+    why = "whole coarse cells of the graded lattice" if step > MIN_TILE_CELLS else "as the shared node line its neighbours need"
     if not (isinstance(n_tiles, int) and 1 <= n_tiles <= most):
         raise InputError(
-            f"expected between 1 and {most} tiles along {axis} for a grid of {n_nodes} nodes (each tile at least "
-            f"{MIN_TILE_CELLS} cells wide, as the shared node line its neighbours need), found {n_tiles}"
+            f"expected between 1 and {max(most, 1)} tiles along {axis} for a grid of {n_nodes} nodes (each tile at least "
+            f"{least} cells wide, {why}), found {n_tiles}"
         )
-    inner = 2 * np.round(np.arange(1, n_tiles) * cells / n_tiles / 2).astype(np.int64)
+    inner = step * np.round(np.arange(1, n_tiles) * cells / n_tiles / step).astype(np.int64)
     bounds = np.r_[0, inner, cells]
-    if np.any(np.diff(bounds) < MIN_TILE_CELLS):
-        raise InputError(f"expected tiles at least {MIN_TILE_CELLS} cells wide along {axis}, found {n_tiles} tiles on {cells} cells")
+    if np.any(np.diff(bounds) < least):
+        raise InputError(f"expected tiles at least {least} cells wide along {axis}, found {n_tiles} tiles on {cells} cells")
     return bounds
 
 
@@ -153,11 +168,9 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
             f"expected --tiles without {', '.join(given)} (tiled runs mesh a DEM on the uniform lattice, without faults or "
             "layers yet), found them together"
         )
-    if (config.lattice or "graded") != "uniform":
-        raise InputError(
-            f"expected --lattice uniform with --tiles (the graded lattice's coarsening couples columns across tile lines: "
-            f"not built in tiles yet), found lattice {config.lattice or 'graded'}"
-        )
+    from terramesh.pipeline import resolve_lattice
+
+    resolve_lattice(config)  # (the lattice's own option checks, as on one machine)
     path = Path(config.dem or "")
     if not path.is_file():
         raise InputError(f"expected a DEM file, found nothing at '{path}'")
@@ -191,10 +204,44 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
 
 def _layout(config, tiles, folder: Path, name: str, **raster) -> TilePlan:
     """The plan of ``tiles`` over a raster's grid (``raster``: the :class:`TilePlan` fields of
-    the file the workers read and of its grid)."""
-    ix = tile_bounds(len(raster["x"]), int(tiles[0]), "x")
-    iy = tile_bounds(len(raster["y"]), int(tiles[1]), "y")
-    return TilePlan(band=1, ix=ix, iy=iy, diagonal=config.diagonal, folder=str(folder), name=name, material=config.material, **raster)
+    the file the workers read and of its grid). For the graded lattice every tile bound is a
+    node of each level the plan can reach, of even parity on the deepest (so a tile's levels,
+    diagonals and transition cells are the whole grid's)."""
+    nx, ny = len(raster["x"]), len(raster["y"])
+    lattice = config.lattice or "graded"  # (no faults here: the single-machine default)
+    step, level_x, level_y = MIN_TILE_CELLS, (), ()
+    if lattice == "graded":
+        from terramesh.volume.graded import level_lists
+
+        deepest = _deepest_level(config, raster["x"], raster["y"])
+        level_x, level_y = (tuple(a) for a in level_lists(nx, ny, deepest + 2))
+        step = 2 ** (min(deepest, len(level_x) - 1) + 1)
+    ix = tile_bounds(nx, int(tiles[0]), "x", step)
+    iy = tile_bounds(ny, int(tiles[1]), "y", step)
+    for bounds, lists, axis in ((ix, level_x, "x"), (iy, level_y, "y")):
+        off = [int(b) for b in bounds if not all(np.isin(b, lv) for lv in lists)]
+        if off:
+            raise InputError(
+                f"expected tile bounds on the graded lattice's coarse nodes along {axis}, found {off} in the grid's irregular "
+                "last cells; give fewer --tiles"
+            )
+    return TilePlan(
+        band=1, ix=ix, iy=iy, diagonal=config.diagonal, folder=str(folder), name=name, material=config.material,
+        lattice=lattice, level_x=level_x, level_y=level_y, **raster,
+    )  # fmt: skip
+
+
+def _deepest_level(config, x: np.ndarray, y: np.ndarray) -> int:
+    """The deepest level the graded plan can reach under ``--max-size`` (its rule: the spacing
+    doubles while twice it is at most the largest size)."""
+    from terramesh.volume.graded import MAX_SIZE_FACTOR
+
+    h = min(float(np.mean(np.diff(x))), float(np.mean(np.diff(y))))
+    largest = MAX_SIZE_FACTOR * h if config.max_size is None else config.max_size
+    t, level = h, 0
+    while 2 * t <= largest and level < 62:
+        t, level = 2 * t, level + 1
+    return level
 
 
 def _warped_plan(config, tiles, folder: Path, name: str, grid_file: Path) -> TilePlan:
@@ -215,11 +262,17 @@ def _warped_plan(config, tiles, folder: Path, name: str, grid_file: Path) -> Til
     profile = dict(driver="GTiff", width=nx, height=ny, count=1, dtype="float64", crs=grid.crs.to_wkt(), transform=transform)
     with rasterio.open(grid_file, "w", **profile) as dst:
         dst.write(np.ascontiguousarray(grid.z.T), 1)  # (rows y, columns x)
-    return _layout(
+    plan = _layout(
         config, tiles, folder, name, dem=str(grid_file), src_crs=grid.crs.to_wkt(), z_unit="m", crs_wkt=grid.crs.to_wkt(),
         col0=0, row0=0, col_step=1, row_step=1, x=np.asarray(grid.x), y=np.asarray(grid.y),
         z_range=(float(grid.z.min()), float(grid.z.max())),  # (the grid is here: no pass over it)
     )  # fmt: skip
+    if plan.lattice == "graded":
+        from terramesh.volume.graded import level_bend
+
+        lx, ly = plan.level_x, plan.level_y
+        plan = replace(plan, bends=tuple(level_bend(grid.z, lx[k], ly[k], lx[k + 1], ly[k + 1]) for k in range(len(lx) - 1)))
+    return plan
 
 
 def read_tile(plan: TilePlan, a: int, b: int) -> np.ndarray:
@@ -230,12 +283,17 @@ def read_tile(plan: TilePlan, a: int, b: int) -> np.ndarray:
     InputError
         Nodata in the window (named by its grid rows and columns).
     """
+    return read_window(plan, int(plan.ix[a]), int(plan.ix[a + 1]), int(plan.iy[b]), int(plan.iy[b + 1]), (a, b))
+
+
+def read_window(plan: TilePlan, i0: int, i1: int, j0: int, j1: int, tile: tuple) -> np.ndarray:
+    """The elevations (m) of grid nodes i0..i1 x j0..j1, (i1 - i0 + 1, j1 - j0 + 1), read
+    from that window of the raster only (``tile``: whose window, for the error)."""
     import rasterio
     from rasterio.windows import Window
 
     from terramesh.input.dem import z_scale
 
-    i0, i1, j0, j1 = int(plan.ix[a]), int(plan.ix[a + 1]), int(plan.iy[b]), int(plan.iy[b + 1])
     c_lo = min(plan.col0 + plan.col_step * i0, plan.col0 + plan.col_step * i1)
     r_lo = min(plan.row0 + plan.row_step * j0, plan.row0 + plan.row_step * j1)
     with rasterio.open(plan.dem) as ds:
@@ -252,10 +310,48 @@ def read_tile(plan: TilePlan, a: int, b: int) -> np.ndarray:
     if bad.any():
         i, j = np.nonzero(bad)
         raise InputError(
-            f"expected elevations in every DEM cell the mesh needs, found {int(bad.sum())} nodata cells in tile ({a}, {b}) "
-            f"(grid columns {i0 + i.min()}..{i0 + i.max()}, rows {j0 + j.min()}..{j0 + j.max()}); crop them out or fill them first"
+            f"expected elevations in every DEM cell the mesh needs, found {int(bad.sum())} nodata cells in tile {tuple(tile)}'s "
+            f"window (grid columns {i0 + i.min()}..{i0 + i.max()}, rows {j0 + j.min()}..{j0 + j.max()}); crop them out or fill them first"
         )
     return np.ascontiguousarray(z)
+
+
+def _window(lo: int, hi: int, n: int, halo: int, step: int, lists: tuple) -> tuple[int, int]:
+    """Node bounds of a window reaching ``halo`` intervals beyond lo..hi on an axis of ``n``
+    nodes, its ends multiples of ``step`` on every level of ``lists`` (else the axis's ends)."""
+    e0 = max(0, (lo - halo) // step * step)
+    e1 = min(-(-(hi + halo) // step) * step, n - 1)
+    if not all(np.isin(e0, lv) for lv in lists):
+        e0 = 0
+    if not all(np.isin(e1, lv) for lv in lists):
+        e1 = n - 1
+    return int(e0), int(e1)
+
+
+def _within(lists: tuple, lo: int, hi: int) -> list:
+    """Each level's node indices within lo..hi, from lo."""
+    return [np.asarray(lv)[(np.asarray(lv) >= lo) & (np.asarray(lv) <= hi)] - lo for lv in lists]
+
+
+def tile_survey(plan: TilePlan, a: int, b: int) -> tuple[float, float, tuple]:
+    """Pass 1 of a graded run: tile (a, b)'s lowest and highest elevation (m) and, per level,
+    the largest difference on its nodes between the terrain as that level and the next see it
+    (m), from a window one coarse cell of the next level wider (the interpolation's reach)."""
+    from terramesh.volume.graded import level_bend
+
+    i0, i1, j0, j1 = int(plan.ix[a]), int(plan.ix[a + 1]), int(plan.iy[b]), int(plan.iy[b + 1])
+    lx, ly = plan.level_x, plan.level_y
+    halo = 2 ** (len(lx) + 1)
+    e0, e1 = _window(i0, i1, len(plan.x), halo, halo, lx)
+    f0, f1 = _window(j0, j1, len(plan.y), halo, halo, ly)
+    z = read_window(plan, e0, e1, f0, f1, (a, b))
+    wx, wy = _within(lx, e0, e1), _within(ly, f0, f1)
+    bends = []
+    for k in range(len(lx) - 1):
+        at = (np.searchsorted(wx[k], [i0 - e0, i1 - e0]), np.searchsorted(wy[k], [j0 - f0, j1 - f0]))
+        bends.append(level_bend(z, wx[k], wy[k], wx[k + 1], wy[k + 1], at=at))
+    tile = z[i0 - e0 : i1 - e0 + 1, j0 - f0 : j1 - f0 + 1]
+    return float(tile.min()), float(tile.max()), tuple(bends)
 
 
 def tile_range(plan: TilePlan, a: int, b: int) -> tuple[float, float]:
@@ -312,19 +408,23 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
 
     t0 = time.perf_counter()
     i0, i1, j0, j1 = int(plan.ix[a]), int(plan.ix[a + 1]), int(plan.iy[b]), int(plan.iy[b + 1])
-    z = read_tile(plan, a, b)
-    grid = Grid(plan.x[i0 : i1 + 1], plan.y[j0 : j1 + 1], z, plan.crs_wkt, {"resampling": "none (pixel centres)"})
-    surface = triangulate_surface(grid, diagonal=plan.diagonal)
-    shell = close_shell(surface, plan.layering)
-    mesh = tetrahedralize(shell, materials={1: plan.material})
-    report = validate(mesh, shell=shell, grid=grid)
-    L = plan.layering.n_layers
-    gn, gt = _global_ids(plan, a, b, L, mesh.n_tets)
+    if plan.lattice == "graded":
+        mesh, grid, surface, gn, gt, ci, cj = _graded_tile(plan, a, b)
+        report = validate(mesh, grid=grid)  # (the graded lattice's walls are not the uniform shell's)
+    else:
+        z = read_tile(plan, a, b)
+        grid = Grid(plan.x[i0 : i1 + 1], plan.y[j0 : j1 + 1], z, plan.crs_wkt, {"resampling": "none (pixel centres)"})
+        surface = triangulate_surface(grid, diagonal=plan.diagonal)
+        shell = close_shell(surface, plan.layering)
+        mesh = tetrahedralize(shell, materials={1: plan.material})
+        report = validate(mesh, shell=shell, grid=grid)
+        L = plan.layering.n_layers
+        gn, gt = _global_ids(plan, a, b, L, mesh.n_tets)
+        ci, cj = np.divmod(np.arange(mesh.n_points) // (L + 1), j1 - j0 + 1)
+        ci, cj = ci + i0, cj + j0
     k = a * (len(plan.iy) - 1) + b
     # Ghosts: nodes a lower piece holds too (its copy is the owner's).
-    col = np.arange(mesh.n_points) // (L + 1)
-    ci, cj = np.divmod(col, j1 - j0 + 1)
-    ghost = (_owner_piece(plan, ci + i0, cj + j0) < k).astype(np.uint8)
+    ghost = (_owner_piece(plan, ci, cj) < k).astype(np.uint8)
     # Faces: the tile's walls on the block's walls, top and bottom go to the faces file; the
     # walls on tile lines are the interfaces its neighbours must match.
     F, tags = np.asarray(mesh.boundary_faces), np.asarray(mesh.face_tags)
@@ -372,6 +472,152 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
         "seconds": time.perf_counter() - t0,
         "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
     }
+
+
+def _graded_tile(plan: TilePlan, a: int, b: int):
+    """Tile (a, b)'s graded lattice: the interfaces computed on a window wider than the tile by
+    their reach (:func:`~terramesh.volume.graded.interface_reach`, each interface's minimum
+    over a star of the one above) and cut to the tile, so they are the whole grid's there bit
+    for bit; the lattice built on the tile's levels (its bounds are nodes of every level).
+
+    Returns (mesh, grid, surface, global node ids, global tet ids, grid column i and j of
+    each node).
+
+    Raises
+    ------
+    InputError
+        A transition cell of the tile needs the cone fallback (its centre node's global id
+        would depend on every tile's fallbacks: not numbered in tiles yet).
+    """
+    from terramesh.input.grid import Grid
+    from terramesh.surface import triangulate_surface
+    from terramesh.volume.graded import Plan, graded_lattice, interface_reach, interfaces
+
+    gp = plan.graded
+    i0, i1, j0, j1 = int(plan.ix[a]), int(plan.ix[a + 1]), int(plan.iy[b]), int(plan.iy[b + 1])
+    step = 2 ** (int(gp.levels.max()) + 1)  # (window ends of even parity on the deepest level)
+    halo = interface_reach(gp)
+    e0, e1 = _window(i0, i1, len(plan.x), halo, step, tuple(gp.xi))
+    f0, f1 = _window(j0, j1, len(plan.y), halo, step, tuple(gp.yi))
+    z = read_window(plan, e0, e1, f0, f1, (a, b))
+    wx, wy = _within(gp.xi, e0, e1), _within(gp.yi, f0, f1)
+    Zw = interfaces(z, Plan(gp.depths, gp.levels, wx, wy), z_ref=plan.layering.z_ref, flatten_depth=plan.flatten_depth)
+    tx, ty = _within(gp.xi, i0, i1), _within(gp.yi, j0, j1)
+    cut = []
+    for k, lv in enumerate(gp.levels.tolist()):
+        p0 = int(np.searchsorted(wx[lv], i0 - e0))
+        q0 = int(np.searchsorted(wy[lv], j0 - f0))
+        cut.append(Zw[k][p0 : p0 + len(tx[lv]), q0 : q0 + len(ty[lv])])
+    grid = Grid(plan.x[i0 : i1 + 1], plan.y[j0 : j1 + 1], cut[0], plan.crs_wkt, {"resampling": "none (pixel centres)"})
+    surface = triangulate_surface(grid, diagonal=plan.diagonal)
+    tplan = Plan(gp.depths, gp.levels, tx, ty)
+    mesh = graded_lattice(
+        surface, tplan, z_ref=plan.layering.z_ref, flatten_depth=plan.flatten_depth, materials={1: plan.material}, levels=cut
+    )
+    coned = int(sum(mesh.lattice.info["coned_cells"]))
+    if coned:
+        raise InputError(
+            f"expected transition cells the graded template fills, found {coned} in tile ({a}, {b}) needing the cone fallback "
+            "(steep relief over a thin layer), which tiled runs do not number yet; mesh this DEM on one machine or with "
+            "--lattice uniform"
+        )
+    gn, gt, ci, cj = _graded_ids(gp, tx, ty, i0, j0, mesh.n_tets)
+    return mesh, grid, surface, gn, gt, ci, cj
+
+
+def _runs(gp) -> list:
+    """(level, interfaces) of each run of consecutive interfaces on one level."""
+    lv = gp.levels
+    return [(int(lv[ks[0]]), len(ks)) for ks in np.split(np.arange(len(lv)), np.flatnonzero(np.diff(lv)) + 1)]
+
+
+def _graded_counts(gp) -> dict:
+    """The whole graded lattice's nodes, tets and boundary faces (no cone fallback), and each
+    run's first node and tet and each transition's first tet, by the numbering of
+    :func:`terramesh.volume.graded.graded_lattice`: runs' nodes, then runs' prisms, then the
+    transitions' tets."""
+    runs = _runs(gp)
+    N = [(len(gp.xi[lv]), len(gp.yi[lv])) for lv, _ in runs]
+    tri = [2 * (nx - 1) * (ny - 1) for nx, ny in N]
+    node0 = np.cumsum([0] + [nx * ny * n for (nx, ny), (_, n) in zip(N, runs, strict=True)]).tolist()
+    tet0 = np.cumsum([0] + [3 * m * (n - 1) for m, (_, n) in zip(tri, runs, strict=True)]).tolist()
+    trans0 = [tet0[-1]]
+    faces = tri[0] + tri[-1] + sum(4 * ((nx - 1) + (ny - 1)) * (n - 1) for (nx, ny), (_, n) in zip(N, runs, strict=True))
+    for r in range(len(runs) - 1):
+        (fx, fy), (cx, cy) = N[r], N[r + 1]
+        trans0.append(trans0[-1] + tri[r] + (cx - 1) * (fy - 1) + (cy - 1) * (fx - 1) + 2 * (cx - 1) * (cy - 1))
+        faces += 2 * ((fx - 1) + (fy - 1)) + 2 * ((cx - 1) + (cy - 1))
+    return {"nodes": node0[-1], "tets": trans0[-1], "faces": faces, "node0": node0, "tet0": tet0, "trans0": trans0, "runs": runs}
+
+
+def _graded_ids(gp, tx: list, ty: list, i0: int, j0: int, n_tets: int):
+    """Global ids of a graded tile's nodes and tets (local order), and the grid column of each
+    node: index arithmetic on the whole lattice's levels, mirroring its construction order
+    (:func:`terramesh.volume.graded._graded_parts`: runs' nodes; runs' prisms, layer-major;
+    each transition's template — one tet per fine top triangle, then per span and step the
+    edges of the lines x = mx, then of y = my, then two per coarse quad's bottom)."""
+    c = _graded_counts(gp)
+    runs = c["runs"]
+    nodes, ci, cj, tets = [], [], [], []
+    off = [(int(np.searchsorted(gp.xi[lv], i0)), int(np.searchsorted(gp.yi[lv], j0))) for lv, _ in runs]
+
+    def tri_ids(r):  # global index of each of the tile's triangles of run r's level (quad-major)
+        lv = runs[r][0]
+        nx, ny, NY = len(tx[lv]), len(ty[lv]), len(gp.yi[lv])
+        qi, qj = np.divmod(np.arange((nx - 1) * (ny - 1), dtype=np.int64), ny - 1)
+        q = (qi + off[r][0]) * (NY - 1) + (qj + off[r][1])
+        return (2 * q[:, None] + np.arange(2)).ravel()
+
+    for r, (lv, n) in enumerate(runs):
+        I, J = np.meshgrid(np.arange(len(tx[lv])) + off[r][0], np.arange(len(ty[lv])) + off[r][1], indexing="ij")
+        col = (I * len(gp.yi[lv]) + J).ravel()
+        nodes.append(c["node0"][r] + (col[:, None] * n + np.arange(n)).ravel())
+        ci.append(np.repeat(np.asarray(gp.xi[lv])[I.ravel()], n))
+        cj.append(np.repeat(np.asarray(gp.yi[lv])[J.ravel()], n))
+        if n > 1:
+            m = 2 * (len(gp.xi[lv]) - 1) * (len(gp.yi[lv]) - 1)
+            p = tri_ids(r)
+            tets.append((c["tet0"][r] + ((np.arange(n - 1)[:, None] * m + p[None, :])[:, :, None] * 3 + np.arange(3))).ravel())
+    for r in range(len(runs) - 1):
+        tets += _transition_ids(gp, runs[r][0], tx, ty, off[r + 1], c["trans0"][r], tri_ids(r))
+    tets = np.concatenate(tets) if tets else np.zeros(0, np.int64)
+    if len(tets) != n_tets:
+        raise MeshingError(f"expected {len(tets)} tets in the tile at ({i0}, {j0}), found {n_tets}")
+    return np.concatenate(nodes), tets, np.concatenate(ci), np.concatenate(cj)
+
+
+def _transition_ids(gp, lv: int, tx: list, ty: list, coff: tuple, base: int, top: np.ndarray) -> list:
+    """Global ids of a tile's tets of the transition under level ``lv`` (first tet ``base``;
+    ``top``: the global ids of the tile's fine triangles; ``coff``: the tile's first coarse
+    node), in :func:`terramesh.volume.graded._template_tets`'s order."""
+    fxg, fyg = np.searchsorted(gp.xi[lv], gp.xi[lv + 1]), np.searchsorted(gp.yi[lv], gp.yi[lv + 1])
+    sxg, syg = np.diff(fxg), np.diff(fyg)
+    NCx, NCy = len(sxg), len(syg)
+    ncx, ncy = len(tx[lv + 1]) - 1, len(ty[lv + 1]) - 1
+    sx, sy = sxg[coff[0] : coff[0] + ncx], syg[coff[1] : coff[1] + ncy]
+    Il, Jl = np.divmod(np.arange(ncx * ncy, dtype=np.int64), ncy)
+    I, J = Il + coff[0], Jl + coff[1]
+    m = 2 * (len(gp.xi[lv]) - 1) * (len(gp.yi[lv]) - 1)
+    out = [base + top]
+    start = base + m
+    for spans_g, spans_t, along_y in ((syg, sy, True), (sxg, sx, False)):
+        first = start
+        for span in np.unique(spans_t):
+            same = spans_g == span
+            rank = np.cumsum(same) - same  # (cells of this span before each index)
+            count = int(same.sum())
+            before = int(sum(int(u) * int((spans_g == u).sum()) for u in np.unique(spans_g) if u < span))
+            g = (spans_t[Jl] if along_y else spans_t[Il]) == span
+            if along_y:
+                pos, block, per = I[g] * count + rank[J[g]], NCx * count, NCx
+            else:
+                pos, block, per = rank[I[g]] * NCy + J[g], NCy * count, NCy
+            for j in range(int(span)):
+                out.append(first + before * per + j * block + pos)
+        start += (NCx * int(syg.sum())) if along_y else (NCy * int(sxg.sum()))
+    cell = I * NCy + J
+    out.append(start + (2 * cell[:, None] + np.arange(2)).ravel())
+    return out
 
 
 def _warm() -> bool:
@@ -480,13 +726,25 @@ def _interfaces_match(plan: TilePlan, results: list) -> tuple[bool, str]:
     return not bad, msg
 
 
+def _want(plan: TilePlan) -> dict:
+    """The whole lattice's nodes, tets and boundary faces, by arithmetic."""
+    if plan.graded is not None:
+        return _graded_counts(plan.graded)
+    nx, ny = plan.shape
+    L = plan.layering.n_layers
+    return {
+        "tets": 3 * L * 2 * (nx - 1) * (ny - 1),
+        "nodes": nx * ny * (L + 1),
+        "faces": 2 * 2 * (nx - 1) * (ny - 1) + 2 * L * 2 * ((nx - 1) + (ny - 1)),
+    }
+
+
 def _checks(plan: TilePlan, results: list) -> dict:
     """The distributed validation (see the module docstring), as {name: {passed, message}}."""
     from terramesh.check.validate import VOLUME_RTOL
 
-    nx, ny = plan.shape
-    L = plan.layering.n_layers
-    want_tets, want_nodes = 3 * L * 2 * (nx - 1) * (ny - 1), nx * ny * (L + 1)
+    want = _want(plan)
+    want_tets, want_nodes, want_faces = want["tets"], want["nodes"], want["faces"]
     tets, owned = sum(r["tets"] for r in results), sum(r["owned_nodes"] for r in results)
     vol = math.fsum(r["volume"] for r in results)
     exact = math.fsum(r["exact_volume"] for r in results)
@@ -494,7 +752,6 @@ def _checks(plan: TilePlan, results: list) -> dict:
     invalid = [f"{tuple(r['tile'])}: {', '.join(r['failed'])}" for r in results if not r["valid"]]
     same, msg = _interfaces_match(plan, results)
     faces = sum(len(r["faces"]) for r in results)
-    want_faces = 2 * 2 * (nx - 1) * (ny - 1) + 2 * L * 2 * ((nx - 1) + (ny - 1))
     return {
         "tiles_valid": {
             "passed": not invalid,
@@ -535,21 +792,26 @@ def _provenance(config, plan: TilePlan, layering, zmin: float, zmax: float) -> d
         },
         "tiles": {"nx": len(plan.ix) - 1, "ny": len(plan.iy) - 1, "x_bounds": plan.ix.tolist(), "y_bounds": plan.iy.tolist()},
         "layering": {"depths": layering.depths.tolist(), "z_ref": layering.z_ref, "z_bottom": layering.z_bottom},
+        **({"graded": {"depths": plan.graded.depths.tolist(), "levels": plan.graded.levels.tolist()}} if plan.graded is not None else {}),
     }
 
 
 def _check_tile_memory(plan: TilePlan, client) -> None:
     """Refuse, before any tile runs, tiles too big for the smallest worker's memory."""
-    from terramesh.pipeline import UNIFORM_BYTES_PER_TET
+    from terramesh.pipeline import BYTES_PER_TET, UNIFORM_BYTES_PER_TET
 
-    L = plan.layering.n_layers
     cells = max(int(np.diff(plan.ix).max()) * int(np.diff(plan.iy).max()), 1)
-    need = 6 * L * cells * UNIFORM_BYTES_PER_TET
+    if plan.graded is not None:  # (3 tets per triangle of each layer's level: an upper bound)
+        tets = sum(6 * max(cells // 4 ** int(lv), 1) for lv in plan.graded.levels[:-1])
+        need = tets * BYTES_PER_TET
+    else:
+        tets = 6 * plan.layering.n_layers * cells
+        need = tets * UNIFORM_BYTES_PER_TET
     limits = [w.get("memory_limit") or 0 for w in client.scheduler_info()["workers"].values()]
     limit = min((v for v in limits if v), default=0)
     if limit and need > 0.9 * limit:
         raise InputError(
-            f"expected tiles that fit a worker's memory, found tiles of {6 * L * cells:,} tets needing about {need / 1e9:.1f} GB "
+            f"expected tiles that fit a worker's memory, found tiles of {tets:,} tets needing about {need / 1e9:.1f} GB "
             f"with {limit / 1e9:.1f} GB a worker; give more --tiles"
         )
 
@@ -635,18 +897,27 @@ def _run(config, out: Path, folder: Path, grid_file: Path, progress) -> TiledRes
 
 
 def _first_pass(config, plan: TilePlan, client) -> TilePlan:
-    """Pass 1: the elevations' range from every tile's window (unless the plan knows it), checked; the plan with the
-    global layering and the provenance, its tiles checked against the workers' memory."""
-    from terramesh.pipeline import check_elevation_range, layering_for
+    """Pass 1: the elevations' range (and, for the graded lattice, each level's bend) from
+    every tile's window unless the plan knows them, checked; the plan with the global layering
+    (and graded plan) and the provenance, its tiles checked against the workers' memory."""
+    from terramesh.pipeline import check_elevation_range, layering_for, plan_graded
 
-    if plan.z_range is None:
-        ranges = client.gather(client.map(tile_range, [plan] * len(plan.tiles), *zip(*plan.tiles, strict=True), pure=False))
-        zmin, zmax = min(r[0] for r in ranges), max(r[1] for r in ranges)
+    graded = plan.lattice == "graded"
+    tiles = [[plan] * len(plan.tiles), *zip(*plan.tiles, strict=True)]
+    if plan.z_range is None or (graded and plan.bends is None):
+        results = client.gather(client.map(tile_survey if graded else tile_range, *tiles, pure=False))
+        zmin, zmax = min(r[0] for r in results), max(r[1] for r in results)
+        if graded:
+            plan = replace(plan, bends=tuple(max(r[2][k] for r in results) for k in range(len(plan.level_x) - 1)))
     else:
         zmin, zmax = plan.z_range
     check_elevation_range(zmin, zmax, config)
     spacing = min(float(np.mean(np.diff(plan.x))), float(np.mean(np.diff(plan.y))))
     layering = layering_for(config, np.array([zmin, zmax]), spacing)  # (the range is all it uses)
+    if graded:
+        bends = plan.bends
+        gp = plan_graded(config, plan.shape, spacing, layering.depths[-1], bends=lambda level: bends[level])
+        plan = replace(plan, graded=gp, flatten_depth=config.flatten_depth or layering.depths[-1])
     plan = replace(plan, layering=layering, meta=_provenance(config, plan, layering, zmin, zmax))
     _check_tile_memory(plan, client)
     return plan
@@ -691,7 +962,7 @@ def _result(out: Path, folder: Path, plan: TilePlan, checks: dict, results: list
     keys = ("tile", "piece", "nodes", "tets", "valid", "failed", "seconds", "peak_rss", "min_dihedral_deg")
     return TiledResult(
         [out, folder],
-        plan.shape[0] * plan.shape[1] * (plan.layering.n_layers + 1),
+        _want(plan)["nodes"],
         tets,
         checks,
         [{k: r[k] for k in keys} for r in results],

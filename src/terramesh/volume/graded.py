@@ -754,7 +754,18 @@ def _graded_parts(surface: Surface, plan: Plan, Zlev: list):
     return np.concatenate(pts), np.concatenate(tets), np.concatenate(layer), faces, tags, levels, runs, centres
 
 
-def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth: float, materials: dict | None = None) -> TetMesh:
+def interfaces(z_top: np.ndarray, plan: Plan, *, z_ref: float, flatten_depth: float) -> list:
+    """Every interface of ``plan`` under the terrain ``z_top`` (nx, ny) (m), each at its own
+    level's nodes (see :func:`_interfaces`), for the layering's reference elevation and
+    flattening depth (m)."""
+    s = np.minimum(plan.depths / flatten_depth, 1.0)
+    s[-1] = 1.0
+    return _interfaces(z_top, plan, s, z_ref)
+
+
+def graded_lattice(
+    surface: Surface, plan: Plan, *, z_ref: float, flatten_depth: float, materials: dict | None = None, levels: list | None = None
+) -> TetMesh:
     """Build the graded lattice of ``plan`` under a structured ``surface``.
 
     Parameters
@@ -767,14 +778,17 @@ def graded_lattice(surface: Surface, plan: Plan, *, z_ref: float, flatten_depth:
         The layering's reference elevation and flattening depth (m).
     materials : dict[int, str], optional
         Material names (the block is material 1).
+    levels : list of ndarray, optional
+        The interfaces' elevations at their levels' nodes when already known (a tile's, cut
+        from those of a wider window: :func:`interfaces`).
     """
     if surface.grid_shape is None:
         raise InputError("expected a structured surface (from a grid) for the graded lattice")
     nx, ny = surface.grid_shape
     d, lv = plan.depths, plan.levels
-    s = np.minimum(d / flatten_depth, 1.0)
-    s[-1] = 1.0
-    Zlev = _interfaces(surface.points[:, 2].reshape(nx, ny), plan, s, z_ref)
+    if levels is None:
+        levels = interfaces(surface.points[:, 2].reshape(nx, ny), plan, z_ref=z_ref, flatten_depth=flatten_depth)
+    Zlev = levels
     points, tets, _, faces, tags, _, _, centres = _graded_parts(surface, plan, Zlev)
     idt = index_dtype(len(points))
     T = tets.astype(idt)
