@@ -2,15 +2,16 @@
 study area's 3-arc-second block built in tiles.
 
 Weak scaling: a synthetic DEM of N x (N W) nodes (100 m, UTM 38N) for W = 1, 2 workers, cut in
-W x 1 tiles (one tile a worker), meshed on the uniform lattice (20 layers) through the CLI on a
+W x 1 tiles (one tile a worker), meshed on the uniform lattice (20 layers; ``--lattice graded``: the
+default lattice) through the CLI on a
 LocalCluster of W single-threaded worker processes; throughput = tets / seconds of the tile
 pass (and of the whole process), peak RSS of each worker from its tiles' reports. ``--study-area``
 also builds a synthetic DEM of the paper's block at 3" (270 x 140 km at 90 m: 1557 x 3001
 pixels) in ``--study-tiles`` tiles with 2 workers and reports it.
 
-    python bench/bench_tiles.py [--n 385] [--study-area] [--study-tiles 8 4] [--layers 20]
+    python bench/bench_tiles.py [--n 385] [--study-area] [--study-tiles 8 4] [--layers 20] [--lattice graded]
 
-Prints a table, writes bench/results/tiles.json.
+Prints a table, writes bench/results/tiles.json (tiles_graded.json for the graded lattice).
 """
 
 from __future__ import annotations
@@ -30,9 +31,10 @@ sys.path.insert(0, str(HERE))
 from synthetic import write_rect_dem  # noqa: E402
 
 
-def tiled_run(dem: Path, out: Path, tiles: tuple[int, int], workers: int, layers: int) -> dict:
+def tiled_run(dem: Path, out: Path, tiles: tuple[int, int], workers: int, layers: int, lattice: str = "uniform") -> dict:
     """One CLI run: its JSON, the whole process's wall time, the tiles' peak RSS."""
-    cmd = [sys.executable, "-m", "terramesh", "mesh", str(dem), "--lattice", "uniform", "--layers", str(layers),
+    lattice_args = ["--lattice", "uniform", "--layers", str(layers)] if lattice == "uniform" else ["--lattice", "graded"]
+    cmd = [sys.executable, "-m", "terramesh", "mesh", str(dem), *lattice_args,
            "--tiles", str(tiles[0]), str(tiles[1]), "--workers", str(workers), "-o", str(out), "--no-report", "--json"]  # fmt: skip
     t = time.perf_counter()
     run = subprocess.run(cmd, capture_output=True, text=True)
@@ -54,15 +56,21 @@ def main(argv=None):
     ap.add_argument("--layers", type=int, default=20)
     ap.add_argument("--study-area", action="store_true")
     ap.add_argument("--study-tiles", type=int, nargs=2, default=(8, 4))
-    ap.add_argument("--out", default=str(HERE / "results" / "tiles.json"))
+    ap.add_argument("--lattice", choices=("uniform", "graded"), default="uniform")
+    ap.add_argument("--sample", type=int, default=0, help="also an N x N DEM at --sample-spacing (1-arc-second density) in tiles")
+    ap.add_argument("--sample-tiles", type=int, nargs=2, default=(4, 4))
+    ap.add_argument("--sample-spacing", type=float, default=30.0)
+    ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
-    rows = {"weak": [], "study_area": None}
+    if args.out is None:
+        args.out = str(HERE / "results" / ("tiles.json" if args.lattice == "uniform" else "tiles_graded.json"))
+    rows = {"weak": [], "study_area": None, "sample": None}
     with tempfile.TemporaryDirectory() as tmp:
         t = Path(tmp)
         print(f"{'workers':>7} {'DEM':>11} {'M tets':>8} {'tile pass s':>12} {'wall s':>7} {'M tets/s':>9} {'peak GB/worker':>15}")
         for w in (1, 2):
             dem = write_rect_dem(t / f"d{w}.tif", args.n, args.n * w - (w - 1), seed=w)
-            r = tiled_run(dem, t / f"w{w}.pvtu", (w, 1), w, args.layers)
+            r = tiled_run(dem, t / f"w{w}.pvtu", (w, 1), w, args.layers, args.lattice)
             r.update(workers=w, dem=[args.n, args.n * w - (w - 1)], rate=r["tets"] / r["seconds"]["tiles"])
             rows["weak"].append(r)
             peak = max(r["tile_peak_rss"]) / 1e9
@@ -75,7 +83,7 @@ def main(argv=None):
         print(f"throughput with 2 workers: {rows['weak_ratio']:.2f}x (tile pass), {rows['weak_ratio_wall']:.2f}x (whole process)")
         if args.study_area:
             dem = write_rect_dem(t / "study.tif", 1557, 3001, seed=3, spacing=90.0)
-            r = tiled_run(dem, t / "study.pvtu", tuple(args.study_tiles), 2, args.layers)
+            r = tiled_run(dem, t / "study.pvtu", tuple(args.study_tiles), 2, args.layers, args.lattice)
             r["dem"] = [1557, 3001]
             rows["study_area"] = r
             print(
@@ -84,6 +92,18 @@ def main(argv=None):
                 f"tile pass {r['seconds']['tiles']:.1f} s, "
                 f"wall {r['wall']:.1f} s, peak {max(r['tile_peak_rss']) / 1e9:.2f} GB a worker, {r['disk_bytes'] / 1e9:.1f} GB written, "
                 f"min dihedral {r['min_dihedral_deg']:.1f}°"
+            )
+        if args.sample:
+            n, (sx, sy) = args.sample, args.sample_tiles
+            dem = write_rect_dem(t / "sample.tif", n, n, seed=5, spacing=args.sample_spacing)
+            r = tiled_run(dem, t / "sample.pvtu", (sx, sy), 2, args.layers, args.lattice)
+            r["dem"] = [n, n]
+            rows["sample"] = r
+            per_worker = r["tets"] / sum(r["tile_seconds"])
+            print(
+                f"sample {n} x {n} at {args.sample_spacing:g} m in {sx}x{sy} tiles on 2 workers: {r['tets'] / 1e6:.1f} M tets, "
+                f"VALID={r['valid']}, tile pass {r['seconds']['tiles']:.1f} s, {per_worker / 1e6:.2f} M tets/s a worker (tiles' own "
+                f"seconds), peak {max(r['tile_peak_rss']) / 1e9:.2f} GB a worker, {r['disk_bytes'] / r['tets']:.1f} B/tet written"
             )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1, default=str))

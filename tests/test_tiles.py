@@ -124,6 +124,13 @@ def test_tiled_graded_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, co
     assert out["valid"] and all(c["passed"] for c in out["checks"].values()), out["checks"]
     assert out["tets"] == single.n_tets and out["nodes"] == single.n_points
     assert len(np.unique(parts)) == tiles[0] * tiles[1]
+    # Tiles are whole coarse cells: with the default --max-size (3 levels) bounds are multiples of 8 cells.
+    if "--max-size" not in extra:
+        for p in np.unique(parts):
+            xy = tiled.points[np.unique(tiled.tets[parts == p])][:, :2]
+            i = np.round((xy - tiled.points[:, :2].min(axis=0)) / 100.0).astype(int)
+            for lo, hi, n in ((i[:, 0].min(), i[:, 0].max(), cols), (i[:, 1].min(), i[:, 1].max(), rows)):
+                assert lo % 8 == 0 and (hi % 8 == 0 or hi == n - 1) and hi - lo >= 8
     if terrain is _steep:  # (the case is only a test of the halo if the bound binds)
         from terramesh.volume.graded import interface_reach, interfaces, make_plan
 

@@ -23,9 +23,13 @@ block's four walls) gathered into ``OUT/OUT_faces.vtu``. The pieces go into a te
 beside OUT that becomes ``OUT/`` only when every tile and check has passed: a lost worker's tile
 is retried by Dask (a piece is written whole or not at all), and a failed run leaves nothing.
 
-Scope (refused with a one-line error otherwise): the uniform lattice (the graded lattice's
-interfaces are bounded by the one above over each coarse node's star, a chain that couples
-columns ever further across tile lines: not yet), no --faults, --layer, --split-faults or
+The graded lattice (the default) is tiled too: tile bounds are nodes of every level its
+plan can reach, pass 1 also gathers each level's bend (the global plan needs their maximum),
+and each tile computes the interfaces on a window wider than it by their reach (each one is
+bounded over a coarse star by the one above) and cuts them to it — DESIGN.md, "The graded
+lattice in tiles".
+
+Scope (refused with a one-line error otherwise): no --faults, --layer, --split-faults or
 --points, one ``.pvtu`` output (``terramesh export OUT.pvtu OUT.msh --keep-partitions`` for
 gmsh's). A projected DEM used at its pixel centres (whole or cropped by ``--bbox``) is read by
 the workers in windows of the file itself; a DEM that must be reprojected, resampled or filled
@@ -165,8 +169,8 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     given = [flag for on, flag in refused if on]
     if given:
         raise InputError(
-            f"expected --tiles without {', '.join(given)} (tiled runs mesh a DEM on the uniform lattice, without faults or "
-            "layers yet), found them together"
+            f"expected --tiles without {', '.join(given)} (tiled runs mesh a DEM on the graded or uniform lattice, without "
+            "faults or layers yet), found them together"
         )
     from terramesh.pipeline import resolve_lattice
 
