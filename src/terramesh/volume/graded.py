@@ -492,15 +492,15 @@ class Level:
         return self.base + (i * len(self.yi) + j) * self.n + k
 
 
-def _level_prisms(lev: Level, xy: np.ndarray, top: bool, bottom: bool):
-    """Tets of a run's prisms (split by the lowest-index rule), its wall faces and, if it
-    holds the first or last interface, its top or bottom faces: (tets, [faces], [tags])."""
+def _level_prisms(lev: Level, xy: np.ndarray, top: bool, bottom: bool, idt=np.int64):
+    """The tets of a run's first layer of prisms (split by the lowest-index rule; layer q's are
+    these + q, see :func:`_fill_prisms`), its wall faces and, if it holds the first or last
+    interface, its top or bottom faces: (layer-0 tets in ``idt``, [faces], [tags])."""
     n_r, tri, base = lev.n, lev.tri, lev.base
-    tets, faces, tags = np.zeros((0, 4), np.int64), [], []
+    layer0, faces, tags = np.zeros((0, 4), idt), [], []
     if n_r > 1:
         b = tri * n_r + base
-        layer0 = split_prisms(np.concatenate([b + 1, b], axis=1))
-        tets = (layer0[None, :, :] + np.arange(n_r - 1)[:, None, None]).reshape(-1, 4)
+        layer0 = split_prisms(np.concatenate([b + 1, b], axis=1)).astype(idt)
         edges = boundary_edges(tri, len(lev.cols))
         wc, wl, wt = wall_faces(edges, side_tags(xy, edges), n_r - 1)  # same rule as the shell
         faces.append(wc * n_r + wl + base)
@@ -511,7 +511,15 @@ def _level_prisms(lev: Level, xy: np.ndarray, top: bool, bottom: bool):
     if bottom:
         faces.append((tri * n_r + base + n_r - 1)[:, ::-1])
         tags.append(np.full(len(tri), TAG_IDS["bottom"], np.int32))
-    return tets, faces, tags
+    return layer0, faces, tags
+
+
+def _fill_prisms(out: np.ndarray, layer0: np.ndarray, n_layers: int) -> None:
+    """Write a run's ``n_layers`` layers of prism tets into ``out`` (n_layers len(layer0), 4),
+    layer-major: layer q is ``layer0 + q`` (ids of one column are consecutive). In place: the
+    bulk of the lattice is made once, in its final index type."""
+    view = out.reshape(n_layers, len(layer0), 4)
+    np.add(layer0[None, :, :], np.arange(n_layers, dtype=out.dtype)[:, None, None], out=view)
 
 
 def _transition_sides(f: Level, c: Level, fx, fy, horizontal: bool):
@@ -710,15 +718,18 @@ def _cell_counts(centres: list) -> dict:
     return {"transition_cells": [n for n, _ in centres], "coned_cells": [k for _, k in centres]}
 
 
-def _graded_parts(surface: Surface, plan: Plan, Zlev: list):
+def _graded_parts(surface: Surface, plan: Plan, Zlev: list, with_layer: bool = False):
     """The graded lattice's pieces for interface elevations ``Zlev`` (each at its own level's
     nodes, as :func:`_interfaces` gives them): points,
-    tets with the plan layer of each, faces and tags, the runs (``Level`` records) and the
-    transition cells per transition."""
+    tets (in the index type of an upper bound of the nodes: the bulk is never int64 when the
+    ids fit 32 bits) with, if ``with_layer``, the plan layer of each (else None), faces and
+    tags, the runs (``Level`` records) and the transition cells per transition."""
     nx, ny = surface.grid_shape
     d, lv = plan.depths, plan.levels
     # Runs of consecutive interfaces on one level: prisms inside each, transitions between.
     runs = np.split(np.arange(len(d)), np.flatnonzero(np.diff(lv)) + 1)
+    sizes = [len(plan.xi[int(lv[ks[0]])]) * len(plan.yi[int(lv[ks[0]])]) for ks in runs]
+    idt = index_dtype(sum(n * len(ks) for n, ks in zip(sizes, runs, strict=True)) + sum(sizes[1:]))  # (+ centres at most)
     pts, tets, layer, faces, tags, levels = [], [], [], [], [], []
     base = 0
     for ks in runs:
@@ -735,9 +746,10 @@ def _graded_parts(surface: Surface, plan: Plan, Zlev: list):
         tri = surface.triangles.astype(np.int64) if level == 0 else structured_triangles(len(xi), len(yi))
         lev = Level(level, base, n_r, xi, yi, tri, cols)
         levels.append(lev)
-        t, f, g = _level_prisms(lev, xy, top=ks[0] == 0, bottom=ks[-1] == len(d) - 1)
-        tets.append(t)
-        layer.append(ks[0] + np.repeat(np.arange(max(n_r - 1, 0)), 3 * len(tri)))  # prisms are layer-major
+        layer0, f, g = _level_prisms(lev, xy, top=ks[0] == 0, bottom=ks[-1] == len(d) - 1, idt=idt)
+        tets.append((layer0, max(n_r - 1, 0)))
+        if with_layer:
+            layer.append(ks[0] + np.repeat(np.arange(max(n_r - 1, 0)), 3 * len(tri)))  # prisms are layer-major
         faces += f
         tags += g
         base += len(P)
@@ -746,12 +758,19 @@ def _graded_parts(surface: Surface, plan: Plan, Zlev: list):
         centre, t, f, g = _transition_cells(fine, coarse, np.concatenate(pts), base)
         pts.append(centre)
         base += len(centre)
-        tets.append(t)
-        layer.append(np.full(len(t), runs[r][-1]))  # the transition layer under the run's last interface
+        tets.append((t.astype(idt, copy=False), 1))
+        if with_layer:
+            layer.append(np.full(len(t), runs[r][-1]))  # the transition layer under the run's last interface
         faces += f
         tags += g
         centres.append(((len(coarse.xi) - 1) * (len(coarse.yi) - 1), len(centre)))
-    return np.concatenate(pts), np.concatenate(tets), np.concatenate(layer), faces, tags, levels, runs, centres
+    layer = np.concatenate(layer) if with_layer else None
+    T = np.empty((sum(len(t) * n for t, n in tets), 4), idt)
+    at = 0
+    for t, n in tets:  # (the prisms' layers written in place; the transitions copied)
+        _fill_prisms(T[at : at + len(t) * n], t, n)
+        at += len(t) * n
+    return np.concatenate(pts), T, layer, faces, tags, levels, runs, centres
 
 
 def interfaces(z_top: np.ndarray, plan: Plan, *, z_ref: float, flatten_depth: float) -> list:
@@ -791,7 +810,7 @@ def graded_lattice(
     Zlev = levels
     points, tets, _, faces, tags, _, _, centres = _graded_parts(surface, plan, Zlev)
     idt = index_dtype(len(points))
-    T = tets.astype(idt)
+    T = tets.astype(idt, copy=False)
     info = {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref, "flatten_depth": flatten_depth, **_cell_counts(centres)}
     lattice = Lattice("graded", info)
     mesh = TetMesh(
@@ -930,7 +949,7 @@ def graded_layered_lattice(surface: Surface, plan_for, bases: np.ndarray, names:
                 log.warning("graded lattice: no room for a coarsening between the layers (%s): none made", exc)
                 fine = bottom
     lv = plan.levels
-    points, tets, layer, faces, tags, levels, runs, centres = _graded_parts(surface, plan, at_levels(Zfull, plan))
+    points, tets, layer, faces, tags, levels, runs, centres = _graded_parts(surface, plan, at_levels(Zfull, plan), with_layer=True)
     node, used = _merged_columns(points, levels)
 
     def mapped(a):
