@@ -32,12 +32,16 @@ log = logging.getLogger(__name__)
 
 STAGES = ("read", "grid", "faults", "surface", "geology", "plan", "shell", "volume", "split", "validate", "write")
 #: Peak bytes per tet of build + validate: the process's peak RSS through the CLI less ~0.2 GB of
-#: interpreter and libraries (bench/README.md, issue 16: the graded default 102 / 110 / 104 B/tet
-#: at 9.7 / 38.8 / 155 M tets), the largest, rounded up; the 10 % kept free by the check is the
-#: margin. The uniform lattice measured 53-80 B/tet (55 at 31.5 M tets, 80 at 11.5 M). (It was 64
-#: for the graded one, from tracemalloc, which misses what the allocator keeps: a 2049² run needing
-#: 16.4 GB passed the check as 10 GB.)
-BYTES_PER_TET = 112
+#: interpreter and libraries (bench/README.md, issue 16: the graded default 59 / 64 / 65 B/tet at
+#: 10.0 / 40.0 / 155 M tets since its tets are made in place in their final type; it was
+#: 102-110), a quarter over the largest; the guard multiplies it by an upper bound of the tets
+#: (3 per upper-level triangle of each layer: 11 % over at 2049²) and keeps 10 % free. The
+#: uniform lattice measured 53-80 B/tet (55 at 31.5 M tets, 80 at 11.5 M). (It was 64 for the
+#: graded one, from tracemalloc, which misses what the allocator keeps: a 2049² run needing 16.4 GB
+#: passed the check as 10 GB.) The graded lattice with horizons maps every tet through its merged
+#: columns (int64 copies): it keeps the earlier 2 x 112.
+BYTES_PER_TET = 80
+GRADED_LAYERED_BYTES_PER_TET = 224
 UNIFORM_BYTES_PER_TET = 96
 #: The finished mesh held while it is written (tets, points, faces and their tags).
 MESH_BYTES_PER_TET = 28
@@ -404,7 +408,9 @@ def _graded_layered(geology, grid: Grid, surface: Surface, layering: Layering, c
 
     def plan_for(fine_depth: float):
         plan = graded_plan(config, grid, surface, layering, min_surface_depth=fine_depth, blend=False)
-        _check_size(2 * _graded_tets(plan, surface), 2 * len(surface.points) * (plan.levels == 0).sum(), config.output)
+        _check_size(
+            _graded_tets(plan, surface), 2 * len(surface.points) * (plan.levels == 0).sum(), config.output, GRADED_LAYERED_BYTES_PER_TET
+        )
         return plan
 
     mesh, info = graded_layered_lattice(surface, plan_for, geology.bases.reshape(geology.n_layers, -1), geology.names)
