@@ -124,6 +124,7 @@ def test_tiled_graded_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, co
     assert out["valid"] and all(c["passed"] for c in out["checks"].values()), out["checks"]
     assert out["tets"] == single.n_tets and out["nodes"] == single.n_points
     assert len(np.unique(parts)) == tiles[0] * tiles[1]
+    assert main(["check", str(tmp_path / "t.pvtu")]) == 0 and "VALID" in capsys.readouterr().out
     # Tiles are whole coarse cells: with the default --max-size (3 levels) bounds are multiples of 8 cells.
     if "--max-size" not in extra:
         for p in np.unique(parts):
