@@ -224,7 +224,8 @@ def face_census(
         (0 = not a face of the mesh, 1 = on its boundary, 2 = internal).
     max_keys : int, optional
         Most keys held at once (8 bytes each). Default: all ``4 m`` up to 2**25, beyond
-        that ``2 m`` (16 bytes per tet). The faces are then split into partitions of their
+        that ``m`` (8 bytes per tet: the uniform lattice at 513² peaks at 46.5 B/tet through
+        the CLI with it, 54.6 with ``2 m``, in the same time). The faces are then split into partitions of their
         lowest vertex id (every copy of a face has the same lowest id): one pass counts the
         partitions, one more per partition fills and sorts it.
     workers : int
@@ -282,7 +283,7 @@ def _census(tets, n_points: int, codec: FaceCodec, query, max_keys) -> FaceCensu
     local = not codec.fits
     n_faces = 4 * len(tets)
     if max_keys is None:
-        max_keys = n_faces if n_faces <= (1 << 25) else max(1 << 25, 2 * len(tets))
+        max_keys = n_faces if n_faces <= (1 << 25) else max(1 << 25, len(tets))
     parts = max(1, -(-n_faces // max_keys))
     if local:
         parts = max(parts, -(-int(n_points) // max(1, KEY_LIMIT // span)))
