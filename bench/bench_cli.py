@@ -8,13 +8,16 @@ process, in-process timing as bench_core.py). Ratio = terramesh's tets/s over HX
 
     python bench/bench_cli.py [--sizes 257 513] [--repeat 3]
 
-Prints a table, writes bench/results/cli.json (each terramesh figure the median of --repeat runs).
+Prints a table, writes bench/results/cli.json (each terramesh figure the median of --repeat runs;
+validation's share of the wall time and of the stages' sum; the process's peak RSS per tet, the
+largest of the runs, from ``os.wait4``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -48,10 +51,24 @@ def cli(dem: Path, out: Path, extra: list[str]) -> dict:
         *extra,
     ]
     t = time.perf_counter()
-    run = subprocess.run(cmd, capture_output=True, text=True, check=True)
-    wall = time.perf_counter() - t
-    r = json.loads(run.stdout)
-    return {"wall": wall, "tets": r["tets"], "valid": r["valid"], "seconds": r["seconds"]}
+    with tempfile.TemporaryFile("w+") as so:
+        proc = subprocess.Popen(cmd, stdout=so, stderr=subprocess.DEVNULL, text=True)
+        _, status, usage = os.wait4(proc.pid, 0)  # (this child's own peak RSS, KiB on Linux)
+        wall = time.perf_counter() - t
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            raise SystemExit(f"terramesh failed ({proc.returncode}): {' '.join(cmd)}")
+        so.seek(0)
+        r = json.loads(so.read())
+    peak = usage.ru_maxrss * 1024
+    return {
+        "wall": wall,
+        "tets": r["tets"],
+        "valid": r["valid"],
+        "seconds": r["seconds"],
+        "peak_rss": peak,
+        "bytes_per_tet": peak / r["tets"],
+    }
 
 
 def main(argv=None):
@@ -61,7 +78,7 @@ def main(argv=None):
     ap.add_argument("--out", default=str(HERE / "results" / "cli.json"))
     args = ap.parse_args(argv)
     rows = []
-    print(f"{'N':>5} {'tool':<20} {'tets':>11} {'wall s':>8} {'M tets/s':>9} {'validate share':>15} {'x HXT':>7}")
+    print(f"{'N':>5} {'tool':<20} {'tets':>11} {'wall s':>8} {'M tets/s':>9} {'validate/wall':>14} {'B/tet':>6} {'x HXT':>7}")
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
             dem = write_dem(Path(tmp) / f"syn{n}.tif", n)
@@ -72,11 +89,14 @@ def main(argv=None):
                 runs = [cli(dem, Path(tmp) / f"{name}{n}.vtu", extra) for _ in range(args.repeat)]
                 wall = statistics.median(r["wall"] for r in runs)
                 share = statistics.median(r["seconds"]["validate"] / sum(r["seconds"].values()) for r in runs)
+                of_wall = statistics.median(r["seconds"]["validate"] / r["wall"] for r in runs)
+                bpt = max(r["bytes_per_tet"] for r in runs)
                 r = dict(runs[0], N=n, lattice=name, wall=wall, walls=[x["wall"] for x in runs], validate_share=share)
+                r.update(validate_share_of_wall=of_wall, bytes_per_tet=bpt)
                 r["ratio"] = r["tets"] / wall / rate_hxt
                 rows.append(r)
                 tool, rate = "terramesh CLI " + name, r["tets"] / wall / 1e6
-                print(f"{n:>5} {tool:<20} {r['tets']:>11,} {wall:>8.2f} {rate:>9.2f} {share:>15.1%} {r['ratio']:>7.1f}")
+                print(f"{n:>5} {tool:<20} {r['tets']:>11,} {wall:>8.2f} {rate:>9.2f} {of_wall:>14.1%} {bpt:>6.0f} {r['ratio']:>7.1f}")
             rows.append(dict(hxt, N=n))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1, default=str))
