@@ -1,10 +1,4 @@
-"""The version, single-sourced from the installed package's metadata (pyproject.toml)."""
+"""The version, single-sourced here: pyproject.toml reads it (``[tool.setuptools.dynamic]``), so
+the CLI's start does not import ``importlib.metadata`` (~30 ms) to learn it."""
 
-from __future__ import annotations
-
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("terramesh")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree that was never installed
-    __version__ = "0+unknown"
+__version__ = "0.1.0"
