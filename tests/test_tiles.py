@@ -96,8 +96,10 @@ def _steep(rows: int, cols: int) -> np.ndarray:
         (41, 49, (2, 2), _terrain, ()),
         pytest.param(130, 97, (4, 3), _terrain, ("--depth", "20000", "--diagonal", "best_fit"), marks=pytest.mark.slow),
         pytest.param(120, 900, (5, 1), _steep, ("--depth", "6000", "--any-elevation"), marks=pytest.mark.slow),
+        pytest.param(67, 83, (3, 2), _terrain, ("--depth", "5000", "--surface-layers", "3"), marks=pytest.mark.slow),
+        pytest.param(58, 77, (2, 2), _terrain, ("--depth", "4000", "--max-size", "200"), marks=pytest.mark.slow),
     ],
-    ids=["2x2", "4x3-deep-best-fit", "5x1-steep-bound-binding"],
+    ids=["2x2", "4x3-deep-best-fit", "5x1-steep-bound-binding", "3x2-odd-sizes-3-surface-layers", "2x2-max-size-2h"],
 )
 def test_tiled_graded_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, cols, tiles, terrain, extra):
     """The graded default in tiles: each tile's interfaces computed on a window wider than it
