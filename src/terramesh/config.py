@@ -127,7 +127,7 @@ class MeshConfig:
     partitions: int | None = _opt(None, "N METIS parts: OUT.pvtu pieces, OUT.msh partitioned entities (global node ids)", type=int)
     tiles: tuple | None = _opt(
         help="build in NX x NY tiles on Dask distributed, each worker reading its DEM window and writing its piece of "
-        "OUT.pvtu (uniform lattice, projected DEM at its pixel centres)",
+        "OUT.pvtu (graded or uniform lattice, no faults or layers; a DEM to reproject or resample is gridded once first)",
         nargs=2,
         type=int,
         metavar=("NX", "NY"),
