@@ -116,6 +116,11 @@ class TilePlan:
         return len(self.x), len(self.y)
 
     @property
+    def spacing(self) -> float:
+        """The grid's smaller mean node spacing (m), as the single-machine run takes it."""
+        return _spacing(self.x, self.y)
+
+    @property
     def tiles(self) -> list[tuple[int, int]]:
         """(a, b) of every tile, piece order (k = a NY + b)."""
         return [(a, b) for a in range(len(self.ix) - 1) for b in range(len(self.iy) - 1)]
@@ -235,12 +240,17 @@ def _layout(config, tiles, folder: Path, name: str, **raster) -> TilePlan:
     )  # fmt: skip
 
 
+def _spacing(x: np.ndarray, y: np.ndarray) -> float:
+    """min(Grid.spacing) of a grid of node coordinates ``x``, ``y`` (m)."""
+    return min(float(np.mean(np.diff(x))), float(np.mean(np.diff(y))))
+
+
 def _deepest_level(config, x: np.ndarray, y: np.ndarray) -> int:
     """The deepest level the graded plan can reach under ``--max-size`` (its rule: the spacing
     doubles while twice it is at most the largest size)."""
     from terramesh.volume.graded import MAX_SIZE_FACTOR
 
-    h = min(float(np.mean(np.diff(x))), float(np.mean(np.diff(y))))
+    h = _spacing(x, y)
     largest = MAX_SIZE_FACTOR * h if config.max_size is None else config.max_size
     t, level = h, 0
     while 2 * t <= largest and level < 62:
@@ -334,7 +344,7 @@ def _window(lo: int, hi: int, n: int, halo: int, step: int, lists: tuple) -> tup
 
 def _within(lists: tuple, lo: int, hi: int) -> list:
     """Each level's node indices within lo..hi, from lo."""
-    return [np.asarray(lv)[(np.asarray(lv) >= lo) & (np.asarray(lv) <= hi)] - lo for lv in lists]
+    return [lv[(lv >= lo) & (lv <= hi)] - lo for lv in map(np.asarray, lists)]
 
 
 def tile_survey(plan: TilePlan, a: int, b: int) -> tuple[float, float, tuple]:
@@ -369,21 +379,34 @@ def _global_ids(plan: TilePlan, a: int, b: int, L: int, n_tets: int):
     nx, ny = plan.shape
     i0, j0 = int(plan.ix[a]), int(plan.iy[b])
     ni, nj = int(plan.ix[a + 1]) - i0 + 1, int(plan.iy[b + 1]) - j0 + 1
-    L1 = L + 1
-    il, jl = np.divmod(np.arange(ni * nj, dtype=np.int64), nj)
-    column = (il + i0) * ny + (jl + j0)
-    nodes = (column[:, None] * L1 + np.arange(L1)).ravel()
-    # tet = (k, local triangle p, split s) with p = 2 (il (nj - 1) + jl) + h
-    m_local, m = 2 * (ni - 1) * (nj - 1), 2 * (nx - 1) * (ny - 1)
-    q = np.arange(m_local, dtype=np.int64)
-    quad, h = np.divmod(q, 2)
-    qi, qj = np.divmod(quad, nj - 1)
-    p_global = 2 * ((qi + i0) * (ny - 1) + (qj + j0)) + h
-    k = np.arange(L, dtype=np.int64)[:, None]
-    tets = ((k * m + p_global[None, :])[:, :, None] * 3 + np.arange(3)).ravel()
+    _, _, column = _columns(ni, nj, i0, j0, ny)
+    nodes = (column[:, None] * (L + 1) + np.arange(L + 1)).ravel()
+    tets = _prism_ids(0, _triangle_ids(ni, nj, i0, j0, ny), 2 * (nx - 1) * (ny - 1), L)
     if len(tets) != n_tets:
         raise MeshingError(f"expected {len(tets)} tets in tile ({a}, {b}), found {n_tets}")
     return nodes, tets
+
+
+def _columns(ni: int, nj: int, i0: int, j0: int, ny: int):
+    """Grid indices (I, J) and global column ``I ny + J`` of the nodes of an ni x nj sub-grid
+    whose first node is (i0, j0) of a grid ``ny`` nodes along y, in the sub-grid's order."""
+    il, jl = np.divmod(np.arange(ni * nj, dtype=np.int64), nj)
+    I, J = il + i0, jl + j0
+    return I, J, I * ny + J
+
+
+def _triangle_ids(ni: int, nj: int, i0: int, j0: int, ny: int) -> np.ndarray:
+    """Global index ``2 (i (ny - 1) + j) + h`` of each triangle of that sub-grid (two a quad,
+    quad-major: the structured triangulations' order, local and global alike)."""
+    _, _, q = _columns(ni - 1, nj - 1, i0, j0, ny - 1)
+    return (2 * q[:, None] + np.arange(2)).ravel()
+
+
+def _prism_ids(first: int, p: np.ndarray, m: int, layers: int) -> np.ndarray:
+    """Global ids of the split prisms' tets over triangles ``p`` (global indices among ``m``)
+    in ``layers`` layers, layer-major, three a prism: ``first + (k m + p) 3 + s``."""
+    k = np.arange(layers, dtype=np.int64)[:, None]
+    return (first + ((k * m + p[None, :])[:, :, None] * 3 + np.arange(3))).ravel()
 
 
 def _owner_piece(plan: TilePlan, i: np.ndarray, j: np.ndarray) -> np.ndarray:
@@ -531,8 +554,9 @@ def _graded_tile(plan: TilePlan, a: int, b: int):
 
 def _runs(gp) -> list:
     """(level, interfaces) of each run of consecutive interfaces on one level."""
-    lv = gp.levels
-    return [(int(lv[ks[0]]), len(ks)) for ks in np.split(np.arange(len(lv)), np.flatnonzero(np.diff(lv)) + 1)]
+    from terramesh.volume.graded import plan_runs
+
+    return [(int(gp.levels[ks[0]]), len(ks)) for ks in plan_runs(gp)]
 
 
 def _graded_counts(gp) -> dict:
@@ -565,23 +589,17 @@ def _graded_ids(gp, tx: list, ty: list, i0: int, j0: int, n_tets: int):
     nodes, ci, cj, tets = [], [], [], []
     off = [(int(np.searchsorted(gp.xi[lv], i0)), int(np.searchsorted(gp.yi[lv], j0))) for lv, _ in runs]
 
-    def tri_ids(r):  # global index of each of the tile's triangles of run r's level (quad-major)
+    def tri_ids(r):  # global index of each of the tile's triangles of run r's level
         lv = runs[r][0]
-        nx, ny, NY = len(tx[lv]), len(ty[lv]), len(gp.yi[lv])
-        qi, qj = np.divmod(np.arange((nx - 1) * (ny - 1), dtype=np.int64), ny - 1)
-        q = (qi + off[r][0]) * (NY - 1) + (qj + off[r][1])
-        return (2 * q[:, None] + np.arange(2)).ravel()
+        return _triangle_ids(len(tx[lv]), len(ty[lv]), *off[r], len(gp.yi[lv]))
 
     for r, (lv, n) in enumerate(runs):
-        I, J = np.meshgrid(np.arange(len(tx[lv])) + off[r][0], np.arange(len(ty[lv])) + off[r][1], indexing="ij")
-        col = (I * len(gp.yi[lv]) + J).ravel()
+        I, J, col = _columns(len(tx[lv]), len(ty[lv]), *off[r], len(gp.yi[lv]))
         nodes.append(c["node0"][r] + (col[:, None] * n + np.arange(n)).ravel())
-        ci.append(np.repeat(np.asarray(gp.xi[lv])[I.ravel()], n))
-        cj.append(np.repeat(np.asarray(gp.yi[lv])[J.ravel()], n))
+        ci.append(np.repeat(np.asarray(gp.xi[lv])[I], n))
+        cj.append(np.repeat(np.asarray(gp.yi[lv])[J], n))
         if n > 1:
-            m = 2 * (len(gp.xi[lv]) - 1) * (len(gp.yi[lv]) - 1)
-            p = tri_ids(r)
-            tets.append((c["tet0"][r] + ((np.arange(n - 1)[:, None] * m + p[None, :])[:, :, None] * 3 + np.arange(3))).ravel())
+            tets.append(_prism_ids(c["tet0"][r], tri_ids(r), 2 * (len(gp.xi[lv]) - 1) * (len(gp.yi[lv]) - 1), n - 1))
     for r in range(len(runs) - 1):
         tets += _transition_ids(gp, runs[r][0], tx, ty, off[r + 1], c["trans0"][r], tri_ids(r))
     tets = np.concatenate(tets) if tets else np.zeros(0, np.int64)
@@ -619,8 +637,7 @@ def _transition_ids(gp, lv: int, tx: list, ty: list, coff: tuple, base: int, top
             for j in range(int(span)):
                 out.append(first + before * per + j * block + pos)
         start += (NCx * int(syg.sum())) if along_y else (NCy * int(sxg.sum()))
-    cell = I * NCy + J
-    out.append(start + (2 * cell[:, None] + np.arange(2)).ravel())
+    out.append(start + _triangle_ids(ncx + 1, ncy + 1, *coff, NCy + 1))  # (the coarse quads' two bottom triangles)
     return out
 
 
@@ -916,11 +933,10 @@ def _first_pass(config, plan: TilePlan, client) -> TilePlan:
     else:
         zmin, zmax = plan.z_range
     check_elevation_range(zmin, zmax, config)
-    spacing = min(float(np.mean(np.diff(plan.x))), float(np.mean(np.diff(plan.y))))
-    layering = layering_for(config, np.array([zmin, zmax]), spacing)  # (the range is all it uses)
+    layering = layering_for(config, np.array([zmin, zmax]), plan.spacing)  # (the range is all it uses)
     if graded:
         bends = plan.bends
-        gp = plan_graded(config, plan.shape, spacing, layering.depths[-1], bends=lambda level: bends[level])
+        gp = plan_graded(config, plan.shape, plan.spacing, layering.depths[-1], bends=lambda level: bends[level])
         plan = replace(plan, graded=gp, flatten_depth=config.flatten_depth or layering.depths[-1])
     plan = replace(plan, layering=layering, meta=_provenance(config, plan, layering, zmin, zmax))
     _check_tile_memory(plan, client)

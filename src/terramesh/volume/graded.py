@@ -52,6 +52,17 @@ def coarse_indices(n: int) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(steps)])
 
 
+def coarser(xi: np.ndarray, yi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The next level's node indices (into the surface grid) of a level of nodes ``xi`` x ``yi``."""
+    return xi[coarse_indices(len(xi))], yi[coarse_indices(len(yi))]
+
+
+def plan_runs(plan: Plan) -> list:
+    """The runs of consecutive interfaces on one level of ``plan``: a list of index arrays
+    (prisms inside each run, a transition layer between two)."""
+    return np.split(np.arange(len(plan.levels)), np.flatnonzero(np.diff(plan.levels)) + 1)
+
+
 def structured_triangles(nx: int, ny: int, ac: np.ndarray | None = None) -> np.ndarray:
     """Triangles of an nx x ny node grid (node i * ny + j), two per quad, quad-major order,
     counter-clockwise from above; ``ac`` (nx - 1, ny - 1) picks the a-c diagonal (default
@@ -165,7 +176,7 @@ def _coarsen(depths: list, levels: list, xi: list, yi: list, t: float, total: fl
     followed by ``per_level`` layers of its spacing (more where :func:`_blend_layers` asks);
     returns the last layer thickness (m)."""
     while depths[-1] < total:
-        cx, cy = xi[-1][coarse_indices(len(xi[-1]))], yi[-1][coarse_indices(len(yi[-1]))]
+        cx, cy = coarser(xi[-1], yi[-1])
         can = (len(cx) < len(xi[-1]) or len(cy) < len(yi[-1])) and 2 * t <= max_size
         if not (can and depths[-1] + 2 * t < total):
             break
@@ -194,7 +205,7 @@ def level_lists(nx: int, ny: int, n_levels: int) -> tuple[list, list]:
     stops coarsening): (xi list, yi list)."""
     xi, yi = [np.arange(nx)], [np.arange(ny)]
     while len(xi) < n_levels:
-        cx, cy = xi[-1][coarse_indices(len(xi[-1]))], yi[-1][coarse_indices(len(yi[-1]))]
+        cx, cy = coarser(xi[-1], yi[-1])
         if len(cx) == len(xi[-1]) and len(cy) == len(yi[-1]):
             break
         xi.append(cx)
@@ -232,9 +243,8 @@ def _blend_layers(bends, xi: list, yi: list, t: float) -> int:
     sees it (the largest difference e = ``bends(level)``, m, spread evenly over them) thins
     none below :data:`MIN_BLEND_THICKNESS`: ceil(e / ((1 - f) t)), at most
     :data:`MAX_BLEND_LAYERS`; 0 where the level cannot coarsen."""
-    a, b = xi[-1], yi[-1]
-    cx, cy = a[coarse_indices(len(a))], b[coarse_indices(len(b))]
-    if len(cx) == len(a) and len(cy) == len(b):
+    cx, cy = coarser(xi[-1], yi[-1])
+    if len(cx) == len(xi[-1]) and len(cy) == len(yi[-1]):
         return 0
     e = float(bends(len(xi) - 1))
     return min(MAX_BLEND_LAYERS, int(np.ceil(e / ((1.0 - MIN_BLEND_THICKNESS) * t) - 1e-9)))
@@ -726,8 +736,7 @@ def _graded_parts(surface: Surface, plan: Plan, Zlev: list, with_layer: bool = F
     tags, the runs (``Level`` records) and the transition cells per transition."""
     nx, ny = surface.grid_shape
     d, lv = plan.depths, plan.levels
-    # Runs of consecutive interfaces on one level: prisms inside each, transitions between.
-    runs = np.split(np.arange(len(d)), np.flatnonzero(np.diff(lv)) + 1)
+    runs = plan_runs(plan)
     sizes = [len(plan.xi[int(lv[ks[0]])]) * len(plan.yi[int(lv[ks[0]])]) for ks in runs]
     idt = index_dtype(sum(n * len(ks) for n, ks in zip(sizes, runs, strict=True)) + sum(sizes[1:]))  # (+ centres at most)
     pts, tets, layer, faces, tags, levels = [], [], [], [], [], []
@@ -807,8 +816,7 @@ def graded_lattice(
     d, lv = plan.depths, plan.levels
     if levels is None:
         levels = interfaces(surface.points[:, 2].reshape(nx, ny), plan, z_ref=z_ref, flatten_depth=flatten_depth)
-    Zlev = levels
-    points, tets, _, faces, tags, _, _, centres = _graded_parts(surface, plan, Zlev)
+    points, tets, _, faces, tags, _, _, centres = _graded_parts(surface, plan, levels)
     idt = index_dtype(len(points))
     T = tets.astype(idt, copy=False)
     info = {"depths": d.tolist(), "levels": lv.tolist(), "z_ref": z_ref, "flatten_depth": flatten_depth, **_cell_counts(centres)}
