@@ -269,3 +269,15 @@ def test_terrain_no_steeper_than_60_degrees_meshes_without_slivers(tmp_path_fact
     res = tm.build_mesh(tm.MeshConfig(dem=str(path)))
     q = res.report.stats["quality"]
     assert res.report.valid and q["min_dihedral_deg"] >= 5.0, q.get("sliver")
+
+
+def test_interface_reach_of_a_20_km_block():
+    # README: the tiled graded run's halo is "~300 cells for a 20 km block at 100 m, ~1,000 at
+    # 30 m" — the reach bound of the default plan; at least the deepest level's stars.
+    from terramesh.volume.graded import interface_reach, make_plan
+
+    for h, lo, hi in ((100.0, 250, 350), (30.0, 900, 1100)):
+        plan = make_plan(513, 513, h, 20_000.0)
+        reach = interface_reach(plan)
+        deep = int(np.count_nonzero(plan.levels[1:] == plan.levels.max()))
+        assert lo <= reach <= hi and reach >= 6 * (deep - 1)
