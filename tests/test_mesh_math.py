@@ -188,30 +188,68 @@ def _counts(c):
     return (c.n_faces, c.n_boundary, c.n_interior, c.n_nonmanifold, c.n_misfit)
 
 
-def test_census_renumbers_badly_numbered_meshes(monkeypatch):
-    # Ids too spread out to pack (here: randomly permuted, with the key limit lowered to this
-    # small mesh's scale): renumbered by x the keys fit again, the counts are the same and
-    # the boundary codes still match the faces given in the original numbering.
-    import terramesh.check.topology as topo
-
-    g, s, sh, m = block(tilted(12, 9, seed=5), layers=5)
-    perm = np.random.default_rng(3).permutation(m.n_points)
-    tets, faces = perm[m.tets], perm[m.boundary_faces]
-    points = np.empty_like(m.points)
-    points[perm] = m.points
-    ref = face_census(tets, m.n_points, query=faces)
-    width = topo.tet_id_spread(tets) + 1
-    monkeypatch.setattr(topo, "KEY_LIMIT", m.n_points * width * width)  # the permuted ids no longer fit
-    assert not topo.FaceCodec(m.n_points, width - 1).fits
-    slow = face_census(tets, m.n_points, query=faces)
-    fast = face_census(tets, m.n_points, query=faces, order=points[:, 0])
-    assert slow.codec is None and fast.codec is not None and fast.codec.relabel is not None
-    for c in (slow, fast):
-        assert _counts(c) == _counts(ref)
+def _same_census(c, ref):
+    """Every field of two censuses equal: counts, boundary rows, query counts (a face repeating
+    a node has no orientation: only its ids compared)."""
+    assert _counts(c) == _counts(ref) and c.n_degenerate == ref.n_degenerate
+    flat = (ref.boundary[:, 0] == ref.boundary[:, 1]) | (ref.boundary[:, 1] == ref.boundary[:, 2])
+    np.testing.assert_array_equal(c.boundary[:, :3], ref.boundary[:, :3])
+    np.testing.assert_array_equal(c.boundary[~flat], ref.boundary[~flat])
+    if ref.query_counts is not None:
         np.testing.assert_array_equal(c.query_counts, ref.query_counts)
-        assert np.array_equal(np.sort(c.codes(faces)), np.sort(c.boundary))
-    r = tm.validate(tm.TetMesh(points, tets, m.materials, faces, m.face_tags), grid=g)
+
+
+def test_census_of_any_numbering_is_the_row_sort():
+    # The bucket census against the plain lexsort of face rows (_face_census_lexsort), on a
+    # clean block and on one with a misfit, a duplicate tet (non-manifold faces) and a
+    # degenerate tet, numbered as built, randomly permuted, and spread past 2**15 ids (the
+    # 8-byte keys) — whole, and in node ranges of at most 500 keys.
+    from terramesh.check.topology import _face_census_lexsort, face_rows
+
+    _, _, _, m = block(tilted(11, 8, seed=3), layers=4)
+    T = m.tets
+    perm = np.random.default_rng(3).permutation(m.n_points)
+    wide = np.arange(m.n_points) * 997  # (ids 0, 997, ...: tets spanning ~80,000 ids)
+    bad = np.vstack([T, T[5:6], T[7:8][:, [1, 0, 2, 3]]])
+    degenerate = np.vstack([T, [[T[0, 0], T[0, 0], T[0, 1], T[0, 2]]]])
+    for relabel, n in ((None, m.n_points), (perm, m.n_points), (wide, int(wide[-1]) + 1)):
+        for tets in (T, bad, degenerate):
+            tt = tets if relabel is None else relabel[tets]
+            faces = m.boundary_faces if relabel is None else relabel[m.boundary_faces]
+            query = np.vstack([faces, tt[:40, [0, 1, 2]], [[0, 1, n - 1]], [[0, 0, 1]]])
+            slow = _face_census_lexsort(tt, query)
+            for max_keys in (None, 500):
+                _same_census(face_census(tt, n, query=query, max_keys=max_keys), slow)
+                _same_census(face_census(tt.astype(np.int64), n, query=query, max_keys=max_keys), slow)
+            if tets is T:
+                assert slow.n_misfit == slow.n_nonmanifold == 0
+                np.testing.assert_array_equal(face_rows(faces), slow.boundary)
+            elif tets is bad:  # (the duplicate's 4 faces in 3+ tets; the flipped copy's faces too, one of them a misfit)
+                assert slow.n_misfit >= 1 and slow.n_nonmanifold >= 4
+            else:
+                assert slow.n_degenerate == 1
+    r = tm.validate(tm.TetMesh(m.points[np.argsort(perm)], perm[T], m.materials, perm[m.boundary_faces], m.face_tags))
     assert r.valid, r.failed()
+
+
+def test_census_of_a_fan_and_of_ids_it_cannot_key():
+    # A node in 80 tets (its bucket past the insertion sort's 48 keys: NumPy's sort) and tets
+    # with a negative id (the row-sort fallback): the same census as the row sort.
+    from terramesh.check.topology import _face_census_lexsort
+
+    r = 40
+    ring = 1 + np.arange(r)
+    nxt = 1 + (np.arange(r) + 1) % r
+    top, bottom = r + 1, r + 2
+    fan = np.vstack([np.column_stack([np.zeros(r, int), ring, nxt, np.full(r, top)]),
+                     np.column_stack([np.zeros(r, int), nxt, ring, np.full(r, bottom)])])  # fmt: skip
+    c = face_census(fan, r + 3)
+    _same_census(c, _face_census_lexsort(fan))
+    assert c.n_boundary == 2 * r and c.n_interior == 3 * r and c.n_misfit == c.n_nonmanifold == 0
+    neg = fan - 1
+    _same_census(face_census(neg, r + 3, query=neg[:5, :3]), _face_census_lexsort(neg, neg[:5, :3]))
+    empty = face_census(np.zeros((0, 4), np.int32), 0, query=np.zeros((0, 3), np.int64))
+    assert _counts(empty) == (0, 0, 0, 0, 0) and empty.boundary.shape == (0, 4)
 
 
 def test_census_partitions_and_fallback_agree():
@@ -230,73 +268,11 @@ def test_census_partitions_and_fallback_agree():
     assert m.n_points - len(edges) + full.n_faces - m.n_tets == 1
 
 
-def test_census_of_ids_too_spread_to_pack_is_the_same(monkeypatch):
-    # Past ~4 M lattice nodes the packed int64 face key no longer fits (issue 16's cliff); the
-    # census then keys each face relative to its lowest id's range. Forced here by a tiny key
-    # limit: the counts, the boundary codes and the query counts are the packed census's and
-    # the row-record sort's, on a clean block and on one with a misfit, a duplicate tet
-    # (non-manifold faces) and a degenerate tet.
-    from terramesh.check import topology
-
-    _, _, _, m = block(tilted(11, 8, seed=3), layers=4)
-    T = m.tets
-    bad = np.vstack([T, T[5:6], T[7:8][:, [1, 0, 2, 3]]])
-    degenerate = np.vstack([T, [[T[0, 0], T[0, 0], T[0, 1], T[0, 2]]]])  # (its faces' orientation is moot)
-    for tets in (T, bad, degenerate):
-        query = np.vstack([m.boundary_faces, tets[:40, [0, 1, 2]], [[0, 1, m.n_points - 1]]])
-        packed = face_census(tets, m.n_points, query=query)
-        slow = topology._face_census_lexsort(tets, query)
-        monkeypatch.setattr(topology, "KEY_LIMIT", 1 << 18)  # (so that nothing packs)
-        for max_keys in (None, 500):
-            local = face_census(tets, m.n_points, query=query, max_keys=max_keys)
-            assert local.codec is None and _counts(local) == _counts(packed) == _counts(slow)
-            assert local.n_degenerate == packed.n_degenerate == slow.n_degenerate
-            np.testing.assert_array_equal(local.query_counts, packed.query_counts)
-            if tets is not degenerate:
-                np.testing.assert_array_equal(local.boundary, slow.boundary)
-            np.testing.assert_array_equal(np.sort(local.codes(m.boundary_faces)), np.sort(slow.codes(m.boundary_faces)))
-        monkeypatch.undo()
-    # The validation on top of it: the same verdicts, check by check.
-    before = tm.validate(m)
-    monkeypatch.setattr(topology, "KEY_LIMIT", 1 << 18)
-    after = tm.validate(m)
-    assert {k: c.passed for k, c in after.checks.items()} == {k: c.passed for k, c in before.checks.items()} and after.valid
-
-
-def test_census_kernels_make_the_keys_of_the_numpy_statement():
-    # check/_census_kernel.py's count and fill against tet_face_keys (NumPy): per range of
-    # lowest ids, the same multiset of keys and the same degenerate count.
-    from terramesh.check import _census_kernel
-    from terramesh.check.topology import _coefficients, tet_face_keys, tet_id_spread
-
-    _, _, _, m = block(tilted(9, 7, seed=4), layers=3)
-    T = np.vstack([m.tets, [[m.tets[0, 0], m.tets[0, 0], m.tets[0, 1], m.tets[0, 2]]]])
-    w = tet_id_spread(T) + 1
-    t64 = T.astype(np.int64)  # (the spread kernel against NumPy's statement, several chunks)
-    assert w - 1 == int((t64.max(axis=1) - t64.min(axis=1)).max()) == _census_kernel.id_spread(np.ascontiguousarray(T), 7)
-    want, dg = tet_face_keys(T, w)
-    bounds = np.array([0, m.n_points // 3, m.n_points], np.int64)
-    chunk = 64
-    n_chunks = -(-len(T) // chunk)
-    sizes, degenerate = np.zeros((n_chunks, 2), np.int64), np.zeros(n_chunks, np.int64)
-    _census_kernel.count_faces(T, bounds, chunk, sizes, degenerate)
-    assert int(degenerate.sum()) == dg == 1 and int(sizes.sum()) == len(want)
-    a, b = _coefficients(w)
-    got = []
-    for p in range(2):
-        offsets = np.concatenate([[0], np.cumsum(sizes[:, p])])
-        out = np.empty(int(offsets[-1]), np.int64)
-        _census_kernel.fill_faces(T, a, b, bounds[p], bounds[p + 1], np.int64(0), chunk, offsets[:-1], out)
-        got.append(out)
-    np.testing.assert_array_equal(np.sort(np.concatenate(got)), np.sort(want))
-
-
 def test_quality_kernel_agrees_with_the_numpy_statement():
-    # check/_quality_kernel.py (what mesh_quality runs) against tet_quality (NumPy, float32
+    # quality.tet_measures (check/_quality_kernel.py's loops: what mesh_quality runs) against tet_quality (NumPy, float32
     # with float64 below 0.5°): the same measures per tet, on random tets, thin and inverted ones.
-    from terramesh.check import _quality_kernel
     from terramesh.check.geometry import tet_edges
-    from terramesh.check.quality import tet_quality
+    from terramesh.check.quality import tet_measures, tet_quality
 
     rng = np.random.default_rng(11)
     P = rng.normal(size=(4000, 3)) * [1000.0, 1000.0, 100.0] + [500_000.0, 4_100_000.0, 1500.0]
@@ -304,7 +280,7 @@ def test_quality_kernel_agrees_with_the_numpy_statement():
     T = T[np.all(np.sort(T, axis=1)[:, 1:] != np.sort(T, axis=1)[:, :-1], axis=1)]
     P[T[:5, 3]] = (P[T[:5, 0]] + P[T[:5, 1]] + P[T[:5, 2]]) / 3 + 1e-4  # (slivers: a node near its face)
     out = [np.empty(len(T)) for _ in range(5)]
-    _quality_kernel.tet_measures(P, T, 0, len(T), *out)
+    tet_measures(P, T, 0, len(T), *out)
     vol, mn, mx, rr, ar = out
     e1, e2, e3 = tet_edges(P, T)
     q = tet_quality(e1, e2, e3)

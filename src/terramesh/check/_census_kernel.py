@@ -1,6 +1,21 @@
-"""The run-length scan of the face census (:func:`terramesh.check.topology._analyse`) as one
-numba loop: NumPy's version built five (n,) temporaries per block and took a third of the
-census (0.65 s of 2 at 9.7 M tets); this reads the sorted keys once."""
+"""The face census of :func:`terramesh.check.topology.face_census` as numba loops: a bucket
+sort by each face's lowest node id, with no global sort.
+
+Every copy of a face has the same lowest id ``v0``, so the faces are counted per ``v0``
+(:func:`count_lowest`), placed in ``v0``'s bucket (:func:`fill_lowest`) as a key of the
+other two ids relative to it, ``(v1 - v0) << sh | (v2 - v0) << 1 | parity``, and each bucket
+— a few dozen keys on a lattice — is sorted on its own and scanned (:func:`scan_buckets`).
+Linear in the faces however the nodes are numbered; the buckets stay in cache. (The packed
+int64 sort this replaced took 2.6 s at 31 M tets: 126 M keys through NumPy's sort; this
+1.4 s.) The tets are read in chunks of consecutive tets whose lowest ids span a range
+(:func:`tet_scan`): each thread owns a range of ``v0`` and reads only the chunks that reach
+it — on a lattice numbered column by column, about its share of the tets.
+
+A tet's four ids are sorted by a five-comparator network that tracks the permutation's
+parity ``sigma``; the faces of the sorted tet ``v0 < v1 < v2 < v3`` are sorted triples, each
+one's orientation its parity in :data:`terramesh.check.topology.TET_FACES` (0, 1, 0, 1)
+xor ``sigma``.
+"""
 
 from __future__ import annotations
 
@@ -8,38 +23,9 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True, nogil=True)  # (nogil: the census analyses its two sorted ranges on two threads)
-def analyse_sorted(keys, single):
-    """Counts of sorted non-negative face keys (``key >> 1`` the face, bit 0 its orientation):
-    (runs, boundary, interior, non-manifold, misfit); ``single`` (n,) bool is set True at the
-    faces of one tet. A run of two with equal keys is a misfit (same orientation twice)."""
-    n = len(keys)
-    runs = boundary = interior = nonmanifold = misfit = 0
-    i = 0
-    while i < n:
-        j = i + 1
-        while j < n and (keys[j] ^ keys[i]) < 2:
-            j += 1
-        length = j - i
-        runs += 1
-        if length == 1:
-            boundary += 1
-            single[i] = True
-        elif length == 2:
-            if keys[i + 1] == keys[i]:
-                misfit += 1
-            else:
-                interior += 1
-        else:
-            nonmanifold += 1
-        i = j
-    return runs, boundary, interior, nonmanifold, misfit
-
-
 @numba.njit(cache=True, inline="always")
 def _sorted4(a, b, c, d):
-    """The four ids ascending and the parity of the permutation (the five-comparator network
-    of :func:`terramesh.check.topology.tet_face_keys`)."""
+    """The four ids ascending and the parity of the permutation (five comparators)."""
     par = False
     if a > b:
         a, b, par = b, a, not par
@@ -55,76 +41,153 @@ def _sorted4(a, b, c, d):
 
 
 @numba.njit(cache=True, inline="always")
-def _part(bounds, v):
-    """The range of ``bounds`` (ascending, n + 1) holding ``v``."""
-    lo, hi = 0, len(bounds) - 2
-    while lo < hi:
-        mid = (lo + hi + 1) // 2
-        if v >= bounds[mid]:
-            lo = mid
-        else:
-            hi = mid - 1
-    return lo
+def _tet(tets, t):
+    return _sorted4(np.int64(tets[t, 0]), np.int64(tets[t, 1]), np.int64(tets[t, 2]), np.int64(tets[t, 3]))
 
 
-@numba.njit(cache=True, parallel=True)
-def count_faces(tets, bounds, chunk, sizes, degenerate):
-    """``sizes[c, p]``: the faces of chunk c (``chunk`` tets) whose lowest id lies in range p
-    of ``bounds``; ``degenerate[c]``: its tets that repeat a node."""
-    n_chunks = sizes.shape[0]
-    for ci in numba.prange(n_chunks):
-        dg = 0
-        for t in range(ci * chunk, min((ci + 1) * chunk, tets.shape[0])):
-            v0, v1, v2, v3, _ = _sorted4(tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3])
+@numba.njit(cache=True, parallel=True, nogil=True)
+def tet_scan(tets, chunk, clo, chi, info):
+    """Per chunk ``c`` of ``chunk`` tets: ``clo[c]``, ``chi[c]`` the smallest and largest
+    lowest id of its faces (a tet's ``v0`` and ``v1``); ``info[c]`` = (tets repeating a node,
+    largest ``v3 - v0``, smallest id, largest id)."""
+    n = tets.shape[0]
+    for c in numba.prange(len(clo)):
+        lo, hi, dg, spread, vmax = np.int64(1) << 62, np.int64(-1), 0, np.int64(0), np.int64(-1)
+        for t in range(c * chunk, min(n, (c + 1) * chunk)):
+            v0, v1, v2, v3, _ = _tet(tets, t)
             if v0 == v1 or v1 == v2 or v2 == v3:
                 dg += 1
-            sizes[ci, _part(bounds, v1)] += 1  # (the face without v0)
-            sizes[ci, _part(bounds, v0)] += 3
-        degenerate[ci] = dg
+            lo = min(lo, v0)
+            hi = max(hi, v1)
+            spread = max(spread, v3 - v0)
+            vmax = max(vmax, v3)
+        clo[c], chi[c] = lo, hi
+        info[c, 0], info[c, 1], info[c, 2], info[c, 3] = dg, spread, lo, vmax
 
 
-@numba.njit(cache=True, parallel=True)
-def fill_faces(tets, a, b, lo, hi, shift, chunk, offsets, out):
-    """The keys ``a s0 + b s1 + 2 s2 + parity - shift`` (int64, wrapping) of the faces of
-    lowest id in [lo, hi), chunk c's from ``out[offsets[c]]`` on — the same keys as
-    :func:`terramesh.check.topology.tet_face_keys`, face by face."""
-    for ci in numba.prange(len(offsets)):
-        pos = offsets[ci]
-        for t in range(ci * chunk, min((ci + 1) * chunk, tets.shape[0])):
-            v0, v1, v2, v3, p = _sorted4(np.int64(tets[t, 0]), np.int64(tets[t, 1]), np.int64(tets[t, 2]), np.int64(tets[t, 3]))
-            q = 1 - p
-            if lo <= v1 < hi:
-                out[pos] = a * v1 + b * v2 + 2 * v3 + p - shift
-                pos += 1
-            if lo <= v0 < hi:
-                out[pos] = a * v0 + b * v2 + 2 * v3 + q - shift
-                out[pos + 1] = a * v0 + b * v1 + 2 * v3 + p - shift
-                out[pos + 2] = a * v0 + b * v1 + 2 * v2 + q - shift
-                pos += 3
-
-
-@numba.njit(cache=True, parallel=True)
-def mark_used(tets, used):
-    """``used[v] = True`` for every node of every tet (NumPy's scatter of 4 m indices was
-    ~0.5 s at 31 M tets; racing threads all store True, so the result is the same)."""
-    for t in numba.prange(tets.shape[0]):
-        for j in range(4):
-            used[tets[t, j]] = True
-
-
-@numba.njit(cache=True, parallel=True)
-def id_spread(tets, chunk):
-    """The largest ``max - min`` of the four ids of one tet: per chunk of ``chunk`` tets on
-    every core, then the largest (NumPy's min/max chains took ~0.2 s at 31 M tets)."""
+@numba.njit(cache=True, parallel=True, nogil=True)
+def count_lowest(tets, chunk, clo, chi, bounds, cnt):
+    """``cnt[v]`` += the faces whose lowest id is ``v``; range ``p`` of ``bounds`` (node ids,
+    ascending) on a thread of its own, reading the chunks that reach it."""
     n = tets.shape[0]
-    parts = (n + chunk - 1) // chunk
-    best = np.zeros(max(parts, 1), np.int64)
-    for c in numba.prange(parts):
-        m = 0
-        for t in range(c * chunk, min(n, (c + 1) * chunk)):
-            a, b, d, e = tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]
-            s = max(max(a, b), max(d, e)) - min(min(a, b), min(d, e))
-            if s > m:
-                m = s
-        best[c] = m
-    return best.max()
+    for p in numba.prange(len(bounds) - 1):
+        a, b = bounds[p], bounds[p + 1]
+        for c in range(len(clo)):
+            if clo[c] >= b or chi[c] < a:
+                continue
+            for t in range(c * chunk, min(n, (c + 1) * chunk)):
+                v0, v1, _, _, _ = _tet(tets, t)
+                if a <= v0 < b:
+                    cnt[v0] += 3  # (three faces hold v0)
+                if a <= v1 < b:
+                    cnt[v1] += 1  # (the face without v0)
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def fill_lowest(tets, chunk, clo, chi, bounds, cursor, first, sh, out):
+    """Each face of lowest id ``v`` in a range of ``bounds`` into ``out[cursor[v - first]]``
+    (the cursor advancing): the key ``(v1 - v) << sh | (v2 - v) << 1 | parity``."""
+    n = tets.shape[0]
+    for p in numba.prange(len(bounds) - 1):
+        a, b = bounds[p], bounds[p + 1]
+        for c in range(len(clo)):
+            if clo[c] >= b or chi[c] < a:
+                continue
+            for t in range(c * chunk, min(n, (c + 1) * chunk)):
+                v0, v1, v2, v3, par = _tet(tets, t)
+                q = 1 - par
+                if a <= v1 < b:
+                    k = cursor[v1 - first]
+                    out[k] = ((v2 - v1) << sh) | ((v3 - v1) << 1) | par
+                    cursor[v1 - first] = k + 1
+                if a <= v0 < b:
+                    k = cursor[v0 - first]
+                    out[k] = ((v2 - v0) << sh) | ((v3 - v0) << 1) | q
+                    out[k + 1] = ((v1 - v0) << sh) | ((v3 - v0) << 1) | par
+                    out[k + 2] = ((v1 - v0) << sh) | ((v2 - v0) << 1) | q
+                    cursor[v0 - first] = k + 3
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def scan_buckets(out, offs, bounds, longest, counts):
+    """Sort each bucket ``out[offs[i]:offs[i + 1]]`` (buckets ``bounds[p]:bounds[p + 1]`` on
+    thread ``p``) and count its runs of equal ``key >> 1`` — the copies of one face: 1 a
+    boundary face (its key stored as ``~key``, negative, to be picked out), 2 interior (a
+    misfit when both have the same orientation), 3+ non-manifold. ``counts[p]`` = (faces,
+    boundary, interior, non-manifold, misfit)."""
+    for p in numba.prange(len(bounds) - 1):
+        loc = np.empty(longest, out.dtype)  # (a bucket sorted in a buffer of its own: 2.5x in place)
+        runs = boundary = interior = nonmanifold = misfit = 0
+        for v in range(bounds[p], bounds[p + 1]):
+            s, e = offs[v], offs[v + 1]
+            k = e - s
+            if k > 48:  # (a node in many tets, e.g. a fan's centre: no quadratic sort)
+                loc[:k] = np.sort(out[s:e])
+            else:
+                for i in range(k):
+                    x = out[s + i]
+                    j = i
+                    while j > 0 and loc[j - 1] > x:
+                        loc[j] = loc[j - 1]
+                        j -= 1
+                    loc[j] = x
+            i = 0
+            while i < k:
+                j = i + 1
+                while j < k and (loc[j] ^ loc[i]) < 2:
+                    j += 1
+                runs += 1
+                if j - i == 1:
+                    boundary += 1
+                    loc[i] = ~loc[i]
+                elif j - i == 2:
+                    if loc[i + 1] == loc[i]:
+                        misfit += 1
+                    else:
+                        interior += 1
+                else:
+                    nonmanifold += 1
+                i = j
+            for i in range(k):
+                out[s + i] = loc[i]
+        counts[p, 0], counts[p, 1], counts[p, 2], counts[p, 3], counts[p, 4] = runs, boundary, interior, nonmanifold, misfit
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def boundary_rows(out, offs, bounds, first, sh, at, rows):
+    """The boundary faces marked by :func:`scan_buckets` as rows (s0, s1, s2, parity), thread
+    ``p``'s from ``rows[at[p]]`` on: in lexicographic order (buckets in id order, each sorted)."""
+    mask = (np.int64(1) << sh) - 1
+    for p in numba.prange(len(bounds) - 1):
+        r = at[p]
+        for v in range(bounds[p], bounds[p + 1]):
+            for i in range(offs[v], offs[v + 1]):
+                if out[i] < 0:
+                    k = np.int64(~out[i])
+                    rows[r, 0] = first + v
+                    rows[r, 1] = first + v + (k >> sh)
+                    rows[r, 2] = first + v + ((k & mask) >> 1)
+                    rows[r, 3] = k & 1
+                    r += 1
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def query_counts(out, offs, first, sh, limit, q, sel, res):
+    """``res[i]`` = the copies of face ``q[i]`` ((k, 3) sorted ids) among the keys, for each
+    ``i`` of ``sel`` (faces whose lowest id has its bucket in ``offs``); a face wider than
+    ``limit`` is on no tet."""
+    for j in numba.prange(len(sel)):
+        i = sel[j]
+        v0, d1, d2 = q[i, 0], q[i, 1] - q[i, 0], q[i, 2] - q[i, 0]
+        if d2 >= limit:
+            res[i] = 0
+            continue
+        key = (d1 << sh) | (d2 << 1)
+        c = 0
+        for s in range(offs[v0 - first], offs[v0 - first + 1]):
+            k = np.int64(out[s])
+            if k < 0:
+                k = ~k
+            if (k >> 1) == (key >> 1):
+                c += 1
+        res[i] = c

@@ -1,13 +1,14 @@
-"""The per-tet quality measures of :func:`terramesh.check.quality.mesh_quality` as one numba
-loop (imported on first use; compiled once, then loaded from numba's disk cache).
+"""The per-tet quality measures of :func:`terramesh.check.quality.mesh_quality` as numba
+loops (imported on first use; compiled once, then loaded from numba's disk cache).
 
 Same definitions as :func:`terramesh.check.quality.tet_quality`, in double precision: for
 each tet its signed volume, min and max dihedral angle, radius ratio and aspect ratio. The
-angles come from the largest and smallest of the six ``-n_i . n_j`` (two ``acos`` per tet);
-below 0.5° a cosine cannot resolve the angle, and the six angles are taken again as
-``atan2(|n_i x n_j|, -n_i . n_j)``, exact to round-off however thin the tet. The NumPy
-version held a dozen (m,) temporaries per block and ran at ~120 ns a tet on two threads; this
-one keeps each tet in registers.
+angles come from the largest and smallest of the six ``-n_i . n_j`` (their ``arccos`` taken
+by NumPy's vectorised ufunc, two per tet); below 0.5° a cosine cannot resolve the angle, and
+the six angles are taken again as ``atan2(|n_i x n_j|, -n_i . n_j)``, exact to round-off
+however thin the tet. The NumPy version held a dozen (m,) temporaries per block and ran at
+~120 ns a tet on two threads; the scalar numba loop ~40 ns; this one ~15 ns (31 M tets in
+0.5 s).
 """
 
 from __future__ import annotations
@@ -21,12 +22,6 @@ import numpy as np
 @numba.njit(cache=True, inline="always")
 def _cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _cos(ax, ay, az, bx, by, bz, ia, ib):
-    """cos of the dihedral angle between faces of outward normals a, b (1 / |a|, 1 / |b|)."""
-    return -(ax * bx + ay * by + az * bz) * ia * ib
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -49,61 +44,101 @@ def _exact_angles(a0, a1, a2, b0, b1, b2, c0, c1, c2, d0, d1, d2):
     return math.degrees(min(e)), math.degrees(max(e))
 
 
+#: Tets a block of :func:`tet_measures` gathers (12 coordinates each: 192 KB, in L2).
+BLOCK = 2048
+
+
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def tet_measures(points, tets, lo, hi, vol, min_dih, max_dih, rr, ar):
-    """Fill ``vol`` (m³), ``min_dih``, ``max_dih`` (°), ``rr``, ``ar`` for tets ``lo:hi``
-    (index ``t - lo``); a non-positive tet gets min 0, radius ratio 0, aspect ratio inf."""
-    for t in numba.prange(lo, hi):
-        k = t - lo
-        a, b, c, d = tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]
-        ax, ay, az = points[a, 0], points[a, 1], points[a, 2]
-        x1, y1, z1 = points[b, 0] - ax, points[b, 1] - ay, points[b, 2] - az
-        x2, y2, z2 = points[c, 0] - ax, points[c, 1] - ay, points[c, 2] - az
-        x3, y3, z3 = points[d, 0] - ax, points[d, 1] - ay, points[d, 2] - az
-        x21, y21, z21 = x2 - x1, y2 - y1, z2 - z1
-        x31, y31, z31 = x3 - x1, y3 - y1, z3 - z1
-        x32, y32, z32 = x3 - x2, y3 - y2, z3 - z2
-        n0 = _cross(x21, y21, z21, x31, y31, z31)  # (outward, the face opposite a)
-        n1 = _cross(x3, y3, z3, x2, y2, z2)
-        n2 = _cross(x1, y1, z1, x3, y3, z3)
-        n3 = _cross(x2, y2, z2, x1, y1, z1)
-        l0 = math.sqrt(n0[0] * n0[0] + n0[1] * n0[1] + n0[2] * n0[2])
-        l1 = math.sqrt(n1[0] * n1[0] + n1[1] * n1[1] + n1[2] * n1[2])
-        l2 = math.sqrt(n2[0] * n2[0] + n2[1] * n2[1] + n2[2] * n2[2])
-        l3 = math.sqrt(n3[0] * n3[0] + n3[1] * n3[1] + n3[2] * n3[2])
-        i0, i1, i2, i3 = 1.0 / l0, 1.0 / l1, 1.0 / l2, 1.0 / l3
-        v6 = x1 * (y2 * z3 - z2 * y3) + y1 * (z2 * x3 - x2 * z3) + z1 * (x2 * y3 - y2 * x3)
-        vol[k] = v6 / 6.0
-        c01 = _cos(n0[0], n0[1], n0[2], n1[0], n1[1], n1[2], i0, i1)
-        c02 = _cos(n0[0], n0[1], n0[2], n2[0], n2[1], n2[2], i0, i2)
-        c03 = _cos(n0[0], n0[1], n0[2], n3[0], n3[1], n3[2], i0, i3)
-        c12 = _cos(n1[0], n1[1], n1[2], n2[0], n2[1], n2[2], i1, i2)
-        c13 = _cos(n1[0], n1[1], n1[2], n3[0], n3[1], n3[2], i1, i3)
-        c23 = _cos(n2[0], n2[1], n2[2], n3[0], n3[1], n3[2], i2, i3)
-        cmax = max(c01, c02, c03, c12, c13, c23)
-        cmin = min(c01, c02, c03, c12, c13, c23)
-        mn = math.degrees(math.acos(min(1.0, max(-1.0, cmax))))
-        mx = math.degrees(math.acos(min(1.0, max(-1.0, cmin))))
-        if mn < 0.5:  # (a cosine cannot resolve it: the angles again from atan2)
-            mn, mx = _exact_angles(n0[0], n0[1], n0[2], n1[0], n1[1], n1[2], n2[0], n2[1], n2[2], n3[0], n3[1], n3[2])
-        area = l0 + l1 + l2 + l3
-        max_dih[k] = mx
-        if not v6 > 0:
-            min_dih[k], rr[k], ar[k] = 0.0, 0.0, np.inf
-            continue
-        min_dih[k] = mn
-        s0 = x1 * x1 + y1 * y1 + z1 * z1
-        s1 = x2 * x2 + y2 * y2 + z2 * z2
-        s2 = x3 * x3 + y3 * y3 + z3 * z3
-        s3 = x21 * x21 + y21 * y21 + z21 * z21
-        s4 = x31 * x31 + y31 * y31 + z31 * z31
-        s5 = x32 * x32 + y32 * y32 + z32 * z32
-        # Opposite edge pairs (ab, cd), (ac, bd), (ad, bc): R = sqrt(...) / (24 V).
-        p, q, r = math.sqrt(s0 * s5), math.sqrt(s1 * s4), math.sqrt(s2 * s3)
-        circ = math.sqrt(max((p + q + r) * (p + q - r) * (p - q + r) * (-p + q + r), 0.0)) / (4.0 * v6)
-        inr = 0.5 * v6 / (0.5 * area)  # 3 V / S
-        rr[k] = 3.0 * inr / circ
-        ar[k] = math.sqrt(max(s0, s1, s2, s3, s4, s5)) / (2.0 * math.sqrt(6.0) * inr)
+    """Fill ``vol`` (m³), ``rr``, ``ar`` for tets ``lo:hi`` (index ``t - lo``), and in
+    ``min_dih``, ``max_dih`` the cosines of those angles (clipped to [-1, 1]: the caller takes
+    their ``arccos``, then :func:`fix_angles`); a non-positive tet gets radius ratio 0, aspect
+    ratio inf.
+
+    Block by block on every core: the tets' corners gathered into columns, then one loop
+    without branches over the block, which LLVM vectorises (its square roots and divisions
+    four at a time: 2.4x the scalar loop)."""
+    n = hi - lo
+    for blk in numba.prange((n + BLOCK - 1) // BLOCK):
+        s = lo + blk * BLOCK
+        k = min(hi, s + BLOCK) - s
+        o = s - lo
+        X = np.empty((9, BLOCK))
+        for i in range(k):
+            a, b, c, d = tets[s + i, 0], tets[s + i, 1], tets[s + i, 2], tets[s + i, 3]
+            ax, ay, az = points[a, 0], points[a, 1], points[a, 2]
+            X[0, i], X[1, i], X[2, i] = points[b, 0] - ax, points[b, 1] - ay, points[b, 2] - az
+            X[3, i], X[4, i], X[5, i] = points[c, 0] - ax, points[c, 1] - ay, points[c, 2] - az
+            X[6, i], X[7, i], X[8, i] = points[d, 0] - ax, points[d, 1] - ay, points[d, 2] - az
+        for i in range(k):  # (no calls, no branches: vectorised)
+            x1, y1, z1, x2, y2, z2, x3, y3, z3 = X[0, i], X[1, i], X[2, i], X[3, i], X[4, i], X[5, i], X[6, i], X[7, i], X[8, i]
+            x21, y21, z21 = x2 - x1, y2 - y1, z2 - z1
+            x31, y31, z31 = x3 - x1, y3 - y1, z3 - z1
+            x32, y32, z32 = x3 - x2, y3 - y2, z3 - z2
+            # outward normals of the faces opposite each corner (twice their areas)
+            n0x, n0y, n0z = y21 * z31 - z21 * y31, z21 * x31 - x21 * z31, x21 * y31 - y21 * x31
+            n1x, n1y, n1z = y3 * z2 - z3 * y2, z3 * x2 - x3 * z2, x3 * y2 - y3 * x2
+            n2x, n2y, n2z = y1 * z3 - z1 * y3, z1 * x3 - x1 * z3, x1 * y3 - y1 * x3
+            n3x, n3y, n3z = y2 * z1 - z2 * y1, z2 * x1 - x2 * z1, x2 * y1 - y2 * x1
+            l0 = math.sqrt(n0x * n0x + n0y * n0y + n0z * n0z)
+            l1 = math.sqrt(n1x * n1x + n1y * n1y + n1z * n1z)
+            l2 = math.sqrt(n2x * n2x + n2y * n2y + n2z * n2z)
+            l3 = math.sqrt(n3x * n3x + n3y * n3y + n3z * n3z)
+            i0, i1, i2, i3 = 1.0 / l0, 1.0 / l1, 1.0 / l2, 1.0 / l3
+            v6 = x1 * (y2 * z3 - z2 * y3) + y1 * (z2 * x3 - x2 * z3) + z1 * (x2 * y3 - y2 * x3)
+            vol[o + i] = v6 / 6.0
+            c01 = -(n0x * n1x + n0y * n1y + n0z * n1z) * i0 * i1
+            c02 = -(n0x * n2x + n0y * n2y + n0z * n2z) * i0 * i2
+            c03 = -(n0x * n3x + n0y * n3y + n0z * n3z) * i0 * i3
+            c12 = -(n1x * n2x + n1y * n2y + n1z * n2z) * i1 * i2
+            c13 = -(n1x * n3x + n1y * n3y + n1z * n3z) * i1 * i3
+            c23 = -(n2x * n3x + n2y * n3y + n2z * n3z) * i2 * i3
+            min_dih[o + i] = min(1.0, max(-1.0, max(max(max(c01, c02), max(c03, c12)), max(c13, c23))))
+            max_dih[o + i] = min(1.0, max(-1.0, min(min(min(c01, c02), min(c03, c12)), min(c13, c23))))
+            area = l0 + l1 + l2 + l3
+            s0 = x1 * x1 + y1 * y1 + z1 * z1
+            s1 = x2 * x2 + y2 * y2 + z2 * z2
+            s2 = x3 * x3 + y3 * y3 + z3 * z3
+            s3 = x21 * x21 + y21 * y21 + z21 * z21
+            s4 = x31 * x31 + y31 * y31 + z31 * z31
+            s5 = x32 * x32 + y32 * y32 + z32 * z32
+            # Opposite edge pairs (ab, cd), (ac, bd), (ad, bc): R = sqrt(...) / (24 V).
+            p, q, r = math.sqrt(s0 * s5), math.sqrt(s1 * s4), math.sqrt(s2 * s3)
+            circ = math.sqrt(max((p + q + r) * (p + q - r) * (p - q + r) * (-p + q + r), 0.0)) / (4.0 * v6)
+            inr = 0.5 * v6 / (0.5 * area)  # 3 V / S
+            good = v6 > 0
+            rr[o + i] = 3.0 * inr / circ if good else 0.0
+            ar[o + i] = math.sqrt(max(max(max(s0, s1), max(s2, s3)), max(s4, s5))) / (2.0 * math.sqrt(6.0) * inr) if good else np.inf
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def fix_angles(points, tets, lo, vol, min_dih, max_dih):
+    """After the ``arccos`` of :func:`tet_measures`' cosines (NumPy's, vectorised: 6x
+    libm's): below 0.5° a cosine cannot resolve the angle, and the six are taken again as
+    ``atan2(|n_i x n_j|, -n_i . n_j)``; a non-positive tet's min is 0."""
+    for i in numba.prange(len(vol)):
+        if min_dih[i] < 0.5:
+            t = lo + i
+            a, b, c, d = tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]
+            ax, ay, az = points[a, 0], points[a, 1], points[a, 2]
+            min_dih[i], max_dih[i] = _thin(
+                points[b, 0] - ax, points[b, 1] - ay, points[b, 2] - az,
+                points[c, 0] - ax, points[c, 1] - ay, points[c, 2] - az,
+                points[d, 0] - ax, points[d, 1] - ay, points[d, 2] - az,
+            )  # fmt: skip
+        if not vol[i] > 0:
+            min_dih[i] = 0.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _thin(x1, y1, z1, x2, y2, z2, x3, y3, z3):
+    """(min, max) dihedral angle in degrees of the tet of edges (1), (2), (3) from its first
+    corner, by :func:`_exact_angles`."""
+    n0 = _cross(x2 - x1, y2 - y1, z2 - z1, x3 - x1, y3 - y1, z3 - z1)
+    n1 = _cross(x3, y3, z3, x2, y2, z2)
+    n2 = _cross(x1, y1, z1, x3, y3, z3)
+    n3 = _cross(x2, y2, z2, x1, y1, z1)
+    return _exact_angles(n0[0], n0[1], n0[2], n1[0], n1[1], n1[2], n2[0], n2[1], n2[2], n3[0], n3[1], n3[2])
 
 
 @numba.njit(cache=True, parallel=True)

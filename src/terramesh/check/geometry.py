@@ -21,9 +21,16 @@ def tet_edges(points: np.ndarray, tets: np.ndarray):
 
 
 def axis_bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(min (3,), max (3,)) of points (n, 3) per axis, a column at a time (NumPy's axis-0
-    reduction of an (n, 3) array is ~10x slower)."""
+    """(min (3,), max (3,)) of points (n, 3) per axis: a numba pass on every core for float64
+    (:func:`._node_kernel.bounds`), else a column at a time (NumPy's axis-0 reduction of an
+    (n, 3) array is ~10x slower)."""
     P = np.asarray(points)
+    if P.dtype == np.float64 and P.ndim == 2 and P.shape[1] == 3 and len(P) >= 1 << 16:
+        from terramesh.check._node_kernel import _CHUNK, bounds
+
+        out = np.empty((-(-len(P) // _CHUNK), 6))
+        bounds(np.ascontiguousarray(P), out)
+        return out[:, :3].min(axis=0), out[:, 3:].max(axis=0)
     return np.array([P[:, k].min() for k in range(3)]), np.array([P[:, k].max() for k in range(3)])
 
 

@@ -222,6 +222,20 @@ class QualityStats:
 KBLOCK = 1 << 20
 
 
+def tet_measures(points: np.ndarray, tets: np.ndarray, lo: int, hi: int, vol, min_dih, max_dih, rr, ar) -> None:
+    """The measures of tets ``lo:hi`` into (hi - lo,) float64 arrays: ``vol`` (m³), ``min_dih``,
+    ``max_dih`` (°), ``rr``, ``ar`` (a non-positive tet: min 0, radius ratio 0, aspect ratio
+    inf), by :mod:`._quality_kernel` on every core; ``points`` (n, 3) float64 and ``tets``
+    (m, 4) C-contiguous."""
+    from terramesh.check import _quality_kernel as K
+
+    K.tet_measures(points, tets, lo, hi, vol, min_dih, max_dih, rr, ar)
+    for c in (min_dih, max_dih):  # (the extreme cosines to degrees: NumPy's arccos is vectorised, 6x libm's)
+        np.arccos(c, out=c)
+        np.multiply(c, 180.0 / math.pi, out=c)
+    K.fix_angles(points, tets, lo, vol, min_dih, max_dih)
+
+
 def mesh_quality(
     points: np.ndarray, tets: np.ndarray, keep: int = 10, workers: int = 2, materials: np.ndarray | None = None
 ) -> QualityStats:
@@ -233,8 +247,6 @@ def mesh_quality(
     histograms. With ``materials`` (m,) the same pass also gathers per-material histograms,
     volumes and worst tets. ``workers`` is kept for the callers; numba uses its own threads.
     """
-    from terramesh.check._quality_kernel import tet_measures
-
     n_ids = int(materials.max()) + 1 if materials is not None and len(materials) else 0
     P = np.ascontiguousarray(points, dtype=np.float64)
     T = np.ascontiguousarray(tets)

@@ -1,13 +1,11 @@
 """Mesh topology by sort + unique: faces of tets, their counts and orientations, boundary edges.
 
-A triangle is encoded as one int64 key: its sorted vertex ids ``s0 < s1 < s2`` packed as
-``((s0 * W + (s1 - s0)) * W + (s2 - s0)) * 2 + p`` where ``W`` exceeds the largest
-``s2 - s0`` and ``p`` is 0 when the face's vertex order is an even permutation of the sorted
-one, 1 when odd (the orientation). Equal ``key >> 1`` means the same triangle; in a
-conforming mesh of positive tets an interior face appears exactly twice with opposite
-parities, a boundary face once. When the ids are too spread out for 63 bits (a badly
-numbered huge mesh), rows are compared with :func:`numpy.lexsort` instead — same answer,
-slower. Keys are built and sorted in partitions of ``s0`` to bound memory.
+A triangle is a row ``(s0, s1, s2, p)``: its sorted vertex ids ``s0 < s1 < s2`` and ``p``,
+0 when the face's vertex order is an even permutation of the sorted one, 1 when odd (the
+orientation). In a conforming mesh of positive tets an interior face appears exactly twice
+with opposite parities, a boundary face once. The face census (:func:`face_census`) counts
+them by a bucket sort on ``s0`` (every copy of a face has the same lowest id), in ranges of
+``s0`` to bound memory; the other helpers pack rows into int64 keys where they fit.
 """
 
 from __future__ import annotations
@@ -21,7 +19,6 @@ from terramesh.errors import MeshingError
 #: Faces of a positive tet (a, b, c, d), each oriented outward.
 TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
 
-_CHUNK = 1 << 20  # tets per vectorised block (cheap reductions)
 _KCHUNK = 1 << 14  # tets per key block (cache-sized temporaries)
 
 
@@ -36,84 +33,8 @@ def sorted_faces(faces: np.ndarray):
     return s0, s1, s2, (~even).astype(np.int8)
 
 
-#: Packed keys stay below this (int64 with room for the partition bounds' arithmetic).
+#: Packed keys stay below this (int64 with room to spare).
 KEY_LIMIT = 1 << 62
-
-
-class FaceCodec:
-    """Packs triangles into int64 keys for ``n`` nodes and id spread ``width``; with
-    ``relabel`` (n,), of the faces renumbered by it (the census's own numbering)."""
-
-    def __init__(self, n_points: int, width: int, relabel: np.ndarray | None = None):
-        self.width = int(width) + 1
-        self.fits = (n_points * self.width * self.width * 2) < KEY_LIMIT
-        self.relabel = relabel
-
-    def keys(self, faces: np.ndarray) -> np.ndarray:
-        if self.relabel is not None:
-            faces = self.relabel[faces]
-        s0, s1, s2, p = sorted_faces(faces)
-        a, b = _coefficients(self.width)
-        return a * s0 + b * s1 + 2 * s2 + p
-
-
-def _coefficients(width: int) -> tuple[np.int64, np.int64]:
-    """(A, B) of the packed key ``A s0 + B s1 + 2 s2 + parity``, which equals
-    ``((s0 W + (s1 - s0)) W + (s2 - s0)) 2 + parity`` expanded: A = 2W² - 2W - 2, B = 2W."""
-    w = np.int64(width)
-    return 2 * w * w - 2 * w - 2, 2 * w
-
-
-def tet_id_spread(tets: np.ndarray) -> int:
-    """Largest ``max - min`` of the ids in one tet (bounds the spread of any face): a numba
-    loop on every core for int32/int64 tets, else NumPy."""
-    if tets.ndim == 2 and tets.shape[1] == 4 and tets.dtype in (np.int32, np.int64) and len(tets):
-        from terramesh.check._census_kernel import id_spread
-
-        return int(id_spread(np.ascontiguousarray(tets), _KCHUNK * 4))
-    spread = 0
-    for lo in range(0, len(tets), _KCHUNK * 4):
-        t = tets[lo : lo + _KCHUNK * 4]
-        a, b, c, d = t[:, 0], t[:, 1], t[:, 2], t[:, 3]
-        hi = np.maximum(np.maximum(a, b), np.maximum(c, d))
-        lo_ = np.minimum(np.minimum(a, b), np.minimum(c, d))
-        spread = max(spread, int((hi - lo_).max(initial=0)))
-    return spread
-
-
-def tet_face_keys(tets: np.ndarray, width: int) -> tuple[np.ndarray, int]:
-    """Packed keys (4 m,) of the four outward faces of each tet, and the count of tets
-    that repeat a node: the NumPy statement of the census kernels' keys
-    (:mod:`._census_kernel`, which a test holds to it).
-
-    The four ids are sorted once per tet by a five-comparator network that tracks the
-    permutation's parity ``sigma``; the faces of the sorted tet ``v0 < v1 < v2 < v3`` are then
-    already sorted triples, and each one's orientation parity is its parity in
-    :data:`TET_FACES` (0, 1, 0, 1) xor ``sigma``. The packed key is linear in the sorted
-    ids, ``A s0 + B s1 + C s2 + parity`` (A = 2W² - 2W - 2, B = 2W, C = 2), so the four
-    keys share most of their terms. Five times faster than sorting 4 m faces. The arithmetic
-    is int64 and wraps where the ids do not pack: the keys are then right modulo 2**64, which
-    :func:`_census` relies on (its numba loops make the same keys).
-    """
-    v = [tets[:, i] for i in range(4)]  # network in the index dtype (int32: half the traffic)
-    par = np.zeros(len(tets), bool)
-    for i, j in ((0, 1), (2, 3), (0, 2), (1, 3), (1, 2)):
-        par ^= v[i] > v[j]
-        v[i], v[j] = np.minimum(v[i], v[j]), np.maximum(v[i], v[j])
-    degenerate = int(np.count_nonzero((v[0] == v[1]) | (v[1] == v[2]) | (v[2] == v[3])))
-    v0, v1, v2, v3 = (x.astype(np.int64) for x in v)
-    a, b = _coefficients(width)
-    p = par.astype(np.int64)
-    q = 1 - p
-    a0 = a * v0
-    t23 = b * v2 + 2 * v3
-    t01 = a0 + b * v1
-    out = np.empty((len(tets), 4), np.int64)
-    out[:, 0] = a * v1 + t23 + p
-    out[:, 1] = a0 + t23 + q
-    out[:, 2] = t01 + 2 * v3 + p
-    out[:, 3] = t01 + 2 * v2 + q
-    return out.reshape(-1), degenerate
 
 
 @dataclass(frozen=True)
@@ -128,10 +49,10 @@ class FaceCensus:
     n_nonmanifold : int — triangles in three or more tets
     n_misfit : int — triangles in two tets with the same orientation (overlap/inversion)
     n_degenerate : int — tets that repeat a node
-    boundary : ndarray — sorted codes (with orientation) of the faces in one tet, as seen
+    boundary : ndarray, (n_boundary, 4) int64 — the faces in one tet as rows (s0, s1, s2,
+        parity) in lexicographic order (:func:`face_rows`' form), the orientation as seen
         from that tet (outward for a positive tet)
     query_counts : ndarray or None — for each face passed as ``query``, how many tets hold it
-    codec : FaceCodec or None — None when codes are row records (see :meth:`codes`)
     """
 
     n_faces: int
@@ -142,14 +63,6 @@ class FaceCensus:
     n_degenerate: int
     boundary: np.ndarray
     query_counts: np.ndarray | None
-    codec: FaceCodec | None
-
-    def codes(self, faces: np.ndarray) -> np.ndarray:
-        """Oriented codes of given faces, comparable with :attr:`boundary`."""
-        if self.codec is not None:
-            return self.codec.keys(faces)
-        s0, s1, s2, p = sorted_faces(faces)
-        return row_view(np.column_stack([s0, s1, s2, p.astype(np.int64)]))
 
 
 def row_view(rows: np.ndarray) -> np.ndarray:
@@ -157,20 +70,6 @@ def row_view(rows: np.ndarray) -> np.ndarray:
     searchsorted on whole rows (records compare bytewise: equal rows, equal records)."""
     rows = np.ascontiguousarray(rows, dtype=np.int64)
     return rows.view(np.dtype((np.void, 8 * rows.shape[1]))).ravel()
-
-
-def _analyse(keys: np.ndarray):
-    """Counts and boundary codes of one sorted partition of packed face keys.
-
-    Runs of equal ``key >> 1`` are the copies of one face: length 1 boundary, 2 interior (a
-    misfit when both copies have the same orientation), 3+ non-manifold. One pass of a numba
-    loop (:mod:`._census_kernel`); :func:`_runs` is the NumPy statement of the same rule (the
-    row-record census uses it)."""
-    from terramesh.check._census_kernel import analyse_sorted
-
-    single = np.zeros(len(keys), bool)
-    counts = analyse_sorted(keys, single)
-    return (*(int(v) for v in counts), keys[single])
 
 
 def _run_lengths(eq: np.ndarray, n: int) -> np.ndarray:
@@ -203,16 +102,8 @@ def _runs(eq: np.ndarray, same: np.ndarray, n: int):
     return counts, single
 
 
-def face_census(
-    tets: np.ndarray,
-    n_points: int,
-    *,
-    query: np.ndarray | None = None,
-    max_keys: int | None = None,
-    workers: int = 2,
-    order: np.ndarray | None = None,
-) -> FaceCensus:
-    """Count every triangular face of the tets, in bounded memory.
+def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = None, max_keys: int | None = None) -> FaceCensus:
+    """Count every triangular face of the tets, in bounded memory, in time linear in the faces.
 
     Parameters
     ----------
@@ -223,159 +114,98 @@ def face_census(
         Faces to look up: :attr:`FaceCensus.query_counts` says in how many tets each lies
         (0 = not a face of the mesh, 1 = on its boundary, 2 = internal).
     max_keys : int, optional
-        Most keys held at once (8 bytes each). Default: all ``4 m`` up to 2**25, beyond
-        that ``m`` (8 bytes per tet: the uniform lattice at 513² peaks at 46.5 B/tet through
-        the CLI with it, 54.6 with ``2 m``, in the same time). The faces are then split into partitions of their
-        lowest vertex id (every copy of a face has the same lowest id): one pass counts the
-        partitions, one more per partition fills and sorts it.
-    workers : int
-        Unused (kept for callers): the numba loops that build the keys use every core.
-    order : ndarray, (n_points,), optional
-        Node values to renumber by when the ids are too spread out to pack (e.g. the x
-        coordinates: a tet's nodes are then close in the new numbering, so the keys fit and
-        the census stays a sort of int64 — not the row-record fallback, 10x slower). Counts
-        are unchanged by a renumbering; boundary codes are in the new one, and
-        :meth:`FaceCensus.codes` renumbers the faces it is given alike.
+        Most face keys held at once, in units of 8 bytes (a key takes 4 bytes when no tet
+        spans more than 2**15 ids, else 8). Default: all ``4 m`` up to 2**25, beyond that
+        ``m`` (8 bytes per tet). The nodes are then split into ranges whose faces fit (every
+        copy of a face has the same lowest id) and the faces filled and sorted range by range.
+
+    Notes
+    -----
+    A bucket sort by each face's lowest id (:mod:`._census_kernel`), the buckets filled and
+    scanned on every core: no id packing, so no limit on the mesh's size or numbering. Ids
+    that are negative or tets spanning 2**31 ids go to the row-record lexsort
+    (:func:`_face_census_lexsort`), the plain NumPy statement of the same census.
     """
-    tets, codec = _packable(tets, n_points, order)
-    return _census(tets, n_points, codec, query, max_keys)
+    from terramesh.check import _census_kernel as K
 
-
-def _packable(tets: np.ndarray, n_points: int, order: np.ndarray | None):
-    """(tets, codec): as given when their keys pack, else renumbered by ``order`` if that
-    makes them pack (the codec then renumbers the faces it encodes alike)."""
-    codec = FaceCodec(n_points, tet_id_spread(tets))
-    if not codec.fits and order is not None:
-        rank = np.empty(n_points, tets.dtype)
-        rank[np.argsort(order, kind="stable")] = np.arange(n_points, dtype=tets.dtype)
-        renumbered = rank[tets]
-        relabelled = FaceCodec(n_points, tet_id_spread(renumbered), relabel=rank)
-        if relabelled.fits:
-            return renumbered, relabelled
-    return tets, codec
-
-
-def _wrapped(v: int) -> np.int64:
-    """A Python integer as the int64 it is modulo 2**64."""
-    v %= 1 << 64
-    return np.int64(v - (1 << 64) if v >= 1 << 63 else v)
-
-
-def _census(tets, n_points: int, codec: FaceCodec, query, max_keys) -> FaceCensus:
-    """The census proper (see :func:`face_census`), in ranges of the faces' lowest id.
-
-    Keys are ``A s0 + B s1 + 2 s2 + parity`` (:func:`tet_face_keys`), made by numba loops
-    on every core (:mod:`._census_kernel`: a count pass, then one fill per range into one
-    reused buffer) and sorted range by range. When the ids are too spread out to pack
-    (``codec.fits`` False: from ~4 M lattice nodes on) the ranges are also narrow enough that
-    the key relative to the range's start, ``key - lo 2 W²``, packs: exact, since the wrapped
-    int64 arithmetic is right modulo 2**64 and the relative key lies in [0, 2**62). (The
-    row-record lexsort this replaced took 98 s of 105 at 22 M tets.) The boundary codes then
-    come back as (s0, s1, s2, parity) records, as :meth:`FaceCensus.codes` gives them
-    without a codec."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from terramesh.check._census_kernel import count_faces, fill_faces
-
-    w = int(codec.width)
-    span = 2 * w * w
-    a, b = _coefficients(w)
-    local = not codec.fits
-    n_faces = 4 * len(tets)
+    T = np.ascontiguousarray(tets)
+    if T.dtype not in (np.int32, np.int64):
+        T = T.astype(np.int64)
+    m = len(T)
+    n_chunks = max(1, -(-m // _KCHUNK))
+    clo, chi = np.zeros(n_chunks, np.int64), np.full(n_chunks, -1, np.int64)
+    info = np.zeros((n_chunks, 4), np.int64)
+    if m:
+        K.tet_scan(T, _KCHUNK, clo, chi, info)
+    spread, lowest, highest = int(info[:, 1].max()), int(info[:, 2].min()), int(info[:, 3].max())
+    if m and (lowest < 0 or spread >= 1 << 31):
+        return _face_census_lexsort(tets, query)
+    narrow = spread < 1 << 15  # (then a key packs into 31 bits: half the memory and traffic)
+    dtype, sh = (np.int32, 16) if narrow else (np.int64, 32)
+    top = max(int(n_points), highest + 1)
+    threads = 2 * max(1, numba_threads())
+    offs = np.zeros(top + 1, np.int64)
+    if m:
+        K.count_lowest(T, _KCHUNK, clo, chi, np.linspace(0, top, threads + 1).astype(np.int64), offs[1:])
+    np.cumsum(offs, out=offs)
+    total = int(offs[-1])
     if max_keys is None:
-        max_keys = n_faces if n_faces <= (1 << 25) else max(1 << 25, len(tets))
-    parts = max(1, -(-n_faces // max_keys))
-    if local:
-        parts = max(parts, -(-int(n_points) // max(1, KEY_LIMIT // span)))
-    # Each partition is two ranges filled into one buffer and sorted on two threads (NumPy's
-    # sort releases the GIL): the memory of one partition, half its sort time.
-    ranges = 2 * parts
-    top = max(int(n_points), int(tets.max(initial=-1)) + 1)
-    bounds = np.linspace(0, top, ranges + 1).astype(np.int64)
-    bounds[-1] = top
-    chunk = _KCHUNK
-    n_chunks = max(1, -(-len(tets) // chunk))
-    sizes = np.zeros((n_chunks, ranges), np.int64)
-    degenerate = np.zeros(n_chunks, np.int64)
-    if len(tets):
-        count_faces(tets, bounds, chunk, sizes, degenerate)
-    qcounts = np.zeros(len(query), np.int64) if query is not None else None
-    prep = _query_prep(query, codec, local, w) if query is not None and len(query) else None
-    totals, bnd = np.zeros(5, np.int64), []
-    per_range = sizes.sum(axis=0)
-    buffer = np.empty(int(max(per_range[r : r + 2].sum() for r in range(0, ranges, 2))), np.int64)  # (one, reused)
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        for r0 in range(0, ranges, 2):
-            views, at = [], 0
-            for r in (r0, r0 + 1):
-                lo, hi = int(bounds[r]), int(bounds[r + 1])
-                offsets = at + np.concatenate([[0], np.cumsum(sizes[:, r])])
-                if len(tets):
-                    fill_faces(tets, a, b, lo, hi, _wrapped(lo * span) if local else np.int64(0), chunk, offsets[:-1], buffer)
-                views.append((lo, hi, buffer[at : int(offsets[-1])]))
-                at = int(offsets[-1])
-            # (each range on a thread of its own: the sort, the run scan and the searches leave the GIL)
-            for counts, bkeys, found in pool.map(lambda v: _sorted_range(v, prep, w, local), views):  # (in range order)
-                totals += counts
-                bnd.append(bkeys)
-                if found is not None:
-                    qcounts[found[0]] = found[1]
-            del views
-    del buffer
-    n_dg = int(degenerate.sum())
-    if local:
-        rows = np.concatenate(bnd) if bnd else np.zeros((0, 4), np.int64)
-        return FaceCensus(*(int(v) for v in totals), n_dg, np.sort(row_view(rows)), qcounts, None)
-    return FaceCensus(*(int(v) for v in totals), n_dg, np.concatenate(bnd), qcounts, codec)
+        max_keys = total if total <= (1 << 25) else max(1 << 25, m)
+    per_part = max(1, (8 * int(max_keys)) // np.dtype(dtype).itemsize)
+    # Node ranges [cuts[i], cuts[i + 1]) of at most per_part keys each (one bucket may exceed it).
+    cuts = np.unique(np.r_[0, np.searchsorted(offs, np.arange(per_part, total, per_part), side="right") - 1, top])
+    totals, rows, qcounts = _census_ranges(T, (clo, chi), offs, cuts[(cuts >= 0) & (cuts <= top)], (dtype, sh, threads), query)
+    return FaceCensus(*(int(v) for v in totals), int(info[:, 0].sum()), rows, qcounts)
 
 
-def _sorted_range(view, prep, w: int, local: bool):
-    """One range of the census: its keys sorted in place and scanned — (counts, boundary codes
-    (decoded if ``local``), (query selection, their counts) or None)."""
-    lo, hi, keys = view
-    keys.sort()
-    *counts, bkeys = _analyse(keys)
-    found = None
-    if prep is not None:
-        sel, q = _query_keys(prep, lo, hi, w)
-        found = (sel, np.searchsorted(keys, q + 2, side="left") - np.searchsorted(keys, q, side="left"))
-    return counts, (_decode_local(bkeys, lo, w) if local else bkeys), found
+def _census_ranges(T, chunks, offs, cuts, keying, query):
+    """The census's fill, sort and scan, node range by node range: (counts, boundary rows,
+    query counts or None)."""
+    from terramesh.check import _census_kernel as K
+
+    clo, chi = chunks
+    dtype, sh, threads = keying
+    longest = int(np.diff(offs).max(initial=0))
+    buffer = np.empty(int(np.max(offs[cuts[1:]] - offs[cuts[:-1]], initial=0)), dtype)  # (one, reused)
+    qcounts = None
+    if query is not None:
+        q = np.sort(np.asarray(query, np.int64).reshape(-1, 3), axis=1)
+        qcounts = np.zeros(len(q), np.int64)
+        q_order = np.argsort(q[:, 0], kind="stable")
+        q_at = np.searchsorted(q[q_order, 0], cuts)
+    totals, rows = np.zeros(5, np.int64), []
+    for i in range(len(cuts) - 1):
+        a, b = int(cuts[i]), int(cuts[i + 1])
+        po = offs[a : b + 1] - offs[a]
+        keys = buffer[: int(po[-1])]
+        # thread ranges of equal key counts (absolute ids for the fill, bucket indices after)
+        pieces = np.searchsorted(po, np.linspace(0, po[-1], threads + 1), side="left").astype(np.int64)
+        pieces[0], pieces[-1] = 0, b - a
+        pieces = np.maximum.accumulate(pieces)
+        if len(T):
+            K.fill_lowest(T, _KCHUNK, clo, chi, pieces + a, po[:-1].copy(), a, sh, keys)
+        counts = np.zeros((threads, 5), np.int64)
+        K.scan_buckets(keys, po, pieces, max(longest, 1), counts)
+        totals += counts.sum(axis=0)
+        at = np.r_[0, np.cumsum(counts[:, 1])].astype(np.int64)
+        part_rows = np.empty((int(at[-1]), 4), np.int64)
+        K.boundary_rows(keys, po, pieces, a, sh, at, part_rows)
+        rows.append(part_rows)
+        if query is not None and q_at[i + 1] > q_at[i]:
+            K.query_counts(keys, po, a, sh, 1 << (sh - 1), q, q_order[q_at[i] : q_at[i + 1]], qcounts)
+    return totals, (np.concatenate(rows) if rows else np.zeros((0, 4), np.int64)), qcounts
 
 
-def _query_prep(query, codec: FaceCodec, local: bool, w: int):
-    """What :func:`_query_keys` needs of the query faces: their sorted ids (relative keys),
-    or their packed keys without the orientation bit."""
-    if local:
-        q0, q1, q2, _ = sorted_faces(query)
-        return ("local", q0, q1, q2, q2 - q0 < w)  # (a wider face is on no tet: its relative key would alias)
-    return ("packed", codec.keys(query) & ~np.int64(1))
+def numba_threads() -> int:
+    """The threads numba's parallel loops use."""
+    import numba
 
-
-def _query_keys(prep, lo: int, hi: int, w: int):
-    """(indices, keys) of the query faces of lowest id in [lo, hi), as that range's keys."""
-    if prep[0] == "packed":
-        k = prep[1]
-        sel = np.flatnonzero((k >= lo * 2 * w * w) & (k < hi * 2 * w * w))
-        return sel, k[sel]
-    _, q0, q1, q2, ok = prep
-    sel = np.flatnonzero(ok & (q0 >= lo) & (q0 < hi))
-    return sel, (((q0[sel] - lo) * w + (q1[sel] - q0[sel])) * w + (q2[sel] - q0[sel])) * 2
-
-
-def _decode_local(keys: np.ndarray, lo: int, w: int) -> np.ndarray:
-    """(s0, s1, s2, parity) rows (k, 4) of relative keys ``((s0 - lo) W + d1) W + d2) 2 + p``."""
-    p = keys & 1
-    t = keys >> 1
-    d2 = t % w
-    t //= w
-    d1 = t % w
-    s0 = t // w + lo
-    return np.column_stack([s0, s0 + d1, s0 + d2, p])
+    return int(numba.get_num_threads())
 
 
 def _face_census_lexsort(tets: np.ndarray, query: np.ndarray | None = None) -> FaceCensus:
     """The same census on row records (lexsort): the plain NumPy statement the tests hold the
-    keyed census to (it was the fallback for ids that do not pack, ~10x slower)."""
+    bucket census to, and its fallback for ids it cannot key (negative, or spanning 2**31)."""
     f = tets[:, TET_FACES].reshape(-1, 3)
     s0, s1, s2, p = sorted_faces(f)
     order = np.lexsort((p, s2, s1, s0))
@@ -383,7 +213,6 @@ def _face_census_lexsort(tets: np.ndarray, query: np.ndarray | None = None) -> F
     eq = np.all(rows[1:, :3] == rows[:-1, :3], axis=1)
     same = eq & (rows[1:, 3] == rows[:-1, 3])
     counts, single = _runs(eq, same, len(rows))
-    b = rows[single]
     st = np.sort(tets, axis=1)
     degenerate = int(np.count_nonzero(np.any(st[:, 1:] == st[:, :-1], axis=1)))
     qcounts = None
@@ -393,9 +222,8 @@ def _face_census_lexsort(tets: np.ndarray, query: np.ndarray | None = None) -> F
         qv = row_view(np.column_stack([q0, q1, q2]))
         uniq, cnt = np.unique(tri, return_counts=True)
         pos = np.minimum(np.searchsorted(uniq, qv), len(uniq) - 1)
-        qcounts = np.where(uniq[pos] == qv, cnt[pos], 0)
-    # Void records sort bytewise, not numerically: re-sort so codes() results compare alike.
-    return FaceCensus(*(int(v) for v in counts), degenerate, np.sort(row_view(b)), qcounts, None)
+        qcounts = np.where(uniq[pos] == qv, cnt[pos], 0) if len(uniq) else np.zeros(len(qv), np.int64)
+    return FaceCensus(*(int(v) for v in counts), degenerate, rows[single], qcounts)
 
 
 def marked(ids: np.ndarray, n: int) -> np.ndarray:
@@ -540,13 +368,31 @@ def pair_faces(faces: np.ndarray, n_points: int):
 
 
 def face_rows(faces: np.ndarray) -> np.ndarray:
-    """Rows ``s0, s1, s2, parity`` (k, 4) int64 of faces, in lexicographic order."""
-    s0, s1, s2, p = sorted_faces(faces)
-    n = int(s2.max(initial=0)) + 1
-    if n * n < KEY_LIMIT and s0.min(initial=0) >= 0:  # (two sort keys of (s0, s1) and (s2, p) packed: the same order, half the lexsort)
-        order = np.lexsort((s2 * 2 + p, s0 * n + s1))
-    else:
-        order = np.lexsort((p, s2, s1, s0))
+    """Rows ``s0, s1, s2, parity`` (k, 4) int64 of faces, in lexicographic order (the form of
+    :attr:`FaceCensus.boundary`).
+
+    Packed into one int64 ``((s0 W + s1 - s0) W + s2 - s0) 2 + parity`` (``W`` the faces' own
+    largest spread, plus one) by numba loops (:mod:`._node_kernel`) and sorted while that
+    fits, else a lexsort of the columns."""
+    from terramesh.check import _node_kernel as K
+
+    F = np.ascontiguousarray(faces)
+    if not len(F):
+        return np.zeros((0, 4), np.int64)
+    if F.dtype not in (np.int32, np.int64):
+        F = F.astype(np.int64)
+    spread = np.empty((-(-len(F) // K._CHUNK), 3), np.int64)
+    K.face_spread(F, spread)
+    lo, hi, w = int(spread[:, 0].min()), int(spread[:, 1].max()), int(spread[:, 2].max()) + 1
+    if lo >= 0 and (hi + 1) * w * w * 2 < KEY_LIMIT:
+        key = np.empty(len(F), np.int64)
+        K.face_keys(F, w, key)
+        key.sort()
+        out = np.empty((len(F), 4), np.int64)
+        K.unpack_rows(key, w, out)
+        return out
+    s0, s1, s2, p = sorted_faces(F)
+    order = np.lexsort((p, s2, s1, s0))
     return np.column_stack([s0, s1, s2, p.astype(np.int64)])[order]
 
 
@@ -562,20 +408,21 @@ def surface_topology(faces: np.ndarray) -> tuple[int, int, int]:
     """
     if len(faces) == 0:
         return 0, 0, 0
-    e = triangle_edges(faces)
-    n = int(e.max()) + 1
-    lo, hi = np.minimum(e[:, 0], e[:, 1]), np.maximum(e[:, 0], e[:, 1])
+    from terramesh.check import _node_kernel as K
+
+    F = np.ascontiguousarray(faces)
+    if F.dtype not in (np.int32, np.int64):
+        F = F.astype(np.int64)
+    n = int(F.max()) + 1
+    if F.min() < 0 or n * n * 2 >= KEY_LIMIT:
+        raise MeshingError(f"expected surface node ids in 0 .. 2**30, found {int(F.min())} .. {n - 1}")
     # Undirected key * 2 + direction bit: a good edge appears as exactly (k*2, k*2 + 1).
-    key = np.sort((lo * n + hi) * 2 + (e[:, 0] > e[:, 1]))
-    und = key >> 1
-    new = np.empty(len(key), bool)
-    new[0] = True
-    np.not_equal(und[1:], und[:-1], out=new[1:])
-    starts = np.flatnonzero(new)
-    counts = np.diff(np.append(starts, len(key)))
-    good = (counts == 2) & ((key[starts] & 1) == 0) & ((key[np.minimum(starts + 1, len(key) - 1)] & 1) == 1)
-    n_vertices = int(np.count_nonzero(np.bincount(faces.ravel().astype(np.int64), minlength=n)))
-    return len(starts), int(np.count_nonzero(~good)), n_vertices - len(starts) + len(faces)
+    key = np.empty(3 * len(F), np.int64)
+    K.edge_keys(F, n, key)
+    key.sort()
+    n_edges, bad = K.edge_runs(key)
+    n_vertices = int(np.count_nonzero(np.bincount(F.ravel(), minlength=n)))
+    return int(n_edges), int(bad), n_vertices - int(n_edges) + len(F)
 
 
 def fault_tip_edges(mesh) -> dict[int, np.ndarray]:

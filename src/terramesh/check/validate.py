@@ -145,7 +145,7 @@ def validate(
     checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
     split = bool(mesh.meta.get("split_faults"))
     checks.update(_node_checks(P, T, _split_nodes(mesh) if split else None))
-    census = face_census(T, len(P), query=faces, order=P[:, 0])
+    census = face_census(T, len(P), query=faces)
     # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
     internal = census.query_counts >= 2
     outer_faces, outer_tags = faces[~internal], ftags[~internal]
@@ -190,12 +190,14 @@ def warm_kernels() -> None:
     z = np.add.outer(np.arange(3.0), np.arange(3.0)) * 10.0 + 1000.0
     s = triangulate_surface(Grid(500_000.0 + 100.0 * np.arange(3), 4_100_000.0 + 100.0 * np.arange(3), z, "EPSG:32638"))
     validate(tetrahedralize(close_shell(s, make_layering(s.points[:, 2], depth=500.0, layers=2))))
+    wide = np.array([[0, 1, 2, 1 << 16]], np.int32)  # (the census's 8-byte keys: tets spanning 2**15 ids, the graded lattice's)
+    face_census(wide, (1 << 16) + 1, query=wide[:, :3])
 
 
 def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) -> dict[str, Check]:
     """Unused and coincident nodes; with ``split`` (a mask of the nodes on split fault faces,
     whose copies coincide by design) those are left out of the coincidence check."""
-    from terramesh.check._census_kernel import mark_used
+    from terramesh.check._node_kernel import mark_used
 
     used = np.zeros(len(P), bool)
     mark_used(np.ascontiguousarray(T), used)
@@ -240,17 +242,19 @@ def _census_checks(census, outer_faces: np.ndarray, euler: int = 1) -> dict[str,
         ),
         "no_misfits": Check(census.n_misfit == 0, census.n_misfit, f"{census.n_misfit} faces shared by two tets on the same side"),
     }
-    outer = np.sort(census.codes(outer_faces))
-    same = outer.shape == census.boundary.shape and bool(np.all(outer == census.boundary))
+    outer = face_rows(outer_faces)
+    same = np.array_equal(outer, census.boundary)
     if same:
         msg = f"{len(outer)} boundary faces, all recorded, tagged and outward"
     else:
         stray = int(np.count_nonzero(census.query_counts == 0))
         msg = f"{census.n_boundary} boundary faces vs {len(outer)} recorded outer faces ({stray} recorded faces on no tet)"
-        if census.codec is not None:  # packed keys: say which way they differ
-            untagged = int(np.count_nonzero(~np.isin(census.boundary >> 1, outer >> 1)))
-            inward = int(np.count_nonzero(np.isin(outer ^ 1, census.boundary) & ~np.isin(outer, census.boundary)))
-            msg += f": {untagged} untagged, {inward} recorded with inward orientation"
+        flipped = outer.copy()
+        flipped[:, 3] ^= 1
+        found, mine, theirs = row_view(census.boundary), row_view(outer), row_view(flipped)
+        untagged = int(np.count_nonzero(~np.isin(row_view(census.boundary[:, :3]), row_view(outer[:, :3]))))
+        inward = int(np.count_nonzero(np.isin(theirs, found) & ~np.isin(mine, found)))
+        msg += f": {untagged} untagged, {inward} recorded with inward orientation"
     checks["boundary_tagged"] = Check(bool(same), int(len(outer)), msg)
     n_edges, bad, chi = surface_topology(outer_faces) if len(outer_faces) else (0, 1, 0)
     checks["boundary_closed"] = Check(
@@ -350,47 +354,28 @@ def _tags_named(mesh: TetMesh) -> Check:
     return Check(not unnamed and not missing, missing, f"unnamed tag ids {unnamed}; missing standard tags {missing}")
 
 
-# Odd 64-bit multipliers (the golden ratio's, xxHash's and splitmix64's).
-_MIX = (np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0xBF58476D1CE4E5B9))
-
-
-def _hash3(q: np.ndarray) -> np.ndarray:
-    """One int64 per row of an int64 array (k, 3); equal rows hash alike (collisions possible).
-
-    Each column is folded in with a multiply and an xor-shift (splitmix64's finaliser): the
-    bit patterns of round coordinates end in long runs of zeros, which a plain multiply-xor
-    keeps, and that made tens of collisions among a lattice's 1.1 M boundary points (each one
-    sending :func:`_same_points` to its exact fallback, 0.6 s)."""
-    u = np.ascontiguousarray(q).view(np.uint64)
-    h = u[:, 0] * _MIX[0]
-    for k, m in ((1, _MIX[1]), (2, _MIX[2])):
-        h ^= h >> np.uint64(31)
-        h = (h ^ u[:, k]) * m
-    h ^= h >> np.uint64(29)
-    return h.view(np.int64)
-
-
 def _duplicate_nodes(P: np.ndarray) -> int:
     """Nodes whose coordinates equal another's to 1e-9 of the block size.
 
-    Coordinates are quantised, hashed to one int64 and sorted (fast); only nodes whose hash
+    Coordinates are quantised and hashed to one int64 in a numba pass
+    (:func:`._node_kernel.quantised_hashes`) and the hashes sorted; only nodes whose hash
     collides are compared exactly, so a hash collision can never report a false duplicate.
     """
+    from terramesh.check._node_kernel import quantised_hashes
+
     if len(P) < 2:
         return 0
     lo, hi = axis_bounds(P)
-    span = float(np.max(hi - lo)) or 1.0
-    q = np.empty(P.shape, np.int64)
-    for k in range(3):
-        q[:, k] = np.round((P[:, k] - lo[k]) / (1e-9 * span))
-    h = _hash3(q)
+    step = 1e-9 * (float(np.max(hi - lo)) or 1.0)
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    h = np.empty(len(P), np.int64)
+    quantised_hashes(P, lo, step, h)
     hs = np.sort(h)
     clash = hs[1:][hs[1:] == hs[:-1]]
     if len(clash) == 0:
         return 0
-    sub = q[np.isin(h, clash)]
-    o = np.lexsort((sub[:, 2], sub[:, 1], sub[:, 0]))
-    s = sub[o]
+    sub = np.rint((P[np.isin(h, clash)] - lo) / step).astype(np.int64)
+    s = sub[np.lexsort((sub[:, 2], sub[:, 1], sub[:, 0]))]
     return int(np.count_nonzero(np.all(s[1:] == s[:-1], axis=1)))
 
 
@@ -417,8 +402,12 @@ def _same_points(coords: np.ndarray) -> np.ndarray:
     their hashes match *and* their coordinates are bitwise equal (checked), falling back to
     an exact row sort in the (never seen) case of a hash collision between distinct points.
     """
-    bits = np.ascontiguousarray(coords + 0.0).view(np.int64).reshape(-1, 3)  # +0.0: -0.0 -> 0.0
-    h = _hash3(bits)
+    from terramesh.check._node_kernel import bit_hashes
+
+    coords = np.ascontiguousarray(coords, dtype=np.float64)
+    bits = (coords + 0.0).view(np.int64).reshape(-1, 3)  # (+0.0: -0.0 -> 0.0, for the exact comparison)
+    h = np.empty(len(coords), np.int64)
+    bit_hashes(coords, coords.view(np.uint64).reshape(-1, 3), h)
     # Each run of equal hashes in sorted order takes the first of the run as its representative
     # (any member would do, the same for all): an unstable argsort, 4x faster than np.unique's.
     order = np.argsort(h)
