@@ -84,9 +84,12 @@ def count_lowest(tets, chunk, clo, chi, bounds, cnt):
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def fill_lowest(tets, chunk, clo, chi, bounds, cursor, first, sh, out):
-    """Each face of lowest id ``v`` in a range of ``bounds`` into ``out[cursor[v - first]]``
-    (the cursor advancing): the key ``(v1 - v) << sh | (v2 - v) << 1 | parity``."""
+def fill_lowest(tets, chunk, clo, chi, bounds, offs, base, sh, out):
+    """Each face of lowest id ``v`` in a range of ``bounds`` into ``out[offs[v + 1] - base]``,
+    the cursor ``offs[v + 1]`` (node ``v``'s bucket start) advancing — so that afterwards
+    ``offs[v + 1]`` is its end, and bucket ``v`` is ``offs[v] : offs[v + 1]`` (a counting
+    sort's cursors in place: no array per node). The key: ``(v1 - v) << sh | (v2 - v) << 1 |
+    parity``."""
     n = tets.shape[0]
     for p in numba.prange(len(bounds) - 1):
         a, b = bounds[p], bounds[p + 1]
@@ -97,40 +100,51 @@ def fill_lowest(tets, chunk, clo, chi, bounds, cursor, first, sh, out):
                 v0, v1, v2, v3, par = _tet(tets, t)
                 q = 1 - par
                 if a <= v1 < b:
-                    k = cursor[v1 - first]
-                    out[k] = ((v2 - v1) << sh) | ((v3 - v1) << 1) | par
-                    cursor[v1 - first] = k + 1
+                    k = offs[v1 + 1]
+                    out[k - base] = ((v2 - v1) << sh) | ((v3 - v1) << 1) | par
+                    offs[v1 + 1] = k + 1
                 if a <= v0 < b:
-                    k = cursor[v0 - first]
+                    k = offs[v0 + 1] - base
                     out[k] = ((v2 - v0) << sh) | ((v3 - v0) << 1) | q
                     out[k + 1] = ((v1 - v0) << sh) | ((v3 - v0) << 1) | par
                     out[k + 2] = ((v1 - v0) << sh) | ((v2 - v0) << 1) | q
-                    cursor[v0 - first] = k + 3
+                    offs[v0 + 1] += 3
+
+
+@numba.njit(cache=True, inline="always")
+def _sort_into(out, s, e, loc):
+    """``out[s:e]`` sorted into ``loc[:e - s]``: by insertion up to 48 keys, else NumPy's sort
+    (a node in many tets, e.g. a fan's centre: no quadratic sort)."""
+    k = e - s
+    if k > 48:
+        loc[:k] = np.sort(out[s:e])
+        return
+    for i in range(k):
+        x = out[s + i]
+        j = i
+        while j > 0 and loc[j - 1] > x:
+            loc[j] = loc[j - 1]
+            j -= 1
+        loc[j] = x
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def scan_buckets(out, offs, bounds, longest, counts):
-    """Sort each bucket ``out[offs[i]:offs[i + 1]]`` (buckets ``bounds[p]:bounds[p + 1]`` on
-    thread ``p``) and count its runs of equal ``key >> 1`` — the copies of one face: 1 a
+def scan_buckets(out, offs, base, bounds, counts):
+    """Sort each bucket ``v``, ``out[offs[v] - base : offs[v + 1] - base]`` (nodes
+    ``bounds[p]:bounds[p + 1]`` on thread ``p``), and count its runs of equal ``key >> 1`` — the copies of one face: 1 a
     boundary face (its key stored as ``~key``, negative, to be picked out), 2 interior (a
     misfit when both have the same orientation), 3+ non-manifold. ``counts[p]`` = (faces,
     boundary, interior, non-manifold, misfit)."""
     for p in numba.prange(len(bounds) - 1):
+        longest = 1
+        for v in range(bounds[p], bounds[p + 1]):
+            longest = max(longest, offs[v + 1] - offs[v])
         loc = np.empty(longest, out.dtype)  # (a bucket sorted in a buffer of its own: 2.5x in place)
         runs = boundary = interior = nonmanifold = misfit = 0
         for v in range(bounds[p], bounds[p + 1]):
-            s, e = offs[v], offs[v + 1]
+            s, e = offs[v] - base, offs[v + 1] - base
             k = e - s
-            if k > 48:  # (a node in many tets, e.g. a fan's centre: no quadratic sort)
-                loc[:k] = np.sort(out[s:e])
-            else:
-                for i in range(k):
-                    x = out[s + i]
-                    j = i
-                    while j > 0 and loc[j - 1] > x:
-                        loc[j] = loc[j - 1]
-                        j -= 1
-                    loc[j] = x
+            _sort_into(out, s, e, loc)
             i = 0
             while i < k:
                 j = i + 1
@@ -154,37 +168,50 @@ def scan_buckets(out, offs, bounds, longest, counts):
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def boundary_rows(out, offs, bounds, first, sh, at, rows):
+def boundary_rows(out, offs, base, bounds, sh, at, rows):
     """The boundary faces marked by :func:`scan_buckets` as rows (s0, s1, s2, parity), thread
     ``p``'s from ``rows[at[p]]`` on: in lexicographic order (buckets in id order, each sorted)."""
     mask = (np.int64(1) << sh) - 1
     for p in numba.prange(len(bounds) - 1):
         r = at[p]
         for v in range(bounds[p], bounds[p + 1]):
-            for i in range(offs[v], offs[v + 1]):
+            for i in range(offs[v] - base, offs[v + 1] - base):
                 if out[i] < 0:
                     k = np.int64(~out[i])
-                    rows[r, 0] = first + v
-                    rows[r, 1] = first + v + (k >> sh)
-                    rows[r, 2] = first + v + ((k & mask) >> 1)
+                    rows[r, 0] = v
+                    rows[r, 1] = v + (k >> sh)
+                    rows[r, 2] = v + ((k & mask) >> 1)
                     rows[r, 3] = k & 1
                     r += 1
 
 
+@numba.njit(cache=True, inline="always")
+def _sorted3(a, b, c):
+    if a > b:
+        a, b = b, a
+    if b > c:
+        b, c = c, b
+    if a > b:
+        a, b = b, a
+    return a, b, c
+
+
 @numba.njit(cache=True, parallel=True, nogil=True)
-def query_counts(out, offs, first, sh, limit, q, sel, res):
-    """``res[i]`` = the copies of face ``q[i]`` ((k, 3) sorted ids) among the keys, for each
-    ``i`` of ``sel`` (faces whose lowest id has its bucket in ``offs``); a face wider than
-    ``limit`` is on no tet."""
-    for j in numba.prange(len(sel)):
-        i = sel[j]
-        v0, d1, d2 = q[i, 0], q[i, 1] - q[i, 0], q[i, 2] - q[i, 0]
-        if d2 >= limit:
+def query_counts(out, offs, base, lo, hi, sh, q, res):
+    """``res[i]`` = the copies of face ``q[i]`` (k, 3) among the keys, for each face whose
+    lowest id is in ``[lo, hi)`` (the nodes whose buckets ``out`` holds); a face wider than
+    the keys can hold is on no tet."""
+    limit = np.int64(1) << (sh - 1)
+    for i in numba.prange(q.shape[0]):
+        v0, v1, v2 = _sorted3(np.int64(q[i, 0]), np.int64(q[i, 1]), np.int64(q[i, 2]))
+        if v0 < lo or v0 >= hi:
+            continue
+        if v2 - v0 >= limit:
             res[i] = 0
             continue
-        key = (d1 << sh) | (d2 << 1)
+        key = ((v1 - v0) << sh) | ((v2 - v0) << 1)
         c = 0
-        for s in range(offs[v0 - first], offs[v0 - first + 1]):
+        for s in range(offs[v0] - base, offs[v0 + 1] - base):
             k = np.int64(out[s])
             if k < 0:
                 k = ~k

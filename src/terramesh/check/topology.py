@@ -116,8 +116,9 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     max_keys : int, optional
         Most face keys held at once, in units of 8 bytes (a key takes 4 bytes when no tet
         spans more than 2**15 ids, else 8). Default: all ``4 m`` up to 2**25, beyond that
-        ``m`` (8 bytes per tet). The nodes are then split into ranges whose faces fit (every
-        copy of a face has the same lowest id) and the faces filled and sorted range by range.
+        ``m / 2`` (4 bytes per tet; as fast as all at once: each range reads only the tets
+        that reach it). The nodes are then split into ranges of about equal key counts
+        (every copy of a face has the same lowest id), filled and sorted one by one.
 
     Notes
     -----
@@ -144,55 +145,59 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     dtype, sh = (np.int32, 16) if narrow else (np.int64, 32)
     top = max(int(n_points), highest + 1)
     threads = 2 * max(1, numba_threads())
-    offs = np.zeros(top + 1, np.int64)
+    # offs[v + 1]: where node v's bucket starts (offs[0] = offs[1] = 0), its fill cursor after
+    offs = np.zeros(top + 2, np.int64)
     if m:
-        K.count_lowest(T, _KCHUNK, clo, chi, np.linspace(0, top, threads + 1).astype(np.int64), offs[1:])
+        K.count_lowest(T, _KCHUNK, clo, chi, np.linspace(0, top, threads + 1).astype(np.int64), offs[2:])
     np.cumsum(offs, out=offs)
     total = int(offs[-1])
     if max_keys is None:
-        max_keys = total if total <= (1 << 25) else max(1 << 25, m)
+        max_keys = total if total <= (1 << 24) else max(1 << 24, m // 2)
     per_part = max(1, (8 * int(max_keys)) // np.dtype(dtype).itemsize)
-    # Node ranges [cuts[i], cuts[i + 1]) of at most per_part keys each (one bucket may exceed it).
-    cuts = np.unique(np.r_[0, np.searchsorted(offs, np.arange(per_part, total, per_part), side="right") - 1, top])
-    totals, rows, qcounts = _census_ranges(T, (clo, chi), offs, cuts[(cuts >= 0) & (cuts <= top)], (dtype, sh, threads), query)
+    # Node ranges [cuts[i], cuts[i + 1]) of about equal key counts, at most per_part each
+    # (a bucket bigger than that on its own).
+    n_parts = max(1, -(-total // per_part))
+    aims = (np.arange(1, n_parts, dtype=np.int64) * total) // n_parts  # (int64: float aims would copy offs to float)
+    cuts = np.unique(np.r_[0, np.searchsorted(offs[1:], aims, side="right") - 1, top])
+    totals, rows, qcounts = _census_ranges(T, (clo, chi), offs, cuts, (dtype, sh, threads), query)
     return FaceCensus(*(int(v) for v in totals), int(info[:, 0].sum()), rows, qcounts)
 
 
 def _census_ranges(T, chunks, offs, cuts, keying, query):
     """The census's fill, sort and scan, node range by node range: (counts, boundary rows,
-    query counts or None)."""
+    query counts or None). ``offs`` as :func:`face_census` makes it (the fill moves it on)."""
     from terramesh.check import _census_kernel as K
 
     clo, chi = chunks
     dtype, sh, threads = keying
-    longest = int(np.diff(offs).max(initial=0))
-    buffer = np.empty(int(np.max(offs[cuts[1:]] - offs[cuts[:-1]], initial=0)), dtype)  # (one, reused)
+    buffer = np.empty(int(np.max(offs[cuts[1:] + 1] - offs[cuts[:-1] + 1], initial=0)), dtype)  # (one, reused)
     qcounts = None
     if query is not None:
-        q = np.sort(np.asarray(query, np.int64).reshape(-1, 3), axis=1)
+        q = np.ascontiguousarray(np.asarray(query).reshape(-1, 3))
+        q = q if q.dtype in (np.int32, np.int64) else q.astype(np.int64)
         qcounts = np.zeros(len(q), np.int64)
-        q_order = np.argsort(q[:, 0], kind="stable")
-        q_at = np.searchsorted(q[q_order, 0], cuts)
     totals, rows = np.zeros(5, np.int64), []
     for i in range(len(cuts) - 1):
         a, b = int(cuts[i]), int(cuts[i + 1])
-        po = offs[a : b + 1] - offs[a]
-        keys = buffer[: int(po[-1])]
-        # thread ranges of equal key counts (absolute ids for the fill, bucket indices after)
-        pieces = np.searchsorted(po, np.linspace(0, po[-1], threads + 1), side="left").astype(np.int64)
-        pieces[0], pieces[-1] = 0, b - a
-        pieces = np.maximum.accumulate(pieces)
+        base = int(offs[a + 1])
+        keys = buffer[: int(offs[b + 1]) - base]
+        # thread ranges of nodes with equal key counts
+        starts = offs[a + 1 : b + 2]
+        aims = base + (np.arange(threads + 1, dtype=np.int64) * (int(starts[-1]) - base)) // threads
+        pieces = a + np.searchsorted(starts, aims, side="left").astype(np.int64)
+        pieces[0], pieces[-1] = a, b
+        pieces = np.maximum.accumulate(np.minimum(pieces, b))
         if len(T):
-            K.fill_lowest(T, _KCHUNK, clo, chi, pieces + a, po[:-1].copy(), a, sh, keys)
+            K.fill_lowest(T, _KCHUNK, clo, chi, pieces, offs, base, sh, keys)
         counts = np.zeros((threads, 5), np.int64)
-        K.scan_buckets(keys, po, pieces, max(longest, 1), counts)
+        K.scan_buckets(keys, offs, base, pieces, counts)
         totals += counts.sum(axis=0)
         at = np.r_[0, np.cumsum(counts[:, 1])].astype(np.int64)
         part_rows = np.empty((int(at[-1]), 4), np.int64)
-        K.boundary_rows(keys, po, pieces, a, sh, at, part_rows)
+        K.boundary_rows(keys, offs, base, pieces, sh, at, part_rows)
         rows.append(part_rows)
-        if query is not None and q_at[i + 1] > q_at[i]:
-            K.query_counts(keys, po, a, sh, 1 << (sh - 1), q, q_order[q_at[i] : q_at[i + 1]], qcounts)
+        if query is not None and len(q):
+            K.query_counts(keys, offs, base, a, b, sh, q, qcounts)
     return totals, (np.concatenate(rows) if rows else np.zeros((0, 4), np.int64)), qcounts
 
 
