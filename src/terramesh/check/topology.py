@@ -115,9 +115,9 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
         (0 = not a face of the mesh, 1 = on its boundary, 2 = internal).
     max_keys : int, optional
         Most face keys held at once, in units of 8 bytes (a key takes 4 bytes when no tet
-        spans more than 2**15 ids, else 8). Default: all ``4 m`` up to 2**25, beyond that
-        ``m / 2`` (4 bytes per tet; as fast as all at once: each range reads only the tets
-        that reach it). The nodes are then split into ranges of about equal key counts
+        spans more than 2**15 ids, else 8). Default: ``m / 2``, at least 2**22 (4 bytes per
+        tet, at least 32 MB; as fast as all at once: each range reads only the tets that
+        reach it). The nodes are then split into ranges of about equal key counts
         (every copy of a face has the same lowest id), filled and sorted one by one.
 
     Notes
@@ -152,7 +152,7 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     np.cumsum(offs, out=offs)
     total = int(offs[-1])
     if max_keys is None:
-        max_keys = total if total <= (1 << 24) else max(1 << 24, m // 2)
+        max_keys = max(1 << 22, m // 2)
     per_part = max(1, (8 * int(max_keys)) // np.dtype(dtype).itemsize)
     # Node ranges [cuts[i], cuts[i + 1]) of about equal key counts, at most per_part each
     # (a bucket bigger than that on its own).
