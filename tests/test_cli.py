@@ -187,6 +187,44 @@ def test_unwritable_output_folders_exit_2_before_any_work(tmp_path, utm_tif, cap
     assert all(line.startswith("terramesh: error: expected") for line in capsys.readouterr().err.strip().splitlines())
 
 
+def test_outputs_written_beside_the_validation_appear_together_or_not_at_all(tmp_path, capsys, utm_tif, monkeypatch):
+    # The writers run on a thread while the mesh is validated. A mesh refused after its
+    # validation (--min-dihedral), a writer that fails on its second file and a validation that
+    # fails midway each leave the output folder empty — no file, no temporary — and say it in
+    # one line; a run that passes writes every file once.
+    import terramesh.pipeline as pipeline
+    from terramesh.errors import InputError, MeshingError
+
+    path, *_ = utm_tif
+    out = tmp_path / "o"
+    out.mkdir()
+    outs = ["-o", out / "m.vtu", "-o", out / "m.msh", "-o", out / "m.inp"]
+    code, _, err = run(capsys, "mesh", path, *outs, "--depth", 2000, "--min-dihedral", 70)
+    assert code == 2 and "--min-dihedral" in err and list(out.iterdir()) == []
+    real = pipeline.write_mesh
+
+    def second_fails(mesh, o, **kw):
+        if Path(o).suffix == ".msh":
+            raise InputError(f"expected room to write '{o}', found the disk full")
+        return real(mesh, o, **kw)
+
+    monkeypatch.setattr(pipeline, "write_mesh", second_fails)
+    code, _, err = run(capsys, "mesh", path, *outs, "--depth", 2000)
+    assert code != 0 and err.strip().startswith("terramesh: error: expected room") and list(out.iterdir()) == []
+    monkeypatch.setattr(pipeline, "write_mesh", real)
+
+    def broken(*a, **kw):
+        raise MeshingError("expected a census, found none")
+
+    monkeypatch.setattr(pipeline, "validate", broken)
+    code, _, err = run(capsys, "mesh", path, *outs, "--depth", 2000)
+    assert code != 0 and "expected a census" in err and list(out.iterdir()) == []
+    monkeypatch.undo()
+    code, _, err = run(capsys, "mesh", path, *outs, "--depth", 2000, "--json")
+    names = sorted(p.name for p in out.iterdir())
+    assert code == 0 and names == ["m.inp", "m.msh", "m.report.json", "m.vtu", "m_faces.vtu"], (names, err)
+
+
 def test_sigterm_leaves_nothing_behind(tmp_path):
     # SIGTERM (a scheduler's kill) ends a run like Ctrl-C: exit 130, one line, no output and
     # no temporary left, whatever stage it lands in.

@@ -219,6 +219,13 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
     source : Dem or Points, optional
         Already-read input (skips ``read``; used by the demo).
     """
+    res, clock, check = _built(config, progress, source)
+    return res if check is None else replace(res, report=clock("validate", check))
+
+
+def _built(config: MeshConfig, progress, source):
+    """The stages of :func:`build_mesh` up to the validation: (the result without a report,
+    the stage clock, a function that validates the mesh — None with ``validate`` off)."""
     lattice = resolve_lattice(config)
     _check_sizes(config)
     clock = _Clock(progress)
@@ -292,8 +299,8 @@ def build_mesh(config: MeshConfig, *, progress=None, source: Dem | Points | None
         mesh, pairs = clock("split", split_faults, mesh)
     # The graded lattice's walls are not the uniform shell's: its boundary is checked by
     # the face census (boundary_tagged, boundary_closed, divergence) and the volume identity.
-    report = clock("validate", _validated, warm, mesh, shell=shell, grid=grid, material_volumes=expected) if config.validate else None
-    return Result(grid, surface, layering, mesh, shell, faults, report, clock.seconds, geology=geology, split_pairs=pairs)
+    check = functools.partial(_validated, warm, mesh, shell=shell, grid=grid, material_volumes=expected) if config.validate else None
+    return Result(grid, surface, layering, mesh, shell, faults, None, clock.seconds, geology=geology, split_pairs=pairs), clock, check
 
 
 def _validated(warm, mesh: TetMesh, **kw):
@@ -338,14 +345,22 @@ def _check_sizes(config: MeshConfig) -> None:
         raise InputError(f"expected --size-growth a non-negative number (metres of size per metre of depth), found {config.size_growth!r}")
 
 
-def _check_min_dihedral(res: Result, config: MeshConfig) -> None:
-    """Refuse, before anything is written, a mesh below ``config.min_dihedral``."""
+def _check_min_dihedral_option(config: MeshConfig) -> None:
+    """Refuse, before any work, a ``min_dihedral`` that cannot be met or checked."""
     if config.min_dihedral is None:
         return
     if not 0 <= config.min_dihedral < 70.6:  # (the regular tet's dihedral is 70.53°)
         raise InputError(f"expected --min-dihedral between 0 and 70.5 degrees, found {config.min_dihedral:g}")
-    if res.report is None:
+    if not config.validate:
         raise InputError("expected validation with --min-dihedral (it measures the angles), found --no-validate")
+
+
+def _check_min_dihedral(res: Result, config: MeshConfig) -> None:
+    """Refuse a mesh below ``config.min_dihedral`` (inside the run's transaction: nothing of it
+    is left)."""
+    _check_min_dihedral_option(config)
+    if config.min_dihedral is None:
+        return
     q = res.report.stats.get("quality") or {}
     if q.get("min_dihedral_deg", float("inf")) < config.min_dihedral:
         from terramesh.check.quality import place_text, sliver_place
@@ -632,27 +647,93 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
     pairs_csv = outs[0].with_suffix(".fault_pairs.csv")
     if config.split_faults and pairs_csv.exists() and not config.overwrite:  # (its folder: checked with outs[0])
         raise OutputExistsError(f"expected a new output file, found an existing '{pairs_csv}'; pass --overwrite to replace it")
-    res = build_mesh(config, progress=progress, source=source)
-    _check_min_dihedral(res, config)
-    t = time.perf_counter()
-    if progress:
-        progress("write")
-    from terramesh.export import check_write_memory, transaction
+    _check_min_dihedral_option(config)
+    res, clock, check = _built(config, progress, source)
+    from terramesh.check.validate import VALIDATE_BYTES_PER_TET
+    from terramesh.export import check_write_memory, transaction, write_bytes
 
     check_write_memory(outs, res.mesh.n_tets)  # (what is free now, with the mesh held)
-    files = []
+    avail = available_memory()
+    # The writers run on a thread while the mesh is validated (the writing is mostly the
+    # kernel's copying and NumPy, both outside the GIL) when memory holds both at once.
+    need = write_bytes(outs, res.mesh.n_tets) + VALIDATE_BYTES_PER_TET * res.mesh.n_tets
+    both = check is not None and (avail is None or need < 0.9 * avail)
     with transaction():  # all the outputs, or none (a file another run placed meanwhile stops this one)
-        for o in outs:
-            opts = (
-                {"compression": None if config.vtu_compression in ("raw", "none") else config.vtu_compression}
-                if o.suffix.lower() == ".vtu"
-                else {"partitions": config.partitions}
-                if o.suffix.lower() in PARTITIONED
-                else {}
-            )
-            files += write_mesh(res.mesh, o, overwrite=config.overwrite, **opts)
-        if res.split_pairs is not None:
-            from terramesh.export import write_pairs
+        if both:
+            writer = _Writer(res, outs, pairs_csv, config)
+            try:
+                res = replace(res, report=clock("validate", check))
+            except BaseException:
+                writer.stop()  # (then the transaction removes what it wrote)
+                raise
+            if progress:
+                progress("write")
+            files = writer.result()
+            _check_min_dihedral(res, config)  # (raising here removes every file written)
+        else:
+            if check is not None:
+                res = replace(res, report=clock("validate", check))
+            _check_min_dihedral(res, config)
+            if progress:
+                progress("write")
+            writer = _Writer(res, outs, pairs_csv, config)
+            files = writer.result()
+    return replace(res, seconds={**res.seconds, "write": writer.seconds}).with_files(*files)
 
-            files.append(write_pairs(res.mesh, res.split_pairs, pairs_csv, overwrite=config.overwrite))
-    return replace(res, seconds={**res.seconds, "write": time.perf_counter() - t}).with_files(*files)
+
+class _Writer:
+    """Every output of a run written on a thread of its own, in the caller's transaction."""
+
+    def __init__(self, res: Result, outs: list, pairs_csv: Path, config: MeshConfig):
+        import contextvars
+        import threading
+
+        self.files, self.error, self.seconds, self.cancelled = [], None, None, False
+        ctx = contextvars.copy_context()  # (the transaction the files are staged in)
+        self.thread = threading.Thread(target=ctx.run, args=(self._write, res, outs, pairs_csv, config), name="terramesh-write")
+        self.thread.start()
+
+    def _write(self, res, outs, pairs_csv, config):
+        t = time.perf_counter()
+        try:
+            for o in outs:
+                if self.cancelled:
+                    return
+                opts = (
+                    {"compression": None if config.vtu_compression in ("raw", "none") else config.vtu_compression}
+                    if o.suffix.lower() == ".vtu"
+                    else {"partitions": config.partitions}
+                    if o.suffix.lower() in PARTITIONED
+                    else {}
+                )
+                self.files += write_mesh(res.mesh, o, overwrite=config.overwrite, **opts)
+            if res.split_pairs is not None and not self.cancelled:
+                from terramesh.export import write_pairs
+
+                self.files.append(write_pairs(res.mesh, res.split_pairs, pairs_csv, overwrite=config.overwrite))
+        except BaseException as exc:  # (raised again on the caller's thread)
+            self.error = exc
+        finally:
+            self.seconds = time.perf_counter() - t
+
+    def stop(self) -> None:
+        """No more outputs started; wait for the one being written (a Ctrl-C or SIGTERM meanwhile
+        does not cut the wait short: every temporary must be known to the transaction, which
+        removes them, before the caller goes on); its error dropped for the caller's."""
+        self.cancelled = True
+        while self.thread.is_alive():
+            try:
+                self.thread.join()
+            except KeyboardInterrupt:
+                continue
+
+    def result(self) -> list:
+        """The files written, once the thread is done; its exception raised here."""
+        try:
+            self.thread.join()
+        except BaseException:
+            self.stop()
+            raise
+        if self.error is not None:
+            raise self.error
+        return self.files

@@ -141,7 +141,7 @@ def edge_runs(keys):
     return runs, bad
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, nogil=True)
 def mark_used(tets, used):
     """``used[v] = True`` for every node of every tet (NumPy's scatter of 4 m indices was
     ~0.5 s at 31 M tets; racing threads all store True, so the result is the same)."""

@@ -48,7 +48,7 @@ def _exact_angles(a0, a1, a2, b0, b1, b2, c0, c1, c2, d0, d1, d2):
 BLOCK = 2048
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
+@numba.njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def tet_measures(points, tets, lo, hi, vol, min_dih, max_dih, rr, ar):
     """Fill ``vol`` (m³), ``rr``, ``ar`` for tets ``lo:hi`` (index ``t - lo``), and in
     ``min_dih``, ``max_dih`` the cosines of those angles (clipped to [-1, 1]: the caller takes
@@ -111,7 +111,7 @@ def tet_measures(points, tets, lo, hi, vol, min_dih, max_dih, rr, ar):
             ar[o + i] = math.sqrt(max(max(max(s0, s1), max(s2, s3)), max(s4, s5))) / (2.0 * math.sqrt(6.0) * inr) if good else np.inf
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
+@numba.njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def fix_angles(points, tets, lo, vol, min_dih, max_dih):
     """After the ``arccos`` of :func:`tet_measures`' cosines (NumPy's, vectorised: 6x
     libm's): below 0.5° a cosine cannot resolve the angle, and the six are taken again as
@@ -141,7 +141,7 @@ def _thin(x1, y1, z1, x2, y2, z2, x3, y3, z3):
     return _exact_angles(n0[0], n0[1], n0[2], n1[0], n1[1], n1[2], n2[0], n2[1], n2[2], n3[0], n3[1], n3[2])
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, nogil=True)
 def block_summary(mn, mx, rr, ar, inv_d, inv_r, chunk, hist_d, hist_r, red):
     """Histograms and extremes of a block's measures in one pass on every core: chunk c of
     ``chunk`` tets counts into row c of ``hist_d`` (min dihedral, bins of 1 / ``inv_d``°, the

@@ -48,6 +48,9 @@ from terramesh.records import TAG_IDS, TetMesh
 log = logging.getLogger(__name__)
 
 VOLUME_RTOL = 1e-12
+#: Most bytes per tet the validation allocates beyond the mesh (the face census's key ranges,
+#: 4 B/tet, its bucket offsets and boundary rows; the quality pass's blocks are fixed, 40 MB).
+VALIDATE_BYTES_PER_TET = 12
 MATERIAL_VOLUME_RTOL = 1e-9
 DIVERGENCE_RTOL = 1e-11
 

@@ -8,6 +8,7 @@ atomically, so an error or Ctrl-C leaves no partial file.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 
 from terramesh._version import __version__
@@ -121,7 +122,27 @@ def main(argv=None) -> int:
 
 
 def entry() -> None:  # pragma: no cover - thin wrapper for the console script
-    sys.exit(main())
+    code = main()
+    _leave(code)
+
+
+def _leave(code: int) -> None:
+    """Exit with ``code``. When nothing else runs (no other thread, no child process), without
+    the interpreter's teardown: freeing a mesh of millions of tets array by array and every
+    module took ~0.2 s of a 2 s run. Every file is closed by then (each writer's own context
+    manager), and the standard streams and logging are flushed here first."""
+    import multiprocessing
+    import threading
+
+    if threading.active_count() > 1 or multiprocessing.active_children():
+        sys.exit(code)
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # (a closed or broken pipe: nothing more can reach it)
+            code = code or 1
+    os._exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover
