@@ -9,8 +9,10 @@ process, in-process timing as bench_core.py). Ratio = terramesh's tets/s over HX
     python bench/bench_cli.py [--sizes 257 513] [--repeat 3]
 
 Prints a table, writes bench/results/cli.json (each terramesh figure the median of --repeat runs;
-validation's share of the wall time and of the stages' sum; the process's peak RSS per tet, the
-largest of the runs, from ``os.wait4``).
+validation's share of the wall time and of the stages' sum; validation's cost, the time it adds
+to the run — the wall time less that of as many ``--no-validate`` runs, over the wall time: the
+files are written while the mesh is validated; the process's peak RSS per tet, the largest of
+the runs, from ``os.wait4``).
 """
 
 from __future__ import annotations
@@ -78,7 +80,10 @@ def main(argv=None):
     ap.add_argument("--out", default=str(HERE / "results" / "cli.json"))
     args = ap.parse_args(argv)
     rows = []
-    print(f"{'N':>5} {'tool':<20} {'tets':>11} {'wall s':>8} {'M tets/s':>9} {'validate/wall':>14} {'B/tet':>6} {'x HXT':>7}")
+    print(
+        f"{'N':>5} {'tool':<20} {'tets':>11} {'wall s':>8} {'M tets/s':>9} {'validate/wall':>14} "
+        f"{'val. cost':>10} {'B/tet':>6} {'x HXT':>7}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
             dem = write_dem(Path(tmp) / f"syn{n}.tif", n)
@@ -87,16 +92,22 @@ def main(argv=None):
             print(f"{n:>5} {'gmsh-hxt':<20} {hxt['tets']:>11,} {hxt['seconds']['total']:>8.2f} {rate_hxt / 1e6:>9.3f}")
             for name, extra in LATTICES.items():
                 runs = [cli(dem, Path(tmp) / f"{name}{n}.vtu", extra) for _ in range(args.repeat)]
+                bare = [cli(dem, Path(tmp) / f"{name}{n}.vtu", [*extra, "--no-validate"]) for _ in range(args.repeat)]
                 wall = statistics.median(r["wall"] for r in runs)
+                # validation's cost: the time it adds to the run (it overlaps the writing)
+                cost = (wall - statistics.median(r["wall"] for r in bare)) / wall
                 share = statistics.median(r["seconds"]["validate"] / sum(r["seconds"].values()) for r in runs)
                 of_wall = statistics.median(r["seconds"]["validate"] / r["wall"] for r in runs)
                 bpt = max(r["bytes_per_tet"] for r in runs)
                 r = dict(runs[0], N=n, lattice=name, wall=wall, walls=[x["wall"] for x in runs], validate_share=share)
-                r.update(validate_share_of_wall=of_wall, bytes_per_tet=bpt)
+                r.update(validate_share_of_wall=of_wall, validate_cost=cost, walls_no_validate=[x["wall"] for x in bare], bytes_per_tet=bpt)
                 r["ratio"] = r["tets"] / wall / rate_hxt
                 rows.append(r)
                 tool, rate = "terramesh CLI " + name, r["tets"] / wall / 1e6
-                print(f"{n:>5} {tool:<20} {r['tets']:>11,} {wall:>8.2f} {rate:>9.2f} {of_wall:>14.1%} {bpt:>6.0f} {r['ratio']:>7.1f}")
+                print(
+                    f"{n:>5} {tool:<20} {r['tets']:>11,} {wall:>8.2f} {rate:>9.2f} {of_wall:>14.1%} {cost:>10.1%} "
+                    f"{bpt:>6.0f} {r['ratio']:>7.1f}"
+                )
             rows.append(dict(hxt, N=n))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1, default=str))
