@@ -252,6 +252,20 @@ def test_census_of_a_fan_and_of_ids_it_cannot_key():
     assert _counts(empty) == (0, 0, 0, 0, 0) and empty.boundary.shape == (0, 4)
 
 
+def test_surface_topology_of_ids_it_cannot_key_is_the_same():
+    # The boundary's edge census (numba keys, one sort) against its row fallback for ids it
+    # cannot key (negative here): the same edges, bad edges and Euler characteristic, closed
+    # and with a hole.
+    from terramesh.check.topology import surface_topology
+
+    _, _, _, m = block(tilted(9, 7, seed=2), layers=3)
+    F = m.boundary_faces
+    for faces in (F, F[:-3]):
+        keyed = surface_topology(faces)
+        assert keyed == surface_topology(faces - 10**6)
+        assert (keyed[1] == 0 and keyed[2] == 2) if faces is F else keyed[1] > 0
+
+
 def test_census_partitions_and_fallback_agree():
     g, s, sh, m = block(tilted(12, 9, seed=5), layers=5)
     full = face_census(m.tets, m.n_points)

@@ -229,6 +229,7 @@ def _built(config: MeshConfig, progress, source):
     lattice = resolve_lattice(config)
     _check_sizes(config)
     clock = _Clock(progress)
+    warm = _warm_validation() if config.validate else None  # (from the start: reading leaves the GIL)
     if source is None:
         source = clock("read", read_source, config)
     grid = clock("grid", grid_for, config, source)
@@ -255,7 +256,6 @@ def _built(config: MeshConfig, progress, source):
     shell = geology = None
     expected = None
     materials = {1: config.material}
-    warm = _warm_validation() if config.validate else None
     if config.layer:
         geology = clock(
             "geology",

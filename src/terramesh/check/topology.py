@@ -418,9 +418,14 @@ def surface_topology(faces: np.ndarray) -> tuple[int, int, int]:
     F = np.ascontiguousarray(faces)
     if F.dtype not in (np.int32, np.int64):
         F = F.astype(np.int64)
-    n = int(F.max()) + 1
-    if F.min() < 0 or n * n * 2 >= KEY_LIMIT:
-        raise MeshingError(f"expected surface node ids in 0 .. 2**30, found {int(F.min())} .. {n - 1}")
+    lo, n = int(F.min()), int(F.max()) + 1
+    if lo < 0 or n * n * 2 >= KEY_LIMIT:  # (ids no surface of ours has: the undirected edges as rows)
+        e = triangle_edges(F)
+        und = np.sort(e, axis=1)
+        u, inv, cnt = np.unique(und, axis=0, return_inverse=True, return_counts=True)
+        fwd = np.bincount(inv.ravel(), weights=(e[:, 0] < e[:, 1]).astype(float), minlength=len(u))
+        bad = int(np.count_nonzero((cnt != 2) | (fwd != 1)))
+        return len(u), bad, len(np.unique(F)) - len(u) + len(F)
     # Undirected key * 2 + direction bit: a good edge appears as exactly (k*2, k*2 + 1).
     key = np.empty(3 * len(F), np.int64)
     K.edge_keys(F, n, key)

@@ -127,14 +127,16 @@ def entry() -> None:  # pragma: no cover - thin wrapper for the console script
 
 
 def _leave(code: int) -> None:
-    """Exit with ``code``. When nothing else runs (no other thread, no child process), without
-    the interpreter's teardown: freeing a mesh of millions of tets array by array and every
-    module took ~0.2 s of a 2 s run. Every file is closed by then (each writer's own context
-    manager), and the standard streams and logging are flushed here first."""
+    """Exit with ``code``. When nothing else runs (no other non-daemon thread, no child
+    process), without the interpreter's teardown: freeing a mesh of millions of tets array by
+    array and every module took ~0.2 s of a 2 s run. Every file is closed by then (each
+    writer's own context manager), and the standard streams and logging are flushed here first.
+    (A daemon thread still loading numba's kernels after an early error is simply dropped.)"""
     import multiprocessing
     import threading
 
-    if threading.active_count() > 1 or multiprocessing.active_children():
+    others = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon and t.is_alive()]
+    if others or multiprocessing.active_children():
         sys.exit(code)
     logging.shutdown()
     for stream in (sys.stdout, sys.stderr):
