@@ -225,6 +225,39 @@ def test_outputs_written_beside_the_validation_appear_together_or_not_at_all(tmp
     assert code == 0 and names == ["m.inp", "m.msh", "m.report.json", "m.vtu", "m_faces.vtu"], (names, err)
 
 
+def test_an_interrupt_while_a_file_is_being_written_leaves_nothing(tmp_path, capsys, utm_tif, monkeypatch):
+    # Ctrl-C (here SIGALRM's handler raising KeyboardInterrupt) 0.2 s into a writer that takes
+    # 0.6 s a file, while the main thread validates or waits for it: the run waits for the file
+    # under way, starts no other, and leaves the folder empty, temporaries included. (A join cut
+    # short this way left Thread.is_alive() False while the writer ran on: a temporary was left.)
+    import signal
+    import time
+
+    import terramesh.pipeline as pipeline
+    from terramesh.export import atomic
+
+    def slow(mesh, o, overwrite=False, **kw):
+        signal.setitimer(signal.ITIMER_REAL, 0.2)
+        with atomic(o, overwrite) as tmp:
+            tmp.write_bytes(b"part")
+            time.sleep(0.6)
+        return [Path(o)]
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    monkeypatch.setattr(pipeline, "write_mesh", slow)
+    out = tmp_path / "o"
+    out.mkdir()
+    try:
+        code, _, err = run(capsys, "mesh", utm_tif[0], "-o", out / "m.vtu", "-o", out / "m.msh", "--depth", 2000)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    assert code == 130 and "no partial output was left" in err and list(out.iterdir()) == []
+
+
 def test_sigterm_leaves_nothing_behind(tmp_path):
     # SIGTERM (a scheduler's kill) ends a run like Ctrl-C: exit 130, one line, no output and
     # no temporary left, whatever stage it lands in.

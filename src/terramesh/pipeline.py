@@ -689,6 +689,9 @@ class _Writer:
         import threading
 
         self.files, self.error, self.seconds, self.cancelled = [], None, None, False
+        # (its own "done", not Thread.join / is_alive: a join cut short by Ctrl-C or SIGTERM
+        # leaves is_alive() False while the thread still runs — CPython 3.11's bpo-45274 fix)
+        self.done = threading.Event()
         ctx = contextvars.copy_context()  # (the transaction the files are staged in)
         self.thread = threading.Thread(target=ctx.run, args=(self._write, res, outs, pairs_csv, config), name="terramesh-write")
         self.thread.start()
@@ -715,22 +718,23 @@ class _Writer:
             self.error = exc
         finally:
             self.seconds = time.perf_counter() - t
+            self.done.set()
 
     def stop(self) -> None:
         """No more outputs started; wait for the one being written (a Ctrl-C or SIGTERM meanwhile
         does not cut the wait short: every temporary must be known to the transaction, which
         removes them, before the caller goes on); its error dropped for the caller's."""
         self.cancelled = True
-        while self.thread.is_alive():
+        while not self.done.is_set():
             try:
-                self.thread.join()
+                self.done.wait()
             except KeyboardInterrupt:
                 continue
 
     def result(self) -> list:
         """The files written, once the thread is done; its exception raised here."""
         try:
-            self.thread.join()
+            self.done.wait()
         except BaseException:
             self.stop()
             raise
