@@ -3,7 +3,7 @@ sort by each face's lowest node id, with no global sort.
 
 Every copy of a face has the same lowest id ``v0``, so the faces are counted per ``v0``
 (:func:`count_lowest`), placed in ``v0``'s bucket (:func:`fill_lowest`) as a key of the
-other two ids relative to it, ``(v1 - v0) << sh | (v2 - v0) << 1 | parity``, and each bucket
+other two ids relative to it, ``(v1 - v0) << 32 | (v2 - v0) << 1 | parity``, and each bucket
 — a few dozen keys on a lattice — is sorted on its own and scanned (:func:`scan_buckets`).
 Linear in the faces however the nodes are numbered; the buckets stay in cache. (The packed
 int64 sort this replaced took 2.6 s at 31 M tets: 126 M keys through NumPy's sort; this
@@ -113,11 +113,18 @@ def fill_lowest(tets, chunk, clo, chi, bounds, offs, base, sh, out):
 
 @numba.njit(cache=True, inline="always")
 def _sort_into(out, s, e, loc):
-    """``out[s:e]`` sorted into ``loc[:e - s]``: by insertion up to 48 keys, else NumPy's sort
-    (a node in many tets, e.g. a fan's centre: no quadratic sort)."""
+    """``out[s:e]`` sorted into ``loc[:e - s]``: by insertion up to 48 keys, else by heapsort
+    (a node in many tets, e.g. a fan's centre: no quadratic sort; not NumPy's sort, whose
+    quicksort machinery tripled the kernel's one-time compilation)."""
     k = e - s
     if k > 48:
-        loc[:k] = np.sort(out[s:e])
+        for i in range(k):
+            loc[i] = out[s + i]
+        for top in range(k // 2 - 1, -1, -1):
+            _sift(loc, top, k)
+        for end in range(k - 1, 0, -1):
+            loc[0], loc[end] = loc[end], loc[0]
+            _sift(loc, 0, end)
         return
     for i in range(k):
         x = out[s + i]
@@ -126,6 +133,21 @@ def _sort_into(out, s, e, loc):
             loc[j] = loc[j - 1]
             j -= 1
         loc[j] = x
+
+
+@numba.njit(cache=True, inline="always")
+def _sift(a, i, n):
+    """Sift ``a[i]`` down the max-heap ``a[:n]``."""
+    while True:
+        c = 2 * i + 1
+        if c >= n:
+            return
+        if c + 1 < n and a[c + 1] > a[c]:
+            c += 1
+        if a[i] >= a[c]:
+            return
+        a[i], a[c] = a[c], a[i]
+        i = c
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)

@@ -1,7 +1,8 @@
-"""Per-node and per-face passes of the validation as numba loops on every core: the bounding
-box, the coincident-node hashes, the packed keys of face rows and of surface edges. Each
-replaces a chain of NumPy temporaries over millions of rows (the bounding box of 5.5 M
-points: 0.17 s column by column in NumPy, 0.01 s here).
+"""Per-node and per-face passes of the validation as numba loops: the bounding box and the
+used-node marks on every core, the coincident-node hashes, the packed keys of face rows and of
+surface edges on one (a few milliseconds a million rows; parallel loops cost a second each of
+one-time compilation). Each replaces a chain of NumPy temporaries over millions of rows (the
+bounding box of 5.5 M points: 0.17 s column by column in NumPy, 0.01 s here).
 """
 
 from __future__ import annotations
@@ -42,23 +43,23 @@ def _mix(a, b, c):
     return h
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
+@numba.njit(cache=True, nogil=True)
 def quantised_hashes(points, lo, step, out):
     """``out[i]`` = the hash of point ``i``'s coordinates rounded (half to even) to
     multiples of ``step`` from ``lo`` (3,): equal rounded points hash alike."""
-    for i in numba.prange(points.shape[0]):
+    for i in range(points.shape[0]):
         a = np.int64(np.rint((points[i, 0] - lo[0]) / step))
         b = np.int64(np.rint((points[i, 1] - lo[1]) / step))
         c = np.int64(np.rint((points[i, 2] - lo[2]) / step))
         out[i] = np.int64(_mix(np.uint64(a), np.uint64(b), np.uint64(c)))
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
+@numba.njit(cache=True, nogil=True)
 def bit_hashes(coords, bits, out):
     """``out[i]`` = the hash of row ``i``'s three float64 bit patterns (``bits``, the
     coordinates viewed as uint64; ``-0.0`` taken as ``0.0``)."""
     zero = np.uint64(0)
-    for i in numba.prange(coords.shape[0]):
+    for i in range(coords.shape[0]):
         a = bits[i, 0] if coords[i, 0] != 0.0 else zero
         b = bits[i, 1] if coords[i, 1] != 0.0 else zero
         c = bits[i, 2] if coords[i, 2] != 0.0 else zero
@@ -78,11 +79,11 @@ def _sorted3(a, b, c):
     return a, b, c, par
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
+@numba.njit(cache=True, nogil=True)
 def face_spread(faces, out):
     """``out[c]`` = (smallest id, largest id, largest ``s2 - s0``) of chunk ``c`` of faces."""
     n = faces.shape[0]
-    for c in numba.prange(out.shape[0]):
+    for c in range(out.shape[0]):
         lo, hi, w = np.int64(1) << 62, np.int64(-(1 << 62)), np.int64(0)
         for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
             s0, _, s2, _ = _sorted3(np.int64(faces[i, 0]), np.int64(faces[i, 1]), np.int64(faces[i, 2]))
@@ -90,18 +91,18 @@ def face_spread(faces, out):
         out[c, 0], out[c, 1], out[c, 2] = lo, hi, w
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
+@numba.njit(cache=True, nogil=True)
 def face_keys(faces, w, out):
     """``out[i]`` = ``((s0 W + s1 - s0) W + s2 - s0) 2 + parity`` of face ``i``."""
-    for i in numba.prange(faces.shape[0]):
+    for i in range(faces.shape[0]):
         s0, s1, s2, p = _sorted3(np.int64(faces[i, 0]), np.int64(faces[i, 1]), np.int64(faces[i, 2]))
         out[i] = ((s0 * w + (s1 - s0)) * w + (s2 - s0)) * 2 + p
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
+@numba.njit(cache=True, nogil=True)
 def unpack_rows(keys, w, rows):
     """The rows (s0, s1, s2, parity) of :func:`face_keys`' keys."""
-    for i in numba.prange(keys.shape[0]):
+    for i in range(keys.shape[0]):
         k = keys[i]
         rows[i, 3] = k & 1
         t = k >> 1
@@ -112,11 +113,11 @@ def unpack_rows(keys, w, rows):
         rows[i, 0], rows[i, 1], rows[i, 2] = s0, s0 + d1, s0 + d2
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
+@numba.njit(cache=True, nogil=True)
 def edge_keys(faces, n, out):
     """The three directed edges of each triangle as ``(lo n + hi) 2 + (from > to)``, face
     ``i``'s at ``out[3 i : 3 i + 3]``."""
-    for i in numba.prange(faces.shape[0]):
+    for i in range(faces.shape[0]):
         a, b, c = np.int64(faces[i, 0]), np.int64(faces[i, 1]), np.int64(faces[i, 2])
         out[3 * i] = (min(a, b) * n + max(a, b)) * 2 + (1 if a > b else 0)
         out[3 * i + 1] = (min(b, c) * n + max(b, c)) * 2 + (1 if b > c else 0)

@@ -111,12 +111,12 @@ def tet_measures(points, tets, lo, hi, vol, min_dih, max_dih, rr, ar):
             ar[o + i] = math.sqrt(max(max(max(s0, s1), max(s2, s3)), max(s4, s5))) / (2.0 * math.sqrt(6.0) * inr) if good else np.inf
 
 
-@numba.njit(cache=True, parallel=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def fix_angles(points, tets, lo, vol, min_dih, max_dih):
     """After the ``arccos`` of :func:`tet_measures`' cosines (NumPy's, vectorised: 6x
     libm's): below 0.5° a cosine cannot resolve the angle, and the six are taken again as
     ``atan2(|n_i x n_j|, -n_i . n_j)``; a non-positive tet's min is 0."""
-    for i in numba.prange(len(vol)):
+    for i in range(len(vol)):  # (one core: a compare a tet, rarely more; a parallel loop compiles 1 s longer)
         if min_dih[i] < 0.5:
             t = lo + i
             a, b, c, d = tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]

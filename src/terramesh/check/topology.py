@@ -114,10 +114,9 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
         Faces to look up: :attr:`FaceCensus.query_counts` says in how many tets each lies
         (0 = not a face of the mesh, 1 = on its boundary, 2 = internal).
     max_keys : int, optional
-        Most face keys held at once, in units of 8 bytes (a key takes 4 bytes when no tet
-        spans more than 2**15 ids, else 8). Default: ``m / 2``, at least 2**22 (4 bytes per
-        tet, at least 32 MB; as fast as all at once: each range reads only the tets that
-        reach it). The nodes are then split into ranges of about equal key counts
+        Most face keys (8 bytes each) held at once. Default: ``m / 2``, at least 2**22 (4
+        bytes per tet, at least 32 MB; as fast as all at once: each range reads only the tets
+        that reach it). The nodes are then split into ranges of about equal key counts
         (every copy of a face has the same lowest id), filled and sorted one by one.
 
     Notes
@@ -141,8 +140,9 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     spread, lowest, highest = int(info[:, 1].max()), int(info[:, 2].min()), int(info[:, 3].max())
     if m and (lowest < 0 or spread >= 1 << 31):
         return _face_census_lexsort(tets, query)
-    narrow = spread < 1 << 15  # (then a key packs into 31 bits: half the memory and traffic)
-    dtype, sh = (np.int32, 16) if narrow else (np.int64, 32)
+    # One key type, int64 (v1 - v0 and v2 - v0 in 31 bits each): int32 keys where tets span
+    # < 2**15 ids were 5 % quicker but doubled the kernels' one-time compilation.
+    dtype, sh = np.int64, 32
     top = max(int(n_points), highest + 1)
     threads = 2 * max(1, numba_threads())
     # offs[v + 1]: where node v's bucket starts (offs[0] = offs[1] = 0), its fill cursor after

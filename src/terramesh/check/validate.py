@@ -193,8 +193,6 @@ def warm_kernels() -> None:
     z = np.add.outer(np.arange(3.0), np.arange(3.0)) * 10.0 + 1000.0
     s = triangulate_surface(Grid(500_000.0 + 100.0 * np.arange(3), 4_100_000.0 + 100.0 * np.arange(3), z, "EPSG:32638"))
     validate(tetrahedralize(close_shell(s, make_layering(s.points[:, 2], depth=500.0, layers=2))))
-    wide = np.array([[0, 1, 2, 1 << 16]], np.int32)  # (the census's 8-byte keys: tets spanning 2**15 ids, the graded lattice's)
-    face_census(wide, (1 << 16) + 1, query=wide[:, :3])
 
 
 def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) -> dict[str, Check]:
