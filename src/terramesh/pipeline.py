@@ -649,10 +649,18 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
         raise OutputExistsError(f"expected a new output file, found an existing '{pairs_csv}'; pass --overwrite to replace it")
     _check_min_dihedral_option(config)
     res, clock, check = _built(config, progress, source)
-    from terramesh.check.validate import VALIDATE_BYTES_PER_TET
-    from terramesh.export import check_write_memory, transaction, write_bytes
+    from terramesh.export import check_write_memory
 
     check_write_memory(outs, res.mesh.n_tets)  # (what is free now, with the mesh held)
+    return _validate_and_write(res, clock, check, outs, pairs_csv, config, progress)
+
+
+def _validate_and_write(res: Result, clock, check, outs: list, pairs_csv: Path, config: MeshConfig, progress) -> Result:
+    """Validate the mesh (``check``, None for none) and write every output, in one transaction:
+    the writers on a thread beside the validation when memory holds both, else after it."""
+    from terramesh.check.validate import VALIDATE_BYTES_PER_TET
+    from terramesh.export import transaction, write_bytes
+
     avail = available_memory()
     # The writers run on a thread while the mesh is validated (the writing is mostly the
     # kernel's copying and NumPy, both outside the GIL) when memory holds both at once.
@@ -660,11 +668,13 @@ def run(config: MeshConfig, *, progress=None, source: Dem | Points | None = None
     both = check is not None and (avail is None or need < 0.9 * avail)
     with transaction():  # all the outputs, or none (a file another run placed meanwhile stops this one)
         if both:
-            writer = _Writer(res, outs, pairs_csv, config)
+            writer = None
             try:
+                writer = _Writer(res, outs, pairs_csv, config)
                 res = replace(res, report=clock("validate", check))
             except BaseException:
-                writer.stop()  # (then the transaction removes what it wrote)
+                if writer is not None:
+                    writer.stop()  # (then the transaction removes what it wrote)
                 raise
             if progress:
                 progress("write")
@@ -694,7 +704,11 @@ class _Writer:
         self.done = threading.Event()
         ctx = contextvars.copy_context()  # (the transaction the files are staged in)
         self.thread = threading.Thread(target=ctx.run, args=(self._write, res, outs, pairs_csv, config), name="terramesh-write")
-        self.thread.start()
+        try:
+            self.thread.start()
+        except BaseException:  # (an interrupt while it starts: it writes nothing, and is waited for)
+            self.stop()
+            raise
 
     def _write(self, res, outs, pairs_csv, config):
         t = time.perf_counter()
