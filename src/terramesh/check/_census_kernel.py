@@ -2,7 +2,7 @@
 sort by each face's lowest node id, with no global sort.
 
 Every copy of a face has the same lowest id ``v0``, so the faces are counted per ``v0``
-(:func:`count_lowest`), placed in ``v0``'s bucket (:func:`fill_lowest`) as a key of the
+(:func:`bucket_faces`), placed in ``v0``'s bucket (the same, filling) as a key of the
 other two ids relative to it, ``(v1 - v0) << 32 | (v2 - v0) << 1 | parity``, and each bucket
 — a few dozen keys on a lattice — is sorted on its own and scanned (:func:`scan_buckets`).
 Linear in the faces however the nodes are numbered; the buckets stay in cache. (The packed
@@ -66,30 +66,15 @@ def tet_scan(tets, chunk, clo, chi, info):
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def count_lowest(tets, chunk, clo, chi, bounds, cnt):
-    """``cnt[v]`` += the faces whose lowest id is ``v``; range ``p`` of ``bounds`` (node ids,
-    ascending) on a thread of its own, reading the chunks that reach it."""
-    n = tets.shape[0]
-    for p in numba.prange(len(bounds) - 1):
-        a, b = bounds[p], bounds[p + 1]
-        for c in range(len(clo)):
-            if clo[c] >= b or chi[c] < a:
-                continue
-            for t in range(c * chunk, min(n, (c + 1) * chunk)):
-                v0, v1, _, _, _ = _tet(tets, t)
-                if a <= v0 < b:
-                    cnt[v0] += 3  # (three faces hold v0)
-                if a <= v1 < b:
-                    cnt[v1] += 1  # (the face without v0)
+def bucket_faces(tets, chunk, clo, chi, bounds, offs, base, out, fill):
+    """The faces of lowest id ``v`` in range ``p`` of ``bounds`` (node ids, ascending; each on a
+    thread of its own, reading the chunks that reach it), into node ``v``'s bucket.
 
-
-@numba.njit(cache=True, parallel=True, nogil=True)
-def fill_lowest(tets, chunk, clo, chi, bounds, offs, base, sh, out):
-    """Each face of lowest id ``v`` in a range of ``bounds`` into ``out[offs[v + 1] - base]``,
-    the cursor ``offs[v + 1]`` (node ``v``'s bucket start) advancing — so that afterwards
-    ``offs[v + 1]`` is its end, and bucket ``v`` is ``offs[v] : offs[v + 1]`` (a counting
-    sort's cursors in place: no array per node). The key: ``(v1 - v) << sh | (v2 - v) << 1 |
-    parity``."""
+    Without ``fill``, counted: ``offs[v + 2]`` += their number (a prefix sum then makes
+    ``offs[v + 1]`` the bucket's start). With ``fill``, placed at ``out[offs[v + 1] - base]``,
+    the cursor ``offs[v + 1]`` advancing — so that afterwards ``offs[v + 1]`` is its end, and
+    bucket ``v`` is ``offs[v] : offs[v + 1]`` (a counting sort's cursors in place: no array per
+    node). The key: ``(v1 - v) << 32 | (v2 - v) << 1 | parity``."""
     n = tets.shape[0]
     for p in numba.prange(len(bounds) - 1):
         a, b = bounds[p], bounds[p + 1]
@@ -98,16 +83,22 @@ def fill_lowest(tets, chunk, clo, chi, bounds, offs, base, sh, out):
                 continue
             for t in range(c * chunk, min(n, (c + 1) * chunk)):
                 v0, v1, v2, v3, par = _tet(tets, t)
+                if not fill:
+                    if a <= v0 < b:
+                        offs[v0 + 2] += 3  # (three faces hold v0)
+                    if a <= v1 < b:
+                        offs[v1 + 2] += 1  # (the face without v0)
+                    continue
                 q = 1 - par
                 if a <= v1 < b:
                     k = offs[v1 + 1]
-                    out[k - base] = ((v2 - v1) << sh) | ((v3 - v1) << 1) | par
+                    out[k - base] = ((v2 - v1) << 32) | ((v3 - v1) << 1) | par
                     offs[v1 + 1] = k + 1
                 if a <= v0 < b:
                     k = offs[v0 + 1] - base
-                    out[k] = ((v2 - v0) << sh) | ((v3 - v0) << 1) | q
-                    out[k + 1] = ((v1 - v0) << sh) | ((v3 - v0) << 1) | par
-                    out[k + 2] = ((v1 - v0) << sh) | ((v2 - v0) << 1) | q
+                    out[k] = ((v2 - v0) << 32) | ((v3 - v0) << 1) | q
+                    out[k + 1] = ((v1 - v0) << 32) | ((v3 - v0) << 1) | par
+                    out[k + 2] = ((v1 - v0) << 32) | ((v2 - v0) << 1) | q
                     offs[v0 + 1] += 3
 
 
@@ -190,10 +181,10 @@ def scan_buckets(out, offs, base, bounds, counts):
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def boundary_rows(out, offs, base, bounds, sh, at, rows):
+def boundary_rows(out, offs, base, bounds, at, rows):
     """The boundary faces marked by :func:`scan_buckets` as rows (s0, s1, s2, parity), thread
     ``p``'s from ``rows[at[p]]`` on: in lexicographic order (buckets in id order, each sorted)."""
-    mask = (np.int64(1) << sh) - 1
+    mask = (np.int64(1) << 32) - 1
     for p in numba.prange(len(bounds) - 1):
         r = at[p]
         for v in range(bounds[p], bounds[p + 1]):
@@ -201,7 +192,7 @@ def boundary_rows(out, offs, base, bounds, sh, at, rows):
                 if out[i] < 0:
                     k = np.int64(~out[i])
                     rows[r, 0] = v
-                    rows[r, 1] = v + (k >> sh)
+                    rows[r, 1] = v + (k >> 32)
                     rows[r, 2] = v + ((k & mask) >> 1)
                     rows[r, 3] = k & 1
                     r += 1
@@ -219,11 +210,11 @@ def _sorted3(a, b, c):
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def query_counts(out, offs, base, lo, hi, sh, q, res):
+def query_counts(out, offs, base, lo, hi, q, res):
     """``res[i]`` = the copies of face ``q[i]`` (k, 3) among the keys, for each face whose
     lowest id is in ``[lo, hi)`` (the nodes whose buckets ``out`` holds); a face wider than
     the keys can hold is on no tet."""
-    limit = np.int64(1) << (sh - 1)
+    limit = np.int64(1) << 31
     for i in numba.prange(q.shape[0]):
         v0, v1, v2 = _sorted3(np.int64(q[i, 0]), np.int64(q[i, 1]), np.int64(q[i, 2]))
         if v0 < lo or v0 >= hi:
@@ -231,7 +222,7 @@ def query_counts(out, offs, base, lo, hi, sh, q, res):
         if v2 - v0 >= limit:
             res[i] = 0
             continue
-        key = ((v1 - v0) << sh) | ((v2 - v0) << 1)
+        key = ((v1 - v0) << 32) | ((v2 - v0) << 1)
         c = 0
         for s in range(offs[v0] - base, offs[v0 + 1] - base):
             k = np.int64(out[s])

@@ -140,37 +140,36 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     spread, lowest, highest = int(info[:, 1].max()), int(info[:, 2].min()), int(info[:, 3].max())
     if m and (lowest < 0 or spread >= 1 << 31):
         return _face_census_lexsort(tets, query)
-    # One key type, int64 (v1 - v0 and v2 - v0 in 31 bits each): int32 keys where tets span
-    # < 2**15 ids were 5 % quicker but doubled the kernels' one-time compilation.
-    dtype, sh = np.int64, 32
     top = max(int(n_points), highest + 1)
     threads = 2 * max(1, numba_threads())
     # offs[v + 1]: where node v's bucket starts (offs[0] = offs[1] = 0), its fill cursor after
     offs = np.zeros(top + 2, np.int64)
     if m:
-        K.count_lowest(T, _KCHUNK, clo, chi, np.linspace(0, top, threads + 1).astype(np.int64), offs[2:])
+        K.bucket_faces(T, _KCHUNK, clo, chi, np.linspace(0, top, threads + 1).astype(np.int64), offs, 0, offs[:0], False)
     np.cumsum(offs, out=offs)
     total = int(offs[-1])
     if max_keys is None:
         max_keys = max(1 << 22, m // 2)
-    per_part = max(1, (8 * int(max_keys)) // np.dtype(dtype).itemsize)
+    per_part = max(1, int(max_keys))
     # Node ranges [cuts[i], cuts[i + 1]) of about equal key counts, at most per_part each
     # (a bucket bigger than that on its own).
     n_parts = max(1, -(-total // per_part))
     aims = (np.arange(1, n_parts, dtype=np.int64) * total) // n_parts  # (int64: float aims would copy offs to float)
     cuts = np.unique(np.r_[0, np.searchsorted(offs[1:], aims, side="right") - 1, top])
-    totals, rows, qcounts = _census_ranges(T, (clo, chi), offs, cuts, (dtype, sh, threads), query)
+    totals, rows, qcounts = _census_ranges(T, (clo, chi), offs, cuts, threads, query)
     return FaceCensus(*(int(v) for v in totals), int(info[:, 0].sum()), rows, qcounts)
 
 
-def _census_ranges(T, chunks, offs, cuts, keying, query):
-    """The census's fill, sort and scan, node range by node range: (counts, boundary rows,
-    query counts or None). ``offs`` as :func:`face_census` makes it (the fill moves it on)."""
+def _census_ranges(T, chunks, offs, cuts, threads: int, query):
+    """The census's fill, sort and scan, node range by node range, each range's nodes split
+    among ``threads`` pieces of equal key counts: (counts, boundary rows, query counts or
+    None). ``offs`` as :func:`face_census` makes it (the fill moves it on). The keys are one
+    int64 each, ``(v1 - v0) << 32 | (v2 - v0) << 1 | parity`` (int32 keys where tets span
+    < 2**15 ids were 5 % quicker but doubled the kernels' one-time compilation)."""
     from terramesh.check import _census_kernel as K
 
     clo, chi = chunks
-    dtype, sh, threads = keying
-    buffer = np.empty(int(np.max(offs[cuts[1:] + 1] - offs[cuts[:-1] + 1], initial=0)), dtype)  # (one, reused)
+    buffer = np.empty(int(np.max(offs[cuts[1:] + 1] - offs[cuts[:-1] + 1], initial=0)), np.int64)  # (one, reused)
     qcounts = None
     if query is not None:
         q = np.ascontiguousarray(np.asarray(query).reshape(-1, 3))
@@ -188,16 +187,16 @@ def _census_ranges(T, chunks, offs, cuts, keying, query):
         pieces[0], pieces[-1] = a, b
         pieces = np.maximum.accumulate(np.minimum(pieces, b))
         if len(T):
-            K.fill_lowest(T, _KCHUNK, clo, chi, pieces, offs, base, sh, keys)
+            K.bucket_faces(T, _KCHUNK, clo, chi, pieces, offs, base, keys, True)
         counts = np.zeros((threads, 5), np.int64)
         K.scan_buckets(keys, offs, base, pieces, counts)
         totals += counts.sum(axis=0)
         at = np.r_[0, np.cumsum(counts[:, 1])].astype(np.int64)
         part_rows = np.empty((int(at[-1]), 4), np.int64)
-        K.boundary_rows(keys, offs, base, pieces, sh, at, part_rows)
+        K.boundary_rows(keys, offs, base, pieces, at, part_rows)
         rows.append(part_rows)
         if query is not None and len(q):
-            K.query_counts(keys, offs, base, a, b, sh, q, qcounts)
+            K.query_counts(keys, offs, base, a, b, q, qcounts)
     return totals, (np.concatenate(rows) if rows else np.zeros((0, 4), np.int64)), qcounts
 
 
