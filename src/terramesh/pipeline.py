@@ -357,8 +357,7 @@ def _check_min_dihedral_option(config: MeshConfig) -> None:
 
 def _check_min_dihedral(res: Result, config: MeshConfig) -> None:
     """Refuse a mesh below ``config.min_dihedral`` (inside the run's transaction: nothing of it
-    is left)."""
-    _check_min_dihedral_option(config)
+    is left; the option itself checked before any work, :func:`_check_min_dihedral_option`)."""
     if config.min_dihedral is None:
         return
     q = res.report.stats.get("quality") or {}

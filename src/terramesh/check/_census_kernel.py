@@ -7,7 +7,7 @@ other two ids relative to it, ``(v1 - v0) << 32 | (v2 - v0) << 1 | parity``, and
 — a few dozen keys on a lattice — is sorted on its own and scanned (:func:`scan_buckets`).
 Linear in the faces however the nodes are numbered; the buckets stay in cache. (The packed
 int64 sort this replaced took 2.6 s at 31 M tets: 126 M keys through NumPy's sort; this
-1.4 s.) The tets are read in chunks of consecutive tets whose lowest ids span a range
+0.9-1.1 s.) The tets are read in chunks of consecutive tets whose lowest ids span a range
 (:func:`tet_scan`): each thread owns a range of ``v0`` and reads only the chunks that reach
 it — on a lattice numbered column by column, about its share of the tets.
 
@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+
+from terramesh.check._node_kernel import _sorted3
 
 
 @numba.njit(cache=True, inline="always")
@@ -48,8 +50,8 @@ def _tet(tets, t):
 @numba.njit(cache=True, parallel=True, nogil=True)
 def tet_scan(tets, chunk, clo, chi, info):
     """Per chunk ``c`` of ``chunk`` tets: ``clo[c]``, ``chi[c]`` the smallest and largest
-    lowest id of its faces (a tet's ``v0`` and ``v1``); ``info[c]`` = (tets repeating a node,
-    largest ``v3 - v0``, smallest id, largest id)."""
+    lowest id of its faces (a tet's ``v0`` and ``v1``; ``clo[c]`` is its smallest id too);
+    ``info[c]`` = (tets repeating a node, largest ``v3 - v0``, largest id)."""
     n = tets.shape[0]
     for c in numba.prange(len(clo)):
         lo, hi, dg, spread, vmax = np.int64(1) << 62, np.int64(-1), 0, np.int64(0), np.int64(-1)
@@ -62,7 +64,7 @@ def tet_scan(tets, chunk, clo, chi, info):
             spread = max(spread, v3 - v0)
             vmax = max(vmax, v3)
         clo[c], chi[c] = lo, hi
-        info[c, 0], info[c, 1], info[c, 2], info[c, 3] = dg, spread, lo, vmax
+        info[c, 0], info[c, 1], info[c, 2] = dg, spread, vmax
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
@@ -198,17 +200,6 @@ def boundary_rows(out, offs, base, bounds, at, rows):
                     r += 1
 
 
-@numba.njit(cache=True, inline="always")
-def _sorted3(a, b, c):
-    if a > b:
-        a, b = b, a
-    if b > c:
-        b, c = c, b
-    if a > b:
-        a, b = b, a
-    return a, b, c
-
-
 @numba.njit(cache=True, parallel=True, nogil=True)
 def query_counts(out, offs, base, lo, hi, q, res):
     """``res[i]`` = the copies of face ``q[i]`` (k, 3) among the keys, for each face whose
@@ -216,7 +207,7 @@ def query_counts(out, offs, base, lo, hi, q, res):
     the keys can hold is on no tet."""
     limit = np.int64(1) << 31
     for i in numba.prange(q.shape[0]):
-        v0, v1, v2 = _sorted3(np.int64(q[i, 0]), np.int64(q[i, 1]), np.int64(q[i, 2]))
+        v0, v1, v2, _ = _sorted3(np.int64(q[i, 0]), np.int64(q[i, 1]), np.int64(q[i, 2]))
         if v0 < lo or v0 >= hi:
             continue
         if v2 - v0 >= limit:

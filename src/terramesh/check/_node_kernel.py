@@ -55,15 +55,11 @@ def quantised_hashes(points, lo, step, out):
 
 
 @numba.njit(cache=True, nogil=True)
-def bit_hashes(coords, bits, out):
-    """``out[i]`` = the hash of row ``i``'s three float64 bit patterns (``bits``, the
-    coordinates viewed as uint64; ``-0.0`` taken as ``0.0``)."""
-    zero = np.uint64(0)
-    for i in range(coords.shape[0]):
-        a = bits[i, 0] if coords[i, 0] != 0.0 else zero
-        b = bits[i, 1] if coords[i, 1] != 0.0 else zero
-        c = bits[i, 2] if coords[i, 2] != 0.0 else zero
-        out[i] = np.int64(_mix(a, b, c))
+def bit_hashes(bits, out):
+    """``out[i]`` = the hash of row ``i`` of ``bits`` (k, 3) uint64 (e.g. coordinates' bit
+    patterns)."""
+    for i in range(bits.shape[0]):
+        out[i] = np.int64(_mix(bits[i, 0], bits[i, 1], bits[i, 2]))
 
 
 @numba.njit(cache=True, inline="always")

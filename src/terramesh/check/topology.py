@@ -134,10 +134,10 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     m = len(T)
     n_chunks = max(1, -(-m // _KCHUNK))
     clo, chi = np.zeros(n_chunks, np.int64), np.full(n_chunks, -1, np.int64)
-    info = np.zeros((n_chunks, 4), np.int64)
+    info = np.zeros((n_chunks, 3), np.int64)
     if m:
         K.tet_scan(T, _KCHUNK, clo, chi, info)
-    spread, lowest, highest = int(info[:, 1].max()), int(info[:, 2].min()), int(info[:, 3].max())
+    spread, lowest, highest = int(info[:, 1].max()), int(clo.min()), int(info[:, 2].max())
     if m and (lowest < 0 or spread >= 1 << 31):
         return _face_census_lexsort(tets, query)
     top = max(int(n_points), highest + 1)
@@ -151,11 +151,9 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     if max_keys is None:
         max_keys = max(1 << 22, m // 2)
     per_part = max(1, int(max_keys))
-    # Node ranges [cuts[i], cuts[i + 1]) of about equal key counts, at most per_part each
-    # (a bucket bigger than that on its own).
-    n_parts = max(1, -(-total // per_part))
-    aims = (np.arange(1, n_parts, dtype=np.int64) * total) // n_parts  # (int64: float aims would copy offs to float)
-    cuts = np.unique(np.r_[0, np.searchsorted(offs[1:], aims, side="right") - 1, top])
+    # Node ranges of about equal key counts, at most per_part each (a bucket bigger than
+    # that on its own).
+    cuts = np.unique(_even(offs, 0, top, max(1, -(-total // per_part))))
     totals, rows, qcounts = _census_ranges(T, (clo, chi), offs, cuts, threads, query)
     return FaceCensus(*(int(v) for v in totals), int(info[:, 0].sum()), rows, qcounts)
 
@@ -180,12 +178,7 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
         a, b = int(cuts[i]), int(cuts[i + 1])
         base = int(offs[a + 1])
         keys = buffer[: int(offs[b + 1]) - base]
-        # thread ranges of nodes with equal key counts
-        starts = offs[a + 1 : b + 2]
-        aims = base + (np.arange(threads + 1, dtype=np.int64) * (int(starts[-1]) - base)) // threads
-        pieces = a + np.searchsorted(starts, aims, side="left").astype(np.int64)
-        pieces[0], pieces[-1] = a, b
-        pieces = np.maximum.accumulate(np.minimum(pieces, b))
+        pieces = _even(offs, a, b, threads)  # (a thread's nodes each)
         if len(T):
             K.bucket_faces(T, _KCHUNK, clo, chi, pieces, offs, base, keys, True)
         counts = np.zeros((threads, 5), np.int64)
@@ -198,6 +191,18 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
         if query is not None and len(q):
             K.query_counts(keys, offs, base, a, b, q, qcounts)
     return totals, (np.concatenate(rows) if rows else np.zeros((0, 4), np.int64)), qcounts
+
+
+def _even(offs: np.ndarray, a: int, b: int, k: int) -> np.ndarray:
+    """Node bounds (k + 1,) int64 from ``a`` to ``b`` cutting nodes ``a .. b - 1`` into ``k``
+    ranges of about equal key counts (``offs[v + 1]`` the start of node v's keys; a range may
+    be empty)."""
+    starts = offs[a + 1 : b + 2]
+    base = int(starts[0])
+    aims = base + (np.arange(k + 1, dtype=np.int64) * (int(starts[-1]) - base)) // k  # (int64: float aims would copy offs to float)
+    cuts = a + np.searchsorted(starts, aims, side="left").astype(np.int64)
+    cuts[0], cuts[-1] = a, b
+    return np.maximum.accumulate(np.minimum(cuts, b))
 
 
 def numba_threads() -> int:

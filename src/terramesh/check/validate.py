@@ -406,9 +406,9 @@ def _same_points(coords: np.ndarray) -> np.ndarray:
     from terramesh.check._node_kernel import bit_hashes
 
     coords = np.ascontiguousarray(coords, dtype=np.float64)
-    bits = (coords + 0.0).view(np.int64).reshape(-1, 3)  # (+0.0: -0.0 -> 0.0, for the exact comparison)
+    bits = (coords + 0.0).view(np.int64).reshape(-1, 3)  # (+0.0: -0.0 -> 0.0)
     h = np.empty(len(coords), np.int64)
-    bit_hashes(coords, coords.view(np.uint64).reshape(-1, 3), h)
+    bit_hashes(bits.view(np.uint64), h)
     # Each run of equal hashes in sorted order takes the first of the run as its representative
     # (any member would do, the same for all): an unstable argsort, 4x faster than np.unique's.
     order = np.argsort(h)
