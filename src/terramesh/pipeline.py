@@ -229,7 +229,6 @@ def _built(config: MeshConfig, progress, source):
     lattice = resolve_lattice(config)
     _check_sizes(config)
     clock = _Clock(progress)
-    warm = _warm_validation() if config.validate else None  # (from the start: reading leaves the GIL)
     if source is None:
         source = clock("read", read_source, config)
     grid = clock("grid", grid_for, config, source)
@@ -299,33 +298,8 @@ def _built(config: MeshConfig, progress, source):
         mesh, pairs = clock("split", split_faults, mesh)
     # The graded lattice's walls are not the uniform shell's: its boundary is checked by
     # the face census (boundary_tagged, boundary_closed, divergence) and the volume identity.
-    check = functools.partial(_validated, warm, mesh, shell=shell, grid=grid, material_volumes=expected) if config.validate else None
+    check = functools.partial(validate, mesh, shell=shell, grid=grid, material_volumes=expected) if config.validate else None
     return Result(grid, surface, layering, mesh, shell, faults, None, clock.seconds, geology=geology, split_pairs=pairs), clock, check
-
-
-def _validated(warm, mesh: TetMesh, **kw):
-    """:func:`validate` once the kernels ``warm`` loads on its thread are in."""
-    warm.join()
-    return validate(mesh, **kw)
-
-
-def _warm_validation():
-    """numba's import and kernel loading (~0.5 s) on a thread while the volume is built (the
-    volume stage is NumPy, which leaves the GIL in its loops); joined before validation. Its
-    failure is harmless — validation loads the kernels itself and says what went wrong."""
-    import threading
-
-    from terramesh.check.validate import warm_kernels
-
-    def run():
-        try:
-            warm_kernels()
-        except Exception as exc:  # (validation meets the same error and reports it)
-            log.debug("warming the validation kernels failed: %s", exc)
-
-    t = threading.Thread(target=run, name="terramesh-warm", daemon=True)
-    t.start()
-    return t
 
 
 def _check_sizes(config: MeshConfig) -> None:

@@ -641,15 +641,6 @@ def _transition_ids(gp, lv: int, tx: list, ty: list, coff: tuple, base: int, top
     return out
 
 
-def _warm() -> bool:
-    """:func:`~terramesh.check.validate.warm_kernels` on a worker (numba #10434: compile once
-    on one worker, then load everywhere, so no two write its disk cache at the same time)."""
-    from terramesh.check.validate import warm_kernels
-
-    warm_kernels()
-    return True
-
-
 class _Client:
     """A Dask client on the scheduler at ``address`` (refused within :data:`CONNECT_TIMEOUT`
     if none answers), or on a :class:`distributed.LocalCluster` of ``workers`` single-threaded
@@ -674,14 +665,14 @@ class _Client:
                 ) from None
             return self.client
         n = (os.cpu_count() or 1) if self.workers is None else self.workers
-        # One thread a worker, and one for its numba kernels: the workers share the cores.
+        # One thread a worker, its kernels too: the workers share the cores.
         self.cluster = LocalCluster(
             n_workers=n,
             threads_per_worker=1,
             processes=True,
             dashboard_address=":0",  # (any free port: a second run beside this one says nothing)
             silence_logs=logging.CRITICAL,  # (a tile's error reaches the user once, as one line)
-            env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"},
+            env={"TERRAMESH_THREADS": "1", "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"},
         )
         self.client = Client(self.cluster)
         return self.client
@@ -888,8 +879,6 @@ def _run(config, out: Path, folder: Path, grid_file: Path, progress) -> TiledRes
         t = time.perf_counter()
         plan = _first_pass(config, plan, client)
         seconds["range"] = time.perf_counter() - t
-        client.submit(_warm, pure=False).result()  # (compiles, if need be, on one worker)
-        client.run(_warm)  # (then every worker loads the kernels before its first tile)
         with transaction(), atomic_dir(folder, config.overwrite) as tmp:
             plan = replace(plan, folder=str(tmp))
             if progress:

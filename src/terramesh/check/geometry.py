@@ -21,7 +21,7 @@ def tet_edges(points: np.ndarray, tets: np.ndarray):
 
 
 def axis_bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(min (3,), max (3,)) of points (n, 3) per axis: a numba pass on every core for float64
+    """(min (3,), max (3,)) of points (n, 3) per axis: a compiled pass on every core for float64
     (:func:`._node_kernel.bounds`), else a column at a time (NumPy's axis-0 reduction of an
     (n, 3) array is ~10x slower)."""
     P = np.asarray(points)
@@ -44,10 +44,17 @@ def volume6(e1: np.ndarray, e2: np.ndarray, e3: np.ndarray) -> np.ndarray:
 
 
 def signed_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    """Signed volume of each tet (m³), positive for ``dot(b-a, cross(c-a, d-a)) > 0``."""
-    out = np.empty(len(tets))
-    for lo in range(0, len(tets), CHUNK):
-        out[lo : lo + CHUNK] = volume6(*tet_edges(points, tets[lo : lo + CHUNK])) / 6.0
+    """Signed volume of each tet (m³), positive for ``dot(b-a, cross(c-a, d-a)) > 0``: a
+    compiled pass on every core (:func:`volume6`'s arithmetic, no temporaries; NumPy's chunks
+    of edge vectors held ~100 MB a million tets)."""
+    from terramesh.check import _clib as C
+
+    P, T = np.ascontiguousarray(points, dtype=np.float64), C.ids(tets)
+    out = np.empty(len(T))
+    if T.ndim != 2 or T.shape[1] != 4:
+        raise TypeError(f"signed_volumes: expected tets (m, 4), found {T.shape}")
+    f, pp, pt, po = C.fn("tet_volumes_", T), C.ptr(P, np.float64), C.ptr(T, T.dtype), C.ptr(out, np.float64)
+    C.parallel(lambda a, b: f(pp, pt, a, b, po), len(T))
     return out
 
 
@@ -94,7 +101,7 @@ def total_volume(points: np.ndarray, tets: np.ndarray) -> tuple[float, float, in
     """(sum of signed volumes, smallest signed volume, count of tets with volume <= 0)."""
     parts, vmin, nonpos = [], math.inf, 0
     for lo in range(0, len(tets), CHUNK):
-        v = volume6(*tet_edges(points, tets[lo : lo + CHUNK])) / 6.0
+        v = signed_volumes(points, tets[lo : lo + CHUNK])
         parts.append(float(np.sum(v)))
         vmin = min(vmin, float(v.min(initial=math.inf)))
         nonpos += int(np.count_nonzero(v <= 0))

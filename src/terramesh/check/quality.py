@@ -174,7 +174,7 @@ class QualityStats:
 
     def add(self, first: int, min_dih, max_dih, rr, ar, keep: int):
         """Accumulate a block of tets ``first .. first + len(min_dih) - 1``: the histograms and
-        extremes in one numba pass (:func:`._quality_kernel.block_summary`), the ``keep`` worst
+        extremes in one compiled pass (:func:`._quality_kernel.block_summary`), the ``keep`` worst
         tets by (min dihedral, id) — ties to the lower id, so the list is canonical."""
         from terramesh.check._quality_kernel import block_summary
 
@@ -219,7 +219,7 @@ class QualityStats:
 
 
 #: Tets per block of :func:`mesh_quality` (the kernel's outputs: 40 B a tet).
-KBLOCK = 1 << 20
+KBLOCK = 1 << 18
 
 
 def tet_measures(points: np.ndarray, tets: np.ndarray, lo: int, hi: int, vol, min_dih, max_dih, rr, ar) -> None:
@@ -241,11 +241,11 @@ def mesh_quality(
 ) -> QualityStats:
     """Signed volumes (float64) and quality distributions of all tets, in one pass.
 
-    Each block of :data:`KBLOCK` tets is measured by a numba loop on every core
+    Each block of :data:`KBLOCK` tets is measured by a compiled loop on every core
     (:mod:`._quality_kernel`, the same measures as :func:`tet_quality` in double precision;
     ~4x faster than the threaded NumPy blocks it replaces) and accumulated into the
     histograms. With ``materials`` (m,) the same pass also gathers per-material histograms,
-    volumes and worst tets. ``workers`` is kept for the callers; numba uses its own threads.
+    volumes and worst tets. ``workers`` is kept for the callers; the kernels use their own threads (:mod:`._clib`).
     """
     n_ids = int(materials.max()) + 1 if materials is not None and len(materials) else 0
     P = np.ascontiguousarray(points, dtype=np.float64)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from terramesh.check._clib import threads as threads_of_kernels
 from terramesh.errors import MeshingError
 
 #: Faces of a positive tet (a, b, c, d), each oriented outward.
@@ -141,7 +142,7 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     if m and (lowest < 0 or spread >= 1 << 31):
         return _face_census_lexsort(tets, query)
     top = max(int(n_points), highest + 1)
-    threads = 2 * max(1, numba_threads())
+    threads = 2 * threads_of_kernels()
     # offs[v + 1]: where node v's bucket starts (offs[0] = offs[1] = 0), its fill cursor after
     offs = np.zeros(top + 2, np.int64)
     if m:
@@ -149,7 +150,7 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     np.cumsum(offs, out=offs)
     total = int(offs[-1])
     if max_keys is None:
-        max_keys = max(1 << 22, m // 2)
+        max_keys = max(1 << 21, m // 4)
     per_part = max(1, int(max_keys))
     # Node ranges of about equal key counts, at most per_part each (a bucket bigger than
     # that on its own).
@@ -203,13 +204,6 @@ def _even(offs: np.ndarray, a: int, b: int, k: int) -> np.ndarray:
     cuts = a + np.searchsorted(starts, aims, side="left").astype(np.int64)
     cuts[0], cuts[-1] = a, b
     return np.maximum.accumulate(np.minimum(cuts, b))
-
-
-def numba_threads() -> int:
-    """The threads numba's parallel loops use."""
-    import numba
-
-    return int(numba.get_num_threads())
 
 
 def _face_census_lexsort(tets: np.ndarray, query: np.ndarray | None = None) -> FaceCensus:
@@ -381,7 +375,7 @@ def face_rows(faces: np.ndarray) -> np.ndarray:
     :attr:`FaceCensus.boundary`).
 
     Packed into one int64 ``((s0 W + s1 - s0) W + s2 - s0) 2 + parity`` (``W`` the faces' own
-    largest spread, plus one) by numba loops (:mod:`._node_kernel`) and sorted while that
+    largest spread, plus one) by compiled loops (:mod:`._node_kernel`) and sorted while that
     fits, else a lexsort of the columns."""
     from terramesh.check import _node_kernel as K
 
@@ -435,7 +429,7 @@ def surface_topology(faces: np.ndarray) -> tuple[int, int, int]:
     K.edge_keys(F, n, key)
     key.sort()
     n_edges, bad = K.edge_runs(key)
-    n_vertices = int(np.count_nonzero(np.bincount(F.ravel(), minlength=n)))
+    n_vertices = len(marked(F.ravel(), n))  # (marks, 1 B a node: bincount's counts were 8)
     return int(n_edges), int(bad), n_vertices - int(n_edges) + len(F)
 
 

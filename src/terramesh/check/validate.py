@@ -180,21 +180,6 @@ def validate(
     return ValidationReport(checks, stats)
 
 
-def warm_kernels() -> None:
-    """Validate a tiny block: numba imports and loads (or, the first time, compiles) every
-    kernel the validation runs, ~0.5 s in a fresh process — e.g. on a thread while the volume
-    stage runs, or on each worker of a tiled run before its first tile."""
-    from terramesh.input.grid import Grid
-    from terramesh.surface.structured import triangulate_surface
-    from terramesh.volume.layering import make_layering
-    from terramesh.volume.shell import close_shell
-    from terramesh.volume.uniform import tetrahedralize
-
-    z = np.add.outer(np.arange(3.0), np.arange(3.0)) * 10.0 + 1000.0
-    s = triangulate_surface(Grid(500_000.0 + 100.0 * np.arange(3), 4_100_000.0 + 100.0 * np.arange(3), z, "EPSG:32638"))
-    validate(tetrahedralize(close_shell(s, make_layering(s.points[:, 2], depth=500.0, layers=2))))
-
-
 def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) -> dict[str, Check]:
     """Unused and coincident nodes; with ``split`` (a mask of the nodes on split fault faces,
     whose copies coincide by design) those are left out of the coincidence check."""
@@ -358,7 +343,7 @@ def _tags_named(mesh: TetMesh) -> Check:
 def _duplicate_nodes(P: np.ndarray) -> int:
     """Nodes whose coordinates equal another's to 1e-9 of the block size.
 
-    Coordinates are quantised and hashed to one int64 in a numba pass
+    Coordinates are quantised and hashed to one int64 in a compiled pass
     (:func:`._node_kernel.quantised_hashes`) and the hashes sorted; only nodes whose hash
     collides are compared exactly, so a hash collision can never report a false duplicate.
     """

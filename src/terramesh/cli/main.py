@@ -130,8 +130,7 @@ def _leave(code: int) -> None:
     """Exit with ``code``. When nothing else runs (no other non-daemon thread, no child
     process), without the interpreter's teardown: freeing a mesh of millions of tets array by
     array and every module took ~0.2 s of a 2 s run. Every file is closed by then (each
-    writer's own context manager), and the standard streams and logging are flushed here first.
-    (A daemon thread still loading numba's kernels after an early error is simply dropped.)"""
+    writer's own context manager), and the standard streams and logging are flushed here first."""
     import multiprocessing
     import threading
 

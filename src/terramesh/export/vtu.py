@@ -28,6 +28,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from terramesh.check.topology import marked
 from terramesh.errors import InputError, MeshingError
 from terramesh.export._atomic import atomic, transaction
 from terramesh.export._meta import crs_wkt, meta_json, parse_meta
@@ -110,8 +111,9 @@ def _cell_strings(name: str, ids: np.ndarray, names: dict, default: str) -> _Arr
     built chunk by chunk from a byte table of the ids present (no Python loop over cells)."""
     ids = np.asarray(ids)
     dense = bool(len(ids)) and ids.min() >= 0 and ids.max() < 1 << 20
-    if dense:
-        counts = np.bincount(ids)
+    if dense:  # (a chunk at a time: bincount copies its input to int64, 8 B a cell)
+        top = int(ids.max()) + 1
+        counts = sum((np.bincount(ids[lo : lo + _BLOCK], minlength=top) for lo in range(0, len(ids), _BLOCK)), np.zeros(top, np.int64))
         keys = np.flatnonzero(counts)
         counts = counts[keys]
     else:
@@ -326,8 +328,13 @@ def write_faces(
     CRS and provenance only)."""
     zl = compression == "zlib"
     F = np.asarray(mesh.boundary_faces if faces is None else faces)
-    nodes, local = np.unique(F, return_inverse=True)
-    local = local.reshape(-1, 3).astype(np.int64)
+    # The nodes used, ascending, and each face's local ids: by marking, not np.unique's sort
+    # (an argsort, a sorted copy and the inverse of every id: ~80 MB a million faces).
+    nodes = marked(F, int(F.max()) + 1) if F.size else np.zeros(0, np.int64)
+    lut = np.zeros(len(nodes) and int(nodes[-1]) + 1, np.int64)
+    lut[nodes] = np.arange(len(nodes))
+    local = lut[F.reshape(-1, 3)]
+    del lut
     nf = len(F)
     cells = [
         _Array("connectivity", np.int64, 1, lambda: _chunked([local]), local.nbytes),

@@ -614,6 +614,8 @@ def _transition_cells(f: Level, c: Level, P: np.ndarray, base: int):
     np.minimum.at(low, owner, vol)
     bad = low <= 1e-9 * _cell_scale(f, c, fx, fy, P)
     centre, coned = _coned_cells(f, c, fx, fy, P, own_f, own_t, np.flatnonzero(bad), base)
+    if not len(coned):  # (no cell coned: the template's tets as they are, no copy)
+        return centre, tets, faces, tags
     keep = ~bad[owner]
     return centre, np.concatenate([tets[keep], coned]), faces, tags
 
@@ -690,6 +692,8 @@ def _coned_cells(f: Level, c: Level, fx, fy, P, own_f, own_t, which: np.ndarray,
     quad's centre in plan, in height the middle of the interval from which it sees every top
     triangle from below and every bottom triangle from above (star-shaped: positive).
     Returns (centres (len(which), 3), tets (k, 4))."""
+    if not len(which):  # (the usual case: no face list to gather)
+        return np.zeros((0, 3)), np.zeros((0, 4), np.int64)
     ncy = len(c.yi)
     n_cells = (len(c.xi) - 1) * (ncy - 1)
     Ic, Jc = which // (ncy - 1), which % (ncy - 1)
@@ -713,12 +717,11 @@ def _coned_cells(f: Level, c: Level, fx, fy, P, own_f, own_t, which: np.ndarray,
     O = slot[np.concatenate(own_t)]
     sel = O >= 0
     F, O = F[sel], O[sel]
-    if len(which):
-        n_top, n_bot = len(own_f[0]), len(own_f[1])
-        st, sb = sel[:n_top], sel[n_top : n_top + n_bot]
-        lo_z, hi_z = _feasible_z(P, own_f[0][st], slot[own_t[0][st]], own_f[1][sb], slot[own_t[1][sb]], centre[:, :2], len(which))
-        ok = lo_z < hi_z
-        centre[ok, 2] = 0.5 * (lo_z[ok] + hi_z[ok])
+    n_top, n_bot = len(own_f[0]), len(own_f[1])
+    st, sb = sel[:n_top], sel[n_top : n_top + n_bot]
+    lo_z, hi_z = _feasible_z(P, own_f[0][st], slot[own_t[0][st]], own_f[1][sb], slot[own_t[1][sb]], centre[:, :2], len(which))
+    ok = lo_z < hi_z
+    centre[ok, 2] = 0.5 * (lo_z[ok] + hi_z[ok])
     # Outward face (a, b, c) and an inside point e: (a, c, b, e) is positive.
     return centre, np.column_stack([F[:, 0], F[:, 2], F[:, 1], base + O])
 
@@ -763,8 +766,9 @@ def _graded_parts(surface: Surface, plan: Plan, Zlev: list, with_layer: bool = F
         tags += g
         base += len(P)
     centres = []
+    pts = [np.concatenate(pts)]  # (the levels' nodes once: the transitions read them, not the centres)
     for r, (fine, coarse) in enumerate(zip(levels[:-1], levels[1:], strict=True)):
-        centre, t, f, g = _transition_cells(fine, coarse, np.concatenate(pts), base)
+        centre, t, f, g = _transition_cells(fine, coarse, pts[0], base)
         pts.append(centre)
         base += len(centre)
         tets.append((t.astype(idt, copy=False), 1))
@@ -774,12 +778,14 @@ def _graded_parts(surface: Surface, plan: Plan, Zlev: list, with_layer: bool = F
         tags += g
         centres.append(((len(coarse.xi) - 1) * (len(coarse.yi) - 1), len(centre)))
     layer = np.concatenate(layer) if with_layer else None
+    points = pts[0] if all(len(p) == 0 for p in pts[1:]) else np.concatenate(pts)
+    del pts  # (before the bulk of the tets is made: the peak is the points once, not twice)
     T = np.empty((sum(len(t) * n for t, n in tets), 4), idt)
     at = 0
     for t, n in tets:  # (the prisms' layers written in place; the transitions copied)
         _fill_prisms(T[at : at + len(t) * n], t, n)
         at += len(t) * n
-    return np.concatenate(pts), T, layer, faces, tags, levels, runs, centres
+    return points, T, layer, faces, tags, levels, runs, centres
 
 
 def interfaces(z_top: np.ndarray, plan: Plan, *, z_ref: float, flatten_depth: float) -> list:

@@ -1,0 +1,17 @@
+"""The one compiled part of terramesh: the validation's kernels (src/terramesh/check/_kernels.c,
+loaded through ctypes). Everything else about the package is in pyproject.toml."""
+
+from setuptools import Extension, setup
+
+setup(
+    ext_modules=[
+        Extension(
+            "terramesh.check._kernels",
+            ["src/terramesh/check/_kernels.c"],
+            depends=["src/terramesh/check/_kernels_idx.h"],
+            # -ffp-contract=off: no FMA contraction, so the measures are the same on every CPU;
+            # -fno-math-errno: sqrt and rint inline (and vectorised) instead of libm calls.
+            extra_compile_args=["-O3", "-fno-math-errno", "-ffp-contract=off"],
+        )
+    ]
+)

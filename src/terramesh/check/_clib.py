@@ -1,0 +1,144 @@
+"""The validation's compiled kernels (``_kernels.c``, built at install) through ctypes, and the
+threads that run them.
+
+ctypes lets go of the GIL for the length of each call, so Python threads calling a kernel on
+disjoint ranges run on every core; the ranges are handed out from a queue (a shared machine's
+cores do not run at one speed). The library loads in a millisecond: no compiler in the
+process, nothing compiled at run time (numba's import and kernel load were ~0.7 s and ~200 MB
+in every process before issue 16).
+
+Threads: ``TERRAMESH_THREADS`` if set (a tiled run's workers set 1), else the cores this
+process may run on.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import os
+import threading
+
+import numpy as np
+
+from terramesh.errors import InputError, MissingDependencyError
+
+_P, _I, _D, _N = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double, ctypes.c_int
+
+# Each kernel's arguments: p a pointer (an array's data), i an int64, d a double, n an int;
+# the ones whose names end in _ exist for int32 and int64 ids (suffix _i32, _i64).
+_SIGNATURES = {
+    "tet_scan_": "piiiippp",
+    "bucket_faces_": "piiipppiipipn",
+    "query_counts_": "ppiiipiip",
+    "face_spread_": "pip",
+    "face_keys_": "piip",
+    "edge_keys_": "piip",
+    "mark_used_": "piip",
+    "tet_measures_": "ppiiippppp",
+    "fix_angles_": "ppiippp",
+    "tet_volumes_": "ppiip",
+    "scan_buckets": "ppipiip",
+    "boundary_rows": "ppipiipp",
+    "point_bounds": "piiip",
+    "quantised_hashes": "pipdp",
+    "bit_hashes": "pip",
+    "unpack_rows": "piip",
+    "edge_runs": "pip",
+    "block_summary": "ppppiddiiipipip",
+}
+_RETURNS_STATUS = {"scan_buckets", "tet_measures_"}
+_CTYPES = {"p": _P, "i": _I, "d": _D, "n": _N}
+
+
+@functools.cache
+def lib() -> ctypes.CDLL:
+    """The loaded library, its functions typed (once per process)."""
+    from importlib.machinery import EXTENSION_SUFFIXES
+    from pathlib import Path
+
+    # (found beside this file, as the import system would find the extension module, but not
+    # imported: ctypes opens it; nothing of it is Python but its name)
+    here = Path(__file__).parent
+    found = [here / f"_kernels{s}" for s in EXTENSION_SUFFIXES if (here / f"_kernels{s}").is_file()]
+    if not found:
+        raise MissingDependencyError(
+            f"expected terramesh's compiled validation kernels ({here / '_kernels'}{EXTENSION_SUFFIXES[0]}), found none; "
+            "reinstall terramesh where a C compiler is present (pip install -e . or pip install .)"
+        )
+    cdll = ctypes.CDLL(str(found[0]))
+    for name, sig in _SIGNATURES.items():
+        for full in (name + "i32", name + "i64") if name.endswith("_") else (name,):
+            fn = getattr(cdll, full)
+            fn.argtypes = [_CTYPES[c] for c in sig]
+            fn.restype = _N if name in _RETURNS_STATUS else None
+    return cdll
+
+
+def fn(name: str, ids: np.ndarray | None = None):
+    """Kernel ``name``; for an id kernel, its variant for ``ids``' type (int32 or int64)."""
+    if ids is not None:
+        name += "i32" if ids.dtype == np.int32 else "i64"
+    return getattr(lib(), name)
+
+
+def ptr(a: np.ndarray, dtype) -> int:
+    """The address of ``a``'s data, checked to be C-contiguous ``dtype`` (a kernel reads it as
+    such: anything else is a programming error, never a user's)."""
+    if a.dtype != np.dtype(dtype) or not a.flags.c_contiguous:
+        layout = "C-contiguous" if a.flags.c_contiguous else "strided"
+        raise TypeError(f"kernel argument: expected a C-contiguous {np.dtype(dtype)} array, found a {layout} {a.dtype} {a.shape}")
+    return a.ctypes.data
+
+
+def ids(a: np.ndarray) -> np.ndarray:
+    """``a`` as C-contiguous int32 or int64 ids (a copy only for other types or layouts)."""
+    a = np.ascontiguousarray(a)
+    return a if a.dtype in (np.int32, np.int64) else a.astype(np.int64)
+
+
+def threads() -> int:
+    """The threads the kernels run on (``TERRAMESH_THREADS``, else the usable cores)."""
+    v = os.environ.get("TERRAMESH_THREADS")
+    if v is None:
+        return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+    try:
+        n = int(v)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise InputError(f"expected TERRAMESH_THREADS a positive whole number of threads, found {v!r}")
+    return n
+
+
+def parallel(kernel, n: int, pieces: int | None = None, align: int = 1) -> None:
+    """``kernel(lo, hi)`` over ``range(n)`` cut into ``pieces`` ranges (default four a
+    thread; each a multiple of ``align`` long but the last), on :func:`threads` threads, this
+    one among them. A kernel that returns a status returns 0, or -1 when it could not allocate
+    its buffer (MemoryError)."""
+    if n <= 0:
+        return
+    t = threads()
+    k = max(1, min(-(-n // align), pieces if pieces is not None else 4 * t))
+    cuts = np.minimum(n, -(-np.linspace(0, n, k + 1) // align).astype(np.int64) * align)
+    cuts[-1] = n
+    todo = iter(range(k))
+    lock = threading.Lock()
+    failed = []
+
+    def work():
+        while True:
+            with lock:
+                i = next(todo, None)
+            if i is None:
+                return
+            if cuts[i] < cuts[i + 1] and kernel(int(cuts[i]), int(cuts[i + 1])):
+                failed.append(i)
+
+    helpers = [threading.Thread(target=work, name="terramesh-kernel", daemon=True) for _ in range(min(t, k) - 1)]
+    for h in helpers:
+        h.start()
+    work()
+    for h in helpers:
+        h.join()
+    if failed:
+        raise MemoryError("a validation kernel could not allocate its work buffer")

@@ -1,0 +1,331 @@
+/* The validation's kernels in C, called through ctypes (terramesh/check/_clib.py), which runs
+ * them on threads over disjoint ranges (ctypes lets go of the GIL for each call).
+ *
+ * Why C and not numba (which they were until issue 16): numba's import, its LLVM and the load
+ * of its cached kernels cost ~0.7 s and ~200 MB in every process, a first compilation after an
+ * install 12-14 s; this library loads in a millisecond with no resident compiler. Each kernel's
+ * statement is in the Python module that calls it (_census_kernel.py, _node_kernel.py,
+ * _quality_kernel.py); the arithmetic is the same there, in the same order, without
+ * contraction into FMA (-ffp-contract=off), so the measures do not depend on the machine.
+ *
+ * Built as the extension module terramesh.check._kernels (so that setuptools builds and installs
+ * it where Python's own extensions go; the module is empty, ctypes opens the file). MIT, like
+ * the rest of terramesh. */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+
+typedef int64_t i64;
+typedef uint64_t u64;
+
+#define EXPORT __attribute__((visibility("default")))
+#define CHUNK ((i64)1 << 16) /* points or faces per chunk of the bounds and spreads */
+#define BLOCK 2048           /* tets per block of tet_measures (12 coordinates each: 192 KB, in L2) */
+
+static inline i64 imin(i64 a, i64 b) { return b < a ? b : a; }
+static inline i64 imax(i64 a, i64 b) { return b > a ? b : a; }
+/* Python's min and max (the first unless the second is smaller / larger): NaN as numba had it. */
+static inline double dmin(double a, double b) { return b < a ? b : a; }
+static inline double dmax(double a, double b) { return b > a ? b : a; }
+
+/* The four ids ascending and the parity of the permutation (five comparators). */
+static inline void sorted4(i64 a, i64 b, i64 c, i64 d, i64 *v, i64 *par) {
+    i64 p = 0, t;
+    if (a > b) { t = a; a = b; b = t; p ^= 1; }
+    if (c > d) { t = c; c = d; d = t; p ^= 1; }
+    if (a > c) { t = a; a = c; c = t; p ^= 1; }
+    if (b > d) { t = b; b = d; d = t; p ^= 1; }
+    if (b > c) { t = b; b = c; c = t; p ^= 1; }
+    v[0] = a; v[1] = b; v[2] = c; v[3] = d;
+    *par = p;
+}
+
+/* The three ids ascending, parity 1 for an odd permutation. */
+static inline void sorted3(i64 a, i64 b, i64 c, i64 *s, i64 *par) {
+    i64 p = 0, t;
+    if (a > b) { t = a; a = b; b = t; p ^= 1; }
+    if (b > c) { t = b; b = c; c = t; p ^= 1; }
+    if (a > b) { t = a; a = b; b = t; p ^= 1; }
+    s[0] = a; s[1] = b; s[2] = c;
+    *par = p;
+}
+
+/* ---- census (_census_kernel.py): buckets by lowest id ---------------------------------- */
+
+/* Sift a[i] down the max-heap a[:n]. */
+static void sift(i64 *a, i64 i, i64 n) {
+    for (;;) {
+        i64 c = 2 * i + 1;
+        if (c >= n) return;
+        if (c + 1 < n && a[c + 1] > a[c]) c++;
+        if (a[i] >= a[c]) return;
+        i64 t = a[i]; a[i] = a[c]; a[c] = t;
+        i = c;
+    }
+}
+
+/* out[s:e] sorted into loc: by insertion up to 48 keys, else by heapsort (a node in many tets,
+ * e.g. a fan's centre: no quadratic sort). */
+static void sort_into(const i64 *out, i64 s, i64 e, i64 *loc) {
+    i64 k = e - s;
+    if (k > 48) {
+        for (i64 i = 0; i < k; i++) loc[i] = out[s + i];
+        for (i64 top = k / 2 - 1; top >= 0; top--) sift(loc, top, k);
+        for (i64 end = k - 1; end > 0; end--) {
+            i64 t = loc[0]; loc[0] = loc[end]; loc[end] = t;
+            sift(loc, 0, end);
+        }
+        return;
+    }
+    for (i64 i = 0; i < k; i++) {
+        i64 x = out[s + i], j = i;
+        while (j > 0 && loc[j - 1] > x) { loc[j] = loc[j - 1]; j--; }
+        loc[j] = x;
+    }
+}
+
+/* _census_kernel.scan_buckets, node ranges p0 .. p1 - 1 of bounds; -1 if out of memory. */
+EXPORT int scan_buckets(i64 *out, const i64 *offs, i64 base, const i64 *bounds, i64 p0, i64 p1, i64 *counts) {
+    for (i64 p = p0; p < p1; p++) {
+        i64 longest = 1;
+        for (i64 v = bounds[p]; v < bounds[p + 1]; v++) longest = imax(longest, offs[v + 1] - offs[v]);
+        i64 *loc = malloc(longest * sizeof(i64)); /* (a bucket sorted in a buffer of its own: 2.5x in place) */
+        if (!loc) return -1;
+        i64 runs = 0, boundary = 0, interior = 0, nonmanifold = 0, misfit = 0;
+        for (i64 v = bounds[p]; v < bounds[p + 1]; v++) {
+            i64 s = offs[v] - base, e = offs[v + 1] - base, k = e - s, i = 0;
+            sort_into(out, s, e, loc);
+            while (i < k) {
+                i64 j = i + 1;
+                while (j < k && (loc[j] ^ loc[i]) < 2) j++;
+                runs++;
+                if (j - i == 1) {
+                    boundary++;
+                    loc[i] = ~loc[i];
+                } else if (j - i == 2) {
+                    if (loc[i + 1] == loc[i]) misfit++;
+                    else interior++;
+                } else {
+                    nonmanifold++;
+                }
+                i = j;
+            }
+            for (i64 q = 0; q < k; q++) out[s + q] = loc[q];
+        }
+        free(loc);
+        i64 *r = counts + 5 * p;
+        r[0] = runs; r[1] = boundary; r[2] = interior; r[3] = nonmanifold; r[4] = misfit;
+    }
+    return 0;
+}
+
+/* _census_kernel.boundary_rows, node ranges p0 .. p1 - 1 of bounds. */
+EXPORT void boundary_rows(const i64 *out, const i64 *offs, i64 base, const i64 *bounds, i64 p0, i64 p1, const i64 *at, i64 *rows) {
+    const i64 mask = ((i64)1 << 32) - 1;
+    for (i64 p = p0; p < p1; p++) {
+        i64 r = at[p];
+        for (i64 v = bounds[p]; v < bounds[p + 1]; v++) {
+            for (i64 i = offs[v] - base; i < offs[v + 1] - base; i++) {
+                if (out[i] < 0) {
+                    i64 k = ~out[i];
+                    rows[4 * r] = v;
+                    rows[4 * r + 1] = v + (k >> 32);
+                    rows[4 * r + 2] = v + ((k & mask) >> 1);
+                    rows[4 * r + 3] = k & 1;
+                    r++;
+                }
+            }
+        }
+    }
+}
+
+/* ---- nodes and faces (_node_kernel.py) -------------------------------------------------- */
+
+/* _node_kernel.bounds, chunks c0 .. c1 - 1: (min x, y, z, max x, y, z) of each. */
+EXPORT void point_bounds(const double *points, i64 n, i64 c0, i64 c1, double *out) {
+    for (i64 c = c0; c < c1; c++) {
+        double lo0 = INFINITY, lo1 = INFINITY, lo2 = INFINITY, hi0 = -INFINITY, hi1 = -INFINITY, hi2 = -INFINITY;
+        i64 end = (c + 1) * CHUNK < n ? (c + 1) * CHUNK : n;
+        for (i64 i = c * CHUNK; i < end; i++) {
+            double x = points[3 * i], y = points[3 * i + 1], z = points[3 * i + 2];
+            lo0 = dmin(lo0, x); lo1 = dmin(lo1, y); lo2 = dmin(lo2, z);
+            hi0 = dmax(hi0, x); hi1 = dmax(hi1, y); hi2 = dmax(hi2, z);
+        }
+        double *o = out + 6 * c;
+        o[0] = lo0; o[1] = lo1; o[2] = lo2; o[3] = hi0; o[4] = hi1; o[5] = hi2;
+    }
+}
+
+/* One uint64 of three (splitmix64's finaliser folded in per column: the bit patterns of round
+ * coordinates end in long runs of zeros, which a plain multiply-xor keeps). */
+static inline u64 mix(u64 a, u64 b, u64 c) {
+    u64 h = a * 0x9E3779B97F4A7C15ULL;
+    h ^= h >> 31;
+    h = (h ^ b) * 0xC2B2AE3D27D4EB4FULL;
+    h ^= h >> 31;
+    h = (h ^ c) * 0xBF58476D1CE4E5B9ULL;
+    h ^= h >> 29;
+    return h;
+}
+
+/* _node_kernel.quantised_hashes. */
+EXPORT void quantised_hashes(const double *points, i64 n, const double *lo, double step, i64 *out) {
+    for (i64 i = 0; i < n; i++) {
+        i64 a = (i64)rint((points[3 * i] - lo[0]) / step);
+        i64 b = (i64)rint((points[3 * i + 1] - lo[1]) / step);
+        i64 c = (i64)rint((points[3 * i + 2] - lo[2]) / step);
+        out[i] = (i64)mix((u64)a, (u64)b, (u64)c);
+    }
+}
+
+/* _node_kernel.bit_hashes. */
+EXPORT void bit_hashes(const u64 *bits, i64 n, i64 *out) {
+    for (i64 i = 0; i < n; i++) out[i] = (i64)mix(bits[3 * i], bits[3 * i + 1], bits[3 * i + 2]);
+}
+
+/* _node_kernel.unpack_rows. */
+EXPORT void unpack_rows(const i64 *keys, i64 n, i64 w, i64 *rows) {
+    for (i64 i = 0; i < n; i++) {
+        i64 k = keys[i], t = k >> 1;
+        i64 d2 = t % w;
+        t /= w;
+        i64 d1 = t % w, s0 = t / w;
+        rows[4 * i] = s0; rows[4 * i + 1] = s0 + d1; rows[4 * i + 2] = s0 + d2; rows[4 * i + 3] = k & 1;
+    }
+}
+
+/* _node_kernel.edge_runs: res = (distinct undirected edges, those not used once each way). */
+EXPORT void edge_runs(const i64 *keys, i64 n, i64 *res) {
+    i64 runs = 0, bad = 0, i = 0;
+    while (i < n) {
+        i64 j = i + 1;
+        while (j < n && (keys[j] >> 1) == (keys[i] >> 1)) j++;
+        runs++;
+        if (!(j - i == 2 && (keys[i] & 1) == 0 && (keys[i + 1] & 1) == 1)) bad++;
+        i = j;
+    }
+    res[0] = runs; res[1] = bad;
+}
+
+/* ---- quality (_quality_kernel.py) ------------------------------------------------------- */
+
+/* One block of k tets from their edge vectors in columns X (9, BLOCK): no calls and no branches
+ * but selects, so the compiler vectorises it (AVX2 where the CPU has it, chosen at load). */
+__attribute__((target_clones("avx2", "default"))) static void measure_block(const double *restrict X, int k, double *restrict vol,
+                                                                            double *restrict min_dih, double *restrict max_dih,
+                                                                            double *restrict rr, double *restrict ar) {
+    const double two_root6 = 2.0 * sqrt(6.0);
+    for (int i = 0; i < k; i++) {
+        double x1 = X[i], y1 = X[BLOCK + i], z1 = X[2 * BLOCK + i];
+        double x2 = X[3 * BLOCK + i], y2 = X[4 * BLOCK + i], z2 = X[5 * BLOCK + i];
+        double x3 = X[6 * BLOCK + i], y3 = X[7 * BLOCK + i], z3 = X[8 * BLOCK + i];
+        double x21 = x2 - x1, y21 = y2 - y1, z21 = z2 - z1;
+        double x31 = x3 - x1, y31 = y3 - y1, z31 = z3 - z1;
+        double x32 = x3 - x2, y32 = y3 - y2, z32 = z3 - z2;
+        /* outward normals of the faces opposite each corner (twice their areas) */
+        double n0x = y21 * z31 - z21 * y31, n0y = z21 * x31 - x21 * z31, n0z = x21 * y31 - y21 * x31;
+        double n1x = y3 * z2 - z3 * y2, n1y = z3 * x2 - x3 * z2, n1z = x3 * y2 - y3 * x2;
+        double n2x = y1 * z3 - z1 * y3, n2y = z1 * x3 - x1 * z3, n2z = x1 * y3 - y1 * x3;
+        double n3x = y2 * z1 - z2 * y1, n3y = z2 * x1 - x2 * z1, n3z = x2 * y1 - y2 * x1;
+        double l0 = sqrt(n0x * n0x + n0y * n0y + n0z * n0z), l1 = sqrt(n1x * n1x + n1y * n1y + n1z * n1z);
+        double l2 = sqrt(n2x * n2x + n2y * n2y + n2z * n2z), l3 = sqrt(n3x * n3x + n3y * n3y + n3z * n3z);
+        double i0 = 1.0 / l0, i1 = 1.0 / l1, i2 = 1.0 / l2, i3 = 1.0 / l3;
+        double v6 = x1 * (y2 * z3 - z2 * y3) + y1 * (z2 * x3 - x2 * z3) + z1 * (x2 * y3 - y2 * x3);
+        vol[i] = v6 / 6.0;
+        double c01 = -(n0x * n1x + n0y * n1y + n0z * n1z) * i0 * i1;
+        double c02 = -(n0x * n2x + n0y * n2y + n0z * n2z) * i0 * i2;
+        double c03 = -(n0x * n3x + n0y * n3y + n0z * n3z) * i0 * i3;
+        double c12 = -(n1x * n2x + n1y * n2y + n1z * n2z) * i1 * i2;
+        double c13 = -(n1x * n3x + n1y * n3y + n1z * n3z) * i1 * i3;
+        double c23 = -(n2x * n3x + n2y * n3y + n2z * n3z) * i2 * i3;
+        min_dih[i] = dmin(1.0, dmax(-1.0, dmax(dmax(dmax(c01, c02), dmax(c03, c12)), dmax(c13, c23))));
+        max_dih[i] = dmin(1.0, dmax(-1.0, dmin(dmin(dmin(c01, c02), dmin(c03, c12)), dmin(c13, c23))));
+        double area = l0 + l1 + l2 + l3;
+        double s0 = x1 * x1 + y1 * y1 + z1 * z1, s1 = x2 * x2 + y2 * y2 + z2 * z2, s2 = x3 * x3 + y3 * y3 + z3 * z3;
+        double s3 = x21 * x21 + y21 * y21 + z21 * z21, s4 = x31 * x31 + y31 * y31 + z31 * z31, s5 = x32 * x32 + y32 * y32 + z32 * z32;
+        /* Opposite edge pairs (ab, cd), (ac, bd), (ad, bc): R = sqrt(...) / (24 V). */
+        double p = sqrt(s0 * s5), q = sqrt(s1 * s4), r = sqrt(s2 * s3);
+        double circ = sqrt(dmax((p + q + r) * (p + q - r) * (p - q + r) * (-p + q + r), 0.0)) / (4.0 * v6);
+        double inr = 0.5 * v6 / (0.5 * area); /* 3 V / S */
+        int good = v6 > 0;
+        double ratio = 3.0 * inr / circ;
+        double aspect = sqrt(dmax(dmax(dmax(s0, s1), dmax(s2, s3)), dmax(s4, s5))) / (two_root6 * inr);
+        rr[i] = good ? ratio : 0.0;
+        ar[i] = good ? aspect : INFINITY;
+    }
+}
+
+static inline double angle(const double *a, const double *b) {
+    double cx = a[1] * b[2] - a[2] * b[1], cy = a[2] * b[0] - a[0] * b[2], cz = a[0] * b[1] - a[1] * b[0];
+    return atan2(sqrt(cx * cx + cy * cy + cz * cz), -(a[0] * b[0] + a[1] * b[1] + a[2] * b[2]));
+}
+
+static inline void cross(double ax, double ay, double az, double bx, double by, double bz, double *c) {
+    c[0] = ay * bz - az * by;
+    c[1] = az * bx - ax * bz;
+    c[2] = ax * by - ay * bx;
+}
+
+/* (min, max) dihedral angle in degrees of the tet of edges (1), (2), (3) from its first corner,
+ * from atan2(|n_i x n_j|, -n_i . n_j) of the six face pairs: exact to round-off however thin. */
+static void thin_angles(double x1, double y1, double z1, double x2, double y2, double z2, double x3, double y3, double z3, double *mn,
+                        double *mx) {
+    double n[4][3];
+    cross(x2 - x1, y2 - y1, z2 - z1, x3 - x1, y3 - y1, z3 - z1, n[0]);
+    cross(x3, y3, z3, x2, y2, z2, n[1]);
+    cross(x1, y1, z1, x3, y3, z3, n[2]);
+    cross(x2, y2, z2, x1, y1, z1, n[3]);
+    double e[6] = {angle(n[0], n[1]), angle(n[0], n[2]), angle(n[0], n[3]), angle(n[1], n[2]), angle(n[1], n[3]), angle(n[2], n[3])};
+    double lo = e[0], hi = e[0];
+    for (int i = 1; i < 6; i++) {
+        lo = dmin(lo, e[i]);
+        hi = dmax(hi, e[i]);
+    }
+    *mn = lo * (180.0 / M_PI);
+    *mx = hi * (180.0 / M_PI);
+}
+
+/* _quality_kernel.block_summary, chunks c0 .. c1 - 1 of chunk tets. */
+EXPORT void block_summary(const double *mn, const double *mx, const double *rr, const double *ar, i64 n, double inv_d, double inv_r, i64 chunk,
+                          i64 c0, i64 c1, i64 *hist_d, i64 nd, i64 *hist_r, i64 nr, double *red) {
+    for (i64 c = c0; c < c1; c++) {
+        double lo_mn = INFINITY, hi_mx = 0.0, lo_rr = INFINITY, hi_ar = 0.0, s_ar = 0.0;
+        i64 end = (c + 1) * chunk < n ? (c + 1) * chunk : n;
+        for (i64 t = c * chunk; t < end; t++) {
+            /* the bin of the truncated value, clipped to [0, n - 1]; NaN (never made) to bin 0 */
+            double d = mn[t] * inv_d, r = rr[t] * inv_r;
+            hist_d[c * nd + (d >= 1.0 ? (d < (double)nd ? (i64)d : nd - 1) : 0)] += 1;
+            hist_r[c * nr + (r >= 1.0 ? (r < (double)nr ? (i64)r : nr - 1) : 0)] += 1;
+            lo_mn = dmin(lo_mn, mn[t]);
+            hi_mx = dmax(hi_mx, mx[t]);
+            lo_rr = dmin(lo_rr, rr[t]);
+            hi_ar = dmax(hi_ar, ar[t]);
+            if (isfinite(ar[t])) s_ar += ar[t];
+        }
+        double *o = red + 5 * c;
+        o[0] = lo_mn; o[1] = hi_mx; o[2] = lo_rr; o[3] = hi_ar; o[4] = s_ar;
+    }
+}
+
+/* ---- the kernels that read ids, for int32 and int64 ids ---------------------------------- */
+
+#define IDX int32_t
+#define SUF i32
+#include "_kernels_idx.h"
+#undef IDX
+#undef SUF
+
+#define IDX int64_t
+#define SUF i64
+#include "_kernels_idx.h"
+#undef IDX
+#undef SUF
+
+/* ---- the (empty) module ------------------------------------------------------------------ */
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernels", "terramesh's compiled validation kernels (used via ctypes)", -1, NULL};
+
+PyMODINIT_FUNC PyInit__kernels(void) { return PyModule_Create(&module); }
