@@ -5,12 +5,14 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-# Shared libraries the gmsh wheel links against, CalculiX for the FE cross-check,
+# gcc for the validation kernels (built at install: src/terramesh/check/_kernels.c); shared
+# libraries the gmsh wheel links against, CalculiX for the FE cross-check,
 # petsc4py (PETSc 3.18, the system Python) for the DMPlex reader PyLith uses and dolfinx 0.5
 # for FEniCSx's XDMF reader (test/bench only; Debian names).
-SYSDEPS := libglu1-mesa libxcursor1 libxinerama1 libxft2 libgl1 calculix-ccx python3-petsc4py python3-dolfinx
+BUILDDEPS := gcc
+SYSDEPS := $(BUILDDEPS) libglu1-mesa libxcursor1 libxinerama1 libxft2 libgl1 calculix-ccx python3-petsc4py python3-dolfinx
 
-.PHONY: demo test test-slow lint bench sysdeps clean
+.PHONY: demo test test-slow lint bench sysdeps builddeps clean
 
 demo: $(VENV)/.installed
 	$(BIN)/terramesh demo --overwrite
@@ -29,7 +31,8 @@ lint: $(VENV)/.installed-test
 bench: sysdeps $(VENV)/.installed-bench
 	$(BIN)/python bench/bench_core.py
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml setup.py src/terramesh/check/_kernels.c src/terramesh/check/_kernels_idx.h
+	@$(MAKE) --no-print-directory builddeps
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e .
@@ -43,9 +46,10 @@ $(VENV)/.installed-bench: pyproject.toml $(VENV)/.installed-test
 	$(BIN)/pip install -q -e '.[test,bench]'
 	touch $@
 
-sysdeps:
-	@if command -v dpkg >/dev/null 2>&1; then \
-	  missing=""; for p in $(SYSDEPS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+sysdeps builddeps:
+	@pkgs="$(if $(filter builddeps,$@),$(BUILDDEPS),$(SYSDEPS))"; \
+	if command -v dpkg >/dev/null 2>&1; then \
+	  missing=""; for p in $$pkgs; do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	  if [ -n "$$missing" ]; then echo "installing system packages:$$missing"; \
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; fi; \
 	fi
