@@ -23,7 +23,7 @@ from terramesh.input.crs import sha256_file
 from terramesh.input.dem import Dem, Points, is_points_file, read_dem, read_points
 from terramesh.input.grid import Grid, to_grid
 from terramesh.records import TetMesh
-from terramesh.resources import available_memory
+from terramesh.resources import available_memory, release_freed_memory
 from terramesh.surface import Surface, triangulate_surface
 from terramesh.volume import Layering, Shell, close_shell, make_layering, tetrahedralize
 from terramesh.volume.geology import GeologicalModel, build_geology
@@ -91,6 +91,10 @@ class Result:
         return replace(self, files=self.files + tuple(Path(f) for f in files))
 
 
+#: Stages after which the heap's freed temporaries go back to the system (resources.py).
+_TRIM_AFTER = ("volume", "validate")
+
+
 class _Clock:
     """Runs a stage, reporting it to ``progress`` and recording its wall time."""
 
@@ -102,6 +106,8 @@ class _Clock:
             self.progress(stage)
         t = time.perf_counter()
         out = fn(*args, **kw)
+        if stage in _TRIM_AFTER:
+            release_freed_memory()
         self.seconds[stage] = time.perf_counter() - t
         return out
 

@@ -3,6 +3,7 @@ against it before anything large is allocated)."""
 
 from __future__ import annotations
 
+import functools
 import os
 
 
@@ -12,4 +13,30 @@ def available_memory() -> int | None:
     try:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return None
+
+
+def release_freed_memory() -> None:
+    """Hand the heap's freed pages back to the system (glibc's ``malloc_trim``; nothing
+    elsewhere).
+
+    Why: glibc raises its mmap threshold as large arrays are freed (up to 32 MB), so a stage's
+    many medium temporaries — a lattice level's prisms, a transition's faces — come from the
+    heap, and once freed they stay in the process's resident set, fragmented, where the next
+    large array (the tets, mmapped fresh) cannot reuse them: ~110 MB at 10 M tets, measured.
+    Called between the stages that make such temporaries and those that allocate the bulk;
+    a few milliseconds."""
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
+
+
+@functools.cache
+def _malloc_trim():
+    """glibc's ``malloc_trim`` from the process's own symbols, or None (another libc)."""
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError, TypeError):  # (musl, macOS, Windows)
         return None

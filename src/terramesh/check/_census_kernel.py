@@ -68,10 +68,12 @@ def scan_buckets(out, offs, base: int, bounds, counts) -> None:
 
 
 def boundary_rows(out, offs, base: int, bounds, at, rows) -> None:
-    """The boundary faces marked by :func:`scan_buckets` as rows (s0, s1, s2, parity), thread
-    ``p``'s from ``rows[at[p]]`` on: in lexicographic order (buckets in id order, each sorted)."""
-    f = C.fn("boundary_rows")
-    pk, po, pb, pa, pr = (C.ptr(a, np.int64) for a in (out, offs, bounds, at, rows))
+    """The boundary faces marked by :func:`scan_buckets` as rows (s0, s1, s2, parity) of
+    ``rows``' type (int32 or int64), thread ``p``'s from ``rows[at[p]]`` on: in lexicographic
+    order (buckets in id order, each sorted)."""
+    f = C.fn("boundary_rows_", rows)
+    pk, po, pb, pa = (C.ptr(a, np.int64) for a in (out, offs, bounds, at))
+    pr = C.ptr(rows, rows.dtype)
     n = len(bounds) - 1
     C.parallel(lambda lo, hi: f(pk, po, base, pb, lo, hi, pa, pr), n, pieces=n)
 

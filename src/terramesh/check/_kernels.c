@@ -122,26 +122,6 @@ EXPORT int scan_buckets(i64 *out, const i64 *offs, i64 base, const i64 *bounds, 
     return 0;
 }
 
-/* _census_kernel.boundary_rows, node ranges p0 .. p1 - 1 of bounds. */
-EXPORT void boundary_rows(const i64 *out, const i64 *offs, i64 base, const i64 *bounds, i64 p0, i64 p1, const i64 *at, i64 *rows) {
-    const i64 mask = ((i64)1 << 32) - 1;
-    for (i64 p = p0; p < p1; p++) {
-        i64 r = at[p];
-        for (i64 v = bounds[p]; v < bounds[p + 1]; v++) {
-            for (i64 i = offs[v] - base; i < offs[v + 1] - base; i++) {
-                if (out[i] < 0) {
-                    i64 k = ~out[i];
-                    rows[4 * r] = v;
-                    rows[4 * r + 1] = v + (k >> 32);
-                    rows[4 * r + 2] = v + ((k & mask) >> 1);
-                    rows[4 * r + 3] = k & 1;
-                    r++;
-                }
-            }
-        }
-    }
-}
-
 /* ---- nodes and faces (_node_kernel.py) -------------------------------------------------- */
 
 /* _node_kernel.bounds, chunks c0 .. c1 - 1: (min x, y, z, max x, y, z) of each. */
@@ -184,17 +164,6 @@ EXPORT void quantised_hashes(const double *points, i64 n, const double *lo, doub
 /* _node_kernel.bit_hashes. */
 EXPORT void bit_hashes(const u64 *bits, i64 n, i64 *out) {
     for (i64 i = 0; i < n; i++) out[i] = (i64)mix(bits[3 * i], bits[3 * i + 1], bits[3 * i + 2]);
-}
-
-/* _node_kernel.unpack_rows. */
-EXPORT void unpack_rows(const i64 *keys, i64 n, i64 w, i64 *rows) {
-    for (i64 i = 0; i < n; i++) {
-        i64 k = keys[i], t = k >> 1;
-        i64 d2 = t % w;
-        t /= w;
-        i64 d1 = t % w, s0 = t / w;
-        rows[4 * i] = s0; rows[4 * i + 1] = s0 + d1; rows[4 * i + 2] = s0 + d2; rows[4 * i + 3] = k & 1;
-    }
 }
 
 /* _node_kernel.edge_runs: res = (distinct undirected edges, those not used once each way). */
@@ -310,7 +279,7 @@ EXPORT void block_summary(const double *mn, const double *mx, const double *rr, 
     }
 }
 
-/* ---- the kernels that read ids, for int32 and int64 ids ---------------------------------- */
+/* ---- the kernels that read or write ids, for int32 and int64 ids ------------------------- */
 
 #define IDX int32_t
 #define SUF i32

@@ -65,6 +65,40 @@ EXPORT void F(bucket_faces)(const IDX *tets, i64 n, i64 chunk, i64 n_chunks, con
     }
 }
 
+/* _census_kernel.boundary_rows, node ranges p0 .. p1 - 1 of bounds, into rows of IDX. */
+EXPORT void F(boundary_rows)(const i64 *out, const i64 *offs, i64 base, const i64 *bounds, i64 p0, i64 p1, const i64 *at, IDX *rows) {
+    const i64 mask = ((i64)1 << 32) - 1;
+    for (i64 p = p0; p < p1; p++) {
+        i64 r = at[p];
+        for (i64 v = bounds[p]; v < bounds[p + 1]; v++) {
+            for (i64 i = offs[v] - base; i < offs[v + 1] - base; i++) {
+                if (out[i] < 0) {
+                    i64 k = ~out[i];
+                    rows[4 * r] = (IDX)v;
+                    rows[4 * r + 1] = (IDX)(v + (k >> 32));
+                    rows[4 * r + 2] = (IDX)(v + ((k & mask) >> 1));
+                    rows[4 * r + 3] = (IDX)(k & 1);
+                    r++;
+                }
+            }
+        }
+    }
+}
+
+/* _node_kernel.unpack_rows, into rows of IDX. */
+EXPORT void F(unpack_rows)(const i64 *keys, i64 n, i64 w, IDX *rows) {
+    for (i64 i = 0; i < n; i++) {
+        i64 k = keys[i], t = k >> 1;
+        i64 d2 = t % w;
+        t /= w;
+        i64 d1 = t % w, s0 = t / w;
+        rows[4 * i] = (IDX)s0;
+        rows[4 * i + 1] = (IDX)(s0 + d1);
+        rows[4 * i + 2] = (IDX)(s0 + d2);
+        rows[4 * i + 3] = (IDX)(k & 1);
+    }
+}
+
 /* _census_kernel.query_counts, query faces i0 .. i1 - 1. */
 EXPORT void F(query_counts)(const i64 *out, const i64 *offs, i64 base, i64 lo, i64 hi, const IDX *q, i64 i0, i64 i1, i64 *res) {
     const i64 limit = (i64)1 << 31;

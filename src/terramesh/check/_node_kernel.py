@@ -53,8 +53,9 @@ def face_keys(faces, w: int, out) -> None:
 
 
 def unpack_rows(keys, w: int, rows) -> None:
-    """The rows (s0, s1, s2, parity) of :func:`face_keys`' keys."""
-    C.fn("unpack_rows")(C.ptr(keys, np.int64), len(keys), int(w), C.ptr(rows, np.int64))
+    """The rows (s0, s1, s2, parity) of :func:`face_keys`' keys, into ``rows`` (k, 4) int32 or
+    int64."""
+    C.fn("unpack_rows_", rows)(C.ptr(keys, np.int64), len(keys), int(w), C.ptr(rows, rows.dtype))
 
 
 def edge_keys(faces, n: int, out) -> None:

@@ -11,6 +11,9 @@ import math
 import numpy as np
 
 CHUNK = 1 << 20
+#: Rows whose temporaries are made at once within a CHUNK (the sums stay those of CHUNK
+#: blocks, so the results do not depend on it): 1.5 MB an (k, 3) float64 temporary.
+SUBCHUNK = 1 << 16
 
 
 def tet_edges(points: np.ndarray, tets: np.ndarray):
@@ -68,12 +71,11 @@ def enclosed_volume(points: np.ndarray, faces: np.ndarray) -> float:
         return 0.0
     lo, hi = axis_bounds(points)
     o = 0.5 * (lo + hi)
-    parts = []
-    for lo in range(0, len(faces), CHUNK):
-        f = faces[lo : lo + CHUNK]
-        a, b, c = (np.take(points, f[:, k], axis=0) - o for k in range(3))
-        parts.append(float(np.sum(volume6(a, b, c))))
-    return math.fsum(parts) / 6.0
+    v = np.empty(len(faces))
+    for s in range(0, len(faces), SUBCHUNK):
+        f = faces[s : s + SUBCHUNK]
+        v[s : s + SUBCHUNK] = volume6(*(np.take(points, f[:, k], axis=0) - o for k in range(3)))
+    return math.fsum(float(np.sum(v[lo : lo + CHUNK])) for lo in range(0, len(v), CHUNK)) / 6.0
 
 
 def triangle_areas_xy(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -82,19 +84,24 @@ def triangle_areas_xy(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
 
 
-def pl_integral(points: np.ndarray, faces: np.ndarray, values: np.ndarray) -> float:
+def pl_integral(points: np.ndarray, faces: np.ndarray, values: np.ndarray | None = None, *, z_minus: float | None = None) -> float:
     """Exact integral over the horizontal projection of triangles ``faces`` of the piecewise-
-    linear function with ``values`` (n,) at the ``points``: each triangle's projected area
-    times the mean of its three corner values, the block sums added exactly (math.fsum)."""
-    area = triangle_areas_xy(points, faces)
-    h = np.asarray(values)[faces].mean(axis=1)
-    return math.fsum(np.add.reduceat(area * h, np.arange(0, len(h), CHUNK)).tolist()) if len(h) else 0.0
+    linear function with ``values`` (n,) at the ``points`` (or, with ``z_minus``, the points'
+    height above that elevation, taken per face: no (n,) array): each triangle's projected
+    area times the mean of its three corner values, the block sums added exactly (math.fsum)."""
+    values = None if values is None else np.asarray(values)
+    ah = np.empty(len(faces))
+    for s in range(0, len(faces), SUBCHUNK):
+        f = faces[s : s + SUBCHUNK]
+        corner = values[f] if values is not None else points[f, 2] - z_minus  # (not np.take of the column: it copies it whole)
+        ah[s : s + SUBCHUNK] = triangle_areas_xy(points, f) * corner.mean(axis=1)
+    return math.fsum(np.add.reduceat(ah, np.arange(0, len(ah), CHUNK)).tolist()) if len(ah) else 0.0
 
 
 def volume_under(points: np.ndarray, top_faces: np.ndarray, z_bottom: float) -> float:
     """Exact volume between a piecewise-linear top surface and the plane ``z = z_bottom``
     (the integral of the height above the bottom over the surface)."""
-    return pl_integral(points, top_faces, points[:, 2] - z_bottom)
+    return pl_integral(points, top_faces, z_minus=z_bottom)
 
 
 def total_volume(points: np.ndarray, tets: np.ndarray) -> tuple[float, float, int]:

@@ -50,7 +50,7 @@ class FaceCensus:
     n_nonmanifold : int — triangles in three or more tets
     n_misfit : int — triangles in two tets with the same orientation (overlap/inversion)
     n_degenerate : int — tets that repeat a node
-    boundary : ndarray, (n_boundary, 4) int64 — the faces in one tet as rows (s0, s1, s2,
+    boundary : ndarray, (n_boundary, 4) int32 (ids < 2**31) or int64 — the faces in one tet as rows (s0, s1, s2,
         parity) in lexicographic order (:func:`face_rows`' form), the orientation as seen
         from that tet (outward for a positive tet)
     query_counts : ndarray or None — for each face passed as ``query``, how many tets hold it
@@ -175,6 +175,7 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
         q = q if q.dtype in (np.int32, np.int64) else q.astype(np.int64)
         qcounts = np.zeros(len(q), np.int64)
     totals, rows = np.zeros(5, np.int64), []
+    rdt = np.int32 if len(offs) - 2 <= np.iinfo(np.int32).max else np.int64  # (the rows' ids: 16 B a face while they fit)
     for i in range(len(cuts) - 1):
         a, b = int(cuts[i]), int(cuts[i + 1])
         base = int(offs[a + 1])
@@ -186,12 +187,15 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
         K.scan_buckets(keys, offs, base, pieces, counts)
         totals += counts.sum(axis=0)
         at = np.r_[0, np.cumsum(counts[:, 1])].astype(np.int64)
-        part_rows = np.empty((int(at[-1]), 4), np.int64)
+        part_rows = np.empty((int(at[-1]), 4), rdt)
         K.boundary_rows(keys, offs, base, pieces, at, part_rows)
         rows.append(part_rows)
         if query is not None and len(q):
             K.query_counts(keys, offs, base, a, b, q, qcounts)
-    return totals, (np.concatenate(rows) if rows else np.zeros((0, 4), np.int64)), qcounts
+    del buffer, keys  # (before the rows are joined: the keys are done with)
+    if len(rows) == 1:
+        return totals, rows[0], qcounts
+    return totals, (np.concatenate(rows) if rows else np.zeros((0, 4), rdt)), qcounts
 
 
 def _even(offs: np.ndarray, a: int, b: int, k: int) -> np.ndarray:
@@ -371,8 +375,8 @@ def pair_faces(faces: np.ndarray, n_points: int):
 
 
 def face_rows(faces: np.ndarray) -> np.ndarray:
-    """Rows ``s0, s1, s2, parity`` (k, 4) int64 of faces, in lexicographic order (the form of
-    :attr:`FaceCensus.boundary`).
+    """Rows ``s0, s1, s2, parity`` (k, 4) of faces, in lexicographic order (the form of
+    :attr:`FaceCensus.boundary`): int32 while the ids fit, else int64.
 
     Packed into one int64 ``((s0 W + s1 - s0) W + s2 - s0) 2 + parity`` (``W`` the faces' own
     largest spread, plus one) by compiled loops (:mod:`._node_kernel`) and sorted while that
@@ -391,7 +395,7 @@ def face_rows(faces: np.ndarray) -> np.ndarray:
         key = np.empty(len(F), np.int64)
         K.face_keys(F, w, key)
         key.sort()
-        out = np.empty((len(F), 4), np.int64)
+        out = np.empty((len(F), 4), np.int32 if hi <= np.iinfo(np.int32).max else np.int64)
         K.unpack_rows(key, w, out)
         return out
     s0, s1, s2, p = sorted_faces(F)

@@ -44,6 +44,7 @@ from terramesh.check.topology import (
     triangle_edges,
 )
 from terramesh.records import TAG_IDS, TetMesh
+from terramesh.resources import release_freed_memory
 
 log = logging.getLogger(__name__)
 
@@ -148,11 +149,13 @@ def validate(
     checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
     split = bool(mesh.meta.get("split_faults"))
     checks.update(_node_checks(P, T, _split_nodes(mesh) if split else None))
+    release_freed_memory()  # (the quality blocks' and hashes' temporaries, before the census's)
     census = face_census(T, len(P), query=faces)
     # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
     internal = census.query_counts >= 2
     outer_faces, outer_tags = faces[~internal], ftags[~internal]
     checks.update(_census_checks(census, outer_faces, _euler(T, census.n_faces) if split else 1))
+    del census, internal  # (its boundary rows: 32 B a boundary face, no longer needed)
     div = enclosed_volume(P, outer_faces)
     checks["divergence_theorem"] = Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol), f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³")
     checks["walls_planar"], z_bottom = _walls(P, outer_faces, outer_tags)
@@ -242,6 +245,7 @@ def _census_checks(census, outer_faces: np.ndarray, euler: int = 1) -> dict[str,
         inward = int(np.count_nonzero(np.isin(theirs, found) & ~np.isin(mine, found)))
         msg += f": {untagged} untagged, {inward} recorded with inward orientation"
     checks["boundary_tagged"] = Check(bool(same), int(len(outer)), msg)
+    del outer
     n_edges, bad, chi = surface_topology(outer_faces) if len(outer_faces) else (0, 1, 0)
     checks["boundary_closed"] = Check(
         bad == 0 and chi == 2 * euler,

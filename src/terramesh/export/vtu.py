@@ -32,7 +32,7 @@ from terramesh.check.topology import marked
 from terramesh.errors import InputError, MeshingError
 from terramesh.export._atomic import atomic, transaction
 from terramesh.export._meta import crs_wkt, meta_json, parse_meta
-from terramesh.records import TetMesh
+from terramesh.records import TetMesh, index_dtype
 
 VTK_TETRA, VTK_TRIANGLE = 10, 5
 _BLOCK = 1 << 20
@@ -331,14 +331,16 @@ def write_faces(
     # The nodes used, ascending, and each face's local ids: by marking, not np.unique's sort
     # (an argsort, a sorted copy and the inverse of every id: ~80 MB a million faces).
     nodes = marked(F, int(F.max()) + 1) if F.size else np.zeros(0, np.int64)
-    lut = np.zeros(len(nodes) and int(nodes[-1]) + 1, np.int64)
-    lut[nodes] = np.arange(len(nodes))
+    nf = len(F)
+    # (offsets and connectivity of one type, as VTK keeps them: int32 while both fit)
+    idt = np.dtype(np.int64) if 3 * nf >= np.iinfo(np.int32).max else index_dtype(len(nodes))
+    lut = np.zeros(len(nodes) and int(nodes[-1]) + 1, idt)
+    lut[nodes] = np.arange(len(nodes), dtype=idt)
     local = lut[F.reshape(-1, 3)]
     del lut
-    nf = len(F)
     cells = [
-        _Array("connectivity", np.int64, 1, lambda: _chunked([local]), local.nbytes),
-        _Array("offsets", np.int64, 1, lambda: _offsets(nf, 3, np.int64), 8 * nf),
+        _Array("connectivity", idt, 1, lambda: _chunked([local]), local.nbytes),
+        _Array("offsets", idt, 1, lambda: _offsets(nf, 3, idt), idt.itemsize * nf),
         _Array("types", np.uint8, 1, lambda: _const(VTK_TRIANGLE, nf, np.uint8), nf),
     ]
     tags = np.asarray(mesh.face_tags if tags is None else tags, np.int32)

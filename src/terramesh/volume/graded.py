@@ -34,6 +34,7 @@ from terramesh.check.geometry import signed_volumes
 from terramesh.check.topology import distinct_rows
 from terramesh.errors import InputError
 from terramesh.records import DEFAULT_MATERIALS, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype
+from terramesh.resources import release_freed_memory
 from terramesh.surface.record import Surface
 from terramesh.volume.layering import MAX_LAYERS
 from terramesh.volume.prisms import boundary_edges, merged_levels, side_tags, split_prisms, wall_faces
@@ -766,6 +767,7 @@ def _graded_parts(surface: Surface, plan: Plan, Zlev: list, with_layer: bool = F
         tags += g
         base += len(P)
     centres = []
+    del P, Z, xy  # (the last run's pieces: the lattice's peak is the tets' allocation below)
     pts = [np.concatenate(pts)]  # (the levels' nodes once: the transitions read them, not the centres)
     for r, (fine, coarse) in enumerate(zip(levels[:-1], levels[1:], strict=True)):
         centre, t, f, g = _transition_cells(fine, coarse, pts[0], base)
@@ -778,8 +780,10 @@ def _graded_parts(surface: Surface, plan: Plan, Zlev: list, with_layer: bool = F
         tags += g
         centres.append(((len(coarse.xi) - 1) * (len(coarse.yi) - 1), len(centre)))
     layer = np.concatenate(layer) if with_layer else None
+    t = f = g = None
     points = pts[0] if all(len(p) == 0 for p in pts[1:]) else np.concatenate(pts)
     del pts  # (before the bulk of the tets is made: the peak is the points once, not twice)
+    release_freed_memory()  # (the runs' and transitions' temporaries, before the bulk)
     T = np.empty((sum(len(t) * n for t, n in tets), 4), idt)
     at = 0
     for t, n in tets:  # (the prisms' layers written in place; the transitions copied)
