@@ -10,8 +10,10 @@ setup(
             ["src/terramesh/check/_kernels.c"],
             depends=["src/terramesh/check/_kernels_idx.h"],
             # -ffp-contract=off: no FMA contraction, so the measures are the same on every CPU;
-            # -fno-math-errno: sqrt and rint inline (and vectorised) instead of libm calls.
-            extra_compile_args=["-O3", "-fno-math-errno", "-ffp-contract=off"],
+            # -fno-math-errno: sqrt and rint inline instead of libm calls; -fno-trapping-math:
+            # the quality loop's selects if-converted, so it vectorises (no value changes: we
+            # read no floating-point exception flags).
+            extra_compile_args=["-O3", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off"],
         )
     ]
 )
