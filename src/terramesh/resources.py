@@ -8,8 +8,19 @@ import os
 
 
 def available_memory() -> int | None:
-    """Bytes of physical memory available now (``SC_AVPHYS_PAGES``); None where the system
-    does not say (then no estimate can refuse a run)."""
+    """Bytes of physical memory a new allocation can have now: Linux's ``MemAvailable`` (free
+    memory plus the page cache and slabs the kernel would reclaim), else ``SC_AVPHYS_PAGES``
+    (free pages only); None where the system does not say (then no estimate can refuse a run).
+
+    (Free pages alone undercount after a run has written large files: their page cache —
+    5-6 GB after a 2049² mesh here — is reclaimable, and refusing the next run for it was wrong.)"""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
     try:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX

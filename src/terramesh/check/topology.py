@@ -176,6 +176,11 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
         qcounts = np.zeros(len(q), np.int64)
     totals, rows = np.zeros(5, np.int64), []
     rdt = np.int32 if len(offs) - 2 <= np.iinfo(np.int32).max else np.int64  # (the rows' ids: 16 B a face while they fit)
+    # The rows go straight into one array sized by the recorded faces — as many as the
+    # boundary's in a valid mesh — so they are not joined from pieces (twice their size at
+    # once); past it (a mesh with untagged boundary faces) the pieces are kept and joined.
+    out = np.empty((len(q) if query is not None else 0, 4), rdt)
+    filled = 0
     for i in range(len(cuts) - 1):
         a, b = int(cuts[i]), int(cuts[i + 1])
         base = int(offs[a + 1])
@@ -187,15 +192,21 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
         K.scan_buckets(keys, offs, base, pieces, counts)
         totals += counts.sum(axis=0)
         at = np.r_[0, np.cumsum(counts[:, 1])].astype(np.int64)
-        part_rows = np.empty((int(at[-1]), 4), rdt)
+        k = int(at[-1])
+        if not rows and filled + k <= len(out):
+            part_rows, filled = out[filled : filled + k], filled + k
+        else:
+            if not rows:
+                rows, out = [out[:filled]], out[:0]
+            part_rows = np.empty((k, 4), rdt)
+            rows.append(part_rows)
         K.boundary_rows(keys, offs, base, pieces, at, part_rows)
-        rows.append(part_rows)
         if query is not None and len(q):
             K.query_counts(keys, offs, base, a, b, q, qcounts)
     del buffer, keys  # (before the rows are joined: the keys are done with)
-    if len(rows) == 1:
-        return totals, rows[0], qcounts
-    return totals, (np.concatenate(rows) if rows else np.zeros((0, 4), rdt)), qcounts
+    if not rows:
+        return totals, (out[:filled] if 2 * filled >= len(out) else out[:filled].copy()), qcounts
+    return totals, np.concatenate(rows), qcounts
 
 
 def _even(offs: np.ndarray, a: int, b: int, k: int) -> np.ndarray:

@@ -153,7 +153,7 @@ def validate(
     census = face_census(T, len(P), query=faces)
     # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
     internal = census.query_counts >= 2
-    outer_faces, outer_tags = faces[~internal], ftags[~internal]
+    outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)
     checks.update(_census_checks(census, outer_faces, _euler(T, census.n_faces) if split else 1))
     del census, internal  # (its boundary rows: 32 B a boundary face, no longer needed)
     div = enclosed_volume(P, outer_faces)

@@ -46,24 +46,6 @@ def _logging(verbose: int, quiet: bool):
     gdal.propagate = False
 
 
-def _no_hugepage_madvise() -> None:
-    """Stop NumPy asking for transparent huge pages on big arrays, unless the user chose.
-
-    With the kernel's THP defrag set to ``madvise`` (common on VMs), every large fresh array
-    then waits for memory compaction: first touch of a second GB measured 2-3x slower here.
-    This is the application's choice, so only the CLI makes it; set NUMPY_MADVISE_HUGEPAGE
-    to override.
-    """
-    import os
-
-    import numpy as np
-
-    if "NUMPY_MADVISE_HUGEPAGE" not in os.environ:
-        setter = getattr(getattr(np, "_core", np).multiarray, "_set_madvise_hugepage", None)
-        if setter is not None:
-            setter(False)
-
-
 def _sigterm_interrupts():
     """SIGTERM (a scheduler's kill, ``timeout``) ends the run as Ctrl-C does: the temporary
     files are removed and nothing partial is left (only the main thread can set it).
@@ -81,7 +63,6 @@ def _sigterm_interrupts():
 
 def main(argv=None) -> int:
     """Entry point; returns the exit code (the console script passes it to ``sys.exit``)."""
-    _no_hugepage_madvise()
     p = parser()
     try:
         args = p.parse_args(argv)
