@@ -107,9 +107,6 @@ def run_hxt(dem_path: str) -> dict:
 
 
 if __name__ == "__main__":
-    from terramesh.cli.main import _no_hugepage_madvise
-
-    _no_hugepage_madvise()  # as the CLI does
     kind = sys.argv[1]
     if kind == "hxt":
         out = run_hxt(sys.argv[2])

@@ -115,9 +115,9 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
         Faces to look up: :attr:`FaceCensus.query_counts` says in how many tets each lies
         (0 = not a face of the mesh, 1 = on its boundary, 2 = internal).
     max_keys : int, optional
-        Most face keys (8 bytes each) held at once. Default: ``m / 2``, at least 2**22 (4
-        bytes per tet, at least 32 MB; as fast as all at once: each range reads only the tets
-        that reach it). The nodes are then split into ranges of about equal key counts
+        Most face keys (8 bytes each) held at once. Default: ``m / 8``, at least 2**20 (1
+        byte per tet, at least 8 MB; within 0-15 % of the time of all at once: each range
+        reads only the tets that reach it). The nodes are then split into ranges of about equal key counts
         (every copy of a face has the same lowest id), filled and sorted one by one.
 
     Notes
@@ -150,7 +150,7 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     np.cumsum(offs, out=offs)
     total = int(offs[-1])
     if max_keys is None:
-        max_keys = max(1 << 21, m // 4)
+        max_keys = max(1 << 20, m // 8)
     per_part = max(1, int(max_keys))
     # Node ranges of about equal key counts, at most per_part each (a bucket bigger than
     # that on its own).

@@ -360,10 +360,11 @@ def _duplicate_nodes(P: np.ndarray) -> int:
     P = np.ascontiguousarray(P, dtype=np.float64)
     h = np.empty(len(P), np.int64)
     quantised_hashes(P, lo, step, h)
-    hs = np.sort(h)
-    clash = hs[1:][hs[1:] == hs[:-1]]
+    h.sort()  # (in place: 8 B a node, not 16)
+    clash = h[1:][h[1:] == h[:-1]]
     if len(clash) == 0:
         return 0
+    quantised_hashes(P, lo, step, h)  # (again, in node order: rare, only on a collision)
     sub = np.rint((P[np.isin(h, clash)] - lo) / step).astype(np.int64)
     s = sub[np.lexsort((sub[:, 2], sub[:, 1], sub[:, 0]))]
     return int(np.count_nonzero(np.all(s[1:] == s[:-1], axis=1)))

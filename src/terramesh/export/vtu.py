@@ -297,13 +297,13 @@ def write(
     companion = faces_path(path)
     field = _common_field(mesh) + ([_strings("faces_file", [companion.name])] if faces else [])
     points = _Array("Points", np.float64, 3, lambda: _chunked([mesh.points]), mesh.points.nbytes)
-    with transaction():  # (both files, or neither)
+    with transaction():  # (both files, or neither; the faces first: their temporaries then meet the validation's smallest, run beside)
+        if faces:
+            write_faces(mesh, companion, overwrite=overwrite, compression=compression, level=level, face_data=face_data, volume=path.name)
         _write_grid(
             path, overwrite, field=field, points=points, cells=cells, pdata=pdata, cdata=cdata,
             n_points=mesh.n_points, n_cells=nt, zl=zl, level=level, scalars="material",
         )  # fmt: skip
-        if faces:
-            write_faces(mesh, companion, overwrite=overwrite, compression=compression, level=level, face_data=face_data, volume=path.name)
     return [path, companion] if faces else [path]
 
 
@@ -349,7 +349,7 @@ def write_faces(
         _cell_strings("tag_name", tags, mesh.tag_names, "tag_{}"),
         *(_field(k, v, nf, "one per face") for k, v in (face_data or {}).items()),
     ]
-    bulk = nodes.astype(np.int64)
+    bulk = nodes.astype(np.int64, copy=False)
     pdata = [_Array("bulk_node_ids", np.int64, 1, lambda: [bulk], bulk.nbytes)]
     if points is None:
         xyz = np.ascontiguousarray(np.take(np.asarray(mesh.points), nodes, axis=0))
