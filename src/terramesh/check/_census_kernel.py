@@ -55,9 +55,8 @@ def bucket_faces(tets, chunk: int, clo, chi, bounds, offs, base: int, out, fill:
 
 def scan_buckets(out, offs, base: int, bounds, counts) -> None:
     """Sort each bucket ``v``, ``out[offs[v] - base : offs[v + 1] - base]`` (nodes
-    ``bounds[p]:bounds[p + 1]`` on thread ``p``) — by insertion up to 48 keys, else by
-    heapsort (a node in many tets, e.g. a fan's centre: no quadratic sort), in a buffer of its
-    own (2.5x faster than in place) — and count its runs of equal ``key >> 1``, the copies of
+    ``bounds[p]:bounds[p + 1]`` on thread ``p``) — in place, by insertion up to 48 keys, else
+    by heapsort (a node in many tets, e.g. a fan's centre: no quadratic sort) — and count its runs of equal ``key >> 1``, the copies of
     one face: 1 a boundary face (its key stored as ``~key``, negative, to be picked out), 2
     interior (a misfit when both have the same orientation), 3+ non-manifold. ``counts[p]`` =
     (faces, boundary, interior, non-manifold, misfit)."""

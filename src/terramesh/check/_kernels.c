@@ -67,37 +67,32 @@ static void sift(i64 *a, i64 i, i64 n) {
     }
 }
 
-/* out[s:e] sorted into loc: by insertion up to 48 keys, else by heapsort (a node in many tets,
- * e.g. a fan's centre: no quadratic sort). */
-static void sort_into(const i64 *out, i64 s, i64 e, i64 *loc) {
-    i64 k = e - s;
+/* a[:k] sorted in place: by insertion up to 48 keys (a lattice's buckets hold 14-34), else by
+ * heapsort (a node in many tets, e.g. a fan's centre: no quadratic sort). */
+static void sort_keys(i64 *a, i64 k) {
     if (k > 48) {
-        for (i64 i = 0; i < k; i++) loc[i] = out[s + i];
-        for (i64 top = k / 2 - 1; top >= 0; top--) sift(loc, top, k);
+        for (i64 top = k / 2 - 1; top >= 0; top--) sift(a, top, k);
         for (i64 end = k - 1; end > 0; end--) {
-            i64 t = loc[0]; loc[0] = loc[end]; loc[end] = t;
-            sift(loc, 0, end);
+            i64 t = a[0]; a[0] = a[end]; a[end] = t;
+            sift(a, 0, end);
         }
         return;
     }
-    for (i64 i = 0; i < k; i++) {
-        i64 x = out[s + i], j = i;
-        while (j > 0 && loc[j - 1] > x) { loc[j] = loc[j - 1]; j--; }
-        loc[j] = x;
+    for (i64 i = 1; i < k; i++) {
+        i64 x = a[i], j = i;
+        while (j > 0 && a[j - 1] > x) { a[j] = a[j - 1]; j--; }
+        a[j] = x;
     }
 }
 
-/* _census_kernel.scan_buckets, node ranges p0 .. p1 - 1 of bounds; -1 if out of memory. */
+/* _census_kernel.scan_buckets, node ranges p0 .. p1 - 1 of bounds (each bucket sorted in place,
+ * in L1: no buffer, no copy back). */
 EXPORT int scan_buckets(i64 *out, const i64 *offs, i64 base, const i64 *bounds, i64 p0, i64 p1, i64 *counts) {
     for (i64 p = p0; p < p1; p++) {
-        i64 longest = 1;
-        for (i64 v = bounds[p]; v < bounds[p + 1]; v++) longest = imax(longest, offs[v + 1] - offs[v]);
-        i64 *loc = malloc(longest * sizeof(i64)); /* (a bucket sorted in a buffer of its own: 2.5x in place) */
-        if (!loc) return -1;
         i64 runs = 0, boundary = 0, interior = 0, nonmanifold = 0, misfit = 0;
         for (i64 v = bounds[p]; v < bounds[p + 1]; v++) {
-            i64 s = offs[v] - base, e = offs[v + 1] - base, k = e - s, i = 0;
-            sort_into(out, s, e, loc);
+            i64 *loc = out + (offs[v] - base), k = offs[v + 1] - offs[v], i = 0;
+            sort_keys(loc, k);
             while (i < k) {
                 i64 j = i + 1;
                 while (j < k && (loc[j] ^ loc[i]) < 2) j++;
@@ -113,9 +108,7 @@ EXPORT int scan_buckets(i64 *out, const i64 *offs, i64 base, const i64 *bounds, 
                 }
                 i = j;
             }
-            for (i64 q = 0; q < k; q++) out[s + q] = loc[q];
         }
-        free(loc);
         i64 *r = counts + 5 * p;
         r[0] = runs; r[1] = boundary; r[2] = interior; r[3] = nonmanifold; r[4] = misfit;
     }
