@@ -5,7 +5,7 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-# gcc for the validation kernels (built at install: src/terramesh/check/_kernels.c); shared
+# gcc for the compiled kernels (built at install: src/terramesh/_kernels.c); shared
 # libraries the gmsh wheel links against, CalculiX for the FE cross-check,
 # petsc4py (PETSc 3.18, the system Python) for the DMPlex reader PyLith uses and dolfinx 0.5
 # for FEniCSx's XDMF reader (test/bench only; Debian names).
@@ -31,7 +31,7 @@ lint: $(VENV)/.installed-test
 bench: sysdeps $(VENV)/.installed-bench
 	$(BIN)/python bench/bench_core.py
 
-$(VENV)/.installed: pyproject.toml setup.py src/terramesh/check/_kernels.c src/terramesh/check/_kernels_idx.h
+$(VENV)/.installed: pyproject.toml setup.py src/terramesh/_kernels.c src/terramesh/_kernels_idx.h
 	@$(MAKE) --no-print-directory builddeps
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip

@@ -1,4 +1,4 @@
-"""The one compiled part of terramesh: the validation's kernels (src/terramesh/check/_kernels.c,
+"""The one compiled part of terramesh: its kernels (src/terramesh/_kernels.c: validation, .inp digits, FE far field,
 loaded through ctypes). Everything else about the package is in pyproject.toml."""
 
 from setuptools import Extension, setup
@@ -6,9 +6,9 @@ from setuptools import Extension, setup
 setup(
     ext_modules=[
         Extension(
-            "terramesh.check._kernels",
-            ["src/terramesh/check/_kernels.c"],
-            depends=["src/terramesh/check/_kernels_idx.h"],
+            "terramesh._kernels",
+            ["src/terramesh/_kernels.c"],
+            depends=["src/terramesh/_kernels_idx.h"],
             # -ffp-contract=off: no FMA contraction, so the measures are the same on every CPU;
             # -fno-math-errno: sqrt and rint inline instead of libm calls; -fno-trapping-math:
             # the quality loop's selects if-converted, so it vectorises (no value changes: we

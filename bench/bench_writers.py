@@ -7,8 +7,8 @@ bytes (points, tets, materials, faces, tags). Prints the table, writes bench/res
 
     python bench/bench_writers.py [--n 513] [--repeat 3] [--formats .vtu .msh .msh/4 .inp .xdmf .exo .pvtu/4 .vtk]
 
-(``.msh/4``: the .msh partitioned in 4; ``.pvtu/4``: 4 pieces. The write time includes what a
-fresh process pays once: numba loading the .inp kernels from its cache, ~0.45 s.) Each format
+(``.msh/4``: the .msh partitioned in 4; ``.pvtu/4``: 4 pieces. Before issue 16 the .inp write
+time included numba loading its kernels, ~0.45 s a process; the kernels are C now.) Each format
 runs ``--repeat`` times, each in a fresh process (the machine is shared and noisy): the table
 gives the median and the range of MB/s, and the largest extra peak.
 """

@@ -131,23 +131,3 @@ def pytest_collection_modifyitems(config, items):
     """Hand the longest tests (the report's figures) to the workers first, so that no worker
     is left with one at the end while the other idles."""
     items.sort(key=lambda item: 0 if item.path.name in ("test_report.py", "test_case_study.py") else 1)
-
-
-def pytest_sessionstart(session):
-    """Compile (or load) terramesh's numba kernels once in the controlling process, before the
-    xdist workers start: two workers compiling one kernel at once can leave a truncated cache
-    file that the other then fails to read (numba issue #10434), a failure that vanished on the
-    rerun. Runs only in the controller (workers have ``workerinput``)."""
-    if hasattr(session.config, "workerinput"):
-        return
-    import terramesh as tm
-    from terramesh.export import _text
-
-    z = np.add.outer(np.arange(4.0), np.arange(3.0)) * 10.0 + 1000.0
-    g = tm.Grid(500_000.0 + 100.0 * np.arange(4), 4_100_000.0 + 100.0 * np.arange(3), z, "EPSG:32638")
-    s = tm.triangulate_surface(g)
-    m = tm.tetrahedralize(tm.close_shell(s, tm.make_layering(s.points[:, 2], depth=500.0, layers=2)))
-    tm.validate(m)  # (the census, marks and quality kernels)
-    _text.int_lines(np.ones((3, 3), np.int64), [b", ", b", ", b"\n"])
-    _text.int_lines(np.ones((3, 3), np.int32), [b", "] * 3 + [b"\n"], first=1, add=1)
-    _text.node_lines(1, m.points[:3])

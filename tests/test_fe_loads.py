@@ -389,7 +389,7 @@ def test_boussinesq_point_load_and_the_far_fields_compiled_sum():
     # vertical stress over a deep horizontal plane carries the load (∫ σzz dA = -P), the
     # surface is traction free off the load's axis; and the far field's compiled sum over
     # source cells is the same formula summed.
-    from terramesh.fem.reference import _boussinesq_kernel, boussinesq
+    from terramesh.fem.reference import _boussinesq, boussinesq
 
     P, nu = 1e9, 0.25
     rng = np.random.default_rng(3)
@@ -422,7 +422,7 @@ def test_boussinesq_point_load_and_the_far_fields_compiled_sum():
     srz = srho * rng.uniform(-100, 300, ns)
     zc = srz / srho
     out = np.zeros((k, 6))
-    _boussinesq_kernel()(pts, zs, nus, sx, sy, srz, srho, zc, area, 9.81, out)
+    _boussinesq(pts, zs, nus, sx, sy, srz, srho, zc, area, 9.81, out)
     Pl = 9.81 * (srz[None, :] - srho[None, :] * zs[:, None]) * area[None, :]
     dd = np.maximum(0.5 * (zc[None, :] + zs[:, None]) - pts[:, 2, None], 1e-6)
     ref = boussinesq(Pl, pts[:, 0, None] - sx[None, :], pts[:, 1, None] - sy[None, :], dd, nus[:, None]).sum(axis=1)

@@ -1,4 +1,4 @@
-"""The compiled validation kernels (check/_kernels.c through check/_clib.py): the same answers
+"""The compiled validation kernels (src/terramesh/_kernels.c through terramesh/compiled.py): the same answers
 on one thread as on many, for int32 and int64 ids, and their threads setting refused when it
 is not a count."""
 
@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from terramesh.check import _clib
+from terramesh import compiled
 from terramesh.check.geometry import axis_bounds, signed_volumes, tet_edges, volume6
 from terramesh.check.quality import mesh_quality
 from terramesh.check.topology import face_census
@@ -29,10 +29,10 @@ def test_parallel_covers_every_index_once_in_aligned_pieces():
         starts.append(lo)
         seen[lo:hi] += 1
 
-    _clib.parallel(kernel, len(seen), align=64)
+    compiled.parallel(kernel, len(seen), align=64)
     assert np.all(seen == 1)
     assert all(s % 64 == 0 for s in starts)
-    _clib.parallel(lambda lo, hi: pytest.fail("no work: no call"), 0)
+    compiled.parallel(lambda lo, hi: pytest.fail("no work: no call"), 0)
 
 
 @pytest.mark.parametrize("dtype", [np.int32, np.int64])
@@ -65,11 +65,33 @@ def test_one_thread_and_many_agree(monkeypatch, dtype):
 def test_a_threads_setting_that_is_not_a_count_is_refused(monkeypatch, value):
     monkeypatch.setenv("TERRAMESH_THREADS", value)
     with pytest.raises(InputError, match="TERRAMESH_THREADS a positive whole number.*found"):
-        _clib.threads()
+        compiled.threads()
 
 
 def test_a_kernel_argument_of_the_wrong_type_is_a_programming_error():
     with pytest.raises(TypeError, match="C-contiguous float64"):
-        _clib.ptr(np.zeros((4, 3), np.float32), np.float64)
+        compiled.ptr(np.zeros((4, 3), np.float32), np.float64)
     with pytest.raises(TypeError, match="strided"):
-        _clib.ptr(np.zeros((4, 6))[:, ::2], np.float64)
+        compiled.ptr(np.zeros((4, 6))[:, ::2], np.float64)
+
+
+def test_every_kernel_is_declared_to_ctypes_as_the_c_source_defines_it():
+    # A ctypes declaration that disagrees with the C (an argument missing, an int for a
+    # pointer) is a crash, not an error: each exported function's parameters, read off the
+    # source, against compiled._SIGNATURES (p pointer, i int64, d double, n int).
+    import re
+    from pathlib import Path
+
+    src = Path(compiled.__file__).with_name("_kernels.c")
+    text = src.read_text() + src.with_name("_kernels_idx.h").read_text()
+
+    def kind(arg: str) -> str:
+        return "p" if "*" in arg else {"double": "d", "int": "n"}.get(arg.split()[0], "i")
+
+    found = {}
+    for m in re.finditer(r"EXPORT\s+\w+\s+(?:F\()?(\w+?)\)?\s*\(([^)]*)\)\s*\{", text):
+        found[m.group(1) + ("_" if "F(" in m.group(0) else "")] = "".join(kind(a) for a in m.group(2).split(","))
+    assert found == compiled._SIGNATURES
+    for name in found:  # (and each is in the built library, both id types where templated)
+        for full in (name + "i32", name + "i64") if name.endswith("_") else (name,):
+            assert hasattr(compiled.lib(), full)

@@ -67,6 +67,7 @@ def test_a_subpackage_per_stage():
         "__init__.py",
         "__main__.py",
         "_version.py",
+        "compiled.py",  # (the compiled kernels' library, used by check, export and fem)
         "config.py",
         "demo.py",
         "errors.py",

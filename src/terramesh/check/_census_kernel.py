@@ -1,6 +1,6 @@
 """The face census of :func:`terramesh.check.topology.face_census`: a bucket sort by each
 face's lowest node id, with no global sort (the loops are C, ``_kernels.c``; this module
-states them and runs them on every core, :mod:`._clib`).
+states them and runs them on every core, :mod:`terramesh.compiled`).
 
 Every copy of a face has the same lowest id ``v0``, so the faces are counted per ``v0``
 (:func:`bucket_faces`), placed in ``v0``'s bucket (the same, filling) as a key of the
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from terramesh.check import _clib as C
+from terramesh import compiled as C
 
 
 def tet_scan(tets, chunk: int, clo, chi, info) -> None:

@@ -1,5 +1,5 @@
 """Per-node and per-face passes of the validation (C loops, ``_kernels.c``, through
-:mod:`._clib`): the bounding box and the used-node marks on every core, the coincident-node
+:mod:`terramesh.compiled`): the bounding box and the used-node marks on every core, the coincident-node
 hashes, the packed keys of face rows and of surface edges on one (a few milliseconds a million
 rows). Each replaces a chain of NumPy temporaries over millions of rows (the bounding box of
 5.5 M points: 0.17 s column by column in NumPy, 0.01 s here).
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from terramesh.check import _clib as C
+from terramesh import compiled as C
 
 #: Points or faces per chunk of :func:`bounds` and :func:`face_spread`.
 _CHUNK = 1 << 16

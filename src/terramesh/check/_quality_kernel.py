@@ -1,5 +1,5 @@
 """The per-tet quality measures of :func:`terramesh.check.quality.mesh_quality` (C loops,
-``_kernels.c``, through :mod:`._clib`).
+``_kernels.c``, through :mod:`terramesh.compiled`).
 
 Same definitions as :func:`terramesh.check.quality.tet_quality`, in double precision: for
 each tet its signed volume, min and max dihedral angle, radius ratio and aspect ratio. With
@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from terramesh.check import _clib as C
+from terramesh import compiled as C
 
 #: Tets a block of :func:`tet_measures` gathers (12 coordinates each: 192 KB, in L2); as in
 #: ``_kernels.c``.

@@ -50,7 +50,7 @@ def signed_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
     """Signed volume of each tet (m³), positive for ``dot(b-a, cross(c-a, d-a)) > 0``: a
     compiled pass on every core (:func:`volume6`'s arithmetic, no temporaries; NumPy's chunks
     of edge vectors held ~100 MB a million tets)."""
-    from terramesh.check import _clib as C
+    from terramesh import compiled as C
 
     P, T = np.ascontiguousarray(points, dtype=np.float64), C.ids(tets)
     out = np.empty(len(T))

@@ -245,7 +245,7 @@ def mesh_quality(
     (:mod:`._quality_kernel`, the same measures as :func:`tet_quality` in double precision;
     ~4x faster than the threaded NumPy blocks it replaces) and accumulated into the
     histograms. With ``materials`` (m,) the same pass also gathers per-material histograms,
-    volumes and worst tets. ``workers`` is kept for the callers; the kernels use their own threads (:mod:`._clib`).
+    volumes and worst tets. ``workers`` is kept for the callers; the kernels use their own threads (:mod:`terramesh.compiled`).
     """
     n_ids = int(materials.max()) + 1 if materials is not None and len(materials) else 0
     P = np.ascontiguousarray(points, dtype=np.float64)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from terramesh.check._clib import threads as threads_of_kernels
+from terramesh.compiled import threads as threads_of_kernels
 from terramesh.errors import MeshingError
 
 #: Faces of a positive tet (a, b, c, d), each oriented outward.

@@ -2,19 +2,21 @@
 
 ``%``-formatting a mesh's 10 M element lines goes through a Python tuple of every number
 (~50 MB/s), and NumPy-only formatting (digit matrices cut by a mask) peaked at ~150 MB/s here;
-these numba kernels write the digits straight into a byte buffer (two digits per step from a
-200-byte table). The text is exactly ``%d`` for integers and exactly ``%.17g`` for the floats
+these compiled kernels (``int_blocks``, ``node_blocks`` in src/terramesh/_kernels.c) write the
+digits straight into a byte buffer (two digits per step from a 200-byte table), blocks of rows
+on every core. The text is exactly ``%d`` for integers and exactly ``%.17g`` for the floats
 taken here — zero and magnitudes in [FLOAT_MIN, FLOAT_MAX): positional, 17 significant
 digits, trailing zeros dropped, at most 20 characters (CalculiX's field width), reading back
 bit for bit. The 17-digit mantissa is ``|x| 10^(16-e)`` rounded to nearest-even from its exact
 value, ``p + err`` by Dekker's two-product (``10^k`` is exact in a double for k <= 22), so
 the digits are the correctly rounded ones C prints. Callers route any other float to Python.
-numba is imported on first use only (start-up stays light); kernels are cached on disk.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from terramesh import compiled as C
 
 #: Rows per chunk (bounded buffers: ~10-30 MB each).
 ROWS = 1 << 18
@@ -22,13 +24,6 @@ ROWS = 1 << 18
 FLOAT_MIN, FLOAT_MAX = 0.1, 1e17
 _PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint8).copy()
 _POW10 = np.array([10.0**k for k in range(23)])
-
-
-def _kernels():
-    """The compiled kernels (numba compiles them once, then loads them from its disk cache)."""
-    from terramesh.export import _text_kernels
-
-    return _text_kernels
 
 
 #: Rows per block a thread writes (the blocks of a chunk are written in parallel).
@@ -62,7 +57,6 @@ def int_lines(rows: np.ndarray, seps: list[bytes], f=None, *, first: int | None 
         rows = rows.astype(np.int64)
     if len(rows) and int(rows.min()) + add < 0 or (first is not None and first < 0):
         raise ValueError("expected non-negative integers")
-    kern = _kernels()
     sep = np.frombuffer(b"".join(seps), np.uint8)
     sep_at = np.r_[0, np.cumsum([len(s) for s in seps])].astype(np.int64)
     width = 19 * (rows.shape[1] + (first is not None)) + len(sep) if rows.ndim == 2 else 0
@@ -72,7 +66,10 @@ def int_lines(rows: np.ndarray, seps: list[bytes], f=None, *, first: int | None 
         for lo in range(0, len(rows), ROWS):
             r = np.ascontiguousarray(rows[lo : lo + ROWS])
             lengths = np.zeros(-(-len(r) // BLOCK), np.int64)
-            kern.int_blocks(r, -1 if first is None else first + lo, add, BLOCK, width, sep, sep_at, buf, _PAIRS, lengths)
+            f, pr, pl = C.fn("int_blocks_", r), C.ptr(r, r.dtype), C.ptr(lengths, np.int64)
+            start = -1 if first is None else first + lo
+            args = (pr, len(r), r.shape[1], start, add, BLOCK, width, C.ptr(sep, np.uint8), C.ptr(sep_at, np.int64), C.ptr(buf, np.uint8))
+            C.parallel(lambda b0, b1, a=args, f=f, pl=pl: f(*a, C.ptr(_PAIRS, np.uint8), b0, b1, pl), len(lengths), pieces=len(lengths))
             yield from _pieces(buf, lengths, width)
 
     return _emit(parts(), f)
@@ -81,7 +78,6 @@ def int_lines(rows: np.ndarray, seps: list[bytes], f=None, *, first: int | None 
 def node_lines(first: int, points: np.ndarray, f=None) -> bytes | None:
     """``id, x, y, z`` lines, ids from ``first``, coordinates as ``%.17g`` (every value zero or
     of magnitude in [FLOAT_MIN, FLOAT_MAX): the caller's to ensure); to ``f`` or returned."""
-    kern = _kernels()
     width = 20 + 3 * 23 + 1
     buf = np.empty(min(len(points), ROWS) * width, np.uint8)
 
@@ -89,7 +85,10 @@ def node_lines(first: int, points: np.ndarray, f=None) -> bytes | None:
         for lo in range(0, len(points), ROWS):
             p = np.ascontiguousarray(points[lo : lo + ROWS], dtype=np.float64)
             lengths = np.zeros(-(-len(p) // BLOCK), np.int64)
-            kern.node_blocks(first + lo, p, BLOCK, width, buf, _PAIRS, _POW10, lengths)
+            tables = C.ptr(_PAIRS, np.uint8), C.ptr(_POW10, np.float64)
+            args = (first + lo, C.ptr(p, np.float64), len(p), BLOCK, width, C.ptr(buf, np.uint8), *tables)
+            f, pl = C.fn("node_blocks"), C.ptr(lengths, np.int64)
+            C.parallel(lambda b0, b1, a=args, f=f, pl=pl: f(*a, b0, b1, pl), len(lengths), pieces=len(lengths))
             yield from _pieces(buf, lengths, width)
 
     return _emit(parts(), f)

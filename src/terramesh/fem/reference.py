@@ -19,8 +19,6 @@ when given. These are the tractions of the ``confined`` boundary kind and the st
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
 from terramesh.check.topology import TET_FACES
@@ -280,8 +278,8 @@ class FarField:
         zs = np.where(np.isfinite(zs), zs, x[:, 2])
         zc = self.srz / self.srho  # each cell's (density-weighted) mean height
         B = np.zeros((len(x), 6))
-        # Every (point, cell) pair: a compiled loop (numba), ~25x numpy's temporaries.
-        _boussinesq_kernel()(x, zs, nu, self.sx, self.sy, self.srz, self.srho, zc, self.area, self.g, B)
+        # Every (point, cell) pair: a compiled loop, ~25x numpy's temporaries.
+        _boussinesq(x, zs, nu, self.sx, self.sy, self.srz, self.srho, zc, self.area, self.g, B)
         for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2))):
             S[:, i, j] += B[:, k]
             if i != j:
@@ -289,45 +287,18 @@ class FarField:
         return S
 
 
-@functools.cache
-def _boussinesq_kernel():
-    """The far field's sum over source cells, compiled once per process (numba, cached on
-    disk): the same formula as :func:`boussinesq`, each point's loads at the middle of the rock
-    they stand for, summed into ``out`` (k, 6) as xx yy zz xy yz xz."""
-    from terramesh.errors import require
+def _boussinesq(x, zs, nu, sx, sy, srz, srho, zc, area, g, out) -> None:
+    """The far field's sum over source cells (``boussinesq`` in src/terramesh/_kernels.c, points
+    on every core): the same formula as :func:`boussinesq`, each point's loads at the middle of
+    the rock they stand for, summed into ``out`` (k, 6) as xx yy zz xy yz xz."""
+    from terramesh import compiled as C
 
-    numba = require("numba")
-
-    @numba.njit(parallel=True, cache=True)
-    def kernel(x, zs, nu, sx, sy, srz, srho, zc, area, g, out):  # pragma: no cover - compiled
-        for i in numba.prange(x.shape[0]):
-            k = 1.0 - 2.0 * nu[i]
-            a0 = a1 = a2 = a3 = a4 = a5 = 0.0
-            for j in range(sx.shape[0]):
-                P = g * (srz[j] - srho[j] * zs[i]) * area[j]
-                d = max(0.5 * (zc[j] + zs[i]) - x[i, 2], 1e-6)
-                dx = x[i, 0] - sx[j]
-                dy = x[i, 1] - sy[j]
-                r2 = dx * dx + dy * dy
-                R2 = r2 + d * d
-                R = np.sqrt(R2)
-                R5 = R2 * R2 * R
-                c = P / (2.0 * np.pi)
-                s_r = c * (k / (R * (R + d)) - 3.0 * r2 * d / R5)
-                s_t = c * k * (d / (R2 * R) - 1.0 / (R * (R + d)))
-                Ai = (s_r - s_t) / r2 if r2 > 0.0 else 0.0
-                q = 3.0 * c * d * d / R5
-                a0 += s_t + Ai * dx * dx
-                a1 += s_t + Ai * dy * dy
-                a2 += -q * d
-                a3 += Ai * dx * dy
-                a4 += q * dy
-                a5 += q * dx
-            out[i, 0] += a0
-            out[i, 1] += a1
-            out[i, 2] += a2
-            out[i, 3] += a3
-            out[i, 4] += a4
-            out[i, 5] += a5
-
-    return kernel
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    cols = [np.ascontiguousarray(a, dtype=np.float64) for a in (zs, nu)]
+    src = [np.ascontiguousarray(a, dtype=np.float64) for a in (sx, sy, srz, srho, zc, area)]
+    if not (out.dtype == np.float64 and out.flags.c_contiguous and out.shape == (len(x), 6)):
+        raise TypeError(f"_boussinesq: expected out ({len(x)}, 6) C-contiguous float64, found {out.dtype} {out.shape}")
+    f = C.fn("boussinesq")
+    px, pz, pn, po = C.ptr(x, np.float64), C.ptr(cols[0], np.float64), C.ptr(cols[1], np.float64), C.ptr(out, np.float64)
+    ps = [C.ptr(a, np.float64) for a in src]
+    C.parallel(lambda a, b: f(px, pz, pn, len(src[0]), *ps, float(g), a, b, po), len(x))

@@ -211,6 +211,25 @@ EXPORT void F(fix_angles)(const double *points, const IDX *tets, i64 lo, i64 n, 
     }
 }
 
+/* _text.int_lines: blocks b0 .. b1 - 1 of `block` rows (ncol columns), block b written from
+ * b block width; each line starts with its number first + i and seps[0] when first >= 0, each
+ * value has `add` added, and column j is followed by seps[sep_at[j] : sep_at[j + 1]]. */
+EXPORT void F(int_blocks)(const IDX *rows, i64 n, i64 ncol, i64 first, i64 add, i64 block, i64 width, const uint8_t *seps, const i64 *sep_at,
+                          uint8_t *buf, const uint8_t *pairs, i64 b0, i64 b1, i64 *lengths) {
+    int c0 = first >= 0 ? 1 : 0;
+    for (i64 b = b0; b < b1; b++) {
+        i64 lo = b * block, hi = lo + block < n ? lo + block : n, start = lo * width, pos = start;
+        for (i64 i = lo; i < hi; i++) {
+            for (i64 j = 0; j < ncol + c0; j++) {
+                i64 v = j < c0 ? first + i : (i64)rows[ncol * i + j - c0] + add;
+                pos = put_int(buf, pos, v, pairs);
+                for (i64 s = sep_at[j]; s < sep_at[j + 1]; s++) buf[pos++] = seps[s];
+            }
+        }
+        lengths[b] = pos - start;
+    }
+}
+
 #undef F
 #undef CAT
 #undef CAT_

@@ -45,6 +45,9 @@ _SIGNATURES = {
     "bit_hashes": "pip",
     "edge_runs": "pip",
     "block_summary": "ppppiddiiipipip",
+    "int_blocks_": "piiiiiippppiip",
+    "node_blocks": "ipiiipppiip",
+    "boussinesq": "pppippppppdiip",
 }
 _RETURNS_STATUS = {"scan_buckets", "tet_measures_"}
 _CTYPES = {"p": _P, "i": _I, "d": _D, "n": _N}

@@ -1,16 +1,19 @@
-/* The validation's kernels in C, called through ctypes (terramesh/check/_clib.py), which runs
- * them on threads over disjoint ranges (ctypes lets go of the GIL for each call).
+/* terramesh's compiled kernels in C, called through ctypes (terramesh/compiled.py, which runs
+ * them on threads over disjoint ranges: ctypes lets go of the GIL for each call): the
+ * validation's census, node, face and quality passes, the .inp writer's digits and the FE far
+ * field's Boussinesq sum.
  *
  * Why C and not numba (which they were until issue 16): numba's import, its LLVM and the load
  * of its cached kernels cost ~0.7 s and ~200 MB in every process, a first compilation after an
  * install 12-14 s; this library loads in a millisecond with no resident compiler. Each kernel's
- * statement is in the Python module that calls it (_census_kernel.py, _node_kernel.py,
- * _quality_kernel.py); the arithmetic is the same there, in the same order, without
- * contraction into FMA (-ffp-contract=off), so the measures do not depend on the machine.
+ * statement is in the Python module that calls it (check/_census_kernel.py, _node_kernel.py,
+ * _quality_kernel.py, export/_text.py, fem/reference.py); the arithmetic is the same there, in
+ * the same order, without contraction into FMA (-ffp-contract=off), so the measures and the
+ * digits do not depend on the machine.
  *
- * Built as the extension module terramesh.check._kernels (so that setuptools builds and installs
- * it where Python's own extensions go; the module is empty, ctypes opens the file). MIT, like
- * the rest of terramesh. */
+ * Built as the extension module terramesh._kernels (so that setuptools builds and installs it
+ * where Python's own extensions go; the module is empty, ctypes opens the file). MIT, like the
+ * rest of terramesh. */
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -269,6 +272,157 @@ EXPORT void block_summary(const double *mn, const double *mx, const double *rr, 
         }
         double *o = red + 5 * c;
         o[0] = lo_mn; o[1] = hi_mx; o[2] = lo_rr; o[3] = hi_ar; o[4] = s_ar;
+    }
+}
+
+/* ---- numbers as text (export/_text.py) ------------------------------------------------- */
+
+/* Digits of v >= 0 (a comparison chain: no division). */
+static inline int n_digits(i64 v) {
+    if (v < 10000) return v < 10 ? 1 : v < 100 ? 2 : v < 1000 ? 3 : 4;
+    if (v < 100000000) return v < 100000 ? 5 : v < 1000000 ? 6 : v < 10000000 ? 7 : 8;
+    int n = 9;
+    for (i64 t = v / 1000000000; t > 0; t /= 10) n++;
+    return n;
+}
+
+/* v >= 0 as decimal digits at buf + pos, right to left two at a time from the 200-byte table
+ * of pairs; returns the position after them. */
+static inline i64 put_int(uint8_t *buf, i64 pos, i64 v, const uint8_t *pairs) {
+    int n = n_digits(v);
+    i64 p = pos + n;
+    while (v >= 100) {
+        i64 q = v / 100, r = 2 * (v - q * 100);
+        p -= 2;
+        buf[p] = pairs[r];
+        buf[p + 1] = pairs[r + 1];
+        v = q;
+    }
+    if (v >= 10) {
+        buf[p - 2] = pairs[2 * v];
+        buf[p - 1] = pairs[2 * v + 1];
+    } else {
+        buf[p - 1] = (uint8_t)(48 + v);
+    }
+    return pos + n;
+}
+
+/* Veltkamp's split of x into two 26-bit halves. */
+static inline void split(double x, double *hi, double *lo) {
+    double t = 134217729.0 * x; /* 2^27 + 1 */
+    *hi = t - (t - x);
+    *lo = x - *hi;
+}
+
+/* round(a 10^(16 - e)) from the exact product p + err (Dekker): p is an even integer-valued
+ * double here (>= 2^53), so rint(err) rounds the exact value half-even. */
+static inline i64 mantissa(double a, int e, const double *pow10) {
+    double b = pow10[16 - e], p = a * b, ah, al, bh, bl;
+    split(a, &ah, &al);
+    split(b, &bh, &bl);
+    double err = ((ah * bh - p) + ah * bl + al * bh) + al * bl;
+    return (i64)p + (i64)rint(err);
+}
+
+/* The e in [-1, 16] with 10^e <= a < 10^(e+1), for a in [0.1, 1e17): a binary search of the
+ * exact powers of ten (no log10, no off-by-one to correct). */
+static inline int exponent(double a, const double *pow10) {
+    int lo = 0, hi = 17;
+    while (lo < hi) {
+        int mid = (lo + hi) / 2;
+        if (pow10[mid] <= a) lo = mid + 1;
+        else hi = mid;
+    }
+    return lo - 1;
+}
+
+/* _text.node_lines' rows lo .. hi - 1: "id, x, y, z\n", the floats exactly as %.17g prints
+ * them (zero, or magnitudes in [0.1, 1e17): the caller's to ensure); returns the end. */
+static i64 node_rows(i64 first, const double *points, i64 lo, i64 hi, uint8_t *buf, i64 pos, const uint8_t *pairs, const double *pow10) {
+    uint8_t digits[17];
+    for (i64 i = lo; i < hi; i++) {
+        pos = put_int(buf, pos, first + i, pairs);
+        for (int j = 0; j < 3; j++) {
+            buf[pos] = 44; /* ", " */
+            buf[pos + 1] = 32;
+            pos += 2;
+            double x = points[3 * i + j];
+            if (x < 0 || (x == 0 && signbit(x))) buf[pos++] = 45; /* "-" */
+            double a = fabs(x);
+            if (a == 0) {
+                buf[pos++] = 48;
+                continue;
+            }
+            int e = exponent(a, pow10);
+            i64 m = mantissa(a, e, pow10); /* (>= 10^16: a >= 10^e exactly) */
+            if (m >= 100000000000000000LL && e < 16) { /* (rounded up to the next power of ten) */
+                e++;
+                m = mantissa(a, e, pow10);
+            }
+            for (int k = 17; k > 1; k -= 2) { /* (the 17 digits as ASCII, right to left, two a step) */
+                i64 q = m / 100, r = 2 * (m - q * 100);
+                digits[k - 2] = pairs[r];
+                digits[k - 1] = pairs[r + 1];
+                m = q;
+            }
+            digits[0] = (uint8_t)(48 + m);
+            int last = 16;
+            while (last > 0 && digits[last] == 48) last--; /* (trailing zeros dropped, as %g does) */
+            if (e < 0) { /* 0.ddd */
+                buf[pos] = 48;
+                buf[pos + 1] = 46;
+                pos += 2;
+                for (int k = 0; k <= last; k++) buf[pos++] = digits[k];
+                continue;
+            }
+            for (int k = 0; k <= e; k++) buf[pos++] = digits[k];
+            if (last > e) {
+                buf[pos++] = 46; /* "." */
+                for (int k = e + 1; k <= last; k++) buf[pos++] = digits[k];
+            }
+        }
+        buf[pos++] = 10;
+    }
+    return pos;
+}
+
+/* _text.node_lines: blocks b0 .. b1 - 1 of `block` rows, block b written from b block width,
+ * its length into lengths[b]. */
+EXPORT void node_blocks(i64 first, const double *points, i64 n, i64 block, i64 width, uint8_t *buf, const uint8_t *pairs, const double *pow10,
+                        i64 b0, i64 b1, i64 *lengths) {
+    for (i64 b = b0; b < b1; b++) {
+        i64 lo = b * block, hi = lo + block < n ? lo + block : n, start = lo * width;
+        lengths[b] = node_rows(first, points, lo, hi, buf, start, pairs, pow10) - start;
+    }
+}
+
+/* ---- the far field (fem/reference.py) --------------------------------------------------- */
+
+/* reference._boussinesq_kernel: points i0 .. i1 - 1 (k, 3), each summing the loads of every
+ * source cell j at the middle of the rock it stands for, into out (k, 6) as xx yy zz xy yz xz. */
+EXPORT void boussinesq(const double *x, const double *zs, const double *nu, i64 n_src, const double *sx, const double *sy, const double *srz,
+                       const double *srho, const double *zc, const double *area, double g, i64 i0, i64 i1, double *out) {
+    for (i64 i = i0; i < i1; i++) {
+        double k = 1.0 - 2.0 * nu[i], a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0, a4 = 0.0, a5 = 0.0;
+        for (i64 j = 0; j < n_src; j++) {
+            double P = g * (srz[j] - srho[j] * zs[i]) * area[j];
+            double d = dmax(0.5 * (zc[j] + zs[i]) - x[3 * i + 2], 1e-6);
+            double dx = x[3 * i] - sx[j], dy = x[3 * i + 1] - sy[j];
+            double r2 = dx * dx + dy * dy, R2 = r2 + d * d, R = sqrt(R2), R5 = R2 * R2 * R;
+            double c = P / (2.0 * M_PI);
+            double s_r = c * (k / (R * (R + d)) - 3.0 * r2 * d / R5);
+            double s_t = c * k * (d / (R2 * R) - 1.0 / (R * (R + d)));
+            double Ai = r2 > 0.0 ? (s_r - s_t) / r2 : 0.0;
+            double q = 3.0 * c * d * d / R5;
+            a0 += s_t + Ai * dx * dx;
+            a1 += s_t + Ai * dy * dy;
+            a2 += -q * d;
+            a3 += Ai * dx * dy;
+            a4 += q * dy;
+            a5 += q * dx;
+        }
+        double *o = out + 6 * i;
+        o[0] += a0; o[1] += a1; o[2] += a2; o[3] += a3; o[4] += a4; o[5] += a5;
     }
 }
 
