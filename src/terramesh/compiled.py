@@ -1,4 +1,5 @@
-"""The validation's compiled kernels (``_kernels.c``, built at install) through ctypes, and the
+"""terramesh's compiled kernels (``src/terramesh/_kernels.c``, built at install: the
+validation's passes, the ``.inp`` writer's digits, the FE far field) through ctypes, and the
 threads that run them.
 
 ctypes lets go of the GIL for the length of each call, so Python threads calling a kernel on

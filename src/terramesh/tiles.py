@@ -672,7 +672,7 @@ class _Client:
             processes=True,
             dashboard_address=":0",  # (any free port: a second run beside this one says nothing)
             silence_logs=logging.CRITICAL,  # (a tile's error reaches the user once, as one line)
-            env={"TERRAMESH_THREADS": "1", "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"},
+            env={"TERRAMESH_THREADS": "1", "OMP_NUM_THREADS": "1"},
         )
         self.client = Client(self.cluster)
         return self.client
