@@ -498,3 +498,26 @@ def test_an_fe_problem_too_big_for_the_memory_is_refused_before_assembly(tmp_pat
     assert main(["fe", str(mesh), "-q", "--no-report"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "fits in memory" in err[0] and not (tmp_path / "m.fe.vtu").exists()
+
+
+def test_find_tets_in_batches_is_the_finder_and_bounds_its_fallback(monkeypatch):
+    # Points on the vertical line through a node (as the σzz probes are) can miss the ten
+    # nearest tets by round-off, and scikit-fem's finder then tries every tet for every point
+    # of the call (4,000 samples x 124 k tets was 22 GB); in batches each is still found.
+    import skfem
+
+    from terramesh.fem import recovery
+
+    m = skfem.MeshTet().refined(3)
+    node = m.p[:, np.argmin(np.abs(m.p - 0.5).sum(axis=0))]
+    pts = np.column_stack([np.full(200, node[0]), np.full(200, node[1]), np.linspace(0.001, 0.999, 200)])
+    monkeypatch.setattr(recovery, "FINDER_BUDGET", 48 * m.t.shape[1] * 7)  # (batches of 7 points)
+    finder, sizes = m.element_finder(), []
+    monkeypatch.setattr(m, "element_finder", lambda: lambda x, y, z: sizes.append(len(x)) or finder(x, y, z))
+    found = recovery.find_tets(m, pts)
+    assert max(sizes) == 7 and sum(sizes) == len(pts)
+    # each point in the tet found (on an edge several are right: any of them)
+    X = m.mapping().invF(pts.T[:, :, None], tind=found)[:, :, 0]
+    lam = np.vstack([1 - X.sum(axis=0), X])
+    assert len(found) == len(pts) and lam.min() > -1e-12
+    assert len(recovery.find_tets(m, np.zeros((0, 3)))) == 0

@@ -247,6 +247,25 @@ def _surface_tensors(res: FeResult, faces: np.ndarray, fn: np.ndarray) -> np.nda
     return out
 
 
+#: Bytes a batch of :func:`find_tets` may spend when scikit-fem's finder falls back to every
+#: element (its reference coordinates of each point in each tet, 3 doubles, and a copy).
+FINDER_BUDGET = 1 << 28
+
+
+def find_tets(fe_mesh, points: np.ndarray) -> np.ndarray:
+    """The tet holding each of ``points`` (k, 3), by scikit-fem's element finder, in batches.
+
+    Why batches: when a point is in none of the tets nearest it (a point on an edge or face,
+    as a probe column through a node is, can miss all ten by round-off), the finder tries every
+    tet for *every* point of the call — 4,000 overburden samples on a 124 k-tet mesh were 2 ×
+    11 GB, which crashed an 8 GB machine and filled a 24 GB one. Batches keep that to
+    :data:`FINDER_BUDGET`. Raises ValueError for a point outside the mesh (as the finder does)."""
+    pts = np.atleast_2d(np.asarray(points, float))
+    finder = fe_mesh.element_finder()
+    step = max(1, FINDER_BUDGET // (48 * max(1, fe_mesh.t.shape[1])))
+    return np.concatenate([finder(*pts[lo : lo + step].T) for lo in range(0, len(pts), step)]) if len(pts) else np.zeros(0, np.int64)
+
+
 def probe_stress(res: FeResult, points: np.ndarray, *, recovered: bool = True) -> np.ndarray:
     """Stress (k, 3, 3) at ``points`` (k, 3): linear interpolation of the nodal stress
     (:func:`nodal_stress`, the result's own when it has one) in the tet holding each point
@@ -254,7 +273,7 @@ def probe_stress(res: FeResult, points: np.ndarray, *, recovered: bool = True) -
     skfem = _skfem()
     fe_mesh = res.basis.mesh
     pts = np.atleast_2d(np.asarray(points, float))
-    elems = fe_mesh.element_finder()(*pts.T)
+    elems = find_tets(fe_mesh, pts)
     if recovered:
         nodal = res.nodal_stress if res.nodal_stress is not None else nodal_stress(res)
         X = fe_mesh.mapping().invF(pts.T[:, :, None], tind=elems)[:, :, 0]  # (3, k) reference coords

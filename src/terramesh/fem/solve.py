@@ -28,7 +28,7 @@ from terramesh.fem.assemble import (
 )
 from terramesh.fem.column import column_load, gravity_column
 from terramesh.fem.config import FeConfig
-from terramesh.fem.recovery import cell_stress, nodal_stress, probe_stress, surface_nodal_stress
+from terramesh.fem.recovery import cell_stress, find_tets, nodal_stress, probe_stress, surface_nodal_stress
 from terramesh.fem.result import FeResult
 from terramesh.records import DEFAULT_MATERIAL, TetMesh
 
@@ -234,8 +234,7 @@ def overburden(res: FeResult, x: float, y: float, z_top: float, depths: np.ndarr
     dmax = float(np.max(depths))
     edges = np.linspace(0.0, dmax, OVERBURDEN_SAMPLES + 1)
     mid = 0.5 * (edges[1:] + edges[:-1])
-    finder = res.basis.mesh.element_finder()
-    tets = finder(np.full(len(mid), x), np.full(len(mid), y), z_top - mid)
+    tets = find_tets(res.basis.mesh, np.column_stack([np.full(len(mid), x), np.full(len(mid), y), z_top - mid]))
     dp = rho[m.materials[tets]] * np.diff(edges)  # kg/m² per step
     cum = np.concatenate([[0.0], np.cumsum(dp)])
     return -res.config.gravity * np.interp(depths, edges, cum)
