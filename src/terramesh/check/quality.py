@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from terramesh import compiled as C
+
 DIHEDRAL_BIN = 0.01  # degrees
 RATIO_BIN = 0.0005
 THRESHOLDS_DEG = (5.0, 10.0, 15.0, 20.0)
@@ -249,7 +251,7 @@ def mesh_quality(
     """
     n_ids = int(materials.max()) + 1 if materials is not None and len(materials) else 0
     P = np.ascontiguousarray(points, dtype=np.float64)
-    T = np.ascontiguousarray(tets)
+    T = C.ids(tets)  # (C-contiguous int32 or int64: what the kernels read)
     stats = QualityStats()
     out = [np.empty(min(KBLOCK, len(T))) for _ in range(5)]
     for lo in range(0, len(T), KBLOCK):

@@ -43,6 +43,7 @@ from terramesh.check.topology import (
     surface_topology,
     triangle_edges,
 )
+from terramesh.compiled import ids
 from terramesh.records import TAG_IDS, TetMesh
 from terramesh.resources import release_freed_memory
 
@@ -189,7 +190,7 @@ def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) 
     from terramesh.check._node_kernel import mark_used
 
     used = np.zeros(len(P), bool)
-    mark_used(np.ascontiguousarray(T), used)
+    mark_used(ids(T), used)
     unused = int(np.count_nonzero(~used))
     dup = _duplicate_nodes(P if split is None else P[~split])
     note = "" if split is None else f" (the {int(split.sum())} nodes of the split faults left out)"
