@@ -90,7 +90,7 @@ static void sort_keys(i64 *a, i64 k) {
 
 /* _census_kernel.scan_buckets, node ranges p0 .. p1 - 1 of bounds (each bucket sorted in place,
  * in L1: no buffer, no copy back). */
-EXPORT int scan_buckets(i64 *out, const i64 *offs, i64 base, const i64 *bounds, i64 p0, i64 p1, i64 *counts) {
+EXPORT void scan_buckets(i64 *out, const i64 *offs, i64 base, const i64 *bounds, i64 p0, i64 p1, i64 *counts) {
     for (i64 p = p0; p < p1; p++) {
         i64 runs = 0, boundary = 0, interior = 0, nonmanifold = 0, misfit = 0;
         for (i64 v = bounds[p]; v < bounds[p + 1]; v++) {
@@ -115,7 +115,6 @@ EXPORT int scan_buckets(i64 *out, const i64 *offs, i64 base, const i64 *bounds, 
         i64 *r = counts + 5 * p;
         r[0] = runs; r[1] = boundary; r[2] = interior; r[3] = nonmanifold; r[4] = misfit;
     }
-    return 0;
 }
 
 /* ---- nodes and faces (_node_kernel.py) -------------------------------------------------- */

@@ -50,7 +50,7 @@ _SIGNATURES = {
     "node_blocks": "ipiiipppiip",
     "boussinesq": "pppippppppdiip",
 }
-_RETURNS_STATUS = {"scan_buckets", "tet_measures_"}
+_RETURNS_STATUS = {"tet_measures_"}
 _CTYPES = {"p": _P, "i": _I, "d": _D, "n": _N}
 
 
@@ -66,7 +66,7 @@ def lib() -> ctypes.CDLL:
     found = [here / f"_kernels{s}" for s in EXTENSION_SUFFIXES if (here / f"_kernels{s}").is_file()]
     if not found:
         raise MissingDependencyError(
-            f"expected terramesh's compiled validation kernels ({here / '_kernels'}{EXTENSION_SUFFIXES[0]}), found none; "
+            f"expected terramesh's compiled kernels ({here / '_kernels'}{EXTENSION_SUFFIXES[0]}), found none; "
             "reinstall terramesh where a C compiler is present (pip install -e . or pip install .)"
         )
     cdll = ctypes.CDLL(str(found[0]))
@@ -145,4 +145,4 @@ def parallel(kernel, n: int, pieces: int | None = None, align: int = 1) -> None:
     for h in helpers:
         h.join()
     if failed:
-        raise MemoryError("a validation kernel could not allocate its work buffer")
+        raise MemoryError("a compiled kernel could not allocate its work buffer")

@@ -179,7 +179,7 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
     # The rows go straight into one array sized by the recorded faces — as many as the
     # boundary's in a valid mesh — so they are not joined from pieces (twice their size at
     # once); past it (a mesh with untagged boundary faces) the pieces are kept and joined.
-    out = np.empty((len(q) if query is not None else 0, 4), rdt)
+    joined = np.empty((len(q) if query is not None else 0, 4), rdt)
     filled = 0
     for i in range(len(cuts) - 1):
         a, b = int(cuts[i]), int(cuts[i + 1])
@@ -193,11 +193,11 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
         totals += counts.sum(axis=0)
         at = np.r_[0, np.cumsum(counts[:, 1])].astype(np.int64)
         k = int(at[-1])
-        if not rows and filled + k <= len(out):
-            part_rows, filled = out[filled : filled + k], filled + k
+        if not rows and filled + k <= len(joined):
+            part_rows, filled = joined[filled : filled + k], filled + k
         else:
             if not rows:
-                rows, out = [out[:filled]], out[:0]
+                rows, joined = [joined[:filled]], joined[:0]
             part_rows = np.empty((k, 4), rdt)
             rows.append(part_rows)
         K.boundary_rows(keys, offs, base, pieces, at, part_rows)
@@ -205,7 +205,7 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
             K.query_counts(keys, offs, base, a, b, q, qcounts)
     del buffer, keys  # (before the rows are joined: the keys are done with)
     if not rows:
-        return totals, (out[:filled] if 2 * filled >= len(out) else out[:filled].copy()), qcounts
+        return totals, (joined[:filled] if 2 * filled >= len(joined) else joined[:filled].copy()), qcounts
     return totals, np.concatenate(rows), qcounts
 
 
