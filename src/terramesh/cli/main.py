@@ -82,6 +82,17 @@ def main(argv=None) -> int:
     except TerrameshError as exc:
         print(f"terramesh: error: {exc}", file=sys.stderr)
         return EXIT_INVALID
+    except MemoryError as exc:
+        # A resource limit the estimates did not foresee (another process took the memory, or
+        # a case they do not model): one line, and — the outputs being transactions — nothing
+        # left. Said, never a traceback.
+        found = f" ({exc})" if str(exc) else ""
+        print(
+            f"terramesh: error: expected the memory this run needs, found it exhausted while running{found}; "
+            "free memory, coarsen with --spacing, crop with --bbox or use fewer --layers",
+            file=sys.stderr,
+        )
+        return EXIT_INPUT
     except UnicodeEncodeError as exc:
         # A file name with bytes that are not UTF-8 (surrogate escapes from the command line):
         # GDAL, OGR and most writers cannot take it. A user's name, not a bug: one line.
