@@ -68,6 +68,25 @@ def test_a_threads_setting_that_is_not_a_count_is_refused(monkeypatch, value):
         compiled.threads()
 
 
+def test_a_threads_setting_that_is_not_a_count_refuses_a_run_before_any_work(monkeypatch, tmp_path, capsys):
+    import rasterio
+    from affine import Affine
+
+    from terramesh.cli.main import main
+
+    dem = tmp_path / "dem.tif"
+    z = (np.add.outer(np.arange(12.0), np.arange(10.0)) * 5.0 + 1000.0).astype(np.float32)
+    profile = {"driver": "GTiff", "width": 10, "height": 12, "count": 1, "dtype": "float32", "crs": "EPSG:32638"}
+    with rasterio.open(dem, "w", transform=Affine(100.0, 0, 400_000.0, 0, -100.0, 4_200_000.0), **profile) as f:
+        f.write(z, 1)
+    monkeypatch.setenv("TERRAMESH_THREADS", "many")
+    assert main(["mesh", str(dem), "-o", str(tmp_path / "x.vtu"), "--no-report"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "TERRAMESH_THREADS" in err[0] and sorted(p.name for p in tmp_path.iterdir()) == ["dem.tif"]
+    monkeypatch.delenv("TERRAMESH_THREADS")
+    assert main(["mesh", str(dem), "-o", str(tmp_path / "x.vtu"), "--no-report", "-q"]) == 0
+
+
 def test_a_kernel_argument_of_the_wrong_type_is_a_programming_error():
     with pytest.raises(TypeError, match="C-contiguous float64"):
         compiled.ptr(np.zeros((4, 3), np.float32), np.float64)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from terramesh._version import __version__
 from terramesh.check import ValidationReport, validate
+from terramesh.compiled import threads
 from terramesh.config import MeshConfig
 from terramesh.errors import InputError, OutputExistsError
 from terramesh.export import PARTITIONED, check_partitions, check_writable, outputs_for, write_mesh
@@ -234,6 +235,7 @@ def _built(config: MeshConfig, progress, source):
     the stage clock, a function that validates the mesh — None with ``validate`` off)."""
     lattice = resolve_lattice(config)
     _check_sizes(config)
+    threads()  # (a TERRAMESH_THREADS that is not a count is refused before any work)
     clock = _Clock(progress)
     if source is None:
         source = clock("read", read_source, config)
