@@ -8,7 +8,7 @@ other two ids relative to it, ``(v1 - v0) << 32 | (v2 - v0) << 1 | parity``, and
 — a few dozen keys on a lattice — is sorted on its own and scanned (:func:`scan_buckets`).
 Linear in the faces however the nodes are numbered; the buckets stay in cache. (The packed
 int64 sort this replaced took 2.6 s at 31 M tets: 126 M keys through NumPy's sort; this
-0.9-1.1 s.) The tets are read in chunks of consecutive tets whose lowest ids span a range
+0.55-0.65 s in C, 0.9-1.1 s as numba loops.) The tets are read in chunks of consecutive tets whose lowest ids span a range
 (:func:`tet_scan`): each thread owns a range of ``v0`` and reads only the chunks that reach
 it — on a lattice numbered column by column, about its share of the tets.
 

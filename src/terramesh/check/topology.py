@@ -164,7 +164,7 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
     among ``threads`` pieces of equal key counts: (counts, boundary rows, query counts or
     None). ``offs`` as :func:`face_census` makes it (the fill moves it on). The keys are one
     int64 each, ``(v1 - v0) << 32 | (v2 - v0) << 1 | parity`` (int32 keys where tets span
-    < 2**15 ids were 5 % quicker but doubled the kernels' one-time compilation)."""
+    < 2**15 ids were 5 % quicker as numba loops, a second kernel variant for that)."""
     from terramesh.check import _census_kernel as K
 
     clo, chi = chunks
