@@ -24,7 +24,21 @@
 typedef int64_t i64;
 typedef uint64_t u64;
 
+#if defined(_WIN32)
+#define EXPORT __declspec(dllexport)
+#else
 #define EXPORT __attribute__((visibility("default")))
+#endif
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+/* The quality loop in an AVX2 and a baseline version, picked at load (GNU ifunc: x86-64 with
+ * glibc and GCC only; elsewhere, e.g. aarch64 or musl, the baseline alone, still vectorised). */
+#if defined(__x86_64__) && defined(__GLIBC__) && defined(__GNUC__) && !defined(__clang__)
+#define VECTOR_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define VECTOR_CLONES
+#endif
 #define CHUNK ((i64)1 << 16) /* points or faces per chunk of the bounds and spreads */
 #define BLOCK 2048           /* tets per block of tet_measures (12 coordinates each: 192 KB, in L2) */
 
@@ -178,7 +192,7 @@ EXPORT void edge_runs(const i64 *keys, i64 n, i64 *res) {
 
 /* One block of k tets from their edge vectors in columns X (9, BLOCK): no calls and no branches
  * but selects, so the compiler vectorises it (AVX2 where the CPU has it, chosen at load). */
-__attribute__((target_clones("avx2", "default"))) static void measure_block(const double *restrict X, int k, double *restrict vol,
+VECTOR_CLONES static void measure_block(const double *restrict X, int k, double *restrict vol,
                                                                             double *restrict min_dih, double *restrict max_dih,
                                                                             double *restrict rr, double *restrict ar) {
     const double two_root6 = 2.0 * sqrt(6.0);
@@ -441,6 +455,6 @@ EXPORT void boussinesq(const double *x, const double *zs, const double *nu, i64 
 
 /* ---- the (empty) module ------------------------------------------------------------------ */
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernels", "terramesh's compiled validation kernels (used via ctypes)", -1, NULL};
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernels", "terramesh's compiled kernels (used via ctypes)", -1, NULL, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__kernels(void) { return PyModule_Create(&module); }
