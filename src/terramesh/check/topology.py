@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from terramesh.compiled import ids
 from terramesh.compiled import threads as threads_of_kernels
 from terramesh.errors import MeshingError
 
@@ -129,9 +130,7 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     """
     from terramesh.check import _census_kernel as K
 
-    T = np.ascontiguousarray(tets)
-    if T.dtype not in (np.int32, np.int64):
-        T = T.astype(np.int64)
+    T = ids(tets)
     m = len(T)
     n_chunks = max(1, -(-m // _KCHUNK))
     clo, chi = np.zeros(n_chunks, np.int64), np.full(n_chunks, -1, np.int64)
@@ -171,8 +170,7 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
     buffer = np.empty(int(np.max(offs[cuts[1:] + 1] - offs[cuts[:-1] + 1], initial=0)), np.int64)  # (one, reused)
     qcounts = None
     if query is not None:
-        q = np.ascontiguousarray(np.asarray(query).reshape(-1, 3))
-        q = q if q.dtype in (np.int32, np.int64) else q.astype(np.int64)
+        q = ids(np.asarray(query).reshape(-1, 3))
         qcounts = np.zeros(len(q), np.int64)
     totals, rows = np.zeros(5, np.int64), []
     rdt = np.int32 if len(offs) - 2 <= np.iinfo(np.int32).max else np.int64  # (the rows' ids: 16 B a face while they fit)
@@ -394,11 +392,9 @@ def face_rows(faces: np.ndarray) -> np.ndarray:
     fits, else a lexsort of the columns."""
     from terramesh.check import _node_kernel as K
 
-    F = np.ascontiguousarray(faces)
+    F = ids(faces)
     if not len(F):
         return np.zeros((0, 4), np.int64)
-    if F.dtype not in (np.int32, np.int64):
-        F = F.astype(np.int64)
     spread = np.empty((-(-len(F) // K._CHUNK), 3), np.int64)
     K.face_spread(F, spread)
     lo, hi, w = int(spread[:, 0].min()), int(spread[:, 1].max()), int(spread[:, 2].max()) + 1
@@ -428,9 +424,7 @@ def surface_topology(faces: np.ndarray) -> tuple[int, int, int]:
         return 0, 0, 0
     from terramesh.check import _node_kernel as K
 
-    F = np.ascontiguousarray(faces)
-    if F.dtype not in (np.int32, np.int64):
-        F = F.astype(np.int64)
+    F = ids(faces)
     lo, n = int(F.min()), int(F.max()) + 1
     if lo < 0 or n * n * 2 >= KEY_LIMIT:  # (ids no surface of ours has: the undirected edges as rows)
         e = triangle_edges(F)

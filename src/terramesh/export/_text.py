@@ -53,7 +53,7 @@ def int_lines(rows: np.ndarray, seps: list[bytes], f=None, *, first: int | None 
     values written must be non-negative. Written to the binary file ``f`` chunk by chunk if
     given, else returned."""
     rows = np.asarray(rows)
-    if rows.dtype not in (np.int32, np.int64):  # (the two types the kernels are compiled for)
+    if rows.dtype not in (np.int32, np.int64):  # (the two types the kernels are compiled for; contiguous a chunk at a time below)
         rows = rows.astype(np.int64)
     if len(rows) and int(rows.min()) + add < 0 or (first is not None and first < 0):
         raise ValueError("expected non-negative integers")
