@@ -53,9 +53,9 @@ def signed_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
     from terramesh import compiled as C
 
     P, T = np.ascontiguousarray(points, dtype=np.float64), C.ids(tets)
-    out = np.empty(len(T))
     if T.ndim != 2 or T.shape[1] != 4:
         raise TypeError(f"signed_volumes: expected tets (m, 4), found {T.shape}")
+    out = np.empty(len(T))
     f, pp, pt, po = C.fn("tet_volumes_", T), C.ptr(P, np.float64), C.ptr(T, T.dtype), C.ptr(out, np.float64)
     C.parallel(lambda a, b: f(pp, pt, a, b, po), len(T))
     return out
@@ -107,6 +107,7 @@ def volume_under(points: np.ndarray, top_faces: np.ndarray, z_bottom: float) -> 
 def total_volume(points: np.ndarray, tets: np.ndarray) -> tuple[float, float, int]:
     """(sum of signed volumes, smallest signed volume, count of tets with volume <= 0)."""
     parts, vmin, nonpos = [], math.inf, 0
+    points = np.ascontiguousarray(points, dtype=np.float64)  # (once, not per chunk)
     for lo in range(0, len(tets), CHUNK):
         v = signed_volumes(points, tets[lo : lo + CHUNK])
         parts.append(float(np.sum(v)))

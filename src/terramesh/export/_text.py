@@ -61,15 +61,16 @@ def int_lines(rows: np.ndarray, seps: list[bytes], f=None, *, first: int | None 
     sep_at = np.r_[0, np.cumsum([len(s) for s in seps])].astype(np.int64)
     width = 19 * (rows.shape[1] + (first is not None)) + len(sep) if rows.ndim == 2 else 0
     buf = np.empty(min(len(rows), ROWS) * width, np.uint8)
+    tables = C.ptr(sep, np.uint8), C.ptr(sep_at, np.int64), C.ptr(buf, np.uint8), C.ptr(_PAIRS, np.uint8)
 
     def parts():
         for lo in range(0, len(rows), ROWS):
             r = np.ascontiguousarray(rows[lo : lo + ROWS])
             lengths = np.zeros(-(-len(r) // BLOCK), np.int64)
-            f, pr, pl = C.fn("int_blocks_", r), C.ptr(r, r.dtype), C.ptr(lengths, np.int64)
+            kern, pl = C.fn("int_blocks_", r), C.ptr(lengths, np.int64)
             start = -1 if first is None else first + lo
-            args = (pr, len(r), r.shape[1], start, add, BLOCK, width, C.ptr(sep, np.uint8), C.ptr(sep_at, np.int64), C.ptr(buf, np.uint8))
-            C.parallel(lambda b0, b1, a=args, f=f, pl=pl: f(*a, C.ptr(_PAIRS, np.uint8), b0, b1, pl), len(lengths), pieces=len(lengths))
+            args = (C.ptr(r, r.dtype), len(r), r.shape[1], start, add, BLOCK, width, *tables)
+            C.parallel(lambda b0, b1, k=kern, a=args, pl=pl: k(*a, b0, b1, pl), len(lengths), pieces=len(lengths))
             yield from _pieces(buf, lengths, width)
 
     return _emit(parts(), f)
@@ -80,15 +81,15 @@ def node_lines(first: int, points: np.ndarray, f=None) -> bytes | None:
     of magnitude in [FLOAT_MIN, FLOAT_MAX): the caller's to ensure); to ``f`` or returned."""
     width = 20 + 3 * 23 + 1
     buf = np.empty(min(len(points), ROWS) * width, np.uint8)
+    kern, tables = C.fn("node_blocks"), (C.ptr(buf, np.uint8), C.ptr(_PAIRS, np.uint8), C.ptr(_POW10, np.float64))
 
     def parts():
         for lo in range(0, len(points), ROWS):
             p = np.ascontiguousarray(points[lo : lo + ROWS], dtype=np.float64)
             lengths = np.zeros(-(-len(p) // BLOCK), np.int64)
-            tables = C.ptr(_PAIRS, np.uint8), C.ptr(_POW10, np.float64)
-            args = (first + lo, C.ptr(p, np.float64), len(p), BLOCK, width, C.ptr(buf, np.uint8), *tables)
-            f, pl = C.fn("node_blocks"), C.ptr(lengths, np.int64)
-            C.parallel(lambda b0, b1, a=args, f=f, pl=pl: f(*a, b0, b1, pl), len(lengths), pieces=len(lengths))
+            args = (first + lo, C.ptr(p, np.float64), len(p), BLOCK, width, *tables)
+            pl = C.ptr(lengths, np.int64)
+            C.parallel(lambda b0, b1, a=args, pl=pl: kern(*a, b0, b1, pl), len(lengths), pieces=len(lengths))
             yield from _pieces(buf, lengths, width)
 
     return _emit(parts(), f)
