@@ -12,7 +12,8 @@ Prints a table, writes bench/results/cli.json (each terramesh figure the median 
 validation's share of the wall time and of the stages' sum; validation's cost, the time it adds
 to the run — the wall time less that of as many ``--no-validate`` runs, over the wall time: the
 files are written while the mesh is validated; the process's peak RSS per tet, the largest of
-the runs, from ``os.wait4``).
+the runs, from ``os.wait4``). Before each run the last run's files are removed and the page
+cache written out (``os.sync``), outside the timing.
 """
 
 from __future__ import annotations
@@ -52,6 +53,13 @@ def cli(dem: Path, out: Path, extra: list[str]) -> dict:
         "--overwrite",
         *extra,
     ]
+    # The last run's files removed and every dirty page written out before the clock starts:
+    # replacing a 1 GB file costs the rename ~0.3 s of the kernel's freeing its blocks, and
+    # the page cache's writeback of earlier runs would slow this one (neither is meshing;
+    # HXT writes nothing).
+    for f in out.parent.glob(out.stem + "*"):
+        f.unlink()
+    os.sync()
     t = time.perf_counter()
     with tempfile.TemporaryFile("w+") as so:
         proc = subprocess.Popen(cmd, stdout=so, stderr=subprocess.DEVNULL, text=True)
@@ -91,8 +99,10 @@ def main(argv=None):
             rate_hxt = hxt["tets_per_s"]
             print(f"{n:>5} {'gmsh-hxt':<20} {hxt['tets']:>11,} {hxt['seconds']['total']:>8.2f} {rate_hxt / 1e6:>9.3f}")
             for name, extra in LATTICES.items():
-                runs = [cli(dem, Path(tmp) / f"{name}{n}.vtu", extra) for _ in range(args.repeat)]
-                bare = [cli(dem, Path(tmp) / f"{name}{n}.vtu", [*extra, "--no-validate"]) for _ in range(args.repeat)]
+                runs, bare = [], []
+                for _ in range(args.repeat):  # (interleaved: the machine's slow phases fall on both)
+                    runs.append(cli(dem, Path(tmp) / f"{name}{n}.vtu", extra))
+                    bare.append(cli(dem, Path(tmp) / f"{name}{n}.vtu", [*extra, "--no-validate"]))
                 wall = statistics.median(r["wall"] for r in runs)
                 # validation's cost: the time it adds to the run (it overlaps the writing)
                 cost = (wall - statistics.median(r["wall"] for r in bare)) / wall

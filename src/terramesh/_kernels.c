@@ -192,11 +192,11 @@ EXPORT void edge_runs(const i64 *keys, i64 n, i64 *res) {
 
 /* One block of k tets from their edge vectors in columns X (9, BLOCK): no calls and no branches
  * but selects, so the compiler vectorises it (AVX2 where the CPU has it, chosen at load). */
-VECTOR_CLONES static void measure_block(const double *restrict X, int k, double *restrict vol,
+VECTOR_CLONES static void measure_block(const double *restrict X, i64 k, double *restrict vol,
                                                                             double *restrict min_dih, double *restrict max_dih,
                                                                             double *restrict rr, double *restrict ar) {
     const double two_root6 = 2.0 * sqrt(6.0);
-    for (int i = 0; i < k; i++) {
+    for (i64 i = 0; i < k; i++) {
         double x1 = X[i], y1 = X[BLOCK + i], z1 = X[2 * BLOCK + i];
         double x2 = X[3 * BLOCK + i], y2 = X[4 * BLOCK + i], z2 = X[5 * BLOCK + i];
         double x3 = X[6 * BLOCK + i], y3 = X[7 * BLOCK + i], z3 = X[8 * BLOCK + i];

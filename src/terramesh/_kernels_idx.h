@@ -168,12 +168,12 @@ EXPORT int F(tet_measures)(const double *points, const IDX *tets, i64 lo, i64 a,
     double *X = malloc(9 * BLOCK * sizeof(double));
     if (!X) return -1;
     for (i64 s = a; s < b; s += BLOCK) {
-        int k = (int)(b - s < BLOCK ? b - s : BLOCK);
-        for (int i = 0; i < k; i++) {
+        i64 k = b - s < BLOCK ? b - s : BLOCK;
+        for (i64 i = 0; i < k; i++) {
             const IDX *t = tets + 4 * (s + i);
             const double *pa = points + 3 * (i64)t[0], *pb = points + 3 * (i64)t[1], *pc = points + 3 * (i64)t[2],
                          *pd = points + 3 * (i64)t[3];
-            for (int j = 0; j < 3; j++) {
+            for (i64 j = 0; j < 3; j++) {
                 X[j * BLOCK + i] = pb[j] - pa[j];
                 X[(3 + j) * BLOCK + i] = pc[j] - pa[j];
                 X[(6 + j) * BLOCK + i] = pd[j] - pa[j];

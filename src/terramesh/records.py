@@ -209,7 +209,9 @@ class TetMesh:
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper corners (3,) of the bounding box (m)."""
-        return self.points.min(axis=0), self.points.max(axis=0)
+        from terramesh.check.geometry import axis_bounds  # (NumPy's axis-0 min of (n, 3) was 0.2 s at 5.5 M nodes)
+
+        return axis_bounds(self.points)
 
     def provenance(self) -> dict:
         """The typed fields and ``meta`` as one JSON-ready dict (what files store)."""

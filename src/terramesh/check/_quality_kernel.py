@@ -27,21 +27,26 @@ BLOCK = 2048
 
 
 def tet_measures(points, tets, lo: int, hi: int, vol, min_dih, max_dih, rr, ar) -> None:
-    """Fill ``vol`` (m³), ``rr``, ``ar`` for tets ``lo:hi`` (index ``t - lo``), and in
-    ``min_dih``, ``max_dih`` the cosines of those angles (clipped to [-1, 1]: the caller takes
-    their ``arccos``, then :func:`fix_angles`); a non-positive tet gets radius ratio 0, aspect
-    ratio inf. Blocks on every core."""
+    """Fill ``vol`` (m³), ``min_dih``, ``max_dih`` (°), ``rr``, ``ar`` for tets ``lo:hi``
+    (index ``t - lo``); a non-positive tet gets min dihedral 0, radius ratio 0, aspect ratio
+    inf. Each thread's piece in three steps: the C loop (the angles' cosines, clipped to
+    [-1, 1]), NumPy's ``arccos`` of them to degrees (it lets go of the GIL too), then
+    ``fix_angles`` (below 0.5° the six angles again as ``atan2(|n_i x n_j|, -n_i . n_j)``, a
+    non-positive tet's min 0) — so none of it waits on one core."""
     f, pp, pt = C.fn("tet_measures_", tets), C.ptr(points, np.float64), C.ptr(tets, tets.dtype)
     outs = [C.ptr(a, np.float64) for a in (vol, min_dih, max_dih, rr, ar)]
-    C.parallel(lambda a, b: f(pp, pt, lo, lo + a, lo + b, *outs), hi - lo, align=BLOCK)
+    fix = C.fn("fix_angles_", tets)
 
+    def piece(a: int, b: int) -> int:
+        if f(pp, pt, lo, lo + a, lo + b, *outs):
+            return -1
+        for c in (min_dih[a:b], max_dih[a:b]):  # (NumPy's arccos is vectorised, 6x libm's)
+            np.arccos(c, out=c)
+            np.multiply(c, 180.0 / np.pi, out=c)
+        fix(pp, pt, lo + a, b - a, *(C.ptr(x[a:b], np.float64) for x in (vol, min_dih, max_dih)))
+        return 0
 
-def fix_angles(points, tets, lo: int, vol, min_dih, max_dih) -> None:
-    """After the ``arccos`` of :func:`tet_measures`' cosines: below 0.5° the six angles are
-    taken again as ``atan2(|n_i x n_j|, -n_i . n_j)``; a non-positive tet's min is 0. (One
-    core: a compare a tet, rarely more.)"""
-    outs = [C.ptr(a, np.float64) for a in (vol, min_dih, max_dih)]
-    C.fn("fix_angles_", tets)(C.ptr(points, np.float64), C.ptr(tets, tets.dtype), lo, len(vol), *outs)
+    C.parallel(piece, hi - lo, align=BLOCK)
 
 
 def block_summary(mn, mx, rr, ar, inv_d: float, inv_r: float, chunk: int, hist_d, hist_r, red) -> None:

@@ -232,10 +232,6 @@ def tet_measures(points: np.ndarray, tets: np.ndarray, lo: int, hi: int, vol, mi
     from terramesh.check import _quality_kernel as K
 
     K.tet_measures(points, tets, lo, hi, vol, min_dih, max_dih, rr, ar)
-    for c in (min_dih, max_dih):  # (the extreme cosines to degrees: NumPy's arccos is vectorised, 6x libm's)
-        np.arccos(c, out=c)
-        np.multiply(c, 180.0 / math.pi, out=c)
-    K.fix_angles(points, tets, lo, vol, min_dih, max_dih)
 
 
 def mesh_quality(
@@ -384,12 +380,19 @@ def sliver_place(mesh, quality: dict) -> dict | None:
 def _top_slope(mesh, c: np.ndarray) -> float | None:
     """Slope (degrees) of the top face nearest to ``c`` in plan, None without top faces."""
     tid = mesh.tag_ids.get("top")
-    if tid is None or not np.any(mesh.face_tags == tid):
+    top = mesh.boundary_faces[mesh.face_tags == tid] if tid is not None else mesh.boundary_faces[:0]
+    if not len(top):
         return None
-    top = mesh.boundary_faces[mesh.face_tags == tid]
-    q = mesh.points[top]
-    k = int(np.argmin(np.linalg.norm(q[:, :, :2].mean(axis=1) - c[:2], axis=1)))
-    n = np.cross(q[k, 1] - q[k, 0], q[k, 2] - q[k, 0])
+    # The plan centroids' squared distances, a column at a time (the (k, 3, 3) corners of
+    # every top face were 70 MB and 0.09 s at 513²).
+    d2 = np.zeros(len(top))
+    for axis in (0, 1):
+        u = mesh.points[:, axis][top].sum(axis=1)
+        u /= 3.0
+        u -= c[axis]
+        d2 += u * u
+    q = mesh.points[top[int(np.argmin(d2))]]
+    n = np.cross(q[1] - q[0], q[2] - q[0])
     return float(np.degrees(np.arccos(abs(n[2]) / max(np.linalg.norm(n), 1e-300))))
 
 
