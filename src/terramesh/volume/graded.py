@@ -785,12 +785,24 @@ def _graded_parts(surface: Surface, plan: Plan, Zlev: list, with_layer: bool = F
     points = pts[0] if all(len(p) == 0 for p in pts[1:]) else np.concatenate(pts)
     del pts  # (before the bulk of the tets is made: the peak is the points once, not twice)
     release_freed_memory()  # (the runs' and transitions' temporaries, before the bulk)
-    T = np.empty((sum(len(t) * n for t, n in tets), 4), idt)
+    return points, _assemble(tets, idt), layer, faces, tags, levels, runs, centres
+
+
+def _assemble(pieces: list, idt) -> np.ndarray:
+    """The lattice's tets (m, 4) ``idt`` from ``pieces`` [(layer-0 tets, layers)], emptying the
+    list: the prisms' layers written in place, the transitions copied, each piece let go (and
+    the heap trimmed: glibc keeps freed blocks under its 32 MB mmap threshold resident) once
+    copied, while the result's pages are touched as it fills — 47 of the 386 MB at 513²."""
+    T = np.empty((sum(len(t) * n for t, n in pieces), 4), idt)
     at = 0
-    for t, n in tets:  # (the prisms' layers written in place; the transitions copied)
+    pieces.reverse()
+    while pieces:
+        t, n = pieces.pop()
         _fill_prisms(T[at : at + len(t) * n], t, n)
         at += len(t) * n
-    return points, T, layer, faces, tags, levels, runs, centres
+        del t
+        release_freed_memory()
+    return T
 
 
 def interfaces(z_top: np.ndarray, plan: Plan, *, z_ref: float, flatten_depth: float) -> list:
