@@ -4,7 +4,8 @@ For each N (bench/synthetic.py DEMs, 100 m): one fresh ``terramesh mesh DEM -o O
 --no-report --json`` process on the graded default (``--lattice uniform --layers 20`` with
 ``--uniform``); its wall time, its peak RSS (``os.wait4``) and its stage times. The exponents
 are those of time and memory against tets between successive sizes (``log(t2 / t1) /
-log(n2 / n1)``); the issue's target: at most 1.05 over the whole range, and 2049² within this
+log(n2 / n1)``) and, over the whole range, the least-squares slope of log time and log peak
+on log tets; the issue's target: at most 1.05 over the whole range, and 2049² within this
 machine's 24 GB.
 
     python bench/bench_scaling.py [--sizes 129 257 513 1025 2049] [--uniform]
@@ -60,9 +61,22 @@ def main(argv=None):
             )
             for f in Path(tmp).glob("out*"):
                 f.unlink()
+    # The whole range as one exponent too (least squares of log time and log peak on log tets,
+    # the form "HXT is ~ tets^1.1" takes), beside the successive sizes' above.
+    if len(rows) >= 2:
+        x = [math.log(r["tets"]) for r in rows]
+        fit = {k: _slope(x, [math.log(r[k]) for r in rows]) for k in ("wall", "peak_rss")}
+        print(f"whole range {rows[0]['N']}² .. {rows[-1]['N']}²: time ~ tets^{fit['wall']:.2f}, memory ~ tets^{fit['peak_rss']:.2f}")
+        rows.append({"fit_exponent_time": fit["wall"], "fit_exponent_memory": fit["peak_rss"]})
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1, default=str))
     print(f"wrote {args.out}")
+
+
+def _slope(x: list, y: list) -> float:
+    """Least-squares slope of y on x."""
+    mx, my = sum(x) / len(x), sum(y) / len(y)
+    return sum((a - mx) * (b - my) for a, b in zip(x, y, strict=True)) / sum((a - mx) ** 2 for a in x)
 
 
 if __name__ == "__main__":

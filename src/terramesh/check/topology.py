@@ -21,7 +21,11 @@ from terramesh.errors import MeshingError
 #: Faces of a positive tet (a, b, c, d), each oriented outward.
 TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
 
-_KCHUNK = 1 << 14  # tets per key block (cache-sized temporaries)
+#: Tets per chunk of the census's reads: each thread reads the chunks whose lowest ids reach its
+#: node range, and a chunk of a deep graded level (50 ids a column, layer-major) spans ~140 k ids
+#: at 2**14 tets — the fill then read 7.3x the tets at 513²; 1.7x at 2**10 (census 0.26 -> 0.20 s
+#: there, 0.066 -> 0.047 s at 257²; 2**8 is slower again, its chunks' bounds outweigh the reads).
+_KCHUNK = 1 << 10
 
 
 def sorted_faces(faces: np.ndarray):
