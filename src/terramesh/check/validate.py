@@ -152,6 +152,7 @@ def validate(
     checks.update(_node_checks(P, T, _split_nodes(mesh) if split else None))
     release_freed_memory()  # (the quality blocks' and hashes' temporaries, before the census's)
     census = face_census(T, len(P), query=faces)
+    release_freed_memory()  # (its keys and offsets, ~3 B/tet glibc would keep under the checks' own)
     # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
     internal = census.query_counts >= 2
     outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)

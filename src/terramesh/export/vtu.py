@@ -33,6 +33,7 @@ from terramesh.errors import InputError, MeshingError
 from terramesh.export._atomic import atomic, transaction
 from terramesh.export._meta import crs_wkt, meta_json, parse_meta
 from terramesh.records import TetMesh, index_dtype
+from terramesh.resources import release_freed_memory
 
 VTK_TETRA, VTK_TRIANGLE = 10, 5
 _BLOCK = 1 << 20
@@ -300,6 +301,9 @@ def write(
     with transaction():  # (both files, or neither; the faces first: their temporaries then meet the validation's smallest, run beside)
         if faces:
             write_faces(mesh, companion, overwrite=overwrite, compression=compression, level=level, face_data=face_data, volume=path.name)
+            # (its ~4 B/tet of freed temporaries back to the system now, not whenever the
+            # validation beside it next trims the heap: at 513² that moved the run's peak 26 MB)
+            release_freed_memory()
         _write_grid(
             path, overwrite, field=field, points=points, cells=cells, pdata=pdata, cdata=cdata,
             n_points=mesh.n_points, n_cells=nt, zl=zl, level=level, scalars="material",
