@@ -301,8 +301,8 @@ def write(
     with transaction():  # (both files, or neither; the faces first: their temporaries then meet the validation's smallest, run beside)
         if faces:
             write_faces(mesh, companion, overwrite=overwrite, compression=compression, level=level, face_data=face_data, volume=path.name)
-            # (its ~4 B/tet of freed temporaries back to the system now, not whenever the
-            # validation beside it next trims the heap: at 513² that moved the run's peak 26 MB)
+            # (its freed temporaries, ~37 MB at 513², back to the system now, not whenever the
+            # validation beside it next trims the heap: that moved the run's peak up to 26 MB)
             release_freed_memory()
         _write_grid(
             path, overwrite, field=field, points=points, cells=cells, pdata=pdata, cdata=cdata,
