@@ -55,9 +55,10 @@ EXPORT void F(bucket_faces)(const IDX *tets, i64 n, i64 chunk, i64 n_chunks, con
                 }
                 if (a <= v[0] && v[0] < b) {
                     i64 k = offs[v[0] + 1] - base;
-                    out[k] = ((v[2] - v[0]) << 32) | ((v[3] - v[0]) << 1) | q;
+                    /* (ascending: the bucket's insertion sort then moves fewer keys) */
+                    out[k] = ((v[1] - v[0]) << 32) | ((v[2] - v[0]) << 1) | q;
                     out[k + 1] = ((v[1] - v[0]) << 32) | ((v[3] - v[0]) << 1) | par;
-                    out[k + 2] = ((v[1] - v[0]) << 32) | ((v[2] - v[0]) << 1) | q;
+                    out[k + 2] = ((v[2] - v[0]) << 32) | ((v[3] - v[0]) << 1) | q;
                     offs[v[0] + 1] += 3;
                 }
             }
