@@ -286,9 +286,11 @@ def test_an_fe_problem_too_big_for_the_memory(files, capsys, monkeypatch):
     assert len(lines) == 1 and "fits in memory" in lines[0] and _listing(files["tmp"]) == before
 
 
-def test_memory_exhausted_mid_run_is_one_line_and_leaves_nothing(files, capsys, monkeypatch):
-    # A MemoryError the estimates did not foresee (here: the validation's quality pass, after
-    # the writers have started beside it): exit 2, one line, no output, no traceback.
+@pytest.mark.parametrize("where", ["mesh_quality", "_census_checks", "_top_on_dem"])
+def test_memory_exhausted_mid_run_is_one_line_and_leaves_nothing(files, capsys, monkeypatch, where):
+    # A MemoryError the estimates did not foresee (in the validation's quality pass, after the
+    # writers have started beside it, or in a boundary check on the validation's second
+    # thread): exit 2, one line, no output, no traceback.
     import importlib
 
     V = importlib.import_module("terramesh.check.validate")  # (the module: the package exports its function)
@@ -296,7 +298,7 @@ def test_memory_exhausted_mid_run_is_one_line_and_leaves_nothing(files, capsys, 
     def exhausted(*a, **k):
         raise MemoryError("Unable to allocate 11.1 GiB for an array with shape (4000, 123837, 3)")
 
-    monkeypatch.setattr(V, "mesh_quality", exhausted)
+    monkeypatch.setattr(V, where, exhausted)
     before = _listing(files["tmp"])
     assert main(["mesh", str(files["dem"]), "-o", str(files["tmp"] / "x.vtu"), "-o", str(files["tmp"] / "x.inp"), "--no-report"]) == 2
     lines = capsys.readouterr().err.strip().splitlines()

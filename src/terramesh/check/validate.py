@@ -27,6 +27,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -156,29 +157,37 @@ def validate(
     # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
     internal = census.query_counts >= 2
     outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)
-    checks.update(_census_checks(census, outer_faces, _euler(T, census.n_faces) if split else 1))
-    del census, internal  # (its boundary rows: 32 B a boundary face, no longer needed)
-    div = enclosed_volume(P, outer_faces)
-    checks["divergence_theorem"] = Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol), f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³")
-    checks["walls_planar"], z_bottom = _walls(P, outer_faces, outer_tags)
-    checks["volume_identity"] = _volume_identity(mesh, vol, z_bottom, shell)
-    checks["tags_named"] = _tags_named(mesh)
-    if several or material_volumes:
-        vols = qstats.mat_volume if quality and several else None
-        checks.update(_material_checks(mesh, faces, ftags, material_volumes, vols))
-    if shell is not None:
-        checks["boundary_equals_shell"] = _versus_shell(P, outer_faces, shell)
-    if grid is not None:
-        checks["top_on_dem"] = _top_on_dem(P, faces[ftags == TAG_IDS["top"]], grid)
-
-    stats = {"nodes": int(len(P)), "tets": int(len(T)), "volume": vol, "boundary_faces": int(len(faces))}
-    if quality:
-        stats["quality"] = quality_summary(qstats, P, T)
-        if stats["quality"]["fraction_below_deg"].get("5"):
-            # where the worst sliver is and what to change, said with every report
-            stats["quality"]["sliver"] = sliver_place(mesh, stats["quality"])
-        if several:
-            stats["quality_per_material"] = quality_per_material(qstats, P, T, mesh.material_names)
+    # The boundary's checks on two threads, in two groups of about equal time (NumPy's sorts,
+    # gathers and ufuncs and the kernels let go of the GIL; the writers beside the validation
+    # are done by now, so a core was idle through them); the checks keep their order.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="terramesh-check") as side:
+        on_census = side.submit(_census_checks, census, outer_faces, _euler(T, census.n_faces) if split else 1)
+        on_shell = side.submit(_versus_shell, P, outer_faces, shell) if shell is not None else None
+        on_dem = side.submit(_top_on_dem, P, faces[ftags == TAG_IDS["top"]], grid) if grid is not None else None
+        del census, internal  # (its boundary rows: 32 B a boundary face, held by the census checks until done)
+        div, later = enclosed_volume(P, outer_faces), {}
+        msg = f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³"
+        later["divergence_theorem"] = Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol), msg)
+        later["walls_planar"], z_bottom = _walls(P, outer_faces, outer_tags)
+        later["volume_identity"] = _volume_identity(mesh, vol, z_bottom, shell)
+        later["tags_named"] = _tags_named(mesh)
+        if several or material_volumes:
+            vols = qstats.mat_volume if quality and several else None
+            later.update(_material_checks(mesh, faces, ftags, material_volumes, vols))
+        stats = {"nodes": int(len(P)), "tets": int(len(T)), "volume": vol, "boundary_faces": int(len(faces))}
+        if quality:
+            stats["quality"] = quality_summary(qstats, P, T)
+            if stats["quality"]["fraction_below_deg"].get("5"):
+                # where the worst sliver is and what to change, said with every report
+                stats["quality"]["sliver"] = sliver_place(mesh, stats["quality"])
+            if several:
+                stats["quality_per_material"] = quality_per_material(qstats, P, T, mesh.material_names)
+        checks.update(on_census.result())
+        checks.update(later)
+        if on_shell is not None:
+            checks["boundary_equals_shell"] = on_shell.result()
+        if on_dem is not None:
+            checks["top_on_dem"] = on_dem.result()
     stats["seconds"] = round(time.perf_counter() - t0, 3)
     for k, c in checks.items():
         (log.debug if c.passed else log.warning)("check %s: %s — %s", k, "ok" if c.passed else "FAILED", c.message)
