@@ -286,12 +286,17 @@ def test_an_fe_problem_too_big_for_the_memory(files, capsys, monkeypatch):
     assert len(lines) == 1 and "fits in memory" in lines[0] and _listing(files["tmp"]) == before
 
 
-@pytest.mark.parametrize("where", ["mesh_quality", "_census_checks", "_top_on_dem"])
-def test_memory_exhausted_mid_run_is_one_line_and_leaves_nothing(files, capsys, monkeypatch, where):
+@pytest.mark.parametrize(
+    ("where", "one_thread"), [("mesh_quality", False), ("_census_checks", False), ("_top_on_dem", False), ("_top_on_dem", True)]
+)
+def test_memory_exhausted_mid_run_is_one_line_and_leaves_nothing(files, capsys, monkeypatch, where, one_thread):
     # A MemoryError the estimates did not foresee (in the validation's quality pass, after the
     # writers have started beside it, or in a boundary check on the validation's second
-    # thread): exit 2, one line, no output, no traceback.
+    # thread, or run in place on one): exit 2, one line, no output, no traceback.
     import importlib
+
+    if one_thread:
+        monkeypatch.setenv("TERRAMESH_THREADS", "1")
 
     V = importlib.import_module("terramesh.check.validate")  # (the module: the package exports its function)
 
