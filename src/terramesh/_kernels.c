@@ -32,10 +32,10 @@ typedef uint64_t u64;
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
 #endif
-/* The quality loop in an AVX2 and a baseline version, picked at load (GNU ifunc: x86-64 with
+/* The quality loop in AVX-512, AVX2 and baseline versions, picked at load (GNU ifunc: x86-64 with
  * glibc and GCC only; elsewhere, e.g. aarch64 or musl, the baseline alone, still vectorised). */
 #if defined(__x86_64__) && defined(__GLIBC__) && defined(__GNUC__) && !defined(__clang__)
-#define VECTOR_CLONES __attribute__((target_clones("avx2", "default")))
+#define VECTOR_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
 #else
 #define VECTOR_CLONES
 #endif
@@ -191,7 +191,8 @@ EXPORT void edge_runs(const i64 *keys, i64 n, i64 *res) {
 /* ---- quality (_quality_kernel.py) ------------------------------------------------------- */
 
 /* One block of k tets from their edge vectors in columns X (9, BLOCK): no calls and no branches
- * but selects, so the compiler vectorises it (AVX2 where the CPU has it, chosen at load). */
+ * but selects, so the compiler vectorises it (AVX-512 or AVX2 where the CPU has it, chosen at load;
+ * the same values from each: IEEE division and square root, no FMA). */
 VECTOR_CLONES static void measure_block(const double *restrict X, i64 k, double *restrict vol,
                                                                             double *restrict min_dih, double *restrict max_dih,
                                                                             double *restrict rr, double *restrict ar) {

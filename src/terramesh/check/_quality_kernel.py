@@ -12,7 +12,8 @@ r)``. The angles come from the largest and smallest cosine (their ``arccos`` tak
 vectorised ufunc, two per tet); below 0.5° a cosine cannot resolve the angle, and the six
 angles are taken again as ``atan2(|n_i x n_j|, -n_i . n_j)``, exact to round-off however thin
 the tet. A block of :data:`BLOCK` tets' corners is gathered into columns, then measured by
-one loop without branches, which the compiler vectorises (AVX2 where the CPU has it).
+one loop without branches, which the compiler vectorises (AVX-512 or AVX2 where the CPU has it,
+the same values from each).
 """
 
 from __future__ import annotations
