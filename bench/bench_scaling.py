@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import sys
 import tempfile
 from pathlib import Path
@@ -65,18 +66,12 @@ def main(argv=None):
     # the form "HXT is ~ tets^1.1" takes), beside the successive sizes' above.
     if len(rows) >= 2:
         x = [math.log(r["tets"]) for r in rows]
-        fit = {k: _slope(x, [math.log(r[k]) for r in rows]) for k in ("wall", "peak_rss")}
+        fit = {k: statistics.linear_regression(x, [math.log(r[k]) for r in rows]).slope for k in ("wall", "peak_rss")}
         print(f"whole range {rows[0]['N']}² .. {rows[-1]['N']}²: time ~ tets^{fit['wall']:.2f}, memory ~ tets^{fit['peak_rss']:.2f}")
         rows.append({"fit_exponent_time": fit["wall"], "fit_exponent_memory": fit["peak_rss"]})
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1, default=str))
     print(f"wrote {args.out}")
-
-
-def _slope(x: list, y: list) -> float:
-    """Least-squares slope of y on x."""
-    mx, my = sum(x) / len(x), sum(y) / len(y)
-    return sum((a - mx) * (b - my) for a, b in zip(x, y, strict=True)) / sum((a - mx) ** 2 for a in x)
 
 
 if __name__ == "__main__":

@@ -28,9 +28,10 @@ BLOCK = 2048
 
 
 def tet_measures(points, tets, lo: int, hi: int, vol, min_dih, max_dih, rr, ar) -> None:
-    """Fill ``vol`` (m³), ``min_dih``, ``max_dih`` (°), ``rr``, ``ar`` for tets ``lo:hi``
-    (index ``t - lo``); a non-positive tet gets min dihedral 0, radius ratio 0, aspect ratio
-    inf. Each thread's piece in three steps: the C loop (the angles' cosines, clipped to
+    """Fill the (hi - lo,) float64 arrays ``vol`` (m³), ``min_dih``, ``max_dih`` (°), ``rr``,
+    ``ar`` for tets ``lo:hi`` (index ``t - lo``) of ``tets`` (m, 4) int32 or int64, C-contiguous,
+    on ``points`` (n, 3) float64; a non-positive tet gets min dihedral 0, radius ratio 0, aspect
+    ratio inf. Each thread's piece in three steps: the C loop (the angles' cosines, clipped to
     [-1, 1]), NumPy's ``arccos`` of them to degrees (it lets go of the GIL too), then
     ``fix_angles`` (below 0.5° the six angles again as ``atan2(|n_i x n_j|, -n_i . n_j)``, a
     non-positive tet's min 0) — so none of it waits on one core."""

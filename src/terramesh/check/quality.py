@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from terramesh import compiled as C
+from terramesh.check._quality_kernel import block_summary, tet_measures  # (tet_measures: public here too)
 
 DIHEDRAL_BIN = 0.01  # degrees
 RATIO_BIN = 0.0005
@@ -178,8 +179,6 @@ class QualityStats:
         """Accumulate a block of tets ``first .. first + len(min_dih) - 1``: the histograms and
         extremes in one compiled pass (:func:`._quality_kernel.block_summary`), the ``keep`` worst
         tets by (min dihedral, id) — ties to the lower id, so the list is canonical."""
-        from terramesh.check._quality_kernel import block_summary
-
         n = len(min_dih)
         self.n += n
         if not n:
@@ -222,16 +221,6 @@ class QualityStats:
 
 #: Tets per block of :func:`mesh_quality` (the kernel's outputs: 40 B a tet).
 KBLOCK = 1 << 18
-
-
-def tet_measures(points: np.ndarray, tets: np.ndarray, lo: int, hi: int, vol, min_dih, max_dih, rr, ar) -> None:
-    """The measures of tets ``lo:hi`` into (hi - lo,) float64 arrays: ``vol`` (m³), ``min_dih``,
-    ``max_dih`` (°), ``rr``, ``ar`` (a non-positive tet: min 0, radius ratio 0, aspect ratio
-    inf), by :mod:`._quality_kernel` on every core; ``points`` (n, 3) float64 and ``tets``
-    (m, 4) C-contiguous."""
-    from terramesh.check import _quality_kernel as K
-
-    K.tet_measures(points, tets, lo, hi, vol, min_dih, max_dih, rr, ar)
 
 
 def mesh_quality(

@@ -27,7 +27,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,7 +44,7 @@ from terramesh.check.topology import (
     surface_topology,
     triangle_edges,
 )
-from terramesh.compiled import ids, threads
+from terramesh.compiled import ids
 from terramesh.records import TAG_IDS, TetMesh
 from terramesh.resources import release_freed_memory
 
@@ -160,9 +160,7 @@ def validate(
     # The boundary's checks on two threads, in two groups of about equal time (NumPy's sorts,
     # gathers and ufuncs and the kernels let go of the GIL; the writers beside the validation
     # are usually done by now, so a core was idle through them); the checks keep their order.
-    # On one thread (TERRAMESH_THREADS=1: a tiled run's workers) each runs where it is submitted.
-    two = threads() > 1
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="terramesh-check") if two else _Inline() as side:
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="terramesh-check") as side:
         on_census = side.submit(_census_checks, census, outer_faces, _euler(T, census.n_faces) if split else 1)
         on_shell = side.submit(_versus_shell, P, outer_faces, shell) if shell is not None else None
         on_dem = side.submit(_top_on_dem, P, faces[ftags == TAG_IDS["top"]], grid) if grid is not None else None
@@ -194,24 +192,6 @@ def validate(
     for k, c in checks.items():
         (log.debug if c.passed else log.warning)("check %s: %s — %s", k, "ok" if c.passed else "FAILED", c.message)
     return ValidationReport(checks, stats)
-
-
-class _Inline:
-    """An executor that runs each call as it is submitted (for one thread)."""
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def submit(self, fn, *args) -> Future:
-        done = Future()
-        try:
-            done.set_result(fn(*args))
-        except Exception as exc:  # (raised again by result(), as from a thread)
-            done.set_exception(exc)
-        return done
 
 
 def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) -> dict[str, Check]:
