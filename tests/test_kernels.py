@@ -114,3 +114,30 @@ def test_every_kernel_is_declared_to_ctypes_as_the_c_source_defines_it():
     for name in found:  # (and each is in the built library, both id types where templated)
         for full in (name + "i32", name + "i64") if name.endswith("_") else (name,):
             assert hasattr(compiled.lib(), full)
+
+
+def test_the_radix_sort_is_numpys_sort_and_stable_argsort():
+    # Keys of every kind the validation sorts: full 64-bit hashes (negative ones, the extremes),
+    # packed face keys sharing their high digits, many repeats (the argsort's ties in input
+    # order), and the sizes at the edges.
+    from terramesh.check._node_kernel import argsort, sort
+
+    rng = np.random.default_rng(5)
+    lo, hi = np.iinfo(np.int64).min, np.iinfo(np.int64).max
+    cases = [
+        rng.integers(lo, hi, 100_000, dtype=np.int64, endpoint=True),
+        np.r_[rng.integers(0, 1 << 40, 50_000), [lo, hi, 0, -1, lo, hi]],
+        rng.integers(-3, 4, 20_000),
+        (rng.integers(0, 1000, 30_000) << 20) | 7,
+        np.zeros(0, np.int64),
+        np.array([42]),
+        np.full(1000, -5),
+    ]
+    for keys in cases:
+        keys = keys.astype(np.int64)
+        a, b = keys.copy(), keys.copy()
+        sort(a)
+        order = argsort(b)
+        np.testing.assert_array_equal(a, np.sort(keys))
+        np.testing.assert_array_equal(b, np.sort(keys))
+        np.testing.assert_array_equal(order, np.argsort(keys, kind="stable"))

@@ -20,6 +20,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 typedef int64_t i64;
 typedef uint64_t u64;
@@ -186,6 +187,51 @@ EXPORT void edge_runs(const i64 *keys, i64 n, i64 *res) {
         i = j;
     }
     res[0] = runs; res[1] = bad;
+}
+
+/* ---- sorting (_node_kernel.sort, argsort) ---------------------------------------------- */
+
+/* keys[:n] ascending as int64 and, with perm, perm[:n] the stable order (perm[i] = where the i-th
+ * smallest key was): an LSD radix sort of 8 bits a pass that skips the digits every key shares
+ * (packed face and edge keys leave many high bits alike). Returns -1 if it cannot allocate. */
+EXPORT int radix_sort(i64 *keys, i64 n, i64 *perm) {
+    enum { BITS = 8, R = 1 << BITS, D = 64 / BITS };
+    const u64 sign = (u64)1 << 63; /* (the sign bit flipped: int64 order as unsigned order) */
+    if (perm)
+        for (i64 i = 0; i < n; i++) perm[i] = i;
+    if (n < 2) return 0;
+    i64(*count)[R] = calloc(D, sizeof *count);
+    u64 *buf = malloc((size_t)n * sizeof(u64));
+    i64 *pbuf = perm ? malloc((size_t)n * sizeof(i64)) : NULL;
+    if (!count || !buf || (perm && !pbuf)) {
+        free(count); free(buf); free(pbuf);
+        return -1;
+    }
+    u64 *src = (u64 *)keys, *dst = buf;
+    i64 *psrc = perm, *pdst = pbuf;
+    for (i64 i = 0; i < n; i++) {
+        u64 x = src[i] ^ sign;
+        for (int d = 0; d < D; d++) count[d][(x >> (BITS * d)) & (R - 1)]++;
+    }
+    for (int d = 0; d < D; d++) {
+        i64 *c = count[d], at = 0;
+        int shared = 0;
+        for (int k = 0; k < R; k++) shared |= c[k] == n;
+        if (shared) continue; /* (every key has this digit: the pass would move nothing) */
+        for (int k = 0; k < R; k++) { i64 t = c[k]; c[k] = at; at += t; }
+        for (i64 i = 0; i < n; i++) {
+            u64 x = src[i];
+            i64 o = c[((x ^ sign) >> (BITS * d)) & (R - 1)]++;
+            dst[o] = x;
+            if (perm) pdst[o] = psrc[i];
+        }
+        u64 *t = src; src = dst; dst = t;
+        i64 *pt = psrc; psrc = pdst; pdst = pt;
+    }
+    if (src != (u64 *)keys) memcpy(keys, src, (size_t)n * sizeof(u64));
+    if (perm && psrc != perm) memcpy(perm, psrc, (size_t)n * sizeof(i64));
+    free(count); free(buf); free(pbuf);
+    return 0;
 }
 
 /* ---- quality (_quality_kernel.py) ------------------------------------------------------- */

@@ -45,12 +45,13 @@ _SIGNATURES = {
     "quantised_hashes": "pipdp",
     "bit_hashes": "pip",
     "edge_runs": "pip",
+    "radix_sort": "pip",
     "block_summary": "ppppiddiiipipip",
     "int_blocks_": "piiiiiippppiip",
     "node_blocks": "ipiiipppiip",
     "boussinesq": "pppippppppdiip",
 }
-_RETURNS_STATUS = {"tet_measures_"}
+_RETURNS_STATUS = {"tet_measures_", "radix_sort"}
 _CTYPES = {"p": _P, "i": _I, "d": _D, "n": _N}
 
 

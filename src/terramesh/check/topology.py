@@ -71,6 +71,13 @@ class FaceCensus:
     query_counts: np.ndarray | None
 
 
+def _sort_kernel():
+    """The radix sorts of :mod:`._node_kernel` (imported when first needed)."""
+    from terramesh.check import _node_kernel
+
+    return _node_kernel
+
+
 def row_view(rows: np.ndarray) -> np.ndarray:
     """Each row of an int64 array (k, w) as one opaque record (k,), for sort / unique /
     searchsorted on whole rows (records compare bytewise: equal rows, equal records)."""
@@ -302,8 +309,13 @@ def face_owners(tets: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_
     slot = np.flatnonzero(whole.ravel())  # (candidate tet * 4 + local face)
     av = _triple_keys(relabel[tf.reshape(-1, 3)[slot]], n_on)
     bv = _triple_keys(relabel[faces], n_on)
-    order = np.argsort(av, kind="stable")
-    pos = np.searchsorted(av[order], bv)
+    if av.dtype == np.int64:
+        ranked = av.copy()
+        order = _sort_kernel().argsort(ranked)
+    else:
+        order = np.argsort(av, kind="stable")
+        ranked = av[order]
+    pos = np.searchsorted(ranked, bv)
     pos = np.minimum(pos, len(av) - 1)
     hit = order[pos] if len(av) else np.zeros(len(bv), np.int64)
     if not len(av) or not np.all(av[hit] == bv):
@@ -376,9 +388,8 @@ def pair_faces(faces: np.ndarray, n_points: int):
     S = np.sort(np.asarray(faces, np.int64), axis=1)
     w = int((S[:, 2] - S[:, 0]).max(initial=0)) + 1
     if n_points * w * w < KEY_LIMIT:
-        key = (S[:, 0] * w + (S[:, 1] - S[:, 0])) * w + (S[:, 2] - S[:, 0])
-        order = np.argsort(key, kind="stable")
-        k = key[order]
+        k = (S[:, 0] * w + (S[:, 1] - S[:, 0])) * w + (S[:, 2] - S[:, 0])
+        order = _sort_kernel().argsort(k)  # (k sorted in place)
         first = np.flatnonzero(k[1:] == k[:-1])
     else:
         order = np.lexsort((S[:, 2], S[:, 1], S[:, 0]))
@@ -405,7 +416,7 @@ def face_rows(faces: np.ndarray) -> np.ndarray:
     if lo >= 0 and (hi + 1) * w * w * 2 < KEY_LIMIT:
         key = np.empty(len(F), np.int64)
         K.face_keys(F, w, key)
-        key.sort()
+        K.sort(key)
         out = np.empty((len(F), 4), np.int32 if hi <= np.iinfo(np.int32).max else np.int64)
         K.unpack_rows(key, w, out)
         return out
@@ -440,7 +451,7 @@ def surface_topology(faces: np.ndarray) -> tuple[int, int, int]:
     # Undirected key * 2 + direction bit: a good edge appears as exactly (k*2, k*2 + 1).
     key = np.empty(3 * len(F), np.int64)
     K.edge_keys(F, n, key)
-    key.sort()
+    K.sort(key)
     n_edges, bad = K.edge_runs(key)
     n_vertices = len(marked(F.ravel(), n))  # (marks, 1 B a node: bincount's counts were 8)
     return int(n_edges), int(bad), n_vertices - int(n_edges) + len(F)

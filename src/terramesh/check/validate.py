@@ -362,7 +362,7 @@ def _duplicate_nodes(P: np.ndarray) -> int:
     (:func:`._node_kernel.quantised_hashes`) and the hashes sorted; only nodes whose hash
     collides are compared exactly, so a hash collision can never report a false duplicate.
     """
-    from terramesh.check._node_kernel import quantised_hashes
+    from terramesh.check._node_kernel import quantised_hashes, sort
 
     if len(P) < 2:
         return 0
@@ -371,7 +371,7 @@ def _duplicate_nodes(P: np.ndarray) -> int:
     P = np.ascontiguousarray(P, dtype=np.float64)
     h = np.empty(len(P), np.int64)
     quantised_hashes(P, lo, step, h)
-    h.sort()  # (in place: 8 B a node, not 16)
+    sort(h)  # (in place, a radix sort: see DESIGN.md, Compiled loops)
     clash = h[1:][h[1:] == h[:-1]]
     if len(clash) == 0:
         return 0
@@ -404,16 +404,16 @@ def _same_points(coords: np.ndarray) -> np.ndarray:
     their hashes match *and* their coordinates are bitwise equal (checked), falling back to
     an exact row sort in the (never seen) case of a hash collision between distinct points.
     """
-    from terramesh.check._node_kernel import bit_hashes
+    from terramesh.check._node_kernel import argsort, bit_hashes
 
     coords = np.ascontiguousarray(coords, dtype=np.float64)
     bits = (coords + 0.0).view(np.int64).reshape(-1, 3)  # (+0.0: -0.0 -> 0.0)
     h = np.empty(len(coords), np.int64)
     bit_hashes(bits.view(np.uint64), h)
     # Each run of equal hashes in sorted order takes the first of the run as its representative
-    # (any member would do, the same for all): an unstable argsort, 4x faster than np.unique's.
-    order = np.argsort(h)
-    hs = h[order]
+    # (any member would do, the same for all: the radix argsort's is the lowest index).
+    order = argsort(h)
+    hs = h  # (sorted in place by the argsort)
     start = np.flatnonzero(np.r_[True, hs[1:] != hs[:-1]])
     rep = np.empty(len(h), np.int64)
     rep[order] = order[np.repeat(start, np.diff(np.r_[start, len(h)]))]
