@@ -120,8 +120,6 @@ def test_the_radix_sort_is_numpys_sort_and_stable_argsort():
     # Keys of every kind the validation sorts: full 64-bit hashes (negative ones, the extremes),
     # packed face keys sharing their high digits, many repeats (the argsort's ties in input
     # order), and the sizes at the edges.
-    from terramesh.check._node_kernel import argsort, sort
-
     rng = np.random.default_rng(5)
     lo, hi = np.iinfo(np.int64).min, np.iinfo(np.int64).max
     cases = [
@@ -136,8 +134,8 @@ def test_the_radix_sort_is_numpys_sort_and_stable_argsort():
     for keys in cases:
         keys = keys.astype(np.int64)
         a, b = keys.copy(), keys.copy()
-        sort(a)
-        order = argsort(b)
+        compiled.sort(a)
+        order = compiled.argsort(b)
         np.testing.assert_array_equal(a, np.sort(keys))
         np.testing.assert_array_equal(b, np.sort(keys))
         np.testing.assert_array_equal(order, np.argsort(keys, kind="stable"))

@@ -1,6 +1,6 @@
 """terramesh's compiled kernels (``src/terramesh/_kernels.c``, built at install: the
-validation's passes, the ``.inp`` writer's digits, the FE far field) through ctypes, and the
-threads that run them.
+validation's passes, the ``.inp`` writer's digits, the FE far field, a radix sort of int64
+keys) through ctypes, and the threads that run them.
 
 ctypes lets go of the GIL for the length of each call, so Python threads calling a kernel on
 disjoint ranges run on every core; the ranges are handed out from a queue (a shared machine's
@@ -147,3 +147,21 @@ def parallel(kernel, n: int, pieces: int | None = None, align: int = 1) -> None:
         h.join()
     if failed:
         raise MemoryError("a compiled kernel could not allocate its work buffer")
+
+
+def sort(keys: np.ndarray) -> None:
+    """Sort ``keys`` (k,) int64, C-contiguous, in place: an LSD radix sort, 8 bits a pass, the
+    digits every key shares skipped (a buffer of 8 B a key). Used for the validation's and the
+    lattices' key sorts instead of NumPy's, which is 3-5x slower on AMD Zen 4: its AVX-512 path
+    (x86-simd-sort) stores through the microcoded memory-destination compress."""
+    if fn("radix_sort")(ptr(keys, np.int64), len(keys), 0):
+        raise MemoryError("the radix sort could not allocate its buffer")
+
+
+def argsort(keys: np.ndarray) -> np.ndarray:
+    """The stable order of ``keys`` (k,) int64 (as ``np.argsort(keys, kind="stable")``), and
+    ``keys`` sorted in place (a radix sort of the keys and their indices; 16 B a key of buffer)."""
+    perm = np.empty(len(keys), np.int64)
+    if fn("radix_sort")(ptr(keys, np.int64), len(keys), ptr(perm, np.int64)):
+        raise MemoryError("the radix sort could not allocate its buffer")
+    return perm

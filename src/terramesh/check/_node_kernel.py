@@ -20,22 +20,6 @@ from terramesh import compiled as C
 _CHUNK = 1 << 16
 
 
-def sort(keys) -> None:
-    """Sort ``keys`` (k,) int64, C-contiguous, in place (an LSD radix sort, 8 bits a pass, the
-    digits every key shares skipped; a buffer of 8 B a key)."""
-    if C.fn("radix_sort")(C.ptr(keys, np.int64), len(keys), 0):
-        raise MemoryError("the radix sort could not allocate its buffer")
-
-
-def argsort(keys) -> np.ndarray:
-    """The stable order of ``keys`` (k,) int64 (as ``np.argsort(keys, kind="stable")``), and
-    ``keys`` sorted in place (a radix sort of the keys and their indices; 16 B a key of buffer)."""
-    perm = np.empty(len(keys), np.int64)
-    if C.fn("radix_sort")(C.ptr(keys, np.int64), len(keys), C.ptr(perm, np.int64)):
-        raise MemoryError("the radix sort could not allocate its buffer")
-    return perm
-
-
 def bounds(points, out) -> None:
     """``out[c]`` = (min x, min y, min z, max x, max y, max z) of chunk ``c`` of the points
     (n, 3) float64."""

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from terramesh.compiled import ids
+from terramesh.compiled import argsort, ids, sort
 from terramesh.compiled import threads as threads_of_kernels
 from terramesh.errors import MeshingError
 
@@ -69,13 +69,6 @@ class FaceCensus:
     n_degenerate: int
     boundary: np.ndarray
     query_counts: np.ndarray | None
-
-
-def _sort_kernel():
-    """The radix sorts of :mod:`._node_kernel` (imported when first needed)."""
-    from terramesh.check import _node_kernel
-
-    return _node_kernel
 
 
 def row_view(rows: np.ndarray) -> np.ndarray:
@@ -311,7 +304,7 @@ def face_owners(tets: np.ndarray, faces: np.ndarray, *, local: np.ndarray = TET_
     bv = _triple_keys(relabel[faces], n_on)
     if av.dtype == np.int64:
         ranked = av.copy()
-        order = _sort_kernel().argsort(ranked)
+        order = argsort(ranked)
     else:
         order = np.argsort(av, kind="stable")
         ranked = av[order]
@@ -389,7 +382,7 @@ def pair_faces(faces: np.ndarray, n_points: int):
     w = int((S[:, 2] - S[:, 0]).max(initial=0)) + 1
     if n_points * w * w < KEY_LIMIT:
         k = (S[:, 0] * w + (S[:, 1] - S[:, 0])) * w + (S[:, 2] - S[:, 0])
-        order = _sort_kernel().argsort(k)  # (k sorted in place)
+        order = argsort(k)  # (k sorted in place)
         first = np.flatnonzero(k[1:] == k[:-1])
     else:
         order = np.lexsort((S[:, 2], S[:, 1], S[:, 0]))
@@ -416,7 +409,7 @@ def face_rows(faces: np.ndarray) -> np.ndarray:
     if lo >= 0 and (hi + 1) * w * w * 2 < KEY_LIMIT:
         key = np.empty(len(F), np.int64)
         K.face_keys(F, w, key)
-        K.sort(key)
+        sort(key)
         out = np.empty((len(F), 4), np.int32 if hi <= np.iinfo(np.int32).max else np.int64)
         K.unpack_rows(key, w, out)
         return out
@@ -451,7 +444,7 @@ def surface_topology(faces: np.ndarray) -> tuple[int, int, int]:
     # Undirected key * 2 + direction bit: a good edge appears as exactly (k*2, k*2 + 1).
     key = np.empty(3 * len(F), np.int64)
     K.edge_keys(F, n, key)
-    K.sort(key)
+    sort(key)
     n_edges, bad = K.edge_runs(key)
     n_vertices = len(marked(F.ravel(), n))  # (marks, 1 B a node: bincount's counts were 8)
     return int(n_edges), int(bad), n_vertices - int(n_edges) + len(F)

@@ -44,7 +44,7 @@ from terramesh.check.topology import (
     surface_topology,
     triangle_edges,
 )
-from terramesh.compiled import ids
+from terramesh.compiled import argsort, ids, sort
 from terramesh.records import TAG_IDS, TetMesh
 from terramesh.resources import release_freed_memory
 
@@ -362,7 +362,7 @@ def _duplicate_nodes(P: np.ndarray) -> int:
     (:func:`._node_kernel.quantised_hashes`) and the hashes sorted; only nodes whose hash
     collides are compared exactly, so a hash collision can never report a false duplicate.
     """
-    from terramesh.check._node_kernel import quantised_hashes, sort
+    from terramesh.check._node_kernel import quantised_hashes
 
     if len(P) < 2:
         return 0
@@ -404,7 +404,7 @@ def _same_points(coords: np.ndarray) -> np.ndarray:
     their hashes match *and* their coordinates are bitwise equal (checked), falling back to
     an exact row sort in the (never seen) case of a hash collision between distinct points.
     """
-    from terramesh.check._node_kernel import argsort, bit_hashes
+    from terramesh.check._node_kernel import bit_hashes
 
     coords = np.ascontiguousarray(coords, dtype=np.float64)
     bits = (coords + 0.0).view(np.int64).reshape(-1, 3)  # (+0.0: -0.0 -> 0.0)
