@@ -4,6 +4,8 @@ is not a count."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -99,7 +101,6 @@ def test_every_kernel_is_declared_to_ctypes_as_the_c_source_defines_it():
     # pointer) is a crash, not an error: each exported function's parameters, read off the
     # source, against compiled._SIGNATURES (p pointer, i int64, d double, n int).
     import re
-    from pathlib import Path
 
     src = Path(compiled.__file__).with_name("_kernels.c")
     text = src.read_text() + src.with_name("_kernels_idx.h").read_text()
@@ -109,14 +110,16 @@ def test_every_kernel_is_declared_to_ctypes_as_the_c_source_defines_it():
 
     found = {}
     for m in re.finditer(r"EXPORT\s+\w+\s+(?:F\()?(\w+?)\)?\s*\(([^)]*)\)\s*\{", text):
-        found[m.group(1) + ("_" if "F(" in m.group(0) else "")] = "".join(kind(a) for a in m.group(2).split(","))
+        args = [] if m.group(2).strip() in ("", "void") else m.group(2).split(",")
+        found[m.group(1) + ("_" if "F(" in m.group(0) else "")] = "".join(kind(a) for a in args)
     assert found == compiled._SIGNATURES
     for name in found:  # (and each is in the built library, both id types where templated)
         for full in (name + "i32", name + "i64") if name.endswith("_") else (name,):
             assert hasattr(compiled.lib(), full)
 
 
-def test_the_radix_sort_is_numpys_sort_and_stable_argsort():
+@pytest.mark.parametrize("slow_numpy", [False, True])
+def test_the_radix_sort_is_numpys_sort_and_stable_argsort(monkeypatch, slow_numpy):
     # Keys of every kind the validation sorts: full 64-bit hashes (negative ones, the extremes),
     # packed face keys sharing their high digits, many repeats (the argsort's ties in input
     # order), and the sizes at the edges.
@@ -131,11 +134,34 @@ def test_the_radix_sort_is_numpys_sort_and_stable_argsort():
         np.array([42]),
         np.full(1000, -5),
     ]
+    # (sort and argsort dispatched either way, as on Zen 4 and elsewhere)
+    monkeypatch.setattr(compiled, "numpy_sorts_slowly", lambda: slow_numpy)
     for keys in cases:
         keys = keys.astype(np.int64)
-        a, b = keys.copy(), keys.copy()
-        compiled.sort(a)
-        order = compiled.argsort(b)
+        a, b, c, d = keys.copy(), keys.copy(), keys.copy(), keys.copy()
+        assert compiled.radix_sort(a) is None
+        order = compiled.radix_sort(b, order=True)
         np.testing.assert_array_equal(a, np.sort(keys))
         np.testing.assert_array_equal(b, np.sort(keys))
         np.testing.assert_array_equal(order, np.argsort(keys, kind="stable"))
+        compiled.sort(c)
+        np.testing.assert_array_equal(c, np.sort(keys))
+        np.testing.assert_array_equal(compiled.argsort(d.copy()), np.argsort(keys, kind="stable"))
+        any_order = compiled.argsort(d, stable=False)
+        np.testing.assert_array_equal(d, np.sort(keys))
+        np.testing.assert_array_equal(keys[any_order], d)
+        np.testing.assert_array_equal(np.sort(any_order), np.arange(len(keys)))
+
+
+def test_the_cpu_family_is_the_one_linux_reports():
+    # (the sort's dispatch: NumPy's AVX-512 sort is slow on AMD family 19h, Zen 4)
+    info = Path("/proc/cpuinfo")
+    if not info.is_file():
+        pytest.skip("no /proc/cpuinfo to compare the CPU's family with (not Linux)")
+    fields = dict(line.split(":", 1) for line in info.read_text().splitlines() if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    amd = fields.get("vendor_id") == "AuthenticAMD"
+    assert compiled.fn("amd_family")() == (int(fields["cpu family"]) if amd else 0)
+    flags = fields.get("flags", "").split()
+    if not (amd and int(fields["cpu family"]) == 0x19 and "avx512f" in flags):
+        assert not compiled.numpy_sorts_slowly()

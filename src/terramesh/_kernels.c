@@ -21,6 +21,9 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__x86_64__) || defined(__i386__)
+#include <cpuid.h>
+#endif
 
 typedef int64_t i64;
 typedef uint64_t u64;
@@ -189,7 +192,22 @@ EXPORT void edge_runs(const i64 *keys, i64 n, i64 *res) {
     res[0] = runs; res[1] = bad;
 }
 
-/* ---- sorting (_node_kernel.sort, argsort) ---------------------------------------------- */
+/* ---- sorting (compiled.sort, argsort) -------------------------------------------------- */
+
+/* The CPU's family (AMD and Intel number them apart) if it is an AMD x86 CPU, else 0: family 19h
+ * (25) with AVX-512 is Zen 4, where NumPy's AVX-512 sort is slow (compiled.numpy_sorts_slowly). */
+EXPORT int amd_family(void) {
+#if defined(__x86_64__) || defined(__i386__)
+    unsigned a, b, c, d;
+    if (!__get_cpuid(0, &a, &b, &c, &d)) return 0;
+    if (b != 0x68747541u || d != 0x69746e65u || c != 0x444d4163u) return 0; /* "AuthenticAMD" */
+    if (!__get_cpuid(1, &a, &b, &c, &d)) return 0;
+    unsigned family = (a >> 8) & 0xf;
+    return (int)(family == 0xf ? family + ((a >> 20) & 0xff) : family);
+#else
+    return 0;
+#endif
+}
 
 /* keys[:n] ascending as int64 and, with perm, perm[:n] the stable order (perm[i] = where the i-th
  * smallest key was): an LSD radix sort of 8 bits a pass that skips the digits every key shares

@@ -46,12 +46,13 @@ _SIGNATURES = {
     "bit_hashes": "pip",
     "edge_runs": "pip",
     "radix_sort": "pip",
+    "amd_family": "",
     "block_summary": "ppppiddiiipipip",
     "int_blocks_": "piiiiiippppiip",
     "node_blocks": "ipiiipppiip",
     "boussinesq": "pppippppppdiip",
 }
-_RETURNS_STATUS = {"tet_measures_", "radix_sort"}
+_RETURNS_INT = {"tet_measures_", "radix_sort", "amd_family"}  # (a status, or a number)
 _CTYPES = {"p": _P, "i": _I, "d": _D, "n": _N}
 
 
@@ -75,7 +76,7 @@ def lib() -> ctypes.CDLL:
         for full in (name + "i32", name + "i64") if name.endswith("_") else (name,):
             fn = getattr(cdll, full)
             fn.argtypes = [_CTYPES[c] for c in sig]
-            fn.restype = _N if name in _RETURNS_STATUS else None
+            fn.restype = _N if name in _RETURNS_INT else None
     return cdll
 
 
@@ -149,19 +150,48 @@ def parallel(kernel, n: int, pieces: int | None = None, align: int = 1) -> None:
         raise MemoryError("a compiled kernel could not allocate its work buffer")
 
 
+@functools.cache
+def numpy_sorts_slowly() -> bool:
+    """Whether NumPy's own sort is the slow one here: its AVX-512 path (x86-simd-sort) on AMD
+    Zen 4 (family 19h), which stores through the memory-destination compress that Zen 4
+    microcodes (AMD's Zen 4 optimisation guide, 2.11.2; OpenJDK turns its AVX-512 sort off on
+    family 19h for this). Measured: 1 M int64 keys 88 ms there, 4.6 ms on Zen 5. (A property of
+    the CPU: the answer cannot go stale within a process.)"""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as has
+    except ImportError:  # (NumPy 1.x)
+        from numpy.core._multiarray_umath import __cpu_features__ as has
+
+    return fn("amd_family")() == 0x19 and bool(has.get("AVX512_SKX"))
+
+
+def radix_sort(keys: np.ndarray, order: bool = False) -> np.ndarray | None:
+    """Sort ``keys`` (k,) int64, C-contiguous, in place by an LSD radix sort, 8 bits a pass,
+    the digits every key shares skipped (a buffer of 8 B a key); with ``order``, return the
+    stable order too (``np.argsort(keys, kind="stable")``, (k,) int64; 8 B a key more)."""
+    perm = np.empty(len(keys), np.int64) if order else None
+    if fn("radix_sort")(ptr(keys, np.int64), len(keys), 0 if perm is None else ptr(perm, np.int64)):
+        raise MemoryError("the radix sort could not allocate its buffer")
+    return perm
+
+
 def sort(keys: np.ndarray) -> None:
-    """Sort ``keys`` (k,) int64, C-contiguous, in place: an LSD radix sort, 8 bits a pass, the
-    digits every key shares skipped (a buffer of 8 B a key). Used for the validation's and the
-    lattices' key sorts instead of NumPy's, which is 3-5x slower on AMD Zen 4: its AVX-512 path
-    (x86-simd-sort) stores through the microcoded memory-destination compress."""
-    if fn("radix_sort")(ptr(keys, np.int64), len(keys), 0):
-        raise MemoryError("the radix sort could not allocate its buffer")
+    """Sort ``keys`` (k,) int64, C-contiguous, in place: NumPy's sort, or where that is slow
+    (:func:`numpy_sorts_slowly`) :func:`radix_sort` (3-5x NumPy's speed on Zen 4, half of it
+    on Zen 5 for keys of 64 random bits)."""
+    if numpy_sorts_slowly():
+        radix_sort(keys)
+    else:
+        keys.sort()
 
 
-def argsort(keys: np.ndarray) -> np.ndarray:
-    """The stable order of ``keys`` (k,) int64 (as ``np.argsort(keys, kind="stable")``), and
-    ``keys`` sorted in place (a radix sort of the keys and their indices; 16 B a key of buffer)."""
-    perm = np.empty(len(keys), np.int64)
-    if fn("radix_sort")(ptr(keys, np.int64), len(keys), ptr(perm, np.int64)):
-        raise MemoryError("the radix sort could not allocate its buffer")
+def argsort(keys: np.ndarray, *, stable: bool = True) -> np.ndarray:
+    """An order of ``keys`` (k,) int64 that sorts them, (k,) int64, and ``keys`` sorted in
+    place. Stable: :func:`radix_sort`'s (5x NumPy's stable argsort, which is a merge sort for
+    int64). With ``stable=False`` any sorting order will do, and NumPy's AVX-512 argsort is
+    used where it is quick (not :func:`numpy_sorts_slowly`)."""
+    if stable or numpy_sorts_slowly():
+        return radix_sort(keys, order=True)
+    perm = np.argsort(keys)
+    keys[:] = keys[perm]
     return perm

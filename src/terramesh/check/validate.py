@@ -371,7 +371,7 @@ def _duplicate_nodes(P: np.ndarray) -> int:
     P = np.ascontiguousarray(P, dtype=np.float64)
     h = np.empty(len(P), np.int64)
     quantised_hashes(P, lo, step, h)
-    sort(h)  # (in place, a radix sort: see DESIGN.md, Compiled loops)
+    sort(h)  # (in place; see DESIGN.md, Compiled loops)
     clash = h[1:][h[1:] == h[:-1]]
     if len(clash) == 0:
         return 0
@@ -411,8 +411,8 @@ def _same_points(coords: np.ndarray) -> np.ndarray:
     h = np.empty(len(coords), np.int64)
     bit_hashes(bits.view(np.uint64), h)
     # Each run of equal hashes in sorted order takes the first of the run as its representative
-    # (any member would do, the same for all: the radix argsort's is the lowest index).
-    order = argsort(h)
+    # (any member would do, the same for all: any sorting order).
+    order = argsort(h, stable=False)
     hs = h  # (sorted in place by the argsort)
     start = np.flatnonzero(np.r_[True, hs[1:] != hs[:-1]])
     rep = np.empty(len(h), np.int64)

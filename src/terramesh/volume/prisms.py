@@ -71,7 +71,7 @@ def boundary_edges(triangles: np.ndarray, n_points: int) -> np.ndarray:
     """
     e = triangle_edges(triangles)
     key = np.minimum(e[:, 0], e[:, 1]) * n_points + np.maximum(e[:, 0], e[:, 1])
-    order = argsort(key)  # (key sorted in place; a radix sort, 3x np.unique's speed here)
+    order = argsort(key, stable=False)  # (key sorted in place: any order that sorts will do)
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     counts = np.diff(np.r_[starts, len(key)])
     if counts.max(initial=0) > 2:
