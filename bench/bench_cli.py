@@ -6,14 +6,16 @@ reading, meshing, every validation check and the writing included — for the gr
 for ``--lattice uniform --layers 20``; and HXT on the same block (bench/_run_one.py, its own
 process, in-process timing as bench_core.py). Ratio = terramesh's tets/s over HXT's.
 
-    python bench/bench_cli.py [--sizes 257 513] [--repeat 3]
+    python bench/bench_cli.py [--sizes 257 513] [--repeat 5]
 
 Prints a table, writes bench/results/cli.json (each terramesh figure the median of --repeat runs;
 validation's share of the wall time and of the stages' sum; validation's cost, the time it adds
 to the run — the wall time less that of as many ``--no-validate`` runs, over the wall time: the
 files are written while the mesh is validated; the process's peak RSS per tet, the largest of
-the runs, from ``os.wait4``). Before each run the last run's files are removed and the page
-cache written out (``os.sync``), outside the timing.
+the runs and their median, from ``os.wait4``). Five runs a case by default: with three, the
+validation's cost — a difference of two medians — moved by 20 points between runs here.
+Before each run the last run's files are removed and the page cache written out
+(``os.sync``), outside the timing.
 """
 
 from __future__ import annotations
@@ -84,13 +86,13 @@ def cli(dem: Path, out: Path, extra: list[str]) -> dict:
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=int, nargs="+", default=[257, 513])
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--out", default=str(HERE / "results" / "cli.json"))
     args = ap.parse_args(argv)
     rows = []
     print(
         f"{'N':>5} {'tool':<20} {'tets':>11} {'wall s':>8} {'M tets/s':>9} {'validate/wall':>14} "
-        f"{'val. cost':>10} {'B/tet':>6} {'x HXT':>7}"
+        f"{'val. cost':>10} {'B/tet max/median':>17} {'x HXT':>7}"
     )
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
@@ -109,14 +111,16 @@ def main(argv=None):
                 share = statistics.median(r["seconds"]["validate"] / sum(r["seconds"].values()) for r in runs)
                 of_wall = statistics.median(r["seconds"]["validate"] / r["wall"] for r in runs)
                 bpt = max(r["bytes_per_tet"] for r in runs)
+                bpt_median = statistics.median(r["bytes_per_tet"] for r in runs)
                 r = dict(runs[0], N=n, lattice=name, wall=wall, walls=[x["wall"] for x in runs], validate_share=share)
                 r.update(validate_share_of_wall=of_wall, validate_cost=cost, walls_no_validate=[x["wall"] for x in bare], bytes_per_tet=bpt)
+                r.update(bytes_per_tet_median=bpt_median, bytes_per_tet_runs=[x["bytes_per_tet"] for x in runs])
                 r["ratio"] = r["tets"] / wall / rate_hxt
                 rows.append(r)
                 tool, rate = "terramesh CLI " + name, r["tets"] / wall / 1e6
                 print(
                     f"{n:>5} {tool:<20} {r['tets']:>11,} {wall:>8.2f} {rate:>9.2f} {of_wall:>14.1%} {cost:>10.1%} "
-                    f"{bpt:>6.0f} {r['ratio']:>7.1f}"
+                    f"{bpt:>11.1f}/{bpt_median:<5.1f} {r['ratio']:>7.1f}"
                 )
             rows.append(dict(hxt, N=n))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
