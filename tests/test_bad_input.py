@@ -205,7 +205,13 @@ CASES = [
     ("report-unwritable", ["report", "{mesh}", "-o", "/proc/rep"], "report folder"),
     # Tiled runs (--tiles): refused before any cluster starts.
     ("tiles-smaller-than-coarse-cells", ["mesh", "{dem}", "--tiles", "2", "2", "-o", "{tmp}/t.pvtu"], "whole coarse cells"),
-    ("tiles-not-pvtu", [*MESH, "--lattice", "uniform", "--tiles", "2", "2"], "one -o OUT.pvtu"),
+    (
+        "tiles-not-pvtu",
+        [*MESH, "--lattice", "uniform", "--tiles", "2", "2"],
+        "-o OUT.pvtu (each worker writes its piece) and/or -o OUT.msh",
+    ),
+    ("tiles-two-pvtu", ["mesh", "{dem}", "--tiles", "2", "2", "-o", "{tmp}/a.pvtu", "-o", "{tmp}/b.pvtu"], "and/or -o OUT.msh"),
+    ("tiles-msh-and-inp", ["mesh", "{dem}", "--tiles", "2", "2", "-o", "{tmp}/a.msh", "-o", "{tmp}/b.inp"], "and/or -o OUT.msh"),
     ("tiles-smaller-than-the-halo", ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "7", "1", "-o", "{tmp}/t.pvtu"], "tiles along x"),
     ("tiles-zero", ["mesh", "{dem}", "--lattice", "uniform", "--tiles", "1", "0", "-o", "{tmp}/t.pvtu"], "tiles along y"),
     ("tiles-of-points", ["mesh", "{twopoints}", "--lattice", "uniform", "--tiles", "2", "2", "-o", "{tmp}/t.pvtu"], "control points"),
@@ -308,6 +314,28 @@ def test_memory_exhausted_mid_run_is_one_line_and_leaves_nothing(files, capsys, 
     assert main(["mesh", str(files["dem"]), "-o", str(files["tmp"] / "x.vtu"), "-o", str(files["tmp"] / "x.inp"), "--no-report"]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and "memory this run needs, found it exhausted" in lines[0] and "11.1 GiB" in lines[0]
+    assert _listing(files["tmp"]) == before
+
+
+def test_a_full_disk_while_writing_is_one_line_and_leaves_nothing(files, capsys, monkeypatch):
+    # The disk filling up under the second output (the first one written, the second one's
+    # temporary part-written): a resource limit, not a bug — exit 2, one line, nothing left.
+    import errno
+    import os
+
+    import terramesh.export.inp as inp
+    from terramesh.export import atomic
+
+    def full(mesh, path, overwrite=False, **k):
+        with atomic(path, overwrite) as tmp:
+            tmp.write_bytes(b"*HEADING\n")
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
+
+    monkeypatch.setattr(inp, "write", full)
+    before = _listing(files["tmp"])
+    assert main(["mesh", str(files["dem"]), "-o", str(files["tmp"] / "x.vtu"), "-o", str(files["tmp"] / "x.inp"), "--no-report"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "expected room for the outputs, found No space left on device" in lines[0], lines
     assert _listing(files["tmp"]) == before
 
 

@@ -144,6 +144,67 @@ def test_tiled_graded_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, co
         assert gap.min() < MIN_THICKNESS + 1e-6 and interface_reach(plan) + cols // tiles[0] + 16 < cols - 1  # (window cut)
 
 
+def test_a_tiled_run_writes_the_partitioned_msh_of_its_tiles(tmp_path, capsys):
+    """``-o OUT.msh`` with --tiles (the graded default): gmsh's partitioned file, gathered from the
+    pieces on the driver, each tile a partition — the single-machine mesh in points and tets,
+    as gmsh's own reader sees it — and no pieces left behind when no .pvtu was asked for."""
+    import terramesh as tm
+    from terramesh.export import read_partitions
+
+    dem = write_raster(tmp_path / "d.tif", _terrain(41, 49), Affine(100, 0, 400_000, 0, -100, 4_200_000), UTM)
+    common = ["--no-report", "--depth", "3000"]
+    assert main(["mesh", str(dem), "-o", str(tmp_path / "s.vtu"), "-q", *common]) == 0
+    capsys.readouterr()
+    code = main(["mesh", str(dem), "-o", str(tmp_path / "t.msh"), "--tiles", "2", "2", "--workers", "2", "--json", *common])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["valid"], out
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name[0] in "t.") == ["t.msh", "t.report.json"]
+    single, (tiled, parts) = tm.read_mesh(tmp_path / "s.vtu"), read_partitions(tmp_path / "t.msh")
+    assert np.array_equal(tiled.points, single.points) and np.array_equal(tiled.tets, single.tets)
+    assert np.array_equal(_face_rows(tiled), _face_rows(single)) and len(np.unique(parts)) == 4
+    assert main(["check", str(tmp_path / "t.msh")]) == 0 and "VALID" in capsys.readouterr().out
+    from test_interop import _gmsh_sees_the_partitions
+
+    _gmsh_sees_the_partitions(tmp_path / "t.msh", single, parts)
+
+
+def test_a_tiled_run_whose_msh_fails_leaves_nothing(tmp_path, capsys, monkeypatch):
+    """``-o OUT.pvtu -o OUT.msh``: both, or (the .msh's writer failing) neither."""
+    import terramesh.export as ex
+
+    dem = write_raster(tmp_path / "d.tif", _terrain(9, 13), Affine(100, 0, 400_000, 0, -100, 4_200_000), UTM)
+    argv = ["mesh", str(dem), "--lattice", "uniform", "--tiles", "2", "1", "--workers", "1", "--no-report"]
+    outs = ["-o", str(tmp_path / "t.pvtu"), "-o", str(tmp_path / "t.msh")]
+    assert main([*argv, *outs, "-q"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif", "t", "t.msh", "t.pvtu", "t.report.json"]
+    for name in ("t", "t.msh", "t.pvtu", "t.report.json"):
+        ex._atomic._remove(tmp_path / name)
+
+    def broken(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(ex, "write_mesh", broken)
+    capsys.readouterr()
+    assert main([*argv, *outs]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and "expected room for the outputs, found No space left on device" in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]
+
+
+def test_a_msh_too_big_to_gather_is_refused_before_any_tile_runs(tmp_path, capsys, monkeypatch):
+    from terramesh.export import pvtu
+
+    monkeypatch.setattr(pvtu, "READ_BYTES_PER_TET", 10**12)
+    dem = write_raster(tmp_path / "d.tif", _terrain(9, 13), Affine(100, 0, 400_000, 0, -100, 4_200_000), UTM)
+    argv = ["mesh", str(dem), "--lattice", "uniform", "--tiles", "2", "1", "--workers", "1", "--no-report", "--json"]
+    capsys.readouterr()
+    assert main([*argv, "-o", str(tmp_path / "t.pvtu"), "-o", str(tmp_path / "t.msh")]) == 2
+    said = capsys.readouterr()
+    err = [ln for ln in said.err.splitlines() if ln.strip()]
+    assert len(err) == 1 and "a .msh of the tiles that this machine can gather" in err[0] and not said.out, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]
+
+
 def test_a_lonlat_dem_is_gridded_once_by_the_driver_and_tiled(tmp_path, capsys, lonlat_tif):
     """A DEM in degrees (reprojected to UTM, resampled): the driver makes the single-machine
     grid once and the workers read its windows — still the single-machine mesh, bit for bit,

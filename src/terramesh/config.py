@@ -127,7 +127,8 @@ class MeshConfig:
     partitions: int | None = _opt(None, "N METIS parts: OUT.pvtu pieces, OUT.msh partitioned entities (global node ids)", type=int)
     tiles: tuple | None = _opt(
         help="build in NX x NY tiles on Dask distributed, each worker reading its DEM window and writing its piece of "
-        "OUT.pvtu (graded or uniform lattice, no faults or layers; a DEM to reproject or resample is gridded once first)",
+        "OUT.pvtu and/or, gathered from them, of a partitioned OUT.msh (graded or uniform lattice, no faults or layers; "
+        "a DEM to reproject or resample is gridded once first)",
         nargs=2,
         type=int,
         metavar=("NX", "NY"),

@@ -30,10 +30,13 @@ bounded over a coarse star by the one above) and cuts them to it — DESIGN.md, 
 lattice in tiles".
 
 Scope (refused with a one-line error otherwise): no --faults, --layer, --split-faults or
---points, one ``.pvtu`` output (``terramesh export OUT.pvtu OUT.msh --keep-partitions`` for
-gmsh's). A projected DEM used at its pixel centres (whole or cropped by ``--bbox``) is read by
-the workers in windows of the file itself; a DEM that must be reprojected, resampled or filled
-(degrees, ``--crs``, ``--spacing``, ``--fill-nodata``) is gridded once by the driver with the
+--points; the outputs a ``.pvtu`` (the workers' pieces) and/or a ``.msh``, gmsh's partitioned
+format with each tile a partition, gathered from the pieces on the driver at the end (as
+``terramesh export OUT.pvtu OUT.msh --keep-partitions`` writes it: one file needs the whole
+mesh on one machine, refused up front if it would not fit). A projected DEM used at its pixel
+centres (whole or cropped by ``--bbox``) is read by the workers in windows of the file itself;
+a DEM that must be reprojected, resampled or filled (degrees, ``--crs``, ``--spacing``,
+``--fill-nodata``) is gridded once by the driver with the
 single-machine functions and written to a float64 GeoTIFF beside the output (removed at the
 end) whose windows the workers read — a warp of windows would not be bit-identical to the warp
 of the whole, and the driver then holds the grid (8 B a node).
@@ -847,25 +850,71 @@ def run_tiled(config, *, progress=None) -> TiledResult:
     from terramesh.export import check_writable, pvtu
 
     outs = [Path(o) for o in config.output]
-    if len(outs) != 1 or outs[0].suffix.lower() != ".pvtu":
+    pv = [o for o in outs if o.suffix.lower() == ".pvtu"]
+    msh = [o for o in outs if o.suffix.lower() == ".msh"]
+    if not outs or len(pv) > 1 or len(pv) + len(msh) != len(outs):
         raise InputError(
-            f"expected one -o OUT.pvtu with --tiles (each worker writes its piece), found {', '.join(map(str, outs)) or 'none'}; "
-            "convert it afterwards with terramesh export"
+            "expected -o OUT.pvtu (each worker writes its piece) and/or -o OUT.msh (gmsh's partitioned, gathered from the "
+            f"pieces) with --tiles, found {', '.join(map(str, outs)) or 'none'}; convert the .pvtu afterwards with terramesh export"
         )
     if config.workers is not None and not (isinstance(config.workers, int) and config.workers >= 1):
         raise InputError(f"expected --workers as a positive number of processes, found {config.workers}")
-    out = outs[0]
-    check_writable(out, config.overwrite)
+    for o in outs:
+        check_writable(o, config.overwrite)
+    # Without a .pvtu asked for, the pieces go to a scratch folder beside the .msh, removed at the end.
+    scratch = None if pv else Path(tempfile.mkdtemp(prefix=f".{msh[0].stem}.tiles.", dir=msh[0].resolve().parent))
+    out = pv[0] if pv else scratch / f"{msh[0].stem}.pvtu"
     folder = pvtu.pieces_folder(out)
     fd, grid_file = tempfile.mkstemp(prefix=f".{out.stem}.grid.", suffix=".tif", dir=out.resolve().parent)
     os.close(fd)
     try:
-        return _run(config, out, folder, Path(grid_file), progress)
+        res = _run(config, out, folder, Path(grid_file), progress, msh)
+        if msh:
+            t = time.perf_counter()
+            files = _gathered(out, msh, config.overwrite, bool(pv))
+            res = replace(res, files=([out, folder] if pv else []) + files, seconds={**res.seconds, "gather": time.perf_counter() - t})
+        return res
     finally:
         Path(grid_file).unlink(missing_ok=True)  # (the driver's grid, when it made one: never left behind)
+        if scratch is not None:
+            import shutil
+
+            shutil.rmtree(scratch, ignore_errors=True)
 
 
-def _run(config, out: Path, folder: Path, grid_file: Path, progress) -> TiledResult:
+def _gathered(out: Path, msh: list, overwrite: bool, keep: bool) -> list:
+    """The ``.msh`` outputs from the pieces of ``out`` (read back and assembled on the driver,
+    each tile a partition); when one fails, the ``.pvtu`` and its pieces (``keep``: asked for
+    too) go with it: a run's outputs are all there or none."""
+    import shutil
+
+    from terramesh.export import pvtu, read_partitions, transaction, write_mesh
+
+    try:
+        mesh, parts = read_partitions(out)
+        with transaction():
+            return [f for o in msh for f in write_mesh(mesh, o, overwrite=overwrite, partitions=parts)]
+    except BaseException:
+        if keep:
+            out.unlink(missing_ok=True)
+            shutil.rmtree(pvtu.pieces_folder(out), ignore_errors=True)
+        raise
+
+
+def _check_gather_memory(msh: list, tets: int) -> None:
+    """Refuse, before any tile runs, ``.msh`` outputs whose gathering would not fit here."""
+    from terramesh.export import pvtu, write_bytes
+    from terramesh.resources import available_memory
+
+    need, avail = max(pvtu.READ_BYTES_PER_TET * tets, write_bytes(msh, tets)), available_memory()
+    if avail is not None and need > 0.9 * avail:
+        raise InputError(
+            f"expected a .msh of the tiles that this machine can gather, found {tets:,} tets needing about {need / 1e9:.1f} GB "
+            f"with {avail / 1e9:.1f} GB available; write the .pvtu alone (the workers' pieces) or coarsen"
+        )
+
+
+def _run(config, out: Path, folder: Path, grid_file: Path, progress, msh: list) -> TiledResult:
     from terramesh.export import atomic, atomic_dir, pvtu, transaction
 
     plan = plan_tiles(config, tuple(config.tiles), folder, folder.name, grid_file)
@@ -879,6 +928,8 @@ def _run(config, out: Path, folder: Path, grid_file: Path, progress) -> TiledRes
         t = time.perf_counter()
         plan = _first_pass(config, plan, client)
         seconds["range"] = time.perf_counter() - t
+        if msh:
+            _check_gather_memory(msh, _want(plan)["tets"])
         with transaction(), atomic_dir(folder, config.overwrite) as tmp:
             plan = replace(plan, folder=str(tmp))
             if progress:

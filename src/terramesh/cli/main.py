@@ -7,6 +7,7 @@ atomically, so an error or Ctrl-C leaves no partial file.
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import sys
@@ -90,6 +91,17 @@ def main(argv=None) -> int:
         print(
             f"terramesh: error: expected the memory this run needs, found it exhausted while running{found}; "
             "free memory, coarsen with --spacing, crop with --bbox or use fewer --layers",
+            file=sys.stderr,
+        )
+        return EXIT_INPUT
+    except OSError as exc:
+        # A full disk or quota while writing: a resource limit, not a bug — one line, and (the
+        # outputs being transactions) nothing left. Any other OSError is a bug: raised.
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            raise
+        where = f" writing '{exc.filename}'" if exc.filename else ""
+        print(
+            f"terramesh: error: expected room for the outputs, found {exc.strerror or exc}{where}; no partial output was left",
             file=sys.stderr,
         )
         return EXIT_INPUT

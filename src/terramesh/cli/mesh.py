@@ -151,7 +151,14 @@ def run_tiled_and_report(cfg, args) -> int:
             f"on {res.workers} workers, {total:.1f} s",
             f"  min dihedral {res.min_dihedral_deg:.1f}°" + (f"; {worst:.2%} of tets below 5°: distrust them" if worst else ""),
             *(f"  {'ok  ' if c['passed'] else 'FAIL'} {name}: {c['message']}" for name, c in res.checks.items()),
-            f"  wrote {res.files[0]} (+ {len(res.tiles)} pieces and the faces in {res.files[1]}/), {rp}",
+            *(
+                f"  wrote {f} (+ {len(res.tiles)} pieces and the faces in {f.with_suffix('')}/)"
+                if f.suffix.lower() == ".pvtu"
+                else f"  wrote {f} ({len(res.tiles)} partitions, one a tile, gathered from the pieces)"
+                for f in res.files
+                if f.suffix.lower() in (".pvtu", ".msh")
+            ),
+            f"  wrote {rp}",
             "  report: not drawn for a tiled run (its figures need the whole mesh: terramesh report OUT.pvtu)",
         ]
         print("\n".join(lines))

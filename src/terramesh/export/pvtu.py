@@ -26,6 +26,12 @@ from terramesh.export._atomic import atomic, atomic_dir
 from terramesh.export._partition import given_parts, part_cells, partition
 from terramesh.records import TetMesh
 
+#: Peak memory of :func:`read_partitioned` (bytes a tet, the interpreter's included): every
+#: piece and the assembled int64 mesh at once — 121 measured for the 2 x 2 tiles of the
+#: graded 513² bench block (10 M tets), 126 for the whole driver of that tiled run with its
+#: ``.msh`` gathered (Dask's client included).
+READ_BYTES_PER_TET = 130
+
 
 def pieces_folder(path: Path) -> Path:
     return Path(path).with_suffix("")
