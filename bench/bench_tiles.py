@@ -5,11 +5,14 @@ Weak scaling: a synthetic DEM of N x (N W) nodes (100 m, UTM 38N) for W = 1, 2 w
 W x 1 tiles (one tile a worker), meshed on the uniform lattice (20 layers; ``--lattice graded``: the
 default lattice) through the CLI on a
 LocalCluster of W single-threaded worker processes; throughput = tets / seconds of the tile
-pass (and of the whole process), peak RSS of each worker from its tiles' reports. ``--study-area``
+pass (and of the whole process), peak RSS of each worker from its tiles' reports; ``--repeat``
+pairs of runs (1 then 2 workers, interleaved: the shared machine's slow phases fall on both),
+the ratio that of the median rates — one pair alone gave 1.24x to 1.90x in one afternoon here,
+the 1-worker tile taking 2.5 s or 3.9 s. ``--study-area``
 also builds a synthetic DEM of the paper's block at 3" (270 x 140 km at 90 m: 1557 x 3001
 pixels) in ``--study-tiles`` tiles with 2 workers and reports it.
 
-    python bench/bench_tiles.py [--n 385] [--study-area] [--study-tiles 8 4] [--layers 20] [--lattice graded]
+    python bench/bench_tiles.py [--n 385] [--repeat 3] [--study-area] [--study-tiles 8 4] [--layers 20] [--lattice graded]
 
 Prints a table, writes bench/results/tiles.json (tiles_graded.json for the graded lattice).
 """
@@ -18,7 +21,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -54,6 +59,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=385)
     ap.add_argument("--layers", type=int, default=20)
+    ap.add_argument("--repeat", type=int, default=3, help="pairs of weak-scaling runs (medians)")
     ap.add_argument("--study-area", action="store_true")
     ap.add_argument("--study-tiles", type=int, nargs=2, default=(8, 4))
     ap.add_argument("--lattice", choices=("uniform", "graded"), default="uniform")
@@ -68,19 +74,29 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         t = Path(tmp)
         print(f"{'workers':>7} {'DEM':>11} {'M tets':>8} {'tile pass s':>12} {'wall s':>7} {'M tets/s':>9} {'peak GB/worker':>15}")
-        for w in (1, 2):
-            dem = write_rect_dem(t / f"d{w}.tif", args.n, args.n * w - (w - 1), seed=w)
-            r = tiled_run(dem, t / f"w{w}.pvtu", (w, 1), w, args.layers, args.lattice)
-            r.update(workers=w, dem=[args.n, args.n * w - (w - 1)], rate=r["tets"] / r["seconds"]["tiles"])
-            rows["weak"].append(r)
-            peak = max(r["tile_peak_rss"]) / 1e9
-            print(f"{w:>7} {args.n:>5}x{args.n * w - (w - 1):<5} {r['tets'] / 1e6:>8.1f} {r['seconds']['tiles']:>12.2f} {r['wall']:>7.1f} "
-                  f"{r['rate'] / 1e6:>9.2f} {peak:>15.2f}")  # fmt: skip
-            shutil.rmtree(t / f"w{w}")
-        one, two = rows["weak"]
-        rows["weak_ratio"] = two["rate"] / one["rate"]
-        rows["weak_ratio_wall"] = (two["tets"] / two["wall"]) / (one["tets"] / one["wall"])
-        print(f"throughput with 2 workers: {rows['weak_ratio']:.2f}x (tile pass), {rows['weak_ratio_wall']:.2f}x (whole process)")
+        dems = {w: write_rect_dem(t / f"d{w}.tif", args.n, args.n * w - (w - 1), seed=w) for w in (1, 2)}
+        for _ in range(args.repeat):
+            for w in (1, 2):
+                os.sync()  # (the last run's pieces written out before the clock starts)
+                r = tiled_run(dems[w], t / f"w{w}.pvtu", (w, 1), w, args.layers, args.lattice)
+                r.update(workers=w, dem=[args.n, args.n * w - (w - 1)], rate=r["tets"] / r["seconds"]["tiles"])
+                rows["weak"].append(r)
+                peak = max(r["tile_peak_rss"]) / 1e9
+                size = f"{args.n:>5}x{args.n * w - (w - 1):<5}"
+                print(f"{w:>7} {size} {r['tets'] / 1e6:>8.1f} {r['seconds']['tiles']:>12.2f} {r['wall']:>7.1f} "
+                      f"{r['rate'] / 1e6:>9.2f} {peak:>15.2f}")  # fmt: skip
+                shutil.rmtree(t / f"w{w}")
+                for f in (t / f"w{w}.pvtu", t / f"w{w}.report.json"):
+                    f.unlink()
+        med = {w: statistics.median(r["rate"] for r in rows["weak"] if r["workers"] == w) for w in (1, 2)}
+        med_wall = {w: statistics.median(r["tets"] / r["wall"] for r in rows["weak"] if r["workers"] == w) for w in (1, 2)}
+        rows["weak_ratio"], rows["weak_ratio_wall"] = med[2] / med[1], med_wall[2] / med_wall[1]
+        pairs = [b["rate"] / a["rate"] for a, b in zip(rows["weak"][::2], rows["weak"][1::2], strict=True)]
+        rows["weak_ratio_pairs"] = pairs
+        print(
+            f"throughput with 2 workers (median rates of {args.repeat}): {rows['weak_ratio']:.2f}x (tile pass), "
+            f"{rows['weak_ratio_wall']:.2f}x (whole process); pair by pair {', '.join(f'{x:.2f}' for x in pairs)}"
+        )
         if args.study_area:
             dem = write_rect_dem(t / "study.tif", 1557, 3001, seed=3, spacing=90.0)
             r = tiled_run(dem, t / "study.pvtu", tuple(args.study_tiles), 2, args.layers, args.lattice)

@@ -337,3 +337,15 @@ def test_nodata_in_a_tile_is_refused_from_the_worker_in_one_line(tmp_path, capsy
     assert code == 2, err
     assert len(err) == 1 and "nodata" in err[0] and "tile (1, 0)" in err[0], err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]
+
+
+def test_the_local_workers_keep_glibcs_own_trim_threshold():
+    # Dask's default MALLOC_TRIM_THRESHOLD_=65536 made glibc hand back every freed block and each
+    # stage fault it in again (2.4 s of system time in a 3.4 s tile): the local cluster unsets it.
+    import os
+
+    from terramesh.tiles import _Client
+
+    with _Client(None, 1) as client:
+        found = client.run(lambda: (os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("TERRAMESH_THREADS")))
+    assert list(found.values()) == [(None, "1")]

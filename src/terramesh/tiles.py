@@ -668,15 +668,24 @@ class _Client:
                 ) from None
             return self.client
         n = (os.cpu_count() or 1) if self.workers is None else self.workers
-        # One thread a worker, its kernels too: the workers share the cores.
-        self.cluster = LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",  # (any free port: a second run beside this one says nothing)
-            silence_logs=logging.CRITICAL,  # (a tile's error reaches the user once, as one line)
-            env={"TERRAMESH_THREADS": "1", "OMP_NUM_THREADS": "1"},
-        )
+        import dask
+
+        # Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536 (against fragmentation in
+        # long-lived workers): glibc then hands every freed block back to the kernel and the next
+        # stage faults it in again — 2.4 of a tile's 3.4 s were system time at 15 M tets. With
+        # glibc's own thresholds, as a single-machine run has them (the stages still trim:
+        # resources.release_freed_memory), the same tile takes 2.1 s, 0.05 GB more a worker.
+        unset = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+        with dask.config.set(unset):  # (read when the workers' processes are spawned: here)
+            # One thread a worker, its kernels too: the workers share the cores.
+            self.cluster = LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0",  # (any free port: a second run beside this one says nothing)
+                silence_logs=logging.CRITICAL,  # (a tile's error reaches the user once, as one line)
+                env={"TERRAMESH_THREADS": "1", "OMP_NUM_THREADS": "1"},
+            )
         self.client = Client(self.cluster)
         return self.client
 
