@@ -24,3 +24,36 @@ def test_available_memory_counts_the_reclaimable_page_cache():
 def test_release_freed_memory_runs_anywhere():
     release_freed_memory()  # (glibc's malloc_trim here; a no-op where there is none)
     release_freed_memory()
+
+
+_MEDIUM = """
+import os, numpy as np
+from terramesh.resources import _mallopt_threshold, medium_arrays_mapped
+def resident():
+    return int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+if _mallopt_threshold() is None:
+    print("skip"); raise SystemExit
+big = np.ones(3 << 20)  # (24 MB mmapped and freed: glibc raises its threshold to 24 MB)
+del big
+with medium_arrays_mapped() if MAPPED else open(os.devnull):
+    before = resident()
+    medium = np.ones(2 << 20)  # (16 MB: from the heap at the raised threshold, resident once freed)
+    grew = resident() - before
+    del medium
+    print(grew >> 20, (resident() - before) >> 20)
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs Linux's /proc/self/statm")
+@pytest.mark.parametrize("mapped", [True, False])
+def test_a_medium_array_freed_while_mapped_leaves_the_resident_set(mapped):
+    # (a fresh process: in one whose heap has free space, glibc serves a medium array from it)
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-c", f"MAPPED = {mapped}\n" + _MEDIUM], capture_output=True, text=True, check=True)
+    if run.stdout.strip() == "skip":
+        pytest.skip("not glibc: no mmap threshold to set")
+    grew, kept = map(int, run.stdout.split())
+    assert grew >= 15
+    assert (kept <= 1) if mapped else (kept >= 15)  # (the control: without it, glibc keeps it)

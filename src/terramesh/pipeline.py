@@ -24,7 +24,7 @@ from terramesh.input.crs import sha256_file
 from terramesh.input.dem import Dem, Points, is_points_file, read_dem, read_points
 from terramesh.input.grid import Grid, to_grid
 from terramesh.records import TetMesh
-from terramesh.resources import available_memory, release_freed_memory
+from terramesh.resources import available_memory, medium_arrays_mapped, release_freed_memory
 from terramesh.surface import Surface, triangulate_surface
 from terramesh.volume import Layering, Shell, close_shell, make_layering, tetrahedralize
 from terramesh.volume.geology import GeologicalModel, build_geology
@@ -647,7 +647,9 @@ def _validate_and_write(res: Result, clock, check, outs: list, pairs_csv: Path, 
     # kernel's copying and NumPy, both outside the GIL) when memory holds both at once.
     need = write_bytes(outs, res.mesh.n_tets) + VALIDATE_BYTES_PER_TET * res.mesh.n_tets
     both = check is not None and (avail is None or need < 0.9 * avail)
-    with transaction():  # all the outputs, or none (a file another run placed meanwhile stops this one)
+    # (all the outputs, or none: a file another run placed meanwhile stops this one; the
+    # checks' and writers' medium arrays mmapped, so freed ones do not stay resident)
+    with transaction(), medium_arrays_mapped():
         if both:
             writer = None
             try:

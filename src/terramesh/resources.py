@@ -3,6 +3,7 @@ against it before anything large is allocated)."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 
@@ -40,6 +41,46 @@ def release_freed_memory() -> None:
     trim = _malloc_trim()
     if trim is not None:
         trim(0)
+
+
+#: glibc's mmap threshold while a mesh is validated and written (bytes; see
+#: :func:`medium_arrays_mapped`), and the one it is left at after: the most glibc's own rule
+#: raises it to (32 MB on 64-bit), where it stands after any large run anyway.
+MMAP_THRESHOLD, MMAP_THRESHOLD_AFTER = 4 << 20, 32 << 20
+
+
+@contextlib.contextmanager
+def medium_arrays_mapped():
+    """Within the block, serve every allocation of :data:`MMAP_THRESHOLD` and more by its own
+    mmap, returned to the system when freed (glibc's ``mallopt M_MMAP_THRESHOLD``; nothing
+    elsewhere); after it, :data:`MMAP_THRESHOLD_AFTER`. Process-wide while it lasts.
+
+    Why: glibc raises its threshold as large arrays are freed (up to 32 MB), so the validation's
+    and the writers' medium arrays — a boundary's face keys and rows, 5-15 MB at 10 M tets —
+    come from their threads' heaps and stay resident, fragmented, once freed: the graded 513²
+    run's peak 44.4-46.8 → 42.0-42.8 B/tet with it. Not for the construction: its many medium
+    temporaries, each faulted in afresh when mmapped, made the volume stage ~25 % slower."""
+    set_threshold = _mallopt_threshold()
+    if set_threshold is None:
+        yield
+        return
+    set_threshold(MMAP_THRESHOLD)
+    try:
+        yield
+    finally:
+        set_threshold(MMAP_THRESHOLD_AFTER)
+
+
+@functools.cache
+def _mallopt_threshold():
+    """``mallopt(M_MMAP_THRESHOLD, n)`` of glibc, or None (another libc)."""
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError, TypeError):  # (musl, macOS, Windows)
+        return None
+    return lambda n: mallopt(-3, int(n))  # (M_MMAP_THRESHOLD = -3 in glibc's malloc.h)
 
 
 @functools.cache
