@@ -1,9 +1,12 @@
 """Tiled runs on Dask distributed (issue 16): weak scaling with 1 and 2 workers, and the
 study area's 3-arc-second block built in tiles.
 
-Weak scaling: a synthetic DEM of N x (N W) nodes (100 m, UTM 38N) for W = 1, 2 workers, cut in
-W x 1 tiles (one tile a worker), meshed on the uniform lattice (20 layers; ``--lattice graded``: the
-default lattice) through the CLI on a
+Weak scaling: a synthetic DEM of N x ((N - 1) K W + 1) nodes (100 m, UTM 38N) for W = 1, 2
+workers, cut in K W x 1 tiles of N x N nodes (``--tiles-per-worker`` K, default 3: a worker's
+first tile pays for its fresh memory — on this VM, pages the host must supply, which two
+workers at once contend for: with one tile a worker the median ratio was 1.0-1.2x here, with
+three its pairs gave 1.2-2.1x — and a real run gives each worker many tiles), meshed on the
+uniform lattice (20 layers; ``--lattice graded``: the default lattice) through the CLI on a
 LocalCluster of W single-threaded worker processes; throughput = tets / seconds of the tile
 pass (and of the whole process), peak RSS of each worker from its tiles' reports; ``--repeat``
 pairs of runs (1 then 2 workers, interleaved: the shared machine's slow phases fall on both),
@@ -12,7 +15,8 @@ the 1-worker tile taking 2.5 s or 3.9 s. ``--study-area``
 also builds a synthetic DEM of the paper's block at 3" (270 x 140 km at 90 m: 1557 x 3001
 pixels) in ``--study-tiles`` tiles with 2 workers and reports it.
 
-    python bench/bench_tiles.py [--n 385] [--repeat 3] [--study-area] [--study-tiles 8 4] [--layers 20] [--lattice graded]
+    python bench/bench_tiles.py [--n 385] [--repeat 3] [--tiles-per-worker 3] [--study-area] [--study-tiles 8 4]
+                                [--layers 20] [--lattice graded]
 
 Prints a table, writes bench/results/tiles.json (tiles_graded.json for the graded lattice).
 """
@@ -60,6 +64,7 @@ def main(argv=None):
     ap.add_argument("--n", type=int, default=385)
     ap.add_argument("--layers", type=int, default=20)
     ap.add_argument("--repeat", type=int, default=3, help="pairs of weak-scaling runs (medians)")
+    ap.add_argument("--tiles-per-worker", type=int, default=3)
     ap.add_argument("--study-area", action="store_true")
     ap.add_argument("--study-tiles", type=int, nargs=2, default=(8, 4))
     ap.add_argument("--lattice", choices=("uniform", "graded"), default="uniform")
@@ -74,15 +79,17 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         t = Path(tmp)
         print(f"{'workers':>7} {'DEM':>11} {'M tets':>8} {'tile pass s':>12} {'wall s':>7} {'M tets/s':>9} {'peak GB/worker':>15}")
-        dems = {w: write_rect_dem(t / f"d{w}.tif", args.n, args.n * w - (w - 1), seed=w) for w in (1, 2)}
+        k = args.tiles_per_worker
+        cols = {w: (args.n - 1) * k * w + 1 for w in (1, 2)}
+        dems = {w: write_rect_dem(t / f"d{w}.tif", args.n, cols[w], seed=w) for w in (1, 2)}
         for _ in range(args.repeat):
             for w in (1, 2):
                 os.sync()  # (the last run's pieces written out before the clock starts)
-                r = tiled_run(dems[w], t / f"w{w}.pvtu", (w, 1), w, args.layers, args.lattice)
-                r.update(workers=w, dem=[args.n, args.n * w - (w - 1)], rate=r["tets"] / r["seconds"]["tiles"])
+                r = tiled_run(dems[w], t / f"w{w}.pvtu", (k * w, 1), w, args.layers, args.lattice)
+                r.update(workers=w, dem=[args.n, cols[w]], tiles_per_worker=k, rate=r["tets"] / r["seconds"]["tiles"])
                 rows["weak"].append(r)
                 peak = max(r["tile_peak_rss"]) / 1e9
-                size = f"{args.n:>5}x{args.n * w - (w - 1):<5}"
+                size = f"{args.n:>5}x{cols[w]:<5}"
                 print(f"{w:>7} {size} {r['tets'] / 1e6:>8.1f} {r['seconds']['tiles']:>12.2f} {r['wall']:>7.1f} "
                       f"{r['rate'] / 1e6:>9.2f} {peak:>15.2f}")  # fmt: skip
                 shutil.rmtree(t / f"w{w}")
