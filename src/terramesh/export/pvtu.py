@@ -27,10 +27,10 @@ from terramesh.export._partition import given_parts, part_cells, partition
 from terramesh.records import TetMesh
 
 #: Peak memory of :func:`read_partitioned` (bytes a tet, the interpreter's included): every
-#: piece and the assembled int64 mesh at once — 121 measured for the 2 x 2 tiles of the
-#: graded 513² bench block (10 M tets), 126 for the whole driver of that tiled run with its
+#: piece's arrays and the assembled int64 mesh at once — 112 measured for the 2 x 2 tiles of
+#: the graded 513² bench block (10 M tets), 118 for the whole driver of that tiled run with its
 #: ``.msh`` gathered (Dask's client included).
-READ_BYTES_PER_TET = 130
+READ_BYTES_PER_TET = 125
 
 
 def pieces_folder(path: Path) -> Path:
@@ -132,34 +132,40 @@ def read_partitioned(path: Path):
     sources = re.findall(r'<Piece\s+Source="([^"]+)"', text)
     if not sources:
         raise InputError(f"expected <Piece Source=...> entries in '{path}', found none")
-    parts = []
+    parts, first = [], None
     for s in sources:
         p = Path(path).parent / s
         if not p.is_file():
             raise InputError(f"expected the piece '{s}' of '{path}', found nothing at '{p}'")
-        points, cells = vtu.read_fields(p)
+        piece, points, cells = vtu.read_with_fields(p)  # (each piece read and parsed once)
         if "GlobalNodeId" not in points or "GlobalCellId" not in cells:
             raise InputError(f"expected GlobalNodeId and GlobalCellId in the piece '{p}', found {sorted(points)} / {sorted(cells)}")
-        parts.append((vtu.read(p), points["GlobalNodeId"].ravel().astype(np.int64), cells["GlobalCellId"].ravel().astype(np.int64)))
-    n_nodes = 1 + max(int(g.max()) for _, g, _ in parts)
-    n_tets = sum(len(c) for _, _, c in parts)
+        first = piece if first is None else first
+        # Copies of what the assembly needs: the piece's arrays are views of its file's bytes,
+        # which would otherwise stay held until every piece is read.
+        gn, gc = points["GlobalNodeId"].ravel().astype(np.int64), cells["GlobalCellId"].ravel().astype(np.int64)
+        parts.append((np.array(piece.points), np.array(piece.tets), np.array(piece.materials), gn, gc))
+        del piece, points, cells
+    n_nodes = 1 + max(int(g.max()) for *_, g, _ in parts)
+    n_tets = sum(len(c) for *_, c in parts)
     P = np.full((n_nodes, 3), np.nan)
     T = np.full((n_tets, 4), -1, np.int64)
     M = np.zeros(n_tets, np.int32)
     seen = np.zeros(n_tets, np.int64)
     piece_of = np.zeros(n_tets, np.int64)
-    for k, (piece, gn, gc) in enumerate(parts):
+    for k, (points, tets, materials, gn, gc) in enumerate(parts):
         shared = ~np.isnan(P[gn, 0])
-        if np.any(np.abs(P[gn[shared]] - piece.points[shared]) > 0):
+        if np.any(np.abs(P[gn[shared]] - points[shared]) > 0):
             raise InputError(f"expected the pieces of '{path}' to agree on their shared nodes, found different coordinates")
-        P[gn] = piece.points
+        P[gn] = points
         cells = gc
-        if len(cells) != piece.n_tets or cells.min(initial=0) < 0 or cells.max(initial=-1) >= n_tets:
+        if len(cells) != len(tets) or cells.min(initial=0) < 0 or cells.max(initial=-1) >= n_tets:
             raise InputError(f"expected one global tet id below {n_tets:,} per tet in the pieces of '{path}', found others")
         np.add.at(seen, cells, 1)
-        T[cells] = gn[piece.tets]
-        M[cells] = piece.materials
+        T[cells] = gn[tets]
+        M[cells] = materials
         piece_of[cells] = k
+        parts[k] = None  # (this piece's arrays go as it is placed)
     if np.any(seen != 1) or np.isnan(P).any():
         raise InputError(
             f"expected the pieces of '{path}' to hold every tet once and every node, found {int((seen == 0).sum())} tets missing, "
@@ -167,4 +173,4 @@ def read_partitioned(path: Path):
         )
     folder = Path(path).parent / Path(sources[0]).parent
     faces, tags = vtu.read_companion(Path(path), folder / faces_name(folder), P)
-    return replace(parts[0][0], points=P, tets=T, materials=M, boundary_faces=faces, face_tags=tags), piece_of
+    return replace(first, points=P, tets=T, materials=M, boundary_faces=faces, face_tags=tags), piece_of

@@ -463,6 +463,10 @@ def read_fields(path: Path) -> tuple[dict, dict]:
     """The extra point and tet fields of a ``.vtu`` written by :func:`write`:
     ({name: (n_points, k)}, {name: (n_tets, k)}), terramesh's own arrays excluded."""
     arrays, _, xml = _parsed(path)
+    return _fields(arrays, xml)
+
+
+def _fields(arrays: dict, xml: str) -> tuple[dict, dict]:
     point = {n: arrays[n] for n in _section_names(xml, "PointData") if n not in _OWN}
     cell = {n: arrays[n] for n in _section_names(xml, "CellData") if n not in _OWN}
     return point, cell
@@ -490,7 +494,19 @@ def read(path: Path) -> TetMesh:
         from terramesh.export.meshio_io import read as read_other
 
         return read_other(path)
-    arrays, strings, xml = parsed
+    return _mesh(path, *parsed)
+
+
+def read_with_fields(path: Path) -> tuple[TetMesh, dict, dict]:
+    """:func:`read` and :func:`read_fields` of a ``.vtu`` written by :func:`write`, the file
+    read and parsed once (a partitioned mesh's pieces: each is read whole)."""
+    path = Path(path)
+    arrays, strings, xml = _parsed(path)
+    return _mesh(path, arrays, strings, xml), *_fields(arrays, xml)
+
+
+def _mesh(path: Path, arrays: dict, strings: dict, xml: str) -> TetMesh:
+    """The TetMesh of a parsed ``.vtu`` of our layout (:func:`_arrays`)."""
     need = {"Points", "connectivity", "offsets", "types"}
     if not need <= arrays.keys():
         raise InputError(f"expected arrays {sorted(need)} in '{path}', found {sorted(arrays)}")
