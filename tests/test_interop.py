@@ -556,3 +556,17 @@ def test_mesh_writes_the_same_parts_to_pvtu_and_msh(tmp_path, utm_tif, capsys):
     b, pb = tm.export.read_partitions(tmp_path / "p.msh")
     assert np.array_equal(a.tets, b.tets) and np.array_equal(pa, pb) and len(np.bincount(pa)) == 3
     assert np.abs(np.bincount(pa) / np.bincount(pa).mean() - 1).max() <= 0.05
+
+
+def test_a_pvtu_too_big_to_assemble_here_is_refused_before_reading(tmp_path, faulted_layers, capsys, monkeypatch):
+    # Its tets counted from the pieces' headers, before any piece is read: one line, exit 2.
+    from terramesh.cli.main import main
+    from terramesh.export import pvtu
+
+    out = tmp_path / "p.pvtu"
+    tm.write_mesh(faulted_layers, out, partitions=2)
+    monkeypatch.setattr(pvtu, "READ_BYTES_PER_TET", 10**12)
+    capsys.readouterr()
+    assert main(["check", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"'p.pvtu' of {faulted_layers.n_tets:,} tets" in err[0] and "this machine can assemble" in err[0], err

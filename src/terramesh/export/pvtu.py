@@ -119,6 +119,27 @@ def read(path: Path) -> TetMesh:
     return read_partitioned(path)[0]
 
 
+def _check_read_memory(path: Path, pieces: list) -> None:
+    """Refuse, before reading, a partitioned mesh this machine cannot assemble: its tets
+    counted from each piece's header (``NumberOfCells``, in the file's first bytes)."""
+    import re
+
+    from terramesh.resources import available_memory
+
+    tets = 0
+    for p in pieces:
+        if p.is_file():  # (a missing piece is said by the reading, naming it)
+            with open(p, "rb") as f:
+                m = re.search(rb'NumberOfCells="(\d+)"', f.read(1 << 16))
+            tets += int(m.group(1)) if m else 0
+    need, avail = READ_BYTES_PER_TET * tets, available_memory()
+    if avail is not None and need > 0.9 * avail:
+        raise InputError(
+            f"expected a partitioned mesh this machine can assemble, found '{Path(path).name}' of {tets:,} tets needing about "
+            f"{need / 1e9:.1f} GB with {avail / 1e9:.1f} GB available; read its pieces one by one (e.g. ParaView) or free memory"
+        )
+
+
 def read_partitioned(path: Path):
     """(TetMesh, piece of each tet): the whole mesh assembled from a ``.pvtu`` and its pieces,
     checked to be one mesh: every global tet exactly once, every shared node at one place,
@@ -132,6 +153,7 @@ def read_partitioned(path: Path):
     sources = re.findall(r'<Piece\s+Source="([^"]+)"', text)
     if not sources:
         raise InputError(f"expected <Piece Source=...> entries in '{path}', found none")
+    _check_read_memory(path, [Path(path).parent / s for s in sources])
     parts, first = [], None
     for s in sources:
         p = Path(path).parent / s
