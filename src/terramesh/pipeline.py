@@ -24,7 +24,7 @@ from terramesh.input.crs import sha256_file
 from terramesh.input.dem import Dem, Points, is_points_file, read_dem, read_points
 from terramesh.input.grid import Grid, to_grid
 from terramesh.records import TetMesh
-from terramesh.resources import available_memory, medium_arrays_mapped, release_freed_memory
+from terramesh.resources import HEADROOM, available_memory, medium_arrays_mapped, release_freed_memory, short_of
 from terramesh.surface import Surface, triangulate_surface
 from terramesh.volume import Layering, Shell, close_shell, make_layering, tetrahedralize
 from terramesh.volume.geology import GeologicalModel, build_geology
@@ -579,7 +579,7 @@ MIN_BYTES_PER_GRID_NODE = 12 * BYTES_PER_TET + 64
 def _max_grid_nodes() -> int | None:
     """The most grid nodes the memory available could mesh (None where it is unknown)."""
     avail = available_memory()
-    return None if avail is None else int(0.9 * avail / MIN_BYTES_PER_GRID_NODE)
+    return None if avail is None else int(HEADROOM * avail / MIN_BYTES_PER_GRID_NODE)
 
 
 def _check_size(tets: int, nodes: int, outputs=(), per_tet: int = BYTES_PER_TET) -> None:
@@ -589,8 +589,8 @@ def _check_size(tets: int, nodes: int, outputs=(), per_tet: int = BYTES_PER_TET)
     from terramesh.export import write_bytes
 
     need = max(tets * per_tet, tets * MESH_BYTES_PER_TET + write_bytes(outputs, tets)) + nodes * 24
-    avail = available_memory()
-    if avail is not None and need > 0.9 * avail:
+    avail = short_of(need)
+    if avail is not None:
         raise InputError(
             f"expected a mesh that fits in memory, found {tets:,} tets needing about {need / 1e9:.1f} GB "
             f"with {avail / 1e9:.1f} GB available; coarsen with --spacing, crop with --bbox or use fewer --layers"
@@ -646,7 +646,7 @@ def _validate_and_write(res: Result, clock, check, outs: list, pairs_csv: Path, 
     # The writers run on a thread while the mesh is validated (the writing is mostly the
     # kernel's copying and NumPy, both outside the GIL) when memory holds both at once.
     need = write_bytes(outs, res.mesh.n_tets) + VALIDATE_BYTES_PER_TET * res.mesh.n_tets
-    both = check is not None and (avail is None or need < 0.9 * avail)
+    both = check is not None and (avail is None or need < HEADROOM * avail)
     # (all the outputs, or none: a file another run placed meanwhile stops this one; the
     # checks' and writers' medium arrays mmapped, so freed ones do not stay resident)
     with transaction(), medium_arrays_mapped():

@@ -28,6 +28,19 @@ def available_memory() -> int | None:
         return None
 
 
+#: The share of the available memory a run plans to use: the rest is left to what no estimate
+#: counts (the interpreter's growth, the page cache of the run's own writes, other processes).
+HEADROOM = 0.9
+
+
+def short_of(need: float) -> int | None:
+    """The memory available now (bytes) when ``need`` bytes would take more than
+    :data:`HEADROOM` of it — the caller refuses, saying both — else None (it fits, or the
+    system does not say)."""
+    avail = available_memory()
+    return avail if avail is not None and need > HEADROOM * avail else None
+
+
 def release_freed_memory() -> None:
     """Hand the heap's freed pages back to the system (glibc's ``malloc_trim``; nothing
     elsewhere).

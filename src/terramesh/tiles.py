@@ -823,6 +823,7 @@ def _provenance(config, plan: TilePlan, layering, zmin: float, zmax: float) -> d
 def _check_tile_memory(plan: TilePlan, client) -> None:
     """Refuse, before any tile runs, tiles too big for the smallest worker's memory."""
     from terramesh.pipeline import BYTES_PER_TET, UNIFORM_BYTES_PER_TET
+    from terramesh.resources import HEADROOM
 
     cells = max(int(np.diff(plan.ix).max()) * int(np.diff(plan.iy).max()), 1)
     if plan.graded is not None:  # (3 tets per triangle of each layer's level: an upper bound)
@@ -833,7 +834,7 @@ def _check_tile_memory(plan: TilePlan, client) -> None:
         need = tets * UNIFORM_BYTES_PER_TET
     limits = [w.get("memory_limit") or 0 for w in client.scheduler_info()["workers"].values()]
     limit = min((v for v in limits if v), default=0)
-    if limit and need > 0.9 * limit:
+    if limit and need > HEADROOM * limit:
         raise InputError(
             f"expected tiles that fit a worker's memory, found tiles of {tets:,} tets needing about {need / 1e9:.1f} GB "
             f"with {limit / 1e9:.1f} GB a worker; give more --tiles"
@@ -913,10 +914,11 @@ def _gathered(out: Path, msh: list, overwrite: bool, keep: bool) -> list:
 def _check_gather_memory(msh: list, tets: int) -> None:
     """Refuse, before any tile runs, ``.msh`` outputs whose gathering would not fit here."""
     from terramesh.export import pvtu, write_bytes
-    from terramesh.resources import available_memory
+    from terramesh.resources import short_of
 
-    need, avail = max(pvtu.READ_BYTES_PER_TET * tets, write_bytes(msh, tets)), available_memory()
-    if avail is not None and need > 0.9 * avail:
+    need = max(pvtu.READ_BYTES_PER_TET * tets, write_bytes(msh, tets))
+    avail = short_of(need)
+    if avail is not None:
         raise InputError(
             f"expected a .msh of the tiles that this machine can gather, found {tets:,} tets needing about {need / 1e9:.1f} GB "
             f"with {avail / 1e9:.1f} GB available; write the .pvtu alone (the workers' pieces) or coarsen"

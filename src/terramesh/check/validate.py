@@ -412,9 +412,8 @@ def _same_points(coords: np.ndarray) -> np.ndarray:
     bit_hashes(bits.view(np.uint64), h)
     # Each run of equal hashes in sorted order takes the first of the run as its representative
     # (any member would do, the same for all: any sorting order).
-    order = argsort(h, stable=False)
-    hs = h  # (sorted in place by the argsort)
-    start = np.flatnonzero(np.r_[True, hs[1:] != hs[:-1]])
+    order = argsort(h, stable=False)  # (h sorted in place)
+    start = np.flatnonzero(np.r_[True, h[1:] != h[:-1]])
     rep = np.empty(len(h), np.int64)
     rep[order] = order[np.repeat(start, np.diff(np.r_[start, len(h)]))]
     if np.array_equal(bits[rep], bits):

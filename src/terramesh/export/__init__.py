@@ -121,10 +121,11 @@ def write_bytes(paths, n_tets: int, per_tet: int | None = None) -> int:
 
 def check_write_memory(paths, n_tets: int, per_tet: int | None = None) -> None:
     """Refuse, before writing, outputs whose writers would not fit in the memory available."""
-    from terramesh.resources import available_memory
+    from terramesh.resources import short_of
 
-    need, avail = write_bytes(paths, n_tets, per_tet), available_memory()
-    if avail is not None and need > 0.9 * avail:
+    need = write_bytes(paths, n_tets, per_tet)
+    avail = short_of(need)
+    if avail is not None:
         worst = max(paths, key=lambda p: WRITE_BYTES_PER_TET.get(Path(p).suffix.lower(), MESHIO_BYTES_PER_TET))
         raise InputError(
             f"expected outputs that can be written in the memory available, found '{worst}' needing about "

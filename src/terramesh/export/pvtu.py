@@ -124,7 +124,7 @@ def _check_read_memory(path: Path, pieces: list) -> None:
     counted from each piece's header (``NumberOfCells``, in the file's first bytes)."""
     import re
 
-    from terramesh.resources import available_memory
+    from terramesh.resources import short_of
 
     tets = 0
     for p in pieces:
@@ -132,8 +132,9 @@ def _check_read_memory(path: Path, pieces: list) -> None:
             with open(p, "rb") as f:
                 m = re.search(rb'NumberOfCells="(\d+)"', f.read(1 << 16))
             tets += int(m.group(1)) if m else 0
-    need, avail = READ_BYTES_PER_TET * tets, available_memory()
-    if avail is not None and need > 0.9 * avail:
+    need = READ_BYTES_PER_TET * tets
+    avail = short_of(need)
+    if avail is not None:
         raise InputError(
             f"expected a partitioned mesh this machine can assemble, found '{Path(path).name}' of {tets:,} tets needing about "
             f"{need / 1e9:.1f} GB with {avail / 1e9:.1f} GB available; read its pieces one by one (e.g. ParaView) or free memory"

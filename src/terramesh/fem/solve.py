@@ -248,11 +248,11 @@ FE_BASE_BYTES = 400e6
 
 def check_memory(n_tets: int, degree: int) -> None:
     """Refuse, before assembling, a solve that cannot fit in the memory available."""
-    from terramesh.resources import available_memory
+    from terramesh.resources import short_of
 
     need = FE_BASE_BYTES + n_tets * FE_BYTES_PER_TET.get(degree, FE_BYTES_PER_TET[2])
-    avail = available_memory()
-    if avail is not None and need > 0.9 * avail:
+    avail = short_of(need)
+    if avail is not None:
         raise InputError(
             f"expected an FE problem that fits in memory, found {n_tets:,} tets at degree {degree} needing about "
             f"{need / 1e9:.1f} GB with {avail / 1e9:.1f} GB available; mesh coarser"
