@@ -9,7 +9,8 @@ three its pairs gave 1.2-2.1x — and a real run gives each worker many tiles), 
 uniform lattice (20 layers; ``--lattice graded``: the default lattice) through the CLI on a
 LocalCluster of W single-threaded worker processes; throughput = tets / seconds of the tile
 pass (and of the whole process), peak RSS of each worker from its tiles' reports; ``--repeat``
-pairs of runs (1 then 2 workers, interleaved: the shared machine's slow phases fall on both),
+pairs of runs (1 and 2 workers, interleaved, the order alternating: the shared machine's slow
+phases fall on both, and neither always follows the other),
 the ratio that of the median rates — one pair alone gave 1.24x to 1.90x in one afternoon here,
 the 1-worker tile taking 2.5 s or 3.9 s. ``--study-area``
 also builds a synthetic DEM of the paper's block at 3" (270 x 140 km at 90 m: 1557 x 3001
@@ -65,6 +66,7 @@ def main(argv=None):
     ap.add_argument("--layers", type=int, default=20)
     ap.add_argument("--repeat", type=int, default=3, help="pairs of weak-scaling runs (medians)")
     ap.add_argument("--tiles-per-worker", type=int, default=3)
+    ap.add_argument("--settle", type=float, default=0.0, help="seconds idle before each weak-scaling run (outside the clock)")
     ap.add_argument("--study-area", action="store_true")
     ap.add_argument("--study-tiles", type=int, nargs=2, default=(8, 4))
     ap.add_argument("--lattice", choices=("uniform", "graded"), default="uniform")
@@ -82,9 +84,13 @@ def main(argv=None):
         k = args.tiles_per_worker
         cols = {w: (args.n - 1) * k * w + 1 for w in (1, 2)}
         dems = {w: write_rect_dem(t / f"d{w}.tif", args.n, cols[w], seed=w) for w in (1, 2)}
-        for _ in range(args.repeat):
-            for w in (1, 2):
+        for i in range(args.repeat):
+            # (the order alternates: a run after a two-worker run finds twice the memory the
+            # last one freed still warm — the host has not taken it back yet — so "1 then 2"
+            # every time handed the one-worker runs the warmer machine)
+            for w in (1, 2) if i % 2 == 0 else (2, 1):
                 os.sync()  # (the last run's pieces written out before the clock starts)
+                time.sleep(args.settle)
                 r = tiled_run(dems[w], t / f"w{w}.pvtu", (k * w, 1), w, args.layers, args.lattice)
                 r.update(workers=w, dem=[args.n, cols[w]], tiles_per_worker=k, rate=r["tets"] / r["seconds"]["tiles"])
                 rows["weak"].append(r)
@@ -98,7 +104,8 @@ def main(argv=None):
         med = {w: statistics.median(r["rate"] for r in rows["weak"] if r["workers"] == w) for w in (1, 2)}
         med_wall = {w: statistics.median(r["tets"] / r["wall"] for r in rows["weak"] if r["workers"] == w) for w in (1, 2)}
         rows["weak_ratio"], rows["weak_ratio_wall"] = med[2] / med[1], med_wall[2] / med_wall[1]
-        pairs = [b["rate"] / a["rate"] for a, b in zip(rows["weak"][::2], rows["weak"][1::2], strict=True)]
+        by = {w: [r["rate"] for r in rows["weak"] if r["workers"] == w] for w in (1, 2)}
+        pairs = [b / a for a, b in zip(by[1], by[2], strict=True)]
         rows["weak_ratio_pairs"] = pairs
         print(
             f"throughput with 2 workers (median rates of {args.repeat}): {rows['weak_ratio']:.2f}x (tile pass), "

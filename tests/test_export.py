@@ -381,3 +381,80 @@ def test_fast_text_is_exactly_printf(monkeypatch, chunks):
     fields = [f for line in text.splitlines() for f in line.split(", ")[1:]]
     back = np.array([float(f) for f in fields]).reshape(-1, 3)
     assert np.array_equal(back, x) and np.array_equal(np.signbit(back), np.signbit(x)) and max(map(len, fields)) <= 20
+
+
+def _streamed(path, data: bytes, cuts) -> bool:
+    """``data`` written through a StreamingFile in pieces cut at ``cuts``; whether it went direct."""
+    from terramesh.export._direct import StreamingFile
+
+    with StreamingFile(path) as f:
+        for a, b in zip([0, *cuts], [*cuts, len(data)], strict=True):
+            assert f.write(memoryview(data)[a:b]) == b - a
+    return f.direct
+
+
+@pytest.mark.parametrize("extra", [0, 1, 4095, 4096, 4097, -1])
+def test_streaming_files_hold_exactly_the_bytes_written(tmp_path, monkeypatch, extra):
+    """A tiled run's pieces go past the page cache (O_DIRECT: whole aligned blocks, the last
+    padded, the file then cut back): the file holds exactly the bytes written, at every length
+    about a block and a stage, however the writes are cut."""
+    from terramesh.export import _direct
+
+    monkeypatch.setattr(_direct, "STAGE", 1 << 16)  # (several stages in a small file)
+    rng = np.random.default_rng(extra + 2)
+    for n in (0, 1, 100, 4096 + extra, (1 << 16) + extra, 3 * (1 << 16) + extra):
+        if n < 0:
+            continue
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        cuts = np.sort(rng.integers(0, n + 1, 7)).tolist()
+        p = tmp_path / f"s{n}.bin"
+        _streamed(p, data, cuts)
+        assert p.read_bytes() == data, n
+
+
+def test_streaming_files_fall_back_to_the_page_cache(tmp_path, monkeypatch):
+    """A file system that refuses O_DIRECT at the open (tmpfs before Linux 6.6, some FUSE) or
+    at a write (a device with larger blocks) gets the same bytes through the page cache; other
+    errors (a full disk) are raised, and a failed write leaves what was staged unwritten."""
+    import errno
+    import os
+
+    from terramesh.export import _direct
+
+    if not getattr(os, "O_DIRECT", 0):
+        pytest.skip("no O_DIRECT on this system: every StreamingFile is buffered (test_streaming_files_hold_... covers it)")
+    monkeypatch.setattr(_direct, "STAGE", 1 << 16)
+    data = np.random.default_rng(3).integers(0, 256, 5 * (1 << 16) + 123, dtype=np.uint8).tobytes()
+    real_open, real_write = os.open, os.write
+
+    def no_direct_open(path, flags, *a):
+        if flags & os.O_DIRECT:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return real_open(path, flags, *a)
+
+    monkeypatch.setattr(os, "open", no_direct_open)
+    assert not _streamed(tmp_path / "a.bin", data, [10, 70_000])
+    assert (tmp_path / "a.bin").read_bytes() == data
+    monkeypatch.setattr(os, "open", real_open)
+    calls = []
+
+    def refuse_the_second(fd, buf):
+        calls.append(len(buf))
+        if len(calls) == 2:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return real_write(fd, buf)
+
+    monkeypatch.setattr(os, "write", refuse_the_second)
+    direct_here = _streamed(tmp_path / "b.bin", data, [1, 2, 200_000])
+    assert (tmp_path / "b.bin").read_bytes() == data
+    assert len(calls) > 2 and not direct_here  # (direct until the refusal, buffered after it)
+
+    def full(fd, buf):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "write", full)
+    with pytest.raises(OSError) as err:
+        _streamed(tmp_path / "c.bin", data, [])
+    assert err.value.errno == errno.ENOSPC
+    monkeypatch.setattr(os, "write", real_write)
+    assert (tmp_path / "c.bin").stat().st_size == 0  # (nothing staged was written after the error)

@@ -479,7 +479,9 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
     name = f"{plan.name}_{k}.vtu"
     # (vtu.write places the piece whole: a retried tile replaces it, never mixes with it)
     point_data = {"GlobalNodeId": gn, "vtkGhostType": ghost}
-    vtu.write(piece, Path(plan.folder) / name, overwrite=True, point_data=point_data, cell_data={"GlobalCellId": gt}, faces=False)
+    # (past the worker's page cache: no one here reads the piece again — export._direct)
+    cell_data = {"GlobalCellId": gt}
+    vtu.write(piece, Path(plan.folder) / name, overwrite=True, point_data=point_data, cell_data=cell_data, faces=False, direct=True)
     q = report.stats.get("quality", {})
     return {
         "tile": (a, b),
@@ -948,7 +950,7 @@ def _run(config, out: Path, folder: Path, grid_file: Path, progress, msh: list) 
             t = time.perf_counter()
             futures = client.map(build_tile, [plan] * len(plan.tiles), *zip(*plan.tiles, strict=True), pure=False)
             try:
-                results = client.gather(futures)
+                results = _summaries(futures)
             except (InputError, MeshingError):
                 raise
             except Exception as exc:  # (a worker lost past Dask's retries, a tile's own failure)
@@ -966,6 +968,20 @@ def _run(config, out: Path, folder: Path, grid_file: Path, progress, msh: list) 
             with atomic(out, config.overwrite) as tmp_out:
                 tmp_out.write_text(pvtu.pvtu_xml(folder.name, [r["name"] for r in results]), encoding="utf-8")
     return _result(out, folder, plan, checks, results, seconds, n_workers)
+
+
+def _summaries(futures: list) -> list:
+    """The tiles' summaries, in the futures' order, each fetched as its tile finishes (while
+    the others still run): ``client.gather`` waits for every tile and only then moves their
+    summaries — the block's boundary faces among them, ~80 MB a 15 M-tet tile — all after the
+    last tile. A tile's error is raised as it arrives."""
+    from distributed import as_completed
+
+    where = {f.key: k for k, f in enumerate(futures)}
+    results = [None] * len(futures)
+    for future, summary in as_completed(futures, with_results=True):
+        results[where[future.key]] = summary
+    return results
 
 
 def _first_pass(config, plan: TilePlan, client) -> TilePlan:

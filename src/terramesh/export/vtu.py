@@ -31,6 +31,7 @@ import numpy as np
 from terramesh.check.topology import marked
 from terramesh.errors import InputError, MeshingError
 from terramesh.export._atomic import atomic, transaction
+from terramesh.export._direct import StreamingFile
 from terramesh.export._meta import crs_wkt, meta_json, parse_meta
 from terramesh.records import TetMesh, index_dtype
 from terramesh.resources import release_freed_memory
@@ -174,8 +175,9 @@ def _encode(arrays, zl: bool, level: int) -> dict:
     return encoded
 
 
-def _write_grid(path, overwrite, *, field, points, cells, pdata, cdata, n_points, n_cells, zl, level, scalars) -> None:
-    """One VTK XML unstructured grid: ``cells`` = [connectivity, offsets, types] arrays."""
+def _write_grid(path, overwrite, *, field, points, cells, pdata, cdata, n_points, n_cells, zl, level, scalars, direct=False) -> None:
+    """One VTK XML unstructured grid: ``cells`` = [connectivity, offsets, types] arrays
+    (``direct``: past the page cache, :class:`~terramesh.export._direct.StreamingFile`)."""
     arrays = [*field, points, *cells, *pdata, *cdata]
     # Offsets within the appended block need each array's stored size: for zlib that is only
     # known after compressing, so compressed arrays are produced first and kept.
@@ -216,7 +218,7 @@ def _write_grid(path, overwrite, *, field, points, cells, pdata, cdata, n_points
         + "    </Piece>\n  </UnstructuredGrid>\n"
         '  <AppendedData encoding="raw">\n   _'
     )
-    with atomic(path, overwrite) as tmp, open(tmp, "wb", buffering=0) as f:
+    with atomic(path, overwrite) as tmp, StreamingFile(tmp) if direct else open(tmp, "wb", buffering=0) as f:
         f.write(header.encode("utf-8"))
         for arr in arrays:
             if zl:
@@ -252,6 +254,7 @@ def write(
     cell_data: dict | None = None,
     face_data: dict | None = None,
     faces: bool = True,
+    direct: bool = False,
 ) -> list[Path]:
     """Write ``path`` (.vtu, the tets) and, with ``faces``, ``OUT_faces.vtu`` (the tagged faces).
 
@@ -271,6 +274,9 @@ def write(
         ``mesh.boundary_faces`` order.
     faces : bool
         Write the companion (default). False: the volume file only (e.g. a partition's piece).
+    direct : bool
+        Write the volume file past the page cache where the file system allows it (a tiled
+        run's pieces: :mod:`terramesh.export._direct`); the bytes are the same.
 
     Returns
     -------
@@ -306,7 +312,7 @@ def write(
             release_freed_memory()
         _write_grid(
             path, overwrite, field=field, points=points, cells=cells, pdata=pdata, cdata=cdata,
-            n_points=mesh.n_points, n_cells=nt, zl=zl, level=level, scalars="material",
+            n_points=mesh.n_points, n_cells=nt, zl=zl, level=level, scalars="material", direct=direct,
         )  # fmt: skip
     return [path, companion] if faces else [path]
 
