@@ -12,12 +12,17 @@ pass (and of the whole process), peak RSS of each worker from its tiles' reports
 pairs of runs (1 and 2 workers, interleaved, the order alternating: the shared machine's slow
 phases fall on both, and neither always follows the other),
 the ratio that of the median rates — one pair alone gave 1.24x to 1.90x in one afternoon here,
-the 1-worker tile taking 2.5 s or 3.9 s. ``--study-area``
+the 1-worker tile taking 2.5 s or 3.9 s. Each run starts ``--settle`` seconds (default 8) after
+the last one's end, outside the clock: this VM hands memory freed for ~2 s back to its host
+(free page reporting), and a page it must supply again costs ~2 s a GB to touch — a run
+straight after a two-worker run found twice the memory a one-worker run leaves still warm, so
+back to back the order of the runs, not the workers, set part of the ratio; settled, every run
+starts cold. The tiles' stages (build, validate, write) are in the JSON. ``--study-area``
 also builds a synthetic DEM of the paper's block at 3" (270 x 140 km at 90 m: 1557 x 3001
 pixels) in ``--study-tiles`` tiles with 2 workers and reports it.
 
-    python bench/bench_tiles.py [--n 385] [--repeat 3] [--tiles-per-worker 3] [--study-area] [--study-tiles 8 4]
-                                [--layers 20] [--lattice graded]
+    python bench/bench_tiles.py [--n 385] [--repeat 3] [--tiles-per-worker 3] [--settle 8] [--study-area]
+                                [--study-tiles 8 4] [--layers 20] [--lattice graded]
 
 Prints a table, writes bench/results/tiles.json (tiles_graded.json for the graded lattice).
 """
@@ -56,6 +61,7 @@ def tiled_run(dem: Path, out: Path, tiles: tuple[int, int], workers: int, layers
     r["wall"] = wall
     r["tile_peak_rss"] = [t["peak_rss"] for t in rep["tiles"]]
     r["tile_seconds"] = [t["seconds"] for t in rep["tiles"]]
+    r["tile_stages"] = [t["stages"] for t in rep["tiles"]]
     r["disk_bytes"] = sum(p.stat().st_size for p in out.with_suffix("").iterdir()) + out.stat().st_size
     return r
 
@@ -66,7 +72,7 @@ def main(argv=None):
     ap.add_argument("--layers", type=int, default=20)
     ap.add_argument("--repeat", type=int, default=3, help="pairs of weak-scaling runs (medians)")
     ap.add_argument("--tiles-per-worker", type=int, default=3)
-    ap.add_argument("--settle", type=float, default=0.0, help="seconds idle before each weak-scaling run (outside the clock)")
+    ap.add_argument("--settle", type=float, default=8.0, help="seconds idle before each weak-scaling run (outside the clock)")
     ap.add_argument("--study-area", action="store_true")
     ap.add_argument("--study-tiles", type=int, nargs=2, default=(8, 4))
     ap.add_argument("--lattice", choices=("uniform", "graded"), default="uniform")

@@ -430,28 +430,18 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
     from terramesh.check.geometry import volume_under
     from terramesh.check.topology import marked
     from terramesh.export import vtu
-    from terramesh.input.grid import Grid
     from terramesh.records import TAG_IDS
-    from terramesh.surface import triangulate_surface
-    from terramesh.volume.shell import close_shell
-    from terramesh.volume.uniform import tetrahedralize
 
     t0 = time.perf_counter()
     i0, i1, j0, j1 = int(plan.ix[a]), int(plan.ix[a + 1]), int(plan.iy[b]), int(plan.iy[b + 1])
     if plan.lattice == "graded":
         mesh, grid, surface, gn, gt, ci, cj = _graded_tile(plan, a, b)
-        report = validate(mesh, grid=grid)  # (the graded lattice's walls are not the uniform shell's)
+        shell = None  # (the graded lattice's walls are not the uniform shell's)
     else:
-        z = read_tile(plan, a, b)
-        grid = Grid(plan.x[i0 : i1 + 1], plan.y[j0 : j1 + 1], z, plan.crs_wkt, {"resampling": "none (pixel centres)"})
-        surface = triangulate_surface(grid, diagonal=plan.diagonal)
-        shell = close_shell(surface, plan.layering)
-        mesh = tetrahedralize(shell, materials={1: plan.material})
-        report = validate(mesh, shell=shell, grid=grid)
-        L = plan.layering.n_layers
-        gn, gt = _global_ids(plan, a, b, L, mesh.n_tets)
-        ci, cj = np.divmod(np.arange(mesh.n_points) // (L + 1), j1 - j0 + 1)
-        ci, cj = ci + i0, cj + j0
+        mesh, grid, surface, shell, gn, gt, ci, cj = _uniform_tile(plan, a, b)
+    stages = {"build": time.perf_counter() - t0}
+    report = validate(mesh, shell=shell, grid=grid)
+    stages["validate"] = report.stats["seconds"]
     k = a * (len(plan.iy) - 1) + b
     # Ghosts: nodes a lower piece holds too (its copy is the owner's).
     ghost = (_owner_piece(plan, ci, cj) < k).astype(np.uint8)
@@ -481,7 +471,9 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
     point_data = {"GlobalNodeId": gn, "vtkGhostType": ghost}
     # (past the worker's page cache: no one here reads the piece again — export._direct)
     cell_data = {"GlobalCellId": gt}
+    t = time.perf_counter()
     vtu.write(piece, Path(plan.folder) / name, overwrite=True, point_data=point_data, cell_data=cell_data, faces=False, direct=True)
+    stages["write"] = time.perf_counter() - t
     q = report.stats.get("quality", {})
     return {
         "tile": (a, b),
@@ -502,8 +494,29 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
         "face_xyz": np.take(mesh.points, used, axis=0),
         "interfaces": interfaces,
         "seconds": time.perf_counter() - t0,
+        "stages": stages,
         "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
     }
+
+
+def _uniform_tile(plan: TilePlan, a: int, b: int):
+    """Tile (a, b)'s uniform lattice: (mesh, grid, surface, shell, global node ids, global tet
+    ids, grid column i and j of each node)."""
+    from terramesh.input.grid import Grid
+    from terramesh.surface import triangulate_surface
+    from terramesh.volume.shell import close_shell
+    from terramesh.volume.uniform import tetrahedralize
+
+    i0, i1, j0, j1 = int(plan.ix[a]), int(plan.ix[a + 1]), int(plan.iy[b]), int(plan.iy[b + 1])
+    z = read_tile(plan, a, b)
+    grid = Grid(plan.x[i0 : i1 + 1], plan.y[j0 : j1 + 1], z, plan.crs_wkt, {"resampling": "none (pixel centres)"})
+    surface = triangulate_surface(grid, diagonal=plan.diagonal)
+    shell = close_shell(surface, plan.layering)
+    mesh = tetrahedralize(shell, materials={1: plan.material})
+    L = plan.layering.n_layers
+    gn, gt = _global_ids(plan, a, b, L, mesh.n_tets)
+    ci, cj = np.divmod(np.arange(mesh.n_points) // (L + 1), j1 - j0 + 1)
+    return mesh, grid, surface, shell, gn, gt, ci + i0, cj + j0
 
 
 def _graded_tile(plan: TilePlan, a: int, b: int):
@@ -1046,7 +1059,7 @@ def _result(out: Path, folder: Path, plan: TilePlan, checks: dict, results: list
     for r in results:
         for d, v in r["below"].items():
             below[d] = below.get(d, 0.0) + v
-    keys = ("tile", "piece", "nodes", "tets", "valid", "failed", "seconds", "peak_rss", "min_dihedral_deg")
+    keys = ("tile", "piece", "nodes", "tets", "valid", "failed", "seconds", "stages", "peak_rss", "min_dihedral_deg")
     return TiledResult(
         [out, folder],
         _want(plan)["nodes"],
