@@ -62,6 +62,7 @@ def tiled_run(dem: Path, out: Path, tiles: tuple[int, int], workers: int, layers
     r["tile_peak_rss"] = [t["peak_rss"] for t in rep["tiles"]]
     r["tile_seconds"] = [t["seconds"] for t in rep["tiles"]]
     r["tile_stages"] = [t["stages"] for t in rep["tiles"]]
+    r["tile_workers"] = [t["worker"] for t in rep["tiles"]]
     r["disk_bytes"] = sum(p.stat().st_size for p in out.with_suffix("").iterdir()) + out.stat().st_size
     return r
 
@@ -73,6 +74,7 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3, help="pairs of weak-scaling runs (medians)")
     ap.add_argument("--tiles-per-worker", type=int, default=3)
     ap.add_argument("--settle", type=float, default=8.0, help="seconds idle before each weak-scaling run (outside the clock)")
+    ap.add_argument("--warm", type=float, default=0.0, help="GB a process touches and frees right before each run (after --settle)")
     ap.add_argument("--study-area", action="store_true")
     ap.add_argument("--study-tiles", type=int, nargs=2, default=(8, 4))
     ap.add_argument("--lattice", choices=("uniform", "graded"), default="uniform")
@@ -97,6 +99,9 @@ def main(argv=None):
             for w in (1, 2) if i % 2 == 0 else (2, 1):
                 os.sync()  # (the last run's pieces written out before the clock starts)
                 time.sleep(args.settle)
+                if args.warm:  # (pages the host has just supplied, freed: the next run's first ones)
+                    n = int(args.warm * 1e9 / 8)
+                    subprocess.run([sys.executable, "-c", f"import numpy as np; np.ones({n})"], check=True)
                 r = tiled_run(dems[w], t / f"w{w}.pvtu", (k * w, 1), w, args.layers, args.lattice)
                 r.update(workers=w, dem=[args.n, cols[w]], tiles_per_worker=k, rate=r["tets"] / r["seconds"]["tiles"])
                 rows["weak"].append(r)

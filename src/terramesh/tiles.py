@@ -47,6 +47,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -424,12 +425,13 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
 
     Returns the tile's summary for the driver: sizes, validation, volume, quality, its
     interface walls and its share of the block's boundary faces (global ids), peak memory."""
+    import os
     import resource
+    import socket
 
     from terramesh.check import validate
     from terramesh.check.geometry import volume_under
     from terramesh.check.topology import marked
-    from terramesh.export import vtu
     from terramesh.records import TAG_IDS
 
     t0 = time.perf_counter()
@@ -440,40 +442,41 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
     else:
         mesh, grid, surface, shell, gn, gt, ci, cj = _uniform_tile(plan, a, b)
     stages = {"build": time.perf_counter() - t0}
-    report = validate(mesh, shell=shell, grid=grid)
-    stages["validate"] = report.stats["seconds"]
     k = a * (len(plan.iy) - 1) + b
     # Ghosts: nodes a lower piece holds too (its copy is the owner's).
     ghost = (_owner_piece(plan, ci, cj) < k).astype(np.uint8)
-    # Faces: the tile's walls on the block's walls, top and bottom go to the faces file; the
-    # walls on tile lines are the interfaces its neighbours must match.
-    F, tags = np.asarray(mesh.boundary_faces), np.asarray(mesh.face_tags)
-    inner = {
-        TAG_IDS["west"]: i0 > 0,
-        TAG_IDS["east"]: i1 < len(plan.x) - 1,
-        TAG_IDS["south"]: j0 > 0,
-        TAG_IDS["north"]: j1 < len(plan.y) - 1,
-    }
-    on_line = np.zeros(len(F), bool)
-    interfaces = {}
-    for tag, is_inner in inner.items():
-        sel = tags == tag
-        if is_inner:
-            on_line |= sel
-            nodes = marked(F[sel], mesh.n_points)
-            interfaces[int(tag)] = {"faces": gn[F[sel]], "nodes": gn[nodes], "xyz": np.take(mesh.points, nodes, axis=0)}
-    keep = ~on_line
-    outer = F[keep]
-    used = marked(outer, mesh.n_points)
     piece = replace(mesh, boundary_faces=np.zeros((0, 3), np.int64), face_tags=np.zeros(0, np.int32), meta=dict(plan.meta or {}))
     name = f"{plan.name}_{k}.vtu"
-    # (vtu.write places the piece whole: a retried tile replaces it, never mixes with it)
-    point_data = {"GlobalNodeId": gn, "vtkGhostType": ghost}
-    # (past the worker's page cache: no one here reads the piece again — export._direct)
-    cell_data = {"GlobalCellId": gt}
-    t = time.perf_counter()
-    vtu.write(piece, Path(plan.folder) / name, overwrite=True, point_data=point_data, cell_data=cell_data, faces=False, direct=True)
-    stages["write"] = time.perf_counter() - t
+    # The piece is written on a thread while the tile is validated (past the worker's page
+    # cache, export._direct: the thread mostly waits for the device, so the core is the
+    # validation's), as a single-machine run writes beside its validation; vtu.write places
+    # the piece whole, so a retried tile replaces it and never mixes with it, and a tile that
+    # fails takes the run's folder with it.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="terramesh-piece") as pool:
+        writing = pool.submit(_write_piece, piece, Path(plan.folder) / name, {"GlobalNodeId": gn, "vtkGhostType": ghost}, gt)
+        report = validate(mesh, shell=shell, grid=grid)
+        stages["validate"] = report.stats["seconds"]
+        # Faces: the tile's walls on the block's walls, top and bottom go to the faces file;
+        # the walls on tile lines are the interfaces its neighbours must match.
+        F, tags = np.asarray(mesh.boundary_faces), np.asarray(mesh.face_tags)
+        inner = {
+            TAG_IDS["west"]: i0 > 0,
+            TAG_IDS["east"]: i1 < len(plan.x) - 1,
+            TAG_IDS["south"]: j0 > 0,
+            TAG_IDS["north"]: j1 < len(plan.y) - 1,
+        }
+        on_line = np.zeros(len(F), bool)
+        interfaces = {}
+        for tag, is_inner in inner.items():
+            sel = tags == tag
+            if is_inner:
+                on_line |= sel
+                nodes = marked(F[sel], mesh.n_points)
+                interfaces[int(tag)] = {"faces": gn[F[sel]], "nodes": gn[nodes], "xyz": np.take(mesh.points, nodes, axis=0)}
+        keep = ~on_line
+        outer = F[keep]
+        used = marked(outer, mesh.n_points)
+        stages["write"] = writing.result()
     q = report.stats.get("quality", {})
     return {
         "tile": (a, b),
@@ -495,8 +498,19 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
         "interfaces": interfaces,
         "seconds": time.perf_counter() - t0,
         "stages": stages,
+        "worker": f"{socket.gethostname()}:{os.getpid()}",
         "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
     }
+
+
+def _write_piece(piece, path: Path, point_data: dict, cell_ids: np.ndarray) -> float:
+    """A tile's piece (the volume only, its ids as VTK's global ids), past the page cache; its
+    seconds."""
+    from terramesh.export import vtu
+
+    t = time.perf_counter()
+    vtu.write(piece, path, overwrite=True, point_data=point_data, cell_data={"GlobalCellId": cell_ids}, faces=False, direct=True)
+    return time.perf_counter() - t
 
 
 def _uniform_tile(plan: TilePlan, a: int, b: int):
@@ -1059,7 +1073,7 @@ def _result(out: Path, folder: Path, plan: TilePlan, checks: dict, results: list
     for r in results:
         for d, v in r["below"].items():
             below[d] = below.get(d, 0.0) + v
-    keys = ("tile", "piece", "nodes", "tets", "valid", "failed", "seconds", "stages", "peak_rss", "min_dihedral_deg")
+    keys = ("tile", "piece", "nodes", "tets", "valid", "failed", "seconds", "stages", "worker", "peak_rss", "min_dihedral_deg")
     return TiledResult(
         [out, folder],
         _want(plan)["nodes"],
