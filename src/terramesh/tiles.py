@@ -1008,6 +1008,7 @@ def _summaries(futures: list) -> list:
     results = [None] * len(futures)
     for future, summary in as_completed(futures, with_results=True):
         results[where[future.key]] = summary
+        future.release()  # (the worker lets go of its copy: a worker's tiles' summaries added up)
     return results
 
 
