@@ -13,11 +13,14 @@ pairs of runs (1 and 2 workers, interleaved, the order alternating: the shared m
 phases fall on both, and neither always follows the other),
 the ratio that of the median rates — one pair alone gave 1.24x to 1.90x in one afternoon here,
 the 1-worker tile taking 2.5 s or 3.9 s. Each run starts ``--settle`` seconds (default 8) after
-the last one's end, outside the clock: this VM hands memory freed for ~2 s back to its host
-(free page reporting), and a page it must supply again costs ~2 s a GB to touch — a run
+the last one's end, outside the clock: this VM hands freed memory back to its host (free page
+reporting, from ~2 s after the free, ~0.1-0.2 GB/s: of 3 GB freed, ~1-1.5 GB are still warm
+after 8 s, none after 30 s), and a page it must supply again costs ~2 s a GB to touch — a run
 straight after a two-worker run found twice the memory a one-worker run leaves still warm, so
-back to back the order of the runs, not the workers, set part of the ratio; settled, every run
-starts cold. The tiles' stages (build, validate, write) are in the JSON. ``--study-area``
+back to back the order of the runs, not the workers, set part of the ratio; settled, most of
+the last run's memory is cold again. ``--warm GB`` has a process touch and free that much right
+before each run instead (with ``--settle 30``: every run starts warm). The tiles' stages (build,
+validate, write) and workers are in the JSON. ``--study-area``
 also builds a synthetic DEM of the paper's block at 3" (270 x 140 km at 90 m: 1557 x 3001
 pixels) in ``--study-tiles`` tiles with 2 workers and reports it.
 
