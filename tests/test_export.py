@@ -413,7 +413,7 @@ def test_streaming_files_hold_exactly_the_bytes_written(tmp_path, monkeypatch, e
 
 
 def test_streaming_files_fall_back_to_the_page_cache(tmp_path, monkeypatch):
-    """A file system that refuses O_DIRECT at the open (tmpfs before Linux 6.6, some FUSE) or
+    """A file system that refuses O_DIRECT at the open (tmpfs on older kernels, some FUSE) or
     at a write (a device with larger blocks) gets the same bytes through the page cache; other
     errors (a full disk) are raised, and a failed write leaves what was staged unwritten."""
     import errno

@@ -15,8 +15,8 @@ would make the run wait for it).
 ``O_DIRECT`` needs the buffer, the file offset and the length aligned to the device's
 logical block: the data is staged in a page-aligned buffer of :data:`STAGE` bytes written
 whole, the last block padded and the file cut back to its length. Where the file system
-refuses ``O_DIRECT`` (tmpfs before Linux 6.6, some FUSE and network file systems, systems
-without it) the same bytes are written through the page cache.
+refuses ``O_DIRECT`` (tmpfs on older kernels, some FUSE and network file systems, systems
+without it; this project's VMs' tmpfs takes it) the same bytes are written through the page cache.
 """
 
 from __future__ import annotations
@@ -57,7 +57,11 @@ class StreamingFile:
                 self.direct = False
         if self._fd is None:
             self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        self._buf = mmap.mmap(-1, STAGE)  # (page-aligned, as O_DIRECT needs)
+        try:
+            self._buf = mmap.mmap(-1, STAGE)  # (page-aligned, as O_DIRECT needs)
+        except BaseException:
+            os.close(self._fd)
+            raise
         self._view = memoryview(self._buf)
         self._n = 0  # bytes staged
         self._size = 0  # bytes written by the caller
