@@ -12,19 +12,20 @@ pass (and of the whole process), peak RSS of each worker from its tiles' reports
 pairs of runs (1 and 2 workers, interleaved, the order alternating: the shared machine's slow
 phases fall on both, and neither always follows the other),
 the ratio that of the median rates — one pair alone gave 1.24x to 1.90x in one afternoon here,
-the 1-worker tile taking 2.5 s or 3.9 s. Each run starts ``--settle`` seconds (default 8) after
+the 1-worker tile taking 2.5 s or 3.9 s. Each run starts ``--settle`` seconds (default 30) after
 the last one's end, outside the clock: this VM hands freed memory back to its host (free page
 reporting, from ~2 s after the free, ~0.1-0.2 GB/s: of 3 GB freed, ~1-1.5 GB are still warm
 after 8 s, none after 30 s), and a page it must supply again costs ~2 s a GB to touch — a run
 straight after a two-worker run found twice the memory a one-worker run leaves still warm, so
-back to back the order of the runs, not the workers, set part of the ratio; settled, most of
-the last run's memory is cold again. ``--warm GB`` has a process touch and free that much right
-before each run instead (with ``--settle 30``: every run starts warm). The tiles' stages (build,
+back to back the order of the runs, not the workers, set part of the ratio; after 30 s every
+run starts from the same state, all of its memory cold (graded, four pairs: 1.66-1.74x; with
+8 s, 1.35-1.87x). ``--warm GB`` has a process touch and free that much right before each run
+instead (every run starts warm, though the warm memory drains while it runs). The tiles' stages (build,
 validate, write) and workers are in the JSON. ``--study-area``
 also builds a synthetic DEM of the paper's block at 3" (270 x 140 km at 90 m: 1557 x 3001
 pixels) in ``--study-tiles`` tiles with 2 workers and reports it.
 
-    python bench/bench_tiles.py [--n 385] [--repeat 3] [--tiles-per-worker 3] [--settle 8] [--study-area]
+    python bench/bench_tiles.py [--n 385] [--repeat 3] [--tiles-per-worker 3] [--settle 30] [--study-area]
                                 [--study-tiles 8 4] [--layers 20] [--lattice graded]
 
 Prints a table, writes bench/results/tiles.json (tiles_graded.json for the graded lattice).
@@ -76,7 +77,7 @@ def main(argv=None):
     ap.add_argument("--layers", type=int, default=20)
     ap.add_argument("--repeat", type=int, default=3, help="pairs of weak-scaling runs (medians)")
     ap.add_argument("--tiles-per-worker", type=int, default=3)
-    ap.add_argument("--settle", type=float, default=8.0, help="seconds idle before each weak-scaling run (outside the clock)")
+    ap.add_argument("--settle", type=float, default=30.0, help="seconds idle before each weak-scaling run (outside the clock)")
     ap.add_argument("--warm", type=float, default=0.0, help="GB a process touches and frees right before each run (after --settle)")
     ap.add_argument("--study-area", action="store_true")
     ap.add_argument("--study-tiles", type=int, nargs=2, default=(8, 4))
