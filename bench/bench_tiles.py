@@ -19,7 +19,7 @@ after 8 s, none after 30 s), and a page it must supply again costs ~2 s a GB to 
 straight after a two-worker run found twice the memory a one-worker run leaves still warm, so
 back to back the order of the runs, not the workers, set part of the ratio; after 30 s every
 run starts from the same state, all of its memory cold (graded, four pairs: 1.66-1.74x; with
-8 s, 1.35-1.87x). ``--warm GB`` has a process touch and free that much right before each run
+8 s, 1.35-1.91x). ``--warm GB`` has a process touch and free that much right before each run
 instead (every run starts warm, though the warm memory drains while it runs). The tiles' stages (build,
 validate, write) and workers are in the JSON. ``--study-area``
 also builds a synthetic DEM of the paper's block at 3" (270 x 140 km at 90 m: 1557 x 3001
