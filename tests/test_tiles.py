@@ -72,6 +72,13 @@ def test_tiled_mesh_is_the_single_machine_mesh(tmp_path, capsys, rows, cols, til
     assert out["valid"] and all(c["passed"] for c in out["checks"].values()), out["checks"]
     assert out["tets"] == single.n_tets and out["nodes"] == single.n_points
     assert len(np.unique(parts)) == tiles[0] * tiles[1]
+    # The report gives each tile's stages' seconds, its worker and its peak memory.
+    rep = json.loads((tmp_path / "t.report.json").read_text())
+    assert sorted(tuple(t["tile"]) for t in rep["tiles"]) == [(a, b) for a in range(tiles[0]) for b in range(tiles[1])]
+    for t in rep["tiles"]:
+        assert set(t["stages"]) == {"build", "validate", "write"} and all(v > 0 for v in t["stages"].values()), t
+        assert t["stages"]["build"] + t["stages"]["validate"] <= t["seconds"] and t["peak_rss"] > 0
+    assert 1 <= len({t["worker"] for t in rep["tiles"]}) <= 2 and all(":" in t["worker"] for t in rep["tiles"])
     assert main(["check", str(tmp_path / "t.pvtu")]) == 0
     said = capsys.readouterr().out
     assert "VALID" in said and f"partitions {tiles[0] * tiles[1]}:" in said
