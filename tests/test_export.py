@@ -403,8 +403,6 @@ def test_streaming_files_hold_exactly_the_bytes_written(tmp_path, monkeypatch, e
     monkeypatch.setattr(_direct, "STAGE", 1 << 16)  # (several stages in a small file)
     rng = np.random.default_rng(extra + 2)
     for n in (0, 1, 100, 4096 + extra, (1 << 16) + extra, 3 * (1 << 16) + extra):
-        if n < 0:
-            continue
         data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
         cuts = np.sort(rng.integers(0, n + 1, 7)).tolist()
         p = tmp_path / f"s{n}.bin"

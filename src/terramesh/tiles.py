@@ -46,6 +46,10 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import shutil
+import socket
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
@@ -425,9 +429,7 @@ def build_tile(plan: TilePlan, a: int, b: int) -> dict:
 
     Returns the tile's summary for the driver: sizes, validation, volume, quality, its
     interface walls and its share of the block's boundary faces (global ids), peak memory."""
-    import os
     import resource
-    import socket
 
     from terramesh.check import validate
     from terramesh.check.geometry import volume_under
@@ -683,8 +685,6 @@ class _Client:
         self.client = self.cluster = None
 
     def __enter__(self):
-        import os
-
         from distributed import Client, LocalCluster
 
         if self.address:
@@ -883,9 +883,6 @@ def run_tiled(config, *, progress=None) -> TiledResult:
     MeshingError
         A tile that failed on every retry (no output is left).
     """
-    import os
-    import tempfile
-
     from terramesh.export import check_writable, pvtu
 
     outs = [Path(o) for o in config.output]
@@ -916,8 +913,6 @@ def run_tiled(config, *, progress=None) -> TiledResult:
     finally:
         Path(grid_file).unlink(missing_ok=True)  # (the driver's grid, when it made one: never left behind)
         if scratch is not None:
-            import shutil
-
             shutil.rmtree(scratch, ignore_errors=True)
 
 
@@ -925,8 +920,6 @@ def _gathered(out: Path, msh: list, overwrite: bool, keep: bool) -> list:
     """The ``.msh`` outputs from the pieces of ``out`` (read back and assembled on the driver,
     each tile a partition); when one fails, the ``.pvtu`` and its pieces (``keep``: asked for
     too) go with it: a run's outputs are all there or none."""
-    import shutil
-
     from terramesh.export import pvtu, read_partitions, transaction, write_mesh
 
     try:
