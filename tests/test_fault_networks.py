@@ -248,6 +248,26 @@ def test_split_faults_duplicate_each_side_and_keep_tips_shared(dem, tmp_path, ca
     assert main(["check", str(out), "-q"]) == 0
 
 
+def test_split_faults_on_the_uniform_lattice_leave_the_shell_whole(dem, tmp_path):
+    # The uniform lattice's validation compares the outer boundary with the shell: a split
+    # fault's two sides are faces of one tet each but inside the block, so they are not held
+    # to the shell (they were, and the split mesh came out INVALID: 'boundary_equals_shell').
+    from terramesh.cli.main import main
+
+    features = [({"name": "A"}, [[508_000, 4_205_000], [532_000, 4_225_000]])]
+    res = mesh(dem, tmp_path, features, lattice="uniform", vertical_faults=True, split_faults=True)
+    checks = res.report.checks
+    assert res.mesh.meta["split_faults"] and checks["boundary_equals_shell"].passed
+    sides = np.isin(res.mesh.face_tags, [res.mesh.tag_ids["fault_A"], res.mesh.tag_ids["fault_A_pos"]]).sum()
+    n_shell = len(res.shell.triangles)
+    assert (
+        f"{checks['boundary_tagged'].value - sides} boundary faces vs {n_shell} shell triangles" in checks["boundary_equals_shell"].message
+    )
+    out = tmp_path / "split_uniform.vtu"
+    args = ["mesh", str(dem), "--faults", str(tmp_path / "faults.geojson"), "--depth", "15000", "--fault-size", "500"]
+    assert main([*args, "--lattice", "uniform", "--vertical-faults", "--split-faults", "-o", str(out), "-q", "--no-report"]) == 0
+
+
 @pytest.mark.parametrize("dip", [90, 60])
 def test_horizon_offset_across_a_fault(dem, tmp_path, dip):
     # A layer base at -5 km and a fault crossing the block wall to wall with a 1 km throw:

@@ -27,14 +27,15 @@ from terramesh import compiled as C
 BLOCK = 2048
 
 
-def tet_measures(points, tets, lo: int, hi: int, vol, min_dih, max_dih, rr, ar) -> None:
+def tet_measures(points, tets, lo: int, hi: int, vol, min_dih, max_dih, rr, ar, *, parallel: bool = True) -> None:
     """Fill the (hi - lo,) float64 arrays ``vol`` (m³), ``min_dih``, ``max_dih`` (°), ``rr``,
     ``ar`` for tets ``lo:hi`` (index ``t - lo``) of ``tets`` (m, 4) int32 or int64, C-contiguous,
     on ``points`` (n, 3) float64; a non-positive tet gets min dihedral 0, radius ratio 0, aspect
     ratio inf. Each thread's piece in three steps: the C loop (the angles' cosines, clipped to
     [-1, 1]), NumPy's ``arccos`` of them to degrees (it lets go of the GIL too), then
     ``fix_angles`` (below 0.5° the six angles again as ``atan2(|n_i x n_j|, -n_i . n_j)``, a
-    non-positive tet's min 0) — so none of it waits on one core."""
+    non-positive tet's min 0) — so none of it waits on one core. With ``parallel`` off, all of
+    it on the calling thread (a caller that runs blocks on every core itself)."""
     f, pp, pt = C.fn("tet_measures_", tets), C.ptr(points, np.float64), C.ptr(tets, tets.dtype)
     outs = [C.ptr(a, np.float64) for a in (vol, min_dih, max_dih, rr, ar)]
     fix = C.fn("fix_angles_", tets)
@@ -48,18 +49,29 @@ def tet_measures(points, tets, lo: int, hi: int, vol, min_dih, max_dih, rr, ar) 
         fix(pp, pt, lo + a, b - a, *(C.ptr(x[a:b], np.float64) for x in (vol, min_dih, max_dih)))
         return 0
 
-    C.parallel(piece, hi - lo, align=BLOCK)
+    if parallel:
+        C.parallel(piece, hi - lo, align=BLOCK)
+    elif hi > lo and piece(0, hi - lo):
+        raise MemoryError("a compiled kernel could not allocate its work buffer")
 
 
-def block_summary(mn, mx, rr, ar, inv_d: float, inv_r: float, chunk: int, hist_d, hist_r, red) -> None:
+def block_summary(mn, mx, rr, ar, inv_d: float, inv_r: float, chunk: int, hist_d, hist_r, red, *, parallel: bool = True) -> None:
     """Histograms and extremes of a block's measures in one pass on every core: chunk c of
     ``chunk`` tets counts into row c of ``hist_d`` (min dihedral, bins of 1 / ``inv_d``°, the
     last bin open) and ``hist_r`` (radius ratio, bins of 1 / ``inv_r``, clipped at both ends)
     and writes ``red[c]`` = (min of mn, max of mx, min of rr, max of ar, sum of the finite ar).
     The same bins as NumPy's ``bincount`` of the truncated, clipped values (a test holds them;
-    NaN, never made by :func:`tet_measures`, would land in bin 0)."""
+    NaN, never made by :func:`tet_measures`, would land in bin 0). With ``parallel`` off, on
+    the calling thread."""
     f = C.fn("block_summary")
     pm, px, pr, pa = (C.ptr(a, np.float64) for a in (mn, mx, rr, ar))
     hd, hr, pred = C.ptr(hist_d, np.int64), C.ptr(hist_r, np.int64), C.ptr(red, np.float64)
     nd, nr = hist_d.shape[1], hist_r.shape[1]
-    C.parallel(lambda a, b: f(pm, px, pr, pa, len(mn), inv_d, inv_r, chunk, a, b, hd, nd, hr, nr, pred), len(red))
+
+    def chunks(a: int, b: int) -> None:
+        f(pm, px, pr, pa, len(mn), inv_d, inv_r, chunk, a, b, hd, nd, hr, nr, pred)
+
+    if parallel:
+        C.parallel(chunks, len(red))
+    else:
+        chunks(0, len(red))

@@ -14,6 +14,7 @@ percentiles are exact to the bin width without holding a value per tet.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -175,10 +176,13 @@ class QualityStats:
                 self.mat_worst[m] = min_dih[w]
                 self.mat_worst_tet[m] = first + w
 
-    def add(self, first: int, min_dih, max_dih, rr, ar, keep: int):
+    def add(self, first: int, min_dih, max_dih, rr, ar, keep: int, parallel: bool = True, below: float = math.inf):
         """Accumulate a block of tets ``first .. first + len(min_dih) - 1``: the histograms and
-        extremes in one compiled pass (:func:`._quality_kernel.block_summary`), the ``keep`` worst
-        tets by (min dihedral, id) — ties to the lower id, so the list is canonical."""
+        extremes in one compiled pass (:func:`._quality_kernel.block_summary`, on every core
+        unless ``parallel`` is off), the ``keep`` worst tets by (min dihedral, id) — ties to the
+        lower id, so the list is canonical. ``below``: the last of a full worst list of tets
+        before these (of lower ids), if the caller has one: no tet at or above it can be among
+        the worst, so it is not looked at."""
         n = len(min_dih)
         self.n += n
         if not n:
@@ -188,7 +192,7 @@ class QualityStats:
         hist_d = np.zeros((parts, len(self.dihedral_hist)), np.int64)
         hist_r = np.zeros((parts, len(self.ratio_hist)), np.int64)
         red = np.empty((parts, 5))
-        block_summary(min_dih, max_dih, rr, ar, 1 / DIHEDRAL_BIN, 1 / RATIO_BIN, chunk, hist_d, hist_r, red)
+        block_summary(min_dih, max_dih, rr, ar, 1 / DIHEDRAL_BIN, 1 / RATIO_BIN, chunk, hist_d, hist_r, red, parallel=parallel)
         self.dihedral_hist += hist_d.sum(axis=0)
         self.ratio_hist += hist_r.sum(axis=0)
         self.min_dihedral = min(self.min_dihedral, float(red[:, 0].min()))
@@ -198,8 +202,8 @@ class QualityStats:
         self.aspect_sum += math.fsum(red[:, 4].tolist())
         # The worst: once the list is full only tets strictly below its last can enter (a tie
         # would come after it: blocks arrive in id order), found in one pass.
-        full = len(self.worst) >= keep
-        cand = np.flatnonzero(min_dih < self.worst[-1][0]) if full else np.arange(n)
+        bound = min(self.worst[-1][0] if len(self.worst) >= keep else math.inf, below)
+        cand = np.flatnonzero(min_dih < bound) if bound < math.inf else np.arange(n)
         if len(cand) > keep:
             vals = min_dih[cand]
             kth = np.partition(vals, keep - 1)[keep - 1]
@@ -228,28 +232,56 @@ def mesh_quality(
 ) -> QualityStats:
     """Signed volumes (float64) and quality distributions of all tets, in one pass.
 
-    Each block of :data:`KBLOCK` tets is measured by a compiled loop on every core
-    (:mod:`._quality_kernel`, the same measures as :func:`tet_quality` in double precision;
-    ~4x faster than the threaded NumPy blocks it replaces) and accumulated into the
-    histograms. With ``materials`` (m,) the same pass also gathers per-material histograms,
-    volumes and worst tets. ``workers`` is kept for the callers; the kernels use their own threads (:mod:`terramesh.compiled`).
+    Each block of :data:`KBLOCK` tets is measured by a compiled loop (:mod:`._quality_kernel`,
+    the same measures as :func:`tet_quality` in double precision; ~4x faster than the threaded
+    NumPy blocks it replaces) and summarised into its own :class:`QualityStats`, whole blocks
+    on every core at once (:mod:`terramesh.compiled`'s threads), and the blocks' statistics
+    merged in block order as they come: the same numbers, to the last bit, as one block after
+    another. With ``materials`` (m,) the same pass also gathers per-material histograms,
+    volumes and worst tets. ``workers`` is kept for the callers.
+
+    (Whole blocks a thread, not each block cut among the threads: then each block's sums,
+    extremes and worst tets ran on one core while the other waited — 0.33 s of wall for 0.56 s
+    of CPU at 31 M tets, where one thread took 0.41 s.)
     """
     n_ids = int(materials.max()) + 1 if materials is not None and len(materials) else 0
     P = np.ascontiguousarray(points, dtype=np.float64)
     T = C.ids(tets)  # (C-contiguous int32 or int64: what the kernels read)
-    stats = QualityStats()
-    out = [np.empty(min(KBLOCK, len(T))) for _ in range(5)]
-    for lo in range(0, len(T), KBLOCK):
-        hi = min(lo + KBLOCK, len(T))
-        v, mn, mx, rr, ar = (o[: hi - lo] for o in out)
-        tet_measures(P, T, lo, hi, v, mn, mx, rr, ar)
-        stats.volume_parts.append(float(v.sum()))
-        stats.volume_min = min(stats.volume_min, float(v.min()))
-        stats.n_nonpositive += int(np.count_nonzero(v <= 0))
-        stats.add(lo, mn, mx, rr, ar, keep=keep)
-        if n_ids:
-            stats.add_materials(lo, materials[lo:hi].astype(np.int64), mn, v, n_ids)
-    return stats
+    lock = threading.Lock()
+    # (output buffers free for a thread; blocks done, waiting for those before them; the fold
+    # so far and the next block it takes)
+    spare, done, fold = [], {}, [QualityStats(), 0]
+
+    def blocks(b0: int, b1: int) -> None:
+        with lock:
+            out = spare.pop() if spare else None
+        if out is None:
+            out = [np.empty(min(KBLOCK, len(T))) for _ in range(5)]
+        try:
+            for b in range(b0, b1):
+                lo, hi = b * KBLOCK, min((b + 1) * KBLOCK, len(T))
+                v, mn, mx, rr, ar = (o[: hi - lo] for o in out)
+                tet_measures(P, T, lo, hi, v, mn, mx, rr, ar, parallel=False)
+                s = QualityStats(volume_parts=[float(v.sum())], volume_min=float(v.min()), n_nonpositive=int(np.count_nonzero(v <= 0)))
+                with lock:  # (the worst list merged so far bounds this block's: see add)
+                    w = fold[0].worst
+                    below = w[-1][0] if len(w) >= keep else math.inf
+                s.add(lo, mn, mx, rr, ar, keep=keep, parallel=False, below=below)
+                if n_ids:
+                    s.add_materials(lo, materials[lo:hi].astype(np.int64), mn, v, n_ids)
+                with lock:
+                    done[b] = s
+                    while fold[1] in done:  # (in block order: the float sums as one block after another)
+                        s = done.pop(fold[1])
+                        fold[0] = s if fold[1] == 0 else fold[0].merge(s, keep)
+                        fold[1] += 1
+        finally:
+            with lock:
+                spare.append(out)
+
+    n_blocks = -(-len(T) // KBLOCK)
+    C.parallel(blocks, n_blocks, pieces=n_blocks)
+    return fold[0]
 
 
 def quality_per_material(stats: QualityStats, points: np.ndarray, tets: np.ndarray, names: dict) -> dict:

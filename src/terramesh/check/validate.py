@@ -17,7 +17,8 @@ Checks (name -> what must hold):
                          piecewise-linear top surface (relative error <= 1e-12)
 ``walls_planar``         bottom faces at one z, west/east at one x, south/north at one y
 ``tags_named``           every face tag has a name; top/bottom/west/east/south/north present
-``boundary_equals_shell`` (with a shell) the outer boundary is the shell, by coordinates
+``boundary_equals_shell`` (with a shell) the outer boundary is the shell, by coordinates (the
+                         sides of split faults, outer faces inside the block, left out)
 ``top_on_dem``           (with a grid) top nodes lie on the DEM (<= 1e-6 m), and on a
                          structured surface they are exactly the grid's nodes
 """
@@ -146,24 +147,32 @@ def validate(
     P, T = mesh.points, mesh.tets
     faces, ftags = mesh.boundary_faces, mesh.face_tags
     several = len(mesh.materials) > 0 and mesh.materials.min() != mesh.materials.max()
-    qstats = mesh_quality(P, T, keep_worst, materials=mesh.materials if several else None) if quality else None
-    vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
-    checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
     split = bool(mesh.meta.get("split_faults"))
-    checks.update(_node_checks(P, T, _split_nodes(mesh) if split else None))
-    release_freed_memory()  # (the quality blocks' and hashes' temporaries, before the census's)
-    census = face_census(T, len(P), query=faces)
-    release_freed_memory()  # (its keys and offsets, ~3 B/tet glibc would keep under the checks' own)
-    # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
-    internal = census.query_counts >= 2
-    outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)
-    # The boundary's checks on two threads, in two groups of about equal time (NumPy's sorts,
-    # gathers and ufuncs and the kernels let go of the GIL; the writers beside the validation
-    # are usually done by now, so a core was idle through them); the checks keep their order.
+    # The checks on a second thread beside the main line (quality, census, the boundary's
+    # sums): NumPy's sorts, gathers and ufuncs and the kernels let go of the GIL. Those that
+    # need neither the quality pass nor the census start at once — the nodes, the top against
+    # the DEM, and the boundary against the shell, taking every recorded face for an outer one
+    # (so it is, unless the census finds internal ones: then it runs again on the outer faces).
+    # Started after the census they were a single-threaded tail of 0.2-0.45 s at 31 M tets
+    # (uniform 513²), the second core idle; the checks keep their order in the report.
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="terramesh-check") as side:
-        on_census = side.submit(_census_checks, census, outer_faces, _euler(T, census.n_faces) if split else 1)
-        on_shell = side.submit(_versus_shell, P, outer_faces, shell) if shell is not None else None
+        on_nodes = side.submit(_node_checks, P, T, _split_nodes(mesh) if split else None)
         on_dem = side.submit(_top_on_dem, P, faces[ftags == TAG_IDS["top"]], grid) if grid is not None else None
+        on_shell = side.submit(_versus_shell, P, _shell_faces(mesh, faces, ftags), shell) if shell is not None else None
+        qstats = mesh_quality(P, T, keep_worst, materials=mesh.materials if several else None) if quality else None
+        vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
+        checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
+        checks.update(on_nodes.result())
+        release_freed_memory()  # (the quality blocks' and hashes' temporaries, before the census's)
+        census = face_census(T, len(P), query=faces)
+        release_freed_memory()  # (its keys and offsets, ~3 B/tet glibc would keep under the checks' own)
+        # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
+        internal = census.query_counts >= 2
+        outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)
+        on_census = side.submit(_census_checks, census, outer_faces, _euler(T, census.n_faces) if split else 1)
+        if on_shell is not None and internal.any():
+            on_shell.cancel()  # (its guess was wrong: again on the outer faces alone)
+            on_shell = side.submit(_versus_shell, P, _shell_faces(mesh, outer_faces, outer_tags), shell)
         del census, internal  # (its boundary rows: 32 B a boundary face, held by the census checks until done)
         div, later = enclosed_volume(P, outer_faces), {}
         msg = f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³"
@@ -210,15 +219,27 @@ def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) 
     }
 
 
-def _split_nodes(mesh: TetMesh) -> np.ndarray:
-    """Mask of the nodes on fault faces (both sides) of a mesh with split faults."""
+def _split_fault_tags(mesh: TetMesh) -> list[int]:
+    """The tag ids of both sides of every split fault (a mesh with ``split_faults``)."""
     ids = [mesh.tag_ids[f.tag] for f in mesh.faults if f.tag in mesh.tag_ids]
-    ids += [
+    return ids + [
         t for t, name in mesh.tag_names.items() if name.endswith("_pos") and name[:-4] in mesh.tag_ids and mesh.tag_ids[name[:-4]] in ids
     ]
+
+
+def _split_nodes(mesh: TetMesh) -> np.ndarray:
+    """Mask of the nodes on fault faces (both sides) of a mesh with split faults."""
     mask = np.zeros(mesh.n_points, bool)
-    mask[mesh.boundary_faces[np.isin(mesh.face_tags, ids)].ravel()] = True
+    mask[mesh.boundary_faces[np.isin(mesh.face_tags, _split_fault_tags(mesh))].ravel()] = True
     return mask
+
+
+def _shell_faces(mesh: TetMesh, faces: np.ndarray, tags: np.ndarray) -> np.ndarray:
+    """Of the outer faces, those the shell should equal: all of them, less the sides of split
+    faults (faces of one tet each, but inside the block, not on its shell)."""
+    if not mesh.meta.get("split_faults"):
+        return faces
+    return faces[~np.isin(tags, _split_fault_tags(mesh))]
 
 
 def _euler(T: np.ndarray, n_faces: int) -> int:
