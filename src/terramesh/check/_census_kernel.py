@@ -79,10 +79,11 @@ def boundary_rows(out, offs, base: int, bounds, at, rows) -> None:
     C.parallel(lambda lo, hi: f(pk, po, base, pb, lo, hi, pa, pr), n, pieces=n)
 
 
-def query_counts(out, offs, base: int, lo: int, hi: int, q, res) -> None:
-    """``res[i]`` = the copies of face ``q[i]`` (k, 3) among the keys, for each face whose
-    lowest id is in ``[lo, hi)`` (the nodes whose buckets ``out`` holds); a face wider than
-    the keys can hold is on no tet."""
+def query_counts(out, offs, base: int, lo: int, hi: int, q, res, i0: int = 0, i1: int | None = None) -> None:
+    """``res[i]`` = the copies of face ``q[i]`` (k, 3) among the keys, for each face ``i0 <= i <
+    i1`` (default all) whose lowest id is in ``[lo, hi)`` (the nodes whose buckets ``out``
+    holds; the others are left as they are); a face wider than the keys can hold is on no tet."""
     f = C.fn("query_counts_", q)
     pk, po, pq, pr = C.ptr(out, np.int64), C.ptr(offs, np.int64), C.ptr(q, q.dtype), C.ptr(res, np.int64)
-    C.parallel(lambda a, b: f(pk, po, base, lo, hi, pq, a, b, pr), len(q))
+    i1 = len(q) if i1 is None else i1
+    C.parallel(lambda a, b: f(pk, po, base, lo, hi, pq, i0 + a, i0 + b, pr), i1 - i0)

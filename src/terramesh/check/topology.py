@@ -174,7 +174,13 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
     buffer = np.empty(int(np.max(offs[cuts[1:] + 1] - offs[cuts[:-1] + 1], initial=0)), np.int64)  # (one, reused)
     qcounts = None
     if query is not None:
+        # The queries in order of their lowest id, so that each node range looks up only its
+        # own (each range had sorted all of them to skip the others: 32 ranges x 1.1 M queries
+        # at 31 M tets); the counts go back to the queries' order at the end.
         q = ids(np.asarray(query).reshape(-1, 3))
+        low = q.min(axis=1).astype(np.int64)
+        by_low = argsort(low, stable=False)  # (low sorted in place)
+        q = np.ascontiguousarray(q[by_low])
         qcounts = np.zeros(len(q), np.int64)
     totals, rows = np.zeros(5, np.int64), []
     rdt = np.int32 if len(offs) - 2 <= np.iinfo(np.int32).max else np.int64  # (the rows' ids: 16 B a face while they fit)
@@ -204,8 +210,11 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
             rows.append(part_rows)
         K.boundary_rows(keys, offs, base, pieces, at, part_rows)
         if query is not None and len(q):
-            K.query_counts(keys, offs, base, a, b, q, qcounts)
+            i0, i1 = (int(i) for i in np.searchsorted(low, [a, b]))
+            K.query_counts(keys, offs, base, a, b, q, qcounts, i0, i1)
     del buffer, keys  # (before the rows are joined: the keys are done with)
+    if query is not None:
+        qcounts[by_low] = qcounts.copy()
     if not rows:
         return totals, (joined[:filled] if 2 * filled >= len(joined) else joined[:filled].copy()), qcounts
     return totals, np.concatenate(rows), qcounts
