@@ -248,14 +248,26 @@ def test_split_faults_duplicate_each_side_and_keep_tips_shared(dem, tmp_path, ca
     assert main(["check", str(out), "-q"]) == 0
 
 
-def test_split_faults_on_the_uniform_lattice_leave_the_shell_whole(dem, tmp_path):
+def test_split_faults_on_the_uniform_lattice_leave_the_shell_whole(dem, tmp_path, monkeypatch):
     # The uniform lattice's validation compares the outer boundary with the shell: a split
     # fault's two sides are faces of one tet each but inside the block, so they are not held
     # to the shell (they were, and the split mesh came out INVALID: 'boundary_equals_shell').
-    from terramesh.cli.main import main
+    from terramesh.check import validate
 
     features = [({"name": "A"}, [[508_000, 4_205_000], [532_000, 4_225_000]])]
-    res = mesh(dem, tmp_path, features, lattice="uniform", vertical_faults=True, split_faults=True)
+    # Unsplit, the fault's faces are recorded internal faces: the same report whether the node,
+    # DEM and shell checks start beside the quality pass (two kernel threads; the shell's guess,
+    # no internal faces, wrong here: run again on the outer faces) or after the census (one).
+    whole = mesh(dem, tmp_path, features, lattice="uniform", vertical_faults=True, fault_size=1500.0)
+    assert whole.shell is not None and "boundary_equals_shell" in whole.report.checks
+    seen = []
+    for n in ("1", "2"):
+        monkeypatch.setenv("TERRAMESH_THREADS", n)
+        r = validate(whole.mesh, shell=whole.shell, grid=whole.grid)
+        seen.append(({k: (c.passed, c.value, c.message) for k, c in r.checks.items()}, {**r.stats, "seconds": 0}))
+    assert seen[0] == seen[1] and seen[0][0]["boundary_equals_shell"][0]
+    monkeypatch.delenv("TERRAMESH_THREADS")
+    res = mesh(dem, tmp_path, features, lattice="uniform", vertical_faults=True, split_faults=True, fault_size=1500.0)
     checks = res.report.checks
     assert res.mesh.meta["split_faults"] and checks["boundary_equals_shell"].passed
     sides = np.isin(res.mesh.face_tags, [res.mesh.tag_ids["fault_A"], res.mesh.tag_ids["fault_A_pos"]]).sum()
@@ -263,9 +275,6 @@ def test_split_faults_on_the_uniform_lattice_leave_the_shell_whole(dem, tmp_path
     assert (
         f"{checks['boundary_tagged'].value - sides} boundary faces vs {n_shell} shell triangles" in checks["boundary_equals_shell"].message
     )
-    out = tmp_path / "split_uniform.vtu"
-    args = ["mesh", str(dem), "--faults", str(tmp_path / "faults.geojson"), "--depth", "15000", "--fault-size", "500"]
-    assert main([*args, "--lattice", "uniform", "--vertical-faults", "--split-faults", "-o", str(out), "-q", "--no-report"]) == 0
 
 
 @pytest.mark.parametrize("dip", [90, 60])

@@ -46,6 +46,7 @@ from terramesh.check.topology import (
     triangle_edges,
 )
 from terramesh.compiled import argsort, ids, sort
+from terramesh.compiled import threads as threads_of_kernels
 from terramesh.records import TAG_IDS, TetMesh
 from terramesh.resources import release_freed_memory
 
@@ -154,15 +155,20 @@ def validate(
     # the DEM, and the boundary against the shell, taking every recorded face for an outer one
     # (so it is, unless the census finds internal ones: then it runs again on the outer faces).
     # Started after the census they were a single-threaded tail of 0.2-0.45 s at 31 M tets
-    # (uniform 513²), the second core idle; the checks keep their order in the report.
+    # (uniform 513²), the second core idle. A process whose kernels have one thread
+    # (TERRAMESH_THREADS=1: a tiled run's workers, one a core) keeps that order: the side
+    # thread there would take a core another worker holds. The checks keep their order in the
+    # report.
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="terramesh-check") as side:
-        on_nodes = side.submit(_node_checks, P, T, _split_nodes(mesh) if split else None)
-        on_dem = side.submit(_top_on_dem, P, faces[ftags == TAG_IDS["top"]], grid) if grid is not None else None
-        on_shell = side.submit(_versus_shell, P, _shell_faces(mesh, faces, ftags), shell) if shell is not None else None
+        first = {}
+        if threads_of_kernels() > 1:
+            first["nodes"] = side.submit(_node_checks, P, T, _split_nodes(mesh) if split else None)
+            first["dem"] = side.submit(_top_on_dem, P, faces[ftags == TAG_IDS["top"]], grid) if grid is not None else None
+            first["shell"] = side.submit(_versus_shell, P, _shell_faces(mesh, faces, ftags), shell) if shell is not None else None
         qstats = mesh_quality(P, T, keep_worst, materials=mesh.materials if several else None) if quality else None
         vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
         checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
-        checks.update(on_nodes.result())
+        checks.update(first["nodes"].result() if first else _node_checks(P, T, _split_nodes(mesh) if split else None))
         release_freed_memory()  # (the quality blocks' and hashes' temporaries, before the census's)
         census = face_census(T, len(P), query=faces)
         release_freed_memory()  # (its keys and offsets, ~3 B/tet glibc would keep under the checks' own)
@@ -170,9 +176,7 @@ def validate(
         internal = census.query_counts >= 2
         outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)
         on_census = side.submit(_census_checks, census, outer_faces, _euler(T, census.n_faces) if split else 1)
-        if on_shell is not None and internal.any():
-            on_shell.cancel()  # (its guess was wrong: again on the outer faces alone)
-            on_shell = side.submit(_versus_shell, P, _shell_faces(mesh, outer_faces, outer_tags), shell)
+        on_shell, on_dem = _shell_and_dem(side, first, mesh, shell, grid, outer_faces, outer_tags, bool(internal.any()))
         del census, internal  # (its boundary rows: 32 B a boundary face, held by the census checks until done)
         div, later = enclosed_volume(P, outer_faces), {}
         msg = f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³"
@@ -201,6 +205,20 @@ def validate(
     for k, c in checks.items():
         (log.debug if c.passed else log.warning)("check %s: %s — %s", k, "ok" if c.passed else "FAILED", c.message)
     return ValidationReport(checks, stats)
+
+
+def _shell_and_dem(side, first: dict, mesh: TetMesh, shell, grid, outer_faces, outer_tags, internal: bool):
+    """The futures of the shell and DEM checks (None where there is no shell / grid): those
+    started before the census (``first``), unless the shell's guess — every recorded face an
+    outer one — was wrong (the census found internal faces), else submitted now."""
+    on_shell, on_dem = first.get("shell"), first.get("dem")
+    if shell is not None and (not first or internal):
+        if on_shell is not None:
+            on_shell.cancel()  # (again on the outer faces alone)
+        on_shell = side.submit(_versus_shell, mesh.points, _shell_faces(mesh, outer_faces, outer_tags), shell)
+    if grid is not None and not first:
+        on_dem = side.submit(_top_on_dem, mesh.points, mesh.boundary_faces[mesh.face_tags == TAG_IDS["top"]], grid)
+    return on_shell, on_dem
 
 
 def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) -> dict[str, Check]:
