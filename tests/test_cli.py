@@ -294,10 +294,10 @@ def test_sigterm_leaves_nothing_behind(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(4.0)
+    time.sleep(2.0)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
-    # (the whole run, with its report, takes a minute or more: 4 s is mid-run)
+    # (the whole run, with its report, takes 5-6 s here: at 2 s it is writing its files)
     assert p.returncode == 130 and err.strip().splitlines()[-1] == "terramesh: interrupted; no partial output was left", err
     assert list(out.iterdir()) == []
 
