@@ -54,7 +54,7 @@ log = logging.getLogger(__name__)
 
 VOLUME_RTOL = 1e-12
 #: Most bytes per tet the validation allocates beyond the mesh (the face census's key ranges,
-#: 4 B/tet, its bucket offsets and boundary rows; the quality pass's blocks are fixed, 40 MB).
+#: 4 B/tet, its bucket offsets and boundary rows; the quality pass's blocks are fixed, 10 MB a kernel thread).
 VALIDATE_BYTES_PER_TET = 12
 MATERIAL_VOLUME_RTOL = 1e-9
 DIVERGENCE_RTOL = 1e-11
