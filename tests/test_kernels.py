@@ -37,6 +37,27 @@ def test_parallel_covers_every_index_once_in_aligned_pieces():
     compiled.parallel(lambda lo, hi: pytest.fail("no work: no call"), 0)
 
 
+def test_parallel_raises_what_a_helper_thread_raised(monkeypatch):
+    # A kernel that raises on a helper thread (the quality pass's blocks allocate there): the
+    # exception comes out of parallel, after every thread has stopped — not lost on the helper,
+    # the caller going on as if its ranges had all been done.
+    import threading
+    import time
+
+    monkeypatch.setenv("TERRAMESH_THREADS", "2")
+    running = []
+
+    def kernel(lo, hi):
+        if threading.current_thread() is not threading.main_thread():
+            raise MemoryError("helper")
+        running.append(lo)
+        time.sleep(0.05)
+
+    with pytest.raises(MemoryError, match="helper"):
+        compiled.parallel(kernel, 8, pieces=8)
+    assert len(running) < 8  # (the caller stopped taking ranges too)
+
+
 @pytest.mark.parametrize("dtype", [np.int32, np.int64])
 def test_one_thread_and_many_agree(monkeypatch, dtype):
     P, T = _random_block()

@@ -120,7 +120,9 @@ def parallel(kernel, n: int, pieces: int | None = None, align: int = 1) -> None:
     """``kernel(lo, hi)`` over ``range(n)`` cut into ``pieces`` ranges (default four a
     thread; each a multiple of ``align`` long but the last), on :func:`threads` threads, this
     one among them. A kernel that returns a status returns 0, or -1 when it could not allocate
-    its buffer (MemoryError)."""
+    its buffer (MemoryError). An exception in any thread's kernel (an interrupt in this one)
+    stops the threads taking more ranges and is raised here once they have all stopped — a
+    helper thread's is not lost, nor does this one return while helpers still run."""
     if n <= 0:
         return
     t = threads()
@@ -129,16 +131,19 @@ def parallel(kernel, n: int, pieces: int | None = None, align: int = 1) -> None:
     cuts[-1] = n
     todo = iter(range(k))
     lock = threading.Lock()
-    failed = []
+    failed, errors = [], []
 
     def work():
-        while True:
-            with lock:
-                i = next(todo, None)
-            if i is None:
-                return
-            if cuts[i] < cuts[i + 1] and kernel(int(cuts[i]), int(cuts[i + 1])):
-                failed.append(i)
+        try:
+            while not errors:
+                with lock:
+                    i = next(todo, None)
+                if i is None:
+                    return
+                if cuts[i] < cuts[i + 1] and kernel(int(cuts[i]), int(cuts[i + 1])):
+                    failed.append(i)
+        except BaseException as e:
+            errors.append(e)
 
     helpers = [threading.Thread(target=work, name="terramesh-kernel", daemon=True) for _ in range(min(t, k) - 1)]
     for h in helpers:
@@ -146,6 +151,8 @@ def parallel(kernel, n: int, pieces: int | None = None, align: int = 1) -> None:
     work()
     for h in helpers:
         h.join()
+    if errors:
+        raise errors[0]
     if failed:
         raise MemoryError("a compiled kernel could not allocate its work buffer")
 
