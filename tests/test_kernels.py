@@ -58,6 +58,26 @@ def test_parallel_raises_what_a_helper_thread_raised(monkeypatch):
     assert len(running) < 8  # (the caller stopped taking ranges too)
 
 
+def test_parallel_keeps_its_helper_threads_between_calls(monkeypatch):
+    # The helpers wait idle between calls (starting and joining a thread a call had cost ~0.1
+    # ms: most of a small mesh's census): twenty calls run on a few threads, not twenty.
+    import threading
+    import time
+
+    monkeypatch.setenv("TERRAMESH_THREADS", "2")
+    helpers = []
+
+    def kernel(lo, hi):
+        t = threading.current_thread()
+        if t is not threading.main_thread() and all(t is not h for h in helpers):
+            helpers.append(t)  # (the objects kept: distinct threads, not recycled ids)
+        time.sleep(0.001)  # (long enough that a helper takes ranges too)
+
+    for _ in range(20):
+        compiled.parallel(kernel, 16, pieces=16)
+    assert 1 <= len(helpers) <= 6
+
+
 @pytest.mark.parametrize("dtype", [np.int32, np.int64])
 def test_one_thread_and_many_agree(monkeypatch, dtype):
     P, T = _random_block()

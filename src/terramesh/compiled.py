@@ -116,6 +116,28 @@ def threads() -> int:
     return n
 
 
+#: The idle helper threads kept between calls to :func:`parallel`, for this process: (pid,
+#: executor, its threads). Starting and joining a thread a call had cost ~0.1 ms each — 1.2 ms
+#: of the census of a 6-tet mesh, ~10 ms of a 31 M-tet one; a forked child (whose copy of the
+#: executor has no threads) makes its own.
+_POOL: list = [None, None, 0]
+_POOL_LOCK = threading.Lock()
+
+
+def _helpers(size: int):
+    """The process's executor of helper threads, with at least ``size`` threads."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with _POOL_LOCK:
+        pid, pool, have = _POOL
+        if pid != os.getpid() or pool is None or have < size:
+            if pid == os.getpid() and pool is not None:
+                pool.shutdown(wait=False)  # (its idle threads end; a running one ends after its range)
+            pool = ThreadPoolExecutor(max_workers=size, thread_name_prefix="terramesh-kernel")
+            _POOL[:] = [os.getpid(), pool, size]
+        return pool
+
+
 def parallel(kernel, n: int, pieces: int | None = None, align: int = 1) -> None:
     """``kernel(lo, hi)`` over ``range(n)`` cut into ``pieces`` ranges (default four a
     thread; each a multiple of ``align`` long but the last), on :func:`threads` threads, this
@@ -145,12 +167,16 @@ def parallel(kernel, n: int, pieces: int | None = None, align: int = 1) -> None:
         except BaseException as e:
             errors.append(e)
 
-    helpers = [threading.Thread(target=work, name="terramesh-kernel", daemon=True) for _ in range(min(t, k) - 1)]
-    for h in helpers:
-        h.start()
+    n_helpers = min(t, k) - 1
+    pool = _helpers(3 * t) if n_helpers else None  # (room for the validation's two lines and the writers beside)
+    helpers = [pool.submit(work) for _ in range(n_helpers)]
     work()
-    for h in helpers:
-        h.join()
+    try:
+        for h in helpers:
+            h.result()  # (work records its errors: none raised here but an interrupt)
+    except BaseException as e:
+        errors.append(e)  # (the helpers take no more ranges)
+        raise
     if errors:
         raise errors[0]
     if failed:
