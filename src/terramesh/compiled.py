@@ -131,8 +131,8 @@ def _helpers(size: int):
     with _POOL_LOCK:
         pid, pool, have = _POOL
         if pid != os.getpid() or pool is None or have < size:
-            if pid == os.getpid() and pool is not None:
-                pool.shutdown(wait=False)  # (its idle threads end; a running one ends after its range)
+            # (a smaller one is dropped, not shut down: a caller holding it may still submit;
+            # its idle threads end once it is collected)
             pool = ThreadPoolExecutor(max_workers=size, thread_name_prefix="terramesh-kernel")
             _POOL[:] = [os.getpid(), pool, size]
         return pool
