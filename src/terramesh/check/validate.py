@@ -25,6 +25,7 @@ Checks (name -> what must hold):
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -159,16 +160,18 @@ def validate(
     # (TERRAMESH_THREADS=1: a tiled run's workers, one a core) keeps that order: the side
     # thread there would take a core another worker holds. The checks keep their order in the
     # report.
+    nodes = functools.partial(_node_checks, P, T, _split_nodes(mesh) if split else None)
+    dem = functools.partial(_top_on_dem, P, faces[ftags == TAG_IDS["top"]], grid) if grid is not None else None
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="terramesh-check") as side:
         first = {}
         if threads_of_kernels() > 1:
-            first["nodes"] = side.submit(_node_checks, P, T, _split_nodes(mesh) if split else None)
-            first["dem"] = side.submit(_top_on_dem, P, faces[ftags == TAG_IDS["top"]], grid) if grid is not None else None
+            first["nodes"] = side.submit(nodes)
+            first["dem"] = side.submit(dem) if dem is not None else None
             first["shell"] = side.submit(_versus_shell, P, _shell_faces(mesh, faces, ftags), shell) if shell is not None else None
         qstats = mesh_quality(P, T, keep_worst, materials=mesh.materials if several else None) if quality else None
         vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
         checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
-        checks.update(first["nodes"].result() if first else _node_checks(P, T, _split_nodes(mesh) if split else None))
+        checks.update(first["nodes"].result() if first else nodes())
         release_freed_memory()  # (the quality blocks' and hashes' temporaries, before the census's)
         census = face_census(T, len(P), query=faces)
         release_freed_memory()  # (its keys and offsets, ~3 B/tet glibc would keep under the checks' own)
@@ -176,7 +179,7 @@ def validate(
         internal = census.query_counts >= 2
         outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)
         on_census = side.submit(_census_checks, census, outer_faces, _euler(T, census.n_faces) if split else 1)
-        on_shell, on_dem = _shell_and_dem(side, first, mesh, shell, grid, outer_faces, outer_tags, bool(internal.any()))
+        on_shell, on_dem = _shell_and_dem(side, first, mesh, shell, dem, outer_faces, outer_tags, bool(internal.any()))
         del census, internal  # (its boundary rows: 32 B a boundary face, held by the census checks until done)
         div, later = enclosed_volume(P, outer_faces), {}
         msg = f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³"
@@ -207,17 +210,17 @@ def validate(
     return ValidationReport(checks, stats)
 
 
-def _shell_and_dem(side, first: dict, mesh: TetMesh, shell, grid, outer_faces, outer_tags, internal: bool):
-    """The futures of the shell and DEM checks (None where there is no shell / grid): those
-    started before the census (``first``), unless the shell's guess — every recorded face an
-    outer one — was wrong (the census found internal faces), else submitted now."""
+def _shell_and_dem(side, first: dict, mesh: TetMesh, shell, dem, outer_faces, outer_tags, internal: bool):
+    """The futures of the shell and DEM checks (None where there is no shell / ``dem`` check):
+    those started before the census (``first``), unless the shell's guess — every recorded face
+    an outer one — was wrong (the census found internal faces), else submitted now."""
     on_shell, on_dem = first.get("shell"), first.get("dem")
     if shell is not None and (not first or internal):
         if on_shell is not None:
             on_shell.cancel()  # (again on the outer faces alone)
         on_shell = side.submit(_versus_shell, mesh.points, _shell_faces(mesh, outer_faces, outer_tags), shell)
-    if grid is not None and not first:
-        on_dem = side.submit(_top_on_dem, mesh.points, mesh.boundary_faces[mesh.face_tags == TAG_IDS["top"]], grid)
+    if dem is not None and not first:
+        on_dem = side.submit(dem)
     return on_shell, on_dem
 
 
