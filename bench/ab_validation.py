@@ -50,7 +50,13 @@ def run(dem: Path, out: Path, lattice: str, validate: bool, base_src: str | None
             raise SystemExit(f"terramesh failed: {' '.join(cmd)}")
         so.seek(0)
         r = json.loads(so.read())
-    return {"wall": wall, "validate": r["seconds"].get("validate", 0.0), "bytes_per_tet": usage.ru_maxrss * 1024 / r["tets"]}
+    return {
+        "wall": wall,
+        "validate": r["seconds"].get("validate", 0.0),
+        "bytes_per_tet": usage.ru_maxrss * 1024 / r["tets"],
+        "seconds": r["seconds"],  # (each stage's wall)
+        "cpu": [usage.ru_utime, usage.ru_stime],  # (user, system)
+    }
 
 
 def main(argv=None):
@@ -80,6 +86,7 @@ def main(argv=None):
         bpt = max(r["bytes_per_tet"] for r in runs[(v, True)])
         row = {"version": v, "validated": wv, "bare": wb, "validate": st, "cost": (wv - wb) / wv, "cost_pooled": (wv - pooled) / wv}
         row.update(bytes_per_tet=bpt, walls=[r["wall"] for r in runs[(v, True)]], walls_bare=[r["wall"] for r in runs[(v, False)]])
+        row.update(runs=runs[(v, True)], runs_bare=runs[(v, False)])
         rows.append(row)
         costs = f"{row['cost']:>7.1%} {row['cost_pooled']:>7.1%}"
         print(f"{v:<8} {wv:>11.2f} {wb:>7.2f} {st:>10.2f} {costs} {bpt:>6.1f}")

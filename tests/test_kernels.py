@@ -206,3 +206,38 @@ def test_the_cpu_family_is_the_one_linux_reports():
     flags = fields.get("flags", "").split()
     if not (amd and int(fields["cpu family"]) == 0x19 and "avx512f" in flags):
         assert not compiled.numpy_sorts_slowly()
+
+
+@pytest.mark.parametrize("network", [True, False])
+def test_the_bucket_scan_sorts_and_counts_every_bucket_size(network):
+    # Buckets of 0 to 60 keys (the networks' 1-8, 9-16, 17-32 and 33-36, insertion past them,
+    # heapsort past 48) of random faces, some once, some twice with opposite orientations,
+    # some twice alike (misfits), some three times; and keys up to the largest a bucket holds.
+    # Each bucket sorted as NumPy sorts it (boundary keys stored as ~key) and counted as the
+    # runs of equal faces count — with the networks (where the CPU has AVX-512) and without.
+    from terramesh.check import _census_kernel as K
+
+    rng = np.random.default_rng(7)
+    buckets = []
+    for k in list(range(61)) * 3:
+        faces = rng.integers(0, 1 << 62, size=k) & ~1 if rng.random() < 0.9 else (1 << 63) - 2 - 2 * np.arange(k)
+        copies = rng.choice([1, 2, 2, 2, 3], size=k)  # (then cut to k keys)
+        keys = np.repeat(faces, copies)[:k]
+        par = rng.integers(0, 2, size=k)
+        pairs = np.r_[False, keys[1:] == keys[:-1]]
+        par = np.where(pairs & (rng.random(k) < 0.8), 1 - np.roll(par, 1), par)  # (most pairs opposite)
+        buckets.append(rng.permutation(keys | par))
+    offs = np.r_[0, np.cumsum([len(b) for b in buckets])].astype(np.int64)
+    out = np.concatenate(buckets).astype(np.int64)
+    bounds = np.array([0, len(buckets) // 2, len(buckets)], np.int64)
+    counts = np.zeros((2, 5), np.int64)
+    K.scan_buckets(out, offs, 0, bounds, counts, network=network)
+    expect = np.zeros(5, np.int64)
+    for v, b in enumerate(buckets):
+        s = np.sort(b)
+        face, n = np.unique(s >> 1, return_counts=True)
+        alike = np.array([len(np.unique(s[(s >> 1) == f])) == 1 for f in face[n == 2]], bool)
+        expect += (len(face), np.sum(n == 1), np.sum(~alike), np.sum(n >= 3), np.sum(alike))
+        single = np.isin(s >> 1, face[n == 1])
+        np.testing.assert_array_equal(out[offs[v] : offs[v + 1]], np.where(single, ~s, s))
+    np.testing.assert_array_equal(counts.sum(axis=0), expect)

@@ -106,32 +106,131 @@ static void sort_keys(i64 *a, i64 k) {
     }
 }
 
-/* _census_kernel.scan_buckets, node ranges p0 .. p1 - 1 of bounds (each bucket sorted in place,
- * in L1: no buffer, no copy back). */
-EXPORT void scan_buckets(i64 *out, const i64 *offs, i64 base, const i64 *bounds, i64 p0, i64 p1, i64 *counts) {
-    for (i64 p = p0; p < p1; p++) {
-        i64 runs = 0, boundary = 0, interior = 0, nonmanifold = 0, misfit = 0;
-        for (i64 v = bounds[p]; v < bounds[p + 1]; v++) {
-            i64 *loc = out + (offs[v] - base), k = offs[v + 1] - offs[v], i = 0;
-            sort_keys(loc, k);
-            while (i < k) {
-                i64 j = i + 1;
-                while (j < k && (loc[j] ^ loc[i]) < 2) j++;
-                runs++;
-                if (j - i == 1) {
-                    boundary++;
-                    loc[i] = ~loc[i];
-                } else if (j - i == 2) {
-                    if (loc[i + 1] == loc[i]) misfit++;
-                    else interior++;
-                } else {
-                    nonmanifold++;
-                }
-                i = j;
-            }
+/* The runs of the sorted bucket loc[:k], counted into r = (faces, boundary, interior,
+ * non-manifold, misfit); each key in a run of one (a boundary face) stored as ~key. */
+static void count_runs(i64 *loc, i64 k, i64 *r) {
+    i64 i = 0;
+    while (i < k) {
+        i64 j = i + 1;
+        while (j < k && (loc[j] ^ loc[i]) < 2) j++;
+        r[0]++;
+        if (j - i == 1) {
+            r[1]++;
+            loc[i] = ~loc[i];
+        } else if (j - i == 2) {
+            if (loc[i + 1] == loc[i]) r[4]++;
+            else r[2]++;
+        } else {
+            r[3]++;
         }
-        i64 *r = counts + 5 * p;
-        r[0] = runs; r[1] = boundary; r[2] = interior; r[3] = nonmanifold; r[4] = misfit;
+        i = j;
+    }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define NETWORK_SORT 1
+/* Buckets of up to 32 keys sorted by sorting networks in AVX-512 registers (eight keys each;
+ * the lanes past the bucket hold INT64_MAX, which sorts last), 33-36 keys by the network on
+ * the first 32 and insertion of the rest. The insertion sort had spent most of the census's
+ * scan on its mispredicted ends: a lattice's buckets (14 and 34 keys) arrive ~6 inversions a
+ * key out of order. Each layer of a network is a permutation, a min, a max and a blend. */
+#define AVX512 __attribute__((target("avx512f")))
+#define AVX512_INLINE __attribute__((target("avx512f"), always_inline))
+static const i64 NET8[6][8] = {{2, 3, 0, 1, 6, 7, 4, 5}, {4, 5, 6, 7, 0, 1, 2, 3}, {1, 0, 3, 2, 5, 4, 7, 6},
+                               {0, 1, 4, 5, 2, 3, 6, 7}, {0, 4, 2, 6, 1, 5, 3, 7}, {0, 2, 1, 4, 3, 6, 5, 7}};
+static const __mmask8 NET8_MAX[6] = {0xcc, 0xf0, 0xaa, 0x30, 0x50, 0x54}; /* (the lanes taking the max) */
+static const i64 REVERSE8[8] = {7, 6, 5, 4, 3, 2, 1, 0};
+
+/* Compare-exchange lane i with lane perm[i]: the lanes in max_lanes keep the larger. */
+AVX512_INLINE static inline __m512i exchange(__m512i v, __m512i perm, __mmask8 max_lanes) {
+    __m512i w = _mm512_permutexvar_epi64(perm, v);
+    return _mm512_mask_mov_epi64(_mm512_min_epi64(v, w), max_lanes, _mm512_max_epi64(v, w));
+}
+
+/* Eight keys ascending (19 comparators in six layers; checked on all 256 0-1 inputs). */
+AVX512_INLINE static inline __m512i sort8(__m512i v) {
+    for (int l = 0; l < 6; l++) v = exchange(v, _mm512_loadu_si512(NET8[l]), NET8_MAX[l]);
+    return v;
+}
+
+/* A bitonic register ascending: half-cleaners at distances 4, 2, 1. */
+AVX512_INLINE static inline __m512i clean8(__m512i v) {
+    v = exchange(v, _mm512_loadu_si512(NET8[1]), 0xf0);
+    v = exchange(v, _mm512_loadu_si512(NET8[0]), 0xcc);
+    return exchange(v, _mm512_loadu_si512(NET8[2]), 0xaa);
+}
+
+/* Registers x[0..n) (n = 1, 2 or 4), each half sorted, merged: the second half reversed and
+ * folded onto the first (a bitonic sequence), then cleaned at halving distances. */
+AVX512_INLINE static inline void merge(__m512i *x, int n) {
+    const __m512i rev = _mm512_loadu_si512(REVERSE8);
+    int h = n / 2;
+    for (int i = 0; i < h; i++) {
+        __m512i a = x[i], b = _mm512_permutexvar_epi64(rev, x[n - 1 - i]);
+        x[i] = _mm512_min_epi64(a, b);
+        x[n - 1 - i] = _mm512_max_epi64(a, b);
+    }
+    for (int d = h / 2; d >= 1; d /= 2) /* (distances of whole registers: 16 and 8 keys) */
+        for (int i = 0; i < n; i++)
+            if (!(i & d)) {
+                __m512i a = x[i], b = x[i + d];
+                x[i] = _mm512_min_epi64(a, b);
+                x[i + d] = _mm512_max_epi64(a, b);
+            }
+    for (int i = 0; i < n; i++) x[i] = clean8(x[i]);
+}
+
+/* loc[:k] ascending, 1 <= k <= 36. */
+AVX512 static void network_sort(i64 *loc, i64 k) {
+    __m512i x[4];
+    int n = k <= 8 ? 1 : k <= 16 ? 2 : 4;
+    i64 m = k < 32 ? k : 32;
+    for (int u = 0; u < n; u++) {
+        i64 left = m - 8 * u;
+        __mmask8 in = left >= 8 ? 0xff : left > 0 ? (__mmask8)((1u << left) - 1u) : 0;
+        x[u] = sort8(_mm512_mask_loadu_epi64(_mm512_set1_epi64(INT64_MAX), in, loc + 8 * u));
+    }
+    if (n == 2) {
+        merge(x, 2);
+    } else if (n == 4) { /* (each case with its own constant n: the registers stay registers) */
+        merge(x, 2);
+        merge(x + 2, 2);
+        merge(x, 4);
+    }
+    for (int u = 0; u < n; u++) {
+        i64 left = m - 8 * u;
+        __mmask8 out = left >= 8 ? 0xff : left > 0 ? (__mmask8)((1u << left) - 1u) : 0;
+        _mm512_mask_storeu_epi64(loc + 8 * u, out, x[u]);
+    }
+    for (i64 i = 32; i < k; i++) { /* (33-36 keys: the rest by insertion) */
+        i64 y = loc[i], j = i;
+        while (j > 0 && loc[j - 1] > y) { loc[j] = loc[j - 1]; j--; }
+        loc[j] = y;
+    }
+}
+#endif
+
+/* _census_kernel.scan_buckets, node ranges p0 .. p1 - 1 of bounds (each bucket sorted in place,
+ * in L1: no buffer, no copy back); the networks where the CPU has AVX-512, unless network = 0. */
+EXPORT void scan_buckets(i64 *out, const i64 *offs, i64 base, const i64 *bounds, i64 p0, i64 p1, i64 *counts, int network) {
+#ifdef NETWORK_SORT
+    const int wide = network && __builtin_cpu_supports("avx512f");
+#else
+    (void)network;
+#endif
+    for (i64 p = p0; p < p1; p++) {
+        i64 r[5] = {0, 0, 0, 0, 0};
+        for (i64 v = bounds[p]; v < bounds[p + 1]; v++) {
+            i64 *loc = out + (offs[v] - base), k = offs[v + 1] - offs[v];
+#ifdef NETWORK_SORT
+            if (wide && k >= 2 && k <= 36) network_sort(loc, k);
+            else
+#endif
+                sort_keys(loc, k);
+            count_runs(loc, k, r);
+        }
+        for (int j = 0; j < 5; j++) counts[5 * p + j] = r[j];
     }
 }
 

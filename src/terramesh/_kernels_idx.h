@@ -31,9 +31,11 @@ EXPORT void F(tet_scan)(const IDX *tets, i64 n, i64 chunk, i64 c0, i64 c1, i64 *
     }
 }
 
-/* _census_kernel.bucket_faces, node ranges p0 .. p1 - 1 of bounds. */
-EXPORT void F(bucket_faces)(const IDX *tets, i64 n, i64 chunk, i64 n_chunks, const i64 *clo, const i64 *chi, const i64 *bounds, i64 p0,
-                            i64 p1, i64 *offs, i64 base, i64 *out, int fill) {
+/* _census_kernel.count_faces, node ranges p0 .. p1 - 1 of bounds: cnt[v] += the faces of lowest
+ * id v. (uint32 counters: as int64 ones, the read-modify-writes of the same few counters tet after
+ * tet cost Zen 5 4x the time — 0.31 against 0.065 s at 31.5 M tets.) */
+EXPORT void F(count_faces)(const IDX *tets, i64 n, i64 chunk, i64 n_chunks, const i64 *clo, const i64 *chi, const i64 *bounds, i64 p0,
+                           i64 p1, uint32_t *cnt) {
     for (i64 p = p0; p < p1; p++) {
         i64 a = bounds[p], b = bounds[p + 1];
         for (i64 c = 0; c < n_chunks; c++) {
@@ -42,24 +44,38 @@ EXPORT void F(bucket_faces)(const IDX *tets, i64 n, i64 chunk, i64 n_chunks, con
             for (i64 t = c * chunk; t < end; t++) {
                 i64 v[4], par;
                 F(tet)(tets, t, v, &par);
-                if (!fill) {
-                    if (a <= v[0] && v[0] < b) offs[v[0] + 2] += 3; /* (three faces hold v0) */
-                    if (a <= v[1] && v[1] < b) offs[v[1] + 2] += 1; /* (the face without v0) */
-                    continue;
-                }
+                if (a <= v[0] && v[0] < b) cnt[v[0]] += 3; /* (three faces hold v0) */
+                if (a <= v[1] && v[1] < b) cnt[v[1]] += 1; /* (the face without v0) */
+            }
+        }
+    }
+}
+
+/* _census_kernel.fill_faces, node ranges p0 .. p1 - 1 of bounds: each face of lowest id v placed
+ * at out[cur[v - a0]], the cursor advancing (int32: as for the counts, 0.66 against 0.47 s). */
+EXPORT void F(fill_faces)(const IDX *tets, i64 n, i64 chunk, i64 n_chunks, const i64 *clo, const i64 *chi, const i64 *bounds, i64 p0,
+                          i64 p1, i64 a0, int32_t *cur, i64 *out) {
+    for (i64 p = p0; p < p1; p++) {
+        i64 a = bounds[p], b = bounds[p + 1];
+        for (i64 c = 0; c < n_chunks; c++) {
+            if (clo[c] >= b || chi[c] < a) continue;
+            i64 end = (c + 1) * chunk < n ? (c + 1) * chunk : n;
+            for (i64 t = c * chunk; t < end; t++) {
+                i64 v[4], par;
+                F(tet)(tets, t, v, &par);
                 i64 q = 1 - par;
                 if (a <= v[1] && v[1] < b) {
-                    i64 k = offs[v[1] + 1];
-                    out[k - base] = ((v[2] - v[1]) << 32) | ((v[3] - v[1]) << 1) | par;
-                    offs[v[1] + 1] = k + 1;
+                    i64 k = cur[v[1] - a0];
+                    out[k] = ((v[2] - v[1]) << 32) | ((v[3] - v[1]) << 1) | par;
+                    cur[v[1] - a0] = (int32_t)(k + 1);
                 }
                 if (a <= v[0] && v[0] < b) {
-                    i64 k = offs[v[0] + 1] - base;
+                    i64 k = cur[v[0] - a0];
                     /* (ascending: the bucket's insertion sort then moves fewer keys) */
                     out[k] = ((v[1] - v[0]) << 32) | ((v[2] - v[0]) << 1) | q;
                     out[k + 1] = ((v[1] - v[0]) << 32) | ((v[3] - v[0]) << 1) | par;
                     out[k + 2] = ((v[2] - v[0]) << 32) | ((v[3] - v[0]) << 1) | q;
-                    offs[v[0] + 1] += 3;
+                    cur[v[0] - a0] = (int32_t)(k + 3);
                 }
             }
         }

@@ -29,7 +29,8 @@ _P, _I, _D, _N = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double, ctypes.c_int
 # the ones whose names end in _ exist for int32 and int64 ids (suffix _i32, _i64).
 _SIGNATURES = {
     "tet_scan_": "piiiippp",
-    "bucket_faces_": "piiipppiipipn",
+    "count_faces_": "piiipppiip",
+    "fill_faces_": "piiipppiiipp",
     "query_counts_": "ppiiipiip",
     "face_spread_": "pip",
     "face_keys_": "piip",
@@ -40,7 +41,7 @@ _SIGNATURES = {
     "tet_volumes_": "ppiip",
     "boundary_rows_": "ppipiipp",
     "unpack_rows_": "piip",
-    "scan_buckets": "ppipiip",
+    "scan_buckets": "ppipiipn",
     "point_bounds": "piiip",
     "quantised_hashes": "pipdp",
     "bit_hashes": "pip",

@@ -3,7 +3,7 @@ face's lowest node id, with no global sort (the loops are C, ``_kernels.c``; thi
 states them and runs them on every core, :mod:`terramesh.compiled`).
 
 Every copy of a face has the same lowest id ``v0``, so the faces are counted per ``v0``
-(:func:`bucket_faces`), placed in ``v0``'s bucket (the same, filling) as a key of the
+(:func:`count_faces`), placed in ``v0``'s bucket (:func:`fill_faces`) as a key of the
 other two ids relative to it, ``(v1 - v0) << 32 | (v2 - v0) << 1 | parity``, and each bucket
 — a few dozen keys on a lattice — is sorted on its own and scanned (:func:`scan_buckets`).
 Linear in the faces however the nodes are numbered; the buckets stay in cache. (The packed
@@ -35,37 +35,47 @@ def tet_scan(tets, chunk: int, clo, chi, info) -> None:
     C.parallel(lambda lo, hi: f(t, len(tets), chunk, lo, hi, a, b, c), len(clo))
 
 
-def bucket_faces(tets, chunk: int, clo, chi, bounds, offs, base: int, out, fill: bool) -> None:
-    """The faces of lowest id ``v`` in range ``p`` of ``bounds`` (node ids, ascending; each on a
-    thread of its own, reading the chunks that reach it), into node ``v``'s bucket.
-
-    Without ``fill``, counted: ``offs[v + 2]`` += their number (a prefix sum then makes
-    ``offs[v + 1]`` the bucket's start). With ``fill``, placed at ``out[offs[v + 1] - base]``,
-    the cursor ``offs[v + 1]`` advancing — so that afterwards ``offs[v + 1]`` is its end, and
-    bucket ``v`` is ``offs[v] : offs[v + 1]`` (a counting sort's cursors in place: no array per
-    node). The key: ``(v1 - v) << 32 | (v2 - v) << 1 | parity``; a tet ``v0 < v1 < v2 < v3``
-    of parity ``par`` gives ``v1``'s bucket the face (v1, v2, v3) of orientation ``par`` and
-    ``v0``'s the faces (v1, v2), (v1, v3), (v2, v3) of ``1 - par``, ``par``, ``1 - par`` (in
-    that order, ascending keys, so that the bucket's insertion sort moves fewer: the scan 0.20
-    → 0.17 s at 31.5 M tets)."""
-    f, t = C.fn("bucket_faces_", tets), C.ptr(tets, tets.dtype)
-    pc, ph, pb, po = C.ptr(clo, np.int64), C.ptr(chi, np.int64), C.ptr(bounds, np.int64), C.ptr(offs, np.int64)
-    pk = C.ptr(out, np.int64) if fill else 0
+def count_faces(tets, chunk: int, clo, chi, bounds, cnt) -> None:
+    """``cnt[v]`` += the number of faces of lowest id ``v`` (uint32, one a node), the nodes of
+    range ``p`` of ``bounds`` (node ids, ascending) counted on a thread of its own, reading the
+    chunks that reach it: a tet ``v0 < v1 < v2 < v3`` gives ``v0`` three faces and ``v1`` one,
+    (v1, v2, v3). (A count past 2**32 wraps: :func:`~terramesh.check.topology.face_census`
+    holds the counts' sum to four a tet.)"""
+    f, t = C.fn("count_faces_", tets), C.ptr(tets, tets.dtype)
+    pc, ph, pb, pn = C.ptr(clo, np.int64), C.ptr(chi, np.int64), C.ptr(bounds, np.int64), C.ptr(cnt, np.uint32)
     n = len(bounds) - 1
-    C.parallel(lambda lo, hi: f(t, len(tets), chunk, len(clo), pc, ph, pb, lo, hi, po, base, pk, int(fill)), n, pieces=n)
+    C.parallel(lambda lo, hi: f(t, len(tets), chunk, len(clo), pc, ph, pb, lo, hi, pn), n, pieces=n)
 
 
-def scan_buckets(out, offs, base: int, bounds, counts) -> None:
+def fill_faces(tets, chunk: int, clo, chi, bounds, a0: int, cur, out) -> None:
+    """The faces of lowest id ``v`` in range ``p`` of ``bounds`` (each range on a thread of its
+    own) placed in node ``v``'s bucket: at ``out[cur[v - a0]]``, the cursor (int32) advancing.
+    The key: ``(v1 - v) << 32 | (v2 - v) << 1 | parity``; a tet ``v0 < v1 < v2 < v3`` of parity
+    ``par`` gives ``v1``'s bucket the face (v1, v2, v3) of orientation ``par`` and ``v0``'s the
+    faces (v1, v2), (v1, v3), (v2, v3) of ``1 - par``, ``par``, ``1 - par`` (in that order,
+    ascending keys, so that the bucket's insertion sort moves fewer: the scan 0.20 → 0.17 s at
+    31.5 M tets)."""
+    f, t = C.fn("fill_faces_", tets), C.ptr(tets, tets.dtype)
+    pc, ph, pb = C.ptr(clo, np.int64), C.ptr(chi, np.int64), C.ptr(bounds, np.int64)
+    pu, pk = C.ptr(cur, np.int32), C.ptr(out, np.int64)
+    n = len(bounds) - 1
+    C.parallel(lambda lo, hi: f(t, len(tets), chunk, len(clo), pc, ph, pb, lo, hi, a0, pu, pk), n, pieces=n)
+
+
+def scan_buckets(out, offs, base: int, bounds, counts, *, network: bool = True) -> None:
     """Sort each bucket ``v``, ``out[offs[v] - base : offs[v + 1] - base]`` (nodes
-    ``bounds[p]:bounds[p + 1]`` on thread ``p``) — in place, by insertion up to 48 keys, else
-    by heapsort (a node in many tets, e.g. a fan's centre: no quadratic sort) — and count its runs of equal ``key >> 1``, the copies of
-    one face: 1 a boundary face (its key stored as ``~key``, negative, to be picked out), 2
-    interior (a misfit when both have the same orientation), 3+ non-manifold. ``counts[p]`` =
-    (faces, boundary, interior, non-manifold, misfit)."""
+    ``bounds[p]:bounds[p + 1]`` on thread ``p``) in place — up to 36 keys by sorting networks
+    in AVX-512 registers where the CPU has them (and ``network``), else by insertion up to 48
+    keys, else by heapsort (a node in many tets, e.g. a fan's centre: no quadratic sort) —
+    and count its runs of equal ``key >> 1``, the copies of one face: 1 a boundary face (its
+    key stored as ``~key``, negative, to be picked out), 2 interior (a misfit when both have
+    the same orientation), 3+ non-manifold. ``counts[p]`` = (faces, boundary, interior,
+    non-manifold, misfit). (The networks: the scan 0.24 → 0.20 s at 31.5 M tets on two cores,
+    the insertion sort's mispredicted ends gone.)"""
     f = C.fn("scan_buckets")
     pk, po, pb, pc = C.ptr(out, np.int64), C.ptr(offs, np.int64), C.ptr(bounds, np.int64), C.ptr(counts, np.int64)
     n = len(bounds) - 1
-    C.parallel(lambda lo, hi: f(pk, po, base, pb, lo, hi, pc), n, pieces=n)
+    C.parallel(lambda lo, hi: f(pk, po, base, pb, lo, hi, pc, int(network)), n, pieces=n)
 
 
 def boundary_rows(out, offs, base: int, bounds, at, rows) -> None:

@@ -146,15 +146,21 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
         return _face_census_lexsort(tets, query)
     top = max(int(n_points), highest + 1)
     threads = 2 * threads_of_kernels()
-    # offs[v + 1]: where node v's bucket starts (offs[0] = offs[1] = 0), its fill cursor after
-    offs = np.zeros(top + 2, np.int64)
+    cnt = np.zeros(top, np.uint32)  # (the faces of lowest id v)
     if m:
-        K.bucket_faces(T, _KCHUNK, clo, chi, np.linspace(0, top, threads + 1).astype(np.int64), offs, 0, offs[:0], False)
-    np.cumsum(offs, out=offs)
+        K.count_faces(T, _KCHUNK, clo, chi, np.linspace(0, top, threads + 1).astype(np.int64), cnt)
+    # A count past 2**32 would have wrapped (a node in a billion tets), and the fill's cursors
+    # are int32 within a node range: such meshes go to the row records' census.
+    if int(cnt.sum(dtype=np.int64)) != 4 * m or (top and int(cnt.max()) >= 1 << 31):
+        return _face_census_lexsort(tets, query)
+    # offs[v] .. offs[v + 1]: node v's bucket among all the keys
+    offs = np.zeros(top + 1, np.int64)
+    np.cumsum(cnt, dtype=np.int64, out=offs[1:])
+    del cnt
     total = int(offs[-1])
     if max_keys is None:
         max_keys = max(1 << 20, m // 8)
-    per_part = max(1, int(max_keys))
+    per_part = max(1, min(int(max_keys), 1 << 30))
     # Node ranges of about equal key counts, at most per_part each (a bucket bigger than
     # that on its own).
     cuts = np.unique(_even(offs, 0, top, max(1, -(-total // per_part))))
@@ -165,25 +171,31 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
 def _census_ranges(T, chunks, offs, cuts, threads: int, query):
     """The census's fill, sort and scan, node range by node range, each range's nodes split
     among ``threads`` pieces of equal key counts: (counts, boundary rows, query counts or
-    None). ``offs`` as :func:`face_census` makes it (the fill moves it on). The keys are one
+    None). ``offs`` as :func:`face_census` makes it (node v's keys at ``offs[v] :
+    offs[v + 1]``). The keys are one
     int64 each, ``(v1 - v0) << 32 | (v2 - v0) << 1 | parity`` (int32 keys where tets span
     < 2**15 ids were 5 % quicker as numba loops, a second kernel variant for that)."""
     from terramesh.check import _census_kernel as K
 
     clo, chi = chunks
-    buffer = np.empty(int(np.max(offs[cuts[1:] + 1] - offs[cuts[:-1] + 1], initial=0)), np.int64)  # (one, reused)
+    buffer = np.empty(int(np.max(offs[cuts[1:]] - offs[cuts[:-1]], initial=0)), np.int64)  # (one, reused)
     qcounts = None
     if query is not None:
-        # The queries in order of their lowest id, so that each node range looks up only its
-        # own (each range had sorted all of them to skip the others: 32 ranges x 1.1 M queries
-        # at 31 M tets); the counts go back to the queries' order at the end.
+        # The queries grouped by the node range of their lowest id, so that each range looks
+        # up only its own (each range had sorted all of them to skip the others: 32 ranges x
+        # 1.1 M queries at 31 M tets); the counts go back to the queries' order at the end.
+        # (Group p + 1 is range p's; group 0 and the last, ids below 0 and past the nodes, on
+        # no tet. A stable sort of the small group numbers is a radix sort: 4 ms at 1.1 M
+        # queries, where sorting their lowest ids had been 20.)
         q = ids(np.asarray(query).reshape(-1, 3))
-        low = q.min(axis=1).astype(np.int64)
-        by_low = argsort(low, stable=False)  # (low sorted in place)
-        q = np.ascontiguousarray(q[by_low])
+        group = np.searchsorted(cuts, np.minimum(np.minimum(q[:, 0], q[:, 1]), q[:, 2]), side="right")
+        by_group = np.argsort(group.astype(np.int16) if len(cuts) < 1 << 15 else group, kind="stable")
+        q = np.ascontiguousarray(q[by_group])
+        qstart = np.r_[0, np.cumsum(np.bincount(group, minlength=len(cuts) + 1))]
+        del group
         qcounts = np.zeros(len(q), np.int64)
     totals, rows = np.zeros(5, np.int64), []
-    rdt = np.int32 if len(offs) - 2 <= np.iinfo(np.int32).max else np.int64  # (the rows' ids: 16 B a face while they fit)
+    rdt = np.int32 if len(offs) - 1 <= np.iinfo(np.int32).max else np.int64  # (the rows' ids: 16 B a face while they fit)
     # The rows go straight into one array sized by the recorded faces — as many as the
     # boundary's in a valid mesh — so they are not joined from pieces (twice their size at
     # once); past it (a mesh with untagged boundary faces) the pieces are kept and joined.
@@ -191,11 +203,11 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
     filled = 0
     for i in range(len(cuts) - 1):
         a, b = int(cuts[i]), int(cuts[i + 1])
-        base = int(offs[a + 1])
-        keys = buffer[: int(offs[b + 1]) - base]
+        base = int(offs[a])
+        keys = buffer[: int(offs[b]) - base]
         pieces = _even(offs, a, b, threads)  # (a thread's nodes each)
         if len(T):
-            K.bucket_faces(T, _KCHUNK, clo, chi, pieces, offs, base, keys, True)
+            K.fill_faces(T, _KCHUNK, clo, chi, pieces, a, (offs[a:b] - base).astype(np.int32), keys)
         counts = np.zeros((threads, 5), np.int64)
         K.scan_buckets(keys, offs, base, pieces, counts)
         totals += counts.sum(axis=0)
@@ -210,11 +222,10 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
             rows.append(part_rows)
         K.boundary_rows(keys, offs, base, pieces, at, part_rows)
         if query is not None and len(q):
-            i0, i1 = (int(i) for i in np.searchsorted(low, [a, b]))
-            K.query_counts(keys, offs, base, a, b, q, qcounts, i0, i1)
+            K.query_counts(keys, offs, base, a, b, q, qcounts, int(qstart[i + 1]), int(qstart[i + 2]))
     del buffer, keys  # (before the rows are joined: the keys are done with)
     if query is not None:
-        qcounts[by_low] = qcounts.copy()
+        qcounts[by_group] = qcounts.copy()
     if not rows:
         return totals, (joined[:filled] if 2 * filled >= len(joined) else joined[:filled].copy()), qcounts
     return totals, np.concatenate(rows), qcounts
@@ -222,9 +233,9 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
 
 def _even(offs: np.ndarray, a: int, b: int, k: int) -> np.ndarray:
     """Node bounds (k + 1,) int64 from ``a`` to ``b`` cutting nodes ``a .. b - 1`` into ``k``
-    ranges of about equal key counts (``offs[v + 1]`` the start of node v's keys; a range may
+    ranges of about equal key counts (``offs[v]`` the start of node v's keys; a range may
     be empty)."""
-    starts = offs[a + 1 : b + 2]
+    starts = offs[a : b + 1]
     base = int(starts[0])
     aims = base + (np.arange(k + 1, dtype=np.int64) * (int(starts[-1]) - base)) // k  # (int64: float aims would copy offs to float)
     cuts = a + np.searchsorted(starts, aims, side="left").astype(np.int64)
