@@ -10,7 +10,10 @@ uniform lattice (20 layers; ``--lattice graded``: the default lattice) through t
 LocalCluster of W single-threaded worker processes; throughput = tets / seconds of the tile
 pass (and of the whole process), peak RSS of each worker from its tiles' reports; ``--repeat``
 pairs of runs (1 and 2 workers, interleaved, the order alternating: the shared machine's slow
-phases fall on both, and neither always follows the other),
+phases fall on both, and neither always follows the other; ``--cores-per-worker C`` confines
+each run, driver and scheduler included, to C CPUs a worker — weak scaling in its usual sense,
+the machine growing with the workers; by default a lone worker's helper threads, the writer
+beside its validation, and the driver have the second core to themselves),
 the ratio that of the median rates — one pair alone gave 1.24x to 1.90x in one afternoon here,
 the 1-worker tile taking 2.5 s or 3.9 s. Each run starts ``--settle`` seconds (default 30) after
 the last one's end, outside the clock: this VM hands freed memory back to its host (free page
@@ -26,7 +29,7 @@ also builds a synthetic DEM of the paper's block at 3" (270 x 140 km at 90 m: 15
 pixels) in ``--study-tiles`` tiles with 2 workers and reports it.
 
     python bench/bench_tiles.py [--n 385] [--repeat 3] [--tiles-per-worker 3] [--settle 30] [--study-area]
-                                [--study-tiles 8 4] [--layers 20] [--lattice graded]
+                                [--study-tiles 8 4] [--layers 20] [--lattice graded] [--cores-per-worker 1]
 
 Prints a table, writes bench/results/tiles.json (tiles_graded.json for the graded lattice).
 """
@@ -50,13 +53,15 @@ sys.path.insert(0, str(HERE))
 from synthetic import write_rect_dem  # noqa: E402
 
 
-def tiled_run(dem: Path, out: Path, tiles: tuple[int, int], workers: int, layers: int, lattice: str = "uniform") -> dict:
-    """One CLI run: its JSON, the whole process's wall time, the tiles' peak RSS."""
+def tiled_run(dem: Path, out: Path, tiles: tuple[int, int], workers: int, layers: int, lattice: str = "uniform", cores=None) -> dict:
+    """One CLI run: its JSON, the whole process's wall time, the tiles' peak RSS; with ``cores``
+    (a set of CPU numbers) the whole run — driver, scheduler, workers — confined to them."""
     lattice_args = ["--lattice", "uniform", "--layers", str(layers)] if lattice == "uniform" else ["--lattice", "graded"]
     cmd = [sys.executable, "-m", "terramesh", "mesh", str(dem), *lattice_args,
            "--tiles", str(tiles[0]), str(tiles[1]), "--workers", str(workers), "-o", str(out), "--no-report", "--json"]  # fmt: skip
     t = time.perf_counter()
-    run = subprocess.run(cmd, capture_output=True, text=True)
+    confine = (lambda: os.sched_setaffinity(0, cores)) if cores else None
+    run = subprocess.run(cmd, capture_output=True, text=True, preexec_fn=confine)
     wall = time.perf_counter() - t
     if run.returncode != 0:
         raise SystemExit(f"tiled run failed: {run.stderr.strip()[-500:]}")
@@ -85,8 +90,19 @@ def main(argv=None):
     ap.add_argument("--sample", type=int, default=0, help="also an N x N DEM at --sample-spacing (1-arc-second density) in tiles")
     ap.add_argument("--sample-tiles", type=int, nargs=2, default=(4, 4))
     ap.add_argument("--sample-spacing", type=float, default=30.0)
+    ap.add_argument(
+        "--cores-per-worker",
+        type=int,
+        default=0,
+        help="confine each weak-scaling run to this many CPUs a worker (1 worker: the first C, 2: the first 2C); default: all",
+    )
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
+    cpus = sorted(os.sched_getaffinity(0))
+    if args.cores_per_worker and len(cpus) < 2 * args.cores_per_worker:
+        raise SystemExit(
+            f"expected at least {2 * args.cores_per_worker} CPUs for --cores-per-worker {args.cores_per_worker}, found {len(cpus)}"
+        )
     if args.out is None:
         args.out = str(HERE / "results" / ("tiles.json" if args.lattice == "uniform" else "tiles_graded.json"))
     rows = {"weak": [], "study_area": None, "sample": None}
@@ -106,8 +122,10 @@ def main(argv=None):
                 if args.warm:  # (pages the host has just supplied, freed: the next run's first ones)
                     n = int(args.warm * 1e9 / 8)
                     subprocess.run([sys.executable, "-c", f"import numpy as np; np.ones({n})"], check=True)
-                r = tiled_run(dems[w], t / f"w{w}.pvtu", (k * w, 1), w, args.layers, args.lattice)
+                cores = set(cpus[: w * args.cores_per_worker]) if args.cores_per_worker else None
+                r = tiled_run(dems[w], t / f"w{w}.pvtu", (k * w, 1), w, args.layers, args.lattice, cores)
                 r.update(workers=w, dem=[args.n, cols[w]], tiles_per_worker=k, rate=r["tets"] / r["seconds"]["tiles"])
+                r["cpus"] = sorted(cores) if cores else cpus
                 rows["weak"].append(r)
                 peak = max(r["tile_peak_rss"]) / 1e9
                 size = f"{args.n:>5}x{cols[w]:<5}"

@@ -150,8 +150,9 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     if m:
         K.count_faces(T, _KCHUNK, clo, chi, np.linspace(0, top, threads + 1).astype(np.int64), cnt)
     # A count past 2**32 would have wrapped (a node in a billion tets), and the fill's cursors
-    # are int32 within a node range: such meshes go to the row records' census.
-    if int(cnt.sum(dtype=np.int64)) != 4 * m or (top and int(cnt.max()) >= 1 << 31):
+    # are int32 within a node range (at most 2**30 keys and one bucket): such meshes go to the
+    # row records' census.
+    if int(cnt.sum(dtype=np.int64)) != 4 * m or (top and int(cnt.max()) >= 1 << 30):
         return _face_census_lexsort(tets, query)
     # offs[v] .. offs[v + 1]: node v's bucket among all the keys
     offs = np.zeros(top + 1, np.int64)
