@@ -31,11 +31,13 @@ EXPORT void F(tet_scan)(const IDX *tets, i64 n, i64 chunk, i64 c0, i64 c1, i64 *
     }
 }
 
-/* _census_kernel.count_faces, node ranges p0 .. p1 - 1 of bounds: cnt[v] += the faces of lowest
- * id v. (uint32 counters: as int64 ones, the read-modify-writes of the same few counters tet after
- * tet cost Zen 5 4x the time — 0.31 against 0.065 s at 31.5 M tets.) */
-EXPORT void F(count_faces)(const IDX *tets, i64 n, i64 chunk, i64 n_chunks, const i64 *clo, const i64 *chi, const i64 *bounds, i64 p0,
-                           i64 p1, uint32_t *cnt) {
+/* _census_kernel.count_faces and fill_faces, node ranges p0 .. p1 - 1 of bounds. Without out:
+ * cnt[v] += the faces of lowest id v. With out: each face of lowest id v placed at
+ * out[cur[v - a0]], the cursor advancing. (uint32 counts and int32 cursors: as int64 ones, the
+ * read-modify-writes of the same few counters tet after tet cost Zen 5 4x the time, the count
+ * 0.31 against 0.065 s and the fill 0.66 against 0.47 s of one core at 31.5 M tets.) */
+EXPORT void F(bucket_faces)(const IDX *tets, i64 n, i64 chunk, i64 n_chunks, const i64 *clo, const i64 *chi, const i64 *bounds, i64 p0,
+                            i64 p1, uint32_t *cnt, i64 a0, int32_t *cur, i64 *out) {
     for (i64 p = p0; p < p1; p++) {
         i64 a = bounds[p], b = bounds[p + 1];
         for (i64 c = 0; c < n_chunks; c++) {
@@ -44,25 +46,11 @@ EXPORT void F(count_faces)(const IDX *tets, i64 n, i64 chunk, i64 n_chunks, cons
             for (i64 t = c * chunk; t < end; t++) {
                 i64 v[4], par;
                 F(tet)(tets, t, v, &par);
-                if (a <= v[0] && v[0] < b) cnt[v[0]] += 3; /* (three faces hold v0) */
-                if (a <= v[1] && v[1] < b) cnt[v[1]] += 1; /* (the face without v0) */
-            }
-        }
-    }
-}
-
-/* _census_kernel.fill_faces, node ranges p0 .. p1 - 1 of bounds: each face of lowest id v placed
- * at out[cur[v - a0]], the cursor advancing (int32: as for the counts, 0.66 against 0.47 s). */
-EXPORT void F(fill_faces)(const IDX *tets, i64 n, i64 chunk, i64 n_chunks, const i64 *clo, const i64 *chi, const i64 *bounds, i64 p0,
-                          i64 p1, i64 a0, int32_t *cur, i64 *out) {
-    for (i64 p = p0; p < p1; p++) {
-        i64 a = bounds[p], b = bounds[p + 1];
-        for (i64 c = 0; c < n_chunks; c++) {
-            if (clo[c] >= b || chi[c] < a) continue;
-            i64 end = (c + 1) * chunk < n ? (c + 1) * chunk : n;
-            for (i64 t = c * chunk; t < end; t++) {
-                i64 v[4], par;
-                F(tet)(tets, t, v, &par);
+                if (!out) {
+                    if (a <= v[0] && v[0] < b) cnt[v[0]] += 3; /* (three faces hold v0) */
+                    if (a <= v[1] && v[1] < b) cnt[v[1]] += 1; /* (the face without v0) */
+                    continue;
+                }
                 i64 q = 1 - par;
                 if (a <= v[1] && v[1] < b) {
                     i64 k = cur[v[1] - a0];

@@ -29,8 +29,7 @@ _P, _I, _D, _N = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double, ctypes.c_int
 # the ones whose names end in _ exist for int32 and int64 ids (suffix _i32, _i64).
 _SIGNATURES = {
     "tet_scan_": "piiiippp",
-    "count_faces_": "piiipppiip",
-    "fill_faces_": "piiipppiiipp",
+    "bucket_faces_": "piiipppiipipp",
     "query_counts_": "ppiiipiip",
     "face_spread_": "pip",
     "face_keys_": "piip",

@@ -41,10 +41,10 @@ def count_faces(tets, chunk: int, clo, chi, bounds, cnt) -> None:
     chunks that reach it: a tet ``v0 < v1 < v2 < v3`` gives ``v0`` three faces and ``v1`` one,
     (v1, v2, v3). (A count past 2**32 wraps: :func:`~terramesh.check.topology.face_census`
     holds the counts' sum to four a tet.)"""
-    f, t = C.fn("count_faces_", tets), C.ptr(tets, tets.dtype)
+    f, t = C.fn("bucket_faces_", tets), C.ptr(tets, tets.dtype)
     pc, ph, pb, pn = C.ptr(clo, np.int64), C.ptr(chi, np.int64), C.ptr(bounds, np.int64), C.ptr(cnt, np.uint32)
     n = len(bounds) - 1
-    C.parallel(lambda lo, hi: f(t, len(tets), chunk, len(clo), pc, ph, pb, lo, hi, pn), n, pieces=n)
+    C.parallel(lambda lo, hi: f(t, len(tets), chunk, len(clo), pc, ph, pb, lo, hi, pn, 0, 0, 0), n, pieces=n)
 
 
 def fill_faces(tets, chunk: int, clo, chi, bounds, a0: int, cur, out) -> None:
@@ -55,11 +55,11 @@ def fill_faces(tets, chunk: int, clo, chi, bounds, a0: int, cur, out) -> None:
     faces (v1, v2), (v1, v3), (v2, v3) of ``1 - par``, ``par``, ``1 - par`` (in that order,
     ascending keys, so that the bucket's insertion sort moves fewer: the scan 0.20 → 0.17 s at
     31.5 M tets)."""
-    f, t = C.fn("fill_faces_", tets), C.ptr(tets, tets.dtype)
+    f, t = C.fn("bucket_faces_", tets), C.ptr(tets, tets.dtype)
     pc, ph, pb = C.ptr(clo, np.int64), C.ptr(chi, np.int64), C.ptr(bounds, np.int64)
     pu, pk = C.ptr(cur, np.int32), C.ptr(out, np.int64)
     n = len(bounds) - 1
-    C.parallel(lambda lo, hi: f(t, len(tets), chunk, len(clo), pc, ph, pb, lo, hi, a0, pu, pk), n, pieces=n)
+    C.parallel(lambda lo, hi: f(t, len(tets), chunk, len(clo), pc, ph, pb, lo, hi, 0, a0, pu, pk), n, pieces=n)
 
 
 def scan_buckets(out, offs, base: int, bounds, counts, *, network: bool = True) -> None:
