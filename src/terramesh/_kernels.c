@@ -88,6 +88,15 @@ static void sift(i64 *a, i64 i, i64 n) {
     }
 }
 
+/* a[:k] sorted in place, a[:sorted] being so already: by insertion of the rest. */
+static inline void insert_keys(i64 *a, i64 sorted, i64 k) {
+    for (i64 i = sorted > 1 ? sorted : 1; i < k; i++) {
+        i64 x = a[i], j = i;
+        while (j > 0 && a[j - 1] > x) { a[j] = a[j - 1]; j--; }
+        a[j] = x;
+    }
+}
+
 /* a[:k] sorted in place: by insertion up to 48 keys (a lattice's buckets hold 14-34), else by
  * heapsort (a node in many tets, e.g. a fan's centre: no quadratic sort). */
 static void sort_keys(i64 *a, i64 k) {
@@ -99,11 +108,7 @@ static void sort_keys(i64 *a, i64 k) {
         }
         return;
     }
-    for (i64 i = 1; i < k; i++) {
-        i64 x = a[i], j = i;
-        while (j > 0 && a[j - 1] > x) { a[j] = a[j - 1]; j--; }
-        a[j] = x;
-    }
+    insert_keys(a, 1, k);
 }
 
 /* The runs of the sorted bucket loc[:k], counted into r = (faces, boundary, interior,
@@ -161,7 +166,7 @@ AVX512_INLINE static inline __m512i clean8(__m512i v) {
     return exchange(v, _mm512_loadu_si512(NET8[2]), 0xaa);
 }
 
-/* Registers x[0..n) (n = 1, 2 or 4), each half sorted, merged: the second half reversed and
+/* Registers x[0..n) (n = 2 or 4), each half sorted, merged: the second half reversed and
  * folded onto the first (a bitonic sequence), then cleaned at halving distances. */
 AVX512_INLINE static inline void merge(__m512i *x, int n) {
     const __m512i rev = _mm512_loadu_si512(REVERSE8);
@@ -184,12 +189,13 @@ AVX512_INLINE static inline void merge(__m512i *x, int n) {
 /* loc[:k] ascending, 1 <= k <= 36. */
 AVX512 static void network_sort(i64 *loc, i64 k) {
     __m512i x[4];
+    __mmask8 lanes[4]; /* (each register's keys) */
     int n = k <= 8 ? 1 : k <= 16 ? 2 : 4;
     i64 m = k < 32 ? k : 32;
     for (int u = 0; u < n; u++) {
         i64 left = m - 8 * u;
-        __mmask8 in = left >= 8 ? 0xff : left > 0 ? (__mmask8)((1u << left) - 1u) : 0;
-        x[u] = sort8(_mm512_mask_loadu_epi64(_mm512_set1_epi64(INT64_MAX), in, loc + 8 * u));
+        lanes[u] = left >= 8 ? 0xff : left > 0 ? (__mmask8)((1u << left) - 1u) : 0;
+        x[u] = sort8(_mm512_mask_loadu_epi64(_mm512_set1_epi64(INT64_MAX), lanes[u], loc + 8 * u));
     }
     if (n == 2) {
         merge(x, 2);
@@ -198,16 +204,8 @@ AVX512 static void network_sort(i64 *loc, i64 k) {
         merge(x + 2, 2);
         merge(x, 4);
     }
-    for (int u = 0; u < n; u++) {
-        i64 left = m - 8 * u;
-        __mmask8 out = left >= 8 ? 0xff : left > 0 ? (__mmask8)((1u << left) - 1u) : 0;
-        _mm512_mask_storeu_epi64(loc + 8 * u, out, x[u]);
-    }
-    for (i64 i = 32; i < k; i++) { /* (33-36 keys: the rest by insertion) */
-        i64 y = loc[i], j = i;
-        while (j > 0 && loc[j - 1] > y) { loc[j] = loc[j - 1]; j--; }
-        loc[j] = y;
-    }
+    for (int u = 0; u < n; u++) _mm512_mask_storeu_epi64(loc + 8 * u, lanes[u], x[u]);
+    insert_keys(loc, m, k); /* (33-36 keys: the rest by insertion) */
 }
 #endif
 
