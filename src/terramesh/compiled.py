@@ -138,16 +138,17 @@ def _helpers(size: int):
         return pool
 
 
-def parallel(kernel, n: int, pieces: int | None = None, align: int = 1) -> None:
+def parallel(kernel, n: int, pieces: int | None = None, align: int = 1, *, n_threads: int | None = None) -> None:
     """``kernel(lo, hi)`` over ``range(n)`` cut into ``pieces`` ranges (default four a
-    thread; each a multiple of ``align`` long but the last), on :func:`threads` threads, this
-    one among them. A kernel that returns a status returns 0, or -1 when it could not allocate
+    thread; each a multiple of ``align`` long but the last), on :func:`threads` threads (or
+    ``n_threads``: 1 for this one alone, for a caller that runs pieces on every core itself),
+    this one among them. A kernel that returns a status returns 0, or -1 when it could not allocate
     its buffer (MemoryError). An exception in any thread's kernel (an interrupt in this one)
     stops the threads taking more ranges and is raised here once they have all stopped — a
     helper thread's is not lost, nor does this one return while helpers still run."""
     if n <= 0:
         return
-    t = threads()
+    t = threads() if n_threads is None else max(1, n_threads)
     k = max(1, min(-(-n // align), pieces if pieces is not None else 4 * t))
     cuts = np.minimum(n, -(-np.linspace(0, n, k + 1) // align).astype(np.int64) * align)
     cuts[-1] = n

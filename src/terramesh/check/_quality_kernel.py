@@ -49,10 +49,7 @@ def tet_measures(points, tets, lo: int, hi: int, vol, min_dih, max_dih, rr, ar, 
         fix(pp, pt, lo + a, b - a, *(C.ptr(x[a:b], np.float64) for x in (vol, min_dih, max_dih)))
         return 0
 
-    if parallel:
-        C.parallel(piece, hi - lo, align=BLOCK)
-    elif hi > lo and piece(0, hi - lo):
-        raise MemoryError("a compiled kernel could not allocate its work buffer")
+    C.parallel(piece, hi - lo, None if parallel else 1, align=BLOCK, n_threads=None if parallel else 1)
 
 
 def block_summary(mn, mx, rr, ar, inv_d: float, inv_r: float, chunk: int, hist_d, hist_r, red, *, parallel: bool = True) -> None:
@@ -67,11 +64,9 @@ def block_summary(mn, mx, rr, ar, inv_d: float, inv_r: float, chunk: int, hist_d
     pm, px, pr, pa = (C.ptr(a, np.float64) for a in (mn, mx, rr, ar))
     hd, hr, pred = C.ptr(hist_d, np.int64), C.ptr(hist_r, np.int64), C.ptr(red, np.float64)
     nd, nr = hist_d.shape[1], hist_r.shape[1]
-
-    def chunks(a: int, b: int) -> None:
-        f(pm, px, pr, pa, len(mn), inv_d, inv_r, chunk, a, b, hd, nd, hr, nr, pred)
-
-    if parallel:
-        C.parallel(chunks, len(red))
-    else:
-        chunks(0, len(red))
+    C.parallel(
+        lambda a, b: f(pm, px, pr, pa, len(mn), inv_d, inv_r, chunk, a, b, hd, nd, hr, nr, pred),
+        len(red),
+        None if parallel else 1,
+        n_threads=None if parallel else 1,
+    )
