@@ -29,7 +29,7 @@ import functools
 import logging
 import math
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -150,16 +150,17 @@ def validate(
     faces, ftags = mesh.boundary_faces, mesh.face_tags
     several = len(mesh.materials) > 0 and mesh.materials.min() != mesh.materials.max()
     split = bool(mesh.meta.get("split_faults"))
-    # The checks on a second thread beside the main line (quality, census, the boundary's
-    # sums): NumPy's sorts, gathers and ufuncs and the kernels let go of the GIL. Those that
-    # need neither the quality pass nor the census start at once — the nodes, the top against
-    # the DEM, and the boundary against the shell, taking every recorded face for an outer one
-    # (so it is, unless the census finds internal ones: then it runs again on the outer faces).
-    # Started after the census they were a single-threaded tail of 0.2-0.45 s at 31 M tets
-    # (uniform 513²), the second core idle. A process whose kernels have one thread
-    # (TERRAMESH_THREADS=1: a tiled run's workers, one a core) keeps that order: the side
-    # thread there would take a core another worker holds. The checks keep their order in the
-    # report.
+    # The checks on a second thread beside the main line (quality, census): NumPy's sorts,
+    # gathers and ufuncs and the kernels let go of the GIL. Those that need neither the
+    # quality pass nor the census start at once — the nodes, the top against the DEM, the
+    # boundary against the shell and what the outer faces decide alone (their sorted rows and
+    # topology, enclosed volume and walls), taking every recorded face for an outer one (so it
+    # is, unless the census finds internal ones: then they run again on the outer faces) —
+    # and the quality's summary once the quality pass is done. Started after the census they
+    # were a single-threaded tail of 0.2-0.45 s at 31 M tets (uniform 513²), the second core
+    # idle. A process whose kernels have one thread (TERRAMESH_THREADS=1: a tiled run's
+    # workers, one a core) keeps that order: the side thread there would take a core another
+    # worker holds. The checks keep their order in the report.
     nodes = functools.partial(_node_checks, P, T, _split_nodes(mesh) if split else None)
     dem = functools.partial(_top_on_dem, P, faces[ftags == TAG_IDS["top"]], grid) if grid is not None else None
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="terramesh-check") as side:
@@ -168,8 +169,12 @@ def validate(
             first["nodes"] = side.submit(nodes)
             first["dem"] = side.submit(dem) if dem is not None else None
             first["shell"] = side.submit(_versus_shell, P, _shell_faces(mesh, faces, ftags), shell) if shell is not None else None
+            first["outer"] = side.submit(_outer_checks, P, faces, ftags)
         qstats = mesh_quality(P, T, keep_worst, materials=mesh.materials if several else None) if quality else None
         vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
+        summary = functools.partial(_quality_stats, mesh, qstats, several) if quality else None
+        if first and summary is not None:
+            summary = side.submit(summary).result  # (beside the census)
         checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
         checks.update(first["nodes"].result() if first else nodes())
         release_freed_memory()  # (the quality blocks' and hashes' temporaries, before the census's)
@@ -178,26 +183,17 @@ def validate(
         # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
         internal = census.query_counts >= 2
         outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)
-        on_census = side.submit(_census_checks, census, outer_faces, _euler(T, census.n_faces) if split else 1)
+        on_outer = _outer_future(side, first, P, outer_faces, outer_tags, bool(internal.any()))
+        on_census = side.submit(_census_checks, census, on_outer, _euler(T, census.n_faces) if split else 1)
         on_shell, on_dem = _shell_and_dem(side, first, mesh, shell, dem, outer_faces, outer_tags, bool(internal.any()))
         del census, internal  # (its boundary rows: 32 B a boundary face, held by the census checks until done)
-        div, later = enclosed_volume(P, outer_faces), {}
-        msg = f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³"
-        later["divergence_theorem"] = Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol), msg)
-        later["walls_planar"], z_bottom = _walls(P, outer_faces, outer_tags)
-        later["volume_identity"] = _volume_identity(mesh, vol, z_bottom, shell)
-        later["tags_named"] = _tags_named(mesh)
+        later = _volume_checks(mesh, on_outer.result(), vol, shell)
         if several or material_volumes:
             vols = qstats.mat_volume if quality and several else None
             later.update(_material_checks(mesh, faces, ftags, material_volumes, vols))
         stats = {"nodes": int(len(P)), "tets": int(len(T)), "volume": vol, "boundary_faces": int(len(faces))}
-        if quality:
-            stats["quality"] = quality_summary(qstats, P, T)
-            if stats["quality"]["fraction_below_deg"].get("5"):
-                # where the worst sliver is and what to change, said with every report
-                stats["quality"]["sliver"] = sliver_place(mesh, stats["quality"])
-            if several:
-                stats["quality_per_material"] = quality_per_material(qstats, P, T, mesh.material_names)
+        if summary is not None:
+            stats.update(summary())
         checks.update(on_census.result())
         checks.update(later)
         if on_shell is not None:
@@ -222,6 +218,20 @@ def _shell_and_dem(side, first: dict, mesh: TetMesh, shell, dem, outer_faces, ou
     if dem is not None and not first:
         on_dem = side.submit(dem)
     return on_shell, on_dem
+
+
+def _outer_future(side, first: dict, P, outer_faces, outer_tags, internal: bool) -> Future:
+    """The future of :func:`_outer_checks`: the one started before the census (``first``),
+    unless its guess — every recorded face an outer one — was wrong (then again, on the
+    outer faces alone); with one thread, computed here, in order."""
+    on_outer = first.get("outer")
+    if on_outer is None:
+        on_outer = Future()
+        on_outer.set_result(_outer_checks(P, outer_faces, outer_tags))
+    elif internal:
+        on_outer.cancel()
+        on_outer = side.submit(_outer_checks, P, outer_faces, outer_tags)
+    return on_outer
 
 
 def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) -> dict[str, Check]:
@@ -270,11 +280,49 @@ def _euler(T: np.ndarray, n_faces: int) -> int:
     return int(len(np.unique(T)) - n_edges + n_faces - len(T))
 
 
-def _census_checks(census, outer_faces: np.ndarray, euler: int = 1) -> dict[str, Check]:
+def _quality_stats(mesh: TetMesh, qstats, several: bool) -> dict:
+    """The report's ``quality`` (with the worst sliver's place when any tet is below 5°) and,
+    for several materials, ``quality_per_material``."""
+    P, T = mesh.points, mesh.tets
+    out = {"quality": quality_summary(qstats, P, T)}
+    if out["quality"]["fraction_below_deg"].get("5"):
+        # where the worst sliver is and what to change, said with every report
+        out["quality"]["sliver"] = sliver_place(mesh, out["quality"])
+    if several:
+        out["quality_per_material"] = quality_per_material(qstats, P, T, mesh.material_names)
+    return out
+
+
+def _outer_checks(P: np.ndarray, faces: np.ndarray, tags: np.ndarray) -> dict:
+    """What the outer faces decide alone: ``rows`` (:func:`face_rows`, to compare with the
+    census's boundary), ``topology`` (:func:`surface_topology`), ``enclosed`` (their volume,
+    m³), ``walls`` (the ``walls_planar`` check) and ``z_bottom`` (m, or None)."""
+    walls, z_bottom = _walls(P, faces, tags)
+    topology = surface_topology(faces) if len(faces) else (0, 1, 0)
+    return {"rows": face_rows(faces), "topology": topology, "enclosed": enclosed_volume(P, faces), "walls": walls, "z_bottom": z_bottom}
+
+
+def _volume_checks(mesh: TetMesh, outer: dict, vol: float, shell) -> dict[str, Check]:
+    """The tets' volume ``vol`` (m³) against the one the outer faces enclose and the exact one
+    under the top; the walls (``outer``: :func:`_outer_checks`); the tags named."""
+    div = outer["enclosed"]
+    msg = f"enclosed {div:.12g} m³ vs tets {vol:.12g} m³"
+    return {
+        "divergence_theorem": Check(_rel(div, vol) <= DIVERGENCE_RTOL, _rel(div, vol), msg),
+        "walls_planar": outer["walls"],
+        "volume_identity": _volume_identity(mesh, vol, outer["z_bottom"], shell),
+        "tags_named": _tags_named(mesh),
+    }
+
+
+def _census_checks(census, outer, euler: int = 1) -> dict[str, Check]:
     """Checks read off the face census: degenerate tets, conformity, misfits, the recorded
     boundary against the faces of one tet, and the boundary's closure: a closed oriented
     surface of Euler characteristic ``2 euler`` (``euler`` that of the volume: 1, a ball,
-    unless faults are split, which can leave handles)."""
+    unless faults are split, which can leave handles). ``outer``: :func:`_outer_checks` of
+    the outer faces, or its future."""
+    if not isinstance(outer, dict):
+        outer = outer.result()
     checks = {
         "no_degenerate_tets": Check(census.n_degenerate == 0, census.n_degenerate, f"{census.n_degenerate} tets repeat a node"),
         "faces_conform": Check(
@@ -284,7 +332,8 @@ def _census_checks(census, outer_faces: np.ndarray, euler: int = 1) -> dict[str,
         ),
         "no_misfits": Check(census.n_misfit == 0, census.n_misfit, f"{census.n_misfit} faces shared by two tets on the same side"),
     }
-    outer = face_rows(outer_faces)
+    n_edges, bad, chi = outer["topology"]
+    outer = outer["rows"]
     same = np.array_equal(outer, census.boundary)
     if same:
         msg = f"{len(outer)} boundary faces, all recorded, tagged and outward"
@@ -298,8 +347,6 @@ def _census_checks(census, outer_faces: np.ndarray, euler: int = 1) -> dict[str,
         inward = int(np.count_nonzero(np.isin(theirs, found) & ~np.isin(mine, found)))
         msg += f": {untagged} untagged, {inward} recorded with inward orientation"
     checks["boundary_tagged"] = Check(bool(same), int(len(outer)), msg)
-    del outer
-    n_edges, bad, chi = surface_topology(outer_faces) if len(outer_faces) else (0, 1, 0)
     checks["boundary_closed"] = Check(
         bad == 0 and chi == 2 * euler,
         chi,
