@@ -184,6 +184,26 @@ def test_validation_catches_broken_meshes():
     assert not r.checks["top_on_dem"].passed and not r.checks["boundary_equals_shell"].passed
 
 
+def test_the_recorded_faces_counts_are_the_same_with_and_without_the_census_lookup():
+    # With only outer tags recorded, the census leaves out the lookup of the recorded faces
+    # unless its boundary differs from them; the report must not tell the two paths apart.
+    g, s, sh, m = block(tilted(5, 4, seed=2))
+    F, tags = m.boundary_faces, m.face_tags
+    # A hole: tet 0's recorded faces are then on no tet, its other faces untagged boundary.
+    holed = tm.validate(tm.TetMesh(m.points, m.tets[1:], m.materials[1:], F, tags))
+    recorded = {tuple(f) for f in np.sort(F, axis=1).tolist()}
+    on_it = sum(tuple(sorted(m.tets[0][list(f)].tolist())) in recorded for f in ((1, 2, 3), (0, 3, 2), (0, 1, 3), (0, 2, 1)))
+    msg = holed.checks["boundary_tagged"].message
+    assert f"({on_it} recorded faces on no tet): {4 - on_it} untagged, 0 recorded with inward orientation" in msg
+    # An interior face recorded with an outer tag: found internal (in two tets) by the census's
+    # lookup and left out of the outer faces, as a horizon's would be.
+    inner = np.sort(m.tets[:, [1, 2, 3]], axis=1)
+    inside = next(i for i, f in enumerate(inner.tolist()) if tuple(f) not in recorded)
+    r = tm.validate(tm.TetMesh(m.points, m.tets, m.materials, np.vstack([F, m.tets[inside, [1, 2, 3]]]), np.r_[tags, TAG_IDS["top"]]))
+    assert r.valid and r.checks["boundary_tagged"].value == len(F)
+    assert r.checks["boundary_tagged"].message == tm.validate(m).checks["boundary_tagged"].message
+
+
 def _counts(c):
     return (c.n_faces, c.n_boundary, c.n_interior, c.n_nonmanifold, c.n_misfit)
 

@@ -108,7 +108,9 @@ def _runs(eq: np.ndarray, same: np.ndarray, n: int):
     return counts, single
 
 
-def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = None, max_keys: int | None = None) -> FaceCensus:
+def face_census(
+    tets: np.ndarray, n_points: int, *, query: np.ndarray | None = None, max_keys: int | None = None, expect: int | None = None
+) -> FaceCensus:
     """Count every triangular face of the tets, in bounded memory, in time linear in the faces.
 
     Parameters
@@ -124,6 +126,9 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
         byte per tet, at least 8 MB; within 0-15 % of the time of all at once: each range
         reads only the tets that reach it). The nodes are then split into ranges of about equal key counts
         (every copy of a face has the same lowest id), filled and sorted one by one.
+    expect : int, optional
+        Boundary faces expected (its rows are placed in one array of that size, not joined
+        from pieces: twice their size at once); default the queries' count.
 
     Notes
     -----
@@ -165,11 +170,12 @@ def face_census(tets: np.ndarray, n_points: int, *, query: np.ndarray | None = N
     # Node ranges of about equal key counts, at most per_part each (a bucket bigger than
     # that on its own).
     cuts = np.unique(_even(offs, 0, top, max(1, -(-total // per_part))))
-    totals, rows, qcounts = _census_ranges(T, (clo, chi), offs, cuts, threads, query)
+    expect = expect if expect is not None else len(query) if query is not None else 0
+    totals, rows, qcounts = _census_ranges(T, (clo, chi), offs, cuts, threads, query, expect)
     return FaceCensus(*(int(v) for v in totals), int(info[:, 0].sum()), rows, qcounts)
 
 
-def _census_ranges(T, chunks, offs, cuts, threads: int, query):
+def _census_ranges(T, chunks, offs, cuts, threads: int, query, expect: int):
     """The census's fill, sort and scan, node range by node range, each range's nodes split
     among ``threads`` pieces of equal key counts: (counts, boundary rows, query counts or
     None). ``offs`` as :func:`face_census` makes it (node v's keys at ``offs[v] :
@@ -197,10 +203,10 @@ def _census_ranges(T, chunks, offs, cuts, threads: int, query):
         qcounts = np.zeros(len(q), np.int64)
     totals, rows = np.zeros(5, np.int64), []
     rdt = np.int32 if len(offs) - 1 <= np.iinfo(np.int32).max else np.int64  # (the rows' ids: 16 B a face while they fit)
-    # The rows go straight into one array sized by the recorded faces — as many as the
-    # boundary's in a valid mesh — so they are not joined from pieces (twice their size at
-    # once); past it (a mesh with untagged boundary faces) the pieces are kept and joined.
-    joined = np.empty((len(q) if query is not None else 0, 4), rdt)
+    # The rows go straight into one array of the expected size — the recorded faces, as many
+    # as the boundary's in a valid mesh — so they are not joined from pieces (twice their size
+    # at once); past it (a mesh with untagged boundary faces) the pieces are kept and joined.
+    joined = np.empty((expect, 4), rdt)
     filled = 0
     for i in range(len(cuts) - 1):
         a, b = int(cuts[i]), int(cuts[i + 1])

@@ -30,7 +30,7 @@ import logging
 import math
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -48,7 +48,7 @@ from terramesh.check.topology import (
 )
 from terramesh.compiled import argsort, ids, sort
 from terramesh.compiled import threads as threads_of_kernels
-from terramesh.records import TAG_IDS, TetMesh
+from terramesh.records import TAG_IDS, TAGS, TetMesh
 from terramesh.resources import release_freed_memory
 
 log = logging.getLogger(__name__)
@@ -178,12 +178,12 @@ def validate(
         checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
         checks.update(first["nodes"].result() if first else nodes())
         release_freed_memory()  # (the quality blocks' and hashes' temporaries, before the census's)
-        census = face_census(T, len(P), query=faces)
+        census, on_outer = _census(T, P, faces, ftags, first.get("outer"))
         release_freed_memory()  # (its keys and offsets, ~3 B/tet glibc would keep under the checks' own)
         # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
         internal = census.query_counts >= 2
         outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)
-        on_outer = _outer_future(side, first, P, outer_faces, outer_tags, bool(internal.any()))
+        on_outer = _outer_future(side, on_outer, P, outer_faces, outer_tags, bool(internal.any()))
         on_census = side.submit(_census_checks, census, on_outer, _euler(T, census.n_faces) if split else 1)
         on_shell, on_dem = _shell_and_dem(side, first, mesh, shell, dem, outer_faces, outer_tags, bool(internal.any()))
         del census, internal  # (its boundary rows: 32 B a boundary face, held by the census checks until done)
@@ -220,18 +220,44 @@ def _shell_and_dem(side, first: dict, mesh: TetMesh, shell, dem, outer_faces, ou
     return on_shell, on_dem
 
 
-def _outer_future(side, first: dict, P, outer_faces, outer_tags, internal: bool) -> Future:
-    """The future of :func:`_outer_checks`: the one started before the census (``first``),
-    unless its guess — every recorded face an outer one — was wrong (then again, on the
-    outer faces alone); with one thread, computed here, in order."""
-    on_outer = first.get("outer")
+def _outer_future(side, on_outer: Future | None, P, outer_faces, outer_tags, internal: bool) -> Future:
+    """The future of :func:`_outer_checks`: ``on_outer``, the one started before the census on
+    every recorded face, unless that guess — each an outer one — was wrong (then again, on
+    the outer faces alone, beside); without one (one thread), computed here, in order."""
     if on_outer is None:
-        on_outer = Future()
-        on_outer.set_result(_outer_checks(P, outer_faces, outer_tags))
-    elif internal:
+        return _done(_outer_checks(P, outer_faces, outer_tags))
+    if internal:
         on_outer.cancel()
         on_outer = side.submit(_outer_checks, P, outer_faces, outer_tags)
     return on_outer
+
+
+def _done(value) -> Future:
+    """A future already holding ``value``."""
+    f = Future()
+    f.set_result(value)
+    return f
+
+
+def _census(T: np.ndarray, P: np.ndarray, faces: np.ndarray, tags: np.ndarray, on_outer: Future | None):
+    """The face census with each recorded face's count in the tets (an internal one, a
+    horizon's or a fault's, in two), and the future of :func:`_outer_checks` on every recorded
+    face (``on_outer``, or made here when it is needed and there is none).
+
+    When every recorded face has an outer tag the census leaves out their lookup (grouping
+    them by node range and finding each in its bucket: ~0.05 s of the main line at 31 M
+    tets): its boundary equal to their rows says each is in one tet, exactly. Only when it is
+    not (an invalid mesh) is the census taken again with the lookup, for the counts its
+    report gives."""
+    outer_only = not len(tags) or (int(tags.min()) >= min(TAGS) and int(tags.max()) <= max(TAGS))
+    if not outer_only:
+        return face_census(T, len(P), query=faces), on_outer
+    census = face_census(T, len(P), expect=len(faces))
+    if on_outer is None:
+        on_outer = _done(_outer_checks(P, faces, tags))
+    if np.array_equal(on_outer.result()["rows"], census.boundary):
+        return replace(census, query_counts=np.ones(len(faces), np.int64)), on_outer
+    return face_census(T, len(P), query=faces), on_outer
 
 
 def _node_checks(P: np.ndarray, T: np.ndarray, split: np.ndarray | None = None) -> dict[str, Check]:
