@@ -204,6 +204,30 @@ def test_the_recorded_faces_counts_are_the_same_with_and_without_the_census_look
     assert r.checks["boundary_tagged"].message == tm.validate(m).checks["boundary_tagged"].message
 
 
+def test_the_shell_comparison_survives_hash_collisions_and_signed_zeros(monkeypatch):
+    # Points are named alike only when their coordinates are equal, whatever their hashes:
+    # with every hash colliding the exact row sort takes over and the check is the same;
+    # -0.0 and 0.0 are one coordinate.
+    import importlib
+
+    V = importlib.import_module("terramesh.check.validate")
+    K = importlib.import_module("terramesh.check._node_kernel")
+    g, s, sh, m = block(tilted(5, 4, seed=2), x0=0.0, y0=0.0)
+    P = m.points.copy()
+    P[P == 0.0] = -0.0  # (the mesh's zeros negative, the shell's not)
+    assert np.signbit(P[m.boundary_faces.ravel()]).any() and not np.signbit(sh.points[sh.points == 0.0]).any()
+    ok = V._versus_shell(P, m.boundary_faces, sh)
+    assert ok.passed and ok.value == 0
+    moved = P.copy()
+    moved[m.boundary_faces[0, 0], 2] += 1e-9  # (one boundary node off the shell)
+    off = V._versus_shell(moved, m.boundary_faces, sh)
+    assert not off.passed and off.value > 0
+    monkeypatch.setattr(K, "point_hashes", lambda points, at, out: out.fill(7))
+    for pts, want in ((P, ok), (moved, off)):
+        got = V._versus_shell(pts, m.boundary_faces, sh)
+        assert (got.passed, got.value, got.message) == (want.passed, want.value, want.message)
+
+
 def _counts(c):
     return (c.n_faces, c.n_boundary, c.n_interior, c.n_nonmanifold, c.n_misfit)
 

@@ -271,9 +271,40 @@ EXPORT void quantised_hashes(const double *points, i64 n, const double *lo, doub
     }
 }
 
-/* _node_kernel.bit_hashes. */
-EXPORT void bit_hashes(const u64 *bits, i64 n, i64 *out) {
-    for (i64 i = 0; i < n; i++) out[i] = (i64)mix(bits[3 * i], bits[3 * i + 1], bits[3 * i + 2]);
+/* _node_kernel.point_hashes: the hash of the bit patterns of row idx[i] of points (row i without
+ * idx), -0.0 taken as 0.0 (equal coordinates, equal hashes). */
+EXPORT void point_hashes(const double *points, const i64 *idx, i64 n, i64 *out) {
+    for (i64 i = 0; i < n; i++) {
+        const double *p = points + 3 * (idx ? idx[i] : i);
+        u64 b[3];
+        for (int j = 0; j < 3; j++) {
+            double x = p[j] == 0.0 ? 0.0 : p[j];
+            memcpy(b + j, &x, sizeof x);
+        }
+        out[i] = (i64)mix(b[0], b[1], b[2]);
+    }
+}
+
+/* _node_kernel.run_firsts: rep[order[i]] = order[j], j the first of i's run of equal keys. */
+EXPORT void run_firsts(const i64 *keys, const i64 *order, i64 n, i64 *rep) {
+    i64 first = 0;
+    for (i64 i = 0; i < n; i++) {
+        if (i && keys[i] != keys[i - 1]) first = i;
+        rep[order[i]] = order[first];
+    }
+}
+
+/* _node_kernel.rows_differ: res[0] = the points whose coordinates differ from those of their
+ * representative rep[i] (point i: row idx[i] of points for i < k, else row i - k of more). */
+EXPORT void rows_differ(const double *points, const i64 *idx, i64 k, const double *more, i64 n, const i64 *rep, i64 *res) {
+    i64 bad = 0;
+    for (i64 i = 0; i < n; i++) {
+        i64 r = rep[i];
+        const double *a = i < k ? points + 3 * idx[i] : more + 3 * (i - k);
+        const double *b = r < k ? points + 3 * idx[r] : more + 3 * (r - k);
+        bad += !(a[0] == b[0] && a[1] == b[1] && a[2] == b[2]);
+    }
+    res[0] = bad;
 }
 
 /* _node_kernel.edge_runs: res = (distinct undirected edges, those not used once each way). */

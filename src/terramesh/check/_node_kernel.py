@@ -34,10 +34,26 @@ def quantised_hashes(points, lo, step: float, out) -> None:
     C.fn("quantised_hashes")(C.ptr(points, np.float64), len(points), C.ptr(lo, np.float64), float(step), C.ptr(out, np.int64))
 
 
-def bit_hashes(bits, out) -> None:
-    """``out[i]`` = the hash of row ``i`` of ``bits`` (k, 3) uint64 (e.g. coordinates' bit
-    patterns)."""
-    C.fn("bit_hashes")(C.ptr(bits, np.uint64), len(bits), C.ptr(out, np.int64))
+def point_hashes(points, at, out) -> None:
+    """``out[i]`` = the hash of the coordinates' bit patterns of point ``at[i]`` of ``points``
+    (n, 3) float64 (of point ``i`` with ``at`` None), -0.0 as 0.0: equal points, equal hashes."""
+    pa = C.ptr(at, np.int64) if at is not None else None
+    C.fn("point_hashes")(C.ptr(points, np.float64), pa, len(out), C.ptr(out, np.int64))
+
+
+def run_firsts(keys, order, rep) -> None:
+    """``rep[order[i]] = order[j]``, ``j`` the first of ``i``'s run of equal ``keys`` (sorted):
+    each member of a run named by one of them."""
+    C.fn("run_firsts")(C.ptr(keys, np.int64), C.ptr(order, np.int64), len(keys), C.ptr(rep, np.int64))
+
+
+def rows_differ(points, at, more, rep) -> int:
+    """How many points' coordinates differ from their representative's (``rep``, (k + s,)):
+    point ``i`` is ``points[at[i]]`` for ``i < k = len(at)``, else ``more[i - k]``."""
+    res = np.zeros(1, np.int64)
+    pp, pa, pm = C.ptr(points, np.float64), C.ptr(at, np.int64), C.ptr(more, np.float64)
+    C.fn("rows_differ")(pp, pa, len(at), pm, len(rep), C.ptr(rep, np.int64), C.ptr(res, np.int64))
+    return int(res[0])
 
 
 def face_spread(faces, out) -> None:

@@ -512,27 +512,31 @@ def _walls(P, faces, tags):
     return Check(not problems, problems, "; ".join(problems) or "bottom flat, walls vertical planes"), z_bottom
 
 
-def _same_points(coords: np.ndarray) -> np.ndarray:
-    """Index of a representative for each row of identical coordinates (exact), (n,).
+def _same_points(P: np.ndarray, at: np.ndarray, more: np.ndarray) -> np.ndarray:
+    """A representative for each of the points ``P[at]`` then ``more`` (n, 3) — the index,
+    among them, of one with exactly its coordinates — (len(at) + len(more),) int64.
 
-    The float64 bit patterns are hashed to one int64 per row; rows are merged only when
-    their hashes match *and* their coordinates are bitwise equal (checked), falling back to
-    an exact row sort in the (never seen) case of a hash collision between distinct points.
+    The coordinates' bit patterns are hashed to one int64 a point (in place, no copies of the
+    points: :mod:`._node_kernel`) and the hashes sorted; points are named alike only when their
+    hashes match *and* their coordinates are equal (checked), falling back to an exact row
+    sort in the (never seen) case of a hash collision between distinct points.
     """
-    from terramesh.check._node_kernel import bit_hashes
+    from terramesh.check import _node_kernel as K
 
-    coords = np.ascontiguousarray(coords, dtype=np.float64)
-    bits = (coords + 0.0).view(np.int64).reshape(-1, 3)  # (+0.0: -0.0 -> 0.0)
-    h = np.empty(len(coords), np.int64)
-    bit_hashes(bits.view(np.uint64), h)
+    P, more = (np.ascontiguousarray(a, dtype=np.float64) for a in (P, more))
+    at = np.ascontiguousarray(at, dtype=np.int64)
+    k = len(at)
+    h = np.empty(k + len(more), np.int64)
+    K.point_hashes(P, at, h[:k])
+    K.point_hashes(more, None, h[k:])
     # Each run of equal hashes in sorted order takes the first of the run as its representative
     # (any member would do, the same for all: any sorting order).
     order = argsort(h, stable=False)  # (h sorted in place)
-    start = np.flatnonzero(np.r_[True, h[1:] != h[:-1]])
     rep = np.empty(len(h), np.int64)
-    rep[order] = order[np.repeat(start, np.diff(np.r_[start, len(h)]))]
-    if np.array_equal(bits[rep], bits):
+    K.run_firsts(h, order, rep)
+    if K.rows_differ(P, at, more, rep) == 0:
         return rep
+    bits = (np.vstack([P[at], more]) + 0.0).view(np.int64)  # (+0.0: -0.0 -> 0.0)
     _, first, inv = np.unique(bits, axis=0, return_index=True, return_inverse=True)
     return first[inv.ravel()]
 
@@ -540,12 +544,12 @@ def _same_points(coords: np.ndarray) -> np.ndarray:
 def _versus_shell(P, faces, shell) -> Check:
     """Compare boundary faces and shell triangles through shared exact coordinates."""
     used = marked(faces, len(P))
-    coords = np.vstack([P[used], shell.points])
-    rep = _same_points(coords)
-    remap = np.full(len(P), -1, np.int64)
+    rep = _same_points(P, used, shell.points)
+    idt = np.int32 if len(rep) <= np.iinfo(np.int32).max else np.int64  # (the names: 4 B while they fit)
+    remap = np.full(len(P), -1, idt)
     remap[used] = rep[: len(used)]
     a = face_rows(remap[faces])
-    b = face_rows(rep[len(used) :][shell.triangles])
+    b = face_rows(rep[len(used) :].astype(idt)[shell.triangles])
     ok = a.shape == b.shape and np.array_equal(a, b)
     miss = 0 if ok else int((~np.isin(row_view(b), row_view(a))).sum())
     return Check(bool(ok), miss, f"{len(a)} boundary faces vs {len(b)} shell triangles; {miss} shell triangles not on the boundary")
