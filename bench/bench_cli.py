@@ -13,7 +13,11 @@ validation's share of the wall time and of the stages' sum; validation's cost, t
 to the run — the wall time less that of as many ``--no-validate`` runs, over the wall time: the
 files are written while the mesh is validated; the process's peak RSS per tet, the largest of
 the runs and their median, from ``os.wait4``). Five runs a case by default: with three, the
-validation's cost — a difference of two medians — moved by 20 points between runs here.
+validation's cost — a difference of two medians — moved by 20 points between runs here. Also
+its cost from the fastest run of each kind (``best``): this project's VMs have slow phases
+that add 1-3 s to a 513² run at random (the host supplying fresh pages: DAMON's pageout and
+free-page reporting in the guest), and two medians of five can pick a slow validated run and
+a quick bare one; the fastest of each is the code's own cost (the noise only ever adds).
 Before each run the last run's files are removed and the page cache written out
 (``os.sync``), outside the timing.
 """
@@ -92,7 +96,7 @@ def main(argv=None):
     rows = []
     print(
         f"{'N':>5} {'tool':<20} {'tets':>11} {'wall s':>8} {'M tets/s':>9} {'validate/wall':>14} "
-        f"{'val. cost':>10} {'B/tet max/median':>17} {'x HXT':>7}"
+        f"{'val. cost':>10} {'best':>6} {'B/tet max/median':>17} {'x HXT':>7}"
     )
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
@@ -108,18 +112,22 @@ def main(argv=None):
                 wall = statistics.median(r["wall"] for r in runs)
                 # validation's cost: the time it adds to the run (it overlaps the writing)
                 cost = (wall - statistics.median(r["wall"] for r in bare)) / wall
+                fastest = min(r["wall"] for r in runs)
+                cost_best = (fastest - min(r["wall"] for r in bare)) / fastest
                 share = statistics.median(r["seconds"]["validate"] / sum(r["seconds"].values()) for r in runs)
                 of_wall = statistics.median(r["seconds"]["validate"] / r["wall"] for r in runs)
                 bpt = max(r["bytes_per_tet"] for r in runs)
                 bpt_median = statistics.median(r["bytes_per_tet"] for r in runs)
                 r = dict(runs[0], N=n, lattice=name, wall=wall, walls=[x["wall"] for x in runs], validate_share=share)
-                r.update(validate_share_of_wall=of_wall, validate_cost=cost, walls_no_validate=[x["wall"] for x in bare], bytes_per_tet=bpt)
+                r.update(validate_share_of_wall=of_wall, validate_cost=cost, validate_cost_best=cost_best, bytes_per_tet=bpt)
+                r.update(walls_no_validate=[x["wall"] for x in bare], stages=[x["seconds"] for x in runs])
+                r.update(stages_no_validate=[x["seconds"] for x in bare])
                 r.update(bytes_per_tet_median=bpt_median, bytes_per_tet_runs=[x["bytes_per_tet"] for x in runs])
                 r["ratio"] = r["tets"] / wall / rate_hxt
                 rows.append(r)
                 tool, rate = "terramesh CLI " + name, r["tets"] / wall / 1e6
                 print(
-                    f"{n:>5} {tool:<20} {r['tets']:>11,} {wall:>8.2f} {rate:>9.2f} {of_wall:>14.1%} {cost:>10.1%} "
+                    f"{n:>5} {tool:<20} {r['tets']:>11,} {wall:>8.2f} {rate:>9.2f} {of_wall:>14.1%} {cost:>10.1%} {cost_best:>6.1%} "
                     f"{bpt:>11.1f}/{bpt_median:<5.1f} {r['ratio']:>7.1f}"
                 )
             rows.append(dict(hxt, N=n))
