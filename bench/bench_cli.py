@@ -18,6 +18,9 @@ its cost from the fastest run of each kind (``best``): this project's VMs have s
 that add 1-3 s to a 513² run at random (the host supplying fresh pages: DAMON's pageout and
 free-page reporting in the guest), and two medians of five can pick a slow validated run and
 a quick bare one; the fastest of each is the code's own cost (the noise only ever adds).
+``--warm GB`` has a process touch and free that much right before each run (outside the clock,
+as bench_tiles.py's): every run then starts with that much memory the host has just supplied
+(it takes freed memory back from ~2 s after the free), whatever the runs before it left.
 Before each run the last run's files are removed and the page cache written out
 (``os.sync``), outside the timing.
 """
@@ -43,7 +46,7 @@ from synthetic import write_dem  # noqa: E402
 LATTICES = {"graded": [], "uniform": ["--lattice", "uniform", "--layers", "20"]}
 
 
-def cli(dem: Path, out: Path, extra: list[str]) -> dict:
+def cli(dem: Path, out: Path, extra: list[str], warm: float = 0.0) -> dict:
     cmd = [
         sys.executable,
         "-m",
@@ -66,6 +69,8 @@ def cli(dem: Path, out: Path, extra: list[str]) -> dict:
     for f in out.parent.glob(out.stem + "*"):
         f.unlink()
     os.sync()
+    if warm:  # (pages the host has just supplied, freed: this run's first ones; see --warm)
+        subprocess.run([sys.executable, "-c", f"import numpy as np; np.ones({int(warm * 1e9 / 8)})"], check=True)
     t = time.perf_counter()
     with tempfile.TemporaryFile("w+") as so:
         proc = subprocess.Popen(cmd, stdout=so, stderr=subprocess.DEVNULL, text=True)
@@ -92,6 +97,7 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[257, 513])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--out", default=str(HERE / "results" / "cli.json"))
+    ap.add_argument("--warm", type=float, default=0.0, help="GB a process touches and frees right before each run")
     args = ap.parse_args(argv)
     rows = []
     print(
@@ -107,8 +113,8 @@ def main(argv=None):
             for name, extra in LATTICES.items():
                 runs, bare = [], []
                 for _ in range(args.repeat):  # (interleaved: the machine's slow phases fall on both)
-                    runs.append(cli(dem, Path(tmp) / f"{name}{n}.vtu", extra))
-                    bare.append(cli(dem, Path(tmp) / f"{name}{n}.vtu", [*extra, "--no-validate"]))
+                    runs.append(cli(dem, Path(tmp) / f"{name}{n}.vtu", extra, args.warm))
+                    bare.append(cli(dem, Path(tmp) / f"{name}{n}.vtu", [*extra, "--no-validate"], args.warm))
                 wall = statistics.median(r["wall"] for r in runs)
                 # validation's cost: the time it adds to the run (it overlaps the writing)
                 cost = (wall - statistics.median(r["wall"] for r in bare)) / wall
