@@ -341,14 +341,13 @@ def _volume_checks(mesh: TetMesh, outer: dict, vol: float, shell) -> dict[str, C
     }
 
 
-def _census_checks(census, outer, euler: int = 1) -> dict[str, Check]:
+def _census_checks(census, on_outer: Future, euler: int = 1) -> dict[str, Check]:
     """Checks read off the face census: degenerate tets, conformity, misfits, the recorded
     boundary against the faces of one tet, and the boundary's closure: a closed oriented
     surface of Euler characteristic ``2 euler`` (``euler`` that of the volume: 1, a ball,
-    unless faults are split, which can leave handles). ``outer``: :func:`_outer_checks` of
-    the outer faces, or its future."""
-    if not isinstance(outer, dict):
-        outer = outer.result()
+    unless faults are split, which can leave handles). ``on_outer``: the future of
+    :func:`_outer_checks` of the outer faces."""
+    outer = on_outer.result()
     checks = {
         "no_degenerate_tets": Check(census.n_degenerate == 0, census.n_degenerate, f"{census.n_degenerate} tets repeat a node"),
         "faces_conform": Check(
