@@ -258,6 +258,24 @@ def test_an_interrupt_while_a_file_is_being_written_leaves_nothing(tmp_path, cap
     assert code == 130 and "no partial output was left" in err and list(out.iterdir()) == []
 
 
+def test_a_reader_that_stops_early_gets_no_traceback(tmp_path, capsys, utm_tif):
+    # `terramesh check M | head -1`: the reader goes away; what is left of the report cannot
+    # be written — exit 141 (SIGPIPE's), no traceback, nothing on stderr.
+    import os
+    import subprocess
+    import sys
+
+    path, *_ = utm_tif
+    out = tmp_path / "b.vtu"
+    assert run(capsys, "mesh", path, "-o", out, "--depth", 2000, "-q")[0] == 0
+    for extra in ([], ["--json"]):  # (the report's text, and its JSON, larger than the stream's buffer)
+        r, w = os.pipe()
+        os.close(r)  # (the reader gone before the first byte)
+        p = subprocess.run([sys.executable, "-m", "terramesh", "check", str(out), *extra], stdout=w, stderr=subprocess.PIPE, timeout=120)
+        os.close(w)
+        assert p.returncode == 141 and p.stderr.decode() == "", p.stderr.decode()
+
+
 def test_sigterm_leaves_nothing_behind(tmp_path):
     # SIGTERM (a scheduler's kill) ends a run like Ctrl-C: exit 130, one line, no output and
     # no temporary left, whatever stage it lands in.

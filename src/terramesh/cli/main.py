@@ -18,6 +18,8 @@ from terramesh.cli.options import Parser, UsageError
 from terramesh.errors import InputError, TerrameshError
 
 EXIT_OK, EXIT_INVALID, EXIT_INPUT = 0, 1, 2
+#: 128 + SIGPIPE: the status of a command that a broken pipe's signal ends (`... | head -1`).
+EXIT_BROKEN_PIPE = 141
 COMMANDS = (mesh, check, info, fe, export, report, demo)
 
 
@@ -95,16 +97,7 @@ def main(argv=None) -> int:
         )
         return EXIT_INPUT
     except OSError as exc:
-        # A full disk or quota while writing: a resource limit, not a bug — one line, and (the
-        # outputs being transactions) nothing left. Any other OSError is a bug: raised.
-        if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
-            raise
-        where = f" writing '{exc.filename}'" if exc.filename else ""
-        print(
-            f"terramesh: error: expected room for the outputs, found {exc.strerror or exc}{where}; no partial output was left",
-            file=sys.stderr,
-        )
-        return EXIT_INPUT
+        return _os_error(exc)
     except UnicodeEncodeError as exc:
         # A file name with bytes that are not UTF-8 (surrogate escapes from the command line):
         # GDAL, OGR and most writers cannot take it. A user's name, not a bug: one line.
@@ -123,6 +116,26 @@ def main(argv=None) -> int:
             import signal
 
             signal.signal(signal.SIGTERM, previous)
+
+
+def _os_error(exc: OSError) -> int:
+    """The exit code of an OSError that is not a bug, said in one line; any other raised."""
+    if isinstance(exc, BrokenPipeError):
+        # The reader of the output went away (`terramesh check M | head -1`): nothing more can
+        # reach it, and no traceback is due; stdout is pointed at /dev/null so that the exit's
+        # flush cannot fail again. Files are placed before the summary is printed: they stay.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+    # A full disk or quota while writing: a resource limit, not a bug — one line, and (the
+    # outputs being transactions) nothing left.
+    if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+        raise exc
+    where = f" writing '{exc.filename}'" if exc.filename else ""
+    print(
+        f"terramesh: error: expected room for the outputs, found {exc.strerror or exc}{where}; no partial output was left",
+        file=sys.stderr,
+    )
+    return EXIT_INPUT
 
 
 def entry() -> None:  # pragma: no cover - thin wrapper for the console script
@@ -145,7 +158,9 @@ def _leave(code: int) -> None:
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
-        except (OSError, ValueError):  # (a closed or broken pipe: nothing more can reach it)
+        except BrokenPipeError:  # (the reader went away: the output could not be delivered)
+            code = code or EXIT_BROKEN_PIPE
+        except (OSError, ValueError):  # (a closed stream: nothing more can reach it)
             code = code or 1
     os._exit(code)
 
