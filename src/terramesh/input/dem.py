@@ -65,7 +65,7 @@ class Dem:
         if self.transform.b != 0 or self.transform.d != 0:
             raise InputError(
                 f"expected a north-up raster without rotation, found transform {tuple(self.transform)[:6]}; "
-                "warp it first (gdalwarp) or pass a rotated-free product"
+                "warp it first (gdalwarp) or pass a product without rotation"
             )
         m = m | ~np.isfinite(v)
         v = np.where(m, np.nan, v)
