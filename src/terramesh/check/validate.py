@@ -183,9 +183,12 @@ def validate(
         # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
         internal = census.query_counts >= 2
         outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)
-        on_outer = _outer_future(side, on_outer, P, outer_faces, outer_tags, bool(internal.any()))
+        again = bool(internal.any())  # (the guess of the checks started on every recorded face: wrong)
+        on_outer = _again(side, on_outer, again, _outer_checks, P, outer_faces, outer_tags)
         on_census = side.submit(_census_checks, census, on_outer, _euler(T, census.n_faces) if split else 1)
-        on_shell, on_dem = _shell_and_dem(side, first, mesh, shell, dem, outer_faces, outer_tags, bool(internal.any()))
+        if shell is not None:
+            on_shell = _again(side, first.get("shell"), again, _versus_shell, P, _shell_faces(mesh, outer_faces, outer_tags), shell)
+        on_dem = _again(side, first.get("dem"), False, dem) if dem is not None else None
         del census, internal  # (its boundary rows: 32 B a boundary face, held by the census checks until done)
         later = _volume_checks(mesh, on_outer.result(), vol, shell)
         if several or material_volumes:
@@ -196,7 +199,7 @@ def validate(
             stats.update(summary())
         checks.update(on_census.result())
         checks.update(later)
-        if on_shell is not None:
+        if shell is not None:
             checks["boundary_equals_shell"] = on_shell.result()
         if on_dem is not None:
             checks["top_on_dem"] = on_dem.result()
@@ -206,30 +209,15 @@ def validate(
     return ValidationReport(checks, stats)
 
 
-def _shell_and_dem(side, first: dict, mesh: TetMesh, shell, dem, outer_faces, outer_tags, internal: bool):
-    """The futures of the shell and DEM checks (None where there is no shell / ``dem`` check):
-    those started before the census (``first``), unless the shell's guess — every recorded face
-    an outer one — was wrong (the census found internal faces), else submitted now."""
-    on_shell, on_dem = first.get("shell"), first.get("dem")
-    if shell is not None and (not first or internal):
-        if on_shell is not None:
-            on_shell.cancel()  # (again on the outer faces alone)
-        on_shell = side.submit(_versus_shell, mesh.points, _shell_faces(mesh, outer_faces, outer_tags), shell)
-    if dem is not None and not first:
-        on_dem = side.submit(dem)
-    return on_shell, on_dem
-
-
-def _outer_future(side, on_outer: Future | None, P, outer_faces, outer_tags, internal: bool) -> Future:
-    """The future of :func:`_outer_checks`: ``on_outer``, the one started before the census on
-    every recorded face, unless that guess — each an outer one — was wrong (then again, on
-    the outer faces alone, beside); without one (one thread), computed here, in order."""
-    if on_outer is None:
-        return _done(_outer_checks(P, outer_faces, outer_tags))
-    if internal:
-        on_outer.cancel()
-        on_outer = side.submit(_outer_checks, P, outer_faces, outer_tags)
-    return on_outer
+def _again(side, guess: Future | None, wrong: bool, check, *args) -> Future:
+    """``guess`` — a check started before the census on every recorded face — unless that
+    guess was ``wrong`` (the census found internal faces) or there is none: then ``check(*args)``
+    (on the outer faces alone) submitted beside now."""
+    if guess is not None and not wrong:
+        return guess
+    if guess is not None:
+        guess.cancel()
+    return side.submit(check, *args)
 
 
 def _done(value) -> Future:
@@ -249,14 +237,12 @@ def _census(T: np.ndarray, P: np.ndarray, faces: np.ndarray, tags: np.ndarray, o
     tets): its boundary equal to their rows says each is in one tet, exactly. Only when it is
     not (an invalid mesh) is the census taken again with the lookup, for the counts its
     report gives."""
-    outer_only = not len(tags) or (int(tags.min()) >= min(TAGS) and int(tags.max()) <= max(TAGS))
-    if not outer_only:
-        return face_census(T, len(P), query=faces), on_outer
-    census = face_census(T, len(P), expect=len(faces))
-    if on_outer is None:
-        on_outer = _done(_outer_checks(P, faces, tags))
-    if np.array_equal(on_outer.result()["rows"], census.boundary):
-        return replace(census, query_counts=np.ones(len(faces), np.int64)), on_outer
+    if not len(tags) or (int(tags.min()) >= min(TAGS) and int(tags.max()) <= max(TAGS)):
+        census = face_census(T, len(P), expect=len(faces))
+        if on_outer is None:  # (one thread: here, in order)
+            on_outer = _done(_outer_checks(P, faces, tags))
+        if np.array_equal(on_outer.result()["rows"], census.boundary):
+            return replace(census, query_counts=np.ones(len(faces), np.int64)), on_outer
     return face_census(T, len(P), query=faces), on_outer
 
 
