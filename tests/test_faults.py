@@ -172,6 +172,35 @@ def test_fault_input_errors(block, tmp_path):
     assert south.dip == 70.0 and 170 < south.dip_direction < 190  # trace runs ~east: dips ~south
 
 
+def test_a_stretch_two_faults_share_is_kept_once(block, tmp_path, caplog):
+    # Merged catalogues repeat faults (GEM: SHARE's copy of EMME's TRCS103 in East
+    # Azerbaijan). A stretch a later fault shares with an earlier one (its vertices 0.3 m off,
+    # as a second digitisation or a reprojection leaves them) is kept once, in the earlier;
+    # the later keeps the rest (a splay off the shared stretch); a full repeat is dropped.
+    dem, _, _ = block
+    g = tm.to_grid(tm.read_dem(dem))
+    box = (g.x[0], g.y[0], g.x[-1], g.y[-1])
+    a = [[505_000, 4_205_000], [515_000, 4_210_000], [525_000, 4_212_000], [535_000, 4_220_000]]
+    off = np.array([0.3, -0.2])
+    b = [[512_000, 4_222_000], list(np.add(a[1], off)), list(np.add(a[2], -off))]  # joins A at a[1], runs on it to a[2]
+    c = [list(np.add(a[2], off)), a[3]]  # A's last segment again
+    path = geojson(tmp_path / "repeat.geojson", [({"name": "A"}, a), ({"name": "B"}, b), ({"name": "C"}, c)])
+    with caplog.at_level("WARNING"):
+        fs = {f.name: f for f in read_faults(path, g.crs, box)}
+    assert set(fs) == {"A", "B"}
+    assert np.allclose(np.concatenate(fs["A"].parts), a, atol=1e-6)  # the earlier fault whole
+    (rest,) = fs["B"].parts  # B less the stretch on A: its own segment, ending on A
+    assert np.allclose(rest, b[:2], atol=1.0) and len(rest) == 2
+    km = [np.hypot(*np.subtract(q, p)) / 1e3 for p, q in ((a[1], a[2]), (b[0], b[1]), (a[2], a[3]))]
+    assert f"fault 'B' shares stretches of trace with 'A' ({km[0]:.1f} km)" in caplog.text
+    assert f"'B' keeps its other {km[1]:.1f} km" in caplog.text
+    assert f"fault 'C' runs along 'A' ({km[2]:.1f} km) over its whole trace in the block: dropped as a repeat" in caplog.text
+    # Meshed, the splay ends on A, and both faults are one tagged surface each.
+    res = build(dem, path, "hybrid")
+    assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
+    assert {"fault_A", "fault_B"} <= set(res.mesh.tag_names.values()) and "fault_C" not in res.mesh.tag_names.values()
+
+
 def test_cli_faults(block, capsys):
     from terramesh.cli.main import main
 

@@ -11,7 +11,11 @@ right of the trace's direction, right-hand rule) and a depth extent
 several parts.
 
 Refused with an error naming the fault: self-intersecting or zero-length traces, no fault
-left inside the block. A fault entirely outside the block is dropped with a warning.
+left inside the block. A fault entirely outside the block is dropped with a warning. A stretch
+of trace that an earlier fault in the file already has (merged catalogues repeat faults: GEM's
+SHARE copy of EMME's ``TRCS103`` in East Azerbaijan) is kept once, in the earlier fault, with
+a warning giving its length; the later fault keeps the rest of its trace (a splay where it
+leaves the shared stretch) and is dropped, with a warning, when nothing is left.
 """
 
 from __future__ import annotations
@@ -27,6 +31,10 @@ from terramesh.errors import InputError, require
 from terramesh.input.crs import parse_crs, transformer
 
 log = logging.getLogger(__name__)
+
+#: Traces within this distance (m, the mesh CRS) of each other are one line where they run
+#: together: reprojection leaves shared vertices apart by far less.
+SHARED_TOL = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,6 +165,7 @@ def read_faults(
             raise InputError(f"expected a positive fault depth in metres, found {v!r}")
     col = {f: values[i] for i, f in enumerate(fields)}
     found, attrs = _clipped_traces(geoms, col, name_field, transformer(parse_crs(file_crs), crs), bbox)
+    found = _shared_kept_once(found)
     if not found:
         raise InputError(f"expected at least one fault trace inside the block {bbox}, found none in '{path}'")
     dips = dict(dips or {})
@@ -207,6 +216,52 @@ def _clipped_traces(geoms, col: dict, name_field: str, tr, bbox):
         found.setdefault(name, []).extend(np.asarray(p.coords)[:, :2] for p in lines)
         attrs.setdefault(name, {f: _plain(col[f][k]) for f in col})
     return found, attrs
+
+
+def _shared_kept_once(found: dict) -> dict:
+    """Each fault's parts less the stretches of trace an earlier fault (in file order)
+    already has; a fault with nothing left is dropped. Both with a warning.
+
+    The traces of two faults must otherwise meet at points (the lattice joins them there);
+    a stretch they share is one fault surface, so it is kept once. Input and output are
+    ``{name: [(k, 2) parts]}`` in file order (m).
+    """
+    import shapely
+
+    out: dict[str, list] = {}
+    kept: list = []  # (name, MultiLineString) of the faults already kept
+    for name, parts in found.items():
+        g = shapely.MultiLineString(parts)
+        shares = []  # (earlier fault, km shared with it)
+        for other, h in kept:
+            # Snapped onto the earlier trace first, so vertices that reprojection left a
+            # hair apart make a shared stretch and not a ribbon of crossings.
+            snapped = shapely.snap(g, h, SHARED_TOL)
+            shared = _linear_length(shapely.intersection(snapped, h))
+            if shared > SHARED_TOL:
+                g = shapely.difference(snapped, h)
+                shares.append(f"'{other}' ({shared / 1e3:.1f} km)")
+        lines = shapely.line_merge(g, directed=True) if not g.is_empty else g
+        pieces = [p for p in getattr(lines, "geoms", [lines]) if p.geom_type == "LineString" and p.length > SHARED_TOL]
+        if shares and not pieces:
+            log.warning("fault '%s' runs along %s over its whole trace in the block: dropped as a repeat", name, ", ".join(shares))
+            continue
+        if shares:
+            log.warning(
+                "fault '%s' shares stretches of trace with %s: kept once, in the earlier; '%s' keeps its other %.1f km",
+                name,
+                ", ".join(shares),
+                name,
+                sum(p.length for p in pieces) / 1e3,
+            )
+        out[name] = [np.asarray(p.coords)[:, :2] for p in pieces]
+        kept.append((name, shapely.MultiLineString(pieces)))
+    return out
+
+
+def _linear_length(g) -> float:
+    """Total length (m) of the line pieces of a geometry (its points count nothing)."""
+    return float(sum(p.length for p in getattr(g, "geoms", [g]) if p.geom_type in ("LineString", "MultiLineString")))
 
 
 def _dip(name: str, given, attrs: dict, dip_field: str) -> float:
