@@ -314,3 +314,61 @@ def test_east_azerbaijan_layered_with_gem_faults_at_their_dips(tmp_path, capsys)
     assert len(m.faults) >= 8 and all(f.dip < 90.0 for f in m.faults)
     if rep["quality"]["min_dihedral_deg"] < 5.0:
         assert "below 5°" in so and "worst" in so
+
+
+GEM_2017 = FAULTS.with_name("gem_gaf_2017_east_azerbaijan.geojson")
+GEM_2021 = FAULTS.with_name("gem_gaf_2021_geometry_east_azerbaijan.geojson")
+
+
+@needs_data
+def test_gem_repeat_of_trcs103_is_kept_once(tmp_path, caplog, monkeypatch):
+    import logging
+
+    # The GEM file repeats EMME's TRCS103 as an unnamed SHARE feature (feature 23) west of
+    # 45°E: over the whole DEM's block the repeat is dropped, warned, and TRCS103 kept whole.
+    from conftest import ETOPO2_TIF
+
+    from terramesh.input.faults import read_faults
+
+    g = tm.to_grid(tm.read_dem(ETOPO2_TIF))
+    box = (g.x[0], g.y[0], g.x[-1], g.y[-1])
+    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)  # (a CLI run in this worker turns it off)
+    with caplog.at_level("WARNING", logger="terramesh"):
+        fs = {f.name: f for f in read_faults(GEM_2017, g.crs, box)}
+    assert "TRCS103" in fs and "feature_23" not in fs
+    assert "fault 'feature_23' runs along 'TRCS103'" in caplog.text and "dropped as a repeat" in caplog.text
+    # TRCS103 exactly as read from the file without the repeat
+    doc = json.loads(GEM_2017.read_text())
+    doc["features"] = [f for f in doc["features"] if f["properties"].get("name") is not None]
+    (tmp_path / "emme.geojson").write_text(json.dumps(doc))
+    alone = {f.name: f for f in read_faults(tmp_path / "emme.geojson", g.crs, box)}
+    assert len(fs["TRCS103"].parts) == len(alone["TRCS103"].parts)
+    assert all(np.array_equal(a, b) for a, b in zip(fs["TRCS103"].parts, alone["TRCS103"].parts, strict=True))
+
+
+@needs_data
+@pytest.mark.slow
+@pytest.mark.parametrize("faults", [GEM_2017, GEM_2021], ids=["gem2017", "gem2021"])
+def test_whole_dem_with_every_gem_fault_at_its_dip(tmp_path, faults, capsys):
+    # The default path on the data as given: the whole ETOPO2 clip with every GEM trace in
+    # it at the file's dips (the 2021 geometry's TRCS093 meets the north wall 40° off it
+    # under 1.9 km of ground; the repeat of TRCS103 in both). Valid, each dipping fault at
+    # its dip; its slivers said in the summary.
+    from conftest import ETOPO2_TIF, fault_dip
+
+    from terramesh.cli.main import main
+
+    out = tmp_path / "all.vtu"
+    assert main(["mesh", str(ETOPO2_TIF), "--faults", str(faults), "-o", str(out), "--no-report"]) == 0
+    said = capsys.readouterr()
+    err = said.err
+    assert "runs along 'TRCS103'" in err and "dropped as a repeat" in err
+    report = json.loads(out.with_suffix(".report.json").read_text())
+    assert report["valid"]
+    if report["quality"]["min_dihedral_deg"] < 5.0:
+        assert "below 5°" in said.out
+    m = tm.read_mesh(out)
+    assert len(m.faults) >= 18
+    for f in m.faults:
+        if f.dip < 90.0 and f.dip >= 45.0:
+            assert abs(fault_dip(m, f.name) - f.dip) < 3.0, (f.name, fault_dip(m, f.name), f.dip)

@@ -162,6 +162,38 @@ def test_dipping_fault_meets_the_east_wall_at_its_dip(dem, tmp_path):
     assert angle < 2.0, angle
 
 
+def test_dipping_fault_meeting_a_wall_obliquely_under_high_ground(tmp_path):
+    # A 50° fault reaching the north wall 40° off it, where the ground is 2 km above the
+    # block's lowest point: the column at its wall end slides ~1.3 m along the wall a metre
+    # of height, and the harmonic shift alone rose towards it too steeply from the wide side
+    # (the columns' tops there overtook the end's: a folded wall triangle at any zone
+    # thickness, refused). Held to WALL_SLOPE along the wall, it meshes valid at its dip.
+    from affine import Affine
+    from conftest import write_raster
+
+    d, cols, rows = 500.0, 80, 60
+    x0, ytop = 500_000.0, 4_230_000.0
+    Y = np.repeat((ytop - d * (np.arange(rows) + 0.5))[:, None], cols, axis=1)
+    Z = 50 + 2000 * np.clip((Y - 4_200_000) / 30_000, 0, 1)
+    dem = write_raster(tmp_path / "rise.tif", Z.astype(np.float32), Affine(d, 0, x0, 0, -d, ytop), "EPSG:32638")
+    end, a = np.array([515_000, 4_232_000.0]), np.radians(40.0)
+    trace = [(end + 12_000 * np.array([np.cos(a), -np.sin(a)])).tolist(), end.tolist()]
+    res = mesh(dem, tmp_path, [({"name": "N", "average_dip": 50.0}, trace)])
+    m = res.mesh
+    assert abs(fault_dip(m, "N") - 50.0) < 2.0
+    nodes = m.points[np.unique(fault_faces(m, "N"))]
+    wall = nodes[nodes[:, 1] == m.points[:, 1].max()]
+    # down the wall until the whole plane has left the block through it (its tip line, 5.5
+    # km inside, moving 0.64 m north a metre down: ~8.5 km below the ground), along the
+    # line where the plane cuts the wall
+    assert len(wall) >= 5 and np.ptp(wall[:, 2]) > 8_000
+    az = np.radians(40.0)  # right-hand rule: strike 310°
+    normal = np.array([np.sin(np.radians(50.0)) * np.sin(az), np.sin(np.radians(50.0)) * np.cos(az), np.cos(np.radians(50.0))])
+    expected = np.cross(normal, [0.0, 1.0, 0.0])
+    got = np.linalg.svd(wall - wall.mean(axis=0))[2][0]
+    assert np.degrees(np.arccos(abs(got @ expected) / np.linalg.norm(expected))) < 2.0
+
+
 def test_buried_fault_has_tagged_tip_edges(dem, tmp_path):
     # A fault whose trace ends 10 km inside the block on both sides and which stops 8 km
     # down: its tip edges (the two lateral lines and the bottom line) are a physical curve

@@ -172,7 +172,9 @@ def test_fault_input_errors(block, tmp_path):
     assert south.dip == 70.0 and 170 < south.dip_direction < 190  # trace runs ~east: dips ~south
 
 
-def test_a_stretch_two_faults_share_is_kept_once(block, tmp_path, caplog):
+def test_a_stretch_two_faults_share_is_kept_once(block, tmp_path, caplog, monkeypatch):
+    import logging
+
     # Merged catalogues repeat faults (GEM: SHARE's copy of EMME's TRCS103 in East
     # Azerbaijan). A stretch a later fault shares with an earlier one (its vertices 0.3 m off,
     # as a second digitisation or a reprojection leaves them) is kept once, in the earlier;
@@ -185,7 +187,8 @@ def test_a_stretch_two_faults_share_is_kept_once(block, tmp_path, caplog):
     b = [[512_000, 4_222_000], list(np.add(a[1], off)), list(np.add(a[2], -off))]  # joins A at a[1], runs on it to a[2]
     c = [list(np.add(a[2], off)), a[3]]  # A's last segment again
     path = geojson(tmp_path / "repeat.geojson", [({"name": "A"}, a), ({"name": "B"}, b), ({"name": "C"}, c)])
-    with caplog.at_level("WARNING"):
+    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)  # (a CLI run in this worker turns it off)
+    with caplog.at_level("WARNING", logger="terramesh"):
         fs = {f.name: f for f in read_faults(path, g.crs, box)}
     assert set(fs) == {"A", "B"}
     assert np.allclose(np.concatenate(fs["A"].parts), a, atol=1e-6)  # the earlier fault whole

@@ -399,12 +399,76 @@ def column_shift(xy, tri, faults, fault_edges, traces: InterfaceTraces, box, inf
     A = sp.coo_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
     A.data = np.maximum(A.data, 0.0)
     Lap = sp.diags(np.asarray(A.sum(axis=1)).ravel()) - A
-    for c in range(2):
-        free = ~fixed[:, c]
-        if free.any():
-            rhs = -Lap[free][:, ~free] @ shift[~free, c]
-            shift[free, c] = spla.spsolve(Lap[free][:, free].tocsc(), rhs)
+
+    def solve(shift, fixed):
+        for c in range(2):
+            free = ~fixed[:, c]
+            if free.any():
+                rhs = -Lap[free][:, ~free] @ shift[~free, c]
+                shift[free, c] = spla.spsolve(Lap[free][:, free].tocsc(), rhs)
+        return shift
+
+    shift = solve(shift, fixed)
+    # Where a dipping trace meets a wall obliquely, its end slides far along the wall, and
+    # the harmonic shift rises towards it from the wide side too steeply for the columns
+    # there (a singularity of the mixed wall condition at that corner): their tops would
+    # overtake the end's and fold a wall triangle, at any zone thickness when the ground
+    # is high. The wall's slide is held to rise at most WALL_SLOPE a metre along the wall
+    # and the interior solved again with the wall so held.
+    held = _held_walls(xy, shift, fixed, box)
+    if held is not None:
+        shift = solve(*held)
     return shift
+
+
+#: Along a wall, the most the columns' slide may change per metre (of the interface): the
+#: tops then keep their order along the wall, at least 0.3 times as far apart as below (a
+#: smaller bound changes more of the harmonic shift, and on the GEM faults of the whole
+#: East Azerbaijan DEM, 0.5 folded the columns of the 9° IR139 inside the block).
+WALL_SLOPE = 0.7
+
+
+def _held_walls(xy, shift, fixed, box):
+    """``(shift, fixed)`` with every wall's free tangential slide limited to change by at
+    most :data:`WALL_SLOPE` a metre towards where it is larger (each top node staying behind
+    the next along the wall) and held (fixed); None where no wall needs it.
+
+    Along a wall of parameter ``t`` (its tangential coordinate), a top lies at ``t - s(t)``:
+    they keep their order while ``g = s - WALL_SLOPE t`` does not increase. Between fixed
+    nodes (trace ends, corners, the far zone) free values are raised to the largest ``g``
+    after them and then lowered to the smallest before them: the least change that does it.
+    """
+    x0, y0, x1, y1 = box
+    out, hold, changed = shift.copy(), fixed.copy(), False
+    for c, at in ((1, xy[:, 0] == x0), (1, xy[:, 0] == x1), (0, xy[:, 1] == y0), (0, xy[:, 1] == y1)):
+        nodes = np.flatnonzero(at)
+        if len(nodes) < 3:
+            continue
+        nodes = nodes[np.argsort(xy[nodes, c], kind="stable")]
+        g = out[nodes, c] - WALL_SLOPE * xy[nodes, c]
+        free = ~fixed[nodes, c]
+        g2 = _run_cummin(_run_cummax(g[::-1], free[::-1])[::-1], free)
+        # (the running extremes carry a rounding of ~1e-8 m: only the free values they move
+        # by more are taken, and every other value stays exactly what it was)
+        move = free & (np.abs(g2 - g) > 1e-6)
+        if move.any():
+            out[nodes[move], c] = g2[move] + WALL_SLOPE * xy[nodes[move], c]
+            hold[nodes, c] = True
+            changed = True
+    return (out, hold) if changed else None
+
+
+def _run_cummax(g: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Running maximum of ``g`` (k,) restarted at each fixed (not ``free``) entry, which
+    keeps its own value."""
+    seg = np.cumsum(~free)
+    span = float(g.max() - g.min()) + 1.0
+    return np.maximum.accumulate(g + seg * span) - seg * span
+
+
+def _run_cummin(g: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Running minimum of ``g`` (k,) restarted at each fixed entry (see :func:`_run_cummax`)."""
+    return -_run_cummax(-g, free)
 
 
 def surface_samples(traces: InterfaceTraces, fi: int, z_i: float, bottom: float, box, step: float) -> np.ndarray:
