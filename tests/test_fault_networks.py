@@ -162,20 +162,26 @@ def test_dipping_fault_meets_the_east_wall_at_its_dip(dem, tmp_path):
     assert angle < 2.0, angle
 
 
-def test_dipping_fault_meeting_a_wall_obliquely_under_high_ground(tmp_path):
-    # A 50° fault reaching the north wall 40° off it, where the ground is 2 km above the
-    # block's lowest point: the column at its wall end slides ~1.3 m along the wall a metre
-    # of height, and the harmonic shift alone rose towards it too steeply from the wide side
-    # (the columns' tops there overtook the end's: a folded wall triangle at any zone
-    # thickness, refused). Held to WALL_SLOPE along the wall, it meshes valid at its dip.
+def _rising_dem(path, relief):
+    """40 x 30 km in UTM 38N (500 m pixels) rising ``relief`` m from 50 m in the south to
+    the north wall: columns under the north are ``relief`` m tall at any zone thickness."""
     from affine import Affine
     from conftest import write_raster
 
     d, cols, rows = 500.0, 80, 60
     x0, ytop = 500_000.0, 4_230_000.0
     Y = np.repeat((ytop - d * (np.arange(rows) + 0.5))[:, None], cols, axis=1)
-    Z = 50 + 2000 * np.clip((Y - 4_200_000) / 30_000, 0, 1)
-    dem = write_raster(tmp_path / "rise.tif", Z.astype(np.float32), Affine(d, 0, x0, 0, -d, ytop), "EPSG:32638")
+    Z = 50 + relief * np.clip((Y - 4_200_000) / 30_000, 0, 1)
+    return write_raster(path, Z.astype(np.float32), Affine(d, 0, x0, 0, -d, ytop), "EPSG:32638")
+
+
+def test_dipping_fault_meeting_a_wall_obliquely_under_high_ground(tmp_path):
+    # A 50° fault reaching the north wall 40° off it, where the ground is 2 km above the
+    # block's lowest point: the column at its wall end slides ~1.3 m along the wall a metre
+    # of height, and the harmonic shift alone rose towards it too steeply from the wide side
+    # (the columns' tops there overtook the end's: a folded wall triangle at any zone
+    # thickness, refused). Held to SLIDE_SLOPE along the wall, it meshes valid at its dip.
+    dem = _rising_dem(tmp_path / "rise.tif", 2000.0)
     end, a = np.array([515_000, 4_232_000.0]), np.radians(40.0)
     trace = [(end + 12_000 * np.array([np.cos(a), -np.sin(a)])).tolist(), end.tolist()]
     res = mesh(dem, tmp_path, [({"name": "N", "average_dip": 50.0}, trace)])
@@ -192,6 +198,32 @@ def test_dipping_fault_meeting_a_wall_obliquely_under_high_ground(tmp_path):
     expected = np.cross(normal, [0.0, 1.0, 0.0])
     got = np.linalg.svd(wall - wall.mean(axis=0))[2][0]
     assert np.degrees(np.arccos(abs(got @ expected) / np.linalg.norm(expected))) < 2.0
+
+
+def test_free_trace_ends_under_high_ground(tmp_path):
+    # A 30° fault whose trace ends inside the block at both ends, under 2-3 km of ground:
+    # each end is the tip of a slit of fixed shifts (~5 km there), where the harmonic shift
+    # is singular, and the columns next to a tip were overtaken by its top (folded at any
+    # zone, refused). Held in the cone |s - s_tip| <= SLIDE_SLOPE r, it meshes valid at its
+    # dip; the slivers the shallow dip leaves are said.
+    dem = _rising_dem(tmp_path / "rise.tif", 3000.0)
+    res = mesh(dem, tmp_path, [({"name": "T", "average_dip": 30.0}, [[508_000, 4_221_000], [530_000, 4_225_000]])])
+    assert abs(fault_dip(res.mesh, "T") - 30.0) < 2.0
+    assert res.report.stats["quality"]["min_dihedral_deg"] > 0.0
+
+
+def test_twisted_columns_are_refused_not_written(tmp_path):
+    # A 40° fault 35° off the north wall under 2.5 km of ground: at the thinnest zone one
+    # column prism still twists past its triangle (both its triangles keep their sense, one
+    # of its tets has negative volume). That is a fold: refused naming the fault (without
+    # the check the held shift let it through, written as an INVALID mesh).
+    from terramesh.errors import InputError
+
+    dem = _rising_dem(tmp_path / "rise.tif", 2500.0)
+    end, a = np.array([515_000, 4_232_000.0]), np.radians(35.0)
+    trace = [(end + 12_000 * np.array([np.cos(a), -np.sin(a)])).tolist(), end.tolist()]
+    with pytest.raises(InputError, match=r"keep every tet's volume positive, found \d+ inverted near \['N'\]"):
+        mesh(dem, tmp_path, [({"name": "N", "average_dip": 40.0}, trace)])
 
 
 def test_buried_fault_has_tagged_tip_edges(dem, tmp_path):

@@ -346,9 +346,11 @@ def column_shift(xy, tri, faults, fault_edges, traces: InterfaceTraces, box, inf
     fault's strips); zero beyond 3 x ``influence`` from every dipping trace; the
     wall-normal component zero on the walls (columns there slide along the wall only).
     Between: the discrete harmonic interpolant (cotangent weights; a sparse solve in 2D),
-    which stays within the offsets' range.
+    which stays within the offsets' range — then, where its singularities would let one
+    column's top overtake its neighbours', held (:func:`_coned_tips` around trace ends
+    inside the block, :func:`_held_walls` along the walls) and solved again with those
+    values fixed.
     """
-    import scipy.sparse as sp
     import scipy.sparse.linalg as spla
     import shapely
 
@@ -382,23 +384,7 @@ def column_shift(xy, tri, faults, fault_edges, traces: InterfaceTraces, box, inf
     shift[on_x & ~far, 0] = 0.0
     fixed[on_y, 1] = True
     shift[on_y & ~far, 1] = 0.0
-    # Cotangent Laplacian (the P1 stiffness of -div grad on the plan-view triangles): a
-    # harmonic shift in physical space, so it varies as slowly in the fine triangles near
-    # faults as in the coarse ones (unit graph weights would crowd its change where
-    # triangles are small). Weights clipped at zero keep the maximum principle.
-    p = xy[tri]
-    rows, cols, wts = [], [], []
-    for k in range(3):
-        i, j, o = tri[:, (k + 1) % 3], tri[:, (k + 2) % 3], k
-        a = p[:, (k + 1) % 3] - p[:, o]
-        b = p[:, (k + 2) % 3] - p[:, o]
-        cot = np.sum(a * b, axis=1) / np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-        rows += [i, j]
-        cols += [j, i]
-        wts += [0.5 * cot, 0.5 * cot]
-    A = sp.coo_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
-    A.data = np.maximum(A.data, 0.0)
-    Lap = sp.diags(np.asarray(A.sum(axis=1)).ravel()) - A
+    Lap = _cot_laplacian(xy, tri)
 
     def solve(shift, fixed):
         for c in range(2):
@@ -413,28 +399,98 @@ def column_shift(xy, tri, faults, fault_edges, traces: InterfaceTraces, box, inf
     # the harmonic shift rises towards it from the wide side too steeply for the columns
     # there (a singularity of the mixed wall condition at that corner): their tops would
     # overtake the end's and fold a wall triangle, at any zone thickness when the ground
-    # is high. The wall's slide is held to rise at most WALL_SLOPE a metre along the wall
+    # is high. The wall's slide is held to rise at most SLIDE_SLOPE a metre along the wall
     # and the interior solved again with the wall so held.
-    held = _held_walls(xy, shift, fixed, box)
-    if held is not None:
-        shift = solve(*held)
+    # A trace's free end inside the block is the tip of a slit of fixed values, where the
+    # harmonic shift's gradient is singular: the nodes around it are held in the cone
+    # |s - s_tip| <= SLIDE_SLOPE r about the tip's shift, so its top overtakes none of theirs.
+    coned = _coned_tips(xy, shift, fixed, traces, box)
+    held = _held_walls(xy, *(coned or (shift, fixed)), box)
+    if held is not None or coned is not None:
+        shift = solve(*(held or coned))
     return shift
 
 
-#: Along a wall, the most the columns' slide may change per metre (of the interface): the
-#: tops then keep their order along the wall, at least 0.3 times as far apart as below (a
-#: smaller bound changes more of the harmonic shift, and on the GEM faults of the whole
-#: East Azerbaijan DEM, 0.5 folded the columns of the 9° IR139 inside the block).
-WALL_SLOPE = 0.7
+def _cot_laplacian(xy, tri):
+    """The cotangent Laplacian (n, n) CSR of the plan-view triangles ``tri`` over ``xy``.
+
+    The P1 stiffness of -div grad: a harmonic shift in physical space, so it varies as
+    slowly in the fine triangles near faults as in the coarse ones (unit graph weights would
+    crowd its change where triangles are small). Weights clipped at zero keep the maximum
+    principle."""
+    import scipy.sparse as sp
+
+    n = len(xy)
+    p = xy[tri]
+    rows, cols, wts = [], [], []
+    for k in range(3):
+        i, j, o = tri[:, (k + 1) % 3], tri[:, (k + 2) % 3], k
+        a = p[:, (k + 1) % 3] - p[:, o]
+        b = p[:, (k + 2) % 3] - p[:, o]
+        cot = np.sum(a * b, axis=1) / np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+        rows += [i, j]
+        cols += [j, i]
+        wts += [0.5 * cot, 0.5 * cot]
+    A = sp.coo_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
+    A.data = np.maximum(A.data, 0.0)
+    return sp.diags(np.asarray(A.sum(axis=1)).ravel()) - A
+
+
+def _coned_tips(xy, shift, fixed, traces: InterfaceTraces, box):
+    """``(shift, fixed)`` with the free nodes around each trace end inside the block (not on
+    a wall) held in the cone ``|s - s_end| <= SLIDE_SLOPE r`` (``r`` their distance from the
+    end; the harmonic value scaled towards the end's, its direction kept) and fixed; None
+    where no node needed it."""
+    import shapely
+    from scipy.spatial import cKDTree
+
+    x0, y0, x1, y1 = box
+    tol = 1e-9 * max(x1 - x0, y1 - y0)
+    tree = cKDTree(xy)
+    out, hold, changed = shift.copy(), fixed.copy(), False
+    lines = [ln for parts in traces.parts for ln in parts]
+    for li, line in enumerate(lines):
+        others = shapely.MultiLineString([ln for lj, ln in enumerate(lines) if lj != li])
+        for p in (line[0], line[-1]):
+            if min(abs(p[0] - x0), abs(p[0] - x1), abs(p[1] - y0), abs(p[1] - y1)) <= tol:
+                continue
+            d, tip = tree.query(p)
+            if d > tol or not fixed[tip].all():
+                continue
+            s_tip = out[tip]
+            near = np.asarray(tree.query_ball_point(p, np.hypot(*s_tip) / SLIDE_SLOPE + tol), np.int64)
+            near = near[~fixed[near].any(axis=1) & (near != tip)]
+            r = np.hypot(*(xy[near] - p).T)
+            # only the nodes nearer the tip than any other trace: those nearer another follow it
+            if not others.is_empty:
+                keep = r < shapely.distance(others, shapely.points(xy[near]))
+                near, r = near[keep], r[keep]
+            v = out[near] - s_tip
+            most = SLIDE_SLOPE * r
+            over = np.hypot(*v.T) > most
+            if over.any():
+                k = near[over]
+                out[k] = s_tip + v[over] * (most[over] / np.hypot(*v[over].T))[:, None]
+                hold[k] = True
+                changed = True
+    return (out, hold) if changed else None
+
+
+#: The most the columns' shift may change per metre (of the interface) where it is held: along
+#: a wall (the tops then keep their order, at least 0.3 times as far apart as below) and
+#: outwards from a trace's end inside the block. A smaller bound changes more of the harmonic
+#: shift: on the GEM faults of the whole East Azerbaijan DEM 0.5 folded the columns of the
+#: 9° IR139 inside the block.
+SLIDE_SLOPE = 0.7
 
 
 def _held_walls(xy, shift, fixed, box):
     """``(shift, fixed)`` with every wall's free tangential slide limited to change by at
-    most :data:`WALL_SLOPE` a metre towards where it is larger (each top node staying behind
+    most :data:`SLIDE_SLOPE` a metre towards where it is larger (each top node staying behind
     the next along the wall) and held (fixed); None where no wall needs it.
 
     Along a wall of parameter ``t`` (its tangential coordinate), a top lies at ``t - s(t)``:
-    they keep their order while ``g = s - WALL_SLOPE t`` does not increase. Between fixed
+    they keep their order while ``g = s - SLIDE_SLOPE t`` does not increase. Between fixed
     nodes (trace ends, corners, the far zone) free values are raised to the largest ``g``
     after them and then lowered to the smallest before them: the least change that does it.
     """
@@ -445,14 +501,14 @@ def _held_walls(xy, shift, fixed, box):
         if len(nodes) < 3:
             continue
         nodes = nodes[np.argsort(xy[nodes, c], kind="stable")]
-        g = out[nodes, c] - WALL_SLOPE * xy[nodes, c]
+        g = out[nodes, c] - SLIDE_SLOPE * xy[nodes, c]
         free = ~fixed[nodes, c]
         g2 = _run_cummin(_run_cummax(g[::-1], free[::-1])[::-1], free)
         # (the running extremes carry a rounding of ~1e-8 m: only the free values they move
         # by more are taken, and every other value stays exactly what it was)
         move = free & (np.abs(g2 - g) > 1e-6)
         if move.any():
-            out[nodes[move], c] = g2[move] + WALL_SLOPE * xy[nodes[move], c]
+            out[nodes[move], c] = g2[move] + SLIDE_SLOPE * xy[nodes[move], c]
             hold[nodes, c] = True
             changed = True
     return (out, hold) if changed else None

@@ -533,8 +533,10 @@ def hybrid_lattice(
         surface, inodes = _top_surface(P, itri, fedge, grid, faults, traces, box, fault_influence, surface_meta, squeeze)
         layers = int(surface_layers) if surface_layers is not None else _column_layers(surface, z_i)
         col = _column_zone(surface, P[inodes, :2], inodes, len(P), layers, z_i, grid, geology, m)
+        points = np.vstack([P, col.points])
+        _refuse_inverted(points, col, faults, traces.parts)
         if squeeze is not None:
-            _refuse_slivers(np.vstack([P, col.points]), col, squeeze, faults, traces.parts, surface.points[:, :2], P[inodes, :2])
+            _refuse_slivers(points, col, squeeze, faults, traces.parts, surface.points[:, :2], P[inodes, :2])
         return surface, inodes, col
 
     if probe:
@@ -884,6 +886,19 @@ def _refuse_folds(xy, xy_top, stri, faults, traces, squeeze: float | None = None
         f"leaning columns {what} near {near}; give those faults other "
         f"dips (--dip NAME=DEG), a thinner --surface-zone, or --vertical-faults"
     )
+
+
+def _refuse_inverted(points, col, faults, traces) -> None:
+    """Refuse (FoldError) column tets of no or negative volume: leaning columns twisted past
+    their triangle's prism though its top and interface triangles both keep their sense (the
+    caller thins the zone, or the run is refused naming the faults nearest)."""
+    bad = np.flatnonzero(signed_volumes(points, col.tets) <= 0)
+    if len(bad):
+        names = _nearest_faults(points[col.tets[bad]].mean(axis=1)[:, :2], faults, traces)
+        raise FoldError(
+            f"expected leaning columns that keep every tet's volume positive, found {len(bad)} inverted near {names}; "
+            f"give those faults other dips (--dip NAME=DEG), a thinner --surface-zone, or --vertical-faults"
+        )
 
 
 def _refuse_slivers(points, col, squeeze: float, faults, traces, tops, bottoms) -> None:
