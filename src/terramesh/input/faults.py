@@ -232,7 +232,7 @@ def _shared_kept_once(found: dict) -> dict:
     kept: list = []  # (name, MultiLineString) of the faults already kept
     for name, parts in found.items():
         g = shapely.MultiLineString(parts)
-        shares = []  # (earlier fault, km shared with it)
+        shares = []  # the earlier faults it shares stretches with, and the km
         for other, h in kept:
             # Snapped onto the earlier trace first, so vertices that reprojection left a
             # hair apart make a shared stretch and not a ribbon of crossings.

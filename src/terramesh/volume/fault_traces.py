@@ -399,11 +399,11 @@ def column_shift(xy, tri, faults, fault_edges, traces: InterfaceTraces, box, inf
     # the harmonic shift rises towards it from the wide side too steeply for the columns
     # there (a singularity of the mixed wall condition at that corner): their tops would
     # overtake the end's and fold a wall triangle, at any zone thickness when the ground
-    # is high. The wall's slide is held to rise at most SLIDE_SLOPE a metre along the wall
-    # and the interior solved again with the wall so held.
+    # is high. The wall's slide is held to rise at most SLIDE_SLOPE a metre along the wall.
     # A trace's free end inside the block is the tip of a slit of fixed values, where the
     # harmonic shift's gradient is singular: the nodes around it are held in the cone
     # |s - s_tip| <= SLIDE_SLOPE r about the tip's shift, so its top overtakes none of theirs.
+    # With either held, the interior is solved again with the held values fixed.
     coned = _coned_tips(xy, shift, fixed, traces, box)
     held = _held_walls(xy, *(coned or (shift, fixed)), box)
     if held is not None or coned is not None:
