@@ -375,3 +375,39 @@ def test_random_control_points_mesh_by_default_on_the_largest_box_inside_their_h
     assert shapely.contains(hull, corners).all()
     w, s, e, n = inner_rectangle(xy)
     assert (e - w) * (n - s) > 0.6 * hull.area  # a large share of the hull, not a sliver of it
+
+
+def test_a_box_wider_than_its_utm_zone_is_said(tmp_path, caplog, monkeypatch):
+    # The default UTM zone of the box centre keeps |k - 1| <= 0.1 % inside its 6° zone; a
+    # lon/lat DEM 20° wide stretches it by over 1 % at its edges: said, with the
+    # figure (the point scale of a transverse Mercator at its edges, checked here against
+    # the spherical formula k0 / sqrt(1 - (cos lat sin dlon)²)); the study area's clip is not.
+    import logging
+
+    from pyproj import CRS
+
+    from terramesh.input.crs import MAX_SCALE_ERROR, scale_error
+
+    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)  # (a CLI run in this worker turns it off)
+    lon = 40.0 + 0.25 * (np.arange(81) + 0.5)  # 40..60 E: zone 39 (centre 50 E, central meridian 51 E)
+    lat = 40.0 - 0.25 * (np.arange(20) + 0.5)  # 35..40 N
+    Z = 1000.0 + 10.0 * np.add.outer(np.arange(20), np.arange(81))
+    path = write_raster(tmp_path / "wide.tif", Z.astype(np.float32), Affine(0.25, 0, 40.0, 0, -0.25, 40.0), "EPSG:4326")
+    with caplog.at_level(logging.WARNING, logger="terramesh"):
+        g = tm.to_grid(tm.read_dem(path))
+    assert g.crs.to_epsg() == 32639
+    b = np.cos(np.radians(lat.min())) * np.sin(np.radians(lon.min() - 51.0))
+    err = scale_error(CRS.from_epsg(32639), (lon.min(), lat.min(), lon.max(), lat.max()), CRS.from_epsg(4326))
+    assert abs(err - (0.9996 / np.sqrt(1.0 - b * b) - 1.0)) < 1e-2 * err and err > 0.01  # (the ellipsoid: within 1 %)
+    assert f"lengths are off by up to {100 * err:.1f} % at its edges" in caplog.text and "--crs" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="terramesh"):
+        tm.to_grid(tm.read_dem(path), bbox=(49.0, 36.0, 53.0, 39.0))  # inside the zone
+    assert "wider than a UTM zone" not in caplog.text
+    # the line (README: past 0.15 %): 4.6° west of zone 39's meridian at 35.2° N ~0.17 %, 4° ~0.12 %
+    for west, said in ((46.4, True), (47.0, False)):
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="terramesh"):
+            tm.to_grid(tm.read_dem(path), bbox=(west, 35.2, 51.0, 39.0))
+        assert ("wider than a UTM zone" in caplog.text) == said, west
+    assert scale_error(CRS.from_epsg(32638), (44.5, 37.0, 48.5, 39.25), CRS.from_epsg(4326)) < MAX_SCALE_ERROR

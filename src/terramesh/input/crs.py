@@ -100,6 +100,28 @@ def utm_crs(lon: float, lat: float) -> CRS:
     return CRS.from_epsg((32600 if lat >= 0 else 32700) + zone)
 
 
+#: The most |k - 1| UTM's point scale k reaches inside its own 6° zone is ~0.1 % (0.9996 on
+#: the central meridian, 1.001 at the zone's edge on the equator): an input whose box reaches
+#: past this in the zone picked for it is stretched over more than the zone was made for.
+MAX_SCALE_ERROR = 0.0015
+#: UTM's own largest |k - 1| inside its zone (1.001 at the zone's edge on the equator).
+UTM_ZONE_SCALE_ERROR = 0.001
+
+
+def scale_error(crs: CRS, box: BBox, src: CRS) -> float:
+    """The largest ``|k - 1|`` of the (conformal) projection ``crs``'s point scale ``k`` over
+    the box ``box`` = (x0, y0, x1, y1) in ``src``: its edges (21 points a side) and centre."""
+    from pyproj import Proj
+
+    x0, y0, x1, y1 = box
+    t = np.linspace(0.0, 1.0, 21)
+    xs = np.concatenate([x0 + t * (x1 - x0), np.full(21, x1), x1 - t * (x1 - x0), np.full(21, x0), [(x0 + x1) / 2]])
+    ys = np.concatenate([np.full(21, y0), y0 + t * (y1 - y0), np.full(21, y1), y1 - t * (y1 - y0), [(y0 + y1) / 2]])
+    lon, lat = transformer(src, CRS.from_epsg(4326)).transform(xs, ys)
+    k = np.asarray(Proj(crs).get_factors(lon, lat).meridional_scale)
+    return float(np.nanmax(np.abs(k - 1.0)))
+
+
 def transformer(src: CRS, dst: CRS) -> Transformer:
     """A pyproj transformer with (x, y) = (easting/lon, northing/lat) axis order."""
     return Transformer.from_crs(src, dst, always_xy=True)

@@ -90,19 +90,31 @@ class Grid:
 # ---------------------------------------------------------------------------------------------
 
 
-def _target_crs(src: CRS, crs, centre_src: tuple[float, float]) -> CRS:
-    """Mesh CRS: the user's; else UTM of the box centre for degrees or non-metre units;
-    else the source's own (projected, metres)."""
+def _target_crs(src: CRS, crs, box_src: tuple) -> CRS:
+    """Mesh CRS: the user's; else UTM of the box centre for degrees or non-metre units
+    (warned when the box reaches past what the zone was made for); else the source's own
+    (projected, metres). ``box_src`` = (x0, y0, x1, y1) in ``src``."""
     if crs is not None:
         out = geo.parse_crs(crs, "--crs")
         geo.require_metric(out, "--crs")
         return out
     metric = src.is_projected and abs(geo.metre_factor(src) - 1.0) < 1e-12
     if not metric:
-        lon, lat = geo.transformer(src, CRS.from_epsg(4326)).transform(*centre_src)
+        centre = ((box_src[0] + box_src[2]) / 2, (box_src[1] + box_src[3]) / 2)
+        lon, lat = geo.transformer(src, CRS.from_epsg(4326)).transform(*centre)
         out = geo.utm_crs(float(lon), float(lat))
         why = "geographic input" if geo.is_geographic(src) else f"input in {src.axis_info[0].unit_name}"
         log.info("%s: reprojecting to %s (UTM zone of the box centre)", why, out.name)
+        err = geo.scale_error(out, box_src, src)
+        if err > geo.MAX_SCALE_ERROR:
+            log.warning(
+                "the input's box is wider than a UTM zone: in %s (the zone of its centre) lengths are off by up to %.1f %% "
+                "at its edges (within %.1f %% inside the zone); pass --crs with a projection made for the area "
+                "(e.g. a Lambert conformal conic) for true distances",
+                out.name,
+                100.0 * err,
+                100.0 * geo.UTM_ZONE_SCALE_ERROR,
+            )
         return out
     if src.to_epsg() in (3857, 900913):
         log.warning(
@@ -250,7 +262,7 @@ def crop_region(xc: np.ndarray, yc: np.ndarray, src: CRS, bbox, bbox_crs, crs):
             f"outside the raster's extent {tuple(round(float(v), 6) for v in extent)} (in {src.name})"
         )
     centre = ((box_src[0] + box_src[2]) / 2, (box_src[1] + box_src[3]) / 2)
-    dst = _target_crs(src, crs, centre)
+    dst = _target_crs(src, crs, box_src)
     return box, bcrs, dst, geo.inner_bbox(box, bcrs, dst), centre
 
 
@@ -438,8 +450,7 @@ def _points_to_grid(pts: Points, bbox, bbox_crs, crs, spacing, method, max_nodes
     else:
         box, bcrs = _bbox_in(bbox, bbox_crs, pts.crs)
     box_src = geo.transform_bbox(box, bcrs, pts.crs)
-    centre = ((box_src[0] + box_src[2]) / 2, (box_src[1] + box_src[3]) / 2)
-    dst = _target_crs(pts.crs, crs, centre)
+    dst = _target_crs(pts.crs, crs, box_src)
     region = geo.inner_bbox(box, bcrs, dst)
     px, py = geo.transformer(pts.crs, dst).transform(pts.xyz[:, 0], pts.xyz[:, 1])
     xy = np.column_stack([px, py])
