@@ -332,7 +332,8 @@ def test_gem_repeat_of_trcs103_is_kept_once(tmp_path, caplog, monkeypatch):
 
     g = tm.to_grid(tm.read_dem(ETOPO2_TIF))
     box = (g.x[0], g.y[0], g.x[-1], g.y[-1])
-    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)  # (a CLI run in this worker turns it off)
+    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)  # (a CLI run in this worker turns it off
+    monkeypatch.setattr(logging.getLogger("terramesh"), "handlers", [])  # and leaves its handler on a closed stream)
     with caplog.at_level("WARNING", logger="terramesh"):
         fs = {f.name: f for f in read_faults(GEM_2017, g.crs, box)}
     assert "TRCS103" in fs and "feature_23" not in fs
@@ -372,3 +373,22 @@ def test_whole_dem_with_every_gem_fault_at_its_dip(tmp_path, faults, capsys):
     for f in m.faults:
         if f.dip < 90.0 and f.dip >= 45.0:
             assert abs(fault_dip(m, f.name) - f.dip) < 3.0, (f.name, fault_dip(m, f.name), f.dip)
+
+
+@needs_data
+def test_the_whole_gem_catalogue_reads_as_the_regional_file():
+    # GEM's global 2017 file (10,057 features, zipped, as downloaded): over the ETOPO2 clip's
+    # block it gives exactly the faults of the regional extract, part for part.
+    from conftest import ETOPO2_TIF
+
+    from terramesh.input.faults import read_faults
+
+    g = tm.to_grid(tm.read_dem(ETOPO2_TIF))
+    box = (g.x[0], g.y[0], g.x[-1], g.y[-1])
+    world = read_faults(GEM_2017.with_name("gem_active_faults_2017-05-11.geojson.zip"), g.crs, box)
+    region = {f.name: f for f in read_faults(GEM_2017, g.crs, box)}
+    assert len(world) == len(region) >= 18
+    for f in world:  # (the unnamed repeat of TRCS103, named by its index in each file, dropped in both)
+        r = region[f.name]
+        assert len(f.parts) == len(r.parts) and all(np.allclose(a, b, atol=1e-6) for a, b in zip(f.parts, r.parts, strict=True))
+        assert f.dip == r.dip and f.dip_direction == r.dip_direction

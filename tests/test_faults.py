@@ -172,6 +172,47 @@ def test_fault_input_errors(block, tmp_path):
     assert south.dip == 70.0 and 170 < south.dip_direction < 190  # trace runs ~east: dips ~south
 
 
+def test_a_catalogue_is_checked_only_where_it_reaches_the_block(block, tmp_path, caplog, monkeypatch):
+    # A catalogue's far-away features — a loop crossing itself, a point, a zero-length line,
+    # one without a geometry, unnamed ones — do not stop a run: those outside the block are
+    # dropped and counted in one warning; the unnamed one inside is kept, named, said once.
+    # The same defects inside the block are still refused, naming the fault.
+    import json
+    import logging
+
+    dem, _, _ = block
+    g = tm.to_grid(tm.read_dem(dem))
+    box = (g.x[0], g.y[0], g.x[-1], g.y[-1])
+    far = [[700_000, 4_100_000], [720_000, 4_120_000], [720_000, 4_100_000], [700_000, 4_120_000]]  # a loop, outside
+    feats = [
+        ({"name": "Loop"}, far),
+        ({"name": "Inside"}, [[505_000, 4_215_000], [535_000, 4_224_000]]),
+        ({"name": None}, [[505_000, 4_205_000], [530_000, 4_208_000]]),  # unnamed, inside
+        ({"name": None}, [[800_000, 4_000_000], [810_000, 4_010_000]]),  # unnamed, outside
+        ({"name": "Dot"}, [[900_000, 4_000_000], [900_000, 4_000_000]]),  # zero length, outside
+    ]
+    path = geojson(tmp_path / "catalogue.geojson", feats)
+    doc = json.loads(path.read_text())
+    doc["features"] += [
+        {"type": "Feature", "properties": {"name": "Nothing"}, "geometry": None},
+        {"type": "Feature", "properties": {"name": "Pin"}, "geometry": {"type": "Point", "coordinates": [30.0, 10.0]}},
+    ]
+    path.write_text(json.dumps(doc))
+    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)  # (a CLI run in this worker turns it off
+    monkeypatch.setattr(logging.getLogger("terramesh"), "handlers", [])  # and leaves its handler on a closed stream)
+    with caplog.at_level("WARNING", logger="terramesh"):
+        fs = {f.name: f for f in read_faults(path, g.crs, box)}
+    assert set(fs) == {"Inside", "feature_2"}
+    assert [r.getMessage() for r in caplog.records] == [
+        "1 fault feature in the block without a 'name': named by their index (feature_2)",
+        "4 fault features outside the block: dropped (Loop, feature_3, Dot, Pin)",
+        "1 fault feature without a geometry: skipped",
+    ]
+    inside_loop = [[505_000, 4_205_000], [520_000, 4_220_000], [520_000, 4_205_000], [505_000, 4_220_000]]
+    with pytest.raises(InputError, match="cross itself for fault 'Loop', found a self-intersection in the block"):
+        read_faults(geojson(tmp_path / "loop.geojson", [({"name": "Loop"}, inside_loop)]), g.crs, box)
+
+
 def test_a_stretch_two_faults_share_is_kept_once(block, tmp_path, caplog, monkeypatch):
     import logging
 
@@ -187,7 +228,8 @@ def test_a_stretch_two_faults_share_is_kept_once(block, tmp_path, caplog, monkey
     b = [[512_000, 4_222_000], list(np.add(a[1], off)), list(np.add(a[2], -off))]  # joins A at a[1], runs on it to a[2]
     c = [list(np.add(a[2], off)), a[3]]  # A's last segment again
     path = geojson(tmp_path / "repeat.geojson", [({"name": "A"}, a), ({"name": "B"}, b), ({"name": "C"}, c)])
-    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)  # (a CLI run in this worker turns it off)
+    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)  # (a CLI run in this worker turns it off
+    monkeypatch.setattr(logging.getLogger("terramesh"), "handlers", [])  # and leaves its handler on a closed stream)
     with caplog.at_level("WARNING", logger="terramesh"):
         fs = {f.name: f for f in read_faults(path, g.crs, box)}
     assert set(fs) == {"A", "B"}

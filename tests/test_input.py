@@ -388,7 +388,8 @@ def test_a_box_wider_than_its_utm_zone_is_said(tmp_path, caplog, monkeypatch):
 
     from terramesh.input.crs import MAX_SCALE_ERROR, scale_error
 
-    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)  # (a CLI run in this worker turns it off)
+    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)  # (a CLI run in this worker turns it off
+    monkeypatch.setattr(logging.getLogger("terramesh"), "handlers", [])  # and leaves its handler on a closed stream)
     lon = 40.0 + 0.25 * (np.arange(81) + 0.5)  # 40..60 E: zone 39 (centre 50 E, central meridian 51 E)
     lat = 40.0 - 0.25 * (np.arange(20) + 0.5)  # 35..40 N
     Z = 1000.0 + 10.0 * np.add.outer(np.arange(20), np.arange(81))

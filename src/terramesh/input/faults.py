@@ -2,7 +2,7 @@
 
 A trace is a LineString or MultiLineString in any CRS the file declares; it is reprojected to
 the mesh CRS and clipped to the block's rectangle. Each fault carries a name (the attribute
-``name_field``; a feature without one is named ``feature_<index>``, with a warning), a dip in
+``name_field``; a feature without one is named ``feature_<index>``), a dip in
 degrees (``--dip NAME=DEG`` first, else the attribute ``dip_field`` — GEM's ``average_dip`` is
 a number or a ``"(preferred,min,max)"`` string — else vertical, logged), the dip direction
 (the attribute ``dip_dir_field``, degrees or a compass point, else GEM's convention: to the
@@ -10,8 +10,11 @@ right of the trace's direction, right-hand rule) and a depth extent
 (m below the surface; default the whole block). Features sharing a name are one fault of
 several parts.
 
-Refused with an error naming the fault: self-intersecting or zero-length traces, no fault
-left inside the block. A fault entirely outside the block is dropped with a warning. A stretch
+Only what reaches the block is checked, so a global catalogue works as it is: refused with an
+error naming the fault are traces in the block that are no lines, have no length or cross
+themselves there, and no fault left inside the block. Features outside the block, and those
+without a geometry, are dropped, each kind counted in one warning (the unnamed ones kept, in
+another). A stretch
 of trace that an earlier fault in the file already has (merged catalogues repeat faults: GEM's
 SHARE copy of EMME's ``TRCS103`` in East Azerbaijan) is kept once, in the earlier fault, with
 a warning giving its length; the later fault keeps the rest of its trace (a splay where it
@@ -185,37 +188,92 @@ def read_faults(
 
 
 def _clipped_traces(geoms, col: dict, name_field: str, tr, bbox):
-    """Each feature's trace checked, reprojected with ``tr`` and clipped to ``bbox``; parts
-    of features sharing a name joined. Returns ({name: [(k, 2) parts]}, {name: attributes})."""
+    """Each feature's trace reprojected with ``tr``, clipped to ``bbox`` and checked; parts
+    of features sharing a name joined. Returns ({name: [(k, 2) parts]}, {name: attributes}).
+
+    Only what reaches the block is checked (a global catalogue's defects far away do not
+    stop a run); the features outside it are dropped and counted in one warning, the
+    unnamed ones kept named in one more.
+    """
     import shapely
 
     x0, y0, x1, y1 = bbox
     found: dict[str, list] = {}
     attrs: dict[str, dict] = {}
+    outside, unnamed, empty = [], [], 0
     for k, wkb in enumerate(geoms):
         raw_name = col[name_field][k]
         name = str(raw_name).strip() if raw_name is not None else ""
         if name in ("", "None", "nan"):
             name = f"feature_{k}"
-            log.warning("fault feature %d has no '%s': named %s", k, name_field, name)
         if wkb is None:
-            raise InputError(f"expected a trace geometry for fault '{name}', found none")
-        g = shapely.from_wkb(wkb)
-        if g.geom_type not in ("LineString", "MultiLineString"):
-            raise InputError(f"expected LineString or MultiLineString traces, found {g.geom_type} for fault '{name}'")
-        if g.length == 0:
-            raise InputError(f"expected a trace of non-zero length for fault '{name}', found zero length")
-        if not g.is_simple:
-            raise InputError(f"expected a trace that does not cross itself for fault '{name}', found a self-intersection")
-        g = shapely.transform(g, lambda xy: np.column_stack(tr.transform(xy[:, 0], xy[:, 1])))
-        clipped = shapely.clip_by_rect(g, x0, y0, x1, y1)
-        lines = [p for p in getattr(clipped, "geoms", [clipped]) if p.geom_type == "LineString" and p.length > 0]
-        if not lines:
-            log.warning("fault '%s' lies outside the block: dropped", name)
+            empty += 1
             continue
+        g = shapely.from_wkb(wkb)
+        if g.is_empty:
+            empty += 1
+            continue
+        lines = _in_block(g, tr, (x0, y0, x1, y1))
+        if lines is None:
+            outside.append(name)
+            continue
+        _refuse_bad_trace(g, lines, name)
+        if name == f"feature_{k}":
+            unnamed.append(name)
         found.setdefault(name, []).extend(np.asarray(p.coords)[:, :2] for p in lines)
         attrs.setdefault(name, {f: _plain(col[f][k]) for f in col})
+    if unnamed:
+        log.warning("%s in the block without a '%s': named by their index (%s)", _features(len(unnamed)), name_field, _listed(unnamed))
+    if outside:
+        log.warning("%s outside the block: dropped (%s)", _features(len(outside)), _listed(outside))
+    if empty:
+        log.warning("%s without a geometry: skipped", _features(empty))
     return found, attrs
+
+
+def _refuse_bad_trace(g, lines: list, name: str) -> None:
+    """Refuse a trace that reaches the block but is no line, has no length or crosses itself
+    there (``lines``: its pieces in the block)."""
+    import shapely
+
+    if g.geom_type not in ("LineString", "MultiLineString"):
+        raise InputError(f"expected LineString or MultiLineString traces, found {g.geom_type} for fault '{name}'")
+    if g.length == 0:
+        raise InputError(f"expected a trace of non-zero length for fault '{name}', found zero length")
+    if not shapely.MultiLineString(lines).is_simple:
+        raise InputError(f"expected a trace that does not cross itself for fault '{name}', found a self-intersection in the block")
+
+
+def _in_block(g, tr, box):
+    """The line pieces (shapely LineStrings) of geometry ``g`` inside ``box`` once reprojected
+    with ``tr``; None when nothing of it is (points, polygons and zero-length lines count as
+    lines there, for the caller to refuse)."""
+    import shapely
+
+    x0, y0, x1, y1 = box
+    try:
+        moved = shapely.transform(g, lambda xy: np.column_stack(tr.transform(xy[:, 0], xy[:, 1])))
+    except Exception:  # pyproj: a point the transformation cannot take (past the CRS's area)
+        return None
+    if not np.all(np.isfinite(shapely.get_coordinates(moved))):
+        return None  # (some points cannot be taken into the mesh CRS: far from the block)
+    if not shapely.intersects(moved, shapely.box(x0, y0, x1, y1)):
+        return None
+    clipped = shapely.clip_by_rect(moved, x0, y0, x1, y1)
+    lines = [p for p in getattr(clipped, "geoms", [clipped]) if p.geom_type == "LineString" and p.length > 0]
+    if lines or g.geom_type not in ("LineString", "MultiLineString") or g.length == 0:
+        return lines or [moved]
+    return None
+
+
+def _features(n: int) -> str:
+    return f"{n} fault feature" + ("" if n == 1 else "s")
+
+
+def _listed(names: list, most: int = 8) -> str:
+    """Names for a message: the first ``most`` and how many more."""
+    shown = ", ".join(names[:most])
+    return shown + (f", ... {len(names) - most} more" if len(names) > most else "")
 
 
 def _shared_kept_once(found: dict) -> dict:
