@@ -213,6 +213,31 @@ def test_a_catalogue_is_checked_only_where_it_reaches_the_block(block, tmp_path,
         read_faults(geojson(tmp_path / "loop.geojson", [({"name": "Loop"}, inside_loop)]), g.crs, box)
 
 
+def test_metres_written_as_geojson_without_a_crs(block, tmp_path):
+    # A GeoJSON that declares nothing reads as CRS84 (RFC 7946); UTM metres written so
+    # cannot be longitudes: asked for --fault-crs (not dropped as "outside the block"), which
+    # then names their CRS. A --fault-crs against a CRS the file does declare is refused.
+    import json
+
+    dem, faults, _ = block
+    g = tm.to_grid(tm.read_dem(dem))
+    box = (g.x[0], g.y[0], g.x[-1], g.y[-1])
+    line = {"type": "LineString", "coordinates": [[510_000, 4_205_000], [530_000, 4_208_000]]}
+    bare = tmp_path / "metres.geojson"
+    bare.write_text(
+        json.dumps({"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {"name": "M"}, "geometry": line}]})
+    )
+    with pytest.raises(
+        InputError, match=r"expected longitudes and latitudes for WGS 84 .* up to \|x\| 530000, \|y\| 4\.208e\+06: .*--fault-crs"
+    ):
+        read_faults(bare, g.crs, box)
+    (f,) = read_faults(bare, g.crs, box, src_crs="EPSG:32638")
+    assert np.allclose(f.parts[0], line["coordinates"])
+    with pytest.raises(InputError, match="expected --fault-crs to agree with the CRS stored"):
+        read_faults(faults, g.crs, box, src_crs="EPSG:32638")  # (the fixture's file declares CRS84, in degrees)
+    assert len(read_faults(faults, g.crs, box, src_crs="EPSG:4326")) == 2
+
+
 def test_a_stretch_two_faults_share_is_kept_once(block, tmp_path, caplog, monkeypatch):
     import logging
 

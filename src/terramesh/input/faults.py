@@ -157,9 +157,7 @@ def read_faults(
     except Exception as exc:  # pyogrio raises its own DataSourceError etc.
         raise InputError(f"expected a vector file of fault traces at '{path}', found: {exc}") from None
     fields = list(meta.get("fields", []))
-    file_crs = meta.get("crs") or src_crs
-    if file_crs is None:
-        raise InputError(f"expected a CRS in '{path}' (or --fault-crs), found none")
+    file_crs = _trace_crs(meta, geoms, src_crs, path)
     if name_field not in fields:
         raise InputError(f"expected a name attribute '{name_field}' in '{path}', found attributes {fields}")
     depths = depth if isinstance(depth, dict) else {}
@@ -167,10 +165,13 @@ def read_faults(
         if v is not None and not (isinstance(v, (int, float)) and v > 0):
             raise InputError(f"expected a positive fault depth in metres, found {v!r}")
     col = {f: values[i] for i, f in enumerate(fields)}
-    found, attrs = _clipped_traces(geoms, col, name_field, transformer(parse_crs(file_crs), crs), bbox)
+    found, attrs = _clipped_traces(geoms, col, name_field, transformer(file_crs, crs), bbox)
     found = _shared_kept_once(found)
     if not found:
-        raise InputError(f"expected at least one fault trace inside the block {bbox}, found none in '{path}'")
+        x0, y0, x1, y1 = bbox
+        raise InputError(
+            f"expected at least one fault trace inside the block ({x0:.0f}, {y0:.0f}, {x1:.0f}, {y1:.0f}) m, found none in '{path}'"
+        )
     dips = dict(dips or {})
     for what, given in (("--dip", dips), ("fault_depth", depths)):
         unknown = sorted(set(given) - set(found))
@@ -185,6 +186,38 @@ def read_faults(
         out.append(Fault(name, tuple(parts), dip, ddir, None if extent is None else float(extent), a))
     log.info("faults: %d in the block (%s)", len(out), ", ".join(f.name for f in out))
     return tuple(out)
+
+
+def _trace_crs(meta: dict, geoms, src_crs, path):
+    """The traces' CRS: the file's; ``src_crs`` (--fault-crs) fills a missing one and must
+    agree with a declared one — except a geographic CRS the coordinates cannot be in (past
+    ±360° / ±90°): a GeoJSON that declares nothing reads as CRS84 (RFC 7946), so metres
+    written without a CRS come in so; --fault-crs then names the real one (else it is asked
+    for)."""
+    import shapely
+
+    stored = parse_crs(meta["crs"]) if meta.get("crs") else None
+    b = shapely.bounds(shapely.from_wkb(geoms))
+    with np.errstate(invalid="ignore"):
+        x, y = np.nanmax(np.abs(b[:, [0, 2]]), initial=0.0), np.nanmax(np.abs(b[:, [1, 3]]), initial=0.0)
+    not_degrees = x > 360.0 or y > 90.0 + 1e-6
+    default = stored is not None and stored.is_geographic and not_degrees  # (a CRS the coordinates cannot be in)
+    if src_crs is not None:
+        user = parse_crs(src_crs, "--fault-crs")
+        if stored is not None and not default and not stored.equals(user, ignore_axis_order=True):
+            raise InputError(
+                f"expected --fault-crs to agree with the CRS stored in '{path}', found --fault-crs {user.to_string()} "
+                f"against the file's {stored.name}; drop --fault-crs or fix the file"
+            )
+        return user
+    if stored is None:
+        raise InputError(f"expected a CRS in '{path}' (or --fault-crs), found none")
+    if stored.is_geographic and not_degrees:
+        raise InputError(
+            f"expected longitudes and latitudes for {stored.name} in '{path}', found coordinates up to |x| {x:.6g}, "
+            f"|y| {y:.6g}: they look like projected metres — pass the file's real CRS with --fault-crs"
+        )
+    return stored
 
 
 def _clipped_traces(geoms, col: dict, name_field: str, tr, bbox):
