@@ -193,6 +193,14 @@ def test_east_azerbaijan_layered_litho1(tmp_path, bottom, present):
     q = res.report.stats["quality_per_material"]
     assert q["sediments"]["min_dihedral_deg"] == min(v["min_dihedral_deg"] for v in q.values())
     assert all(q[n]["min_dihedral_p1_deg"] > 5.0 for n in g.names if n != "sediments")
+    # The worst tet's advice names its layer and what to change (not "a finer surface" alone).
+    place = res.report.stats["quality"]["sliver"]
+    corners = m.points[m.tets[place["tet"]]]
+    assert (
+        m.material_names[int(m.materials[place["tet"]])] == "sediments"
+        and np.ptp(corners[:, 2]) < 0.1 * np.ptp(corners[:, :2], axis=0).max()
+    )
+    assert "a flat tet of layer 'sediments'" in place["advice"] and "--min-thickness" in place["advice"]
     # gmsh's reader lists one physical volume per material and the horizon surfaces.
     gmsh = pytest.importorskip("gmsh")
     gmsh.initialize(["gmsh"])

@@ -384,6 +384,12 @@ def sliver_place(mesh, quality: dict) -> dict | None:
         advice = f"faults '{a}' and '{b}' come within {gap:.0f} m of each other there: a --fault-size under that, {other}"
     elif near:
         advice = f"next to fault '{near[0][0]}': a smaller --fault-size, or another --dip {near[0][0]}=DEG"
+    elif (thin := _thin_layer(mesh, q, int(w["tet"]))) is not None:
+        name, dz, dx = thin
+        advice = (
+            f"a flat tet of layer '{name}', {dz:.0f} m tall over {dx:.0f} m (a thin or pinching layer): "
+            f"--min-thickness M collapses layers where thinner than M, or a finer --spacing"
+        )
     else:
         steep = _top_slope(mesh, c)
         ground = f"the ground there is {steep:.0f}° steep: " if steep is not None and steep > 45.0 else ""
@@ -396,6 +402,19 @@ def sliver_place(mesh, quality: dict) -> dict | None:
         "faults": near,
         "advice": advice,
     }
+
+
+def _thin_layer(mesh, q: np.ndarray, tet: int) -> tuple | None:
+    """``(layer name, height m, plan extent m)`` when the tet of corners ``q`` (4, 3) is a flat
+    one (at most a tenth as tall as it is wide) of a mesh of several materials — a thin or
+    pinching layer's — else None."""
+    if not len(mesh.materials) or mesh.materials.min() == mesh.materials.max():
+        return None
+    dz = float(np.ptp(q[:, 2]))
+    dx = float(max(np.hypot(*(q[i, :2] - q[j, :2])) for i in range(4) for j in range(i + 1, 4)))
+    if not dz <= 0.1 * dx:
+        return None
+    return mesh.material_names.get(int(mesh.materials[tet]), str(int(mesh.materials[tet]))), dz, dx
 
 
 def _top_slope(mesh, c: np.ndarray) -> float | None:
