@@ -238,6 +238,33 @@ def test_metres_written_as_geojson_without_a_crs(block, tmp_path):
     assert len(read_faults(faults, g.crs, box, src_crs="EPSG:4326")) == 2
 
 
+@pytest.mark.parametrize("dip", [90.0, 60.0])
+def test_a_stretch_of_trace_on_a_wall_is_the_wall(block, tmp_path, caplog, monkeypatch, dip):
+    # A trace that runs 20 km along the north wall (here exactly on the grid's last row, to
+    # the reprojection's hair) would make its fault surface the wall itself: the mesh came
+    # out INVALID (vertical: wall faces recorded twice, inward) or refused as folded
+    # columns (dipping). That stretch is dropped, warned; the rest meshes valid; a trace on
+    # the wall and nowhere else leaves no fault in the block (refused, one line).
+    import logging
+
+    dem, _, _ = block
+    g = tm.to_grid(tm.read_dem(dem))
+    top = g.y[-1]
+    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)  # (a CLI run in this worker turns it off
+    monkeypatch.setattr(logging.getLogger("terramesh"), "handlers", [])  # and leaves its handler on a closed stream)
+    path = geojson(tmp_path / "wall.geojson", [({"name": "W", "average_dip": dip}, [[505_000, 4_215_000], [510_000, top], [530_000, top]])])
+    with caplog.at_level("WARNING", logger="terramesh"):
+        res = build(dem, path, "hybrid")
+    assert "fault 'W' runs along the block's walls for 20.0 km: that stretch is the wall itself, dropped" in caplog.text
+    assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
+    (part,) = res.faults[0].parts
+    assert np.allclose(part, [[505_000, 4_215_000], [510_000, top]], atol=1.0)
+    on = geojson(tmp_path / "on.geojson", [({"name": "On", "average_dip": dip}, [[510_000, top], [530_000, top]])])
+    with caplog.at_level("WARNING", logger="terramesh"), pytest.raises(InputError, match="at least one fault trace inside the block"):
+        build(dem, on, "hybrid")
+    assert "fault 'On' runs along the block's walls over its whole trace in the block (20.0 km): dropped" in caplog.text
+
+
 def test_a_stretch_two_faults_share_is_kept_once(block, tmp_path, caplog, monkeypatch):
     import logging
 

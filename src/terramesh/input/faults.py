@@ -14,7 +14,7 @@ Only what reaches the block is checked, so a global catalogue works as it is: re
 error naming the fault are traces in the block that are no lines, have no length or cross
 themselves there, and no fault left inside the block. Features outside the block, and those
 without a geometry, are dropped, each kind counted in one warning (the unnamed ones kept, in
-another). A stretch
+another). A stretch of trace on the block's walls is the wall itself: dropped, warned. A stretch
 of trace that an earlier fault in the file already has (merged catalogues repeat faults: GEM's
 SHARE copy of EMME's ``TRCS103`` in East Azerbaijan) is kept once, in the earlier fault, with
 a warning giving its length; the later fault keeps the rest of its trace (a splay where it
@@ -166,7 +166,7 @@ def read_faults(
             raise InputError(f"expected a positive fault depth in metres, found {v!r}")
     col = {f: values[i] for i, f in enumerate(fields)}
     found, attrs = _clipped_traces(geoms, col, name_field, transformer(file_crs, crs), bbox)
-    found = _shared_kept_once(found)
+    found = _shared_kept_once(_off_the_walls(found, bbox))
     if not found:
         x0, y0, x1, y1 = bbox
         raise InputError(
@@ -307,6 +307,39 @@ def _listed(names: list, most: int = 8) -> str:
     """Names for a message: the first ``most`` and how many more."""
     shown = ", ".join(names[:most])
     return shown + (f", ... {len(names) - most} more" if len(names) > most else "")
+
+
+def _off_the_walls(found: dict, bbox) -> dict:
+    """Each fault's parts less the stretches that lie on the block's walls (within
+    :data:`SHARED_TOL`): there the fault's surface would be the wall itself. Warned with the
+    length; a fault with nothing left is dropped. ``{name: [(k, 2) parts]}`` in and out (m)."""
+    import shapely
+
+    x0, y0, x1, y1 = bbox
+    ring = shapely.box(*bbox).boundary
+    out: dict[str, list] = {}
+    for name, parts in found.items():
+        # (vertices within SHARED_TOL of a wall put on it: reprojection leaves them a hair off)
+        on_wall = []
+        for p in parts:
+            q = p.copy()
+            for axis, at in ((0, x0), (0, x1), (1, y0), (1, y1)):
+                q[np.abs(q[:, axis] - at) <= SHARED_TOL, axis] = at
+            on_wall.append(q)
+        snapped = shapely.MultiLineString(on_wall)
+        on = _linear_length(shapely.intersection(snapped, ring))
+        if on <= SHARED_TOL:
+            out[name] = parts
+            continue
+        rest = shapely.difference(snapped, ring)
+        lines = shapely.line_merge(rest, directed=True) if not rest.is_empty else rest
+        pieces = [p for p in getattr(lines, "geoms", [lines]) if p.geom_type == "LineString" and p.length > SHARED_TOL]
+        if not pieces:
+            log.warning("fault '%s' runs along the block's walls over its whole trace in the block (%.1f km): dropped", name, on / 1e3)
+            continue
+        log.warning("fault '%s' runs along the block's walls for %.1f km: that stretch is the wall itself, dropped", name, on / 1e3)
+        out[name] = [np.asarray(p.coords)[:, :2] for p in pieces]
+    return out
 
 
 def _shared_kept_once(found: dict) -> dict:
