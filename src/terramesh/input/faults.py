@@ -148,6 +148,7 @@ def read_faults(
     require("pyogrio")
     require("shapely")
     import pyogrio
+    import shapely
 
     path = Path(path)
     if not path.exists():
@@ -157,7 +158,8 @@ def read_faults(
     except Exception as exc:  # pyogrio raises its own DataSourceError etc.
         raise InputError(f"expected a vector file of fault traces at '{path}', found: {exc}") from None
     fields = list(meta.get("fields", []))
-    file_crs = _trace_crs(meta, geoms, src_crs, path)
+    shapes = shapely.from_wkb(geoms)  # (None where a feature has no geometry)
+    file_crs = _trace_crs(meta, shapes, src_crs, path)
     if name_field not in fields:
         raise InputError(f"expected a name attribute '{name_field}' in '{path}', found attributes {fields}")
     depths = depth if isinstance(depth, dict) else {}
@@ -165,7 +167,7 @@ def read_faults(
         if v is not None and not (isinstance(v, (int, float)) and v > 0):
             raise InputError(f"expected a positive fault depth in metres, found {v!r}")
     col = {f: values[i] for i, f in enumerate(fields)}
-    found, attrs = _clipped_traces(geoms, col, name_field, transformer(file_crs, crs), bbox)
+    found, attrs = _clipped_traces(shapes, col, name_field, transformer(file_crs, crs), bbox)
     found = _shared_kept_once(_off_the_walls(found, bbox))
     if not found:
         x0, y0, x1, y1 = bbox
@@ -188,7 +190,7 @@ def read_faults(
     return tuple(out)
 
 
-def _trace_crs(meta: dict, geoms, src_crs, path):
+def _trace_crs(meta: dict, shapes, src_crs, path):
     """The traces' CRS: the file's; ``src_crs`` (--fault-crs) fills a missing one and must
     agree with a declared one — except a geographic CRS the coordinates cannot be in (past
     ±360° / ±90°): a GeoJSON that declares nothing reads as CRS84 (RFC 7946), so metres
@@ -197,7 +199,7 @@ def _trace_crs(meta: dict, geoms, src_crs, path):
     import shapely
 
     stored = parse_crs(meta["crs"]) if meta.get("crs") else None
-    b = shapely.bounds(shapely.from_wkb(geoms))
+    b = shapely.bounds(shapes)
     with np.errstate(invalid="ignore"):
         x, y = np.nanmax(np.abs(b[:, [0, 2]]), initial=0.0), np.nanmax(np.abs(b[:, [1, 3]]), initial=0.0)
     not_degrees = x > 360.0 or y > 90.0 + 1e-6
@@ -220,7 +222,7 @@ def _trace_crs(meta: dict, geoms, src_crs, path):
     return stored
 
 
-def _clipped_traces(geoms, col: dict, name_field: str, tr, bbox):
+def _clipped_traces(shapes, col: dict, name_field: str, tr, bbox):
     """Each feature's trace reprojected with ``tr``, clipped to ``bbox`` and checked; parts
     of features sharing a name joined. Returns ({name: [(k, 2) parts]}, {name: attributes}).
 
@@ -228,22 +230,17 @@ def _clipped_traces(geoms, col: dict, name_field: str, tr, bbox):
     stop a run); the features outside it are dropped and counted in one warning, the
     unnamed ones kept named in one more.
     """
-    import shapely
 
     x0, y0, x1, y1 = bbox
     found: dict[str, list] = {}
     attrs: dict[str, dict] = {}
     outside, unnamed, empty = [], [], 0
-    for k, wkb in enumerate(geoms):
+    for k, g in enumerate(shapes):
         raw_name = col[name_field][k]
         name = str(raw_name).strip() if raw_name is not None else ""
         if name in ("", "None", "nan"):
             name = f"feature_{k}"
-        if wkb is None:
-            empty += 1
-            continue
-        g = shapely.from_wkb(wkb)
-        if g.is_empty:
+        if g is None or g.is_empty:
             empty += 1
             continue
         lines = _in_block(g, tr, (x0, y0, x1, y1))
