@@ -225,6 +225,20 @@ def test_a_lonlat_dem_is_gridded_once_by_the_driver_and_tiled(tmp_path, capsys, 
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")], "the driver's grid left behind"
 
 
+def test_a_tiled_run_says_the_crs_warnings_once(tmp_path, capsys):
+    """A lon/lat DEM wider than its UTM zone: the tiled run's plan looks at the mesh CRS and
+    the driver then grids the DEM; the width is said once, as by the single-machine run."""
+    from affine import Affine
+    from conftest import write_raster
+
+    Z = 1000.0 + 10.0 * np.add.outer(np.arange(20), np.arange(81))  # 40..60 E, 35..40 N
+    dem = write_raster(tmp_path / "wide.tif", Z.astype(np.float32), Affine(0.25, 0, 40.0, 0, -0.25, 40.0), "EPSG:4326")
+    common = ["--lattice", "uniform", "--layers", "3", "--depth", "3000", "--no-report"]
+    for out, tiles in (("s.vtu", []), ("t.pvtu", ["--tiles", "2", "1", "--workers", "1"])):
+        assert main(["mesh", str(dem), "-o", str(tmp_path / out), *tiles, *common]) == 0
+        assert capsys.readouterr().err.count("wider than a UTM zone") == 1, out
+
+
 @needs_data
 @pytest.mark.slow
 @pytest.mark.parametrize("lattice", ["graded", "uniform"])

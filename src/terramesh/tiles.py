@@ -204,9 +204,10 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     xc = transform.c + transform.a * (np.arange(cols) + 0.5)
     yc = transform.f + transform.e * (np.arange(rows) + 0.5)
     # The pixels the single-machine grid keeps (the whole DEM, or --bbox's), by its own rule.
-    _, _, dst, region, _ = crop_region(xc, yc, crs, config.bbox, config.bbox_crs, config.crs)
+    _, _, dst, region, _ = crop_region(xc, yc, crs, config.bbox, config.bbox_crs, config.crs, say=False)
     if crs.is_geographic or not dst.equals(crs) or config.spacing is not None or config.fill_nodata:
-        return _warped_plan(config, tiles, folder, name, grid_file)
+        return _warped_plan(config, tiles, folder, name, grid_file)  # (its gridding says what the CRS needs)
+    crop_region(xc, yc, crs, config.bbox, config.bbox_crs, config.crs)  # (said here: the DEM's own CRS, e.g. Web Mercator's stretch)
     ci, ri = pixel_span(xc, yc, region, max(abs(transform.a), abs(transform.e)))
     c_lo, c_hi, r_lo, r_hi = int(ci.min()), int(ci.max()), int(ri.min()), int(ri.max())
     col_step, row_step = (1 if transform.a > 0 else -1), (1 if transform.e > 0 else -1)

@@ -90,7 +90,7 @@ class Grid:
 # ---------------------------------------------------------------------------------------------
 
 
-def _target_crs(src: CRS, crs, box_src: tuple) -> CRS:
+def _target_crs(src: CRS, crs, box_src: tuple, say: bool = True) -> CRS:
     """Mesh CRS: the user's; else UTM of the box centre for degrees or non-metre units
     (warned when the box reaches past what the zone was made for); else the source's own
     (projected, metres). ``box_src`` = (x0, y0, x1, y1) in ``src``."""
@@ -104,6 +104,8 @@ def _target_crs(src: CRS, crs, box_src: tuple) -> CRS:
         lon, lat = geo.transformer(src, CRS.from_epsg(4326)).transform(*centre)
         out = geo.utm_crs(float(lon), float(lat))
         why = "geographic input" if geo.is_geographic(src) else f"input in {src.axis_info[0].unit_name}"
+        if not say:
+            return out
         log.info("%s: reprojecting to %s (UTM zone of the box centre)", why, out.name)
         err = geo.scale_error(out, box_src, src)
         if err > geo.MAX_SCALE_ERROR:
@@ -116,7 +118,7 @@ def _target_crs(src: CRS, crs, box_src: tuple) -> CRS:
                 100.0 * geo.UTM_ZONE_SCALE_ERROR,
             )
         return out
-    if src.to_epsg() in (3857, 900913):
+    if say and src.to_epsg() in (3857, 900913):
         log.warning(
             "the input is in Web Mercator, whose metres are stretched by 1/cos(latitude); pass --crs (e.g. the UTM zone) for true distances"
         )
@@ -240,10 +242,11 @@ def to_grid(
     return _dem_to_grid(source, bbox, bbox_crs, crs, spacing, fill_nodata, resampling, max_nodes)
 
 
-def crop_region(xc: np.ndarray, yc: np.ndarray, src: CRS, bbox, bbox_crs, crs):
+def crop_region(xc: np.ndarray, yc: np.ndarray, src: CRS, bbox, bbox_crs, crs, say: bool = True):
     """(box, its CRS, the mesh CRS, the region (W, S, E, N) in it, the box centre in ``src``) for a raster of pixel centres
     ``xc``, ``yc`` in ``src``: the whole raster, or the largest rectangle of the mesh CRS
-    inside ``bbox``.
+    inside ``bbox``. ``say=False`` for a caller that only looks (the tiled run's plan, which
+    grids through :func:`to_grid` after): the mesh CRS's warnings are then left to that.
 
     Raises
     ------
@@ -262,7 +265,7 @@ def crop_region(xc: np.ndarray, yc: np.ndarray, src: CRS, bbox, bbox_crs, crs):
             f"outside the raster's extent {tuple(round(float(v), 6) for v in extent)} (in {src.name})"
         )
     centre = ((box_src[0] + box_src[2]) / 2, (box_src[1] + box_src[3]) / 2)
-    dst = _target_crs(src, crs, box_src)
+    dst = _target_crs(src, crs, box_src, say)
     return box, bcrs, dst, geo.inner_bbox(box, bcrs, dst), centre
 
 
