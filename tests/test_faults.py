@@ -265,6 +265,38 @@ def test_a_stretch_of_trace_on_a_wall_is_the_wall(block, tmp_path, caplog, monke
     assert "fault 'On' runs along the block's walls over its whole trace in the block (20.0 km): dropped" in caplog.text
 
 
+def test_a_file_of_several_layers_needs_fault_layer(block, tmp_path, capsys):
+    # A GeoPackage of two layers was read from its first without a word: now refused naming
+    # them, and --fault-layer picks one (through the CLI).
+    import pyogrio
+    import shapely
+
+    from terramesh.cli.main import main
+
+    dem, _, _ = block
+    path = tmp_path / "two.gpkg"
+    for i, (layer, name) in enumerate((("first", "A"), ("second", "B"))):
+        wkb = shapely.to_wkb(np.array([shapely.LineString([(510_000, 4_205_000 + 8000 * i), (530_000, 4_208_000 + 8000 * i)])], object))
+        pyogrio.raw.write(
+            path,
+            wkb,
+            [np.array([name], object)],
+            ["name"],
+            geometry_type="LineString",
+            crs="EPSG:32638",
+            layer=layer,
+            driver="GPKG",
+            append=i > 0,
+        )
+    common = ["mesh", str(dem), "--faults", str(path), "--fault-size", "500", "--depth", "15000", "--no-report"]
+    assert main([*common, "-o", str(tmp_path / "a.vtu")]) == 2
+    assert "expected one layer of fault traces in" in capsys.readouterr().err and not (tmp_path / "a.vtu").exists()
+    assert main([*common, "--fault-layer", "third", "-o", str(tmp_path / "a.vtu")]) == 2
+    assert "found 'third'" in capsys.readouterr().err
+    assert main([*common, "--fault-layer", "second", "-o", str(tmp_path / "b.vtu"), "--json"]) == 0
+    assert [f.name for f in tm.read_mesh(tmp_path / "b.vtu").faults] == ["B"]
+
+
 def test_a_stretch_two_faults_share_is_kept_once(block, tmp_path, caplog, monkeypatch):
     import logging
 

@@ -80,6 +80,7 @@ class MeshConfig:
     size_growth: float = _opt(0.5, "hybrid: element size added per metre of depth (default 0.5)", type=float)
     faults: str | None = _opt(help="fault traces (GeoJSON, Shapefile, GeoPackage, ...): conforming tagged surfaces")
     fault_crs: str | None = _opt(help="CRS of the trace file when it declares none")
+    fault_layer: str | None = _opt(help="the trace file's layer to read, for a file of several (a GeoPackage's)")
     fault_name_field: str = _opt("name", "attribute with the fault names (default name)")
     fault_dip_field: str = _opt("average_dip", "attribute with the dips (default average_dip)")
     fault_dip_dir_field: str = _opt(

@@ -200,6 +200,7 @@ def prepare_faults(config: MeshConfig, grid: Grid, lattice: str) -> tuple:
         dips=config.dip,
         depth=config.fault_depth,
         src_crs=config.fault_crs,
+        layer=config.fault_layer,
     )
     dipping = [f.name for f in faults if f.dip != 90.0]
     if dipping and lattice == "uniform" and not config.vertical_faults:

@@ -125,6 +125,7 @@ def read_faults(
     dips: dict | None = None,
     depth: float | None = None,
     src_crs=None,
+    layer: str | None = None,
 ) -> tuple[Fault, ...]:
     """Read fault traces, in the mesh CRS, clipped to ``bbox`` = (x0, y0, x1, y1) (m).
 
@@ -144,19 +145,18 @@ def read_faults(
         default (and for faults not named) the whole block.
     src_crs : optional
         CRS of the file when it declares none.
+    layer : str, optional
+        The layer to read from a file of several (a GeoPackage's); a file of several layers
+        without it is refused, naming them (not read from its first).
     """
     require("pyogrio")
     require("shapely")
-    import pyogrio
     import shapely
 
     path = Path(path)
     if not path.exists():
         raise InputError(f"expected a fault trace file at '{path}', found nothing")
-    try:
-        meta, _, geoms, values = pyogrio.raw.read(path)
-    except Exception as exc:  # pyogrio raises its own DataSourceError etc.
-        raise InputError(f"expected a vector file of fault traces at '{path}', found: {exc}") from None
+    meta, geoms, values = _read_layer(path, layer)
     fields = list(meta.get("fields", []))
     shapes = shapely.from_wkb(geoms)  # (None where a feature has no geometry)
     file_crs = _trace_crs(meta, shapes, src_crs, path)
@@ -188,6 +188,29 @@ def read_faults(
         out.append(Fault(name, tuple(parts), dip, ddir, None if extent is None else float(extent), a))
     log.info("faults: %d in the block (%s)", len(out), ", ".join(f.name for f in out))
     return tuple(out)
+
+
+def _read_layer(path: Path, layer: str | None):
+    """(meta, WKB geometries, attribute columns) of the file's one layer, or ``layer``; a
+    file of several layers without ``layer`` is refused, naming them (not read from its
+    first, as OGR would)."""
+    import pyogrio
+
+    try:
+        layers = [str(n) for n in pyogrio.list_layers(path)[:, 0]]
+    except Exception as exc:  # pyogrio raises its own DataSourceError etc.
+        raise InputError(f"expected a vector file of fault traces at '{path}', found: {exc}") from None
+    if layer is None and len(layers) > 1:
+        raise InputError(
+            f"expected one layer of fault traces in '{path}', found {len(layers)} ({', '.join(layers)}): pass --fault-layer NAME"
+        )
+    if layer is not None and layer not in layers:
+        raise InputError(f"expected --fault-layer among the layers of '{path}' ({', '.join(layers)}), found '{layer}'")
+    try:
+        meta, _, geoms, values = pyogrio.raw.read(path, layer=layer)
+    except Exception as exc:
+        raise InputError(f"expected a vector file of fault traces at '{path}', found: {exc}") from None
+    return meta, geoms, values
 
 
 def _trace_crs(meta: dict, shapes, src_crs, path):
