@@ -412,3 +412,34 @@ def test_a_box_wider_than_its_utm_zone_is_said(tmp_path, caplog, monkeypatch):
             tm.to_grid(tm.read_dem(path), bbox=(west, 35.2, 51.0, 39.0))
         assert ("wider than a UTM zone" in caplog.text) == said, west
     assert scale_error(CRS.from_epsg(32638), (44.5, 37.0, 48.5, 39.25), CRS.from_epsg(4326)) < MAX_SCALE_ERROR
+
+
+def test_a_raster_of_several_bands_needs_band(tmp_path, capsys, utm_tif):
+    # A two-band raster (an RGB hillshade's red would pass as elevations) was read from its
+    # first band without a word: refused, --band N picks one (single machine and tiled), and
+    # a horizon raster of several bands is refused with what to do (--band is the DEM's).
+    import rasterio
+
+    from terramesh.cli.main import main
+
+    path, _, _, Z = utm_tif
+    with rasterio.open(path) as src:
+        profile = dict(src.profile, count=2)
+        z = src.read(1)
+    two = tmp_path / "two.tif"
+    with rasterio.open(two, "w", **profile) as dst:
+        dst.write(np.stack([z, z + 100.0]))
+    common = ["--lattice", "uniform", "--layers", "3", "--depth", "2000", "--no-report"]
+    assert main(["mesh", str(two), "-o", str(tmp_path / "a.vtu"), *common]) == 2
+    assert "expected a one-band elevation raster at" in capsys.readouterr().err and not (tmp_path / "a.vtu").exists()
+    assert main(["mesh", str(two), "--band", "3", "-o", str(tmp_path / "a.vtu"), *common]) == 2
+    assert "expected band 1..2" in capsys.readouterr().err
+    assert main(["mesh", str(two), "--band", "2", "-o", str(tmp_path / "b.vtu"), *common]) == 0
+    assert main(["mesh", str(path), "-o", str(tmp_path / "c.vtu"), *common]) == 0
+    b, c = tm.read_mesh(tmp_path / "b.vtu"), tm.read_mesh(tmp_path / "c.vtu")
+    assert b.points[:, 2].max() == pytest.approx(c.points[:, 2].max() + 100.0)  # band 2, not band 1
+    assert main(["mesh", str(two), "--tiles", "2", "1", "--workers", "1", "-o", str(tmp_path / "t.pvtu"), *common]) == 2
+    assert "expected a one-band elevation raster at" in capsys.readouterr().err
+    layered = ["--bottom", "-3000", "--layer", f"upper={two}", "--layer", "lower", "--no-report"]
+    assert main(["mesh", str(path), "-o", str(tmp_path / "d.vtu"), *layered]) == 2
+    assert "one-band raster for the base of layer 'upper' (raster)" in capsys.readouterr().err

@@ -41,6 +41,7 @@ class MeshConfig:
 
     dem: str | None = _opt(help="DEM raster (GeoTIFF, .hgt, .asc, .grd/.nc, .npz) or points (.csv/.xyz/.npy)", flag="dem", nargs="?")
     src_crs: str | None = _opt(help="CRS of the input when the file has none (e.g. EPSG:4326)")
+    band: int | None = _opt(help="the DEM raster's band to read, 1-based (needed for a raster of several bands)", type=int)
     z_unit: str | None = _opt(
         help="unit of the DEM's elevations (m, ft, us-ft, km, ...), overriding the band's own (default: the band's, else m)"
     )

@@ -169,7 +169,7 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     from rasterio.errors import RasterioError
 
     from terramesh.input.crs import parse_crs
-    from terramesh.input.dem import is_points_file, source_crs
+    from terramesh.input.dem import is_points_file, raster_band, source_crs
     from terramesh.input.grid import crop_region, pixel_span
 
     refused = [
@@ -195,6 +195,7 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
         with rasterio.open(path) as ds:
             transform, rows, cols = ds.transform, ds.height, ds.width
             crs = source_crs(ds.crs, config.src_crs, path)
+            band = raster_band(ds.count, config.band, path)
     except RasterioError as exc:
         raise InputError(f"expected a raster GDAL can read at '{path}', found an unreadable file ({exc})") from None
     if transform.b != 0 or transform.d != 0:
@@ -215,7 +216,8 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     x = x if col_step > 0 else x[::-1]
     y = y if row_step > 0 else y[::-1]
     return _layout(
-        config, tiles, folder, name, dem=str(path), src_crs=config.src_crs, z_unit=config.z_unit, crs_wkt=parse_crs(crs).to_wkt(),
+        config, tiles, folder, name, dem=str(path), band=band, src_crs=config.src_crs, z_unit=config.z_unit,
+        crs_wkt=parse_crs(crs).to_wkt(),
         col0=c_lo if col_step > 0 else c_hi, row0=r_lo if row_step > 0 else r_hi, col_step=col_step, row_step=row_step, x=x, y=y,
     )  # fmt: skip
 
@@ -244,7 +246,7 @@ def _layout(config, tiles, folder: Path, name: str, **raster) -> TilePlan:
                 "last cells; give fewer --tiles"
             )
     return TilePlan(
-        band=1, ix=ix, iy=iy, diagonal=config.diagonal, folder=str(folder), name=name, material=config.material,
+        ix=ix, iy=iy, diagonal=config.diagonal, folder=str(folder), name=name, material=config.material,
         lattice=lattice, level_x=level_x, level_y=level_y, **raster,
     )  # fmt: skip
 
@@ -286,7 +288,7 @@ def _warped_plan(config, tiles, folder: Path, name: str, grid_file: Path) -> Til
     with rasterio.open(grid_file, "w", **profile) as dst:
         dst.write(np.ascontiguousarray(grid.z.T), 1)  # (rows y, columns x)
     plan = _layout(
-        config, tiles, folder, name, dem=str(grid_file), src_crs=grid.crs.to_wkt(), z_unit="m", crs_wkt=grid.crs.to_wkt(),
+        config, tiles, folder, name, dem=str(grid_file), band=1, src_crs=grid.crs.to_wkt(), z_unit="m", crs_wkt=grid.crs.to_wkt(),
         col0=0, row0=0, col_step=1, row_step=1, x=np.asarray(grid.x), y=np.asarray(grid.y),
         z_range=(float(grid.z.min()), float(grid.z.max())),  # (the grid is here: no pass over it)
     )  # fmt: skip

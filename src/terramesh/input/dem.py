@@ -157,7 +157,27 @@ def z_scale(unit: str | None, path, given: str | None = None) -> tuple[float, st
     return Z_UNITS[name], name or "m"
 
 
-def read_dem(path: str | Path, *, src_crs=None, band: int = 1, z_unit: str | None = None) -> Dem:
+class SeveralBands(InputError):
+    """A raster of several bands read without saying which (``count``: how many)."""
+
+    def __init__(self, message: str, count: int):
+        super().__init__(message)
+        self.count = count
+
+
+def raster_band(count: int, band: int | None, path) -> int:
+    """The band (1-based) to read of a raster of ``count``: ``band`` (--band), else its only
+    one; a raster of several without ``band`` is refused (:class:`SeveralBands`)."""
+    if band is None:
+        if count > 1:
+            raise SeveralBands(f"expected a one-band elevation raster at '{path}', found {count} bands: pass --band N (1..{count})", count)
+        return 1
+    if not 1 <= band <= count:
+        raise InputError(f"expected band 1..{count} of '{path}', found band {band}")
+    return band
+
+
+def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit: str | None = None) -> Dem:
     """Read a DEM raster.
 
     Parameters
@@ -172,8 +192,9 @@ def read_dem(path: str | Path, *, src_crs=None, band: int = 1, z_unit: str | Non
     z_unit : str, optional
         Unit of the elevations (``ft``, ``m``, ...) overriding the band's own (GDAL
         ``units``); elevations are converted to metres (logged).
-    band : int
-        Raster band, 1-based.
+    band : int, optional
+        Raster band, 1-based; needed for a raster of several bands (refused without it: its
+        first band may be anything — an RGB hillshade's red), else the one band.
 
     Returns
     -------
@@ -200,8 +221,7 @@ def read_dem(path: str | Path, *, src_crs=None, band: int = 1, z_unit: str | Non
 
     try:
         with rasterio.open(path) as ds:
-            if not 1 <= band <= ds.count:
-                raise InputError(f"expected band 1..{ds.count} of '{path}', found band {band}")
+            band = raster_band(ds.count, band, path)
             data = ds.read(band, masked=True)
             transform = ds.transform
             crs = source_crs(ds.crs, src_crs, path)

@@ -193,7 +193,7 @@ def parse_layers(items, base_dir: Path | None = None) -> tuple[LayerSpec, ...]:
 def sample_base(base: Base, grid, name: str) -> np.ndarray | float:
     """The base's raw values on the grid: an (nx, ny) array for files, the number otherwise
     (elevation m, depth m, or constant thickness m, per ``base.kind``)."""
-    from terramesh.input.dem import read_dem, read_points
+    from terramesh.input.dem import SeveralBands, read_dem, read_points
     from terramesh.input.grid import sample_onto
 
     if not base.is_file:
@@ -206,6 +206,11 @@ def sample_base(base: Base, grid, name: str) -> np.ndarray | float:
     try:
         source = reader(path, src_crs=base.crs)
     except InputError as exc:
+        if isinstance(exc, SeveralBands):  # (the DEM's --band is not this raster's)
+            raise InputError(
+                f"expected a one-band raster for {what} at '{path}', found {exc.count} bands: "
+                "write the band out first (gdal_translate -b N)"
+            ) from None
         if "--src-crs" not in str(exc):
             raise
         raise InputError(
