@@ -360,10 +360,14 @@ def test_nodata_in_a_tile_is_refused_from_the_worker_in_one_line(tmp_path, capsy
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]
 
 
-def test_the_local_workers_keep_glibcs_own_trim_threshold():
+def test_the_local_workers_keep_glibcs_own_trim_threshold(monkeypatch):
     # Dask's default MALLOC_TRIM_THRESHOLD_=65536 made glibc hand back every freed block and each
     # stage fault it in again (2.4 s of system time in a 3.4 s tile): the local cluster unsets it.
+    # (A cluster an earlier test in this process started without the unsetting leaves Dask's
+    # value in this process's environment, which a user's shell would not have: cleared here.)
     import os
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
 
     from terramesh.tiles import _Client
 
