@@ -222,6 +222,23 @@ def test_control_points_file_errors(tmp_path):
     dup.write_text("0 0 1\n10 0 1\n0 10 1\n0 0 2\n")
     with pytest.raises(InputError, match="differing z"):
         tm.to_grid(tm.read_points(dup, src_crs="EPSG:32638"), spacing=1.0)
+    # A header naming no x/y/z column was a RuntimeError traceback (a StopIteration inside
+    # a generator); four columns without a header were read as the first three; columns that
+    # cannot be lon/lat in a geographic CRS went on to a confusing UTM-domain error.
+    unnamed = tmp_path / "abc.csv"
+    unnamed.write_text("a,b,c\n1,2,3\n4,5,6\n")
+    with pytest.raises(InputError, match=r"header naming x .* found columns \['a', 'b', 'c'\]"):
+        tm.read_points(unnamed, src_crs="EPSG:32638")
+    four = tmp_path / "four.csv"
+    four.write_text("1,46.1,38.1,1200\n2,46.2,38.3,1300\n")
+    with pytest.raises(InputError, match="expected three columns x y z .* found 4 on line 1"):
+        tm.read_points(four, src_crs="EPSG:4326")
+    four.write_text("id,lon,lat,elevation\n1,46.1,38.1,1200\n2,46.2,38.3,1300\n3,46.4,38.2,1250\n")
+    assert np.array_equal(tm.read_points(four, src_crs="EPSG:4326").xyz, [[46.1, 38.1, 1200], [46.2, 38.3, 1300], [46.4, 38.2, 1250]])
+    swapped = tmp_path / "metres.csv"
+    swapped.write_text("x,y,z\n456855,4101621,1000\n466855,4111621,1100\n461855,4121621,1050\n")
+    with pytest.raises(InputError, match="expected longitudes and latitudes for WGS 84 .* x 456855 .. 466855"):
+        tm.read_points(swapped, src_crs="EPSG:4326")
 
 
 def test_projected_feet_input_goes_to_utm(tmp_path):

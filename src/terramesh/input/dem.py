@@ -359,11 +359,18 @@ def _read_table(path: Path) -> np.ndarray:
             ("y", "lat", "latitude", "northing", "n"),
             ("z", "elev", "elevation", "height", "alt", "altitude", "h"),
         )
-        try:
-            cols = tuple(next(names.index(a) for a in group if a in names) for group in aliases)
-        except StopIteration:
-            raise InputError(f"expected a header naming x, y, z columns in '{path}', found {names}") from None
+        # (no next() over a generator here: a StopIteration inside one is a RuntimeError)
+        missing = [group[0] for group in aliases if not any(a in names for a in group)]
+        if missing:
+            raise InputError(
+                f"expected a header naming x (lon, easting), y (lat, northing) and z (elevation, height) columns in '{path}', "
+                f"found columns {names}"
+            ) from None
+        cols = tuple(names.index([a for a in group if a in names][0]) for group in aliases)
         rows = rows[1:]
+    else:
+        if len(first) != 3:  # (without a header, which three of four or more columns is a guess)
+            raise InputError(f"expected three columns x y z in '{path}' (or a header naming them), found {len(first)} on line {rows[0][0]}")
     out = np.empty((len(rows), 3))
     for k, (lineno, ln) in enumerate(rows):  # text parsing; not a loop over mesh cells
         parts = split.split(ln)
@@ -414,6 +421,11 @@ def read_points(path: str | Path, *, src_crs=None) -> Points:
     else:
         xyz = _read_table(path)
     crs = source_crs(stored, src_crs, path)
+    if crs.is_geographic and len(xyz) and (np.abs(xyz[:, 0]).max() > 360.0 or np.abs(xyz[:, 1]).max() > 90.0 + 1e-6):
+        raise InputError(
+            f"expected longitudes and latitudes for {crs.name} in '{path}', found x {xyz[:, 0].min():.6g} .. {xyz[:, 0].max():.6g}, "
+            f"y {xyz[:, 1].min():.6g} .. {xyz[:, 1].max():.6g}: the columns or the CRS are not what they seem (--src-crs, a header)"
+        )
     pts = Points(xyz, crs, str(path), sha256_file(path))
     log.info("read %s: %d control points, CRS %s", path.name, len(pts.xyz), crs.name)
     return pts
