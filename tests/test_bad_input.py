@@ -70,6 +70,8 @@ def files(tmp_path, mesh_file):
     f["cutmsh"] = tmp_path / "cut.msh"
     f["cutmsh"].write_bytes((tmp_path / "whole.msh").read_bytes()[:-5000])
     (tmp_path / "whole.msh").unlink()
+    f["cutvtu"] = tmp_path / "cut.vtu"
+    f["cutvtu"].write_bytes(mesh_file.read_bytes()[:1000])  # (meshio exits on it, having said why)
     f["hexmsh"] = tmp_path / "hex.msh"
     f["hexmsh"].write_text(
         "$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Nodes\n1 8 1 8\n3 1 0 8\n"
@@ -194,6 +196,7 @@ CASES = [
     ("check-not-a-mesh", ["check", "{textmesh}"], "expected"),
     ("info-not-a-mesh", ["info", "{textmesh}"], "expected"),
     ("check-msh-truncated", ["check", "{cutmsh}"], "truncated or corrupt"),
+    ("check-vtu-truncated", ["check", "{cutvtu}"], "found one it cannot (Couldn't read file"),
     ("check-msh-hexahedra", ["check", "{hexmsh}"], "found hexahedron elements"),
     ("check-vtu-faces-file-gone", ["check", "{lonevtu}"], "faces file 'm_faces.vtu' next to 'lone.vtu'"),
     ("export-partitions-to-inp", ["export", "{mesh}", "{tmp}/p.inp", "--partitions", "2"], "OUT.pvtu or OUT.msh"),

@@ -78,10 +78,14 @@ def _chatter_to_log():
         with contextlib.redirect_stderr(buf):
             yield
     finally:
-        for part in buf.getvalue().split("Warning:"):
-            text = " ".join(part.split())
-            if text:
-                log.warning("meshio: %s", text)
+        _log_chatter(buf.getvalue())
+
+
+def _log_chatter(said: str) -> None:
+    for part in said.split("Warning:"):
+        text = " ".join(part.split())
+        if text:
+            log.warning("meshio: %s", text)
 
 
 def keeps(path: Path) -> set:
@@ -135,11 +139,15 @@ def write(mesh: TetMesh, path: Path, *, overwrite: bool = False) -> list[Path]:
 def read(path: Path) -> TetMesh:
     import meshio
 
+    buf = io.StringIO()
     try:
-        with _chatter_to_log():
+        with contextlib.redirect_stderr(buf):
             m = meshio.read(path)
-    except (Exception, SystemExit) as exc:  # meshio exits on some read errors
-        raise InputError(f"expected a mesh file meshio can read at '{path}', found ({exc})") from None
+    except (Exception, SystemExit) as exc:  # meshio exits on some read errors, having said why
+        said = " ".join(buf.getvalue().replace("Error:", " ").split())
+        why = said or ("meshio gave up" if isinstance(exc, SystemExit) else f"{type(exc).__name__}: {str(exc)[:120] or 'no message'}")
+        raise InputError(f"expected a mesh file meshio can read at '{path}', found one it cannot ({why}): truncated or corrupt?") from None
+    _log_chatter(buf.getvalue())
     tag_key = next((k for k in ("boundary_tag", "gmsh:physical", "medit:ref", "cell_tags") if k in m.cell_data), None)
     mat_key = next((k for k in ("material", "gmsh:physical", "medit:ref") if k in m.cell_data), None)
     return from_meshio(m, path, tag_key, mat_key)
