@@ -160,6 +160,10 @@ def test_validation_catches_broken_meshes():
     holed = tm.TetMesh(m.points, m.tets[1:], m.materials[1:], m.boundary_faces, m.face_tags)
     r = tm.validate(holed)
     assert not r.checks["boundary_tagged"].passed and not r.checks["volume_identity"].passed
+    # No faces tagged 'top' (a format that keeps no tags): said so, not "exact nan m³".
+    untagged = tm.TetMesh(m.points, m.tets, m.materials, m.boundary_faces, np.zeros_like(m.face_tags))
+    c = tm.validate(untagged).checks["volume_identity"]
+    assert not c.passed and "found no faces tagged 'top'" in c.message and "nan" not in c.message
     # Duplicate a tet: each of its interior faces is then in 3 tets, each of its boundary faces
     # in 2 tets on the same side (a misfit).
     dup = tm.TetMesh(m.points, np.vstack([m.tets, m.tets[:1]]), np.ones(m.n_tets + 1), m.boundary_faces, m.face_tags)

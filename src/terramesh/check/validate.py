@@ -377,7 +377,10 @@ def _volume_identity(mesh: TetMesh, vol: float, z_bottom: float | None, shell) -
         top_tri = mesh.boundary_faces[mesh.face_tags == TAG_IDS["top"]]
         top_pts = mesh.points
         src = "mesh's top faces"
-    exact = volume_under(top_pts, top_tri, z_bottom) if z_bottom is not None and len(top_tri) else float("nan")
+    if not len(top_tri) or z_bottom is None:  # (an untagged mesh: nothing to integrate under)
+        what = "no faces tagged 'top'" if not len(top_tri) else "no flat bottom"
+        return Check(False, float("nan"), f"tets {vol:.15g} m³; the exact volume needs the top faces over a flat bottom, found {what}")
+    exact = volume_under(top_pts, top_tri, z_bottom)
     err = _rel(vol, exact)
     return Check(err <= VOLUME_RTOL, err, f"tets {vol:.15g} m³ vs exact {exact:.15g} m³ under the {src} (rel. error {err:.2e})")
 
