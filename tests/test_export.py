@@ -456,3 +456,26 @@ def test_streaming_files_fall_back_to_the_page_cache(tmp_path, monkeypatch):
     assert err.value.errno == errno.ENOSPC
     monkeypatch.setattr(os, "write", real_write)
     assert (tmp_path / "c.bin").stat().st_size == 0  # (nothing staged was written after the error)
+
+
+def test_one_material_is_a_broadcast_and_every_format_writes_it(tmp_path, mesh):
+    """A lattice of one material holds its ids as a read-only broadcast of the id (no memory:
+    4 B/tet of the graded default's 48); the record keeps it through ``replace``, makes any
+    other array C-contiguous and read-only, and every format writes the same ids as from a
+    real array."""
+    from terramesh.export.meshio_io import keeps
+
+    assert mesh.materials.strides == (0,) and not mesh.materials.flags.writeable
+    assert dataclasses.replace(mesh, meta={}).materials.strides == (0,)
+    full = dataclasses.replace(mesh, materials=np.ones(mesh.n_tets, np.int32))
+    assert full.materials.flags.c_contiguous and not full.materials.flags.writeable
+    strided = np.lib.stride_tricks.as_strided(np.array([1], np.int32), (mesh.n_tets,), (0,))
+    assert not dataclasses.replace(mesh, materials=strided).materials.flags.writeable
+    for k, (suffix, opts) in enumerate(_every_format()):
+        a, b = tmp_path / f"a{k}{suffix}", tmp_path / f"b{k}{suffix}"
+        write_mesh(mesh, a, **opts)
+        write_mesh(full, b, **opts)
+        ra, rb = tm.read_mesh(a), tm.read_mesh(b)
+        np.testing.assert_array_equal(ra.materials, rb.materials)
+        if suffix in {".vtu", ".msh", ".inp", ".exo", ".xdmf", ".pvtu"} or "materials" in keeps(a):
+            np.testing.assert_array_equal(ra.materials, np.ones(mesh.n_tets, np.int32))

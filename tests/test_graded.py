@@ -49,6 +49,7 @@ def test_flat_block_is_valid_and_well_shaped(shape):
     assert q["min_dihedral_deg"] >= (20.0 if shape == (9, 9) else 5.0)
     assert q["min_dihedral_p1_deg"] >= 15.0
     assert plan.levels.max() >= 2  # it did coarsen
+    assert m.materials.strides == (0,) and set(np.unique(m.materials).tolist()) == {1}  # (one material: a broadcast, no memory)
 
 
 def test_smooth_relief_quality_and_fewer_tets():

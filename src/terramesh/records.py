@@ -44,6 +44,20 @@ def readonly(a) -> np.ndarray:
     return a
 
 
+def one_material(n: int, material: int = 1) -> np.ndarray:
+    """The materials (n,) int32 of a mesh of one material: a read-only broadcast of its id,
+    no memory (an int32 a tet held 4 B/tet of a graded run's 46, the same number n times)."""
+    return np.broadcast_to(np.int32(material), (n,))
+
+
+def _materials(m: np.ndarray) -> np.ndarray:
+    """``m`` as a record holds it: a broadcast of one id (:func:`one_material`) as it is, any
+    other array read-only and C-contiguous."""
+    if m.ndim == 1 and len(m) > 1 and m.strides == (0,):
+        return np.broadcast_to(m[0], m.shape)  # (read-only, whatever view it came as)
+    return readonly(m)
+
+
 def tag_ids(tag_names: Mapping[int, str]) -> dict[str, int]:
     """The inverse of a ``{id: name}`` tag (or material) map: ``{name: id}``."""
     return {v: k for k, v in tag_names.items()}
@@ -126,7 +140,8 @@ class TetMesh:
     tets : ndarray, (m, 4) int32 or int64
         Node indices, positively oriented: ``dot(b - a, cross(c - a, d - a)) > 0``.
     materials : ndarray, (m,) int32
-        Material id per tet (names in ``material_names``).
+        Material id per tet (names in ``material_names``). One material's is a read-only
+        broadcast of its id (stride 0: :func:`one_material`), every other array C-contiguous.
     boundary_faces : ndarray, (k, 3)
         Tagged faces (outer boundary, outward; internal faces such as faults, if any).
     face_tags : ndarray, (k,) int32
@@ -188,7 +203,7 @@ class TetMesh:
         object.__setattr__(self, "points", readonly(p))
         object.__setattr__(self, "tets", readonly(t.astype(idt, copy=False)))
         object.__setattr__(self, "boundary_faces", readonly(f.astype(idt, copy=False)))
-        object.__setattr__(self, "materials", readonly(m))
+        object.__setattr__(self, "materials", _materials(m))
         object.__setattr__(self, "face_tags", readonly(g))
         object.__setattr__(self, "tag_names", {int(k): str(v) for k, v in self.tag_names.items()})
         object.__setattr__(self, "material_names", {int(k): str(v) for k, v in self.material_names.items()})

@@ -68,9 +68,11 @@ class _Array:
 
 
 def _chunked(arrays):
-    """Split arrays into contiguous flat chunks of at most _BLOCK bytes each (views, no copies)."""
+    """Split arrays into flat chunks of at most _BLOCK bytes each (views, no copies; a 1-D
+    array as it is, e.g. one material's broadcast id: its chunks are made contiguous one at
+    a time where they are written)."""
     for a in arrays:
-        flat = np.ascontiguousarray(a).reshape(-1)
+        flat = a if a.ndim == 1 else np.ascontiguousarray(a).reshape(-1)
         step = max(1, _BLOCK // max(flat.itemsize, 1))
         for lo in range(0, len(flat), step):
             yield flat[lo : lo + step]

@@ -33,7 +33,7 @@ from terramesh._version import __version__
 from terramesh.check.geometry import signed_volumes
 from terramesh.check.topology import distinct_rows
 from terramesh.errors import InputError
-from terramesh.records import DEFAULT_MATERIALS, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype
+from terramesh.records import DEFAULT_MATERIALS, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype, one_material
 from terramesh.resources import release_freed_memory
 from terramesh.surface.record import Surface
 from terramesh.volume.layering import MAX_LAYERS
@@ -847,7 +847,7 @@ def graded_lattice(
     mesh = TetMesh(
         points,
         T,
-        np.ones(len(T), np.int32),
+        one_material(len(T)),
         np.concatenate(faces).astype(idt),
         np.concatenate(tags),
         dict(TAGS),

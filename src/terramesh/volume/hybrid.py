@@ -37,7 +37,7 @@ from terramesh._version import __version__
 from terramesh.check.geometry import pl_integral, plan_angles, signed_volumes, triangle_areas_xy
 from terramesh.check.topology import distinct_rows, outer_faces
 from terramesh.errors import InputError, MeshingError
-from terramesh.records import DEFAULT_MATERIALS, FAULT_TAG_BASE, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype
+from terramesh.records import DEFAULT_MATERIALS, FAULT_TAG_BASE, TAG_IDS, TAGS, Lattice, TetMesh, index_dtype, one_material
 from terramesh.surface.record import TAG_TOP, Surface
 from terramesh.volume.fault_faces import fault_surfaces, fault_tag_name
 from terramesh.volume.fault_traces import column_shift, gap_sizes, hanging, interface_traces, surface_samples
@@ -570,7 +570,7 @@ def hybrid_lattice(
         mats = np.concatenate([lower_mat, col.materials]).astype(np.int32)
         material_names = geology.materials
     else:
-        mats = np.ones(len(tets), np.int32)
+        mats = one_material(len(tets))
         material_names = dict(materials or DEFAULT_MATERIALS)
     faces, ftags, tag_names = _tagged_faces(points, tets, (*box, z_bottom), faults, ftri, surface, col)
     info = {

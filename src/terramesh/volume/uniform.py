@@ -20,7 +20,7 @@ import numpy as np
 
 from terramesh._version import __version__
 from terramesh.errors import MeshingError
-from terramesh.records import DEFAULT_MATERIALS, Lattice, TetMesh, index_dtype
+from terramesh.records import DEFAULT_MATERIALS, Lattice, TetMesh, index_dtype, one_material
 from terramesh.volume.prisms import split_prisms
 from terramesh.volume.shell import Shell, shell_faces
 
@@ -84,7 +84,7 @@ def tetrahedralize(shell: Shell, *, materials: dict | None = None) -> TetMesh:
     mesh = TetMesh(
         points,
         tets,
-        np.ones(len(tets), np.int32),
+        one_material(len(tets)),
         faces,
         tags,
         dict(shell.tag_names),
