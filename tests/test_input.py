@@ -246,10 +246,13 @@ def test_projected_feet_input_goes_to_utm(tmp_path):
     ft = write_raster(
         tmp_path / "ft.tif", np.full((20, 30), 300.0, np.float32), Affine(328.0, 0, 2_600_000, 0, -328.0, 250_000), "EPSG:2272"
     )
-    g = tm.to_grid(tm.read_dem(ft), spacing=200.0)
+    with pytest.raises(InputError, match="--z-unit"):  # (its heights' unit: not guessed)
+        tm.read_dem(ft)
+    g = tm.to_grid(tm.read_dem(ft, z_unit="us-ft"), spacing=200.0)
     assert g.crs.to_epsg() == 32618  # ~ -76.x E -> UTM 18N
+    assert np.allclose(g.z, 300.0 * 1200 / 3937)
     with pytest.raises(InputError, match="metre"):
-        tm.to_grid(tm.read_dem(ft), crs="EPSG:2272")
+        tm.to_grid(tm.read_dem(ft, z_unit="us-ft"), crs="EPSG:2272")
 
 
 def test_too_big_for_memory_is_refused_before_allocating():
@@ -366,6 +369,43 @@ def test_elevation_units_are_read_converted_or_refused(tmp_path, caplog):
         # 7.8 km of relief across 5 km (a 78 m hill in centimetres, with no unit said): warned
         read_dem(_raster_with_unit(tmp_path / "cm.tif", (z - 1000.0) * 2.6, None))
     assert any("check their unit" in r.getMessage() for r in caplog.records)
+
+
+def test_heights_in_a_crs_of_feet_are_not_guessed(tmp_path, capsys):
+    """A band that names no unit in a CRS of feet (a US state-plane DEM, whose heights are
+    feet as a rule) is refused through the CLI, nothing written, until --z-unit says; a
+    compound CRS's vertical axis (NAVD88 height (ftUS)) gives the unit, and the mesh keeps
+    the horizontal CRS only (its heights are metres)."""
+    import rasterio
+
+    from terramesh.cli.main import main
+
+    rows, cols = 12, 16
+    z = (300.0 + 20.0 * np.add.outer(np.sin(np.arange(rows) / 3.0), np.arange(cols) / 4.0)).astype(np.float32)
+
+    def dem(name, crs, x0, y0, d):
+        prof = dict(driver="GTiff", height=rows, width=cols, count=1, dtype="float32", crs=crs, transform=Affine(d, 0, x0, 0, -d, y0))
+        with rasterio.open(tmp_path / name, "w", **prof) as f:
+            f.write(z, 1)
+        return str(tmp_path / name)
+
+    common = ["--depth", "2000", "--lattice", "uniform", "--layers", "3", "--no-report", "--json"]
+    plane = dem("plane.tif", "EPSG:2227", 6_050_000.0, 2_120_000.0, 100.0)  # NAD83 / California zone 3 (ftUS)
+    assert main(["mesh", plane, "-o", str(tmp_path / "a.vtu"), *common]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "found none" in err and "US survey foot" in err and "--z-unit" in err, err
+    assert not (tmp_path / "a.vtu").exists()
+    assert main(["mesh", plane, "-o", str(tmp_path / "a.vtu"), "--z-unit", "us-ft", *common]) == 0
+    hi = tm.read_mesh(tmp_path / "a.vtu").points[:, 2].max()  # (regridded in UTM: within the converted heights)
+    assert 0.9 * z.max() * 1200 / 3937 < hi <= z.max() * 1200 / 3937 + 1e-9
+    capsys.readouterr()
+    for vertical, factor in (("6360", 1200 / 3937), ("5703", 1.0)):  # NAVD88 height (ftUS) / (m)
+        out = tmp_path / f"c{vertical}.vtu"
+        assert main(["mesh", dem(f"c{vertical}.tif", f"EPSG:32610+{vertical}", 565_000.0, 4_184_000.0, 30.0), "-o", str(out), *common]) == 0
+        capsys.readouterr()
+        m = tm.read_mesh(out)
+        assert m.crs.to_epsg() == 32610 and not m.crs.is_compound
+        assert np.isclose(m.points[:, 2].max(), z.max() * factor, rtol=1e-6)
 
 
 def test_random_control_points_mesh_by_default_on_the_largest_box_inside_their_hull(tmp_path, caplog):

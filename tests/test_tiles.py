@@ -239,6 +239,21 @@ def test_a_tiled_run_says_the_crs_warnings_once(tmp_path, capsys):
         assert capsys.readouterr().err.count("wider than a UTM zone") == 1, out
 
 
+@pytest.mark.slow
+def test_a_tiled_dem_in_a_compound_crs_of_feet_is_read_as_on_one_machine(tmp_path, capsys):
+    """UTM + NAVD88 height (ftUS): the driver settles the heights' unit once (said once), each
+    worker reads its window in it, and the pieces carry the horizontal CRS: the single-machine
+    mesh array for array."""
+    Z = _terrain(19, 25)  # (feet)
+    dem = write_raster(tmp_path / "ft.tif", Z, Affine(30.0, 0, 565_000.0, 0, -30.0, 4_184_000.0), "EPSG:32610+6360")
+    single, whole, _, _ = _single_and_tiled(tmp_path, dem, (2, 2), capsys)
+    assert np.array_equal(whole.points, single.points) and np.array_equal(whole.tets, single.tets)
+    assert whole.crs.to_epsg() == 32610 and np.isclose(single.points[:, 2].max(), Z.max() * 1200 / 3937, rtol=1e-6)
+    common = ["--lattice", "uniform", "--layers", "3", "--depth", "3000", "--no-report", "--tiles", "2", "1", "--workers", "1"]
+    assert main(["mesh", str(dem), "-o", str(tmp_path / "u.pvtu"), *common]) == 0
+    assert capsys.readouterr().err.count("converted to metres") == 1
+
+
 @needs_data
 @pytest.mark.slow
 @pytest.mark.parametrize("lattice", ["graded", "uniform"])

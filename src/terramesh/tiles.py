@@ -169,7 +169,7 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     from rasterio.errors import RasterioError
 
     from terramesh.input.crs import parse_crs
-    from terramesh.input.dem import is_points_file, raster_band, source_crs
+    from terramesh.input.dem import heights_unit, horizontal, is_points_file, raster_band, source_crs
     from terramesh.input.grid import crop_region, pixel_span
 
     refused = [
@@ -196,6 +196,7 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
             transform, rows, cols = ds.transform, ds.height, ds.width
             crs = source_crs(ds.crs, config.src_crs, path)
             band = raster_band(ds.count, config.band, path)
+            band_unit = ds.units[band - 1] if ds.units else None
     except RasterioError as exc:
         raise InputError(f"expected a raster GDAL can read at '{path}', found an unreadable file ({exc})") from None
     if transform.b != 0 or transform.d != 0:
@@ -209,6 +210,7 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     if crs.is_geographic or not dst.equals(crs) or config.spacing is not None or config.fill_nodata:
         return _warped_plan(config, tiles, folder, name, grid_file)  # (its gridding says what the CRS needs)
     crop_region(xc, yc, crs, config.bbox, config.bbox_crs, config.crs)  # (said here: the DEM's own CRS, e.g. Web Mercator's stretch)
+    _, z_unit = heights_unit(band_unit, path, config.z_unit, crs)  # (settled and said here, once: each worker reads in it)
     ci, ri = pixel_span(xc, yc, region, max(abs(transform.a), abs(transform.e)))
     c_lo, c_hi, r_lo, r_hi = int(ci.min()), int(ci.max()), int(ri.min()), int(ri.max())
     col_step, row_step = (1 if transform.a > 0 else -1), (1 if transform.e > 0 else -1)
@@ -216,8 +218,8 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     x = x if col_step > 0 else x[::-1]
     y = y if row_step > 0 else y[::-1]
     return _layout(
-        config, tiles, folder, name, dem=str(path), band=band, src_crs=config.src_crs, z_unit=config.z_unit,
-        crs_wkt=parse_crs(crs).to_wkt(),
+        config, tiles, folder, name, dem=str(path), band=band, src_crs=config.src_crs, z_unit=z_unit,
+        crs_wkt=horizontal(parse_crs(crs)).to_wkt(),
         col0=c_lo if col_step > 0 else c_hi, row0=r_lo if row_step > 0 else r_hi, col_step=col_step, row_step=row_step, x=x, y=y,
     )  # fmt: skip
 
@@ -324,7 +326,7 @@ def read_window(plan: TilePlan, i0: int, i1: int, j0: int, j1: int, tile: tuple)
     with rasterio.open(plan.dem) as ds:
         data = ds.read(plan.band, window=Window(c_lo, r_lo, i1 - i0 + 1, j1 - j0 + 1), masked=True)
         unit = ds.units[plan.band - 1] if ds.units else None
-    scale, _ = z_scale(unit, plan.dem, plan.z_unit)
+    scale, _ = z_scale(unit, plan.dem, plan.z_unit)  # (plan.z_unit: the unit the driver settled on)
     values = np.ma.filled(data.astype(np.float64), np.nan) * scale
     z = values.T  # (cols, rows) as the grid's (x, y)
     if plan.col_step < 0:

@@ -136,9 +136,11 @@ def run_summary(res, total_seconds: float) -> str:
     g = res.grid
     lay = res.layering
     lo, hi = m.bounds()
+    from terramesh.input.crs import crs_label  # (late: the CLI starts without PROJ)
+
     out = [
         "terramesh: mesh summary",
-        f"  CRS        {g.crs.name} ({g.crs.to_string()})",
+        f"  CRS        {g.crs.name}" + (f" ({label})" if (label := crs_label(g.crs)) != g.crs.name else ""),
         f"  grid       {g.shape[0]} x {g.shape[1]} nodes, spacing {g.spacing[0]:.1f} x {g.spacing[1]:.1f} m, "
         f"z {g.z.min():.1f} .. {g.z.max():.1f} m",
         f"  block      x {lo[0]:.1f} .. {hi[0]:.1f}, y {lo[1]:.1f} .. {hi[1]:.1f}, z {lay.z_bottom:.1f} .. {hi[2]:.1f} m",

@@ -45,6 +45,20 @@ def parse_crs(value, what: str = "CRS") -> CRS:
         raise InputError(f"expected a {what} such as 'EPSG:32638', found {value!r} ({exc})") from None
 
 
+def crs_label(crs: CRS) -> str:
+    """A short name of ``crs`` for people: its authority code ('EPSG:32638'; a compound CRS's
+    codes joined, 'EPSG:32610+5703'), else its PROJ string, else its name — never a WKT (a
+    GeoTIFF's CRS without a code printed whole as its ``to_string``)."""
+    auth = crs.to_authority()
+    if auth:
+        return ":".join(auth)
+    parts = [c.to_authority() for c in crs.sub_crs_list] if crs.is_compound else []
+    if parts and all(parts) and len({a for a, _ in parts}) == 1:
+        return parts[0][0] + ":" + "+".join(code for _, code in parts)
+    text = crs.to_string()
+    return text if text.startswith("+") or len(text) <= 40 else crs.name
+
+
 def is_geographic(crs: CRS) -> bool:
     """True when the CRS's horizontal axes are angles (degrees), not lengths."""
     return bool(crs.is_geographic)

@@ -145,16 +145,53 @@ Z_UNITS = {
 }  # fmt: skip
 
 
-def z_scale(unit: str | None, path, given: str | None = None) -> tuple[float, str]:
+def z_scale(unit: str | None, path, given: str | None = None, crs: CRS | None = None) -> tuple[float, str]:
     """Metres per unit of the band's elevations: ``given`` (--z-unit) first, else the band's
-    own unit; an unknown unit is refused (nothing guessed)."""
+    own unit, else that of the vertical axis of ``crs`` (a compound CRS: e.g. NAVD88 height
+    (ftUS)), else metres; an unknown unit is refused, and so is a band that names none in a
+    CRS of feet without a vertical axis (nothing guessed: such a DEM's heights are feet as a
+    rule, and read as metres they would stretch the relief 3.28 times)."""
     name = (given if given is not None else unit or "").strip().lower()
+    if not name and crs is not None:
+        name = _crs_z_unit(crs, path)
     if name not in Z_UNITS:
         what = f"--z-unit {given!r}" if given is not None else f"the band unit {unit!r} of '{path}'"
         raise InputError(
             f"expected elevations in a length unit ({', '.join(sorted(k for k in Z_UNITS if k))}), found {what}; give --z-unit"
         )
     return Z_UNITS[name], name or "m"
+
+
+def heights_unit(band_unit: str | None, path, given: str | None, crs: CRS) -> tuple[float, str]:
+    """:func:`z_scale` of a raster's band, said in a warning when it is not metres."""
+    scale, unit = z_scale(band_unit, path, given, crs)
+    if scale != 1.0:
+        log.warning("%s: elevations in %s, converted to metres (x %.10g)", Path(path).name, unit, scale)
+    return scale, unit
+
+
+def horizontal(crs: CRS) -> CRS:
+    """The horizontal part of a compound CRS (``crs`` itself otherwise): a DEM's heights are
+    metres once read, so its vertical CRS (e.g. NAVD88 height (ftUS)) does not go with the mesh."""
+    if not crs.is_compound:
+        return crs
+    return next((c for c in crs.sub_crs_list if not c.is_vertical), crs)
+
+
+def _crs_z_unit(crs: CRS, path) -> str:
+    """The elevations' unit a raster's CRS gives when its band names none ('' for metres)."""
+    vertical = [c for c in crs.sub_crs_list if c.is_vertical] if crs.is_compound else []
+    if vertical:
+        return vertical[0].axis_info[0].unit_name.strip().lower()
+    from terramesh.input.crs import metre_factor
+
+    if crs.is_projected and abs(metre_factor(crs) - 1.0) > 1e-12:
+        horizontal = crs.axis_info[0].unit_name
+        raise InputError(
+            f"expected the unit of the elevations in '{path}', found none: its band names no unit and its CRS "
+            f"'{crs.name}' is in {horizontal} with no vertical axis; pass --z-unit (e.g. us-ft, ft or m)"
+        )
+    return ""
 
 
 class SeveralBands(InputError):
@@ -229,12 +266,11 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
             band_unit = ds.units[band - 1] if ds.units else None
     except RasterioError as exc:
         raise InputError(f"expected a raster GDAL can read at '{path}', found an unreadable file ({exc})") from None
-    scale, unit = z_scale(band_unit, path, z_unit)
+    scale, unit = heights_unit(band_unit, path, z_unit, crs)
+    crs = horizontal(crs)
     values = np.ma.filled(data.astype(np.float64), np.nan) * scale
     mask = np.ma.getmaskarray(data)
     meta["z_unit"] = unit
-    if scale != 1.0:
-        log.warning("%s: elevations in %s, converted to metres (x %.10g)", path.name, unit, scale)
     if transform.is_identity:
         raise InputError(f"expected georeferenced pixels in '{path}', found no geotransform")
     _check_units(transform, values.shape, crs, path)

@@ -549,7 +549,7 @@ def _describe_nodes(grid: Grid, mask: np.ndarray) -> str:
     lon, lat = geo.transformer(grid.crs, CRS.from_epsg(4326)).transform(xs, ys)
     return (
         f"{int(mask.sum())} of {mask.size} nodes in x {xs.min():.0f}..{xs.max():.0f}, y {ys.min():.0f}..{ys.max():.0f} m "
-        f"({grid.crs.to_string()}), lon {np.min(lon):.4f}..{np.max(lon):.4f}°, lat {np.min(lat):.4f}..{np.max(lat):.4f}°"
+        f"({geo.crs_label(grid.crs)}), lon {np.min(lon):.4f}..{np.max(lon):.4f}°, lat {np.min(lat):.4f}..{np.max(lat):.4f}°"
     )
 
 

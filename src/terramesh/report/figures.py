@@ -27,6 +27,7 @@ import numpy as np
 
 from terramesh.check.topology import triangle_edges
 from terramesh.errors import InputError
+from terramesh.input.crs import crs_label
 from terramesh.records import TAG_IDS, TetMesh
 from terramesh.report.section import section_faults, section_polygons
 from terramesh.report.view import PlanView
@@ -216,7 +217,7 @@ def figure_map(mesh: TetMesh, view: PlanView, path: Path, title: str, section=No
     if not legible:
         _edge_inset(ax, P, top, Z, ext, cmap, norm)
     fig.colorbar(im, ax=ax, shrink=0.8, label="elevation (m)")
-    crs = mesh.crs.to_string() if mesh.crs is not None else "mesh CRS"
+    crs = crs_label(mesh.crs) if mesh.crs is not None else "mesh CRS"
     ax.set_xlabel(f"easting (km, {crs})" + ("; dotted: longitude / latitude" if graticule else ""))
     ax.set_ylabel(f"northing (km, {crs})")
     shown = "every edge drawn" if legible else "edges too dense to draw at this scale: every edge in the inset"

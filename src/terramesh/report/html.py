@@ -14,6 +14,7 @@ import numpy as np
 from terramesh.check.validate import validate
 from terramesh.errors import InputError
 from terramesh.export import atomic_dir
+from terramesh.input.crs import crs_label
 from terramesh.records import TetMesh
 from terramesh.report.figures import (
     figure_block,
@@ -214,7 +215,7 @@ def _page(mesh, report, figs, fe_summary, title, out: Path) -> None:
     prov = {
         "input": meta.get("source"),
         "input SHA-256": meta.get("source_sha256"),
-        "CRS": mesh.crs.to_string() if mesh.crs is not None else None,
+        "CRS": crs_label(mesh.crs) if mesh.crs is not None else None,
         "terramesh": meta.get("terramesh_version"),
         "nodes": f"{mesh.n_points:,}",
         "tets": f"{mesh.n_tets:,}",
