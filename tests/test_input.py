@@ -408,6 +408,48 @@ def test_heights_in_a_crs_of_feet_are_not_guessed(tmp_path, capsys):
         assert np.isclose(m.points[:, 2].max(), z.max() * factor, rtol=1e-6)
 
 
+def test_control_points_and_npz_heights_take_z_unit_too(tmp_path, capsys):
+    """--z-unit was refused for control points and ignored for a .npz DEM; both now read z in
+    it (converted, said), and points in a CRS of feet are refused without it, as a raster."""
+    from terramesh.cli.main import main
+
+    rng = np.random.default_rng(3)
+    x, y = 500_000 + 2000 * rng.random(200), 4_100_000 + 2000 * rng.random(200)
+    z = 1000 + 0.1 * (x - 500_000) + 50 * np.sin((y - 4_100_000) / 300)
+    csv = tmp_path / "p.csv"
+    np.savetxt(csv, np.column_stack([x, y, z]), delimiter=",", header="x,y,z", comments="")
+    common = [
+        "--src-crs",
+        "EPSG:32638",
+        "--spacing",
+        "200",
+        "--depth",
+        "2000",
+        "--lattice",
+        "uniform",
+        "--layers",
+        "3",
+        "--no-report",
+    ]
+    assert main(["mesh", str(csv), "-o", str(tmp_path / "m.vtu"), *common]) == 0
+    capsys.readouterr()
+    assert main(["mesh", str(csv), "-o", str(tmp_path / "f.vtu"), "--z-unit", "ft", *common]) == 0
+    assert "converted to metres" in capsys.readouterr().err
+    zm, zf = (tm.read_mesh(tmp_path / f).points[:, 2].max() for f in ("m.vtu", "f.vtu"))
+    assert np.isclose(zf, 0.3048 * zm, rtol=1e-9)
+    feet = [a if a != "EPSG:32638" else "EPSG:2227" for a in common]  # (the same numbers as ftUS: refused, not guessed)
+    assert main(["mesh", str(csv), "-o", str(tmp_path / "g.vtu"), *feet]) == 2
+    assert "--z-unit" in capsys.readouterr().err and not (tmp_path / "g.vtu").exists()
+    npz = tmp_path / "d.npz"
+    gx, gy = 500_000 + 100.0 * np.arange(12), 4_100_000 + 100.0 * np.arange(9)
+    np.savez(npz, x=gx, y=gy, z=1000 + np.add.outer(np.arange(9), np.arange(12)) * 10.0, crs="EPSG:32638")
+    npz_common = ["--depth", "2000", "--lattice", "uniform", "--layers", "3", "--no-report", "-q"]
+    assert main(["mesh", str(npz), "-o", str(tmp_path / "n.vtu"), "--z-unit", "km", *npz_common]) == 2  # (10,000 km high: off the Earth)
+    assert "Earth" in capsys.readouterr().err
+    assert main(["mesh", str(npz), "-o", str(tmp_path / "n.vtu"), "--z-unit", "ft", *npz_common]) == 0
+    assert np.isclose(tm.read_mesh(tmp_path / "n.vtu").points[:, 2].max(), 0.3048 * (1000 + 190.0), rtol=1e-12)
+
+
 def test_random_control_points_mesh_by_default_on_the_largest_box_inside_their_hull(tmp_path, caplog):
     # By default the grid box was the points' bounding box, whose corners lie outside their
     # hull, and random points were refused; now the box is the largest rectangle inside the

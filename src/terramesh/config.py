@@ -43,7 +43,8 @@ class MeshConfig:
     src_crs: str | None = _opt(help="CRS of the input when the file has none (e.g. EPSG:4326)")
     band: int | None = _opt(help="the DEM raster's band to read, 1-based (needed for a raster of several bands)", type=int)
     z_unit: str | None = _opt(
-        help="unit of the DEM's elevations (m, ft, us-ft, km, ...), overriding the band's own (default: the band's, else m)"
+        help="unit of the DEM's elevations (m, ft, us-ft, km, ...), overriding the band's own (default: the band's, else the "
+        "CRS's vertical unit, else m; refused in a CRS of feet without one)"
     )
     points: bool | None = _opt(help="read the input as scattered x, y, z control points (default: from the suffix)", action="store_true")
     bbox: tuple | None = _opt(help="crop box", nargs=4, type=float, metavar=("W", "S", "E", "N"))

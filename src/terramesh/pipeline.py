@@ -164,9 +164,7 @@ def read_source(config: MeshConfig) -> Dem | Points:
         raise InputError("expected a DEM or control-point file, found none")
     points = config.points if config.points is not None else is_points_file(config.dem)
     if points:
-        if config.z_unit is not None:
-            raise InputError(f"expected --z-unit with a DEM raster (control points are read in metres), found points '{config.dem}'")
-        return read_points(config.dem, src_crs=config.src_crs)
+        return read_points(config.dem, src_crs=config.src_crs, z_unit=config.z_unit)
     return read_dem(config.dem, src_crs=config.src_crs, band=config.band, z_unit=config.z_unit)
 
 

@@ -246,7 +246,7 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
     if not path.is_file():
         raise InputError(f"expected a DEM file, found {'a folder' if path.is_dir() else 'nothing'} at '{path}'")
     if path.suffix.lower() == ".npz":
-        return _read_npz(path, src_crs)
+        return _read_npz(path, src_crs, z_unit)
     if path.suffix.lower() == ".npy":
         raise InputError(
             f"expected a raster with coordinates, found a bare .npy '{path.name}'; a .npy is read "
@@ -338,7 +338,7 @@ def _uniform_step(v: np.ndarray, name: str, path) -> float:
     return step
 
 
-def _read_npz(path: Path, src_crs) -> Dem:
+def _read_npz(path: Path, src_crs, z_unit: str | None = None) -> Dem:
     try:
         with np.load(path, allow_pickle=False) as f:
             arrays = {k: f[k] for k in f.files}
@@ -372,8 +372,10 @@ def _read_npz(path: Path, src_crs) -> Dem:
     if transform.e > 0:  # rows run north: flip so row 0 is north
         z = z[::-1, :]
         transform = Affine(transform.a, 0.0, transform.c, 0.0, -transform.e, transform.f + transform.e * z.shape[0])
+    scale, unit = heights_unit(None, path, z_unit, crs)
+    z, crs = z * scale, horizontal(crs)
     _check_units(transform, z.shape, crs, path)
-    dem = Dem(z, transform, crs, ~np.isfinite(z), str(path), sha256_file(path), {"driver": "npz"})
+    dem = Dem(z, transform, crs, ~np.isfinite(z), str(path), sha256_file(path), {"driver": "npz", "z_unit": unit})
     log.info("read %s: %d x %d npz, CRS %s", path.name, *dem.shape, crs.name)
     return dem
 
@@ -417,7 +419,7 @@ def _read_table(path: Path) -> np.ndarray:
     return out
 
 
-def read_points(path: str | Path, *, src_crs=None) -> Points:
+def read_points(path: str | Path, *, src_crs=None, z_unit: str | None = None) -> Points:
     """Read scattered elevation control points.
 
     Parameters
@@ -428,6 +430,10 @@ def read_points(path: str | Path, *, src_crs=None) -> Points:
         (n, 3) array, or ``.npz`` with 1-D ``x``, ``y``, ``z`` (optional ``crs``).
     src_crs : str
         CRS of x, y. Required unless the file stores one: a text file cannot say.
+    z_unit : str, optional
+        Unit of z (``ft``, ``us-ft``, ``m``, ...; converted to metres, said): by default that
+        of a compound CRS's vertical axis, else metres — refused in a CRS of feet without one
+        (as for a raster band that names no unit: :func:`z_scale`).
 
     Returns
     -------
@@ -462,7 +468,10 @@ def read_points(path: str | Path, *, src_crs=None) -> Points:
             f"expected longitudes and latitudes for {crs.name} in '{path}', found x {xyz[:, 0].min():.6g} .. {xyz[:, 0].max():.6g}, "
             f"y {xyz[:, 1].min():.6g} .. {xyz[:, 1].max():.6g}: the columns or the CRS are not what they seem (--src-crs, a header)"
         )
-    pts = Points(xyz, crs, str(path), sha256_file(path))
+    scale, _ = heights_unit(None, path, z_unit, crs)
+    pts = Points(xyz, horizontal(crs), str(path), sha256_file(path))
+    if scale != 1.0:
+        pts = Points(pts.xyz * np.array([1.0, 1.0, scale]), pts.crs, pts.source, pts.sha256)
     log.info("read %s: %d control points, CRS %s", path.name, len(pts.xyz), crs.name)
     return pts
 
