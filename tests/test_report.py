@@ -254,3 +254,12 @@ def test_default_exaggerations_fit_flat_and_deep_blocks():
     assert section_exaggeration(polys, 100.0, None) == 1.0  # 100 km over 21 km: 0.4 x 4.8 = 1.9, within 1..2.5
     assert section_exaggeration(polys, 1.3, None) == pytest.approx(0.02)
     assert section_exaggeration(polys, 1000.0, None) == 15.0 and section_exaggeration(polys, 5.0, 3.0) == 3.0
+
+
+def test_the_scale_bar_is_a_round_length_on_any_block():
+    """1, 2 or 5 times a power of ten within a quarter of the width: a 2.37 km block had a bar
+    of '0.5925 km' (the quarter itself, below 1 km), a 10,000 km one of 500 km."""
+    from terramesh.report.figures import scale_bar_km
+
+    for extent, bar in ((2.37, 0.5), (4.0, 1.0), (10.0, 2.0), (39.0, 5.0), (270.0, 50.0), (1e4, 2000.0), (0.05, 0.01)):
+        assert scale_bar_km(extent) == pytest.approx(bar, rel=1e-12), extent

@@ -21,6 +21,7 @@ references only files it wrote.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -61,9 +62,18 @@ def _plt():
     return plt
 
 
+def scale_bar_km(extent_km: float) -> float:
+    """The longest round length (1, 2 or 5 times a power of ten, km) within a quarter of
+    ``extent_km``: a bar of '0.5 km' on a 2.3 km block, not of '0.5925 km'."""
+    quarter = extent_km / 4
+    if not quarter > 0:
+        return extent_km
+    decade = 10.0 ** math.floor(math.log10(quarter))
+    return max(n * decade for n in (1, 2, 5) if n * decade <= quarter * (1 + 1e-12))
+
+
 def _scale_bar(ax, extent_km: float):
-    nice = [1, 2, 5, 10, 20, 50, 100, 200, 500]
-    length = max([n for n in nice if n <= extent_km / 4] or [extent_km / 4])
+    length = scale_bar_km(extent_km)
     x0, x1 = ax.get_xlim()
     y0, y1 = ax.get_ylim()
     x = x0 + 0.05 * (x1 - x0)
