@@ -450,6 +450,36 @@ def test_control_points_and_npz_heights_take_z_unit_too(tmp_path, capsys):
     assert np.isclose(tm.read_mesh(tmp_path / "n.vtu").points[:, 2].max(), 0.3048 * (1000 + 190.0), rtol=1e-12)
 
 
+def test_longitudes_past_180_and_across_the_antimeridian(tmp_path, capsys):
+    """A raster in 0..360 longitudes (200-201 E) and one across the antimeridian (179.5-180.5 E)
+    mesh as the same raster on -180..180 meridians 3 degrees west of their zone's central
+    meridian (a box centre of lon 200.5 was refused as outside the UTM domain; then every node
+    as beyond the raster, and GDAL's warper sampled none); a --bbox in either convention, or
+    W > E across the antimeridian, crops the same grid."""
+    from conftest import write_raster
+
+    from terramesh.cli.main import main
+
+    z = (1000 + np.add.outer(40 * np.sin(np.arange(30) / 5.0), 3.0 * np.arange(40))).astype(np.float32)
+    common = ["--depth", "3000", "--lattice", "uniform", "--layers", "3", "--no-report", "-q"]
+
+    def mesh(name, west, north, *extra):
+        dem = write_raster(tmp_path / f"{name}.tif", z, Affine(0.02, 0, west, 0, -0.02, north), "EPSG:4326")
+        assert main(["mesh", str(dem), "-o", str(tmp_path / f"{name}.vtu"), *common, *extra]) == 0, capsys.readouterr().err
+        return tm.read_mesh(tmp_path / f"{name}.vtu")
+
+    for (name, west), (name0, west0) in ((("e360", 200.0), ("w160", -160.0)), (("across", 179.6), ("zero", -0.4))):
+        a, b = mesh(name, west, -16.0), mesh(name0, west0, -16.0)
+        assert np.array_equal(a.tets, b.tets)
+        d = a.points - b.points
+        d[:, 0] -= np.median(d[:, 0])  # (zones differ: the same offset from their central meridians)
+        assert np.abs(d).max() < 1e-6, np.abs(d).max()
+    box = mesh("b0", 200.0, -16.0, "--bbox", "200.2", "-16.5", "200.6", "-16.1")
+    np.testing.assert_array_equal(mesh("b1", 200.0, -16.0, "--bbox", "-159.8", "-16.5", "-159.4", "-16.1").points, box.points)
+    across = mesh("c0", 179.6, -16.0, "--bbox", "179.8", "-16.5", "180.2", "-16.1")
+    np.testing.assert_array_equal(mesh("c1", 179.6, -16.0, "--bbox", "179.8", "-16.5", "-179.8", "-16.1").points, across.points)
+
+
 def test_random_control_points_mesh_by_default_on_the_largest_box_inside_their_hull(tmp_path, caplog):
     # By default the grid box was the points' bounding box, whose corners lie outside their
     # hull, and random points were refused; now the box is the largest rectangle inside the

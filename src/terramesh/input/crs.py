@@ -59,6 +59,11 @@ def crs_label(crs: CRS) -> str:
     return text if text.startswith("+") or len(text) <= 40 else crs.name
 
 
+def wrap_longitudes(lon: np.ndarray, centre: float) -> np.ndarray:
+    """Longitudes (degrees) moved by whole turns into ``centre`` ± 180."""
+    return centre + (lon - centre + 180.0) % 360.0 - 180.0
+
+
 def is_geographic(crs: CRS) -> bool:
     """True when the CRS's horizontal axes are angles (degrees), not lengths."""
     return bool(crs.is_geographic)
@@ -105,10 +110,13 @@ def utm_crs(lon: float, lat: float) -> CRS:
     Norway's and Svalbard's zone exceptions are not applied: the standard 6° zones keep
     the choice predictable from the coordinates alone.
     """
+    if -540.0 <= lon <= 540.0:  # (a raster in 0..360 longitudes, or past the antimeridian: the same meridians)
+        lon = (lon + 180.0) % 360.0 - 180.0
     if not (-180.0 <= lon <= 180.0 and -80.0 <= lat <= 84.0):
+        polar = " (e.g. EPSG:5041, UPS North)" if lat > 84.0 else " (e.g. EPSG:5042, UPS South)" if lat < -80.0 else ""
         raise InputError(
             f"expected a box centre inside the UTM domain (lon -180..180, lat -80..84), "
-            f"found lon {lon:.4f}, lat {lat:.4f}; pass a metric --crs explicitly"
+            f"found lon {lon:.4f}, lat {lat:.4f}; pass a metric --crs explicitly{polar}"
         )
     zone = min(int(math.floor((lon + 180.0) / 6.0)) + 1, 60)
     return CRS.from_epsg((32600 if lat >= 0 else 32700) + zone)

@@ -128,9 +128,11 @@ def _target_crs(src: CRS, crs, box_src: tuple, say: bool = True) -> CRS:
 def _bbox_in(bbox, bbox_crs, src: CRS):
     """Validate a user box and return (bbox, its CRS)."""
     w, s, e, n = (float(v) for v in bbox)
+    bcrs = src if bbox_crs in (None, "raster", "source") else geo.parse_crs(bbox_crs, "--bbox-crs")
+    if geo.is_geographic(bcrs) and e < w <= 180.0 and e >= -180.0:
+        e += 360.0  # (W > E in degrees: a box across the antimeridian, as GeoJSON writes it)
     if not (w < e and s < n):
         raise InputError(f"expected --bbox W S E N with W < E and S < N, found {bbox}")
-    bcrs = src if bbox_crs in (None, "raster", "source") else geo.parse_crs(bbox_crs, "--bbox-crs")
     if geo.is_geographic(bcrs) and not (-180 <= w and e <= 360 and -90 <= s and n <= 90):
         raise InputError(
             f"expected --bbox in degrees (lon -180..360, lat -90..90) for --bbox-crs {bcrs.name}, "
@@ -258,6 +260,9 @@ def crop_region(xc: np.ndarray, yc: np.ndarray, src: CRS, bbox, bbox_crs, crs, s
         box, bcrs = extent, src
     else:
         box, bcrs = _bbox_in(bbox, bbox_crs, src)
+        if geo.is_geographic(bcrs) and geo.is_geographic(src):  # (a box in -180..180 on a raster in 0..360, or the other way)
+            turn = 360.0 * round(((extent[0] + extent[2]) - (box[0] + box[2])) / 720.0)
+            box = (box[0] + turn, box[1], box[2] + turn, box[3])
     box_src = geo.transform_bbox(box, bcrs, src)
     if box_src[2] <= extent[0] or box_src[0] >= extent[2] or box_src[3] <= extent[1] or box_src[1] >= extent[3]:
         raise InputError(
@@ -372,6 +377,8 @@ def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fil
 
     X, Y = np.meshgrid(x, y, indexing="ij")
     sx, sy = geo.transformer(dst, dem.crs).transform(X.ravel(), Y.ravel())
+    if dem.crs.is_geographic:  # (PROJ answers in -180..180: a raster in 0..360, or across the antimeridian, is on the same meridians)
+        sx = geo.wrap_longitudes(np.asarray(sx), dem.transform.c + dem.transform.a * dem.shape[1] / 2)
     col, row = ~dem.transform @ (np.asarray(sx), np.asarray(sy))
     col, row = np.asarray(col) - 0.5, np.asarray(row) - 0.5  # fractional pixel-centre indices
     rows, cols = dem.shape
@@ -393,7 +400,7 @@ def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fil
     r0, r1 = max(int(r_idx.min()) - 2, 0), min(int(r_idx.max()) + 3, rows)
     c0, c1 = max(int(c_idx.min()) - 2, 0), min(int(c_idx.max()) + 3, cols)
     window = np.ascontiguousarray(src[r0:r1, c0:c1], dtype=np.float64)
-    win_t = dem.transform @ Affine.translation(c0, r0)
+    win_crs, win_t = _wrapped(dem.crs, dem.transform @ Affine.translation(c0, r0), window.shape[1])
     sp_x, sp_y = float(np.mean(np.diff(x))), float(np.mean(np.diff(y)))
     # Destination pixels centred on the nodes; row 0 is the northern row.
     dst_t = Affine(sp_x, 0.0, x[0] - sp_x / 2, 0.0, -sp_y, y[-1] + sp_y / 2)
@@ -407,7 +414,7 @@ def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fil
             width=window.shape[1],
             count=1,
             dtype="float64",
-            crs=dem.crs.to_wkt(),
+            crs=win_crs,
             transform=win_t,
             nodata=np.nan,
         ) as ds:
@@ -437,6 +444,24 @@ def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fil
             f"sample from '{dem.source}'; shrink --bbox or use --fill-nodata"
         )
     return z
+
+
+def _wrapped(crs: CRS, transform: Affine, cols: int) -> tuple[str, Affine]:
+    """A raster window's CRS (WKT) and transform for GDAL's warper. A geographic window past
+    ±180° (0..360 longitudes, or across the antimeridian) is given a prime meridian at its
+    centre and its longitudes counted from there: the warper's longitudes, which PROJ gives in
+    -180..180 about the prime meridian, then land on its pixels (a shift of whole degrees:
+    the same points)."""
+    lo, hi = sorted((transform.c, transform.c + transform.a * cols))
+    if not crs.is_geographic or (lo >= -180.0 and hi <= 180.0):
+        return crs.to_wkt(), transform
+    import warnings
+
+    pm = float(round((lo + hi) / 2))
+    with warnings.catch_warnings():  # (pyproj's "you may lose information": a geographic CRS keeps its datum)
+        warnings.simplefilter("ignore", UserWarning)
+        moved = CRS.from_proj4(f"{crs.to_proj4()} +pm={pm:g}")
+    return moved.to_wkt(), Affine.translation(-pm, 0.0) @ transform
 
 
 def _points_to_grid(pts: Points, bbox, bbox_crs, crs, spacing, method, max_nodes=None) -> Grid:
