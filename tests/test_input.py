@@ -480,6 +480,27 @@ def test_longitudes_past_180_and_across_the_antimeridian(tmp_path, capsys):
     np.testing.assert_array_equal(mesh("c1", 179.6, -16.0, "--bbox", "179.8", "-16.5", "-179.8", "-16.1").points, across.points)
 
 
+def test_a_packed_dem_is_read_with_its_scale_and_offset(tmp_path):
+    """A uint16 band of decimetres above -500 m (GDAL scale 0.1, offset -500, nodata 0): read
+    raw it was 14,602..16,870 m; the heights are raw * scale + offset, and its nodata stays
+    nodata (not -500 m)."""
+    import rasterio
+
+    from terramesh.input.dem import read_dem
+
+    z = 1000 + np.add.outer(40 * np.sin(np.arange(30) / 5.0), 3.0 * np.arange(40))
+    raw = np.round((z + 500.0) / 0.1).astype(np.uint16)
+    raw[0, 0] = 0
+    prof = dict(driver="GTiff", height=30, width=40, count=1, dtype="uint16", crs="EPSG:32638", nodata=0)
+    with rasterio.open(tmp_path / "packed.tif", "w", transform=Affine(100, 0, 500_000, 0, -100, 4_200_000), **prof) as d:
+        d.write(raw, 1)
+        d.scales, d.offsets = (0.1,), (-500.0,)
+    dem = read_dem(tmp_path / "packed.tif")
+    assert dem.nodata[0, 0] and dem.nodata.sum() == 1
+    np.testing.assert_allclose(dem.values[~dem.nodata], (raw * 0.1 - 500.0)[~dem.nodata], rtol=0, atol=1e-9)
+    assert np.abs(dem.values[~dem.nodata] - z[~dem.nodata]).max() <= 0.05 + 1e-9
+
+
 def test_random_control_points_mesh_by_default_on_the_largest_box_inside_their_hull(tmp_path, caplog):
     # By default the grid box was the points' bounding box, whose corners lie outside their
     # hull, and random points were refused; now the box is the largest rectangle inside the

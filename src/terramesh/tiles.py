@@ -319,15 +319,15 @@ def read_window(plan: TilePlan, i0: int, i1: int, j0: int, j1: int, tile: tuple)
     import rasterio
     from rasterio.windows import Window
 
-    from terramesh.input.dem import z_scale
+    from terramesh.input.dem import read_band, z_scale
 
     c_lo = min(plan.col0 + plan.col_step * i0, plan.col0 + plan.col_step * i1)
     r_lo = min(plan.row0 + plan.row_step * j0, plan.row0 + plan.row_step * j1)
     with rasterio.open(plan.dem) as ds:
-        data = ds.read(plan.band, window=Window(c_lo, r_lo, i1 - i0 + 1, j1 - j0 + 1), masked=True)
+        values, _ = read_band(ds, plan.band, Window(c_lo, r_lo, i1 - i0 + 1, j1 - j0 + 1))
         unit = ds.units[plan.band - 1] if ds.units else None
     scale, _ = z_scale(unit, plan.dem, plan.z_unit)  # (plan.z_unit: the unit the driver settled on)
-    values = np.ma.filled(data.astype(np.float64), np.nan) * scale
+    values = values * scale
     z = values.T  # (cols, rows) as the grid's (x, y)
     if plan.col_step < 0:
         z = z[::-1, :]

@@ -162,6 +162,19 @@ def z_scale(unit: str | None, path, given: str | None = None, crs: CRS | None = 
     return Z_UNITS[name], name or "m"
 
 
+def read_band(ds, band: int, window=None) -> tuple[np.ndarray, np.ndarray]:
+    """Band ``band`` of an open rasterio dataset (or its ``window``): the values, float64 with
+    NaN where masked, GDAL's scale and offset applied (a packed DEM's ``raw * scale + offset``:
+    read raw, a uint16 of decimetres above -500 m passed as 10 times its heights), and the
+    mask (rows, cols)."""
+    data = ds.read(band, window=window, masked=True)
+    values = np.ma.filled(data.astype(np.float64), np.nan)
+    scale, offset = float(ds.scales[band - 1]), float(ds.offsets[band - 1])
+    if scale != 1.0 or offset != 0.0:
+        values = values * scale + offset
+    return values, np.ma.getmaskarray(data)
+
+
 def heights_unit(band_unit: str | None, path, given: str | None, crs: CRS) -> tuple[float, str]:
     """:func:`z_scale` of a raster's band, said in a warning when it is not metres."""
     scale, unit = z_scale(band_unit, path, given, crs)
@@ -259,7 +272,7 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
     try:
         with rasterio.open(path) as ds:
             band = raster_band(ds.count, band, path)
-            data = ds.read(band, masked=True)
+            values, mask = read_band(ds, band)
             transform = ds.transform
             crs = source_crs(ds.crs, src_crs, path)
             meta = {"driver": ds.driver, "dtype": ds.dtypes[band - 1], "nodata": ds.nodata}
@@ -268,8 +281,7 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
         raise InputError(f"expected a raster GDAL can read at '{path}', found an unreadable file ({exc})") from None
     scale, unit = heights_unit(band_unit, path, z_unit, crs)
     crs = horizontal(crs)
-    values = np.ma.filled(data.astype(np.float64), np.nan) * scale
-    mask = np.ma.getmaskarray(data)
+    values = values * scale
     meta["z_unit"] = unit
     if transform.is_identity:
         raise InputError(f"expected georeferenced pixels in '{path}', found no geotransform")
