@@ -141,7 +141,7 @@ CASES = [
     # Input checks: TOML types.
     ("toml-binary", ["mesh", "--config", "{binary}", "-o", "{out}"], "binary data"),
     ("toml-dem-number", ["mesh", "--config", "toml:dem = 5", "-o", "{out}"], "'dem'"),
-    ("toml-unknown-key", ["mesh", "--config", "toml:layerz = 3", "-o", "{out}"], "layerz"),
+    ("toml-unknown-key", ["mesh", "--config", "toml:fault-size = 3", "-o", "{out}"], "did you mean 'fault_size' for 'fault-size'"),
     ("toml-spacing-text", ["mesh", "--config", 'toml:spacing = "abc"', "-o", "{out}"], "'spacing'"),
     ("toml-bbox-number", ["mesh", "--config", "toml:bbox = 5", "-o", "{out}"], "'bbox'"),
     ("toml-depth-list", ["mesh", "--config", "toml:depth = [1, 2]", "-o", "{out}"], "'depth'"),

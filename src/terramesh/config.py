@@ -225,7 +225,11 @@ def _read_mesh_toml(path: Path) -> dict:
         data = {**{k: v for k, v in data.items() if k != "mesh"}, **data["mesh"]}
     unknown = sorted(set(data) - FIELDS)
     if unknown:
-        raise InputError(f"expected config keys among {sorted(FIELDS)}, found unknown {unknown} in '{path}'")
+        import difflib
+
+        near = {k: m[0] for k in unknown if (m := difflib.get_close_matches(k.replace("-", "_"), FIELDS, n=1, cutoff=0.75))}
+        hint = "; did you mean " + ", ".join(f"{m!r} for {k!r}" for k, m in near.items()) if near else ""
+        raise InputError(f"expected config keys among {sorted(FIELDS)}, found unknown {unknown} in '{path}'{hint}")
     for key, value in data.items():
         _check_type(key, value, path)
     here = path.resolve().parent
