@@ -164,6 +164,14 @@ def test_validation_catches_broken_meshes():
     untagged = tm.TetMesh(m.points, m.tets, m.materials, m.boundary_faces, np.zeros_like(m.face_tags))
     c = tm.validate(untagged).checks["volume_identity"]
     assert not c.passed and "found no faces tagged 'top'" in c.message and "nan" not in c.message
+    # No faces recorded at all (a file from elsewhere): its closure and enclosed volume are its
+    # boundary's (they failed as "0 edges, 1 not shared", "enclosed 0 m³"), the tags missing;
+    # inverted, the same checks fail on the boundary the tets have.
+    for tets, sound in ((m.tets, True), (T, False)):
+        r = tm.validate(tm.TetMesh(m.points, tets, m.materials, np.zeros((0, 3), np.int64), np.zeros(0, np.int32)))
+        assert r.checks["boundary_closed"].passed == sound and r.checks["divergence_theorem"].passed == sound
+        assert not r.checks["boundary_tagged"].passed and "none recorded" in r.checks["boundary_tagged"].message
+        assert not r.checks["tags_named"].passed and not r.valid
     # Duplicate a tet: each of its interior faces is then in 3 tets, each of its boundary faces
     # in 2 tets on the same side (a misfit).
     dup = tm.TetMesh(m.points, np.vstack([m.tets, m.tets[:1]]), np.ones(m.n_tets + 1), m.boundary_faces, m.face_tags)

@@ -185,6 +185,10 @@ def validate(
         outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)
         again = bool(internal.any())  # (the guess of the checks started on every recorded face: wrong)
         on_outer = _again(side, on_outer, again, _outer_checks, P, outer_faces, outer_tags)
+        # Nothing recorded (a format that keeps no tags, a mesh from elsewhere): the boundary's
+        # closure and the enclosed volume are read off the census's own boundary;
+        # boundary_tagged, the walls and the tags still say what is missing.
+        on_outer = side.submit(_untagged_outer, P, census.boundary) if not len(faces) and census.n_boundary else on_outer
         on_census = side.submit(_census_checks, census, on_outer, _euler(T, census.n_faces) if split else 1)
         if shell is not None:
             on_shell = _again(side, first.get("shell"), again, _versus_shell, P, _shell_faces(mesh, outer_faces, outer_tags), shell)
@@ -314,6 +318,17 @@ def _outer_checks(P: np.ndarray, faces: np.ndarray, tags: np.ndarray) -> dict:
     return {"rows": face_rows(faces), "topology": topology, "enclosed": enclosed_volume(P, faces), "walls": walls, "z_bottom": z_bottom}
 
 
+def _untagged_outer(P: np.ndarray, boundary: np.ndarray) -> dict:
+    """:func:`_outer_checks` of a mesh that records no faces: ``rows`` empty (none recorded),
+    the topology and the enclosed volume those of its boundary (the census's rows, each face
+    as its tet sees it)."""
+    odd = boundary[:, 3] == 1
+    faces = np.column_stack([boundary[:, 0], np.where(odd, boundary[:, 2], boundary[:, 1]), np.where(odd, boundary[:, 1], boundary[:, 2])])
+    out = _outer_checks(P, faces, np.zeros(len(faces), np.int32))
+    out["rows"] = np.zeros((0, 4), np.int64)
+    return out
+
+
 def _volume_checks(mesh: TetMesh, outer: dict, vol: float, shell) -> dict[str, Check]:
     """The tets' volume ``vol`` (m³) against the one the outer faces enclose and the exact one
     under the top; the walls (``outer``: :func:`_outer_checks`); the tags named."""
@@ -357,6 +372,8 @@ def _census_checks(census, on_outer: Future, euler: int = 1) -> dict[str, Check]
         untagged = int(np.count_nonzero(~np.isin(row_view(census.boundary[:, :3]), row_view(outer[:, :3]))))
         inward = int(np.count_nonzero(np.isin(theirs, found) & ~np.isin(mine, found)))
         msg += f": {untagged} untagged, {inward} recorded with inward orientation"
+        if not len(outer):
+            msg = f"{census.n_boundary} boundary faces, none recorded or tagged (a file that keeps no tags?)"
     checks["boundary_tagged"] = Check(bool(same), int(len(outer)), msg)
     checks["boundary_closed"] = Check(
         bad == 0 and chi == 2 * euler,
