@@ -189,6 +189,38 @@ def test_savage_ridge_in_a_confined_block_through_the_cli(tmp_path, half, tol):
     assert err < tol and rms < 0.02, (err, rms)
 
 
+def test_a_confined_block_under_a_regional_slope_is_balanced_on_its_bottom_not_by_its_pins(tmp_path):
+    # Ground tilted 0.3 % (135 m over 45 km): the far field on the walls and bottom is not in
+    # equilibrium with the block's weight (it lacks the slope's basal shear), and the three
+    # pins took the difference as point forces — sigma_xx half the confined state's at mid
+    # depth, 13.6 m of settlement where the column settles 2 m. With the basal balance the
+    # centre's column is the laterally confined state under the local surface (the slope's
+    # corrections are second order), through the CLI.
+    import json
+
+    from affine import Affine
+    from conftest import write_raster
+
+    from terramesh.cli.main import main
+
+    rows, cols, d = 20, 25, 1860.0
+    Z = (1000.0 + 0.003 * d * np.arange(cols))[None, :].repeat(rows, axis=0)
+    dem = write_raster(tmp_path / "tilt.tif", Z.astype(np.float32), Affine(d, 0, X0, 0, -d, Y0), UTM)
+    mesh, out = tmp_path / "t.vtu", tmp_path / "t.fe.vtu"
+    assert main(["mesh", str(dem), "--depth", "3000", "-o", str(mesh), "--no-report", "-q"]) == 0
+    args = ["fe", str(mesh), "-o", str(out), "--confined", "--density", str(RHO), "--poisson", str(NU), "--young", str(E)]
+    assert main([*args, "--no-report", "-q"]) == 0
+    summary = json.loads(out.with_suffix("").with_suffix(".fe.json").read_text())
+    k0 = NU / (1 - NU)
+    for p in summary["sigma_zz_probes"]:
+        assert abs(p["sigma_zz_Pa"] / p["lithostatic_Pa"] - 1) < 5e-3, p
+        assert abs(p["sigma_xx_Pa"] / (k0 * p["sigma_zz_Pa"]) - 1) < 1e-2 and abs(p["sigma_yy_Pa"] / (k0 * p["sigma_zz_Pa"]) - 1) < 1e-2, p
+    lam, mu = lame(E, NU)
+    H = float(Z.max()) + 3000.0 - float(Z.min())  # (the tallest column)
+    assert summary["max_settlement_m"] < 1.25 * RHO * G * H**2 / (2 * (lam + 2 * mu)), summary["max_settlement_m"]
+    assert summary["basal_balance"]["of_weight"] > 1e-4  # (there was something to balance)
+
+
 def test_a_tensile_valley_floor_turns_compressive_under_tectonic_compression(tmp_path):
     # Savage et al. (1985): under gravity alone the floor of a valley (b/a = -0.25) is in
     # tension (+0.83 rho g |b|); Savage & Swolfs (1986): a far-field horizontal compression

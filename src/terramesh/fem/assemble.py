@@ -165,26 +165,98 @@ def fe_space(mesh: TetMesh, degree: int):
 
 def assemble(mesh: TetMesh, config: FeConfig, tractions: dict | None = None) -> System:
     """Stiffness matrix and load vector (gravity along -z, plus ``tractions``) of ``mesh``."""
-    skfem = _skfem()
-
     fe_mesh, scalar, basis = fe_space(mesh, config.degree)
     # Quadrature exact for the stiffness on straight tets (gradients of degree p - 1); the P2
     # basis' order-2 rule is exact for the gravity load too.
     k_order = 2 * (config.degree - 1)
     lam_t, mu_t, rho_t = material_arrays(mesh, config)
     K = stiffness_matrix(fe_mesh, scalar, basis, lam_t, mu_t, k_order)
-    g = config.gravity
-    if isinstance(basis, LinearBasis):  # P1: each node carries a quarter of each tet's weight
-        f = basis.nodal_load(-g * rho_t * basis.dx[:, 0], 2)
-    else:
-
-        @skfem.LinearForm
-        def weight(v, w):
-            return -g * w["rho"] * v[2]
-
-        f = skfem.asm(weight, basis, rho=rho_t[:, None] * np.ones(basis.dx.shape[1]))  # density per tet
+    f = gravity_load(basis, rho_t, config.gravity)
     f += traction_load(mesh, config, tractions, basis)
     return System(K, f, basis, lam_t, mu_t, rho_t, _EdgeIndex(fe_mesh) if config.degree == 2 else None)
+
+
+def gravity_load(basis, rho_t: np.ndarray, g: float) -> np.ndarray:
+    """The load vector (N,) of gravity (``g`` m/s² along -z) on tets of density ``rho_t``."""
+    if isinstance(basis, LinearBasis):  # P1: each node carries a quarter of each tet's weight
+        return basis.nodal_load(-g * rho_t * basis.dx[:, 0], 2)
+    skfem = _skfem()
+
+    @skfem.LinearForm
+    def weight(v, w):
+        return -g * w["rho"] * v[2]
+
+    return skfem.asm(weight, basis, rho=rho_t[:, None] * np.ones(basis.dx.shape[1]))  # density per tet
+
+
+def balancing_load(mesh: TetMesh, config: FeConfig, basis, edges, f: np.ndarray, pins=None) -> tuple[np.ndarray | None, dict]:
+    """For a block whose bottom is ``confined`` and that pins hold (:func:`minimal_pins`): the
+    load vector (N,) of the basal traction, linear over the bottom, that takes the net force
+    and moment of the loads ``f`` (N,: gravity and tractions) along the rigid motions the
+    other conditions leave to the pins, and what it took (``{"force_N", "moment_Nm"}`` about
+    the bottom's centre, ``"of_weight"``, ``"max_traction_Pa"``).
+
+    Why: the half-space far field on the confined faces — the confined state under the local
+    surface plus the topography's Boussinesq stresses — is not in equilibrium with the block's
+    weight where the ground slopes (it lacks part of the regional slope's shear on the bottom:
+    1.3e-3 of the weight on a 0.3 % slope, 7e-4 on the case-study box), and the pins carried
+    the difference as point forces (13.6 m of settlement at a pinned corner where the column
+    settles 2 m). The traction is the least one (three uniform components, the vertical one
+    tilted in x and y, a twist about z) that leaves the pins nothing. ``(None, {})`` when the
+    block is held otherwise (its supports' reactions take any net load)."""
+    names = mesh.tag_ids
+    if config.boundary_for(mesh.tag_names.values()).get("bottom") != "confined":
+        return None, {}
+    held, _ = prescribed_dofs(basis, edges, mesh, config, pins)
+    modes = rigid_modes(basis.doflocs)
+    modes /= np.linalg.norm(modes, axis=0)
+    free = np.eye(6)
+    if len(held):  # (the rigid motions the prescribed DOFs do not see: the pins' to stop)
+        _, sv, vt = np.linalg.svd(modes[held], full_matrices=False)
+        free = vt[int(np.count_nonzero(sv > 1e-9 * sv.max())) :].T
+    faces = mesh.boundary_faces[mesh.face_tags == names["bottom"]]
+    if free.shape[1] == 0 or not len(faces):
+        return None, {}
+    p = mesh.points[np.unique(faces)]
+    c = p.mean(axis=0)
+    span = float(np.ptp(p[:, :2], axis=0).max()) or 1.0
+
+    def unit(j):  # (σ with σ n = φ_j on the bottom, n = -e_z: σ = -φ_j ⊗ e_z)
+        def field(x):
+            u, v = (x[:, 0] - c[0]) / span, (x[:, 1] - c[1]) / span
+            phi = np.zeros((len(x), 3))
+            if j < 3:
+                phi[:, j] = 1.0
+            elif j < 5:
+                phi[:, 2] = u if j == 3 else v
+            else:
+                phi[:, 0], phi[:, 1] = -v, u
+            S = np.zeros((len(x), 3, 3))
+            S[:, :, 2] = -phi
+            return S
+
+        return NodalStress(field)
+
+    G = np.stack([traction_load(mesh, config, {"bottom": unit(j)}, basis) for j in range(6)])  # (6, N)
+    motions = modes @ free  # (N, k)
+    coef = np.linalg.lstsq(motions.T @ G.T, -(motions.T @ f), rcond=None)[0]
+    extra = G.T @ coef
+    r = basis.doflocs.T - c  # (N, 3) each DOF's location about the bottom's centre
+    comp = np.arange(basis.N) % 3
+    force = np.array([extra[comp == k].sum() for k in range(3)])
+    fz = np.where(comp == 2, extra, 0.0)
+    fx, fy = np.where(comp == 0, extra, 0.0), np.where(comp == 1, extra, 0.0)
+    moment = np.array([(r[:, 1] * fz - r[:, 2] * fy).sum(), (r[:, 2] * fx - r[:, 0] * fz).sum(), (r[:, 0] * fy - r[:, 1] * fx).sum()])
+    P, T = mesh.points, mesh.tets
+    vol = np.abs(np.einsum("ij,ij->i", P[T[:, 1]] - P[T[:, 0]], np.cross(P[T[:, 2]] - P[T[:, 0]], P[T[:, 3]] - P[T[:, 0]]))) / 6
+    weight = float(config.gravity * (material_arrays(mesh, config)[2] @ vol)) or 1.0
+    t = sum(coef[j] * -unit(j).field(p)[:, :, 2] for j in range(6))  # (nodes, 3): the traction at the bottom's nodes
+    return extra, {
+        "force_N": (-force).tolist(),
+        "moment_Nm": (-moment).tolist(),
+        "of_weight": float(np.linalg.norm(force) / weight),
+        "max_traction_Pa": float(np.linalg.norm(t, axis=1).max()),
+    }
 
 
 def traction_load(mesh: TetMesh, config: FeConfig, tractions: dict | None, basis) -> np.ndarray:

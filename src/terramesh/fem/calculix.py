@@ -32,9 +32,10 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
     sections, every held DOF with its value (``*BOUNDARY``: fixed, rollers, prescribed
     displacements, the tectonic strain's wall displacements, the pins of a confined block),
     the tractions of the boundary tables and of ``confined`` tags as the nodal forces
-    terramesh assembles for them (``*CLOAD``: the same consistent loads, so the two solvers
-    solve the same discrete problem), and gravity (``*DLOAD GRAV``)."""
-    from terramesh.fem.assemble import _EdgeIndex, constraints, traction_load
+    terramesh assembles for them (``*CLOAD``: the same consistent loads, a pinned block's basal
+    balance included, so the two solvers solve the same discrete problem), and gravity
+    (``*DLOAD GRAV``)."""
+    from terramesh.fem.assemble import _EdgeIndex, balancing_load, constraints, gravity_load, material_arrays, traction_load
     from terramesh.fem.solve import column_shifted, config_tractions
 
     lines = []
@@ -51,7 +52,8 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
             f"*SOLID SECTION, ELSET={sname}, MATERIAL={sname}",
         ]
     fe_mesh, basis, elem, edges = _fe_space(mesh, config)
-    held, values = constraints(basis, _EdgeIndex(fe_mesh) if edges is not None else None, mesh, config)
+    index = _EdgeIndex(fe_mesh) if edges is not None else None
+    held, values = constraints(basis, index, mesh, config)
     column, lam, mu = deck_column(mesh, config)
     values = column_shifted(basis, column, held, values)  # displacements relative to the column
     lines += [
@@ -73,6 +75,10 @@ def deck_keywords(mesh: TetMesh, config: FeConfig) -> str:
     lines.append("*STEP")
     lines.append("*STATIC")
     f = traction_load(mesh, config, config_tractions(mesh, config), basis)
+    # A pinned block's basal balance, as terramesh's solve adds it (fem.assemble.balancing_load)
+    weight = gravity_load(basis, material_arrays(mesh, config)[2], config.gravity)
+    extra, _ = balancing_load(mesh, config, basis, index, f + weight)
+    f = f + extra if extra is not None else f
     if np.ndim(f) and np.any(f):
         lines.append("*CLOAD")
         nz = np.flatnonzero(f)

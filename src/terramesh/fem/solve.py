@@ -20,6 +20,7 @@ import numpy as np
 from terramesh.errors import InputError, MeshingError
 from terramesh.fem.assemble import (
     assemble,
+    balancing_load,
     boundary_tractions,
     constrain,
     constraints,
@@ -84,6 +85,8 @@ def solve(
     report("assemble", {})
     loads.update(tractions or {})
     system = assemble(mesh, config, loads)
+    extra, balance = balancing_load(mesh, config, system.basis, system.edges, system.f, pins)
+    system = replace(system, f=system.f + extra) if extra is not None else system  # (a pinned block: on the bottom, not the pins)
     # Solve for the displacement relative to the gravity column (fem/column.py): same
     # continuous problem, the column's quadratic part exact instead of interpolated.
     column = gravity_column(mesh, system.lam, system.mu, system.rho, config.gravity)
@@ -135,7 +138,9 @@ def solve(
     surf = at[mesh.boundary_faces[top_faces]].mean(axis=1) if len(top_faces) else np.zeros((0, 2))
     res = replace(res, nodal_stress=nodal, surface_nodes=snodes, surface_nodal=snodal, surface_azimuth=saz, surface_stress=surf)
     times["postprocess"] = time.perf_counter() - t2
-    summary = summarise(res, times=times, iterations=iterations, residual=rel, dofs=basis.N, constrained=len(held))
+    summary = summarise(res, times=times, iterations=iterations, residual=rel, dofs=basis.N, constrained=len(held)) | (
+        {"basal_balance": balance} if balance else {}
+    )
     log.info("fe: %d DOFs, %d iterations, residual %.2e", basis.N, iterations, rel)
     return replace(res, summary=summary)
 
