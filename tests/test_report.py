@@ -263,3 +263,31 @@ def test_the_scale_bar_is_a_round_length_on_any_block():
 
     for extent, bar in ((2.37, 0.5), (4.0, 1.0), (10.0, 2.0), (39.0, 5.0), (270.0, 50.0), (1e4, 2000.0), (0.05, 0.01)):
         assert scale_bar_km(extent) == pytest.approx(bar, rel=1e-12), extent
+
+
+def test_the_graticule_across_the_antimeridian_draws_each_meridian_once(tmp_path):
+    """A block across 180°: the longitudes PROJ gives jump from 180 to -180 there, and the
+    map drew every level between, piled up on the antimeridian; now they are continuous
+    about the map's centre and labelled in -180..180."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from affine import Affine
+    from conftest import write_raster
+
+    from terramesh.report.figures import _degrees, _graticule
+
+    assert _degrees(200.0, 0, ("°E", "°W"), True) == "160°W" and _degrees(180.0, 1, ("°E", "°W"), True) == "180.0°"
+    assert _degrees(-179.8, 1, ("°E", "°W"), True) == "179.8°W" and _degrees(-16.2, 1, ("°N", "°S"), False) == "16.2°S"
+    z = (1000 + np.add.outer(np.zeros(20), 3.0 * np.arange(30))).astype(np.float32)
+    dem = write_raster(tmp_path / "am.tif", z, Affine(0.02, 0, 179.7, 0, -0.02, -16.0), "EPSG:4326")
+    g = tm.to_grid(tm.read_dem(dem))
+    m = tm.tetrahedralize(tm.close_shell(tm.triangulate_surface(g), tm.make_layering(g.z.ravel(), depth=2000.0, layers=2)))
+    fig, ax = plt.subplots()
+    x, y = np.sort(m.points[:, 0]) / 1e3, np.sort(m.points[:, 1]) / 1e3
+    before = len(ax.collections)
+    assert _graticule(ax, m, x, y)
+    levels = [len(c.levels) for c in ax.collections[before:]]
+    plt.close(fig)
+    assert levels and max(levels) <= 8, levels  # (not hundreds of meridians from -180 to 180)

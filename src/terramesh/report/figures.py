@@ -28,7 +28,7 @@ import numpy as np
 
 from terramesh.check.topology import triangle_edges
 from terramesh.errors import InputError
-from terramesh.input.crs import crs_label
+from terramesh.input.crs import crs_label, wrap_longitudes
 from terramesh.records import TAG_IDS, TetMesh
 from terramesh.report.section import section_faults, section_polygons
 from terramesh.report.view import PlanView
@@ -135,6 +135,7 @@ def _graticule(ax, mesh: TetMesh, x, y) -> bool:
 
     X, Y = np.meshgrid(np.linspace(x[0], x[-1], 48), np.linspace(y[0], y[-1], 48))
     lon, lat = Transformer.from_crs(mesh.crs, "EPSG:4326", always_xy=True).transform(X * 1e3, Y * 1e3)
+    lon = wrap_longitudes(lon, float(lon[24, 24]))  # (continuous across the antimeridian: its lines drawn once, in place)
     for field, suffix in ((lon, ("°E", "°W")), (lat, ("°N", "°S"))):
         span = float(np.ptp(field))
         step = next((s for s in (0.01, 0.02, 0.05, 0.1, 0.2, 0.25, 0.5, 1, 2, 5, 10) if span / s <= 6), 10)
@@ -143,8 +144,18 @@ def _graticule(ax, mesh: TetMesh, x, y) -> bool:
             continue
         cs = ax.contour(X, Y, field, levels=levels, colors="0.25", linewidths=0.5, linestyles=":")
         digits = max(0, int(-np.floor(np.log10(step) + 1e-9)))
-        ax.clabel(cs, fmt=lambda v, d=digits, sf=suffix: f"{abs(v):.{d}f}{sf[0] if v >= 0 else sf[1]}", fontsize=7, inline=True)
+        ax.clabel(cs, fmt=lambda v, d=digits, sf=suffix, east=field is lon: _degrees(v, d, sf, east), fontsize=7, inline=True)
     return True
+
+
+def _degrees(v: float, digits: int, suffix: tuple, longitude: bool) -> str:
+    """A graticule label: ``38.5°N``; a longitude taken into -180..180 first (200°E is 160°W,
+    and 180° has no side)."""
+    if longitude:
+        v = float(wrap_longitudes(np.asarray(v), 0.0))
+        if round(abs(v), digits) == 180.0:
+            return f"{180:.{digits}f}°"
+    return f"{abs(v):.{digits}f}{suffix[0] if v >= 0 else suffix[1]}"
 
 
 def _edges_legible(P: np.ndarray, top: np.ndarray, px_per_km: float) -> bool:
