@@ -241,6 +241,26 @@ def test_control_points_file_errors(tmp_path):
         tm.read_points(swapped, src_crs="EPSG:4326")
 
 
+def test_control_points_in_every_separator_and_decimal_comma(tmp_path):
+    """Semicolons with decimal commas (the CSV of locales that write 456855,5) read the same
+    numbers as commas, tabs or spaces with decimal points; any separator at once had split
+    "456855,5;4101621,25;1000,5" into 456855, 5, 4101621 — points not in the file."""
+    xyz = [[456855.5, 4101621.25, 1000.5], [466855.0, 4111621.0, 1100.0], [461855.75, 4121621.5, 1050.25]]
+    texts = {
+        "comma.csv": "x,y,z\n" + "".join(f"{a},{b},{c}\n" for a, b, c in xyz),
+        "semi.csv": "x;y;z\n" + "".join(f"{a};{b};{c}\n".replace(".", ",") for a, b, c in xyz),
+        "semi_point.csv": "".join(f"{a} ; {b} ; {c}\n" for a, b, c in xyz),
+        "tabs.xyz": "".join(f"{a}\t{b}\t{c}\n" for a, b, c in xyz),
+        "spaces.xyz": "".join(f"  {a}   {b} {c}\n" for a, b, c in xyz),
+    }
+    for name, text in texts.items():
+        (tmp_path / name).write_text(text)
+        assert np.array_equal(tm.read_points(tmp_path / name, src_crs="EPSG:32638").xyz, xyz), name
+    (tmp_path / "mixed.xyz").write_text("456855,5 4101621,25 1000,5\n")  # (decimal commas, no semicolons: refused, not split)
+    with pytest.raises(InputError, match="line 1"):
+        tm.read_points(tmp_path / "mixed.xyz", src_crs="EPSG:32638")
+
+
 def test_projected_feet_input_goes_to_utm(tmp_path):
     # A DEM in a US State Plane CRS in US survey feet (EPSG:2272, Pennsylvania South).
     ft = write_raster(

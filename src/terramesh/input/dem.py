@@ -397,12 +397,23 @@ def _read_table(path: Path) -> np.ndarray:
     rows = [(i + 1, ln.strip()) for i, ln in enumerate(text) if ln.strip() and not ln.lstrip().startswith("#")]
     if not rows:
         raise InputError(f"expected x, y, z rows in '{path}', found an empty file")
-    split = re.compile(r"[,;\s]+")
+    # The separator from the first row: semicolons (then a comma is the decimal mark, as in
+    # the CSV of locales that write 46,5), else commas, else whitespace. Any of them at once
+    # read "46,5;38,2;1200" as 46, 5, 38: coordinates that were not in the file.
+    head = rows[0][1]
+    sep = r"\s*;\s*" if ";" in head else r"\s*,\s*" if "," in head else r"\s+"
+    comma = ";" in head
+    split = re.compile(sep)
     cols = (0, 1, 2)
-    first = split.split(rows[0][1])
+    first = [v.replace(",", ".") if comma else v for v in split.split(head)]
     try:
         [float(v) for v in first]
     except ValueError:  # a header: pick columns by name
+        if not all(any(ch.isalpha() for ch in h) for h in first):  # (numbers that do not parse: not a header)
+            raise InputError(
+                f"expected three numbers x, y, z on line {rows[0][0]} of '{path}' (separated by semicolons, commas or "
+                f"whitespace), found {head!r}"
+            ) from None
         names = [h.strip().strip('"').lower() for h in first]
         aliases = (
             ("x", "lon", "longitude", "easting", "e"),
@@ -425,7 +436,7 @@ def _read_table(path: Path) -> np.ndarray:
     for k, (lineno, ln) in enumerate(rows):  # text parsing; not a loop over mesh cells
         parts = split.split(ln)
         try:
-            out[k] = [float(parts[c]) for c in cols]
+            out[k] = [float(parts[c].replace(",", ".") if comma else parts[c]) for c in cols]
         except (ValueError, IndexError):
             raise InputError(f"expected three numbers x, y, z on line {lineno} of '{path}', found {ln!r}") from None
     return out
@@ -437,7 +448,8 @@ def read_points(path: str | Path, *, src_crs=None, z_unit: str | None = None) ->
     Parameters
     ----------
     path : str or Path
-        CSV / XYZ text (comma, semicolon or whitespace separated; an optional header naming
+        CSV / XYZ text (comma, semicolon — with decimal commas or points — or whitespace
+        separated, as its first row is; an optional header naming
         x/lon/easting, y/lat/northing, z/elevation columns; ``#`` comments), ``.npy`` holding an
         (n, 3) array, or ``.npz`` with 1-D ``x``, ``y``, ``z`` (optional ``crs``).
     src_crs : str
