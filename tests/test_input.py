@@ -496,6 +496,14 @@ def test_longitudes_past_180_and_across_the_antimeridian(tmp_path, capsys):
         assert np.abs(d).max() < 1e-6, np.abs(d).max()
     box = mesh("b0", 200.0, -16.0, "--bbox", "200.2", "-16.5", "200.6", "-16.1")
     np.testing.assert_array_equal(mesh("b1", 200.0, -16.0, "--bbox", "-159.8", "-16.5", "-159.4", "-16.1").points, box.points)
+    # a horizon raster in 0..360 under a DEM on -180..180 meridians (sampled by the same rule)
+    horizon = write_raster(
+        tmp_path / "h360.tif", np.full((34, 44), -1500.0, np.float32), Affine(0.02, 0, 199.96, 0, -0.02, -15.96), "EPSG:4326"
+    )
+    dem = write_raster(tmp_path / "w.tif", z, Affine(0.02, 0, -160.0, 0, -0.02, -16.0), "EPSG:4326")
+    layers = ["--layer", f"sed={horizon}", "--layer", "basement=-4000"]
+    assert main(["mesh", str(dem), "-o", str(tmp_path / "lay.vtu"), *layers, "--no-report", "-q"]) == 0, capsys.readouterr().err
+    assert len(np.unique(tm.read_mesh(tmp_path / "lay.vtu").materials)) == 2
     across = mesh("c0", 179.6, -16.0, "--bbox", "179.8", "-16.5", "180.2", "-16.1")
     np.testing.assert_array_equal(mesh("c1", 179.6, -16.0, "--bbox", "179.8", "-16.5", "-179.8", "-16.1").points, across.points)
 

@@ -365,6 +365,17 @@ def _check_extent_nodata(dem: Dem, need: np.ndarray, outside: int | None, fill_n
         )
 
 
+def pixel_coords(dem: Dem, crs: CRS, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fractional pixel-centre indices (col, row) in ``dem`` of points x, y (n,) in ``crs``.
+    A geographic raster's longitudes are taken by whole turns to its own meridians: PROJ
+    answers in -180..180, and a raster in 0..360 or across the antimeridian is on the same ones."""
+    sx, sy = geo.transformer(crs, dem.crs).transform(x, y)
+    if dem.crs.is_geographic:
+        sx = geo.wrap_longitudes(np.asarray(sx), dem.transform.c + dem.transform.a * dem.shape[1] / 2)
+    col, row = ~dem.transform @ (np.asarray(sx), np.asarray(sy))
+    return np.asarray(col) - 0.5, np.asarray(row) - 0.5
+
+
 def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fill_nodata: bool) -> np.ndarray:
     """Sample the DEM at the grid nodes with GDAL (rasterio.warp.reproject).
 
@@ -376,11 +387,7 @@ def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fil
     from scipy.ndimage import binary_dilation
 
     X, Y = np.meshgrid(x, y, indexing="ij")
-    sx, sy = geo.transformer(dst, dem.crs).transform(X.ravel(), Y.ravel())
-    if dem.crs.is_geographic:  # (PROJ answers in -180..180: a raster in 0..360, or across the antimeridian, is on the same meridians)
-        sx = geo.wrap_longitudes(np.asarray(sx), dem.transform.c + dem.transform.a * dem.shape[1] / 2)
-    col, row = ~dem.transform @ (np.asarray(sx), np.asarray(sy))
-    col, row = np.asarray(col) - 0.5, np.asarray(row) - 0.5  # fractional pixel-centre indices
+    col, row = pixel_coords(dem, dst, X.ravel(), Y.ravel())
     rows, cols = dem.shape
     eps = 1e-6
     outside = int(np.count_nonzero((col < -eps) | (col > cols - 1 + eps) | (row < -eps) | (row > rows - 1 + eps)))
@@ -589,9 +596,7 @@ def sample_onto(source: Dem | Points, grid: Grid, what: str) -> np.ndarray:
     if isinstance(source, Points):
         return _points_onto(source, grid, what)
     X, Y = np.meshgrid(grid.x, grid.y, indexing="ij")
-    sx, sy = geo.transformer(grid.crs, source.crs).transform(X.ravel(), Y.ravel())
-    col, row = ~source.transform @ (np.asarray(sx), np.asarray(sy))
-    col, row = np.asarray(col) - 0.5, np.asarray(row) - 0.5
+    col, row = pixel_coords(source, grid.crs, X.ravel(), Y.ravel())
     rows, cols = source.shape
     eps = 1e-6
     out = (col < -eps) | (col > cols - 1 + eps) | (row < -eps) | (row > rows - 1 + eps)
