@@ -207,7 +207,15 @@ def test_a_catalogue_is_checked_only_where_it_reaches_the_block(block, tmp_path,
         "1 fault feature in the block without a 'name': named by their index (feature_2)",
         "4 fault features outside the block: dropped (Loop, feature_3, Dot, Pin)",
         "1 fault feature without a geometry: skipped",
+        "2 faults with no dip in 'average_dip': meshed as vertical (Inside, feature_2); give a dip with --dip NAME=DEG, "
+        "or --vertical-faults to mesh all so",
     ]
+    # A dip that is none names its fault (and where it came from); a missing one is said.
+    line = [[505_000, 4_205_000], [520_000, 4_220_000]]
+    with pytest.raises(InputError, match=r"\(0, 90\] degrees, found 95.0 for fault 'Steep' \('average_dip'\)"):
+        read_faults(geojson(tmp_path / "d95.geojson", [({"name": "Steep", "average_dip": 95}, line)]), g.crs, box)
+    with pytest.raises(InputError, match=r"found 0.0 for fault 'Steep' \(--dip\)"):
+        read_faults(geojson(tmp_path / "d60.geojson", [({"name": "Steep", "average_dip": 60}, line)]), g.crs, box, dips={"Steep": 0})
     inside_loop = [[505_000, 4_205_000], [520_000, 4_220_000], [520_000, 4_205_000], [505_000, 4_220_000]]
     with pytest.raises(InputError, match="cross itself for fault 'Loop', found a self-intersection in the block"):
         read_faults(geojson(tmp_path / "loop.geojson", [({"name": "Loop"}, inside_loop)]), g.crs, box)

@@ -179,13 +179,23 @@ def read_faults(
         unknown = sorted(set(given) - set(found))
         if unknown:
             raise InputError(f"expected {what} names among the faults {sorted(found)}, found unknown {unknown}")
-    out = []
+    out, vertical = [], []
     for name, parts in found.items():
         a = attrs[name]
         dip = _dip(name, dips.get(name), a, dip_field)
+        if dip is None:
+            dip = 90.0
+            vertical.append(name)
         ddir = None if dip == 90.0 else _dip_direction(name, parts[0], a, dip_dir_field)
         extent = depths.get(name) if isinstance(depth, dict) else depth
         out.append(Fault(name, tuple(parts), dip, ddir, None if extent is None else float(extent), a))
+    if vertical:  # (a dip filled in: said, once)
+        log.warning(
+            "%s with no dip in '%s': meshed as vertical (%s); give a dip with --dip NAME=DEG, or --vertical-faults to mesh all so",
+            f"{len(vertical)} fault" + ("" if len(vertical) == 1 else "s"),
+            dip_field,
+            _listed(vertical),
+        )
     log.info("faults: %d in the block (%s)", len(out), ", ".join(f.name for f in out))
     return tuple(out)
 
@@ -408,15 +418,16 @@ def _linear_length(g) -> float:
     return float(sum(p.length for p in getattr(g, "geoms", [g]) if p.geom_type in ("LineString", "MultiLineString")))
 
 
-def _dip(name: str, given, attrs: dict, dip_field: str) -> float:
-    """The fault's dip (degrees): ``--dip``, else the file's attribute, else vertical (logged)."""
-    if given is not None:
-        return parse_dip(given)
-    dip = parse_dip(attrs.get(dip_field)) if dip_field in attrs else None
-    if dip is None:
-        log.info("fault '%s': no dip given, vertical", name)
-        return 90.0
-    return dip
+def _dip(name: str, given, attrs: dict, dip_field: str) -> float | None:
+    """The fault's dip (degrees): ``--dip``, else the file's attribute, else None (none
+    given); a value that is no dip is refused, naming the fault."""
+    try:
+        if given is not None:
+            return parse_dip(given)
+        return parse_dip(attrs.get(dip_field)) if dip_field in attrs else None
+    except InputError as exc:
+        where = "--dip" if given is not None else f"'{dip_field}'"
+        raise InputError(f"{exc} for fault '{name}' ({where})") from None
 
 
 def _dip_direction(name: str, part: np.ndarray, attrs: dict, dip_dir_field: str) -> float:
