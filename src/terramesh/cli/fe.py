@@ -147,7 +147,7 @@ def _print_summary(s: dict, files) -> None:
             f"  σzz at {p['depth_m']:.0f} m depth: {p['sigma_zz_Pa'] / 1e6:.2f} MPa (lithostatic {p['lithostatic_Pa'] / 1e6:.2f} MPa); "
             f"σxx {p['sigma_xx_Pa'] / 1e6:.2f}, σyy {p['sigma_yy_Pa'] / 1e6:.2f} MPa"
         )
-    if (b := s.get("basal_balance")) and b["of_weight"] > 1e-9:
+    if (b := s.get("basal_balance")) and (b["of_weight"] or 0.0) > 1e-9:
         print(
             f"  balance    the far field's net force ({b['of_weight']:.1e} of the weight) and moment taken by a basal traction "
             f"linear over the bottom (at most {b['max_traction_Pa'] / 1e6:.3g} MPa), not by the pins"

@@ -194,7 +194,7 @@ def balancing_load(mesh: TetMesh, config: FeConfig, basis, edges, f: np.ndarray,
     load vector (N,) of the basal traction, linear over the bottom, that takes the net force
     and moment of the loads ``f`` (N,: gravity and tractions) along the rigid motions the
     other conditions leave to the pins, and what it took (``{"force_N", "moment_Nm"}`` about
-    the bottom's centre, ``"of_weight"``, ``"max_traction_Pa"``).
+    the bottom's centre, ``"of_weight"`` — None without gravity —, ``"max_traction_Pa"``).
 
     Why: the half-space far field on the confined faces — the confined state under the local
     surface plus the topography's Boussinesq stresses — is not in equilibrium with the block's
@@ -249,12 +249,12 @@ def balancing_load(mesh: TetMesh, config: FeConfig, basis, edges, f: np.ndarray,
     moment = np.array([(r[:, 1] * fz - r[:, 2] * fy).sum(), (r[:, 2] * fx - r[:, 0] * fz).sum(), (r[:, 0] * fy - r[:, 1] * fx).sum()])
     P, T = mesh.points, mesh.tets
     vol = np.abs(np.einsum("ij,ij->i", P[T[:, 1]] - P[T[:, 0]], np.cross(P[T[:, 2]] - P[T[:, 0]], P[T[:, 3]] - P[T[:, 0]]))) / 6
-    weight = float(config.gravity * (material_arrays(mesh, config)[2] @ vol)) or 1.0
+    weight = float(config.gravity * (material_arrays(mesh, config)[2] @ vol))
     t = sum(coef[j] * -unit(j).field(p)[:, :, 2] for j in range(6))  # (nodes, 3): the traction at the bottom's nodes
     return extra, {
         "force_N": (-force).tolist(),
         "moment_Nm": (-moment).tolist(),
-        "of_weight": float(np.linalg.norm(force) / weight),
+        "of_weight": float(np.linalg.norm(force) / weight) if weight > 0 else None,  # (None without gravity)
         "max_traction_Pa": float(np.linalg.norm(t, axis=1).max()),
     }
 
