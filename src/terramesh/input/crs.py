@@ -64,6 +64,16 @@ def wrap_longitudes(lon: np.ndarray, centre: float) -> np.ndarray:
     return centre + (lon - centre + 180.0) % 360.0 - 180.0
 
 
+def prime_meridian_at(crs: CRS, pm: float) -> CRS:
+    """The geographic ``crs`` with its longitudes counted from ``pm`` degrees east of
+    Greenwich (same datum, same points: a raster's longitudes shifted by -pm lie on it)."""
+    import warnings
+
+    with warnings.catch_warnings():  # (pyproj's "you may lose information": a geographic CRS keeps its datum)
+        warnings.simplefilter("ignore", UserWarning)
+        return CRS.from_proj4(f"{crs.to_proj4()} +pm={pm:g}")
+
+
 def is_geographic(crs: CRS) -> bool:
     """True when the CRS's horizontal axes are angles (degrees), not lengths."""
     return bool(crs.is_geographic)

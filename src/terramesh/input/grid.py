@@ -462,13 +462,8 @@ def _wrapped(crs: CRS, transform: Affine, cols: int) -> tuple[str, Affine]:
     lo, hi = sorted((transform.c, transform.c + transform.a * cols))
     if not crs.is_geographic or (lo >= -180.0 and hi <= 180.0):
         return crs.to_wkt(), transform
-    import warnings
-
     pm = float(round((lo + hi) / 2))
-    with warnings.catch_warnings():  # (pyproj's "you may lose information": a geographic CRS keeps its datum)
-        warnings.simplefilter("ignore", UserWarning)
-        moved = CRS.from_proj4(f"{crs.to_proj4()} +pm={pm:g}")
-    return moved.to_wkt(), Affine.translation(-pm, 0.0) @ transform
+    return geo.prime_meridian_at(crs, pm).to_wkt(), Affine.translation(-pm, 0.0) @ transform
 
 
 def _points_to_grid(pts: Points, bbox, bbox_crs, crs, spacing, method, max_nodes=None) -> Grid:
