@@ -73,7 +73,7 @@ def test_nodata_refused_with_count_and_box_then_filled(tmp_path, utm_tif):
     holes = write_raster(tmp_path / "holes.tif", Zh, Affine(100, 0, 500_000, 0, -100, 4_200_000), "EPSG:32638", nodata=-9999.0)
     dem = tm.read_dem(holes)
     assert dem.nodata.sum() == 4
-    with pytest.raises(InputError, match=r"4 nodata cells in x 500650..500750"):
+    with pytest.raises(InputError, match=r"4 nodata cells in x 500650..500750 m, y 4199550..4199650 m "):  # (not 4.19955e+06)
         tm.to_grid(dem)
     grid = tm.to_grid(dem, fill_nodata=True)
     assert np.all(np.isfinite(grid.z))

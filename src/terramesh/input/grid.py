@@ -180,10 +180,10 @@ def _describe_cells(dem: Dem, mask: np.ndarray) -> str:
     rows, cols = np.nonzero(mask)
     xc, yc = dem.pixel_centres()
     xs, ys = xc[cols], yc[rows]
-    unit = "°" if geo.is_geographic(dem.crs) else " m"
+    unit, f = ("°", ".4f") if geo.is_geographic(dem.crs) else (" m", ".0f")  # (4.10265e+06 m told nobody where)
     return (
-        f"{len(rows)} nodata cells in x {xs.min():.6g}..{xs.max():.6g}{unit}, "
-        f"y {ys.min():.6g}..{ys.max():.6g}{unit} (rows {rows.min()}..{rows.max()}, cols {cols.min()}..{cols.max()})"
+        f"{len(rows)} nodata cells in x {xs.min():{f}}..{xs.max():{f}}{unit}, "
+        f"y {ys.min():{f}}..{ys.max():{f}}{unit} (rows {rows.min()}..{rows.max()}, cols {cols.min()}..{cols.max()})"
     )
 
 
