@@ -168,8 +168,8 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     import rasterio
     from rasterio.errors import RasterioError
 
-    from terramesh.input.crs import parse_crs
-    from terramesh.input.dem import heights_unit, horizontal, is_points_file, raster_band, source_crs
+    from terramesh.input.crs import horizontal, parse_crs
+    from terramesh.input.dem import heights_unit, is_points_file, raster_band, source_crs
     from terramesh.input.grid import crop_region, pixel_span
 
     refused = [
@@ -325,8 +325,7 @@ def read_window(plan: TilePlan, i0: int, i1: int, j0: int, j1: int, tile: tuple)
     r_lo = min(plan.row0 + plan.row_step * j0, plan.row0 + plan.row_step * j1)
     with rasterio.open(plan.dem) as ds:
         values, _ = read_band(ds, plan.band, Window(c_lo, r_lo, i1 - i0 + 1, j1 - j0 + 1))
-        unit = ds.units[plan.band - 1] if ds.units else None
-    scale, _ = z_scale(unit, plan.dem, plan.z_unit)  # (plan.z_unit: the unit the driver settled on)
+    scale, _ = z_scale(None, plan.dem, plan.z_unit)  # (plan.z_unit: the unit the driver settled on, from the band or the CRS)
     values = values * scale
     z = values.T  # (cols, rows) as the grid's (x, y)
     if plan.col_step < 0:

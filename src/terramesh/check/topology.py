@@ -281,6 +281,15 @@ def marked(ids: np.ndarray, n: int) -> np.ndarray:
     return np.flatnonzero(seen)
 
 
+def row_faces(rows: np.ndarray) -> np.ndarray:
+    """Oriented faces (k, 3) of rows ``s0, s1, s2, parity`` (the inverse of :func:`face_rows`,
+    up to rotation: an odd row is ``s0, s2, s1``)."""
+    faces = rows[:, :3].copy()
+    odd = rows[:, 3] == 1
+    faces[odd, 1], faces[odd, 2] = rows[odd, 2], rows[odd, 1]
+    return faces
+
+
 def outer_faces(tets: np.ndarray) -> np.ndarray:
     """The faces of exactly one tet, outward for positive tets (TET_FACES order), (k, 3).
 

@@ -42,6 +42,7 @@ from terramesh.check.topology import (
     face_rows,
     marked,
     pair_faces,
+    row_faces,
     row_view,
     surface_topology,
     triangle_edges,
@@ -322,8 +323,7 @@ def _untagged_outer(P: np.ndarray, boundary: np.ndarray) -> dict:
     """:func:`_outer_checks` of a mesh that records no faces: ``rows`` empty (none recorded),
     the topology and the enclosed volume those of its boundary (the census's rows, each face
     as its tet sees it)."""
-    odd = boundary[:, 3] == 1
-    faces = np.column_stack([boundary[:, 0], np.where(odd, boundary[:, 2], boundary[:, 1]), np.where(odd, boundary[:, 1], boundary[:, 2])])
+    faces = row_faces(boundary)
     out = _outer_checks(P, faces, np.zeros(len(faces), np.int32))
     out["rows"] = np.zeros((0, 4), np.int64)
     return out

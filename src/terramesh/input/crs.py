@@ -59,6 +59,26 @@ def crs_label(crs: CRS) -> str:
     return text if text.startswith("+") or len(text) <= 40 else crs.name
 
 
+def can_be_degrees(x_abs: float, y_abs: float) -> bool:
+    """Whether coordinates of largest magnitudes ``x_abs``, ``y_abs`` can be longitudes and
+    latitudes (|x| <= 360, |y| <= 90): past them they are metres declared as degrees."""
+    return x_abs <= 360.0 and y_abs <= 90.0 + 1e-6
+
+
+def horizontal(crs: CRS) -> CRS:
+    """The horizontal part of a compound CRS (``crs`` itself otherwise): heights are metres
+    once read, so a vertical CRS (e.g. NAVD88 height (ftUS)) does not go with the mesh."""
+    if not crs.is_compound:
+        return crs
+    return next((c for c in crs.sub_crs_list if not c.is_vertical), crs)
+
+
+def vertical_unit(crs: CRS) -> str | None:
+    """The unit name (lower case) of a compound CRS's vertical axis, or None without one."""
+    vertical = [c for c in crs.sub_crs_list if c.is_vertical] if crs.is_compound else []
+    return vertical[0].axis_info[0].unit_name.strip().lower() if vertical else None
+
+
 def wrap_longitudes(lon: np.ndarray, centre: float) -> np.ndarray:
     """Longitudes (degrees) moved by whole turns into ``centre`` ± 180."""
     return centre + (lon - centre + 180.0) % 360.0 - 180.0

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +17,7 @@ from affine import Affine
 from pyproj import CRS
 
 from terramesh.errors import InputError
-from terramesh.input.crs import parse_crs, sha256_file
+from terramesh.input.crs import can_be_degrees, horizontal, metre_factor, parse_crs, sha256_file, vertical_unit
 from terramesh.records import readonly
 
 log = logging.getLogger(__name__)
@@ -183,21 +183,10 @@ def heights_unit(band_unit: str | None, path, given: str | None, crs: CRS) -> tu
     return scale, unit
 
 
-def horizontal(crs: CRS) -> CRS:
-    """The horizontal part of a compound CRS (``crs`` itself otherwise): a DEM's heights are
-    metres once read, so its vertical CRS (e.g. NAVD88 height (ftUS)) does not go with the mesh."""
-    if not crs.is_compound:
-        return crs
-    return next((c for c in crs.sub_crs_list if not c.is_vertical), crs)
-
-
 def _crs_z_unit(crs: CRS, path) -> str:
     """The elevations' unit a raster's CRS gives when its band names none ('' for metres)."""
-    vertical = [c for c in crs.sub_crs_list if c.is_vertical] if crs.is_compound else []
-    if vertical:
-        return vertical[0].axis_info[0].unit_name.strip().lower()
-    from terramesh.input.crs import metre_factor
-
+    if (unit := vertical_unit(crs)) is not None:
+        return unit
     if crs.is_projected and abs(metre_factor(crs) - 1.0) > 1e-12:
         horizontal = crs.axis_info[0].unit_name
         raise InputError(
@@ -333,7 +322,7 @@ def _check_units(transform, shape, crs: CRS, path) -> None:
             f"expected a DEM in the metres of {crs.name}, found a {step:.3g} m spacing and coordinates within "
             f"±180 / ±90 in '{path}': they look like longitude/latitude — pass --src-crs EPSG:4326 (or the file's real CRS)"
         )
-    if crs.is_geographic and (max(map(abs, xs)) > 360.0 or max(map(abs, ys)) > 90.0 + 1e-6):
+    if crs.is_geographic and not can_be_degrees(max(map(abs, xs)), max(map(abs, ys))):
         raise InputError(
             f"expected longitudes and latitudes for {crs.name}, found x {min(xs):.6g} .. {max(xs):.6g}, "
             f"y {min(ys):.6g} .. {max(ys):.6g} in '{path}': they look like projected metres — pass the file's real CRS with --src-crs"
@@ -487,15 +476,15 @@ def read_points(path: str | Path, *, src_crs=None, z_unit: str | None = None) ->
     else:
         xyz = _read_table(path)
     crs = source_crs(stored, src_crs, path)
-    if crs.is_geographic and len(xyz) and (np.abs(xyz[:, 0]).max() > 360.0 or np.abs(xyz[:, 1]).max() > 90.0 + 1e-6):
+    if crs.is_geographic and len(xyz) and not can_be_degrees(np.abs(xyz[:, 0]).max(), np.abs(xyz[:, 1]).max()):
         raise InputError(
             f"expected longitudes and latitudes for {crs.name} in '{path}', found x {xyz[:, 0].min():.6g} .. {xyz[:, 0].max():.6g}, "
             f"y {xyz[:, 1].min():.6g} .. {xyz[:, 1].max():.6g}: the columns or the CRS are not what they seem (--src-crs, a header)"
         )
     scale, _ = heights_unit(None, path, z_unit, crs)
     pts = Points(xyz, horizontal(crs), str(path), sha256_file(path))
-    if scale != 1.0:
-        pts = Points(pts.xyz * np.array([1.0, 1.0, scale]), pts.crs, pts.source, pts.sha256)
+    if scale != 1.0:  # (after the record has checked the shape)
+        pts = replace(pts, xyz=pts.xyz * np.array([1.0, 1.0, scale]))
     log.info("read %s: %d control points, CRS %s", path.name, len(pts.xyz), crs.name)
     return pts
 

@@ -4,7 +4,7 @@ A trace is a LineString or MultiLineString in any CRS the file declares; it is r
 the mesh CRS and clipped to the block's rectangle. Each fault carries a name (the attribute
 ``name_field``; a feature without one is named ``feature_<index>``), a dip in
 degrees (``--dip NAME=DEG`` first, else the attribute ``dip_field`` — GEM's ``average_dip`` is
-a number or a ``"(preferred,min,max)"`` string — else vertical, logged), the dip direction
+a number or a ``"(preferred,min,max)"`` string — else vertical, said in one warning), the dip direction
 (the attribute ``dip_dir_field``, degrees or a compass point, else GEM's convention: to the
 right of the trace's direction, right-hand rule) and a depth extent
 (m below the surface; default the whole block). Features sharing a name are one fault of
@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from terramesh.errors import InputError, require
-from terramesh.input.crs import parse_crs, transformer
+from terramesh.input.crs import can_be_degrees, parse_crs, transformer
 
 log = logging.getLogger(__name__)
 
@@ -192,7 +192,7 @@ def read_faults(
     if vertical:  # (a dip filled in: said, once)
         log.warning(
             "%s with no dip in '%s': meshed as vertical (%s); give a dip with --dip NAME=DEG, or --vertical-faults to mesh all so",
-            f"{len(vertical)} fault" + ("" if len(vertical) == 1 else "s"),
+            _features(len(vertical), "fault"),
             dip_field,
             _listed(vertical),
         )
@@ -235,7 +235,7 @@ def _trace_crs(meta: dict, shapes, src_crs, path):
     b = shapely.bounds(shapes)
     with np.errstate(invalid="ignore"):
         x, y = np.nanmax(np.abs(b[:, [0, 2]]), initial=0.0), np.nanmax(np.abs(b[:, [1, 3]]), initial=0.0)
-    not_degrees = x > 360.0 or y > 90.0 + 1e-6
+    not_degrees = not can_be_degrees(x, y)
     default = stored is not None and stored.is_geographic and not_degrees  # (a CRS the coordinates cannot be in)
     if src_crs is not None:
         user = parse_crs(src_crs, "--fault-crs")
@@ -329,8 +329,17 @@ def _in_block(g, tr, box):
     return None
 
 
-def _features(n: int) -> str:
-    return f"{n} fault feature" + ("" if n == 1 else "s")
+def _features(n: int, what: str = "fault feature") -> str:
+    return f"{n} {what}" + ("" if n == 1 else "s")
+
+
+def _pieces(g) -> list:
+    """The LineStrings longer than :data:`SHARED_TOL` of geometry ``g``, merged end to end
+    where they join (what is left of a trace once stretches are taken out of it)."""
+    import shapely
+
+    lines = shapely.line_merge(g, directed=True) if not g.is_empty else g
+    return [p for p in getattr(lines, "geoms", [lines]) if p.geom_type == "LineString" and p.length > SHARED_TOL]
 
 
 def _listed(names: list, most: int = 8) -> str:
@@ -361,9 +370,7 @@ def _off_the_walls(found: dict, bbox) -> dict:
         if on <= SHARED_TOL:
             out[name] = parts
             continue
-        rest = shapely.difference(snapped, ring)
-        lines = shapely.line_merge(rest, directed=True) if not rest.is_empty else rest
-        pieces = [p for p in getattr(lines, "geoms", [lines]) if p.geom_type == "LineString" and p.length > SHARED_TOL]
+        pieces = _pieces(shapely.difference(snapped, ring))
         if not pieces:
             log.warning("fault '%s' runs along the block's walls over its whole trace in the block (%.1f km): dropped", name, on / 1e3)
             continue
@@ -395,8 +402,7 @@ def _shared_kept_once(found: dict) -> dict:
             if shared > SHARED_TOL:
                 g = shapely.difference(snapped, h)
                 shares.append(f"'{other}' ({shared / 1e3:.1f} km)")
-        lines = shapely.line_merge(g, directed=True) if not g.is_empty else g
-        pieces = [p for p in getattr(lines, "geoms", [lines]) if p.geom_type == "LineString" and p.length > SHARED_TOL]
+        pieces = _pieces(g)
         if shares and not pieces:
             log.warning("fault '%s' runs along %s over its whole trace in the block: dropped as a repeat", name, ", ".join(shares))
             continue
