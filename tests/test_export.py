@@ -479,3 +479,9 @@ def test_one_material_is_a_broadcast_and_every_format_writes_it(tmp_path, mesh):
         np.testing.assert_array_equal(ra.materials, rb.materials)
         if suffix in {".vtu", ".msh", ".inp", ".exo", ".xdmf", ".pvtu"} or "materials" in keeps(a):
             np.testing.assert_array_equal(ra.materials, np.ones(mesh.n_tets, np.int32))
+        if suffix == ".vtu":  # (the material_name strings too: byte for byte, under one name)
+            one, two = tmp_path / f"one{k}", tmp_path / f"two{k}"
+            for folder, m in ((one, mesh), (two, full)):
+                folder.mkdir()
+                write_mesh(m, folder / "m.vtu", **opts)
+            assert (one / "m.vtu").read_bytes() == (two / "m.vtu").read_bytes()

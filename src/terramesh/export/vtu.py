@@ -115,7 +115,9 @@ def _cell_strings(name: str, ids: np.ndarray, names: dict, default: str) -> _Arr
     built chunk by chunk from a byte table of the ids present (no Python loop over cells)."""
     ids = np.asarray(ids)
     dense = bool(len(ids)) and ids.min() >= 0 and ids.max() < 1 << 20
-    if dense:  # (a chunk at a time: bincount copies its input to int64, 8 B a cell)
+    if ids.ndim == 1 and len(ids) > 1 and ids.strides == (0,):  # (one id broadcast: records.one_material)
+        keys, counts = ids[:1].astype(np.int64), np.array([len(ids)], np.int64)
+    elif dense:  # (a chunk at a time: bincount copies its input to int64, 8 B a cell)
         top = int(ids.max()) + 1
         counts = sum((np.bincount(ids[lo : lo + _BLOCK], minlength=top) for lo in range(0, len(ids), _BLOCK)), np.zeros(top, np.int64))
         keys = np.flatnonzero(counts)
