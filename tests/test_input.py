@@ -48,6 +48,24 @@ def test_geographic_input_goes_to_utm_of_box_centre(lonlat_tif):
     np.testing.assert_allclose(grid.z, expect, atol=0.05)
 
 
+def test_a_south_up_lonlat_raster_grids_as_its_north_up_twin(tmp_path, lonlat_tif):
+    """The same lon/lat DEM stored south-up (rows from the south edge, a positive row step)
+    is gridded exactly as north-up: at the same native spacing (one pixel east and one
+    north of the centre, whichever way the rows run; the row step taken as it was gave
+    south-up ETOPO2 3288.059 m instead of 3288.068 m, every node 0.4 m off) with the same
+    elevations."""
+    path, lon, lat, Z = lonlat_tif
+    d = lat[0] - lat[1]
+    south = write_raster(
+        tmp_path / "south.tif", Z.astype(np.float32)[::-1].copy(), Affine(d, 0, lon[0] - d / 2, 0, d, lat[-1] - d / 2), "EPSG:4326"
+    )
+    a, b = tm.to_grid(tm.read_dem(path)), tm.to_grid(tm.read_dem(south))
+    assert a.spacing == pytest.approx(b.spacing, rel=1e-12)
+    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(b.y, a.y, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(b.z, a.z, rtol=0, atol=1e-3)
+
+
 def test_explicit_crs_and_degrees_refused(lonlat_tif):
     path, *_ = lonlat_tif
     dem = tm.read_dem(path)
@@ -189,6 +207,39 @@ def _points_csv(tmp_path, header=True, n=400, seed=1):
     lines = (["easting,northing,elevation"] if header else []) + [f"{a},{b},{c}" for a, b, c in zip(x, y, z, strict=True)]
     p.write_text("\n".join(lines) + "\n")
     return p
+
+
+def test_a_gridded_xyz_is_read_as_the_raster_it_is(tmp_path, lonlat_tif, capsys):
+    """Control points on every node of a regular lattice — a gridded XYZ as GDAL or GMT's
+    grd2xyz write it, here shuffled and rounded to six decimals — need no --spacing: they are
+    that raster, meshed through the CLI exactly as its GeoTIFF (points and tets). A lattice
+    with one node missing, or scattered points, still need --spacing."""
+    from terramesh.cli.main import main
+
+    path, lon, lat, Z = lonlat_tif
+    LON, LAT = np.meshgrid(lon, lat)
+    rows = np.column_stack([LON.ravel(), LAT.ravel(), Z.ravel().astype(np.float32)])
+    rows = rows[np.random.default_rng(3).permutation(len(rows))]
+    xyz = tmp_path / "grid.xyz"
+    xyz.write_text("".join(f"{a:.6f} {b:.6f} {c:.3f}\n" for a, b, c in rows))
+    grid = tm.to_grid(tm.read_points(xyz, src_crs="EPSG:4326"))
+    expect = tm.to_grid(tm.read_dem(path))
+    np.testing.assert_allclose(grid.x, expect.x, rtol=0, atol=1e-3)
+    np.testing.assert_allclose(grid.z, expect.z, rtol=0, atol=2e-3)
+    args = ["--bottom", "-3000", "--no-report", "--json", "-q"]
+    assert main(["mesh", str(xyz), "--src-crs", "EPSG:4326", "-o", str(tmp_path / "p.vtu"), *args]) == 0
+    assert main(["mesh", str(path), "-o", str(tmp_path / "r.vtu"), *args]) == 0
+    a, b = tm.read_mesh(tmp_path / "p.vtu"), tm.read_mesh(tmp_path / "r.vtu")
+    np.testing.assert_array_equal(a.tets, b.tets)
+    np.testing.assert_allclose(a.points, b.points, rtol=0, atol=2e-3)
+    capsys.readouterr()
+    gap = tmp_path / "gap.xyz"
+    gap.write_text("".join(f"{a:.6f} {b:.6f} {c:.3f}\n" for a, b, c in rows[1:]))
+    assert main(["mesh", str(gap), "--src-crs", "EPSG:4326", "-o", str(tmp_path / "g.vtu"), *args]) == 2
+    assert "expected --spacing" in capsys.readouterr().err
+    assert not (tmp_path / "g.vtu").exists()
+    with pytest.raises(InputError, match="expected --spacing"):
+        tm.to_grid(tm.read_points(_points_csv(tmp_path), src_crs="EPSG:32638"))
 
 
 def test_control_points_linear_reproduces_a_plane(tmp_path):

@@ -489,6 +489,59 @@ def read_points(path: str | Path, *, src_crs=None, z_unit: str | None = None) ->
     return pts
 
 
+#: How far (a fraction of the step) a control point may lie from its lattice node and still be
+#: read as on it: text rounds coordinates (ETOPO2's 2′ printed to six decimals is 1.5e-5 of
+#: the step off), a scattered set is nowhere near.
+LATTICE_TOL = 1e-3
+
+
+def lattice_dem(pts: Points) -> Dem | None:
+    """The raster that control points are when they are one: every node of a regular
+    lattice — x and y each at one step, each point within :data:`LATTICE_TOL` of the step of
+    its node — exactly once, in any order (a gridded XYZ from GDAL, GMT's ``grd2xyz``, a
+    GEBCO or EMODnet download). None for anything else: scattered points, a lattice with a
+    node missing or repeated (nothing is filled or dropped to make one).
+
+    Returns
+    -------
+    Dem or None
+        North-up, its pixel centres the lattice's nodes, in the points' CRS and metres.
+    """
+    xyz = pts.xyz
+    if len(xyz) < 4:
+        return None
+    nodes = [_lattice_axis(xyz[:, k]) for k in (0, 1)]
+    if any(a is None for a in nodes):
+        return None
+    (ix, nx, x0, dx), (iy, ny, y0, dy) = nodes
+    if nx * ny != len(xyz):
+        return None
+    key = iy * nx + ix
+    if np.count_nonzero(np.bincount(key, minlength=nx * ny)) != nx * ny:  # (a node twice, so another never)
+        return None
+    values = np.empty((ny, nx))
+    values[ny - 1 - iy, ix] = xyz[:, 2]  # (row 0 north)
+    transform = Affine(dx, 0.0, x0 - dx / 2, 0.0, -dy, y0 + dy * (ny - 0.5))
+    return Dem(values, transform, pts.crs, np.zeros(values.shape, bool), pts.source, pts.sha256, {"driver": "control-point lattice"})
+
+
+def _lattice_axis(v: np.ndarray):
+    """(each value's node index, node count, first node, step) when the values ``v`` lie on
+    nodes of one step (to :data:`LATTICE_TOL` of it), every node used; else None."""
+    u = np.unique(v)
+    if len(u) < 2:
+        return None
+    gaps = np.diff(u)
+    # (values of one node, a few ulps or a rounded digit apart, against the step between nodes)
+    new = gaps > 0.5 * gaps.max()
+    n = int(np.count_nonzero(new)) + 1
+    step = (u[-1] - u[0]) / (n - 1)
+    idx = np.rint((v - u[0]) / step).astype(np.int64)
+    if np.max(np.abs(v - (u[0] + step * idx))) > LATTICE_TOL * step or idx.max() != n - 1:
+        return None
+    return idx, n, float(u[0]), float(step)
+
+
 def is_points_file(path: str | Path) -> bool:
     """True when ``path`` is read as control points rather than a raster (by suffix/layout)."""
     path = Path(path)

@@ -18,7 +18,7 @@ from pyproj import CRS
 
 from terramesh.errors import InputError
 from terramesh.input import crs as geo
-from terramesh.input.dem import Dem, Points
+from terramesh.input.dem import Dem, Points, lattice_dem
 from terramesh.records import readonly
 
 log = logging.getLogger(__name__)
@@ -166,13 +166,16 @@ def _nodes(region, spacing: float, max_nodes: int | None = None) -> tuple[np.nda
 
 
 def _native_spacing(dem: Dem, dst: CRS, centre) -> float:
-    """Source pixel size expressed in metres of ``dst`` at ``centre`` (geometric mean of dx, dy)."""
+    """Source pixel size expressed in metres of ``dst`` at ``centre`` (geometric mean of dx, dy):
+    one pixel east and one north of it, whichever way the raster's rows and columns run (a
+    south-up raster's own step is one south: in degrees a slightly different size, and the
+    same DEM stored either way would be gridded at two spacings)."""
     t = dem.transform
     tr = geo.transformer(dem.crs, dst)
     cx, cy = centre
     x0, y0 = tr.transform(cx, cy)
-    x1, y1 = tr.transform(cx + t.a, cy)
-    x2, y2 = tr.transform(cx, cy - t.e)
+    x1, y1 = tr.transform(cx + abs(t.a), cy)
+    x2, y2 = tr.transform(cx, cy + abs(t.e))
     return float(math.sqrt(math.hypot(x1 - x0, y1 - y0) * math.hypot(x2 - x0, y2 - y0)))
 
 
@@ -214,7 +217,9 @@ def to_grid(
         the source's CRS otherwise.
     spacing : float, optional
         Node spacing in metres. Default for rasters: the native pixel spacing (and, when no
-        reprojection is needed, the pixel centres themselves, unresampled). Required for points.
+        reprojection is needed, the pixel centres themselves, unresampled). Required for points,
+        unless they are every node of a regular lattice (a gridded XYZ: read as that raster,
+        :func:`terramesh.input.dem.lattice_dem`).
     fill_nodata : bool
         Fill nodata cells of the raster (GDAL inverse-distance fill) instead of refusing them.
     resampling : str
@@ -237,6 +242,10 @@ def to_grid(
     """
     if spacing is not None and not (float(spacing) > 0 and math.isfinite(float(spacing))):
         raise InputError(f"expected --spacing as a positive number of metres, found {spacing}")
+    if isinstance(source, Points) and spacing is None and (lattice := lattice_dem(source)) is not None:
+        # (a gridded XYZ: the raster it is, its nodes the pixel centres — no spacing to ask for)
+        log.info("control points: every node of a %d x %d lattice, read as the raster they are", *lattice.shape[::-1])
+        source = lattice
     if isinstance(source, Points):
         return _points_to_grid(source, bbox, bbox_crs, crs, spacing, method, max_nodes)
     if resampling not in RESAMPLING:
