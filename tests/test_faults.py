@@ -526,6 +526,37 @@ def test_shapefile_and_geopackage_traces_in_another_crs(block, tmp_path, driver,
     assert np.allclose(alpha.parts[0], lines[0], atol=1e-3)  # back in UTM to the millimetre
 
 
+def test_a_shapefiles_cut_attribute_names_are_read(tmp_path, caplog, monkeypatch):
+    """GEM's Shapefile has ``average_di`` and ``Name``-style fields: a dBase name holds 10
+    characters, so ``average_dip`` is cut. The cut name (and one differing only in case) is
+    read for the attribute asked for, said in the log: the dips are the file's, not 90° with a
+    warning that they are missing."""
+    import logging
+
+    import pyogrio
+    import shapely
+
+    monkeypatch.setattr(logging.getLogger("terramesh"), "propagate", True)
+    monkeypatch.setattr(logging.getLogger("terramesh"), "handlers", [])
+    lines = [[[506_000, 4_212_000], [530_000, 4_220_000]], [[510_000, 4_205_000], [528_000, 4_204_000]]]
+    path = tmp_path / "gem.shp"
+    pyogrio.raw.write(
+        path,
+        np.array([shapely.to_wkb(shapely.LineString(ln)) for ln in lines], dtype=object),
+        [np.array(["Alpha", "Beta"], dtype=object), np.array(["(40,,)", "(65,60,70)"], dtype=object), np.array(["SE", "N"], dtype=object)],
+        ["NAME", "average_dip", "dip_dir"],
+        driver="ESRI Shapefile",
+        geometry_type="LineString",
+        crs="EPSG:32638",
+    )
+    assert "average_di" in list(pyogrio.read_info(path)["fields"])  # (the cut, by GDAL)
+    with caplog.at_level("INFO", logger="terramesh"):
+        faults = read_faults(path, UTM, (500_000, 4_200_000, 540_000, 4_230_000))
+    assert {f.name: f.dip for f in faults} == {"Alpha": 40.0, "Beta": 65.0}
+    assert {f.name: f.dip_direction for f in faults} == {"Alpha": 135.0, "Beta": 0.0}
+    assert "'average_di' read for 'average_dip'" in caplog.text and "no dip" not in caplog.text
+
+
 def test_slope_refinement(block):
     # --slope-size also refines steep ground: more surface nodes, the smaller edges where the
     # DEM is steepest, and the surface still keeps its angles.

@@ -160,6 +160,7 @@ def read_faults(
     fields = list(meta.get("fields", []))
     shapes = shapely.from_wkb(geoms)  # (None where a feature has no geometry)
     file_crs = _trace_crs(meta, shapes, src_crs, path)
+    name_field, dip_field, dip_dir_field = (_field(fields, f, path) for f in (name_field, dip_field, dip_dir_field))
     if name_field not in fields:
         raise InputError(f"expected a name attribute '{name_field}' in '{path}', found attributes {fields}")
     depths = depth if isinstance(depth, dict) else {}
@@ -221,6 +222,33 @@ def _read_layer(path: Path, layer: str | None):
     except Exception as exc:
         raise InputError(f"expected a vector file of fault traces at '{path}', found: {exc}") from None
     return meta, geoms, values
+
+
+#: A dBase field name's most characters: a Shapefile's attributes are cut to them (GEM's
+#: shapefile of the active faults has ``average_di`` for ``average_dip``).
+DBF_NAME_LENGTH = 10
+
+
+def _field(fields: list, wanted: str, path) -> str:
+    """The attribute of ``fields`` that ``wanted`` names: itself, else the one field equal to
+    it but for case, else to its first :data:`DBF_NAME_LENGTH` characters (a Shapefile's
+    cut name; said); ``wanted`` as it is when none is (the caller decides what missing
+    means)."""
+    if wanted in fields:
+        return wanted
+    for key in (wanted.lower(), wanted[:DBF_NAME_LENGTH].lower()):
+        same = [f for f in fields if f.lower() == key]
+        if len(same) == 1:
+            if same[0].lower() != wanted.lower():
+                log.info(
+                    "%s: attribute '%s' read for '%s' (a Shapefile cuts names to %d characters)",
+                    Path(path).name,
+                    same[0],
+                    wanted,
+                    DBF_NAME_LENGTH,
+                )
+            return same[0]
+    return wanted
 
 
 def _trace_crs(meta: dict, shapes, src_crs, path):
