@@ -526,6 +526,7 @@ def test_shapefile_and_geopackage_traces_in_another_crs(block, tmp_path, driver,
     assert np.allclose(alpha.parts[0], lines[0], atol=1e-3)  # back in UTM to the millimetre
 
 
+@pytest.mark.filterwarnings("ignore:Normalized/laundered field name")  # (GDAL cutting it, as meant)
 def test_a_shapefiles_cut_attribute_names_are_read(tmp_path, caplog, monkeypatch):
     """GEM's Shapefile has ``average_di`` and ``Name``-style fields: a dBase name holds 10
     characters, so ``average_dip`` is cut. The cut name (and one differing only in case) is

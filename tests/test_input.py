@@ -131,6 +131,32 @@ def test_corrupt_and_missing_files(tmp_path, utm_tif):
         tm.read_dem(junk)
 
 
+@pytest.mark.parametrize("name,driver", [("plain.png", "PNG"), ("nogeo.tif", "GTiff")])
+def test_a_raster_without_a_geotransform_is_refused_first_and_quietly(tmp_path, capfd, name, driver):
+    """An image with no coordinates (a PNG, a GeoTIFF written without a geotransform) is
+    refused in one line asking to georeference it — before the CRS is asked for (giving one
+    would not help), on one machine and in tiles, nothing written and none of rasterio's
+    NotGeoreferencedWarning (with its source line) on stderr."""
+    import warnings
+
+    import rasterio
+
+    from terramesh.cli.main import main
+
+    path = tmp_path / name
+    with warnings.catch_warnings():  # (rasterio's own, writing it)
+        warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
+        with rasterio.open(path, "w", driver=driver, height=20, width=30, count=1, dtype="uint8") as d:
+            d.write(np.arange(600, dtype=np.uint8).reshape(20, 30), 1)
+    capfd.readouterr()
+    for extra in ([], ["--src-crs", "EPSG:32638"], ["--tiles", "2", "2"]):
+        out = tmp_path / ("m.pvtu" if extra[:1] == ["--tiles"] else "m.vtu")
+        assert main(["mesh", str(path), "-o", str(out), "--no-report", *extra]) == 2
+        err = capfd.readouterr().err
+        assert err.startswith("terramesh: error: expected georeferenced pixels") and err.count("\n") == 1, err
+        assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+
+
 def test_esri_ascii_and_srtm_hgt_through_gdal(tmp_path, utm_tif):
     path, xc, yc, Z = utm_tif
     asc = write_raster(tmp_path / "dem.asc", Z, Affine(100, 0, 500_000, 0, -100, 4_200_000), "EPSG:32638", driver="AAIGrid")

@@ -165,11 +165,10 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     """Check the run can be tiled and lay out the tiles: from the DEM's header alone when its
     pixel centres are the grid (a projected DEM, no --spacing, --crs of another CRS or
     --fill-nodata), else from the grid the driver makes once (:func:`_warped_plan`)."""
-    import rasterio
     from rasterio.errors import RasterioError
 
     from terramesh.input.crs import horizontal, parse_crs
-    from terramesh.input.dem import heights_unit, is_points_file, raster_band, source_crs
+    from terramesh.input.dem import georeferenced, heights_unit, is_points_file, open_raster, raster_band, source_crs
     from terramesh.input.grid import crop_region, pixel_span
 
     refused = [
@@ -192,7 +191,8 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     if not path.is_file():
         raise InputError(f"expected a DEM file, found nothing at '{path}'")
     try:
-        with rasterio.open(path) as ds:
+        with open_raster(path) as ds:
+            georeferenced(ds.transform, path)
             transform, rows, cols = ds.transform, ds.height, ds.width
             crs = source_crs(ds.crs, config.src_crs, path)
             band = raster_band(ds.count, config.band, path)

@@ -216,6 +216,30 @@ def raster_band(count: int, band: int | None, path) -> int:
     return band
 
 
+def open_raster(path):
+    """``rasterio.open(path)`` with its NotGeoreferencedWarning silenced: a raster without a
+    geotransform is refused in one line (:func:`georeferenced`), not with rasterio's warning
+    and its source line on the user's terminal first."""
+    import warnings
+
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        return rasterio.open(path)
+
+
+def georeferenced(transform: Affine, path) -> None:
+    """Refuse a raster whose pixels have no place (GDAL's identity geotransform: a plain
+    image, a GeoTIFF written without one)."""
+    if transform.is_identity:
+        raise InputError(
+            f"expected georeferenced pixels in '{path}', found no geotransform (an image without coordinates); "
+            "georeference it first (gdal_translate -a_ullr / -a_srs, or a world file)"
+        )
+
+
 def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit: str | None = None) -> Dem:
     """Read a DEM raster.
 
@@ -255,11 +279,11 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
             "as (n, 3) control points (use read_points / a points file), a gridded DEM needs a "
             ".npz with x, y, z arrays"
         )
-    import rasterio
     from rasterio.errors import RasterioError
 
     try:
-        with rasterio.open(path) as ds:
+        with open_raster(path) as ds:
+            georeferenced(ds.transform, path)  # (before the CRS: one the user gave would not help)
             band = raster_band(ds.count, band, path)
             values, mask = read_band(ds, band)
             transform = ds.transform
@@ -272,8 +296,6 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
     crs = horizontal(crs)
     values = values * scale
     meta["z_unit"] = unit
-    if transform.is_identity:
-        raise InputError(f"expected georeferenced pixels in '{path}', found no geotransform")
     _check_units(transform, values.shape, crs, path)
     _check_relief(values, transform, crs, path, unit)
     dem = Dem(values, transform, crs, mask, str(path), sha256_file(path), meta)
