@@ -570,3 +570,51 @@ def test_a_pvtu_too_big_to_assemble_here_is_refused_before_reading(tmp_path, fau
     assert main(["check", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"'p.pvtu' of {faulted_layers.n_tets:,} tets" in err[0] and "this machine can assemble" in err[0], err
+
+
+def _gmsh_box(path: Path, names) -> Path:
+    """A 2 x 1.5 x 1 km box meshed by gmsh itself, each side its own physical surface
+    (``names(side, entity)`` -> (tag, name)) and the volume physical 40 'rock'."""
+    gmsh = pytest.importorskip("gmsh")
+    gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.occ.addBox(0, 0, -1000, 2000, 1500, 1000)
+        gmsh.model.occ.synchronize()
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 250)
+        gmsh.model.addPhysicalGroup(3, [1], tag=40, name="rock")
+        for _, t in gmsh.model.getEntities(2):
+            x0, y0, z0, x1, y1, z1 = gmsh.model.getBoundingBox(2, t)
+            side = (
+                ("top" if z0 > -500 else "bottom")
+                if z1 - z0 < 1e-6
+                else ("west" if x0 < 1000 else "east")
+                if x1 - x0 < 1e-6
+                else ("south" if y0 < 700 else "north")
+            )
+            tag, name = names(side, t)
+            gmsh.model.addPhysicalGroup(2, [t], tag=tag, name=name)
+        gmsh.model.mesh.generate(3)
+        gmsh.write(str(path))
+    finally:
+        gmsh.finalize()
+    return path
+
+
+def test_a_gmsh_block_is_checked_by_its_tags_names_not_their_numbers(tmp_path, capsys):
+    """A block gmsh meshed, its sides physical surfaces named top/bottom/west/... but numbered
+    its own way (11-16), is VALID for `terramesh check`: faces are found by the names the file
+    gives (it was INVALID — walls, volume identity and tags looked up as ids 1-6). Numbered
+    2-7 and named s1..s6, none is taken for a wall (it said 'bottom spans -1000..0')."""
+    from terramesh.cli.main import main
+
+    named = _gmsh_box(tmp_path / "named.msh", lambda side, t: (10 + t, side))
+    assert main(["check", str(named), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["valid"] and rep["checks"]["walls_planar"] and rep["checks"]["volume_identity"]
+    other = _gmsh_box(tmp_path / "other.msh", lambda side, t: (1 + t, f"s{t}"))
+    assert main(["check", str(other), "--json"]) == 1
+    rep = json.loads(capsys.readouterr().out)
+    walls = rep["details"]["walls_planar"]["value"]
+    assert walls == [f"no {w} faces" for w in ("bottom", "west", "east", "south", "north")]
+    assert rep["details"]["tags_named"]["value"] == ["top", "bottom", "west", "east", "south", "north"]

@@ -49,11 +49,13 @@ from terramesh.check.topology import (
 )
 from terramesh.compiled import argsort, ids, sort
 from terramesh.compiled import threads as threads_of_kernels
-from terramesh.records import TAG_IDS, TAGS, TetMesh
+from terramesh.records import TAGS, TetMesh
 from terramesh.resources import release_freed_memory
 
 log = logging.getLogger(__name__)
 
+#: The tags every block has (by name: ``tags_named``, the walls, the top under which the volume is exact).
+STANDARD_TAGS = ("top", "bottom", "west", "east", "south", "north")
 VOLUME_RTOL = 1e-12
 #: Most bytes per tet the validation allocates beyond the mesh (the face census's key ranges,
 #: 4 B/tet, its bucket offsets and boundary rows; the quality pass's blocks are fixed, 10 MB a kernel thread).
@@ -163,14 +165,16 @@ def validate(
     # workers, one a core) keeps that order: the side thread there would take a core another
     # worker holds. The checks keep their order in the report.
     nodes = functools.partial(_node_checks, P, T, _split_nodes(mesh) if split else None)
-    dem = functools.partial(_top_on_dem, P, faces[ftags == TAG_IDS["top"]], grid) if grid is not None else None
+    # (faces by the names the mesh gives its tags: a mesh from elsewhere numbers them its own way)
+    named = {t: mesh.tag_ids.get(t) for t in STANDARD_TAGS}
+    dem = functools.partial(_top_on_dem, P, _tagged(faces, ftags, named["top"]), grid) if grid is not None else None
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="terramesh-check") as side:
         first = {}
         if threads_of_kernels() > 1:
             first["nodes"] = side.submit(nodes)
             first["dem"] = side.submit(dem) if dem is not None else None
             first["shell"] = side.submit(_versus_shell, P, _shell_faces(mesh, faces, ftags), shell) if shell is not None else None
-            first["outer"] = side.submit(_outer_checks, P, faces, ftags)
+            first["outer"] = side.submit(_outer_checks, P, faces, ftags, named)
         qstats = mesh_quality(P, T, keep_worst, materials=mesh.materials if several else None) if quality else None
         vol, vmin, nonpos = (qstats.volume, qstats.volume_min, qstats.n_nonpositive) if quality else total_volume(P, T)
         summary = functools.partial(_quality_stats, mesh, qstats, several) if quality else None
@@ -179,13 +183,13 @@ def validate(
         checks = {"positive_volumes": Check(nonpos == 0, vmin, f"{nonpos} of {len(T)} tets with volume <= 0 (smallest {vmin:.6g} m³)")}
         checks.update(first["nodes"].result() if first else nodes())
         release_freed_memory()  # (the quality blocks' and hashes' temporaries, before the census's)
-        census, on_outer = _census(T, P, faces, ftags, first.get("outer"))
+        census, on_outer = _census(T, P, faces, ftags, first.get("outer"), named)
         release_freed_memory()  # (its keys and offsets, ~3 B/tet glibc would keep under the checks' own)
         # Recorded faces split into outer ones (a face of one tet) and internal ones (two tets).
         internal = census.query_counts >= 2
         outer_faces, outer_tags = (faces[~internal], ftags[~internal]) if internal.any() else (faces, ftags)  # (no copy without)
         again = bool(internal.any())  # (the guess of the checks started on every recorded face: wrong)
-        on_outer = _again(side, on_outer, again, _outer_checks, P, outer_faces, outer_tags)
+        on_outer = _again(side, on_outer, again, _outer_checks, P, outer_faces, outer_tags, named)
         # Nothing recorded (a format that keeps no tags, a mesh from elsewhere): the boundary's
         # closure and the enclosed volume are read off the census's own boundary;
         # boundary_tagged, the walls and the tags still say what is missing.
@@ -199,9 +203,13 @@ def validate(
         if several or material_volumes:
             vols = qstats.mat_volume if quality and several else None
             later.update(_material_checks(mesh, faces, ftags, material_volumes, vols))
-        stats = {"nodes": int(len(P)), "tets": int(len(T)), "volume": vol, "boundary_faces": int(len(faces))}
-        if summary is not None:
-            stats.update(summary())
+        stats = {
+            "nodes": int(len(P)),
+            "tets": int(len(T)),
+            "volume": vol,
+            "boundary_faces": int(len(faces)),
+            **(summary() if summary else {}),
+        }
         checks.update(on_census.result())
         checks.update(later)
         if shell is not None:
@@ -232,7 +240,7 @@ def _done(value) -> Future:
     return f
 
 
-def _census(T: np.ndarray, P: np.ndarray, faces: np.ndarray, tags: np.ndarray, on_outer: Future | None):
+def _census(T: np.ndarray, P: np.ndarray, faces: np.ndarray, tags: np.ndarray, on_outer: Future | None, named: dict):
     """The face census with each recorded face's count in the tets (an internal one, a
     horizon's or a fault's, in two), and the future of :func:`_outer_checks` on every recorded
     face (``on_outer``, or made here when it is needed and there is none).
@@ -245,7 +253,7 @@ def _census(T: np.ndarray, P: np.ndarray, faces: np.ndarray, tags: np.ndarray, o
     if not len(tags) or (int(tags.min()) >= min(TAGS) and int(tags.max()) <= max(TAGS)):
         census = face_census(T, len(P), expect=len(faces))
         if on_outer is None:  # (one thread: here, in order)
-            on_outer = _done(_outer_checks(P, faces, tags))
+            on_outer = _done(_outer_checks(P, faces, tags, named))
         if np.array_equal(on_outer.result()["rows"], census.boundary):
             return replace(census, query_counts=np.ones(len(faces), np.int64)), on_outer
     return face_census(T, len(P), query=faces), on_outer
@@ -310,11 +318,11 @@ def _quality_stats(mesh: TetMesh, qstats, several: bool) -> dict:
     return out
 
 
-def _outer_checks(P: np.ndarray, faces: np.ndarray, tags: np.ndarray) -> dict:
+def _outer_checks(P: np.ndarray, faces: np.ndarray, tags: np.ndarray, named: dict) -> dict:
     """What the outer faces decide alone: ``rows`` (:func:`face_rows`, to compare with the
     census's boundary), ``topology`` (:func:`surface_topology`), ``enclosed`` (their volume,
     m³), ``walls`` (the ``walls_planar`` check) and ``z_bottom`` (m, or None)."""
-    walls, z_bottom = _walls(P, faces, tags)
+    walls, z_bottom = _walls(P, faces, tags, named)
     topology = surface_topology(faces) if len(faces) else (0, 1, 0)
     return {"rows": face_rows(faces), "topology": topology, "enclosed": enclosed_volume(P, faces), "walls": walls, "z_bottom": z_bottom}
 
@@ -324,7 +332,7 @@ def _untagged_outer(P: np.ndarray, boundary: np.ndarray) -> dict:
     the topology and the enclosed volume those of its boundary (the census's rows, each face
     as its tet sees it)."""
     faces = row_faces(boundary)
-    out = _outer_checks(P, faces, np.zeros(len(faces), np.int32))
+    out = _outer_checks(P, faces, np.zeros(len(faces), np.int32), {})
     out["rows"] = np.zeros((0, 4), np.int64)
     return out
 
@@ -391,7 +399,7 @@ def _volume_identity(mesh: TetMesh, vol: float, z_bottom: float | None, shell) -
         z_bottom = shell.layering.z_bottom
         src = "shell's top surface"
     else:
-        top_tri = mesh.boundary_faces[mesh.face_tags == TAG_IDS["top"]]
+        top_tri = _tagged(mesh.boundary_faces, mesh.face_tags, mesh.tag_ids.get("top"))
         top_pts = mesh.points
         src = "mesh's top faces"
     if not len(top_tri) or z_bottom is None:  # (an untagged mesh: nothing to integrate under)
@@ -471,7 +479,7 @@ def _unbalanced_edges(faces: np.ndarray) -> int:
 def _tags_named(mesh: TetMesh) -> Check:
     present = set(np.unique(mesh.face_tags).tolist())
     unnamed = sorted(present - set(mesh.tag_names))
-    missing = [t for t in ("top", "bottom", "west", "east", "south", "north") if TAG_IDS[t] not in present]
+    missing = [t for t in STANDARD_TAGS if mesh.tag_ids.get(t) not in present]
     return Check(not unnamed and not missing, missing, f"unnamed tag ids {unnamed}; missing standard tags {missing}")
 
 
@@ -501,11 +509,19 @@ def _duplicate_nodes(P: np.ndarray) -> int:
     return int(np.count_nonzero(np.all(s[1:] == s[:-1], axis=1)))
 
 
-def _walls(P, faces, tags):
+def _tagged(faces: np.ndarray, tags: np.ndarray, tag: int | None) -> np.ndarray:
+    """The faces of tag id ``tag`` (none for None: a name the mesh does not have)."""
+    return faces[tags == tag] if tag is not None else faces[:0]
+
+
+def _walls(P, faces, tags, named: dict):
+    """The ``walls_planar`` check and the bottom's z (or None): the faces the mesh names
+    ``bottom`` at one z, ``west``/``east`` at one x, ``south``/``north`` at one y (``named``:
+    name -> tag id or None)."""
     z_bottom = None
     problems = []
     for name, axis in (("bottom", 2), ("west", 0), ("east", 0), ("south", 1), ("north", 1)):
-        f = faces[tags == TAG_IDS[name]]
+        f = _tagged(faces, tags, named.get(name))
         if len(f) == 0:
             problems.append(f"no {name} faces")
             continue

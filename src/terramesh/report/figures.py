@@ -29,7 +29,7 @@ import numpy as np
 from terramesh.check.topology import triangle_edges
 from terramesh.errors import InputError
 from terramesh.input.crs import crs_label, wrap_longitudes
-from terramesh.records import TAG_IDS, TetMesh
+from terramesh.records import TetMesh
 from terramesh.report.section import section_faults, section_polygons
 from terramesh.report.view import PlanView
 
@@ -282,7 +282,7 @@ def figure_block(mesh: TetMesh, view: PlanView, path: Path, title: str, exaggera
     ax.add_collection3d(Poly3DCollection(quads, facecolors=colours, edgecolors="none", linewidths=0))
     Pk = P / 1e3
     for name, color in (("south", "0.78"), ("east", "0.62")):
-        F = mesh.boundary_faces[mesh.face_tags == TAG_IDS[name]]
+        F = mesh.boundary_faces[mesh.face_tags == mesh.tag_ids.get(name, -1)]  # (by name: a mesh from elsewhere numbers its own)
         if not len(F):  # an untagged mesh: no walls to show
             continue
         ax.add_collection3d(Poly3DCollection(Pk[F], facecolors=color, edgecolors="none", alpha=1.0))
@@ -460,7 +460,7 @@ def figure_stress_map(
     ``azimuth`` (per node, degrees from north, NaN off the surface), its direction as ticks
     at up to ~600 surface nodes."""
     plt = _plt()
-    top_sel = np.flatnonzero(mesh.face_tags == TAG_IDS["top"])
+    top_sel = np.flatnonzero(mesh.face_tags == mesh.tag_ids.get("top", -1))
     if not len(top_sel):
         raise InputError("expected 'top' faces carrying the surface-parallel stress, found none")
     v = surface_min[top_sel] / 1e6

@@ -10,7 +10,7 @@ import numpy as np
 
 from terramesh.check.topology import outer_faces, triangle_edges
 from terramesh.errors import InputError
-from terramesh.records import FAULT_TAG_BASE, TAG_IDS, TetMesh
+from terramesh.records import FAULT_TAG_BASE, TetMesh
 
 log = logging.getLogger(__name__)
 
@@ -18,8 +18,7 @@ log = logging.getLogger(__name__)
 def top_faces(mesh: TetMesh):
     """The ``top`` faces; for a mesh without tags (e.g. from another mesher), its outer faces
     facing upwards (outward normal within 78° of +z)."""
-    tid = TAG_IDS["top"]
-    top = mesh.boundary_faces[mesh.face_tags == tid]
+    top = mesh.boundary_faces[mesh.face_tags == mesh.tag_ids.get("top", -1)]  # (by name, as the file gives it)
     if len(top):
         return top
     outer = outer_faces(mesh.tets)
