@@ -157,6 +157,54 @@ def test_a_raster_without_a_geotransform_is_refused_first_and_quietly(tmp_path, 
         assert sorted(p.name for p in tmp_path.iterdir()) == [name]
 
 
+def test_a_netcdf_of_several_variables_and_gdal_names_of_one_raster(tmp_path, lonlat_tif, capsys):
+    """A netCDF of two variables opened whole has no band: refused naming its subdatasets
+    (it said 'no geotransform'). A subdataset name (``NETCDF:"f.nc":z``, also in a TOML file,
+    relative to it) and a ``/vsizip/`` path are DEMs like any file — meshed exactly as the
+    GeoTIFF of the same elevations, the provenance hashing the file on disk."""
+    import zipfile
+
+    from scipy.io import netcdf_file
+
+    from terramesh.cli.main import main
+    from terramesh.input.crs import sha256_file
+
+    path, lon, lat, Z = lonlat_tif
+    nc = tmp_path / "two.nc"
+    f = netcdf_file(nc, "w")
+    f.createDimension("lat", len(lat))
+    f.createDimension("lon", len(lon))
+    f.createVariable("lat", "d", ("lat",))[:] = lat[::-1]
+    f.createVariable("lon", "d", ("lon",))[:] = lon
+    f.createVariable("z", "f", ("lat", "lon"))[:] = Z.astype(np.float32)[::-1]
+    f.createVariable("mask", "f", ("lat", "lon"))[:] = 1.0
+    f.close()
+    args = ["--bottom", "-3000", "--src-crs", "EPSG:4326", "--no-report", "--json", "-q"]
+    assert main(["mesh", str(nc), "-o", str(tmp_path / "a.vtu"), *args]) == 2
+    err = capsys.readouterr().err
+    assert "found a container of 2 rasters" in err and f"netcdf:{nc}:z" in err.lower() and not (tmp_path / "a.vtu").exists()
+    assert main(["mesh", str(path), "-o", str(tmp_path / "ref.vtu"), *args[:2], "--no-report", "--json", "-q"]) == 0
+    ref = tm.read_mesh(tmp_path / "ref.vtu")
+    toml = tmp_path / "run.toml"
+    toml.write_text('dem = \'NETCDF:"two.nc":z\'\nsrc_crs = "EPSG:4326"\nbottom = -3000.0\n')
+    with zipfile.ZipFile(tmp_path / "dem.zip", "w") as z:
+        z.write(path, "ll.tif")
+    for k, run in enumerate(
+        [
+            [f'NETCDF:"{nc}":z', *args],
+            ["--config", str(toml), "--no-report", "--json", "-q"],
+            [f"/vsizip/{tmp_path}/dem.zip/ll.tif", *args[:2], "--no-report", "--json", "-q"],
+        ]
+    ):
+        out = tmp_path / f"m{k}.vtu"
+        assert main(["mesh", *run[:1], "-o", str(out), *run[1:]] if run[0] != "--config" else ["mesh", *run, "-o", str(out)]) == 0
+        capsys.readouterr()
+        m = tm.read_mesh(out)
+        np.testing.assert_array_equal(m.tets, ref.tets)
+        np.testing.assert_allclose(m.points, ref.points, rtol=0, atol=1e-6)
+        assert m.meta["source_sha256"] == sha256_file(nc if k < 2 else tmp_path / "dem.zip")
+
+
 def test_esri_ascii_and_srtm_hgt_through_gdal(tmp_path, utm_tif):
     path, xc, yc, Z = utm_tif
     asc = write_raster(tmp_path / "dem.asc", Z, Affine(100, 0, 500_000, 0, -100, 4_200_000), "EPSG:32638", driver="AAIGrid")

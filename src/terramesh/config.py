@@ -233,9 +233,12 @@ def _read_mesh_toml(path: Path) -> dict:
     for key, value in data.items():
         _check_type(key, value, path)
     here = path.resolve().parent
-    for key in ("dem", "faults"):
-        if isinstance(data.get(key), str) and not Path(data[key]).is_absolute():
-            data[key] = str(here / data[key])
+    if isinstance(data.get("dem"), str):  # (a subdataset or /vsi name: its file part)
+        from terramesh.input.dem import raster_name_in
+
+        data["dem"] = raster_name_in(data["dem"], here)
+    if isinstance(data.get("faults"), str) and not Path(data["faults"]).is_absolute():
+        data["faults"] = str(here / data["faults"])
     if "layer" in data:
         data["layer"] = parse_layers(data["layer"], base_dir=here) or None
     if "output" in data:

@@ -168,7 +168,16 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
     from rasterio.errors import RasterioError
 
     from terramesh.input.crs import horizontal, parse_crs
-    from terramesh.input.dem import georeferenced, heights_unit, is_points_file, open_raster, raster_band, source_crs
+    from terramesh.input.dem import (
+        contained,
+        georeferenced,
+        heights_unit,
+        is_points_file,
+        open_raster,
+        raster_band,
+        raster_file,
+        source_crs,
+    )
     from terramesh.input.grid import crop_region, pixel_span
 
     refused = [
@@ -188,10 +197,11 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
 
     resolve_lattice(config)  # (the lattice's own option checks, as on one machine)
     path = Path(config.dem or "")
-    if not path.is_file():
+    if raster_file(config.dem or "") is None:
         raise InputError(f"expected a DEM file, found nothing at '{path}'")
     try:
-        with open_raster(path) as ds:
+        with open_raster(str(config.dem)) as ds:
+            contained(ds, path)
             georeferenced(ds.transform, path)
             transform, rows, cols = ds.transform, ds.height, ds.width
             crs = source_crs(ds.crs, config.src_crs, path)
@@ -831,12 +841,13 @@ def _checks(plan: TilePlan, results: list) -> dict:
 def _provenance(config, plan: TilePlan, layering, zmin: float, zmax: float) -> dict:
     from terramesh._version import __version__
     from terramesh.input.crs import sha256_file
+    from terramesh.input.dem import raster_file
 
     nx, ny = plan.shape
     return {
         "terramesh_version": __version__,
         "source": str(config.dem),
-        "source_sha256": sha256_file(config.dem),
+        "source_sha256": sha256_file(raster_file(config.dem)),
         "parameters": config.to_dict(),
         "grid": {
             "nx": nx,

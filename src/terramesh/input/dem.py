@@ -216,6 +216,47 @@ def raster_band(count: int, band: int | None, path) -> int:
     return band
 
 
+#: A GDAL subdataset name — ``DRIVER:"file":part`` or ``DRIVER:file:part`` — one variable of a
+#: netCDF (``NETCDF:"etopo.nc":z``), one dataset of an HDF5 file.
+_SUBDATASET = re.compile(r'^(?P<driver>[A-Za-z][A-Za-z0-9_]*):(?P<q>"?)(?P<file>.+?)(?P=q):(?P<part>[^:"]+)$')
+#: GDAL's virtual file systems whose next path component names a file on disk.
+_VSI = ("/vsizip/", "/vsigzip/", "/vsitar/")
+
+
+def raster_file(name: str | Path) -> Path | None:
+    """The file on disk a raster name refers to (for its existence and its SHA-256): the path
+    itself, the file of a GDAL subdataset name (``NETCDF:"etopo.nc":z``) or of a ``/vsizip/``,
+    ``/vsigzip/``, ``/vsitar/`` path (``/vsizip/srtm.zip/N38E046.hgt``); None when there is
+    none."""
+    if Path(name).is_file():
+        return Path(name)
+    s = str(name)
+    m = _SUBDATASET.match(s)
+    if m and Path(m["file"]).is_file():
+        return Path(m["file"])
+    for v in _VSI:
+        if s.startswith(v):
+            parts = s[len(v) :].split("/")
+            for k in range(1, len(parts) + 1):
+                head = "/".join(parts[:k]) or "/"
+                if Path(head).is_file():
+                    return Path(head)
+    return None
+
+
+def raster_name_in(name: str, folder: Path) -> str:
+    """``name`` (a path, a subdataset name or a ``/vsi`` path) with its file relative to
+    ``folder`` (a TOML file's) when it is relative."""
+    m = _SUBDATASET.match(name)
+    if m and not Path(name).exists() and not Path(m["file"]).is_absolute():
+        return f'{m["driver"]}:"{folder / m["file"]}":{m["part"]}'
+    for v in _VSI:
+        if name.startswith(v):
+            rest = name[len(v) :]
+            return name if rest.startswith("/") else v + str(folder / rest)
+    return name if Path(name).is_absolute() else str(folder / name)
+
+
 def open_raster(path):
     """``rasterio.open(path)`` with its NotGeoreferencedWarning silenced: a raster without a
     geotransform is refused in one line (:func:`georeferenced`), not with rasterio's warning
@@ -228,6 +269,18 @@ def open_raster(path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NotGeoreferencedWarning)
         return rasterio.open(path)
+
+
+def contained(ds, path) -> None:
+    """Refuse a container of rasters (a netCDF of several variables, an HDF5 file) opened
+    whole: it has no band of its own; the message names its subdatasets, one of which is the
+    DEM to pass."""
+    if ds.count == 0 and ds.subdatasets:
+        names = ", ".join(ds.subdatasets[:8]) + (", ..." if len(ds.subdatasets) > 8 else "")
+        raise InputError(
+            f"expected a raster of elevations at '{path}', found a container of {len(ds.subdatasets)} rasters ({names}): "
+            "pass the one that holds the elevations as the DEM, e.g. " + ds.subdatasets[0]
+        )
 
 
 def georeferenced(transform: Affine, path) -> None:
@@ -268,8 +321,9 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
     InputError
         Missing or unreadable file, unknown CRS, unsupported layout.
     """
-    path = Path(path)
-    if not path.is_file():
+    name, path = str(path), Path(path)
+    file = raster_file(name)
+    if file is None:
         raise InputError(f"expected a DEM file, found {'a folder' if path.is_dir() else 'nothing'} at '{path}'")
     if path.suffix.lower() == ".npz":
         return _read_npz(path, src_crs, z_unit)
@@ -282,7 +336,8 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
     from rasterio.errors import RasterioError
 
     try:
-        with open_raster(path) as ds:
+        with open_raster(name) as ds:
+            contained(ds, path)
             georeferenced(ds.transform, path)  # (before the CRS: one the user gave would not help)
             band = raster_band(ds.count, band, path)
             values, mask = read_band(ds, band)
@@ -298,7 +353,7 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
     meta["z_unit"] = unit
     _check_units(transform, values.shape, crs, path)
     _check_relief(values, transform, crs, path, unit)
-    dem = Dem(values, transform, crs, mask, str(path), sha256_file(path), meta)
+    dem = Dem(values, transform, crs, mask, name, sha256_file(file), meta)
     log.info("read %s: %d x %d %s, CRS %s", path.name, *dem.shape, meta["driver"], crs.name)
     return dem
 

@@ -193,14 +193,14 @@ def parse_layers(items, base_dir: Path | None = None) -> tuple[LayerSpec, ...]:
 def sample_base(base: Base, grid, name: str) -> np.ndarray | float:
     """The base's raw values on the grid: an (nx, ny) array for files, the number otherwise
     (elevation m, depth m, or constant thickness m, per ``base.kind``)."""
-    from terramesh.input.dem import SeveralBands, read_dem, read_points
+    from terramesh.input.dem import SeveralBands, raster_file, read_dem, read_points
     from terramesh.input.grid import sample_onto
 
     if not base.is_file:
         return float(base.value)
     what = f"the base of layer '{name}' ({base.kind})"
     path = Path(base.value)
-    if not path.is_file():
+    if (raster_file(base.value) if base.kind != "points" else path if path.is_file() else None) is None:
         raise InputError(f"expected {what} at '{path}', found nothing")
     reader = read_points if base.kind == "points" else read_dem
     try:
