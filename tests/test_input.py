@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import re
+
 import numpy as np
 import pytest
 from affine import Affine
@@ -64,6 +67,51 @@ def test_a_south_up_lonlat_raster_grids_as_its_north_up_twin(tmp_path, lonlat_ti
     np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-6)
     np.testing.assert_allclose(b.y, a.y, rtol=0, atol=1e-6)
     np.testing.assert_allclose(b.z, a.z, rtol=0, atol=1e-3)
+
+
+@pytest.mark.parametrize("turn", [10.0, 29.0, 45.0])
+def test_the_largest_rectangle_inside_a_turned_box(turn):
+    """The largest axis-aligned rectangle inside a 2.1 x 1 rectangle turned by ``turn``
+    degrees, against the closed form (two regimes: a short side against both long ones, or
+    the corners of the rectangle on all four sides), to the cuts' sampling: inside it, and
+    within 1.5 % of the optimum's area."""
+    import math
+
+    import shapely
+
+    from terramesh.input.crs import largest_inner_rectangle
+
+    w, h, a = 2.1, 1.0, math.radians(turn)
+    sa, ca = math.sin(a), math.cos(a)
+    poly = shapely.affinity.rotate(shapely.box(-w / 2, -h / 2, w / 2, h / 2), turn, origin=(0, 0))
+    if h <= 2 * sa * ca * w or abs(sa - ca) < 1e-10:
+        wr, hr = 0.5 * h / sa, 0.5 * h / ca
+    else:
+        wr, hr = (w * ca - h * sa) / (ca * ca - sa * sa), (h * ca - w * sa) / (ca * ca - sa * sa)
+    r = largest_inner_rectangle(poly)
+    assert poly.contains(shapely.box(*r))
+    assert (r[2] - r[0]) * (r[3] - r[1]) == pytest.approx(wr * hr, rel=0.015)
+
+
+def test_a_box_turned_in_the_mesh_crs_is_meshed_inside_it_and_said(tmp_path, lonlat_tif, capsys):
+    """A lon/lat box meshed in a CRS made for elsewhere (Europe's Lambert conic, 36° of
+    longitude from its central meridian: the box turned ~29°) was refused as 'degenerate';
+    it is meshed over the largest rectangle inside the box, with a warning giving the turn
+    and the share of the box, every node inside it."""
+    from pyproj import Transformer
+
+    from terramesh.cli.main import main
+
+    path, lon, lat, Z = lonlat_tif
+    out = tmp_path / "m.vtu"
+    assert main(["mesh", str(path), "--crs", "ESRI:102014", "--bottom", "-3000", "-o", str(out), "--no-report", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["valid"]
+    said = re.search(r"the box is turned (\d+)° in Europe_Lambert_Conformal_Conic: .* (\d+) % of its area", captured.err)
+    assert said and 25 <= int(said[1]) <= 33 and 20 <= int(said[2]) <= 60, captured.err
+    m = tm.read_mesh(out)
+    lo, la = Transformer.from_crs("ESRI:102014", "EPSG:4326", always_xy=True).transform(m.points[:, 0], m.points[:, 1])
+    assert lo.min() >= lon[0] and lo.max() <= lon[-1] and la.min() >= lat[-1] and la.max() <= lat[0]
 
 
 def test_explicit_crs_and_degrees_refused(lonlat_tif):

@@ -9,6 +9,7 @@ Every CRS handed around inside terramesh is a :class:`pyproj.CRS`; axis order is
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 from pathlib import Path
 
@@ -17,6 +18,8 @@ from pyproj import CRS, Transformer
 from pyproj.exceptions import CRSError
 
 from terramesh.errors import InputError
+
+log = logging.getLogger(__name__)
 
 BBox = tuple[float, float, float, float]  # (west, south, east, north) = (xmin, ymin, xmax, ymax)
 
@@ -201,12 +204,14 @@ def box_outline(bbox: BBox, n: int = 101) -> np.ndarray:
     return np.vstack([south, east, north, west])
 
 
-def inner_bbox(bbox: BBox, src: CRS, dst: CRS) -> BBox:
+def inner_bbox(bbox: BBox, src: CRS, dst: CRS, say: bool = True) -> BBox:
     """The largest axis-aligned box in ``dst`` whose edges stay inside the image of ``bbox``.
 
     A lon/lat box becomes a curved quadrilateral in UTM; meshing its enclosing rectangle would
     need data from outside the box, so the mesh covers the inner rectangle instead: the
-    innermost x of the west edge, the innermost y of the south edge, and so on.
+    innermost x of the west edge, the innermost y of the south edge, and so on — or, where
+    that keeps under :data:`INNER_FRACTION` of the box (turned in ``dst``), the largest
+    rectangle inside it (:func:`largest_inner_rectangle`), warned unless ``say`` is False.
     """
     if src == dst:
         return tuple(float(v) for v in bbox)
@@ -218,9 +223,69 @@ def inner_bbox(bbox: BBox, src: CRS, dst: CRS) -> BBox:
         raise InputError(f"the box {bbox} cannot be projected to '{dst.name}' (non-finite coordinates)")
     south, east, north, west = (slice(k * n, (k + 1) * n + (1 if k < 3 else 0)) for k in range(4))
     box = (float(np.max(x[west])), float(np.max(y[south])), float(np.min(x[east])), float(np.min(y[north])))
-    if not (box[0] < box[2] and box[1] < box[3]):
-        raise InputError(f"the box {bbox} is degenerate once projected to '{dst.name}': {box}")
-    return box
+    import shapely
+
+    outline = shapely.Polygon(np.column_stack([x, y]))
+    if box[0] < box[2] and box[1] < box[3] and (box[2] - box[0]) * (box[3] - box[1]) >= INNER_FRACTION * outline.area:
+        return box
+    # Turned in ``dst`` (a CRS made for elsewhere: a continent's Lambert far from its central
+    # meridian), the edges' innermost values leave a sliver or nothing: the largest rectangle
+    # inside the outline instead, said with the share of the box it covers.
+    inner = largest_inner_rectangle(outline)
+    turn = math.degrees(math.atan2(y[n - 1] - y[0], x[n - 1] - x[0]))
+    share = (inner[2] - inner[0]) * (inner[3] - inner[1]) / outline.area
+    if say:
+        log.warning(
+            "the box is turned %.0f° in %s: the mesh covers the largest rectangle inside it, %.0f %% of its area "
+            "(a CRS made for the area, e.g. its UTM zone, keeps it whole)",
+            turn,
+            dst.name,
+            100 * share,
+        )
+    return inner
+
+
+#: Below this share of the projected box's area the edges' innermost values are not the box's
+#: inner rectangle (a UTM box keeps ~99 %).
+INNER_FRACTION = 0.9
+
+
+def largest_inner_rectangle(polygon, samples: int = 257) -> BBox:
+    """The largest axis-aligned rectangle (W, S, E, N) inside ``polygon`` (a shapely polygon
+    whose vertical cuts are single segments, convex or not): over pairs of ``samples``
+    abscissae a < b, the tallest rectangle on [a, b] spans the lowest top and the highest
+    bottom of the cuts between them; the pair of largest area wins, shrunk until inside (by
+    1e-9 of the polygon's size, then more where a bulging edge dips between two cuts).
+
+    Raises
+    ------
+    InputError
+        A polygon with no area.
+    """
+    import shapely
+
+    x0, y0, x1, y1 = polygon.bounds
+    xs = np.linspace(x0, x1, samples)[1:-1]
+    cuts = shapely.intersection(shapely.linestrings([[[v, y0 - 1.0], [v, y1 + 1.0]] for v in xs]), polygon)
+    b = shapely.bounds(cuts)  # (n, 4): x, lo, x, hi per vertical cut
+    lo, hi = np.nan_to_num(b[:, 1], nan=np.inf), np.nan_to_num(b[:, 3], nan=-np.inf)
+    best, pick = 0.0, None
+    for a in range(len(xs) - 1):  # (255 rows of running extremes: no pair left out)
+        top = np.minimum.accumulate(hi[a:])[1:]
+        bottom = np.maximum.accumulate(lo[a:])[1:]
+        area = (xs[a + 1 :] - xs[a]) * np.maximum(top - bottom, 0.0)
+        k = int(np.argmax(area))
+        if area[k] > best:
+            best, pick = float(area[k]), (float(xs[a]), float(bottom[k]), float(xs[a + 1 + k]), float(top[k]))
+    if pick is None:
+        raise InputError(f"expected a box with an area, found none inside {polygon.wkt[:80]}")
+    pad = 1e-9 * max(x1 - x0, y1 - y0)
+    for _ in range(60):
+        rect = (pick[0] + pad, pick[1] + pad, pick[2] - pad, pick[3] - pad)
+        if polygon.contains(shapely.box(*rect)):
+            return rect
+        pad *= 4.0
+    raise InputError(f"expected a rectangle inside the box, found none inside {polygon.wkt[:80]}")
 
 
 def sha256_file(path: str | Path) -> str:

@@ -280,7 +280,7 @@ def crop_region(xc: np.ndarray, yc: np.ndarray, src: CRS, bbox, bbox_crs, crs, s
         )
     centre = ((box_src[0] + box_src[2]) / 2, (box_src[1] + box_src[3]) / 2)
     dst = _target_crs(src, crs, box_src, say)
-    return box, bcrs, dst, geo.inner_bbox(box, bcrs, dst), centre
+    return box, bcrs, dst, geo.inner_bbox(box, bcrs, dst, say), centre
 
 
 def pixel_span(xc: np.ndarray, yc: np.ndarray, region, step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -557,25 +557,10 @@ def _distinct_points(xy: np.ndarray, z: np.ndarray):
 
 def inner_rectangle(xy: np.ndarray, samples: int = 257) -> tuple[float, float, float, float]:
     """The largest axis-aligned rectangle (W, S, E, N) inside the convex hull of points
-    ``xy`` (k, 2): over pairs of abscissae a < b (``samples`` across the hull), the hull's
-    lower edge is convex and its upper edge concave, so the tallest rectangle on [a, b] is
-    bounded by their values at a and b; the pair of largest area wins (shrunk by 1e-9 of
-    the hull's size, so its corners are inside, not on it)."""
+    ``xy`` (k, 2) (:func:`terramesh.input.crs.largest_inner_rectangle` of the hull)."""
     import shapely
 
-    hull = shapely.convex_hull(shapely.MultiPoint(xy))
-    x0, y0, x1, y1 = hull.bounds
-    xs = np.linspace(x0, x1, samples)[1:-1]
-    cuts = shapely.intersection(shapely.linestrings([[[x, y0 - 1.0], [x, y1 + 1.0]] for x in xs]), hull)
-    b = shapely.bounds(cuts)  # (n, 4): x, lo, x, hi per vertical cut
-    lo, hi = b[:, 1], b[:, 3]
-    A, B = np.triu_indices(len(xs), 1)
-    height = np.minimum(hi[A], hi[B]) - np.maximum(lo[A], lo[B])
-    area = (xs[B] - xs[A]) * np.maximum(height, 0.0)
-    k = int(np.nanargmax(area))
-    a, c = A[k], B[k]
-    pad = 1e-9 * max(x1 - x0, y1 - y0)
-    return (float(xs[a]) + pad, float(max(lo[a], lo[c])) + pad, float(xs[c]) - pad, float(min(hi[a], hi[c])) - pad)
+    return geo.largest_inner_rectangle(shapely.convex_hull(shapely.MultiPoint(xy)), samples)
 
 
 def _describe_nodes(grid: Grid, mask: np.ndarray) -> str:
