@@ -112,6 +112,27 @@ def test_a_box_turned_in_the_mesh_crs_is_meshed_inside_it_and_said(tmp_path, lon
     m = tm.read_mesh(out)
     lo, la = Transformer.from_crs("ESRI:102014", "EPSG:4326", always_xy=True).transform(m.points[:, 0], m.points[:, 1])
     assert lo.min() >= lon[0] and lo.max() <= lon[-1] and la.min() >= lat[-1] and la.max() <= lat[0]
+    assert "in --crs Europe_Lambert_Conformal_Conic lengths over the box are off by up to" in captured.err
+
+
+def test_a_crs_given_that_stretches_the_box_is_said(tmp_path, lonlat_tif, capsys):
+    """--crs is the user's and kept, but one whose metres are not true over the box (Web
+    Mercator at 38°N: 1/cos(latitude), 27 %) is said with its largest scale error, as the
+    zone picked for a box too wide is; the box's own UTM zone is not."""
+    import math
+
+    from terramesh.cli.main import main
+
+    path, lon, lat, Z = lonlat_tif
+    for crs, warned in (("EPSG:3857", True), ("EPSG:32638", False)):
+        assert (
+            main(["mesh", str(path), "--crs", crs, "--bottom", "-3000", "-o", str(tmp_path / "m.vtu"), "--no-report", "--overwrite"]) == 0
+        )
+        err = capsys.readouterr().err
+        said = re.search(r"lengths over the box are off by up to ([\d.]+) %", err)
+        assert bool(said) == warned, err
+        if warned:
+            assert float(said[1]) == pytest.approx(100 * (1 / math.cos(math.radians(lat.max())) - 1), abs=0.3)
 
 
 def test_explicit_crs_and_degrees_refused(lonlat_tif):

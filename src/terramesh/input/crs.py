@@ -164,8 +164,9 @@ UTM_ZONE_SCALE_ERROR = 0.001
 
 
 def scale_error(crs: CRS, box: BBox, src: CRS) -> float:
-    """The largest ``|k - 1|`` of the (conformal) projection ``crs``'s point scale ``k`` over
-    the box ``box`` = (x0, y0, x1, y1) in ``src``: its edges (21 points a side) and centre."""
+    """The largest ``|k - 1|`` of the projection ``crs``'s point scales ``k`` — along the
+    meridian and along the parallel, equal in a conformal one — over the box ``box`` =
+    (x0, y0, x1, y1) in ``src``: its edges (21 points a side) and centre."""
     from pyproj import Proj
 
     x0, y0, x1, y1 = box
@@ -173,8 +174,8 @@ def scale_error(crs: CRS, box: BBox, src: CRS) -> float:
     xs = np.concatenate([x0 + t * (x1 - x0), np.full(21, x1), x1 - t * (x1 - x0), np.full(21, x0), [(x0 + x1) / 2]])
     ys = np.concatenate([np.full(21, y0), y0 + t * (y1 - y0), np.full(21, y1), y1 - t * (y1 - y0), [(y0 + y1) / 2]])
     lon, lat = transformer(src, CRS.from_epsg(4326)).transform(xs, ys)
-    k = np.asarray(Proj(crs).get_factors(lon, lat).meridional_scale)
-    return float(np.nanmax(np.abs(k - 1.0)))
+    f = Proj(crs).get_factors(lon, lat)
+    return float(np.nanmax(np.abs(np.concatenate([np.asarray(f.meridional_scale), np.asarray(f.parallel_scale)]) - 1.0)))
 
 
 def transformer(src: CRS, dst: CRS) -> Transformer:
@@ -237,7 +238,7 @@ def inner_bbox(bbox: BBox, src: CRS, dst: CRS, say: bool = True) -> BBox:
     if say:
         log.warning(
             "the box is turned %.0f° in %s: the mesh covers the largest rectangle inside it, %.0f %% of its area "
-            "(a CRS made for the area, e.g. its UTM zone, keeps it whole)",
+            "(a CRS made for the area, e.g. its UTM zone, keeps nearly all of it)",
             turn,
             dst.name,
             100 * share,

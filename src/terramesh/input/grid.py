@@ -97,6 +97,14 @@ def _target_crs(src: CRS, crs, box_src: tuple, say: bool = True) -> CRS:
     if crs is not None:
         out = geo.parse_crs(crs, "--crs")
         geo.require_metric(out, "--crs")
+        err = geo.scale_error(out, box_src, src) if say else 0.0
+        if err > geo.MAX_SCALE_ERROR:  # (the user's choice, kept: said, as for the zone picked)
+            log.warning(
+                "in --crs %s lengths over the box are off by up to %.1f %% (its point scale); a projection made for the area "
+                "(its UTM zone, a Lambert conformal conic centred on it) keeps true distances",
+                out.name,
+                100.0 * err,
+            )
         return out
     metric = src.is_projected and abs(geo.metre_factor(src) - 1.0) < 1e-12
     if not metric:
