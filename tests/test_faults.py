@@ -558,6 +558,35 @@ def test_a_shapefiles_cut_attribute_names_are_read(tmp_path, caplog, monkeypatch
     assert "'average_di' read for 'average_dip'" in caplog.text and "no dip" not in caplog.text
 
 
+def test_features_joined_under_one_name_must_agree_on_their_dip(block, tmp_path, capsys):
+    """Features of one name are joined as one fault; sections that dip apart (GEM's global
+    catalogue has 34 such names: 'Nekor Fault' 65° NW and 80° N) had the first one's dip for
+    all, silently. Refused naming what differs; a --dip for the name settles the dips (not
+    the directions); sections that agree still join."""
+    from terramesh.cli.main import main
+
+    dem, _, _ = block
+    a, b = [[505_000, 4_215_000], [515_000, 4_220_000]], [[520_000, 4_208_000], [532_000, 4_212_000]]
+    cases = {
+        "dips": [({"name": "A", "average_dip": 60}, a), ({"name": "A", "average_dip": "(50,,)"}, b)],
+        "dirs": [({"name": "A", "average_dip": 60, "dip_dir": "N"}, a), ({"name": "A", "average_dip": 60, "dip_dir": "S"}, b)],
+        "same": [({"name": "A", "average_dip": 60}, a), ({"name": "A", "average_dip": "(60,55,65)"}, b)],
+    }
+    base = ["mesh", str(dem), "--depth", "15000", "--fault-size", "1000", "--no-report", "--json", "-q"]
+    for k, feats in cases.items():
+        path = geojson(tmp_path / f"{k}.geojson", feats)
+        code = main([*base, "--faults", str(path), "-o", str(tmp_path / f"{k}.vtu")])
+        err = capsys.readouterr().err
+        if k == "same":
+            assert code == 0, err
+            continue
+        assert code == 2 and "expected one dip and dip direction for the 2 features named 'A'" in err
+        assert ("50°, 60°" in err and "--dip 'A=DEG'" in err) if k == "dips" else ("60° N, 60° S" in err and "--dip" not in err)
+        assert not (tmp_path / f"{k}.vtu").exists()
+    path = tmp_path / "dips.geojson"
+    assert main([*base, "--faults", str(path), "--dip", "A=55", "-o", str(tmp_path / "given.vtu")]) == 0
+
+
 def test_slope_refinement(block):
     # --slope-size also refines steep ground: more surface nodes, the smaller edges where the
     # DEM is steepest, and the surface still keeps its angles.

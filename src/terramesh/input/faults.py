@@ -168,7 +168,7 @@ def read_faults(
         if v is not None and not (isinstance(v, (int, float)) and v > 0):
             raise InputError(f"expected a positive fault depth in metres, found {v!r}")
     col = {f: values[i] for i, f in enumerate(fields)}
-    found, attrs = _clipped_traces(shapes, col, name_field, transformer(file_crs, crs), bbox)
+    found, attrs, every = _clipped_traces(shapes, col, name_field, transformer(file_crs, crs), bbox)
     found = _shared_kept_once(_off_the_walls(found, bbox))
     if not found:
         x0, y0, x1, y1 = bbox
@@ -184,6 +184,7 @@ def read_faults(
     for name, parts in found.items():
         a = attrs[name]
         dip = _dip(name, dips.get(name), a, dip_field)
+        _one_dip(name, dip, dips.get(name), [{f: _plain(col[f][k]) for f in col} for k in every[name]], (dip_field, dip_dir_field))
         if dip is None:
             dip = 90.0
             vertical.append(name)
@@ -295,6 +296,7 @@ def _clipped_traces(shapes, col: dict, name_field: str, tr, bbox):
     x0, y0, x1, y1 = bbox
     found: dict[str, list] = {}
     attrs: dict[str, dict] = {}
+    every: dict[str, list] = {}  # (each name's features, for their attributes to agree)
     outside, unnamed, empty = [], [], 0
     for k, g in enumerate(shapes):
         raw_name = col[name_field][k]
@@ -313,13 +315,14 @@ def _clipped_traces(shapes, col: dict, name_field: str, tr, bbox):
             unnamed.append(name)
         found.setdefault(name, []).extend(np.asarray(p.coords)[:, :2] for p in lines)
         attrs.setdefault(name, {f: _plain(col[f][k]) for f in col})
+        every.setdefault(name, []).append(k)
     if unnamed:
         log.warning("%s in the block without a '%s': named by their index (%s)", _features(len(unnamed)), name_field, _listed(unnamed))
     if outside:
         log.warning("%s outside the block: dropped (%s)", _features(len(outside)), _listed(outside))
     if empty:
         log.warning("%s without a geometry: skipped", _features(empty))
-    return found, attrs
+    return found, attrs, every
 
 
 def _refuse_bad_trace(g, lines: list, name: str) -> None:
@@ -450,6 +453,26 @@ def _shared_kept_once(found: dict) -> dict:
 def _linear_length(g) -> float:
     """Total length (m) of the line pieces of a geometry (its points count nothing)."""
     return float(sum(p.length for p in getattr(g, "geoms", [g]) if p.geom_type in ("LineString", "MultiLineString")))
+
+
+def _one_dip(name: str, dip, given, features: list, fields: tuple) -> None:
+    """Refuse the features joined under one name (their traces one fault) whose dips or dip
+    directions differ: which would the fault take? (GEM's catalogue names sections of a fault
+    alike, dipping apart: its 'Nekor Fault' 65° NW and 80° N). ``given``: a --dip, which sets the
+    dip of every section; ``fields``: the dip and dip-direction attributes."""
+    if len(features) < 2:
+        return
+    dip_field, dir_field = fields
+    seen = {(dip if given is not None else _dip(name, None, f, dip_field), f.get(dir_field)) for f in features}
+    if len(seen) > 1:
+        said = sorted(f"{'no dip' if d is None else f'{d:g}°'}{f' {w}' if w not in (None, '') else ''}" for d, w in seen)
+        fix = "name the sections apart in the file" + (
+            f", or give their dip with --dip '{name}=DEG'" if len({w for _, w in seen}) == 1 else ""
+        )
+        raise InputError(
+            f"expected one dip and dip direction for the {len(features)} features named '{name}' (their traces are joined as one "
+            f"fault), found {', '.join(said)}: {fix}"
+        )
 
 
 def _dip(name: str, given, attrs: dict, dip_field: str) -> float | None:
