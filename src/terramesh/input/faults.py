@@ -463,9 +463,11 @@ def _one_dip(name: str, dip, given, features: list, fields: tuple) -> None:
     if len(features) < 2:
         return
     dip_field, dir_field = fields
-    seen = {(dip if given is not None else _dip(name, None, f, dip_field), f.get(dir_field)) for f in features}
+    seen = {(dip if given is not None else _dip(name, None, f, dip_field), _direction_said(f.get(dir_field))) for f in features}
     if len(seen) > 1:
-        said = sorted(f"{'no dip' if d is None else f'{d:g}°'}{f' {w}' if w not in (None, '') else ''}" for d, w in seen)
+        said = sorted(
+            f"{'no dip' if d is None else f'{d:g}°'}{f' towards {w:g}°' if isinstance(w, float) else f' {w}' if w else ''}" for d, w in seen
+        )
         fix = "name the sections apart in the file" + (
             f", or give their dip with --dip '{name}=DEG'" if len({w for _, w in seen}) == 1 else ""
         )
@@ -473,6 +475,15 @@ def _one_dip(name: str, dip, given, features: list, fields: tuple) -> None:
             f"expected one dip and dip direction for the {len(features)} features named '{name}' (their traces are joined as one "
             f"fault), found {', '.join(said)}: {fix}"
         )
+
+
+def _direction_said(value):
+    """A dip direction as :func:`parse_azimuth` reads it (degrees; 'N' and 0 alike), or the
+    value itself where it reads none (None, '', or what is refused later naming its fault)."""
+    try:
+        return parse_azimuth(value) if value not in (None, "") else None
+    except InputError:
+        return value
 
 
 def _dip(name: str, given, attrs: dict, dip_field: str) -> float | None:
