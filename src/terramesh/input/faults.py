@@ -465,16 +465,18 @@ def _one_dip(name: str, dip, given, features: list, fields: tuple) -> None:
     dip_field, dir_field = fields
     seen = {(dip if given is not None else _dip(name, None, f, dip_field), _direction_said(f.get(dir_field))) for f in features}
     if len(seen) > 1:
-        said = sorted(
-            f"{'no dip' if d is None else f'{d:g}°'}{f' towards {w:g}°' if isinstance(w, float) else f' {w}' if w else ''}" for d, w in seen
-        )
-        fix = "name the sections apart in the file" + (
-            f", or give their dip with --dip '{name}=DEG'" if len({w for _, w in seen}) == 1 else ""
-        )
+        said = sorted(("no dip" if d is None else f"{d:g}°") + _towards(w) for d, w in seen)
+        one_direction = len({w for _, w in seen}) == 1  # (then a --dip settles it)
+        fix = "name the sections apart in the file" + (f", or give their dip with --dip '{name}=DEG'" if one_direction else "")
         raise InputError(
             f"expected one dip and dip direction for the {len(features)} features named '{name}' (their traces are joined as one "
             f"fault), found {', '.join(said)}: {fix}"
         )
+
+
+def _towards(w) -> str:
+    """' towards 135°' for a dip direction read, the value as it is otherwise, '' for none."""
+    return f" towards {w:g}°" if isinstance(w, float) else f" {w}" if w else ""
 
 
 def _direction_said(value):
