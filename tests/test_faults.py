@@ -581,7 +581,11 @@ def test_features_joined_under_one_name_must_agree_on_their_dip(block, tmp_path,
             assert code == 0, err
             continue
         assert code == 2 and "expected one dip and dip direction for the 2 features named 'A'" in err
-        assert ("50°, 60°" in err and "--dip 'A=DEG'" in err) if k == "dips" else ("60° towards 0°, 60° towards 180°" in err and "--dip" not in err)
+        assert (
+            ("50°, 60°" in err and "--dip 'A=DEG'" in err)
+            if k == "dips"
+            else ("60° towards 0°, 60° towards 180°" in err and "--dip" not in err)
+        )
         assert not (tmp_path / f"{k}.vtu").exists()
     path = tmp_path / "dips.geojson"
     assert main([*base, "--faults", str(path), "--dip", "A=55", "-o", str(tmp_path / "given.vtu")]) == 0

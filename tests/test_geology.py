@@ -388,6 +388,39 @@ def test_graded_lattice_carries_the_horizons(model):
         tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-4000.0, layer=_layers(sed, upper), lattice="hybrid"))
 
 
+def test_a_layer_absent_everywhere_keeps_the_interfaces_in_order(model, tmp_path):
+    """A layer whose base lies above the base of the one over it at every node (the two
+    LITHO1.0 rasters given the wrong way round) is cut to it and absent: on the graded
+    lattice its interface was inserted above the one it is cut to, the horizons' interfaces
+    came out of order and the exact volumes gave the layer above the absent one's (material
+    volumes FAILED on a sound mesh: 'b' -2.4e14 m³ on the case-study box). Its interface now
+    goes under the one above, in order; the absent layer has no tets and no exact volume."""
+    from conftest import write_raster
+
+    dem, sed, upper, Z = model
+    X, Y = _xy()
+    ghost = write_raster(
+        tmp_path / "ghost.tif",
+        (500.0 + 80.0 * np.sin(X / 300.0) + 60.0 * np.cos(Y / 250.0)).astype(np.float32),
+        Affine(D, 0, X0, 0, -D, YTOP),
+        UTM,
+    )
+    deep = write_raster(
+        tmp_path / "deep.tif",
+        (-1500.0 + 200.0 * np.sin(X / 400.0) * np.cos(Y / 300.0)).astype(np.float32),
+        Affine(D, 0, X0, 0, -D, YTOP),
+        UTM,
+    )
+    layers = [{"name": "a", "base": str(deep)}, {"name": "b", "base": str(ghost)}, {"name": "c"}]
+    res = tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-4000.0, layer=layers))
+    assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
+    hk = res.mesh.lattice.info["horizon_interfaces"]
+    assert hk == sorted(hk) and len(set(hk)) == len(hk)
+    names = {v: k for k, v in res.mesh.material_names.items()}
+    assert "b" not in names or not np.any(res.mesh.materials == names["b"])
+    assert res.report.checks["material_volumes"].value <= 1e-9
+
+
 def test_documented_defaults():
     # README: "a layer thinner than --min-thickness (default 1 m) is absent there".
     assert tm.MeshConfig().min_thickness == 1.0 and tm.MeshConfig().strict_horizons is False

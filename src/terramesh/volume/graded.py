@@ -883,6 +883,13 @@ def plan_with_horizons(plan: Plan, depths: np.ndarray) -> tuple[Plan, np.ndarray
         if near is not None and (transition or abs(d[near] - D) <= 0.3 * (d[hi] - d[lo])):
             used.append(near)
             continue
+        if used and k <= used[-1]:
+            # (a horizon no deeper on average than the last one's interface — a layer absent
+            # everywhere, its base cut to the base above — goes right under that interface:
+            # inserted above it, the horizons' interfaces came out of order and the layer above
+            # was given the absent one's volume)
+            k, D = used[-1] + 1, max(D, d[used[-1]])
+            lo, transition = k - 1, False
         if transition:
             raise InputError(
                 f"expected room for a horizon at {D:.0f} m depth in the graded plan, found both interfaces of "
