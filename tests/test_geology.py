@@ -388,37 +388,45 @@ def test_graded_lattice_carries_the_horizons(model):
         tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-4000.0, layer=_layers(sed, upper), lattice="hybrid"))
 
 
-def test_a_layer_absent_everywhere_keeps_the_interfaces_in_order(model, tmp_path):
-    """A layer whose base lies above the base of the one over it at every node (the two
-    LITHO1.0 rasters given the wrong way round) is cut to it and absent: on the graded
-    lattice its interface was inserted above the one it is cut to, the horizons' interfaces
-    came out of order and the exact volumes gave the layer above the absent one's (material
-    volumes FAILED on a sound mesh: 'b' -2.4e14 m³ on the case-study box). Its interface now
-    goes under the one above, in order; the absent layer has no tets and no exact volume."""
-    from conftest import write_raster
+def test_horizons_close_in_depth_keep_their_interfaces_in_order(model):
+    """Two horizons whose mean depths fall in one plan layer, the first snapped to its lower
+    interface: the second was inserted above that interface — the horizons' interfaces out of
+    order, the exact volumes giving the layer above the one between them (material_volumes
+    FAILED on a sound mesh). It now goes under it, in order, and the block is VALID."""
+    from terramesh.volume.graded import Plan, plan_with_horizons
 
+    plan = Plan(np.array([0.0, 100.0, 200.0, 400.0, 800.0]), np.array([0, 0, 0, 1, 2]), [None] * 3, [None] * 3)
+    out, hk = plan_with_horizons(plan, np.array([170.0, 180.0]))
+    assert list(hk) == sorted(set(hk.tolist())) and np.all(np.diff(out.depths) >= 0)
     dem, sed, upper, Z = model
-    X, Y = _xy()
-    ghost = write_raster(
-        tmp_path / "ghost.tif",
-        (500.0 + 80.0 * np.sin(X / 300.0) + 60.0 * np.cos(Y / 250.0)).astype(np.float32),
-        Affine(D, 0, X0, 0, -D, YTOP),
-        UTM,
-    )
-    deep = write_raster(
-        tmp_path / "deep.tif",
-        (-1500.0 + 200.0 * np.sin(X / 400.0) * np.cos(Y / 300.0)).astype(np.float32),
-        Affine(D, 0, X0, 0, -D, YTOP),
-        UTM,
-    )
-    layers = [{"name": "a", "base": str(deep)}, {"name": "b", "base": str(ghost)}, {"name": "c"}]
+    layers = [{"name": "a", "base": {"depth": 170.0}}, {"name": "b", "base": {"thickness": 12.0}}, {"name": "c"}]
     res = tm.build_mesh(tm.MeshConfig(dem=str(dem), bottom=-4000.0, layer=layers))
     assert res.report.valid, {k: res.report.checks[k].message for k in res.report.failed()}
     hk = res.mesh.lattice.info["horizon_interfaces"]
     assert hk == sorted(hk) and len(set(hk)) == len(hk)
-    names = {v: k for k, v in res.mesh.material_names.items()}
-    assert "b" not in names or not np.any(res.mesh.materials == names["b"])
-    assert res.report.checks["material_volumes"].value <= 1e-9
+
+
+def test_a_layer_absent_from_the_whole_block_is_refused(model, tmp_path, capsys):
+    """A base at or above the base over it at every node (two LITHO1.0 rasters given the
+    wrong way round) would leave its layer absent from the whole block: refused, as a base
+    above the topography everywhere is, asking whether the two are swapped — it was meshed,
+    its material empty, with 'material volumes' FAILED on the graded lattice."""
+    from conftest import write_raster
+
+    from terramesh.cli.main import main
+
+    dem, sed, upper, Z = model
+    X, Y = _xy()
+    t = Affine(D, 0, X0, 0, -D, YTOP)
+    deep = write_raster(tmp_path / "deep.tif", (-1500.0 + 200.0 * np.sin(X / 400.0)).astype(np.float32), t, UTM)
+    shallow = write_raster(tmp_path / "shallow.tif", (500.0 + 80.0 * np.cos(Y / 250.0)).astype(np.float32), t, UTM)
+    args = ["mesh", str(dem), "--bottom", "-4000", "--layer", f"a={deep}", "--layer", f"b={shallow}", "--layer", "c", "--no-report"]
+    assert main([*args, "-o", str(tmp_path / "m.vtu")]) == 2
+    err = capsys.readouterr().err
+    assert "layer 'b' would be absent from the whole block" in err and "the wrong way round" in err
+    assert not (tmp_path / "m.vtu").exists()
+    swapped = ["mesh", str(dem), "--bottom", "-4000", "--layer", f"b={shallow}", "--layer", f"a={deep}", "--layer", "c", "--no-report"]
+    assert main([*swapped, "--json", "-q", "-o", str(tmp_path / "m.vtu")]) == 0
 
 
 def test_documented_defaults():

@@ -15,7 +15,8 @@ interpolants on the lattice's triangles):
    not absent) its base is raised to its top (the last layer: its top lowered to the bottom), so
    it is absent there — the lattice then merges the coincident nodes (no flat tets).
 
-A base above the topography everywhere (a layer absent from the whole block) is refused.
+A base above the topography everywhere, or at or above the base over it everywhere (a layer
+absent from the whole block: most likely layers listed out of order), is refused.
 """
 
 from __future__ import annotations
@@ -148,8 +149,8 @@ def build_geology(
     Raises
     ------
     InputError
-        An unreadable or non-covering base, a base above the topography everywhere, crossing
-        horizons with ``strict``, a negative thickness.
+        An unreadable or non-covering base, a base above the topography or at or above the
+        base over it everywhere, crossing horizons with ``strict``, a negative thickness.
     """
     if not min_thickness >= 0:
         raise InputError(f"expected a minimum layer thickness of zero or more metres, found {min_thickness}")
@@ -221,6 +222,12 @@ def _cut_crossings(bases, names, grid, strict: bool, notes) -> None:
         if not cross.any():
             continue
         pair = f"the base of '{names[k]}' above the base of '{names[k - 1]}'"
+        if np.all(bases[k] >= bases[k - 1]):  # (as rule 1 refuses a base above the topography everywhere)
+            raise InputError(
+                f"expected every layer present somewhere, found the base of '{names[k]}' at or above the base of "
+                f"'{names[k - 1]}' at every node: layer '{names[k]}' would be absent from the whole block — list the "
+                f"layers top to bottom (are '{names[k - 1]}' and '{names[k]}' the wrong way round?), or leave it out"
+            )
         if strict:
             raise InputError(f"expected horizons that do not cross (strict), found {pair} at {_area(grid, cross)}")
         log.warning("%s at %s: cut to it (layer '%s' pinches out there)", pair, _area(grid, cross), names[k])
