@@ -618,3 +618,30 @@ def test_a_gmsh_block_is_checked_by_its_tags_names_not_their_numbers(tmp_path, c
     walls = rep["details"]["walls_planar"]["value"]
     assert walls == [f"no {w} faces" for w in ("bottom", "west", "east", "south", "north")]
     assert rep["details"]["tags_named"]["value"] == ["top", "bottom", "west", "east", "south", "north"]
+
+
+def test_fe_on_a_gmsh_block_names_its_tags_and_prints_without_a_top(tmp_path, capsys):
+    """`terramesh fe` on meshes from elsewhere: a block whose faces carry no named tag is
+    refused saying so (it listed terramesh's six default names as the mesh's, and a condition
+    on another name as 'unknown' among them); a gmsh block under other names lists those; held
+    by one of them and without a 'top', it solves and its summary says there is no surface
+    stress (it ended in a TypeError traceback)."""
+    import meshio
+
+    from terramesh.cli.main import main
+
+    box = _gmsh_box(tmp_path / "box.msh", lambda side, t: (1 + t, f"s{t}"))
+    m = tm.read_mesh(box)
+    bare = tmp_path / "bare.vtu"
+    meshio.write(bare, meshio.Mesh(m.points, [("tetra", m.tets)]))
+    out = ["-o", str(tmp_path / "fe.vtu"), "--no-report", "--overwrite"]
+    assert main(["fe", str(bare), *out]) == 2
+    assert "no face of the mesh carries a named tag" in capsys.readouterr().err
+    assert main(["fe", str(bare), *out, "--boundary", "s1=fixed"]) == 2
+    assert "on a mesh whose faces carry none" in capsys.readouterr().err
+    assert main(["fe", str(box), *out]) == 2
+    assert "of the mesh's tags (s1, s2, s3, s4, s5, s6) none held" in capsys.readouterr().err
+    bottom = next(m.tag_names[t] for t in np.unique(m.face_tags) if np.all(m.points[m.boundary_faces[m.face_tags == t], 2] == -1000.0))
+    assert main(["fe", str(box), *out, "--boundary", f"{bottom}=fixed"]) == 0
+    printed = capsys.readouterr().out
+    assert "no surface-parallel stress (no faces tagged 'top')" in printed and "max settlement" in printed

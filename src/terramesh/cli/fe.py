@@ -138,10 +138,12 @@ def _print_summary(s: dict, files) -> None:
         f"terramesh fe: {s['n_points']:,} nodes, {s['n_tets']:,} tets, P{s['degree']}, {s['dofs']:,} DOFs; "
         f"{s['iterations']} CG iterations, relative residual {s['relative_residual']:.2e}"
     )
-    print(
-        f"  max settlement {s['max_settlement_m']:.4f} m; surface-parallel stress "
-        f"{s['surface_stress_min_Pa'] / 1e6:.2f} .. {s['surface_stress_max_Pa'] / 1e6:.2f} MPa"
+    surface = (
+        f"surface-parallel stress {s['surface_stress_min_Pa'] / 1e6:.2f} .. {s['surface_stress_max_Pa'] / 1e6:.2f} MPa"
+        if s.get("surface_stress_min_Pa") is not None
+        else "no surface-parallel stress (no faces tagged 'top')"
     )
+    print(f"  max settlement {s['max_settlement_m']:.4f} m; {surface}")
     for p in s["sigma_zz_probes"]:
         print(
             f"  σzz at {p['depth_m']:.0f} m depth: {p['sigma_zz_Pa'] / 1e6:.2f} MPa (lithostatic {p['lithostatic_Pa'] / 1e6:.2f} MPa); "

@@ -205,7 +205,7 @@ def balancing_load(mesh: TetMesh, config: FeConfig, basis, edges, f: np.ndarray,
     tilted in x and y, a twist about z) that leaves the pins nothing. ``(None, {})`` when the
     block is held otherwise (its supports' reactions take any net load)."""
     names = mesh.tag_ids
-    if config.boundary_for(mesh.tag_names.values()).get("bottom") != "confined":
+    if config.boundary_for(tags_with_faces(mesh)).get("bottom") != "confined":
         return None, {}
     held, _ = prescribed_dofs(basis, edges, mesh, config, pins)
     modes = rigid_modes(basis.doflocs)
@@ -485,7 +485,7 @@ def prescribed_dofs(basis, edges, mesh: TetMesh, config: FeConfig, pins) -> tupl
     ``pins`` (zero). Where tags share DOFs (edges between faces), non-zero prescriptions are
     applied after the zero ones and win; among them the later tag in the mesh's tag order."""
     names = mesh.tag_ids
-    kinds = config.boundary_for(mesh.tag_names.values())
+    kinds = config.boundary_for(tags_with_faces(mesh))
     E = config.tectonic_strain  # its walls are checked with the loads (boundary_tractions)
     zero, given = [], []  # [dofs], [(dofs, values)]
     for tag, kind in kinds.items():
@@ -514,7 +514,7 @@ def prescribed_dofs(basis, edges, mesh: TetMesh, config: FeConfig, pins) -> tupl
 def check_tectonic_walls(mesh: TetMesh, config: FeConfig) -> None:
     """Refuse a tectonic strain on walls that are not rollers or fixed (their displacement is
     prescribed) and a tectonic stress on walls it acts on that are not confined."""
-    kinds = config.boundary_for(mesh.tag_names.values())
+    kinds = config.boundary_for(tags_with_faces(mesh))
     if config.tectonic_strain is not None:
         bad = {w: kinds[w] for w in WALLS if w in kinds and kinds[w] not in ("roller", "fixed")}
         if bad:
@@ -587,11 +587,25 @@ def constraints(basis, edges, mesh: TetMesh, config: FeConfig, pins=None) -> tup
         held, values = both[order], np.concatenate([values, np.zeros(len(extra))])[order]
         rank, free = rigid_rank(modes, held)
     if rank < 6:
+        named = tags_with_faces(mesh)
+        held_by = sorted(t for t, k in config.boundary_for(named).items() if k != "free")
+        why = (
+            "; no face of the mesh carries a named tag (a file from elsewhere that keeps no tags?) for a condition to act on"
+            if not named
+            else f"; of the mesh's tags ({', '.join(sorted(named))}) {', '.join(held_by) or 'none'} held"
+        )
         raise InputError(
             "expected boundary conditions that hold the block against rigid motion (e.g. bottom = 'fixed', or "
-            f"'confined' walls and bottom, which pin it), found these motions free: {', '.join(free)}"
+            f"'confined' walls and bottom, which pin it), found these motions free: {', '.join(free)}{why}"
         )
     return held, values
+
+
+def tags_with_faces(mesh) -> list[str]:
+    """The names of the mesh's tags that some recorded face carries (a name a file declares
+    with no face — or terramesh's defaults for a file that keeps no names — holds nothing; a
+    face whose tag has no name, none either: conditions are set by name)."""
+    return [mesh.tag_names[t] for t in np.unique(mesh.face_tags).tolist() if t in mesh.tag_names]
 
 
 def rigid_rank(modes: np.ndarray, held: np.ndarray) -> tuple[int, list[str]]:
@@ -647,7 +661,7 @@ def boundary_tractions(mesh: TetMesh, config: FeConfig, reference=None) -> dict:
     :class:`~terramesh.fem.reference.FarField`, with the tectonic stress)."""
     out = {}
     far = None
-    for tag, kind in config.boundary_for(mesh.tag_names.values()).items():
+    for tag, kind in config.boundary_for(tags_with_faces(mesh)).items():
         if kind == "confined":
             if reference is None:
                 raise MeshingError("expected a reference state for the confined boundary")

@@ -97,6 +97,11 @@ class FeConfig:
         tags = list(tags)
         unknown = sorted(set(self.boundary) - set(tags))
         if unknown:
+            if not tags:
+                raise InputError(
+                    f"expected boundary conditions on the mesh's named tags, found conditions for {unknown} on a mesh whose faces "
+                    "carry none (a file that keeps no tags?)"
+                )
             raise InputError(f"expected boundary conditions on the mesh's tags {sorted(tags)}, found unknown {unknown}")
         return {t: self.boundary.get(t, DEFAULT_BOUNDARY.get(t, "free")) for t in tags}
 

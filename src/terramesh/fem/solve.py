@@ -26,6 +26,7 @@ from terramesh.fem.assemble import (
     constraints,
     material_params,
     rigid_modes,
+    tags_with_faces,
 )
 from terramesh.fem.column import column_load, gravity_column
 from terramesh.fem.config import FeConfig
@@ -332,7 +333,7 @@ def summarise(res: FeResult, *, times: dict, iterations: int, residual: float, d
         "tolerance": res.config.tol,
         "seconds": {k: round(v, 4) for k, v in times.items()},
         "peak_rss_bytes": _peak_rss(),
-        "boundary": res.config.boundary_for(m.tag_names.values()),
+        "boundary": res.config.boundary_for(tags_with_faces(m)),
         "reference": res.config.reference,
         "tectonic_strain": res.config.tectonic_strain,
         "tectonic_stress_Pa": res.config.tectonic_stress,
