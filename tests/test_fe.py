@@ -521,3 +521,25 @@ def test_find_tets_in_batches_is_the_finder_and_bounds_its_fallback(monkeypatch)
     lam = np.vstack([1 - X.sum(axis=0), X])
     assert len(found) == len(pts) and lam.min() > -1e-12
     assert len(recovery.find_tets(m, np.zeros((0, 3)))) == 0
+
+
+def test_fe_whose_report_fails_leaves_nothing(tmp_path, utm_tif, capsys, monkeypatch):
+    """The FE result and its report are written together or not at all (as `mesh` writes
+    its files): a report that fails after the result was written removed nothing before —
+    the .vtu, its faces and the .fe.json stayed beside an exit 2."""
+    import terramesh.report as report
+    from terramesh.cli.main import main
+    from terramesh.errors import InputError
+
+    path, *_ = utm_tif
+    mesh = tmp_path / "m.vtu"
+    assert main(["mesh", str(path), "-o", str(mesh), "--depth", "2000", "-q", "--no-report"]) == 0
+    before = sorted(p.name for p in tmp_path.iterdir())
+
+    def fails(*a, **k):
+        raise InputError("expected a figure, found none (a test)")
+
+    monkeypatch.setattr(report, "make_report", fails)
+    assert main(["fe", str(mesh), "-o", str(tmp_path / "r.vtu"), "-q"]) == 2
+    assert "a test" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before

@@ -645,3 +645,7 @@ def test_fe_on_a_gmsh_block_names_its_tags_and_prints_without_a_top(tmp_path, ca
     assert main(["fe", str(box), *out, "--boundary", f"{bottom}=fixed"]) == 0
     printed = capsys.readouterr().out
     assert "no surface-parallel stress (no faces tagged 'top')" in printed and "max settlement" in printed
+    # its report: the figures it can draw, no surface-stress map (it was refused, exit 2, the result left)
+    assert main(["fe", str(box), "-o", str(tmp_path / "rep.vtu"), "-q", "--boundary", f"{bottom}=fixed"]) == 0
+    figures = {p.name for p in (tmp_path / "rep_report").iterdir()}
+    assert "stress_section.png" in figures and "stress_map.png" not in figures

@@ -183,21 +183,24 @@ def run(args) -> int:
         res = solve(mesh, cfg, progress=prog)
     finally:
         prog.close()
-    files = write_result(res, out, overwrite=args.overwrite)
-    if not args.no_report:
-        from terramesh.report import make_report
+    from terramesh.export import transaction
 
-        point, cell, face = fields(res)
-        files += make_report(
-            mesh,
-            rdir,
-            fe_fields={**cell, **face},
-            fe_points=point,
-            fe_summary=res.summary,
-            title=out.stem,
-            overwrite=True,
-            exaggeration=args.vertical_exaggeration,
-        )[-1:]
+    with transaction():  # (the result and its report together, or nothing: as `mesh` does)
+        files = write_result(res, out, overwrite=args.overwrite)
+        if not args.no_report:
+            from terramesh.report import make_report
+
+            point, cell, face = fields(res)
+            files += make_report(
+                mesh,
+                rdir,
+                fe_fields={**cell, **face},
+                fe_points=point,
+                fe_summary=res.summary,
+                title=out.stem,
+                overwrite=True,
+                exaggeration=args.vertical_exaggeration,
+            )[-1:]
     s = dict(res.summary, files=[str(f) for f in files])
     if args.json:
         print(json.dumps(s, indent=1))

@@ -131,7 +131,8 @@ def _figures(mesh, view, out: Path, title, a, b, fe_fields, fe_points, ve=None, 
     ]
     if len(np.unique(mesh.materials)) > 1:
         figs.insert(3, ("Layers at the surface", later(figure_outcrops, mesh, view, out / "outcrops.png", title)))
-    if fe_fields is not None:
+    top = mesh.tag_ids.get("top")
+    if fe_fields is not None and top is not None and np.any(mesh.face_tags == top):  # (the surface stress is on the 'top' faces)
         azimuth = (fe_points or {}).get("surface_parallel_stress_min_azimuth")
         figs.append(
             (
@@ -139,6 +140,7 @@ def _figures(mesh, view, out: Path, title, a, b, fe_fields, fe_points, ve=None, 
                 later(figure_stress_map, mesh, view, out / "stress_map.png", title, fe_fields["surface_stress_min"].ravel(), azimuth),
             )
         )
+    if fe_fields is not None:
         figs.append(
             (
                 "Stress on the cross-section",
