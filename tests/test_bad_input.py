@@ -86,6 +86,7 @@ def files(tmp_path, mesh_file):
     f["nofaults"] = tmp_path / "f.geojson"
     f["nofaults"].write_text('{"type": "FeatureCollection", "features": []}')
     (tmp_path / "notjson.geojson").write_text("this is not GeoJSON")
+    f["emptyfile"] = _empty(tmp_path / "empty.geojson")
     f["notjson"] = tmp_path / "notjson.geojson"
     (tmp_path / "b.toml").write_bytes(bytes(range(256)))
     f["binary"] = tmp_path / "b.toml"
@@ -101,6 +102,12 @@ def files(tmp_path, mesh_file):
     shutil.copy(f["dem"], os.fsencode(odd))
     f["odd"] = odd
     return f
+
+
+def _empty(path):
+    """``path``, an empty file."""
+    path.write_bytes(b"")
+    return path
 
 
 def _toml(tmp_path, dem, line):
@@ -183,6 +190,7 @@ CASES = [
     ("slope-size-negative", [*MESH, "--faults", "{nofaults}", "--slope-size", "-2"], "--slope-size"),
     ("faults-missing", [*MESH, "--faults", "{tmp}/none.geojson"], "found nothing"),
     ("faults-not-geojson", [*MESH, "--faults", "{notjson}"], "expected"),
+    ("faults-empty-file", [*MESH, "--faults", "{emptyfile}"], "found an empty file"),
     # Scattered points.
     ("points-too-few", ["mesh", "{twopoints}", "--src-crs", UTM, "-o", "{out}"], "points"),
     ("points-not-numbers", ["mesh", "{words}", "--src-crs", UTM, "-o", "{out}"], "expected"),

@@ -156,6 +156,8 @@ def read_faults(
     path = Path(path)
     if not path.exists():
         raise InputError(f"expected a fault trace file at '{path}', found nothing")
+    if path.is_file() and path.stat().st_size == 0:  # (GDAL's own words for it: "not recognized as ... a supported file format")
+        raise InputError(f"expected a fault trace file at '{path}', found an empty file")
     meta, geoms, values = _read_layer(path, layer)
     fields = list(meta.get("fields", []))
     shapes = shapely.from_wkb(geoms)  # (None where a feature has no geometry)
