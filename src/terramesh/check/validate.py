@@ -321,7 +321,8 @@ def _quality_stats(mesh: TetMesh, qstats, several: bool) -> dict:
 def _outer_checks(P: np.ndarray, faces: np.ndarray, tags: np.ndarray, named: dict) -> dict:
     """What the outer faces decide alone: ``rows`` (:func:`face_rows`, to compare with the
     census's boundary), ``topology`` (:func:`surface_topology`), ``enclosed`` (their volume,
-    m³), ``walls`` (the ``walls_planar`` check) and ``z_bottom`` (m, or None)."""
+    m³), ``walls`` (the ``walls_planar`` check) and ``z_bottom`` (m, or None); ``named``:
+    each standard tag's id in this mesh (:data:`STANDARD_TAGS` -> id or None)."""
     walls, z_bottom = _walls(P, faces, tags, named)
     topology = surface_topology(faces) if len(faces) else (0, 1, 0)
     return {"rows": face_rows(faces), "topology": topology, "enclosed": enclosed_volume(P, faces), "walls": walls, "z_bottom": z_bottom}
