@@ -815,3 +815,57 @@ def test_a_raster_of_several_bands_needs_band(tmp_path, capsys, utm_tif):
     layered = ["--bottom", "-3000", "--layer", f"upper={two}", "--layer", "lower", "--no-report"]
     assert main(["mesh", str(path), "-o", str(tmp_path / "d.vtu"), *layered]) == 2
     assert "one-band raster for the base of layer 'upper' (raster)" in capsys.readouterr().err
+
+
+def test_a_crop_box_reads_only_its_window_and_grids_the_same(tmp_path, monkeypatch, capsys):
+    """With --bbox only the pixels the crop can touch are read (a 60,000² GeoTIFF read whole —
+    27 GB — for a 500² box), widened by the resampling kernel at the grid's spacing: the grid is
+    the one the whole raster gives, node for node, in every path — pixel centres in the raster's
+    CRS, lon/lat to UTM at the native spacing, cubic at 3 pixels, a raster in 0..360 cropped in
+    -180..180 — and a box reaching beyond the raster is refused alike. Without --bbox a raster
+    too big for the memory is refused before it is read."""
+    from conftest import write_raster
+
+    from terramesh import pipeline
+    from terramesh.cli.main import main
+
+    rng = np.random.default_rng(5)
+    z = (1500 + np.cumsum(rng.normal(0, 8, (120, 150)), axis=1)).astype(np.float32)
+    utm = write_raster(tmp_path / "utm.tif", z, Affine(90.0, 0, 500_000, 0, -90.0, 4_230_000), "EPSG:32638")
+    ll = write_raster(tmp_path / "ll.tif", z, Affine(0.01, 0, 46.0, 0, -0.01, 38.6), "EPSG:4326")
+    e360 = write_raster(tmp_path / "e360.tif", z, Affine(0.01, 0, 200.0, 0, -0.01, -16.0), "EPSG:4326")
+    cases = [
+        (utm, {"bbox": (503_000, 4_222_000, 508_000, 4_226_000), "bbox_crs": "raster"}),
+        (ll, {"bbox": (46.3, 38.0, 46.8, 38.3)}),
+        (ll, {"bbox": (46.3, 38.0, 46.8, 38.3), "spacing": 2700.0, "resampling": "cubic"}),
+        (e360, {"bbox": (-159.6, -16.9, -159.1, -16.5)}),
+    ]
+    whole = pipeline._crop_window
+    for dem, extra in cases:
+        cfg = tm.MeshConfig(dem=str(dem), output=["x.vtu"], **extra)
+        part = pipeline.read_source(cfg)
+        assert part.shape[0] * part.shape[1] < 0.5 * z.size and part.meta["window"]  # (only the window read)
+        monkeypatch.setattr(pipeline, "_crop_window", lambda config: None)
+        full = pipeline.read_source(cfg)
+        monkeypatch.setattr(pipeline, "_crop_window", whole)
+        a, b = pipeline.grid_for(cfg, part), pipeline.grid_for(cfg, full)
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.y, b.y)
+        np.testing.assert_array_equal(a.z, b.z)
+    beyond = ["mesh", str(ll), "--bbox", "45.9", "38.0", "46.5", "38.3", "-o", str(tmp_path / "o.vtu"), "--no-report", "-q"]
+    assert main(beyond) == 2
+    windowed = capsys.readouterr().err
+    monkeypatch.setattr(pipeline, "_crop_window", lambda config: None)
+    assert main(beyond) == 2
+    assert capsys.readouterr().err == windowed and "beyond the outermost pixel centres" in windowed
+    monkeypatch.setattr(pipeline, "_crop_window", whole)
+    import terramesh.resources as resources
+
+    monkeypatch.setattr(resources, "available_memory", lambda: 10_000_000)  # (10 MB: the raster is 0.45 MB read)
+    assert tm.read_dem(utm).shape == (120, 150)
+    monkeypatch.setattr(resources, "available_memory", lambda: 100_000)
+    with pytest.raises(
+        InputError,
+        match=r"expected a DEM that fits in memory, found 120 x 150 pixels .*\(the whole raster: no --bbox\) needing about 0.45 MB",
+    ):
+        tm.read_dem(utm)

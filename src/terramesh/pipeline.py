@@ -165,7 +165,23 @@ def read_source(config: MeshConfig) -> Dem | Points:
     points = config.points if config.points is not None else is_points_file(config.dem)
     if points:
         return read_points(config.dem, src_crs=config.src_crs, z_unit=config.z_unit)
-    return read_dem(config.dem, src_crs=config.src_crs, band=config.band, z_unit=config.z_unit)
+    return read_dem(config.dem, src_crs=config.src_crs, band=config.band, z_unit=config.z_unit, window=_crop_window(config))
+
+
+def _crop_window(config: MeshConfig) -> tuple | None:
+    """The pixels of ``config.dem`` its ``--bbox`` needs (:func:`terramesh.input.grid.crop_window`),
+    or None: no box, ``--fill-nodata`` (GDAL's fill reaches beyond any window), or a raster
+    whose header does not serve (read whole, the reader saying why)."""
+    from terramesh.input.dem import raster_geometry
+    from terramesh.input.grid import crop_window
+
+    if config.bbox is None or config.fill_nodata:
+        return None
+    header = raster_geometry(config.dem, config.src_crs)
+    if header is None:
+        return None
+    transform, crs, shape = header
+    return crop_window(transform, crs, shape, config.bbox, config.bbox_crs, config.crs, config.spacing, config.resampling)
 
 
 def grid_for(config: MeshConfig, source: Dem | Points) -> Grid:

@@ -293,7 +293,29 @@ def georeferenced(transform: Affine, path) -> None:
         )
 
 
-def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit: str | None = None) -> Dem:
+def raster_geometry(path: str | Path, src_crs=None) -> tuple[Affine, CRS, tuple[int, int]] | None:
+    """(transform, horizontal CRS, (rows, cols)) of a GDAL raster from its header alone (for
+    :func:`terramesh.input.grid.crop_window`); None for what is not one (a ``.npz``, a file
+    that does not open: :func:`read_dem` then says what it is)."""
+    from rasterio.errors import RasterioError
+
+    if raster_file(path) is None or Path(path).suffix.lower() in (".npz", ".npy"):
+        return None
+    try:
+        with open_raster(str(path)) as ds:
+            if ds.count == 0 or ds.transform.is_identity:
+                return None
+            return ds.transform, horizontal(source_crs(ds.crs, src_crs, path)), (ds.height, ds.width)
+    except RasterioError:
+        return None
+
+
+#: Bytes a raster pixel takes while it is read (the band's own type, its mask, the float64
+#: values and the copy NumPy makes filling the mask): what is checked against the memory.
+READ_BYTES_PER_PIXEL = 8 + 1 + 8 + 8
+
+
+def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit: str | None = None, window: tuple | None = None) -> Dem:
     """Read a DEM raster.
 
     Parameters
@@ -311,6 +333,9 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
     band : int, optional
         Raster band, 1-based; needed for a raster of several bands (refused without it: its
         first band may be anything — an RGB hillshade's red), else the one band.
+    window : (row0, row1, col0, col1), optional
+        Read only these pixels (:func:`terramesh.input.grid.crop_window`); the Dem's
+        transform is theirs. What is read is checked against the memory available first.
 
     Returns
     -------
@@ -334,16 +359,20 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
             ".npz with x, y, z arrays"
         )
     from rasterio.errors import RasterioError
+    from rasterio.windows import Window
 
     try:
         with open_raster(name) as ds:
             contained(ds, path)
             georeferenced(ds.transform, path)  # (before the CRS: one the user gave would not help)
             band = raster_band(ds.count, band, path)
-            values, mask = read_band(ds, band)
-            transform = ds.transform
+            win = None if window is None else Window(window[2], window[0], window[3] - window[2], window[1] - window[0])
+            _fits(win.height if win else ds.height, win.width if win else ds.width, path, window is not None)
+            values, mask = read_band(ds, band, win)
+            # (the window's own transform; rasterio's window_transform uses Affine's deprecated `*`)
+            transform = ds.transform if win is None else ds.transform @ Affine.translation(window[2], window[0])
             crs = source_crs(ds.crs, src_crs, path)
-            meta = {"driver": ds.driver, "dtype": ds.dtypes[band - 1], "nodata": ds.nodata}
+            meta = {"driver": ds.driver, "dtype": ds.dtypes[band - 1], "nodata": ds.nodata, "window": list(window) if window else None}
             band_unit = ds.units[band - 1] if ds.units else None
     except RasterioError as exc:
         raise InputError(f"expected a raster GDAL can read at '{path}', found an unreadable file ({exc})") from None
@@ -356,6 +385,27 @@ def read_dem(path: str | Path, *, src_crs=None, band: int | None = None, z_unit:
     dem = Dem(values, transform, crs, mask, name, sha256_file(file), meta)
     log.info("read %s: %d x %d %s, CRS %s", path.name, *dem.shape, meta["driver"], crs.name)
     return dem
+
+
+def _fits(rows: int, cols: int, path, windowed: bool) -> None:
+    """Refuse, before reading, a raster (or the window of it a crop needs) that cannot be
+    held in the memory available (:data:`READ_BYTES_PER_PIXEL`)."""
+    from terramesh.resources import short_of
+
+    need = rows * cols * READ_BYTES_PER_PIXEL
+    avail = short_of(need)
+    if avail is not None:
+        what = "the window of it the crop box needs" if windowed else "the whole raster: no --bbox"
+        raise InputError(
+            f"expected a DEM that fits in memory, found {rows:,} x {cols:,} pixels to read in '{Path(path).name}' ({what}) "
+            f"needing about {_size(need)} with {_size(avail)} available; crop with --bbox or coarsen the raster first "
+            "(gdal_translate -r average -tr ...)"
+        )
+
+
+def _size(n: float) -> str:
+    """Bytes as GB, or MB under one GB."""
+    return f"{n / 1e9:.1f} GB" if n >= 1e9 else f"{n / 1e6:.2g} MB"
 
 
 def _check_relief(z: np.ndarray, transform, crs: CRS, path, unit: str) -> None:

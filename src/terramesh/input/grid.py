@@ -174,12 +174,16 @@ def _nodes(region, spacing: float, max_nodes: int | None = None) -> tuple[np.nda
 
 
 def _native_spacing(dem: Dem, dst: CRS, centre) -> float:
+    """:func:`_native_step` of the DEM."""
+    return _native_step(dem.transform, dem.crs, dst, centre)
+
+
+def _native_step(t: Affine, src: CRS, dst: CRS, centre) -> float:
     """Source pixel size expressed in metres of ``dst`` at ``centre`` (geometric mean of dx, dy):
     one pixel east and one north of it, whichever way the raster's rows and columns run (a
     south-up raster's own step is one south: in degrees a slightly different size, and the
     same DEM stored either way would be gridded at two spacings)."""
-    t = dem.transform
-    tr = geo.transformer(dem.crs, dst)
+    tr = geo.transformer(src, dst)
     cx, cy = centre
     x0, y0 = tr.transform(cx, cy)
     x1, y1 = tr.transform(cx + abs(t.a), cy)
@@ -386,11 +390,41 @@ def pixel_coords(dem: Dem, crs: CRS, x: np.ndarray, y: np.ndarray) -> tuple[np.n
     """Fractional pixel-centre indices (col, row) in ``dem`` of points x, y (n,) in ``crs``.
     A geographic raster's longitudes are taken by whole turns to its own meridians: PROJ
     answers in -180..180, and a raster in 0..360 or across the antimeridian is on the same ones."""
-    sx, sy = geo.transformer(crs, dem.crs).transform(x, y)
-    if dem.crs.is_geographic:
-        sx = geo.wrap_longitudes(np.asarray(sx), dem.transform.c + dem.transform.a * dem.shape[1] / 2)
-    col, row = ~dem.transform @ (np.asarray(sx), np.asarray(sy))
+    return _pixel_coords(dem.transform, dem.crs, dem.shape[1], crs, x, y)
+
+
+def _pixel_coords(transform: Affine, src: CRS, cols: int, crs: CRS, x, y) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pixel_coords` of a raster known by its transform, CRS and width alone."""
+    sx, sy = geo.transformer(crs, src).transform(x, y)
+    if src.is_geographic:
+        sx = geo.wrap_longitudes(np.asarray(sx), transform.c + transform.a * cols / 2)
+    col, row = ~transform @ (np.asarray(sx), np.asarray(sy))
     return np.asarray(col) - 0.5, np.asarray(row) - 0.5
+
+
+def crop_window(transform: Affine, src: CRS, shape: tuple, bbox, bbox_crs, crs, spacing, resampling: str) -> tuple | None:
+    """The pixels (row0, row1, col0, col1) of a raster — known by its header alone — that
+    gridding it over ``bbox`` can touch: the crop region's outline mapped into the raster,
+    widened by the resampling kernel's reach at the grid's spacing and a margin. Reading only
+    them gives the same grid as reading the whole raster (a test), and a small box of a large
+    DEM no longer reads it all (a 60,000² GeoTIFF: 27 GB for a 500² window). None when the
+    window is the whole raster, or when the box cannot be mapped (then the whole is read and
+    :func:`to_grid` says what is wrong)."""
+    rows, cols = shape
+    xc = transform.c + transform.a * (np.arange(cols) + 0.5)
+    yc = transform.f + transform.e * (np.arange(rows) + 0.5)
+    _, _, dst, region, centre = crop_region(xc, yc, src, bbox, bbox_crs, crs, say=False)
+    ring = geo.box_outline(region, 64)
+    col, row = _pixel_coords(transform, src, cols, dst, ring[:, 0], ring[:, 1])
+    if not (np.all(np.isfinite(col)) and np.all(np.isfinite(row))):
+        return None
+    step = 1.0 if spacing is None else float(spacing) / _native_step(transform, src, dst, centre)
+    r = int(math.ceil(_SUPPORT.get(resampling, 3) * max(1.0, step))) + 4
+    r0, r1 = max(int(math.floor(row.min())) - r, 0), min(int(math.ceil(row.max())) + r + 1, rows)
+    c0, c1 = max(int(math.floor(col.min())) - r, 0), min(int(math.ceil(col.max())) + r + 1, cols)
+    if r0 >= r1 or c0 >= c1 or (r0, r1, c0, c1) == (0, rows, 0, cols):
+        return None
+    return r0, r1, c0, c1
 
 
 def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fill_nodata: bool) -> np.ndarray:
