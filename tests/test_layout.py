@@ -72,6 +72,7 @@ def test_a_subpackage_per_stage():
         "demo.py",
         "errors.py",
         "gmshtools.py",
+        "names.py",  # (the tag, material and lattice names, without NumPy: read by the CLI's options at start-up)
         "pipeline.py",
         "records.py",
         "resources.py",
@@ -195,7 +196,7 @@ def test_the_cli_starts_without_the_heavy_libraries():
     import subprocess
     import sys
 
-    heavy = ("scipy", "pyproj", "rasterio", "matplotlib", "numba", "meshio", "h5py")
+    heavy = ("numpy", "scipy", "pyproj", "rasterio", "matplotlib", "numba", "meshio", "h5py")  # (numpy: 0.12 s of 0.19)
     code = f"import sys, terramesh.cli.main, terramesh; print(sorted(m for m in {heavy!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from terramesh.errors import InputError
 from terramesh.input.horizons import LayerSpec, parse_layers
-from terramesh.records import DEFAULT_MATERIAL, LATTICE_KINDS
+from terramesh.names import DEFAULT_MATERIAL, LATTICE_KINDS
 
 #: Default minimum layer thickness (m): thinner parts of a layer collapse to zero thickness there
 #: (terramesh.volume.geology). One metre is below the accuracy of any DEM or horizon.

@@ -17,19 +17,13 @@ import numpy as np
 
 from terramesh.errors import InputError
 
+# (the names every record and format shares — tags, the default material, the lattice kinds —
+# defined without NumPy in terramesh.names: the CLI's options and the config read them at
+# start-up without importing it)
+from terramesh.names import DEFAULT_MATERIAL, DEFAULT_MATERIALS, FAULT_TAG_BASE, LATTICE_KINDS, TAG_IDS, TAGS
+
 if TYPE_CHECKING:
     from pyproj import CRS
-
-#: Boundary tag ids and names, the same in every format (DESIGN.md).
-TAGS = {1: "top", 2: "bottom", 3: "west", 4: "east", 5: "south", 6: "north"}
-TAG_IDS = {v: k for k, v in TAGS.items()}
-#: First id of internal fault surfaces ``fault_<name>``.
-FAULT_TAG_BASE = 100
-#: The material of a block whose config names none.
-DEFAULT_MATERIAL = "rock"
-DEFAULT_MATERIALS = {1: DEFAULT_MATERIAL}
-#: Lattice kinds (:mod:`terramesh.volume`).
-LATTICE_KINDS = ("uniform", "graded", "hybrid")
 
 
 def index_dtype(n: int) -> np.dtype:
@@ -260,6 +254,7 @@ def from_provenance(meta: Mapping | None) -> dict:
 
 
 __all__ = [
+    "DEFAULT_MATERIAL",
     "DEFAULT_MATERIALS",
     "FAULT_TAG_BASE",
     "FaultSurface",

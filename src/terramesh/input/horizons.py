@@ -20,14 +20,17 @@ what the bases do to each other (truncation, crossing, pinch-out) is :mod:`terra
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from terramesh.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy
 
 #: Kinds of layer base.
 BASE_KINDS = ("elevation", "depth", "raster", "points", "thickness")
@@ -73,7 +76,7 @@ def _number(v, what: str) -> float:
         x = float(v)
     except (TypeError, ValueError):
         raise InputError(f"expected a number of metres for {what}, found {v!r}") from None
-    if not np.isfinite(x):
+    if not math.isfinite(x):
         raise InputError(f"expected a finite number of metres for {what}, found {v!r}")
     return x
 
@@ -190,9 +193,11 @@ def parse_layers(items, base_dir: Path | None = None) -> tuple[LayerSpec, ...]:
     return tuple(specs)
 
 
-def sample_base(base: Base, grid, name: str) -> np.ndarray | float:
+def sample_base(base: Base, grid, name: str) -> numpy.ndarray | float:
     """The base's raw values on the grid: an (nx, ny) array for files, the number otherwise
     (elevation m, depth m, or constant thickness m, per ``base.kind``)."""
+    import numpy as np
+
     from terramesh.input.dem import SeveralBands, raster_file, read_dem, read_points
     from terramesh.input.grid import sample_onto
 
