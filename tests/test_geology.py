@@ -504,3 +504,29 @@ def test_random_layered_blocks_are_valid(lattice):
     built = []
     check()
     assert len(built) >= 10 and any(built), built  # the examples ran, and some merged absent layers
+
+
+def test_a_regional_horizon_raster_is_read_over_the_block_only(model, tmp_path, monkeypatch):
+    """A base raster much larger than the block (a regional horizon grid) is read over the
+    block only — its pixels the sampling can touch (`grid.crop_window` of the grid's box) —
+    and samples to the very values the whole raster gives."""
+    from conftest import write_raster
+
+    from terramesh.input import dem as dem_mod
+    from terramesh.input import horizons as H
+
+    dem, sed, upper, Z = model
+    grid = tm.to_grid(tm.read_dem(dem))
+    rng = np.random.default_rng(2)
+    big = (400.0 + np.cumsum(rng.normal(0, 3, (300, 400)), axis=0)).astype(np.float32)
+    path = write_raster(tmp_path / "regional.tif", big, Affine(30.0, 0, X0 - 4000, 0, -30.0, YTOP + 4000), UTM)
+    base = H.parse_layers([{"name": "a", "base": str(path)}, {"name": "b"}])[0].base
+    read = []
+    real = dem_mod.read_dem
+    monkeypatch.setattr(dem_mod, "read_dem", lambda *a, **k: read.append(k.get("window")) or real(*a, **k))
+    windowed = H.sample_base(base, grid, "a")
+    monkeypatch.setattr(H, "_block_window", lambda base, grid: None)
+    whole = H.sample_base(base, grid, "a")
+    r0, r1, c0, c1 = read[0]
+    assert (r1 - r0) * (c1 - c0) < 0.1 * big.size and read[1] is None
+    np.testing.assert_array_equal(windowed, whole)

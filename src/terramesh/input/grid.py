@@ -136,7 +136,9 @@ def _target_crs(src: CRS, crs, box_src: tuple, say: bool = True) -> CRS:
 def _bbox_in(bbox, bbox_crs, src: CRS):
     """Validate a user box and return (bbox, its CRS)."""
     w, s, e, n = (float(v) for v in bbox)
-    bcrs = src if bbox_crs in (None, "raster", "source") else geo.parse_crs(bbox_crs, "--bbox-crs")
+    # (a CRS object is compared with the names as a string: pyproj's == would parse "raster" as a CRS, 0.1 s each)
+    named = bbox_crs is None or (isinstance(bbox_crs, str) and bbox_crs in ("raster", "source"))
+    bcrs = src if named else geo.parse_crs(bbox_crs, "--bbox-crs")
     if geo.is_geographic(bcrs) and e < w <= 180.0 and e >= -180.0:
         e += 360.0  # (W > E in degrees: a box across the antimeridian, as GeoJSON writes it)
     if not (w < e and s < n):

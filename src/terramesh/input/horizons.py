@@ -193,6 +193,24 @@ def parse_layers(items, base_dir: Path | None = None) -> tuple[LayerSpec, ...]:
     return tuple(specs)
 
 
+def _block_window(base: Base, grid) -> tuple | None:
+    """The pixels of a base raster that sampling it onto ``grid`` can touch
+    (:func:`terramesh.input.grid.crop_window` of the grid's box), or None — the whole raster
+    read — when its header does not give them (no CRS, no overlap: the reading and the
+    sampling then say what is wrong, as without a window)."""
+    from terramesh.input.dem import raster_geometry
+    from terramesh.input.grid import crop_window
+
+    try:
+        header = raster_geometry(base.value, base.crs)
+        if header is None:
+            return None
+        box = (float(grid.x[0]), float(grid.y[0]), float(grid.x[-1]), float(grid.y[-1]))
+        return crop_window(*header, box, grid.crs, grid.crs, float(max(grid.spacing)), "bilinear")
+    except InputError:
+        return None
+
+
 def sample_base(base: Base, grid, name: str) -> numpy.ndarray | float:
     """The base's raw values on the grid: an (nx, ny) array for files, the number otherwise
     (elevation m, depth m, or constant thickness m, per ``base.kind``)."""
@@ -207,9 +225,11 @@ def sample_base(base: Base, grid, name: str) -> numpy.ndarray | float:
     path = Path(base.value)
     if (raster_file(base.value) if base.kind != "points" else path if path.is_file() else None) is None:
         raise InputError(f"expected {what} at '{path}', found nothing")
-    reader = read_points if base.kind == "points" else read_dem
     try:
-        source = reader(path, src_crs=base.crs)
+        if base.kind == "points":
+            source = read_points(path, src_crs=base.crs)
+        else:  # (only the pixels over the block: a regional horizon grid need not fit in memory)
+            source = read_dem(path, src_crs=base.crs, window=_block_window(base, grid))
     except InputError as exc:
         if isinstance(exc, SeveralBands):  # (the DEM's --band is not this raster's)
             raise InputError(
