@@ -174,6 +174,7 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
         heights_unit,
         is_points_file,
         open_raster,
+        pixel_centres,
         raster_band,
         raster_file,
         source_crs,
@@ -213,8 +214,7 @@ def plan_tiles(config, tiles: tuple[int, int], folder: Path, name: str, grid_fil
         raise InputError(f"expected a north-up raster without rotation, found transform {tuple(transform)[:6]}")
     if rows < 2 or cols < 2:
         raise InputError(f"expected a DEM of at least 2 x 2 pixels, found {rows} x {cols} in '{path}'")
-    xc = transform.c + transform.a * (np.arange(cols) + 0.5)
-    yc = transform.f + transform.e * (np.arange(rows) + 0.5)
+    xc, yc = pixel_centres(transform, (rows, cols))
     # The pixels the single-machine grid keeps (the whole DEM, or --bbox's), by its own rule.
     _, _, dst, region, _ = crop_region(xc, yc, crs, config.bbox, config.bbox_crs, config.crs, say=False)
     if crs.is_geographic or not dst.equals(crs) or config.spacing is not None or config.fill_nodata:

@@ -78,11 +78,14 @@ class Dem:
 
     def pixel_centres(self) -> tuple[np.ndarray, np.ndarray]:
         """Centre coordinates of columns (cols,) and rows (rows,) in the raster CRS."""
-        rows, cols = self.shape
-        t = self.transform
-        x = t.c + t.a * (np.arange(cols) + 0.5)
-        y = t.f + t.e * (np.arange(rows) + 0.5)
-        return x, y
+        return pixel_centres(self.transform, self.shape)
+
+
+def pixel_centres(t: Affine, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Centre coordinates of the columns (cols,) and rows (rows,) of a raster of ``shape``
+    (rows, cols) and transform ``t``, in its CRS (a header is enough: no pixel read)."""
+    rows, cols = shape
+    return t.c + t.a * (np.arange(cols) + 0.5), t.f + t.e * (np.arange(rows) + 0.5)
 
 
 @dataclass(frozen=True, eq=False)

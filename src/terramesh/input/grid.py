@@ -18,7 +18,7 @@ from pyproj import CRS
 
 from terramesh.errors import InputError
 from terramesh.input import crs as geo
-from terramesh.input.dem import Dem, Points, lattice_dem
+from terramesh.input.dem import Dem, Points, lattice_dem, pixel_centres
 from terramesh.records import readonly
 
 log = logging.getLogger(__name__)
@@ -413,9 +413,7 @@ def crop_window(transform: Affine, src: CRS, shape: tuple, bbox, bbox_crs, crs, 
     window is the whole raster, or when the box cannot be mapped (then the whole is read and
     :func:`to_grid` says what is wrong)."""
     rows, cols = shape
-    xc = transform.c + transform.a * (np.arange(cols) + 0.5)
-    yc = transform.f + transform.e * (np.arange(rows) + 0.5)
-    _, _, dst, region, centre = crop_region(xc, yc, src, bbox, bbox_crs, crs, say=False)
+    _, _, dst, region, centre = crop_region(*pixel_centres(transform, shape), src, bbox, bbox_crs, crs, say=False)
     ring = geo.box_outline(region, 64)
     col, row = _pixel_coords(transform, src, cols, dst, ring[:, 0], ring[:, 1])
     if not (np.all(np.isfinite(col)) and np.all(np.isfinite(row))):
