@@ -649,3 +649,25 @@ def test_fe_on_a_gmsh_block_names_its_tags_and_prints_without_a_top(tmp_path, ca
     assert main(["fe", str(box), "-o", str(tmp_path / "rep.vtu"), "-q", "--boundary", f"{bottom}=fixed"]) == 0
     figures = {p.name for p in (tmp_path / "rep_report").iterdir()}
     assert "stress_section.png" in figures and "stress_map.png" not in figures
+
+
+def test_check_reads_an_ogs_bulk_mesh_with_its_boundary_meshes(tmp_path, faulted_layers, capsys):
+    """`terramesh check` of the bulk mesh of an OpenGeoSys export reads the boundary meshes
+    beside it (``OUT_<tag>.vtu``, their bulk_node_ids into it) as its faces, each tagged by its
+    name, and MaterialIDs as its materials: the layered, faulted block checks VALID with every
+    face and material it had (it read the bulk alone: its tags missing, INVALID)."""
+    from terramesh.cli.main import main
+
+    mesh = faulted_layers
+    src = tmp_path / "m.vtu"
+    tm.write_mesh(mesh, src)
+    assert main(["export", str(src), str(tmp_path / "ogs.vtu"), "--ogs", "-q"]) == 0
+    assert main(["check", str(tmp_path / "ogs.vtu"), "--json"]) == 0, capsys.readouterr().out
+    assert json.loads(capsys.readouterr().out)["valid"]
+    back = tm.read_mesh(tmp_path / "ogs.vtu")
+    np.testing.assert_array_equal(back.materials, mesh.materials)
+
+    def named(m):
+        return sorted((m.tag_names[int(t)], *sorted(f)) for f, t in zip(m.boundary_faces.tolist(), m.face_tags.tolist(), strict=True))
+
+    assert named(back) == named(mesh)

@@ -149,5 +149,45 @@ def read(path: Path) -> TetMesh:
         raise InputError(f"expected a mesh file meshio can read at '{path}', found one it cannot ({why}): truncated or corrupt?") from None
     _log_chatter(buf.getvalue())
     tag_key = next((k for k in ("boundary_tag", "gmsh:physical", "medit:ref", "cell_tags") if k in m.cell_data), None)
-    mat_key = next((k for k in ("material", "gmsh:physical", "medit:ref") if k in m.cell_data), None)
-    return from_meshio(m, path, tag_key, mat_key)
+    mat_key = next((k for k in ("material", "MaterialIDs", "gmsh:physical", "medit:ref") if k in m.cell_data), None)
+    mesh = from_meshio(m, path, tag_key, mat_key)
+    if not len(mesh.boundary_faces) and "MaterialIDs" in m.cell_data:
+        mesh = _with_ogs_boundaries(mesh, Path(path))
+    return mesh
+
+
+def _with_ogs_boundaries(mesh: TetMesh, path: Path) -> TetMesh:
+    """An OpenGeoSys bulk mesh with the faces of its boundary meshes beside it —
+    ``<stem>_<tag>.vtu`` triangles whose ``bulk_node_ids`` point into it (``export --ogs``,
+    OGS's own tools) — each tagged by the name after the stem; the mesh as it is when there
+    are none. (Each face is its bulk element's own, OGS's local face: outward.)"""
+    import glob
+
+    import meshio
+
+    from terramesh.names import TAG_IDS
+
+    faces, tags, names = [], [], {}
+    for part in sorted(path.parent.glob(glob.escape(path.stem) + "_*.vtu")):
+        with contextlib.redirect_stderr(io.StringIO()):
+            try:
+                b = meshio.read(part)
+            except (Exception, SystemExit):
+                continue  # (not a boundary mesh this reader knows: left out, as any other file)
+        tri, ids = b.cells_dict.get("triangle"), b.point_data.get("bulk_node_ids")
+        if tri is None or ids is None or not len(tri):
+            continue
+        ids = np.asarray(ids, dtype=np.int64).ravel()
+        if ids.min() < 0 or ids.max() >= mesh.n_points:
+            continue
+        name = part.stem[len(path.stem) + 1 :]
+        tid = TAG_IDS.get(name, max([*TAG_IDS.values(), *names]) + 1)
+        faces.append(ids[np.asarray(tri)])
+        tags.append(np.full(len(tri), tid, np.int32))
+        names[tid] = name
+    if not faces:
+        return mesh
+    from dataclasses import replace
+
+    log.info("%s: the faces of %d OpenGeoSys boundary meshes beside it read (%s)", path.name, len(names), ", ".join(names.values()))
+    return replace(mesh, boundary_faces=np.concatenate(faces), face_tags=np.concatenate(tags), tag_names=names)
