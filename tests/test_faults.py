@@ -589,6 +589,9 @@ def test_features_joined_under_one_name_must_agree_on_their_dip(block, tmp_path,
         assert not (tmp_path / f"{k}.vtu").exists()
     path = tmp_path / "dips.geojson"
     assert main([*base, "--faults", str(path), "--dip", "A=55", "-o", str(tmp_path / "given.vtu")]) == 0
+    for k in ("dips", "dirs"):  # (meshed vertical whatever their dips: nothing to agree on)
+        vertical = ["--faults", str(tmp_path / f"{k}.geojson"), "--vertical-faults", "--lattice", "uniform", "--layers", "8"]
+        assert main([*base, *vertical, "-o", str(tmp_path / f"v{k}.vtu")]) == 0, capsys.readouterr().err
 
 
 def test_slope_refinement(block):

@@ -215,6 +215,7 @@ def prepare_faults(config: MeshConfig, grid: Grid, lattice: str) -> tuple:
         depth=config.fault_depth,
         src_crs=config.fault_crs,
         layer=config.fault_layer,
+        as_vertical=config.vertical_faults,
     )
     dipping = [f.name for f in faults if f.dip != 90.0]
     if dipping and lattice == "uniform" and not config.vertical_faults:

@@ -126,6 +126,7 @@ def read_faults(
     depth: float | None = None,
     src_crs=None,
     layer: str | None = None,
+    as_vertical: bool = False,
 ) -> tuple[Fault, ...]:
     """Read fault traces, in the mesh CRS, clipped to ``bbox`` = (x0, y0, x1, y1) (m).
 
@@ -148,6 +149,9 @@ def read_faults(
     layer : str, optional
         The layer to read from a file of several (a GeoPackage's); a file of several layers
         without it is refused, naming them (not read from its first).
+    as_vertical : bool
+        The faults will be meshed vertical whatever their dips (``--vertical-faults``): the
+        sections of one name need not agree on theirs.
     """
     require("pyogrio")
     require("shapely")
@@ -186,7 +190,8 @@ def read_faults(
     for name, parts in found.items():
         a = attrs[name]
         dip = _dip(name, dips.get(name), a, dip_field)
-        _one_dip(name, dip, dips.get(name), [{f: _plain(col[f][k]) for f in col} for k in every[name]], (dip_field, dip_dir_field))
+        sections = [] if as_vertical else [{f: _plain(col[f][k]) for f in col} for k in every[name]]  # (dips unused: none to agree)
+        _one_dip(name, dip, dips.get(name), sections, (dip_field, dip_dir_field))
         if dip is None:
             dip = 90.0
             vertical.append(name)
