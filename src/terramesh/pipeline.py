@@ -172,16 +172,11 @@ def _crop_window(config: MeshConfig) -> tuple | None:
     """The pixels of ``config.dem`` its ``--bbox`` needs (:func:`terramesh.input.grid.crop_window`),
     or None: no box, ``--fill-nodata`` (GDAL's fill reaches beyond any window), or a raster
     whose header does not serve (read whole, the reader saying why)."""
-    from terramesh.input.dem import raster_geometry
-    from terramesh.input.grid import crop_window
+    from terramesh.input.grid import raster_window
 
     if config.bbox is None or config.fill_nodata:
         return None
-    header = raster_geometry(config.dem, config.src_crs)
-    if header is None:
-        return None
-    transform, crs, shape = header
-    return crop_window(transform, crs, shape, config.bbox, config.bbox_crs, config.crs, config.spacing, config.resampling)
+    return raster_window(config.dem, config.src_crs, config.bbox, config.bbox_crs, config.crs, config.spacing, config.resampling)
 
 
 def grid_for(config: MeshConfig, source: Dem | Points) -> Grid:

@@ -427,6 +427,16 @@ def crop_window(transform: Affine, src: CRS, shape: tuple, bbox, bbox_crs, crs, 
     return r0, r1, c0, c1
 
 
+def raster_window(path, src_crs, bbox, bbox_crs, crs, spacing, resampling: str) -> tuple | None:
+    """:func:`crop_window` of the raster at ``path`` from its header
+    (:func:`terramesh.input.dem.raster_geometry`), or None where the header does not serve
+    (not a GDAL raster, no geotransform: the reader then says why)."""
+    from terramesh.input.dem import raster_geometry
+
+    header = raster_geometry(path, src_crs)
+    return None if header is None else crop_window(*header, bbox, bbox_crs, crs, spacing, resampling)
+
+
 def _warp(dem: Dem, dst: CRS, x: np.ndarray, y: np.ndarray, resampling: str, fill_nodata: bool) -> np.ndarray:
     """Sample the DEM at the grid nodes with GDAL (rasterio.warp.reproject).
 

@@ -198,15 +198,11 @@ def _block_window(base: Base, grid) -> tuple | None:
     (:func:`terramesh.input.grid.crop_window` of the grid's box), or None — the whole raster
     read — when its header does not give them (no CRS, no overlap: the reading and the
     sampling then say what is wrong, as without a window)."""
-    from terramesh.input.dem import raster_geometry
-    from terramesh.input.grid import crop_window
+    from terramesh.input.grid import raster_window
 
+    box = (float(grid.x[0]), float(grid.y[0]), float(grid.x[-1]), float(grid.y[-1]))
     try:
-        header = raster_geometry(base.value, base.crs)
-        if header is None:
-            return None
-        box = (float(grid.x[0]), float(grid.y[0]), float(grid.x[-1]), float(grid.y[-1]))
-        return crop_window(*header, box, grid.crs, grid.crs, float(max(grid.spacing)), "bilinear")
+        return raster_window(base.value, base.crs, box, grid.crs, grid.crs, float(max(grid.spacing)), "bilinear")
     except InputError:
         return None
 

@@ -884,10 +884,10 @@ def plan_with_horizons(plan: Plan, depths: np.ndarray) -> tuple[Plan, np.ndarray
             used.append(near)
             continue
         if used and k <= used[-1]:
-            # (a horizon no deeper on average than the last one's interface — a layer absent
-            # everywhere, its base cut to the base above — goes right under that interface:
-            # inserted above it, the horizons' interfaces came out of order and the layer above
-            # was given the absent one's volume)
+            # (a horizon no deeper on average than the interface the last one snapped to — two
+            # horizons close in depth — goes right under that interface: inserted above it, the
+            # horizons' interfaces came out of order and the exact volume of the layer between
+            # them went to the layer above)
             k, D = used[-1] + 1, max(D, d[used[-1]])
             lo, transition = k - 1, False
         if transition:
